@@ -1,0 +1,470 @@
+"""FloatingPlatform: an air-bearing platform with 8 binary thrusters and a reaction wheel.
+
+The platform of Bredenbeck et al. (ESA's REACSA): a 221.67 kg stack floating on a 4.8 m x
+9.0 m epoxy floor, pushed by eight cold-gas valves (10 N each, open or closed for whole
+100 ms slots) and turned by a reaction wheel. The floor is slightly uneven (up to 1 mm/m),
+which pushes the platform with up to 2.2 N. Physics is pymunk at 100 Hz.
+
+## Action space (``action_type``; see `ff_gym.actions`)
+
+- ``"continuous"`` (default): ``Box(-1, 1, (9,), float32)``: ``a[0]`` wheel torque as a
+  fraction of 0.5 N m, ``a[1 + i] > 0`` opens valve i.
+- ``"multibinary"``: ``MultiBinary(10)``: eight valve bits, wheel +limit bit, -limit bit.
+- ``"multidiscrete"``: ``MultiDiscrete([5, 2, 2, 2, 2, 2, 2, 2, 2])``: wheel torque level,
+  then valve bits.
+
+The wheel torque applies from this step on. A valve command is sampled at the start of
+each 100 ms slot (steps 0, 10, 20, ...) and held for the whole slot; valve bits given on
+other steps are ignored (``info["slot_phase"]`` tells where in the slot a step is; the
+10 Hz decision wrapper of the RL tools hides this).
+
+## Observation space
+
+``Box(float64, (11,))``: what the sensors give, then the reference.
+
+| index | meaning | unit |
+|---|---|---|
+| 0, 1 | measured x, y (motion capture, noisy) | m |
+| 2 | measured yaw, wrapped to [-pi, pi) | rad |
+| 3 | measured wheel speed (encoder, noisy) | rad/s |
+| 4, 5, 6 | reference x, y, yaw (wrapped) | m, rad |
+| 7, 8, 9 | reference xdot, ydot, thetadot | m/s, rad/s |
+| 10 | reference wheel speed | rad/s |
+
+No velocity is measured: use `ff_gym.wrappers.EstimatedState` for a filtered full state.
+
+## Reward (per step, weights in `RewardWeights`)
+
+    r = (Phi(s') - Phi(s))                      progress toward the reference
+        - propellant * (valve-seconds opened this step)
+        - wheel_effort * (tau / tau_max)^2 * dt
+        + success_bonus           once, when a goal task enters the success set
+        + hold_reward * dt        each step inside the success set (stabilize, tracking)
+        - failure_penalty         when the platform leaves the floor
+
+with ``Phi = -(d + yaw_weight |e_yaw| + speed_weight |e_v| + yaw_rate_weight |e_w|)``
+against the reference (true state, not the measurement).
+
+## Episode end
+
+- terminated: the platform leaves the floor (its rim crosses the floor's edge: failure),
+  or a goal task enters the paper's success set (distance < 0.05 m, speed < 0.05 m/s,
+  yaw error < 0.05 rad, yaw rate < 0.05 rad/s);
+- truncated: the registered time limit, or a tracking task's end (trajectory + settle).
+
+## Info (every step, and on reset)
+
+``time_s``; ``state`` (true, yaw unwrapped); ``reference``; ``valves_open`` (the command
+held in this slot); ``valve_thrust_n`` (thrust each valve delivered this step, after delay,
+spread and decay); ``valve_open_time_s`` and ``valve_impulse_n_s`` (per valve, since
+reset); ``commanded_input`` (u = [tau, f0..f7] as commanded, nominal thrust: what an
+estimator should use); ``wheel_torque_nm`` (motor torque applied); the errors
+``position_error_m``, ``speed_error_m_s``, ``yaw_error_rad``, ``yaw_rate_error_rad_s``;
+``is_success``; ``off_floor``; ``measurement_fresh``; ``slot_phase``.
+
+## Reset options
+
+``reset(seed=..., options={...})`` accepts ``start_state`` and ``goal_state`` (3 pose
+numbers at rest, or 7 state numbers), ``floor`` ("flat", "random" for a new map from the
+env's generator, a `Heightmap`, ``{"path": ..., "spacing_m": ...}`` or ``{"tilt": (sx,
+sy)}``), ``reference`` (tracking: ``{"times_s": ..., "states": ...}``) and
+``disturbances`` (a list). Anything else, or a bad value, raises an error and leaves the
+env as it was.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ff_gym.actions import make_action_form
+from ff_gym.disturbances import Disturbance
+from ff_gym.floor import (
+    Heightmap,
+    HeightmapError,
+    flat_heightmap,
+    load_heightmap,
+    planar_heightmap,
+    random_heightmap,
+)
+from ff_gym.params import PlatformParams, load_platform
+from ff_gym.physics import PhysicsOptions, PlatformPhysics
+from ff_gym.sensors import SensorOptions, Sensors, wrap_angle
+from ff_gym.tasks import (
+    GoalPoseTask,
+    ReferenceTrajectory,
+    StabilizeTask,
+    SuccessThresholds,
+    Task,
+    TaskError,
+    TrackingTask,
+    as_state,
+    straight_line_reference,
+    task_errors,
+)
+
+RESET_OPTIONS = ("start_state", "goal_state", "floor", "reference", "disturbances")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (see the env docstring)."""
+
+    yaw_weight_m_per_rad: float = 1.0
+    speed_weight_s: float = 2.0
+    yaw_rate_weight_m_s_per_rad: float = 1.0
+    propellant_per_valve_s: float = 0.1
+    wheel_effort_per_s: float = 0.01
+    success_bonus: float = 10.0
+    hold_reward_per_s: float = 1.0
+    failure_penalty: float = 10.0
+
+
+def make_task(task: str | Task, params: PlatformParams, reference: Any = None) -> Task:
+    """A task object from its name ("goal", "stabilize", "tracking") or as given."""
+    if not isinstance(task, str):
+        return task
+    if task == "goal":
+        return GoalPoseTask()
+    if task == "stabilize":
+        return StabilizeTask()
+    if task == "tracking":
+        return TrackingTask(_as_reference(reference, params))
+    raise ValueError(f"task must be 'goal', 'stabilize' or 'tracking', got {task!r}")
+
+
+def _as_reference(reference: Any, params: PlatformParams) -> ReferenceTrajectory:
+    if reference is None:
+        return straight_line_reference(params.wheel.start_speed_rad_s)
+    if isinstance(reference, ReferenceTrajectory):
+        return reference
+    if isinstance(reference, dict) and set(reference) == {"times_s", "states"}:
+        return ReferenceTrajectory(reference["times_s"], reference["states"])
+    raise TaskError("reference must be a ReferenceTrajectory or {'times_s': ..., 'states': ...}")
+
+
+def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | None) -> Heightmap:
+    """A heightmap from a floor spec (see the env docstring); random maps draw from `rng`."""
+    floor = params.floor
+    if isinstance(spec, Heightmap):
+        return spec
+    if spec == "flat":
+        return flat_heightmap(floor)
+    if spec == "random" and rng is not None:
+        return random_heightmap(floor, rng)
+    if isinstance(spec, dict) and set(spec) == {"tilt"}:
+        tilt = np.asarray(spec["tilt"], dtype=float)
+        if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
+            raise HeightmapError(f"floor tilt must be 2 finite numbers, got {spec['tilt']!r}")
+        return planar_heightmap(floor, (float(tilt[0]), float(tilt[1])))
+    if isinstance(spec, dict) and set(spec) in (
+        {"path", "spacing_m"},
+        {"path", "spacing_m", "origin_m"},
+    ):
+        return load_heightmap(Path(spec["path"]), float(spec["spacing_m"]), spec.get("origin_m"))
+    raise HeightmapError(
+        "floor must be 'flat', 'random', a Heightmap, {'tilt': (sx, sy)} or "
+        f"{{'path': ..., 'spacing_m': ...}}, got {spec!r}"
+    )
+
+
+class FloatingPlatformEnv(gym.Env):
+    """The floating platform as a Gymnasium env; see the module docstring for the contract."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        task: str | Task = "goal",
+        platform: str | Path | PlatformParams | None = None,
+        platform_overrides: dict[str, Any] | None = None,
+        action_type: str = "continuous",
+        wheel_levels: int = 5,
+        floor: Any = "random",
+        floor_seed: int = 0,
+        thrust_spread: bool = False,
+        thrust_decay: bool = False,
+        valve_delay_s: float = 0.0,
+        wheel_friction: bool = False,
+        sensor_noise: bool = True,
+        sensor_latency_s: float = 0.0,
+        sensor_dropout: float = 0.0,
+        reference: Any = None,
+        disturbances: Sequence[Disturbance] = (),
+        reward_weights: RewardWeights | None = None,
+        success: SuccessThresholds | None = None,
+        render_mode: str | None = None,
+    ):
+        if isinstance(platform, PlatformParams):
+            if platform_overrides:
+                raise ValueError("platform_overrides need a platform file, not PlatformParams")
+            self.params = platform
+        else:
+            self.params = load_platform(platform, platform_overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        params = self.params
+        self.task = make_task(task, params, reference)
+        self.reward_weights = reward_weights or RewardWeights()
+        self.success = success or SuccessThresholds()
+        extra = {"wheel_levels": wheel_levels} if action_type == "multidiscrete" else {}
+        self._actions = make_action_form(
+            action_type, params.thrusters.count, params.wheel.torque_limit_nm, **extra
+        )
+        self.action_space = self._actions.space
+        self.observation_space = self._make_observation_space()
+        self.physics_options = PhysicsOptions(
+            thrust_spread, thrust_decay, valve_delay_s, wheel_friction
+        )
+        self.sensor_options = SensorOptions(sensor_noise, sensor_latency_s, sensor_dropout)
+        self.dt = params.rates.physics_dt_s
+        self._steps_per_slot = params.rates.steps_per_valve_slot
+        self.heightmap = resolve_floor(floor, params, np.random.default_rng(floor_seed))
+        self._physics = PlatformPhysics(params, self.heightmap, self.physics_options)
+        self._sensors = Sensors(params.sensors, self.sensor_options, self.dt)
+        self._extra_disturbances = list(disturbances)
+        half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
+        self._fence = (half_x - params.body.radius_m, half_y - params.body.radius_m)
+        self._nominal_thrust = params.thrusters.nominal_thrust_n
+        self._renderer = None
+        self._trail: list[tuple[float, float]] = []
+        self._step_index = 0
+        self._goal: tuple[float, ...] = self.task.default_goal(params.wheel.start_speed_rad_s)
+        self._episode_ready = False
+
+    # ----------------------------------------------------------------------------- spaces
+
+    def _make_observation_space(self) -> spaces.Box:
+        half_x, half_y = (s / 2 + 1.0 for s in self.params.floor.size_m)
+        wheel = 2.0 * self.params.wheel.rated_speed_rad_s
+        inf = np.inf
+        low = [
+            -half_x,
+            -half_y,
+            -math.pi,
+            -wheel,
+            -half_x,
+            -half_y,
+            -math.pi,
+            -inf,
+            -inf,
+            -inf,
+            -wheel,
+        ]
+        return spaces.Box(np.array(low), -np.array(low), dtype=np.float64)
+
+    # ------------------------------------------------------------------------------ reset
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset option {unknown[0]!r}; known: {list(RESET_OPTIONS)}")
+        # Validate everything before any state changes (the seed included).
+        wheel_speed = self.params.wheel.start_speed_rad_s
+        task = self.task
+        if "reference" in options:
+            if not isinstance(task, TrackingTask):
+                raise ValueError("reset option 'reference' needs the tracking task")
+            task = TrackingTask(_as_reference(options["reference"], self.params), task.settle_s)
+        start = (
+            as_state(options["start_state"], "start_state", wheel_speed)
+            if "start_state" in options
+            else None
+        )
+        goal = (
+            as_state(options["goal_state"], "goal_state", wheel_speed)
+            if "goal_state" in options
+            else None
+        )
+        for name, state in (("start_state", start), ("goal_state", goal)):
+            if state is not None:
+                self._check_on_floor(state, name)
+                self._check_wheel_speed(state, name)
+        disturbances = list(options.get("disturbances", self._extra_disturbances))
+        for disturbance in disturbances:
+            if not hasattr(disturbance, "impulse"):
+                raise ValueError(f"disturbance {disturbance!r} has no impulse(t0, t1) method")
+        floor_spec = options.get("floor")
+        heightmap = self.heightmap
+        if floor_spec is not None and not (isinstance(floor_spec, str) and floor_spec == "random"):
+            heightmap = resolve_floor(floor_spec, self.params, rng=None)
+
+        super().reset(seed=seed)
+        rng = self.np_random
+        if isinstance(floor_spec, str) and floor_spec == "random":
+            heightmap = random_heightmap(self.params.floor, rng)
+        if start is None:
+            start = task.sample_start(rng, wheel_speed)
+        if goal is None:
+            goal = task.default_goal(wheel_speed)
+        self.task, self._goal, self.heightmap = task, goal, heightmap
+        thrusters = self.params.thrusters
+        thrust = np.full(thrusters.count, thrusters.nominal_thrust_n)
+        if self.physics_options.thrust_spread:
+            thrust = thrust + thrusters.thrust_spread_n * rng.standard_normal(thrusters.count)
+            thrust = np.maximum(thrust, 0.0)
+        physics = self._physics
+        physics.heightmap = heightmap
+        physics.disturbances = [*task.disturbances(), *disturbances]
+        physics.reset(start, thrust)
+        self._step_index = 0
+        self._end_time_s = task.end_time_s()
+        state = physics.state
+        self._sensors.reset(rng, (state[0], state[1], state[2], state[6]))
+        reference = self._reference_at(0.0)
+        errors = task_errors(state, reference)
+        self._potential = self._potential_of(errors)
+        self._episode_ready = True
+        self._trail = [(state[0], state[1])]
+        if self._renderer is not None:
+            self._renderer.set_floor(heightmap)
+        measurement = self._sensors.last
+        info = self._info(state, reference, errors, 0.0, off_floor=False)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(measurement, reference), info
+
+    def _check_on_floor(self, state: tuple[float, ...], name: str) -> None:
+        if abs(state[0]) > self._fence[0] or abs(state[1]) > self._fence[1]:
+            raise ValueError(
+                f"{name} ({state[0]:.3f}, {state[1]:.3f}) is off the floor: the centre must lie "
+                f"within |x| <= {self._fence[0]:.3f} m, |y| <= {self._fence[1]:.3f} m"
+            )
+
+    def _check_wheel_speed(self, state: tuple[float, ...], name: str) -> None:
+        rated = self.params.wheel.rated_speed_rad_s
+        if abs(state[6]) > rated:
+            raise ValueError(f"{name} wheel speed {state[6]} exceeds the rated {rated} rad/s")
+
+    # ------------------------------------------------------------------------------- step
+
+    def step(self, action):
+        torque_nm, valves = self._actions.decode(action)  # raises before anything changes
+        if not self._episode_ready:
+            raise RuntimeError("call reset() before step(), and again after an episode ends")
+        physics = self._physics
+        if self._step_index % self._steps_per_slot == 0:
+            physics.valves.command(valves)
+        physics.step(torque_nm)
+        self._step_index += 1
+        time_s = self._step_index * self.dt
+        state = physics.state
+        measurement = self._sensors.measure((state[0], state[1], state[2], state[6]))
+        reference = self._reference_at(time_s)
+        errors = task_errors(state, reference)
+        off_floor = abs(state[0]) > self._fence[0] or abs(state[1]) > self._fence[1]
+        success = errors.within(self.success)
+        weights = self.reward_weights
+        potential = self._potential_of(errors)
+        valve_seconds = sum(physics.valves.open_fraction) * self.dt
+        torque_fraction = torque_nm / self.params.wheel.torque_limit_nm
+        reward = (
+            potential
+            - self._potential
+            - weights.propellant_per_valve_s * valve_seconds
+            - weights.wheel_effort_per_s * torque_fraction * torque_fraction * self.dt
+        )
+        self._potential = potential
+        terminated = off_floor or (success and self.task.terminate_on_success)
+        if success:
+            reward += (
+                weights.success_bonus
+                if self.task.terminate_on_success
+                else weights.hold_reward_per_s * self.dt
+            )
+        if off_floor:
+            reward -= weights.failure_penalty
+        truncated = time_s >= self._end_time_s - 1e-9
+        if terminated or truncated:
+            self._episode_ready = False
+        if self.render_mode is not None:
+            self._trail.append((state[0], state[1]))
+        info = self._info(state, reference, errors, torque_nm, off_floor)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(measurement, reference), reward, terminated, truncated, info
+
+    def _reference_at(self, time_s: float) -> tuple[float, ...]:
+        if isinstance(self.task, TrackingTask):
+            return self.task.reference(time_s)
+        return self._goal
+
+    def _potential_of(self, errors) -> float:
+        weights = self.reward_weights
+        return -(
+            errors.position_m
+            + weights.yaw_weight_m_per_rad * abs(errors.yaw_rad)
+            + weights.speed_weight_s * errors.speed_m_s
+            + weights.yaw_rate_weight_m_s_per_rad * abs(errors.yaw_rate_rad_s)
+        )
+
+    def _observation(
+        self, measurement: tuple[float, ...], reference: tuple[float, ...]
+    ) -> np.ndarray:
+        rx, ry, ryaw, rvx, rvy, rw, rwheel = reference
+        return np.array((*measurement, rx, ry, wrap_angle(ryaw), rvx, rvy, rw, rwheel))
+
+    def _info(
+        self, state, reference, errors, torque_command_nm: float, off_floor: bool
+    ) -> dict[str, Any]:
+        physics = self._physics
+        valves = physics.valves
+        nominal = self._nominal_thrust
+        return {
+            "time_s": self._step_index * self.dt,
+            "state": np.array(state),
+            "reference": np.array(reference),
+            "valves_open": np.array(valves.commanded),
+            "valve_thrust_n": np.array(valves.thrust_now_n),
+            "valve_open_time_s": np.array(valves.open_time_s),
+            "valve_impulse_n_s": np.array(valves.impulse_n_s),
+            "commanded_input": np.array(
+                (torque_command_nm, *(nominal if v else 0.0 for v in valves.commanded))
+            ),
+            "wheel_torque_nm": physics.wheel_torque_nm,
+            "position_error_m": errors.position_m,
+            "speed_error_m_s": errors.speed_m_s,
+            "yaw_error_rad": errors.yaw_rad,
+            "yaw_rate_error_rad_s": errors.yaw_rate_rad_s,
+            "is_success": errors.within(self.success),
+            "off_floor": off_floor,
+            "measurement_fresh": self._sensors.fresh,
+            "slot_phase": self._step_index % self._steps_per_slot,
+        }
+
+    # ----------------------------------------------------------------------------- render
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to the env")
+            return None
+        from ff_gym.rendering import TopViewRenderer
+
+        if self._renderer is None:
+            self._renderer = TopViewRenderer(
+                self.params, self.render_mode, self.metadata["render_fps"]
+            )
+            self._renderer.set_floor(self.heightmap)
+        physics = self._physics
+        return self._renderer.draw(
+            state=physics.state,
+            reference=self._reference_at(self._step_index * self.dt),
+            valve_thrust_n=list(physics.valves.thrust_now_n),
+            nominal_thrust_n=self._nominal_thrust,
+            trail=self._trail,
+            time_s=self._step_index * self.dt,
+        )
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

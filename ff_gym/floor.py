@@ -1,0 +1,182 @@
+"""The floor: a heightmap on a regular grid and the slope force it exerts.
+
+A `Heightmap` holds heights ``h[i, j]`` (m) at ``x = x0 + j * spacing``,
+``y = y0 + i * spacing`` (rows along y, columns along x). The slope force on a body of
+mass m is ``-m g grad h``; the gradient is computed on the grid (central differences) and
+interpolated bilinearly, so the force field is continuous. Outside the grid the nearest
+edge value holds.
+
+Sources: `random_heightmap` (seeded smooth field plus a tilt, gradient bounded to the
+floor's `max_slope`), `planar_heightmap`, `flat_heightmap`, and `load_heightmap` (a
+measured map from `.npy` or `.csv`, with its grid spacing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ff_gym.params import FloorParams
+
+
+class HeightmapError(ValueError):
+    """A heightmap file or array is malformed."""
+
+
+@dataclass(frozen=True, eq=False)
+class Heightmap:
+    """Heights (m) on a grid with `spacing_m`, its corner (x0, y0) at `origin_m`."""
+
+    heights_m: np.ndarray
+    spacing_m: float
+    origin_m: tuple[float, float]
+    _gradient_x: list[list[float]] = field(init=False, repr=False)
+    _gradient_y: list[list[float]] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        heights = np.asarray(self.heights_m, dtype=float)
+        if heights.ndim != 2 or min(heights.shape) < 2:
+            raise HeightmapError(
+                f"heights must be a 2-D grid of at least 2 x 2, got shape {heights.shape}"
+            )
+        if not np.all(np.isfinite(heights)):
+            raise HeightmapError("heights contain NaN or infinite values")
+        if not (math.isfinite(self.spacing_m) and self.spacing_m > 0):
+            raise HeightmapError(f"spacing_m must be positive, got {self.spacing_m}")
+        heights.setflags(write=False)
+        gradient_y, gradient_x = np.gradient(heights, self.spacing_m)
+        object.__setattr__(self, "heights_m", heights)
+        # Python lists: a per-step lookup on them is several times faster than numpy indexing.
+        object.__setattr__(self, "_gradient_x", gradient_x.tolist())
+        object.__setattr__(self, "_gradient_y", gradient_y.tolist())
+
+    @property
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) covered by the grid."""
+        rows, cols = self.heights_m.shape
+        x0, y0 = self.origin_m
+        return x0, x0 + (cols - 1) * self.spacing_m, y0, y0 + (rows - 1) * self.spacing_m
+
+    @property
+    def max_slope(self) -> float:
+        """Largest gradient magnitude on the grid."""
+        gx, gy = np.asarray(self._gradient_x), np.asarray(self._gradient_y)
+        return float(np.max(np.hypot(gx, gy)))
+
+    def gradient(self, x: float, y: float) -> tuple[float, float]:
+        """(dh/dx, dh/dy) at a point, bilinear between grid nodes, clamped at the edges."""
+        rows, cols = len(self._gradient_x), len(self._gradient_x[0])
+        u = (x - self.origin_m[0]) / self.spacing_m
+        v = (y - self.origin_m[1]) / self.spacing_m
+        u = min(max(u, 0.0), cols - 1.000001)
+        v = min(max(v, 0.0), rows - 1.000001)
+        j, i = int(u), int(v)
+        tu, tv = u - j, v - i
+        w00, w01, w10, w11 = (1 - tu) * (1 - tv), tu * (1 - tv), (1 - tu) * tv, tu * tv
+        gx, gy = self._gradient_x, self._gradient_y
+        return (
+            w00 * gx[i][j] + w01 * gx[i][j + 1] + w10 * gx[i + 1][j] + w11 * gx[i + 1][j + 1],
+            w00 * gy[i][j] + w01 * gy[i][j + 1] + w10 * gy[i + 1][j] + w11 * gy[i + 1][j + 1],
+        )
+
+    def height(self, x: float, y: float) -> float:
+        """Height (m) at a point, bilinear, clamped at the edges (for rendering and plots)."""
+        rows, cols = self.heights_m.shape
+        u = min(max((x - self.origin_m[0]) / self.spacing_m, 0.0), cols - 1.000001)
+        v = min(max((y - self.origin_m[1]) / self.spacing_m, 0.0), rows - 1.000001)
+        j, i = int(u), int(v)
+        tu, tv = u - j, v - i
+        h = self.heights_m
+        return float(
+            (1 - tu) * (1 - tv) * h[i, j]
+            + tu * (1 - tv) * h[i, j + 1]
+            + (1 - tu) * tv * h[i + 1, j]
+            + tu * tv * h[i + 1, j + 1]
+        )
+
+    def covers(self, floor: FloorParams) -> bool:
+        """True when the grid spans the whole floor rectangle."""
+        x_min, x_max, y_min, y_max = self.extent_m
+        half_x, half_y = floor.size_m[0] / 2, floor.size_m[1] / 2
+        eps = 1e-9
+        return (
+            x_min <= -half_x + eps
+            and x_max >= half_x - eps
+            and (y_min <= -half_y + eps and y_max >= half_y - eps)
+        )
+
+
+def _floor_grid(floor: FloorParams, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Node coordinates covering the floor with one spare node beyond each edge."""
+    half_x, half_y = floor.size_m[0] / 2, floor.size_m[1] / 2
+    nx = math.ceil(half_x / spacing_m) + 1
+    ny = math.ceil(half_y / spacing_m) + 1
+    return spacing_m * np.arange(-nx, nx + 1), spacing_m * np.arange(-ny, ny + 1)
+
+
+def planar_heightmap(floor: FloorParams, slope: tuple[float, float]) -> Heightmap:
+    """A tilted plane h = sx * x + sy * y over the floor."""
+    xs, ys = _floor_grid(floor, floor.grid_spacing_m)
+    heights = slope[0] * xs[None, :] + slope[1] * ys[:, None]
+    return Heightmap(heights, floor.grid_spacing_m, (float(xs[0]), float(ys[0])))
+
+
+def flat_heightmap(floor: FloorParams) -> Heightmap:
+    """A perfectly level floor: no slope force anywhere."""
+    return planar_heightmap(floor, (0.0, 0.0))
+
+
+def random_heightmap(floor: FloorParams, rng: np.random.Generator) -> Heightmap:
+    """Seeded smooth field plus the floor's tilt, with max |grad h| = floor.max_slope.
+
+    Bumps are white noise smoothed with a Gaussian of `correlation_length_m` (by FFT);
+    they are scaled so that tilt plus bumps reach exactly `max_slope` at the steepest node.
+    """
+    xs, ys = _floor_grid(floor, floor.grid_spacing_m)
+    noise = rng.standard_normal((len(ys), len(xs)))
+    ky = np.fft.fftfreq(len(ys), floor.grid_spacing_m)[:, None]
+    kx = np.fft.fftfreq(len(xs), floor.grid_spacing_m)[None, :]
+    sigma = floor.correlation_length_m
+    kernel = np.exp(-2 * (math.pi * sigma) ** 2 * (kx**2 + ky**2))
+    bumps = np.real(np.fft.ifft2(np.fft.fft2(noise) * kernel))
+    bumps_gy, bumps_gx = np.gradient(bumps, floor.grid_spacing_m)
+    tilt_x, tilt_y = floor.tilt
+    # Largest scale s with |tilt + s * grad(bumps)| <= max_slope at every node.
+    a = bumps_gx**2 + bumps_gy**2
+    b = 2 * (tilt_x * bumps_gx + tilt_y * bumps_gy)
+    c = tilt_x**2 + tilt_y**2 - floor.max_slope**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        roots = (-b + np.sqrt(np.maximum(b * b - 4 * a * c, 0.0))) / (2 * a)
+    scale = float(np.min(roots[a > 0])) if np.any(a > 0) else 0.0
+    heights = tilt_x * xs[None, :] + tilt_y * ys[:, None] + scale * bumps
+    return Heightmap(heights, floor.grid_spacing_m, (float(xs[0]), float(ys[0])))
+
+
+def load_heightmap(
+    path: str | Path, spacing_m: float, origin_m: tuple[float, float] | None = None
+) -> Heightmap:
+    """Load heights (m) from `.npy` or `.csv` (rows along y); centred on the origin by default."""
+    path = Path(path)
+    try:
+        if path.suffix == ".npy":
+            heights = np.load(path, allow_pickle=False)
+        elif path.suffix == ".csv":
+            heights = np.loadtxt(path, delimiter=",", ndmin=2)
+        else:
+            raise HeightmapError(f"{path}: heightmap must be a .npy or .csv file")
+    except (OSError, ValueError) as error:
+        if isinstance(error, HeightmapError):
+            raise
+        raise HeightmapError(f"{path}: cannot read heightmap ({error})") from None
+    if not np.issubdtype(np.asarray(heights).dtype, np.number):
+        raise HeightmapError(f"{path}: heights must be numbers, got {heights.dtype}")
+    rows, cols = np.shape(heights)[:2] if np.ndim(heights) >= 2 else (0, 0)
+    if origin_m is None:
+        origin_m = (-(cols - 1) * spacing_m / 2, -(rows - 1) * spacing_m / 2)
+    try:
+        return Heightmap(heights, spacing_m, origin_m)
+    except HeightmapError as error:
+        raise HeightmapError(f"{path}: {error}") from None

@@ -1,0 +1,300 @@
+"""Platform parameters: one TOML file per platform, loaded into frozen dataclasses.
+
+`load_platform()` reads `ff_gym/platforms/reacsa.toml` (or another file) and returns a
+`PlatformParams`. Every key is required, no unknown key is accepted, types and ranges are
+checked, and each problem raises `ParameterError` naming the key, e.g.
+``thrusters.units[3].direction: must not be the zero vector``.
+
+Overrides replace single values after the file is read, by dotted key:
+``load_platform(overrides={"body.mass_kg": 200.0, "wheel.torque_limit_nm": 0.3})``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+DEFAULT_PLATFORM_FILE = Path(__file__).parent / "platforms" / "reacsa.toml"
+
+
+class ParameterError(ValueError):
+    """A platform file or override is malformed; the message starts with the key."""
+
+
+def _positive(value: float) -> str | None:
+    return None if value > 0 else "must be positive"
+
+
+def _non_negative(value: float) -> str | None:
+    return None if value >= 0 else "must not be negative"
+
+
+def _fraction(value: float) -> str | None:
+    return None if 0 <= value <= 1 else "must lie in [0, 1]"
+
+
+def _check(owner: object, rules: dict[str, Any]) -> None:
+    """Raise ParameterError for the first field of `owner` that breaks its rule."""
+    for name, rule in rules.items():
+        problem = rule(getattr(owner, name))
+        if problem:
+            raise ParameterError(f"{name}: {problem}")
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """Rigid body of the whole stack (the reaction wheel's inertia included)."""
+
+    mass_kg: float
+    yaw_inertia_kg_m2: float
+    radius_m: float
+
+    def __post_init__(self) -> None:
+        _check(self, dict.fromkeys(("mass_kg", "yaw_inertia_kg_m2", "radius_m"), _positive))
+
+
+@dataclass(frozen=True)
+class ThrusterUnit:
+    """One valve: unit force direction and mount point, body frame (m)."""
+
+    direction: tuple[float, float]
+    mount_point: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        norm = math.hypot(*self.direction)
+        if norm == 0:
+            raise ParameterError("direction: must not be the zero vector")
+        if abs(norm - 1.0) > 1e-6:
+            raise ParameterError(f"direction: must be a unit vector (norm is {norm:.6g})")
+
+    @property
+    def torque_arm_m(self) -> float:
+        """Yaw torque per newton of thrust: mount_point x direction (m)."""
+        (px, py), (dx, dy) = self.mount_point, self.direction
+        return px * dy - py * dx
+
+
+@dataclass(frozen=True)
+class ThrusterParams:
+    """Cold-gas valves: nominal thrust, its spread between valves, pulse decay, geometry."""
+
+    nominal_thrust_n: float
+    thrust_spread_n: float
+    decay_hold_s: float
+    decay_time_constant_s: float
+    decay_floor_fraction: float
+    units: tuple[ThrusterUnit, ...]
+
+    def __post_init__(self) -> None:
+        _check(
+            self,
+            {
+                "nominal_thrust_n": _positive,
+                "thrust_spread_n": _non_negative,
+                "decay_hold_s": _non_negative,
+                "decay_time_constant_s": _positive,
+                "decay_floor_fraction": _fraction,
+                "units": lambda units: None if units else "must list at least one thruster",
+            },
+        )
+
+    @property
+    def count(self) -> int:
+        return len(self.units)
+
+
+@dataclass(frozen=True)
+class WheelParams:
+    """Reaction wheel: inertia, motor torque limit, rated speed, start speed, friction."""
+
+    inertia_kg_m2: float
+    torque_limit_nm: float
+    rated_speed_rad_s: float
+    start_speed_rad_s: float
+    viscous_friction_nm_s_per_rad: float
+    coulomb_friction_nm: float
+    stiction_speed_rad_s: float
+
+    def __post_init__(self) -> None:
+        _check(
+            self,
+            {
+                "inertia_kg_m2": _positive,
+                "torque_limit_nm": _positive,
+                "rated_speed_rad_s": _positive,
+                "start_speed_rad_s": lambda w: (
+                    None
+                    if abs(w) <= self.rated_speed_rad_s
+                    else "must not exceed rated_speed_rad_s in magnitude"
+                ),
+                "viscous_friction_nm_s_per_rad": _non_negative,
+                "coulomb_friction_nm": _non_negative,
+                "stiction_speed_rad_s": _non_negative,
+            },
+        )
+
+
+@dataclass(frozen=True)
+class RateParams:
+    """Loop rates: physics/sensors/estimation, and the valve slot rate."""
+
+    physics_hz: float
+    valve_hz: float
+
+    def __post_init__(self) -> None:
+        _check(self, dict.fromkeys(("physics_hz", "valve_hz"), _positive))
+        steps = self.physics_hz / self.valve_hz
+        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            raise ParameterError("valve_hz: physics_hz must be a whole multiple of valve_hz")
+
+    @property
+    def physics_dt_s(self) -> float:
+        return 1.0 / self.physics_hz
+
+    @property
+    def steps_per_valve_slot(self) -> int:
+        return round(self.physics_hz / self.valve_hz)
+
+
+@dataclass(frozen=True)
+class FloorParams:
+    """Flat floor: size (centred on the origin), unevenness, default random heightmap."""
+
+    size_m: tuple[float, float]
+    max_slope: float
+    tilt: tuple[float, float]
+    grid_spacing_m: float
+    correlation_length_m: float
+    gravity_m_s2: float
+
+    def __post_init__(self) -> None:
+        _check(
+            self,
+            {
+                "size_m": lambda s: None if min(s) > 0 else "both sides must be positive",
+                "max_slope": _non_negative,
+                "tilt": lambda t: (
+                    None
+                    if math.hypot(*t) <= self.max_slope
+                    else "its magnitude must not exceed max_slope"
+                ),
+                "grid_spacing_m": _positive,
+                "correlation_length_m": _positive,
+                "gravity_m_s2": _positive,
+            },
+        )
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Measurement noise variances of the motion capture and the wheel encoder."""
+
+    pose_position_variance_m2: float
+    pose_yaw_variance_rad2: float
+    wheel_speed_variance_rad2_s2: float
+
+    def __post_init__(self) -> None:
+        names = (
+            "pose_position_variance_m2",
+            "pose_yaw_variance_rad2",
+            "wheel_speed_variance_rad2_s2",
+        )
+        _check(self, dict.fromkeys(names, _non_negative))
+
+
+@dataclass(frozen=True)
+class PlatformParams:
+    """Everything that describes one floating platform and its floor."""
+
+    name: str
+    body: BodyParams
+    thrusters: ThrusterParams
+    wheel: WheelParams
+    rates: RateParams
+    floor: FloorParams
+    sensors: SensorParams
+
+
+def load_platform(
+    path: str | Path | None = None, overrides: dict[str, Any] | None = None
+) -> PlatformParams:
+    """Read a platform TOML file (default: REACSA) and apply dotted-key overrides."""
+    path = Path(path) if path is not None else DEFAULT_PLATFORM_FILE
+    try:
+        table = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ParameterError(f"platform file not found: {path}") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ParameterError(f"{path}: not valid TOML ({error})") from None
+    for dotted_key, value in (overrides or {}).items():
+        _set_dotted(table, dotted_key, value)
+    return _build(PlatformParams, table, "")
+
+
+def _set_dotted(table: dict[str, Any], dotted_key: str, value: Any) -> None:
+    *parents, leaf = dotted_key.split(".")
+    node = table
+    for part in parents:
+        if not isinstance(node.get(part), dict):
+            raise ParameterError(f"{dotted_key}: no such section {part!r} to override")
+        node = node[part]
+    if leaf not in node:
+        raise ParameterError(f"{dotted_key}: no such key to override")
+    node[leaf] = value
+
+
+def _build(cls: type, table: Any, path: str) -> Any:
+    """Build dataclass `cls` from a TOML table, naming the key path in every error."""
+    if not isinstance(table, dict):
+        raise ParameterError(f"{path or 'platform'}: must be a table")
+    hints = typing.get_type_hints(cls)
+    names = [field.name for field in dataclasses.fields(cls)]
+    unknown = sorted(set(table) - set(names))
+    if unknown:
+        raise ParameterError(f"{_join(path, unknown[0])}: unknown key")
+    values = {}
+    for name in names:
+        key = _join(path, name)
+        if name not in table:
+            raise ParameterError(f"{key}: missing")
+        values[name] = _convert(hints[name], table[name], key)
+    try:
+        return cls(**values)
+    except ParameterError as error:
+        raise ParameterError(f"{_join(path, str(error))}") from None
+
+
+def _convert(hint: Any, value: Any, key: str) -> Any:
+    if dataclasses.is_dataclass(hint):
+        return _build(hint, value, key)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"{key}: must be a number, not {type(value).__name__}")
+        if not math.isfinite(value):
+            raise ParameterError(f"{key}: must be finite")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ParameterError(f"{key}: must be a string, not {type(value).__name__}")
+        return value
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ParameterError(f"{key}: must be an array, not {type(value).__name__}")
+        if args[-1] is Ellipsis:
+            return tuple(_convert(args[0], item, f"{key}[{i}]") for i, item in enumerate(value))
+        if len(value) != len(args):
+            raise ParameterError(f"{key}: must have {len(args)} entries, not {len(value)}")
+        return tuple(
+            _convert(a, item, f"{key}[{i}]") for i, (a, item) in enumerate(zip(args, value))
+        )
+    raise TypeError(f"unsupported parameter type {hint!r} for {key}")  # a bug in this module
+
+
+def _join(path: str, name: str) -> str:
+    return f"{path}.{name}" if path else name

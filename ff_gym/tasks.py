@@ -1,0 +1,241 @@
+"""Tasks: where an episode starts, what the platform should do, and when it has done it.
+
+A task gives the start state, the reference state at each time (7 numbers, the same layout
+as the state), the error terms against it, and whether the episode ends on success.
+
+- `GoalPoseTask`: the paper's Monte Carlo (start x~U[-2,2], y~U[-4,4], theta~U[-pi,pi],
+  at rest; goal the origin at rest). Ends (terminated) on entering the success set.
+- `StabilizeTask`: start at rest at a pose, the paper's impulse at t = 0, hold the pose.
+  Never ends on success; the time limit truncates it.
+- `TrackingTask`: follow a given trajectory (times, states), cubic between samples, the
+  last state held after the end. Truncated `settle_s` after the trajectory ends.
+
+Success is the paper's (sec. IV-A): distance < 0.05 m, speed < 0.05 m/s, yaw error
+< 0.05 rad, yaw-rate error < 0.05 rad/s, all against the reference.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ff_gym.disturbances import Disturbance, ImpulseDisturbance
+from ff_gym.model import STATE_DIM
+from ff_gym.sensors import wrap_angle
+
+
+@dataclass(frozen=True)
+class SuccessThresholds:
+    """The paper's success set, eq. 6."""
+
+    position_m: float = 0.05
+    speed_m_s: float = 0.05
+    yaw_rad: float = 0.05
+    yaw_rate_rad_s: float = 0.05
+
+
+@dataclass(frozen=True)
+class TaskErrors:
+    """Errors of a state against the reference (yaw wrapped)."""
+
+    position_m: float
+    speed_m_s: float
+    yaw_rad: float
+    yaw_rate_rad_s: float
+
+    def within(self, thresholds: SuccessThresholds) -> bool:
+        return (
+            self.position_m < thresholds.position_m
+            and self.speed_m_s < thresholds.speed_m_s
+            and abs(self.yaw_rad) < thresholds.yaw_rad
+            and abs(self.yaw_rate_rad_s) < thresholds.yaw_rate_rad_s
+        )
+
+
+def task_errors(state: tuple[float, ...], reference: tuple[float, ...]) -> TaskErrors:
+    return TaskErrors(
+        position_m=math.hypot(state[0] - reference[0], state[1] - reference[1]),
+        speed_m_s=math.hypot(state[3] - reference[3], state[4] - reference[4]),
+        yaw_rad=wrap_angle(state[2] - reference[2]),
+        yaw_rate_rad_s=state[5] - reference[5],
+    )
+
+
+class TaskError(ValueError):
+    """A task is configured with bad values (shape, NaN, ordering)."""
+
+
+def as_state(value: object, name: str, wheel_speed_rad_s: float) -> tuple[float, ...]:
+    """A 7-state from 7 numbers, or from a pose (x, y, theta) at rest with the given wheel speed."""
+    array = np.asarray(value, dtype=float)
+    if array.shape == (3,):
+        array = np.array([*array, 0.0, 0.0, 0.0, wheel_speed_rad_s])
+    if array.shape != (STATE_DIM,):
+        raise TaskError(f"{name} must have 3 (pose) or 7 (state) entries, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise TaskError(f"{name} contains NaN or infinite values")
+    return tuple(float(v) for v in array)
+
+
+@dataclass(frozen=True)
+class GoalPoseTask:
+    """Reach a goal pose at rest from a random start (the paper's Monte Carlo)."""
+
+    start_low: tuple[float, float, float] = (-2.0, -4.0, -math.pi)
+    start_high: tuple[float, float, float] = (2.0, 4.0, math.pi)
+    goal: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str = "goal"
+    terminate_on_success: bool = True
+
+    def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]:
+        pose = rng.uniform(self.start_low, self.start_high)
+        return as_state(pose, "start", wheel_speed)
+
+    def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
+        return as_state(self.goal, "goal", wheel_speed)
+
+    def disturbances(self) -> list[Disturbance]:
+        return []
+
+    def end_time_s(self) -> float:
+        return math.inf
+
+
+@dataclass(frozen=True)
+class StabilizeTask:
+    """Hold a pose at rest against a disturbance (the paper's impulse by default)."""
+
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    disturbance: Disturbance = field(default_factory=ImpulseDisturbance.paper)
+    name: str = "stabilize"
+    terminate_on_success: bool = False
+
+    def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]:
+        return as_state(self.pose, "start", wheel_speed)
+
+    def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
+        return as_state(self.pose, "goal", wheel_speed)
+
+    def disturbances(self) -> list[Disturbance]:
+        return [self.disturbance]
+
+    def end_time_s(self) -> float:
+        return math.inf
+
+
+class ReferenceTrajectory:
+    """A state trajectory: times (n,) strictly increasing from 0, states (n, 7).
+
+    Positions and yaw are cubic Hermite between samples using the velocities of the
+    samples; velocities and wheel speed are linear. The last state holds after the end.
+    """
+
+    def __init__(self, times_s: np.ndarray, states: np.ndarray):
+        times = np.asarray(times_s, dtype=float)
+        states = np.asarray(states, dtype=float)
+        if times.ndim != 1 or len(times) < 2:
+            raise TaskError(
+                f"reference times must be 1-D with 2 or more samples, got {times.shape}"
+            )
+        if states.shape != (len(times), STATE_DIM):
+            raise TaskError(
+                f"reference states must have shape ({len(times)}, {STATE_DIM}), got {states.shape}"
+            )
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(states))):
+            raise TaskError("reference times and states must be finite")
+        if np.any(np.diff(times) <= 0):
+            raise TaskError("reference times must be strictly increasing")
+        self.times_s = times - times[0]
+        self.states = states
+        self._times = self.times_s.tolist()
+        self._rows = states.tolist()
+
+    @property
+    def duration_s(self) -> float:
+        return self._times[-1]
+
+    def __call__(self, t: float) -> tuple[float, ...]:
+        times = self._times
+        if t >= times[-1]:
+            last = self._rows[-1]
+            return (*last[:3], 0.0, 0.0, 0.0, last[6])
+        if t <= 0.0:
+            return tuple(self._rows[0])
+        k = bisect.bisect_right(times, t) - 1
+        h = times[k + 1] - times[k]
+        s = (t - times[k]) / h
+        a, b = self._rows[k], self._rows[k + 1]
+        h00, h10, h01, h11 = (
+            2 * s**3 - 3 * s**2 + 1,
+            s**3 - 2 * s**2 + s,
+            -2 * s**3 + 3 * s**2,
+            s**3 - s**2,
+        )
+        d00, d10, d01, d11 = (
+            6 * s**2 - 6 * s,
+            3 * s**2 - 4 * s + 1,
+            -6 * s**2 + 6 * s,
+            3 * s**2 - 2 * s,
+        )
+        positions = [
+            h00 * a[i] + h10 * h * a[i + 3] + h01 * b[i] + h11 * h * b[i + 3] for i in range(3)
+        ]
+        velocities = [
+            (d00 * a[i] + d01 * b[i]) / h + d10 * a[i + 3] + d11 * b[i + 3] for i in range(3)
+        ]
+        return (*positions, *velocities, a[6] + s * (b[6] - a[6]))
+
+
+def straight_line_reference(
+    wheel_speed_rad_s: float,
+    length_m: float = 2.2,
+    turn_rad: float = math.pi,
+    duration_s: float = 60.0,
+    samples: int = 121,
+) -> ReferenceTrajectory:
+    """The paper's straight line (sec. IV-B) along +x, centred on the origin, with a turn.
+
+    Minimum-jerk time law from rest to rest; the wheel holds `wheel_speed_rad_s`.
+    """
+    times = np.linspace(0.0, duration_s, samples)
+    s = times / duration_s
+    progress = 10 * s**3 - 15 * s**4 + 6 * s**5
+    rate = (30 * s**2 - 60 * s**3 + 30 * s**4) / duration_s
+    states = np.zeros((samples, STATE_DIM))
+    states[:, 0] = -length_m / 2 + length_m * progress
+    states[:, 2] = turn_rad * progress
+    states[:, 3] = length_m * rate
+    states[:, 5] = turn_rad * rate
+    states[:, 6] = wheel_speed_rad_s
+    return ReferenceTrajectory(times, states)
+
+
+@dataclass(frozen=True)
+class TrackingTask:
+    """Follow a reference trajectory; truncated `settle_s` after it ends.
+
+    Without a reference the env uses `straight_line_reference` at the platform's wheel speed.
+    """
+
+    reference: ReferenceTrajectory
+    settle_s: float = 15.0
+    name: str = "tracking"
+    terminate_on_success: bool = False
+
+    def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]:
+        return self.reference(0.0)
+
+    def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
+        return self.reference(self.reference.duration_s)
+
+    def disturbances(self) -> list[Disturbance]:
+        return []
+
+    def end_time_s(self) -> float:
+        return self.reference.duration_s + self.settle_s
+
+
+Task = GoalPoseTask | StabilizeTask | TrackingTask
