@@ -25,6 +25,8 @@ class ActionError(ValueError):
 
 
 def _as_list(action: object, length: int, form: str) -> list:
+    if type(action) is np.ndarray and action.shape == (length,) and action.dtype.kind in "fiub":
+        return action.tolist()  # the common case, checked cheaply
     array = np.asarray(action)
     if not (np.issubdtype(array.dtype, np.number) or array.dtype == bool):
         raise ActionError(f"{form} action must be numeric, got dtype {array.dtype}")
@@ -45,12 +47,18 @@ class ContinuousActions:
 
     def decode(self, action: object) -> tuple[float, tuple[bool, ...]]:
         values = _as_list(action, 1 + self.valve_count, self.name)
+        total = sum(values)
+        if total != total or min(values) < -1.0 or max(values) > 1.0:  # NaN != NaN
+            self._raise_for(values)
+        return values[0] * self.torque_limit_nm, tuple([v > 0.0 for v in values[1:]])
+
+    @staticmethod
+    def _raise_for(values: list) -> None:
         for index, value in enumerate(values):
-            if not -1.0 <= value <= 1.0:  # False for NaN too
-                if not isinstance(value, (int, float)) or math.isnan(value):
-                    raise ActionError(f"action[{index}] is {value!r}: not a finite number")
+            if math.isnan(value):
+                raise ActionError(f"action[{index}] is NaN")
+            if not -1.0 <= value <= 1.0:
                 raise ActionError(f"action[{index}] = {value} is outside [-1, 1]")
-        return values[0] * self.torque_limit_nm, tuple(v > 0.0 for v in values[1:])
 
     def encode(self, torque_nm: float, valves: tuple[bool, ...]) -> np.ndarray:
         """The action that commands this torque and these valves."""

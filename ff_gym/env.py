@@ -54,7 +54,7 @@ against the reference (true state, not the measurement).
 
 ## Info (every step, and on reset)
 
-``time_s``; ``state`` (true, yaw unwrapped); ``reference``; ``valves_open`` (the command
+``time_s``; ``state`` (true, yaw unwrapped); ``valves_open`` (the command
 held in this slot); ``valve_thrust_n`` (thrust each valve delivered this step, after delay,
 spread and decay); ``valve_open_time_s`` and ``valve_impulse_n_s`` (per valve, since
 reset); ``commanded_input`` (u = [tau, f0..f7] as commanded, nominal thrust: what an
@@ -316,6 +316,7 @@ class FloatingPlatformEnv(gym.Env):
         physics.heightmap = heightmap
         physics.disturbances = [*task.disturbances(), *disturbances]
         physics.reset(start, thrust)
+        self._latch(physics.valves.commanded)
         self._step_index = 0
         self._end_time_s = task.end_time_s()
         state = physics.state
@@ -328,7 +329,7 @@ class FloatingPlatformEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.set_floor(heightmap)
         measurement = self._sensors.last
-        info = self._info(state, reference, errors, 0.0, off_floor=False)
+        info = self._info(state, errors, errors.within(self.success), 0.0, off_floor=False)
         if self.render_mode == "human":
             self.render()
         return self._observation(measurement, reference), info
@@ -352,46 +353,53 @@ class FloatingPlatformEnv(gym.Env):
         if not self._episode_ready:
             raise RuntimeError("call reset() before step(), and again after an episode ends")
         physics = self._physics
-        if self._step_index % self._steps_per_slot == 0:
-            physics.valves.command(valves)
+        if self._step_index % self._steps_per_slot == 0 and valves != physics.valves.commanded:
+            self._latch(valves)
         physics.step(torque_nm)
         self._step_index += 1
         time_s = self._step_index * self.dt
         state = physics.state
-        measurement = self._sensors.measure((state[0], state[1], state[2], state[6]))
+        x, y = state[0], state[1]
+        measurement = self._sensors.measure((x, y, state[2], state[6]))
         reference = self._reference_at(time_s)
         errors = task_errors(state, reference)
-        off_floor = abs(state[0]) > self._fence[0] or abs(state[1]) > self._fence[1]
+        off_floor = abs(x) > self._fence[0] or abs(y) > self._fence[1]
         success = errors.within(self.success)
         weights = self.reward_weights
         potential = self._potential_of(errors)
-        valve_seconds = sum(physics.valves.open_fraction) * self.dt
         torque_fraction = torque_nm / self.params.wheel.torque_limit_nm
         reward = (
             potential
             - self._potential
-            - weights.propellant_per_valve_s * valve_seconds
+            - weights.propellant_per_valve_s * physics.valves.open_valve_seconds
             - weights.wheel_effort_per_s * torque_fraction * torque_fraction * self.dt
         )
         self._potential = potential
-        terminated = off_floor or (success and self.task.terminate_on_success)
+        terminate_on_success = self.task.terminate_on_success
         if success:
             reward += (
                 weights.success_bonus
-                if self.task.terminate_on_success
+                if terminate_on_success
                 else weights.hold_reward_per_s * self.dt
             )
         if off_floor:
             reward -= weights.failure_penalty
+        terminated = off_floor or (success and terminate_on_success)
         truncated = time_s >= self._end_time_s - 1e-9
         if terminated or truncated:
             self._episode_ready = False
         if self.render_mode is not None:
-            self._trail.append((state[0], state[1]))
-        info = self._info(state, reference, errors, torque_nm, off_floor)
-        if self.render_mode == "human":
-            self.render()
+            self._trail.append((x, y))
+            if self.render_mode == "human":
+                self.render()
+        info = self._info(state, errors, success, torque_nm, off_floor)
         return self._observation(measurement, reference), reward, terminated, truncated, info
+
+    def _latch(self, valves: tuple[bool, ...]) -> None:
+        """Command the valves for the slot that starts now; cache what info reports of it."""
+        self._physics.valves.command(valves)
+        self._valves_open = np.array(valves)
+        self._commanded_input = np.array((0.0, *[self._nominal_thrust * v for v in valves]))
 
     def _reference_at(self, time_s: float) -> tuple[float, ...]:
         if isinstance(self.task, TrackingTask):
@@ -413,29 +421,24 @@ class FloatingPlatformEnv(gym.Env):
         rx, ry, ryaw, rvx, rvy, rw, rwheel = reference
         return np.array((*measurement, rx, ry, wrap_angle(ryaw), rvx, rvy, rw, rwheel))
 
-    def _info(
-        self, state, reference, errors, torque_command_nm: float, off_floor: bool
-    ) -> dict[str, Any]:
-        physics = self._physics
-        valves = physics.valves
-        nominal = self._nominal_thrust
+    def _info(self, state, errors, success: bool, torque_command_nm: float, off_floor: bool):
+        valves = self._physics.valves
+        commanded_input = self._commanded_input.copy()
+        commanded_input[0] = torque_command_nm
         return {
             "time_s": self._step_index * self.dt,
             "state": np.array(state),
-            "reference": np.array(reference),
-            "valves_open": np.array(valves.commanded),
-            "valve_thrust_n": np.array(valves.thrust_now_n),
-            "valve_open_time_s": np.array(valves.open_time_s),
-            "valve_impulse_n_s": np.array(valves.impulse_n_s),
-            "commanded_input": np.array(
-                (torque_command_nm, *(nominal if v else 0.0 for v in valves.commanded))
-            ),
-            "wheel_torque_nm": physics.wheel_torque_nm,
+            "valves_open": self._valves_open.copy(),
+            "valve_thrust_n": valves.thrust_now_n.copy(),
+            "valve_open_time_s": valves.open_time_s.copy(),
+            "valve_impulse_n_s": valves.impulse_n_s.copy(),
+            "commanded_input": commanded_input,
+            "wheel_torque_nm": self._physics.wheel_torque_nm,
             "position_error_m": errors.position_m,
             "speed_error_m_s": errors.speed_m_s,
             "yaw_error_rad": errors.yaw_rad,
             "yaw_rate_error_rad_s": errors.yaw_rate_rad_s,
-            "is_success": errors.within(self.success),
+            "is_success": success,
             "off_floor": off_floor,
             "measurement_fresh": self._sensors.fresh,
             "slot_phase": self._step_index % self._steps_per_slot,
@@ -458,7 +461,7 @@ class FloatingPlatformEnv(gym.Env):
         return self._renderer.draw(
             state=physics.state,
             reference=self._reference_at(self._step_index * self.dt),
-            valve_thrust_n=list(physics.valves.thrust_now_n),
+            valve_thrust_n=physics.valves.thrust_now_n.tolist(),
             nominal_thrust_n=self._nominal_thrust,
             trail=self._trail,
             time_s=self._step_index * self.dt,

@@ -55,16 +55,20 @@ class ValveBank:
         self.reset(np.full(thrusters.count, thrusters.nominal_thrust_n))
 
     def reset(self, thrust_n: np.ndarray) -> None:
+        """Close every valve, zero the accounting; `thrust_n` is each valve's thrust (N)."""
         count = self.params.count
-        self.thrust_n = [float(f) for f in thrust_n]
+        self.thrust_n = np.array(thrust_n, dtype=float)
         closed = (False,) * count
         self._history = deque([closed] * (self._delay_whole + 2), maxlen=self._delay_whole + 2)
         self.commanded = closed
-        self.open_fraction = [0.0] * count
-        self.open_duration_s = [0.0] * count  # time each valve has been open without pause
-        self.open_time_s = [0.0] * count
-        self.impulse_n_s = [0.0] * count
-        self.thrust_now_n = [0.0] * count
+        self._fractions: Sequence[float] = closed
+        self.open_fraction = np.zeros(count)  # fraction of this step each valve was open
+        self.open_valve_seconds = 0.0  # sum of open_fraction * dt
+        self.open_duration_s = np.zeros(count)  # how long each valve has been open without pause
+        self.open_time_s = np.zeros(count)
+        self.impulse_n_s = np.zeros(count)
+        self.thrust_now_n = np.zeros(count)  # thrust averaged over this step (N)
+        self._thrust_now = [0.0] * count  # the same as floats, for the physics loop
 
     def command(self, valves: Sequence[bool]) -> None:
         """Latch the command for the slot that starts now."""
@@ -72,37 +76,34 @@ class ValveBank:
 
     def advance(self) -> list[float]:
         """Thrust (N) of each valve averaged over this step; updates the accounting."""
-        history = self._history
-        history.append(self.commanded)
-        current = history[-1 - self._delay_whole]
-        previous = history[-2 - self._delay_whole]
-        lag = self._delay_fraction
+        fractions: Sequence[float] = self.commanded  # bools count as 0.0 and 1.0
+        if self._delay_whole or self._delay_fraction:
+            history = self._history
+            history.append(self.commanded)
+            current, previous = history[-1 - self._delay_whole], history[-2 - self._delay_whole]
+            lag = self._delay_fraction
+            fractions = tuple(lag * p + (1.0 - lag) * c for p, c in zip(previous, current))
         dt = self.dt
         decay = self.options.thrust_decay
-        thrust_now = self.thrust_now_n
-        for i in range(self.params.count):
-            fraction = (lag * previous[i] + (1.0 - lag) * current[i]) if lag else float(current[i])
-            self.open_fraction[i] = fraction
-            if fraction == 0.0:
-                self.open_duration_s[i] = 0.0
-                thrust_now[i] = 0.0
-                continue
-            thrust = self.thrust_n[i]
+        if fractions != self._fractions or decay:  # otherwise nothing changed since last step
+            self._fractions = fractions
+            self.open_fraction = np.array(fractions, dtype=float)
+            self.open_valve_seconds = float(sum(fractions)) * dt
+            thrust = self.thrust_n
             if decay:
-                thrust *= self._decay_factor(self.open_duration_s[i])
-            self.open_duration_s[i] += fraction * dt
-            thrust_now[i] = thrust * fraction
-            self.open_time_s[i] += fraction * dt
-            self.impulse_n_s[i] += thrust * fraction * dt
-        return thrust_now
-
-    def _decay_factor(self, open_duration_s: float) -> float:
-        params = self.params
-        late = open_duration_s - params.decay_hold_s
-        if late <= 0:
-            return 1.0
-        floor = params.decay_floor_fraction
-        return floor + (1.0 - floor) * math.exp(-late / params.decay_time_constant_s)
+                late = np.maximum(self.open_duration_s - self.params.decay_hold_s, 0.0)
+                floor = self.params.decay_floor_fraction
+                thrust = thrust * (
+                    floor + (1.0 - floor) * np.exp(-late / self.params.decay_time_constant_s)
+                )
+                self.open_duration_s = np.where(
+                    self.open_fraction > 0, self.open_duration_s + self.open_fraction * dt, 0.0
+                )
+            self.thrust_now_n = thrust * self.open_fraction
+            self._thrust_now = self.thrust_now_n.tolist()
+        self.open_time_s += self.open_fraction * dt
+        self.impulse_n_s += self.thrust_now_n * dt
+        return self._thrust_now
 
 
 class ReactionWheel:
@@ -150,6 +151,12 @@ class ReactionWheel:
         return new_speed
 
 
+# pymunk's Body routes attribute writes through a generic __setattr__; calling the property
+# setters directly halves the cost of the two writes made every step.
+_set_force = pymunk.Body.force.fset
+_set_torque = pymunk.Body.torque.fset
+
+
 class PlatformPhysics:
     """pymunk body of the platform with valves, wheel, floor and disturbances."""
 
@@ -161,7 +168,6 @@ class PlatformPhysics:
         self.valves = ValveBank(params.thrusters, self.dt, options)
         self.wheel = ReactionWheel(params.wheel, self.dt, options.wheel_friction)
         self.disturbances: list[Disturbance] = []
-        self.time_s = 0.0
         self._space = pymunk.Space()
         self._space.gravity = (0.0, 0.0)
         self._space.damping = 1.0
@@ -171,7 +177,7 @@ class PlatformPhysics:
         self._valve_forces = [tuple(unit.direction) for unit in params.thrusters.units]
         self._valve_points = [tuple(unit.mount_point) for unit in params.thrusters.units]
         self._slope_factor = -body.mass_kg * params.floor.gravity_m_s2
-        self.wheel_torque_nm = 0.0
+        self.reset((0.0,) * 6 + (params.wheel.start_speed_rad_s,), self.valves.thrust_n)
 
     def reset(self, state: Sequence[float], thrust_n: np.ndarray) -> None:
         """Place the platform at state [x, y, theta, xdot, ydot, thetadot, omega_rw]."""
@@ -186,13 +192,15 @@ class PlatformPhysics:
         self._space.reindex_shapes_for_body(body)
         self.wheel.speed_rad_s = wheel_speed
         self.valves.reset(thrust_n)
+        self._thrusts: list[float] | None = None
+        self._steps = 0
         self.time_s = 0.0
         self.wheel_torque_nm = 0.0
+        self._read_state()
 
     def step(self, wheel_torque_command_nm: float) -> None:
         """Advance one physics step with the latched valve command and a wheel torque."""
-        t0, t1 = self.time_s, self.time_s + self.dt
-        body = self._body
+        t0, t1 = self.time_s, (self._steps + 1) * self.dt
         impulse_x = impulse_y = impulse_tau = 0.0
         for disturbance in self.disturbances:  # first: a failing profile changes nothing
             jx, jy, jtau = disturbance.impulse(t0, t1)
@@ -200,24 +208,39 @@ class PlatformPhysics:
             impulse_y += jy
             impulse_tau += jtau
         thrusts = self.valves.advance()
+        if thrusts is not self._thrusts:  # the valve bank returns the same list until it changes
+            self._thrusts = thrusts
+            self._open_valve_forces = [
+                ((dx * thrust, dy * thrust), point)
+                for thrust, (dx, dy), point in zip(thrusts, self._valve_forces, self._valve_points)
+                if thrust
+            ]
         self.wheel_torque_nm, wheel_body_torque = self.wheel.advance(wheel_torque_command_nm)
-        position = body.position
-        slope_x, slope_y = self.heightmap.gradient(position.x, position.y)
+        slope_x, slope_y = self.heightmap.gradient(self._state[0], self._state[1])
         dt = self.dt
-        body.force = (
-            self._slope_factor * slope_x + impulse_x / dt,
-            self._slope_factor * slope_y + impulse_y / dt,
+        body = self._body
+        _set_force(
+            body,
+            (
+                self._slope_factor * slope_x + impulse_x / dt,
+                self._slope_factor * slope_y + impulse_y / dt,
+            ),
         )
-        body.torque = wheel_body_torque + impulse_tau / dt
-        for thrust, (dx, dy), point in zip(thrusts, self._valve_forces, self._valve_points):
-            if thrust:
-                body.apply_force_at_local_point((dx * thrust, dy * thrust), point)
+        _set_torque(body, wheel_body_torque + impulse_tau / dt)
+        apply_force = body.apply_force_at_local_point
+        for force, point in self._open_valve_forces:
+            apply_force(force, point)
         self._space.step(dt)
-        self.time_s = t1
+        self._steps += 1
+        self.time_s = self._steps * dt
+        self._read_state()
+
+    def _read_state(self) -> None:
+        body = self._body
+        (x, y), (vx, vy) = body.position, body.velocity
+        self._state = (x, y, body.angle, vx, vy, body.angular_velocity, self.wheel.speed_rad_s)
 
     @property
     def state(self) -> tuple[float, float, float, float, float, float, float]:
         """True state [x, y, theta, xdot, ydot, thetadot, omega_rw]; theta unwrapped."""
-        body = self._body
-        (x, y), (vx, vy) = body.position, body.velocity
-        return x, y, body.angle, vx, vy, body.angular_velocity, self.wheel.speed_rad_s
+        return self._state

@@ -19,6 +19,7 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,8 +38,7 @@ class SuccessThresholds:
     yaw_rate_rad_s: float = 0.05
 
 
-@dataclass(frozen=True)
-class TaskErrors:
+class TaskErrors(NamedTuple):
     """Errors of a state against the reference (yaw wrapped)."""
 
     position_m: float

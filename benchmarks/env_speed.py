@@ -1,0 +1,60 @@
+"""Steps per second of FloatingPlatform-v0 against Gymnasium's Pendulum-v1, same loop.
+
+Both envs come from `gym.make` (with their default wrappers), take random actions drawn
+up front from their action spaces' bounds with one seeded generator (so the action
+sampler's own cost, ~15 us per call for a Box, is not what is measured), and reset when an
+episode ends (resets included in the time). Prints one JSON object.
+
+    python benchmarks/env_speed.py [--steps N] [--repeats R]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import ff_gym  # noqa: F401  (registers FloatingPlatform-v0)
+
+
+def steps_per_second(env_id: str, steps: int, seed: int) -> float:
+    """Random-action steps per second through gym.make, resets included."""
+    env = gym.make(env_id)
+    space = env.action_space
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(space.low, space.high, (steps, *space.shape)).astype(space.dtype)
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    env.close()
+    return steps / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=200_000)
+    parser.add_argument("--repeats", type=int, default=3, help="best of R interleaved runs")
+    args = parser.parse_args()
+    ff, pendulum = [], []
+    for repeat in range(args.repeats):  # interleaved, so both see the same machine load
+        ff.append(steps_per_second("FloatingPlatform-v0", args.steps, seed=repeat))
+        pendulum.append(steps_per_second("Pendulum-v1", args.steps, seed=repeat))
+    result = {
+        "ff_steps_per_s": round(max(ff)),
+        "pendulum_steps_per_s": round(max(pendulum)),
+        "ratio": round(max(ff) / max(pendulum), 3),
+        "steps": args.steps,
+        "repeats": args.repeats,
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
