@@ -64,7 +64,7 @@ class Sensors:
         self._rng = rng
         self._noise: list[list[float]] = []
         self._uniform: list[float] = []
-        self._line = deque([tuple(true_measurement)] * (self._latency_steps + 1))
+        self._line = deque([tuple(true_measurement)] * self._latency_steps)
         self.last = self._noisy(tuple(true_measurement))
         self.fresh = True
 

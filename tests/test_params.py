@@ -1,0 +1,164 @@
+"""Platform parameters: the REACSA file holds DESIGN.md's numbers; bad files name the key."""
+
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from ff_gym.params import DEFAULT_PLATFORM_FILE, ParameterError, load_platform
+
+
+def write_platform(tmp_path: Path, edit) -> Path:
+    """A copy of the REACSA file with `edit(text) -> text` applied."""
+    path = tmp_path / "platform.toml"
+    path.write_text(edit(DEFAULT_PLATFORM_FILE.read_text()))
+    return path
+
+
+def test_reacsa_file_holds_the_design_table():
+    params = load_platform()
+    assert params.body.mass_kg == 221.67
+    assert params.body.yaw_inertia_kg_m2 == 12.223
+    assert params.body.radius_m == 0.35
+    assert params.wheel.inertia_kg_m2 == 0.047
+    assert params.wheel.rated_speed_rad_s == 54.5
+    assert params.wheel.start_speed_rad_s == 27.2
+    assert params.wheel.torque_limit_nm == 0.5
+    assert params.thrusters.nominal_thrust_n == 10.0
+    assert params.thrusters.thrust_spread_n == 0.7
+    assert params.thrusters.count == 8
+    assert params.rates.physics_hz == 100.0 and params.rates.valve_hz == 10.0
+    assert params.rates.steps_per_valve_slot == 10
+    assert params.floor.size_m == (4.8, 9.0)
+    assert params.floor.max_slope == 1e-3
+    assert params.sensors.pose_position_variance_m2 == 1e-5
+    assert params.sensors.pose_yaw_variance_rad2 == 1e-5
+    assert params.sensors.wheel_speed_variance_rad2_s2 == 1e-4
+
+
+def test_thruster_geometry_matches_design_table():
+    r = 0.35
+    expected = [  # (direction, mount point, torque per newton) from DESIGN.md
+        ((0, 1), (r, 0), r),
+        ((0, -1), (r, 0), -r),
+        ((-1, 0), (0, r), r),
+        ((1, 0), (0, r), -r),
+        ((0, -1), (-r, 0), r),
+        ((0, 1), (-r, 0), -r),
+        ((1, 0), (0, -r), r),
+        ((-1, 0), (0, -r), -r),
+    ]
+    for unit, (direction, mount, torque) in zip(load_platform().thrusters.units, expected):
+        assert unit.direction == direction
+        assert unit.mount_point == mount
+        assert unit.torque_arm_m == pytest.approx(torque)
+
+
+@pytest.mark.parametrize(
+    ("edit", "key"),
+    [
+        (lambda t: t.replace("mass_kg = 221.67", ""), "body.mass_kg: missing"),
+        (
+            lambda t: t.replace("mass_kg = 221.67", 'mass_kg = "heavy"'),
+            "body.mass_kg: must be a number",
+        ),
+        (
+            lambda t: t.replace("mass_kg = 221.67", "mass_kg = -1.0"),
+            "body.mass_kg: must be positive",
+        ),
+        (lambda t: t.replace("mass_kg = 221.67", "mass_kg = 0"), "body.mass_kg: must be positive"),
+        (
+            lambda t: t.replace("mass_kg = 221.67", "mass_kg = true"),
+            "body.mass_kg: must be a number",
+        ),
+        (
+            lambda t: t.replace(
+                "{ direction = [1.0, 0.0],  mount_point = [0.0, 0.35] }",
+                "{ direction = [0.0, 0.0], mount_point = [0.0, 0.35] }",
+            ),
+            "thrusters.units[3].direction: must not be the zero vector",
+        ),
+        (
+            lambda t: t.replace(
+                "{ direction = [1.0, 0.0],  mount_point = [0.0, 0.35] }",
+                "{ direction = [2.0, 0.0], mount_point = [0.0, 0.35] }",
+            ),
+            "thrusters.units[3].direction: must be a unit vector",
+        ),
+        (
+            lambda t: t.replace(
+                "{ direction = [1.0, 0.0],  mount_point = [0.0, 0.35] }",
+                "{ direction = [1.0], mount_point = [0.0, 0.35] }",
+            ),
+            "thrusters.units[3].direction: must have 2 entries",
+        ),
+        (
+            lambda t: t.replace("size_m = [4.8, 9.0]", "size_m = 4.8"),
+            "floor.size_m: must be an array",
+        ),
+        (lambda t: t + "\n[extra]\nvalue = 1\n", "extra: unknown key"),
+        (
+            lambda t: t.replace("valve_hz = 10.0", "valve_hz = 30.0"),
+            "rates.valve_hz: physics_hz must be a whole multiple",
+        ),
+        (
+            lambda t: t.replace("start_speed_rad_s = 27.2", "start_speed_rad_s = 60.0"),
+            "wheel.start_speed_rad_s: must not exceed",
+        ),
+        (
+            lambda t: t.replace("tilt = [4.0e-4, 3.0e-4]", "tilt = [4.0e-3, 3.0e-3]"),
+            "floor.tilt: its magnitude must not exceed",
+        ),
+        (
+            lambda t: t.replace("pose_yaw_variance_rad2 = 1.0e-5", "pose_yaw_variance_rad2 = -1.0"),
+            "sensors.pose_yaw_variance_rad2: must not be negative",
+        ),
+        (lambda t: t.replace("units = [", "units = [] \nold = ["), "thrusters.old: unknown key"),
+    ],
+)
+def test_bad_platform_file_names_the_key(tmp_path, edit, key):
+    path = write_platform(tmp_path, edit)
+    with pytest.raises(ParameterError) as error:
+        load_platform(path)
+    assert str(error.value).startswith(key), str(error.value)
+
+
+def test_missing_file_and_broken_toml_are_reported(tmp_path):
+    with pytest.raises(ParameterError, match="not found"):
+        load_platform(tmp_path / "nope.toml")
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[body\nmass_kg = 1")
+    with pytest.raises(ParameterError, match="not valid TOML"):
+        load_platform(broken)
+
+
+def test_overrides_replace_single_values_and_are_validated():
+    params = load_platform(overrides={"body.mass_kg": 150.0, "wheel.torque_limit_nm": 0.3})
+    assert params.body.mass_kg == 150.0
+    assert params.wheel.torque_limit_nm == 0.3
+    assert params.body.yaw_inertia_kg_m2 == 12.223  # untouched
+    with pytest.raises(ParameterError, match=r"^body\.mass_kg: must be positive"):
+        load_platform(overrides={"body.mass_kg": -5.0})
+    with pytest.raises(ParameterError, match=r"^body\.weight: no such key"):
+        load_platform(overrides={"body.weight": 5.0})
+    with pytest.raises(ParameterError, match=r"^engine\.power: no such section"):
+        load_platform(overrides={"engine.power": 5.0})
+
+
+def test_another_platform_file_describes_another_platform(tmp_path):
+    table = tomllib.loads(DEFAULT_PLATFORM_FILE.read_text())
+    lines = DEFAULT_PLATFORM_FILE.read_text().replace('name = "REACSA"', 'name = "small"')
+    lines = lines.replace("mass_kg = 221.67", "mass_kg = 20.0")
+    path = tmp_path / "small.toml"
+    path.write_text(lines)
+    params = load_platform(path)
+    assert params.name == "small" and params.body.mass_kg == 20.0
+    assert params.body.yaw_inertia_kg_m2 == table["body"]["yaw_inertia_kg_m2"]
+
+
+def test_parameters_are_frozen():
+    params = load_platform()
+    with pytest.raises(AttributeError):
+        params.body.mass_kg = 1.0  # type: ignore[misc]
+    assert math.isclose(params.rates.physics_dt_s, 0.01)
