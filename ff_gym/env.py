@@ -111,6 +111,9 @@ from ff_gym.tasks import (
 )
 
 RESET_OPTIONS = ("start_state", "goal_state", "floor", "reference", "disturbances")
+# Bounds of a reference's velocities (observation space): far beyond what 20 N moves on the floor.
+MAX_REFERENCE_SPEED_M_S = 2.0
+MAX_REFERENCE_YAW_RATE_RAD_S = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -178,7 +181,7 @@ def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | 
 class FloatingPlatformEnv(gym.Env):
     """The floating platform as a Gymnasium env; see the module docstring for the contract."""
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # one frame a step
 
     def __init__(
         self,
@@ -213,6 +216,9 @@ class FloatingPlatformEnv(gym.Env):
         self.render_mode = render_mode
         params = self.params
         self.task = make_task(task, params, reference)
+        if isinstance(self.task, TrackingTask):
+            self._fence = self._floor_fence(params)
+            self._check_reference(self.task.reference.states, "reference")
         self.reward_weights = reward_weights or RewardWeights()
         self.success = success or SuccessThresholds()
         extra = {"wheel_levels": wheel_levels} if action_type == "multidiscrete" else {}
@@ -231,8 +237,7 @@ class FloatingPlatformEnv(gym.Env):
         self._physics = PlatformPhysics(params, self.heightmap, self.physics_options)
         self._sensors = Sensors(params.sensors, self.sensor_options, self.dt)
         self._extra_disturbances = list(disturbances)
-        half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
-        self._fence = (half_x - params.body.radius_m, half_y - params.body.radius_m)
+        self._fence = self._floor_fence(params)
         self._nominal_thrust = params.thrusters.nominal_thrust_n
         self._renderer = None
         self._trail: list[tuple[float, float]] = []
@@ -242,24 +247,20 @@ class FloatingPlatformEnv(gym.Env):
 
     # ----------------------------------------------------------------------------- spaces
 
+    @staticmethod
+    def _floor_fence(params: PlatformParams) -> tuple[float, float]:
+        """Largest |x|, |y| of the centre with the platform's rim still on the floor."""
+        half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
+        return half_x - params.body.radius_m, half_y - params.body.radius_m
+
     def _make_observation_space(self) -> spaces.Box:
         half_x, half_y = (s / 2 + 1.0 for s in self.params.floor.size_m)
         wheel = 2.0 * self.params.wheel.rated_speed_rad_s
-        inf = np.inf
-        low = [
-            -half_x,
-            -half_y,
-            -math.pi,
-            -wheel,
-            -half_x,
-            -half_y,
-            -math.pi,
-            -inf,
-            -inf,
-            -inf,
-            -wheel,
-        ]
-        return spaces.Box(np.array(low), -np.array(low), dtype=np.float64)
+        speed, rate = MAX_REFERENCE_SPEED_M_S, MAX_REFERENCE_YAW_RATE_RAD_S
+        measured = [half_x, half_y, math.pi, wheel]
+        reference = [half_x, half_y, math.pi, speed, speed, rate, wheel]
+        high = np.array(measured + reference)
+        return spaces.Box(-high, high, dtype=np.float64)
 
     # ------------------------------------------------------------------------------ reset
 
@@ -275,6 +276,7 @@ class FloatingPlatformEnv(gym.Env):
             if not isinstance(task, TrackingTask):
                 raise ValueError("reset option 'reference' needs the tracking task")
             task = TrackingTask(_as_reference(options["reference"], self.params), task.settle_s)
+            self._check_reference(task.reference.states, "reference")
         start = (
             as_state(options["start_state"], "start_state", wheel_speed)
             if "start_state" in options
@@ -285,10 +287,11 @@ class FloatingPlatformEnv(gym.Env):
             if "goal_state" in options
             else None
         )
-        for name, state in (("start_state", start), ("goal_state", goal)):
-            if state is not None:
-                self._check_on_floor(state, name)
-                self._check_wheel_speed(state, name)
+        if start is not None:
+            self._check_on_floor(start, "start_state")
+            self._check_wheel_speed(start, "start_state")
+        if goal is not None:
+            self._check_reference(np.array([goal]), "goal_state")
         disturbances = list(options.get("disturbances", self._extra_disturbances))
         for disturbance in disturbances:
             if not hasattr(disturbance, "impulse"):
@@ -341,6 +344,16 @@ class FloatingPlatformEnv(gym.Env):
                 f"within |x| <= {self._fence[0]:.3f} m, |y| <= {self._fence[1]:.3f} m"
             )
 
+    def _check_reference(self, states: np.ndarray, name: str) -> None:
+        """A reference must stay on the floor and within the observation space's bounds."""
+        for row in states:
+            self._check_on_floor(row, name)
+            self._check_wheel_speed(row, name)
+            if math.hypot(row[3], row[4]) > MAX_REFERENCE_SPEED_M_S:
+                raise ValueError(f"{name} speed exceeds {MAX_REFERENCE_SPEED_M_S} m/s")
+            if abs(row[5]) > MAX_REFERENCE_YAW_RATE_RAD_S:
+                raise ValueError(f"{name} yaw rate exceeds {MAX_REFERENCE_YAW_RATE_RAD_S} rad/s")
+
     def _check_wheel_speed(self, state: tuple[float, ...], name: str) -> None:
         rated = self.params.wheel.rated_speed_rad_s
         if abs(state[6]) > rated:
@@ -389,7 +402,8 @@ class FloatingPlatformEnv(gym.Env):
         if terminated or truncated:
             self._episode_ready = False
         if self.render_mode is not None:
-            self._trail.append((x, y))
+            if self._step_index % self._steps_per_slot == 0:  # 10 Hz trail: bounded, smooth
+                self._trail.append((x, y))
             if self.render_mode == "human":
                 self.render()
         info = self._info(state, errors, success, torque_nm, off_floor)
@@ -471,3 +485,4 @@ class FloatingPlatformEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        super().close()

@@ -63,7 +63,7 @@ def test_pymunk_agrees_with_the_model():
     expected = [x]
     for i, torque in enumerate(torques):
         u = np.concatenate([[torque], NOMINAL * np.array(valve_slots[i // SLOT])])
-        x = solve_ivp(lambda _, s: MODEL.f(s, u), (0, DT), x, rtol=1e-10, atol=1e-12).y[:, -1]
+        x = solve_ivp(lambda _, s, u=u: MODEL.f(s, u), (0, DT), x, rtol=1e-10, atol=1e-12).y[:, -1]
         expected.append(x)
     expected = np.array(expected)
 

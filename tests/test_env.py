@@ -1,0 +1,401 @@
+"""FloatingPlatform env: Gymnasium and SB3 contracts, seeding, episode ends, info, options."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import ff_gym  # noqa: F401  (registers the ids)
+from ff_gym.actions import ActionError
+from ff_gym.disturbances import ImpulseDisturbance
+from ff_gym.env import FloatingPlatformEnv
+from ff_gym.floor import HeightmapError
+from ff_gym.tasks import TaskError
+
+ENV_IDS = ["FloatingPlatform-v0", "FloatingPlatformStabilize-v0", "FloatingPlatformTracking-v0"]
+ACTION_TYPES = ["continuous", "multibinary", "multidiscrete"]
+INFO_KEYS = {
+    "time_s",
+    "state",
+    "valves_open",
+    "valve_thrust_n",
+    "valve_open_time_s",
+    "valve_impulse_n_s",
+    "commanded_input",
+    "wheel_torque_nm",
+    "position_error_m",
+    "speed_error_m_s",
+    "yaw_error_rad",
+    "yaw_rate_error_rad_s",
+    "is_success",
+    "off_floor",
+    "measurement_fresh",
+    "slot_phase",
+}
+
+
+def hold_action(valves=(), torque=0.0):
+    """Continuous action: these valves open, wheel torque fraction `torque`."""
+    action = -np.ones(9, dtype=np.float32)
+    action[0] = torque
+    for valve in valves:
+        action[1 + valve] = 1.0
+    return action
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("action_type", ACTION_TYPES)
+def test_gymnasium_and_sb3_checkers_pass(env_id, action_type):
+    env = gym.make(env_id, action_type=action_type)
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(gym.make(env_id, action_type=action_type).unwrapped, warn=True)
+
+
+def test_registered_ids_have_time_limits():
+    for env_id in ENV_IDS:
+        spec = gym.spec(env_id)
+        assert spec.max_episode_steps and spec.max_episode_steps >= 12_000
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_steps_every_copy(mode):
+    envs = gym.make_vec("FloatingPlatform-v0", num_envs=2, vectorization_mode=mode)
+    observations, _ = envs.reset(seed=[1, 2])
+    assert observations.shape == (2, 11)
+    assert not np.allclose(observations[0], observations[1])
+    for _ in range(20):
+        observations, rewards, _, _, infos = envs.step(envs.action_space.sample())
+    assert observations.shape == (2, 11) and rewards.shape == (2,)
+    assert infos["state"].shape == (2, 7)
+    envs.close()
+
+
+def rollout(seed, steps=400, **kwargs):
+    env = gym.make("FloatingPlatform-v0", thrust_spread=True, sensor_dropout=0.05, **kwargs)
+    env.action_space.seed(seed)
+    observation, info = env.reset(seed=seed)
+    trace = [observation, info["state"]]
+    for _ in range(steps):
+        observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        trace += [observation, np.array([reward]), info["state"], info["valve_impulse_n_s"]]
+        if terminated or truncated:
+            break
+    return np.concatenate([np.ravel(t) for t in trace])
+
+
+def test_seeded_episode_is_reproduced_bit_for_bit():
+    first, second = rollout(11), rollout(11)
+    assert first.shape == second.shape
+    assert first.tobytes() == second.tobytes()
+    assert rollout(12).tobytes() != first.tobytes()
+
+
+def test_default_floor_is_the_same_map_for_every_env_and_seed():
+    a, b = FloatingPlatformEnv(), FloatingPlatformEnv(floor_seed=1)
+    a.reset(seed=1)
+    b.reset(seed=1)
+    assert np.array_equal(a.heightmap.heights_m, FloatingPlatformEnv().heightmap.heights_m)
+    assert not np.array_equal(a.heightmap.heights_m, b.heightmap.heights_m)
+
+
+def test_start_distribution_is_the_papers():
+    env = FloatingPlatformEnv(sensor_noise=False)
+    starts = np.array([env.reset(seed=s)[1]["state"] for s in range(300)])
+    assert np.all(np.abs(starts[:, 0]) <= 2) and np.all(np.abs(starts[:, 1]) <= 4)
+    assert np.all(np.abs(starts[:, 2]) <= math.pi)
+    assert starts[:, 0].std() == pytest.approx(4 / math.sqrt(12), rel=0.15)
+    assert starts[:, 1].std() == pytest.approx(8 / math.sqrt(12), rel=0.15)
+    np.testing.assert_array_equal(starts[:, 3:6], 0.0)
+    np.testing.assert_array_equal(starts[:, 6], 27.2)
+
+
+def test_leaving_the_floor_terminates_as_failure():
+    env = gym.make("FloatingPlatform-v0", floor="flat")
+    env.reset(seed=0, options={"start_state": [2.0, 0.0, 0.0, 0.5, 0.0, 0.0, 27.2]})
+    steps, terminated = 0, False
+    while not terminated and steps < 100:
+        _, reward, terminated, truncated, info = env.step(hold_action())
+        steps += 1
+    assert terminated and not truncated and info["off_floor"]
+    assert steps == 11  # 0.05 m of margin at 0.5 m/s: the 11th step crosses
+    assert reward < -5  # the failure penalty
+    with pytest.raises(RuntimeError, match="reset"):
+        env.unwrapped.step(hold_action())
+
+
+def test_entering_the_success_set_terminates_with_the_bonus():
+    env = gym.make("FloatingPlatform-v0", floor="flat", sensor_noise=False)
+    _, info = env.reset(seed=0, options={"start_state": [0.03, 0.0, 0.02]})
+    assert info["is_success"]
+    _, reward, terminated, truncated, info = env.step(hold_action())
+    assert terminated and not truncated and info["is_success"] and not info["off_floor"]
+    assert reward > 9
+
+
+def test_success_needs_every_threshold():
+    env = FloatingPlatformEnv(floor="flat", sensor_noise=False)
+    for start in (
+        [0.06, 0, 0],
+        [0, 0, 0.06],
+        [0, 0, 0, 0.06, 0, 0, 27.2],
+        [0, 0, 0, 0, 0, 0.06, 27.2],
+    ):
+        _, info = env.reset(seed=0, options={"start_state": start})
+        assert not info["is_success"], start
+
+
+def test_stabilize_task_is_truncated_by_its_time_limit_not_terminated():
+    env = gym.make("FloatingPlatformStabilize-v0", max_episode_steps=300, floor="flat")
+    _, info = env.reset(seed=0)
+    np.testing.assert_allclose(info["state"][:6], 0.0)
+    for _ in range(300):
+        _, _, terminated, truncated, info = env.step(hold_action())
+        assert not terminated
+    assert truncated
+    # The paper's impulse at t = 0: 5 N s on 221.67 kg in x and y, 1 N m s on the yaw.
+    assert info["state"][3] == pytest.approx(5.0 / 221.67, rel=1e-6)
+    assert info["state"][5] == pytest.approx(1.0 / 12.223, rel=1e-6)
+
+
+def test_tracking_task_follows_its_reference_and_ends_after_settling():
+    times = np.array([0.0, 1.0, 2.0])
+    states = np.zeros((3, 7))
+    states[:, 0] = [0.0, 0.1, 0.2]
+    states[:, 3] = [0.1, 0.1, 0.0]
+    states[:, 6] = 27.2
+    env = FloatingPlatformEnv(
+        task="tracking", reference={"times_s": times, "states": states}, floor="flat"
+    )
+    observation, _ = env.reset(seed=0)
+    np.testing.assert_allclose(observation[4:], states[0])
+    steps = 0
+    truncated = terminated = False
+    while not (terminated or truncated):
+        observation, _, terminated, truncated, info = env.step(hold_action())
+        steps += 1
+        if steps == 100:
+            np.testing.assert_allclose(observation[4:], states[1], atol=1e-12)
+    assert truncated and not terminated
+    assert info["time_s"] == pytest.approx(2.0 + env.task.settle_s)
+
+
+def test_info_reports_valves_and_propellant():
+    env = FloatingPlatformEnv(floor="flat")
+    _, info = env.reset(seed=0)
+    assert set(info) == INFO_KEYS
+    for _ in range(25):  # slots 0, 1 and half of 2 with valves 0 and 5 open
+        _, _, _, _, info = env.step(hold_action(valves=(0, 5), torque=0.5))
+    assert set(info) == INFO_KEYS
+    np.testing.assert_array_equal(info["valves_open"], [1, 0, 0, 0, 0, 1, 0, 0])
+    np.testing.assert_allclose(info["valve_open_time_s"], [0.25, 0, 0, 0, 0, 0.25, 0, 0])
+    np.testing.assert_allclose(info["valve_impulse_n_s"], [2.5, 0, 0, 0, 0, 2.5, 0, 0])
+    np.testing.assert_allclose(info["commanded_input"], [0.25, 10, 0, 0, 0, 0, 10, 0, 0])
+    assert info["wheel_torque_nm"] == pytest.approx(0.25)
+    assert info["slot_phase"] == 5
+    # The info arrays are copies: a later step must not change what was returned.
+    before = info["valve_open_time_s"].copy()
+    env.step(hold_action(valves=(0, 5)))
+    np.testing.assert_array_equal(info["valve_open_time_s"], before)
+
+
+def test_valve_command_is_sampled_at_slot_starts_only():
+    env = FloatingPlatformEnv(floor="flat")
+    env.reset(seed=0)
+    env.step(hold_action())  # step 0: slot 0 closed
+    for _ in range(9):
+        _, _, _, _, info = env.step(hold_action(valves=(2,)))  # ignored until step 10
+    assert info["valve_open_time_s"].sum() == 0
+    _, _, _, _, info = env.step(hold_action(valves=(2,)))
+    assert info["valve_open_time_s"][2] == pytest.approx(0.01)
+
+
+def test_thrust_spread_is_drawn_per_episode_from_the_seed():
+    env = FloatingPlatformEnv(floor="flat", thrust_spread=True)
+    impulses = []
+    for seed in (3, 3, 4):
+        env.reset(seed=seed)
+        for _ in range(10):
+            _, _, _, _, info = env.step(hold_action(valves=range(8)))
+        impulses.append(info["valve_impulse_n_s"])
+    np.testing.assert_array_equal(impulses[0], impulses[1])
+    assert not np.array_equal(impulses[0], impulses[2])
+    assert np.std(impulses[0] / 0.1) == pytest.approx(0.7, rel=0.8)  # spread of 0.7 N
+
+
+@pytest.mark.parametrize(
+    ("floor", "expected_drift"),
+    [("flat", 0.0), ({"tilt": (1e-3, 0.0)}, -9.81e-3)],
+)
+def test_reset_option_floor(floor, expected_drift):
+    env = FloatingPlatformEnv(sensor_noise=False)
+    env.reset(seed=0, options={"start_state": [1.0, 0, 0], "floor": floor})
+    for _ in range(100):
+        _, _, _, _, info = env.step(hold_action())
+    assert info["state"][3] == pytest.approx(expected_drift * 1.0, abs=1e-12)
+
+
+def test_reset_option_floor_from_file_and_random(tmp_path):
+    heights = np.outer(np.ones(100), np.linspace(0, 0.005, 60))  # 1 mm/m along x at 0.1 m
+    np.save(tmp_path / "floor.npy", heights)
+    env = FloatingPlatformEnv(sensor_noise=False)
+    env.reset(seed=0, options={"floor": {"path": str(tmp_path / "floor.npy"), "spacing_m": 0.1}})
+    assert env.heightmap.heights_m.shape == (100, 60)
+    default = env.heightmap
+    env.reset(seed=5, options={"floor": "random"})
+    first = env.heightmap.heights_m
+    env.reset(seed=5, options={"floor": "random"})
+    np.testing.assert_array_equal(env.heightmap.heights_m, first)
+    assert not np.array_equal(first, default.heights_m)
+
+
+def test_reset_option_disturbances_replace_the_defaults():
+    env = FloatingPlatformEnv(floor="flat", sensor_noise=False)
+    push = ImpulseDisturbance((100.0, 0.0), 0.0, start_s=0.0, duration_s=0.01)
+    env.reset(seed=0, options={"start_state": [1.0, 0, 0], "disturbances": [push]})
+    _, _, _, _, info = env.step(hold_action())
+    assert info["state"][3] == pytest.approx(1.0 / 221.67)
+
+
+def snapshot(env):
+    physics = env.unwrapped._physics
+    return (
+        physics.state,
+        physics.time_s,
+        env.unwrapped._step_index,
+        env.unwrapped.heightmap,
+        env.unwrapped._goal,
+    )
+
+
+@pytest.mark.parametrize(
+    ("options", "error", "message"),
+    [
+        ({"start": [0, 0, 0]}, ValueError, "unknown reset option 'start'"),
+        ({"start_state": [0, 0]}, TaskError, "start_state must have 3"),
+        ({"start_state": [0, 0, math.nan]}, TaskError, "NaN"),
+        ({"start_state": [5.0, 0, 0]}, ValueError, "off the floor"),
+        ({"goal_state": [0, 9.0, 0]}, ValueError, "goal_state .* off the floor"),
+        ({"start_state": [0, 0, 0, 0, 0, 0, 99.0]}, ValueError, "exceeds the rated"),
+        ({"floor": "bumpy"}, HeightmapError, "floor must be"),
+        ({"floor": {"tilt": (1.0,)}}, HeightmapError, "tilt must be 2"),
+        ({"floor": {"path": "/nonexistent.npy", "spacing_m": 0.1}}, HeightmapError, "cannot read"),
+        (
+            {"reference": {"times_s": [0, 1], "states": np.zeros((2, 7))}},
+            ValueError,
+            "needs the tracking task",
+        ),
+        ({"disturbances": [42]}, ValueError, "no impulse"),
+        ({"goal_state": [0, 0, 0, 3.0, 0, 0, 27.2]}, ValueError, "goal_state speed exceeds"),
+    ],
+)
+def test_bad_reset_options_raise_and_change_nothing(options, error, message):
+    env = FloatingPlatformEnv()
+    env.reset(seed=3)
+    for _ in range(5):
+        env.step(hold_action(valves=(1,)))
+    before = snapshot(env)
+    with pytest.raises(error, match=message):
+        env.reset(seed=4, options=options)
+    assert snapshot(env) == before
+    env.step(hold_action())  # the episode goes on
+
+
+def test_bad_tracking_reference_raises():
+    env = FloatingPlatformEnv(task="tracking")
+    with pytest.raises(TaskError, match="strictly increasing"):
+        env.reset(options={"reference": {"times_s": [0, 1, 1], "states": np.zeros((3, 7))}})
+    with pytest.raises(TaskError, match="shape"):
+        env.reset(options={"reference": {"times_s": [0, 1], "states": np.zeros((2, 6))}})
+
+
+@pytest.mark.parametrize(
+    ("action_type", "action", "message"),
+    [
+        ("continuous", np.full(9, np.nan, dtype=np.float32), "NaN"),
+        ("continuous", np.zeros(8, dtype=np.float32), r"shape \(9,\)"),
+        ("continuous", np.zeros((1, 9), dtype=np.float32), r"shape \(9,\)"),
+        (
+            "continuous",
+            np.array([0, 0, 0, 1.5, 0, 0, 0, 0, 0], dtype=np.float32),
+            r"action\[3\] = 1.5 is outside",
+        ),
+        ("continuous", np.array([-np.inf] + [0] * 8), "outside"),
+        ("continuous", ["a"] * 9, "numeric"),
+        (
+            "multibinary",
+            np.array([0, 1, 0, 0, 0, 0, 0, 0, 2, 0]),
+            r"action\[8\] = 2 is outside \[0, 1\]",
+        ),
+        ("multibinary", np.zeros(9, dtype=np.int8), r"shape \(10,\)"),
+        (
+            "multidiscrete",
+            np.array([5, 0, 0, 0, 0, 0, 0, 0, 0]),
+            r"action\[0\] = 5 is outside \[0, 4\]",
+        ),
+        ("multidiscrete", np.array([0.5, 0, 0, 0, 0, 0, 0, 0, 0]), "not an integer"),
+    ],
+)
+def test_bad_actions_raise_and_change_nothing(action_type, action, message):
+    env = FloatingPlatformEnv(action_type=action_type)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    before = snapshot(env)
+    with pytest.raises(ActionError, match=message):
+        env.step(action)
+    assert snapshot(env) == before
+
+
+def test_multibinary_and_multidiscrete_decode_to_torque_and_valves():
+    env = FloatingPlatformEnv(action_type="multibinary", floor="flat")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1, 0, 0, 0, 0, 0, 0, 1, 0, 1], dtype=np.int8))
+    np.testing.assert_allclose(info["commanded_input"], [-0.5, 10, 0, 0, 0, 0, 0, 0, 10])
+    env = FloatingPlatformEnv(action_type="multidiscrete", wheel_levels=5, floor="flat")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([3, 0, 1, 0, 0, 0, 0, 0, 0]))
+    np.testing.assert_allclose(info["commanded_input"], [0.25, 0, 10, 0, 0, 0, 0, 0, 0])
+
+
+def test_observations_stay_in_the_observation_space():
+    env = gym.make("FloatingPlatform-v0")
+    observation, _ = env.reset(seed=0)
+    env.action_space.seed(0)
+    for _ in range(3000):
+        assert env.observation_space.contains(observation)
+        observation, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            observation, _ = env.reset()
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    actions=st.lists(
+        st.lists(st.floats(-1.0, 1.0, width=32), min_size=9, max_size=9), min_size=1, max_size=300
+    ),
+    options=st.fixed_dictionaries(
+        {
+            "thrust_spread": st.booleans(),
+            "thrust_decay": st.booleans(),
+            "wheel_friction": st.booleans(),
+            "valve_delay_s": st.sampled_from([0.0, 0.015, 0.03]),
+        }
+    ),
+)
+def test_random_action_sequences_never_give_a_nan_state(seed, actions, options):
+    env = FloatingPlatformEnv(**options)
+    env.reset(seed=seed)
+    for action in actions:
+        observation, reward, terminated, truncated, info = env.step(
+            np.array(action, dtype=np.float32)
+        )
+        assert np.all(np.isfinite(observation)) and np.all(np.isfinite(info["state"]))
+        assert math.isfinite(reward)
+        assert abs(info["state"][6]) <= 54.5
+        if terminated or truncated:
+            env.reset()
