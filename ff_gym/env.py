@@ -222,10 +222,10 @@ class FloatingPlatformEnv(gym.Env):
         self.reward_weights = reward_weights or RewardWeights()
         self.success = success or SuccessThresholds()
         extra = {"wheel_levels": wheel_levels} if action_type == "multidiscrete" else {}
-        self._actions = make_action_form(
+        self.action_form = make_action_form(
             action_type, params.thrusters.count, params.wheel.torque_limit_nm, **extra
         )
-        self.action_space = self._actions.space
+        self.action_space = self.action_form.space
         self.observation_space = self._make_observation_space()
         self.physics_options = PhysicsOptions(
             thrust_spread, thrust_decay, valve_delay_s, wheel_friction
@@ -362,7 +362,7 @@ class FloatingPlatformEnv(gym.Env):
     # ------------------------------------------------------------------------------- step
 
     def step(self, action):
-        torque_nm, valves = self._actions.decode(action)  # raises before anything changes
+        torque_nm, valves = self.action_form.decode(action)  # raises before anything changes
         if not self._episode_ready:
             raise RuntimeError("call reset() before step(), and again after an episode ends")
         physics = self._physics

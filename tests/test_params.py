@@ -107,7 +107,7 @@ def test_thruster_geometry_matches_design_table():
             "wheel.start_speed_rad_s: must not exceed",
         ),
         (
-            lambda t: t.replace("tilt = [4.0e-4, 3.0e-4]", "tilt = [4.0e-3, 3.0e-3]"),
+            lambda t: t.replace("tilt = [2.0e-4, 1.5e-4]", "tilt = [4.0e-3, 3.0e-3]"),
             "floor.tilt: its magnitude must not exceed",
         ),
         (
