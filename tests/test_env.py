@@ -399,3 +399,22 @@ def test_random_action_sequences_never_give_a_nan_state(seed, actions, options):
         assert abs(info["state"][6]) <= 54.5
         if terminated or truncated:
             env.reset()
+
+
+@pytest.mark.parametrize("algorithm", ["PPO", "SAC"])
+def test_stable_baselines3_trains_on_the_unwrapped_default_spaces(algorithm):
+    """PPO and SAC accept the default spaces as they are: a few updates run end to end."""
+    import stable_baselines3
+
+    env = FloatingPlatformEnv()
+    cls = getattr(stable_baselines3, algorithm)
+    extra = (
+        {"n_steps": 32, "batch_size": 32}
+        if algorithm == "PPO"
+        else {"learning_starts": 16, "batch_size": 16}
+    )
+    model = cls("MlpPolicy", env, seed=0, device="cpu", **extra)
+    model.learn(total_timesteps=64)
+    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    assert env.action_space.contains(action)
+    env.step(action)
