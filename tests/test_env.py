@@ -418,3 +418,25 @@ def test_stable_baselines3_trains_on_the_unwrapped_default_spaces(algorithm):
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action)
     env.step(action)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"action_type": "joystick"}, "action_type must be one of"),
+        ({"task": "dance"}, "task must be"),
+        ({"valve_delay_s": -0.01}, "valve_delay_s"),
+        ({"sensor_dropout": 1.5}, "dropout_probability"),
+        ({"render_mode": "ascii"}, "render_mode must be one of"),
+        ({"floor": "bumpy"}, "floor must be"),
+        ({"platform_overrides": {"body.mass_kg": 0.0}}, "body.mass_kg: must be positive"),
+        ({"action_type": "multidiscrete", "wheel_levels": 1}, "wheel_levels"),
+        (
+            {"task": "tracking", "reference": {"times_s": [0, 1], "states": np.full((2, 7), 9.0)}},
+            "off the floor",
+        ),
+    ],
+)
+def test_bad_constructor_arguments_raise(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make("FloatingPlatform-v0", **kwargs)
