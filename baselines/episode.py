@@ -1,0 +1,187 @@
+"""One episode of a policy in the env, recorded, and the paper's metrics of it."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from baselines.trajectory import Trajectory
+from ff_gym.sensors import wrap_angle
+
+
+@dataclass
+class EpisodeLog:
+    """Time series of one episode at the env rate (arrays of length T = steps + 1).
+
+    ``times_s`` (T,); ``states`` (T, 7) true state (yaw unwrapped); ``measurements``
+    (T, 4) what the sensors gave; ``estimates`` (T, 7) the policy's estimate (NaN when the
+    policy has none); ``references`` (T, 7) the plan's state at each time (NaN without
+    a plan); ``valves`` (T, n) bool, the valve command held at each step (row t: during
+    the step that starts at times_s[t]; the last row repeats the one before);
+    ``wheel_torque_nm`` (T,) motor torque applied; ``valve_open_time_s`` (n,) and
+    ``valve_impulse_n_s`` (n,) totals; ``trajectory`` the plan (None without one);
+    ``plan_time_s`` wall time of planning; ``time_to_success_s`` when a goal task ended
+    in success (NaN otherwise); ``terminated``, ``truncated``, ``off_floor``;
+    ``wall_s`` the episode's wall time; ``nominal_thrust_n`` and ``rated_wheel_speed_rad_s``
+    of the platform.
+    """
+
+    times_s: np.ndarray
+    states: np.ndarray
+    measurements: np.ndarray
+    estimates: np.ndarray
+    references: np.ndarray
+    valves: np.ndarray
+    wheel_torque_nm: np.ndarray
+    valve_open_time_s: np.ndarray
+    valve_impulse_n_s: np.ndarray
+    trajectory: Trajectory | None
+    plan_time_s: float
+    time_to_success_s: float
+    terminated: bool
+    truncated: bool
+    off_floor: bool
+    wall_s: float
+    nominal_thrust_n: float
+    rated_wheel_speed_rad_s: float
+
+    def thinned(self, every: int) -> EpisodeLog:
+        """A copy keeping every `every`-th sample (and the last): for figures of many runs."""
+        keep = np.unique(np.append(np.arange(0, len(self.times_s), every), len(self.times_s) - 1))
+        series = ("times_s", "states", "measurements", "estimates", "references", "valves")
+        thinned = {name: getattr(self, name)[keep] for name in series}
+        return dataclasses.replace(self, wheel_torque_nm=self.wheel_torque_nm[keep], **thinned)
+
+    def tracking_errors(self) -> tuple[float, float]:
+        """Mean position (m) and yaw (rad) error of the true state against the plan, over
+        the plan's duration (NaN without a plan)."""
+        if self.trajectory is None:
+            return math.nan, math.nan
+        during = self.times_s <= self.trajectory.duration_s
+        position = np.hypot(*(self.states[during, :2] - self.references[during, :2]).T)
+        yaw = np.abs(wrap_angle(self.states[during, 2] - self.references[during, 2]))
+        return float(np.mean(position)), float(np.mean(yaw))
+
+    def propellant_ratio(self) -> float:
+        """Valve open time followed over planned (sum over valves); NaN without a plan."""
+        if self.trajectory is None:
+            return math.nan
+        planned = float(np.sum(self.trajectory.valve_on_time_s(self.nominal_thrust_n)))
+        return float(np.sum(self.valve_open_time_s)) / planned if planned > 0 else math.inf
+
+    def hold_errors(self, last_s: float) -> tuple[float, float]:
+        """Largest distance (m) and yaw error (rad) from the final reference over the
+        last `last_s` seconds."""
+        window = self.times_s >= self.times_s[-1] - last_s
+        goal = self.references[-1] if np.all(np.isfinite(self.references[-1])) else None
+        target = goal if goal is not None else np.zeros(7)
+        distance = np.hypot(*(self.states[window, :2] - target[:2]).T)
+        yaw = np.abs(wrap_angle(self.states[window, 2] - target[2]))
+        return float(np.max(distance)), float(np.max(yaw))
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready metrics of this episode."""
+        position_error, yaw_error = self.tracking_errors()
+        start = self.states[0]
+        return {
+            "start": [float(v) for v in start[:3]],
+            "plan_duration_s": self.trajectory.duration_s if self.trajectory else 0.0,
+            "plan_time_s": self.plan_time_s,
+            "time_to_success_s": self.time_to_success_s,
+            "success": bool(math.isfinite(self.time_to_success_s)),
+            "off_floor": self.off_floor,
+            "tracking_error_m": position_error,
+            "tracking_error_rad": yaw_error,
+            "valve_open_time_s": [float(v) for v in self.valve_open_time_s],
+            "valve_open_time_total_s": float(np.sum(self.valve_open_time_s)),
+            "valve_impulse_total_n_s": float(np.sum(self.valve_impulse_n_s)),
+            "planned_valve_on_time_s": (
+                [float(v) for v in self.trajectory.valve_on_time_s(self.nominal_thrust_n)]
+                if self.trajectory
+                else None
+            ),
+            "propellant_ratio": self.propellant_ratio(),
+            "wheel_saturated_s": self.wheel_saturated_s(),
+            "simulated_s": float(self.times_s[-1]),
+            "wall_s": self.wall_s,
+        }
+
+    def wheel_saturated_s(self) -> float:
+        """Time (s) the wheel spent at or beyond its rated speed, or stopped."""
+        speed, rated_speed_rad_s = np.abs(self.states[:, 6]), self.rated_wheel_speed_rad_s
+        dt = float(self.times_s[1] - self.times_s[0]) if len(self.times_s) > 1 else 0.0
+        return float(np.sum((speed >= rated_speed_rad_s - 1e-6) | (speed <= 1e-6)) * dt)
+
+
+def run_episode(
+    env: Any,
+    policy: Any = None,
+    seed: int | None = None,
+    options: dict[str, Any] | None = None,
+    trajectory: Trajectory | None = None,
+) -> EpisodeLog:
+    """Run one episode to its end; ``policy=None`` commands nothing (valves closed).
+
+    A policy has ``reset(observation[, trajectory])`` and ``__call__(observation)``; its
+    ``trajectory``, ``plan_time_s`` and ``estimator`` are recorded when it has them.
+    """
+    started = time.perf_counter()
+    observation, info = env.reset(seed=seed, options=options)
+    base = env.unwrapped
+    idle = base.action_form.encode(0.0, (False,) * base.params.thrusters.count)
+    if policy is not None:
+        policy.reset(observation, trajectory)
+    plan = getattr(policy, "trajectory", None)
+    estimator = getattr(policy, "estimator", None)
+    rows: dict[str, list] = {name: [] for name in ("t", "x", "m", "e", "v", "tau")}
+
+    def record(observation: np.ndarray, info: dict[str, Any]) -> None:
+        rows["t"].append(info["time_s"])
+        rows["x"].append(info["state"])
+        rows["m"].append(observation[:4])
+        rows["e"].append(estimator.state if estimator is not None else np.full(7, np.nan))
+        rows["v"].append(info["valves_open"])
+        rows["tau"].append(info["wheel_torque_nm"])
+
+    record(observation, info)
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = policy(observation) if policy is not None else idle
+        observation, _, terminated, truncated, info = env.step(action)
+        record(observation, info)
+    times = np.array(rows["t"])
+    valves = np.array(rows["v"], dtype=bool)
+    valves[:-1] = valves[1:]  # info after step t holds the command of step t
+    torques = np.array(rows["tau"], dtype=float)
+    torques[:-1] = torques[1:]
+    references = (
+        np.array([plan.state_at(t) for t in times])
+        if plan is not None
+        else np.full((len(times), 7), np.nan)
+    )
+    success_time = info["time_s"] if terminated and info.get("is_success") else math.nan
+    return EpisodeLog(
+        times_s=times,
+        states=np.array(rows["x"], dtype=float),
+        measurements=np.array(rows["m"], dtype=float),
+        estimates=np.array(rows["e"], dtype=float),
+        references=references,
+        valves=valves,
+        wheel_torque_nm=torques,
+        valve_open_time_s=np.array(info["valve_open_time_s"], dtype=float),
+        valve_impulse_n_s=np.array(info["valve_impulse_n_s"], dtype=float),
+        trajectory=plan,
+        plan_time_s=float(getattr(policy, "plan_time_s", 0.0)),
+        time_to_success_s=success_time,
+        terminated=bool(terminated),
+        truncated=bool(truncated),
+        off_floor=bool(info.get("off_floor", False)),
+        wall_s=time.perf_counter() - started,
+        nominal_thrust_n=base.params.thrusters.nominal_thrust_n,
+        rated_wheel_speed_rad_s=base.params.wheel.rated_speed_rad_s,
+    )

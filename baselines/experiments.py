@@ -1,0 +1,295 @@
+"""The paper's experiments (sec. IV-A) with the reference stack: metrics and figures.
+
+Each ``run_*`` function runs its scenario, writes its PNG figures and ``summary.json`` to
+``out``, and returns the summary (a JSON-ready dict). The CLI (`baselines.cli`) is a thin
+layer over these.
+
+Scenarios are seeded: the Monte Carlo's episode i resets the env with the i-th seed of
+``montecarlo_seeds(episodes, seed)``, so any policy can be run on the same starts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from baselines import figures
+from baselines.episode import EpisodeLog, run_episode
+from baselines.planner import plan_trajectory
+from baselines.reference_policy import ReferencePolicy
+
+FLOORS = ("random", "flat")
+
+
+def make_env(task_id: str = "FloatingPlatform-v0", floor: str = "random", **kwargs: Any) -> gym.Env:
+    """The registered env with the uneven (seeded random) or a flat floor; noise on."""
+    if floor not in FLOORS:
+        raise ValueError(f"floor must be one of {FLOORS}, got {floor!r}")
+    return gym.make(task_id, floor=floor, **kwargs)
+
+
+def montecarlo_seeds(episodes: int, seed: int) -> list[int]:
+    """The reset seed of each Monte Carlo episode (shared by every policy's evaluation)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes)]
+
+
+def write_summary(out: Path, summary: dict[str, Any]) -> Path:
+    """Write ``summary.json`` atomically (a crash leaves the old file or none, never half)."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "summary.json"
+    partial = path.with_suffix(".json.partial")
+    partial.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    os.replace(partial, path)
+    return path
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value)}")
+
+
+def _finite(values: Iterable[float]) -> list[float]:
+    return [v for v in values if math.isfinite(v)]
+
+
+def _stat(values: Iterable[float], reduce: Callable[[list[float]], float]) -> float:
+    finite = _finite(values)
+    return float(reduce(finite)) if finite else math.nan
+
+
+def slope_valve_time_s(log: EpisodeLog, env: gym.Env) -> float:
+    """Valve open time (s) that the floor's slope alone demands along the followed path.
+
+    The slope force -m g grad h at each true position, in the body frame, needs
+    (|F_x| + |F_y|) / f_nom valve-seconds per second to cancel; integrated over the run.
+    """
+    base = env.unwrapped
+    params = base.params
+    weight = params.body.mass_kg * params.floor.gravity_m_s2
+    total = 0.0
+    dt = float(log.times_s[1] - log.times_s[0])
+    for x, y, theta in log.states[:, :3]:
+        gx, gy = base.heightmap.gradient(x, y)
+        c, s = math.cos(theta), math.sin(theta)
+        body_x, body_y = c * gx + s * gy, -s * gx + c * gy
+        total += (abs(body_x) + abs(body_y)) * weight * dt
+    return total / params.thrusters.nominal_thrust_n
+
+
+# --------------------------------------------------------------------------- Monte Carlo
+
+_worker: dict[str, Any] = {}
+
+
+def _init_worker(floor: str) -> None:
+    env = make_env("FloatingPlatform-v0", floor)
+    _worker.update(env=env, policy=ReferencePolicy(env))
+
+
+def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog]:
+    env, policy = _worker["env"], _worker["policy"]
+    log = run_episode(env, policy, seed=seed)
+    record = {"seed": seed, **log.summary()}
+    record["slope_valve_time_s"] = slope_valve_time_s(log, env)
+    return record, log.thinned(10)
+
+
+def run_montecarlo(
+    episodes: int,
+    seed: int,
+    out: Path,
+    floor: str = "random",
+    workers: int | None = None,
+    progress: Callable[[Iterable], Iterable] = lambda it: it,
+) -> dict[str, Any]:
+    """The paper's Monte Carlo: random starts to the origin, the reference stack."""
+    started = time.perf_counter()
+    seeds = montecarlo_seeds(episodes, seed)
+    workers = min(workers or os.cpu_count() or 1, episodes)
+    if workers > 1:
+        context = multiprocessing.get_context("fork")
+        with context.Pool(workers, _init_worker, (floor,)) as pool:
+            results = list(progress(pool.imap(_montecarlo_episode, seeds)))
+    else:
+        _init_worker(floor)
+        results = [_montecarlo_episode(s) for s in progress(seeds)]
+    records = [record for record, _ in results]
+    logs = [log for _, log in results]
+    successes = [r["success"] for r in records]
+    after_plan = [r["time_to_success_s"] - r["plan_duration_s"] for r in records]
+    planned = sum(sum(r["planned_valve_on_time_s"]) for r in records)
+    slope = sum(r["slope_valve_time_s"] for r in records)
+    followed = sum(r["valve_open_time_total_s"] for r in records)
+    summary = {
+        "scenario": "paper Monte Carlo: start x~U[-2,2], y~U[-4,4], theta~U[-pi,pi] to the origin",
+        "floor": floor,
+        "seed": seed,
+        "episodes": episodes,
+        "success_rate": float(np.mean(successes)),
+        "time_to_success_s": {
+            "median": _stat((r["time_to_success_s"] for r in records), np.median),
+            "max": _stat((r["time_to_success_s"] for r in records), max),
+        },
+        "time_after_plan_end_s_max": _stat(after_plan, max),
+        "tracking_error_m_mean": _stat((r["tracking_error_m"] for r in records), np.mean),
+        "tracking_error_rad_mean": _stat((r["tracking_error_rad"] for r in records), np.mean),
+        "propellant_ratio_median": _stat((r["propellant_ratio"] for r in records), np.median),
+        "propellant": {
+            "planned_valve_time_s": planned,
+            "followed_valve_time_s": followed,
+            "slope_demand_valve_time_s": slope,
+            "ratio_without_slope_demand": (followed - slope) / planned if planned else math.nan,
+        },
+        "wheel_saturated_s_max": _stat((r["wheel_saturated_s"] for r in records), max),
+        "plan_time_s_median": _stat((r["plan_time_s"] for r in records), np.median),
+        "plan_time_s_max": _stat((r["plan_time_s"] for r in records), max),
+        "workers": workers,
+        "wall_s": time.perf_counter() - started,
+        "episodes_detail": records,
+    }
+    env = make_env("FloatingPlatform-v0", floor)
+    floor_size = env.unwrapped.params.floor.size_m
+    figures.plot_montecarlo(logs, out / "montecarlo.png", floor_size)
+    env.close()
+    write_summary(out, summary)
+    return summary
+
+
+# ------------------------------------------------------------------------------ demo
+
+
+def run_demo(seed: int, out: Path, floor: str = "random") -> dict[str, Any]:
+    """One random start, planned and followed; the paper's figures of it."""
+    env = make_env("FloatingPlatform-v0", floor)
+    policy = ReferencePolicy(env)
+    log = run_episode(env, policy, seed=seed)
+    summary = {
+        "scenario": "one Monte Carlo start to the origin, reference stack",
+        "floor": floor,
+        "seed": seed,
+        **log.summary(),
+        "slope_valve_time_s": slope_valve_time_s(log, env),
+    }
+    _episode_figures(log, env, out, "demo")
+    env.close()
+    write_summary(out, summary)
+    return summary
+
+
+def _episode_figures(log: EpisodeLog, env: gym.Env, out: Path, name: str) -> None:
+    params = env.unwrapped.params
+    out.mkdir(parents=True, exist_ok=True)
+    figures.plot_ground_track([log], out / f"{name}_ground_track.png", params.floor.size_m)
+    figures.plot_coordinates(log, out / f"{name}_coordinates.png")
+    figures.plot_velocities(log, out / f"{name}_velocities.png")
+    figures.plot_actuation(
+        log,
+        out / f"{name}_actuation.png",
+        params.wheel.torque_limit_nm,
+        params.wheel.rated_speed_rad_s,
+    )
+
+
+# ------------------------------------------------------------------------ stabilize
+
+
+def run_stabilize(out: Path, seed: int = 0, hold_window_s: float = 60.0) -> dict[str, Any]:
+    """The paper's impulse at the origin on the uneven floor, controlled and uncontrolled."""
+    env = make_env("FloatingPlatformStabilize-v0", "random")
+    controlled = run_episode(env, ReferencePolicy(env), seed=seed)
+    uncontrolled = run_episode(env, None, seed=seed)
+    summary: dict[str, Any] = {
+        "scenario": "paper impulse (5000 N, 5000 N, 1000 N m for 1 ms) at the origin, uneven floor",
+        "seed": seed,
+        "simulated_s": float(controlled.times_s[-1]),
+        "hold_window_s": hold_window_s,
+    }
+    for name, log in (("controlled", controlled), ("uncontrolled", uncontrolled)):
+        distance, yaw = log.hold_errors(hold_window_s)
+        summary[name] = {
+            "hold_radius_m": distance,
+            "hold_yaw_error_deg": math.degrees(yaw),
+            "max_distance_m": float(np.max(np.hypot(*log.states[:, :2].T))),
+            "valve_open_time_total_s": float(np.sum(log.valve_open_time_s)),
+            "wheel_saturated_s": log.wheel_saturated_s(),
+            "off_floor": log.off_floor,
+        }
+    params = env.unwrapped.params
+    figures.plot_stabilize(controlled, uncontrolled, out / "stabilize.png", params.floor.size_m)
+    _episode_figures(controlled, env, out, "stabilize_controlled")
+    env.close()
+    write_summary(out, summary)
+    return summary
+
+
+# ----------------------------------------------------------------------------- line
+
+
+def run_line(
+    out: Path,
+    seed: int = 0,
+    floor: str = "random",
+    length_m: float = 2.2,
+    turn_rad: float = math.pi,
+) -> dict[str, Any]:
+    """The paper's straight line with a turn: optimal vs followed valve on-time (table III)."""
+    env = make_env("FloatingPlatformTracking-v0", floor)
+    params = env.unwrapped.params
+    wheel = params.wheel.start_speed_rad_s
+    start = np.array([-length_m / 2, 0.0, 0.0, 0.0, 0.0, 0.0, wheel])
+    goal = np.array([length_m / 2, 0.0, turn_rad, 0.0, 0.0, 0.0, wheel])
+    plan = plan_trajectory(start, goal, params)
+    options = {
+        "start_state": start,
+        "reference": {"times_s": plan.times, "states": plan.states},
+    }
+    log = run_episode(env, ReferencePolicy(env), seed=seed, options=options, trajectory=plan)
+    position_error, yaw_error = log.tracking_errors()
+    optimal = plan.valve_on_time_s(params.thrusters.nominal_thrust_n)
+    summary = {
+        "scenario": f"straight line {length_m} m with a {math.degrees(turn_rad):.0f} deg turn",
+        "floor": floor,
+        "seed": seed,
+        "plan_duration_s": plan.duration_s,
+        "tracking_error_m_mean": position_error,
+        "tracking_error_rad_mean": yaw_error,
+        "valve_on_time_s": {
+            "optimal": [float(v) for v in optimal],
+            "followed": [float(v) for v in log.valve_open_time_s],
+            "optimal_total": float(np.sum(optimal)),
+            "followed_total": float(np.sum(log.valve_open_time_s)),
+        },
+        "slope_valve_time_s": slope_valve_time_s(log, env),
+        "wheel_saturated_s": log.wheel_saturated_s(),
+        "final_distance_m": float(np.hypot(*(log.states[-1, :2] - goal[:2]))),
+    }
+    _episode_figures(log, env, out, "line")
+    env.close()
+    write_summary(out, summary)
+    return summary
+
+
+def on_time_table(summary: dict[str, Any]) -> str:
+    """The paper's table III as text: optimal vs followed on-time per thruster."""
+    times = summary["valve_on_time_s"]
+    count = len(times["optimal"])
+    header = "Thruster | " + " | ".join(str(i) for i in range(count)) + " | sum"
+    rows = [header]
+    for name in ("optimal", "followed"):
+        values = [f"{v:.2f} s" for v in times[name]] + [f"{times[name + '_total']:.2f} s"]
+        rows.append(f"{name.capitalize():8} | " + " | ".join(values))
+    return "\n".join(rows)

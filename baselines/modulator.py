@@ -1,0 +1,180 @@
+"""From continuous thrust commands to binary valve pulses: the paper's Sigma-Delta modulator.
+
+The follower asks for a continuous thrust per valve, which may be negative. Two steps turn
+that into valve states for one valve slot (100 ms on REACSA):
+
+1. `redistribute_negative_thrust`: a valve cannot push negatively, but its co-located
+   opposite valve (same mount point, opposite direction, found by `opposing_valve_pairs`)
+   gives exactly that wrench. Each pair's commands (fa, fb) become (max(fa - fb, 0),
+   max(fb - fa, 0)): the same net wrench, and no propellant spent on two valves that cancel.
+   A negative command on a valve without an opposite is dropped (clipped to 0).
+2. `SigmaDeltaModulator.step`: per valve, integrate desired minus delivered impulse and open
+   the valve for the slot when the integral reaches the firing threshold (paper, sec. III-B).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+
+import numpy as np
+
+from ff_gym.params import PlatformParams
+
+GEOMETRY_TOLERANCE = 1e-9  # m for mount points, and for unit force directions
+
+
+def opposing_valve_pairs(params: PlatformParams) -> tuple[tuple[int, int], ...]:
+    """Pairs (a, b), a < b, of valves at the same mount point pushing in opposite directions.
+
+    Read from the thruster geometry; each valve is in at most one pair (REACSA:
+    (0, 1), (2, 3), (4, 5), (6, 7)).
+    """
+    units = params.thrusters.units
+    pairs: list[tuple[int, int]] = []
+    paired: set[int] = set()
+    for a, unit_a in enumerate(units):
+        for b in range(a + 1, len(units)):
+            unit_b = units[b]
+            same_mount = all(
+                math.isclose(p, q, abs_tol=GEOMETRY_TOLERANCE)
+                for p, q in zip(unit_a.mount_point, unit_b.mount_point)
+            )
+            opposite = all(
+                math.isclose(p, -q, abs_tol=GEOMETRY_TOLERANCE)
+                for p, q in zip(unit_a.direction, unit_b.direction)
+            )
+            if same_mount and opposite and not {a, b} & paired:
+                pairs.append((a, b))
+                paired.update((a, b))
+    return tuple(pairs)
+
+
+def redistribute_negative_thrust(
+    thrust_n: Sequence[float] | np.ndarray, pairs: Sequence[tuple[int, int]]
+) -> np.ndarray:
+    """Non-negative valve thrusts (N) with the same body wrench as the signed `thrust_n`.
+
+    Per opposing pair (a, b): (fa, fb) -> (max(fa - fb, 0), max(fb - fa, 0)), exactly the
+    same wrench. Negatives left on valves outside any pair clip to 0 (that wrench is lost).
+    """
+    thrust = np.asarray(thrust_n, dtype=float)
+    if thrust.ndim != 1:
+        raise ValueError(f"thrust_n: must be one-dimensional, got shape {thrust.shape}")
+    values = thrust.tolist()  # plain floats: several times faster than numpy scalars
+    if not all(map(math.isfinite, values)):
+        raise ValueError("thrust_n: must be finite (got NaN or inf)")
+    for a, b in pairs:
+        if not (0 <= a < len(values) and 0 <= b < len(values)) or a == b:
+            raise ValueError(f"pairs: ({a}, {b}) is not a pair of the {len(values)} valves")
+        net = values[a] - values[b]
+        values[a], values[b] = (net, 0.0) if net > 0.0 else (0.0, -net)
+    return np.array([value if value > 0.0 else 0.0 for value in values])
+
+
+class SigmaDeltaModulator:
+    """Per-valve Sigma-Delta modulation of thrust (N) into one on/off state per valve slot.
+
+    Each slot, valve i's integrator w_i (N s, desired minus delivered impulse) gains the
+    slot's desired impulse f_i * slot_s; when w_i >= threshold_fraction * epsilon the valve
+    opens for the slot and w_i loses one pulse, epsilon = nominal_thrust_n * slot_s (the
+    paper: one pulse resets the integrator). Desired thrust above nominal is clipped to
+    nominal: a valve cannot deliver more, and the integrator then cannot wind up.
+
+    With inputs in [0, nominal], w stays in [(threshold_fraction - 1) epsilon,
+    threshold_fraction * epsilon): the delivered impulse never differs from the desired one
+    by more than a pulse. The paper fires at one full pulse (threshold_fraction = 1), so
+    delivery lags by up to a pulse and by half a pulse on average. The default, 0.5, rounds
+    instead: the error stays within half a pulse either way, with no mean lag (a smaller
+    phase lag in the closed loop) at the same long-run propellant use. Delivered impulse
+    is taken to be nominal; thrust spread and decay are left to the closed loop.
+    """
+
+    def __init__(
+        self,
+        valve_count: int,
+        nominal_thrust_n: float,
+        slot_s: float,
+        threshold_fraction: float = 0.5,
+    ):
+        if not isinstance(valve_count, numbers.Integral) or valve_count < 1:
+            raise ValueError(f"valve_count: must be a positive integer, got {valve_count!r}")
+        for name, value in (("nominal_thrust_n", nominal_thrust_n), ("slot_s", slot_s)):
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: must be positive and finite, got {value!r}")
+        if not (isinstance(threshold_fraction, numbers.Real) and 0 < threshold_fraction <= 1):
+            raise ValueError(f"threshold_fraction: must lie in (0, 1], got {threshold_fraction!r}")
+        self._valve_count = int(valve_count)
+        self._nominal_thrust_n = float(nominal_thrust_n)
+        self._slot_s = float(slot_s)
+        self._threshold_fraction = float(threshold_fraction)
+        self._pulse_n_s = self._nominal_thrust_n * self._slot_s
+        self._threshold_n_s = self._threshold_fraction * self._pulse_n_s
+        self._integrators = [0.0] * self._valve_count
+
+    @classmethod
+    def for_platform(
+        cls, params: PlatformParams, threshold_fraction: float = 0.5
+    ) -> SigmaDeltaModulator:
+        """A modulator with the platform's valve count, nominal thrust and valve slot."""
+        return cls(
+            params.thrusters.count,
+            params.thrusters.nominal_thrust_n,
+            1.0 / params.rates.valve_hz,
+            threshold_fraction,
+        )
+
+    @property
+    def pulse_impulse_n_s(self) -> float:
+        """epsilon: the impulse (N s) of one valve open for one slot at nominal thrust."""
+        return self._pulse_n_s
+
+    @property
+    def threshold_fraction(self) -> float:
+        return self._threshold_fraction
+
+    @property
+    def integrators(self) -> tuple[float, ...]:
+        """Desired minus delivered impulse (N s) per valve, after the last step."""
+        return tuple(self._integrators)
+
+    def reset(self) -> None:
+        """Zero every integrator (a new run)."""
+        self._integrators = [0.0] * self._valve_count
+
+    def step(self, thrust_n: Sequence[float] | np.ndarray) -> tuple[bool, ...]:
+        """Valve states for this slot from the desired thrust per valve (N, >= 0, held).
+
+        Call once per slot with the thrust sampled at the slot's start, after
+        `redistribute_negative_thrust`. Returns True for each valve to open.
+        """
+        demands = self._checked_demands(thrust_n)
+        nominal, slot, threshold, pulse = (
+            self._nominal_thrust_n,
+            self._slot_s,
+            self._threshold_n_s,
+            self._pulse_n_s,
+        )
+        integrators = self._integrators
+        opened = []
+        for i, demand in enumerate(demands):
+            w = integrators[i] + min(demand, nominal) * slot
+            fire = w >= threshold
+            integrators[i] = w - pulse if fire else w
+            opened.append(fire)
+        return tuple(opened)
+
+    def _checked_demands(self, thrust_n: Sequence[float] | np.ndarray) -> list[float]:
+        values = thrust_n.tolist() if isinstance(thrust_n, np.ndarray) else list(thrust_n)
+        if len(values) != self._valve_count:
+            raise ValueError(f"thrust_n: must have {self._valve_count} entries, not {len(values)}")
+        try:
+            demands = [float(v) for v in values]
+        except (TypeError, ValueError):
+            raise ValueError("thrust_n: must be a sequence of numbers") from None
+        for i, demand in enumerate(demands):
+            if not 0.0 <= demand < math.inf:
+                problem = "NaN" if demand != demand else f"{demand} (need finite, >= 0)"
+                raise ValueError(f"thrust_n[{i}]: is {problem}")
+        return demands

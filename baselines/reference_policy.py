@@ -1,0 +1,199 @@
+"""The paper's stack as one policy: planner, TVLQR, Sigma-Delta modulator, estimator.
+
+Point it at a `ff_gym.env.FloatingPlatformEnv` (simulated or the hardware subclass: it
+only needs the env's ``params``, ``dt`` and ``action_form``) and call it with each
+observation::
+
+    policy = ReferencePolicy(env)
+    observation, info = env.reset(seed=1)
+    policy.reset(observation)                 # plans from the measured start to the goal
+    while True:
+        observation, reward, terminated, truncated, info = env.step(policy(observation))
+
+It reads only what the sensors give (the observation's measured pose and wheel speed
+and the reference), never ``info``. Per 100 Hz step (section III-B, fig. 2):
+
+1. the estimator (`ff_gym.estimation.StateEstimator`) predicts with the input it
+   commanded on the previous step and corrects with the new measurement; a measurement
+   equal to the previous one bit for bit is taken as a dropped sample (noisy sensors
+   never repeat exactly) and only predicted over;
+2. TVLQR gives u = u0(t) + K(t)(x_fb - x0(t)) about the plan, where x_fb is the
+   estimate plus the velocity change the modulator still owes: B(theta) times each
+   valve's integrator (desired minus delivered impulse, N s). A pulse delivers its
+   impulse in one lump; without this term the follower sees the ripple of its own
+   pulses as tracking error and fires opposing valves against it. This is an addition
+   to the paper (``quantization_feedback=False`` gives the paper's plain loop); on the
+   flat floor it cuts valve time by about a third at the same gains (measured with
+   the Monte Carlo, see docs/results.md);
+3. the wheel gets its torque every step (clipped to its limit); at the start of each
+   valve slot the thrust commands, with negative ones moved to the co-located opposite
+   valve (`baselines.modulator.redistribute_negative_thrust`), go through the
+   Sigma-Delta modulator, whose pulses are held for the slot.
+
+On reset it plans with `baselines.planner` from the measured pose, at rest, to the
+observation's reference (the goal); a start already within the success set of the goal
+(the stabilize task) or a given ``trajectory`` skips planning.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from baselines.modulator import (
+    SigmaDeltaModulator,
+    opposing_valve_pairs,
+    redistribute_negative_thrust,
+)
+from baselines.planner import PlannerSettings, cached_planner
+from baselines.trajectory import Trajectory
+from baselines.tvlqr import TVLQRFollower, TVLQRWeights
+from ff_gym.estimation import EstimatorTuning, StateEstimator
+from ff_gym.model import STATE_DIM, PlatformModel
+from ff_gym.sensors import wrap_angle
+from ff_gym.tasks import SuccessThresholds, task_errors
+
+MEASUREMENT_SIZE = 4  # observation: measured [x, y, theta, omega_rw], then the reference
+
+
+def hold_trajectory(state: np.ndarray, model: PlatformModel, duration_s: float = 1.0) -> Trajectory:
+    """A plan that stays at `state` at rest with zero input (TVLQR then holds it)."""
+    rest = np.array(state, dtype=float)
+    rest[3:6] = 0.0
+    states = np.array([rest, rest])
+    inputs = np.zeros((2, model.input_dim))
+    derivatives = np.array([model.f(rest, inputs[0])] * 2)
+    return Trajectory(np.array([0.0, duration_s]), states, inputs, derivatives, 0.0, 0.0)
+
+
+class ReferencePolicy:
+    """Planner + TVLQR + Sigma-Delta + estimator, acting on the env's observations.
+
+    `reset(observation, trajectory=None)` before each episode, then ``policy(observation)``
+    returns the action for the env's action form (it must have ``encode(torque_nm,
+    valves)``: the default continuous form does). Attributes after reset: ``trajectory``
+    (the plan followed), ``plan_time_s`` (wall time of planning and TVLQR gains).
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        planner_settings: PlannerSettings | None = None,
+        weights: TVLQRWeights | None = None,
+        estimator_tuning: EstimatorTuning | None = None,
+        success: SuccessThresholds | None = None,
+        quantization_feedback: bool = True,
+    ):
+        base = env.unwrapped
+        self.params = params = base.params
+        self.action_form = base.action_form
+        if not hasattr(self.action_form, "encode"):
+            raise ValueError(
+                f"ReferencePolicy needs an action form with encode(); the env's "
+                f"{self.action_form.name!r} has none: use action_type='continuous'"
+            )
+        self.dt = base.dt
+        self.model = PlatformModel(params)
+        self.planner = cached_planner(params, planner_settings or PlannerSettings())
+        self.weights = weights or TVLQRWeights()
+        self.estimator = StateEstimator(params, estimator_tuning)
+        self.success = success or SuccessThresholds()
+        self.quantization_feedback = quantization_feedback
+        body = params.body
+        wrench = self.model.body_wrench_matrix[:, 1:]
+        # Owed impulse -> owed body-frame velocity: per valve, force / m and torque / I.
+        self._owed_velocity_per_impulse = wrench / np.array(
+            [[body.mass_kg], [body.mass_kg], [body.yaw_inertia_kg_m2]]
+        )
+        thrusters = params.thrusters
+        self._nominal_thrust = thrusters.nominal_thrust_n
+        self._torque_limit = params.wheel.torque_limit_nm
+        self._steps_per_slot = params.rates.steps_per_valve_slot
+        self._pairs = opposing_valve_pairs(params)
+        # The paper's threshold, one pulse: in the closed-loop search (see TVLQRWeights) it
+        # spent less valve time than rounding at half a pulse.
+        self.modulator = SigmaDeltaModulator(
+            thrusters.count,
+            thrusters.nominal_thrust_n,
+            self._steps_per_slot * self.dt,
+            threshold_fraction=1.0,
+        )
+        self.trajectory: Trajectory | None = None
+        self.follower: TVLQRFollower | None = None
+        self.plan_time_s = 0.0
+        self._valves: tuple[bool, ...] = (False,) * thrusters.count
+
+    def reset(self, observation: np.ndarray, trajectory: Trajectory | None = None) -> Trajectory:
+        """Start an episode from its first observation; plan unless given a trajectory."""
+        observation = self._checked(observation)
+        measured = observation[:MEASUREMENT_SIZE]
+        self.estimator.reset(measured)
+        started = time.perf_counter()
+        if trajectory is None:
+            start = np.zeros(STATE_DIM)
+            start[[0, 1, 2, 6]] = measured
+            goal = observation[MEASUREMENT_SIZE:].copy()
+            errors = task_errors(tuple(start), tuple(goal))
+            if errors.within(self.success):
+                trajectory = hold_trajectory(goal, self.model)
+            else:
+                goal[2] = start[2] + wrap_angle(goal[2] - start[2])
+                trajectory = self.planner.plan(start, goal)
+        self.trajectory = trajectory
+        self.follower = TVLQRFollower(trajectory, self.params, self.weights)
+        self.plan_time_s = time.perf_counter() - started
+        self.modulator.reset()
+        self._step = 0
+        self._previous_measurement = measured
+        self._commanded = np.zeros(self.model.input_dim)
+        self._valves = (False,) * self.params.thrusters.count
+        return trajectory
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        """The action for this observation (one env step of ``dt`` s)."""
+        if self.follower is None:
+            raise RuntimeError("call reset(observation) before using the policy")
+        measured = self._checked(observation)[:MEASUREMENT_SIZE]
+        if self._step > 0:
+            fresh = not np.array_equal(measured, self._previous_measurement)
+            self.estimator.step(measured, self._commanded, fresh=fresh)
+        self._previous_measurement = measured
+        t = self._step * self.dt
+        state = self.estimator.state
+        if self.quantization_feedback:
+            state = self._with_owed_velocity(state)
+        command = self.follower.control(t, state)
+        torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
+        if self._step % self._steps_per_slot == 0:
+            thrust = redistribute_negative_thrust(command[1:], self._pairs)
+            self._valves = self.modulator.step(thrust)
+        self._step += 1
+        commanded = self._commanded
+        commanded[0] = torque
+        commanded[1:] = self._valves
+        commanded[1:] *= self._nominal_thrust
+        return self.action_form.encode(torque, self._valves)
+
+    def _with_owed_velocity(self, state: np.ndarray) -> np.ndarray:
+        """The state plus the velocity the modulator's integrators still owe."""
+        body_x, body_y, yaw_rate = self._owed_velocity_per_impulse @ self.modulator.integrators
+        c, s = math.cos(state[2]), math.sin(state[2])
+        state[3] += c * body_x - s * body_y
+        state[4] += s * body_x + c * body_y
+        state[5] += yaw_rate
+        return state
+
+    @staticmethod
+    def _checked(observation: Any) -> np.ndarray:
+        observation = np.asarray(observation, dtype=float)
+        if observation.shape != (MEASUREMENT_SIZE + STATE_DIM,):
+            raise ValueError(
+                f"observation must have shape ({MEASUREMENT_SIZE + STATE_DIM},), "
+                f"got {observation.shape}"
+            )
+        if not np.all(np.isfinite(observation)):
+            raise ValueError("observation has non-finite entries")
+        return observation

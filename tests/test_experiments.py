@@ -1,0 +1,75 @@
+"""The experiments and the ``ff-gym`` CLI: summaries with their documented keys, figures."""
+
+import json
+
+import numpy as np
+import pytest
+
+from baselines import cli, experiments
+
+MONTECARLO_KEYS = {
+    "episodes",
+    "success_rate",
+    "time_to_success_s",
+    "tracking_error_m_mean",
+    "tracking_error_rad_mean",
+    "propellant_ratio_median",
+    "plan_time_s_median",
+    "wall_s",
+    "episodes_detail",
+}
+EPISODE_KEYS = {
+    "start",
+    "plan_duration_s",
+    "time_to_success_s",
+    "tracking_error_m",
+    "tracking_error_rad",
+    "valve_open_time_s",
+    "propellant_ratio",
+}
+
+
+def test_montecarlo_seeds_are_reproducible_and_distinct():
+    seeds = experiments.montecarlo_seeds(50, 7)
+    assert seeds == experiments.montecarlo_seeds(50, 7)
+    assert len(set(seeds)) == 50 and seeds != experiments.montecarlo_seeds(50, 8)
+    with pytest.raises(ValueError, match="episodes"):
+        experiments.montecarlo_seeds(0, 7)
+
+
+def test_montecarlo_cli_writes_its_summary_and_figure(tmp_path, capsys):
+    cli.main(
+        ["montecarlo", "--episodes", "2", "--seed", "3", "--workers", "1", "--out", str(tmp_path)]
+    )
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary) >= MONTECARLO_KEYS
+    assert summary["episodes"] == 2 and len(summary["episodes_detail"]) == 2
+    assert {"median", "max"} <= set(summary["time_to_success_s"])
+    for record in summary["episodes_detail"]:
+        assert set(record) >= EPISODE_KEYS
+        assert record["success"] and record["time_to_success_s"] <= record["plan_duration_s"] + 15
+    assert summary["success_rate"] == 1.0
+    starts = np.array([r["start"] for r in summary["episodes_detail"]])
+    assert np.all(np.abs(starts[:, 0]) <= 2) and np.all(np.abs(starts[:, 1]) <= 4)
+    assert (tmp_path / "montecarlo.png").stat().st_size > 10_000
+    assert '"success_rate": 1.0' in capsys.readouterr().out
+
+
+def test_line_reports_the_on_time_table(tmp_path, capsys):
+    cli.main(["line", "--out", str(tmp_path), "--floor", "flat"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    times = summary["valve_on_time_s"]
+    assert len(times["optimal"]) == len(times["followed"]) == 8
+    assert times["followed_total"] > 0 and times["optimal_total"] > 0
+    assert summary["tracking_error_m_mean"] < 0.025
+    assert summary["tracking_error_rad_mean"] < 0.01
+    assert "Optimal" in capsys.readouterr().out
+    for name in ("ground_track", "coordinates", "velocities", "actuation"):
+        assert (tmp_path / f"line_{name}.png").exists()
+
+
+def test_bad_floor_is_rejected():
+    with pytest.raises(ValueError, match="floor"):
+        experiments.make_env("FloatingPlatform-v0", "bumpy")
+    with pytest.raises(SystemExit):
+        cli.main(["demo", "--floor", "bumpy"])

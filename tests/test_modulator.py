@@ -1,0 +1,190 @@
+"""The Sigma-Delta modulator and the handling of negative thrust commands."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from baselines.modulator import (
+    SigmaDeltaModulator,
+    opposing_valve_pairs,
+    redistribute_negative_thrust,
+)
+from ff_gym.model import PlatformModel
+from ff_gym.params import load_platform
+
+NOMINAL_N, SLOT_S = 10.0, 0.1
+PULSE_N_S = NOMINAL_N * SLOT_S
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_platform()
+
+
+def impulse_errors(modulator, demands):
+    """Desired minus delivered impulse (N s) after each slot, per valve: (slots, valves)."""
+    desired = np.cumsum(np.minimum(demands, NOMINAL_N) * SLOT_S, axis=0)
+    delivered = np.cumsum([modulator.step(row) for row in demands], axis=0) * PULSE_N_S
+    return desired - delivered
+
+
+slot_sequences = st.lists(
+    st.lists(st.floats(0.0, NOMINAL_N), min_size=3, max_size=3), min_size=1, max_size=200
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(demands=slot_sequences, threshold_fraction=st.sampled_from([0.5, 0.25, 1.0]))
+def test_delivered_impulse_tracks_desired_within_one_pulse(demands, threshold_fraction):
+    modulator = SigmaDeltaModulator(3, NOMINAL_N, SLOT_S, threshold_fraction)
+    errors = impulse_errors(modulator, np.array(demands))
+    # The integrator's invariant: w in [(fraction - 1) epsilon, fraction epsilon).
+    assert np.all(errors >= (threshold_fraction - 1) * PULSE_N_S - 1e-9)
+    assert np.all(errors < threshold_fraction * PULSE_N_S + 1e-9)
+    np.testing.assert_allclose(modulator.integrators, errors[-1], atol=1e-9)
+
+
+def test_default_threshold_keeps_the_error_within_half_a_pulse():
+    modulator = SigmaDeltaModulator(8, NOMINAL_N, SLOT_S)
+    demands = np.random.default_rng(7).uniform(0.0, NOMINAL_N, size=(2000, 8))
+    errors = impulse_errors(modulator, demands)
+    assert modulator.threshold_fraction == 0.5
+    assert np.abs(errors).max() <= PULSE_N_S / 2 + 1e-9
+    assert abs(errors.mean()) < 0.05 * PULSE_N_S  # rounding: no systematic lag
+
+
+def test_paper_threshold_lags_by_up_to_a_pulse():
+    modulator = SigmaDeltaModulator(8, NOMINAL_N, SLOT_S, threshold_fraction=1.0)
+    demands = np.random.default_rng(8).uniform(0.0, NOMINAL_N, size=(2000, 8))
+    errors = impulse_errors(modulator, demands)
+    assert errors.min() >= -1e-9 and errors.max() < PULSE_N_S + 1e-9
+    assert errors.mean() == pytest.approx(PULSE_N_S / 2, rel=0.1)
+
+
+@pytest.mark.parametrize("threshold_fraction", [0.5, 1.0])
+def test_full_demand_opens_the_valve_in_every_slot_from_the_first(threshold_fraction):
+    modulator = SigmaDeltaModulator(1, NOMINAL_N, SLOT_S, threshold_fraction)
+    assert [modulator.step([NOMINAL_N])[0] for _ in range(50)] == [True] * 50
+
+
+def test_constant_thirty_percent_gives_thirty_percent_duty_cycle():
+    modulator = SigmaDeltaModulator(2, NOMINAL_N, SLOT_S)
+    pulses = [modulator.step([0.3 * NOMINAL_N, 0.0]) for _ in range(1000)]
+    on_slots = np.sum(pulses, axis=0)
+    assert abs(on_slots[0] - 300) <= 1
+    assert on_slots[1] == 0
+    # Evenly spread, not bunched: every 10 slots hold 3 pulses (within one).
+    counts = np.add.reduceat(np.array(pulses)[:, 0], np.arange(0, 1000, 10))
+    assert set(counts) <= {2, 3, 4}
+
+
+def test_demand_above_nominal_is_clipped_without_windup():
+    modulator = SigmaDeltaModulator(1, NOMINAL_N, SLOT_S)
+    assert all(modulator.step([3 * NOMINAL_N]) == (True,) for _ in range(20))
+    assert modulator.integrators[0] == pytest.approx(0.0, abs=1e-12)
+    assert not any(modulator.step([0.0])[0] for _ in range(20))  # nothing stored up
+
+
+def test_reset_zeros_the_integrators_and_integrators_is_a_copy():
+    modulator = SigmaDeltaModulator(2, NOMINAL_N, SLOT_S)
+    modulator.step([4.0, 1.0])
+    integrators = modulator.integrators
+    assert integrators == pytest.approx((0.4, 0.1))
+    modulator.step([4.0, 1.0])
+    assert integrators == pytest.approx((0.4, 0.1))
+    modulator.reset()
+    assert modulator.integrators == (0.0, 0.0)
+
+
+def test_for_platform_reads_valves_thrust_and_slot(params):
+    modulator = SigmaDeltaModulator.for_platform(params)
+    assert len(modulator.integrators) == params.thrusters.count
+    expected = params.thrusters.nominal_thrust_n / params.rates.valve_hz
+    assert modulator.pulse_impulse_n_s == pytest.approx(expected)
+
+
+def test_opposing_pairs_of_reacsa(params):
+    assert opposing_valve_pairs(params) == ((0, 1), (2, 3), (4, 5), (6, 7))
+
+
+def test_opposing_pairs_come_from_the_geometry():
+    units = [
+        {"direction": [1.0, 0.0], "mount_point": [0.0, 0.3]},
+        {"direction": [0.0, 1.0], "mount_point": [0.3, 0.0]},  # no opposite
+        {"direction": [-1.0, 0.0], "mount_point": [0.0, 0.3]},
+        {"direction": [-1.0, 0.0], "mount_point": [0.0, -0.3]},  # opposite elsewhere
+        {"direction": [1.0, 0.0], "mount_point": [0.0, 0.3]},  # 0 is already paired
+    ]
+    params = load_platform(overrides={"thrusters.units": units})
+    assert opposing_valve_pairs(params) == ((0, 2),)
+
+
+@settings(max_examples=100, deadline=None)
+@given(commands=st.lists(st.floats(-20.0, 20.0), min_size=8, max_size=8))
+def test_redistribution_keeps_the_body_wrench(params, commands):
+    wrench = PlatformModel(params).body_wrench_matrix[:, 1:]
+    thrust = redistribute_negative_thrust(commands, opposing_valve_pairs(params))
+    assert np.all(thrust >= 0.0)
+    np.testing.assert_allclose(wrench @ thrust, wrench @ np.array(commands), atol=1e-9)
+    for a, b in opposing_valve_pairs(params):
+        assert min(thrust[a], thrust[b]) == 0.0  # never two valves that cancel
+
+
+def test_redistribution_moves_a_negative_command_to_the_opposite_valve():
+    thrust = redistribute_negative_thrust([-2.0, 0.5, 3.0, -1.0], [(0, 1)])
+    np.testing.assert_allclose(thrust, [0.0, 2.5, 3.0, 0.0])  # valve 3 has no opposite
+
+
+def test_redistribution_does_not_change_its_input():
+    commands = np.array([-2.0, 1.0])
+    redistribute_negative_thrust(commands, [(0, 1)])
+    np.testing.assert_array_equal(commands, [-2.0, 1.0])
+
+
+@pytest.mark.parametrize(
+    ("thrust", "pairs", "message"),
+    [
+        ([1.0, np.nan], [(0, 1)], "finite"),
+        ([[1.0, 2.0]], [], "one-dimensional"),
+        ([1.0, 2.0], [(0, 2)], "pairs"),
+        ([1.0, 2.0], [(1, 1)], "pairs"),
+    ],
+)
+def test_redistribution_rejects_bad_input(thrust, pairs, message):
+    with pytest.raises(ValueError, match=message):
+        redistribute_negative_thrust(thrust, pairs)
+
+
+@pytest.mark.parametrize(
+    ("thrust", "message"),
+    [
+        ([1.0, 2.0], "3 entries"),
+        ([1.0, np.nan, 0.0], r"thrust_n\[1\]: is NaN"),
+        ([1.0, 0.0, -0.5], r"thrust_n\[2\]"),
+        ([np.inf, 0.0, 0.0], r"thrust_n\[0\]"),
+        (["a", 0.0, 0.0], "numbers"),
+    ],
+)
+def test_step_rejects_bad_thrust(thrust, message):
+    modulator = SigmaDeltaModulator(3, NOMINAL_N, SLOT_S)
+    with pytest.raises(ValueError, match=message):
+        modulator.step(thrust)
+    assert modulator.integrators == (0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        ((0, NOMINAL_N, SLOT_S), "valve_count"),
+        ((2.5, NOMINAL_N, SLOT_S), "valve_count"),
+        ((3, 0.0, SLOT_S), "nominal_thrust_n"),
+        ((3, None, SLOT_S), "nominal_thrust_n"),
+        ((3, NOMINAL_N, float("nan")), "slot_s"),
+        ((3, NOMINAL_N, SLOT_S, 0.0), "threshold_fraction"),
+        ((3, NOMINAL_N, SLOT_S, 1.5), "threshold_fraction"),
+    ],
+)
+def test_constructor_rejects_bad_arguments(arguments, message):
+    with pytest.raises(ValueError, match=message):
+        SigmaDeltaModulator(*arguments)

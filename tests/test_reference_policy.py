@@ -1,0 +1,83 @@
+"""The reference policy in the env: reaches goals, holds against the impulse, checks input."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ff_gym  # noqa: F401
+from baselines.episode import run_episode
+from baselines.reference_policy import ReferencePolicy, hold_trajectory
+from ff_gym.model import PlatformModel
+
+WHEEL = 27.2
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = gym.make("FloatingPlatform-v0")  # uneven floor, sensor noise on
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "start",
+    [(0.4, -0.3, 0.5), (-0.3, 0.5, -1.5), (0.6, 0.2, 1.2)],
+)
+def test_reaches_the_goal_from_seeded_short_starts(env, start):
+    policy = ReferencePolicy(env)
+    log = run_episode(env, policy, seed=5, options={"start_state": start})
+    plan = log.trajectory
+    assert plan is not None and plan.duration_s < 40.0
+    assert math.isfinite(log.time_to_success_s), "the episode never entered the success set"
+    assert log.time_to_success_s <= plan.duration_s + 15.0
+    position_error, yaw_error = log.tracking_errors()
+    assert position_error < 0.025 and yaw_error < 0.01
+    # It planned from what it measured: the plan starts within sensor noise of the truth.
+    assert np.hypot(*(plan.states[0, :2] - log.states[0, :2])) < 0.02
+
+
+def test_same_seed_same_episode(env):
+    runs = [
+        run_episode(env, ReferencePolicy(env), seed=9, options={"start_state": (0.3, 0.3, 1.0)})
+        for _ in range(2)
+    ]
+    assert np.array_equal(runs[0].states, runs[1].states)
+    assert np.array_equal(runs[0].valves, runs[1].valves)
+
+
+def test_holds_the_origin_after_the_paper_impulse():
+    env = gym.make("FloatingPlatformStabilize-v0", max_episode_steps=3000)
+    policy = ReferencePolicy(env)
+    controlled = run_episode(env, policy, seed=1)
+    uncontrolled = run_episode(env, None, seed=1)
+    assert policy.trajectory.duration_s == pytest.approx(1.0)  # a hold, no plan
+    distance, yaw = controlled.hold_errors(10.0)
+    free_distance, free_yaw = uncontrolled.hold_errors(10.0)
+    assert distance < 0.03 and yaw < math.radians(2.0)
+    assert free_distance > 5 * distance and free_yaw > 5 * yaw
+    env.close()
+
+
+def test_follows_a_given_trajectory_without_planning(env):
+    model = PlatformModel(env.unwrapped.params)
+    hold = hold_trajectory(np.array([0.2, -0.1, 0.3, 0, 0, 0, WHEEL]), model, 5.0)
+    policy = ReferencePolicy(env)
+    observation, _ = env.reset(seed=2, options={"start_state": (0.2, -0.1, 0.3)})
+    assert policy.reset(observation, trajectory=hold) is hold
+    action = policy(observation)
+    assert env.action_space.contains(action)
+
+
+def test_bad_observations_and_action_forms_raise(env):
+    policy = ReferencePolicy(env)
+    with pytest.raises(RuntimeError, match="reset"):
+        policy(np.zeros(11))
+    with pytest.raises(ValueError, match="shape"):
+        policy.reset(np.zeros(7))
+    with pytest.raises(ValueError, match="non-finite"):
+        policy.reset(np.full(11, np.nan))
+    binary = gym.make("FloatingPlatform-v0", action_type="multibinary")
+    with pytest.raises(ValueError, match="continuous"):
+        ReferencePolicy(binary)
