@@ -67,11 +67,20 @@ class EpisodeLog:
         yaw = np.abs(wrap_angle(self.states[during, 2] - self.references[during, 2]))
         return float(np.mean(position)), float(np.mean(yaw))
 
-    def propellant_ratio(self) -> float:
-        """Valve open time followed over planned (sum over valves); NaN without a plan."""
+    def planned_valve_on_time_s(self) -> np.ndarray | None:
+        """The plan's on-time per valve over the episode's span (a goal episode ends at
+        success, often before the plan's last seconds); None without a plan."""
         if self.trajectory is None:
+            return None
+        return self.trajectory.valve_on_time_s(self.nominal_thrust_n, float(self.times_s[-1]))
+
+    def propellant_ratio(self) -> float:
+        """Valve open time followed over planned in the same span (sum over valves); NaN
+        without a plan."""
+        planned_per_valve = self.planned_valve_on_time_s()
+        if planned_per_valve is None:
             return math.nan
-        planned = float(np.sum(self.trajectory.valve_on_time_s(self.nominal_thrust_n)))
+        planned = float(np.sum(planned_per_valve))
         return float(np.sum(self.valve_open_time_s)) / planned if planned > 0 else math.inf
 
     def hold_errors(self, last_s: float) -> tuple[float, float]:
@@ -101,9 +110,7 @@ class EpisodeLog:
             "valve_open_time_total_s": float(np.sum(self.valve_open_time_s)),
             "valve_impulse_total_n_s": float(np.sum(self.valve_impulse_n_s)),
             "planned_valve_on_time_s": (
-                [float(v) for v in self.trajectory.valve_on_time_s(self.nominal_thrust_n)]
-                if self.trajectory
-                else None
+                None if self.trajectory is None else self.planned_valve_on_time_s().tolist()
             ),
             "propellant_ratio": self.propellant_ratio(),
             "wheel_saturated_s": self.wheel_saturated_s(),

@@ -161,11 +161,10 @@ def run_montecarlo(
         "wall_s": time.perf_counter() - started,
         "episodes_detail": records,
     }
-    env = make_env("FloatingPlatform-v0", floor)
-    floor_size = env.unwrapped.params.floor.size_m
-    figures.plot_montecarlo(logs, out / "montecarlo.png", floor_size)
-    env.close()
     write_summary(out, summary)
+    env = make_env("FloatingPlatform-v0", floor)
+    figures.plot_montecarlo(logs, out / "montecarlo.png", env.unwrapped.params.floor.size_m)
+    env.close()
     return summary
 
 
@@ -184,15 +183,14 @@ def run_demo(seed: int, out: Path, floor: str = "random") -> dict[str, Any]:
         **log.summary(),
         "slope_valve_time_s": slope_valve_time_s(log, env),
     }
+    write_summary(out, summary)
     _episode_figures(log, env, out, "demo")
     env.close()
-    write_summary(out, summary)
     return summary
 
 
 def _episode_figures(log: EpisodeLog, env: gym.Env, out: Path, name: str) -> None:
     params = env.unwrapped.params
-    out.mkdir(parents=True, exist_ok=True)
     figures.plot_ground_track([log], out / f"{name}_ground_track.png", params.floor.size_m)
     figures.plot_coordinates(log, out / f"{name}_coordinates.png")
     figures.plot_velocities(log, out / f"{name}_velocities.png")
@@ -228,11 +226,11 @@ def run_stabilize(out: Path, seed: int = 0, hold_window_s: float = 60.0) -> dict
             "wheel_saturated_s": log.wheel_saturated_s(),
             "off_floor": log.off_floor,
         }
+    write_summary(out, summary)
     params = env.unwrapped.params
     figures.plot_stabilize(controlled, uncontrolled, out / "stabilize.png", params.floor.size_m)
     _episode_figures(controlled, env, out, "stabilize_controlled")
     env.close()
-    write_summary(out, summary)
     return summary
 
 
@@ -277,9 +275,9 @@ def run_line(
         "wheel_saturated_s": log.wheel_saturated_s(),
         "final_distance_m": float(np.hypot(*(log.states[-1, :2] - goal[:2]))),
     }
+    write_summary(out, summary)
     _episode_figures(log, env, out, "line")
     env.close()
-    write_summary(out, summary)
     return summary
 
 

@@ -73,8 +73,8 @@ class ReferencePolicy:
     """Planner + TVLQR + Sigma-Delta + estimator, acting on the env's observations.
 
     `reset(observation, trajectory=None)` before each episode, then ``policy(observation)``
-    returns the action for the env's action form (it must have ``encode(torque_nm,
-    valves)``: the default continuous form does). Attributes after reset: ``trajectory``
+    returns the action for the env's default continuous action form. Attributes after
+    reset: ``trajectory``
     (the plan followed), ``plan_time_s`` (wall time of planning and TVLQR gains).
     """
 
@@ -90,10 +90,10 @@ class ReferencePolicy:
         base = env.unwrapped
         self.params = params = base.params
         self.action_form = base.action_form
-        if not hasattr(self.action_form, "encode"):
+        if self.action_form.name != "continuous":
             raise ValueError(
-                f"ReferencePolicy needs an action form with encode(); the env's "
-                f"{self.action_form.name!r} has none: use action_type='continuous'"
+                f"ReferencePolicy drives the continuous action form (a continuous wheel "
+                f"torque); the env has {self.action_form.name!r}: use action_type='continuous'"
             )
         self.dt = base.dt
         self.model = PlatformModel(params)
@@ -147,7 +147,8 @@ class ReferencePolicy:
         self.plan_time_s = time.perf_counter() - started
         self.modulator.reset()
         self._step = 0
-        self._previous_measurement = measured
+        self._previous_measurement = measured.tolist()
+        self._owed_body_velocity = [0.0, 0.0, 0.0]
         self._commanded = np.zeros(self.model.input_dim)
         self._valves = (False,) * self.params.thrusters.count
         return trajectory
@@ -157,43 +158,50 @@ class ReferencePolicy:
         if self.follower is None:
             raise RuntimeError("call reset(observation) before using the policy")
         measured = self._checked(observation)[:MEASUREMENT_SIZE]
+        measured_values = measured.tolist()
         if self._step > 0:
-            fresh = not np.array_equal(measured, self._previous_measurement)
+            fresh = measured_values != self._previous_measurement
             self.estimator.step(measured, self._commanded, fresh=fresh)
-        self._previous_measurement = measured
-        t = self._step * self.dt
+        self._previous_measurement = measured_values
         state = self.estimator.state
         if self.quantization_feedback:
-            state = self._with_owed_velocity(state)
-        command = self.follower.control(t, state)
+            self._add_owed_velocity(state)
+        command = self.follower.control(self._step * self.dt, state)
         torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
         if self._step % self._steps_per_slot == 0:
-            thrust = redistribute_negative_thrust(command[1:], self._pairs)
-            self._valves = self.modulator.step(thrust)
+            self._start_slot(command)
         self._step += 1
-        commanded = self._commanded
-        commanded[0] = torque
-        commanded[1:] = self._valves
-        commanded[1:] *= self._nominal_thrust
-        return self.action_form.encode(torque, self._valves)
+        self._commanded[0] = torque
+        action = self._slot_action.copy()  # the valves are held for the slot
+        action[0] = torque / self._torque_limit
+        return action
 
-    def _with_owed_velocity(self, state: np.ndarray) -> np.ndarray:
-        """The state plus the velocity the modulator's integrators still owe."""
-        body_x, body_y, yaw_rate = self._owed_velocity_per_impulse @ self.modulator.integrators
+    def _start_slot(self, command: np.ndarray) -> None:
+        """Modulate the valves for the slot that starts now, and hold them."""
+        thrust = redistribute_negative_thrust(command[1:], self._pairs)
+        self._valves = self.modulator.step(thrust)
+        self._commanded[1:] = self._valves
+        self._commanded[1:] *= self._nominal_thrust
+        self._slot_action = self.action_form.encode(0.0, self._valves)
+        self._owed_body_velocity = (
+            self._owed_velocity_per_impulse @ self.modulator.integrators
+        ).tolist()
+
+    def _add_owed_velocity(self, state: np.ndarray) -> None:
+        """Add the velocity the modulator's integrators still owe (they change per slot)."""
+        body_x, body_y, yaw_rate = self._owed_body_velocity
         c, s = math.cos(state[2]), math.sin(state[2])
         state[3] += c * body_x - s * body_y
         state[4] += s * body_x + c * body_y
         state[5] += yaw_rate
-        return state
 
     @staticmethod
     def _checked(observation: Any) -> np.ndarray:
-        observation = np.asarray(observation, dtype=float)
-        if observation.shape != (MEASUREMENT_SIZE + STATE_DIM,):
-            raise ValueError(
-                f"observation must have shape ({MEASUREMENT_SIZE + STATE_DIM},), "
-                f"got {observation.shape}"
-            )
-        if not np.all(np.isfinite(observation)):
+        size = MEASUREMENT_SIZE + STATE_DIM
+        if not (type(observation) is np.ndarray and observation.dtype == np.float64):
+            observation = np.asarray(observation, dtype=float)
+        if observation.shape != (size,):
+            raise ValueError(f"observation must have shape ({size},), got {observation.shape}")
+        if not math.isfinite(observation.sum()):  # NaN or inf anywhere (or an overflow)
             raise ValueError("observation has non-finite entries")
         return observation

@@ -108,10 +108,16 @@ class Trajectory:
         inputs = np.array([self.input_at(float(t)) for t in times_s])
         return states, inputs
 
-    def valve_on_time_s(self, nominal_thrust_n: float) -> np.ndarray:
-        """Planned on-time per valve (s): the integral of its thrust over nominal thrust."""
+    def valve_on_time_s(self, nominal_thrust_n: float, until_s: float = math.inf) -> np.ndarray:
+        """Planned on-time per valve (s): its thrust integrated up to `until_s` (default: the
+        whole plan), over nominal thrust."""
         thrust = self.inputs[:, 1:]
-        return np.trapezoid(thrust, self.times, axis=0) / nominal_thrust_n
+        if until_s >= self.duration_s:
+            return np.trapezoid(thrust, self.times, axis=0) / nominal_thrust_n
+        inside = self.times < until_s
+        times = np.append(self.times[inside], until_s)
+        thrust = np.vstack([thrust[inside], self.input_at(until_s)[1:]])
+        return np.trapezoid(thrust, times, axis=0) / nominal_thrust_n
 
     # ------------------------------------------------------------------ save and load
 

@@ -38,6 +38,7 @@ def test_montecarlo_seeds_are_reproducible_and_distinct():
 
 
 def test_montecarlo_cli_writes_its_summary_and_figure(tmp_path, capsys):
+    tmp_path = tmp_path / "not" / "yet"  # --out need not exist
     cli.main(
         ["montecarlo", "--episodes", "2", "--seed", "3", "--workers", "1", "--out", str(tmp_path)]
     )

@@ -107,7 +107,7 @@ def test_input_weights_must_fit_the_platform(plan, params):
 
 def test_weights_that_leave_the_wheel_speed_free_are_rejected(plan, params):
     free_wheel = TVLQRWeights(state_weights=(1e4, 1e4, 1e4, 1e3, 1e3, 1e2, 0.0))
-    with pytest.raises(ValueError, match="does not stabilize|no LQR solution"):
+    with pytest.raises(ValueError, match=r"does not stabilize|no LQR solution"):
         TVLQRFollower(plan, params, free_wheel)
 
 
