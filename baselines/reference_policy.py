@@ -23,8 +23,8 @@ and the reference), never ``info``. Per 100 Hz step (section III-B, fig. 2):
    impulse in one lump; without this term the follower sees the ripple of its own
    pulses as tracking error and fires opposing valves against it. This is an addition
    to the paper (``quantization_feedback=False`` gives the paper's plain loop); on the
-   flat floor it cuts valve time by about a third at the same gains (measured with
-   the Monte Carlo, see docs/results.md);
+   flat floor it cuts the median propellant ratio from 1.59 to 1.14 at the same gains
+   (docs/results.md);
 3. the wheel gets its torque every step (clipped to its limit); at the start of each
    valve slot the thrust commands, with negative ones moved to the co-located opposite
    valve (`baselines.modulator.redistribute_negative_thrust`), go through the
@@ -74,8 +74,8 @@ class ReferencePolicy:
 
     `reset(observation, trajectory=None)` before each episode, then ``policy(observation)``
     returns the action for the env's default continuous action form. Attributes after
-    reset: ``trajectory``
-    (the plan followed), ``plan_time_s`` (wall time of planning and TVLQR gains).
+    reset: ``trajectory`` (the plan followed), ``plan_time_s`` (wall time of planning and
+    TVLQR gains).
     """
 
     def __init__(
