@@ -22,14 +22,22 @@ from tqdm import tqdm
 
 from baselines import experiments
 
-HEADLINE_SKIP = ("episodes_detail", "valve_open_time_s", "planned_valve_on_time_s")
+HEADLINE_SKIP = ("episodes_detail",)
+PLUGIN_GROUP = "ff_gym.commands"
 
 
-def _progress(total: int, description: str):
+def _episodes_progress(total: int, description: str):
     def wrap(iterable: Iterable) -> Iterable:
         return tqdm(iterable, total=total, desc=description, unit="episode", file=sys.stderr)
 
     return wrap
+
+
+def _steps_progress(description: str):
+    def bar(total: int) -> tqdm:
+        return tqdm(total=total or None, desc=description, unit="step", file=sys.stderr)
+
+    return bar
 
 
 def _print_summary(summary: dict[str, Any], out: Path) -> None:
@@ -39,11 +47,13 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
 
 
 def _demo(args: argparse.Namespace) -> None:
-    _print_summary(experiments.run_demo(args.seed, args.out, args.floor), args.out)
+    summary = experiments.run_demo(args.seed, args.out, args.floor, _steps_progress("demo"))
+    _print_summary(summary, args.out)
 
 
 def _stabilize(args: argparse.Namespace) -> None:
-    _print_summary(experiments.run_stabilize(args.out, args.seed), args.out)
+    summary = experiments.run_stabilize(args.out, args.seed, progress=_steps_progress("stabilize"))
+    _print_summary(summary, args.out)
 
 
 def _montecarlo(args: argparse.Namespace) -> None:
@@ -53,15 +63,41 @@ def _montecarlo(args: argparse.Namespace) -> None:
         args.out,
         args.floor,
         args.workers,
-        progress=_progress(args.episodes, "Monte Carlo"),
+        progress=_episodes_progress(args.episodes, "Monte Carlo"),
     )
     _print_summary(summary, args.out)
 
 
 def _line(args: argparse.Namespace) -> None:
-    summary = experiments.run_line(args.out, args.seed, args.floor)
+    summary = experiments.run_line(
+        args.out, args.seed, args.floor, progress=_steps_progress("line")
+    )
     _print_summary(summary, args.out)
     print(experiments.on_time_table(summary))
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def seed_int(text: str) -> int:
+    """argparse type: a seed, an integer >= 0."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
+    return value
+
+
+def out_dir(text: str) -> Path:
+    """argparse type: a directory to write to (created when missing), checked up front."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{path} exists and is not a directory")
+    return path
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,8 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     def add(name: str, help_text: str, func, default_out: str, floor: bool = True):
         command = commands.add_parser(name, help=help_text, description=help_text)
-        command.add_argument("--out", type=Path, default=Path("out") / default_out)
-        command.add_argument("--seed", type=int, default=0)
+        command.add_argument("--out", type=out_dir, default=Path("out") / default_out)
+        command.add_argument("--seed", type=seed_int, default=0)
         if floor:
             command.add_argument("--floor", choices=experiments.FLOORS, default="random")
         command.set_defaults(func=func)
@@ -90,11 +126,20 @@ def build_parser() -> argparse.ArgumentParser:
     montecarlo = add(
         "montecarlo", "the paper's Monte Carlo of random starts", _montecarlo, "montecarlo"
     )
-    montecarlo.add_argument("--episodes", type=int, default=100)
-    montecarlo.add_argument("--workers", type=int, default=None, help="default: CPU count")
+    montecarlo.add_argument("--episodes", type=positive_int, default=100)
+    montecarlo.add_argument(
+        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
+    )
     add("line", "the 2.2 m straight line with a 180 deg turn (table III)", _line, "line")
-    for plugin in entry_points(group="ff_gym.commands"):
-        plugin.load()(commands)
+    for plugin in entry_points(group=PLUGIN_GROUP):
+        try:
+            plugin.load()(commands)
+        except Exception as error:  # a broken plugin must not take the simulation commands
+            print(
+                f"ff-gym: subcommands of {plugin.name!r} ({plugin.value}) are unavailable: "
+                f"{type(error).__name__}: {error}",
+                file=sys.stderr,
+            )
     return parser
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -94,25 +95,32 @@ class EpisodeLog:
         return float(np.max(distance)), float(np.max(yaw))
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready metrics of this episode."""
+        """JSON-ready metrics of this episode: outcome, ``errors`` and ``propellant``."""
         position_error, yaw_error = self.tracking_errors()
-        start = self.states[0]
+        final_goal = self.references[-1] if np.all(np.isfinite(self.references[-1])) else None
+        final = self.states[-1]
+        goal = final_goal if final_goal is not None else np.zeros(7)
+        planned = self.planned_valve_on_time_s()
         return {
-            "start": [float(v) for v in start[:3]],
+            "start": [float(v) for v in self.states[0, :3]],
             "plan_duration_s": self.trajectory.duration_s if self.trajectory else 0.0,
             "plan_time_s": self.plan_time_s,
             "time_to_success_s": self.time_to_success_s,
             "success": bool(math.isfinite(self.time_to_success_s)),
             "off_floor": self.off_floor,
-            "tracking_error_m": position_error,
-            "tracking_error_rad": yaw_error,
-            "valve_open_time_s": [float(v) for v in self.valve_open_time_s],
-            "valve_open_time_total_s": float(np.sum(self.valve_open_time_s)),
-            "valve_impulse_total_n_s": float(np.sum(self.valve_impulse_n_s)),
-            "planned_valve_on_time_s": (
-                None if self.trajectory is None else self.planned_valve_on_time_s().tolist()
-            ),
-            "propellant_ratio": self.propellant_ratio(),
+            "errors": {
+                "tracking_error_m": position_error,
+                "tracking_error_rad": yaw_error,
+                "final_position_error_m": float(np.hypot(*(final[:2] - goal[:2]))),
+                "final_yaw_error_rad": float(abs(wrap_angle(final[2] - goal[2]))),
+            },
+            "propellant": {
+                "valve_open_time_s": [float(v) for v in self.valve_open_time_s],
+                "valve_open_time_total_s": float(np.sum(self.valve_open_time_s)),
+                "valve_impulse_total_n_s": float(np.sum(self.valve_impulse_n_s)),
+                "planned_valve_on_time_s": None if planned is None else planned.tolist(),
+                "propellant_ratio": self.propellant_ratio(),
+            },
             "wheel_saturated_s": self.wheel_saturated_s(),
             "simulated_s": float(self.times_s[-1]),
             "wall_s": self.wall_s,
@@ -131,8 +139,11 @@ def run_episode(
     seed: int | None = None,
     options: dict[str, Any] | None = None,
     trajectory: Trajectory | None = None,
+    progress: Callable[[int], Any] | None = None,
 ) -> EpisodeLog:
     """Run one episode to its end; ``policy=None`` commands nothing (valves closed).
+
+    ``progress(total_steps)``, if given, makes a progress bar (e.g. tqdm) updated per step.
 
     A policy has ``reset(observation[, trajectory])`` and ``__call__(observation)``; its
     ``trajectory``, ``plan_time_s`` and ``estimator`` are recorded when it has them.
@@ -146,21 +157,30 @@ def run_episode(
     plan = getattr(policy, "trajectory", None)
     estimator = getattr(policy, "estimator", None)
     rows: dict[str, list] = {name: [] for name in ("t", "x", "m", "e", "v", "tau")}
+    no_estimate = np.full(7, np.nan)
 
     def record(observation: np.ndarray, info: dict[str, Any]) -> None:
         rows["t"].append(info["time_s"])
         rows["x"].append(info["state"])
         rows["m"].append(observation[:4])
-        rows["e"].append(estimator.state if estimator is not None else np.full(7, np.nan))
         rows["v"].append(info["valves_open"])
         rows["tau"].append(info["wheel_torque_nm"])
 
+    limit = getattr(env.spec, "max_episode_steps", None) if env.spec else None
+    bar = progress(limit or 0) if progress is not None else None
     record(observation, info)
     terminated = truncated = False
     while not (terminated or truncated):
         action = policy(observation) if policy is not None else idle
+        # The estimate after the policy has taken in this observation: same row.
+        rows["e"].append(estimator.state if estimator is not None else no_estimate)
         observation, _, terminated, truncated, info = env.step(action)
         record(observation, info)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    rows["e"].append(rows["e"][-1] if rows["e"] else no_estimate)  # no estimate after the end
     times = np.array(rows["t"])
     valves = np.array(rows["v"], dtype=bool)
     valves[:-1] = valves[1:]  # info after step t holds the command of step t

@@ -24,10 +24,11 @@ import numpy as np
 
 from baselines import figures
 from baselines.episode import EpisodeLog, run_episode
-from baselines.planner import plan_trajectory
+from baselines.planner import PlanningError, plan_trajectory
 from baselines.reference_policy import ReferencePolicy
 
 FLOORS = ("random", "flat")
+StepProgress = Callable[[int], Any] | None  # progress(total_steps) -> a bar with update(n)
 
 
 def make_env(task_id: str = "FloatingPlatform-v0", floor: str = "random", **kwargs: Any) -> gym.Env:
@@ -45,21 +46,30 @@ def montecarlo_seeds(episodes: int, seed: int) -> list[int]:
 
 
 def write_summary(out: Path, summary: dict[str, Any]) -> Path:
-    """Write ``summary.json`` atomically (a crash leaves the old file or none, never half)."""
+    """Write ``summary.json`` atomically (a crash leaves the old file or none, never half).
+
+    Strict JSON: a NaN or infinite metric (an episode without that metric) is written as
+    null.
+    """
     out.mkdir(parents=True, exist_ok=True)
     path = out / "summary.json"
     partial = path.with_suffix(".json.partial")
-    partial.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    partial.write_text(json.dumps(_strict(summary), indent=2, allow_nan=False) + "\n")
     os.replace(partial, path)
     return path
 
 
-def _json_default(value: Any) -> Any:
+def _strict(value: Any) -> Any:
+    """`value` with numpy scalars and arrays as Python values and NaN/inf as None."""
+    if isinstance(value, dict):
+        return {key: _strict(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_strict(item) for item in value]
     if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serializable: {type(value)}")
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _finite(values: Iterable[float]) -> list[float]:
@@ -100,9 +110,20 @@ def _init_worker(floor: str) -> None:
     _worker.update(env=env, policy=ReferencePolicy(env))
 
 
-def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog]:
+def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
+    """One Monte Carlo episode; a start that cannot be planned is a recorded failure."""
     env, policy = _worker["env"], _worker["policy"]
-    log = run_episode(env, policy, seed=seed)
+    try:
+        log = run_episode(env, policy, seed=seed)
+    except PlanningError as error:
+        observation, _ = env.reset(seed=seed)
+        return {
+            "seed": seed,
+            "start": [float(v) for v in observation[:3]],
+            "success": False,
+            "time_to_success_s": math.nan,
+            "planning_error": f"{type(error).__name__}: {error}",
+        }, None
     record = {"seed": seed, **log.summary()}
     record["slope_valve_time_s"] = slope_valve_time_s(log, env)
     return record, log.thinned(10)
@@ -116,8 +137,14 @@ def run_montecarlo(
     workers: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
 ) -> dict[str, Any]:
-    """The paper's Monte Carlo: random starts to the origin, the reference stack."""
+    """The paper's Monte Carlo: random starts to the origin, the reference stack.
+
+    Means and medians are over the episodes that have the metric (a failed episode has
+    no time to success; one that could not be planned has no tracking error); the
+    success rate counts every episode.
+    """
     started = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
     seeds = montecarlo_seeds(episodes, seed)
     workers = min(workers or os.cpu_count() or 1, episodes)
     if workers > 1:
@@ -128,35 +155,46 @@ def run_montecarlo(
         _init_worker(floor)
         results = [_montecarlo_episode(s) for s in progress(seeds)]
     records = [record for record, _ in results]
-    logs = [log for _, log in results]
-    successes = [r["success"] for r in records]
-    after_plan = [r["time_to_success_s"] - r["plan_duration_s"] for r in records]
-    planned = sum(sum(r["planned_valve_on_time_s"]) for r in records)
-    slope = sum(r["slope_valve_time_s"] for r in records)
-    followed = sum(r["valve_open_time_total_s"] for r in records)
+    logs = [log for _, log in results if log is not None]
+    followed = [r for r in records if "errors" in r]  # planned, then followed
+
+    def values(*keys: str) -> list[float]:
+        found = []
+        for record in followed:
+            value: Any = record
+            for key in keys:
+                value = value[key]
+            found.append(value)
+        return found
+
+    planned = sum(sum(v) for v in values("propellant", "planned_valve_on_time_s"))
+    slope = sum(values("slope_valve_time_s"))
+    open_time = sum(values("propellant", "valve_open_time_total_s"))
+    after_plan = [r["time_to_success_s"] - r["plan_duration_s"] for r in followed]
     summary = {
         "scenario": "paper Monte Carlo: start x~U[-2,2], y~U[-4,4], theta~U[-pi,pi] to the origin",
         "floor": floor,
         "seed": seed,
         "episodes": episodes,
-        "success_rate": float(np.mean(successes)),
+        "success_rate": float(np.mean([r["success"] for r in records])),
+        "planning_failures": len(records) - len(followed),
         "time_to_success_s": {
-            "median": _stat((r["time_to_success_s"] for r in records), np.median),
-            "max": _stat((r["time_to_success_s"] for r in records), max),
+            "median": _stat(values("time_to_success_s"), np.median),
+            "max": _stat(values("time_to_success_s"), max),
         },
         "time_after_plan_end_s_max": _stat(after_plan, max),
-        "tracking_error_m_mean": _stat((r["tracking_error_m"] for r in records), np.mean),
-        "tracking_error_rad_mean": _stat((r["tracking_error_rad"] for r in records), np.mean),
-        "propellant_ratio_median": _stat((r["propellant_ratio"] for r in records), np.median),
+        "tracking_error_m_mean": _stat(values("errors", "tracking_error_m"), np.mean),
+        "tracking_error_rad_mean": _stat(values("errors", "tracking_error_rad"), np.mean),
+        "propellant_ratio_median": _stat(values("propellant", "propellant_ratio"), np.median),
         "propellant": {
             "planned_valve_time_s": planned,
-            "followed_valve_time_s": followed,
+            "followed_valve_time_s": open_time,
             "slope_demand_valve_time_s": slope,
-            "ratio_without_slope_demand": (followed - slope) / planned if planned else math.nan,
+            "ratio_without_slope_demand": (open_time - slope) / planned if planned else math.nan,
         },
-        "wheel_saturated_s_max": _stat((r["wheel_saturated_s"] for r in records), max),
-        "plan_time_s_median": _stat((r["plan_time_s"] for r in records), np.median),
-        "plan_time_s_max": _stat((r["plan_time_s"] for r in records), max),
+        "wheel_saturated_s_max": _stat(values("wheel_saturated_s"), max),
+        "plan_time_s_median": _stat(values("plan_time_s"), np.median),
+        "plan_time_s_max": _stat(values("plan_time_s"), max),
         "workers": workers,
         "wall_s": time.perf_counter() - started,
         "episodes_detail": records,
@@ -171,11 +209,14 @@ def run_montecarlo(
 # ------------------------------------------------------------------------------ demo
 
 
-def run_demo(seed: int, out: Path, floor: str = "random") -> dict[str, Any]:
+def run_demo(
+    seed: int, out: Path, floor: str = "random", progress: StepProgress = None
+) -> dict[str, Any]:
     """One random start, planned and followed; the paper's figures of it."""
+    out.mkdir(parents=True, exist_ok=True)
     env = make_env("FloatingPlatform-v0", floor)
     policy = ReferencePolicy(env)
-    log = run_episode(env, policy, seed=seed)
+    log = run_episode(env, policy, seed=seed, progress=progress)
     summary = {
         "scenario": "one Monte Carlo start to the origin, reference stack",
         "floor": floor,
@@ -205,11 +246,14 @@ def _episode_figures(log: EpisodeLog, env: gym.Env, out: Path, name: str) -> Non
 # ------------------------------------------------------------------------ stabilize
 
 
-def run_stabilize(out: Path, seed: int = 0, hold_window_s: float = 60.0) -> dict[str, Any]:
+def run_stabilize(
+    out: Path, seed: int = 0, hold_window_s: float = 60.0, progress: StepProgress = None
+) -> dict[str, Any]:
     """The paper's impulse at the origin on the uneven floor, controlled and uncontrolled."""
+    out.mkdir(parents=True, exist_ok=True)
     env = make_env("FloatingPlatformStabilize-v0", "random")
-    controlled = run_episode(env, ReferencePolicy(env), seed=seed)
-    uncontrolled = run_episode(env, None, seed=seed)
+    controlled = run_episode(env, ReferencePolicy(env), seed=seed, progress=progress)
+    uncontrolled = run_episode(env, None, seed=seed, progress=progress)
     summary: dict[str, Any] = {
         "scenario": "paper impulse (5000 N, 5000 N, 1000 N m for 1 ms) at the origin, uneven floor",
         "seed": seed,
@@ -243,8 +287,13 @@ def run_line(
     floor: str = "random",
     length_m: float = 2.2,
     turn_rad: float = math.pi,
+    progress: StepProgress = None,
 ) -> dict[str, Any]:
-    """The paper's straight line with a turn: optimal vs followed valve on-time (table III)."""
+    """The paper's straight line with a turn: optimal vs followed valve on-time (table III).
+
+    "Followed" counts the whole run: the plan and the tracking task's 15 s settle after it.
+    """
+    out.mkdir(parents=True, exist_ok=True)
     env = make_env("FloatingPlatformTracking-v0", floor)
     params = env.unwrapped.params
     wheel = params.wheel.start_speed_rad_s
@@ -255,7 +304,9 @@ def run_line(
         "start_state": start,
         "reference": {"times_s": plan.times, "states": plan.states},
     }
-    log = run_episode(env, ReferencePolicy(env), seed=seed, options=options, trajectory=plan)
+    log = run_episode(
+        env, ReferencePolicy(env), seed=seed, options=options, trajectory=plan, progress=progress
+    )
     position_error, yaw_error = log.tracking_errors()
     optimal = plan.valve_on_time_s(params.thrusters.nominal_thrust_n)
     summary = {

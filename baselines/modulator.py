@@ -84,11 +84,13 @@ class SigmaDeltaModulator:
 
     With inputs in [0, nominal], w stays in [(threshold_fraction - 1) epsilon,
     threshold_fraction * epsilon): the delivered impulse never differs from the desired one
-    by more than a pulse. The paper fires at one full pulse (threshold_fraction = 1), so
-    delivery lags by up to a pulse and by half a pulse on average. The default, 0.5, rounds
-    instead: the error stays within half a pulse either way, with no mean lag (a smaller
-    phase lag in the closed loop) at the same long-run propellant use. Delivered impulse
-    is taken to be nominal; thrust spread and decay are left to the closed loop.
+    by more than a pulse. The default is the paper's: fire at one full pulse
+    (threshold_fraction = 1), so delivery lags by up to a pulse, half a pulse on average.
+    A threshold of 0.5 rounds instead (the error stays within half a pulse either way, no
+    mean lag); in the closed loop of `baselines.reference_policy` it spent more valve
+    time than the paper's threshold (weight search in `baselines.tvlqr.TVLQRWeights`).
+    Delivered impulse is taken to be nominal; thrust spread and decay are left to the
+    closed loop.
     """
 
     def __init__(
@@ -96,7 +98,7 @@ class SigmaDeltaModulator:
         valve_count: int,
         nominal_thrust_n: float,
         slot_s: float,
-        threshold_fraction: float = 0.5,
+        threshold_fraction: float = 1.0,
     ):
         if not isinstance(valve_count, numbers.Integral) or valve_count < 1:
             raise ValueError(f"valve_count: must be a positive integer, got {valve_count!r}")
@@ -115,7 +117,7 @@ class SigmaDeltaModulator:
 
     @classmethod
     def for_platform(
-        cls, params: PlatformParams, threshold_fraction: float = 0.5
+        cls, params: PlatformParams, threshold_fraction: float = 1.0
     ) -> SigmaDeltaModulator:
         """A modulator with the platform's valve count, nominal thrust and valve slot."""
         return cls(

@@ -72,7 +72,7 @@ class PlannerSettings:
     """Every choice of the planning problem. None means "from the platform parameters".
 
     - ``knots``: collocation knots N (the paper: 100).
-    - ``alpha``: stage two's final time over the time-optimal one (> 1; the paper's buffer).
+    - ``alpha``: stage two's final time over the time-optimal one (>= 1; the paper's buffer).
     - ``thrust_weight``, ``wheel_torque_weight``: the diagonal of R (1/N^2, 1/(N m)^2). A
       large thrust weight and a small wheel weight: the wheel does what it can first.
     - ``max_speed_m_s``, ``max_yaw_rate_rad_s``: per-axis bounds on the world velocities
@@ -276,7 +276,8 @@ class TrajectoryPlanner:
     def plan_min_time(
         self, start_state: Sequence[float] | np.ndarray, goal_state: Sequence[float] | np.ndarray
     ) -> Trajectory:
-        """Stage one alone: the time-optimal (bang-bang) plan, ``cost`` its t_f."""
+        """Stage one alone: the time-optimal (bang-bang) plan (``min_time_s`` and the
+        duration are its t_f; ``cost`` is still sum u R u of it)."""
         start, goal, lower, upper = self._problem(start_state, goal_state)
         solution, stats = self._min_time(start, goal, lower, upper)
         return self._trajectory(solution, lower, upper, float(solution[-1]), stats)
@@ -314,9 +315,19 @@ class TrajectoryPlanner:
         solution = np.asarray(result["x"]).ravel()
         info = solver.stats()
         status = info.get("return_status", "unknown")
-        converged = status in CONVERGED and self._satisfies(solution, lower, upper)
+        defect, excess = self._violations(solution, lower, upper)
+        checks_pass = defect <= DEFECT_TOLERANCE and excess <= BOUND_TOLERANCE
+        converged = status in CONVERGED and checks_pass
+        if status in CONVERGED and not checks_pass:
+            status = (
+                f"{status}, but its answer fails the checks (largest defect {defect:.2e}, "
+                f"tolerance {DEFECT_TOLERANCE:.0e}; bound excess {excess:.2e}, tolerance "
+                f"{BOUND_TOLERANCE:.0e})"
+            )
         stage = {
             "status": status,
+            "max_defect": defect,
+            "max_bound_excess": excess,
             "converged": bool(converged),
             "iterations": int(info.get("iter_count", -1)),
             "wall_s": time.perf_counter() - started,
@@ -324,15 +335,17 @@ class TrajectoryPlanner:
         }
         return solution, stage
 
-    def _satisfies(self, solution: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
-        """Defects within DEFECT_TOLERANCE and bounds within BOUND_TOLERANCE."""
+    def _violations(
+        self, solution: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> tuple[float, float]:
+        """Largest Hermite-Simpson defect, and largest bound excess relative to the bound."""
         if not np.all(np.isfinite(solution)):
-            return False
+            return math.inf, math.inf
         defect = float(np.max(np.abs(np.asarray(self._defects(solution)))))
         with np.errstate(invalid="ignore"):  # infinite bounds (yaw) give inf - inf
             scale = 1.0 + np.maximum(np.abs(lower), np.abs(upper))
             excess = np.nan_to_num(np.maximum(lower - solution, solution - upper) / scale)
-        return defect <= DEFECT_TOLERANCE and float(np.max(excess)) <= BOUND_TOLERANCE
+        return defect, max(float(np.max(excess)), 0.0)
 
     def _bounds(self, start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         settings, n, m = self.settings, self._n, self._m
@@ -364,13 +377,20 @@ class TrajectoryPlanner:
     def _check_boundary(
         self, state: np.ndarray, which: str, low: np.ndarray, high: np.ndarray
     ) -> None:
+        """The goal must lie within the bounds; the start only on the floor (a measured
+        start may sit a few mm past the margin: the plan's next knot is back inside)."""
+        floor_reach = np.asarray(self.params.floor.size_m) / 2 - self.params.body.radius_m
         for index in (0, 1):
-            if not low[index] <= state[index] <= high[index]:
+            reach = high[index] if which == "goal" else floor_reach[index]
+            if not -reach <= state[index] <= reach:
                 raise GoalOffFloorError(
-                    f"{which} {STATE_NAMES[index]} = {state[index]:.3f} m is off the floor: the "
-                    f"centre must stay within +-{high[index]:.3f} m (half the floor minus the "
-                    f"radius {self.params.body.radius_m} m and the margin "
-                    f"{self.settings.floor_margin_m} m)"
+                    f"{which} {STATE_NAMES[index]} = {state[index]:.3f} m is off the floor: "
+                    f"the {which} must lie within +-{reach:.3f} m ("
+                    + (
+                        f"the planner's position bounds, margin {self.settings.floor_margin_m} m)"
+                        if which == "goal"
+                        else f"half the floor minus the radius {self.params.body.radius_m} m)"
+                    )
                 )
         for index in range(3, STATE_DIM):
             if which == "goal" and index == 6 and not self.settings.fix_final_wheel_speed:

@@ -53,8 +53,7 @@ from baselines.trajectory import Trajectory
 from baselines.tvlqr import TVLQRFollower, TVLQRWeights
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.model import STATE_DIM, PlatformModel
-from ff_gym.sensors import wrap_angle
-from ff_gym.tasks import SuccessThresholds, task_errors
+from ff_gym.tasks import SuccessThresholds, TrackingTask, task_errors
 
 MEASUREMENT_SIZE = 4  # observation: measured [x, y, theta, omega_rw], then the reference
 
@@ -102,53 +101,47 @@ class ReferencePolicy:
         self.estimator = StateEstimator(params, estimator_tuning)
         self.success = success or SuccessThresholds()
         self.quantization_feedback = quantization_feedback
-        body = params.body
-        wrench = self.model.body_wrench_matrix[:, 1:]
-        # Owed impulse -> owed body-frame velocity: per valve, force / m and torque / I.
-        self._owed_velocity_per_impulse = wrench / np.array(
-            [[body.mass_kg], [body.mass_kg], [body.yaw_inertia_kg_m2]]
-        )
+        self._tracking_task = isinstance(base.task, TrackingTask)
         thrusters = params.thrusters
         self._nominal_thrust = thrusters.nominal_thrust_n
         self._torque_limit = params.wheel.torque_limit_nm
         self._steps_per_slot = params.rates.steps_per_valve_slot
         self._pairs = opposing_valve_pairs(params)
-        # The paper's threshold, one pulse: in the closed-loop search (see TVLQRWeights) it
-        # spent less valve time than rounding at half a pulse.
-        self.modulator = SigmaDeltaModulator(
-            thrusters.count,
-            thrusters.nominal_thrust_n,
-            self._steps_per_slot * self.dt,
-            threshold_fraction=1.0,
-        )
+        self.modulator = SigmaDeltaModulator.for_platform(params)
         self.trajectory: Trajectory | None = None
         self.follower: TVLQRFollower | None = None
         self.plan_time_s = 0.0
         self._valves: tuple[bool, ...] = (False,) * thrusters.count
 
     def reset(self, observation: np.ndarray, trajectory: Trajectory | None = None) -> Trajectory:
-        """Start an episode from its first observation; plan unless given a trajectory."""
+        """Start an episode from its first observation; plan unless given a trajectory.
+
+        A tracking task needs its `trajectory` (the observation shows only the reference's
+        current state). If planning fails (a `baselines.planner.PlanningError`) the policy
+        is left unusable until a reset succeeds, never on the previous episode's plan.
+        """
         observation = self._checked(observation)
         measured = observation[:MEASUREMENT_SIZE]
-        self.estimator.reset(measured)
+        self.follower = self.trajectory = None
         started = time.perf_counter()
         if trajectory is None:
+            if self._tracking_task:
+                raise ValueError("a tracking task needs reset(observation, trajectory=...)")
             start = np.zeros(STATE_DIM)
             start[[0, 1, 2, 6]] = measured
-            goal = observation[MEASUREMENT_SIZE:].copy()
-            errors = task_errors(tuple(start), tuple(goal))
-            if errors.within(self.success):
+            goal = observation[MEASUREMENT_SIZE:]
+            if task_errors(tuple(start), tuple(goal)).within(self.success):
                 trajectory = hold_trajectory(goal, self.model)
             else:
-                goal[2] = start[2] + wrap_angle(goal[2] - start[2])
                 trajectory = self.planner.plan(start, goal)
-        self.trajectory = trajectory
-        self.follower = TVLQRFollower(trajectory, self.params, self.weights)
+        follower = TVLQRFollower(trajectory, self.params, self.weights)
         self.plan_time_s = time.perf_counter() - started
+        self.estimator.reset(measured)
         self.modulator.reset()
+        self.trajectory, self.follower = trajectory, follower
         self._step = 0
         self._previous_measurement = measured.tolist()
-        self._owed_body_velocity = [0.0, 0.0, 0.0]
+        self._owed_velocity = [0.0, 0.0, 0.0]
         self._commanded = np.zeros(self.model.input_dim)
         self._valves = (False,) * self.params.thrusters.count
         return trajectory
@@ -157,7 +150,7 @@ class ReferencePolicy:
         """The action for this observation (one env step of ``dt`` s)."""
         if self.follower is None:
             raise RuntimeError("call reset(observation) before using the policy")
-        measured = self._checked(observation)[:MEASUREMENT_SIZE]
+        measured = self._checked(observation, check_reference=False)[:MEASUREMENT_SIZE]
         measured_values = measured.tolist()
         if self._step > 0:
             fresh = measured_values != self._previous_measurement
@@ -165,7 +158,10 @@ class ReferencePolicy:
         self._previous_measurement = measured_values
         state = self.estimator.state
         if self.quantization_feedback:
-            self._add_owed_velocity(state)
+            owed_x, owed_y, owed_yaw_rate = self._owed_velocity
+            state[3] += owed_x
+            state[4] += owed_y
+            state[5] += owed_yaw_rate
         command = self.follower.control(self._step * self.dt, state)
         torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
         if self._step % self._steps_per_slot == 0:
@@ -183,25 +179,22 @@ class ReferencePolicy:
         self._commanded[1:] = self._valves
         self._commanded[1:] *= self._nominal_thrust
         self._slot_action = self.action_form.encode(0.0, self._valves)
-        self._owed_body_velocity = (
-            self._owed_velocity_per_impulse @ self.modulator.integrators
-        ).tolist()
-
-    def _add_owed_velocity(self, state: np.ndarray) -> None:
-        """Add the velocity the modulator's integrators still owe (they change per slot)."""
-        body_x, body_y, yaw_rate = self._owed_body_velocity
-        c, s = math.cos(state[2]), math.sin(state[2])
-        state[3] += c * body_x - s * body_y
-        state[4] += s * body_x + c * body_y
-        state[5] += yaw_rate
+        # The velocity the integrators still owe (desired minus delivered impulse, N s),
+        # through eq. 3's input matrix at the current yaw; it changes once per slot.
+        yaw = self.estimator.state[2]
+        owed = self.model.input_matrix(yaw)[3:6, 1:] @ np.asarray(self.modulator.integrators)
+        self._owed_velocity = owed.tolist()
 
     @staticmethod
-    def _checked(observation: Any) -> np.ndarray:
+    def _checked(observation: Any, check_reference: bool = True) -> np.ndarray:
+        """The observation as float64 (11,); ValueError on a wrong shape or a non-finite
+        entry (per step only the measurement is used, and only it is checked)."""
         size = MEASUREMENT_SIZE + STATE_DIM
         if not (type(observation) is np.ndarray and observation.dtype == np.float64):
             observation = np.asarray(observation, dtype=float)
         if observation.shape != (size,):
             raise ValueError(f"observation must have shape ({size},), got {observation.shape}")
-        if not math.isfinite(observation.sum()):  # NaN or inf anywhere (or an overflow)
+        checked = observation if check_reference else observation[:MEASUREMENT_SIZE]
+        if not all(map(math.isfinite, checked.tolist())):
             raise ValueError("observation has non-finite entries")
         return observation

@@ -152,4 +152,7 @@ class Trajectory:
                 metadata = json.loads(str(data["metadata"]))
         except (OSError, KeyError, ValueError) as error:
             raise TrajectoryError(f"cannot read trajectory file {path}: {error}") from error
-        return cls(**arrays, **metadata)
+        try:
+            return cls(**arrays, **metadata)
+        except TypeError as error:  # metadata with missing or unknown keys
+            raise TrajectoryError(f"trajectory file {path} has bad metadata: {error}") from error

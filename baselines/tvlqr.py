@@ -59,8 +59,8 @@ class TVLQRWeights:
       2.2 N) leaves about a centimetre of mean tracking error; 1e4 halves that error but
       spends 30% more valve time on a flat floor fighting the pulses' ripple, and 3e2
       saves little propellant for three times the error;
-    - yaw 8e3 (1.1 cm at the 0.35 m arm): yaw errors stay a few mrad; the wheel, continuous
-      at 100 Hz, carries most of this loop;
+    - yaw 8e3 (11 mrad, 3.9 mm at the 0.35 m arm): yaw errors stay a few mrad; the wheel,
+      continuous at 100 Hz, carries most of this loop;
     - velocities 2e2 (7 cm/s) and yaw rate 3 (0.6 rad/s): light damping terms; heavier
       ones make the loop chase the velocity ripple of single pulses (4.5 mm/s each);
     - wheel speed 5e-3 (14 rad/s): must be positive, or the wheel speed is an undamped
@@ -147,7 +147,7 @@ class TVLQRFollower:
         self._r_inverse = 1.0 / np.array(weights.input_weights)
         self._knot_polynomials = _knot_polynomials(trajectory)
         self._duration = trajectory.duration_s
-        self._final_state = trajectory.state_at(trajectory.duration_s)
+        self._final_state = trajectory.state_at(math.inf)  # the final state, at rest
         self._final_state.setflags(write=False)
         self._final_cost_to_go, self._final_gain, fastest_rate = self._final_lqr()
         grid = _riccati_grid(trajectory.times, RK4_STEP_TIMES_FASTEST_RATE / fastest_rate)

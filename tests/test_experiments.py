@@ -18,15 +18,7 @@ MONTECARLO_KEYS = {
     "wall_s",
     "episodes_detail",
 }
-EPISODE_KEYS = {
-    "start",
-    "plan_duration_s",
-    "time_to_success_s",
-    "tracking_error_m",
-    "tracking_error_rad",
-    "valve_open_time_s",
-    "propellant_ratio",
-}
+EPISODE_KEYS = {"start", "plan_duration_s", "time_to_success_s", "errors", "propellant"}
 
 
 def test_montecarlo_seeds_are_reproducible_and_distinct():
@@ -69,8 +61,65 @@ def test_line_reports_the_on_time_table(tmp_path, capsys):
         assert (tmp_path / f"line_{name}.png").exists()
 
 
+def test_demo_cli_prints_metrics_and_writes_figures(tmp_path, capsys):
+    cli.main(["demo", "--seed", "4", "--out", str(tmp_path)])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["success"] and summary["errors"]["tracking_error_m"] < 0.025
+    assert json.loads(capsys.readouterr().out.split("figures and")[0])["seed"] == 4
+    for name in ("ground_track", "coordinates", "velocities", "actuation"):
+        assert (tmp_path / f"demo_{name}.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["demo", "--floor", "bumpy"], "invalid choice"),
+        (["montecarlo", "--episodes", "0"], "must be an integer >= 1"),
+        (["montecarlo", "--workers", "-3"], "must be an integer >= 1"),
+        (["demo", "--seed", "-1"], "a seed must be >= 0"),
+    ],
+)
+def test_bad_arguments_are_refused_before_running(argv, message, capsys):
+    with pytest.raises(SystemExit):
+        cli.main(argv)
+    assert message in capsys.readouterr().err
+
+
+def test_out_that_is_a_file_is_refused_up_front(tmp_path, capsys):
+    occupied = tmp_path / "occupied"
+    occupied.write_text("")
+    with pytest.raises(SystemExit):
+        cli.main(["demo", "--out", str(occupied)])
+    assert "is not a directory" in capsys.readouterr().err
+
+
+class FakeEntryPoint:
+    def __init__(self, name, register):
+        self.name, self.value, self._register = name, f"tests:{name}", register
+
+    def load(self):
+        return self._register
+
+
+def test_plugins_add_subcommands_and_a_broken_one_is_skipped(monkeypatch, capsys):
+    def register(commands):
+        command = commands.add_parser("hello")
+        command.set_defaults(func=lambda args: print("hello from a plugin"))
+
+    def broken():
+        raise ImportError("no module named zenoh")
+
+    plugins = [FakeEntryPoint("good", register), FakeEntryPoint("bad", None)]
+    plugins[1].load = broken
+    monkeypatch.setattr(
+        cli, "entry_points", lambda group: plugins if group == cli.PLUGIN_GROUP else []
+    )
+    cli.main(["hello"])
+    captured = capsys.readouterr()
+    assert "hello from a plugin" in captured.out
+    assert "'bad'" in captured.err and "no module named zenoh" in captured.err
+
+
 def test_bad_floor_is_rejected():
     with pytest.raises(ValueError, match="floor"):
         experiments.make_env("FloatingPlatform-v0", "bumpy")
-    with pytest.raises(SystemExit):
-        cli.main(["demo", "--floor", "bumpy"])

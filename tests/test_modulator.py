@@ -45,17 +45,17 @@ def test_delivered_impulse_tracks_desired_within_one_pulse(demands, threshold_fr
     np.testing.assert_allclose(modulator.integrators, errors[-1], atol=1e-9)
 
 
-def test_default_threshold_keeps_the_error_within_half_a_pulse():
-    modulator = SigmaDeltaModulator(8, NOMINAL_N, SLOT_S)
+def test_half_pulse_threshold_keeps_the_error_within_half_a_pulse():
+    modulator = SigmaDeltaModulator(8, NOMINAL_N, SLOT_S, threshold_fraction=0.5)
     demands = np.random.default_rng(7).uniform(0.0, NOMINAL_N, size=(2000, 8))
     errors = impulse_errors(modulator, demands)
-    assert modulator.threshold_fraction == 0.5
     assert np.abs(errors).max() <= PULSE_N_S / 2 + 1e-9
     assert abs(errors.mean()) < 0.05 * PULSE_N_S  # rounding: no systematic lag
 
 
-def test_paper_threshold_lags_by_up_to_a_pulse():
-    modulator = SigmaDeltaModulator(8, NOMINAL_N, SLOT_S, threshold_fraction=1.0)
+def test_default_paper_threshold_lags_by_up_to_a_pulse():
+    modulator = SigmaDeltaModulator(8, NOMINAL_N, SLOT_S)
+    assert modulator.threshold_fraction == 1.0
     demands = np.random.default_rng(8).uniform(0.0, NOMINAL_N, size=(2000, 8))
     errors = impulse_errors(modulator, demands)
     assert errors.min() >= -1e-9 and errors.max() < PULSE_N_S + 1e-9

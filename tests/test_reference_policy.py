@@ -8,6 +8,7 @@ import pytest
 
 import ff_gym  # noqa: F401
 from baselines.episode import run_episode
+from baselines.planner import PlanningError
 from baselines.reference_policy import ReferencePolicy, hold_trajectory
 from ff_gym.model import PlatformModel
 
@@ -68,6 +69,38 @@ def test_follows_a_given_trajectory_without_planning(env):
     assert policy.reset(observation, trajectory=hold) is hold
     action = policy(observation)
     assert env.action_space.contains(action)
+
+
+def test_commanded_input_matches_what_acted_in_the_env(env):
+    # The estimator must be fed the input that acted: compare with the env's own record.
+    policy = ReferencePolicy(env)
+    observation, _ = env.reset(seed=6, options={"start_state": (0.5, 0.5, 0.5)})
+    policy.reset(observation)
+    for step in range(300):
+        observation, _, _, _, info = env.step(policy(observation))
+        assert np.allclose(policy._commanded, info["commanded_input"]), step
+
+
+def test_failed_planning_leaves_the_policy_unusable_not_on_the_old_plan(env):
+    policy = ReferencePolicy(env)
+    observation, _ = env.reset(seed=2, options={"start_state": (0.3, 0.3, 0.3)})
+    policy.reset(observation)
+    policy(observation)
+    off_floor_goal = observation.copy()
+    off_floor_goal[4] = 2.3  # the goal's x: past the planner's floor bounds
+    with pytest.raises(PlanningError, match="off the floor"):
+        policy.reset(off_floor_goal)
+    assert policy.trajectory is None
+    with pytest.raises(RuntimeError, match="reset"):
+        policy(observation)
+
+
+def test_tracking_task_needs_its_trajectory():
+    env = gym.make("FloatingPlatformTracking-v0")
+    observation, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="trajectory"):
+        ReferencePolicy(env).reset(observation)
+    env.close()
 
 
 def test_bad_observations_and_action_forms_raise(env):
