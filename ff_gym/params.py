@@ -225,15 +225,27 @@ def load_platform(
 ) -> PlatformParams:
     """Read a platform TOML file (default: REACSA) and apply dotted-key overrides."""
     path = Path(path) if path is not None else DEFAULT_PLATFORM_FILE
+    return load_dataclass(PlatformParams, path, overrides, "platform file")
+
+
+def load_dataclass(
+    cls: type, path: Path, overrides: dict[str, Any] | None = None, what: str = "file"
+) -> Any:
+    """Build the frozen dataclass `cls` from a TOML file, with dotted-key overrides.
+
+    Every key is required and unknown keys are refused; each error is a `ParameterError`
+    that starts with the dotted key path. Fields may be floats, ints, bools, strings,
+    tuples of those, or nested dataclasses (TOML tables).
+    """
     try:
         table = tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise ParameterError(f"platform file not found: {path}") from None
+        raise ParameterError(f"{what} not found: {path}") from None
     except tomllib.TOMLDecodeError as error:
         raise ParameterError(f"{path}: not valid TOML ({error})") from None
     for dotted_key, value in (overrides or {}).items():
         _set_dotted(table, dotted_key, value)
-    return _build(PlatformParams, table, "")
+    return _build(cls, table, "")
 
 
 def _set_dotted(table: dict[str, Any], dotted_key: str, value: Any) -> None:
@@ -278,6 +290,14 @@ def _convert(hint: Any, value: Any, key: str) -> Any:
         if not math.isfinite(value):
             raise ParameterError(f"{key}: must be finite")
         return float(value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ParameterError(f"{key}: must be true or false, not {type(value).__name__}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f"{key}: must be an integer, not {type(value).__name__}")
+        return value
     if hint is str:
         if not isinstance(value, str):
             raise ParameterError(f"{key}: must be a string, not {type(value).__name__}")

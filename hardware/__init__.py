@@ -1,4 +1,17 @@
 """The hardware env (ROS 2 over zenoh), the platform emulator and the deploy runner.
 
-Not built yet: this is issue 4 of the tracker. Nothing here is importable beyond this package.
+``gym.make("hardware:FloatingPlatformHardware-v0", link_config="lab.toml")`` imports this
+package and makes `hardware.env.HardwareFloatingPlatformEnv` (goal task, 150 s limit), the
+same spaces and info as ``FloatingPlatform-v0``. Modules: `config` (link TOML), `messages`
+(ROS 2 types, CDR), `link` (rmw_zenoh conventions), `mcap_log`, `emulator`, `env`,
+`deploy`, `cli` (``ff-gym emulate`` and ``ff-gym deploy``). Needs the ``hardware`` extra.
 """
+
+from gymnasium.envs.registration import register
+
+register(
+    id="FloatingPlatformHardware-v0",
+    entry_point="hardware.env:HardwareFloatingPlatformEnv",
+    max_episode_steps=150 * 100,
+    kwargs={"task": "goal"},
+)

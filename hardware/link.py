@@ -1,0 +1,227 @@
+"""ROS 2 over zenoh without a ROS install: rmw_zenoh's key expressions and attachments.
+
+A topic ``/ff_gym/mocap/pose`` of type ``geometry_msgs/msg/PoseStamped`` on domain 0 is the
+zenoh key expression (rmw_zenoh's convention)::
+
+    0/ff_gym/mocap/pose/geometry_msgs::msg::dds_::PoseStamped_/RIHS01_<sha256 hex>
+
+Payloads are CDR (`hardware.messages.MessageCodec`, rosbags). Each sample carries
+rmw_zenoh's attachment: the publisher's sequence number (int64), the source time stamp
+(int64, ns) and its 16-byte GID, serialized with zenoh's ext serializer (as rmw_zenoh 0.2+
+writes it; the older keyed form, with the field names before each value, is read too).
+
+Subscriptions listen on every type hash of their topic and type, so a publisher with
+another definition of the type is seen, counted and dropped rather than silently missed.
+Per subscription, `TopicStats` counts what arrived and why anything was dropped: a wrong
+type hash, a bad attachment, CDR that does not decode, a duplicate or an out-of-order
+sequence number (per publisher GID). Content checks (NaN, time stamps) are the receiver's.
+
+Not done: rmw_zenoh's liveliness tokens (graph discovery), so ``ros2 topic list`` on the
+lab's side does not show these endpoints; ``ros2 topic echo <topic> <type>`` with the type
+given receives them (see hardware/README.md).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+import zenoh.ext as zenoh_ext
+
+from hardware.config import LinkConfig
+from hardware.messages import MessageCodec, MessageError, default_codec
+
+GID_SIZE = 16  # RMW_GID_STORAGE_SIZE
+_KEYED_PREFIX = b"\x0fsequence_number"  # the older attachment form starts with this key
+_ATTACHMENT_TYPE = tuple[zenoh_ext.Int64, zenoh_ext.Int64, bytes]
+_KEYED_ATTACHMENT_TYPE = tuple[str, zenoh_ext.Int64, str, zenoh_ext.Int64, str, bytes]
+
+
+class LinkError(RuntimeError):
+    """The link cannot be opened or used."""
+
+
+@dataclass(frozen=True)
+class Attachment:
+    """rmw_zenoh's per-sample metadata."""
+
+    sequence: int
+    source_timestamp_ns: int
+    gid: bytes
+
+    def encode(self) -> zenoh.ZBytes:
+        return zenoh_ext.z_serialize(
+            (zenoh_ext.Int64(self.sequence), zenoh_ext.Int64(self.source_timestamp_ns), self.gid)
+        )
+
+    @staticmethod
+    def decode(data: bytes) -> Attachment:
+        """Parse either attachment form; ValueError when it is neither."""
+        try:
+            if data.startswith(_KEYED_PREFIX):
+                keyed = zenoh_ext.z_deserialize(_KEYED_ATTACHMENT_TYPE, zenoh.ZBytes(data))
+                names = (keyed[0], keyed[2], keyed[4])
+                if names != ("sequence_number", "source_timestamp", "source_gid"):
+                    raise ValueError(f"unexpected attachment keys {names}")
+                sequence, stamp, gid = keyed[1], keyed[3], keyed[5]
+            else:
+                if len(data) != 8 + 8 + 1 + GID_SIZE:
+                    raise ValueError(f"attachment of {len(data)} bytes")
+                sequence, stamp, gid = zenoh_ext.z_deserialize(_ATTACHMENT_TYPE, zenoh.ZBytes(data))
+        except zenoh_ext.ZDeserializeError as error:
+            raise ValueError(f"attachment does not deserialize: {error}") from None
+        if len(gid) != GID_SIZE:
+            raise ValueError(f"GID of {len(gid)} bytes, need {GID_SIZE}")
+        return Attachment(int(sequence), int(stamp), bytes(gid))
+
+
+@dataclass
+class TopicStats:
+    """Counts of one subscription: accepted samples and each reason for a drop."""
+
+    accepted: int = 0
+    dropped: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(
+            ("wrong_type_hash", "bad_attachment", "malformed_cdr", "duplicate", "reordered"), 0
+        )
+    )
+
+    def as_dict(self) -> dict[str, int]:
+        return {"accepted": self.accepted, **{f"dropped_{k}": v for k, v in self.dropped.items()}}
+
+
+@dataclass(frozen=True)
+class Received:
+    """A decoded sample, with its attachment and the local receive time (ns, CLOCK_REALTIME)."""
+
+    message: Any
+    attachment: Attachment
+    received_ns: int
+
+
+TrafficHook = Callable[[str, str, bytes, int], None]  # (topic, typename, cdr, time_ns)
+
+
+class RosLink:
+    """One zenoh session speaking rmw_zenoh's conventions for the configured topics.
+
+    ``on_traffic(topic, typename, cdr_bytes, time_ns)``, if given, sees every message sent
+    and every message accepted (the MCAP log hooks in here). `close` is idempotent.
+    """
+
+    def __init__(
+        self,
+        config: LinkConfig,
+        codec: MessageCodec | None = None,
+        on_traffic: TrafficHook | None = None,
+    ):
+        self.config = config
+        self.codec = codec or default_codec()
+        self.on_traffic = on_traffic
+        try:
+            self.session = zenoh.open(config.link.zenoh_config())
+        except zenoh.ZError as error:
+            raise LinkError(f"cannot open the zenoh session ({config.link}): {error}") from None
+        self._entity_ids = itertools.count(1)
+        self._zid = str(self.session.zid())
+        self._closed = False
+        self._subscribers: list[Any] = []
+
+    def key_expression(self, topic: str, typename: str, type_hash: str | None = None) -> str:
+        """rmw_zenoh's key expression of a topic and type (its own hash by default)."""
+        name = topic.strip("/")
+        dds_type = self.codec.dds_type_name(typename)
+        type_hash = type_hash or self.codec.type_hash(typename)
+        return f"{self.config.link.domain_id}/{name}/{dds_type}/{type_hash}"
+
+    def publisher(self, topic: str, typename: str, reliable: bool) -> RosPublisher:
+        """A publisher of `typename` messages on `topic`."""
+        gid = hashlib.sha256(f"{self._zid}/{next(self._entity_ids)}".encode()).digest()[:GID_SIZE]
+        reliability = zenoh.Reliability.RELIABLE if reliable else zenoh.Reliability.BEST_EFFORT
+        key = self.key_expression(topic, typename)
+        publisher = self.session.declare_publisher(key, reliability=reliability)
+        return RosPublisher(self, publisher, topic, typename, gid)
+
+    def subscribe(
+        self, topic: str, typename: str, callback: Callable[[Received], None]
+    ) -> TopicStats:
+        """Deliver each good sample of `topic` to `callback` (on zenoh's thread); the
+        returned `TopicStats` counts what was accepted and dropped."""
+        stats = TopicStats()
+        expected_hash = self.codec.type_hash(typename)
+        last_sequence: dict[bytes, int] = {}
+        lock = threading.Lock()
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            with lock:
+                if str(sample.key_expr).rsplit("/", 1)[-1] != expected_hash:
+                    stats.dropped["wrong_type_hash"] += 1
+                    return
+                try:
+                    attachment = Attachment.decode(
+                        sample.attachment.to_bytes() if sample.attachment is not None else b""
+                    )
+                except ValueError:
+                    stats.dropped["bad_attachment"] += 1
+                    return
+                data = sample.payload.to_bytes()
+                try:
+                    message = self.codec.decode(typename, data)
+                except MessageError:
+                    stats.dropped["malformed_cdr"] += 1
+                    return
+                previous = last_sequence.get(attachment.gid)
+                if previous is not None and attachment.sequence <= previous:
+                    reason = "duplicate" if attachment.sequence == previous else "reordered"
+                    stats.dropped[reason] += 1
+                    return
+                last_sequence[attachment.gid] = attachment.sequence
+                stats.accepted += 1
+            received_ns = time.time_ns()
+            if self.on_traffic is not None:
+                self.on_traffic(topic, typename, data, received_ns)
+            callback(Received(message, attachment, received_ns))
+
+        key = self.key_expression(topic, typename, type_hash="*")
+        self._subscribers.append(self.session.declare_subscriber(key, on_sample))
+        return stats
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        self.session.close()
+
+
+class RosPublisher:
+    """Publishes one topic: CDR payload plus rmw_zenoh attachment, sequence from 1."""
+
+    def __init__(self, link: RosLink, publisher: Any, topic: str, typename: str, gid: bytes):
+        self._link, self._publisher = link, publisher
+        self.topic, self.typename, self.gid = topic, typename, gid
+        self._sequence = 0
+
+    def publish(self, message: Any) -> bytes:
+        """Encode and send `message`; returns the CDR bytes sent."""
+        data = self._link.codec.encode(self.typename, message)
+        self.publish_bytes(data)
+        return data
+
+    def publish_bytes(self, data: bytes, attachment: Attachment | None = None) -> None:
+        """Send raw CDR bytes (the next sequence number unless an attachment is given)."""
+        now = time.time_ns()
+        if attachment is None:
+            self._sequence += 1
+            attachment = Attachment(self._sequence, now, self.gid)
+        self._publisher.put(data, attachment=attachment.encode())
+        hook = self._link.on_traffic
+        if hook is not None:
+            hook(self.topic, self.typename, data, now)

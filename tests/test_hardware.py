@@ -1,0 +1,260 @@
+"""The hardware env against the platform emulator: two real processes, zenoh on loopback.
+
+The emulator (`hardware.emulator`) runs in its own process as the zenoh router on a free
+port of 127.0.0.1, as the lab's rmw_zenoh router would; the env and the test's own
+observer connect to it as clients. Multicast scouting is off everywhere.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from baselines.reference_policy import ReferencePolicy
+from hardware import messages
+from hardware.config import load_link_config
+from hardware.deploy import emulator_process, free_port
+from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
+from hardware.link import Attachment, RosLink
+from hardware.mcap_log import read_messages
+
+START = (0.15, 0.1, 0.0)
+GOAL = (0.0, 0.0, 0.0)
+HERE = Path(__file__).parent
+IDLE = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
+
+
+@pytest.fixture
+def emulator():
+    port = free_port()
+    with emulator_process(port, START, "flat") as process:
+        yield port, process
+
+
+@pytest.fixture
+def observer(emulator):
+    """A RosLink client of the emulator's router, for the test to watch and inject."""
+    link = RosLink(load_link_config().on_loopback_port(emulator[0]))
+    yield link
+    link.close()
+
+
+class Watcher:
+    """Records (receive time, message) of one topic."""
+
+    def __init__(self, link, topic, typename):
+        self.samples = []
+        self._lock = threading.Lock()
+        link.subscribe(topic, typename, self._add)
+
+    def _add(self, received):
+        with self._lock:
+            self.samples.append((time.monotonic(), received.message))
+
+    def wait_for(self, predicate, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                for stamp, message in self.samples:
+                    if predicate(message):
+                        return stamp
+            time.sleep(0.002)
+        return None
+
+
+def test_reference_policy_drives_the_emulator_to_the_goal(emulator, tmp_path):
+    env = HardwareFloatingPlatformEnv(connect_port=emulator[0], log_path=tmp_path / "run.mcap")
+    try:
+        observation, info = env.reset(options={"start_state": START, "goal_state": GOAL})
+        assert set(info) >= {"state", "valves_open", "valve_open_time_s", "loop", "link"}
+        policy = ReferencePolicy(env)
+        policy.reset(observation)
+        assert policy.trajectory.duration_s < 10.0
+        for _ in range(1500):
+            observation, _, terminated, truncated, info = env.step(policy(observation))
+            if terminated or truncated:
+                break
+        assert info["safety_stop"] is None
+        assert info["is_success"] and info["position_error_m"] < 0.05
+        assert info["loop"]["max_jitter_s"] < 0.05 and info["loop"]["measurement_age_s"] < 0.05
+        assert info["link"]["pose"]["accepted"] > 300
+        assert env.observation_space.contains(observation)
+    finally:
+        env.close()
+    topics = {m.topic for m in read_messages(tmp_path / "run.mcap")}
+    config = load_link_config().topics
+    assert {config.pose, config.valve_command, config.wheel_torque, "/ff_gym/loop_timing"} <= topics
+
+
+def test_registered_for_gym_make_with_the_simulated_spaces(emulator):
+    import gymnasium as gym
+
+    env = gym.make("hardware:FloatingPlatformHardware-v0", connect_port=emulator[0])
+    simulated = gym.make("FloatingPlatform-v0")
+    try:
+        assert env.observation_space == simulated.observation_space
+        assert env.action_space == simulated.action_space
+        _, reset_info = env.reset()
+        simulated.reset(seed=0)
+        simulated_info = simulated.step(IDLE)[4]
+        hardware_info = env.step(IDLE)[4]
+        assert set(simulated_info) <= set(reset_info) and set(simulated_info) <= set(hardware_info)
+        for key, value in simulated_info.items():
+            assert np.shape(hardware_info[key]) == np.shape(value), key
+    finally:
+        env.close()
+        simulated.close()
+
+
+def test_killing_the_emulator_ends_the_episode_within_100_ms(emulator):
+    port, process = emulator
+    env = HardwareFloatingPlatformEnv(connect_port=port)
+    try:
+        env.reset()
+        for _ in range(20):
+            env.step(IDLE)
+        process.kill()
+        killed = time.monotonic()
+        for _ in range(100):
+            *_, terminated, _, info = env.step(IDLE)
+            if terminated:
+                break
+        noticed = time.monotonic() - killed
+        assert terminated and info["safety_stop"].startswith("stale_measurement")
+        assert noticed < 0.1
+        with pytest.raises(SafetyStopError, match="no fresh measurements"):
+            env.reset()
+    finally:
+        env.close()
+
+
+def _env_process(port, log=None):
+    command = [sys.executable, str(HERE / "hardware_env_process.py"), "--port", str(port)]
+    if log is not None:
+        command += ["--log", str(log)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    assert process.stdout.readline().strip() == "stepping"
+    return process
+
+
+def test_sigkill_of_the_env_closes_the_emulator_valves_within_400_ms(emulator, observer):
+    topics = load_link_config().topics
+    valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
+    process = _env_process(emulator[0])
+    try:
+        assert valve_state.wait_for(lambda m: all(m.open), timeout_s=2.0) is not None
+        os.kill(process.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        process.wait(timeout=5)
+        valve_state.samples.clear()
+        closed_at = valve_state.wait_for(lambda m: not any(m.open), timeout_s=2.0)
+        assert closed_at is not None and closed_at - killed < 0.4
+    finally:
+        if process.poll() is None:
+            process.kill()
+
+
+def test_sigterm_of_the_env_sends_all_closed_and_completes_its_log(emulator, observer, tmp_path):
+    topics = load_link_config().topics
+    commands = Watcher(observer, topics.valve_command, messages.VALVE_COMMAND_TYPE)
+    log = tmp_path / "env.mcap"
+    process = _env_process(emulator[0], log)
+    assert commands.wait_for(lambda m: all(m.open), timeout_s=2.0) is not None
+    time.sleep(0.3)
+    process.send_signal(signal.SIGTERM)
+    process.wait(timeout=10)
+    assert process.returncode == 128 + signal.SIGTERM
+    time.sleep(0.1)
+    assert not any(commands.samples[-1][1].open), "the last valve command was not all-closed"
+    with log.open("rb") as handle:
+        summary = make_reader(handle).get_summary()
+    assert summary is not None and summary.statistics.message_count > 30
+    logged = [m for m in read_messages(log) if m.topic == topics.valve_command]
+    last = messages.default_codec().decode(messages.VALVE_COMMAND_TYPE, logged[-1].data)
+    assert not any(last.open)
+
+
+def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulator, observer):
+    port, process = emulator
+    topics = load_link_config().topics
+    codec = observer.codec
+    env = HardwareFloatingPlatformEnv(connect_port=port)
+    try:
+        env.reset()
+        intruder = observer.publisher(topics.pose, messages.POSE_TYPE, reliable=True)
+        far = 1.9  # a pose far from the platform: it must never show up
+
+        def pose(stamp_ns, x=far):
+            message = messages.pose_stamped(far, far, 1.0, stamp_ns)
+            message.pose.position.x = x  # the constructor refuses NaN; a faulty sender does not
+            return codec.encode(messages.POSE_TYPE, message)
+
+        now = time.time_ns()
+        intruder.publish_bytes(pose(now)[:-9])  # truncated CDR
+        intruder.publish_bytes(pose(now), attachment=Attachment(1, now, b"short"))
+        wrong_hash = observer.session.declare_publisher(
+            observer.key_expression(topics.pose, messages.POSE_TYPE, "RIHS01_" + "0" * 64)
+        )
+        wrong_hash.put(pose(now), attachment=Attachment(1, now, bytes(16)).encode())
+        intruder.publish_bytes(pose(now, x=math.nan))  # NaN pose
+        intruder.publish_bytes(pose(now + 10**9))  # a second in the future
+        intruder.publish_bytes(pose(now), attachment=Attachment(7, now, intruder.gid))
+        intruder.publish_bytes(pose(now), attachment=Attachment(7, now, intruder.gid))  # duplicate
+        intruder.publish_bytes(pose(now), attachment=Attachment(6, now, intruder.gid))  # reordered
+        seen = []
+        for _ in range(40):
+            observation, *_, info = env.step(IDLE)
+            seen.append(observation[:2])
+        dropped = info["link"]["pose"]
+        for reason in (
+            "malformed_cdr",
+            "bad_attachment",
+            "wrong_type_hash",
+            "non_finite",
+            "future_stamp",
+            "duplicate",
+            "reordered",
+        ):
+            assert dropped[f"dropped_{reason}"] >= 1, reason
+        # The one well-formed intruder sample (sequence 7, stamped before the emulator's
+        # next pose) is older than the newest by the time the env reads: never observed.
+        assert np.all(np.isfinite(seen)) and np.max(np.abs(np.array(seen))) < 1.0
+        # A stall of the pose stream (the emulator stopped) trips the staleness bound.
+        process.send_signal(signal.SIGSTOP)
+        try:
+            for _ in range(30):
+                *_, terminated, _, info = env.step(IDLE)
+                if terminated:
+                    break
+            assert terminated and info["safety_stop"].startswith("stale_measurement")
+        finally:
+            process.send_signal(signal.SIGCONT)
+    finally:
+        env.close()
+
+
+def test_reset_refuses_a_platform_away_from_the_start_and_dry_run_never_opens(emulator, observer):
+    topics = load_link_config().topics
+    commands = Watcher(observer, topics.valve_command, messages.VALVE_COMMAND_TYPE)
+    env = HardwareFloatingPlatformEnv(connect_port=emulator[0], dry_run=True)
+    try:
+        with pytest.raises(SafetyStopError, match="not at the start"):
+            env.reset(options={"start_state": (1.0, 1.0, 0.0)})
+        with pytest.raises(ValueError, match="not available on the hardware"):
+            env.reset(options={"floor": "flat"})
+        env.reset(options={"start_state": START})
+        open_all = np.ones(9, dtype=np.float32)
+        for _ in range(30):
+            *_, info = env.step(open_all)
+        assert not info["valves_open"].any() and info["dry_run"]
+        assert commands.samples and not any(any(m.open) for _, m in commands.samples)
+    finally:
+        env.close()
