@@ -5,6 +5,7 @@ port of 127.0.0.1, as the lab's rmw_zenoh router would; the env and the test's o
 observer connect to it as clients. Multicast scouting is off everywhere.
 """
 
+import json
 import math
 import os
 import signal
@@ -258,3 +259,16 @@ def test_reset_refuses_a_platform_away_from_the_start_and_dry_run_never_opens(em
         assert commands.samples and not any(any(m.open) for _, m in commands.samples)
     finally:
         env.close()
+
+
+def test_deploy_cli_runs_the_reference_policy_against_the_emulator(tmp_path, capsys):
+    from baselines import cli
+
+    cli.main(
+        ["deploy", "--target", "emulator", "--start", "0.1", "0.1", "0.0", "--out", str(tmp_path)]
+    )
+    output = capsys.readouterr().out
+    assert "Pre-run checklist" in output and "deadman" in output
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
+    assert Path(summary["mcap_log"]).stat().st_size > 10_000
