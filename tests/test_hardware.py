@@ -207,9 +207,10 @@ def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulato
         wrong_hash.put(pose(now), attachment=Attachment(1, now, bytes(16)).encode())
         intruder.publish_bytes(pose(now, x=math.nan))  # NaN pose
         intruder.publish_bytes(pose(now + 10**9))  # a second in the future
-        intruder.publish_bytes(pose(now), attachment=Attachment(7, now, intruder.gid))
-        intruder.publish_bytes(pose(now), attachment=Attachment(7, now, intruder.gid))  # duplicate
-        intruder.publish_bytes(pose(now), attachment=Attachment(6, now, intruder.gid))  # reordered
+        old = now - 5 * 10**8  # half a second old: behind the emulator's newest pose
+        intruder.publish_bytes(pose(old), attachment=Attachment(7, now, intruder.gid))
+        intruder.publish_bytes(pose(old), attachment=Attachment(7, now, intruder.gid))  # duplicate
+        intruder.publish_bytes(pose(old), attachment=Attachment(6, now, intruder.gid))  # reordered
         seen = []
         for _ in range(40):
             observation, *_, info = env.step(IDLE)
@@ -223,10 +224,10 @@ def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulato
             "future_stamp",
             "duplicate",
             "reordered",
+            "old_stamp",
         ):
             assert dropped[f"dropped_{reason}"] >= 1, reason
-        # The one well-formed intruder sample (sequence 7, stamped before the emulator's
-        # next pose) is older than the newest by the time the env reads: never observed.
+        # Nothing of the intruder's reached the observation (all at x = y = 1.9 m).
         assert np.all(np.isfinite(seen)) and np.max(np.abs(np.array(seen))) < 1.0
         # A stall of the pose stream (the emulator stopped) trips the staleness bound.
         process.send_signal(signal.SIGSTOP)
