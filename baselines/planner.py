@@ -153,23 +153,40 @@ class PlannerSettings:
             ),
             position_bounds_m=self.position_bounds_m or (round(reach[0], 9), round(reach[1], 9)),
         )
-        settings._check_resolved()
+        settings._check_resolved(params)
         return settings
 
-    def _check_resolved(self) -> None:
+    def _check_resolved(self, params: PlatformParams) -> None:
+        """Bounds must agree with each other and stay within what the platform can do."""
+        wheel = params.wheel
+        reach = np.asarray(params.floor.size_m) / 2 - params.body.radius_m
         checks = {
-            "thrust_max_n": self.thrust_max_n > 0,
-            "wheel_torque_limit_nm": self.wheel_torque_limit_nm > 0,
-            "wheel_speed_min_rad_s": 0 <= self.wheel_speed_min_rad_s < self.wheel_speed_max_rad_s,
-            "position_bounds_m": min(self.position_bounds_m) > 0,
+            "thrust_max_n": (
+                0 < self.thrust_max_n <= params.thrusters.nominal_thrust_n,
+                f"in (0, {params.thrusters.nominal_thrust_n}] N (nominal thrust)",
+            ),
+            "wheel_torque_limit_nm": (
+                0 < self.wheel_torque_limit_nm <= wheel.torque_limit_nm,
+                f"in (0, {wheel.torque_limit_nm}] N m (the wheel's limit)",
+            ),
+            "wheel_speed_min_rad_s": (
+                0 <= self.wheel_speed_min_rad_s < self.wheel_speed_max_rad_s,
+                f"in [0, wheel_speed_max_rad_s = {self.wheel_speed_max_rad_s})",
+            ),
+            "wheel_speed_max_rad_s": (
+                self.wheel_speed_max_rad_s <= wheel.rated_speed_rad_s,
+                f"at most the rated {wheel.rated_speed_rad_s} rad/s",
+            ),
+            "position_bounds_m": (
+                min(self.position_bounds_m) > 0
+                and all(b <= r + 1e-9 for b, r in zip(self.position_bounds_m, reach)),
+                f"positive and within the floor, +-({reach[0]:.3f}, {reach[1]:.3f}) m",
+            ),
         }
-        for name, ok in checks.items():
+        for name, (ok, requirement) in checks.items():
             if not ok:
                 raise InfeasibleBoundsError(
-                    f"{name} = {getattr(self, name)!r} contradicts the other bounds "
-                    f"(wheel speed range [{self.wheel_speed_min_rad_s}, "
-                    f"{self.wheel_speed_max_rad_s}] rad/s, position bounds "
-                    f"{self.position_bounds_m} m)"
+                    f"{name} = {getattr(self, name)!r}: must be {requirement}"
                 )
 
     def as_dict(self) -> dict[str, Any]:

@@ -120,6 +120,15 @@ def test_plugins_add_subcommands_and_a_broken_one_is_skipped(monkeypatch, capsys
     assert "'bad'" in captured.err and "no module named zenoh" in captured.err
 
 
+def test_stabilize_cli_reports_the_hold_radius(tmp_path):
+    cli.main(["stabilize", "--out", str(tmp_path)])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    controlled, free = summary["controlled"], summary["uncontrolled"]
+    assert controlled["hold_radius_m"] < 0.03 and controlled["hold_yaw_error_deg"] < 2.0
+    assert free["hold_radius_m"] > 10 * controlled["hold_radius_m"]
+    assert (tmp_path / "stabilize.png").stat().st_size > 10_000
+
+
 def test_bad_floor_is_rejected():
     with pytest.raises(ValueError, match="floor"):
         experiments.make_env("FloatingPlatform-v0", "bumpy")

@@ -167,6 +167,10 @@ def test_contradicting_settings_raise():
         TrajectoryPlanner(
             PARAMS, PlannerSettings(wheel_speed_min_rad_s=40.0, wheel_speed_max_rad_s=30.0)
         )
+    with pytest.raises(InfeasibleBoundsError, match="nominal thrust"):
+        TrajectoryPlanner(PARAMS, PlannerSettings(thrust_max_n=12.0))
+    with pytest.raises(InfeasibleBoundsError, match="within the floor"):
+        TrajectoryPlanner(PARAMS, PlannerSettings(position_bounds_m=(3.0, 4.0)))
     with pytest.raises(InfeasibleBoundsError, match="alpha"):
         PlannerSettings(alpha=0.5)
     with pytest.raises(InfeasibleBoundsError, match="knots"):
