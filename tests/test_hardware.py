@@ -273,3 +273,53 @@ def test_deploy_cli_runs_the_reference_policy_against_the_emulator(tmp_path, cap
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
     assert Path(summary["mcap_log"]).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("overrides", "action", "reason"),
+    [
+        (
+            {"safety.propellant_budget_valve_s": 0.5},
+            np.ones(9, dtype=np.float32),
+            "propellant_budget",
+        ),
+        ({"safety.stopping_distance_m": 2.1}, IDLE, "geofence"),
+        ({"safety.max_speed_m_s": 1e-4}, IDLE, "speed_limit"),
+    ],
+)
+def test_safety_bounds_end_the_episode_with_valves_closed(emulator, overrides, action, reason):
+    env = HardwareFloatingPlatformEnv(connect_port=emulator[0], link_overrides=overrides)
+    try:
+        env.reset()
+        for _ in range(200):
+            *_, terminated, _, info = env.step(action)
+            if terminated:
+                break
+        assert terminated and info["safety_stop"].startswith(reason)
+        assert not info["valves_open"].any()
+        with pytest.raises(RuntimeError, match="reset"):
+            env.step(action)
+    finally:
+        env.close()
+
+
+def test_estop_closes_the_emulator_valves_while_commands_ask_open(emulator, observer):
+    topics = load_link_config().topics
+    valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
+    estop = observer.publisher(topics.estop, messages.ESTOP_TYPE, reliable=True)
+    process = _env_process(emulator[0])
+    try:
+        assert valve_state.wait_for(lambda m: all(m.open), timeout_s=2.0) is not None
+        estop.publish(messages.estop(True))
+        pressed = time.monotonic()
+        valve_state.samples.clear()
+        closed_at = valve_state.wait_for(lambda m: not any(m.open), timeout_s=1.0)
+        assert closed_at is not None and closed_at - pressed < 0.1
+        time.sleep(0.3)  # the env keeps commanding open: the valves stay closed
+        assert not any(any(m.open) for _, m in valve_state.samples[-10:])
+        estop.publish(messages.estop(False))
+        valve_state.samples.clear()
+        assert valve_state.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
+    finally:
+        process.kill()
+        process.wait()
