@@ -68,8 +68,11 @@ estimator should use); ``wheel_torque_nm`` (motor torque applied); the errors
 numbers at rest, or 7 state numbers), ``floor`` ("flat", "random" for a new map from the
 env's generator, a `Heightmap`, ``{"path": ..., "spacing_m": ...}`` or ``{"tilt": (sx,
 sy)}``), ``reference`` (tracking: ``{"times_s": ..., "states": ...}``) and
-``disturbances`` (a list). Anything else, or a bad value, raises an error and leaves the
-env as it was.
+``disturbances`` (a list), ``platform`` (a `PlatformParams` for this episode that differs
+from the env's only in body, thrust values and sensor noise: domain randomization; without
+it an episode uses the env's own) and ``valve_thrust_n`` (each valve's thrust this episode,
+N; 0 for a failed valve). Anything else, or a bad value, raises an error and leaves the env
+as it was.
 """
 
 from __future__ import annotations
@@ -110,7 +113,15 @@ from ff_gym.tasks import (
     task_errors,
 )
 
-RESET_OPTIONS = ("start_state", "goal_state", "floor", "reference", "disturbances")
+RESET_OPTIONS = (
+    "start_state",
+    "goal_state",
+    "floor",
+    "reference",
+    "disturbances",
+    "platform",
+    "valve_thrust_n",
+)
 # Bounds of a reference's velocities (observation space): far beyond what 20 N moves on the floor.
 MAX_REFERENCE_SPEED_M_S = 2.0
 MAX_REFERENCE_YAW_RATE_RAD_S = 2.0 * math.pi
@@ -214,7 +225,7 @@ class FloatingPlatformEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        params = self.params
+        params = self.nominal_params = self.params
         self.task = make_task(task, params, reference)
         if isinstance(self.task, TrackingTask):
             self._fence = self._floor_fence(params)
@@ -296,6 +307,8 @@ class FloatingPlatformEnv(gym.Env):
         for disturbance in disturbances:
             if not hasattr(disturbance, "impulse"):
                 raise ValueError(f"disturbance {disturbance!r} has no impulse(t0, t1) method")
+        platform = self._checked_platform(options.get("platform"))
+        valve_thrust = self._checked_valve_thrust(options.get("valve_thrust_n"), platform)
         floor_spec = options.get("floor")
         heightmap = self.heightmap
         if floor_spec is not None and not (isinstance(floor_spec, str) and floor_spec == "random"):
@@ -310,11 +323,15 @@ class FloatingPlatformEnv(gym.Env):
         if goal is None:
             goal = task.default_goal(wheel_speed)
         self.task, self._goal, self.heightmap = task, goal, heightmap
+        if platform is not self.params:
+            self._use_platform(platform)
         thrusters = self.params.thrusters
         thrust = np.full(thrusters.count, thrusters.nominal_thrust_n)
         if self.physics_options.thrust_spread:
             thrust = thrust + thrusters.thrust_spread_n * rng.standard_normal(thrusters.count)
             thrust = np.maximum(thrust, 0.0)
+        if valve_thrust is not None:
+            thrust = valve_thrust
         physics = self._physics
         physics.heightmap = heightmap
         physics.disturbances = [*task.disturbances(), *disturbances]
@@ -336,6 +353,48 @@ class FloatingPlatformEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._observation(measurement, reference), info
+
+    def _checked_platform(self, platform: Any) -> PlatformParams:
+        """The episode's platform: the env's own (``nominal_params``), or one differing only
+        in body, thrust values and sensor noise (domain randomization; same spaces)."""
+        if platform is None:
+            return self.nominal_params
+        if not isinstance(platform, PlatformParams):
+            raise ValueError(f"reset option 'platform' must be PlatformParams, got {platform!r}")
+        current = self.nominal_params
+        fixed = {
+            "floor": platform.floor == current.floor,
+            "wheel": platform.wheel == current.wheel,
+            "rates": platform.rates == current.rates,
+            "thrusters.units": platform.thrusters.units == current.thrusters.units,
+        }
+        for name, same in fixed.items():
+            if not same:
+                raise ValueError(
+                    f"reset option 'platform' may change the body, thrust values and sensor "
+                    f"noise only; its {name} differs from the env's"
+                )
+        return platform
+
+    def _checked_valve_thrust(self, thrust: Any, platform: PlatformParams) -> np.ndarray | None:
+        """Per-valve thrust (N) for the episode (e.g. 0 for a failed valve), or None."""
+        if thrust is None:
+            return None
+        values = np.asarray(thrust, dtype=float)
+        count = platform.thrusters.count
+        if values.shape != (count,) or not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ValueError(
+                f"reset option 'valve_thrust_n' must be {count} finite thrusts >= 0 N, "
+                f"got {thrust!r}"
+            )
+        return values
+
+    def _use_platform(self, platform: PlatformParams) -> None:
+        """Rebuild the physics and sensors for another platform of the same shape."""
+        self.params = platform
+        self._physics = PlatformPhysics(platform, self.heightmap, self.physics_options)
+        self._sensors = Sensors(platform.sensors, self.sensor_options, self.dt)
+        self._nominal_thrust = platform.thrusters.nominal_thrust_n
 
     def _check_on_floor(self, state: tuple[float, ...], name: str) -> None:
         if abs(state[0]) > self._fence[0] or abs(state[1]) > self._fence[1]:

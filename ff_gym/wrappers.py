@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -15,7 +16,7 @@ MEASUREMENT_SIZE = 4  # env observation: [x, y, theta, omega_rw] measured, then 
 REFERENCE_SIZE = 7
 
 
-class EstimatedState(gym.Wrapper):
+class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Gives the agent the estimated full state instead of the raw measurement.
 
     Wraps a `ff_gym.env.FloatingPlatformEnv` (possibly already wrapped, e.g. by
@@ -43,6 +44,7 @@ class EstimatedState(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, tuning: EstimatorTuning | None = None):
+        gym.utils.RecordConstructorArgs.__init__(self, tuning=tuning)
         super().__init__(env)
         inner = env.observation_space
         size = MEASUREMENT_SIZE + REFERENCE_SIZE
@@ -88,3 +90,155 @@ class EstimatedState(gym.Wrapper):
         estimate[2] = wrap_angle(estimate[2])
         np.clip(estimate, self._state_low, self._state_high, out=estimate)
         return np.concatenate((estimate, observation[MEASUREMENT_SIZE:]))
+
+
+class ValveRateDecisions(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """One decision per valve slot (10 Hz): each action holds for the slot's env steps.
+
+    The env samples valve commands only at slot starts; this wrapper makes every action
+    count. The wheel torque of the action is held over the slot. Reward is the sum over the
+    slot's steps; the episode ends as soon as an inner step ends it; ``info`` is the last
+    step's. Wrap it around `EstimatedState` (which must see every 100 Hz step), not inside.
+    """
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
+        super().__init__(env)
+        self.steps_per_slot = env.unwrapped.params.rates.steps_per_valve_slot
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        total = 0.0
+        for _ in range(self.steps_per_slot):
+            observation, reward, terminated, truncated, info = self.env.step(action)
+            total += float(reward)
+            if terminated or truncated:
+                break
+        return observation, total, terminated, truncated, info
+
+
+GOAL_RELATIVE_SCALES = (
+    1.0,
+    1.0,
+    1.0,
+    1.0,
+    0.1,
+    0.1,
+    0.1,
+    10.0,
+)  # m, m, -, -, m/s, m/s, rad/s, rad/s
+
+
+class GoalRelativeObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """The estimated state relative to the reference, in the body frame, scaled for learning.
+
+    Wraps an env whose observation is `EstimatedState`'s (estimate 0..6, reference 7..13).
+    Observation ``Box(float32, (8,))``, each entry divided by `GOAL_RELATIVE_SCALES` and
+    clipped to [-10, 10]: reference minus estimated position in the body frame (m), sin
+    and cos of the yaw error, velocity error in the body frame (m/s), yaw-rate error
+    (rad/s), wheel speed minus the reference's (rad/s). No true state is used.
+    """
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
+        super().__init__(env)
+        inner = env.observation_space
+        if not (isinstance(inner, spaces.Box) and inner.shape == (2 * REFERENCE_SIZE,)):
+            raise ValueError(
+                "GoalRelativeObservation needs EstimatedState's observation Box(14,) inside, "
+                f"got {inner}"
+            )
+        self._scales = np.array(GOAL_RELATIVE_SCALES)
+        self.observation_space = spaces.Box(-10.0, 10.0, (len(GOAL_RELATIVE_SCALES),), np.float32)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        x, y, yaw, vx, vy, yaw_rate, wheel = observation[:REFERENCE_SIZE]
+        rx, ry, ryaw, rvx, rvy, ryaw_rate, rwheel = observation[REFERENCE_SIZE:]
+        c, s = np.cos(yaw), np.sin(yaw)
+        dx, dy, dvx, dvy = rx - x, ry - y, rvx - vx, rvy - vy
+        yaw_error = wrap_angle(ryaw - yaw)
+        relative = np.array(
+            (
+                c * dx + s * dy,
+                -s * dx + c * dy,
+                np.sin(yaw_error),
+                np.cos(yaw_error),
+                c * dvx + s * dvy,
+                -s * dvx + c * dvy,
+                ryaw_rate - yaw_rate,
+                wheel - rwheel,
+            )
+        )
+        return np.clip(relative / self._scales, -10.0, 10.0).astype(np.float32)
+
+
+RANDOMIZATION_LEVELS = (0, 1, 2, 3)
+
+
+class DomainRandomization(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Per-episode randomization of the platform, chosen by one ``level``.
+
+    - 0: nominal (nothing drawn);
+    - 1: per-valve thrust spread (the platform's ``thrust_spread_n``), a new random floor
+      map, sensor noise variances times U[0.5, 2];
+    - 2: level 1, and mass and yaw inertia times U[0.9, 1.1];
+    - 3: level 2, and one valve (drawn uniformly) failed: no thrust all episode.
+
+    Draws come from a generator seeded by the ``seed`` given to `reset` (and continued
+    across resets), so a seed reproduces the episode. It passes its draws as reset options
+    (``platform``, ``valve_thrust_n``, ``floor``), so it must sit outside any wrapper that
+    changes them.
+    """
+
+    def __init__(self, env: gym.Env, level: int):
+        gym.utils.RecordConstructorArgs.__init__(self, level=level)
+        super().__init__(env)
+        if level not in RANDOMIZATION_LEVELS:
+            raise ValueError(f"level must be one of {RANDOMIZATION_LEVELS}, got {level!r}")
+        if not hasattr(env.unwrapped, "nominal_params"):
+            raise ValueError("DomainRandomization needs a FloatingPlatformEnv inside")
+        self.level = level
+        self._rng = np.random.default_rng()
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        options = {**self._draw(), **(options or {})}
+        return self.env.reset(seed=seed, options=options)
+
+    def _draw(self) -> dict[str, Any]:
+        if self.level == 0:
+            return {}
+        rng, nominal = self._rng, self.env.unwrapped.nominal_params
+        thrusters = nominal.thrusters
+        thrust = thrusters.nominal_thrust_n + thrusters.thrust_spread_n * rng.standard_normal(
+            thrusters.count
+        )
+        noise = rng.uniform(0.5, 2.0)
+        sensors = replace(
+            nominal.sensors,
+            pose_position_variance_m2=nominal.sensors.pose_position_variance_m2 * noise,
+            pose_yaw_variance_rad2=nominal.sensors.pose_yaw_variance_rad2 * noise,
+            wheel_speed_variance_rad2_s2=nominal.sensors.wheel_speed_variance_rad2_s2 * noise,
+        )
+        body = nominal.body
+        if self.level >= 2:
+            body = replace(
+                body,
+                mass_kg=body.mass_kg * rng.uniform(0.9, 1.1),
+                yaw_inertia_kg_m2=body.yaw_inertia_kg_m2 * rng.uniform(0.9, 1.1),
+            )
+        if self.level >= 3:
+            thrust[rng.integers(thrusters.count)] = 0.0
+        platform = replace(nominal, body=body, sensors=sensors)
+        return {"platform": platform, "valve_thrust_n": np.maximum(thrust, 0.0), "floor": "random"}
+
+
+def make_learning_env(
+    env_id: str = "FloatingPlatform-v0", level: int = 0, **env_kwargs: Any
+) -> gym.Env:
+    """The RL stack on `gym.make(env_id)`: domain randomization at `level`, the
+    estimator, 10 Hz decisions and goal-relative observations."""
+    env = DomainRandomization(gym.make(env_id, **env_kwargs), level)
+    return GoalRelativeObservation(ValveRateDecisions(EstimatedState(env)))

@@ -1,0 +1,108 @@
+"""Wrappers for learning: 10 Hz decisions, goal-relative observations, domain randomization."""
+
+import dataclasses
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import ff_gym  # noqa: F401
+from ff_gym.wrappers import (
+    DomainRandomization,
+    EstimatedState,
+    GoalRelativeObservation,
+    ValveRateDecisions,
+    make_learning_env,
+)
+
+ALL_OPEN = np.ones(9, dtype=np.float32)
+ALL_OPEN[0] = 0.0
+
+
+@pytest.mark.parametrize("level", [0, 1, 2, 3])
+def test_every_level_passes_both_env_checkers(level):
+    env = make_learning_env(level=level)
+    check_env(env, skip_render_check=True)
+    sb3_check_env(env)
+    env.close()
+
+
+@pytest.mark.parametrize("level", [0, 3])
+def test_a_seed_reproduces_a_randomized_episode(level):
+    runs = []
+    for _ in range(2):
+        env = make_learning_env(level=level)
+        env.action_space.seed(4)
+        observations = [env.reset(seed=11)[0]]
+        for _ in range(20):
+            observations.append(env.step(env.action_space.sample())[0])
+        runs.append(np.array(observations))
+        env.close()
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_one_decision_is_one_valve_slot_and_sums_the_rewards():
+    inner = gym.make("FloatingPlatform-v0")
+    env = ValveRateDecisions(inner)
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(ALL_OPEN)
+    assert info["time_s"] == pytest.approx(0.1)
+    assert info["valves_open"].all()  # the action reached the slot start
+    assert math.isfinite(reward)
+
+
+def test_goal_relative_observation_is_in_the_body_frame():
+    env = GoalRelativeObservation(
+        EstimatedState(gym.make("FloatingPlatform-v0", sensor_noise=False))
+    )
+    observation, _ = env.reset(seed=0, options={"start_state": (1.0, 0.0, math.pi / 2)})
+    # The goal (origin) is 1 m along world -x: with the body turned +90 deg, that is body +y.
+    assert observation[:2] == pytest.approx([0.0, 1.0], abs=1e-6)
+    assert observation[2:4] == pytest.approx([math.sin(-math.pi / 2), math.cos(-math.pi / 2)])
+    assert np.all(np.abs(observation[4:7]) < 1e-6)
+
+
+def test_randomization_levels_change_what_they_say():
+    nominal = gym.make("FloatingPlatform-v0").unwrapped.nominal_params
+    seen = {}
+    for level in (0, 1, 2, 3):
+        env = DomainRandomization(gym.make("FloatingPlatform-v0"), level)
+        env.reset(seed=5)
+        *_, info = env.step(ALL_OPEN)
+        base = env.unwrapped
+        seen[level] = (base.params, info["valve_thrust_n"])
+        env.close()
+    params, thrust = seen[0]
+    assert params == nominal and np.allclose(thrust, 10.0)
+    params, thrust = seen[1]
+    assert params.body == nominal.body and not np.allclose(thrust, 10.0)
+    assert params.sensors != nominal.sensors
+    params, thrust = seen[2]
+    assert params.body.mass_kg != nominal.body.mass_kg
+    assert 0.9 <= params.body.mass_kg / nominal.body.mass_kg <= 1.1
+    params, thrust = seen[3]
+    assert np.sum(thrust == 0.0) == 1  # one failed valve
+
+
+def test_platform_reset_option_is_checked_and_not_sticky():
+    env = gym.make("FloatingPlatform-v0")
+    base = env.unwrapped
+    heavier = dataclasses.replace(
+        base.nominal_params, body=dataclasses.replace(base.nominal_params.body, mass_kg=300.0)
+    )
+    env.reset(seed=0, options={"platform": heavier})
+    assert base.params.body.mass_kg == 300.0
+    env.reset(seed=0)
+    assert base.params is base.nominal_params
+    smaller_floor = dataclasses.replace(
+        base.nominal_params, floor=dataclasses.replace(base.nominal_params.floor, size_m=(3.0, 3.0))
+    )
+    with pytest.raises(ValueError, match="floor differs"):
+        env.reset(options={"platform": smaller_floor})
+    with pytest.raises(ValueError, match="valve_thrust_n"):
+        env.reset(options={"valve_thrust_n": [10.0] * 7})
+    with pytest.raises(ValueError, match="level"):
+        DomainRandomization(env, 7)
