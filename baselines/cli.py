@@ -42,8 +42,8 @@ def _steps_progress(description: str):
 
 def _print_summary(summary: dict[str, Any], out: Path) -> None:
     headline = {k: v for k, v in summary.items() if k not in HEADLINE_SKIP}
-    print(json.dumps(headline, indent=2, default=str))
-    print(f"figures and summary.json written to {out}/")
+    print(json.dumps(experiments.strict_json(headline), indent=2, default=str))
+    print(f"summary.json (and any figures) written to {out}/")
 
 
 def _demo(args: argparse.Namespace) -> None:
@@ -74,6 +74,37 @@ def _line(args: argparse.Namespace) -> None:
     )
     _print_summary(summary, args.out)
     print(experiments.on_time_table(summary))
+
+
+def _train(args: argparse.Namespace) -> None:
+    from baselines.rl import TrainConfig, train
+
+    config = TrainConfig(
+        algo=args.algo,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        level=args.level,
+        envs=args.envs or 0,
+        eval_every_steps=args.eval_every,
+    )
+    summary = train(config, args.out)
+    print(json.dumps(summary, indent=2, default=str))
+    print(f"model, normalization, config and logs written to {args.out}/")
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    from baselines.evaluation import run_evaluation
+
+    summary = run_evaluation(
+        args.policy,
+        args.episodes,
+        args.seed,
+        args.out,
+        args.level,
+        args.workers,
+        progress=_episodes_progress(args.episodes, "evaluate"),
+    )
+    _print_summary(summary, args.out)
 
 
 def positive_int(text: str) -> int:
@@ -131,6 +162,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
     )
     add("line", "the 2.2 m straight line with a 180 deg turn (table III)", _line, "line")
+    training = add("train", "train a PPO or SAC agent (needs the rl extra)", _train, "train", False)
+    training.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
+    training.add_argument("--timesteps", type=positive_int, default=1_000_000)
+    training.add_argument("--level", type=int, choices=(0, 1, 2, 3), default=0)
+    training.add_argument("--envs", type=positive_int, default=None, help="default: CPU count")
+    training.add_argument("--eval-every", type=positive_int, default=50_000)
+    evaluate = add(
+        "evaluate",
+        "a policy (reference or a saved agent's directory) on the Monte Carlo scenarios",
+        _evaluate,
+        "evaluate",
+        False,
+    )
+    evaluate.add_argument("--policy", default="reference", help="'reference' or an agent DIR")
+    evaluate.add_argument("--episodes", type=positive_int, default=100)
+    evaluate.add_argument("--level", type=int, choices=(0, 1, 2, 3), default=None)
+    evaluate.add_argument("--workers", type=positive_int, default=None)
     for plugin in entry_points(group=PLUGIN_GROUP):
         try:
             plugin.load()(commands)

@@ -26,6 +26,7 @@ from baselines import figures
 from baselines.episode import EpisodeLog, run_episode
 from baselines.planner import PlanningError, plan_trajectory
 from baselines.reference_policy import ReferencePolicy
+from ff_gym.wrappers import DomainRandomization
 
 FLOORS = ("random", "flat")
 StepProgress = Callable[[int], Any] | None  # progress(total_steps) -> a bar with update(n)
@@ -54,17 +55,17 @@ def write_summary(out: Path, summary: dict[str, Any]) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "summary.json"
     partial = path.with_suffix(".json.partial")
-    partial.write_text(json.dumps(_strict(summary), indent=2, allow_nan=False) + "\n")
+    partial.write_text(json.dumps(strict_json(summary), indent=2, allow_nan=False) + "\n")
     os.replace(partial, path)
     return path
 
 
-def _strict(value: Any) -> Any:
+def strict_json(value: Any) -> Any:
     """`value` with numpy scalars and arrays as Python values and NaN/inf as None."""
     if isinstance(value, dict):
-        return {key: _strict(item) for key, item in value.items()}
+        return {key: strict_json(item) for key, item in value.items()}
     if isinstance(value, (list, tuple, np.ndarray)):
-        return [_strict(item) for item in value]
+        return [strict_json(item) for item in value]
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -102,11 +103,48 @@ def slope_valve_time_s(log: EpisodeLog, env: gym.Env) -> float:
 
 # --------------------------------------------------------------------------- Monte Carlo
 
+
+def _values(records: list[dict[str, Any]], *keys: str) -> list[Any]:
+    """The nested entry ``record[key0][key1]...`` of each record that has it."""
+    found = []
+    for record in records:
+        value: Any = record
+        try:
+            for key in keys:
+                value = value[key]
+        except (KeyError, TypeError):
+            continue
+        found.append(value)
+    return found
+
+
+def outcome_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Metrics every policy has (reference or agent), over per-episode records."""
+    return {
+        "episodes": len(records),
+        "success_rate": float(np.mean([r["success"] for r in records])),
+        "time_to_success_s": {
+            "median": _stat(_values(records, "time_to_success_s"), np.median),
+            "max": _stat(_values(records, "time_to_success_s"), max),
+        },
+        "final_position_error_m_mean": _stat(
+            _values(records, "errors", "final_position_error_m"), np.mean
+        ),
+        "final_yaw_error_rad_mean": _stat(
+            _values(records, "errors", "final_yaw_error_rad"), np.mean
+        ),
+        "valve_open_time_s_median": _stat(
+            _values(records, "propellant", "valve_open_time_total_s"), np.median
+        ),
+        "wheel_saturated_s_max": _stat(_values(records, "wheel_saturated_s"), max),
+    }
+
+
 _worker: dict[str, Any] = {}
 
 
-def _init_worker(floor: str) -> None:
-    env = make_env("FloatingPlatform-v0", floor)
+def _init_worker(floor: str, level: int = 0) -> None:
+    env = DomainRandomization(make_env("FloatingPlatform-v0", floor), level)
     _worker.update(env=env, policy=ReferencePolicy(env))
 
 
@@ -136,8 +174,10 @@ def run_montecarlo(
     floor: str = "random",
     workers: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
+    level: int = 0,
 ) -> dict[str, Any]:
-    """The paper's Monte Carlo: random starts to the origin, the reference stack.
+    """The paper's Monte Carlo: random starts to the origin, the reference stack (at a
+    domain-randomization `level` of `ff_gym.wrappers.DomainRandomization`; 0: nominal).
 
     Means and medians are over the episodes that have the metric (a failed episode has
     no time to success; one that could not be planned has no tracking error); the
@@ -149,52 +189,42 @@ def run_montecarlo(
     workers = min(workers or os.cpu_count() or 1, episodes)
     if workers > 1:
         context = multiprocessing.get_context("fork")
-        with context.Pool(workers, _init_worker, (floor,)) as pool:
+        with context.Pool(workers, _init_worker, (floor, level)) as pool:
             results = list(progress(pool.imap(_montecarlo_episode, seeds)))
     else:
-        _init_worker(floor)
+        _init_worker(floor, level)
         results = [_montecarlo_episode(s) for s in progress(seeds)]
     records = [record for record, _ in results]
     logs = [log for _, log in results if log is not None]
     followed = [r for r in records if "errors" in r]  # planned, then followed
-
-    def values(*keys: str) -> list[float]:
-        found = []
-        for record in followed:
-            value: Any = record
-            for key in keys:
-                value = value[key]
-            found.append(value)
-        return found
-
-    planned = sum(sum(v) for v in values("propellant", "planned_valve_on_time_s"))
-    slope = sum(values("slope_valve_time_s"))
-    open_time = sum(values("propellant", "valve_open_time_total_s"))
+    planned = sum(sum(v) for v in _values(followed, "propellant", "planned_valve_on_time_s"))
+    slope = sum(_values(followed, "slope_valve_time_s"))
+    open_time = sum(_values(followed, "propellant", "valve_open_time_total_s"))
     after_plan = [r["time_to_success_s"] - r["plan_duration_s"] for r in followed]
     summary = {
         "scenario": "paper Monte Carlo: start x~U[-2,2], y~U[-4,4], theta~U[-pi,pi] to the origin",
+        "policy": "reference",
         "floor": floor,
+        "level": level,
         "seed": seed,
-        "episodes": episodes,
-        "success_rate": float(np.mean([r["success"] for r in records])),
+        **outcome_summary(records),
         "planning_failures": len(records) - len(followed),
-        "time_to_success_s": {
-            "median": _stat(values("time_to_success_s"), np.median),
-            "max": _stat(values("time_to_success_s"), max),
-        },
         "time_after_plan_end_s_max": _stat(after_plan, max),
-        "tracking_error_m_mean": _stat(values("errors", "tracking_error_m"), np.mean),
-        "tracking_error_rad_mean": _stat(values("errors", "tracking_error_rad"), np.mean),
-        "propellant_ratio_median": _stat(values("propellant", "propellant_ratio"), np.median),
+        "tracking_error_m_mean": _stat(_values(followed, "errors", "tracking_error_m"), np.mean),
+        "tracking_error_rad_mean": _stat(
+            _values(followed, "errors", "tracking_error_rad"), np.mean
+        ),
+        "propellant_ratio_median": _stat(
+            _values(followed, "propellant", "propellant_ratio"), np.median
+        ),
         "propellant": {
             "planned_valve_time_s": planned,
             "followed_valve_time_s": open_time,
             "slope_demand_valve_time_s": slope,
             "ratio_without_slope_demand": (open_time - slope) / planned if planned else math.nan,
         },
-        "wheel_saturated_s_max": _stat(values("wheel_saturated_s"), max),
-        "plan_time_s_median": _stat(values("plan_time_s"), np.median),
-        "plan_time_s_max": _stat(values("plan_time_s"), max),
+        "plan_time_s_median": _stat(_values(followed, "plan_time_s"), np.median),
+        "plan_time_s_max": _stat(_values(followed, "plan_time_s"), max),
         "workers": workers,
         "wall_s": time.perf_counter() - started,
         "episodes_detail": records,

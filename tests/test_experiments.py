@@ -65,7 +65,7 @@ def test_demo_cli_prints_metrics_and_writes_figures(tmp_path, capsys):
     cli.main(["demo", "--seed", "4", "--out", str(tmp_path)])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["errors"]["tracking_error_m"] < 0.025
-    assert json.loads(capsys.readouterr().out.split("figures and")[0])["seed"] == 4
+    assert json.loads(capsys.readouterr().out.split("summary.json (and")[0])["seed"] == 4
     for name in ("ground_track", "coordinates", "velocities", "actuation"):
         assert (tmp_path / f"demo_{name}.png").stat().st_size > 10_000
 

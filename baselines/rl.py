@@ -1,0 +1,198 @@
+"""RL agents on the floating platform: training (stable-baselines3) and running saved agents.
+
+`train(config, out)` trains PPO or SAC on `ff_gym.wrappers.make_learning_env` (10 Hz
+decisions, estimator observations relative to the goal, domain randomization level),
+vectorized over the machine's cores, with observation (and, for PPO, reward)
+normalization, periodic evaluation, TensorBoard logs and a progress bar. It writes to
+``out``: ``model.zip``, ``vecnormalize.pkl`` (the normalization statistics, needed to run
+the agent), ``config.json`` (the exact `TrainConfig`, so a run can be repeated),
+``evaluations.npz`` (the periodic evaluations: the learning curve) and ``tb/``.
+
+`AgentPolicy.load(directory)` runs a saved agent on a learning env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ALGORITHMS = ("ppo", "sac")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on; written beside the model as config.json."""
+
+    algo: str = "ppo"
+    timesteps: int = 1_000_000
+    seed: int = 0
+    level: int = 0
+    env_id: str = "FloatingPlatform-v0"
+    envs: int = 0  # 0: one per CPU core
+    eval_every_steps: int = 50_000
+    eval_episodes: int = 5
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    net_arch: tuple[int, ...] = (64, 64)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"algo must be one of {ALGORITHMS}, got {self.algo!r}")
+        for name in ("timesteps", "eval_every_steps", "eval_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.envs < 0 or self.seed < 0:
+            raise ValueError("envs and seed must be >= 0")
+        if isinstance(self.net_arch, list):
+            object.__setattr__(self, "net_arch", tuple(self.net_arch))
+
+    @property
+    def env_count(self) -> int:
+        return self.envs or os.cpu_count() or 1
+
+
+def _make_env(config: TrainConfig, rank: int):
+    def make():
+        from ff_gym.wrappers import make_learning_env
+
+        env = make_learning_env(config.env_id, config.level)
+        env.reset(seed=config.seed * 1000 + rank)
+        return env
+
+    return make
+
+
+def _vector_env(config: TrainConfig, count: int, offset: int):
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    makers = [_make_env(config, offset + i) for i in range(count)]
+    vector = SubprocVecEnv(makers, start_method="fork") if count > 1 else DummyVecEnv(makers)
+    return VecMonitor(vector)
+
+
+class _ProgressBar:
+    """A tqdm bar over training timesteps (an SB3 callback)."""
+
+    def __new__(cls, total: int):
+        from stable_baselines3.common.callbacks import BaseCallback
+        from tqdm import tqdm
+
+        class ProgressBar(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.bar = tqdm(total=total, unit="step", desc="training", file=sys.stderr)
+
+            def _on_step(self) -> bool:
+                self.bar.update(self.training_env.num_envs)
+                return True
+
+            def _on_training_end(self) -> None:
+                self.bar.close()
+
+        return ProgressBar()
+
+
+def train(config: TrainConfig, out: Path) -> dict[str, Any]:
+    """Train, save the agent, its normalization and config to `out`; returns a summary."""
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)
+    (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
+    started = time.perf_counter()
+    train_env = VecNormalize(
+        _vector_env(config, config.env_count, 0),
+        norm_obs=True,
+        norm_reward=config.algo == "ppo",
+        gamma=config.gamma,
+    )
+    eval_env = VecNormalize(
+        _vector_env(config, 1, 10_000), norm_obs=True, norm_reward=False, training=False
+    )
+
+    class SyncNormalization(EvalCallback):
+        def _on_step(self) -> bool:
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                eval_env.obs_rms = train_env.obs_rms.copy()
+            return super()._on_step()
+
+    evaluation = SyncNormalization(
+        eval_env,
+        n_eval_episodes=config.eval_episodes,
+        eval_freq=max(config.eval_every_steps // config.env_count, 1),
+        log_path=str(out),
+        deterministic=True,
+        verbose=0,
+    )
+    algorithm = PPO if config.algo == "ppo" else SAC
+    model = algorithm(
+        "MlpPolicy",
+        train_env,
+        learning_rate=config.learning_rate,
+        gamma=config.gamma,
+        seed=config.seed,
+        policy_kwargs={"net_arch": list(config.net_arch)},
+        tensorboard_log=str(out / "tb"),
+        device="cpu",
+        verbose=0,
+    )
+    model.learn(
+        total_timesteps=config.timesteps,
+        callback=CallbackList([evaluation, _ProgressBar(config.timesteps)]),
+    )
+    model.save(out / "model.zip")
+    train_env.save(str(out / "vecnormalize.pkl"))
+    train_env.close()
+    eval_env.close()
+    summary = {
+        "config": dataclasses.asdict(config),
+        "wall_s": time.perf_counter() - started,
+        "best_mean_reward": float(evaluation.best_mean_reward),
+        "evaluations": len(evaluation.evaluations_timesteps),
+    }
+    (out / "train_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+class AgentPolicy:
+    """A saved agent acting on a learning env's observations (deterministic)."""
+
+    def __init__(self, model: Any, normalization: Any, config: TrainConfig):
+        self.model, self.normalization, self.config = model, normalization, config
+
+    @classmethod
+    def load(cls, directory: str | Path) -> AgentPolicy:
+        """Load ``model.zip``, ``vecnormalize.pkl`` and ``config.json`` from `directory`."""
+        import pickle
+
+        from stable_baselines3 import PPO, SAC
+
+        directory = Path(directory)
+        missing = [
+            name
+            for name in ("model.zip", "vecnormalize.pkl", "config.json")
+            if not (directory / name).exists()
+        ]
+        if missing:
+            raise FileNotFoundError(f"{directory} is not a saved agent: missing {missing}")
+        config = TrainConfig(**json.loads((directory / "config.json").read_text()))
+        algorithm = PPO if config.algo == "ppo" else SAC
+        model = algorithm.load(directory / "model.zip", device="cpu")
+        with (directory / "vecnormalize.pkl").open("rb") as handle:
+            normalization = pickle.load(handle)
+        return cls(model, normalization, config)
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        normalized = self.normalization.normalize_obs(observation[None, :])
+        action, _ = self.model.predict(normalized, deterministic=True)
+        return action[0]

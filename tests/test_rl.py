@@ -1,0 +1,58 @@
+"""RL training and evaluation end to end: short PPO and SAC runs, saved, loaded, evaluated."""
+
+import json
+
+import numpy as np
+import pytest
+
+from baselines import cli
+from baselines.rl import AgentPolicy, TrainConfig, train
+from ff_gym.wrappers import make_learning_env
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
+    config = TrainConfig(
+        algo=algo, timesteps=256, envs=1, eval_every_steps=128, eval_episodes=1, seed=3
+    )
+    summary = train(config, tmp_path / "agent")
+    assert summary["evaluations"] >= 1
+    saved = json.loads((tmp_path / "agent" / "config.json").read_text())
+    assert TrainConfig(**saved) == config  # the exact config, to repeat the run
+    assert (tmp_path / "agent" / "evaluations.npz").exists()
+    assert any((tmp_path / "agent" / "tb").iterdir())
+    agent = AgentPolicy.load(tmp_path / "agent")
+    env = make_learning_env()
+    observation, _ = env.reset(seed=0)
+    action = agent(observation)
+    assert env.action_space.contains(action)
+    assert np.array_equal(action, agent(observation))  # deterministic
+    cli.main(
+        [
+            "evaluate",
+            "--policy",
+            str(tmp_path / "agent"),
+            "--episodes",
+            "1",
+            "--out",
+            str(tmp_path / "ev"),
+        ]
+    )
+    result = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    for key in (
+        "success_rate",
+        "time_to_success_s",
+        "final_position_error_m_mean",
+        "valve_open_time_s_median",
+        "wheel_saturated_s_max",
+        "episodes_detail",
+    ):
+        assert key in result
+    assert result["episodes"] == 1 and result["algo"] == algo
+
+
+def test_loading_something_that_is_not_an_agent_fails_clearly(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a saved agent"):
+        AgentPolicy.load(tmp_path)
+    with pytest.raises(ValueError, match="algo"):
+        TrainConfig(algo="dqn")
