@@ -96,6 +96,22 @@ def evaluate_agent(
     return summary
 
 
+SHIPPED_AGENTS = Path(__file__).parent / "agents"  # name/ -> model.zip, vecnormalize.pkl, ...
+
+
+def resolve_policy(policy: str) -> str:
+    """ "reference", a shipped agent's name (a directory under baselines/agents), or a path."""
+    if policy != "reference" and (SHIPPED_AGENTS / policy / "model.zip").exists():
+        return str(SHIPPED_AGENTS / policy)
+    if policy != "reference" and not Path(policy).is_dir():
+        shipped = sorted(p.name for p in SHIPPED_AGENTS.glob("*") if (p / "model.zip").exists())
+        raise FileNotFoundError(
+            f"policy {policy!r} is neither 'reference', a shipped agent {shipped}, nor a "
+            "directory written by `ff-gym train`"
+        )
+    return policy
+
+
 def run_evaluation(
     policy: str,
     episodes: int,
@@ -105,7 +121,8 @@ def run_evaluation(
     workers: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
 ) -> dict[str, Any]:
-    """``policy``: "reference" or the directory of a saved agent."""
+    """``policy``: "reference", a shipped agent's name, or the directory of a saved agent."""
+    policy = resolve_policy(policy)
     if policy == "reference":
         return experiments.run_montecarlo(
             episodes, seed, out, "random", workers, progress, level=level or 0

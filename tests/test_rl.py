@@ -51,6 +51,14 @@ def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
     assert result["episodes"] == 1 and result["algo"] == algo
 
 
+def test_an_unknown_policy_name_is_refused_with_the_choices(tmp_path):
+    from baselines.evaluation import resolve_policy
+
+    assert resolve_policy("reference") == "reference"
+    with pytest.raises(FileNotFoundError, match="neither 'reference'"):
+        resolve_policy("no-such-agent")
+
+
 def test_loading_something_that_is_not_an_agent_fails_clearly(tmp_path):
     with pytest.raises(FileNotFoundError, match="not a saved agent"):
         AgentPolicy.load(tmp_path)
