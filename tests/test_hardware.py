@@ -323,3 +323,25 @@ def test_estop_closes_the_emulator_valves_while_commands_ask_open(emulator, obse
     finally:
         process.kill()
         process.wait()
+
+
+def test_an_exception_inside_step_closes_the_valves(emulator, observer, monkeypatch):
+    topics = load_link_config().topics
+    commands = Watcher(observer, topics.valve_command, messages.VALVE_COMMAND_TYPE)
+    env = HardwareFloatingPlatformEnv(connect_port=emulator[0])
+    try:
+        env.reset()
+        open_all = np.ones(9, dtype=np.float32)
+        env.step(open_all)
+        assert commands.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
+
+        def broken(*args, **kwargs):
+            raise ZeroDivisionError("a bug in the loop")
+
+        monkeypatch.setattr(env.estimator, "step", broken)
+        with pytest.raises(ZeroDivisionError):
+            env.step(open_all)
+        time.sleep(0.2)
+        assert not any(commands.samples[-1][1].open)
+    finally:
+        env.close()
