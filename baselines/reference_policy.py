@@ -25,6 +25,10 @@ and the reference), never ``info``. Per 100 Hz step (section III-B, fig. 2):
    to the paper (``quantization_feedback=False`` gives the paper's plain loop); on the
    flat floor it cuts the median propellant ratio from 1.59 to 1.14 at the same gains
    (docs/results.md);
+   with ``disturbance_feedforward=True`` (off by default: the paper's stack has none) the
+   estimator is `ff_gym.disturbance_estimation.DisturbanceEstimator` and the thrust that
+   cancels its estimated force and torque (the floor's slope, valve mismatch) is added,
+   allocated over the valves by the pseudo-inverse of the body wrench matrix;
 3. the wheel gets its torque every step (clipped to its limit); at the start of each
    valve slot the thrust commands, with negative ones moved to the co-located opposite
    valve (`baselines.modulator.redistribute_negative_thrust`), go through the
@@ -51,6 +55,7 @@ from baselines.modulator import (
 from baselines.planner import PlannerSettings, cached_planner
 from baselines.trajectory import Trajectory
 from baselines.tvlqr import TVLQRFollower, TVLQRWeights
+from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.tasks import SuccessThresholds, TrackingTask, task_errors
@@ -85,6 +90,7 @@ class ReferencePolicy:
         estimator_tuning: EstimatorTuning | None = None,
         success: SuccessThresholds | None = None,
         quantization_feedback: bool = True,
+        disturbance_feedforward: bool = False,
     ):
         base = env.unwrapped
         self.params = params = base.params
@@ -98,7 +104,14 @@ class ReferencePolicy:
         self.model = PlatformModel(params)
         self.planner = cached_planner(params, planner_settings or PlannerSettings())
         self.weights = weights or TVLQRWeights()
-        self.estimator = StateEstimator(params, estimator_tuning)
+        self.disturbance_feedforward = disturbance_feedforward
+        self.estimator = (
+            DisturbanceEstimator(params, estimator_tuning)
+            if disturbance_feedforward
+            else StateEstimator(params, estimator_tuning)
+        )
+        # Body wrench [Fx, Fy, tau] -> signed valve thrusts, least norm.
+        self._wrench_to_thrust = np.linalg.pinv(self.model.body_wrench_matrix[:, 1:])
         self.success = success or SuccessThresholds()
         self.quantization_feedback = quantization_feedback
         self._tracking_task = isinstance(base.task, TrackingTask)
@@ -163,6 +176,8 @@ class ReferencePolicy:
             state[4] += owed_y
             state[5] += owed_yaw_rate
         command = self.follower.control(self._step * self.dt, state)
+        if self.disturbance_feedforward:
+            command[1:] += self._cancelling_thrust(state[2])
         torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
         if self._step % self._steps_per_slot == 0:
             self._start_slot(command)
@@ -171,6 +186,13 @@ class ReferencePolicy:
         action = self._slot_action.copy()  # the valves are held for the slot
         action[0] = torque / self._torque_limit
         return action
+
+    def _cancelling_thrust(self, yaw: float) -> np.ndarray:
+        """Signed valve thrusts (N) whose wrench cancels the estimated disturbance."""
+        force_x, force_y, torque = self.estimator.disturbance_wrench
+        c, s = math.cos(yaw), math.sin(yaw)
+        body = (-(c * force_x + s * force_y), -(-s * force_x + c * force_y), -torque)
+        return self._wrench_to_thrust @ np.array(body)
 
     def _start_slot(self, command: np.ndarray) -> None:
         """Modulate the valves for the slot that starts now, and hold them."""

@@ -189,26 +189,7 @@ class StateEstimator:
     # -------------------------------------------------------------------------- internal
 
     def _predict(self, u: list[float], dt: float) -> None:
-        abx = aby = alpha = wheel_acc = 0.0
-        torque = u[0]
-        if torque:  # what the motor gives: within its limit, never driving past rated speed
-            limit = self._torque_limit
-            torque = limit if torque > limit else -limit if torque < -limit else torque
-            speed = self._w
-            new_speed = speed + torque * dt / self._wheel_inertia
-            if abs(new_speed) > self._rated_speed and abs(new_speed) > abs(speed):
-                new_speed = math.copysign(max(self._rated_speed, abs(speed)), new_speed)
-                torque = (new_speed - speed) * self._wheel_inertia / dt
-            u = [torque, *u[1:]]
-        for value, (bx, by, byaw, bwheel) in zip(u, self._columns):
-            if value:
-                abx += bx * value
-                aby += by * value
-                alpha += byaw * value
-                wheel_acc += bwheel * value
-        c, s = math.cos(self._th), math.sin(self._th)
-        ax = c * abx - s * aby
-        ay = s * abx + c * aby
+        ax, ay, alpha, wheel_acc = self._input_accelerations(u, dt)
         half_dt2 = 0.5 * dt * dt
         self._x += self._vx * dt + ax * half_dt2
         self._y += self._vy * dt + ay * half_dt2
@@ -234,6 +215,29 @@ class StateEstimator:
             p11 + q2,
         ]
         self._pw += self._q_wheel_term
+
+    def _input_accelerations(self, u: list[float], dt: float) -> tuple[float, float, float, float]:
+        """World-frame (ax, ay), yaw and wheel accelerations the input u gives over dt, the
+        wheel torque limited as the motor limits it; B(theta) at the yaw estimate."""
+        abx = aby = alpha = wheel_acc = 0.0
+        torque = u[0]
+        if torque:  # what the motor gives: within its limit, never driving past rated speed
+            limit = self._torque_limit
+            torque = limit if torque > limit else -limit if torque < -limit else torque
+            speed = self._w
+            new_speed = speed + torque * dt / self._wheel_inertia
+            if abs(new_speed) > self._rated_speed and abs(new_speed) > abs(speed):
+                new_speed = math.copysign(max(self._rated_speed, abs(speed)), new_speed)
+                torque = (new_speed - speed) * self._wheel_inertia / dt
+            u = [torque, *u[1:]]
+        for value, (bx, by, byaw, bwheel) in zip(u, self._columns):
+            if value:
+                abx += bx * value
+                aby += by * value
+                alpha += byaw * value
+                wheel_acc += bwheel * value
+        c, s = math.cos(self._th), math.sin(self._th)
+        return c * abx - s * aby, s * abx + c * aby, alpha, wheel_acc
 
     def _set_noise(self, dt: float) -> None:
         """Discrete process noise of white acceleration over dt: q [dt^3/3, dt^2/2, dt]."""
