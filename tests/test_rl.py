@@ -64,3 +64,10 @@ def test_loading_something_that_is_not_an_agent_fails_clearly(tmp_path):
         AgentPolicy.load(tmp_path)
     with pytest.raises(ValueError, match="algo"):
         TrainConfig(algo="dqn")
+
+
+def test_the_shipped_agent_evaluates_by_name(tmp_path):
+    cli.main(["evaluate", "--policy", "ppo-goal", "--episodes", "2", "--out", str(tmp_path)])
+    result = json.loads((tmp_path / "summary.json").read_text())
+    assert result["algo"] == "ppo" and result["episodes"] == 2
+    assert result["success_rate"] == 1.0  # 100 of 100 on the benchmark's scenarios
