@@ -288,21 +288,7 @@ class FloatingPlatformEnv(gym.Env):
                 raise ValueError("reset option 'reference' needs the tracking task")
             task = TrackingTask(_as_reference(options["reference"], self.params), task.settle_s)
             self._check_reference(task.reference.states, "reference")
-        start = (
-            as_state(options["start_state"], "start_state", wheel_speed)
-            if "start_state" in options
-            else None
-        )
-        goal = (
-            as_state(options["goal_state"], "goal_state", wheel_speed)
-            if "goal_state" in options
-            else None
-        )
-        if start is not None:
-            self._check_on_floor(start, "start_state")
-            self._check_wheel_speed(start, "start_state")
-        if goal is not None:
-            self._check_reference(np.array([goal]), "goal_state")
+        start, goal = self._pose_options(options)
         disturbances = list(options.get("disturbances", self._extra_disturbances))
         for disturbance in disturbances:
             if not hasattr(disturbance, "impulse"):
@@ -353,6 +339,21 @@ class FloatingPlatformEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._observation(measurement, reference), info
+
+    def _pose_options(
+        self, options: dict[str, Any]
+    ) -> tuple[tuple[float, ...] | None, tuple[float, ...] | None]:
+        """The ``start_state`` and ``goal_state`` options, checked (None where not given)."""
+        wheel_speed = self.params.wheel.start_speed_rad_s
+        start = goal = None
+        if "start_state" in options:
+            start = as_state(options["start_state"], "start_state", wheel_speed)
+            self._check_on_floor(start, "start_state")
+            self._check_wheel_speed(start, "start_state")
+        if "goal_state" in options:
+            goal = as_state(options["goal_state"], "goal_state", wheel_speed)
+            self._check_reference(np.array([goal]), "goal_state")
+        return start, goal
 
     def _checked_platform(self, platform: Any) -> PlatformParams:
         """The episode's platform: the env's own (``nominal_params``), or one differing only

@@ -49,7 +49,7 @@ import numpy as np
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.estimation import StateEstimator
 from ff_gym.sensors import wrap_angle
-from ff_gym.tasks import as_state, task_errors
+from ff_gym.tasks import task_errors
 from hardware import messages
 from hardware.config import LinkConfig, load_link_config
 from hardware.link import Received, RosLink
@@ -235,17 +235,9 @@ class HardwareFloatingPlatformEnv(FloatingPlatformEnv):
                 f"known: {list(HARDWARE_RESET_OPTIONS)}"
             )
         wheel_speed = self.params.wheel.start_speed_rad_s
-        start = (
-            as_state(options["start_state"], "start_state", wheel_speed)
-            if "start_state" in options
-            else None
-        )
-        goal = (
-            as_state(options["goal_state"], "goal_state", wheel_speed)
-            if "goal_state" in options
-            else self.task.default_goal(wheel_speed)
-        )
-        self._check_reference(np.array([goal]), "goal_state")
+        start, goal = self._pose_options(options)
+        if goal is None:
+            goal = self.task.default_goal(wheel_speed)
         gym_reset = super(FloatingPlatformEnv, self).reset  # gym.Env.reset: the seed only
         gym_reset(seed=seed)
         self._close_valves()
