@@ -438,26 +438,10 @@ class FloatingPlatformEnv(gym.Env):
         errors = task_errors(state, reference)
         off_floor = abs(x) > self._fence[0] or abs(y) > self._fence[1]
         success = errors.within(self.success)
-        weights = self.reward_weights
-        potential = self._potential_of(errors)
-        torque_fraction = torque_nm / self.params.wheel.torque_limit_nm
-        reward = (
-            potential
-            - self._potential
-            - weights.propellant_per_valve_s * physics.valves.open_valve_seconds
-            - weights.wheel_effort_per_s * torque_fraction * torque_fraction * self.dt
+        reward = self._reward(
+            errors, success, physics.valves.open_valve_seconds, torque_nm, failed=off_floor
         )
-        self._potential = potential
-        terminate_on_success = self.task.terminate_on_success
-        if success:
-            reward += (
-                weights.success_bonus
-                if terminate_on_success
-                else weights.hold_reward_per_s * self.dt
-            )
-        if off_floor:
-            reward -= weights.failure_penalty
-        terminated = off_floor or (success and terminate_on_success)
+        terminated = off_floor or (success and self.task.terminate_on_success)
         truncated = time_s >= self._end_time_s - 1e-9
         if terminated or truncated:
             self._episode_ready = False
@@ -468,6 +452,30 @@ class FloatingPlatformEnv(gym.Env):
                 self.render()
         info = self._info(state, errors, success, torque_nm, off_floor)
         return self._observation(measurement, reference), reward, terminated, truncated, info
+
+    def _reward(
+        self, errors: Any, success: bool, valve_seconds: float, torque_nm: float, failed: bool
+    ) -> float:
+        """The step's reward (see the module docstring); advances the progress potential."""
+        weights = self.reward_weights
+        potential = self._potential_of(errors)
+        torque_fraction = torque_nm / self.params.wheel.torque_limit_nm
+        reward = (
+            potential
+            - self._potential
+            - weights.propellant_per_valve_s * valve_seconds
+            - weights.wheel_effort_per_s * torque_fraction * torque_fraction * self.dt
+        )
+        self._potential = potential
+        if success:
+            reward += (
+                weights.success_bonus
+                if self.task.terminate_on_success
+                else weights.hold_reward_per_s * self.dt
+            )
+        if failed:
+            reward -= weights.failure_penalty
+        return reward
 
     def _latch(self, valves: tuple[bool, ...]) -> None:
         """Command the valves for the slot that starts now; cache what info reports of it."""

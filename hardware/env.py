@@ -379,19 +379,8 @@ class HardwareFloatingPlatformEnv(FloatingPlatformEnv):
         errors = task_errors(state, reference)
         safety_stop = self._safety_stop(state, age_s)
         success = errors.within(self.success)
-        reward = self._potential_of(errors) - self._potential
-        self._potential = self._potential_of(errors)
-        weights = self.reward_weights
-        reward -= weights.propellant_per_valve_s * sum(self._valves) * self.dt
-        reward -= weights.wheel_effort_per_s * (torque_nm / limit) ** 2 * self.dt
-        terminate_on_success = self.task.terminate_on_success
-        if success:
-            reward += (
-                weights.success_bonus
-                if terminate_on_success
-                else weights.hold_reward_per_s * self.dt
-            )
-        terminated = safety_stop is not None or (success and terminate_on_success)
+        reward = self._reward(errors, success, sum(self._valves) * self.dt, torque_nm, failed=False)
+        terminated = safety_stop is not None or (success and self.task.terminate_on_success)
         if safety_stop is not None:
             self._close_valves()
             self._valves = (False,) * len(valves)
