@@ -21,6 +21,8 @@ from typing import Any
 from tqdm import tqdm
 
 from baselines import experiments
+from baselines.reference_policy import FOLLOWERS, StackConfig
+from baselines.rl import TrainConfig
 
 HEADLINE_SKIP = ("episodes_detail",)
 PLUGIN_GROUP = "ff_gym.commands"
@@ -46,13 +48,49 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
     print(f"summary.json (and any figures) written to {out}/")
 
 
+def stack_config(args: argparse.Namespace) -> StackConfig:
+    """The reference stack from --follower and --disturbance-feedforward."""
+    feedforward = {"auto": None, "on": True, "off": False}[args.disturbance_feedforward]
+    return StackConfig(args.follower, feedforward)
+
+
+def _stack(args: argparse.Namespace) -> dict[str, Any]:
+    """`stack_config` and --thrust-spread, as keyword arguments of the experiments."""
+    return {"stack": stack_config(args), "thrust_spread": args.thrust_spread}
+
+
+def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
+    """--follower, --disturbance-feedforward (`stack_config`) and, unless told not to,
+    --thrust-spread (a simulation option)."""
+    command.add_argument(
+        "--follower", choices=FOLLOWERS, default="tvlqr", help="the paper's TVLQR or the MPC"
+    )
+    command.add_argument(
+        "--disturbance-feedforward",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="cancel the estimated floor/valve disturbance (auto: on for mpc, off for tvlqr)",
+    )
+    if not thrust_spread:
+        return
+    command.add_argument(
+        "--thrust-spread",
+        action="store_true",
+        help="draw each valve's thrust per episode with the platform's spread (0.7 N)",
+    )
+
+
 def _demo(args: argparse.Namespace) -> None:
-    summary = experiments.run_demo(args.seed, args.out, args.floor, _steps_progress("demo"))
+    summary = experiments.run_demo(
+        args.seed, args.out, args.floor, _steps_progress("demo"), **_stack(args)
+    )
     _print_summary(summary, args.out)
 
 
 def _stabilize(args: argparse.Namespace) -> None:
-    summary = experiments.run_stabilize(args.out, args.seed, progress=_steps_progress("stabilize"))
+    summary = experiments.run_stabilize(
+        args.out, args.seed, progress=_steps_progress("stabilize"), **_stack(args)
+    )
     _print_summary(summary, args.out)
 
 
@@ -64,29 +102,37 @@ def _montecarlo(args: argparse.Namespace) -> None:
         args.floor,
         args.workers,
         progress=_episodes_progress(args.episodes, "Monte Carlo"),
+        **_stack(args),
     )
     _print_summary(summary, args.out)
 
 
 def _line(args: argparse.Namespace) -> None:
     summary = experiments.run_line(
-        args.out, args.seed, args.floor, progress=_steps_progress("line")
+        args.out, args.seed, args.floor, progress=_steps_progress("line"), **_stack(args)
     )
     _print_summary(summary, args.out)
     print(experiments.on_time_table(summary))
 
 
 def _train(args: argparse.Namespace) -> None:
-    from baselines.rl import TrainConfig, train
+    from baselines.rl import train
 
-    config = TrainConfig(
-        algo=args.algo,
-        timesteps=args.timesteps,
-        seed=args.seed,
-        level=args.level,
-        envs=args.envs or 0,
-        eval_every_steps=args.eval_every,
-    )
+    try:
+        config = TrainConfig(
+            algo=args.algo,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            level=args.level,
+            envs=args.envs or 0,
+            eval_every_steps=args.eval_every,
+            learning_rate=args.learning_rate,
+            gamma=args.gamma,
+            reward_weights=dict(args.reward_weight),
+            init_from=str(args.init_from) if args.init_from else None,
+        )
+    except ValueError as error:
+        raise SystemExit(f"ff-gym train: {error}") from None
     summary = train(config, args.out)
     print(json.dumps(summary, indent=2, default=str))
     print(f"model, normalization, config and logs written to {args.out}/")
@@ -103,8 +149,20 @@ def _evaluate(args: argparse.Namespace) -> None:
         args.level,
         args.workers,
         progress=_episodes_progress(args.episodes, "evaluate"),
+        **_stack(args),
     )
     _print_summary(summary, args.out)
+
+
+def name_value(text: str) -> tuple[str, float]:
+    """argparse type: ``NAME=VALUE`` with a float value."""
+    name, separator, value = text.partition("=")
+    if not separator or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
 
 
 def positive_int(text: str) -> int:
@@ -137,12 +195,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True)
 
-    def add(name: str, help_text: str, func, default_out: str, floor: bool = True):
+    def add(
+        name: str, help_text: str, func, default_out: str, floor: bool = True, stack: bool = True
+    ):
         command = commands.add_parser(name, help=help_text, description=help_text)
         command.add_argument("--out", type=out_dir, default=Path("out") / default_out)
         command.add_argument("--seed", type=seed_int, default=0)
         if floor:
             command.add_argument("--floor", choices=experiments.FLOORS, default="random")
+        if stack:
+            add_stack_arguments(command)
         command.set_defaults(func=func)
         return command
 
@@ -162,12 +224,29 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
     )
     add("line", "the 2.2 m straight line with a 180 deg turn (table III)", _line, "line")
-    training = add("train", "train a PPO or SAC agent (needs the rl extra)", _train, "train", False)
+    training = add(
+        "train", "train a PPO or SAC agent (needs the rl extra)", _train, "train", False, False
+    )
     training.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     training.add_argument("--timesteps", type=positive_int, default=1_000_000)
     training.add_argument("--level", type=int, choices=(0, 1, 2, 3), default=0)
     training.add_argument("--envs", type=positive_int, default=None, help="default: CPU count")
     training.add_argument("--eval-every", type=positive_int, default=50_000)
+    training.add_argument("--learning-rate", type=float, default=TrainConfig.learning_rate)
+    training.add_argument(
+        "--gamma", type=float, default=TrainConfig.gamma, help="discount per 0.1 s decision"
+    )
+    training.add_argument(
+        "--reward-weight",
+        type=name_value,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a RewardWeights field, e.g. propellant_per_valve_s=0.3 (repeatable)",
+    )
+    training.add_argument(
+        "--init-from", type=Path, default=None, help="continue training this saved agent DIR"
+    )
     evaluate = add(
         "evaluate",
         "a policy (reference or a saved agent's directory) on the Monte Carlo scenarios",

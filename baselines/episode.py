@@ -29,7 +29,7 @@ class EpisodeLog:
     ``plan_time_s`` wall time of planning; ``time_to_success_s`` when a goal task ended
     in success (NaN otherwise); ``terminated``, ``truncated``, ``off_floor``;
     ``wall_s`` the episode's wall time; ``nominal_thrust_n`` and ``rated_wheel_speed_rad_s``
-    of the platform.
+    of the platform; ``solve_times_s`` and ``fallbacks`` of an MPC follower (None, 0 without).
     """
 
     times_s: np.ndarray
@@ -50,6 +50,8 @@ class EpisodeLog:
     wall_s: float
     nominal_thrust_n: float
     rated_wheel_speed_rad_s: float
+    solve_times_s: np.ndarray | None = None  # the MPC follower's solve wall times
+    fallbacks: int = 0  # MPC solves that failed and fell back to TVLQR
 
     def thinned(self, every: int) -> EpisodeLog:
         """A copy keeping every `every`-th sample (and the last): for figures of many runs."""
@@ -124,6 +126,7 @@ class EpisodeLog:
             "wheel_saturated_s": self.wheel_saturated_s(),
             "simulated_s": float(self.times_s[-1]),
             "wall_s": self.wall_s,
+            **({} if self.solve_times_s is None else {"mpc": solve_statistics([self])}),
         }
 
     def wheel_saturated_s(self) -> float:
@@ -131,6 +134,19 @@ class EpisodeLog:
         speed, rated_speed_rad_s = np.abs(self.states[:, 6]), self.rated_wheel_speed_rad_s
         dt = float(self.times_s[1] - self.times_s[0]) if len(self.times_s) > 1 else 0.0
         return float(np.sum((speed >= rated_speed_rad_s - 1e-6) | (speed <= 1e-6)) * dt)
+
+
+def solve_statistics(logs: list[EpisodeLog]) -> dict[str, Any]:
+    """The MPC's solves pooled over `logs`: count, median and 99th percentile wall time
+    (ms), and fallbacks to TVLQR."""
+    times = [log.solve_times_s for log in logs if log.solve_times_s is not None]
+    pooled = np.concatenate(times) if times else np.zeros(0)
+    return {
+        "solves": int(pooled.size),
+        "solve_time_ms_median": float(np.median(pooled) * 1e3) if pooled.size else math.nan,
+        "solve_time_ms_p99": float(np.percentile(pooled, 99) * 1e3) if pooled.size else math.nan,
+        "fallbacks": int(sum(log.fallbacks for log in logs)),
+    }
 
 
 def run_episode(
@@ -192,6 +208,7 @@ def run_episode(
         else np.full((len(times), 7), np.nan)
     )
     success_time = info["time_s"] if terminated and info.get("is_success") else math.nan
+    solver = getattr(policy, "follower_stats", None)
     return EpisodeLog(
         times_s=times,
         states=np.array(rows["x"], dtype=float),
@@ -211,4 +228,6 @@ def run_episode(
         wall_s=time.perf_counter() - started,
         nominal_thrust_n=base.params.thrusters.nominal_thrust_n,
         rated_wheel_speed_rad_s=base.params.wheel.rated_speed_rad_s,
+        solve_times_s=None if solver is None else np.array(solver.solve_times_s),
+        fallbacks=0 if solver is None else solver.fallbacks,
     )

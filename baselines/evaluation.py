@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from baselines import experiments
+from baselines.reference_policy import PAPER_STACK, StackConfig
 from baselines.rl import AgentPolicy
 from ff_gym.wrappers import make_learning_env
 
@@ -68,13 +69,14 @@ def evaluate_agent(
     out: Path,
     level: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
+    thrust_spread: bool = False,
 ) -> dict[str, Any]:
     """A saved agent on the Monte Carlo scenarios (its training level unless given)."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     agent = AgentPolicy.load(directory)
     level = agent.config.level if level is None else level
-    env = make_learning_env(agent.config.env_id, level)
+    env = make_learning_env(agent.config.env_id, level, thrust_spread=thrust_spread)
     records = [
         _agent_episode(env, agent, s)
         for s in progress(experiments.montecarlo_seeds(episodes, seed))
@@ -86,6 +88,7 @@ def evaluate_agent(
         "algo": agent.config.algo,
         "level": level,
         "seed": seed,
+        "thrust_spread": thrust_spread,
         **experiments.outcome_summary(records),
         "tracking_error_m_mean": None,  # no plan to track
         "tracking_error_rad_mean": None,
@@ -120,11 +123,24 @@ def run_evaluation(
     level: int | None = None,
     workers: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
+    stack: StackConfig = PAPER_STACK,
+    thrust_spread: bool = False,
 ) -> dict[str, Any]:
-    """``policy``: "reference", a shipped agent's name, or the directory of a saved agent."""
+    """``policy``: "reference" (assembled as `stack`), a shipped agent's name, or the
+    directory of a saved agent; `thrust_spread` draws per-valve thrusts for either."""
     policy = resolve_policy(policy)
     if policy == "reference":
         return experiments.run_montecarlo(
-            episodes, seed, out, "random", workers, progress, level=level or 0
+            episodes,
+            seed,
+            out,
+            "random",
+            workers,
+            progress,
+            level=level or 0,
+            stack=stack,
+            thrust_spread=thrust_spread,
         )
-    return evaluate_agent(Path(policy), episodes, seed, out, level, progress)
+    if stack != PAPER_STACK:
+        raise ValueError("--follower and --disturbance-feedforward apply to the reference policy")
+    return evaluate_agent(Path(policy), episodes, seed, out, level, progress, thrust_spread)

@@ -23,9 +23,9 @@ import gymnasium as gym
 import numpy as np
 
 from baselines import figures
-from baselines.episode import EpisodeLog, run_episode
+from baselines.episode import EpisodeLog, run_episode, solve_statistics
 from baselines.planner import PlanningError, plan_trajectory
-from baselines.reference_policy import ReferencePolicy
+from baselines.reference_policy import PAPER_STACK, StackConfig
 from ff_gym.wrappers import DomainRandomization
 
 FLOORS = ("random", "flat")
@@ -143,9 +143,11 @@ def outcome_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
 _worker: dict[str, Any] = {}
 
 
-def _init_worker(floor: str, level: int = 0) -> None:
-    env = DomainRandomization(make_env("FloatingPlatform-v0", floor), level)
-    _worker.update(env=env, policy=ReferencePolicy(env))
+def _init_worker(floor: str, level: int, stack: StackConfig, thrust_spread: bool) -> None:
+    env = DomainRandomization(
+        make_env("FloatingPlatform-v0", floor, thrust_spread=thrust_spread), level
+    )
+    _worker.update(env=env, policy=stack.policy(env))
 
 
 def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
@@ -167,6 +169,15 @@ def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
     return record, log.thinned(10)
 
 
+def _setup(stack: StackConfig, thrust_spread: bool, logs: list[EpisodeLog]) -> dict[str, Any]:
+    """The summary keys that say how the stack ran: follower, feed-forward, thrust spread,
+    and the MPC's pooled solve statistics when it ran."""
+    setup = {**stack.describe(), "thrust_spread": thrust_spread}
+    if stack.follower == "mpc":
+        setup["mpc"] = solve_statistics(logs)
+    return setup
+
+
 def run_montecarlo(
     episodes: int,
     seed: int,
@@ -175,9 +186,12 @@ def run_montecarlo(
     workers: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
     level: int = 0,
+    stack: StackConfig = PAPER_STACK,
+    thrust_spread: bool = False,
 ) -> dict[str, Any]:
     """The paper's Monte Carlo: random starts to the origin, the reference stack (at a
-    domain-randomization `level` of `ff_gym.wrappers.DomainRandomization`; 0: nominal).
+    domain-randomization `level` of `ff_gym.wrappers.DomainRandomization`; 0: nominal),
+    assembled as `stack`, optionally with the platform's per-valve thrust spread.
 
     Means and medians are over the episodes that have the metric (a failed episode has
     no time to success; one that could not be planned has no tracking error); the
@@ -189,10 +203,11 @@ def run_montecarlo(
     workers = min(workers or os.cpu_count() or 1, episodes)
     if workers > 1:
         context = multiprocessing.get_context("fork")
-        with context.Pool(workers, _init_worker, (floor, level)) as pool:
+        initargs = (floor, level, stack, thrust_spread)
+        with context.Pool(workers, _init_worker, initargs) as pool:
             results = list(progress(pool.imap(_montecarlo_episode, seeds)))
     else:
-        _init_worker(floor, level)
+        _init_worker(floor, level, stack, thrust_spread)
         results = [_montecarlo_episode(s) for s in progress(seeds)]
     records = [record for record, _ in results]
     logs = [log for _, log in results if log is not None]
@@ -207,6 +222,7 @@ def run_montecarlo(
         "floor": floor,
         "level": level,
         "seed": seed,
+        **_setup(stack, thrust_spread, logs),
         **outcome_summary(records),
         "planning_failures": len(records) - len(followed),
         "time_after_plan_end_s_max": _stat(after_plan, max),
@@ -240,17 +256,22 @@ def run_montecarlo(
 
 
 def run_demo(
-    seed: int, out: Path, floor: str = "random", progress: StepProgress = None
+    seed: int,
+    out: Path,
+    floor: str = "random",
+    progress: StepProgress = None,
+    stack: StackConfig = PAPER_STACK,
+    thrust_spread: bool = False,
 ) -> dict[str, Any]:
     """One random start, planned and followed; the paper's figures of it."""
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env("FloatingPlatform-v0", floor)
-    policy = ReferencePolicy(env)
-    log = run_episode(env, policy, seed=seed, progress=progress)
+    env = make_env("FloatingPlatform-v0", floor, thrust_spread=thrust_spread)
+    log = run_episode(env, stack.policy(env), seed=seed, progress=progress)
     summary = {
         "scenario": "one Monte Carlo start to the origin, reference stack",
         "floor": floor,
         "seed": seed,
+        **_setup(stack, thrust_spread, [log]),
         **log.summary(),
         "slope_valve_time_s": slope_valve_time_s(log, env),
     }
@@ -277,16 +298,22 @@ def _episode_figures(log: EpisodeLog, env: gym.Env, out: Path, name: str) -> Non
 
 
 def run_stabilize(
-    out: Path, seed: int = 0, hold_window_s: float = 60.0, progress: StepProgress = None
+    out: Path,
+    seed: int = 0,
+    hold_window_s: float = 60.0,
+    progress: StepProgress = None,
+    stack: StackConfig = PAPER_STACK,
+    thrust_spread: bool = False,
 ) -> dict[str, Any]:
     """The paper's impulse at the origin on the uneven floor, controlled and uncontrolled."""
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env("FloatingPlatformStabilize-v0", "random")
-    controlled = run_episode(env, ReferencePolicy(env), seed=seed, progress=progress)
+    env = make_env("FloatingPlatformStabilize-v0", "random", thrust_spread=thrust_spread)
+    controlled = run_episode(env, stack.policy(env), seed=seed, progress=progress)
     uncontrolled = run_episode(env, None, seed=seed, progress=progress)
     summary: dict[str, Any] = {
         "scenario": "paper impulse (5000 N, 5000 N, 1000 N m for 1 ms) at the origin, uneven floor",
         "seed": seed,
+        **_setup(stack, thrust_spread, [controlled]),
         "simulated_s": float(controlled.times_s[-1]),
         "hold_window_s": hold_window_s,
     }
@@ -318,13 +345,15 @@ def run_line(
     length_m: float = 2.2,
     turn_rad: float = math.pi,
     progress: StepProgress = None,
+    stack: StackConfig = PAPER_STACK,
+    thrust_spread: bool = False,
 ) -> dict[str, Any]:
     """The paper's straight line with a turn: optimal vs followed valve on-time (table III).
 
     "Followed" counts the whole run: the plan and the tracking task's 15 s settle after it.
     """
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env("FloatingPlatformTracking-v0", floor)
+    env = make_env("FloatingPlatformTracking-v0", floor, thrust_spread=thrust_spread)
     params = env.unwrapped.params
     wheel = params.wheel.start_speed_rad_s
     start = np.array([-length_m / 2, 0.0, 0.0, 0.0, 0.0, 0.0, wheel])
@@ -335,7 +364,7 @@ def run_line(
         "reference": {"times_s": plan.times, "states": plan.states},
     }
     log = run_episode(
-        env, ReferencePolicy(env), seed=seed, options=options, trajectory=plan, progress=progress
+        env, stack.policy(env), seed=seed, options=options, trajectory=plan, progress=progress
     )
     position_error, yaw_error = log.tracking_errors()
     optimal = plan.valve_on_time_s(params.thrusters.nominal_thrust_n)
@@ -343,6 +372,7 @@ def run_line(
         "scenario": f"straight line {length_m} m with a {math.degrees(turn_rad):.0f} deg turn",
         "floor": floor,
         "seed": seed,
+        **_setup(stack, thrust_spread, [log]),
         "plan_duration_s": plan.duration_s,
         "tracking_error_m_mean": position_error,
         "tracking_error_rad_mean": yaw_error,

@@ -17,7 +17,8 @@ and the reference), never ``info``. Per 100 Hz step (section III-B, fig. 2):
    commanded on the previous step and corrects with the new measurement; a measurement
    equal to the previous one bit for bit is taken as a dropped sample (noisy sensors
    never repeat exactly) and only predicted over;
-2. TVLQR gives u = u0(t) + K(t)(x_fb - x0(t)) about the plan, where x_fb is the
+2. the follower, TVLQR by default (``follower="tvlqr"``), gives
+   u = u0(t) + K(t)(x_fb - x0(t)) about the plan, where x_fb is the
    estimate plus the velocity change the modulator still owes: B(theta) times each
    valve's integrator (desired minus delivered impulse, N s). A pulse delivers its
    impulse in one lump; without this term the follower sees the ripple of its own
@@ -28,7 +29,10 @@ and the reference), never ``info``. Per 100 Hz step (section III-B, fig. 2):
    with ``disturbance_feedforward=True`` (off by default: the paper's stack has none) the
    estimator is `ff_gym.disturbance_estimation.DisturbanceEstimator` and the thrust that
    cancels its estimated force and torque (the floor's slope, valve mismatch) is added,
-   allocated over the valves by the pseudo-inverse of the body wrench matrix;
+   allocated over the valves by the pseudo-inverse of the body wrench matrix.
+   ``follower="mpc"`` uses `baselines.mpc.MPCFollower` on the same x_fb instead: it
+   solves at each slot start, refines the wheel torque at 100 Hz, and takes the estimated
+   disturbance into its prediction (feed-forward on by default for it);
 3. the wheel gets its torque every step (clipped to its limit); at the start of each
    valve slot the thrust commands, with negative ones moved to the co-located opposite
    valve (`baselines.modulator.redistribute_negative_thrust`), go through the
@@ -43,6 +47,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -52,6 +57,7 @@ from baselines.modulator import (
     opposing_valve_pairs,
     redistribute_negative_thrust,
 )
+from baselines.mpc import MPCFollower, MPCSettings, MPCStats
 from baselines.planner import PlannerSettings, cached_planner
 from baselines.trajectory import Trajectory
 from baselines.tvlqr import TVLQRFollower, TVLQRWeights
@@ -61,6 +67,41 @@ from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.tasks import SuccessThresholds, TrackingTask, task_errors
 
 MEASUREMENT_SIZE = 4  # observation: measured [x, y, theta, omega_rw], then the reference
+FOLLOWERS = ("tvlqr", "mpc")
+NO_WRENCH = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class StackConfig:
+    """How the reference stack is assembled: the follower ("tvlqr", the paper's, or
+    "mpc") and the disturbance feed-forward (None: on for the MPC, off for TVLQR)."""
+
+    follower: str = "tvlqr"
+    disturbance_feedforward: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.follower not in FOLLOWERS:
+            raise ValueError(f"follower must be one of {FOLLOWERS}, got {self.follower!r}")
+
+    @property
+    def feedforward(self) -> bool:
+        """The disturbance feed-forward this config resolves to."""
+        if self.disturbance_feedforward is None:
+            return self.follower == "mpc"
+        return self.disturbance_feedforward
+
+    def policy(self, env: Any) -> ReferencePolicy:
+        """A `ReferencePolicy` on `env` assembled this way."""
+        return ReferencePolicy(
+            env, follower=self.follower, disturbance_feedforward=self.disturbance_feedforward
+        )
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: the follower and the resolved feed-forward."""
+        return {"follower": self.follower, "disturbance_feedforward": self.feedforward}
+
+
+PAPER_STACK = StackConfig()  # the paper's: TVLQR, no disturbance feed-forward
 
 
 def hold_trajectory(state: np.ndarray, model: PlatformModel, duration_s: float = 1.0) -> Trajectory:
@@ -90,7 +131,9 @@ class ReferencePolicy:
         estimator_tuning: EstimatorTuning | None = None,
         success: SuccessThresholds | None = None,
         quantization_feedback: bool = True,
-        disturbance_feedforward: bool = False,
+        disturbance_feedforward: bool | None = None,
+        follower: str = "tvlqr",
+        mpc_settings: MPCSettings | None = None,
     ):
         base = env.unwrapped
         self.params = params = base.params
@@ -103,8 +146,11 @@ class ReferencePolicy:
         self.dt = base.dt
         self.model = PlatformModel(params)
         self.planner = cached_planner(params, planner_settings or PlannerSettings())
-        self.weights = weights or TVLQRWeights()
-        self.disturbance_feedforward = disturbance_feedforward
+        stack = StackConfig(follower, disturbance_feedforward)
+        self.follower_name = follower
+        self.mpc_settings = mpc_settings or MPCSettings(weights=weights or TVLQRWeights())
+        self.weights = weights or self.mpc_settings.weights
+        self.disturbance_feedforward = disturbance_feedforward = stack.feedforward
         self.estimator = (
             DisturbanceEstimator(params, estimator_tuning)
             if disturbance_feedforward
@@ -122,7 +168,7 @@ class ReferencePolicy:
         self._pairs = opposing_valve_pairs(params)
         self.modulator = SigmaDeltaModulator.for_platform(params)
         self.trajectory: Trajectory | None = None
-        self.follower: TVLQRFollower | None = None
+        self.follower: TVLQRFollower | MPCFollower | None = None
         self.plan_time_s = 0.0
         self._valves: tuple[bool, ...] = (False,) * thrusters.count
 
@@ -147,7 +193,11 @@ class ReferencePolicy:
                 trajectory = hold_trajectory(goal, self.model)
             else:
                 trajectory = self.planner.plan(start, goal)
-        follower = TVLQRFollower(trajectory, self.params, self.weights)
+        follower = (
+            MPCFollower(trajectory, self.params, self.mpc_settings)
+            if self.follower_name == "mpc"
+            else TVLQRFollower(trajectory, self.params, self.weights)
+        )
         self.plan_time_s = time.perf_counter() - started
         self.estimator.reset(measured)
         self.modulator.reset()
@@ -175,9 +225,15 @@ class ReferencePolicy:
             state[3] += owed_x
             state[4] += owed_y
             state[5] += owed_yaw_rate
-        command = self.follower.control(self._step * self.dt, state)
-        if self.disturbance_feedforward:
-            command[1:] += self._cancelling_thrust(state[2])
+        t = self._step * self.dt
+        if isinstance(self.follower, MPCFollower):
+            feedforward = self.disturbance_feedforward
+            wrench = self.estimator.disturbance_wrench if feedforward else NO_WRENCH
+            command = self.follower.control(t, state, wrench)
+        else:
+            command = self.follower.control(t, state)
+            if self.disturbance_feedforward:
+                command[1:] += self._cancelling_thrust(state[2])
         torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
         if self._step % self._steps_per_slot == 0:
             self._start_slot(command)
@@ -186,6 +242,11 @@ class ReferencePolicy:
         action = self._slot_action.copy()  # the valves are held for the slot
         action[0] = torque / self._torque_limit
         return action
+
+    @property
+    def follower_stats(self) -> MPCStats | None:
+        """The MPC's solve times and fallbacks this episode (None for TVLQR)."""
+        return self.follower.stats if isinstance(self.follower, MPCFollower) else None
 
     def _cancelling_thrust(self, yaw: float) -> np.ndarray:
         """Signed valve thrusts (N) whose wrench cancels the estimated disturbance."""

@@ -7,6 +7,9 @@ normalization, periodic evaluation, TensorBoard logs and a progress bar. It writ
 ``out``: ``model.zip``, ``vecnormalize.pkl`` (the normalization statistics, needed to run
 the agent), ``config.json`` (the exact `TrainConfig`, so a run can be repeated),
 ``evaluations.npz`` (the periodic evaluations: the learning curve) and ``tb/``.
+A run can continue a saved agent (``init_from``): its policy, value function and
+observation normalization are the start, trained further under this config's reward
+weights, discount and learning rate (a fine-tuning stage; the config records the parent).
 
 `AgentPolicy.load(directory)` runs a saved agent on a learning env.
 """
@@ -42,6 +45,8 @@ class TrainConfig:
     learning_rate: float = 3e-4
     gamma: float = 0.99
     net_arch: tuple[int, ...] = (64, 64)
+    reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
+    init_from: str | None = None  # a saved agent's directory to continue training
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -51,8 +56,24 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.envs < 0 or self.seed < 0:
             raise ValueError("envs and seed must be >= 0")
+        if not 0.0 < self.gamma < 1.0:
+            raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
         if isinstance(self.net_arch, list):
             object.__setattr__(self, "net_arch", tuple(self.net_arch))
+        self.reward()  # unknown or non-finite reward weight names fail here, not in a worker
+
+    def reward(self) -> Any:
+        """The env's `RewardWeights` with this config's overrides."""
+        from ff_gym.env import RewardWeights
+
+        known = {field.name for field in dataclasses.fields(RewardWeights)}
+        unknown = sorted(set(self.reward_weights) - known)
+        if unknown:
+            raise ValueError(f"unknown reward weights {unknown}; known: {sorted(known)}")
+        for name, value in self.reward_weights.items():
+            if not (isinstance(value, (int, float)) and np.isfinite(value)):
+                raise ValueError(f"reward weight {name} must be a finite number, got {value!r}")
+        return RewardWeights(**self.reward_weights)
 
     @property
     def env_count(self) -> int:
@@ -63,7 +84,7 @@ def _make_env(config: TrainConfig, rank: int):
     def make():
         from ff_gym.wrappers import make_learning_env
 
-        env = make_learning_env(config.env_id, config.level)
+        env = make_learning_env(config.env_id, config.level, reward_weights=config.reward())
         env.reset(seed=config.seed * 1000 + rank)
         return env
 
@@ -135,17 +156,31 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         verbose=0,
     )
     algorithm = PPO if config.algo == "ppo" else SAC
-    model = algorithm(
-        "MlpPolicy",
-        train_env,
-        learning_rate=config.learning_rate,
-        gamma=config.gamma,
-        seed=config.seed,
-        policy_kwargs={"net_arch": list(config.net_arch)},
-        tensorboard_log=str(out / "tb"),
-        device="cpu",
-        verbose=0,
-    )
+    settings = {
+        "learning_rate": config.learning_rate,
+        "gamma": config.gamma,
+        "tensorboard_log": str(out / "tb"),
+        "device": "cpu",
+        "verbose": 0,
+    }
+    if config.init_from is None:
+        model = algorithm(
+            "MlpPolicy",
+            train_env,
+            seed=config.seed,
+            policy_kwargs={"net_arch": list(config.net_arch)},
+            **settings,
+        )
+    else:
+        parent = AgentPolicy.load(config.init_from)
+        if parent.config.algo != config.algo or tuple(parent.config.net_arch) != config.net_arch:
+            raise ValueError(
+                f"init_from {config.init_from} is a {parent.config.algo} {parent.config.net_arch}"
+                f" agent; this config asks for {config.algo} {config.net_arch}"
+            )
+        model = algorithm.load(Path(config.init_from) / "model.zip", env=train_env, **settings)
+        model.set_random_seed(config.seed)
+        train_env.obs_rms = parent.normalization.obs_rms.copy()
     model.learn(
         total_timesteps=config.timesteps,
         callback=CallbackList([evaluation, _ProgressBar(config.timesteps)]),
@@ -162,6 +197,19 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     }
     (out / "train_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def training_totals(directory: str | Path) -> tuple[int, float]:
+    """Timesteps and wall time (s) of the agent in `directory` and of every run it
+    continued (``init_from``, followed back through their ``train_summary.json``)."""
+    steps, wall_s = 0, 0.0
+    current: str | Path | None = directory
+    while current is not None:
+        summary = json.loads((Path(current) / "train_summary.json").read_text())
+        steps += summary["config"]["timesteps"]
+        wall_s += summary["wall_s"]
+        current = summary["config"].get("init_from")
+    return steps, wall_s
 
 
 class AgentPolicy:

@@ -23,7 +23,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from baselines.evaluation import run_evaluation
-from baselines.rl import TrainConfig, train
+from baselines.report import cell, lookup
+from baselines.rl import TrainConfig, train, training_totals
 
 ROOT = Path(__file__).resolve().parents[1]
 COLUMNS = (
@@ -34,19 +35,6 @@ COLUMNS = (
     ("valve_open_time_s_median", "valve time, median (s)"),
     ("wheel_saturated_s_max", "wheel saturated, max (s)"),
 )
-
-
-def _lookup(summary: dict, dotted: str):
-    value = summary
-    for key in dotted.split("."):
-        value = value.get(key) if isinstance(value, dict) else None
-    return value
-
-
-def _cell(value) -> str:
-    if value is None or (isinstance(value, float) and not np.isfinite(value)):
-        return "-"
-    return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
 def main() -> None:
@@ -70,16 +58,14 @@ def main() -> None:
             if not (directory / "model.zip").exists():
                 config = TrainConfig(algo=algo, timesteps=args.timesteps, level=level, seed=1)
                 train(config, directory)
-            train_summary = json.loads((directory / "train_summary.json").read_text())
+            totals = training_totals(directory)  # with the runs it continued
             result = run_evaluation(
                 str(directory), args.episodes, args.seed, args.out / f"{algo}_level{level}", level
             )
             result["propellant_vs_reference"] = (
                 result["valve_open_time_s_median"] / reference["valve_open_time_s_median"]
             )
-            rows.append(
-                {"policy": algo, "level": level, "summary": result, "training": train_summary}
-            )
+            rows.append({"policy": algo, "level": level, "summary": result, "training": totals})
             evaluations = np.load(directory / "evaluations.npz")
             curves[f"{algo}, level {level}"] = (
                 evaluations["timesteps"],
@@ -89,7 +75,7 @@ def main() -> None:
     for row in rows:
         print(
             json.dumps(
-                {k: _lookup(row["summary"], k) for k, _ in COLUMNS}
+                {k: lookup(row["summary"], k) for k, _ in COLUMNS}
                 | {"policy": row["policy"], "level": row["level"]}
             )
         )
@@ -122,10 +108,9 @@ def _write_markdown(rows: list[dict], curves: dict, args: argparse.Namespace) ->
     ]
     for row in rows:
         summary, training = row["summary"], row.get("training")
-        cells = [_cell(_lookup(summary, key)) for key, _ in COLUMNS]
-        ratio = _cell(summary.get("propellant_vs_reference"))
-        steps = _cell(training["config"]["timesteps"]) if training else "-"
-        wall = _cell(training["wall_s"]) if training else "-"
+        cells = [cell(lookup(summary, key)) for key, _ in COLUMNS]
+        ratio = cell(summary.get("propellant_vs_reference"))
+        steps, wall = (cell(value) for value in training) if training else ("-", "-")
         lines.append(
             f"| {row['policy']} | {row['level']} | "
             + " | ".join(cells)

@@ -10,6 +10,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from baselines.cli import add_stack_arguments
+
 
 def _emulate(args: argparse.Namespace) -> None:
     from hardware.emulator import run_from_arguments
@@ -43,5 +45,6 @@ def register(commands: Any) -> None:
     deploy.add_argument("--goal", type=float, nargs=3, default=(0.0, 0.0, 0.0))
     deploy.add_argument("--floor", choices=("random", "flat"), default="flat")
     deploy.add_argument("--dry-run", action="store_true", help="never open a valve")
+    add_stack_arguments(deploy, thrust_spread=False)
     deploy.add_argument("--out", type=Path, default=Path("out") / "deploy")
     deploy.set_defaults(func=_deploy)

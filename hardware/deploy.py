@@ -114,9 +114,14 @@ def checklist(env: HardwareFloatingPlatformEnv, policy_name: str, target: str) -
 
 def run_deploy(args: argparse.Namespace) -> dict[str, Any]:
     """Run one episode; see the module docstring."""
+    from baselines.cli import stack_config
     from baselines.episode import run_episode
     from baselines.experiments import write_summary
-    from baselines.reference_policy import ReferencePolicy
+    from baselines.reference_policy import PAPER_STACK
+
+    stack_setup = stack_config(args)
+    if args.policy != "reference" and stack_setup != PAPER_STACK:
+        raise ValueError("--follower and --disturbance-feedforward apply to --policy reference")
 
     args.out.mkdir(parents=True, exist_ok=True)
     start = tuple(args.start)
@@ -131,12 +136,13 @@ def run_deploy(args: argparse.Namespace) -> dict[str, Any]:
             env_kwargs = {"link_config": Path(args.target)}
         env = HardwareFloatingPlatformEnv(dry_run=args.dry_run, log_path=log_path, **env_kwargs)
         stack.callback(env.close)
-        policy = ReferencePolicy(env) if args.policy == "reference" else ModelPolicy(args.policy)
+        policy = stack_setup.policy(env) if args.policy == "reference" else ModelPolicy(args.policy)
         print(checklist(env, str(args.policy), args.target), flush=True)
         log = run_episode(env, policy, options={"start_state": start, "goal_state": goal})
         summary = {
             "target": args.target,
             "policy": str(args.policy),
+            **(stack_setup.describe() if args.policy == "reference" else {}),
             "dry_run": args.dry_run,
             **log.summary(),
             "mcap_log": str(log_path),
