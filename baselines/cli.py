@@ -21,7 +21,7 @@ from typing import Any
 from tqdm import tqdm
 
 from baselines import experiments
-from baselines.reference_policy import FOLLOWERS, StackConfig
+from baselines.reference_policy import FOLLOWERS, MODULATIONS, StackConfig
 from baselines.rl import TrainConfig
 
 HEADLINE_SKIP = ("episodes_detail",)
@@ -49,9 +49,10 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
 
 
 def stack_config(args: argparse.Namespace) -> StackConfig:
-    """The reference stack from --follower and --disturbance-feedforward."""
+    """The reference stack from --follower, --disturbance-feedforward and --modulation."""
     feedforward = {"auto": None, "on": True, "off": False}[args.disturbance_feedforward]
-    return StackConfig(args.follower, feedforward)
+    modulation = None if args.modulation == "auto" else args.modulation
+    return StackConfig(args.follower, feedforward, modulation)
 
 
 def _stack(args: argparse.Namespace) -> dict[str, Any]:
@@ -60,7 +61,7 @@ def _stack(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
-    """--follower, --disturbance-feedforward (`stack_config`) and, unless told not to,
+    """--follower, --disturbance-feedforward, --modulation (`stack_config`) and, unless told not to,
     --thrust-spread (a simulation option)."""
     command.add_argument(
         "--follower", choices=FOLLOWERS, default="tvlqr", help="the paper's TVLQR or the MPC"
@@ -70,6 +71,13 @@ def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = 
         choices=("auto", "on", "off"),
         default="auto",
         help="cancel the estimated floor/valve disturbance (auto: on for mpc, off for tvlqr)",
+    )
+    command.add_argument(
+        "--modulation",
+        choices=("auto", *MODULATIONS),
+        default="auto",
+        help="valve: per-valve Sigma-Delta (paper); wrench: valves chosen jointly "
+        "(auto: wrench for mpc, valve for tvlqr)",
     )
     if not thrust_spread:
         return

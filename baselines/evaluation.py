@@ -142,5 +142,7 @@ def run_evaluation(
             thrust_spread=thrust_spread,
         )
     if stack != PAPER_STACK:
-        raise ValueError("--follower and --disturbance-feedforward apply to the reference policy")
+        raise ValueError(
+            "--follower, --disturbance-feedforward and --modulation apply to the reference policy"
+        )
     return evaluate_agent(Path(policy), episodes, seed, out, level, progress, thrust_spread)

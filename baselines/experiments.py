@@ -324,6 +324,7 @@ def run_stabilize(
             "hold_yaw_error_deg": math.degrees(yaw),
             "max_distance_m": float(np.max(np.hypot(*log.states[:, :2].T))),
             "valve_open_time_total_s": float(np.sum(log.valve_open_time_s)),
+            "valve_impulse_total_n_s": float(np.sum(log.valve_impulse_n_s)),
             "wheel_saturated_s": log.wheel_saturated_s(),
             "off_floor": log.off_floor,
         }
@@ -382,6 +383,7 @@ def run_line(
             "optimal_total": float(np.sum(optimal)),
             "followed_total": float(np.sum(log.valve_open_time_s)),
         },
+        "valve_impulse_total_n_s": float(np.sum(log.valve_impulse_n_s)),
         "slope_valve_time_s": slope_valve_time_s(log, env),
         "wheel_saturated_s": log.wheel_saturated_s(),
         "final_distance_m": float(np.hypot(*(log.states[-1, :2] - goal[:2]))),

@@ -180,3 +180,98 @@ class SigmaDeltaModulator:
                 problem = "NaN" if demand != demand else f"{demand} (need finite, >= 0)"
                 raise ValueError(f"thrust_n[{i}]: is {problem}")
         return demands
+
+
+class WrenchModulator:
+    """Valve states for one slot chosen jointly, in wrench space (an addition to the paper).
+
+    Per-valve Sigma-Delta fires each valve on its own integrator, so two valves that should
+    push together (a pure force from two mount points, their torques cancelling) often fire
+    in different slots, and each lone pulse is a torque kick (10 N at 0.35 m for 0.1 s is
+    0.35 N m s, 0.7 s of the wheel's full torque). This modulator keeps one integrator of the
+    body wrench impulse owed, w = [Fx, Fy, Tz] (N s, N s, N m s): each slot w gains the
+    desired thrusts' wrench impulse and the valve set S (of all 2^n) minimizing
+
+        |w - W_S|^2_M + pulse_price * sum_{i in S} |W_i|^2_M,    M = diag(1, 1, 1 / arm^2),
+
+    opens and is subtracted (W_S the set's nominal wrench impulse, W_i one valve's pulse,
+    arm the torque arm that makes a newton-second and a newton-metre-second comparable).
+    A set fires once a fraction (1 + pulse_price) / 2 of its impulse is owed along its
+    direction: ``pulse_price`` = 1 is the paper's threshold (a full pulse), 0 rounds (half a
+    pulse); the default 0.5 fires at three quarters, which tracked best in the MPC's closed
+    loop (docs/mpc.md). Two valves whose torques cancel fire together, as one pure force. Thrusts are clipped to
+    [0, nominal] as in `SigmaDeltaModulator`; w is clipped to what all valves give in one
+    slot, so it cannot wind up.
+    """
+
+    def __init__(
+        self,
+        wrench_matrix: np.ndarray,
+        nominal_thrust_n: float,
+        slot_s: float,
+        arm_m: float,
+        pulse_price: float = 0.5,
+    ):
+        wrench_matrix = np.asarray(wrench_matrix, dtype=float)
+        if wrench_matrix.ndim != 2 or wrench_matrix.shape[0] != 3:
+            raise ValueError(f"wrench_matrix: must be (3, n), got {wrench_matrix.shape}")
+        count = wrench_matrix.shape[1]
+        if not 1 <= count <= 12:
+            raise ValueError(f"wrench_matrix: 1 to 12 valves (2^n sets are searched), got {count}")
+        for name, value in (
+            ("nominal_thrust_n", nominal_thrust_n),
+            ("slot_s", slot_s),
+            ("arm_m", arm_m),
+        ):
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: must be positive and finite, got {value!r}")
+        if not (isinstance(pulse_price, numbers.Real) and 0 <= pulse_price < math.inf):
+            raise ValueError(f"pulse_price: must be finite and >= 0, got {pulse_price!r}")
+        self._nominal_thrust_n, self._slot_s = float(nominal_thrust_n), float(slot_s)
+        self._pulse_n_s = self._nominal_thrust_n * self._slot_s
+        self._wrench_matrix = wrench_matrix
+        self._sets = (np.arange(2**count)[:, None] >> np.arange(count)) & 1 == 1
+        self._set_impulses = self._sets @ (wrench_matrix.T * self._pulse_n_s)
+        self._metric = np.array([1.0, 1.0, 1.0 / arm_m**2])
+        pulse_sizes = (wrench_matrix.T * self._pulse_n_s) ** 2 @ self._metric  # |W_i|^2_M
+        self._set_prices = pulse_price * (self._sets @ pulse_sizes)
+        self._owed_limit = np.abs(self._set_impulses).max(axis=0)
+        self._owed = np.zeros(3)
+
+    @classmethod
+    def for_platform(cls, params: PlatformParams, pulse_price: float = 0.5) -> WrenchModulator:
+        """The platform's valves (body wrench per newton), nominal thrust, slot and radius."""
+        units = params.thrusters.units
+        wrench = np.array([[*unit.direction, unit.torque_arm_m] for unit in units]).T
+        return cls(
+            wrench,
+            params.thrusters.nominal_thrust_n,
+            1.0 / params.rates.valve_hz,
+            params.body.radius_m,
+            pulse_price,
+        )
+
+    @property
+    def owed_wrench_n_s(self) -> np.ndarray:
+        """Desired minus delivered body wrench impulse [Fx, Fy, Tz] after the last step."""
+        return self._owed.copy()
+
+    def reset(self) -> None:
+        """Zero the owed impulse (a new run)."""
+        self._owed = np.zeros(3)
+
+    def step(self, thrust_n: Sequence[float] | np.ndarray) -> tuple[bool, ...]:
+        """Valve states for this slot from the desired thrust per valve (N, >= 0, held)."""
+        thrust = np.asarray(thrust_n, dtype=float)
+        if thrust.shape != (self._sets.shape[1],):
+            raise ValueError(
+                f"thrust_n: must have shape ({self._sets.shape[1]},), got {thrust.shape}"
+            )
+        if not np.all(np.isfinite(thrust)) or np.any(thrust < 0):
+            raise ValueError("thrust_n: must be finite and >= 0")
+        desired = self._wrench_matrix @ np.minimum(thrust, self._nominal_thrust_n) * self._slot_s
+        residuals = (self._owed + desired) - self._set_impulses
+        costs = (residuals * residuals) @ self._metric + self._set_prices
+        best = int(np.argmin(costs))
+        self._owed = np.clip(residuals[best], -self._owed_limit, self._owed_limit)
+        return tuple(self._sets[best].tolist())

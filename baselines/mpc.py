@@ -13,20 +13,20 @@ Every valve slot (10 Hz) `MPCFollower` solves, over a horizon of ``N`` slots,
   absolute input (valve thrusts non-negative: the MPC picks the valve that pushes the right
   way itself), u0 the plan's input averaged over the slot;
 - A_k, B_k: eq. 3 (`ff_gym.model`) linearized about the plan at the slot's middle and
-  discretized exactly for a held input (A is nilpotent: A^3 = 0); ``defect_k`` is what
+  discretized exactly for a held input (A is nilpotent: A^4 = 0); ``defect_k`` is what
   the plan's own motion differs from that prediction (x0 is a Hermite spline with a
   linear input), so a zero error stays zero;
 - w: the disturbance wrench estimated by `ff_gym.disturbance_estimation.DisturbanceEstimator`
   (world force and yaw torque), held over the horizon; G_k maps it to the state;
-- Q, R: the TVLQR's weights (`baselines.tvlqr.TVLQRWeights`), except the wheel-speed
-  weight, which is the momentum management (``wheel_speed_weight``): the wheel is steered
-  back toward the plan's speed (the start speed at the plan's end) by thruster torque
-  whenever that costs less than the error it removes;
+- Q, R: `MPC_WEIGHTS` (a `baselines.tvlqr.TVLQRWeights`: stiffer than the TVLQR's on
+  position), the wheel-speed entry set by ``wheel_speed_weight``;
 - S(t_N): the TVLQR cost-to-go at the horizon's end (terminal cost), through a
   square-root factor (a parameter times the variable, so the problem stays DPP);
 - the wheel band [w_low, w_high] (a margin inside (0, rated) rad/s) is soft: an L1 slack
   with a large price keeps every problem feasible (a wheel already out of the band is
-  steered back, never made infeasible).
+  steered back, never made infeasible). With the terminal cost's wheel term (the plan
+  ends at the start wheel speed) it is the momentum management: thruster torque takes
+  over before the wheel saturates, and the wheel drifts back toward the plan's speed.
 
 The problem is built once per (platform, settings) with cvxpy parameters (DPP) and
 re-solved each slot, warm-started, with OSQP (or Clarabel). The first input's thrusts
@@ -55,6 +55,10 @@ from ff_gym.params import PlatformParams
 
 WHEEL = 6  # index of the wheel speed in the state
 SOLVERS = ("OSQP", "CLARABEL")
+# The MPC's Q: stiffer than the TVLQR's on position and velocity (the L1 term, not Q, holds
+# propellant down, and the wrench modulator keeps pulses from kicking the yaw), chosen on
+# four Monte Carlo starts and the impulse with thrust spread (docs/mpc.md); R as TVLQR's.
+MPC_WEIGHTS = TVLQRWeights(state_weights=(2e4, 2e4, 1.2e4, 6e2, 6e2, 3.0, 5e-3))
 
 
 @dataclass(frozen=True)
@@ -71,7 +75,8 @@ class MPCSettings:
     - ``wheel_band_price``: c_wheel, the price per rad/s beyond the band and slot.
     - ``solver``: "OSQP" or "CLARABEL"; ``max_iterations``: the solver's iteration cap (a
       solve that hits it counts as failed and falls back).
-    - ``weights``: Q and R (all but the wheel-speed entry) from the TVLQR.
+    - ``weights``: Q (all but the wheel-speed entry) and R; also the weights of the TVLQR
+      whose cost-to-go is the terminal cost and which the MPC falls back to.
     """
 
     horizon_slots: int = 10
@@ -81,7 +86,7 @@ class MPCSettings:
     wheel_band_price: float = 1e3
     solver: str = "CLARABEL"
     max_iterations: int = 4000
-    weights: TVLQRWeights = field(default_factory=TVLQRWeights)
+    weights: TVLQRWeights = MPC_WEIGHTS
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon_slots, int) and self.horizon_slots >= 1):
@@ -109,10 +114,13 @@ class MPCSettings:
 class MPCProblem:
     """The cvxpy problem of the module docstring, built once; `solve` per slot.
 
-    Parameters are set per solve: ``error`` (e_0), per step ``state_matrices``,
-    ``input_matrices``, ``offsets`` (defect_k + G_k w - B_k u0_k), ``planned_inputs``
-    (u0_k), wheel bounds on the error (band minus the plan's wheel speed), and the
-    terminal cost's square root.
+    Parameters are set per solve: ``error`` (e_0); per step the entries of A_k and B_k
+    that change along a plan (``varying_a``, ``varying_b``: eq. 3's yaw coupling and the
+    thrust directions' rotation, found by sampling the model; the rest are constants, so
+    the problem stays as sparse as the model), ``offsets`` (defect_k + G_k w - B_k u0_k),
+    ``planned_inputs`` (u0_k), the wheel bounds on the error (band minus the plan's wheel
+    speed), and the terminal cost's square root. `varying_entries` splits a stack of A_k,
+    B_k into the parameter values.
     """
 
     def __init__(self, params: PlatformParams, settings: MPCSettings):
@@ -120,10 +128,11 @@ class MPCProblem:
         model = PlatformModel(params)
         self.slot_s = 1.0 / params.rates.valve_hz
         horizon, inputs = settings.horizon_slots, model.input_dim
+        (a_fixed, self._a_mask), (b_fixed, self._b_mask) = _structure(model, self.slot_s)
+        self._a_fixed, self._b_fixed = a_fixed, b_fixed
         self.error = cp.Parameter(STATE_DIM, name="error")
-        # A_k and B_k stacked (rows 7k .. 7k + 6): one parameter each, set in one call.
-        self.state_matrices = cp.Parameter((horizon * STATE_DIM, STATE_DIM), name="A")
-        self.input_matrices = cp.Parameter((horizon * STATE_DIM, inputs), name="B")
+        self.varying_a = cp.Parameter((horizon, int(self._a_mask.sum())), name="varying_a")
+        self.varying_b = cp.Parameter((horizon, int(self._b_mask.sum())), name="varying_b")
         self.offsets = cp.Parameter((horizon, STATE_DIM), name="offsets")
         self.planned_inputs = cp.Parameter((horizon, inputs), name="planned_inputs")
         self.wheel_low = cp.Parameter(horizon, name="wheel_low")
@@ -137,16 +146,14 @@ class MPCProblem:
         torque_max = params.wheel.torque_limit_nm
         state_root = np.sqrt(settings.state_weights * self.slot_s)
         input_root = np.sqrt(np.array(settings.weights.input_weights) * self.slot_s)
+        gather_a, scatter_a = _selectors(self._a_mask)
+        gather_b, scatter_b = _selectors(self._b_mask)
         e, u = self.errors, self.inputs
         constraints = [e[0] == self.error]
         for k in range(horizon):
-            rows = slice(k * STATE_DIM, (k + 1) * STATE_DIM)
-            constraints.append(
-                e[k + 1]
-                == self.state_matrices[rows] @ e[k]
-                + self.input_matrices[rows] @ u[k]
-                + self.offsets[k]
-            )
+            a_times_e = a_fixed @ e[k] + scatter_a @ cp.multiply(self.varying_a[k], gather_a @ e[k])
+            b_times_u = b_fixed @ u[k] + scatter_b @ cp.multiply(self.varying_b[k], gather_b @ u[k])
+            constraints.append(e[k + 1] == a_times_e + b_times_u + self.offsets[k])
         constraints += [
             u[:, 1:] >= 0.0,
             u[:, 1:] <= thrust_max,
@@ -165,6 +172,19 @@ class MPCProblem:
         self.problem = cp.Problem(cp.Minimize(cost), constraints)
         if not self.problem.is_dcp(dpp=True):
             raise AssertionError("the MPC problem must be DPP")  # a programming error
+
+    def varying_entries(
+        self, state_matrices: np.ndarray, input_matrices: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The parameter values (K, nnz) of stacks of discrete A_k (K, 7, 7) and B_k
+        (K, 7, m); ValueError if an entry taken as constant differs (another model)."""
+        for name, stack, fixed, mask in (
+            ("A", state_matrices, self._a_fixed, self._a_mask),
+            ("B", input_matrices, self._b_fixed, self._b_mask),
+        ):
+            if np.abs(stack[:, ~mask] - fixed[~mask]).max(initial=0.0) > 1e-12:
+                raise ValueError(f"{name}_k has a changing entry the MPC took as constant")
+        return state_matrices[:, self._a_mask], input_matrices[:, self._b_mask]
 
     def solve(self) -> bool:
         """Solve with the current parameter values; True when the solver reports optimal."""
@@ -200,20 +220,56 @@ class MPCStats:
         return len(self.solve_times_s)
 
 
+def _structure(
+    model: PlatformModel, step_s: float
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """(fixed part, mask of changing entries) of the discrete A and of B, from the model
+    linearized at a few spread yaws and inputs: an entry is constant if it is the same at
+    all of them (eq. 3 is affine in cos, sin of the yaw and linear in the input)."""
+    samples = np.random.default_rng(0)  # fixed points, not a random draw of a run
+    yaws = np.array([0.1, 1.3, 2.9, -2.0, -0.7])
+    inputs = samples.uniform(-1.0, 10.0, (len(yaws), model.input_dim))
+    a, b = discretize(*linearize_along(model, yaws, inputs), step_s)
+    result = []
+    for stack in (a, b):
+        mask = np.any(np.abs(stack - stack[0]) > 1e-15, axis=0)
+        result.append((np.where(mask, 0.0, stack[0]), mask))
+    return result[0], result[1]
+
+
+def _selectors(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For the changing entries (i, j) of a matrix M: G picks x_j, S scatters to row i,
+    so that (M - M_fixed) x = S (m * (G x)) with m the entries' values."""
+    rows, columns = np.nonzero(mask)
+    gather = np.zeros((len(rows), mask.shape[1]))
+    scatter = np.zeros((mask.shape[0], len(rows)))
+    gather[np.arange(len(rows)), columns] = 1.0
+    scatter[rows, np.arange(len(rows))] = 1.0
+    return gather, scatter
+
+
 def _square_root(matrix: np.ndarray) -> np.ndarray:
     """R with R' R = matrix, for a symmetric positive semi-definite matrix."""
     values, vectors = np.linalg.eigh(0.5 * (matrix + matrix.T))
     return (vectors * np.sqrt(np.clip(values, 0.0, None))).T
 
 
-def _discretize(
+def discretize(
     state_matrices: np.ndarray, input_matrices: np.ndarray, step_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretization for nilpotent A (A^3 = 0, eq. 3's structure)."""
-    identity = np.eye(STATE_DIM)
-    squared = state_matrices @ state_matrices
-    discrete_a = identity + step_s * state_matrices + step_s**2 / 2 * squared
-    integral = step_s * identity + step_s**2 / 2 * state_matrices + step_s**3 / 6 * squared
+    """Exact zero-order-hold discretization (Ad, Bd) of x' = A x + B u over `step_s`, for
+    eq. 3's A: positions integrate velocities and the yaw enters the velocities, so A^4 = 0
+    and the exponential series ends: Ad = sum_{i<4} (A h)^i / i!, Bd = sum_{i<4} A^i
+    h^(i+1) / (i+1)! B. Works on stacks (..., 7, 7) and (..., 7, m)."""
+    term = np.broadcast_to(np.eye(STATE_DIM), state_matrices.shape).copy()
+    discrete_a = term.copy()
+    integral = term * step_s
+    for power in range(1, 4):
+        term = term @ state_matrices * (step_s / power)
+        discrete_a += term
+        integral += term * (step_s / (power + 1))
+    if np.any(term @ state_matrices):
+        raise ValueError("discretize: A^4 != 0, not eq. 3's structure")
     return discrete_a, integral @ input_matrices
 
 
@@ -257,7 +313,7 @@ class MPCFollower:
         planned_inputs = np.array([u for _, u in middles])
         yaws = np.array([state[YAW] for state, _ in middles])
         a_cont, b_cont = linearize_along(self._model, yaws, planned_inputs)
-        a_disc, b_disc = _discretize(a_cont, b_cont, slot)
+        a_disc, b_disc = discretize(a_cont, b_cont, slot)
         predicted = np.array(
             [_rk4_slot(self._model, x, u, slot) for x, u in zip(planned_states, planned_inputs)]
         )
@@ -270,6 +326,7 @@ class MPCFollower:
             wrench_to_state[axis + 3, axis] = slot / scale
         self._planned_states, self._planned_inputs = planned_states, planned_inputs
         self._a, self._b = a_disc, b_disc
+        self._varying_a, self._varying_b = self.problem.varying_entries(a_disc, b_disc)
         self._base_offsets = defects - np.einsum("kij,kj->ki", b_disc, planned_inputs)
         self._wrench_to_state = wrench_to_state
         self._terminal_roots = [_square_root(self.tvlqr.cost_to_go_at(t)) for t in starts]
@@ -305,8 +362,8 @@ class MPCFollower:
         error[YAW] = math.remainder(error[YAW], 2 * math.pi)
         steps = slice(j, j + horizon)
         problem.error.value = error
-        problem.state_matrices.value = self._a[steps].reshape(-1, STATE_DIM)
-        problem.input_matrices.value = self._b[steps].reshape(horizon * STATE_DIM, -1)
+        problem.varying_a.value = self._varying_a[steps]
+        problem.varying_b.value = self._varying_b[steps]
         problem.offsets.value = self._base_offsets[steps] + self._wrench_to_state @ np.asarray(
             wrench, dtype=float
         )

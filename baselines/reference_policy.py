@@ -36,7 +36,9 @@ and the reference), never ``info``. Per 100 Hz step (section III-B, fig. 2):
 3. the wheel gets its torque every step (clipped to its limit); at the start of each
    valve slot the thrust commands, with negative ones moved to the co-located opposite
    valve (`baselines.modulator.redistribute_negative_thrust`), go through the
-   Sigma-Delta modulator, whose pulses are held for the slot.
+   Sigma-Delta modulator, whose pulses are held for the slot (``modulation="wrench"``:
+   `baselines.modulator.WrenchModulator` picks the valve set jointly, so that paired
+   valves fire together; the MPC's default).
 
 On reset it plans with `baselines.planner` from the measured pose, at rest, to the
 observation's reference (the goal); a start already within the success set of the goal
@@ -54,6 +56,7 @@ import numpy as np
 
 from baselines.modulator import (
     SigmaDeltaModulator,
+    WrenchModulator,
     opposing_valve_pairs,
     redistribute_negative_thrust,
 )
@@ -68,20 +71,26 @@ from ff_gym.tasks import SuccessThresholds, TrackingTask, task_errors
 
 MEASUREMENT_SIZE = 4  # observation: measured [x, y, theta, omega_rw], then the reference
 FOLLOWERS = ("tvlqr", "mpc")
+MODULATIONS = ("valve", "wrench")  # per-valve Sigma-Delta (paper), or jointly in wrench space
 NO_WRENCH = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
 class StackConfig:
     """How the reference stack is assembled: the follower ("tvlqr", the paper's, or
-    "mpc") and the disturbance feed-forward (None: on for the MPC, off for TVLQR)."""
+    "mpc"), the disturbance feed-forward and the modulation ("valve": per-valve
+    Sigma-Delta, the paper's; "wrench": `baselines.modulator.WrenchModulator`). None means
+    the follower's own choice: the paper's for TVLQR, feed-forward and wrench for the MPC."""
 
     follower: str = "tvlqr"
     disturbance_feedforward: bool | None = None
+    modulation: str | None = None
 
     def __post_init__(self) -> None:
         if self.follower not in FOLLOWERS:
             raise ValueError(f"follower must be one of {FOLLOWERS}, got {self.follower!r}")
+        if self.modulation not in (None, *MODULATIONS):
+            raise ValueError(f"modulation must be one of {MODULATIONS}, got {self.modulation!r}")
 
     @property
     def feedforward(self) -> bool:
@@ -90,15 +99,29 @@ class StackConfig:
             return self.follower == "mpc"
         return self.disturbance_feedforward
 
+    @property
+    def modulator(self) -> str:
+        """The modulation this config resolves to."""
+        if self.modulation is None:
+            return "wrench" if self.follower == "mpc" else "valve"
+        return self.modulation
+
     def policy(self, env: Any) -> ReferencePolicy:
         """A `ReferencePolicy` on `env` assembled this way."""
         return ReferencePolicy(
-            env, follower=self.follower, disturbance_feedforward=self.disturbance_feedforward
+            env,
+            follower=self.follower,
+            disturbance_feedforward=self.disturbance_feedforward,
+            modulation=self.modulation,
         )
 
     def describe(self) -> dict[str, Any]:
-        """JSON-ready: the follower and the resolved feed-forward."""
-        return {"follower": self.follower, "disturbance_feedforward": self.feedforward}
+        """JSON-ready: the follower, the resolved feed-forward and modulation."""
+        return {
+            "follower": self.follower,
+            "disturbance_feedforward": self.feedforward,
+            "modulation": self.modulator,
+        }
 
 
 PAPER_STACK = StackConfig()  # the paper's: TVLQR, no disturbance feed-forward
@@ -134,6 +157,7 @@ class ReferencePolicy:
         disturbance_feedforward: bool | None = None,
         follower: str = "tvlqr",
         mpc_settings: MPCSettings | None = None,
+        modulation: str | None = None,
     ):
         base = env.unwrapped
         self.params = params = base.params
@@ -146,11 +170,16 @@ class ReferencePolicy:
         self.dt = base.dt
         self.model = PlatformModel(params)
         self.planner = cached_planner(params, planner_settings or PlannerSettings())
-        stack = StackConfig(follower, disturbance_feedforward)
+        stack = StackConfig(follower, disturbance_feedforward, modulation)
         self.follower_name = follower
-        self.mpc_settings = mpc_settings or MPCSettings(weights=weights or TVLQRWeights())
-        self.weights = weights or self.mpc_settings.weights
+        self.mpc_settings = mpc_settings or (
+            MPCSettings(weights=weights) if weights else MPCSettings()
+        )
+        self.weights = weights or (
+            self.mpc_settings.weights if follower == "mpc" else TVLQRWeights()
+        )
         self.disturbance_feedforward = disturbance_feedforward = stack.feedforward
+        self.modulation = modulation = stack.modulator
         self.estimator = (
             DisturbanceEstimator(params, estimator_tuning)
             if disturbance_feedforward
@@ -166,7 +195,11 @@ class ReferencePolicy:
         self._torque_limit = params.wheel.torque_limit_nm
         self._steps_per_slot = params.rates.steps_per_valve_slot
         self._pairs = opposing_valve_pairs(params)
-        self.modulator = SigmaDeltaModulator.for_platform(params)
+        self.modulator = (
+            WrenchModulator.for_platform(params)
+            if modulation == "wrench"
+            else SigmaDeltaModulator.for_platform(params)
+        )
         self.trajectory: Trajectory | None = None
         self.follower: TVLQRFollower | MPCFollower | None = None
         self.plan_time_s = 0.0
@@ -262,11 +295,21 @@ class ReferencePolicy:
         self._commanded[1:] = self._valves
         self._commanded[1:] *= self._nominal_thrust
         self._slot_action = self.action_form.encode(0.0, self._valves)
-        # The velocity the integrators still owe (desired minus delivered impulse, N s),
-        # through eq. 3's input matrix at the current yaw; it changes once per slot.
+        # The velocity the modulator still owes (desired minus delivered impulse), as a
+        # body wrench impulse rotated to the world at the current yaw; once per slot.
+        if isinstance(self.modulator, WrenchModulator):
+            force_x, force_y, torque = self.modulator.owed_wrench_n_s
+        else:
+            wrench = self.model.body_wrench_matrix[:, 1:] @ np.asarray(self.modulator.integrators)
+            force_x, force_y, torque = wrench
         yaw = self.estimator.state[2]
-        owed = self.model.input_matrix(yaw)[3:6, 1:] @ np.asarray(self.modulator.integrators)
-        self._owed_velocity = owed.tolist()
+        c, s = math.cos(yaw), math.sin(yaw)
+        body = self.params.body
+        self._owed_velocity = [
+            (c * force_x - s * force_y) / body.mass_kg,
+            (s * force_x + c * force_y) / body.mass_kg,
+            torque / body.yaw_inertia_kg_m2,
+        ]
 
     @staticmethod
     def _checked(observation: Any, check_reference: bool = True) -> np.ndarray:

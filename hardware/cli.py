@@ -10,8 +10,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-from baselines.cli import add_stack_arguments
-
 
 def _emulate(args: argparse.Namespace) -> None:
     from hardware.emulator import run_from_arguments
@@ -28,6 +26,7 @@ def _deploy(args: argparse.Namespace) -> None:
 
 def register(commands: Any) -> None:
     """Add ``emulate`` and ``deploy`` to the ``ff-gym`` subparsers."""
+    from baselines.cli import add_stack_arguments  # deploy runs the reference stack
     from hardware.emulator import build_parser
 
     emulate = commands.add_parser(

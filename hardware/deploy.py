@@ -121,7 +121,9 @@ def run_deploy(args: argparse.Namespace) -> dict[str, Any]:
 
     stack_setup = stack_config(args)
     if args.policy != "reference" and stack_setup != PAPER_STACK:
-        raise ValueError("--follower and --disturbance-feedforward apply to --policy reference")
+        raise ValueError(
+            "--follower, --disturbance-feedforward and --modulation apply to --policy reference"
+        )
 
     args.out.mkdir(parents=True, exist_ok=True)
     start = tuple(args.start)

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from baselines.modulator import (
     SigmaDeltaModulator,
+    WrenchModulator,
     opposing_valve_pairs,
     redistribute_negative_thrust,
 )
@@ -188,3 +189,65 @@ def test_step_rejects_bad_thrust(thrust, message):
 def test_constructor_rejects_bad_arguments(arguments, message):
     with pytest.raises(ValueError, match=message):
         SigmaDeltaModulator(*arguments)
+
+
+# --------------------------------------------------------------- wrench-space modulation
+
+
+def _body_wrench(params) -> np.ndarray:
+    return PlatformModel(params).body_wrench_matrix[:, 1:]
+
+
+@given(st.lists(st.floats(0.0, 10.0), min_size=8, max_size=8), st.integers(5, 60))
+@settings(max_examples=40, deadline=None)
+def test_wrench_modulator_delivers_the_desired_wrench_within_its_bound(thrusts, slots):
+    """Whatever constant thrusts are asked, the delivered body wrench impulse stays within
+    the owed-impulse bound of the desired one (no drift, no windup)."""
+    params = load_platform()
+    modulator = WrenchModulator.for_platform(params)
+    wrench = _body_wrench(params)
+    desired = delivered = np.zeros(3)
+    for _ in range(slots):
+        valves = np.array(modulator.step(thrusts), dtype=float)
+        desired = desired + wrench @ np.array(thrusts) * 0.1
+        delivered = delivered + wrench @ valves * 10.0 * 0.1
+    np.testing.assert_allclose(desired - delivered, modulator.owed_wrench_n_s, atol=1e-9)
+    assert np.abs(desired - delivered).max() <= 2.0  # two pulses' impulse (N s, N m s)
+
+
+def test_wrench_modulator_fires_a_pure_force_pair_together():
+    """+y force from valves 0 and 5 (+y at +r and at -r: torques cancel) at 30%: the pair
+    always fires in the same slot, never one alone (a per-valve modulator may split it)."""
+    params = load_platform()
+    modulator = WrenchModulator.for_platform(params)
+    thrusts = np.zeros(8)
+    thrusts[[0, 5]] = 3.0
+    fired = [modulator.step(thrusts) for _ in range(100)]
+    assert all(v[0] == v[5] for v in fired)
+    assert 25 <= sum(v[0] for v in fired) <= 35  # 30% duty cycle
+    assert not any(v[i] for v in fired for i in (1, 2, 3, 4, 6, 7))
+
+
+@pytest.mark.parametrize(
+    ("pulse_price", "expected"),
+    [
+        (1.0, [False, False, False, True, False, False, True, False]),  # at a full pulse
+        (0.5, [False, False, True, False, False, True, False, False]),  # at 3/4 of one
+    ],
+)
+def test_wrench_modulator_fires_a_lone_valve_at_its_threshold(pulse_price, expected):
+    """0.3 pulses per slot on one valve that pushes and turns: it fires once (1 + price) / 2
+    of a pulse is owed (owed 0.3, 0.6, 0.9, then 1.2 or -0.1, ...)."""
+    modulator = WrenchModulator.for_platform(load_platform(), pulse_price)
+    thrusts = np.zeros(8)
+    thrusts[2] = 3.0  # -x at (0, +r): a force and a torque
+    assert [modulator.step(thrusts)[2] for _ in range(8)] == expected
+
+
+@pytest.mark.parametrize(
+    ("thrust", "message"),
+    [([1.0] * 7, "shape"), ([float("nan")] + [0.0] * 7, "finite"), ([-1.0] + [0.0] * 7, ">= 0")],
+)
+def test_wrench_modulator_rejects_bad_thrust(thrust, message):
+    with pytest.raises(ValueError, match=message):
+        WrenchModulator.for_platform(load_platform()).step(thrust)

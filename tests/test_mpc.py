@@ -11,7 +11,7 @@ import pytest
 
 from baselines.episode import run_episode
 from baselines.experiments import make_env
-from baselines.mpc import MPCFollower, MPCSettings, _discretize
+from baselines.mpc import MPCFollower, MPCSettings, discretize
 from baselines.planner import plan_trajectory
 from baselines.reference_policy import ReferencePolicy, StackConfig
 from baselines.trajectory import Trajectory
@@ -69,12 +69,9 @@ def test_prediction_respects_every_constraint(plan: Trajectory, wheel_fraction: 
         assert np.abs(torque).max() > 0.99 * torque_max  # the torque bound is active
     else:
         assert wheel.max() > high - 1e-3  # the band is active
-    for k in range(settings.horizon_slots):
-        rows = slice(7 * k, 7 * k + 7)
+    for k in range(settings.horizon_slots):  # the full A_k, B_k, not the MPC's split of them
         predicted = (
-            problem.state_matrices.value[rows] @ errors[k]
-            + problem.input_matrices.value[rows] @ inputs[k]
-            + problem.offsets.value[k]
+            follower._a[k] @ errors[k] + follower._b[k] @ inputs[k] + problem.offsets.value[k]
         )
         np.testing.assert_allclose(errors[k + 1], predicted, atol=1e-7)
 
@@ -105,7 +102,7 @@ def test_first_move_is_the_discrete_time_varying_lqr() -> None:
     model, slot = PlatformModel(PARAMS), 1.0 / PARAMS.rates.valve_hz
     yaw, planned_input = plan.states[0, 2], plan.inputs[0]
     a, b = linearize_along(model, np.array([yaw]), planned_input[None, :])
-    a, b = (m[0] for m in _discretize(a, b, slot))
+    a, b = (m[0] for m in discretize(a, b, slot))
     q, r = np.diag(weights.state_weights) * slot, np.diag(weights.input_weights) * slot
     cost_to_go = follower.tvlqr.cost_to_go_at(settings.horizon_slots * slot)
     for _ in range(settings.horizon_slots):

@@ -1,0 +1,267 @@
+"""The paper's TVLQR stack against the MPC follower on the same seeded scenarios.
+
+Both run the paper's three experiments on the uneven floor with the platform file's
+per-valve thrust spread (0.7 N) switched on: the Monte Carlo (``--episodes`` random
+starts, ``--seed``), the impulse (stabilize) and the 2.2 m / 180 deg line. TVLQR runs as
+the paper's stack (no disturbance feed-forward); the MPC with its defaults (feed-forward
+on). Writes ``docs/mpc.md``'s results section (between its ``results`` markers) with every
+metric beside its target, and prints one JSON object of the same numbers.
+
+Run: ``python benchmarks/mpc_vs_tvlqr.py`` (about 15 minutes on two cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines import experiments
+from baselines.reference_policy import PAPER_STACK, StackConfig
+from baselines.report import lookup, table
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "mpc.md"
+STACKS = {"tvlqr": PAPER_STACK, "mpc": StackConfig("mpc")}
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+
+
+def _per_run_saturation(records: list[dict[str, Any]]) -> list[float]:
+    """Each Monte Carlo episode's wheel-saturated time (s); NaN for an unplanned one."""
+    return [float(r.get("wheel_saturated_s", np.nan)) for r in records]
+
+
+def _montecarlo_metrics(summary: dict[str, Any]) -> dict[str, Any]:
+    records = summary["episodes_detail"]
+    saturated = _per_run_saturation(records)
+    fractions = [s / r["simulated_s"] for s, r in zip(saturated, records) if "simulated_s" in r]
+    impulse = [lookup(r, "propellant.valve_impulse_total_n_s") for r in records]
+    return {
+        "success_rate": summary["success_rate"],
+        "time_to_success_s_median": summary["time_to_success_s"]["median"],
+        "time_to_success_s_max": summary["time_to_success_s"]["max"],
+        "tracking_error_m_mean": summary["tracking_error_m_mean"],
+        "tracking_error_rad_mean": summary["tracking_error_rad_mean"],
+        "valve_open_time_s_total": summary["propellant"]["followed_valve_time_s"],
+        "valve_open_time_s_median": summary["valve_open_time_s_median"],
+        "valve_impulse_n_s_total": float(np.nansum(np.array(impulse, dtype=float))),
+        "wheel_saturated_s_total": float(np.nansum(saturated)),
+        "wheel_saturated_fraction_max": float(max(fractions, default=np.nan)),
+        "saturation_per_episode_s": saturated,
+        **_solver(summary),
+    }
+
+
+def _solver(summary: dict[str, Any]) -> dict[str, Any]:
+    mpc = summary.get("mpc")
+    if mpc is None:
+        return {}
+    return {
+        "solve_time_ms_median": mpc["solve_time_ms_median"],
+        "solve_time_ms_p99": mpc["solve_time_ms_p99"],
+        "solves": mpc["solves"],
+        "fallbacks": mpc["fallbacks"],
+    }
+
+
+def _stabilize_metrics(summary: dict[str, Any]) -> dict[str, Any]:
+    controlled = summary["controlled"]
+    return {
+        "hold_radius_m": controlled["hold_radius_m"],
+        "hold_yaw_error_deg": controlled["hold_yaw_error_deg"],
+        "valve_open_time_s_total": controlled["valve_open_time_total_s"],
+        "valve_impulse_n_s_total": controlled["valve_impulse_total_n_s"],
+        "wheel_saturated_s_total": controlled["wheel_saturated_s"],
+        "wheel_saturated_fraction_max": controlled["wheel_saturated_s"] / summary["simulated_s"],
+        **_solver(summary),
+    }
+
+
+def _line_metrics(summary: dict[str, Any]) -> dict[str, Any]:
+    simulated_s = summary["plan_duration_s"] + 15.0  # the tracking task's settle
+    return {
+        "tracking_error_m_mean": summary["tracking_error_m_mean"],
+        "tracking_error_rad_mean": summary["tracking_error_rad_mean"],
+        "valve_open_time_s_total": summary["valve_on_time_s"]["followed_total"],
+        "valve_impulse_n_s_total": summary["valve_impulse_total_n_s"],
+        "wheel_saturated_s_total": summary["wheel_saturated_s"],
+        "wheel_saturated_fraction_max": summary["wheel_saturated_s"] / simulated_s,
+        **_solver(summary),
+    }
+
+
+def run(episodes: int, seed: int, workers: int | None, out: Path) -> dict[str, Any]:
+    """Every scenario with both followers; {scenario: {follower: metrics}}."""
+    results: dict[str, dict[str, Any]] = {"montecarlo": {}, "stabilize": {}, "line": {}}
+    for name, stack in STACKS.items():
+        started = time.perf_counter()
+        setup = {"stack": stack, "thrust_spread": True}
+        montecarlo = experiments.run_montecarlo(
+            episodes, seed, out / name / "montecarlo", "random", workers, **setup
+        )
+        results["montecarlo"][name] = _montecarlo_metrics(montecarlo)
+        stabilize = experiments.run_stabilize(out / name / "stabilize", seed, **setup)
+        results["stabilize"][name] = _stabilize_metrics(stabilize)
+        line = experiments.run_line(out / name / "line", seed, "random", **setup)
+        results["line"][name] = _line_metrics(line)
+        results["montecarlo"][name]["wall_s_all_scenarios"] = time.perf_counter() - started
+    return results
+
+
+def targets(results: dict[str, Any]) -> list[list[Any]]:
+    """Rows [target, measured, met] of the issue's targets for the MPC."""
+    mc, stab, line = (results[s]["mpc"] for s in ("montecarlo", "stabilize", "line"))
+    solve_median = max(r["solve_time_ms_median"] for r in (mc, stab, line))
+    solve_p99 = max(r["solve_time_ms_p99"] for r in (mc, stab, line))
+    runs = {
+        name: results["montecarlo"][name]["saturation_per_episode_s"]
+        + [results[s][name]["wheel_saturated_s_total"] for s in ("stabilize", "line")]
+        for name in STACKS
+    }
+    pairs = [(t, m) for t, m in zip(runs["tvlqr"], runs["mpc"]) if t > 0]
+    saturation_ratio = sum(m for _, m in pairs) / sum(t for t, _ in pairs) if pairs else None
+    worst_fraction = max(r["wheel_saturated_fraction_max"] for r in (mc, stab, line))
+    propellant = [
+        results[s]["mpc"]["valve_open_time_s_total"]
+        / results[s]["tvlqr"]["valve_open_time_s_total"]
+        for s in ("montecarlo", "stabilize", "line")
+    ]
+    return [
+        [
+            "MPC solve median <= 10 ms (worst scenario)",
+            f"{solve_median:.2f} ms",
+            solve_median <= 10,
+        ],
+        ["MPC solve p99 <= 50 ms (worst scenario)", f"{solve_p99:.2f} ms", solve_p99 <= 50],
+        ["Monte Carlo success 100%", f"{mc['success_rate']:.0%}", mc["success_rate"] == 1.0],
+        [
+            "Monte Carlo tracking <= 0.01 m",
+            f"{mc['tracking_error_m_mean']:.4f} m",
+            mc["tracking_error_m_mean"] <= 0.01,
+        ],
+        [
+            "Monte Carlo tracking <= 0.005 rad",
+            f"{mc['tracking_error_rad_mean']:.4f} rad",
+            mc["tracking_error_rad_mean"] <= 0.005,
+        ],
+        [
+            "impulse hold <= 0.01 m (last 60 s)",
+            f"{stab['hold_radius_m']:.4f} m",
+            stab["hold_radius_m"] <= 0.01,
+        ],
+        [
+            "impulse hold <= 1 deg (last 60 s)",
+            f"{stab['hold_yaw_error_deg']:.2f} deg",
+            stab["hold_yaw_error_deg"] <= 1.0,
+        ],
+        [
+            f"wheel saturated <= 0.1 x TVLQR's where TVLQR saturates ({len(pairs)} runs)",
+            "-" if saturation_ratio is None else f"{saturation_ratio:.3f} x",
+            None if saturation_ratio is None else saturation_ratio <= 0.1,
+        ],
+        ["wheel saturated <= 1% of any run", f"{worst_fraction:.2%}", worst_fraction <= 0.01],
+        [
+            "valve time <= TVLQR + 10% (MC, impulse, line)",
+            ", ".join(f"{p:.3f}" for p in propellant),
+            max(propellant) <= 1.1,
+        ],
+    ]
+
+
+ROWS = {
+    "montecarlo": [
+        ("success_rate", "success rate"),
+        ("time_to_success_s_median", "time to success, median (s)"),
+        ("time_to_success_s_max", "time to success, max (s)"),
+        ("tracking_error_m_mean", "mean tracking error (m)"),
+        ("tracking_error_rad_mean", "mean tracking error (rad)"),
+        ("valve_open_time_s_total", "valve open time, all episodes (s)"),
+        ("valve_open_time_s_median", "valve open time, median episode (s)"),
+        ("valve_impulse_n_s_total", "valve impulse, all episodes (N s)"),
+        ("wheel_saturated_s_total", "wheel saturated, all episodes (s)"),
+        ("wheel_saturated_fraction_max", "wheel saturated, worst run (fraction)"),
+        ("solve_time_ms_median", "MPC solve, median (ms)"),
+        ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
+        ("fallbacks", "fallbacks to TVLQR"),
+    ],
+    "stabilize": [
+        ("hold_radius_m", "hold radius, last 60 s (m)"),
+        ("hold_yaw_error_deg", "hold yaw error, last 60 s (deg)"),
+        ("valve_open_time_s_total", "valve open time (s)"),
+        ("valve_impulse_n_s_total", "valve impulse (N s)"),
+        ("wheel_saturated_s_total", "wheel saturated (s)"),
+        ("solve_time_ms_median", "MPC solve, median (ms)"),
+        ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
+        ("fallbacks", "fallbacks to TVLQR"),
+    ],
+    "line": [
+        ("tracking_error_m_mean", "mean tracking error (m)"),
+        ("tracking_error_rad_mean", "mean tracking error (rad)"),
+        ("valve_open_time_s_total", "valve open time (s)"),
+        ("valve_impulse_n_s_total", "valve impulse (N s)"),
+        ("wheel_saturated_s_total", "wheel saturated (s)"),
+        ("solve_time_ms_median", "MPC solve, median (ms)"),
+        ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
+        ("fallbacks", "fallbacks to TVLQR"),
+    ],
+}
+TITLES = {
+    "montecarlo": "Monte Carlo",
+    "stabilize": "The paper's impulse (stabilize)",
+    "line": "The 2.2 m line with a 180 deg turn",
+}
+
+
+def markdown(results: dict[str, Any], args: argparse.Namespace) -> str:
+    command = f"python benchmarks/mpc_vs_tvlqr.py --episodes {args.episodes} --seed {args.seed}"
+    lines = [
+        BEGIN,
+        f"Generated by `{command}` on {time.strftime('%Y-%m-%d')} ({os.cpu_count()} cores): "
+        "uneven floor, sensor noise, per-valve thrust spread 0.7 N; TVLQR without and the MPC "
+        "with disturbance feed-forward.",
+        "",
+        "### Targets",
+        "",
+        *table(["target", "MPC", "met"], targets(results)),
+    ]
+    for scenario, rows in ROWS.items():
+        lines += ["", f"### {TITLES[scenario]}", ""]
+        lines += table(
+            ["metric", "TVLQR (paper)", "MPC"],
+            [
+                [label, results[scenario]["tvlqr"].get(key), results[scenario]["mpc"].get(key)]
+                for key, label in rows
+            ],
+        )
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=None, help="default: CPU count")
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "mpc_vs_tvlqr")
+    parser.add_argument("--doc", type=Path, default=DOC)
+    args = parser.parse_args()
+    results = run(args.episodes, args.seed, args.workers, args.out)
+    text = args.doc.read_text() if args.doc.exists() else f"{BEGIN}\n{END}\n"
+    pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.S)
+    if not pattern.search(text):
+        raise SystemExit(f"{args.doc} has no {BEGIN} ... {END} section to replace")
+    args.doc.write_text(pattern.sub(lambda _: markdown(results, args), text))
+    for scenario in results.values():
+        for metrics in scenario.values():
+            metrics.pop("saturation_per_episode_s", None)
+    print(json.dumps(experiments.strict_json(results), indent=2))
+
+
+if __name__ == "__main__":
+    main()
