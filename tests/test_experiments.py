@@ -132,3 +132,41 @@ def test_stabilize_cli_reports_the_hold_radius(tmp_path):
 def test_bad_floor_is_rejected():
     with pytest.raises(ValueError, match="floor"):
         experiments.make_env("FloatingPlatform-v0", "bumpy")
+
+
+def test_line_with_the_mpc_follower_records_how_it_ran(tmp_path):
+    """--follower mpc with --thrust-spread on the line: the summary says which stack ran
+    (feed-forward and wrench modulation by default for the MPC) and its solver counts."""
+    cli.main(["line", "--out", str(tmp_path), "--follower", "mpc", "--thrust-spread"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["follower"] == "mpc" and summary["thrust_spread"] is True
+    assert summary["disturbance_feedforward"] is True and summary["modulation"] == "wrench"
+    assert summary["mpc"]["solves"] > 100 and summary["mpc"]["fallbacks"] == 0
+    assert summary["tracking_error_m_mean"] < 0.02
+    assert summary["final_distance_m"] < 0.05
+
+
+def test_paper_stack_is_the_default_and_can_be_modified(tmp_path):
+    """Without options the demo is the paper's stack; each option lands in the summary."""
+    cli.main(["demo", "--seed", "4", "--out", str(tmp_path / "paper")])
+    paper = json.loads((tmp_path / "paper" / "summary.json").read_text())
+    assert (paper["follower"], paper["disturbance_feedforward"], paper["modulation"]) == (
+        "tvlqr",
+        False,
+        "valve",
+    )
+    assert "mpc" not in paper and paper["thrust_spread"] is False
+    argv = ["--disturbance-feedforward", "on", "--modulation", "wrench"]
+    cli.main(["demo", "--seed", "4", "--out", str(tmp_path / "modified"), *argv])
+    modified = json.loads((tmp_path / "modified" / "summary.json").read_text())
+    assert (modified["disturbance_feedforward"], modified["modulation"]) == (True, "wrench")
+    assert modified["success"]
+
+
+def test_follower_options_are_refused_for_an_agent(tmp_path):
+    from baselines.evaluation import run_evaluation
+    from baselines.reference_policy import StackConfig
+
+    with pytest.raises(ValueError, match="apply to the reference policy"):
+        run_evaluation("ppo-goal", 1, 0, tmp_path, stack=StackConfig("mpc"))
+    assert not (tmp_path / "summary.json").exists()
