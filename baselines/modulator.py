@@ -199,9 +199,9 @@ class WrenchModulator:
     A set fires once a fraction (1 + pulse_price) / 2 of its impulse is owed along its
     direction: ``pulse_price`` = 1 is the paper's threshold (a full pulse), 0 rounds (half a
     pulse); the default 0.5 fires at three quarters, which tracked best in the MPC's closed
-    loop (docs/mpc.md). Two valves whose torques cancel fire together, as one pure force. Thrusts are clipped to
-    [0, nominal] as in `SigmaDeltaModulator`; w is clipped to what all valves give in one
-    slot, so it cannot wind up.
+    loop (docs/mpc.md). Two valves whose torques cancel fire together, as one pure force.
+    Thrusts are clipped to [0, nominal] as in `SigmaDeltaModulator`; w is clipped to what
+    all valves give in one slot, so it cannot wind up.
     """
 
     def __init__(

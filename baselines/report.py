@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 from typing import Any
 
 
@@ -28,3 +30,16 @@ def table(header: list[str], rows: list[list[Any]]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(cell(value) for value in row) + " |" for row in rows]
     return lines
+
+
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+
+
+def replace_results(path: Path, results: str) -> None:
+    """Write `results` between the ``results`` markers of the Markdown file at `path`,
+    keeping the hand-written text around them (a new file gets just the markers)."""
+    text = path.read_text() if path.exists() else f"{BEGIN}\n{END}\n"
+    pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.S)
+    if not pattern.search(text):
+        raise ValueError(f"{path} has no {BEGIN} ... {END} section to replace")
+    path.write_text(pattern.sub(lambda _: f"{BEGIN}\n{results}\n{END}", text))

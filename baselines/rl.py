@@ -189,9 +189,13 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     train_env.save(str(out / "vecnormalize.pkl"))
     train_env.close()
     eval_env.close()
+    wall_s = time.perf_counter() - started
+    own = {"config": dataclasses.asdict(config), "wall_s": wall_s}
+    parents = training_lineage(config.init_from) if config.init_from else []
     summary = {
-        "config": dataclasses.asdict(config),
-        "wall_s": time.perf_counter() - started,
+        "config": own["config"],
+        "wall_s": wall_s,
+        "lineage": [*parents, own],  # every run this agent continued, then this one
         "best_mean_reward": float(evaluation.best_mean_reward),
         "evaluations": len(evaluation.evaluations_timesteps),
     }
@@ -199,17 +203,26 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     return summary
 
 
+def training_lineage(directory: str | Path) -> list[dict[str, Any]]:
+    """The runs that made the agent in `directory`, first to last: each ``{"config",
+    "wall_s"}``. Read from its ``train_summary.json``'s ``lineage`` (written by `train`, so
+    a shipped agent carries it without its parents' directories), else by following
+    ``init_from`` back through the parents' summaries."""
+    summary = json.loads((Path(directory) / "train_summary.json").read_text())
+    if "lineage" in summary:
+        return summary["lineage"]
+    parent = summary["config"].get("init_from")
+    own = {"config": summary["config"], "wall_s": summary["wall_s"]}
+    return [*(training_lineage(parent) if parent else []), own]
+
+
 def training_totals(directory: str | Path) -> tuple[int, float]:
-    """Timesteps and wall time (s) of the agent in `directory` and of every run it
-    continued (``init_from``, followed back through their ``train_summary.json``)."""
-    steps, wall_s = 0, 0.0
-    current: str | Path | None = directory
-    while current is not None:
-        summary = json.loads((Path(current) / "train_summary.json").read_text())
-        steps += summary["config"]["timesteps"]
-        wall_s += summary["wall_s"]
-        current = summary["config"].get("init_from")
-    return steps, wall_s
+    """Timesteps and wall time (s) of every run in the agent's `training_lineage`."""
+    lineage = training_lineage(directory)
+    return (
+        sum(run["config"]["timesteps"] for run in lineage),
+        sum(run["wall_s"] for run in lineage),
+    )
 
 
 class AgentPolicy:

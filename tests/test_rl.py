@@ -71,3 +71,52 @@ def test_the_shipped_agent_evaluates_by_name(tmp_path):
     result = json.loads((tmp_path / "summary.json").read_text())
     assert result["algo"] == "ppo" and result["episodes"] == 2
     assert result["success_rate"] == 1.0  # 100 of 100 on the benchmark's scenarios
+
+
+def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
+    """init_from: the child starts from the parent's policy and normalization, trains under
+    its own reward weights and discount, and records the lineage (steps, wall time)."""
+    from baselines.rl import training_lineage, training_totals
+
+    parent_config = TrainConfig(timesteps=256, envs=1, eval_every_steps=256, eval_episodes=1)
+    train(parent_config, tmp_path / "parent")
+    parent = AgentPolicy.load(tmp_path / "parent")
+    child_config = TrainConfig(
+        timesteps=128,
+        envs=1,
+        eval_every_steps=128,
+        eval_episodes=1,
+        gamma=0.998,
+        reward_weights={"propellant_per_valve_s": 0.3},
+        init_from=str(tmp_path / "parent"),
+    )
+    train(child_config, tmp_path / "child")
+    child = AgentPolicy.load(tmp_path / "child")
+    assert child.model.gamma == 0.998 and child.config == child_config
+    assert child.model.num_timesteps == 256 + 128  # it continued, not restarted
+    # the parent's observation statistics were the start, then updated by the child's steps
+    assert child.normalization.obs_rms.count > parent.normalization.obs_rms.count
+    lineage = training_lineage(tmp_path / "child")
+    assert [run["config"]["timesteps"] for run in lineage] == [256, 128]
+    steps, wall_s = training_totals(tmp_path / "child")
+    assert steps == 384 and wall_s == pytest.approx(sum(run["wall_s"] for run in lineage))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"reward_weights": {"propellant": 1.0}}, "unknown reward weights"),
+        ({"reward_weights": {"success_bonus": float("nan")}}, "finite"),
+        ({"gamma": 1.0}, "gamma"),
+    ],
+)
+def test_bad_training_configs_are_refused(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        TrainConfig(**overrides)
+
+
+def test_a_parent_of_another_algorithm_is_refused(tmp_path):
+    train(TrainConfig(timesteps=128, envs=1, eval_every_steps=128, eval_episodes=1), tmp_path / "p")
+    config = TrainConfig(algo="sac", timesteps=64, envs=1, init_from=str(tmp_path / "p"))
+    with pytest.raises(ValueError, match="init_from"):
+        train(config, tmp_path / "child")
