@@ -124,6 +124,7 @@ class EpisodeLog:
                 "propellant_ratio": self.propellant_ratio(),
             },
             "wheel_saturated_s": self.wheel_saturated_s(),
+            "wheel_speed_max_rad_s": float(np.max(np.abs(self.states[:, 6]))),
             "simulated_s": float(self.times_s[-1]),
             "wall_s": self.wall_s,
             **({} if self.solve_times_s is None else {"mpc": solve_statistics([self])}),

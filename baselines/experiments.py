@@ -15,7 +15,7 @@ import math
 import multiprocessing
 import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -143,20 +143,26 @@ def outcome_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
 _worker: dict[str, Any] = {}
 
 
-def _init_worker(floor: str, level: int, stack: StackConfig, thrust_spread: bool) -> None:
+def _init_worker(
+    floor: str,
+    level: int,
+    stack: StackConfig,
+    thrust_spread: bool,
+    options: dict[str, Any],
+) -> None:
     env = DomainRandomization(
         make_env("FloatingPlatform-v0", floor, thrust_spread=thrust_spread), level
     )
-    _worker.update(env=env, policy=stack.policy(env))
+    _worker.update(env=env, policy=stack.policy(env), options=options)
 
 
 def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
     """One Monte Carlo episode; a start that cannot be planned is a recorded failure."""
-    env, policy = _worker["env"], _worker["policy"]
+    env, policy, options = _worker["env"], _worker["policy"], _worker["options"]
     try:
-        log = run_episode(env, policy, seed=seed)
+        log = run_episode(env, policy, seed=seed, options=options)
     except PlanningError as error:
-        observation, _ = env.reset(seed=seed)
+        observation, _ = env.reset(seed=seed, options=options)
         return {
             "seed": seed,
             "start": [float(v) for v in observation[:3]],
@@ -188,10 +194,12 @@ def run_montecarlo(
     level: int = 0,
     stack: StackConfig = PAPER_STACK,
     thrust_spread: bool = False,
+    valve_thrust_n: Sequence[float] | None = None,
 ) -> dict[str, Any]:
     """The paper's Monte Carlo: random starts to the origin, the reference stack (at a
     domain-randomization `level` of `ff_gym.wrappers.DomainRandomization`; 0: nominal),
-    assembled as `stack`, optionally with the platform's per-valve thrust spread.
+    assembled as `stack`, optionally with the platform's per-valve thrust spread or with
+    given per-valve thrusts (`valve_thrust_n`, N, the env's reset option, every episode).
 
     Means and medians are over the episodes that have the metric (a failed episode has
     no time to success; one that could not be planned has no tracking error); the
@@ -201,13 +209,14 @@ def run_montecarlo(
     out.mkdir(parents=True, exist_ok=True)
     seeds = montecarlo_seeds(episodes, seed)
     workers = min(workers or os.cpu_count() or 1, episodes)
+    options = {} if valve_thrust_n is None else {"valve_thrust_n": list(valve_thrust_n)}
+    initargs = (floor, level, stack, thrust_spread, options)
     if workers > 1:
         context = multiprocessing.get_context("fork")
-        initargs = (floor, level, stack, thrust_spread)
         with context.Pool(workers, _init_worker, initargs) as pool:
             results = list(progress(pool.imap(_montecarlo_episode, seeds)))
     else:
-        _init_worker(floor, level, stack, thrust_spread)
+        _init_worker(*initargs)
         results = [_montecarlo_episode(s) for s in progress(seeds)]
     records = [record for record, _ in results]
     logs = [log for _, log in results if log is not None]
@@ -223,6 +232,7 @@ def run_montecarlo(
         "level": level,
         "seed": seed,
         **_setup(stack, thrust_spread, logs),
+        **options,
         **outcome_summary(records),
         "planning_failures": len(records) - len(followed),
         "time_after_plan_end_s_max": _stat(after_plan, max),

@@ -2,12 +2,15 @@
 
 Both run the paper's three experiments on the uneven floor with the platform file's
 per-valve thrust spread (0.7 N) switched on: the Monte Carlo (``--episodes`` random
-starts, ``--seed``), the impulse (stabilize) and the 2.2 m / 180 deg line. TVLQR runs as
+starts, ``--seed``), the impulse (stabilize) and the 2.2 m / 180 deg line; and, for the
+wheel, the paper's discussion case: ``--mismatch-episodes`` Monte Carlo starts where every
+pair of valves that should cancel mismatches by 10% (`mismatched_thrusts`), so that each
+translation also turns the platform one way and the wheel must absorb it. TVLQR runs as
 the paper's stack (no disturbance feed-forward); the MPC with its defaults (feed-forward
 on). Writes ``docs/mpc.md``'s results section (between its ``results`` markers) with every
 metric beside its target, and prints one JSON object of the same numbers.
 
-Run: ``python benchmarks/mpc_vs_tvlqr.py`` (about 15 minutes on two cores).
+Run: ``python benchmarks/mpc_vs_tvlqr.py`` (about 7 minutes on two cores).
 """
 
 from __future__ import annotations
@@ -24,10 +27,19 @@ import numpy as np
 from baselines import experiments
 from baselines.reference_policy import PAPER_STACK, StackConfig
 from baselines.report import lookup, replace_results, table
+from ff_gym.params import PlatformParams, load_platform
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "mpc.md"
 STACKS = {"tvlqr": PAPER_STACK, "mpc": StackConfig("mpc")}
+
+
+def mismatched_thrusts(params: PlatformParams, mismatch: float = 0.10) -> np.ndarray:
+    """Per-valve thrusts (N): +mismatch/2 on valves with a positive torque arm, -mismatch/2
+    on the others. Two valves that push the same way from opposite sides (a pure force
+    when equal) then leave a torque of the same sign for every translation."""
+    arms = np.array([unit.torque_arm_m for unit in params.thrusters.units])
+    return params.thrusters.nominal_thrust_n * (1.0 + np.sign(arms) * mismatch / 2)
 
 
 def _per_run_saturation(records: list[dict[str, Any]]) -> list[float]:
@@ -51,6 +63,9 @@ def _montecarlo_metrics(summary: dict[str, Any]) -> dict[str, Any]:
         "valve_impulse_n_s_total": float(np.nansum(np.array(impulse, dtype=float))),
         "wheel_saturated_s_total": float(np.nansum(saturated)),
         "wheel_saturated_fraction_max": float(max(fractions, default=np.nan)),
+        "wheel_speed_max_rad_s": float(
+            max((r.get("wheel_speed_max_rad_s", np.nan) for r in records), default=np.nan)
+        ),
         "saturation_per_episode_s": saturated,
         **_solver(summary),
     }
@@ -94,9 +109,12 @@ def _line_metrics(summary: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def run(episodes: int, seed: int, workers: int | None, out: Path) -> dict[str, Any]:
+def run(
+    episodes: int, mismatch_episodes: int, seed: int, workers: int | None, out: Path
+) -> dict[str, Any]:
     """Every scenario with both followers; {scenario: {follower: metrics}}."""
-    results: dict[str, dict[str, Any]] = {"montecarlo": {}, "stabilize": {}, "line": {}}
+    results: dict[str, dict[str, Any]] = {s: {} for s in ROWS}
+    thrusts = mismatched_thrusts(load_platform())
     for name, stack in STACKS.items():
         started = time.perf_counter()
         setup = {"stack": stack, "thrust_spread": True}
@@ -104,6 +122,16 @@ def run(episodes: int, seed: int, workers: int | None, out: Path) -> dict[str, A
             episodes, seed, out / name / "montecarlo", "random", workers, **setup
         )
         results["montecarlo"][name] = _montecarlo_metrics(montecarlo)
+        mismatch = experiments.run_montecarlo(
+            mismatch_episodes,
+            seed,
+            out / name / "mismatch",
+            "random",
+            workers,
+            stack=stack,
+            valve_thrust_n=thrusts,
+        )
+        results["mismatch"][name] = _montecarlo_metrics(mismatch)
         stabilize = experiments.run_stabilize(out / name / "stabilize", seed, **setup)
         results["stabilize"][name] = _stabilize_metrics(stabilize)
         line = experiments.run_line(out / name / "line", seed, "random", **setup)
@@ -119,12 +147,14 @@ def targets(results: dict[str, Any]) -> list[list[Any]]:
     solve_p99 = max(r["solve_time_ms_p99"] for r in (mc, stab, line))
     runs = {
         name: results["montecarlo"][name]["saturation_per_episode_s"]
+        + results["mismatch"][name]["saturation_per_episode_s"]
         + [results[s][name]["wheel_saturated_s_total"] for s in ("stabilize", "line")]
         for name in STACKS
     }
     pairs = [(t, m) for t, m in zip(runs["tvlqr"], runs["mpc"]) if t > 0]
     saturation_ratio = sum(m for _, m in pairs) / sum(t for t, _ in pairs) if pairs else None
-    worst_fraction = max(r["wheel_saturated_fraction_max"] for r in (mc, stab, line))
+    mismatch = results["mismatch"]["mpc"]
+    worst_fraction = max(r["wheel_saturated_fraction_max"] for r in (mc, stab, line, mismatch))
     propellant = [
         results[s]["mpc"]["valve_open_time_s_total"]
         / results[s]["tvlqr"]["valve_open_time_s_total"]
@@ -184,8 +214,18 @@ ROWS = {
         ("valve_impulse_n_s_total", "valve impulse, all episodes (N s)"),
         ("wheel_saturated_s_total", "wheel saturated, all episodes (s)"),
         ("wheel_saturated_fraction_max", "wheel saturated, worst run (fraction)"),
+        ("wheel_speed_max_rad_s", "wheel speed, max (rad/s; rated 54.5)"),
         ("solve_time_ms_median", "MPC solve, median (ms)"),
         ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
+        ("fallbacks", "fallbacks to TVLQR"),
+    ],
+    "mismatch": [
+        ("success_rate", "success rate"),
+        ("tracking_error_m_mean", "mean tracking error (m)"),
+        ("tracking_error_rad_mean", "mean tracking error (rad)"),
+        ("valve_open_time_s_total", "valve open time, all episodes (s)"),
+        ("wheel_saturated_s_total", "wheel saturated, all episodes (s)"),
+        ("wheel_speed_max_rad_s", "wheel speed, max (rad/s; rated 54.5)"),
         ("fallbacks", "fallbacks to TVLQR"),
     ],
     "stabilize": [
@@ -211,17 +251,22 @@ ROWS = {
 }
 TITLES = {
     "montecarlo": "Monte Carlo",
+    "mismatch": "Monte Carlo starts with every cancelling valve pair mismatched by 10%",
     "stabilize": "The paper's impulse (stabilize)",
     "line": "The 2.2 m line with a 180 deg turn",
 }
 
 
 def markdown(results: dict[str, Any], args: argparse.Namespace) -> str:
-    command = f"python benchmarks/mpc_vs_tvlqr.py --episodes {args.episodes} --seed {args.seed}"
+    command = (
+        f"python benchmarks/mpc_vs_tvlqr.py --episodes {args.episodes} "
+        f"--mismatch-episodes {args.mismatch_episodes} --seed {args.seed}"
+    )
     lines = [
         f"Generated by `{command}` on {time.strftime('%Y-%m-%d')} ({os.cpu_count()} cores): "
-        "uneven floor, sensor noise, per-valve thrust spread 0.7 N; TVLQR without and the MPC "
-        "with disturbance feed-forward.",
+        "uneven floor, sensor noise, per-valve thrust spread 0.7 N (the mismatch scenario: "
+        "the given mismatch instead); TVLQR as the paper's stack, the MPC with its defaults "
+        "(disturbance feed-forward, wrench modulation).",
         "",
         "### Targets",
         "",
@@ -242,12 +287,13 @@ def markdown(results: dict[str, Any], args: argparse.Namespace) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--mismatch-episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=None, help="default: CPU count")
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "mpc_vs_tvlqr")
     parser.add_argument("--doc", type=Path, default=DOC)
     args = parser.parse_args()
-    results = run(args.episodes, args.seed, args.workers, args.out)
+    results = run(args.episodes, args.mismatch_episodes, args.seed, args.workers, args.out)
     replace_results(args.doc, markdown(results, args))
     for scenario in results.values():
         for metrics in scenario.values():
