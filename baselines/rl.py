@@ -183,6 +183,7 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         train_env.obs_rms = parent.normalization.obs_rms.copy()
     model.learn(
         total_timesteps=config.timesteps,
+        reset_num_timesteps=config.init_from is None,  # a continued run counts on
         callback=CallbackList([evaluation, _ProgressBar(config.timesteps)]),
     )
     model.save(out / "model.zip")

@@ -87,13 +87,17 @@ def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
         eval_every_steps=128,
         eval_episodes=1,
         gamma=0.998,
+        learning_rate=1e-12,  # so that the child's weights stay the parent's
         reward_weights={"propellant_per_valve_s": 0.3},
         init_from=str(tmp_path / "parent"),
     )
     train(child_config, tmp_path / "child")
     child = AgentPolicy.load(tmp_path / "child")
     assert child.model.gamma == 0.998 and child.config == child_config
-    assert child.model.num_timesteps == 256 + 128  # it continued, not restarted
+    assert child.model.num_timesteps > parent.model.num_timesteps  # it counted on
+    parent_weights = parent.model.policy.state_dict()
+    for name, weights in child.model.policy.state_dict().items():
+        assert np.allclose(weights.numpy(), parent_weights[name].numpy(), atol=1e-6), name
     # the parent's observation statistics were the start, then updated by the child's steps
     assert child.normalization.obs_rms.count > parent.normalization.obs_rms.count
     lineage = training_lineage(tmp_path / "child")
