@@ -71,12 +71,15 @@ class Watcher:
         return None
 
 
-def test_reference_policy_drives_the_emulator_to_the_goal(emulator, tmp_path):
+@pytest.mark.parametrize("follower", ["tvlqr", "mpc"])
+def test_reference_policy_drives_the_emulator_to_the_goal(emulator, tmp_path, follower):
+    """Either follower in real time: the MPC's solves (a few ms at slot starts) fit the
+    10 ms step."""
     env = HardwareFloatingPlatformEnv(connect_port=emulator[0], log_path=tmp_path / "run.mcap")
     try:
         observation, info = env.reset(options={"start_state": START, "goal_state": GOAL})
         assert set(info) >= {"state", "valves_open", "valve_open_time_s", "loop", "link"}
-        policy = ReferencePolicy(env)
+        policy = ReferencePolicy(env, follower=follower)
         policy.reset(observation)
         assert policy.trajectory.duration_s < 10.0
         for _ in range(1500):
