@@ -397,6 +397,7 @@ def run_line(
         "slope_valve_time_s": slope_valve_time_s(log, env),
         "wheel_saturated_s": log.wheel_saturated_s(),
         "final_distance_m": float(np.hypot(*(log.states[-1, :2] - goal[:2]))),
+        "simulated_s": float(log.times_s[-1]),
     }
     write_summary(out, summary)
     _episode_figures(log, env, out, "line")

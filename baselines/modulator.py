@@ -197,11 +197,13 @@ class WrenchModulator:
     opens and is subtracted (W_S the set's nominal wrench impulse, W_i one valve's pulse,
     arm the torque arm that makes a newton-second and a newton-metre-second comparable).
     A set fires once a fraction (1 + pulse_price) / 2 of its impulse is owed along its
-    direction: ``pulse_price`` = 1 is the paper's threshold (a full pulse), 0 rounds (half a
-    pulse); the default 0.5 fires at three quarters, which tracked best in the MPC's closed
-    loop (docs/mpc.md). Two valves whose torques cancel fire together, as one pure force.
-    Thrusts are clipped to [0, nominal] as in `SigmaDeltaModulator`; w is clipped to what
-    all valves give in one slot, so it cannot wind up.
+    direction: ``pulse_price`` = 1 is the paper's threshold (a full pulse), near 0 it
+    rounds (half a pulse); the default 0.5 fires at three quarters, which tracked best in
+    the MPC's closed loop (docs/mpc.md). Two valves whose torques cancel fire together, as
+    one pure force. Thrusts are clipped to [0, nominal] as in `SigmaDeltaModulator`, so a slot never asks
+    for more than the valves give. ``pulse_price`` must lie in (0, 1]: above 1 a set would
+    wait for more than its own impulse, and at 0 a set and the same set plus a cancelling
+    pair tie (propellant for no wrench).
     """
 
     def __init__(
@@ -225,8 +227,8 @@ class WrenchModulator:
         ):
             if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be positive and finite, got {value!r}")
-        if not (isinstance(pulse_price, numbers.Real) and 0 <= pulse_price < math.inf):
-            raise ValueError(f"pulse_price: must be finite and >= 0, got {pulse_price!r}")
+        if not (isinstance(pulse_price, numbers.Real) and 0 < pulse_price <= 1):
+            raise ValueError(f"pulse_price: must lie in (0, 1], got {pulse_price!r}")
         self._nominal_thrust_n, self._slot_s = float(nominal_thrust_n), float(slot_s)
         self._pulse_n_s = self._nominal_thrust_n * self._slot_s
         self._wrench_matrix = wrench_matrix
@@ -235,7 +237,6 @@ class WrenchModulator:
         self._metric = np.array([1.0, 1.0, 1.0 / arm_m**2])
         pulse_sizes = (wrench_matrix.T * self._pulse_n_s) ** 2 @ self._metric  # |W_i|^2_M
         self._set_prices = pulse_price * (self._sets @ pulse_sizes)
-        self._owed_limit = np.abs(self._set_impulses).max(axis=0)
         self._owed = np.zeros(3)
 
     @classmethod
@@ -273,5 +274,5 @@ class WrenchModulator:
         residuals = (self._owed + desired) - self._set_impulses
         costs = (residuals * residuals) @ self._metric + self._set_prices
         best = int(np.argmin(costs))
-        self._owed = np.clip(residuals[best], -self._owed_limit, self._owed_limit)
+        self._owed = residuals[best]
         return tuple(self._sets[best].tolist())

@@ -15,9 +15,10 @@ Every valve slot (10 Hz) `MPCFollower` solves, over a horizon of ``N`` slots,
 - A_k, B_k: eq. 3 (`ff_gym.model`) linearized about the plan at the slot's middle and
   discretized exactly for a held input (A is nilpotent: A^4 = 0); ``defect_k`` is what
   the plan's own motion differs from that prediction (x0 is a Hermite spline with a
-  linear input), so a zero error stays zero;
+  linear input), so that the prediction is of the error from the plan as planned;
 - w: the disturbance wrench estimated by `ff_gym.disturbance_estimation.DisturbanceEstimator`
-  (world force and yaw torque), held over the horizon; G_k maps it to the state;
+  (world force and yaw torque), held over the horizon; G_k maps it to the state (the
+  same exact discretization, with the wrench as an input);
 - Q, R: `MPC_WEIGHTS` (a `baselines.tvlqr.TVLQRWeights`: stiffer than the TVLQR's on
   position), the wheel-speed entry set by ``wheel_speed_weight``;
 - S(t_N): the TVLQR cost-to-go at the horizon's end (terminal cost), through a
@@ -286,7 +287,10 @@ class MPCFollower:
     ):
         self.settings = settings = settings or MPCSettings()
         self.problem = cached_mpc_problem(params, settings)
-        self.tvlqr = TVLQRFollower(trajectory, params, settings.weights)
+        # The TVLQR of the terminal cost, the wheel gain and the fallback: the MPC's own Q
+        # (wheel entry included) and R, so that all three agree with the MPC's cost.
+        own_weights = TVLQRWeights(tuple(settings.state_weights), settings.weights.input_weights)
+        self.tvlqr = TVLQRFollower(trajectory, params, own_weights)
         self.stats = MPCStats()
         self._model = PlatformModel(params)
         self._slot_s = self.problem.slot_s
@@ -320,10 +324,12 @@ class MPCFollower:
         defects = predicted - planned_states[1:]
         defects[:, YAW] = np.angle(np.exp(1j * defects[:, YAW]))
         body = self._model.params.body
-        wrench_to_state = np.zeros((STATE_DIM, 3))
+        wrench_input = np.zeros((STATE_DIM, 3))  # world force, yaw torque -> accelerations
         for axis, scale in enumerate((body.mass_kg, body.mass_kg, body.yaw_inertia_kg_m2)):
-            wrench_to_state[axis, axis] = slot**2 / 2 / scale
-            wrench_to_state[axis + 3, axis] = slot / scale
+            wrench_input[axis + 3, axis] = 1.0 / scale
+        _, wrench_to_state = discretize(
+            a_cont, np.broadcast_to(wrench_input, (len(a_cont), 7, 3)), slot
+        )
         self._planned_states, self._planned_inputs = planned_states, planned_inputs
         self._a, self._b = a_disc, b_disc
         self._varying_a, self._varying_b = self.problem.varying_entries(a_disc, b_disc)
@@ -335,7 +341,10 @@ class MPCFollower:
         self, t: float, state: np.ndarray, disturbance_wrench: tuple[float, ...] = (0.0, 0.0, 0.0)
     ) -> np.ndarray:
         """The input [tau (N m), f_0 .. f_n-1 (N)] at t s for the state x (7,): thrusts in
-        [0, f_max] held for the slot, the wheel torque in its limits."""
+        [0, f_max] held for the slot, the wheel torque in its limits. In a slot whose solve
+        failed it is the TVLQR law instead (`TVLQRFollower.control`: signed, unclipped
+        thrusts, no disturbance term), which `baselines.reference_policy` redistributes
+        and modulates as for the TVLQR follower."""
         slot_index = math.floor(t / self._slot_s + 1e-6)
         if slot_index != self._solved_slot:
             self._solve(slot_index, t, state, disturbance_wrench)
@@ -364,8 +373,8 @@ class MPCFollower:
         problem.error.value = error
         problem.varying_a.value = self._varying_a[steps]
         problem.varying_b.value = self._varying_b[steps]
-        problem.offsets.value = self._base_offsets[steps] + self._wrench_to_state @ np.asarray(
-            wrench, dtype=float
+        problem.offsets.value = self._base_offsets[steps] + np.einsum(
+            "kij,j->ki", self._wrench_to_state[steps], np.asarray(wrench, dtype=float)
         )
         problem.planned_inputs.value = self._planned_inputs[steps]
         wheel_plan = self._planned_states[j + 1 : j + horizon + 1, WHEEL]

@@ -9,7 +9,10 @@ the agent), ``config.json`` (the exact `TrainConfig`, so a run can be repeated),
 ``evaluations.npz`` (the periodic evaluations: the learning curve) and ``tb/``.
 A run can continue a saved agent (``init_from``): its policy, value function and
 observation normalization are the start, trained further under this config's reward
-weights, discount and learning rate (a fine-tuning stage; the config records the parent).
+weights, discount and learning rate (a fine-tuning stage; the config records the parent,
+``train_summary.json`` the whole lineage). The reward normalization (PPO) starts afresh:
+new weights or discount change the return's scale, so the value function re-fits in the
+first updates.
 
 `AgentPolicy.load(directory)` runs a saved agent on a learning env.
 """
@@ -71,7 +74,9 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown reward weights {unknown}; known: {sorted(known)}")
         for name, value in self.reward_weights.items():
-            if not (isinstance(value, (int, float)) and np.isfinite(value)):
+            if isinstance(value, bool) or not (
+                isinstance(value, (int, float)) and np.isfinite(value)
+            ):
                 raise ValueError(f"reward weight {name} must be a finite number, got {value!r}")
         return RewardWeights(**self.reward_weights)
 
@@ -127,6 +132,15 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
+    parent, parents = None, []
+    if config.init_from is not None:  # checked before any env or file is made
+        parent = AgentPolicy.load(config.init_from)
+        parents = training_lineage(config.init_from)
+        if parent.config.algo != config.algo or tuple(parent.config.net_arch) != config.net_arch:
+            raise ValueError(
+                f"init_from {config.init_from} is a {parent.config.algo} {parent.config.net_arch}"
+                f" agent; this config asks for {config.algo} {config.net_arch}"
+            )
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
@@ -172,12 +186,6 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
             **settings,
         )
     else:
-        parent = AgentPolicy.load(config.init_from)
-        if parent.config.algo != config.algo or tuple(parent.config.net_arch) != config.net_arch:
-            raise ValueError(
-                f"init_from {config.init_from} is a {parent.config.algo} {parent.config.net_arch}"
-                f" agent; this config asks for {config.algo} {config.net_arch}"
-            )
         model = algorithm.load(Path(config.init_from) / "model.zip", env=train_env, **settings)
         model.set_random_seed(config.seed)
         train_env.obs_rms = parent.normalization.obs_rms.copy()
@@ -192,7 +200,6 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     eval_env.close()
     wall_s = time.perf_counter() - started
     own = {"config": dataclasses.asdict(config), "wall_s": wall_s}
-    parents = training_lineage(config.init_from) if config.init_from else []
     summary = {
         "config": own["config"],
         "wall_s": wall_s,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -97,7 +98,7 @@ def _stabilize_metrics(summary: dict[str, Any]) -> dict[str, Any]:
 
 
 def _line_metrics(summary: dict[str, Any]) -> dict[str, Any]:
-    simulated_s = summary["plan_duration_s"] + 15.0  # the tracking task's settle
+    simulated_s = summary["simulated_s"]
     return {
         "tracking_error_m_mean": summary["tracking_error_m_mean"],
         "tracking_error_rad_mean": summary["tracking_error_rad_mean"],
@@ -151,7 +152,9 @@ def targets(results: dict[str, Any]) -> list[list[Any]]:
         + [results[s][name]["wheel_saturated_s_total"] for s in ("stabilize", "line")]
         for name in STACKS
     }
-    pairs = [(t, m) for t, m in zip(runs["tvlqr"], runs["mpc"]) if t > 0]
+    pairs = [  # runs where TVLQR saturated and both have the metric (planned, followed)
+        (t, m) for t, m in zip(runs["tvlqr"], runs["mpc"]) if t > 0 and math.isfinite(m)
+    ]
     saturation_ratio = sum(m for _, m in pairs) / sum(t for t, _ in pairs) if pairs else None
     mismatch = results["mismatch"]["mpc"]
     worst_fraction = max(r["wheel_saturated_fraction_max"] for r in (mc, stab, line, mismatch))

@@ -198,13 +198,17 @@ def _body_wrench(params) -> np.ndarray:
     return PlatformModel(params).body_wrench_matrix[:, 1:]
 
 
-@given(st.lists(st.floats(0.0, 10.0), min_size=8, max_size=8), st.integers(5, 60))
-@settings(max_examples=40, deadline=None)
-def test_wrench_modulator_delivers_the_desired_wrench_within_its_bound(thrusts, slots):
-    """Whatever constant thrusts are asked, the delivered body wrench impulse stays within
-    the owed-impulse bound of the desired one (no drift, no windup)."""
+@given(
+    st.lists(st.floats(0.0, 10.0), min_size=8, max_size=8),
+    st.integers(5, 60),
+    st.sampled_from([0.5, 1.0, 0.05]),
+)
+@settings(max_examples=60, deadline=None)
+def test_wrench_modulator_delivers_the_desired_wrench_within_its_bound(thrusts, slots, price):
+    """Whatever constant thrusts are asked, nothing is lost (desired minus delivered is
+    exactly the owed impulse) and it stays within two pulses (no drift, no windup)."""
     params = load_platform()
-    modulator = WrenchModulator.for_platform(params)
+    modulator = WrenchModulator.for_platform(params, price)
     wrench = _body_wrench(params)
     desired = delivered = np.zeros(3)
     for _ in range(slots):
@@ -251,3 +255,9 @@ def test_wrench_modulator_fires_a_lone_valve_at_its_threshold(pulse_price, expec
 def test_wrench_modulator_rejects_bad_thrust(thrust, message):
     with pytest.raises(ValueError, match=message):
         WrenchModulator.for_platform(load_platform()).step(thrust)
+
+
+@pytest.mark.parametrize("price", [0.0, 1.5, float("nan")])
+def test_wrench_modulator_rejects_a_price_outside_zero_one(price):
+    with pytest.raises(ValueError, match="pulse_price"):
+        WrenchModulator.for_platform(load_platform(), price)
