@@ -197,13 +197,13 @@ class WrenchModulator:
     opens and is subtracted (W_S the set's nominal wrench impulse, W_i one valve's pulse,
     arm the torque arm that makes a newton-second and a newton-metre-second comparable).
     A set fires once a fraction (1 + pulse_price) / 2 of its impulse is owed along its
-    direction: ``pulse_price`` = 1 is the paper's threshold (a full pulse), near 0 it
-    rounds (half a pulse); the default 0.5 fires at three quarters, which tracked best in
-    the MPC's closed loop (docs/mpc.md). Two valves whose torques cancel fire together, as
-    one pure force. Thrusts are clipped to [0, nominal] as in `SigmaDeltaModulator`, so a slot never asks
-    for more than the valves give. ``pulse_price`` must lie in (0, 1]: above 1 a set would
-    wait for more than its own impulse, and at 0 a set and the same set plus a cancelling
-    pair tie (propellant for no wrench).
+    direction: ``pulse_price`` = 1 is the paper's threshold (a full pulse), near 0 it rounds
+    (half a pulse); the default 0.5 fires at three quarters, which tracked best in the MPC's
+    closed loop (docs/mpc.md). Two valves whose torques cancel fire together, as one pure
+    force. Thrusts are clipped to [0, nominal] as in `SigmaDeltaModulator`, so a slot never
+    asks for more than the valves give. ``pulse_price`` must lie in (0, 1]: above 1 a set
+    would wait for more than its own impulse, and at 0 a set and the same set plus a
+    cancelling pair tie (propellant for no wrench).
     """
 
     def __init__(
