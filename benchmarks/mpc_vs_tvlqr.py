@@ -164,33 +164,13 @@ def targets(results: dict[str, Any]) -> list[list[Any]]:
         for s in ("montecarlo", "stabilize", "line")
     ]
     return [
-        [
-            "MPC solve median <= 10 ms (worst scenario)",
-            f"{solve_median:.2f} ms",
-            solve_median <= 10,
-        ],
-        ["MPC solve p99 <= 50 ms (worst scenario)", f"{solve_p99:.2f} ms", solve_p99 <= 50],
+        _at_most("MPC solve median (worst scenario)", solve_median, 10, "{:.2f} ms"),
+        _at_most("MPC solve p99 (worst scenario)", solve_p99, 50, "{:.2f} ms"),
         ["Monte Carlo success 100%", f"{mc['success_rate']:.0%}", mc["success_rate"] == 1.0],
-        [
-            "Monte Carlo tracking <= 0.01 m",
-            f"{mc['tracking_error_m_mean']:.4f} m",
-            mc["tracking_error_m_mean"] <= 0.01,
-        ],
-        [
-            "Monte Carlo tracking <= 0.005 rad",
-            f"{mc['tracking_error_rad_mean']:.4f} rad",
-            mc["tracking_error_rad_mean"] <= 0.005,
-        ],
-        [
-            "impulse hold <= 0.01 m (last 60 s)",
-            f"{stab['hold_radius_m']:.4f} m",
-            stab["hold_radius_m"] <= 0.01,
-        ],
-        [
-            "impulse hold <= 1 deg (last 60 s)",
-            f"{stab['hold_yaw_error_deg']:.2f} deg",
-            stab["hold_yaw_error_deg"] <= 1.0,
-        ],
+        _at_most("Monte Carlo tracking", mc["tracking_error_m_mean"], 0.01, "{:.4f} m"),
+        _at_most("Monte Carlo tracking", mc["tracking_error_rad_mean"], 0.005, "{:.4f} rad"),
+        _at_most("impulse hold, last 60 s", stab["hold_radius_m"], 0.01, "{:.4f} m"),
+        _at_most("impulse hold, last 60 s", stab["hold_yaw_error_deg"], 1.0, "{:.2f} deg"),
         [
             f"wheel saturated <= 0.1 x TVLQR's where TVLQR saturates ({len(pairs)} runs)",
             "-" if saturation_ratio is None else f"{saturation_ratio:.3f} x",
@@ -203,6 +183,12 @@ def targets(results: dict[str, Any]) -> list[list[Any]]:
             max(propellant) <= 1.1,
         ],
     ]
+
+
+def _at_most(label: str, value: float, limit: float, text: str) -> list[Any]:
+    """A target row: "label <= limit unit", the value in `text`'s format, met or not."""
+    unit = text.split()[-1]
+    return [f"{label} <= {limit:g} {unit}", text.format(value), value <= limit]
 
 
 ROWS = {
