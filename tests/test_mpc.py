@@ -166,3 +166,19 @@ def test_mpc_reference_policy_reaches_the_goal_with_thrust_spread() -> None:
     assert summary["mpc"]["solves"] > 50 and summary["mpc"]["fallbacks"] == 0
     assert math.isfinite(summary["mpc"]["solve_time_ms_median"])
     assert summary["errors"]["tracking_error_m"] < 0.02
+
+
+def test_discretization_is_the_matrix_exponential() -> None:
+    """Eq. 3's A is nilpotent (A^4 = 0), so the truncated series is exact: it matches
+    scipy's expm of the augmented matrix [[A, B], [0, 0]] at random yaws and inputs."""
+    import scipy.linalg
+
+    model, rng, step = PlatformModel(PARAMS), np.random.default_rng(3), 0.1
+    a, b = linearize_along(model, rng.uniform(-3, 3, 6), rng.uniform(-1, 10, (6, 9)))
+    a_disc, b_disc = discretize(a, b, step)
+    for k in range(6):
+        augmented = np.zeros((16, 16))
+        augmented[:7, :7], augmented[:7, 7:] = a[k], b[k]
+        exact = scipy.linalg.expm(augmented * step)
+        np.testing.assert_allclose(a_disc[k], exact[:7, :7], atol=1e-14)
+        np.testing.assert_allclose(b_disc[k], exact[:7, 7:], atol=1e-14)
