@@ -175,9 +175,7 @@ class ReferencePolicy:
         self.mpc_settings = mpc_settings or (
             MPCSettings(weights=weights) if weights else MPCSettings()
         )
-        self.weights = weights or (
-            self.mpc_settings.weights if follower == "mpc" else TVLQRWeights()
-        )
+        self.weights = weights or TVLQRWeights()  # the TVLQR follower's
         self.disturbance_feedforward = disturbance_feedforward = stack.feedforward
         self.modulation = modulation = stack.modulator
         self.estimator = (

@@ -191,6 +191,16 @@ def _at_most(label: str, value: float, limit: float, text: str) -> list[Any]:
     return [f"{label} <= {limit:g} {unit}", text.format(value), value <= limit]
 
 
+SOLVER_ROWS = [
+    ("solve_time_ms_median", "MPC solve, median (ms)"),
+    ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
+    ("fallbacks", "fallbacks to TVLQR"),
+]
+SINGLE_RUN_ROWS = [  # the impulse and the line: one run each
+    ("valve_open_time_s_total", "valve open time (s)"),
+    ("valve_impulse_n_s_total", "valve impulse (N s)"),
+    ("wheel_saturated_s_total", "wheel saturated (s)"),
+]
 ROWS = {
     "montecarlo": [
         ("success_rate", "success rate"),
@@ -204,9 +214,7 @@ ROWS = {
         ("wheel_saturated_s_total", "wheel saturated, all episodes (s)"),
         ("wheel_saturated_fraction_max", "wheel saturated, worst run (fraction)"),
         ("wheel_speed_max_rad_s", "wheel speed, max (rad/s; rated 54.5)"),
-        ("solve_time_ms_median", "MPC solve, median (ms)"),
-        ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
-        ("fallbacks", "fallbacks to TVLQR"),
+        *SOLVER_ROWS,
     ],
     "mismatch": [
         ("success_rate", "success rate"),
@@ -220,22 +228,14 @@ ROWS = {
     "stabilize": [
         ("hold_radius_m", "hold radius, last 60 s (m)"),
         ("hold_yaw_error_deg", "hold yaw error, last 60 s (deg)"),
-        ("valve_open_time_s_total", "valve open time (s)"),
-        ("valve_impulse_n_s_total", "valve impulse (N s)"),
-        ("wheel_saturated_s_total", "wheel saturated (s)"),
-        ("solve_time_ms_median", "MPC solve, median (ms)"),
-        ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
-        ("fallbacks", "fallbacks to TVLQR"),
+        *SINGLE_RUN_ROWS,
+        *SOLVER_ROWS,
     ],
     "line": [
         ("tracking_error_m_mean", "mean tracking error (m)"),
         ("tracking_error_rad_mean", "mean tracking error (rad)"),
-        ("valve_open_time_s_total", "valve open time (s)"),
-        ("valve_impulse_n_s_total", "valve impulse (N s)"),
-        ("wheel_saturated_s_total", "wheel saturated (s)"),
-        ("solve_time_ms_median", "MPC solve, median (ms)"),
-        ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
-        ("fallbacks", "fallbacks to TVLQR"),
+        *SINGLE_RUN_ROWS,
+        *SOLVER_ROWS,
     ],
 }
 TITLES = {
