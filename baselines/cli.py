@@ -138,6 +138,7 @@ def _train(args: argparse.Namespace) -> None:
             gamma=args.gamma,
             reward_weights=dict(args.reward_weight),
             init_from=str(args.init_from) if args.init_from else None,
+            max_wall_s=args.max_minutes * 60.0 if args.max_minutes is not None else None,
         )
     except ValueError as error:
         raise SystemExit(f"ff-gym train: {error}") from None
@@ -254,6 +255,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     training.add_argument(
         "--init-from", type=Path, default=None, help="continue training this saved agent DIR"
+    )
+    training.add_argument(
+        "--max-minutes",
+        type=float,
+        default=None,
+        help="wall-time budget: stop early (and save) once the run has taken this long",
     )
     evaluate = add(
         "evaluate",

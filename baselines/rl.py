@@ -50,6 +50,7 @@ class TrainConfig:
     net_arch: tuple[int, ...] = (64, 64)
     reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
     init_from: str | None = None  # a saved agent's directory to continue training
+    max_wall_s: float | None = None  # stop early once the run has taken this long (s)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -59,6 +60,10 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.envs < 0 or self.seed < 0:
             raise ValueError("envs and seed must be >= 0")
+        if self.max_wall_s is not None and not (
+            np.isfinite(self.max_wall_s) and self.max_wall_s > 0
+        ):
+            raise ValueError(f"max_wall_s must be a positive number, got {self.max_wall_s}")
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
         if isinstance(self.net_arch, list):
@@ -125,6 +130,19 @@ class _ProgressBar:
         return ProgressBar()
 
 
+class _WallBudget:
+    """Stops training once `deadline` (a `time.perf_counter` value) has passed (an SB3 callback)."""
+
+    def __new__(cls, deadline: float):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class WallBudget(BaseCallback):
+            def _on_step(self) -> bool:
+                return time.perf_counter() < deadline
+
+        return WallBudget()
+
+
 def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     """Train, save the agent, its normalization and config to `out`; returns a summary."""
     import torch
@@ -189,20 +207,27 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         model = algorithm.load(Path(config.init_from) / "model.zip", env=train_env, **settings)
         model.set_random_seed(config.seed)
         train_env.obs_rms = parent.normalization.obs_rms.copy()
+    callbacks = [evaluation, _ProgressBar(config.timesteps)]
+    if config.max_wall_s is not None:
+        callbacks.append(_WallBudget(started + config.max_wall_s))
+    steps_before = model.num_timesteps
     model.learn(
         total_timesteps=config.timesteps,
         reset_num_timesteps=config.init_from is None,  # a continued run counts on
-        callback=CallbackList([evaluation, _ProgressBar(config.timesteps)]),
+        callback=CallbackList(callbacks),
     )
+    timesteps_done = model.num_timesteps - steps_before
     model.save(out / "model.zip")
     train_env.save(str(out / "vecnormalize.pkl"))
     train_env.close()
     eval_env.close()
     wall_s = time.perf_counter() - started
-    own = {"config": dataclasses.asdict(config), "wall_s": wall_s}
+    own = {"config": dataclasses.asdict(config), "wall_s": wall_s, "timesteps_done": timesteps_done}
     summary = {
         "config": own["config"],
         "wall_s": wall_s,
+        "timesteps_done": timesteps_done,
+        "stopped_by_wall_budget": timesteps_done < config.timesteps,
         "lineage": [*parents, own],  # every run this agent continued, then this one
         "best_mean_reward": float(evaluation.best_mean_reward),
         "evaluations": len(evaluation.evaluations_timesteps),
@@ -225,10 +250,11 @@ def training_lineage(directory: str | Path) -> list[dict[str, Any]]:
 
 
 def training_totals(directory: str | Path) -> tuple[int, float]:
-    """Timesteps and wall time (s) of every run in the agent's `training_lineage`."""
+    """Timesteps trained and wall time (s) of every run in the agent's `training_lineage`
+    (a run stopped by its wall budget counts the timesteps it did)."""
     lineage = training_lineage(directory)
     return (
-        sum(run["config"]["timesteps"] for run in lineage),
+        sum(run.get("timesteps_done", run["config"]["timesteps"]) for run in lineage),
         sum(run["wall_s"] for run in lineage),
     )
 

@@ -102,8 +102,24 @@ def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
     assert child.normalization.obs_rms.count > parent.normalization.obs_rms.count
     lineage = training_lineage(tmp_path / "child")
     assert [run["config"]["timesteps"] for run in lineage] == [256, 128]
+    # PPO collects whole rollouts, so each run did at least what it asked for
+    assert all(run["timesteps_done"] >= run["config"]["timesteps"] for run in lineage)
     steps, wall_s = training_totals(tmp_path / "child")
-    assert steps == 384 and wall_s == pytest.approx(sum(run["wall_s"] for run in lineage))
+    assert steps == child.model.num_timesteps == sum(run["timesteps_done"] for run in lineage)
+    assert wall_s == pytest.approx(sum(run["wall_s"] for run in lineage))
+
+
+def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path):
+    from baselines.rl import training_totals
+
+    config = TrainConfig(timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=4.0)
+    summary = train(config, tmp_path / "agent")
+    assert summary["stopped_by_wall_budget"]
+    assert 0 < summary["timesteps_done"] < config.timesteps
+    assert summary["wall_s"] < 60.0  # stopped near the 4 s budget, not after 10M steps
+    agent = AgentPolicy.load(tmp_path / "agent")
+    assert agent.model.num_timesteps == summary["timesteps_done"]
+    assert training_totals(tmp_path / "agent")[0] == summary["timesteps_done"]
 
 
 @pytest.mark.parametrize(
@@ -112,6 +128,8 @@ def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
         ({"reward_weights": {"propellant": 1.0}}, "unknown reward weights"),
         ({"reward_weights": {"success_bonus": float("nan")}}, "finite"),
         ({"gamma": 1.0}, "gamma"),
+        ({"max_wall_s": 0.0}, "max_wall_s"),
+        ({"max_wall_s": float("nan")}, "max_wall_s"),
     ],
 )
 def test_bad_training_configs_are_refused(overrides, message):
