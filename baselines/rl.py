@@ -12,7 +12,8 @@ observation normalization are the start, trained further under this config's rew
 weights, discount and learning rate (a fine-tuning stage; the config records the parent,
 ``train_summary.json`` the whole lineage). The reward normalization (PPO) starts afresh:
 new weights or discount change the return's scale, so the value function re-fits in the
-first updates.
+first updates. A run can have a wall-time budget (``max_wall_s``): it stops there and
+saves as usual; ``train_summary.json`` records the timesteps it really trained.
 
 `AgentPolicy.load(directory)` runs a saved agent on a learning env.
 """
