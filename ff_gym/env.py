@@ -38,6 +38,7 @@ No velocity is measured: use `ff_gym.wrappers.EstimatedState` for a filtered ful
     r = (Phi(s') - Phi(s))                      progress toward the reference
         - propellant * (valve-seconds opened this step)
         - wheel_effort * (tau / tau_max)^2 * dt
+        - overspeed * max(0, |e_v| - speed_limit) * dt   metres travelled faster than the limit
         + success_bonus           once, when a goal task enters the success set
         + hold_reward * dt        each step inside the success set (stabilize, tracking)
         - failure_penalty         when the platform leaves the floor
@@ -139,6 +140,8 @@ class RewardWeights:
     success_bonus: float = 10.0
     hold_reward_per_s: float = 1.0
     failure_penalty: float = 10.0
+    overspeed_per_m: float = 0.0
+    speed_limit_m_s: float = 0.1
 
 
 def make_task(task: str | Task, params: PlatformParams, reference: Any = None) -> Task:
@@ -465,6 +468,7 @@ class FloatingPlatformEnv(gym.Env):
             - self._potential
             - weights.propellant_per_valve_s * valve_seconds
             - weights.wheel_effort_per_s * torque_fraction * torque_fraction * self.dt
+            - weights.overspeed_per_m * max(0.0, errors.speed_m_s - weights.speed_limit_m_s) * self.dt
         )
         self._potential = potential
         if success:

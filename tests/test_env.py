@@ -13,7 +13,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import ff_gym  # noqa: F401  (registers the ids)
 from ff_gym.actions import ActionError
 from ff_gym.disturbances import ImpulseDisturbance
-from ff_gym.env import FloatingPlatformEnv
+from ff_gym.env import FloatingPlatformEnv, RewardWeights
 from ff_gym.floor import HeightmapError
 from ff_gym.tasks import TaskError
 
@@ -135,6 +135,21 @@ def test_entering_the_success_set_terminates_with_the_bonus():
     _, reward, terminated, truncated, info = env.step(hold_action())
     assert terminated and not truncated and info["is_success"] and not info["off_floor"]
     assert reward > 9
+
+
+def test_overspeed_costs_each_metre_travelled_above_the_speed_limit():
+    start = {"start_state": [0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 27.2]}
+    rewards, speeds = {}, []
+    for overspeed_per_m in (0.0, 10.0):
+        weights = RewardWeights(overspeed_per_m=overspeed_per_m, speed_limit_m_s=0.1)
+        env = gym.make("FloatingPlatform-v0", floor="flat", reward_weights=weights)
+        env.reset(seed=0, options=start)
+        steps = [env.step(hold_action()) for _ in range(20)]
+        rewards[overspeed_per_m] = np.array([step[1] for step in steps])
+        speeds = np.array([step[4]["speed_error_m_s"] for step in steps])
+    dt = env.unwrapped.dt
+    assert speeds.min() > 0.25  # coasting well above the limit
+    np.testing.assert_allclose(rewards[0.0] - rewards[10.0], 10.0 * (speeds - 0.1) * dt, rtol=1e-9)
 
 
 def test_success_needs_every_threshold():
