@@ -463,12 +463,13 @@ class FloatingPlatformEnv(gym.Env):
         weights = self.reward_weights
         potential = self._potential_of(errors)
         torque_fraction = torque_nm / self.params.wheel.torque_limit_nm
+        overspeed_m_s = max(0.0, errors.speed_m_s - weights.speed_limit_m_s)
         reward = (
             potential
             - self._potential
             - weights.propellant_per_valve_s * valve_seconds
             - weights.wheel_effort_per_s * torque_fraction * torque_fraction * self.dt
-            - weights.overspeed_per_m * max(0.0, errors.speed_m_s - weights.speed_limit_m_s) * self.dt
+            - weights.overspeed_per_m * overspeed_m_s * self.dt
         )
         self._potential = potential
         if success:
