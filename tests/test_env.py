@@ -139,7 +139,7 @@ def test_entering_the_success_set_terminates_with_the_bonus():
 
 def test_overspeed_costs_each_metre_travelled_above_the_speed_limit():
     start = {"start_state": [0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 27.2]}
-    rewards, speeds = {}, []
+    rewards = {}
     for overspeed_per_m in (0.0, 10.0):
         weights = RewardWeights(overspeed_per_m=overspeed_per_m, speed_limit_m_s=0.1)
         env = gym.make("FloatingPlatform-v0", floor="flat", reward_weights=weights)
