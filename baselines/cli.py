@@ -139,6 +139,7 @@ def _train(args: argparse.Namespace) -> None:
             reward_weights=dict(args.reward_weight),
             init_from=str(args.init_from) if args.init_from else None,
             max_wall_s=args.max_minutes * 60.0 if args.max_minutes is not None else None,
+            speed_limit_m_s=args.speed_limit,
         )
     except ValueError as error:
         raise SystemExit(f"ff-gym train: {error}") from None
@@ -261,6 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="wall-time budget: stop early (and save) once the run has taken this long",
+    )
+    training.add_argument(
+        "--speed-limit",
+        type=float,
+        default=None,
+        metavar="M_PER_S",
+        help="shield the valves: none may push the estimated speed past this (m/s)",
     )
     evaluate = add(
         "evaluate",

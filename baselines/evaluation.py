@@ -32,13 +32,14 @@ def _agent_episode(env: Any, agent: AgentPolicy, seed: int) -> dict[str, Any]:
     rated = base.params.wheel.rated_speed_rad_s
     slot_s = base.params.rates.steps_per_valve_slot * base.dt
     start = info["state"][:3]
-    saturated_s = 0.0
+    saturated_s = shielded_s = 0.0
     terminated = truncated = False
     started = time.perf_counter()
     while not (terminated or truncated):
         observation, _, terminated, truncated, info = env.step(agent(observation))
         wheel = abs(info["state"][6])
         saturated_s += slot_s if wheel >= rated - 1e-6 or wheel <= 1e-6 else 0.0
+        shielded_s += slot_s * int(np.sum(info.get("valves_shielded", 0)))
     success = bool(terminated and info["is_success"])
     return {
         "seed": seed,
@@ -57,6 +58,7 @@ def _agent_episode(env: Any, agent: AgentPolicy, seed: int) -> dict[str, Any]:
             "valve_impulse_total_n_s": float(np.sum(info["valve_impulse_n_s"])),
         },
         "wheel_saturated_s": saturated_s,
+        "valve_time_shielded_s": shielded_s,  # commanded valve time the SpeedShield closed
         "simulated_s": float(info["time_s"]),
         "wall_s": time.perf_counter() - started,
     }
@@ -76,7 +78,9 @@ def evaluate_agent(
     out.mkdir(parents=True, exist_ok=True)
     agent = AgentPolicy.load(directory)
     level = agent.config.level if level is None else level
-    env = make_learning_env(agent.config.env_id, level, thrust_spread=thrust_spread)
+    env = make_learning_env(
+        agent.config.env_id, level, agent.config.speed_limit_m_s, thrust_spread=thrust_spread
+    )
     records = [
         _agent_episode(env, agent, s)
         for s in progress(experiments.montecarlo_seeds(episodes, seed))
@@ -89,6 +93,7 @@ def evaluate_agent(
         "level": level,
         "seed": seed,
         "thrust_spread": thrust_spread,
+        "speed_limit_m_s": agent.config.speed_limit_m_s,
         **experiments.outcome_summary(records),
         "tracking_error_m_mean": None,  # no plan to track
         "tracking_error_rad_mean": None,

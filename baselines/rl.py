@@ -52,6 +52,7 @@ class TrainConfig:
     reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
     init_from: str | None = None  # a saved agent's directory to continue training
     max_wall_s: float | None = None  # stop early once the run has taken this long (s)
+    speed_limit_m_s: float | None = None  # a SpeedShield in the learning env (m/s), or none
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -65,6 +66,12 @@ class TrainConfig:
             np.isfinite(self.max_wall_s) and self.max_wall_s > 0
         ):
             raise ValueError(f"max_wall_s must be a positive number, got {self.max_wall_s}")
+        if self.speed_limit_m_s is not None and not (
+            np.isfinite(self.speed_limit_m_s) and self.speed_limit_m_s > 0
+        ):
+            raise ValueError(
+                f"speed_limit_m_s must be a positive number, got {self.speed_limit_m_s}"
+            )
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
         if isinstance(self.net_arch, list):
@@ -95,7 +102,12 @@ def _make_env(config: TrainConfig, rank: int):
     def make():
         from ff_gym.wrappers import make_learning_env
 
-        env = make_learning_env(config.env_id, config.level, reward_weights=config.reward())
+        env = make_learning_env(
+            config.env_id,
+            config.level,
+            config.speed_limit_m_s,
+            reward_weights=config.reward(),
+        )
         env.reset(seed=config.seed * 1000 + rank)
         return env
 

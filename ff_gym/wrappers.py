@@ -9,7 +9,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ff_gym.actions import ContinuousActions
 from ff_gym.estimation import EstimatorTuning, StateEstimator
+from ff_gym.model import PlatformModel
 from ff_gym.sensors import wrap_angle
 
 MEASUREMENT_SIZE = 4  # env observation: [x, y, theta, omega_rw] measured, then the reference
@@ -114,6 +116,73 @@ class ValveRateDecisions(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if terminated or truncated:
                 break
         return observation, total, terminated, truncated, info
+
+
+class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Closes the valves that would push the estimated speed past ``speed_limit_m_s``.
+
+    Wraps `ValveRateDecisions` (one action per 100 ms slot) around `EstimatedState`,
+    with the env's continuous action form. Before each slot it predicts the velocity
+    relative to the reference at the slot's end, from the estimate and the commanded
+    valves at nominal thrust (no floor force): ``e_v' = e_v + R(yaw) sum_i f_i d_i / m *
+    slot``. If ``|e_v'|`` exceeds the limit and is larger than ``|e_v|`` (the valves
+    speed the platform up), every commanded valve whose world-frame direction has a
+    positive component along ``e_v'`` is closed for that slot. Valves that brake, and
+    the wheel torque, pass unchanged; the floor's slope can still push the platform past
+    the limit. ``info["valves_shielded"]`` (bool per valve) says which valves were closed
+    on this decision. Observations, rewards and episode ends pass through.
+    """
+
+    def __init__(self, env: gym.Env, speed_limit_m_s: float):
+        gym.utils.RecordConstructorArgs.__init__(self, speed_limit_m_s=speed_limit_m_s)
+        super().__init__(env)
+        if not (np.isfinite(speed_limit_m_s) and speed_limit_m_s > 0):
+            raise ValueError(f"speed_limit_m_s must be a positive number, got {speed_limit_m_s}")
+        base = env.unwrapped
+        if not isinstance(getattr(base, "action_form", None), ContinuousActions):
+            raise ValueError("SpeedShield needs the floating-platform env's continuous actions")
+        if env.observation_space.shape != (2 * REFERENCE_SIZE,):
+            raise ValueError(
+                "SpeedShield needs EstimatedState's observation Box(14,) inside, "
+                f"got {env.observation_space}"
+            )
+        self.speed_limit_m_s = float(speed_limit_m_s)
+        nominal = base.nominal_params  # the shield knows the nominal platform, as the estimator
+        self._body_directions = PlatformModel(nominal).thruster_directions
+        slot_s = nominal.rates.steps_per_valve_slot * nominal.rates.physics_dt_s
+        self._speed_gain_per_valve_m_s = (
+            nominal.thrusters.nominal_thrust_n * slot_s / nominal.body.mass_kg
+        )
+        self._observation = np.zeros(2 * REFERENCE_SIZE)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        self._observation, info = self.env.reset(seed=seed, options=options)
+        return self._observation, info
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        form = self.env.unwrapped.action_form
+        torque_nm, valves = form.decode(action)  # an invalid action raises here, unchanged
+        shielded = self._shielded(np.array(valves))
+        if shielded.any():
+            action = form.encode(torque_nm, tuple(np.array(valves) & ~shielded))
+        self._observation, reward, terminated, truncated, info = self.env.step(action)
+        info["valves_shielded"] = shielded
+        return self._observation, reward, terminated, truncated, info
+
+    def _shielded(self, valves: np.ndarray) -> np.ndarray:
+        """The commanded valves to close this slot (bool per valve)."""
+        estimate, reference = self._observation[:REFERENCE_SIZE], self._observation[REFERENCE_SIZE:]
+        velocity_error = estimate[3:5] - reference[3:5]
+        c, s = np.cos(estimate[2]), np.sin(estimate[2])
+        world_directions = self._body_directions @ np.array([[c, s], [-s, c]])
+        delta_v = self._speed_gain_per_valve_m_s * world_directions[valves].sum(axis=0)
+        predicted = velocity_error + delta_v
+        speed, predicted_speed = np.linalg.norm(velocity_error), np.linalg.norm(predicted)
+        if predicted_speed <= self.speed_limit_m_s or predicted_speed <= speed:
+            return np.zeros_like(valves)
+        return valves & (world_directions @ predicted > 0.0)
 
 
 GOAL_RELATIVE_SCALES = (
@@ -236,9 +305,16 @@ class DomainRandomization(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 
 def make_learning_env(
-    env_id: str = "FloatingPlatform-v0", level: int = 0, **env_kwargs: Any
+    env_id: str = "FloatingPlatform-v0",
+    level: int = 0,
+    speed_limit_m_s: float | None = None,
+    **env_kwargs: Any,
 ) -> gym.Env:
     """The RL stack on `gym.make(env_id)`: domain randomization at `level`, the
-    estimator, 10 Hz decisions and goal-relative observations."""
+    estimator, 10 Hz decisions, a `SpeedShield` if `speed_limit_m_s` is given, and
+    goal-relative observations."""
     env = DomainRandomization(gym.make(env_id, **env_kwargs), level)
-    return GoalRelativeObservation(ValveRateDecisions(EstimatedState(env)))
+    env = ValveRateDecisions(EstimatedState(env))
+    if speed_limit_m_s is not None:
+        env = SpeedShield(env, speed_limit_m_s)
+    return GoalRelativeObservation(env)

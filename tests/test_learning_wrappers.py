@@ -14,6 +14,7 @@ from ff_gym.wrappers import (
     DomainRandomization,
     EstimatedState,
     GoalRelativeObservation,
+    SpeedShield,
     ValveRateDecisions,
     make_learning_env,
 )
@@ -22,9 +23,9 @@ ALL_OPEN = np.ones(9, dtype=np.float32)
 ALL_OPEN[0] = 0.0
 
 
-@pytest.mark.parametrize("level", [0, 1, 2, 3])
-def test_every_level_passes_both_env_checkers(level):
-    env = make_learning_env(level=level)
+@pytest.mark.parametrize(("level", "speed_limit_m_s"), [(0, None), (1, None), (2, None), (3, 0.1)])
+def test_every_level_passes_both_env_checkers(level, speed_limit_m_s):
+    env = make_learning_env(level=level, speed_limit_m_s=speed_limit_m_s)
     check_env(env, skip_render_check=True)
     sb3_check_env(env)
     env.close()
@@ -106,3 +107,67 @@ def test_platform_reset_option_is_checked_and_not_sticky():
         env.reset(options={"valve_thrust_n": [10.0] * 7})
     with pytest.raises(ValueError, match="level"):
         DomainRandomization(env, 7)
+
+
+# Valves 0 and 5 both push along body +y, with opposite torque arms: a pure push.
+PUSH_BODY_Y = -np.ones(9, dtype=np.float32)
+PUSH_BODY_Y[[0, 1, 6]] = (0.0, 1.0, 1.0)
+BRAKE_BODY_Y = -np.ones(9, dtype=np.float32)
+BRAKE_BODY_Y[[0, 2, 5]] = (0.0, 1.0, 1.0)  # valves 1 and 4: body -y
+
+
+def _shielded_env(speed_limit_m_s: float | None) -> gym.Env:
+    return make_learning_env(speed_limit_m_s=speed_limit_m_s, sensor_noise=False, floor="flat")
+
+
+def test_the_speed_shield_holds_the_speed_at_its_limit_and_lets_braking_through():
+    speeds = {}
+    for limit in (None, 0.1):
+        env = _shielded_env(limit)
+        env.reset(seed=1, options={"start_state": (0.0, -3.0, 0.0)})
+        shielded = 0
+        for _ in range(60):  # 6 s of full push: an unshielded platform reaches ~0.5 m/s
+            *_, info = env.step(PUSH_BODY_Y)
+            shielded += int(info.get("valves_shielded", np.zeros(8)).sum())
+        speeds[limit] = float(np.hypot(*info["state"][3:5]))
+        if limit is not None:
+            assert shielded > 0
+            *_, info = env.step(BRAKE_BODY_Y)  # above the limit braking is never blocked
+            assert not info["valves_shielded"].any()
+            assert np.hypot(*info["state"][3:5]) < speeds[limit]
+        env.close()
+    assert speeds[None] > 0.4
+    # a slot's push is 2 x 10 N x 0.1 s / 221.67 kg = 0.009 m/s past the last check
+    assert 0.09 < speeds[0.1] <= 0.1 + 0.01
+
+
+def test_the_speed_shield_passes_an_action_through_below_its_limit():
+    for limit in (None, 0.5):
+        env = _shielded_env(limit)
+        env.reset(seed=1, options={"start_state": (0.0, -3.0, 0.0)})
+        for _ in range(20):
+            observation, *_ = env.step(PUSH_BODY_Y)
+        if limit is None:
+            unshielded = observation
+        env.close()
+    assert np.array_equal(observation, unshielded)
+
+
+def test_the_speed_shield_refuses_a_bad_limit_or_env():
+    inner = ValveRateDecisions(EstimatedState(gym.make("FloatingPlatform-v0")))
+    for limit in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="speed_limit_m_s"):
+            SpeedShield(inner, limit)
+    binary = ValveRateDecisions(
+        EstimatedState(gym.make("FloatingPlatform-v0", action_type="multibinary"))
+    )
+    with pytest.raises(ValueError, match="continuous actions"):
+        SpeedShield(binary, 0.1)
+    with pytest.raises(ValueError, match="EstimatedState"):
+        SpeedShield(gym.make("FloatingPlatform-v0"), 0.1)
+    env = SpeedShield(inner, 0.1)
+    env.reset(seed=0)
+    bad = PUSH_BODY_Y.copy()
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(bad)

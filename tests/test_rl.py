@@ -12,8 +12,15 @@ from ff_gym.wrappers import make_learning_env
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
+    speed_limit_m_s = 0.1 if algo == "ppo" else None  # the shield, trained and evaluated
     config = TrainConfig(
-        algo=algo, timesteps=256, envs=1, eval_every_steps=128, eval_episodes=1, seed=3
+        algo=algo,
+        timesteps=256,
+        envs=1,
+        eval_every_steps=128,
+        eval_episodes=1,
+        seed=3,
+        speed_limit_m_s=speed_limit_m_s,
     )
     summary = train(config, tmp_path / "agent")
     assert summary["evaluations"] >= 1
@@ -49,6 +56,8 @@ def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
     ):
         assert key in result
     assert result["episodes"] == 1 and result["algo"] == algo
+    assert result["speed_limit_m_s"] == speed_limit_m_s
+    assert "valve_time_shielded_s" in result["episodes_detail"][0]
 
 
 def test_an_unknown_policy_name_is_refused_with_the_choices(tmp_path):
@@ -130,6 +139,8 @@ def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path):
         ({"gamma": 1.0}, "gamma"),
         ({"max_wall_s": 0.0}, "max_wall_s"),
         ({"max_wall_s": float("nan")}, "max_wall_s"),
+        ({"speed_limit_m_s": 0.0}, "speed_limit_m_s"),
+        ({"speed_limit_m_s": float("inf")}, "speed_limit_m_s"),
     ],
 )
 def test_bad_training_configs_are_refused(overrides, message):
