@@ -30,6 +30,7 @@ from baselines.rl import TrainConfig, train, training_lineage, training_totals
 
 ROOT = Path(__file__).resolve().parents[1]
 COLUMNS = (
+    ("speed_limit_m_s", "speed shield (m/s)"),
     ("success_rate", "success"),
     ("time_to_success_s.median", "time to success, median (s)"),
     ("final_position_error_m_mean", "final position error (m)"),
