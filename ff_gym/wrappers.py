@@ -163,10 +163,11 @@ class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         form = self.env.unwrapped.action_form
-        torque_nm, valves = form.decode(action)  # an invalid action raises here, unchanged
-        shielded = self._shielded(np.array(valves))
+        torque_nm, commanded = form.decode(action)  # an invalid action raises here, unchanged
+        valves = np.array(commanded)
+        shielded = self._shielded(valves)
         if shielded.any():
-            action = form.encode(torque_nm, tuple(np.array(valves) & ~shielded))
+            action = form.encode(torque_nm, tuple(valves & ~shielded))
         self._observation, reward, terminated, truncated, info = self.env.step(action)
         info["valves_shielded"] = shielded
         return self._observation, reward, terminated, truncated, info
