@@ -62,16 +62,10 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.envs < 0 or self.seed < 0:
             raise ValueError("envs and seed must be >= 0")
-        if self.max_wall_s is not None and not (
-            np.isfinite(self.max_wall_s) and self.max_wall_s > 0
-        ):
-            raise ValueError(f"max_wall_s must be a positive number, got {self.max_wall_s}")
-        if self.speed_limit_m_s is not None and not (
-            np.isfinite(self.speed_limit_m_s) and self.speed_limit_m_s > 0
-        ):
-            raise ValueError(
-                f"speed_limit_m_s must be a positive number, got {self.speed_limit_m_s}"
-            )
+        for name in ("max_wall_s", "speed_limit_m_s"):  # optional, positive when given
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value}")
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
         if isinstance(self.net_arch, list):
