@@ -17,23 +17,19 @@ __all__ = [
     "load_platform",
 ]
 
-PHYSICS_STEPS_PER_SECOND = 100  # the registered limits below assume the default 100 Hz
-
+# Each task's time limit is the env's, in seconds (`ff_gym.env.DEFAULT_EPISODE_S`).
 register(
     id="FloatingPlatform-v0",
     entry_point="ff_gym.env:FloatingPlatformEnv",
-    max_episode_steps=150 * PHYSICS_STEPS_PER_SECOND,
     kwargs={"task": "goal"},
 )
 register(
     id="FloatingPlatformStabilize-v0",
     entry_point="ff_gym.env:FloatingPlatformEnv",
-    max_episode_steps=120 * PHYSICS_STEPS_PER_SECOND,
     kwargs={"task": "stabilize"},
 )
 register(
     id="FloatingPlatformTracking-v0",
     entry_point="ff_gym.env:FloatingPlatformEnv",
-    max_episode_steps=150 * PHYSICS_STEPS_PER_SECOND,
     kwargs={"task": "tracking"},
 )

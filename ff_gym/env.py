@@ -3,7 +3,9 @@
 The platform of Bredenbeck et al. (ESA's REACSA): a 221.67 kg stack floating on a 4.8 m x
 9.0 m epoxy floor, pushed by eight cold-gas valves (10 N each, open or closed for whole
 100 ms slots) and turned by a reaction wheel. The floor is slightly uneven (up to 1 mm/m),
-which pushes the platform with up to 2.2 N. Physics is pymunk at 100 Hz.
+which pushes the platform with up to 2.2 N. The env steps a plant (`ff_gym.plant`): by default
+`ff_gym.simulated_plant.SimulatedPlant`, pymunk at 100 Hz; `hardware.env` steps the real
+platform through the same env.
 
 ## Action space (``action_type``; see `ff_gym.actions`)
 
@@ -51,7 +53,11 @@ against the reference (true state, not the measurement).
 - terminated: the platform leaves the floor (its rim crosses the floor's edge: failure),
   or a goal task enters the paper's success set (distance < 0.05 m, speed < 0.05 m/s,
   yaw error < 0.05 rad, yaw rate < 0.05 rad/s);
-- truncated: the registered time limit, or a tracking task's end (trajectory + settle).
+- terminated too: the plant stops the episode for safety (``info["safety_stop"]`` says
+  why; on the real platform: stale measurements, the geofence, the speed limit, the
+  propellant budget; never in simulation);
+- truncated: the time limit ``max_episode_s`` (default per task: 150 s to reach a goal,
+  120 s to stabilize, 150 s to track), or a tracking task's end (trajectory + settle).
 
 ## Info (every step, and on reset)
 
@@ -61,15 +67,19 @@ spread and decay); ``valve_open_time_s`` and ``valve_impulse_n_s`` (per valve, s
 reset); ``commanded_input`` (u = [tau, f0..f7] as commanded, nominal thrust: what an
 estimator should use); ``wheel_torque_nm`` (motor torque applied); the errors
 ``position_error_m``, ``speed_error_m_s``, ``yaw_error_rad``, ``yaw_rate_error_rad_s``;
-``is_success``; ``off_floor``; ``measurement_fresh``; ``slot_phase``.
+``is_success``; ``off_floor``; ``measurement_fresh``; ``slot_phase``; ``safety_stop``
+(None, or why the plant stopped the episode). Where the plant has no true state (the real
+platform), ``state`` and the errors come from `ff_gym.estimation.StateEstimator`
+driven by the commanded input.
 
 ## Reset options
 
 ``reset(seed=..., options={...})`` accepts ``start_state`` and ``goal_state`` (3 pose
-numbers at rest, or 7 state numbers), ``floor`` ("flat", "random" for a new map from the
+numbers at rest, or 7 state numbers) and ``reference`` (tracking: ``{"times_s": ...,
+"states": ...}``) for every plant, and the plant's own (`ff_gym.simulated_plant`):
+``floor`` ("flat", "random" for a new map from the
 env's generator, a `Heightmap`, ``{"path": ..., "spacing_m": ...}`` or ``{"tilt": (sx,
-sy)}``), ``reference`` (tracking: ``{"times_s": ..., "states": ...}``) and
-``disturbances`` (a list), ``platform`` (a `PlatformParams` for this episode that differs
+sy)}``), ``disturbances`` (a list), ``platform`` (a `PlatformParams` for this episode that differs
 from the env's only in body, thrust values and sensor noise: domain randomization; without
 it an episode uses the env's own) and ``valve_thrust_n`` (each valve's thrust this episode,
 N; 0 for a failed valve). Anything else, or a bad value, raises an error and leaves the env
@@ -79,7 +89,7 @@ as it was.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -90,17 +100,12 @@ from gymnasium import spaces
 
 from ff_gym.actions import make_action_form
 from ff_gym.disturbances import Disturbance
-from ff_gym.floor import (
-    Heightmap,
-    HeightmapError,
-    flat_heightmap,
-    load_heightmap,
-    planar_heightmap,
-    random_heightmap,
-)
+from ff_gym.estimation import StateEstimator
 from ff_gym.params import PlatformParams, load_platform
-from ff_gym.physics import PhysicsOptions, PlatformPhysics
-from ff_gym.sensors import SensorOptions, Sensors, wrap_angle
+from ff_gym.physics import PhysicsOptions
+from ff_gym.plant import Plant, PlantStep, StartSpec
+from ff_gym.sensors import SensorOptions, wrap_angle
+from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant
 from ff_gym.tasks import (
     GoalPoseTask,
     ReferenceTrajectory,
@@ -114,18 +119,13 @@ from ff_gym.tasks import (
     task_errors,
 )
 
-RESET_OPTIONS = (
-    "start_state",
-    "goal_state",
-    "floor",
-    "reference",
-    "disturbances",
-    "platform",
-    "valve_thrust_n",
-)
+ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference")
 # Bounds of a reference's velocities (observation space): far beyond what 20 N moves on the floor.
 MAX_REFERENCE_SPEED_M_S = 2.0
 MAX_REFERENCE_YAW_RATE_RAD_S = 2.0 * math.pi
+# Default time limit of an episode per task (s): the paper's Monte Carlo allows 140 s.
+DEFAULT_EPISODE_S = {"goal": 150.0, "stabilize": 120.0, "tracking": 150.0}
+PlantFactory = Callable[[PlatformParams], Plant]
 
 
 @dataclass(frozen=True)
@@ -167,33 +167,15 @@ def _as_reference(reference: Any, params: PlatformParams) -> ReferenceTrajectory
     raise TaskError("reference must be a ReferenceTrajectory or {'times_s': ..., 'states': ...}")
 
 
-def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | None) -> Heightmap:
-    """A heightmap from a floor spec (see the env docstring); random maps draw from `rng`."""
-    floor = params.floor
-    if isinstance(spec, Heightmap):
-        return spec
-    if spec == "flat":
-        return flat_heightmap(floor)
-    if spec == "random" and rng is not None:
-        return random_heightmap(floor, rng)
-    if isinstance(spec, dict) and set(spec) == {"tilt"}:
-        tilt = np.asarray(spec["tilt"], dtype=float)
-        if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
-            raise HeightmapError(f"floor tilt must be 2 finite numbers, got {spec['tilt']!r}")
-        return planar_heightmap(floor, (float(tilt[0]), float(tilt[1])))
-    if isinstance(spec, dict) and set(spec) in (
-        {"path", "spacing_m"},
-        {"path", "spacing_m", "origin_m"},
-    ):
-        return load_heightmap(Path(spec["path"]), float(spec["spacing_m"]), spec.get("origin_m"))
-    raise HeightmapError(
-        "floor must be 'flat', 'random', a Heightmap, {'tilt': (sx, sy)} or "
-        f"{{'path': ..., 'spacing_m': ...}}, got {spec!r}"
-    )
-
-
 class FloatingPlatformEnv(gym.Env):
-    """The floating platform as a Gymnasium env; see the module docstring for the contract."""
+    """The floating platform as a Gymnasium env; see the module docstring for the contract.
+
+    ``plant`` (a function of the `PlatformParams` returning a `ff_gym.plant.Plant`) chooses
+    what is stepped; without it the env builds a `SimulatedPlant` from the simulation
+    options (``floor``, ``floor_seed``, ``thrust_spread``, ``thrust_decay``,
+    ``valve_delay_s``, ``wheel_friction``, ``sensor_noise``, ``sensor_latency_s``,
+    ``sensor_dropout``, ``disturbances``), which another plant does not take.
+    """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # one frame a step
 
@@ -204,60 +186,66 @@ class FloatingPlatformEnv(gym.Env):
         platform_overrides: dict[str, Any] | None = None,
         action_type: str = "continuous",
         wheel_levels: int = 5,
-        floor: Any = "random",
-        floor_seed: int = 0,
-        thrust_spread: bool = False,
-        thrust_decay: bool = False,
-        valve_delay_s: float = 0.0,
-        wheel_friction: bool = False,
-        sensor_noise: bool = True,
-        sensor_latency_s: float = 0.0,
-        sensor_dropout: float = 0.0,
         reference: Any = None,
-        disturbances: Sequence[Disturbance] = (),
         reward_weights: RewardWeights | None = None,
         success: SuccessThresholds | None = None,
+        max_episode_s: float | None = None,
         render_mode: str | None = None,
+        plant: PlantFactory | None = None,
+        **simulation: Any,
     ):
         if isinstance(platform, PlatformParams):
             if platform_overrides:
                 raise ValueError("platform_overrides need a platform file, not PlatformParams")
-            self.params = platform
+            params = platform
         else:
-            self.params = load_platform(platform, platform_overrides)
+            params = load_platform(platform, platform_overrides)
+        self.params = self.nominal_params = params
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        params = self.nominal_params = self.params
         self.task = make_task(task, params, reference)
+        self._fence = self._floor_fence(params)
         if isinstance(self.task, TrackingTask):
-            self._fence = self._floor_fence(params)
             self._check_reference(self.task.reference.states, "reference")
         self.reward_weights = reward_weights or RewardWeights()
         self.success = success or SuccessThresholds()
+        if max_episode_s is None:
+            max_episode_s = DEFAULT_EPISODE_S.get(getattr(self.task, "name", ""), math.inf)
+        if not max_episode_s > 0:
+            raise ValueError(f"max_episode_s must be > 0, got {max_episode_s}")
+        self.max_episode_s = float(max_episode_s)
         extra = {"wheel_levels": wheel_levels} if action_type == "multidiscrete" else {}
         self.action_form = make_action_form(
             action_type, params.thrusters.count, params.wheel.torque_limit_nm, **extra
         )
         self.action_space = self.action_form.space
         self.observation_space = self._make_observation_space()
-        self.physics_options = PhysicsOptions(
-            thrust_spread, thrust_decay, valve_delay_s, wheel_friction
-        )
-        self.sensor_options = SensorOptions(sensor_noise, sensor_latency_s, sensor_dropout)
         self.dt = params.rates.physics_dt_s
         self._steps_per_slot = params.rates.steps_per_valve_slot
-        self.heightmap = resolve_floor(floor, params, np.random.default_rng(floor_seed))
-        self._physics = PlatformPhysics(params, self.heightmap, self.physics_options)
-        self._sensors = Sensors(params.sensors, self.sensor_options, self.dt)
-        self._extra_disturbances = list(disturbances)
-        self._fence = self._floor_fence(params)
+        if plant is None:
+            self.plant: Plant = _simulated_plant(params, **simulation)
+        elif simulation:
+            raise ValueError(
+                f"{sorted(simulation)[0]!r} is a simulation option; this env's plant is given"
+            )
+        else:
+            self.plant = plant(params)
+        # Where the plant has no true state, the env's state is this estimate.
+        self._estimator: StateEstimator | None = None
         self._nominal_thrust = params.thrusters.nominal_thrust_n
         self._renderer = None
         self._trail: list[tuple[float, float]] = []
         self._step_index = 0
         self._goal: tuple[float, ...] = self.task.default_goal(params.wheel.start_speed_rad_s)
         self._episode_ready = False
+        self._last: PlantStep | None = None
+        self._state: tuple[float, ...] = ()
+
+    @property
+    def heightmap(self):
+        """The simulated floor (`ff_gym.floor.Heightmap`); None on a plant without one."""
+        return getattr(self.plant, "heightmap", None)
 
     # ----------------------------------------------------------------------------- spaces
 
@@ -279,10 +267,17 @@ class FloatingPlatformEnv(gym.Env):
     # ------------------------------------------------------------------------------ reset
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        try:
+            return self._reset(seed, dict(options or {}))
+        except BaseException:
+            self.plant.stop()
+            raise
+
+    def _reset(self, seed: int | None, options: dict[str, Any]):
+        known = (*ENV_RESET_OPTIONS, *self.plant.reset_options)
+        unknown = sorted(set(options) - set(known))
         if unknown:
-            raise ValueError(f"unknown reset option {unknown[0]!r}; known: {list(RESET_OPTIONS)}")
+            raise ValueError(f"unknown reset option {unknown[0]!r}; known: {list(known)}")
         # Validate everything before any state changes (the seed included).
         wheel_speed = self.params.wheel.start_speed_rad_s
         task = self.task
@@ -292,56 +287,42 @@ class FloatingPlatformEnv(gym.Env):
             task = TrackingTask(_as_reference(options["reference"], self.params), task.settle_s)
             self._check_reference(task.reference.states, "reference")
         start, goal = self._pose_options(options)
-        disturbances = list(options.get("disturbances", self._extra_disturbances))
-        for disturbance in disturbances:
-            if not hasattr(disturbance, "impulse"):
-                raise ValueError(f"disturbance {disturbance!r} has no impulse(t0, t1) method")
-        platform = self._checked_platform(options.get("platform"))
-        valve_thrust = self._checked_valve_thrust(options.get("valve_thrust_n"), platform)
-        floor_spec = options.get("floor")
-        heightmap = self.heightmap
-        if floor_spec is not None and not (isinstance(floor_spec, str) and floor_spec == "random"):
-            heightmap = resolve_floor(floor_spec, self.params, rng=None)
+        plant_options = {k: options[k] for k in self.plant.reset_options if k in options}
+        episode = self.plant.episode_options(plant_options, task.disturbances())
 
         super().reset(seed=seed)
-        rng = self.np_random
-        if isinstance(floor_spec, str) and floor_spec == "random":
-            heightmap = random_heightmap(self.params.floor, rng)
-        if start is None:
-            start = task.sample_start(rng, wheel_speed)
+        first = self.plant.reset(self.np_random, self._start_spec(task, start), episode)
         if goal is None:
             goal = task.default_goal(wheel_speed)
-        self.task, self._goal, self.heightmap = task, goal, heightmap
-        if platform is not self.params:
-            self._use_platform(platform)
-        thrusters = self.params.thrusters
-        thrust = np.full(thrusters.count, thrusters.nominal_thrust_n)
-        if self.physics_options.thrust_spread:
-            thrust = thrust + thrusters.thrust_spread_n * rng.standard_normal(thrusters.count)
-            thrust = np.maximum(thrust, 0.0)
-        if valve_thrust is not None:
-            thrust = valve_thrust
-        physics = self._physics
-        physics.heightmap = heightmap
-        physics.disturbances = [*task.disturbances(), *disturbances]
-        physics.reset(start, thrust)
-        self._latch(physics.valves.commanded)
+        self.params = self.plant.params
+        self._nominal_thrust = self.params.thrusters.nominal_thrust_n
+        self.task, self._goal = task, goal
         self._step_index = 0
-        self._end_time_s = task.end_time_s()
-        state = physics.state
-        self._sensors.reset(rng, (state[0], state[1], state[2], state[6]))
+        self._end_time_s = min(task.end_time_s(), self.max_episode_s)
+        self._valves_latched: tuple[bool, ...] | None = None
+        self._latch(first.valves_open)
+        state = self._observe_state(first, reset=True)
         reference = self._reference_at(0.0)
         errors = task_errors(state, reference)
         self._potential = self._potential_of(errors)
         self._episode_ready = True
         self._trail = [(state[0], state[1])]
         if self._renderer is not None:
-            self._renderer.set_floor(heightmap)
-        measurement = self._sensors.last
-        info = self._info(state, errors, errors.within(self.success), 0.0, off_floor=False)
+            self._renderer.set_floor(self.heightmap)
+        info = self._info(first, state, errors, errors.within(self.success), 0.0, False, None)
         if self.render_mode == "human":
             self.render()
-        return self._observation(measurement, reference), info
+        return self._observation(first.measurement, reference), info
+
+    def _start_spec(self, task: Task, start: tuple[float, ...] | None) -> StartSpec:
+        """The given start; else the task's (drawn by the plant after its floor), except a
+        random start on a plant that cannot place the platform: there it starts where it is."""
+        if start is not None:
+            return start
+        if not self.plant.places_start and isinstance(task, GoalPoseTask):
+            return None
+        wheel_speed = self.params.wheel.start_speed_rad_s
+        return lambda rng: task.sample_start(rng, wheel_speed)
 
     def _pose_options(
         self, options: dict[str, Any]
@@ -357,48 +338,6 @@ class FloatingPlatformEnv(gym.Env):
             goal = as_state(options["goal_state"], "goal_state", wheel_speed)
             self._check_reference(np.array([goal]), "goal_state")
         return start, goal
-
-    def _checked_platform(self, platform: Any) -> PlatformParams:
-        """The episode's platform: the env's own (``nominal_params``), or one differing only
-        in body, thrust values and sensor noise (domain randomization; same spaces)."""
-        if platform is None:
-            return self.nominal_params
-        if not isinstance(platform, PlatformParams):
-            raise ValueError(f"reset option 'platform' must be PlatformParams, got {platform!r}")
-        current = self.nominal_params
-        fixed = {
-            "floor": platform.floor == current.floor,
-            "wheel": platform.wheel == current.wheel,
-            "rates": platform.rates == current.rates,
-            "thrusters.units": platform.thrusters.units == current.thrusters.units,
-        }
-        for name, same in fixed.items():
-            if not same:
-                raise ValueError(
-                    f"reset option 'platform' may change the body, thrust values and sensor "
-                    f"noise only; its {name} differs from the env's"
-                )
-        return platform
-
-    def _checked_valve_thrust(self, thrust: Any, platform: PlatformParams) -> np.ndarray | None:
-        """Per-valve thrust (N) for the episode (e.g. 0 for a failed valve), or None."""
-        if thrust is None:
-            return None
-        values = np.asarray(thrust, dtype=float)
-        count = platform.thrusters.count
-        if values.shape != (count,) or not np.all(np.isfinite(values)) or np.any(values < 0):
-            raise ValueError(
-                f"reset option 'valve_thrust_n' must be {count} finite thrusts >= 0 N, "
-                f"got {thrust!r}"
-            )
-        return values
-
-    def _use_platform(self, platform: PlatformParams) -> None:
-        """Rebuild the physics and sensors for another platform of the same shape."""
-        self.params = platform
-        self._physics = PlatformPhysics(platform, self.heightmap, self.physics_options)
-        self._sensors = Sensors(platform.sensors, self.sensor_options, self.dt)
-        self._nominal_thrust = platform.thrusters.nominal_thrust_n
 
     def _check_on_floor(self, state: tuple[float, ...], name: str) -> None:
         if abs(state[0]) > self._fence[0] or abs(state[1]) > self._fence[1]:
@@ -428,23 +367,36 @@ class FloatingPlatformEnv(gym.Env):
         torque_nm, valves = self.action_form.decode(action)  # raises before anything changes
         if not self._episode_ready:
             raise RuntimeError("call reset() before step(), and again after an episode ends")
-        physics = self._physics
-        if self._step_index % self._steps_per_slot == 0 and valves != physics.valves.commanded:
-            self._latch(valves)
-        physics.step(torque_nm)
+        try:
+            return self._step(torque_nm, valves)
+        except BaseException:
+            self.plant.stop()
+            self._episode_ready = False
+            raise
+
+    def _step(self, torque_nm: float, valves: tuple[bool, ...]):
+        slot_start = self._step_index % self._steps_per_slot == 0
+        result = self.plant.step(torque_nm, valves if slot_start else None)
+        if slot_start:
+            self._latch(result.valves_open)
+        self._commanded_input[0] = torque_nm  # the input that acted during this step
         self._step_index += 1
         time_s = self._step_index * self.dt
-        state = physics.state
+        state = self._observe_state(result)
         x, y = state[0], state[1]
-        measurement = self._sensors.measure((x, y, state[2], state[6]))
         reference = self._reference_at(time_s)
         errors = task_errors(state, reference)
         off_floor = abs(x) > self._fence[0] or abs(y) > self._fence[1]
+        safety_stop = result.fault or self.plant.safety_stop(state)
+        if safety_stop is not None:
+            self.plant.stop()
         success = errors.within(self.success)
         reward = self._reward(
-            errors, success, physics.valves.open_valve_seconds, torque_nm, failed=off_floor
+            errors, success, result.open_valve_seconds, torque_nm, failed=off_floor
         )
-        terminated = off_floor or (success and self.task.terminate_on_success)
+        terminated = (
+            off_floor or safety_stop is not None or (success and self.task.terminate_on_success)
+        )
         truncated = time_s >= self._end_time_s - 1e-9
         if terminated or truncated:
             self._episode_ready = False
@@ -453,8 +405,24 @@ class FloatingPlatformEnv(gym.Env):
                 self._trail.append((x, y))
             if self.render_mode == "human":
                 self.render()
-        info = self._info(state, errors, success, torque_nm, off_floor)
-        return self._observation(measurement, reference), reward, terminated, truncated, info
+        info = self._info(result, state, errors, success, torque_nm, off_floor, safety_stop)
+        observation = self._observation(result.measurement, reference)
+        return observation, reward, terminated, truncated, info
+
+    def _observe_state(self, result: PlantStep, reset: bool = False) -> tuple[float, ...]:
+        """The plant's true state, or the estimate from the measurement and commanded input."""
+        self._last = result
+        if result.true_state is not None:
+            self._state = result.true_state
+            return self._state
+        if self._estimator is None:
+            self._estimator = StateEstimator(self.params)
+        if reset:
+            self._estimator.reset(result.measurement)
+        else:
+            self._estimator.step(result.measurement, self._commanded_input, fresh=result.fresh)
+        self._state = tuple(self._estimator.state.tolist())
+        return self._state
 
     def _reward(
         self, errors: Any, success: bool, valve_seconds: float, torque_nm: float, failed: bool
@@ -483,8 +451,10 @@ class FloatingPlatformEnv(gym.Env):
         return reward
 
     def _latch(self, valves: tuple[bool, ...]) -> None:
-        """Command the valves for the slot that starts now; cache what info reports of it."""
-        self._physics.valves.command(valves)
+        """The valves applied in the slot that starts now; caches what info reports of it."""
+        if valves == self._valves_latched:
+            return
+        self._valves_latched = valves
         self._valves_open = np.array(valves)
         self._commanded_input = np.array((0.0, *[self._nominal_thrust * v for v in valves]))
 
@@ -508,27 +478,37 @@ class FloatingPlatformEnv(gym.Env):
         rx, ry, ryaw, rvx, rvy, rw, rwheel = reference
         return np.array((*measurement, rx, ry, wrap_angle(ryaw), rvx, rvy, rw, rwheel))
 
-    def _info(self, state, errors, success: bool, torque_command_nm: float, off_floor: bool):
-        valves = self._physics.valves
+    def _info(
+        self,
+        result: PlantStep,
+        state: tuple[float, ...],
+        errors: Any,
+        success: bool,
+        torque_command_nm: float,
+        off_floor: bool,
+        safety_stop: str | None,
+    ) -> dict[str, Any]:
         commanded_input = self._commanded_input.copy()
         commanded_input[0] = torque_command_nm
         return {
             "time_s": self._step_index * self.dt,
             "state": np.array(state),
             "valves_open": self._valves_open.copy(),
-            "valve_thrust_n": valves.thrust_now_n.copy(),
-            "valve_open_time_s": valves.open_time_s.copy(),
-            "valve_impulse_n_s": valves.impulse_n_s.copy(),
+            "valve_thrust_n": result.valve_thrust_n.copy(),
+            "valve_open_time_s": result.valve_open_time_s.copy(),
+            "valve_impulse_n_s": result.valve_impulse_n_s.copy(),
             "commanded_input": commanded_input,
-            "wheel_torque_nm": self._physics.wheel_torque_nm,
+            "wheel_torque_nm": result.wheel_torque_nm,
             "position_error_m": errors.position_m,
             "speed_error_m_s": errors.speed_m_s,
             "yaw_error_rad": errors.yaw_rad,
             "yaw_rate_error_rad_s": errors.yaw_rate_rad_s,
             "is_success": success,
             "off_floor": off_floor,
-            "measurement_fresh": self._sensors.fresh,
+            "measurement_fresh": result.fresh,
             "slot_phase": self._step_index % self._steps_per_slot,
+            "safety_stop": safety_stop,
+            **result.extra,
         }
 
     # ----------------------------------------------------------------------------- render
@@ -544,11 +524,11 @@ class FloatingPlatformEnv(gym.Env):
                 self.params, self.render_mode, self.metadata["render_fps"]
             )
             self._renderer.set_floor(self.heightmap)
-        physics = self._physics
+        last = self._last
         return self._renderer.draw(
-            state=physics.state,
+            state=self._state,
             reference=self._reference_at(self._step_index * self.dt),
-            valve_thrust_n=physics.valves.thrust_now_n.tolist(),
+            valve_thrust_n=last.valve_thrust_n.tolist() if last is not None else [],
             nominal_thrust_n=self._nominal_thrust,
             trail=self._trail,
             time_s=self._step_index * self.dt,
@@ -559,3 +539,27 @@ class FloatingPlatformEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
         super().close()
+
+
+def _simulated_plant(
+    params: PlatformParams,
+    floor: Any = RANDOM_FLOOR,
+    floor_seed: int = 0,
+    thrust_spread: bool = False,
+    thrust_decay: bool = False,
+    valve_delay_s: float = 0.0,
+    wheel_friction: bool = False,
+    sensor_noise: bool = True,
+    sensor_latency_s: float = 0.0,
+    sensor_dropout: float = 0.0,
+    disturbances: Sequence[Disturbance] = (),
+) -> SimulatedPlant:
+    """The default plant from the env's simulation options (see `SimulatedPlant`)."""
+    return SimulatedPlant(
+        params,
+        floor,
+        floor_seed,
+        PhysicsOptions(thrust_spread, thrust_decay, valve_delay_s, wheel_friction),
+        SensorOptions(sensor_noise, sensor_latency_s, sensor_dropout),
+        disturbances,
+    )

@@ -36,6 +36,7 @@ INFO_KEYS = {
     "off_floor",
     "measurement_fresh",
     "slot_phase",
+    "safety_stop",
 }
 
 
@@ -56,10 +57,25 @@ def test_gymnasium_and_sb3_checkers_pass(env_id, action_type):
     sb3_check_env(gym.make(env_id, action_type=action_type).unwrapped, warn=True)
 
 
-def test_registered_ids_have_time_limits():
+def test_registered_ids_have_time_limits_in_seconds():
     for env_id in ENV_IDS:
-        spec = gym.spec(env_id)
-        assert spec.max_episode_steps and spec.max_episode_steps >= 12_000
+        env = gym.make(env_id)
+        assert 120.0 <= env.unwrapped.max_episode_s <= 150.0
+        assert env.spec.max_episode_steps is None  # the env's own limit, not a step count
+
+
+def test_the_time_limit_truncates_at_max_episode_s():
+    env = FloatingPlatformEnv(task="stabilize", floor="flat", max_episode_s=0.5)
+    env.reset(seed=0)
+    ends = [env.step(hold_action())[2:4] for _ in range(50)]
+    assert ends[-1] == (False, True) and all(end == (False, False) for end in ends[:-1])
+    with pytest.raises(ValueError, match="max_episode_s must be > 0"):
+        FloatingPlatformEnv(max_episode_s=0.0)
+
+
+def test_simulation_options_are_refused_with_another_plant():
+    with pytest.raises(ValueError, match="'floor' is a simulation option"):
+        FloatingPlatformEnv(plant=lambda params: None, floor="flat")
 
 
 @pytest.mark.parametrize("mode", ["sync", "async"])
@@ -277,7 +293,7 @@ def test_reset_option_disturbances_replace_the_defaults():
 
 
 def snapshot(env):
-    physics = env.unwrapped._physics
+    physics = env.unwrapped.plant.physics
     return (
         physics.state,
         physics.time_s,

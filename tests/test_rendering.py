@@ -62,7 +62,7 @@ def test_rgb_array_frame_is_uint8_of_the_floor_size_and_opens_no_window():
 def test_open_valves_draw_plumes_around_the_platform():
     env, closed = _frame_after_one_step(-1.0)
     _, opened = _frame_after_one_step(1.0)
-    state = env.unwrapped._physics.state
+    state = env.unwrapped.plant.physics.state
     mapping = _mapping(env)
     reach_m = (1.0 + rendering.PLUME_LENGTH_RADII) * env.params.body.radius_m
     half = math.ceil(reach_m * mapping.scale) + 3
@@ -90,7 +90,7 @@ def test_each_plume_leaves_its_nozzle_opposite_to_the_force():
         action[1 + i] = 1.0
         env.step(action)
         frame = env.render()
-        x, y, theta = env.unwrapped._physics.state[:3]
+        x, y, theta = env.unwrapped.plant.physics.state[:3]
         c, s = math.cos(theta), math.sin(theta)
         (px, py), (dx, dy) = unit.mount_point, unit.direction
         for sign, expected in ((-1.0, True), (1.0, False)):

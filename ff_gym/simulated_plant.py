@@ -1,0 +1,232 @@
+"""The simulated plant: pymunk physics, the floor and the sensors (see `ff_gym.plant`).
+
+`SimulatedPlant` is what `ff_gym.env.FloatingPlatformEnv` steps by default and what the
+platform emulator (`hardware.emulator`) runs behind the lab's topics. Its reset options:
+``floor`` (a floor spec, see `resolve_floor`), ``disturbances`` (a list of objects with
+``impulse(t0, t1)``), ``platform`` (a `PlatformParams` for this episode that differs from
+the plant's own only in body, thrust values and sensor noise: domain randomization) and
+``valve_thrust_n`` (each valve's thrust this episode, N; 0 for a failed valve).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ff_gym.disturbances import Disturbance
+from ff_gym.floor import (
+    Heightmap,
+    HeightmapError,
+    flat_heightmap,
+    load_heightmap,
+    planar_heightmap,
+    random_heightmap,
+)
+from ff_gym.params import PlatformParams
+from ff_gym.physics import PhysicsOptions, PlatformPhysics
+from ff_gym.plant import PlantStep, StartSpec, State
+from ff_gym.sensors import SensorOptions, Sensors
+
+SIMULATION_RESET_OPTIONS = ("floor", "disturbances", "platform", "valve_thrust_n")
+RANDOM_FLOOR = "random"
+
+
+def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | None) -> Heightmap:
+    """A heightmap from a floor spec: "flat", "random" (a map drawn from `rng`), a
+    `Heightmap`, ``{"tilt": (sx, sy)}`` or ``{"path": ..., "spacing_m": ...[, "origin_m"]}``."""
+    floor = params.floor
+    if isinstance(spec, Heightmap):
+        return spec
+    if spec == "flat":
+        return flat_heightmap(floor)
+    if spec == RANDOM_FLOOR and rng is not None:
+        return random_heightmap(floor, rng)
+    if isinstance(spec, dict) and set(spec) == {"tilt"}:
+        tilt = np.asarray(spec["tilt"], dtype=float)
+        if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
+            raise HeightmapError(f"floor tilt must be 2 finite numbers, got {spec['tilt']!r}")
+        return planar_heightmap(floor, (float(tilt[0]), float(tilt[1])))
+    if isinstance(spec, dict) and set(spec) in (
+        {"path", "spacing_m"},
+        {"path", "spacing_m", "origin_m"},
+    ):
+        return load_heightmap(Path(spec["path"]), float(spec["spacing_m"]), spec.get("origin_m"))
+    raise HeightmapError(
+        "floor must be 'flat', 'random', a Heightmap, {'tilt': (sx, sy)} or "
+        f"{{'path': ..., 'spacing_m': ...}}, got {spec!r}"
+    )
+
+
+@dataclass(frozen=True)
+class SimulatedEpisode:
+    """One episode's checked settings: the platform, per-valve thrusts (None: nominal, or
+    drawn with the spread), the floor (a `Heightmap`, or `RANDOM_FLOOR` to draw one at
+    reset) and the disturbances."""
+
+    platform: PlatformParams
+    valve_thrust_n: np.ndarray | None
+    floor: Heightmap | str
+    disturbances: tuple[Disturbance, ...]
+
+
+class SimulatedPlant:
+    """pymunk physics on a heightmap, seen through noisy sensors."""
+
+    reset_options = SIMULATION_RESET_OPTIONS
+    places_start = True
+
+    def __init__(
+        self,
+        params: PlatformParams,
+        floor: Any = RANDOM_FLOOR,
+        floor_seed: int = 0,
+        physics_options: PhysicsOptions | None = None,
+        sensor_options: SensorOptions | None = None,
+        disturbances: Sequence[Disturbance] = (),
+    ):
+        self.params = self.nominal_params = params
+        self.physics_options = physics_options or PhysicsOptions()
+        self.sensor_options = sensor_options or SensorOptions()
+        self.heightmap = resolve_floor(floor, params, np.random.default_rng(floor_seed))
+        self.disturbances = tuple(disturbances)
+        self._check_disturbances(self.disturbances)
+        self._build(params)
+
+    def _build(self, params: PlatformParams) -> None:
+        self.params = params
+        self.physics = PlatformPhysics(params, self.heightmap, self.physics_options)
+        self.sensors = Sensors(params.sensors, self.sensor_options, params.rates.physics_dt_s)
+
+    # ------------------------------------------------------------------------- reset
+
+    def episode_options(
+        self, options: dict[str, Any], task_disturbances: Sequence[Disturbance]
+    ) -> SimulatedEpisode:
+        """The episode's settings from the reset options; raises before anything changes."""
+        disturbances = tuple(options.get("disturbances", self.disturbances))
+        self._check_disturbances(disturbances)
+        platform = self._checked_platform(options.get("platform"))
+        floor_spec = options.get("floor")
+        if floor_spec is None:
+            floor: Heightmap | str = self.heightmap
+        elif isinstance(floor_spec, str) and floor_spec == RANDOM_FLOOR:
+            floor = RANDOM_FLOOR
+        else:
+            floor = resolve_floor(floor_spec, self.nominal_params, rng=None)
+        return SimulatedEpisode(
+            platform,
+            self._checked_valve_thrust(options.get("valve_thrust_n"), platform),
+            floor,
+            (*task_disturbances, *disturbances),
+        )
+
+    def reset(
+        self, rng: np.random.Generator, start: StartSpec, episode: SimulatedEpisode
+    ) -> PlantStep:
+        """Draw the episode (floor map, then the start, then thrust spread and sensor noise,
+        in that order from `rng`) and place the platform."""
+        if episode.floor == RANDOM_FLOOR:
+            self.heightmap = random_heightmap(self.nominal_params.floor, rng)
+        elif isinstance(episode.floor, Heightmap):
+            self.heightmap = episode.floor
+        if start is None:
+            raise ValueError("the simulated plant needs a start state")
+        start_state = start(rng) if callable(start) else start
+        if episode.platform is not self.params:
+            self._build(episode.platform)
+        thrusters = self.params.thrusters
+        thrust = np.full(thrusters.count, thrusters.nominal_thrust_n)
+        if self.physics_options.thrust_spread:
+            thrust = thrust + thrusters.thrust_spread_n * rng.standard_normal(thrusters.count)
+            thrust = np.maximum(thrust, 0.0)
+        if episode.valve_thrust_n is not None:
+            thrust = episode.valve_thrust_n
+        physics = self.physics
+        physics.heightmap = self.heightmap
+        physics.disturbances = list(episode.disturbances)
+        physics.reset(start_state, thrust)
+        state = physics.state
+        self.sensors.reset(rng, (state[0], state[1], state[2], state[6]))
+        return self._result(state, self.sensors.last)
+
+    def _checked_platform(self, platform: Any) -> PlatformParams:
+        """The episode's platform: the plant's own, or one differing only in body, thrust
+        values and sensor noise (domain randomization; same spaces)."""
+        if platform is None:
+            return self.nominal_params
+        if not isinstance(platform, PlatformParams):
+            raise ValueError(f"reset option 'platform' must be PlatformParams, got {platform!r}")
+        current = self.nominal_params
+        fixed = {
+            "floor": platform.floor == current.floor,
+            "wheel": platform.wheel == current.wheel,
+            "rates": platform.rates == current.rates,
+            "thrusters.units": platform.thrusters.units == current.thrusters.units,
+        }
+        for name, same in fixed.items():
+            if not same:
+                raise ValueError(
+                    f"reset option 'platform' may change the body, thrust values and sensor "
+                    f"noise only; its {name} differs from the env's"
+                )
+        return platform
+
+    @staticmethod
+    def _checked_valve_thrust(thrust: Any, platform: PlatformParams) -> np.ndarray | None:
+        """Per-valve thrust (N) for the episode (e.g. 0 for a failed valve), or None."""
+        if thrust is None:
+            return None
+        values = np.asarray(thrust, dtype=float)
+        count = platform.thrusters.count
+        if values.shape != (count,) or not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ValueError(
+                f"reset option 'valve_thrust_n' must be {count} finite thrusts >= 0 N, "
+                f"got {thrust!r}"
+            )
+        return values
+
+    @staticmethod
+    def _check_disturbances(disturbances: Sequence[Any]) -> None:
+        for disturbance in disturbances:
+            if not hasattr(disturbance, "impulse"):
+                raise ValueError(f"disturbance {disturbance!r} has no impulse(t0, t1) method")
+
+    # -------------------------------------------------------------------------- step
+
+    def step(self, torque_nm: float, valves: tuple[bool, ...] | None) -> PlantStep:
+        physics = self.physics
+        if valves is not None and valves != physics.valves.commanded:
+            physics.valves.command(valves)
+        physics.step(torque_nm)
+        state = physics.state
+        measurement = self.sensors.measure((state[0], state[1], state[2], state[6]))
+        return self._result(state, measurement)
+
+    def _result(self, state: State, measurement: tuple[float, float, float, float]) -> PlantStep:
+        valves = self.physics.valves
+        return PlantStep(
+            measurement,
+            self.sensors.fresh,
+            state,
+            valves.commanded,
+            valves.open_valve_seconds,
+            valves.thrust_now_n,
+            valves.open_time_s,
+            valves.impulse_n_s,
+            self.physics.wheel_torque_nm,
+        )
+
+    def safety_stop(self, state: State) -> str | None:
+        """Never: a simulated platform leaving the floor is the env's failure, not a stop."""
+        return None
+
+    def stop(self) -> None:
+        """Close every valve now (the wheel torque is the caller's next command)."""
+        self.physics.valves.command((False,) * self.params.thrusters.count)
+
+    def close(self) -> None:
+        """Nothing to release."""
