@@ -231,8 +231,8 @@ class FloatingPlatformEnv(gym.Env):
             )
         else:
             self.plant = plant(params)
-        # Where the plant has no true state, the env's state is this estimate.
-        self._estimator: StateEstimator | None = None
+        # The env's state where the plant has no true state (built at the first reset there).
+        self.estimator: StateEstimator | None = None
         self._nominal_thrust = params.thrusters.nominal_thrust_n
         self._renderer = None
         self._trail: list[tuple[float, float]] = []
@@ -390,6 +390,7 @@ class FloatingPlatformEnv(gym.Env):
         safety_stop = result.fault or self.plant.safety_stop(state)
         if safety_stop is not None:
             self.plant.stop()
+            self._latch((False,) * self.params.thrusters.count)
         success = errors.within(self.success)
         reward = self._reward(
             errors, success, result.open_valve_seconds, torque_nm, failed=off_floor
@@ -415,13 +416,13 @@ class FloatingPlatformEnv(gym.Env):
         if result.true_state is not None:
             self._state = result.true_state
             return self._state
-        if self._estimator is None:
-            self._estimator = StateEstimator(self.params)
+        if self.estimator is None:
+            self.estimator = StateEstimator(self.params)
         if reset:
-            self._estimator.reset(result.measurement)
+            self.estimator.reset(result.measurement)
         else:
-            self._estimator.step(result.measurement, self._commanded_input, fresh=result.fresh)
-        self._state = tuple(self._estimator.state.tolist())
+            self.estimator.step(result.measurement, self._commanded_input, fresh=result.fresh)
+        self._state = tuple(self.estimator.state.tolist())
         return self._state
 
     def _reward(

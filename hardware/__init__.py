@@ -12,6 +12,5 @@ from gymnasium.envs.registration import register
 register(
     id="FloatingPlatformHardware-v0",
     entry_point="hardware.env:HardwareFloatingPlatformEnv",
-    max_episode_steps=150 * 100,
     kwargs={"task": "goal"},
 )

@@ -2,7 +2,9 @@
 
 It stands in for the lab (motion capture, wheel driver, valve driver) in tests and
 rehearsals: run ``ff-gym emulate`` (or ``python -m hardware.emulator``) in its own process.
-Every 10 ms, on absolute deadlines, it steps `ff_gym.physics.PlatformPhysics` and publishes
+Every physics step (10 ms on REACSA), on absolute deadlines, it steps the simulated plant
+(`ff_gym.simulated_plant.SimulatedPlant`: pymunk, floor, sensors) of the platform file
+given by ``--platform`` and publishes
 the motion-capture pose (``PoseStamped``, the sensors' noise on), the wheel state
 (``JointState``: speed and applied torque) and the valve state it applies.
 
@@ -33,15 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ff_gym.env import resolve_floor
 from ff_gym.params import load_platform
-from ff_gym.physics import PhysicsOptions, PlatformPhysics
-from ff_gym.sensors import SensorOptions, Sensors
+from ff_gym.plant import PlantStep
+from ff_gym.simulated_plant import SimulatedPlant
 from hardware import messages
 from hardware.config import LinkConfig, load_link_config
 from hardware.link import Received, RosLink
-
-CLOSED = (False,) * 8
 
 
 class PlatformEmulator:
@@ -57,27 +56,20 @@ class PlatformEmulator:
     ):
         self.config = config
         self.params = params = load_platform(platform)
-        rng = np.random.default_rng(seed)
-        heightmap = resolve_floor(floor, params, np.random.default_rng(0))
-        self.physics = PlatformPhysics(params, heightmap, PhysicsOptions())
-        thrusters = params.thrusters
-        self.physics.reset(
-            (*start_pose, 0.0, 0.0, 0.0, params.wheel.start_speed_rad_s),
-            np.full(thrusters.count, thrusters.nominal_thrust_n),
-        )
+        self.plant = SimulatedPlant(params, floor)
+        start = (*start_pose, 0.0, 0.0, 0.0, params.wheel.start_speed_rad_s)
+        self.plant.reset(np.random.default_rng(seed), start, self.plant.episode_options({}, ()))
+        self.closed = (False,) * params.thrusters.count
         self.dt = params.rates.physics_dt_s
         self.steps_per_slot = params.rates.steps_per_valve_slot
-        self.sensors = Sensors(params.sensors, SensorOptions(), self.dt)
-        state = self.physics.state
-        self.sensors.reset(rng, (state[0], state[1], state[2], state[6]))
         self._lock = threading.Lock()
         self._pending_valves: tuple[bool, ...] | None = None
         self._last_valve_command_ns = 0
         self._torque_nm = 0.0
         self._estop = False
         self._stop = threading.Event()
-        self.applied_valves = CLOSED
-        self.link = RosLink(config)
+        self.applied_valves = self.closed
+        self.link = RosLink(config, messages.codec_for(params.thrusters.count))
         topics, qos = config.topics, config.qos
         reliable = qos.measurements == "reliable"
         self._pose = self.link.publisher(topics.pose, messages.POSE_TYPE, reliable)
@@ -129,31 +121,24 @@ class PlatformEmulator:
                     if not alive:
                         self._pending_valves = None
                 if not alive:
-                    self._apply(CLOSED)
+                    self.applied_valves = self.closed
                 elif pending is not None and step - slot_start_step >= self.steps_per_slot:
                     with self._lock:
                         self._pending_valves = None
-                    self._apply(pending)
+                    self.applied_valves = pending
                     slot_start_step = step
-                self.physics.step(torque)
-                self._publish(time.time_ns())
+                self._publish(self.plant.step(torque, self.applied_valves), time.time_ns())
                 step += 1
         finally:
-            self._apply(CLOSED)
+            self.plant.stop()
+            self.applied_valves = self.closed
             self.link.close()
 
-    def _apply(self, valves: tuple[bool, ...]) -> None:
-        if valves != self.applied_valves:
-            self.physics.valves.command(valves)
-            self.applied_valves = valves
-
-    def _publish(self, stamp_ns: int) -> None:
-        state = self.physics.state
-        x, y, yaw, wheel_speed = self.sensors.measure((state[0], state[1], state[2], state[6]))
+    def _publish(self, result: PlantStep, stamp_ns: int) -> None:
+        x, y, yaw, wheel_speed = result.measurement
         self._pose.publish(messages.pose_stamped(x, y, yaw, stamp_ns))
-        torque = self.physics.wheel_torque_nm
-        self._wheel.publish(messages.joint_state(wheel_speed, torque, stamp_ns))
-        self._valve_state.publish(messages.valve_command(self.applied_valves, stamp_ns))
+        self._wheel.publish(messages.joint_state(wheel_speed, result.wheel_torque_nm, stamp_ns))
+        self._valve_state.publish(messages.valve_command(result.valves_open, stamp_ns))
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -164,6 +149,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         type=int,
         default=None,
         help="listen as a peer on tcp/127.0.0.1:PORT instead of the config's endpoints",
+    )
+    parser.add_argument(
+        "--platform", type=Path, default=None, help="platform TOML (default: REACSA's)"
     )
     parser.add_argument("--start", type=float, nargs=3, default=(0.0, 0.0, 0.0))
     parser.add_argument("--floor", choices=("random", "flat"), default="random")
@@ -176,7 +164,7 @@ def run_from_arguments(args: argparse.Namespace) -> None:
     config = load_link_config(args.config)
     if args.listen_port is not None:
         config = config.on_loopback_port(args.listen_port, listen=True)
-    emulator = PlatformEmulator(config, tuple(args.start), args.floor, args.seed)
+    emulator = PlatformEmulator(config, tuple(args.start), args.floor, args.seed, args.platform)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: emulator.stop())
     print("ready", flush=True)

@@ -56,7 +56,8 @@ ALL_TYPES: tuple[str, ...] = (
 #: The project's own types, each defined by ``<Name>.msg`` in the interface package.
 PROJECT_TYPES: tuple[str, ...] = (VALVE_COMMAND_TYPE, WHEEL_TORQUE_TYPE, HEARTBEAT_TYPE)
 
-VALVE_COUNT = 8
+VALVE_COUNT = 8  # REACSA's; the wire format of another platform has its own count
+VALVE_ARRAY = "bool[8] open"  # the field in ValveCommand.msg that carries the count
 
 # Heartbeat states, equal to the STATE_* constants of Heartbeat.msg (a test checks this).
 HEARTBEAT_OK = 0
@@ -86,21 +87,29 @@ class MessageCodec:
     (about 0.1 s), later ones take a few milliseconds; encode and decode only read it.
     """
 
-    def __init__(self, store: Stores = Stores.ROS2_JAZZY) -> None:
-        """Load the ROS 2 distribution ``store`` and register the project's .msg files in it.
+    def __init__(self, store: Stores = Stores.ROS2_JAZZY, valve_count: int = VALVE_COUNT) -> None:
+        """Load the ROS 2 distribution ``store`` and register the project's .msg files in it,
+        ``ValveCommand`` with ``valve_count`` valves (``bool[valve_count] open``: the shipped
+        file's 8 for REACSA; a lab with another count builds the package with its own).
 
         Raises:
             MessageError: a .msg file is missing or does not parse, or clashes with a type
                 of the store.
         """
+        if not (isinstance(valve_count, int) and valve_count >= 1):
+            raise MessageError(f"valve_count must be an integer >= 1, got {valve_count!r}")
         self.store = store
+        self.valve_count = valve_count
         self.typestore = get_typestore(store)
         msg_dir = msg_package_dir() / "msg"
         definitions: dict[str, Any] = {}
         for typename in PROJECT_TYPES:
             path = msg_dir / f"{typename.rsplit('/', 1)[1]}.msg"
+            text = path.read_text(encoding="utf-8")
+            if typename == VALVE_COMMAND_TYPE:
+                text = text.replace(VALVE_ARRAY, f"bool[{valve_count}] open")
             try:
-                definitions.update(get_types_from_msg(path.read_text(encoding="utf-8"), typename))
+                definitions.update(get_types_from_msg(text, typename))
             except Exception as exc:
                 raise MessageError(f"{typename}: cannot load {path}: {exc}") from exc
         try:
@@ -128,6 +137,10 @@ class MessageCodec:
         self._check(typename)
         if getattr(message, "__msgtype__", None) != typename:
             raise MessageError(f"{typename}: cannot encode a {type(message).__name__}")
+        if typename == VALVE_COMMAND_TYPE and len(message.open) != self.valve_count:
+            raise MessageError(
+                f"{typename}: open must have {self.valve_count} entries, got {len(message.open)}"
+            )
         try:
             return bytes(self.typestore.serialize_cdr(message, typename, little_endian=True))
         except Exception as exc:
@@ -196,9 +209,14 @@ class MessageCodec:
 
 
 @functools.cache
+def codec_for(valve_count: int = VALVE_COUNT) -> MessageCodec:
+    """The process's shared Jazzy codec for a platform with `valve_count` valves."""
+    return MessageCodec(valve_count=valve_count)
+
+
 def default_codec() -> MessageCodec:
-    """The process's shared Jazzy codec (its typestore loads once, on first use)."""
-    return MessageCodec()
+    """The process's shared Jazzy codec of REACSA's wire format (8 valves)."""
+    return codec_for(VALVE_COUNT)
 
 
 def _types() -> dict[str, Any]:
@@ -317,15 +335,13 @@ def joint_state(
 def valve_command(open: Sequence[bool], stamp_ns: int) -> Message:
     """Return an ``ff_gym_msgs/msg/ValveCommand``: valve i open for the current 100 ms slot.
 
-    ``open`` has exactly 8 entries, each a bool or the integer 0 or 1 (a MultiBinary action
-    slice works as is).
+    ``open`` has one entry per valve (8 on REACSA; the codec checks the platform's count),
+    each a bool or the integer 0 or 1 (a MultiBinary action slice works as is).
     """
     if isinstance(open, str | bytes) or not isinstance(open, Sequence | np.ndarray):
         raise MessageError(f"{VALVE_COMMAND_TYPE}: open must be a sequence, got {open!r}")
-    if len(open) != VALVE_COUNT:
-        raise MessageError(
-            f"{VALVE_COMMAND_TYPE}: open must have {VALVE_COUNT} entries, got {len(open)}"
-        )
+    if len(open) == 0:
+        raise MessageError(f"{VALVE_COMMAND_TYPE}: open must have one entry per valve, got none")
     flags = [_flag(VALVE_COMMAND_TYPE, f"open[{i}]", value) for i, value in enumerate(open)]
     return _types()[VALVE_COMMAND_TYPE](
         header=_header(stamp_ns), open=np.array(flags, dtype=np.bool_)

@@ -253,7 +253,7 @@ def test_reset_refuses_a_platform_away_from_the_start_and_dry_run_never_opens(em
     try:
         with pytest.raises(SafetyStopError, match="not at the start"):
             env.reset(options={"start_state": (1.0, 1.0, 0.0)})
-        with pytest.raises(ValueError, match="not available on the hardware"):
+        with pytest.raises(ValueError, match=r"unknown reset option .floor.; known: .*reference"):
             env.reset(options={"floor": "flat"})
         env.reset(options={"start_state": START})
         open_all = np.ones(9, dtype=np.float32)

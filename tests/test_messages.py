@@ -280,8 +280,7 @@ def test_ns_to_stamp_rejects(bad: Any) -> None:
         (lambda: messages.joint_state(math.nan, 0.0, 0), "wheel_speed_rad_s"),
         (lambda: messages.joint_state(0.0, "1", 0), "torque_nm"),
         (lambda: messages.joint_state(0.0, 0.0, 0, name=""), "name"),
-        (lambda: messages.valve_command([True] * 7, 0), "8 entries, got 7"),
-        (lambda: messages.valve_command([False] * 9, 0), "8 entries, got 9"),
+        (lambda: messages.valve_command([], 0), "one entry per valve"),
         (lambda: messages.valve_command([0, 1, 2, 0, 0, 0, 0, 0], 0), r"open\[2\]"),
         (lambda: messages.valve_command([0.0] * 8, 0), r"open\[0\]"),
         (lambda: messages.valve_command([math.nan] * 8, 0), r"open\[0\]"),
@@ -353,3 +352,23 @@ def test_decode_accepts_big_endian(codec: MessageCodec) -> None:
     assert codec.encode(POSE_TYPE, codec.decode(POSE_TYPE, data)) == codec.encode(
         POSE_TYPE, message
     )
+
+
+@pytest.mark.parametrize("count", [7, 9])
+def test_reacsa_codec_refuses_another_valve_count(count: int) -> None:
+    with pytest.raises(MessageError, match=f"8 entries, got {count}"):
+        messages.default_codec().encode(
+            messages.VALVE_COMMAND_TYPE, messages.valve_command([True] * count, 0)
+        )
+
+
+def test_a_six_valve_codec_carries_six_valves_with_its_own_type_hash() -> None:
+    six, eight = messages.codec_for(6), messages.default_codec()
+    typename = messages.VALVE_COMMAND_TYPE
+    pattern = [True, False, True, False, False, True]
+    data = six.encode(typename, messages.valve_command(pattern, 5))
+    assert six.decode(typename, data).open.tolist() == pattern
+    assert six.type_hash(typename) != eight.type_hash(typename)
+    assert "bool[6] open" in six.message_definition(typename)
+    with pytest.raises(MessageError, match="6 entries, got 8"):
+        six.encode(typename, messages.valve_command([False] * 8, 0))

@@ -1,0 +1,416 @@
+"""The link plant: the real platform (or the emulator) behind the lab's ROS 2 link.
+
+`LinkPlant` is the `ff_gym.plant.Plant` that `hardware.env.HardwareFloatingPlatformEnv`
+steps. It has no true state (the env estimates it) and cannot place the platform:
+
+- **Reset** closes the valves, refuses to start on stale or missing data, checks the
+  platform is within ``start_tolerance`` of the start (or, with ``wait_for_operator``,
+  waits for the operator to place it, as in the paper), and spins the wheel to its start
+  speed. No reset option of its own: floors, platform variations and disturbances belong to
+  the simulation, and a task's push is the operator's.
+- **Step** runs on absolute deadlines at the physics rate: it sleeps until its deadline,
+  sends the wheel torque (every step), the valve command (at slot starts) and a heartbeat,
+  and returns the newest accepted measurement. ``extra`` (the env's ``info``) has
+  ``loop`` (jitter: wake minus deadline, s; overrun; measurement age, s; totals), ``link``
+  (per topic: accepted and dropped samples) and ``dry_run``.
+- **Safety.** `stop` closes the valves and zeroes the torque at once. Valves close on
+  `close`, on SIGINT and SIGTERM (the handler closes them, then raises KeyboardInterrupt /
+  SystemExit in the main thread so that ``finally`` blocks and `close` run), and at exit.
+  `safety_stop` ends an episode when the newest pose is older than
+  ``max_measurement_age_s``, the state leaves the geofence (the floor shrunk by
+  ``stopping_distance_m``), the speed exceeds ``max_speed_m_s`` or the valves' open time
+  exceeds ``propellant_budget_valve_s``. ``dry_run`` never opens a valve (the wheel still
+  gets its torque).
+- **Input checks.** Samples the link drops (wrong type hash, bad attachment, malformed
+  CDR, duplicates, reordering) and those this plant drops (NaN or infinite values, stamps
+  from the future beyond ``max_future_stamp_s``, stamps older than the newest) are counted
+  and never reach the measurement.
+- **Logs.** With ``log_path``, every message in and out and the loop timing go to an MCAP
+  file (ROS 2 encoding, opens in Foxglove), complete after `close` or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import signal
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ff_gym.disturbances import Disturbance
+from ff_gym.params import PlatformParams
+from ff_gym.plant import PlantStep, StartSpec, State
+from ff_gym.sensors import wrap_angle
+from hardware import messages
+from hardware.config import LinkConfig
+from hardware.link import Received, RosLink
+from hardware.mcap_log import McapLog
+
+SEMANTIC_DROPS = ("non_finite", "future_stamp", "old_stamp")
+Measurement = tuple[float, float, float, float]
+
+
+class SafetyStopError(RuntimeError):
+    """The platform cannot be started safely (reset refuses), with the reason."""
+
+
+class _Latest:
+    """The newest accepted measurement of one topic, written by the link's thread."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.values: tuple[float, ...] | None = None
+        self.stamp_ns = 0
+        self.count = 0
+        self.dropped = dict.fromkeys(SEMANTIC_DROPS, 0)
+
+    def offer(self, values: tuple[float, ...], stamp_ns: int, max_future_ns: int) -> None:
+        now = time.time_ns()
+        with self.lock:
+            if not all(map(math.isfinite, values)):
+                self.dropped["non_finite"] += 1
+            elif stamp_ns > now + max_future_ns:
+                self.dropped["future_stamp"] += 1
+            elif stamp_ns <= self.stamp_ns:
+                self.dropped["old_stamp"] += 1
+            else:
+                self.values, self.stamp_ns = values, stamp_ns
+                self.count += 1
+
+    def read(self) -> tuple[tuple[float, ...] | None, int, int]:
+        with self.lock:
+            return self.values, self.stamp_ns, self.count
+
+
+class LinkPlant:
+    """The platform over the link; see the module docstring."""
+
+    reset_options: tuple[str, ...] = ()
+    places_start = False
+
+    def __init__(
+        self,
+        params: PlatformParams,
+        config: LinkConfig,
+        dry_run: bool = False,
+        log_path: str | Path | None = None,
+        wait_for_operator: bool = False,
+        operator_timeout_s: float = 120.0,
+        data_timeout_s: float = 2.0,
+        spin_up_timeout_s: float = 20.0,
+    ):
+        self.params = params
+        self.config = config
+        self.dry_run = dry_run
+        self.wait_for_operator = wait_for_operator
+        self.operator_timeout_s = operator_timeout_s
+        self.data_timeout_s = data_timeout_s
+        self.spin_up_timeout_s = spin_up_timeout_s
+        self.dt = params.rates.physics_dt_s
+        self._steps_per_slot = params.rates.steps_per_valve_slot
+        self._count = params.thrusters.count
+        self._nominal_thrust = params.thrusters.nominal_thrust_n
+        self._closed_valves = (False,) * self._count
+        self._log = McapLog(log_path) if log_path is not None else None
+        self._log_channels: dict[str, int] = {}
+        self._closed = False
+        self.link = RosLink(
+            config,
+            messages.codec_for(self._count),
+            on_traffic=self._log_traffic if self._log else None,
+        )
+        topics, qos = config.topics, config.qos
+        reliable = qos.commands == "reliable"
+        self._valves_out = self.link.publisher(
+            topics.valve_command, messages.VALVE_COMMAND_TYPE, reliable
+        )
+        self._torque_out = self.link.publisher(
+            topics.wheel_torque, messages.WHEEL_TORQUE_TYPE, reliable
+        )
+        self._heartbeat_out = self.link.publisher(
+            topics.heartbeat, messages.HEARTBEAT_TYPE, reliable
+        )
+        self._pose = _Latest()
+        self._wheel = _Latest()
+        future_ns = int(config.safety.max_future_stamp_s * 1e9)
+        self._link_stats = {
+            "pose": self.link.subscribe(
+                topics.pose,
+                messages.POSE_TYPE,
+                lambda r: self._pose.offer(_pose_values(r), _stamp(r), future_ns),
+            ),
+            "wheel_state": self.link.subscribe(
+                topics.wheel_state,
+                messages.WHEEL_STATE_TYPE,
+                lambda r: self._wheel.offer(_wheel_values(r), _stamp(r), future_ns),
+            ),
+        }
+        half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
+        margin = params.body.radius_m + config.safety.stopping_distance_m
+        self.geofence = (half_x - margin, half_y - margin)
+        self._heartbeats = 0
+        self._valves = self._closed_valves
+        self._open_time = np.zeros(self._count)
+        self._age_s = math.inf
+        self._previous_handlers: dict[int, Any] = {}
+        self._install_signal_handlers()
+        atexit.register(self.close)
+
+    # ---------------------------------------------------------------------- safety
+
+    def _install_signal_handlers(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return  # only the main thread may install handlers; close() still closes valves
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            self._previous_handlers[signum] = signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.stop()
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise SystemExit(128 + signum)
+
+    def stop(self) -> None:
+        """All valves closed and zero wheel torque, now."""
+        if self._closed:
+            return
+        stamp = time.time_ns()
+        self._valves = self._closed_valves
+        self._valves_out.publish(messages.valve_command(self._closed_valves, stamp))
+        self._torque_out.publish(messages.wheel_torque_command(0.0, stamp))
+
+    def close(self) -> None:
+        """Close the valves, the log and the link; idempotent."""
+        if self._closed:
+            return
+        try:
+            self.stop()
+        finally:
+            self._closed = True
+            for signum, handler in self._previous_handlers.items():
+                if signal.getsignal(signum) == self._on_signal:
+                    signal.signal(signum, handler)
+            self.link.close()
+            if self._log is not None:
+                self._log.close()
+            atexit.unregister(self.close)
+
+    def safety_stop(self, state: State) -> str | None:
+        """Why the episode must stop now (on the env's estimated `state`), or None."""
+        safety = self.config.safety
+        if abs(state[0]) > self.geofence[0] or abs(state[1]) > self.geofence[1]:
+            return f"geofence: at ({state[0]:.3f}, {state[1]:.3f}) m"
+        speed = math.hypot(state[3], state[4])
+        if speed > safety.max_speed_m_s:
+            return f"speed_limit: {speed:.3f} m/s"
+        open_time = float(np.sum(self._open_time))
+        if open_time > safety.propellant_budget_valve_s:
+            return f"propellant_budget: {open_time:.1f} valve-s"
+        return None
+
+    def _log_traffic(self, topic: str, typename: str, data: bytes, time_ns: int) -> None:
+        log = self._log
+        channel = self._log_channels.get(topic)
+        if channel is None:
+            channel = log.add_channel(topic, typename, self.link.codec.message_definition(typename))
+            self._log_channels[topic] = channel
+        log.write(channel, data, time_ns)
+
+    # ----------------------------------------------------------------------- reset
+
+    def episode_options(
+        self, options: dict[str, Any], task_disturbances: Sequence[Disturbance]
+    ) -> None:
+        """Nothing to set per episode on the platform (a task's push is the operator's)."""
+        return None
+
+    def reset(self, rng: np.random.Generator, start: StartSpec, episode: None) -> PlantStep:
+        self.stop()
+        measurement = self._wait_for_data()
+        if start is not None:
+            measurement = self._check_start(start(rng) if callable(start) else start)
+        measurement = self._spin_up_wheel(self.params.wheel.start_speed_rad_s)
+        self._valves = self._closed_valves
+        self._open_time = np.zeros(self._count)
+        self._pose_count = self._pose.read()[2]
+        self._loop = {"overruns": 0, "steps": 0, "max_jitter_s": 0.0}
+        self._deadline_ns: int | None = None  # the clock starts at the first step
+        self._step_index = 0
+        return self._result(measurement, True, 0.0, 0.0, 0.0, False)
+
+    def _measurement(self) -> tuple[Measurement | None, float]:
+        """Newest (x, y, yaw, wheel speed) and the pose's age (s); None before any data."""
+        pose, stamp_ns, _ = self._pose.read()
+        wheel, _, _ = self._wheel.read()
+        if pose is None or wheel is None:
+            return None, math.inf
+        return (*pose, wheel[0]), (time.time_ns() - stamp_ns) / 1e9
+
+    def _wait_for_data(self) -> Measurement:
+        deadline = time.monotonic() + self.data_timeout_s
+        max_age = self.config.safety.max_measurement_age_s
+        while time.monotonic() < deadline:
+            measurement, age = self._measurement()
+            if measurement is not None and age <= max_age:
+                return measurement
+            time.sleep(0.005)
+        topics = self.config.topics
+        missing = [
+            name
+            for name, latest in ((topics.pose, self._pose), (topics.wheel_state, self._wheel))
+            if latest.read()[0] is None
+        ]
+        raise SafetyStopError(
+            f"no fresh measurements within {self.data_timeout_s} s: "
+            + (f"nothing received on {missing}" if missing else "the newest pose is stale")
+        )
+
+    def _check_start(self, start: State) -> Measurement:
+        safety = self.config.safety
+        deadline = time.monotonic() + (self.operator_timeout_s if self.wait_for_operator else 0)
+        while True:
+            measurement = self._wait_for_data()
+            distance = math.hypot(measurement[0] - start[0], measurement[1] - start[1])
+            yaw_error = abs(wrap_angle(measurement[2] - start[2]))
+            if distance <= safety.start_tolerance_m and yaw_error <= safety.start_tolerance_rad:
+                return measurement
+            if time.monotonic() >= deadline:
+                raise SafetyStopError(
+                    f"the platform is at ({measurement[0]:.3f} m, {measurement[1]:.3f} m, "
+                    f"{measurement[2]:.3f} rad), not at the start ({start[0]:.3f}, "
+                    f"{start[1]:.3f}, {start[2]:.3f}) within {safety.start_tolerance_m} m and "
+                    f"{safety.start_tolerance_rad} rad"
+                    + ("" if self.wait_for_operator else " (wait_for_operator=True waits)")
+                )
+            time.sleep(0.1)
+
+    def _spin_up_wheel(self, target_rad_s: float) -> Measurement:
+        """Drive the wheel to its start speed (torque limited), then zero torque."""
+        tolerance = self.config.safety.wheel_spin_up_tolerance_rad_s
+        limit = self.params.wheel.torque_limit_nm
+        deadline = time.monotonic() + self.spin_up_timeout_s
+        while True:
+            measurement = self._wait_for_data()
+            error = target_rad_s - measurement[3]
+            if abs(error) <= tolerance:
+                self._torque_out.publish(messages.wheel_torque_command(0.0, time.time_ns()))
+                return measurement
+            if time.monotonic() >= deadline:
+                raise SafetyStopError(
+                    f"the wheel did not reach {target_rad_s} rad/s within "
+                    f"{self.spin_up_timeout_s} s (at {measurement[3]:.2f} rad/s)"
+                )
+            torque = min(max(0.1 * error, -limit), limit)
+            self._torque_out.publish(messages.wheel_torque_command(torque, time.time_ns()))
+            time.sleep(self.dt)
+
+    # ------------------------------------------------------------------------ step
+
+    def step(self, torque_nm: float, valves: tuple[bool, ...] | None) -> PlantStep:
+        period_ns = int(self.dt * 1e9)
+        if self._deadline_ns is None:
+            self._deadline_ns = time.monotonic_ns() - period_ns
+        self._deadline_ns += period_ns
+        overrun = time.monotonic_ns() > self._deadline_ns
+        delay = (self._deadline_ns - time.monotonic_ns()) / 1e9
+        if delay > 0:
+            time.sleep(delay)
+        wake_ns = time.monotonic_ns()
+        jitter_s = (wake_ns - self._deadline_ns) / 1e9
+        if overrun:  # catch up: the next deadline is one period from now, not in the past
+            self._deadline_ns = wake_ns
+        stamp = time.time_ns()
+        limit = self.params.wheel.torque_limit_nm
+        torque_nm = min(max(torque_nm, -limit), limit)
+        if valves is not None:
+            self._valves = self._closed_valves if self.dry_run else valves
+            self._valves_out.publish(messages.valve_command(self._valves, stamp))
+        self._torque_out.publish(messages.wheel_torque_command(torque_nm, stamp))
+        self._heartbeats += 1
+        state_flag = messages.HEARTBEAT_DRY_RUN if self.dry_run else messages.HEARTBEAT_OK
+        self._heartbeat_out.publish(messages.heartbeat(self._heartbeats, state_flag, stamp))
+        self._step_index += 1
+        open_valve_seconds = sum(self._valves) * self.dt
+        self._open_time += np.array(self._valves, dtype=float) * self.dt
+
+        measurement, age_s = self._measurement()
+        pose_count = self._pose.read()[2]
+        fresh = pose_count != self._pose_count
+        self._pose_count = pose_count
+        loop = self._loop
+        loop["steps"] += 1
+        loop["overruns"] += int(overrun)
+        loop["max_jitter_s"] = max(loop["max_jitter_s"], jitter_s)
+        if self._log is not None:
+            self._log.write_timing(
+                self._step_index, self._deadline_ns, wake_ns, jitter_s, overrun, age_s
+            )
+        self._age_s = age_s
+        return self._result(
+            measurement or (0.0, 0.0, 0.0, 0.0),
+            fresh,
+            open_valve_seconds,
+            torque_nm,
+            jitter_s,
+            overrun,
+        )
+
+    def _result(
+        self,
+        measurement: Measurement,
+        fresh: bool,
+        open_valve_seconds: float,
+        torque_nm: float,
+        jitter_s: float,
+        overrun: bool,
+    ) -> PlantStep:
+        safety = self.config.safety
+        fault = None
+        if self._age_s > safety.max_measurement_age_s and self._step_index > 0:
+            fault = f"stale_measurement: the newest pose is {self._age_s * 1000:.0f} ms old"
+        valves = np.array(self._valves, dtype=float)
+        link = {name: stats.as_dict() for name, stats in self._link_stats.items()}
+        for name, latest in (("pose", self._pose), ("wheel_state", self._wheel)):
+            link[name].update({f"dropped_{k}": v for k, v in latest.dropped.items()})
+        return PlantStep(
+            measurement,
+            fresh,
+            None,
+            self._valves,
+            open_valve_seconds,
+            valves * self._nominal_thrust,
+            self._open_time.copy(),
+            self._open_time * self._nominal_thrust,
+            torque_nm,
+            fault,
+            {
+                "loop": {
+                    "jitter_s": jitter_s,
+                    "overrun": overrun,
+                    "measurement_age_s": self._age_s if self._step_index else 0.0,
+                    **self._loop,
+                },
+                "link": link,
+                "dry_run": self.dry_run,
+            },
+        )
+
+
+def _stamp(received: Received) -> int:
+    return messages.stamp_to_ns(received.message.header.stamp)
+
+
+def _pose_values(received: Received) -> tuple[float, float, float]:
+    pose = received.message.pose
+    yaw = messages.yaw_from_quaternion(pose.orientation)
+    return (float(pose.position.x), float(pose.position.y), yaw)
+
+
+def _wheel_values(received: Received) -> tuple[float]:
+    velocity = received.message.velocity
+    return (float(velocity[0]) if len(velocity) else math.nan,)
