@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -18,15 +19,24 @@ def _emulate(args: argparse.Namespace) -> None:
 
 
 def _deploy(args: argparse.Namespace) -> None:
-    from hardware.deploy import run_deploy
+    from hardware.deploy import exit_line, run_deploy
 
-    summary = run_deploy(args)
+    try:
+        summary, status = run_deploy(args)
+    except KeyboardInterrupt:  # before the env existed: nothing was commanded
+        print("ff-gym deploy: interrupted before the platform was connected", file=sys.stderr)
+        raise SystemExit(130) from None
     print(json.dumps(summary, indent=2, default=str))
+    line = exit_line(summary, status, args.out)
+    if line is not None:
+        print(line, file=sys.stderr)
+    raise SystemExit(status)
 
 
 def register(commands: Any) -> None:
     """Add ``emulate`` and ``deploy`` to the ``ff-gym`` subparsers."""
     from baselines.cli import add_stack_arguments  # deploy runs the reference stack
+    from hardware.deploy import positive_seconds
     from hardware.emulator import build_parser
 
     emulate = commands.add_parser(
@@ -36,13 +46,26 @@ def register(commands: Any) -> None:
     emulate.set_defaults(func=_emulate)
 
     deploy = commands.add_parser("deploy", help="run a policy on the hardware env")
-    deploy.add_argument("--policy", default="reference", help="'reference' or a model zip PATH")
+    deploy.add_argument(
+        "--policy",
+        default="reference",
+        help="reference, reference:mpc, a shipped agent's name (ppo-goal) or an agent DIR",
+    )
     deploy.add_argument(
         "--target", default="emulator", help="'emulator' or the lab's link CONFIG (TOML)"
+    )
+    deploy.add_argument(
+        "--platform", type=Path, default=None, help="platform TOML (default: REACSA's)"
     )
     deploy.add_argument("--start", type=float, nargs=3, default=(0.3, 0.2, 0.0))
     deploy.add_argument("--goal", type=float, nargs=3, default=(0.0, 0.0, 0.0))
     deploy.add_argument("--floor", choices=("random", "flat"), default="flat")
+    deploy.add_argument(
+        "--max-seconds",
+        type=positive_seconds,
+        default=None,
+        help="episode time limit (default: the task's, 150 s to reach a goal)",
+    )
     deploy.add_argument("--dry-run", action="store_true", help="never open a valve")
     add_stack_arguments(deploy, thrust_spread=False)
     deploy.add_argument("--out", type=Path, default=Path("out") / "deploy")

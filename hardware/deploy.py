@@ -1,18 +1,29 @@
-"""``ff-gym deploy``: run a policy on the hardware env, against the emulator or the lab.
+"""``ff-gym deploy``: run any policy on the hardware env, against the emulator or the lab.
 
 ``--target emulator`` starts `hardware.emulator` in a second process on a free loopback
-port and connects to it; ``--target CONFIG`` uses the lab's link TOML. ``--policy
-reference`` is the paper's stack (`baselines.reference_policy`; the one place where
-``hardware`` imports ``baselines``); a PATH is a stable-baselines3 model zip (PPO or SAC).
-A pre-run checklist is printed first; the summary (same metrics as the simulated runs)
-goes to ``--out/summary.json`` with the MCAP log beside it.
+port and connects to it; ``--target CONFIG`` uses the lab's link TOML. ``--policy`` is
+anything `baselines.policies.load_policy` resolves (``reference``, ``reference:mpc``, a
+shipped agent's name such as ``ppo-goal``, an agent directory), loaded with everything it
+runs behind; this module is where ``hardware`` imports ``baselines``.
+
+A pre-run checklist is printed first, then a progress line at least every
+`PROGRESS_EVERY_S` seconds. The episode ends by the task (success), a safety stop, the time
+limit (``--max-seconds``, default the task's), or SIGINT / SIGTERM: the valves close at
+once, the episode ends at the next step. In every case ``--out`` receives
+``summary.json`` (the metrics of `baselines.episode.EpisodeLog.summary`, with
+``end_reason`` and, after a signal, ``signal``), ``trace.npz`` (each step's observation
+and action) and the complete MCAP log. Exit status: 0 when the episode ran to success or
+its time limit, 1 after a safety stop or an error, 128 + the signal's number after a signal
+(130 for Ctrl-C, 143 for SIGTERM), each with one line on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -25,6 +36,12 @@ import numpy as np
 
 from hardware.env import HardwareFloatingPlatformEnv
 
+PROGRESS_EVERY_S = 5.0
+
+
+class StopRequestedError(Exception):
+    """A signal arrived before the episode's first step (while connecting or resetting)."""
+
 
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that is free now."""
@@ -35,7 +52,10 @@ def free_port() -> int:
 
 @contextlib.contextmanager
 def emulator_process(
-    port: int, start: tuple[float, float, float] = (0.0, 0.0, 0.0), floor: str = "flat"
+    port: int,
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    floor: str = "flat",
+    platform: Path | None = None,
 ) -> Iterator[subprocess.Popen]:
     """The emulator in its own process, listening on ``tcp/127.0.0.1:port``; stopped after."""
     command = [
@@ -48,6 +68,7 @@ def emulator_process(
         *(str(v) for v in start),
         "--floor",
         floor,
+        *(["--platform", str(platform)] if platform is not None else []),
     ]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     try:
@@ -65,42 +86,105 @@ def emulator_process(
                 process.wait()
 
 
-class ModelPolicy:
-    """A saved stable-baselines3 model as a policy: ``reset(observation, trajectory)``,
-    ``policy(observation) -> action`` (deterministic)."""
+class RecordingPolicy:
+    """Passes a policy through and keeps each observation it saw and action it gave."""
 
-    def __init__(self, path: Path):
-        from stable_baselines3 import PPO, SAC
+    def __init__(self, policy: Any, action_size: int):
+        self.policy = policy
+        self.action_size = action_size
+        self.observations: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
 
-        errors = []
-        for algorithm in (PPO, SAC):
-            try:
-                self.model = algorithm.load(path, device="cpu")
-                break
-            except Exception as error:  # try the next algorithm
-                errors.append(f"{algorithm.__name__}: {error}")
-        else:
-            raise ValueError(f"{path} is not a PPO or SAC model zip ({'; '.join(errors)})")
-        self.trajectory = None
-        self.plan_time_s = 0.0
+    def __getattr__(self, name: str) -> Any:  # trajectory, estimator, describe, ...
+        return getattr(self.policy, name)
 
-    def reset(self, observation: np.ndarray, trajectory: Any = None) -> None:
-        del observation, trajectory
+    def reset(self, observation: np.ndarray, info: dict[str, Any]) -> None:
+        self.policy.reset(observation, info)
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
-        action, _ = self.model.predict(observation, deterministic=True)
+        action = self.policy(observation)
+        self.observations.append(np.array(observation, dtype=np.float64))
+        self.actions.append(np.array(action, dtype=np.float32))
         return action
 
+    def save(self, path: Path) -> None:
+        """Observations (T, 11) and actions (T, n) as ``trace.npz``, atomically."""
+        partial = path.with_suffix(".partial.npz")
+        steps = len(self.actions)
+        np.savez(
+            partial,
+            observations=np.array(self.observations, dtype=np.float64).reshape(steps, -1),
+            actions=np.array(self.actions, dtype=np.float32).reshape(steps, self.action_size),
+        )
+        os.replace(partial, path)
 
-def checklist(env: HardwareFloatingPlatformEnv, policy_name: str, target: str) -> str:
+
+class SignalStop:
+    """SIGINT and SIGTERM close the valves at once and end the episode at its next step."""
+
+    def __init__(self, env: HardwareFloatingPlatformEnv):
+        self.env = env
+        self.signum: int | None = None
+        self.stepping = False
+        self._previous = {
+            signum: signal.signal(signum, self._on_signal)
+            for signum in (signal.SIGINT, signal.SIGTERM)
+        }
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.env.stop()
+        self.signum = signum
+        if not self.stepping:
+            raise StopRequestedError
+
+    def __call__(self) -> bool:
+        """Whether the episode must end (polled by the runner before each step)."""
+        self.stepping = True
+        return self.signum is not None
+
+    def restore(self) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+
+class ProgressLine:
+    """Prints time, distance to goal, valve time and link health every `every_s` seconds."""
+
+    def __init__(self, every_s: float = PROGRESS_EVERY_S):
+        self.every_s = every_s
+        self._next = time.monotonic() + every_s
+        self.last: dict[str, Any] = {}
+
+    def __call__(self, info: dict[str, Any]) -> None:
+        self.last = info
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + self.every_s
+        pose = info["link"]["pose"]
+        dropped = sum(v for k, v in pose.items() if k.startswith("dropped"))
+        loop = info["loop"]
+        print(
+            f"t {info['time_s']:6.1f} s  distance {info['position_error_m']:.3f} m  "
+            f"valve time {float(np.sum(info['valve_open_time_s'])):.1f} s  "
+            f"link: pose {pose['accepted']} accepted, {dropped} dropped, "
+            f"age {loop['measurement_age_s'] * 1e3:.0f} ms, overruns {loop['overruns']}",
+            flush=True,
+        )
+
+
+def checklist(env: HardwareFloatingPlatformEnv, policy: str, target: str) -> str:
     config = env.link_config
     safety = config.safety
+    params = env.unwrapped.params
     lines = [
         "Pre-run checklist",
         f"  target:            {target} (domain {config.link.domain_id}, mode {config.link.mode},"
         f" endpoints {list(config.link.connect or config.link.listen)})",
-        f"  policy:            {policy_name}",
+        f"  platform:          {params.body.mass_kg} kg, {params.thrusters.count} valves",
+        f"  policy:            {policy}",
         f"  dry run:           {env.dry_run} (true: no valve ever opens)",
+        f"  time limit:        {env.unwrapped.max_episode_s} s",
         f"  topics:            pose {config.topics.pose}, valves {config.topics.valve_command},"
         f" e-stop {config.topics.estop}",
         f"  deadman:           {safety.deadman_s} s (the driver closes valves without commands)",
@@ -112,42 +196,86 @@ def checklist(env: HardwareFloatingPlatformEnv, policy_name: str, target: str) -
     return "\n".join(lines)
 
 
-def run_deploy(args: argparse.Namespace) -> dict[str, Any]:
-    """Run one episode; see the module docstring."""
+def run_deploy(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    """Run one episode; returns the summary and the exit status (see the module docstring)."""
     from baselines.cli import stack_config
     from baselines.episode import run_episode
     from baselines.experiments import write_summary
-    from baselines.reference_policy import PAPER_STACK
-
-    stack_setup = stack_config(args)
-    if args.policy != "reference" and stack_setup != PAPER_STACK:
-        raise ValueError(
-            "--follower, --disturbance-feedforward and --modulation apply to --policy reference"
-        )
+    from baselines.policies import load_policy
 
     args.out.mkdir(parents=True, exist_ok=True)
-    start = tuple(args.start)
-    goal = tuple(args.goal)
+    start, goal = tuple(args.start), tuple(args.goal)
     log_path = args.out / f"deploy_{time.strftime('%Y%m%d_%H%M%S')}_{os.getpid()}.mcap"
+    summary: dict[str, Any] = {
+        "target": args.target,
+        "policy": args.policy,
+        "dry_run": args.dry_run,
+        "mcap_log": str(log_path),
+    }
+    status = 0
     with contextlib.ExitStack() as stack:
         if args.target == "emulator":
             port = free_port()
-            stack.enter_context(emulator_process(port, start, args.floor))
+            stack.enter_context(emulator_process(port, start, args.floor, args.platform))
             env_kwargs: dict[str, Any] = {"connect_port": port}
         else:
             env_kwargs = {"link_config": Path(args.target)}
-        env = HardwareFloatingPlatformEnv(dry_run=args.dry_run, log_path=log_path, **env_kwargs)
+        env = HardwareFloatingPlatformEnv(
+            dry_run=args.dry_run,
+            log_path=log_path,
+            platform=args.platform,
+            max_episode_s=args.max_seconds,
+            **env_kwargs,
+        )
         stack.callback(env.close)
-        policy = stack_setup.policy(env) if args.policy == "reference" else ModelPolicy(args.policy)
-        print(checklist(env, str(args.policy), args.target), flush=True)
-        log = run_episode(env, policy, options={"start_state": start, "goal_state": goal})
-        summary = {
-            "target": args.target,
-            "policy": str(args.policy),
-            **(stack_setup.describe() if args.policy == "reference" else {}),
-            "dry_run": args.dry_run,
-            **log.summary(),
-            "mcap_log": str(log_path),
-        }
+        stop = SignalStop(env)
+        stack.callback(stop.restore)
+        progress = ProgressLine()
+        policy = RecordingPolicy(None, env.action_space.shape[0])
+        try:
+            policy.policy = load_policy(args.policy, env, stack_config(args))
+            summary.update(policy.describe())
+            print(checklist(env, args.policy, args.target), flush=True)
+            log = run_episode(
+                env,
+                policy,
+                options={"start_state": start, "goal_state": goal},
+                on_step=progress,
+                should_stop=stop,
+            )
+            summary.update(log.summary(), safety_stop=progress.last.get("safety_stop"))
+        except StopRequestedError:
+            summary["end_reason"] = "stopped"
+        except Exception as error:  # the valves are closed by the env; say why, keep the logs
+            summary.update(end_reason="error", error=f"{type(error).__name__}: {error}")
+            status = 1
+        if stop.signum is not None:
+            summary["signal"] = signal.Signals(stop.signum).name
+            status = 128 + stop.signum
+        elif summary.get("end_reason") == "safety_stop":
+            status = 1
+        env.stop()
+        policy.save(args.out / "trace.npz")
         write_summary(args.out, summary)
-    return summary
+    return summary, status
+
+
+def exit_line(summary: dict[str, Any], status: int, out: Path) -> str | None:
+    """The one stderr line for a run that did not end normally (None if it did)."""
+    if status == 0:
+        return None
+    if "signal" in summary:
+        why = f"stopped by {summary['signal']}"
+    elif summary.get("end_reason") == "safety_stop":
+        why = f"safety stop ({summary.get('safety_stop')})"
+    else:
+        why = summary.get("error", summary.get("end_reason", "failed"))
+    return f"ff-gym deploy: {why}; valves closed; summary in {out / 'summary.json'}"
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+    return value

@@ -5,70 +5,29 @@ port of 127.0.0.1, as the lab's rmw_zenoh router would; the env and the test's o
 observer connect to it as clients. Multicast scouting is off everywhere.
 """
 
-import json
 import math
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from link_support import START, Watcher
 from mcap.reader import make_reader
 
 from baselines.reference_policy import ReferencePolicy
 from hardware import messages
 from hardware.config import load_link_config
-from hardware.deploy import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
-from hardware.link import Attachment, RosLink
+from hardware.link import Attachment
 from hardware.mcap_log import read_messages
 
-START = (0.15, 0.1, 0.0)
 GOAL = (0.0, 0.0, 0.0)
 HERE = Path(__file__).parent
 IDLE = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
-
-
-@pytest.fixture
-def emulator():
-    port = free_port()
-    with emulator_process(port, START, "flat") as process:
-        yield port, process
-
-
-@pytest.fixture
-def observer(emulator):
-    """A RosLink client of the emulator's router, for the test to watch and inject."""
-    link = RosLink(load_link_config().on_loopback_port(emulator[0]))
-    yield link
-    link.close()
-
-
-class Watcher:
-    """Records (receive time, message) of one topic."""
-
-    def __init__(self, link, topic, typename):
-        self.samples = []
-        self._lock = threading.Lock()
-        link.subscribe(topic, typename, self._add)
-
-    def _add(self, received):
-        with self._lock:
-            self.samples.append((time.monotonic(), received.message))
-
-    def wait_for(self, predicate, timeout_s):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self._lock:
-                for stamp, message in self.samples:
-                    if predicate(message):
-                        return stamp
-            time.sleep(0.002)
-        return None
 
 
 @pytest.mark.parametrize("follower", ["tvlqr", "mpc"])
@@ -263,19 +222,6 @@ def test_reset_refuses_a_platform_away_from_the_start_and_dry_run_never_opens(em
         assert commands.samples and not any(any(m.open) for _, m in commands.samples)
     finally:
         env.close()
-
-
-def test_deploy_cli_runs_the_reference_policy_against_the_emulator(tmp_path, capsys):
-    from baselines import cli
-
-    cli.main(
-        ["deploy", "--target", "emulator", "--start", "0.1", "0.1", "0.0", "--out", str(tmp_path)]
-    )
-    output = capsys.readouterr().out
-    assert "Pre-run checklist" in output and "deadman" in output
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
-    assert Path(summary["mcap_log"]).stat().st_size > 10_000
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,156 @@
+"""``ff-gym deploy`` against the emulator in a second process, zenoh on loopback.
+
+Every policy kind runs through the same command: the paper's stack, the shipped agent; the
+run ends by success, its time limit or a signal, and always leaves its summary, trace and
+a complete MCAP log.
+"""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from link_support import START, Watcher, loopback_link_file
+from mcap.reader import make_reader
+
+from baselines import cli
+from baselines.planner import plan_trajectory
+from baselines.policies import load_policy
+from hardware import messages
+from hardware.config import load_link_config
+from hardware.env import HardwareFloatingPlatformEnv
+
+
+def deploy(*arguments: str) -> int:
+    """``ff-gym deploy ARGUMENTS`` in this process; its exit status."""
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["deploy", *arguments])
+    return exit_info.value.code
+
+
+def test_the_reference_policy_reaches_the_goal(tmp_path, capsys):
+    status = deploy("--start", "0.1", "0.1", "0.0", "--out", str(tmp_path))
+    output = capsys.readouterr().out
+    assert status == 0
+    assert "Pre-run checklist" in output and "deadman" in output
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["success"] and summary["end_reason"] == "success"
+    assert summary["errors"]["final_position_error_m"] < 0.05
+    assert Path(summary["mcap_log"]).stat().st_size > 10_000
+
+
+def test_the_shipped_agent_reaches_the_goal_with_the_actions_evaluate_computes(tmp_path):
+    """The agent runs with its estimator, normalization, 10 Hz decisions and shield: the
+    actions it sent are those the same loader's agent computes on a simulated env for the
+    same observations (what ``ff-gym evaluate`` runs)."""
+    assert deploy("--policy", "ppo-goal", "--max-seconds", "40", "--out", str(tmp_path)) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
+    assert summary["wall_s"] >= 0.9 * summary["simulated_s"]  # real time, not faster
+    assert summary["speed_limit_m_s"] == 0.1  # loaded behind its shield
+    trace = np.load(tmp_path / "trace.npz")
+    observations, actions = trace["observations"], trace["actions"]
+    assert len(actions) == round(summary["simulated_s"] / 0.01) and len(actions) > 100
+    replay = load_policy("ppo-goal", gym.make("FloatingPlatform-v0"))
+    replay.reset(observations[0], {})
+    replayed = np.array([replay(observation) for observation in observations])
+    np.testing.assert_array_equal(replayed, actions)
+    assert len({tuple(a) for a in actions[::10]}) > 5  # decisions, not one held action
+
+
+def test_a_dry_run_ends_by_its_time_limit_without_opening_a_valve(tmp_path, capsys):
+    status = deploy("--dry-run", "--max-seconds", "1.5", "--out", str(tmp_path))
+    assert status == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["end_reason"] == "time_limit" and summary["simulated_s"] == pytest.approx(1.5)
+    assert summary["propellant"]["valve_open_time_total_s"] == 0.0
+    assert "time limit:        1.5 s" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_closes_the_valves_and_leaves_summary_trace_and_log(
+    emulator, observer, tmp_path, signum, status
+):
+    topics = load_link_config().topics
+    valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
+    out = tmp_path / "out"
+    command = [
+        sys.executable,
+        "-m",
+        "baselines.cli",
+        "deploy",
+        "--target",
+        str(loopback_link_file(tmp_path, emulator[0])),
+        "--start",
+        *map(str, START),
+        "--goal",
+        "0.8",
+        "0.6",
+        "0.0",
+        "--out",
+        str(out),
+    ]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert valve_state.wait_for(lambda m: any(m.open), timeout_s=30.0) is not None
+        process.send_signal(signum)
+        _, stderr = process.communicate(timeout=20)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == status
+    assert "Traceback" not in stderr
+    assert (
+        stderr.strip()
+        .splitlines()[-1]
+        .startswith(f"ff-gym deploy: stopped by {signal.Signals(signum).name}; valves closed")
+    )
+    time.sleep(0.5)  # the driver applies the close at its slot's end
+    assert not any(valve_state.last().open)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["end_reason"] == "stopped" and summary["signal"] == signal.Signals(signum).name
+    assert not summary["success"]
+    trace = np.load(out / "trace.npz")
+    assert trace["actions"].shape[1] == 9 and len(trace["actions"]) > 10
+    with Path(summary["mcap_log"]).open("rb") as handle:
+        log_summary = make_reader(handle).get_summary()
+    assert log_summary is not None and log_summary.statistics.message_count > 30
+
+
+def test_a_tracking_task_on_the_platform_tracks_its_reference(emulator):
+    """The env's tracking task (its reference, its end) runs on the hardware as in the
+    simulation: the error is to the moving reference, not to the end pose."""
+    params = gym.make("FloatingPlatform-v0").unwrapped.params
+    wheel = params.wheel.start_speed_rad_s
+    start = np.array([*START, 0.0, 0.0, 0.0, wheel])
+    end = np.array([START[0] + 0.4, START[1], 0.0, 0.0, 0.0, 0.0, wheel])
+    plan = plan_trajectory(start, end, params)
+    reference = {"times_s": plan.times, "states": plan.states}
+    env = HardwareFloatingPlatformEnv(
+        connect_port=emulator[0],
+        task="tracking",
+        reference=reference,
+        max_episode_s=plan.duration_s + 1.0,
+    )
+    try:
+        observation, info = env.reset()
+        policy = load_policy("reference", env)
+        policy.reset(observation, info, trajectory=plan)
+        errors, to_end = [], []
+        truncated = terminated = False
+        while not (terminated or truncated):
+            observation, _, terminated, truncated, info = env.step(policy(observation))
+            errors.append(info["position_error_m"])
+            to_end.append(np.hypot(*(info["state"][:2] - end[:2])))
+        assert truncated and not terminated and info["safety_stop"] is None
+        assert info["time_s"] == pytest.approx(plan.duration_s + 1.0, abs=0.011)
+        halfway = len(errors) // 2
+        assert to_end[halfway] > 0.1  # mid-move, far from the end pose ...
+        assert max(errors) < 0.05 and np.mean(errors) < 0.02  # ... and on the reference
+    finally:
+        env.close()
