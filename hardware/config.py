@@ -23,8 +23,10 @@ MODES = ("peer", "client", "router")
 
 @dataclass(frozen=True)
 class LinkSettings:
-    """Where and how to reach the ROS 2 graph over zenoh."""
+    """Which transport (`hardware.link.TRANSPORTS`), and where and how it reaches the
+    lab's ROS 2 graph."""
 
+    transport: str
     domain_id: int
     ros_distro: str
     mode: str

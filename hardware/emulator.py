@@ -40,7 +40,7 @@ from ff_gym.plant import PlantStep
 from ff_gym.simulated_plant import SimulatedPlant
 from hardware import messages
 from hardware.config import LinkConfig, load_link_config
-from hardware.link import Received, RosLink
+from hardware.link import Received, open_link
 
 
 class PlatformEmulator:
@@ -69,7 +69,7 @@ class PlatformEmulator:
         self._estop = False
         self._stop = threading.Event()
         self.applied_valves = self.closed
-        self.link = RosLink(config, messages.codec_for(params.thrusters.count))
+        self.link = open_link(config, messages.codec_for(params.thrusters.count))
         topics, qos = config.topics, config.qos
         reliable = qos.measurements == "reliable"
         self._pose = self.link.publisher(topics.pose, messages.POSE_TYPE, reliable)

@@ -16,6 +16,12 @@ Per subscription, `TopicStats` counts what arrived and why anything was dropped:
 type hash, a bad attachment, CDR that does not decode, a duplicate or an out-of-order
 sequence number (per publisher GID). Content checks (NaN, time stamps) are the receiver's.
 
+The link seam: the hardware plant (`hardware.plant.LinkPlant`) needs only `Link`: typed
+publishers, subscriptions that deliver decoded `Received` samples and count drops, the
+codec, and ``close``. `open_link` builds the transport that the link config names
+(``[link] transport``) from `TRANSPORTS`; another middleware is one more module with a
+class of that shape and one entry there.
+
 Not done: rmw_zenoh's liveliness tokens (graph discovery), so ``ros2 topic list`` on the
 lab's side does not show these endpoints; ``ros2 topic echo <topic> <type>`` with the type
 given receives them (see hardware/README.md).
@@ -29,7 +35,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
 import zenoh.ext as zenoh_ext
@@ -225,3 +231,38 @@ class RosPublisher:
         hook = self._link.on_traffic
         if hook is not None:
             hook(self.topic, self.typename, data, now)
+
+
+class Publisher(Protocol):
+    """Sends one topic's messages."""
+
+    def publish(self, message: Any) -> bytes: ...
+
+
+class Link(Protocol):
+    """A lab transport: what `hardware.plant.LinkPlant` and the emulator talk through."""
+
+    codec: MessageCodec
+
+    def publisher(self, topic: str, typename: str, reliable: bool) -> Publisher: ...
+
+    def subscribe(
+        self, topic: str, typename: str, callback: Callable[[Received], None]
+    ) -> TopicStats: ...
+
+    def close(self) -> None: ...
+
+
+TRANSPORTS: dict[str, Callable[..., Link]] = {"zenoh": RosLink}
+
+
+def open_link(
+    config: LinkConfig, codec: MessageCodec | None = None, on_traffic: TrafficHook | None = None
+) -> Link:
+    """The link of the transport `config` names, open."""
+    transport = TRANSPORTS.get(config.link.transport)
+    if transport is None:
+        raise LinkError(
+            f"link.transport {config.link.transport!r} is not one of {sorted(TRANSPORTS)}"
+        )
+    return transport(config, codec, on_traffic)

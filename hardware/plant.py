@@ -48,7 +48,7 @@ from ff_gym.plant import PlantStep, StartSpec, State
 from ff_gym.sensors import wrap_angle
 from hardware import messages
 from hardware.config import LinkConfig
-from hardware.link import Received, RosLink
+from hardware.link import Received, open_link
 from hardware.mcap_log import McapLog
 
 SEMANTIC_DROPS = ("non_finite", "future_stamp", "old_stamp")
@@ -119,7 +119,7 @@ class LinkPlant:
         self._log = McapLog(log_path) if log_path is not None else None
         self._log_channels: dict[str, int] = {}
         self._closed = False
-        self.link = RosLink(
+        self.link = open_link(
             config,
             messages.codec_for(self._count),
             on_traffic=self._log_traffic if self._log else None,

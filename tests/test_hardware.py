@@ -294,3 +294,11 @@ def test_an_exception_inside_step_closes_the_valves(emulator, observer, monkeypa
         assert not any(commands.samples[-1][1].open)
     finally:
         env.close()
+
+
+def test_an_unknown_transport_is_refused_in_one_line():
+    from hardware.link import LinkError
+
+    config = load_link_config(overrides={"link.transport": "dds"})
+    with pytest.raises(LinkError, match=r"link.transport 'dds' is not one of \['zenoh'\]"):
+        HardwareFloatingPlatformEnv(link_config=config)
