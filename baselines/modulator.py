@@ -1,13 +1,16 @@
 """From continuous thrust commands to binary valve pulses: the paper's Sigma-Delta modulator.
 
 The follower asks for a continuous thrust per valve, which may be negative. Two steps turn
-that into valve states for one valve slot (100 ms on REACSA):
+that into valve states for one valve slot (1 / valve_hz; 100 ms on REACSA):
 
-1. `redistribute_negative_thrust`: a valve cannot push negatively, but its co-located
+1. `ThrustRedistribution` (`redistribute_negative_thrust` with the platform's geometry): a
+   valve cannot push negatively, but other valves give exactly that wrench. A co-located
    opposite valve (same mount point, opposite direction, found by `opposing_valve_pairs`)
-   gives exactly that wrench. Each pair's commands (fa, fb) become (max(fa - fb, 0),
-   max(fb - fa, 0)): the same net wrench, and no propellant spent on two valves that cancel.
-   A negative command on a valve without an opposite is dropped (clipped to 0).
+   gives it alone: each pair's commands (fa, fb) become (max(fa - fb, 0), max(fb - fa, 0)),
+   the same net wrench, and no propellant spent on two valves that cancel. A valve without
+   one moves its negative command to its substitute: the non-negative thrusts of the other
+   valves with minus its wrench and the least total thrust (`nonnegative_thrusts`). Only a
+   valve whose opposite wrench no other valves can give has its negative command dropped.
 2. `SigmaDeltaModulator.step`: per valve, integrate desired minus delivered impulse and open
    the valve for the slot when the integral reaches the firing threshold (paper, sec. III-B).
 """
@@ -17,12 +20,15 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linprog
 
+from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams
 
-GEOMETRY_TOLERANCE = 1e-9  # m for mount points, and for unit force directions
+GEOMETRY_TOLERANCE = 1e-9  # m for mount points, unit force directions, relative wrench residual
 
 
 def opposing_valve_pairs(params: PlatformParams) -> tuple[tuple[int, int], ...]:
@@ -51,13 +57,38 @@ def opposing_valve_pairs(params: PlatformParams) -> tuple[tuple[int, int], ...]:
     return tuple(pairs)
 
 
+def nonnegative_thrusts(
+    wrench_matrix: np.ndarray, wrench: Sequence[float] | np.ndarray
+) -> np.ndarray | None:
+    """Valve thrusts t >= 0 (N) with body wrench ``wrench_matrix @ t == wrench`` and the
+    least total thrust, or None when no non-negative thrusts give it (a linear program).
+
+    `wrench_matrix` is (3, n), body wrench [Fx, Fy, Tz] (N, N, N m) per newton of each valve.
+    """
+    matrix = np.asarray(wrench_matrix, dtype=float)
+    target = np.asarray(wrench, dtype=float)
+    result = linprog(np.ones(matrix.shape[1]), A_eq=matrix, b_eq=target, bounds=(0.0, None))
+    if result.status != 0:
+        return None
+    thrusts = np.maximum(result.x, 0.0)
+    scale = 1.0 + float(np.max(np.abs(target)))
+    if np.max(np.abs(matrix @ thrusts - target)) > GEOMETRY_TOLERANCE * scale:
+        return None
+    return thrusts
+
+
 def redistribute_negative_thrust(
-    thrust_n: Sequence[float] | np.ndarray, pairs: Sequence[tuple[int, int]]
+    thrust_n: Sequence[float] | np.ndarray,
+    pairs: Sequence[tuple[int, int]],
+    substitutes: Sequence[tuple[int, Sequence[float]]] = (),
 ) -> np.ndarray:
     """Non-negative valve thrusts (N) with the same body wrench as the signed `thrust_n`.
 
-    Per opposing pair (a, b): (fa, fb) -> (max(fa - fb, 0), max(fb - fa, 0)), exactly the
-    same wrench. Negatives left on valves outside any pair clip to 0 (that wrench is lost).
+    First each ``(valve, per_newton)`` of `substitutes` with a negative command f moves it
+    to the other valves: the valve's command becomes 0 and valve j gains -f * per_newton[j]
+    (per_newton >= 0 with minus the valve's wrench, so the wrench is kept). Then per
+    opposing pair (a, b): (fa, fb) -> (max(fa - fb, 0), max(fb - fa, 0)), exactly the same
+    wrench. Negatives left on valves outside both clip to 0 (that wrench is lost).
     """
     thrust = np.asarray(thrust_n, dtype=float)
     if thrust.ndim != 1:
@@ -65,12 +96,57 @@ def redistribute_negative_thrust(
     values = thrust.tolist()  # plain floats: several times faster than numpy scalars
     if not all(map(math.isfinite, values)):
         raise ValueError("thrust_n: must be finite (got NaN or inf)")
+    for valve, per_newton in substitutes:
+        if not 0 <= valve < len(values) or len(per_newton) != len(values):
+            raise ValueError(f"substitutes: valve {valve} is not one of {len(values)} valves")
+        owed = -values[valve]
+        if owed > 0.0:
+            values[valve] = 0.0
+            for other, share in enumerate(per_newton):
+                if share:
+                    values[other] += owed * share
     for a, b in pairs:
         if not (0 <= a < len(values) and 0 <= b < len(values)) or a == b:
             raise ValueError(f"pairs: ({a}, {b}) is not a pair of the {len(values)} valves")
         net = values[a] - values[b]
         values[a], values[b] = (net, 0.0) if net > 0.0 else (0.0, -net)
     return np.array([value if value > 0.0 else 0.0 for value in values])
+
+
+@dataclass(frozen=True)
+class ThrustRedistribution:
+    """`redistribute_negative_thrust` with one platform's ``pairs`` and ``substitutes``.
+
+    ``pairs`` are its co-located opposite valves (`opposing_valve_pairs`); ``substitutes``
+    give, for each other valve whose opposite wrench the remaining valves can give,
+    ``(valve, per_newton)``: the least-total non-negative thrusts (per newton of the
+    valve, one per valve) with minus its wrench (`nonnegative_thrusts`). On REACSA every
+    valve is paired and there are no substitutes. Call it with signed thrusts (N).
+    """
+
+    pairs: tuple[tuple[int, int], ...]
+    substitutes: tuple[tuple[int, tuple[float, ...]], ...] = ()
+
+    @classmethod
+    def for_platform(cls, params: PlatformParams) -> ThrustRedistribution:
+        """Pairs and substitutes from the platform's thruster geometry."""
+        pairs = opposing_valve_pairs(params)
+        paired = {valve for pair in pairs for valve in pair}
+        wrench = PlatformModel(params).body_wrench_matrix[:, 1:]
+        substitutes = []
+        for valve in range(wrench.shape[1]):
+            if valve in paired:
+                continue
+            others = wrench.copy()
+            others[:, valve] = 0.0
+            per_newton = nonnegative_thrusts(others, -wrench[:, valve])
+            if per_newton is not None:
+                substitutes.append((valve, tuple(per_newton.tolist())))
+        return cls(pairs, tuple(substitutes))
+
+    def __call__(self, thrust_n: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Non-negative thrusts (N) with the body wrench of the signed `thrust_n`."""
+        return redistribute_negative_thrust(thrust_n, self.pairs, self.substitutes)
 
 
 class SigmaDeltaModulator:
@@ -187,10 +263,11 @@ class WrenchModulator:
 
     Per-valve Sigma-Delta fires each valve on its own integrator, so two valves that should
     push together (a pure force from two mount points, their torques cancelling) often fire
-    in different slots, and each lone pulse is a torque kick (10 N at 0.35 m for 0.1 s is
-    0.35 N m s, 0.7 s of the wheel's full torque). This modulator keeps one integrator of the
-    body wrench impulse owed, w = [Fx, Fy, Tz] (N s, N s, N m s): each slot w gains the
-    desired thrusts' wrench impulse and the valve set S (of all 2^n) minimizing
+    in different slots, and each lone pulse is a torque kick (on REACSA, 10 N at 0.35 m for
+    0.1 s is 0.35 N m s, 0.7 s of the wheel's full torque). This modulator keeps one
+    integrator of the body wrench impulse owed, w = [Fx, Fy, Tz] (N s, N s, N m s): each
+    slot w gains the desired thrusts' wrench impulse and the valve set S (of all 2^n)
+    minimizing
 
         |w - W_S|^2_M + pulse_price * sum_{i in S} |W_i|^2_M,    M = diag(1, 1, 1 / arm^2),
 
@@ -242,10 +319,8 @@ class WrenchModulator:
     @classmethod
     def for_platform(cls, params: PlatformParams, pulse_price: float = 0.5) -> WrenchModulator:
         """The platform's valves (body wrench per newton), nominal thrust, slot and radius."""
-        units = params.thrusters.units
-        wrench = np.array([[*unit.direction, unit.torque_arm_m] for unit in units]).T
         return cls(
-            wrench,
+            PlatformModel(params).body_wrench_matrix[:, 1:],
             params.thrusters.nominal_thrust_n,
             1.0 / params.rates.valve_hz,
             params.body.radius_m,

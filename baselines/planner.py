@@ -76,8 +76,8 @@ class PlannerSettings:
     - ``thrust_weight``, ``wheel_torque_weight``: the diagonal of R (1/N^2, 1/(N m)^2). A
       large thrust weight and a small wheel weight: the wheel does what it can first.
     - ``max_speed_m_s``, ``max_yaw_rate_rad_s``: per-axis bounds on the world velocities
-      and on the yaw rate. Default 0.1 m/s and 0.1 rad/s: the body rate the wheel alone
-      can absorb from half rated speed is 0.105 rad/s.
+      and on the yaw rate. Default 0.1 m/s and 0.1 rad/s: on REACSA the body rate the wheel
+      alone can absorb from half rated speed is 0.105 rad/s.
     - ``thrust_max_n`` (None: nominal thrust), ``wheel_torque_limit_nm`` (None: the
       wheel's limit), ``wheel_speed_min_rad_s``, ``wheel_speed_max_rad_s`` (None: 25% and
       75% of rated: the plan leaves the follower a quarter of the wheel's range each way).
@@ -419,9 +419,11 @@ class TrajectoryPlanner:
                 )
 
     def _time_guess(self, start: np.ndarray, goal: np.ndarray) -> float:
-        """A physically sensible t_f: accelerate, cruise at the speed limit, brake."""
+        """A physically sensible t_f: accelerate, cruise at the speed limit, brake; the
+        accelerations of two valves at full thrust (for yaw, on the mean torque arm)."""
         params, settings = self.params, self.settings
         two_valves = 2 * settings.thrust_max_n
+        arm_m = float(np.mean(np.abs(self.model.thruster_torque_arms_m)))
         linear = _rest_to_rest_time(
             float(np.hypot(*(goal[:2] - start[:2]))),
             two_valves / params.body.mass_kg,
@@ -429,7 +431,7 @@ class TrajectoryPlanner:
         )
         angular = _rest_to_rest_time(
             abs(goal[2] - start[2]),
-            two_valves * params.body.radius_m / params.body.yaw_inertia_kg_m2,
+            two_valves * arm_m / params.body.yaw_inertia_kg_m2,
             settings.max_yaw_rate_rad_s,
         )
         return 1.2 * max(linear, angular, 1.0)

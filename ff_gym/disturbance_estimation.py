@@ -37,7 +37,8 @@ class DisturbanceTuning:
       Default 0.05: a 2 N change is tracked within ~10 s.
     - ``torque_walk_n2m2_per_s``: the same for the torque (N^2 m^2/s). Default 0.005.
     - ``initial_force_std_n``, ``initial_torque_std_nm``: prior standard deviations at reset
-      (the estimate starts at zero). Defaults 3 N (beyond the floor's 2.2 N) and 0.5 N m.
+      (the estimate starts at zero). Defaults 3 N (beyond REACSA's 2.2 N slope force) and
+      0.5 N m.
     """
 
     force_walk_n2_per_s: float = 0.05

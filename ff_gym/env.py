@@ -149,7 +149,7 @@ def make_task(task: str | Task, params: PlatformParams, reference: Any = None) -
     if not isinstance(task, str):
         return task
     if task == "goal":
-        return GoalPoseTask()
+        return GoalPoseTask.for_floor(params.floor)
     if task == "stabilize":
         return StabilizeTask()
     if task == "tracking":

@@ -1,7 +1,7 @@
 """The paper's state estimator (sec. III-C-3): a Kalman filter on R^4 x SO(2) x R x R.
 
-Two filters run side by side at the sensor rate (100 Hz), both driven by the commanded
-input ``u = [tau, f0 .. f7]`` (N m, N) through `ff_gym.model.PlatformModel` (eq. 3):
+Two filters run side by side at the sensor rate (physics_hz), both driven by the commanded
+input ``u = [tau, f0 .. f(n-1)]`` (N m, N) through `ff_gym.model.PlatformModel` (eq. 3):
 
 - translation and wheel: a linear Kalman filter of ``[x, xdot]``, ``[y, ydot]`` (world
   frame) and ``omega_rw``. Given the yaw estimate the two axes decouple, and since both
@@ -51,8 +51,8 @@ class EstimatorTuning:
       velocities. Default 0.5, about (2.2 N)^2 x 0.1 s: on REACSA a filter bandwidth of
       3 rad/s, ~2 mm/s velocity noise and ~2 mm/s lag behind the floor's mean tilt.
     - ``torque_noise_density_n2m2_s``: unmodelled yaw torque on the body (N^2 m^2 s).
-      Default 0.01, (0.1 N m)^2 x 1 s: room for thrust spread and decay on the 0.35 m
-      arm (0.25 N m per valve at 0.7 N spread) at ~4 mrad/s yaw-rate noise.
+      Default 0.01, (0.1 N m)^2 x 1 s: room for thrust spread and decay on REACSA's
+      0.35 m arm (0.25 N m per valve at 0.7 N spread) at ~4 mrad/s yaw-rate noise.
     - ``wheel_torque_noise_density_n2m2_s``: unmodelled torque on the wheel (bearing
       friction) (N^2 m^2 s); its reaction also enters the body's yaw. Default 1e-7:
       the default wheel has no friction, so the filter may average many samples.
@@ -82,7 +82,7 @@ class StateEstimator:
     """Full-state estimate ``[x, y, theta, xdot, ydot, thetadot, omega_rw]`` from the sensors.
 
     Measurements are ``[x, y, theta, omega_rw]`` (m, m, rad, rad/s; theta may be wrapped),
-    inputs ``u = [tau, f0 .. f7]`` (N m, N). Call `reset` first, then per sensor sample
+    inputs ``u = [tau, f0 .. f(n-1)]`` (N m, N). Call `reset` first, then per sensor sample
     `step` (or `predict` then `update`). Every method checks its arguments before it
     changes anything: a bad argument raises ValueError and leaves the estimate as it was.
     """

@@ -1,7 +1,8 @@
 """The paper's continuous dynamics (eq. 3), built from the thruster geometry.
 
 State ``x = [x, y, theta, xdot, ydot, thetadot, omega_rw]`` (world-frame velocities),
-input ``u = [tau, f0 .. f7]`` (wheel torque in N m, thrust per valve in N).
+input ``u = [tau, f0 .. f(n-1)]`` (wheel torque in N m, thrust of each of the platform's
+n valves in N).
 
     xdot = A x + B(theta) u
 

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-DEFAULT_PLATFORM_FILE = Path(__file__).parent / "platforms" / "reacsa.toml"
+PLATFORMS_DIR = Path(__file__).parent / "platforms"  # the shipped platform files
+DEFAULT_PLATFORM_FILE = PLATFORMS_DIR / "reacsa.toml"
 
 
 class ParameterError(ValueError):
@@ -163,9 +164,11 @@ class RateParams:
 
 @dataclass(frozen=True)
 class FloorParams:
-    """Flat floor: size (centred on the origin), unevenness, default random heightmap."""
+    """Flat floor: size (centred on the origin), the start box of random starts (its half
+    sides, m: x ~ U[-a, a], y ~ U[-b, b]), unevenness, default random heightmap."""
 
     size_m: tuple[float, float]
+    start_half_extent_m: tuple[float, float]
     max_slope: float
     tilt: tuple[float, float]
     grid_spacing_m: float
@@ -177,6 +180,9 @@ class FloorParams:
             self,
             {
                 "size_m": lambda s: None if min(s) > 0 else "both sides must be positive",
+                "start_half_extent_m": lambda s: (
+                    None if min(s) > 0 else "both half sides must be positive"
+                ),
                 "max_slope": _non_negative,
                 "tilt": lambda t: (
                     None
@@ -218,6 +224,16 @@ class PlatformParams:
     rates: RateParams
     floor: FloorParams
     sensors: SensorParams
+
+    def __post_init__(self) -> None:
+        """A start anywhere in the floor's start box keeps the platform's rim on the floor."""
+        radius = self.body.radius_m
+        for axis, half, size in zip("xy", self.floor.start_half_extent_m, self.floor.size_m):
+            if half + radius > size / 2:
+                raise ParameterError(
+                    f"floor.start_half_extent_m: a start at {axis} = +-{half:g} m puts the "
+                    f"platform's rim (radius {radius:g} m) off the {size:g} m floor"
+                )
 
 
 def load_platform(

@@ -1,11 +1,11 @@
 """The platform's physics: pymunk rigid body, valves, reaction wheel, floor slope.
 
-One `PlatformPhysics.step()` advances one physics step (1 / physics_hz, 10 ms by default):
+One `PlatformPhysics.step()` advances one physics step (1 / physics_hz; 10 ms on REACSA):
 
-1. valves (`ValveBank`): the command latched for the current 100 ms slot, shifted by the
-   valve delay (fractional steps give fractional thrust), each valve's thrust (nominal, or
-   drawn per episode with the spread; optional decay on long pulses); open time and
-   impulse are accounted per valve;
+1. valves (`ValveBank`): the command latched for the current valve slot (1 / valve_hz),
+   shifted by the valve delay (fractional steps give fractional thrust), each valve's
+   thrust (nominal, or drawn per episode with the spread; optional decay on long pulses);
+   open time and impulse are accounted per valve;
 2. wheel (`ReactionWheel`): motor torque within its limit, none past rated speed, optional
    viscous/Coulomb friction and stiction; the body gets minus the wheel's momentum change;
 3. pymunk: each open valve's force at its mount point, the floor's slope force

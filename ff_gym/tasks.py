@@ -3,8 +3,9 @@
 A task gives the start state, the reference state at each time (7 numbers, the same layout
 as the state), the error terms against it, and whether the episode ends on success.
 
-- `GoalPoseTask`: the paper's Monte Carlo (start x~U[-2,2], y~U[-4,4], theta~U[-pi,pi],
-  at rest; goal the origin at rest). Ends (terminated) on entering the success set.
+- `GoalPoseTask`: the paper's Monte Carlo: start at rest in the floor's start box
+  (`GoalPoseTask.for_floor`; on REACSA the paper's x~U[-2,2], y~U[-4,4]), theta~U[-pi,pi];
+  goal the origin at rest. Ends (terminated) on entering the success set.
 - `StabilizeTask`: start at rest at a pose, the paper's impulse at t = 0, hold the pose.
   Never ends on success; the time limit truncates it.
 - `TrackingTask`: follow a given trajectory (times, states), cubic between samples, the
@@ -25,6 +26,7 @@ import numpy as np
 
 from ff_gym.disturbances import Disturbance, ImpulseDisturbance
 from ff_gym.model import STATE_DIM
+from ff_gym.params import FloorParams
 from ff_gym.sensors import wrap_angle
 
 
@@ -82,13 +84,24 @@ def as_state(value: object, name: str, wheel_speed_rad_s: float) -> tuple[float,
 
 @dataclass(frozen=True)
 class GoalPoseTask:
-    """Reach a goal pose at rest from a random start (the paper's Monte Carlo)."""
+    """Reach a goal pose at rest from a random start (the paper's Monte Carlo).
 
-    start_low: tuple[float, float, float] = (-2.0, -4.0, -math.pi)
-    start_high: tuple[float, float, float] = (2.0, 4.0, math.pi)
+    A start is the pose (x, y, theta) ~ U[start_low, start_high] (m, m, rad), at rest.
+    """
+
+    start_low: tuple[float, float, float]
+    start_high: tuple[float, float, float]
     goal: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = "goal"
     terminate_on_success: bool = True
+
+    @classmethod
+    def for_floor(
+        cls, floor: FloorParams, goal: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> GoalPoseTask:
+        """Starts in the floor's start box (``floor.start_half_extent_m``), any yaw."""
+        half_x, half_y = floor.start_half_extent_m
+        return cls((-half_x, -half_y, -math.pi), (half_x, half_y, math.pi), goal)
 
     def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]:
         pose = rng.uniform(self.start_low, self.start_high)

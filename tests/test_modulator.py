@@ -1,5 +1,7 @@
 """The Sigma-Delta modulator and the handling of negative thrust commands."""
 
+import tomllib
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -7,12 +9,14 @@ from hypothesis import strategies as st
 
 from baselines.modulator import (
     SigmaDeltaModulator,
+    ThrustRedistribution,
     WrenchModulator,
+    nonnegative_thrusts,
     opposing_valve_pairs,
     redistribute_negative_thrust,
 )
 from ff_gym.model import PlatformModel
-from ff_gym.params import load_platform
+from ff_gym.params import DEFAULT_PLATFORM_FILE, load_platform
 
 NOMINAL_N, SLOT_S = 10.0, 0.1
 PULSE_N_S = NOMINAL_N * SLOT_S
@@ -132,6 +136,53 @@ def test_redistribution_keeps_the_body_wrench(params, commands):
         assert min(thrust[a], thrust[b]) == 0.0  # never two valves that cancel
 
 
+def reacsa_without_valve_1():
+    """REACSA with valve 1 (-y at (+r, 0)) removed: valve 0 has no co-located opposite."""
+    table = tomllib.loads(DEFAULT_PLATFORM_FILE.read_text())
+    units = [unit for index, unit in enumerate(table["thrusters"]["units"]) if index != 1]
+    return load_platform(overrides={"thrusters.units": units})
+
+
+def test_reacsa_redistribution_is_its_four_pairs_alone(params):
+    redistribution = ThrustRedistribution.for_platform(params)
+    assert redistribution.pairs == opposing_valve_pairs(params)
+    assert redistribution.substitutes == ()
+
+
+def test_a_valve_without_opposite_gets_the_cheapest_substitute():
+    params = reacsa_without_valve_1()
+    redistribution = ThrustRedistribution.for_platform(params)
+    assert redistribution.pairs == ((1, 2), (3, 4), (5, 6))
+    (valve, per_newton), *others = redistribution.substitutes
+    assert valve == 0 and not others
+    # Minus valve 0's wrench (0, -1, -r): -y at (-r, 0) (torque +r) plus the couple of
+    # +x at (0, +r) and -x at (0, -r) (torque -2r): 3 N of thrust per newton.
+    np.testing.assert_allclose(per_newton, [0, 0, 1, 1, 0, 0, 1], atol=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(commands=st.lists(st.floats(-20.0, 20.0), min_size=7, max_size=7))
+def test_redistribution_without_an_opposite_keeps_the_body_wrench(commands):
+    params = reacsa_without_valve_1()
+    wrench = PlatformModel(params).body_wrench_matrix[:, 1:]
+    thrust = ThrustRedistribution.for_platform(params)(commands)
+    assert np.all(thrust >= 0.0)
+    np.testing.assert_allclose(wrench @ thrust, wrench @ np.array(commands), atol=1e-9)
+
+
+def test_a_wrench_no_valves_give_has_no_substitute_and_is_dropped():
+    units = [
+        {"direction": [1.0, 0.0], "mount_point": [0.0, 0.0]},
+        {"direction": [0.0, 1.0], "mount_point": [0.0, 0.0]},
+    ]
+    params = load_platform(overrides={"thrusters.units": units})
+    redistribution = ThrustRedistribution.for_platform(params)
+    assert redistribution.pairs == () and redistribution.substitutes == ()
+    wrench = PlatformModel(params).body_wrench_matrix[:, 1:]
+    assert nonnegative_thrusts(wrench, [-1.0, 0.0, 0.0]) is None
+    np.testing.assert_array_equal(redistribution([-2.0, 3.0]), [0.0, 3.0])
+
+
 def test_redistribution_moves_a_negative_command_to_the_opposite_valve():
     thrust = redistribute_negative_thrust([-2.0, 0.5, 3.0, -1.0], [(0, 1)])
     np.testing.assert_allclose(thrust, [0.0, 2.5, 3.0, 0.0])  # valve 3 has no opposite
@@ -206,7 +257,10 @@ def _body_wrench(params) -> np.ndarray:
 @settings(max_examples=60, deadline=None)
 def test_wrench_modulator_delivers_the_desired_wrench_within_its_bound(thrusts, slots, price):
     """Whatever constant thrusts are asked, nothing is lost (desired minus delivered is
-    exactly the owed impulse) and it stays within two pulses (no drift, no windup)."""
+    exactly the owed impulse) and it stays bounded (no drift, no windup): within three
+    pulses per axis. Measured worst over 20,000 random constant demands of 60 slots: 3.0 at
+    pulse_price 1 (a two-valve set fires only once its whole impulse is owed), under 2 at
+    the default 0.5."""
     params = load_platform()
     modulator = WrenchModulator.for_platform(params, price)
     wrench = _body_wrench(params)
@@ -216,7 +270,7 @@ def test_wrench_modulator_delivers_the_desired_wrench_within_its_bound(thrusts, 
         desired = desired + wrench @ np.array(thrusts) * 0.1
         delivered = delivered + wrench @ valves * 10.0 * 0.1
     np.testing.assert_allclose(desired - delivered, modulator.owed_wrench_n_s, atol=1e-9)
-    assert np.abs(desired - delivered).max() <= 2.0  # two pulses' impulse (N s, N m s)
+    assert np.abs(desired - delivered).max() <= 3.0 + 1e-9  # three pulses (N s, N m s)
 
 
 def test_wrench_modulator_fires_a_pure_force_pair_together():

@@ -31,6 +31,7 @@ def test_reacsa_file_holds_the_design_table():
     assert params.rates.physics_hz == 100.0 and params.rates.valve_hz == 10.0
     assert params.rates.steps_per_valve_slot == 10
     assert params.floor.size_m == (4.8, 9.0)
+    assert params.floor.start_half_extent_m == (2.0, 4.0)  # the paper's Monte Carlo box
     assert params.floor.max_slope == 1e-3
     assert params.sensors.pose_position_variance_m2 == 1e-5
     assert params.sensors.pose_yaw_variance_rad2 == 1e-5
@@ -96,6 +97,22 @@ def test_thruster_geometry_matches_design_table():
         (
             lambda t: t.replace("size_m = [4.8, 9.0]", "size_m = 4.8"),
             "floor.size_m: must be an array",
+        ),
+        (
+            lambda t: t.replace(
+                "start_half_extent_m = [2.0, 4.0]", "start_half_extent_m = [2.0, 0]"
+            ),
+            "floor.start_half_extent_m: both half sides must be positive",
+        ),
+        (
+            lambda t: t.replace(
+                "start_half_extent_m = [2.0, 4.0]", "start_half_extent_m = [2.0, 4.2]"
+            ),
+            "floor.start_half_extent_m: a start at y = +-4.2 m puts the platform's rim",
+        ),
+        (
+            lambda t: t.replace("radius_m = 0.35", "radius_m = 0.45"),
+            "floor.start_half_extent_m: a start at x = +-2 m puts the platform's rim",
         ),
         (lambda t: t + "\n[extra]\nvalue = 1\n", "extra: unknown key"),
         (

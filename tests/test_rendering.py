@@ -10,6 +10,7 @@ import pytest
 
 from ff_gym import rendering
 from ff_gym.env import FloatingPlatformEnv
+from ff_gym.params import PLATFORMS_DIR
 from ff_gym.rendering import TopViewRenderer
 
 NEW_GOAL = (1.0, 2.0, 0.5)
@@ -78,13 +79,15 @@ def test_open_valves_draw_plumes_around_the_platform():
     assert np.all(np.abs(rows - centre[1]) <= half)
 
 
-def test_each_plume_leaves_its_nozzle_opposite_to_the_force():
+@pytest.mark.parametrize("platform", [None, PLATFORMS_DIR / "hexa.toml"], ids=["reacsa", "hexa"])
+def test_each_plume_leaves_its_nozzle_opposite_to_the_force(platform):
     """One valve at a time on a turned platform: flame along -direction, none along +."""
-    env = _env(floor="flat")
+    env = _env(floor="flat", platform=platform)
     mapping = _mapping(env)
     flame_m = 0.6 * rendering.PLUME_LENGTH_RADII * env.params.body.radius_m
     for i, unit in enumerate(env.params.thrusters.units):
-        env.reset(seed=0, options={"start_state": [0.0, 0.0, 0.7], "goal_state": NEW_GOAL})
+        goal = (*env.params.floor.start_half_extent_m, 0.5)  # away from the platform
+        env.reset(seed=0, options={"start_state": [0.0, 0.0, 0.7], "goal_state": goal})
         action = -np.ones(env.action_space.shape, dtype=np.float32)
         action[0] = 0.0
         action[1 + i] = 1.0
