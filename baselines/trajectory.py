@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ff_gym.geometry import CubicHermite
 from ff_gym.model import STATE_DIM
 
 
@@ -65,6 +66,8 @@ class Trajectory:
             array = np.array(getattr(self, name), dtype=float)
             array.setflags(write=False)
             object.__setattr__(self, name, array)
+        spline = CubicHermite(self.times, self.states, self.state_derivatives)
+        object.__setattr__(self, "_spline", spline)
 
     @property
     def duration_s(self) -> float:
@@ -74,32 +77,19 @@ class Trajectory:
     def knots(self) -> int:
         return len(self.times)
 
-    def _segment(self, t: float) -> tuple[int, float, float]:
-        k = int(np.searchsorted(self.times, t, side="right")) - 1
-        k = min(max(k, 0), len(self.times) - 2)
-        h = float(self.times[k + 1] - self.times[k])
-        return k, h, (t - float(self.times[k])) / h
-
     def state_at(self, t: float) -> np.ndarray:
         """State (7,) at t s: the Hermite cubic between knots; the final state after the end."""
         if t > self.duration_s:
             final = self.states[-1].copy()
             final[3:6] = 0.0
             return final
-        k, h, s = self._segment(max(t, 0.0))
-        s2, s3 = s * s, s * s * s
-        return (
-            (2 * s3 - 3 * s2 + 1) * self.states[k]
-            + (s3 - 2 * s2 + s) * h * self.state_derivatives[k]
-            + (-2 * s3 + 3 * s2) * self.states[k + 1]
-            + (s3 - s2) * h * self.state_derivatives[k + 1]
-        )
+        return self._spline(t)
 
     def input_at(self, t: float) -> np.ndarray:
         """Input (1 + n,) at t s: linear between knots; zero after the end."""
         if t > self.duration_s:
             return np.zeros(self.inputs.shape[1])
-        k, _, s = self._segment(max(t, 0.0))
+        k, _, s = self._spline.segment(t)
         return (1.0 - s) * self.inputs[k] + s * self.inputs[k + 1]
 
     def sample(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

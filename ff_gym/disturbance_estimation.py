@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ff_gym.estimation import EstimatorTuning, StateEstimator
+from ff_gym.geometry import wrap_angle
 from ff_gym.params import PlatformParams
 
 STATE_SIZE = 10
@@ -150,7 +151,7 @@ class DisturbanceEstimator(StateEstimator):
 
     def _update(self, measured: tuple[float, float, float, float]) -> None:
         innovation = np.array(measured) - self._s[list(_MEASURED)]
-        innovation[2] = (innovation[2] + math.pi) % (2.0 * math.pi) - math.pi
+        innovation[2] = wrap_angle(innovation[2])
         h, cov = self._h, self._cov
         gain = np.linalg.solve(h @ cov @ h.T + self._r, h @ cov).T
         self._s = self._s + gain @ innovation

@@ -101,10 +101,11 @@ from gymnasium import spaces
 from ff_gym.actions import make_action_form
 from ff_gym.disturbances import Disturbance
 from ff_gym.estimation import StateEstimator
+from ff_gym.geometry import wrap_angle
 from ff_gym.params import PlatformParams, load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import Plant, PlantStep, StartSpec
-from ff_gym.sensors import SensorOptions, wrap_angle
+from ff_gym.sensors import SensorOptions
 from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant
 from ff_gym.tasks import (
     GoalPoseTask,

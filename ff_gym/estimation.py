@@ -33,11 +33,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ff_gym.geometry import body_to_world, wrap_angle
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 
 MEASUREMENT_NAMES = ("x", "y", "theta", "omega_rw")
-_TWO_PI = 2.0 * math.pi
 _MIN_VARIANCE = 1e-12  # floor on a measurement variance of 0 (noise-free sensors)
 
 
@@ -97,9 +97,8 @@ class StateEstimator:
         # check the factorization, and rotate with the yaw estimate at run time.
         b0 = model.input_matrix(0.0)
         theta = 0.7
-        c, s = math.cos(theta), math.sin(theta)
         rotated = b0.copy()
-        rotated[3], rotated[4] = c * b0[3] - s * b0[4], s * b0[3] + c * b0[4]
+        rotated[3], rotated[4] = body_to_world(b0[3], b0[4], theta)
         if not np.allclose(model.input_matrix(theta), rotated, rtol=0.0, atol=1e-12):
             raise ValueError("the model's input matrix is not B(0) rotated by theta")
         if np.any(b0[:3]) or np.any(b0[6, 1:]):  # inputs drive accelerations; only tau the wheel
@@ -236,8 +235,7 @@ class StateEstimator:
                 aby += by * value
                 alpha += byaw * value
                 wheel_acc += bwheel * value
-        c, s = math.cos(self._th), math.sin(self._th)
-        return c * abx - s * aby, s * abx + c * aby, alpha, wheel_acc
+        return (*body_to_world(abx, aby, self._th), alpha, wheel_acc)
 
     def _set_noise(self, dt: float) -> None:
         """Discrete process noise of white acceleration over dt: q [dt^3/3, dt^2/2, dt]."""
@@ -261,7 +259,7 @@ class StateEstimator:
         p00, p01, p11 = self._py
         inv = 1.0 / (p00 + self._r_yaw)
         k0, k1 = p00 * inv, p01 * inv
-        innovation = (mtheta - self._th + math.pi) % _TWO_PI - math.pi  # Log(R_meas R_est^T)
+        innovation = wrap_angle(mtheta - self._th)  # Log(R_meas R_est^T)
         self._th += k0 * innovation  # R_est <- R_est Exp(k0 innovation)
         self._om += k1 * innovation
         self._py = [p00 - k0 * p00, p01 - k0 * p01, p11 - k1 * p01]

@@ -84,17 +84,24 @@ class Heightmap:
 
     def height(self, x: float, y: float) -> float:
         """Height (m) at a point, bilinear, clamped at the edges (for rendering and plots)."""
+        return float(self.heights_at(np.array([x]), np.array([y]))[0, 0])
+
+    def heights_at(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Heights (m) on the grid of `xs` (columns) by `ys` (rows), shape (len(ys),
+        len(xs)): bilinear between nodes, clamped at the edges, as `gradient` samples its
+        fields."""
         rows, cols = self.heights_m.shape
-        u = min(max((x - self.origin_m[0]) / self.spacing_m, 0.0), cols - 1.000001)
-        v = min(max((y - self.origin_m[1]) / self.spacing_m, 0.0), rows - 1.000001)
-        j, i = int(u), int(v)
-        tu, tv = u - j, v - i
+        u = np.clip((np.asarray(xs) - self.origin_m[0]) / self.spacing_m, 0.0, cols - 1.000001)
+        v = np.clip((np.asarray(ys) - self.origin_m[1]) / self.spacing_m, 0.0, rows - 1.000001)
+        j, i = u.astype(int), v.astype(int)
+        tu, tv = (u - j)[None, :], (v - i)[:, None]
+        ii, jj = i[:, None], j[None, :]
         h = self.heights_m
-        return float(
-            (1 - tu) * (1 - tv) * h[i, j]
-            + tu * (1 - tv) * h[i, j + 1]
-            + (1 - tu) * tv * h[i + 1, j]
-            + tu * tv * h[i + 1, j + 1]
+        return (
+            (1 - tu) * (1 - tv) * h[ii, jj]
+            + tu * (1 - tv) * h[ii, jj + 1]
+            + (1 - tu) * tv * h[ii + 1, jj]
+            + tu * tv * h[ii + 1, jj + 1]
         )
 
     def covers(self, floor: FloorParams) -> bool:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ff_gym.geometry import body_to_world
 from ff_gym.params import PlatformParams
 
 STATE_DIM = 7
@@ -65,16 +66,15 @@ class PlatformModel:
         if _is_casadi(theta):
             import casadi
 
-            c, s = casadi.cos(theta), casadi.sin(theta)
             zeros = casadi.DM.zeros(3, self.input_dim)
             wheel_row = casadi.DM(self._wheel_row()).T
             fx, fy, tz = (casadi.DM(row).T for row in wrench)
-            rows = [(c * fx - s * fy) / body.mass_kg, (s * fx + c * fy) / body.mass_kg]
+            rows = [r / body.mass_kg for r in body_to_world(fx, fy, theta, casadi)]
             return casadi.vertcat(zeros, *rows, tz / body.yaw_inertia_kg_m2, wheel_row)
-        c, s = np.cos(theta), np.sin(theta)
         matrix = np.zeros((STATE_DIM, self.input_dim))
-        matrix[3] = (c * wrench[0] - s * wrench[1]) / body.mass_kg
-        matrix[4] = (s * wrench[0] + c * wrench[1]) / body.mass_kg
+        force_x, force_y = body_to_world(wrench[0], wrench[1], theta, np)
+        matrix[3] = force_x / body.mass_kg
+        matrix[4] = force_y / body.mass_kg
         matrix[5] = wrench[2] / body.yaw_inertia_kg_m2
         matrix[6] = self._wheel_row()
         return matrix

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ff_gym.floor import Heightmap
+from ff_gym.geometry import body_to_world, wrap_angle
 from ff_gym.params import PlatformParams
 
 # Presentation only (pixels and colours), nothing about the platform.
@@ -68,37 +69,11 @@ def _import_pygame() -> Any:
     return pygame
 
 
-def _sample_heights(heightmap: Heightmap, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Heights (m) on the grid xs (columns) by ys (rows), bilinear, edge values held.
-
-    The vectorised twin of `Heightmap.height`, with the same clamping.
-    """
-    heights = heightmap.heights_m
-    rows, cols = heights.shape
-    x0, y0 = heightmap.origin_m
-    u = np.clip((xs - x0) / heightmap.spacing_m, 0.0, cols - 1.000001)
-    v = np.clip((ys - y0) / heightmap.spacing_m, 0.0, rows - 1.000001)
-    j, i = u.astype(int), v.astype(int)
-    tu, tv = (u - j)[None, :], (v - i)[:, None]
-    ii, jj = i[:, None], j[None, :]
-    return (
-        (1 - tu) * (1 - tv) * heights[ii, jj]
-        + tu * (1 - tv) * heights[ii, jj + 1]
-        + (1 - tu) * tv * heights[ii + 1, jj]
-        + tu * tv * heights[ii + 1, jj + 1]
-    )
-
-
 def _colour_map(fraction: np.ndarray) -> np.ndarray:
     """RGB (float, 0..255) of `FLOOR_COLOURS` at fractions 0 (low) .. 1 (high)."""
     anchors = np.linspace(0.0, 1.0, len(FLOOR_COLOURS))
     colours = np.asarray(FLOOR_COLOURS, dtype=float)
     return np.stack([np.interp(fraction, anchors, colours[:, c]) for c in range(3)], axis=-1)
-
-
-def _wrap(angle_rad: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2 * math.pi) - math.pi
 
 
 class TopViewRenderer:
@@ -173,7 +148,7 @@ class TopViewRenderer:
         half_x, half_y = self.params.floor.size_m[0] / 2, self.params.floor.size_m[1] / 2
         xs = -half_x + (np.arange(floor_w) + 0.5) / self.scale  # pixel centres, m
         ys = half_y - (np.arange(floor_h) + 0.5) / self.scale  # row 0 at the top (+y)
-        heights = _sample_heights(heightmap, xs, ys)  # (rows, cols)
+        heights = heightmap.heights_at(xs, ys)  # (rows, cols)
         low, high = float(heights.min()), float(heights.max())
         self._relief_m = high - low
         fraction = (heights - low) / (high - low) if high > low else np.full_like(heights, 0.5)
@@ -207,9 +182,8 @@ class TopViewRenderer:
 
     def _body_to_px(self, pose: Sequence[float], bx: float, by: float) -> tuple[int, int]:
         """Pixel of the body-frame point (bx, by) in metres for pose (x, y, theta)."""
-        x, y, theta = pose[0], pose[1], pose[2]
-        c, s = math.cos(theta), math.sin(theta)
-        return self.world_to_pixel(x + c * bx - s * by, y + s * bx + c * by)
+        dx, dy = body_to_world(bx, by, pose[2])
+        return self.world_to_pixel(pose[0] + dx, pose[1] + dy)
 
     def draw(
         self,
@@ -326,7 +300,7 @@ class TopViewRenderer:
         width = self.size[0]
         row1, row2 = 6, 27
         distance_m = math.hypot(state[0] - reference[0], state[1] - reference[1])
-        yaw_error_deg = math.degrees(_wrap(state[2] - reference[2]))
+        yaw_error_deg = math.degrees(wrap_angle(state[2] - reference[2]))
         self._text(f"t {time_s:6.2f} s", (MARGIN_PX, row1))
         self._text(
             f"to ref {distance_m:5.3f} m  {yaw_error_deg:+6.1f}\N{DEGREE SIGN}",

@@ -16,15 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ff_gym.geometry import wrap_angle
 from ff_gym.params import SensorParams
 
 _BLOCK = 2048
-TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(angle: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % TWO_PI - math.pi
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,6 @@ Success is the paper's (sec. IV-A): distance < 0.05 m, speed < 0.05 m/s, yaw err
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -25,9 +24,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ff_gym.disturbances import Disturbance, ImpulseDisturbance
+from ff_gym.geometry import CubicHermite, wrap_angle
 from ff_gym.model import STATE_DIM
 from ff_gym.params import FloorParams
-from ff_gym.sensors import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -142,8 +141,9 @@ class StabilizeTask:
 class ReferenceTrajectory:
     """A state trajectory: times (n,) strictly increasing from 0, states (n, 7).
 
-    Positions and yaw are cubic Hermite between samples using the velocities of the
-    samples; velocities and wheel speed are linear. The last state holds after the end.
+    Positions and yaw are the cubic Hermite spline (`ff_gym.geometry.CubicHermite`) through
+    the samples with their velocities as slopes, the velocities its derivative; the wheel
+    speed is linear. The last pose holds, at rest, after the end.
     """
 
     def __init__(self, times_s: np.ndarray, states: np.ndarray):
@@ -165,6 +165,7 @@ class ReferenceTrajectory:
         self.states = states
         self._times = self.times_s.tolist()
         self._rows = states.tolist()
+        self._pose = CubicHermite(self.times_s, states[:, :3], states[:, 3:6])
 
     @property
     def duration_s(self) -> float:
@@ -177,29 +178,11 @@ class ReferenceTrajectory:
             return (*last[:3], 0.0, 0.0, 0.0, last[6])
         if t <= 0.0:
             return tuple(self._rows[0])
-        k = bisect.bisect_right(times, t) - 1
-        h = times[k + 1] - times[k]
-        s = (t - times[k]) / h
+        pose = self._pose(t).tolist()
+        velocity = self._pose.derivative(t).tolist()
+        k, _, s = self._pose.segment(t)
         a, b = self._rows[k], self._rows[k + 1]
-        h00, h10, h01, h11 = (
-            2 * s**3 - 3 * s**2 + 1,
-            s**3 - 2 * s**2 + s,
-            -2 * s**3 + 3 * s**2,
-            s**3 - s**2,
-        )
-        d00, d10, d01, d11 = (
-            6 * s**2 - 6 * s,
-            3 * s**2 - 4 * s + 1,
-            -6 * s**2 + 6 * s,
-            3 * s**2 - 2 * s,
-        )
-        positions = [
-            h00 * a[i] + h10 * h * a[i + 3] + h01 * b[i] + h11 * h * b[i + 3] for i in range(3)
-        ]
-        velocities = [
-            (d00 * a[i] + d01 * b[i]) / h + d10 * a[i + 3] + d11 * b[i + 3] for i in range(3)
-        ]
-        return (*positions, *velocities, a[6] + s * (b[6] - a[6]))
+        return (*pose, *velocity, a[6] + s * (b[6] - a[6]))
 
 
 def straight_line_reference(

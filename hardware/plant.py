@@ -43,9 +43,9 @@ from typing import Any
 import numpy as np
 
 from ff_gym.disturbances import Disturbance
+from ff_gym.geometry import wrap_angle
 from ff_gym.params import PlatformParams
 from ff_gym.plant import PlantStep, StartSpec, State
-from ff_gym.sensors import wrap_angle
 from hardware import messages
 from hardware.config import LinkConfig
 from hardware.link import Received, open_link
