@@ -21,9 +21,11 @@ from mcap.reader import make_reader
 from baselines import cli
 from baselines.planner import plan_trajectory
 from baselines.policies import load_policy
+from ff_gym.params import PLATFORMS_DIR
 from hardware import messages
 from hardware.config import load_link_config
 from hardware.env import HardwareFloatingPlatformEnv
+from hardware.mcap_log import read_messages
 
 
 def deploy(*arguments: str) -> int:
@@ -154,3 +156,30 @@ def test_a_tracking_task_on_the_platform_tracks_its_reference(emulator):
         assert max(errors) < 0.05 and np.mean(errors) < 0.02  # ... and on the reference
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("policy", ["reference", "reference:mpc"])
+def test_the_six_valve_platform_runs_end_to_end_through_emulator_and_deploy(tmp_path, policy):
+    """hexa.toml (six valves, 50 Hz): the emulator runs its plant, the link carries six
+    valves, both followers reach the goal in real time."""
+    hexa = PLATFORMS_DIR / "hexa.toml"
+    status = deploy(
+        "--platform", str(hexa), "--policy", policy, "--start", "0.2", "0.1", "0.3",
+        "--max-seconds", "30", "--out", str(tmp_path),
+    )  # fmt: skip
+    assert status == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
+    assert len(summary["propellant"]["valve_open_time_s"]) == 6
+    assert summary["wall_s"] >= 0.9 * summary["simulated_s"]
+    trace = np.load(tmp_path / "trace.npz")
+    assert trace["actions"].shape[1] == 7
+    assert len(trace["actions"]) == round(summary["simulated_s"] * 50)  # 50 Hz steps
+    topics = load_link_config().topics
+    codec = messages.codec_for(6)
+    commands = [
+        codec.decode(messages.VALVE_COMMAND_TYPE, m.data).open
+        for m in read_messages(Path(summary["mcap_log"]))
+        if m.topic == topics.valve_command
+    ]
+    assert commands and all(len(c) == 6 for c in commands) and any(any(c) for c in commands)
