@@ -25,13 +25,14 @@ steps a `hardware.plant.LinkPlant` instead of the simulation; what that changes:
 
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.params import PlatformParams
 from hardware.config import LinkConfig, load_link_config
-from hardware.plant import LinkPlant, SafetyStopError
+from hardware.plant import LinkPlant, LinkPlantOptions, SafetyStopError
 
 __all__ = ["HardwareFloatingPlatformEnv", "SafetyStopError"]
 
@@ -42,8 +43,9 @@ class HardwareFloatingPlatformEnv(FloatingPlatformEnv):
     Arguments beyond the env's own (task, platform, action form, reward, time limit):
     ``link_config`` (a TOML path, or a `LinkConfig`), ``link_overrides`` (dotted keys),
     ``connect_port`` (connect as a client to ``tcp/127.0.0.1:port``, e.g. the emulator),
-    ``dry_run``, ``log_path`` (MCAP), ``wait_for_operator`` and ``operator_timeout_s``,
-    ``data_timeout_s`` (how long reset waits for first data), ``spin_up_timeout_s``.
+    and the fields of `hardware.plant.LinkPlantOptions` (``dry_run``, ``log_path``,
+    ``wait_for_operator``, ``operator_timeout_s``, ``data_timeout_s``,
+    ``spin_up_timeout_s``).
     """
 
     def __init__(
@@ -51,14 +53,10 @@ class HardwareFloatingPlatformEnv(FloatingPlatformEnv):
         link_config: str | Path | LinkConfig | None = None,
         link_overrides: dict[str, Any] | None = None,
         connect_port: int | None = None,
-        dry_run: bool = False,
-        log_path: str | Path | None = None,
-        wait_for_operator: bool = False,
-        operator_timeout_s: float = 120.0,
-        data_timeout_s: float = 2.0,
-        spin_up_timeout_s: float = 20.0,
-        **env_kwargs: Any,
+        **kwargs: Any,
     ):
+        names = {field.name for field in fields(LinkPlantOptions)}
+        options = LinkPlantOptions(**{k: kwargs.pop(k) for k in names & set(kwargs)})
         config = (
             link_config
             if isinstance(link_config, LinkConfig)
@@ -69,18 +67,9 @@ class HardwareFloatingPlatformEnv(FloatingPlatformEnv):
         self.link_config = config
 
         def link_plant(params: PlatformParams) -> LinkPlant:
-            return LinkPlant(
-                params,
-                config,
-                dry_run,
-                log_path,
-                wait_for_operator,
-                operator_timeout_s,
-                data_timeout_s,
-                spin_up_timeout_s,
-            )
+            return LinkPlant(params, config, options)
 
-        super().__init__(plant=link_plant, **env_kwargs)
+        super().__init__(plant=link_plant, **kwargs)
 
     @property
     def dry_run(self) -> bool:

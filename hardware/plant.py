@@ -37,6 +37,7 @@ import signal
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -87,6 +88,21 @@ class _Latest:
             return self.values, self.stamp_ns, self.count
 
 
+@dataclass(frozen=True)
+class LinkPlantOptions:
+    """How the link plant runs: ``dry_run`` (no valve ever opens), ``log_path`` (MCAP, or
+    None), ``wait_for_operator`` (reset waits up to ``operator_timeout_s`` for the platform
+    to be placed at the start), ``data_timeout_s`` (how long reset waits for first data),
+    ``spin_up_timeout_s`` (for the wheel to reach its start speed)."""
+
+    dry_run: bool = False
+    log_path: str | Path | None = None
+    wait_for_operator: bool = False
+    operator_timeout_s: float = 120.0
+    data_timeout_s: float = 2.0
+    spin_up_timeout_s: float = 20.0
+
+
 class LinkPlant:
     """The platform over the link; see the module docstring."""
 
@@ -97,26 +113,18 @@ class LinkPlant:
         self,
         params: PlatformParams,
         config: LinkConfig,
-        dry_run: bool = False,
-        log_path: str | Path | None = None,
-        wait_for_operator: bool = False,
-        operator_timeout_s: float = 120.0,
-        data_timeout_s: float = 2.0,
-        spin_up_timeout_s: float = 20.0,
+        options: LinkPlantOptions | None = None,
     ):
         self.params = params
         self.config = config
-        self.dry_run = dry_run
-        self.wait_for_operator = wait_for_operator
-        self.operator_timeout_s = operator_timeout_s
-        self.data_timeout_s = data_timeout_s
-        self.spin_up_timeout_s = spin_up_timeout_s
+        self.options = options = options or LinkPlantOptions()
+        self.dry_run = options.dry_run
         self.dt = params.rates.physics_dt_s
         self._steps_per_slot = params.rates.steps_per_valve_slot
         self._count = params.thrusters.count
         self._nominal_thrust = params.thrusters.nominal_thrust_n
         self._closed_valves = (False,) * self._count
-        self._log = McapLog(log_path) if log_path is not None else None
+        self._log = McapLog(options.log_path) if options.log_path is not None else None
         self._log_channels: dict[str, int] = {}
         self._closed = False
         self.link = open_link(
@@ -252,7 +260,7 @@ class LinkPlant:
         return (*pose, wheel[0]), (time.time_ns() - stamp_ns) / 1e9
 
     def _wait_for_data(self) -> Measurement:
-        deadline = time.monotonic() + self.data_timeout_s
+        deadline = time.monotonic() + self.options.data_timeout_s
         max_age = self.config.safety.max_measurement_age_s
         while time.monotonic() < deadline:
             measurement, age = self._measurement()
@@ -266,13 +274,15 @@ class LinkPlant:
             if latest.read()[0] is None
         ]
         raise SafetyStopError(
-            f"no fresh measurements within {self.data_timeout_s} s: "
+            f"no fresh measurements within {self.options.data_timeout_s} s: "
             + (f"nothing received on {missing}" if missing else "the newest pose is stale")
         )
 
     def _check_start(self, start: State) -> Measurement:
         safety = self.config.safety
-        deadline = time.monotonic() + (self.operator_timeout_s if self.wait_for_operator else 0)
+        deadline = time.monotonic() + (
+            self.options.operator_timeout_s if self.options.wait_for_operator else 0
+        )
         while True:
             measurement = self._wait_for_data()
             distance = math.hypot(measurement[0] - start[0], measurement[1] - start[1])
@@ -285,7 +295,7 @@ class LinkPlant:
                     f"{measurement[2]:.3f} rad), not at the start ({start[0]:.3f}, "
                     f"{start[1]:.3f}, {start[2]:.3f}) within {safety.start_tolerance_m} m and "
                     f"{safety.start_tolerance_rad} rad"
-                    + ("" if self.wait_for_operator else " (wait_for_operator=True waits)")
+                    + ("" if self.options.wait_for_operator else " (wait_for_operator=True waits)")
                 )
             time.sleep(0.1)
 
@@ -293,7 +303,7 @@ class LinkPlant:
         """Drive the wheel to its start speed (torque limited), then zero torque."""
         tolerance = self.config.safety.wheel_spin_up_tolerance_rad_s
         limit = self.params.wheel.torque_limit_nm
-        deadline = time.monotonic() + self.spin_up_timeout_s
+        deadline = time.monotonic() + self.options.spin_up_timeout_s
         while True:
             measurement = self._wait_for_data()
             error = target_rad_s - measurement[3]
@@ -303,7 +313,7 @@ class LinkPlant:
             if time.monotonic() >= deadline:
                 raise SafetyStopError(
                     f"the wheel did not reach {target_rad_s} rad/s within "
-                    f"{self.spin_up_timeout_s} s (at {measurement[3]:.2f} rad/s)"
+                    f"{self.options.spin_up_timeout_s} s (at {measurement[3]:.2f} rad/s)"
                 )
             torque = min(max(0.1 * error, -limit), limit)
             self._torque_out.publish(messages.wheel_torque_command(torque, time.time_ns()))
