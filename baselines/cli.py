@@ -1,7 +1,8 @@
 """The ``ff-gym`` command: the paper's experiments from the shell.
 
-Subcommands here: ``demo``, ``stabilize``, ``montecarlo``, ``line``. Each writes PNG
-figures and ``summary.json`` to ``--out`` and prints the summary's headline numbers.
+Subcommands here: ``demo``, ``stabilize``, ``montecarlo``, ``line``, ``train``,
+``evaluate``. Each writes ``summary.json`` (and figures) to ``--out`` and prints the
+summary's headline numbers; each takes ``--platform FILE`` (a platform TOML).
 Other packages add subcommands through the ``ff_gym.commands`` entry-point group: each
 entry point is a function ``register(subparsers)`` that adds its parser and sets
 ``func`` (the hardware package adds ``emulate`` and ``deploy`` this way, so this module
@@ -21,7 +22,8 @@ from typing import Any
 from tqdm import tqdm
 
 from baselines import experiments
-from baselines.reference_policy import FOLLOWERS, MODULATIONS, StackConfig
+from baselines.followers import FOLLOWERS
+from baselines.reference_policy import MODULATIONS, StackConfig
 from baselines.rl import TrainConfig
 
 HEADLINE_SKIP = ("episodes_detail",)
@@ -56,28 +58,43 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
 
 
 def _stack(args: argparse.Namespace) -> dict[str, Any]:
-    """`stack_config` and --thrust-spread, as keyword arguments of the experiments."""
-    return {"stack": stack_config(args), "thrust_spread": args.thrust_spread}
+    """`stack_config`, --thrust-spread and --platform, as keyword arguments of the
+    experiments."""
+    return {
+        "stack": stack_config(args),
+        "thrust_spread": args.thrust_spread,
+        "platform": args.platform,
+    }
 
 
 def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
     """--follower, --disturbance-feedforward, --modulation (`stack_config`) and, unless told not to,
     --thrust-spread (a simulation option)."""
     command.add_argument(
-        "--follower", choices=FOLLOWERS, default="tvlqr", help="the paper's TVLQR or the MPC"
+        "--follower",
+        choices=tuple(FOLLOWERS),
+        default="tvlqr",
+        help="; ".join(f"{name}: {entry.description}" for name, entry in FOLLOWERS.items()),
     )
     command.add_argument(
         "--disturbance-feedforward",
         choices=("auto", "on", "off"),
         default="auto",
-        help="cancel the estimated floor/valve disturbance (auto: on for mpc, off for tvlqr)",
+        help="cancel the estimated floor/valve disturbance (auto: the follower's default, "
+        + ", ".join(
+            f"{'on' if entry.disturbance_feedforward else 'off'} for {name}"
+            for name, entry in FOLLOWERS.items()
+        )
+        + ")",
     )
     command.add_argument(
         "--modulation",
         choices=("auto", *MODULATIONS),
         default="auto",
         help="valve: per-valve Sigma-Delta (paper); wrench: valves chosen jointly "
-        "(auto: wrench for mpc, valve for tvlqr)",
+        "(auto: the follower's default, "
+        + ", ".join(f"{entry.modulation} for {name}" for name, entry in FOLLOWERS.items())
+        + ")",
     )
     if not thrust_spread:
         return
@@ -140,6 +157,7 @@ def _train(args: argparse.Namespace) -> None:
             init_from=str(args.init_from) if args.init_from else None,
             max_wall_s=args.max_minutes * 60.0 if args.max_minutes is not None else None,
             speed_limit_m_s=args.speed_limit,
+            platform=None if args.platform is None else str(args.platform),
         )
     except ValueError as error:
         raise SystemExit(f"ff-gym train: {error}") from None
@@ -149,18 +167,19 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _evaluate(args: argparse.Namespace) -> None:
-    from baselines.evaluation import run_evaluation
-
-    summary = run_evaluation(
-        args.policy,
-        args.episodes,
-        args.seed,
-        args.out,
-        args.level,
-        args.workers,
-        progress=_episodes_progress(args.episodes, "evaluate"),
-        **_stack(args),
-    )
+    try:
+        summary = experiments.run_montecarlo(
+            args.episodes,
+            args.seed,
+            args.out,
+            workers=args.workers,
+            progress=_episodes_progress(args.episodes, "evaluate"),
+            level=args.level,
+            policy=args.policy,
+            **_stack(args),
+        )
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"ff-gym evaluate: {error}") from None
     _print_summary(summary, args.out)
 
 
@@ -199,6 +218,14 @@ def out_dir(text: str) -> Path:
     return path
 
 
+def platform_file(text: str) -> Path:
+    """argparse type: an existing platform file."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{path} is not a file")
+    return path
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ff-gym", description="Floating-platform experiments with the paper's stack."
@@ -211,6 +238,13 @@ def build_parser() -> argparse.ArgumentParser:
         command = commands.add_parser(name, help=help_text, description=help_text)
         command.add_argument("--out", type=out_dir, default=Path("out") / default_out)
         command.add_argument("--seed", type=seed_int, default=0)
+        command.add_argument(
+            "--platform",
+            type=platform_file,
+            default=None,
+            metavar="FILE",
+            help="a platform TOML file (default: REACSA, ff_gym/platforms/reacsa.toml)",
+        )
         if floor:
             command.add_argument("--floor", choices=experiments.FLOORS, default="random")
         if stack:
@@ -272,12 +306,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evaluate = add(
         "evaluate",
-        "a policy (reference or a saved agent's directory) on the Monte Carlo scenarios",
+        "a policy (the reference stack or a saved agent) on the Monte Carlo scenarios",
         _evaluate,
         "evaluate",
         False,
     )
-    evaluate.add_argument("--policy", default="reference", help="'reference' or an agent DIR")
+    evaluate.add_argument(
+        "--policy",
+        default="reference",
+        help="'reference', 'reference:FOLLOWER', a shipped agent's name (e.g. ppo-goal) or "
+        "an agent DIR",
+    )
     evaluate.add_argument("--episodes", type=positive_int, default=100)
     evaluate.add_argument("--level", type=int, choices=(0, 1, 2, 3), default=None)
     evaluate.add_argument("--workers", type=positive_int, default=None)

@@ -1,4 +1,5 @@
-"""One episode of a policy in the env, recorded, and the paper's metrics of it."""
+"""One episode of any policy (`baselines.policies.Policy`) in the env, recorded, and one
+metrics record of it (`EpisodeLog.summary`) for every policy."""
 
 from __future__ import annotations
 
@@ -7,12 +8,15 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from baselines.trajectory import Trajectory
 from ff_gym.sensors import wrap_angle
+
+if TYPE_CHECKING:
+    from baselines.policies import Policy
 
 
 @dataclass
@@ -28,8 +32,11 @@ class EpisodeLog:
     ``valve_impulse_n_s`` (n,) totals; ``trajectory`` the plan (None without one);
     ``plan_time_s`` wall time of planning; ``time_to_success_s`` when a goal task ended
     in success (NaN otherwise); ``terminated``, ``truncated``, ``off_floor``;
-    ``wall_s`` the episode's wall time; ``nominal_thrust_n`` and ``rated_wheel_speed_rad_s``
-    of the platform; ``solve_times_s`` and ``fallbacks`` of an MPC follower (None, 0 without).
+    ``end_reason`` (`END_REASONS`); ``final_errors`` the env's position (m) and absolute
+    yaw (rad) errors from its reference at the end; ``wall_s`` the episode's wall time;
+    ``nominal_thrust_n`` and ``rated_wheel_speed_rad_s`` of the platform; ``policy`` the
+    policy's ``describe()``; ``stats`` its ``episode_stats()`` (name -> stats with
+    ``summary()``).
     """
 
     times_s: np.ndarray
@@ -50,8 +57,10 @@ class EpisodeLog:
     wall_s: float
     nominal_thrust_n: float
     rated_wheel_speed_rad_s: float
-    solve_times_s: np.ndarray | None = None  # the MPC follower's solve wall times
-    fallbacks: int = 0  # MPC solves that failed and fell back to TVLQR
+    end_reason: str
+    final_errors: tuple[float, float]
+    policy: dict[str, Any] = dataclasses.field(default_factory=dict)
+    stats: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def thinned(self, every: int) -> EpisodeLog:
         """A copy keeping every `every`-th sample (and the last): for figures of many runs."""
@@ -96,25 +105,34 @@ class EpisodeLog:
         yaw = np.abs(wrap_angle(self.states[window, 2] - target[2]))
         return float(np.max(distance)), float(np.max(yaw))
 
+    def final_goal_errors(self) -> tuple[float, float]:
+        """Final position (m) and yaw (rad) error: from the plan's state at the end, or
+        (without a plan) the env's own errors from its reference."""
+        if self.trajectory is None:
+            return self.final_errors
+        final, goal = self.states[-1], self.references[-1]
+        return float(np.hypot(*(final[:2] - goal[:2]))), float(abs(wrap_angle(final[2] - goal[2])))
+
     def summary(self) -> dict[str, Any]:
-        """JSON-ready metrics of this episode: outcome, ``errors`` and ``propellant``."""
+        """JSON-ready metrics of this episode, the same keys for every policy: outcome and
+        ``end_reason``, ``errors``, ``propellant`` (the plan's entries NaN/None without a
+        plan), wheel saturation, and each of the policy's ``stats`` under its name."""
         position_error, yaw_error = self.tracking_errors()
-        final_goal = self.references[-1] if np.all(np.isfinite(self.references[-1])) else None
-        final = self.states[-1]
-        goal = final_goal if final_goal is not None else np.zeros(7)
+        final_position_error, final_yaw_error = self.final_goal_errors()
         planned = self.planned_valve_on_time_s()
         return {
             "start": [float(v) for v in self.states[0, :3]],
-            "plan_duration_s": self.trajectory.duration_s if self.trajectory else 0.0,
-            "plan_time_s": self.plan_time_s,
+            "plan_duration_s": self.trajectory.duration_s if self.trajectory else math.nan,
+            "plan_time_s": self.plan_time_s if self.trajectory else math.nan,
             "time_to_success_s": self.time_to_success_s,
             "success": bool(math.isfinite(self.time_to_success_s)),
             "off_floor": self.off_floor,
+            "end_reason": self.end_reason,
             "errors": {
                 "tracking_error_m": position_error,
                 "tracking_error_rad": yaw_error,
-                "final_position_error_m": float(np.hypot(*(final[:2] - goal[:2]))),
-                "final_yaw_error_rad": float(abs(wrap_angle(final[2] - goal[2]))),
+                "final_position_error_m": final_position_error,
+                "final_yaw_error_rad": final_yaw_error,
             },
             "propellant": {
                 "valve_open_time_s": [float(v) for v in self.valve_open_time_s],
@@ -127,7 +145,7 @@ class EpisodeLog:
             "wheel_speed_max_rad_s": float(np.max(np.abs(self.states[:, 6]))),
             "simulated_s": float(self.times_s[-1]),
             "wall_s": self.wall_s,
-            **({} if self.solve_times_s is None else {"mpc": solve_statistics([self])}),
+            **{name: stats.summary() for name, stats in self.stats.items()},
         }
 
     def wheel_saturated_s(self) -> float:
@@ -137,40 +155,44 @@ class EpisodeLog:
         return float(np.sum((speed >= rated_speed_rad_s - 1e-6) | (speed <= 1e-6)) * dt)
 
 
-def solve_statistics(logs: list[EpisodeLog]) -> dict[str, Any]:
-    """The MPC's solves pooled over `logs`: count, median and 99th percentile wall time
-    (ms), and fallbacks to TVLQR."""
-    times = [log.solve_times_s for log in logs if log.solve_times_s is not None]
-    pooled = np.concatenate(times) if times else np.zeros(0)
-    return {
-        "solves": int(pooled.size),
-        "solve_time_ms_median": float(np.median(pooled) * 1e3) if pooled.size else math.nan,
-        "solve_time_ms_p99": float(np.percentile(pooled, 99) * 1e3) if pooled.size else math.nan,
-        "fallbacks": int(sum(log.fallbacks for log in logs)),
-    }
+def pooled_stats(logs: list[EpisodeLog]) -> dict[str, Any]:
+    """The policies' ``stats`` of several episodes, pooled per name (``pooled``), as
+    summaries: e.g. an MPC follower's solve times over a whole Monte Carlo."""
+    names = dict.fromkeys(name for log in logs for name in log.stats)
+    pooled = {}
+    for name in names:
+        stats = [log.stats[name] for log in logs if name in log.stats]
+        pooled[name] = type(stats[0]).pooled(stats).summary()
+    return pooled
+
+
+END_REASONS = ("success", "off_floor", "time_limit", "safety_stop", "stopped", "terminated")
 
 
 def run_episode(
     env: Any,
-    policy: Any = None,
+    policy: Policy,
     seed: int | None = None,
     options: dict[str, Any] | None = None,
-    trajectory: Trajectory | None = None,
     progress: Callable[[int], Any] | None = None,
+    on_step: Callable[[dict[str, Any]], Any] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> EpisodeLog:
-    """Run one episode to its end; ``policy=None`` commands nothing (valves closed).
+    """Run `policy` for one episode of `env` to its end and record it.
 
-    ``progress(total_steps)``, if given, makes a progress bar (e.g. tqdm) updated per step.
-
-    A policy has ``reset(observation[, trajectory])`` and ``__call__(observation)``; its
-    ``trajectory``, ``plan_time_s`` and ``estimator`` are recorded when it has them.
+    ``policy.reset(observation, info)``, then ``policy(observation)`` each step.
+    ``progress(total_steps)``, if given, makes a progress bar (e.g. tqdm) updated per step
+    (total 0 when the env has no step limit); ``on_step(info)`` is called after every
+    ``env.step``; ``should_stop()`` is polled before every step, and True ends the
+    episode cleanly (``end_reason`` "stopped"). Otherwise the episode ends by "success",
+    "off_floor", "safety_stop" (``info["safety_stop"]`` set), "time_limit" (truncated) or
+    "terminated" (another termination). The policy's ``trajectory``, ``plan_time_s`` and
+    ``estimator`` are recorded when it has them.
     """
     started = time.perf_counter()
     observation, info = env.reset(seed=seed, options=options)
     base = env.unwrapped
-    idle = base.action_form.encode(0.0, (False,) * base.params.thrusters.count)
-    if policy is not None:
-        policy.reset(observation, trajectory)
+    policy.reset(observation, info)
     plan = getattr(policy, "trajectory", None)
     estimator = getattr(policy, "estimator", None)
     rows: dict[str, list] = {name: [] for name in ("t", "x", "m", "e", "v", "tau")}
@@ -186,13 +208,18 @@ def run_episode(
     limit = getattr(env.spec, "max_episode_steps", None) if env.spec else None
     bar = progress(limit or 0) if progress is not None else None
     record(observation, info)
-    terminated = truncated = False
+    terminated = truncated = stopped = False
     while not (terminated or truncated):
-        action = policy(observation) if policy is not None else idle
+        if should_stop is not None and should_stop():
+            stopped = True
+            break
+        action = policy(observation)
         # The estimate after the policy has taken in this observation: same row.
         rows["e"].append(estimator.state if estimator is not None else no_estimate)
         observation, _, terminated, truncated, info = env.step(action)
         record(observation, info)
+        if on_step is not None:
+            on_step(info)
         if bar is not None:
             bar.update(1)
     if bar is not None:
@@ -208,8 +235,7 @@ def run_episode(
         if plan is not None
         else np.full((len(times), 7), np.nan)
     )
-    success_time = info["time_s"] if terminated and info.get("is_success") else math.nan
-    solver = getattr(policy, "follower_stats", None)
+    success = bool(terminated and info.get("is_success"))
     return EpisodeLog(
         times_s=times,
         states=np.array(rows["x"], dtype=float),
@@ -222,13 +248,31 @@ def run_episode(
         valve_impulse_n_s=np.array(info["valve_impulse_n_s"], dtype=float),
         trajectory=plan,
         plan_time_s=float(getattr(policy, "plan_time_s", 0.0)),
-        time_to_success_s=success_time,
+        time_to_success_s=info["time_s"] if success else math.nan,
         terminated=bool(terminated),
         truncated=bool(truncated),
         off_floor=bool(info.get("off_floor", False)),
         wall_s=time.perf_counter() - started,
         nominal_thrust_n=base.params.thrusters.nominal_thrust_n,
         rated_wheel_speed_rad_s=base.params.wheel.rated_speed_rad_s,
-        solve_times_s=None if solver is None else np.array(solver.solve_times_s),
-        fallbacks=0 if solver is None else solver.fallbacks,
+        end_reason=_end_reason(info, success, terminated, truncated, stopped),
+        final_errors=(float(info["position_error_m"]), abs(float(info["yaw_error_rad"]))),
+        policy=policy.describe(),
+        stats=policy.episode_stats(),
     )
+
+
+def _end_reason(
+    info: dict[str, Any], success: bool, terminated: bool, truncated: bool, stopped: bool
+) -> str:
+    if stopped:
+        return "stopped"
+    if info.get("safety_stop"):
+        return "safety_stop"
+    if success:
+        return "success"
+    if info.get("off_floor"):
+        return "off_floor"
+    if truncated:
+        return "time_limit"
+    return "terminated"

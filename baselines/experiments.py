@@ -5,7 +5,9 @@ Each ``run_*`` function runs its scenario, writes its PNG figures and ``summary.
 layer over these.
 
 Scenarios are seeded: the Monte Carlo's episode i resets the env with the i-th seed of
-``montecarlo_seeds(episodes, seed)``, so any policy can be run on the same starts.
+``montecarlo_seeds(episodes, seed)``, so any policy (`baselines.policies.load_policy`:
+the reference stack or an agent) is run on the same starts. ``platform`` is a platform
+file (default: the env's, REACSA).
 """
 
 from __future__ import annotations
@@ -23,19 +25,28 @@ import gymnasium as gym
 import numpy as np
 
 from baselines import figures
-from baselines.episode import EpisodeLog, run_episode, solve_statistics
+from baselines.episode import EpisodeLog, pooled_stats, run_episode
 from baselines.planner import PlanningError, plan_trajectory
+from baselines.policies import ScriptedPolicy, load_policy
 from baselines.reference_policy import PAPER_STACK, StackConfig
 from ff_gym.wrappers import DomainRandomization
 
 FLOORS = ("random", "flat")
 StepProgress = Callable[[int], Any] | None  # progress(total_steps) -> a bar with update(n)
+Platform = str | Path | None  # a platform TOML file; None: the env's default (REACSA)
 
 
-def make_env(task_id: str = "FloatingPlatform-v0", floor: str = "random", **kwargs: Any) -> gym.Env:
+def make_env(
+    task_id: str = "FloatingPlatform-v0",
+    floor: str = "random",
+    platform: Platform = None,
+    **kwargs: Any,
+) -> gym.Env:
     """The registered env with the uneven (seeded random) or a flat floor; noise on."""
     if floor not in FLOORS:
         raise ValueError(f"floor must be one of {FLOORS}, got {floor!r}")
+    if platform is not None:
+        kwargs["platform"] = str(platform)
     return gym.make(task_id, floor=floor, **kwargs)
 
 
@@ -144,16 +155,18 @@ _worker: dict[str, Any] = {}
 
 
 def _init_worker(
+    policy: str,
     floor: str,
     level: int,
     stack: StackConfig,
     thrust_spread: bool,
     options: dict[str, Any],
+    platform: Platform,
 ) -> None:
     env = DomainRandomization(
-        make_env("FloatingPlatform-v0", floor, thrust_spread=thrust_spread), level
+        make_env(floor=floor, platform=platform, thrust_spread=thrust_spread), level
     )
-    _worker.update(env=env, policy=stack.policy(env), options=options)
+    _worker.update(env=env, policy=load_policy(policy, env, stack), options=options)
 
 
 def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
@@ -175,13 +188,20 @@ def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
     return record, log.thinned(10)
 
 
-def _setup(stack: StackConfig, thrust_spread: bool, logs: list[EpisodeLog]) -> dict[str, Any]:
-    """The summary keys that say how the stack ran: follower, feed-forward, thrust spread,
-    and the MPC's pooled solve statistics when it ran."""
-    setup = {**stack.describe(), "thrust_spread": thrust_spread}
-    if stack.follower == "mpc":
-        setup["mpc"] = solve_statistics(logs)
-    return setup
+def _setup(
+    description: dict[str, Any], thrust_spread: bool, logs: list[EpisodeLog]
+) -> dict[str, Any]:
+    """The summary keys that say how the policy ran: its description, the thrust spread,
+    and its stats pooled over `logs` (e.g. the MPC's solve statistics)."""
+    return {**description, "thrust_spread": thrust_spread, **pooled_stats(logs)}
+
+
+def _montecarlo_scenario(params: Any) -> str:
+    half_x, half_y = (f"{h:g}" for h in params.floor.start_half_extent_m)
+    return (
+        f"paper Monte Carlo: start x~U[-{half_x},{half_x}], y~U[-{half_y},{half_y}], "
+        "theta~U[-pi,pi] to the origin"
+    )
 
 
 def run_montecarlo(
@@ -195,22 +215,31 @@ def run_montecarlo(
     stack: StackConfig = PAPER_STACK,
     thrust_spread: bool = False,
     valve_thrust_n: Sequence[float] | None = None,
+    policy: str = "reference",
+    platform: Platform = None,
 ) -> dict[str, Any]:
-    """The paper's Monte Carlo: random starts to the origin, the reference stack (at a
-    domain-randomization `level` of `ff_gym.wrappers.DomainRandomization`; 0: nominal),
-    assembled as `stack`, optionally with the platform's per-valve thrust spread or with
-    given per-valve thrusts (`valve_thrust_n`, N, the env's reset option, every episode).
+    """The paper's Monte Carlo: random starts to the origin, with the policy `policy`
+    names (`baselines.policies.load_policy`; the reference stack is assembled as
+    `stack`), at a domain-randomization `level` of `ff_gym.wrappers.DomainRandomization`
+    (0: nominal; None: an agent's training level, else 0), optionally with the
+    platform's per-valve thrust spread or with given per-valve thrusts
+    (`valve_thrust_n`, N, the env's reset option, every episode). Episodes run in
+    `workers` forked processes, each with its own env and policy.
 
     Means and medians are over the episodes that have the metric (a failed episode has
-    no time to success; one that could not be planned has no tracking error); the
-    success rate counts every episode.
+    no time to success; one that could not be planned has no tracking error, a policy
+    without a plan has none of the plan's metrics); the success rate counts every episode.
     """
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
+    env = make_env(floor=floor, platform=platform)
+    description = load_policy(policy, env, stack).describe()  # a bad spec fails here, once
+    if level is None:
+        level = description.get("trained_level", 0)
     seeds = montecarlo_seeds(episodes, seed)
     workers = min(workers or os.cpu_count() or 1, episodes)
     options = {} if valve_thrust_n is None else {"valve_thrust_n": list(valve_thrust_n)}
-    initargs = (floor, level, stack, thrust_spread, options)
+    initargs = (policy, floor, level, stack, thrust_spread, options, platform)
     if workers > 1:
         context = multiprocessing.get_context("fork")
         with context.Pool(workers, _init_worker, initargs) as pool:
@@ -221,17 +250,18 @@ def run_montecarlo(
     records = [record for record, _ in results]
     logs = [log for _, log in results if log is not None]
     followed = [r for r in records if "errors" in r]  # planned, then followed
-    planned = sum(sum(v) for v in _values(followed, "propellant", "planned_valve_on_time_s"))
+    planned = sum(
+        sum(v) for v in _values(followed, "propellant", "planned_valve_on_time_s") if v is not None
+    )
     slope = sum(_values(followed, "slope_valve_time_s"))
     open_time = sum(_values(followed, "propellant", "valve_open_time_total_s"))
     after_plan = [r["time_to_success_s"] - r["plan_duration_s"] for r in followed]
     summary = {
-        "scenario": "paper Monte Carlo: start x~U[-2,2], y~U[-4,4], theta~U[-pi,pi] to the origin",
-        "policy": "reference",
+        "scenario": _montecarlo_scenario(env.unwrapped.params),
         "floor": floor,
         "level": level,
         "seed": seed,
-        **_setup(stack, thrust_spread, logs),
+        **_setup(description, thrust_spread, logs),
         **options,
         **outcome_summary(records),
         "planning_failures": len(records) - len(followed),
@@ -256,7 +286,6 @@ def run_montecarlo(
         "episodes_detail": records,
     }
     write_summary(out, summary)
-    env = make_env("FloatingPlatform-v0", floor)
     figures.plot_montecarlo(logs, out / "montecarlo.png", env.unwrapped.params.floor.size_m)
     env.close()
     return summary
@@ -272,16 +301,18 @@ def run_demo(
     progress: StepProgress = None,
     stack: StackConfig = PAPER_STACK,
     thrust_spread: bool = False,
+    platform: Platform = None,
 ) -> dict[str, Any]:
     """One random start, planned and followed; the paper's figures of it."""
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env("FloatingPlatform-v0", floor, thrust_spread=thrust_spread)
-    log = run_episode(env, stack.policy(env), seed=seed, progress=progress)
+    env = make_env("FloatingPlatform-v0", floor, platform, thrust_spread=thrust_spread)
+    policy = load_policy("reference", env, stack)
+    log = run_episode(env, policy, seed=seed, progress=progress)
     summary = {
         "scenario": "one Monte Carlo start to the origin, reference stack",
         "floor": floor,
         "seed": seed,
-        **_setup(stack, thrust_spread, [log]),
+        **_setup(policy.describe(), thrust_spread, [log]),
         **log.summary(),
         "slope_valve_time_s": slope_valve_time_s(log, env),
     }
@@ -314,16 +345,19 @@ def run_stabilize(
     progress: StepProgress = None,
     stack: StackConfig = PAPER_STACK,
     thrust_spread: bool = False,
+    platform: Platform = None,
 ) -> dict[str, Any]:
-    """The paper's impulse at the origin on the uneven floor, controlled and uncontrolled."""
+    """The paper's impulse at the origin on the uneven floor, controlled and uncontrolled
+    (valves closed)."""
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env("FloatingPlatformStabilize-v0", "random", thrust_spread=thrust_spread)
-    controlled = run_episode(env, stack.policy(env), seed=seed, progress=progress)
-    uncontrolled = run_episode(env, None, seed=seed, progress=progress)
+    env = make_env("FloatingPlatformStabilize-v0", "random", platform, thrust_spread=thrust_spread)
+    policy = load_policy("reference", env, stack)
+    controlled = run_episode(env, policy, seed=seed, progress=progress)
+    uncontrolled = run_episode(env, ScriptedPolicy(env), seed=seed, progress=progress)
     summary: dict[str, Any] = {
         "scenario": "paper impulse (5000 N, 5000 N, 1000 N m for 1 ms) at the origin, uneven floor",
         "seed": seed,
-        **_setup(stack, thrust_spread, [controlled]),
+        **_setup(policy.describe(), thrust_spread, [controlled]),
         "simulated_s": float(controlled.times_s[-1]),
         "hold_window_s": hold_window_s,
     }
@@ -358,13 +392,14 @@ def run_line(
     progress: StepProgress = None,
     stack: StackConfig = PAPER_STACK,
     thrust_spread: bool = False,
+    platform: Platform = None,
 ) -> dict[str, Any]:
     """The paper's straight line with a turn: optimal vs followed valve on-time (table III).
 
     "Followed" counts the whole run: the plan and the tracking task's 15 s settle after it.
     """
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env("FloatingPlatformTracking-v0", floor, thrust_spread=thrust_spread)
+    env = make_env("FloatingPlatformTracking-v0", floor, platform, thrust_spread=thrust_spread)
     params = env.unwrapped.params
     wheel = params.wheel.start_speed_rad_s
     start = np.array([-length_m / 2, 0.0, 0.0, 0.0, 0.0, 0.0, wheel])
@@ -374,16 +409,15 @@ def run_line(
         "start_state": start,
         "reference": {"times_s": plan.times, "states": plan.states},
     }
-    log = run_episode(
-        env, stack.policy(env), seed=seed, options=options, trajectory=plan, progress=progress
-    )
+    policy = stack.policy(env, trajectory=plan)  # the tracking task follows this plan
+    log = run_episode(env, policy, seed=seed, options=options, progress=progress)
     position_error, yaw_error = log.tracking_errors()
     optimal = plan.valve_on_time_s(params.thrusters.nominal_thrust_n)
     summary = {
         "scenario": f"straight line {length_m} m with a {math.degrees(turn_rad):.0f} deg turn",
         "floor": floor,
         "seed": seed,
-        **_setup(stack, thrust_spread, [log]),
+        **_setup(policy.describe(), thrust_spread, [log]),
         "plan_duration_s": plan.duration_s,
         "tracking_error_m_mean": position_error,
         "tracking_error_rad_mean": yaw_error,

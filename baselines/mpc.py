@@ -9,7 +9,7 @@ Every valve slot (10 Hz) `MPCFollower` solves, over a horizon of ``N`` slots,
          0 <= f_ik <= f_max,   |tau_k| <= tau_max,
          w_low - s_k_low <= omega0_{k+1} + e_{k+1, wheel} <= w_high + s_k_high,  s >= 0
 
-- e = x - x0 is the error from the plan x0 (yaw wrapped), u = [tau, f_0 .. f_7] the
+- e = x - x0 is the error from the plan x0 (yaw wrapped), u = [tau, f_0 .. f_n-1] the
   absolute input (valve thrusts non-negative: the MPC picks the valve that pushes the right
   way itself), u0 the plan's input averaged over the slot;
 - A_k, B_k: eq. 3 (`ff_gym.model`) linearized about the plan at the slot's middle and
@@ -31,7 +31,7 @@ Every valve slot (10 Hz) `MPCFollower` solves, over a horizon of ``N`` slots,
 
 The problem is built once per (platform, settings) with cvxpy parameters (DPP) and
 re-solved each slot, warm-started, with OSQP (or Clarabel). The first input's thrusts
-go to the Sigma-Delta modulator; the wheel torque is refined at 100 Hz between solves:
+go to the Sigma-Delta modulator; the wheel torque is refined at every env step between solves:
 tau = tau_0 + K_wheel(t) (x - x_pred(t)), K_wheel the TVLQR gain's wheel row and x_pred
 the MPC's prediction. A solve that fails (solver error, status not optimal, non-finite
 answer) falls back to the TVLQR law for that slot and is counted in `fallbacks`; the
@@ -44,13 +44,14 @@ import functools
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 
 import cvxpy as cp
 import numpy as np
 
 from baselines.trajectory import Trajectory
-from baselines.tvlqr import YAW, TVLQRFollower, TVLQRWeights, linearize_along
+from baselines.tvlqr import NO_WRENCH, YAW, TVLQRFollower, TVLQRWeights, linearize_along
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 
@@ -146,7 +147,8 @@ class MPCProblem:
         thrust_max = params.thrusters.nominal_thrust_n
         torque_max = params.wheel.torque_limit_nm
         state_root = np.sqrt(settings.state_weights * self.slot_s)
-        input_root = np.sqrt(np.array(settings.weights.input_weights) * self.slot_s)
+        input_weights = settings.weights.input_weights_for(params.thrusters.count)
+        input_root = np.sqrt(np.array(input_weights) * self.slot_s)
         gather_a, scatter_a = _selectors(self._a_mask)
         gather_b, scatter_b = _selectors(self._b_mask)
         e, u = self.errors, self.inputs
@@ -220,6 +222,21 @@ class MPCStats:
     def solves(self) -> int:
         return len(self.solve_times_s)
 
+    def summary(self) -> dict[str, float | int]:
+        """JSON-ready: solves, median and 99th percentile wall time (ms), fallbacks."""
+        times = np.array(self.solve_times_s)
+        return {
+            "solves": self.solves,
+            "solve_time_ms_median": float(np.median(times) * 1e3) if times.size else math.nan,
+            "solve_time_ms_p99": float(np.percentile(times, 99) * 1e3) if times.size else math.nan,
+            "fallbacks": self.fallbacks,
+        }
+
+    @classmethod
+    def pooled(cls, stats: Sequence[MPCStats]) -> MPCStats:
+        """Several episodes' solves and fallbacks as one."""
+        return cls([t for s in stats for t in s.solve_times_s], sum(s.fallbacks for s in stats))
+
 
 def _structure(
     model: PlatformModel, step_s: float
@@ -276,8 +293,8 @@ def discretize(
 
 class MPCFollower:
     """The MPC of the module docstring about `trajectory`; `control(t, state, wrench)` at
-    100 Hz. Solves at each slot start (t a multiple of the slot length), refines the wheel
-    torque in between. ``stats`` counts solves, their wall times and fallbacks."""
+    every env step. Solves at each slot start (t a multiple of the slot length), refines
+    the wheel torque in between. ``stats`` counts solves, their wall times and fallbacks."""
 
     def __init__(
         self,
@@ -289,7 +306,7 @@ class MPCFollower:
         self.problem = cached_mpc_problem(params, settings)
         # The TVLQR of the terminal cost, the wheel gain and the fallback: the MPC's own Q
         # (wheel entry included) and R, so that all three agree with the MPC's cost.
-        own_weights = TVLQRWeights(tuple(settings.state_weights), settings.weights.input_weights)
+        own_weights = replace(settings.weights, state_weights=tuple(settings.state_weights))
         self.tvlqr = TVLQRFollower(trajectory, params, own_weights)
         self.stats = MPCStats()
         self._model = PlatformModel(params)
@@ -338,10 +355,11 @@ class MPCFollower:
         self._terminal_roots = [_square_root(self.tvlqr.cost_to_go_at(t)) for t in starts]
 
     def control(
-        self, t: float, state: np.ndarray, disturbance_wrench: tuple[float, ...] = (0.0, 0.0, 0.0)
+        self, t: float, state: np.ndarray, disturbance_wrench: Sequence[float] = NO_WRENCH
     ) -> np.ndarray:
         """The input [tau (N m), f_0 .. f_n-1 (N)] at t s for the state x (7,): thrusts in
-        [0, f_max] held for the slot, the wheel torque in its limits. In a slot whose solve
+        [0, f_max] held for the slot, the wheel torque in its limits; `disturbance_wrench`
+        (world force, N, and yaw torque, N m) enters the prediction. In a slot whose solve
         failed it is the TVLQR law instead (`TVLQRFollower.control`: signed, unclipped
         thrusts, no disturbance term), which `baselines.reference_policy` redistributes
         and modulates as for the TVLQR follower."""

@@ -41,9 +41,9 @@ import casadi
 import numpy as np
 
 from baselines.trajectory import Trajectory
+from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM, STATE_NAMES, PlatformModel
 from ff_gym.params import PlatformParams, load_platform
-from ff_gym.geometry import wrap_angle
 
 DEFECT_TOLERANCE = 1e-6  # largest accepted Hermite-Simpson defect of a returned plan
 BOUND_TOLERANCE = 1e-6  # largest accepted bound violation, relative to the bound's scale

@@ -1,4 +1,4 @@
-"""The paper's stack as one policy: planner, TVLQR, Sigma-Delta modulator, estimator.
+"""The paper's stack as one policy: planner, follower (TVLQR), Sigma-Delta modulator, estimator.
 
 Point it at a `ff_gym.env.FloatingPlatformEnv` (simulated or the hardware subclass: it
 only needs the env's ``params``, ``dt`` and ``action_form``) and call it with each
@@ -6,33 +6,30 @@ observation::
 
     policy = ReferencePolicy(env)
     observation, info = env.reset(seed=1)
-    policy.reset(observation)                 # plans from the measured start to the goal
+    policy.reset(observation, info)           # plans from the measured start to the goal
     while True:
         observation, reward, terminated, truncated, info = env.step(policy(observation))
 
 It reads only what the sensors give (the observation's measured pose and wheel speed
-and the reference), never ``info``. Per 100 Hz step (section III-B, fig. 2):
+and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-B, fig. 2):
 
 1. the estimator (`ff_gym.estimation.StateEstimator`) predicts with the input it
    commanded on the previous step and corrects with the new measurement; a measurement
    equal to the previous one bit for bit is taken as a dropped sample (noisy sensors
    never repeat exactly) and only predicted over;
-2. the follower, TVLQR by default (``follower="tvlqr"``), gives
-   u = u0(t) + K(t)(x_fb - x0(t)) about the plan, where x_fb is the
-   estimate plus the velocity change the modulator still owes: B(theta) times each
-   valve's integrator (desired minus delivered impulse, N s). A pulse delivers its
-   impulse in one lump; without this term the follower sees the ripple of its own
-   pulses as tracking error and fires opposing valves against it. This is an addition
-   to the paper (``quantization_feedback=False`` gives the paper's plain loop); on the
-   flat floor it cuts the median propellant ratio from 1.59 to 1.14 at the same gains
-   (docs/results.md);
-   with ``disturbance_feedforward=True`` (off by default: the paper's stack has none) the
-   estimator is `ff_gym.disturbance_estimation.DisturbanceEstimator` and the thrust that
-   cancels its estimated force and torque (the floor's slope, valve mismatch) is added,
-   allocated over the valves by the pseudo-inverse of the body wrench matrix.
-   ``follower="mpc"`` uses `baselines.mpc.MPCFollower` on the same x_fb instead: it
-   solves at each slot start, refines the wheel torque at 100 Hz, and takes the estimated
-   disturbance into its prediction (feed-forward on by default for it);
+2. the follower (`baselines.followers`: TVLQR by default, ``follower="tvlqr"``) gives the
+   continuous input about the plan from x_fb, the estimate plus the velocity change the
+   modulator still owes: B(theta) times each valve's integrator (desired minus
+   delivered impulse, N s). A pulse delivers its impulse in one lump; without this term
+   the follower sees the ripple of its own pulses as tracking error and fires opposing
+   valves against it. This is an addition to the paper (``quantization_feedback=False``
+   gives the paper's plain loop); on the flat floor it cuts the median propellant ratio
+   from 1.59 to 1.14 at the same gains (docs/results.md). With the disturbance
+   feed-forward (the follower's registered default unless ``disturbance_feedforward``
+   says; off for TVLQR, the paper's stack has none) the estimator is
+   `ff_gym.disturbance_estimation.DisturbanceEstimator` and the follower gets its
+   estimated force and torque (the floor's slope, valve mismatch): TVLQR adds the thrust
+   that cancels it, the MPC takes it into its prediction;
 3. the wheel gets its torque every step (clipped to its limit); at the start of each
    valve slot the thrust commands, with negative ones moved to the co-located opposite
    valve (`baselines.modulator.redistribute_negative_thrust`), go through the
@@ -54,41 +51,38 @@ from typing import Any
 
 import numpy as np
 
+from baselines.followers import Follower, follower_entry
 from baselines.modulator import (
     SigmaDeltaModulator,
     WrenchModulator,
     opposing_valve_pairs,
     redistribute_negative_thrust,
 )
-from baselines.mpc import MPCFollower, MPCSettings, MPCStats
 from baselines.planner import PlannerSettings, cached_planner
 from baselines.trajectory import Trajectory
-from baselines.tvlqr import TVLQRFollower, TVLQRWeights
+from baselines.tvlqr import NO_WRENCH
 from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.tasks import SuccessThresholds, TrackingTask, task_errors
 
 MEASUREMENT_SIZE = 4  # observation: measured [x, y, theta, omega_rw], then the reference
-FOLLOWERS = ("tvlqr", "mpc")
 MODULATIONS = ("valve", "wrench")  # per-valve Sigma-Delta (paper), or jointly in wrench space
-NO_WRENCH = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
 class StackConfig:
-    """How the reference stack is assembled: the follower ("tvlqr", the paper's, or
-    "mpc"), the disturbance feed-forward and the modulation ("valve": per-valve
-    Sigma-Delta, the paper's; "wrench": `baselines.modulator.WrenchModulator`). None means
-    the follower's own choice: the paper's for TVLQR, feed-forward and wrench for the MPC."""
+    """How the reference stack is assembled: the follower (a name in
+    `baselines.followers.FOLLOWERS`; "tvlqr" is the paper's), the disturbance feed-forward
+    and the modulation ("valve": per-valve Sigma-Delta, the paper's; "wrench":
+    `baselines.modulator.WrenchModulator`). None means the follower's registered default."""
 
     follower: str = "tvlqr"
     disturbance_feedforward: bool | None = None
     modulation: str | None = None
 
     def __post_init__(self) -> None:
-        if self.follower not in FOLLOWERS:
-            raise ValueError(f"follower must be one of {FOLLOWERS}, got {self.follower!r}")
+        follower_entry(self.follower)
         if self.modulation not in (None, *MODULATIONS):
             raise ValueError(f"modulation must be one of {MODULATIONS}, got {self.modulation!r}")
 
@@ -96,23 +90,25 @@ class StackConfig:
     def feedforward(self) -> bool:
         """The disturbance feed-forward this config resolves to."""
         if self.disturbance_feedforward is None:
-            return self.follower == "mpc"
+            return follower_entry(self.follower).disturbance_feedforward
         return self.disturbance_feedforward
 
     @property
     def modulator(self) -> str:
         """The modulation this config resolves to."""
         if self.modulation is None:
-            return "wrench" if self.follower == "mpc" else "valve"
+            return follower_entry(self.follower).modulation
         return self.modulation
 
-    def policy(self, env: Any) -> ReferencePolicy:
-        """A `ReferencePolicy` on `env` assembled this way."""
+    def policy(self, env: Any, trajectory: Trajectory | None = None) -> ReferencePolicy:
+        """A `ReferencePolicy` on `env` assembled this way (following `trajectory` in
+        every episode instead of planning, if given)."""
         return ReferencePolicy(
             env,
             follower=self.follower,
             disturbance_feedforward=self.disturbance_feedforward,
             modulation=self.modulation,
+            trajectory=trajectory,
         )
 
     def describe(self) -> dict[str, Any]:
@@ -138,26 +134,29 @@ def hold_trajectory(state: np.ndarray, model: PlatformModel, duration_s: float =
 
 
 class ReferencePolicy:
-    """Planner + TVLQR + Sigma-Delta + estimator, acting on the env's observations.
+    """Planner + follower + modulator + estimator, acting on the env's observations.
 
-    `reset(observation, trajectory=None)` before each episode, then ``policy(observation)``
-    returns the action for the env's default continuous action form. Attributes after
+    `reset(observation, info)` before each episode, then ``policy(observation)`` returns
+    the action for the env's default continuous action form. ``follower`` names a
+    `baselines.followers.FOLLOWERS` entry, built with ``follower_settings`` (its
+    registered settings type; None: its defaults); ``trajectory``, if given, is followed
+    in every episode instead of planning (a tracking task's plan). Attributes after
     reset: ``trajectory`` (the plan followed), ``plan_time_s`` (wall time of planning and
-    TVLQR gains).
+    the follower's construction), ``follower``.
     """
 
     def __init__(
         self,
         env: Any,
         planner_settings: PlannerSettings | None = None,
-        weights: TVLQRWeights | None = None,
         estimator_tuning: EstimatorTuning | None = None,
         success: SuccessThresholds | None = None,
         quantization_feedback: bool = True,
         disturbance_feedforward: bool | None = None,
         follower: str = "tvlqr",
-        mpc_settings: MPCSettings | None = None,
+        follower_settings: Any = None,
         modulation: str | None = None,
+        trajectory: Trajectory | None = None,
     ):
         base = env.unwrapped
         self.params = params = base.params
@@ -170,12 +169,10 @@ class ReferencePolicy:
         self.dt = base.dt
         self.model = PlatformModel(params)
         self.planner = cached_planner(params, planner_settings or PlannerSettings())
-        stack = StackConfig(follower, disturbance_feedforward, modulation)
-        self.follower_name = follower
-        self.mpc_settings = mpc_settings or (
-            MPCSettings(weights=weights) if weights else MPCSettings()
-        )
-        self.weights = weights or TVLQRWeights()  # the TVLQR follower's
+        self.stack = stack = StackConfig(follower, disturbance_feedforward, modulation)
+        entry = follower_entry(follower)
+        self._make_follower = entry.factory
+        self.follower_settings = follower_settings or entry.settings()
         self.disturbance_feedforward = disturbance_feedforward = stack.feedforward
         self.modulation = modulation = stack.modulator
         self.estimator = (
@@ -183,11 +180,10 @@ class ReferencePolicy:
             if disturbance_feedforward
             else StateEstimator(params, estimator_tuning)
         )
-        # Body wrench [Fx, Fy, tau] -> signed valve thrusts, least norm.
-        self._wrench_to_thrust = np.linalg.pinv(self.model.body_wrench_matrix[:, 1:])
         self.success = success or SuccessThresholds()
         self.quantization_feedback = quantization_feedback
         self._tracking_task = isinstance(base.task, TrackingTask)
+        self._given_trajectory = trajectory
         thrusters = params.thrusters
         self._nominal_thrust = thrusters.nominal_thrust_n
         self._torque_limit = params.wheel.torque_limit_nm
@@ -199,14 +195,28 @@ class ReferencePolicy:
             else SigmaDeltaModulator.for_platform(params)
         )
         self.trajectory: Trajectory | None = None
-        self.follower: TVLQRFollower | MPCFollower | None = None
+        self.follower: Follower | None = None
         self.plan_time_s = 0.0
         self._valves: tuple[bool, ...] = (False,) * thrusters.count
 
-    def reset(self, observation: np.ndarray, trajectory: Trajectory | None = None) -> Trajectory:
-        """Start an episode from its first observation; plan unless given a trajectory.
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: ``{"policy": "reference"}`` and the stack (`StackConfig.describe`)."""
+        return {"policy": "reference", **self.stack.describe()}
 
-        A tracking task needs its `trajectory` (the observation shows only the reference's
+    def episode_stats(self) -> dict[str, Any]:
+        """The follower's stats of this episode, under the follower's name."""
+        return {} if self.follower is None else {self.stack.follower: self.follower.stats}
+
+    def reset(
+        self,
+        observation: np.ndarray,
+        info: dict[str, Any] | None = None,
+        trajectory: Trajectory | None = None,
+    ) -> None:
+        """Start an episode from its first observation (`info` is not read); plan unless
+        given a `trajectory` (here or at construction).
+
+        A tracking task needs its trajectory (the observation shows only the reference's
         current state). If planning fails (a `baselines.planner.PlanningError`) the policy
         is left unusable until a reset succeeds, never on the previous episode's plan.
         """
@@ -215,8 +225,10 @@ class ReferencePolicy:
         self.follower = self.trajectory = None
         started = time.perf_counter()
         if trajectory is None:
+            trajectory = self._given_trajectory
+        if trajectory is None:
             if self._tracking_task:
-                raise ValueError("a tracking task needs reset(observation, trajectory=...)")
+                raise ValueError("a tracking task needs the trajectory to follow")
             start = np.zeros(STATE_DIM)
             start[[0, 1, 2, 6]] = measured
             goal = observation[MEASUREMENT_SIZE:]
@@ -224,11 +236,7 @@ class ReferencePolicy:
                 trajectory = hold_trajectory(goal, self.model)
             else:
                 trajectory = self.planner.plan(start, goal)
-        follower = (
-            MPCFollower(trajectory, self.params, self.mpc_settings)
-            if self.follower_name == "mpc"
-            else TVLQRFollower(trajectory, self.params, self.weights)
-        )
+        follower = self._make_follower(trajectory, self.params, self.follower_settings)
         self.plan_time_s = time.perf_counter() - started
         self.estimator.reset(measured)
         self.modulator.reset()
@@ -238,7 +246,6 @@ class ReferencePolicy:
         self._owed_velocity = [0.0, 0.0, 0.0]
         self._commanded = np.zeros(self.model.input_dim)
         self._valves = (False,) * self.params.thrusters.count
-        return trajectory
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         """The action for this observation (one env step of ``dt`` s)."""
@@ -257,14 +264,8 @@ class ReferencePolicy:
             state[4] += owed_y
             state[5] += owed_yaw_rate
         t = self._step * self.dt
-        if isinstance(self.follower, MPCFollower):
-            feedforward = self.disturbance_feedforward
-            wrench = self.estimator.disturbance_wrench if feedforward else NO_WRENCH
-            command = self.follower.control(t, state, wrench)
-        else:
-            command = self.follower.control(t, state)
-            if self.disturbance_feedforward:
-                command[1:] += self._cancelling_thrust(state[2])
+        wrench = self.estimator.disturbance_wrench if self.disturbance_feedforward else NO_WRENCH
+        command = self.follower.control(t, state, wrench)
         torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
         if self._step % self._steps_per_slot == 0:
             self._start_slot(command)
@@ -273,18 +274,6 @@ class ReferencePolicy:
         action = self._slot_action.copy()  # the valves are held for the slot
         action[0] = torque / self._torque_limit
         return action
-
-    @property
-    def follower_stats(self) -> MPCStats | None:
-        """The MPC's solve times and fallbacks this episode (None for TVLQR)."""
-        return self.follower.stats if isinstance(self.follower, MPCFollower) else None
-
-    def _cancelling_thrust(self, yaw: float) -> np.ndarray:
-        """Signed valve thrusts (N) whose wrench cancels the estimated disturbance."""
-        force_x, force_y, torque = self.estimator.disturbance_wrench
-        c, s = math.cos(yaw), math.sin(yaw)
-        body = (-(c * force_x + s * force_y), -(-s * force_x + c * force_y), -torque)
-        return self._wrench_to_thrust @ np.array(body)
 
     def _start_slot(self, command: np.ndarray) -> None:
         """Modulate the valves for the slot that starts now, and hold them."""

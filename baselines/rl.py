@@ -15,7 +15,8 @@ new weights or discount change the return's scale, so the value function re-fits
 first updates. A run can have a wall-time budget (``max_wall_s``): it stops there and
 saves as usual; ``train_summary.json`` records the timesteps it really trained.
 
-`AgentPolicy.load(directory)` runs a saved agent on a learning env.
+`SavedAgent.load(directory)` reads a saved agent; `baselines.policies.AgentPolicy` runs it
+on the env's own observation.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ class TrainConfig:
     init_from: str | None = None  # a saved agent's directory to continue training
     max_wall_s: float | None = None  # stop early once the run has taken this long (s)
     speed_limit_m_s: float | None = None  # a SpeedShield in the learning env (m/s), or none
+    platform: str | None = None  # a platform TOML file; None: the env's default (REACSA)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -96,11 +98,13 @@ def _make_env(config: TrainConfig, rank: int):
     def make():
         from ff_gym.wrappers import make_learning_env
 
+        platform = {} if config.platform is None else {"platform": config.platform}
         env = make_learning_env(
             config.env_id,
             config.level,
             config.speed_limit_m_s,
             reward_weights=config.reward(),
+            **platform,
         )
         env.reset(seed=config.seed * 1000 + rank)
         return env
@@ -159,7 +163,7 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
 
     parent, parents = None, []
     if config.init_from is not None:  # checked before any env or file is made
-        parent = AgentPolicy.load(config.init_from)
+        parent = SavedAgent.load(config.init_from)
         parents = training_lineage(config.init_from)
         if parent.config.algo != config.algo or tuple(parent.config.net_arch) != config.net_arch:
             raise ValueError(
@@ -266,35 +270,61 @@ def training_totals(directory: str | Path) -> tuple[int, float]:
     )
 
 
-class AgentPolicy:
-    """A saved agent acting on a learning env's observations (deterministic)."""
+class SavedAgent:
+    """A saved agent's parts: the SB3 ``model``, its observation ``normalization`` (a
+    `VecNormalize`) and its `TrainConfig`. It decides on the goal-relative observation of
+    `make_learning_env`; to run it on the env's own observation use
+    `baselines.policies.AgentPolicy`, which puts it behind everything it was trained behind."""
 
     def __init__(self, model: Any, normalization: Any, config: TrainConfig):
         self.model, self.normalization, self.config = model, normalization, config
 
     @classmethod
-    def load(cls, directory: str | Path) -> AgentPolicy:
-        """Load ``model.zip``, ``vecnormalize.pkl`` and ``config.json`` from `directory`."""
+    def load(cls, directory: str | Path) -> SavedAgent:
+        """Load ``model.zip``, ``vecnormalize.pkl`` and ``config.json`` from `directory`.
+
+        FileNotFoundError if one is missing; ValueError (one line naming the file) if one
+        cannot be read. Sets torch to one thread: the nets are tiny, and a process that
+        forks workers after loading (`baselines.experiments.run_montecarlo`) must not have
+        started torch's thread pool (its forked children would hang)."""
         import pickle
 
+        import torch
         from stable_baselines3 import PPO, SAC
+
+        torch.set_num_threads(1)
 
         directory = Path(directory)
         missing = [
             name
             for name in ("model.zip", "vecnormalize.pkl", "config.json")
-            if not (directory / name).exists()
+            if not (directory / name).is_file()
         ]
         if missing:
             raise FileNotFoundError(f"{directory} is not a saved agent: missing {missing}")
-        config = TrainConfig(**json.loads((directory / "config.json").read_text()))
+        try:
+            config = TrainConfig(**json.loads((directory / "config.json").read_text()))
+        except (ValueError, TypeError) as error:
+            raise ValueError(f"{directory / 'config.json'} is not a TrainConfig: {error}") from None
         algorithm = PPO if config.algo == "ppo" else SAC
-        model = algorithm.load(directory / "model.zip", device="cpu")
-        with (directory / "vecnormalize.pkl").open("rb") as handle:
-            normalization = pickle.load(handle)
+        try:
+            model = algorithm.load(directory / "model.zip", device="cpu")
+        except Exception as error:  # a truncated or foreign zip fails in many ways inside SB3
+            raise ValueError(
+                f"{directory / 'model.zip'} is not a readable {config.algo} model: "
+                f"{type(error).__name__}: {error}"
+            ) from None
+        try:
+            with (directory / "vecnormalize.pkl").open("rb") as handle:
+                normalization = pickle.load(handle)
+        except Exception as error:
+            raise ValueError(
+                f"{directory / 'vecnormalize.pkl'} is not readable: {type(error).__name__}: {error}"
+            ) from None
         return cls(model, normalization, config)
 
-    def __call__(self, observation: np.ndarray) -> np.ndarray:
+    def decide(self, observation: np.ndarray) -> np.ndarray:
+        """The deterministic action for one goal-relative observation (8,)."""
         normalized = self.normalization.normalize_obs(observation[None, :])
         action, _ = self.model.predict(normalized, deterministic=True)
         return action[0]

@@ -28,7 +28,9 @@ such a plan: 0.15 s.
 from __future__ import annotations
 
 import math
+import time
 from bisect import bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,12 +41,15 @@ from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 
 YAW = 2  # index of theta in the state
+NO_WRENCH = (0.0, 0.0, 0.0)  # no disturbance: world force x, y (N), yaw torque (N m)
 RK4_STEP_TIMES_FASTEST_RATE = 0.75  # RK4 step times |lambda|_max of the final closed loop
 
 
 @dataclass(frozen=True)
 class TVLQRWeights:
-    """Diagonal cost weights: ``state_weights`` Q (7), ``input_weights`` R (1 + n valves).
+    """Diagonal cost weights: ``state_weights`` Q (7) and R (1 + n valves): by default
+    ``wheel_torque_weight`` then ``valve_weight`` for each of the platform's valves
+    (`input_weights_for`), or ``input_weights`` given entry by entry.
 
     Units: Q entries per (m^2, rad^2, (m/s)^2, (rad/s)^2, (rad/s)^2 of wheel speed), R entries
     per (N m)^2 for the wheel torque and per N^2 for each valve. Q >= 0, R > 0, all finite.
@@ -71,17 +76,27 @@ class TVLQRWeights:
     """
 
     state_weights: tuple[float, ...] = (3e3, 3e3, 8e3, 2e2, 2e2, 3.0, 5e-3)
-    input_weights: tuple[float, ...] = (0.4,) + (1.0,) * 8
+    input_weights: tuple[float, ...] | None = None
+    wheel_torque_weight: float = 0.4
+    valve_weight: float = 1.0
 
     def __post_init__(self) -> None:
         state = _weights(self.state_weights, "state_weights", positive=False)
         if len(state) != STATE_DIM:
             raise ValueError(f"state_weights: must have {STATE_DIM} entries, not {len(state)}")
-        inputs = _weights(self.input_weights, "input_weights", positive=True)
-        if len(inputs) < 2:
-            raise ValueError("input_weights: needs the wheel torque and at least one valve")
         object.__setattr__(self, "state_weights", state)
-        object.__setattr__(self, "input_weights", inputs)
+        _weights((self.wheel_torque_weight, self.valve_weight), "input weights", positive=True)
+        if self.input_weights is not None:
+            inputs = _weights(self.input_weights, "input_weights", positive=True)
+            if len(inputs) < 2:
+                raise ValueError("input_weights: needs the wheel torque and at least one valve")
+            object.__setattr__(self, "input_weights", inputs)
+
+    def input_weights_for(self, valve_count: int) -> tuple[float, ...]:
+        """R's diagonal (1 + valve_count) for a platform with `valve_count` valves."""
+        if self.input_weights is not None:
+            return self.input_weights
+        return (self.wheel_torque_weight,) + (self.valve_weight,) * valve_count
 
 
 def _weights(values: object, name: str, positive: bool) -> tuple[float, ...]:
@@ -118,6 +133,24 @@ def linearize_along(
     return state_matrices, input_matrices
 
 
+@dataclass
+class TVLQRStats:
+    """Per-episode counters of a `TVLQRFollower`: the wall time (s) of its Riccati solve
+    and the number of `control` calls."""
+
+    riccati_time_s: float = 0.0
+    controls: int = 0
+
+    def summary(self) -> dict[str, float | int]:
+        """JSON-ready: ``riccati_time_ms`` and ``controls``."""
+        return {"riccati_time_ms": self.riccati_time_s * 1e3, "controls": self.controls}
+
+    @classmethod
+    def pooled(cls, stats: Sequence[TVLQRStats]) -> TVLQRStats:
+        """The totals over several episodes' stats."""
+        return cls(sum(s.riccati_time_s for s in stats), sum(s.controls for s in stats))
+
+
 class TVLQRFollower:
     """TVLQR about `trajectory` for the platform `params` (see the module docstring).
 
@@ -130,13 +163,15 @@ class TVLQRFollower:
         params: PlatformParams,
         weights: TVLQRWeights | None = None,
     ):
+        started = time.perf_counter()
         self._trajectory = trajectory
         self._model = PlatformModel(params)
         weights = weights if weights is not None else TVLQRWeights()
-        if len(weights.input_weights) != self._model.input_dim:
+        input_weights = weights.input_weights_for(params.thrusters.count)
+        if len(input_weights) != self._model.input_dim:
             raise ValueError(
                 f"input_weights: must have {self._model.input_dim} entries (wheel and "
-                f"{params.thrusters.count} valves), not {len(weights.input_weights)}"
+                f"{params.thrusters.count} valves), not {len(input_weights)}"
             )
         if trajectory.inputs.shape[1] != self._model.input_dim:
             raise ValueError(
@@ -144,7 +179,9 @@ class TVLQRFollower:
                 f"the platform has {self._model.input_dim}"
             )
         self._q = np.diag(weights.state_weights)
-        self._r_inverse = 1.0 / np.array(weights.input_weights)
+        self._r_inverse = 1.0 / np.array(input_weights)
+        # Body wrench [Fx, Fy, tau] -> signed valve thrusts, least norm (the feed-forward).
+        self._wrench_to_thrust = np.linalg.pinv(self._model.body_wrench_matrix[:, 1:])
         self._knot_polynomials = _knot_polynomials(trajectory)
         self._duration = trajectory.duration_s
         self._final_state = trajectory.state_at(math.inf)  # the final state, at rest
@@ -153,6 +190,7 @@ class TVLQRFollower:
         grid = _riccati_grid(trajectory.times, RK4_STEP_TIMES_FASTEST_RATE / fastest_rate)
         self._cost_to_go, self._gains = self._solve_riccati(grid)
         self._prepare_lookup(grid)
+        self.stats = TVLQRStats(riccati_time_s=time.perf_counter() - started)
 
     # ----------------------------------------------------------------- construction
 
@@ -274,17 +312,27 @@ class TVLQRFollower:
         reference = self._reference_along(np.array([t]))[0]
         return reference[:STATE_DIM], reference[STATE_DIM:]
 
-    def control(self, t: float, state: np.ndarray) -> np.ndarray:
-        """u = u0(t) + K(t) (x - x0(t)) at t s for the state x (7,), yaw error wrapped.
+    def control(
+        self, t: float, state: np.ndarray, disturbance_wrench: Sequence[float] = NO_WRENCH
+    ) -> np.ndarray:
+        """u = u0(t) + K(t) (x - x0(t)) at t s for the state x (7,), yaw error wrapped, plus
+        the valve thrusts that cancel `disturbance_wrench` (world force, N, and yaw torque,
+        N m; e.g. the floor's slope as estimated), allocated by the pseudo-inverse of the
+        body wrench matrix.
 
         Returns the continuous input (1 + n,) = [tau (N m), f0 .. fn-1 (N)], unclipped: valve
         thrusts may be negative or above nominal (`baselines.modulator` redistributes and
         clips them) and the wheel torque may exceed its limit (the env or driver clips it).
         Before the plan starts, the start holds; after it ends, the final state at rest.
-        Called at 100 Hz, so it costs one bisection and four small numpy operations.
+        Called every env step, so it costs one bisection and four small numpy operations.
         """
-        t = _checked_time(t)
-        x = _checked_state(state)
+        self.stats.controls += 1
+        u = self._law(_checked_time(t), _checked_state(state))
+        if any(disturbance_wrench):
+            u[1:] += self._cancelling_thrust(float(state[YAW]), disturbance_wrench)
+        return u
+
+    def _law(self, t: float, x: np.ndarray) -> np.ndarray:
         if t >= self._duration:
             error = x - self._final_state
             error[YAW] = _wrapped(error[YAW])
@@ -297,6 +345,13 @@ class TVLQRFollower:
         np.multiply(error, s, out=self._scaled_error)
         self._work[-1] = s
         return np.dot(self._control_matrices[j], self._work)
+
+    def _cancelling_thrust(self, yaw: float, wrench: Sequence[float]) -> np.ndarray:
+        """Signed valve thrusts (N) whose wrench cancels the world `wrench` at `yaw`."""
+        force_x, force_y, torque = wrench
+        c, s = math.cos(yaw), math.sin(yaw)
+        body = (-(c * force_x + s * force_y), -(-s * force_x + c * force_y), -torque)
+        return self._wrench_to_thrust @ np.array(body)
 
     def _locate(self, t: float) -> tuple[int, float]:
         """The Riccati grid interval j holding t < t_f, and t's local s in [0, 1] there."""

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from baselines.evaluation import run_evaluation
+from baselines.experiments import run_montecarlo
 from baselines.report import cell, lookup, replace_results
 from baselines.rl import TrainConfig, train, training_lineage, training_totals
 
@@ -55,8 +55,8 @@ def main() -> None:
     args = parser.parse_args()
     rows, curves = [], {}
     for level in args.levels:
-        reference = run_evaluation(
-            "reference", args.episodes, args.seed, args.out / f"reference_level{level}", level
+        reference = run_montecarlo(
+            args.episodes, args.seed, args.out / f"reference_level{level}", level=level
         )
         rows.append({"policy": "reference", "level": level, "summary": reference})
         for algo in args.algos:
@@ -68,8 +68,12 @@ def main() -> None:
                 config = TrainConfig(algo=algo, timesteps=args.timesteps, level=level, seed=1)
                 train(config, directory)
             totals = training_totals(directory)  # with the runs it continued
-            result = run_evaluation(
-                str(directory), args.episodes, args.seed, args.out / f"{algo}_level{level}", level
+            result = run_montecarlo(
+                args.episodes,
+                args.seed,
+                args.out / f"{algo}_level{level}",
+                level=level,
+                policy=str(directory),
             )
             result["propellant_vs_reference"] = (
                 result["valve_open_time_s_median"] / reference["valve_open_time_s_median"]

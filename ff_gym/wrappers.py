@@ -12,10 +12,30 @@ from gymnasium import spaces
 from ff_gym.actions import ContinuousActions
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.model import PlatformModel
+from ff_gym.params import PlatformParams
 from ff_gym.sensors import wrap_angle
 
 MEASUREMENT_SIZE = 4  # env observation: [x, y, theta, omega_rw] measured, then the reference
 REFERENCE_SIZE = 7
+
+
+def estimate_bounds(observation_space: spaces.Box) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (7,) of an estimated state in the env's observation space: the measured pose
+    and wheel speed (entries 0..3) and the reference velocities (entries 7..9)."""
+    low, high = observation_space.low.astype(np.float64), observation_space.high.astype(np.float64)
+    order = [0, 1, 2, 7, 8, 9, 3]
+    return low[order], high[order]
+
+
+def estimated_observation(
+    state: np.ndarray, observation: np.ndarray, low: np.ndarray, high: np.ndarray
+) -> np.ndarray:
+    """`EstimatedState`'s observation (14,): the estimated state (7,), yaw wrapped and
+    clipped into `estimate_bounds`, then the env observation's reference."""
+    estimate = state.copy()
+    estimate[2] = wrap_angle(estimate[2])
+    np.clip(estimate, low, high, out=estimate)
+    return np.concatenate((estimate, observation[MEASUREMENT_SIZE:]))
 
 
 class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -58,11 +78,8 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if params is None:
             raise ValueError("EstimatedState needs an env with platform `params`")
         self.estimator = StateEstimator(params, tuning)
+        self._state_low, self._state_high = estimate_bounds(inner)
         low, high = inner.low.astype(np.float64), inner.high.astype(np.float64)
-        # The estimate is bounded like the env's measured pose and wheel speed and its
-        # reference velocities: [x, y, theta, omega_rw] from 0..3, velocities from 7..9.
-        order = [0, 1, 2, 7, 8, 9, 3]
-        self._state_low, self._state_high = low[order], high[order]
         self.observation_space = spaces.Box(
             np.concatenate((self._state_low, low[MEASUREMENT_SIZE:])),
             np.concatenate((self._state_high, high[MEASUREMENT_SIZE:])),
@@ -88,10 +105,7 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _observation(self, observation: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         state = self.estimator.state
         info["estimated_state"] = state
-        estimate = state.copy()
-        estimate[2] = wrap_angle(estimate[2])
-        np.clip(estimate, self._state_low, self._state_high, out=estimate)
-        return np.concatenate((estimate, observation[MEASUREMENT_SIZE:]))
+        return estimated_observation(state, observation, self._state_low, self._state_high)
 
 
 class ValveRateDecisions(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -118,6 +132,49 @@ class ValveRateDecisions(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return observation, total, terminated, truncated, info
 
 
+class ValveShield:
+    """The speed shield's rule (see `SpeedShield`) for a platform's nominal parameters.
+
+    `apply(form, action, estimated)` returns the action with the valves closed that would
+    push the estimated speed relative to the reference past ``speed_limit_m_s``, and which
+    valves it closed (bool per valve); `estimated` is `EstimatedState`'s observation (14,).
+    """
+
+    def __init__(self, nominal: PlatformParams, speed_limit_m_s: float):
+        if not (np.isfinite(speed_limit_m_s) and speed_limit_m_s > 0):
+            raise ValueError(f"speed_limit_m_s must be a positive number, got {speed_limit_m_s}")
+        self.speed_limit_m_s = float(speed_limit_m_s)
+        self._body_directions = PlatformModel(nominal).thruster_directions
+        slot_s = nominal.rates.steps_per_valve_slot * nominal.rates.physics_dt_s
+        self._speed_gain_per_valve_m_s = (
+            nominal.thrusters.nominal_thrust_n * slot_s / nominal.body.mass_kg
+        )
+
+    def apply(
+        self, form: ContinuousActions, action: Any, estimated: np.ndarray
+    ) -> tuple[Any, np.ndarray]:
+        """(the shielded action, the closed valves); an invalid action raises, unchanged."""
+        torque_nm, commanded = form.decode(action)
+        valves = np.array(commanded)
+        shielded = self.closed(valves, estimated)
+        if shielded.any():
+            action = form.encode(torque_nm, tuple(valves & ~shielded))
+        return action, shielded
+
+    def closed(self, valves: np.ndarray, estimated: np.ndarray) -> np.ndarray:
+        """The commanded `valves` (bool per valve) to close this slot."""
+        estimate, reference = estimated[:REFERENCE_SIZE], estimated[REFERENCE_SIZE:]
+        velocity_error = estimate[3:5] - reference[3:5]
+        c, s = np.cos(estimate[2]), np.sin(estimate[2])
+        world_directions = self._body_directions @ np.array([[c, s], [-s, c]])
+        delta_v = self._speed_gain_per_valve_m_s * world_directions[valves].sum(axis=0)
+        predicted = velocity_error + delta_v
+        speed, predicted_speed = np.linalg.norm(velocity_error), np.linalg.norm(predicted)
+        if predicted_speed <= self.speed_limit_m_s or predicted_speed <= speed:
+            return np.zeros_like(valves)
+        return valves & (world_directions @ predicted > 0.0)
+
+
 class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Closes the valves that would push the estimated speed past ``speed_limit_m_s``.
 
@@ -130,14 +187,13 @@ class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     positive component along ``e_v'`` is closed for that slot. Valves that brake, and
     the wheel torque, pass unchanged; the floor's slope can still push the platform past
     the limit. ``info["valves_shielded"]`` (bool per valve) says which valves were closed
-    on this decision. Observations, rewards and episode ends pass through.
+    on this decision. Observations, rewards and episode ends pass through. The rule is
+    `ValveShield`'s (the agent policy of `baselines.policies` runs the same one).
     """
 
     def __init__(self, env: gym.Env, speed_limit_m_s: float):
         gym.utils.RecordConstructorArgs.__init__(self, speed_limit_m_s=speed_limit_m_s)
         super().__init__(env)
-        if not (np.isfinite(speed_limit_m_s) and speed_limit_m_s > 0):
-            raise ValueError(f"speed_limit_m_s must be a positive number, got {speed_limit_m_s}")
         base = env.unwrapped
         if not isinstance(getattr(base, "action_form", None), ContinuousActions):
             raise ValueError("SpeedShield needs the floating-platform env's continuous actions")
@@ -146,13 +202,9 @@ class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "SpeedShield needs EstimatedState's observation Box(14,) inside, "
                 f"got {env.observation_space}"
             )
-        self.speed_limit_m_s = float(speed_limit_m_s)
-        nominal = base.nominal_params  # the shield knows the nominal platform, as the estimator
-        self._body_directions = PlatformModel(nominal).thruster_directions
-        slot_s = nominal.rates.steps_per_valve_slot * nominal.rates.physics_dt_s
-        self._speed_gain_per_valve_m_s = (
-            nominal.thrusters.nominal_thrust_n * slot_s / nominal.body.mass_kg
-        )
+        # The shield knows the nominal platform, as the estimator does.
+        self.shield = ValveShield(base.nominal_params, speed_limit_m_s)
+        self.speed_limit_m_s = self.shield.speed_limit_m_s
         self._observation = np.zeros(2 * REFERENCE_SIZE)
 
     def reset(
@@ -163,27 +215,10 @@ class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         form = self.env.unwrapped.action_form
-        torque_nm, commanded = form.decode(action)  # an invalid action raises here, unchanged
-        valves = np.array(commanded)
-        shielded = self._shielded(valves)
-        if shielded.any():
-            action = form.encode(torque_nm, tuple(valves & ~shielded))
+        action, shielded = self.shield.apply(form, action, self._observation)
         self._observation, reward, terminated, truncated, info = self.env.step(action)
         info["valves_shielded"] = shielded
         return self._observation, reward, terminated, truncated, info
-
-    def _shielded(self, valves: np.ndarray) -> np.ndarray:
-        """The commanded valves to close this slot (bool per valve)."""
-        estimate, reference = self._observation[:REFERENCE_SIZE], self._observation[REFERENCE_SIZE:]
-        velocity_error = estimate[3:5] - reference[3:5]
-        c, s = np.cos(estimate[2]), np.sin(estimate[2])
-        world_directions = self._body_directions @ np.array([[c, s], [-s, c]])
-        delta_v = self._speed_gain_per_valve_m_s * world_directions[valves].sum(axis=0)
-        predicted = velocity_error + delta_v
-        speed, predicted_speed = np.linalg.norm(velocity_error), np.linalg.norm(predicted)
-        if predicted_speed <= self.speed_limit_m_s or predicted_speed <= speed:
-            return np.zeros_like(valves)
-        return valves & (world_directions @ predicted > 0.0)
 
 
 GOAL_RELATIVE_SCALES = (
@@ -196,6 +231,8 @@ GOAL_RELATIVE_SCALES = (
     0.1,
     10.0,
 )  # m, m, -, -, m/s, m/s, rad/s, rad/s
+
+_SCALES = np.array(GOAL_RELATIVE_SCALES)
 
 
 class GoalRelativeObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
@@ -217,28 +254,32 @@ class GoalRelativeObservation(gym.ObservationWrapper, gym.utils.RecordConstructo
                 "GoalRelativeObservation needs EstimatedState's observation Box(14,) inside, "
                 f"got {inner}"
             )
-        self._scales = np.array(GOAL_RELATIVE_SCALES)
         self.observation_space = spaces.Box(-10.0, 10.0, (len(GOAL_RELATIVE_SCALES),), np.float32)
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
-        x, y, yaw, vx, vy, yaw_rate, wheel = observation[:REFERENCE_SIZE]
-        rx, ry, ryaw, rvx, rvy, ryaw_rate, rwheel = observation[REFERENCE_SIZE:]
-        c, s = np.cos(yaw), np.sin(yaw)
-        dx, dy, dvx, dvy = rx - x, ry - y, rvx - vx, rvy - vy
-        yaw_error = wrap_angle(ryaw - yaw)
-        relative = np.array(
-            (
-                c * dx + s * dy,
-                -s * dx + c * dy,
-                np.sin(yaw_error),
-                np.cos(yaw_error),
-                c * dvx + s * dvy,
-                -s * dvx + c * dvy,
-                ryaw_rate - yaw_rate,
-                wheel - rwheel,
-            )
+        return goal_relative_observation(observation)
+
+
+def goal_relative_observation(estimated: np.ndarray) -> np.ndarray:
+    """`GoalRelativeObservation`'s observation (8,) float32 of `EstimatedState`'s (14,)."""
+    x, y, yaw, vx, vy, yaw_rate, wheel = estimated[:REFERENCE_SIZE]
+    rx, ry, ryaw, rvx, rvy, ryaw_rate, rwheel = estimated[REFERENCE_SIZE:]
+    c, s = np.cos(yaw), np.sin(yaw)
+    dx, dy, dvx, dvy = rx - x, ry - y, rvx - vx, rvy - vy
+    yaw_error = wrap_angle(ryaw - yaw)
+    relative = np.array(
+        (
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            np.sin(yaw_error),
+            np.cos(yaw_error),
+            c * dvx + s * dvy,
+            -s * dvx + c * dvy,
+            ryaw_rate - yaw_rate,
+            wheel - rwheel,
         )
-        return np.clip(relative / self._scales, -10.0, 10.0).astype(np.float32)
+    )
+    return np.clip(relative / _SCALES, -10.0, 10.0).astype(np.float32)
 
 
 RANDOMIZATION_LEVELS = (0, 1, 2, 3)

@@ -164,9 +164,8 @@ def test_paper_stack_is_the_default_and_can_be_modified(tmp_path):
 
 
 def test_follower_options_are_refused_for_an_agent(tmp_path):
-    from baselines.evaluation import run_evaluation
     from baselines.reference_policy import StackConfig
 
     with pytest.raises(ValueError, match="apply to the reference policy"):
-        run_evaluation("ppo-goal", 1, 0, tmp_path, stack=StackConfig("mpc"))
+        experiments.run_montecarlo(1, 0, tmp_path, policy="ppo-goal", stack=StackConfig("mpc"))
     assert not (tmp_path / "summary.json").exists()

@@ -83,6 +83,8 @@ def synthetic_log(
         wall_s=0.0,
         nominal_thrust_n=10.0,
         rated_wheel_speed_rad_s=RATED_SPEED_RAD_S,
+        end_reason="time_limit",
+        final_errors=(0.0, 0.0),
     )
 
 

@@ -99,7 +99,10 @@ def test_platform_reset_option_is_checked_and_not_sticky():
     env.reset(seed=0)
     assert base.params is base.nominal_params
     smaller_floor = dataclasses.replace(
-        base.nominal_params, floor=dataclasses.replace(base.nominal_params.floor, size_m=(3.0, 3.0))
+        base.nominal_params,
+        floor=dataclasses.replace(
+            base.nominal_params.floor, size_m=(3.0, 3.0), start_half_extent_m=(1.0, 1.0)
+        ),
     )
     with pytest.raises(ValueError, match="floor differs"):
         env.reset(options={"platform": smaller_floor})

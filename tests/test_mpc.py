@@ -103,7 +103,7 @@ def test_first_move_is_the_discrete_time_varying_lqr() -> None:
     yaw, planned_input = plan.states[0, 2], plan.inputs[0]
     a, b = linearize_along(model, np.array([yaw]), planned_input[None, :])
     a, b = (m[0] for m in discretize(a, b, slot))
-    q, r = np.diag(weights.state_weights) * slot, np.diag(weights.input_weights) * slot
+    q, r = np.diag(weights.state_weights) * slot, np.diag(weights.input_weights_for(8)) * slot
     cost_to_go = follower.tvlqr.cost_to_go_at(settings.horizon_slots * slot)
     for _ in range(settings.horizon_slots):
         gain = -np.linalg.solve(r + b.T @ cost_to_go @ b, b.T @ cost_to_go @ a)

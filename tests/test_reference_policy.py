@@ -9,6 +9,7 @@ import pytest
 import ff_gym  # noqa: F401
 from baselines.episode import run_episode
 from baselines.planner import PlanningError
+from baselines.policies import ScriptedPolicy
 from baselines.reference_policy import ReferencePolicy, hold_trajectory
 from ff_gym.model import PlatformModel
 
@@ -52,7 +53,7 @@ def test_holds_the_origin_after_the_paper_impulse():
     env = gym.make("FloatingPlatformStabilize-v0", max_episode_steps=3000)
     policy = ReferencePolicy(env)
     controlled = run_episode(env, policy, seed=1)
-    uncontrolled = run_episode(env, None, seed=1)
+    uncontrolled = run_episode(env, ScriptedPolicy(env), seed=1)
     assert policy.trajectory.duration_s == pytest.approx(1.0)  # a hold, no plan
     distance, yaw = controlled.hold_errors(10.0)
     free_distance, free_yaw = uncontrolled.hold_errors(10.0)
@@ -66,7 +67,8 @@ def test_follows_a_given_trajectory_without_planning(env):
     hold = hold_trajectory(np.array([0.2, -0.1, 0.3, 0, 0, 0, WHEEL]), model, 5.0)
     policy = ReferencePolicy(env)
     observation, _ = env.reset(seed=2, options={"start_state": (0.2, -0.1, 0.3)})
-    assert policy.reset(observation, trajectory=hold) is hold
+    policy.reset(observation, trajectory=hold)
+    assert policy.trajectory is hold
     action = policy(observation)
     assert env.action_space.contains(action)
 

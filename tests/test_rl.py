@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from baselines import cli
-from baselines.rl import AgentPolicy, TrainConfig, train
+from baselines.rl import SavedAgent, TrainConfig, train
 from ff_gym.wrappers import make_learning_env
 
 
@@ -28,12 +28,12 @@ def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
     assert TrainConfig(**saved) == config  # the exact config, to repeat the run
     assert (tmp_path / "agent" / "evaluations.npz").exists()
     assert any((tmp_path / "agent" / "tb").iterdir())
-    agent = AgentPolicy.load(tmp_path / "agent")
+    agent = SavedAgent.load(tmp_path / "agent")
     env = make_learning_env()
     observation, _ = env.reset(seed=0)
-    action = agent(observation)
+    action = agent.decide(observation)
     assert env.action_space.contains(action)
-    assert np.array_equal(action, agent(observation))  # deterministic
+    assert np.array_equal(action, agent.decide(observation))  # deterministic
     cli.main(
         [
             "evaluate",
@@ -57,20 +57,12 @@ def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
         assert key in result
     assert result["episodes"] == 1 and result["algo"] == algo
     assert result["speed_limit_m_s"] == speed_limit_m_s
-    assert "valve_time_shielded_s" in result["episodes_detail"][0]
-
-
-def test_an_unknown_policy_name_is_refused_with_the_choices(tmp_path):
-    from baselines.evaluation import resolve_policy
-
-    assert resolve_policy("reference") == "reference"
-    with pytest.raises(FileNotFoundError, match="neither 'reference'"):
-        resolve_policy("no-such-agent")
+    assert "valve_time_shielded_s" in result["episodes_detail"][0]["shield"]
 
 
 def test_loading_something_that_is_not_an_agent_fails_clearly(tmp_path):
     with pytest.raises(FileNotFoundError, match="not a saved agent"):
-        AgentPolicy.load(tmp_path)
+        SavedAgent.load(tmp_path)
     with pytest.raises(ValueError, match="algo"):
         TrainConfig(algo="dqn")
 
@@ -89,7 +81,7 @@ def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
 
     parent_config = TrainConfig(timesteps=256, envs=1, eval_every_steps=256, eval_episodes=1)
     train(parent_config, tmp_path / "parent")
-    parent = AgentPolicy.load(tmp_path / "parent")
+    parent = SavedAgent.load(tmp_path / "parent")
     child_config = TrainConfig(
         timesteps=128,
         envs=1,
@@ -101,7 +93,7 @@ def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
         init_from=str(tmp_path / "parent"),
     )
     train(child_config, tmp_path / "child")
-    child = AgentPolicy.load(tmp_path / "child")
+    child = SavedAgent.load(tmp_path / "child")
     assert child.model.gamma == 0.998 and child.config == child_config
     assert child.model.num_timesteps > parent.model.num_timesteps  # it counted on
     parent_weights = parent.model.policy.state_dict()
@@ -126,7 +118,7 @@ def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path):
     assert summary["stopped_by_wall_budget"]
     assert 0 < summary["timesteps_done"] < config.timesteps
     assert summary["wall_s"] < 60.0  # stopped near the 4 s budget, not after 10M steps
-    agent = AgentPolicy.load(tmp_path / "agent")
+    agent = SavedAgent.load(tmp_path / "agent")
     assert agent.model.num_timesteps == summary["timesteps_done"]
     assert training_totals(tmp_path / "agent")[0] == summary["timesteps_done"]
 

@@ -136,7 +136,7 @@ def test_reference_is_the_trajectory(follower, plan):
 
 def test_gains_match_an_accurate_riccati_solution(follower, plan, model):
     q = np.diag(TVLQRWeights().state_weights)
-    r_inverse = 1.0 / np.array(TVLQRWeights().input_weights)
+    r_inverse = 1.0 / np.array(TVLQRWeights().input_weights_for(8))
 
     def minus_riccati_rate(t, s_flat):
         s = s_flat.reshape(7, 7)

@@ -1,0 +1,208 @@
+"""The policy seam: every controller of the platform has one shape, and one loader names them.
+
+A `Policy` acts on the env's own observation at the env rate (``Box(11,)``: measured x,
+y, yaw, wheel speed, then the reference's 7 numbers): ``reset(observation, info)`` at the
+start of an episode, then ``action = policy(observation)`` every step, ``describe()`` for
+summaries and ``episode_stats()`` for its own per-episode counters (a name -> stats with
+``summary()`` and ``pooled``, e.g. a follower's solve times). It may also have
+``trajectory`` and ``plan_time_s`` (a plan it follows) and ``estimator`` (whose
+``state`` is its estimate); `baselines.episode.run_episode` records them when present.
+
+- `baselines.reference_policy.ReferencePolicy`: the paper's stack, with any follower;
+- `AgentPolicy`: a trained agent behind everything it was trained behind;
+- `ScriptedPolicy`: replays given actions, then holds the valves closed (tests, the
+  uncontrolled run of the stabilize experiment).
+
+`load_policy(spec, env, stack)` resolves ``reference``, ``reference:FOLLOWER``, a shipped
+agent's name (a directory under ``baselines/agents``) or an agent directory.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from baselines.reference_policy import PAPER_STACK, StackConfig
+from baselines.rl import SavedAgent
+from ff_gym.actions import ContinuousActions
+from ff_gym.estimation import StateEstimator
+from ff_gym.wrappers import (
+    MEASUREMENT_SIZE,
+    ValveShield,
+    estimate_bounds,
+    estimated_observation,
+    goal_relative_observation,
+)
+
+SHIPPED_AGENTS = Path(__file__).parent / "agents"  # name/ -> model.zip, vecnormalize.pkl, ...
+
+
+class Policy(Protocol):
+    """A controller on the env's observation (see the module docstring)."""
+
+    def reset(self, observation: np.ndarray, info: dict[str, Any]) -> None: ...
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray: ...
+
+    def describe(self) -> dict[str, Any]: ...
+
+    def episode_stats(self) -> dict[str, Any]: ...
+
+
+class ScriptedPolicy:
+    """Replays `actions` (one per env step), then commands zero torque and closed valves."""
+
+    def __init__(self, env: Any, actions: Sequence[Any] = ()):
+        base = env.unwrapped
+        self._actions = list(actions)
+        self._idle = base.action_form.encode(0.0, (False,) * base.params.thrusters.count)
+        self._step = 0
+
+    def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
+        self._step = 0
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        step, self._step = self._step, self._step + 1
+        return self._actions[step] if step < len(self._actions) else self._idle
+
+    def describe(self) -> dict[str, Any]:
+        return {"policy": "scripted", "actions": len(self._actions)}
+
+    def episode_stats(self) -> dict[str, Any]:
+        return {}
+
+
+class ShieldStats:
+    """Per-episode counter of an agent's speed shield: the commanded valve time (s) it
+    closed (valves closed times the slot length, per decision)."""
+
+    def __init__(self, valve_time_shielded_s: float = 0.0):
+        self.valve_time_shielded_s = valve_time_shielded_s
+
+    def summary(self) -> dict[str, float]:
+        return {"valve_time_shielded_s": self.valve_time_shielded_s}
+
+    @classmethod
+    def pooled(cls, stats: Sequence[ShieldStats]) -> ShieldStats:
+        return cls(sum(s.valve_time_shielded_s for s in stats))
+
+
+class AgentPolicy:
+    """A saved agent (`baselines.rl.SavedAgent`) on the env's own observation, behind the
+    pipeline it was trained behind (`ff_gym.wrappers.make_learning_env`), computed by the
+    same functions as those wrappers:
+
+    the `StateEstimator` on the nominal platform, reset from the first measurement and
+    stepped every env step with the input this policy commanded (the torque as the env's
+    action form decodes it, nominal thrust for each valve it opened) and the measurement
+    (a measurement equal to the previous one bit for bit is a dropped sample); one
+    decision at every valve slot's start, held for the slot, from the clipped estimated
+    observation, relative to the goal, normalized, deterministic; the `ValveShield` when
+    the agent was trained with a speed limit.
+    """
+
+    def __init__(self, agent: SavedAgent, env: Any, name: str):
+        base = env.unwrapped
+        self.agent, self.config, self.name = agent, agent.config, name
+        self.action_form = base.action_form
+        if not isinstance(self.action_form, ContinuousActions):
+            raise ValueError(f"agent {name} needs the env's continuous actions")
+        if agent.model.action_space.shape != env.action_space.shape:
+            raise ValueError(
+                f"agent {name} acts on {agent.model.action_space.shape} actions; the env has "
+                f"{env.action_space.shape} (another platform's valve count?)"
+            )
+        nominal = base.nominal_params
+        self.estimator = StateEstimator(nominal)
+        self._low, self._high = estimate_bounds(env.observation_space)
+        limit = self.config.speed_limit_m_s
+        self._shield = None if limit is None else ValveShield(nominal, limit)
+        self._steps_per_slot = nominal.rates.steps_per_valve_slot
+        self._slot_s = self._steps_per_slot * base.dt
+        self._nominal_thrust = nominal.thrusters.nominal_thrust_n
+        self._commanded = np.zeros(1 + nominal.thrusters.count)
+        self._stats = ShieldStats()
+
+    @classmethod
+    def load(cls, directory: str | Path, env: Any) -> AgentPolicy:
+        """The agent saved in `directory` (see `SavedAgent.load`) on `env`."""
+        return cls(SavedAgent.load(directory), env, str(directory))
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: the agent's directory, algorithm, shield and training level."""
+        return {
+            "policy": self.name,
+            "algo": self.config.algo,
+            "speed_limit_m_s": self.config.speed_limit_m_s,
+            "trained_level": self.config.level,
+        }
+
+    def episode_stats(self) -> dict[str, Any]:
+        return {"shield": self._stats}
+
+    def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
+        measured = observation[:MEASUREMENT_SIZE]
+        self.estimator.reset(measured)
+        self._previous = measured.tolist()
+        self._step = 0
+        self._stats = ShieldStats()
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        measured = observation[:MEASUREMENT_SIZE]
+        if self._step > 0:
+            values = measured.tolist()
+            self.estimator.step(measured, self._commanded, fresh=values != self._previous)
+            self._previous = values
+        if self._step % self._steps_per_slot == 0:
+            self._decide(observation)
+        self._step += 1
+        return self._action
+
+    def _decide(self, observation: np.ndarray) -> None:
+        estimated = estimated_observation(self.estimator.state, observation, self._low, self._high)
+        action = self.agent.decide(goal_relative_observation(estimated))
+        if self._shield is not None:
+            action, shielded = self._shield.apply(self.action_form, action, estimated)
+            self._stats.valve_time_shielded_s += self._slot_s * int(np.sum(shielded))
+        torque_nm, valves = self.action_form.decode(action)
+        self._commanded[0] = torque_nm
+        self._commanded[1:] = np.array(valves) * self._nominal_thrust
+        self._action = action
+
+
+def load_policy(spec: str, env: Any, stack: StackConfig | None = None) -> Policy:
+    """The policy `spec` names, on `env`:
+
+    - ``reference``: the reference stack, assembled as `stack` (default the paper's);
+    - ``reference:FOLLOWER``: the reference stack with that follower (`stack` may set the
+      feed-forward and modulation);
+    - a shipped agent's name (a directory under ``baselines/agents``), or the directory
+      of an agent written by ``ff-gym train``: an `AgentPolicy`.
+
+    Raises one ValueError or FileNotFoundError line naming the problem.
+    """
+    name, _, follower = spec.partition(":")
+    if name == "reference":
+        stack = stack or PAPER_STACK
+        if follower:
+            stack = StackConfig(follower, stack.disturbance_feedforward, stack.modulation)
+        return stack.policy(env)
+    if stack is not None and stack != PAPER_STACK:
+        raise ValueError(
+            f"policy {spec!r} is an agent: the follower, feed-forward and modulation "
+            "options apply to the reference policy"
+        )
+    shipped = SHIPPED_AGENTS / spec
+    directory = shipped if spec and shipped.is_dir() else Path(spec)
+    if not directory.exists():
+        names = sorted(p.name for p in SHIPPED_AGENTS.iterdir() if p.is_dir())
+        raise FileNotFoundError(
+            f"policy {spec!r} is neither 'reference', 'reference:FOLLOWER', a shipped agent "
+            f"{names}, nor a directory written by `ff-gym train`"
+        )
+    if not directory.is_dir():
+        raise ValueError(f"policy {spec!r} is not a directory (an agent is a directory)")
+    return AgentPolicy.load(directory, env)
