@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from baselines.trajectory import Trajectory
-from ff_gym.sensors import wrap_angle
+from ff_gym.geometry import wrap_angle
 
 if TYPE_CHECKING:
     from baselines.policies import Policy

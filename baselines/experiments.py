@@ -29,6 +29,7 @@ from baselines.episode import EpisodeLog, pooled_stats, run_episode
 from baselines.planner import PlanningError, plan_trajectory
 from baselines.policies import ScriptedPolicy, load_policy
 from baselines.reference_policy import PAPER_STACK, StackConfig
+from ff_gym.geometry import world_to_body
 from ff_gym.wrappers import DomainRandomization
 
 FLOORS = ("random", "flat")
@@ -106,8 +107,7 @@ def slope_valve_time_s(log: EpisodeLog, env: gym.Env) -> float:
     dt = float(log.times_s[1] - log.times_s[0])
     for x, y, theta in log.states[:, :3]:
         gx, gy = base.heightmap.gradient(x, y)
-        c, s = math.cos(theta), math.sin(theta)
-        body_x, body_y = c * gx + s * gy, -s * gx + c * gy
+        body_x, body_y = world_to_body(gx, gy, theta)
         total += (abs(body_x) + abs(body_y)) * weight * dt
     return total / params.thrusters.nominal_thrust_n
 

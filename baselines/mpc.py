@@ -52,6 +52,7 @@ import numpy as np
 
 from baselines.trajectory import Trajectory
 from baselines.tvlqr import NO_WRENCH, YAW, TVLQRFollower, TVLQRWeights, linearize_along
+from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 
@@ -373,7 +374,7 @@ class MPCFollower:
         start, end = self._predicted
         expected = planned + start + fraction * (end - start)
         deviation = np.asarray(state, dtype=float) - expected
-        deviation[YAW] = math.remainder(deviation[YAW], 2 * math.pi)
+        deviation[YAW] = wrap_angle(deviation[YAW])
         command = self._first_input.copy()
         command[0] += self.tvlqr.gain_at(t)[0] @ deviation
         limit = self._model.params.wheel.torque_limit_nm
@@ -386,7 +387,7 @@ class MPCFollower:
         last = len(self._a) - horizon
         j = min(slot_index, last)
         error = np.asarray(state, dtype=float) - self._planned_states[j]
-        error[YAW] = math.remainder(error[YAW], 2 * math.pi)
+        error[YAW] = wrap_angle(error[YAW])
         steps = slice(j, j + horizon)
         problem.error.value = error
         problem.varying_a.value = self._varying_a[steps]

@@ -54,15 +54,15 @@ import numpy as np
 from baselines.followers import Follower, follower_entry
 from baselines.modulator import (
     SigmaDeltaModulator,
+    ThrustRedistribution,
     WrenchModulator,
-    opposing_valve_pairs,
-    redistribute_negative_thrust,
 )
 from baselines.planner import PlannerSettings, cached_planner
 from baselines.trajectory import Trajectory
 from baselines.tvlqr import NO_WRENCH
 from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.estimation import EstimatorTuning, StateEstimator
+from ff_gym.geometry import body_to_world
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.tasks import SuccessThresholds, TrackingTask, task_errors
 
@@ -188,7 +188,7 @@ class ReferencePolicy:
         self._nominal_thrust = thrusters.nominal_thrust_n
         self._torque_limit = params.wheel.torque_limit_nm
         self._steps_per_slot = params.rates.steps_per_valve_slot
-        self._pairs = opposing_valve_pairs(params)
+        self._redistribute = ThrustRedistribution.for_platform(params)
         self.modulator = (
             WrenchModulator.for_platform(params)
             if modulation == "wrench"
@@ -277,7 +277,7 @@ class ReferencePolicy:
 
     def _start_slot(self, command: np.ndarray) -> None:
         """Modulate the valves for the slot that starts now, and hold them."""
-        thrust = redistribute_negative_thrust(command[1:], self._pairs)
+        thrust = self._redistribute(command[1:])
         self._valves = self.modulator.step(thrust)
         self._commanded[1:] = self._valves
         self._commanded[1:] *= self._nominal_thrust
@@ -289,12 +289,11 @@ class ReferencePolicy:
         else:
             wrench = self.model.body_wrench_matrix[:, 1:] @ np.asarray(self.modulator.integrators)
             force_x, force_y, torque = wrench
-        yaw = self.estimator.state[2]
-        c, s = math.cos(yaw), math.sin(yaw)
+        world_x, world_y = body_to_world(force_x, force_y, self.estimator.state[2])
         body = self.params.body
         self._owed_velocity = [
-            (c * force_x - s * force_y) / body.mass_kg,
-            (s * force_x + c * force_y) / body.mass_kg,
+            world_x / body.mass_kg,
+            world_y / body.mass_kg,
             torque / body.yaw_inertia_kg_m2,
         ]
 

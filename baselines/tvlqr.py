@@ -37,6 +37,7 @@ import numpy as np
 import scipy.linalg
 
 from baselines.trajectory import Trajectory
+from ff_gym.geometry import world_to_body, wrap_angle
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 
@@ -335,13 +336,13 @@ class TVLQRFollower:
     def _law(self, t: float, x: np.ndarray) -> np.ndarray:
         if t >= self._duration:
             error = x - self._final_state
-            error[YAW] = _wrapped(error[YAW])
+            error[YAW] = wrap_angle(error[YAW])
             return self._final_gain @ error
         j, s = self._locate(t)
         powers, error = self._powers, self._error
         powers[1], powers[2], powers[3] = s, s * s, s * s * s
         np.subtract(x, np.dot(powers, self._state_polynomials[j]), out=error)
-        error[YAW] = _wrapped(error[YAW])
+        error[YAW] = wrap_angle(error[YAW])
         np.multiply(error, s, out=self._scaled_error)
         self._work[-1] = s
         return np.dot(self._control_matrices[j], self._work)
@@ -349,9 +350,8 @@ class TVLQRFollower:
     def _cancelling_thrust(self, yaw: float, wrench: Sequence[float]) -> np.ndarray:
         """Signed valve thrusts (N) whose wrench cancels the world `wrench` at `yaw`."""
         force_x, force_y, torque = wrench
-        c, s = math.cos(yaw), math.sin(yaw)
-        body = (-(c * force_x + s * force_y), -(-s * force_x + c * force_y), -torque)
-        return self._wrench_to_thrust @ np.array(body)
+        body_x, body_y = world_to_body(force_x, force_y, yaw)
+        return self._wrench_to_thrust @ np.array((-body_x, -body_y, -torque))
 
     def _locate(self, t: float) -> tuple[int, float]:
         """The Riccati grid interval j holding t < t_f, and t's local s in [0, 1] there."""
@@ -386,12 +386,6 @@ def _riccati_grid(knot_times: np.ndarray, step_s: float) -> np.ndarray:
         steps = max(1, math.ceil((end - start) / step_s))
         pieces.append(np.linspace(start, end, steps + 1)[1:])
     return np.concatenate(pieces)
-
-
-def _wrapped(angle: float) -> float:
-    """Angle (rad) wrapped to [-pi, pi)."""
-    wrapped = (angle + math.pi) % (2 * math.pi) - math.pi
-    return wrapped - 2 * math.pi if wrapped >= math.pi else wrapped
 
 
 def _checked_time(t: float) -> float:

@@ -11,9 +11,9 @@ from gymnasium import spaces
 
 from ff_gym.actions import ContinuousActions
 from ff_gym.estimation import EstimatorTuning, StateEstimator
+from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
 from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams
-from ff_gym.sensors import wrap_angle
 
 MEASUREMENT_SIZE = 4  # env observation: [x, y, theta, omega_rw] measured, then the reference
 REFERENCE_SIZE = 7
@@ -165,8 +165,10 @@ class ValveShield:
         """The commanded `valves` (bool per valve) to close this slot."""
         estimate, reference = estimated[:REFERENCE_SIZE], estimated[REFERENCE_SIZE:]
         velocity_error = estimate[3:5] - reference[3:5]
-        c, s = np.cos(estimate[2]), np.sin(estimate[2])
-        world_directions = self._body_directions @ np.array([[c, s], [-s, c]])
+        directions = self._body_directions
+        world_directions = np.column_stack(
+            body_to_world(directions[:, 0], directions[:, 1], estimate[2], np)
+        )
         delta_v = self._speed_gain_per_valve_m_s * world_directions[valves].sum(axis=0)
         predicted = velocity_error + delta_v
         speed, predicted_speed = np.linalg.norm(velocity_error), np.linalg.norm(predicted)
@@ -264,17 +266,13 @@ def goal_relative_observation(estimated: np.ndarray) -> np.ndarray:
     """`GoalRelativeObservation`'s observation (8,) float32 of `EstimatedState`'s (14,)."""
     x, y, yaw, vx, vy, yaw_rate, wheel = estimated[:REFERENCE_SIZE]
     rx, ry, ryaw, rvx, rvy, ryaw_rate, rwheel = estimated[REFERENCE_SIZE:]
-    c, s = np.cos(yaw), np.sin(yaw)
-    dx, dy, dvx, dvy = rx - x, ry - y, rvx - vx, rvy - vy
     yaw_error = wrap_angle(ryaw - yaw)
     relative = np.array(
         (
-            c * dx + s * dy,
-            -s * dx + c * dy,
+            *world_to_body(rx - x, ry - y, yaw, np),
             np.sin(yaw_error),
             np.cos(yaw_error),
-            c * dvx + s * dvy,
-            -s * dvx + c * dvy,
+            *world_to_body(rvx - vx, rvy - vy, yaw, np),
             ryaw_rate - yaw_rate,
             wheel - rwheel,
         )
