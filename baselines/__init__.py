@@ -1,4 +1,5 @@
 """The paper's classical stack (planner, TVLQR, Sigma-Delta modulator, reference policy).
 
-Not built yet: this is issue 3 of the tracker. Nothing here is importable beyond this package.
+Also the MPC follower (`followers`), the policy seam and its loader (`policies`), the
+episode runner (`episode`), the paper's experiments, RL training and the `ff-gym` CLI.
 """

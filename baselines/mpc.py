@@ -1,4 +1,4 @@
-"""A linear time-varying MPC follower about a planned trajectory (issue 6; the paper's
+"""A linear time-varying MPC follower about a planned trajectory (the paper's
 future work), with the wheel's momentum and the thrusters' true propellant cost in it.
 
 Every valve slot (10 Hz) `MPCFollower` solves, over a horizon of ``N`` slots,

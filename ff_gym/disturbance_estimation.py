@@ -10,7 +10,7 @@ base class, the input's acceleration from the same eq. 3 (`_input_accelerations`
 
 `disturbance_wrench` gives the estimate as a force (N, world frame) and a torque (N m).
 A step costs a few tens of microseconds (10 x 10 matrices): it is meant for followers
-that use the estimate (issue 6's MPC, the reference policy's feed-forward option).
+that use the estimate (the MPC follower, the reference policy's feed-forward option).
 """
 
 from __future__ import annotations

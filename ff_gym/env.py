@@ -178,7 +178,8 @@ class FloatingPlatformEnv(gym.Env):
     ``sensor_dropout``, ``disturbances``), which another plant does not take.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # one frame a step
+    # One frame a step: 100 on REACSA; each env sets its own platform's physics rate.
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
     def __init__(
         self,
@@ -202,6 +203,7 @@ class FloatingPlatformEnv(gym.Env):
         else:
             params = load_platform(platform, platform_overrides)
         self.params = self.nominal_params = params
+        self.metadata = {**self.metadata, "render_fps": round(params.rates.physics_hz)}
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.render_mode = render_mode

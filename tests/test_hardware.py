@@ -19,11 +19,14 @@ from link_support import START, Watcher
 from mcap.reader import make_reader
 
 from baselines.reference_policy import ReferencePolicy
+from ff_gym.sensors import Sensors
+from ff_gym.simulated_plant import SimulatedPlant
 from hardware import messages
 from hardware.config import load_link_config
 from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
 from hardware.link import Attachment
 from hardware.mcap_log import read_messages
+from hardware.plant import LinkPlant
 
 GOAL = (0.0, 0.0, 0.0)
 HERE = Path(__file__).parent
@@ -65,6 +68,12 @@ def test_registered_for_gym_make_with_the_simulated_spaces(emulator):
     try:
         assert env.observation_space == simulated.observation_space
         assert env.action_space == simulated.action_space
+        # The platform behind the link: no simulation built, the parent's reset and step.
+        base = env.unwrapped
+        assert isinstance(base.plant, LinkPlant) and base.heightmap is None
+        assert not any(isinstance(v, (SimulatedPlant, Sensors)) for v in vars(base.plant).values())
+        assert "reset" not in vars(HardwareFloatingPlatformEnv)
+        assert "step" not in vars(HardwareFloatingPlatformEnv)
         _, reset_info = env.reset()
         simulated.reset(seed=0)
         simulated_info = simulated.step(IDLE)[4]

@@ -259,3 +259,9 @@ def test_the_default_goal_task_starts_inside_the_platforms_own_start_box():
     env = gym.make("FloatingPlatform-v0", platform=PLATFORMS_DIR / "hexa.toml")
     starts = np.array([env.reset(seed=seed)[1]["state"][:2] for seed in range(200)])
     assert np.all(np.abs(starts) <= (1.0, 1.5)) and np.all(np.abs(starts).max(axis=0) > (0.9, 1.4))
+
+
+def test_the_env_renders_at_its_platforms_physics_rate():
+    env = gym.make("FloatingPlatform-v0", platform=PLATFORMS_DIR / "hexa.toml")
+    assert env.unwrapped.metadata["render_fps"] == 50
+    assert gym.make("FloatingPlatform-v0").unwrapped.metadata["render_fps"] == 100
