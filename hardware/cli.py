@@ -21,11 +21,7 @@ def _emulate(args: argparse.Namespace) -> None:
 def _deploy(args: argparse.Namespace) -> None:
     from hardware.deploy import exit_line, run_deploy
 
-    try:
-        summary, status = run_deploy(args)
-    except KeyboardInterrupt:  # before the env existed: nothing was commanded
-        print("ff-gym deploy: interrupted before the platform was connected", file=sys.stderr)
-        raise SystemExit(130) from None
+    summary, status = run_deploy(args)
     print(json.dumps(summary, indent=2, default=str))
     line = exit_line(summary, status, args.out)
     if line is not None:
@@ -35,7 +31,7 @@ def _deploy(args: argparse.Namespace) -> None:
 
 def register(commands: Any) -> None:
     """Add ``emulate`` and ``deploy`` to the ``ff-gym`` subparsers."""
-    from baselines.cli import add_stack_arguments  # deploy runs the reference stack
+    from baselines.cli import add_stack_arguments, platform_file  # deploy runs any policy
     from hardware.deploy import positive_seconds
     from hardware.emulator import build_parser
 
@@ -55,7 +51,7 @@ def register(commands: Any) -> None:
         "--target", default="emulator", help="'emulator' or the lab's link CONFIG (TOML)"
     )
     deploy.add_argument(
-        "--platform", type=Path, default=None, help="platform TOML (default: REACSA's)"
+        "--platform", type=platform_file, default=None, help="platform TOML (default: REACSA's)"
     )
     deploy.add_argument("--start", type=float, nargs=3, default=(0.3, 0.2, 0.0))
     deploy.add_argument("--goal", type=float, nargs=3, default=(0.0, 0.0, 0.0))

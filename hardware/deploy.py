@@ -8,13 +8,15 @@ runs behind; this module is where ``hardware`` imports ``baselines``.
 
 A pre-run checklist is printed first, then a progress line at least every
 `PROGRESS_EVERY_S` seconds. The episode ends by the task (success), a safety stop, the time
-limit (``--max-seconds``, default the task's), or SIGINT / SIGTERM: the valves close at
-once, the episode ends at the next step. In every case ``--out`` receives
-``summary.json`` (the metrics of `baselines.episode.EpisodeLog.summary`, with
-``end_reason`` and, after a signal, ``signal``), ``trace.npz`` (each step's observation
-and action) and the complete MCAP log. Exit status: 0 when the episode ran to success or
-its time limit, 1 after a safety stop or an error, 128 + the signal's number after a signal
-(130 for Ctrl-C, 143 for SIGTERM), each with one line on stderr.
+limit (``--max-seconds``, default the task's), an error, or SIGINT / SIGTERM: the valves
+close at once, the episode ends at the next step (before the first step, the run stops
+where it is). In every case ``--out`` receives ``summary.json`` (``end_reason``; the
+metrics of `baselines.episode.EpisodeLog.summary` once an episode ran; ``signal``,
+``safety_stop`` or ``error`` when one ended it); once the platform is connected also the
+complete MCAP log, and once the policy is loaded ``trace.npz`` (each step's observation
+and action). Exit status: 0 when the episode ended by success or its time limit, 128 +
+the signal's number after a signal (130 for Ctrl-C, 143 for SIGTERM), 1 otherwise (a
+safety stop, leaving the floor, an error), each but 0 with one line on stderr.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -37,10 +40,12 @@ import numpy as np
 from hardware.env import HardwareFloatingPlatformEnv
 
 PROGRESS_EVERY_S = 5.0
+NORMAL_ENDS = ("success", "time_limit")  # the episode ends that exit with status 0
 
 
-class StopRequestedError(Exception):
-    """A signal arrived before the episode's first step (while connecting or resetting)."""
+class StopRequestedError(BaseException):
+    """A signal arrived before the episode's first step (while connecting, loading the
+    policy or resetting); a BaseException, so that no ``except Exception`` swallows it."""
 
 
 def free_port() -> int:
@@ -70,28 +75,32 @@ def emulator_process(
         floor,
         *(["--platform", str(platform)] if platform is not None else []),
     ]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
-    try:
-        line = process.stdout.readline()
-        if line.strip() != "ready":
-            raise RuntimeError(f"the emulator did not start (it printed {line!r})")
-        yield process
-    finally:
-        if process.poll() is None:
-            process.terminate()
-            try:
+    with tempfile.TemporaryFile(mode="w+") as errors:
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True)
+        try:
+            line = process.stdout.readline()
+            if line.strip() != "ready":
                 process.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+                errors.seek(0)
+                last = (errors.read().strip().splitlines() or [line.strip()])[-1]
+                raise RuntimeError(f"the emulator did not start: {last}")
+            yield process
+        finally:
+            if process.poll() is None:
+                process.terminate()
+                try:
+                    process.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
 
 
 class RecordingPolicy:
     """Passes a policy through and keeps each observation it saw and action it gave."""
 
-    def __init__(self, policy: Any, action_size: int):
+    def __init__(self, policy: Any, env: HardwareFloatingPlatformEnv):
         self.policy = policy
-        self.action_size = action_size
+        self._sizes = (env.observation_space.shape[0], env.action_space.shape[0])
         self.observations: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
 
@@ -108,22 +117,28 @@ class RecordingPolicy:
         return action
 
     def save(self, path: Path) -> None:
-        """Observations (T, 11) and actions (T, n) as ``trace.npz``, atomically."""
+        """Observations (T, observation size) and actions (T, action size) as an ``.npz``
+        file, atomically (T may be 0)."""
         partial = path.with_suffix(".partial.npz")
+        observation_size, action_size = self._sizes
         steps = len(self.actions)
         np.savez(
             partial,
-            observations=np.array(self.observations, dtype=np.float64).reshape(steps, -1),
-            actions=np.array(self.actions, dtype=np.float32).reshape(steps, self.action_size),
+            observations=np.array(self.observations, np.float64).reshape(steps, observation_size),
+            actions=np.array(self.actions, np.float32).reshape(steps, action_size),
         )
         os.replace(partial, path)
 
 
 class SignalStop:
-    """SIGINT and SIGTERM close the valves at once and end the episode at its next step."""
+    """SIGINT and SIGTERM close the valves at once and end the episode at its next step;
+    before the first step (connecting, loading, resetting) they raise `StopRequestedError`.
+    Installed before anything starts; `attach` gives it the env (and takes the handlers
+    back from the env's plant, which installs its own); `restore` puts the previous
+    handlers back."""
 
-    def __init__(self, env: HardwareFloatingPlatformEnv):
-        self.env = env
+    def __init__(self) -> None:
+        self.env: HardwareFloatingPlatformEnv | None = None
         self.signum: int | None = None
         self.stepping = False
         self._previous = {
@@ -131,10 +146,18 @@ class SignalStop:
             for signum in (signal.SIGINT, signal.SIGTERM)
         }
 
+    def attach(self, env: HardwareFloatingPlatformEnv) -> None:
+        self.env = env
+        for signum in self._previous:
+            signal.signal(signum, self._on_signal)
+
     def _on_signal(self, signum: int, frame: Any) -> None:
-        self.env.stop()
-        self.signum = signum
+        if self.env is not None:
+            self.env.stop()
+        if self.signum is None:
+            self.signum = signum
         if not self.stepping:
+            self.stepping = True  # raise once; a second signal only closes the valves again
             raise StopRequestedError
 
     def __call__(self) -> bool:
@@ -198,10 +221,8 @@ def checklist(env: HardwareFloatingPlatformEnv, policy: str, target: str) -> str
 
 def run_deploy(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     """Run one episode; returns the summary and the exit status (see the module docstring)."""
-    from baselines.cli import stack_config
-    from baselines.episode import run_episode
+    stop = SignalStop()  # first: a signal from here on ends the run with its summary
     from baselines.experiments import write_summary
-    from baselines.policies import load_policy
 
     args.out.mkdir(parents=True, exist_ok=True)
     start, goal = tuple(args.start), tuple(args.goal)
@@ -210,53 +231,57 @@ def run_deploy(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
         "target": args.target,
         "policy": args.policy,
         "dry_run": args.dry_run,
-        "mcap_log": str(log_path),
+        "mcap_log": None,
     }
-    status = 0
-    with contextlib.ExitStack() as stack:
-        if args.target == "emulator":
-            port = free_port()
-            stack.enter_context(emulator_process(port, start, args.floor, args.platform))
-            env_kwargs: dict[str, Any] = {"connect_port": port}
-        else:
-            env_kwargs = {"link_config": Path(args.target)}
-        env = HardwareFloatingPlatformEnv(
-            dry_run=args.dry_run,
-            log_path=log_path,
-            platform=args.platform,
-            max_episode_s=args.max_seconds,
-            **env_kwargs,
-        )
-        stack.callback(env.close)
-        stop = SignalStop(env)
-        stack.callback(stop.restore)
-        progress = ProgressLine()
-        policy = RecordingPolicy(None, env.action_space.shape[0])
-        try:
-            policy.policy = load_policy(args.policy, env, stack_config(args))
-            summary.update(policy.describe())
+    recorder: RecordingPolicy | None = None
+    try:
+        from baselines.cli import stack_config
+        from baselines.episode import run_episode
+        from baselines.policies import load_policy
+
+        with contextlib.ExitStack() as stack:
+            stack.callback(stop.restore)  # last: after the env has closed its log
+            if args.target == "emulator":
+                port = free_port()
+                stack.enter_context(emulator_process(port, start, args.floor, args.platform))
+                env_kwargs: dict[str, Any] = {"connect_port": port}
+            else:
+                env_kwargs = {"link_config": Path(args.target)}
+            env = HardwareFloatingPlatformEnv(
+                dry_run=args.dry_run,
+                log_path=log_path,
+                platform=args.platform,
+                max_episode_s=args.max_seconds,
+                **env_kwargs,
+            )
+            stack.callback(env.close)
+            stop.attach(env)
+            summary["mcap_log"] = str(log_path)
+            progress = ProgressLine()
+            recorder = RecordingPolicy(load_policy(args.policy, env, stack_config(args)), env)
+            summary.update(recorder.describe())
             print(checklist(env, args.policy, args.target), flush=True)
             log = run_episode(
                 env,
-                policy,
+                recorder,
                 options={"start_state": start, "goal_state": goal},
                 on_step=progress,
                 should_stop=stop,
             )
+            env.stop()
             summary.update(log.summary(), safety_stop=progress.last.get("safety_stop"))
-        except StopRequestedError:
-            summary["end_reason"] = "stopped"
-        except Exception as error:  # the valves are closed by the env; say why, keep the logs
-            summary.update(end_reason="error", error=f"{type(error).__name__}: {error}")
-            status = 1
-        if stop.signum is not None:
-            summary["signal"] = signal.Signals(stop.signum).name
-            status = 128 + stop.signum
-        elif summary.get("end_reason") == "safety_stop":
-            status = 1
-        env.stop()
-        policy.save(args.out / "trace.npz")
-        write_summary(args.out, summary)
+    except StopRequestedError:
+        summary["end_reason"] = "stopped"
+    except Exception as error:  # the env has closed the valves; say why, keep what was logged
+        summary.update(end_reason="error", error=f"{type(error).__name__}: {error}")
+    if stop.signum is not None:
+        summary["signal"] = signal.Signals(stop.signum).name
+        status = 128 + stop.signum
+    else:
+        status = 0 if summary.get("end_reason") in NORMAL_ENDS else 1
+    write_summary(args.out, summary)
+    if recorder is not None:
+        recorder.save(args.out / "trace.npz")
     return summary, status
 
 
@@ -268,8 +293,10 @@ def exit_line(summary: dict[str, Any], status: int, out: Path) -> str | None:
         why = f"stopped by {summary['signal']}"
     elif summary.get("end_reason") == "safety_stop":
         why = f"safety stop ({summary.get('safety_stop')})"
+    elif summary.get("end_reason") == "error":
+        why = summary["error"]
     else:
-        why = summary.get("error", summary.get("end_reason", "failed"))
+        why = f"the episode ended by {summary.get('end_reason')}"
     return f"ff-gym deploy: {why}; valves closed; summary in {out / 'summary.json'}"
 
 

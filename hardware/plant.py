@@ -162,6 +162,7 @@ class LinkPlant:
         margin = params.body.radius_m + config.safety.stopping_distance_m
         self.geofence = (half_x - margin, half_y - margin)
         self._heartbeats = 0
+        self._stopped = False
         self._valves = self._closed_valves
         self._open_time = np.zeros(self._count)
         self._age_s = math.inf
@@ -184,7 +185,9 @@ class LinkPlant:
         raise SystemExit(128 + signum)
 
     def stop(self) -> None:
-        """All valves closed and zero wheel torque, now."""
+        """All valves closed and zero wheel torque, now and at every step until the next
+        reset (the stop latches: a step already under way cannot reopen them)."""
+        self._stopped = True
         if self._closed:
             return
         stamp = time.time_ns()
@@ -243,6 +246,7 @@ class LinkPlant:
         if start is not None:
             measurement = self._check_start(start(rng) if callable(start) else start)
         measurement = self._spin_up_wheel(self.params.wheel.start_speed_rad_s)
+        self._stopped = False
         self._valves = self._closed_valves
         self._open_time = np.zeros(self._count)
         self._pose_count = self._pose.read()[2]
@@ -336,9 +340,10 @@ class LinkPlant:
             self._deadline_ns = wake_ns
         stamp = time.time_ns()
         limit = self.params.wheel.torque_limit_nm
-        torque_nm = min(max(torque_nm, -limit), limit)
-        if valves is not None:
-            self._valves = self._closed_valves if self.dry_run else valves
+        torque_nm = 0.0 if self._stopped else min(max(torque_nm, -limit), limit)
+        if valves is not None or self._stopped:
+            closed = self.dry_run or self._stopped or valves is None
+            self._valves = self._closed_valves if closed else valves
             self._valves_out.publish(messages.valve_command(self._valves, stamp))
         self._torque_out.publish(messages.wheel_torque_command(torque_nm, stamp))
         self._heartbeats += 1

@@ -183,3 +183,42 @@ def test_the_six_valve_platform_runs_end_to_end_through_emulator_and_deploy(tmp_
         if m.topic == topics.valve_command
     ]
     assert commands and all(len(c) == 6 for c in commands) and any(any(c) for c in commands)
+
+
+def test_a_policy_the_loader_cannot_name_ends_in_one_line_with_a_summary(tmp_path, capsys):
+    assert deploy("--policy", "no-such-agent", "--out", str(tmp_path)) == 1
+    stderr = capsys.readouterr().err
+    assert "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1].startswith("ff-gym deploy: FileNotFoundError: policy")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["end_reason"] == "error" and "no-such-agent" in summary["error"]
+    assert not (tmp_path / "trace.npz").exists()  # no policy, no trace
+    assert Path(summary["mcap_log"]).is_file()  # the platform was connected: its log is there
+
+
+def test_a_platform_away_from_the_start_is_refused_with_a_summary(emulator, tmp_path, capsys):
+    link = loopback_link_file(tmp_path, emulator[0])
+    status = deploy("--target", str(link), "--start", "1.0", "1.0", "0.0", "--out", str(tmp_path))
+    assert status == 1
+    assert "not at the start" in capsys.readouterr().err.strip().splitlines()[-1]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["end_reason"] == "error" and "SafetyStopError" in summary["error"]
+    trace = np.load(tmp_path / "trace.npz")
+    assert trace["actions"].shape == (0, 9) and trace["observations"].shape == (0, 11)
+
+
+def test_a_signal_before_the_first_step_stops_the_run_with_its_summary(tmp_path):
+    """Ctrl-C while the emulator starts, the policy loads or the plan is made."""
+    command = [sys.executable, "-m", "baselines.cli", "deploy", "--out", str(tmp_path)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert process.stdout.readline().startswith("Pre-run checklist")
+        process.send_signal(signal.SIGINT)  # now: resetting or planning, before any step
+        _, stderr = process.communicate(timeout=20)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130 and "Traceback" not in stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["end_reason"] == "stopped" and summary["signal"] == "SIGINT"
+    assert np.load(tmp_path / "trace.npz")["actions"].shape[0] <= 1

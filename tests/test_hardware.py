@@ -311,3 +311,26 @@ def test_an_unknown_transport_is_refused_in_one_line():
     config = load_link_config(overrides={"link.transport": "dds"})
     with pytest.raises(LinkError, match=r"link.transport 'dds' is not one of \['zenoh'\]"):
         HardwareFloatingPlatformEnv(link_config=config)
+
+
+def test_a_stop_latches_until_the_next_reset(emulator, observer):
+    """After `stop` (a signal, a safety stop) no step reopens a valve or drives the wheel."""
+    topics = load_link_config().topics
+    commands = Watcher(observer, topics.valve_command, messages.VALVE_COMMAND_TYPE)
+    torques = Watcher(observer, topics.wheel_torque, messages.WHEEL_TORQUE_TYPE)
+    env = HardwareFloatingPlatformEnv(connect_port=emulator[0])
+    try:
+        env.reset(options={"start_state": START})
+        open_all = np.ones(9, dtype=np.float32)
+        env.step(open_all)
+        assert commands.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
+        env.stop()
+        for _ in range(15):
+            env.step(open_all)
+        time.sleep(0.1)
+        assert not any(commands.last().open) and torques.last().torque_nm == 0.0
+        env.reset(options={"start_state": START})
+        env.step(open_all)
+        assert commands.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
+    finally:
+        env.close()
