@@ -13,7 +13,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from baselines.trajectory import Trajectory
+from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.geometry import wrap_angle
+from ff_gym.model import STATE_DIM
 
 if TYPE_CHECKING:
     from baselines.policies import Policy
@@ -100,7 +102,7 @@ class EpisodeLog:
         last `last_s` seconds."""
         window = self.times_s >= self.times_s[-1] - last_s
         goal = self.references[-1] if np.all(np.isfinite(self.references[-1])) else None
-        target = goal if goal is not None else np.zeros(7)
+        target = goal if goal is not None else np.zeros(STATE_DIM)
         distance = np.hypot(*(self.states[window, :2] - target[:2]).T)
         yaw = np.abs(wrap_angle(self.states[window, 2] - target[2]))
         return float(np.max(distance)), float(np.max(yaw))
@@ -182,7 +184,7 @@ def run_episode(
 
     ``policy.reset(observation, info)``, then ``policy(observation)`` each step.
     ``progress(total_steps)``, if given, makes a progress bar (e.g. tqdm) updated per step
-    (total 0 when the env has no step limit); ``on_step(info)`` is called after every
+    (total: the env's time limit in steps, 0 without one); ``on_step(info)`` is called after every
     ``env.step``; ``should_stop()`` is polled before every step, and True ends the
     episode cleanly (``end_reason`` "stopped"). Otherwise the episode ends by "success",
     "off_floor", "safety_stop" (``info["safety_stop"]`` set), "time_limit" (truncated) or
@@ -196,16 +198,18 @@ def run_episode(
     plan = getattr(policy, "trajectory", None)
     estimator = getattr(policy, "estimator", None)
     rows: dict[str, list] = {name: [] for name in ("t", "x", "m", "e", "v", "tau")}
-    no_estimate = np.full(7, np.nan)
+    no_estimate = np.full(STATE_DIM, np.nan)
 
     def record(observation: np.ndarray, info: dict[str, Any]) -> None:
         rows["t"].append(info["time_s"])
         rows["x"].append(info["state"])
-        rows["m"].append(observation[:4])
+        rows["m"].append(observation[:MEASUREMENT_SIZE])
         rows["v"].append(info["valves_open"])
         rows["tau"].append(info["wheel_torque_nm"])
 
     limit = getattr(env.spec, "max_episode_steps", None) if env.spec else None
+    if limit is None and math.isfinite(base.max_episode_s):
+        limit = round(base.max_episode_s / base.dt)
     bar = progress(limit or 0) if progress is not None else None
     record(observation, info)
     terminated = truncated = stopped = False
@@ -233,7 +237,7 @@ def run_episode(
     references = (
         np.array([plan.state_at(t) for t in times])
         if plan is not None
-        else np.full((len(times), 7), np.nan)
+        else np.full((len(times), STATE_DIM), np.nan)
     )
     success = bool(terminated and info.get("is_success"))
     return EpisodeLog(

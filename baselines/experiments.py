@@ -409,7 +409,7 @@ def run_line(
         "start_state": start,
         "reference": {"times_s": plan.times, "states": plan.states},
     }
-    policy = stack.policy(env, trajectory=plan)  # the tracking task follows this plan
+    policy = load_policy("reference", env, stack, trajectory=plan)  # the task follows it
     log = run_episode(env, policy, seed=seed, options=options, progress=progress)
     position_error, yaw_error = log.tracking_errors()
     optimal = plan.valve_on_time_s(params.thrusters.nominal_thrust_n)

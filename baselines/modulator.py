@@ -175,6 +175,7 @@ class SigmaDeltaModulator:
         nominal_thrust_n: float,
         slot_s: float,
         threshold_fraction: float = 1.0,
+        wrench_matrix: np.ndarray | None = None,
     ):
         if not isinstance(valve_count, numbers.Integral) or valve_count < 1:
             raise ValueError(f"valve_count: must be a positive integer, got {valve_count!r}")
@@ -190,17 +191,20 @@ class SigmaDeltaModulator:
         self._pulse_n_s = self._nominal_thrust_n * self._slot_s
         self._threshold_n_s = self._threshold_fraction * self._pulse_n_s
         self._integrators = [0.0] * self._valve_count
+        self._wrench_matrix = wrench_matrix
 
     @classmethod
     def for_platform(
         cls, params: PlatformParams, threshold_fraction: float = 1.0
     ) -> SigmaDeltaModulator:
-        """A modulator with the platform's valve count, nominal thrust and valve slot."""
+        """A modulator with the platform's valve count, nominal thrust, valve slot and
+        body wrench matrix (for `owed_wrench_n_s`)."""
         return cls(
             params.thrusters.count,
             params.thrusters.nominal_thrust_n,
             1.0 / params.rates.valve_hz,
             threshold_fraction,
+            PlatformModel(params).body_wrench_matrix[:, 1:],
         )
 
     @property
@@ -216,6 +220,14 @@ class SigmaDeltaModulator:
     def integrators(self) -> tuple[float, ...]:
         """Desired minus delivered impulse (N s) per valve, after the last step."""
         return tuple(self._integrators)
+
+    @property
+    def owed_wrench_n_s(self) -> np.ndarray:
+        """Desired minus delivered body wrench impulse [Fx, Fy, Tz] after the last step:
+        the integrators through the body wrench matrix (needs ``wrench_matrix``)."""
+        if self._wrench_matrix is None:
+            raise ValueError("owed_wrench_n_s needs the modulator's wrench_matrix")
+        return self._wrench_matrix @ np.asarray(self._integrators)
 
     def reset(self) -> None:
         """Zero every integrator (a new run)."""

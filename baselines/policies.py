@@ -27,10 +27,11 @@ import numpy as np
 
 from baselines.reference_policy import PAPER_STACK, StackConfig
 from baselines.rl import SavedAgent
+from baselines.trajectory import Trajectory
 from ff_gym.actions import ContinuousActions
+from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import StateEstimator
 from ff_gym.wrappers import (
-    MEASUREMENT_SIZE,
     ValveShield,
     estimate_bounds,
     estimated_observation,
@@ -173,10 +174,14 @@ class AgentPolicy:
         self._action = action
 
 
-def load_policy(spec: str, env: Any, stack: StackConfig | None = None) -> Policy:
+def load_policy(
+    spec: str, env: Any, stack: StackConfig | None = None, trajectory: Trajectory | None = None
+) -> Policy:
     """The policy `spec` names, on `env`:
 
-    - ``reference``: the reference stack, assembled as `stack` (default the paper's);
+    - ``reference``: the reference stack, assembled as `stack` (default the paper's),
+      following `trajectory` in every episode if given (a tracking task's plan) instead of
+      planning;
     - ``reference:FOLLOWER``: the reference stack with that follower (`stack` may set the
       feed-forward and modulation);
     - a shipped agent's name (a directory under ``baselines/agents``), or the directory
@@ -189,7 +194,9 @@ def load_policy(spec: str, env: Any, stack: StackConfig | None = None) -> Policy
         stack = stack or PAPER_STACK
         if follower:
             stack = StackConfig(follower, stack.disturbance_feedforward, stack.modulation)
-        return stack.policy(env)
+        return stack.policy(env, trajectory)
+    if trajectory is not None:
+        raise ValueError(f"policy {spec!r} is an agent: it follows no given trajectory")
     if stack is not None and stack != PAPER_STACK:
         raise ValueError(
             f"policy {spec!r} is an agent: the follower, feed-forward and modulation "

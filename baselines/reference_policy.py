@@ -61,12 +61,12 @@ from baselines.planner import PlannerSettings, cached_planner
 from baselines.trajectory import Trajectory
 from baselines.tvlqr import NO_WRENCH
 from ff_gym.disturbance_estimation import DisturbanceEstimator
+from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.tasks import SuccessThresholds, TrackingTask, task_errors
 
-MEASUREMENT_SIZE = 4  # observation: measured [x, y, theta, omega_rw], then the reference
 MODULATIONS = ("valve", "wrench")  # per-valve Sigma-Delta (paper), or jointly in wrench space
 
 
@@ -284,11 +284,7 @@ class ReferencePolicy:
         self._slot_action = self.action_form.encode(0.0, self._valves)
         # The velocity the modulator still owes (desired minus delivered impulse), as a
         # body wrench impulse rotated to the world at the current yaw; once per slot.
-        if isinstance(self.modulator, WrenchModulator):
-            force_x, force_y, torque = self.modulator.owed_wrench_n_s
-        else:
-            wrench = self.model.body_wrench_matrix[:, 1:] @ np.asarray(self.modulator.integrators)
-            force_x, force_y, torque = wrench
+        force_x, force_y, torque = self.modulator.owed_wrench_n_s
         world_x, world_y = body_to_world(force_x, force_y, self.estimator.state[2])
         body = self.params.body
         self._owed_velocity = [

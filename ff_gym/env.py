@@ -121,6 +121,7 @@ from ff_gym.tasks import (
 )
 
 ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference")
+MEASUREMENT_SIZE = 4  # observation: measured x, y, yaw, wheel speed; then the reference
 # Bounds of a reference's velocities (observation space): far beyond what 20 N moves on the floor.
 MAX_REFERENCE_SPEED_M_S = 2.0
 MAX_REFERENCE_YAW_RATE_RAD_S = 2.0 * math.pi

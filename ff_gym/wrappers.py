@@ -10,13 +10,13 @@ import numpy as np
 from gymnasium import spaces
 
 from ff_gym.actions import ContinuousActions
+from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
-from ff_gym.model import PlatformModel
+from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 
-MEASUREMENT_SIZE = 4  # env observation: [x, y, theta, omega_rw] measured, then the reference
-REFERENCE_SIZE = 7
+REFERENCE_SIZE = STATE_DIM  # the env's observation: the measurement, then the reference
 
 
 def estimate_bounds(observation_space: spaces.Box) -> tuple[np.ndarray, np.ndarray]:

@@ -141,8 +141,8 @@ def test_a_tracking_task_on_the_platform_tracks_its_reference(emulator):
     )
     try:
         observation, info = env.reset()
-        policy = load_policy("reference", env)
-        policy.reset(observation, info, trajectory=plan)
+        policy = load_policy("reference", env, trajectory=plan)
+        policy.reset(observation, info)
         errors, to_end = [], []
         truncated = terminated = False
         while not (terminated or truncated):

@@ -315,3 +315,16 @@ def test_wrench_modulator_rejects_bad_thrust(thrust, message):
 def test_wrench_modulator_rejects_a_price_outside_zero_one(price):
     with pytest.raises(ValueError, match="pulse_price"):
         WrenchModulator.for_platform(load_platform(), price)
+
+
+def test_sigma_delta_reports_the_wrench_impulse_it_still_owes():
+    """Its integrators (desired minus delivered impulse per valve) through the wrench matrix."""
+    params = load_platform()
+    wrench = PlatformModel(params).body_wrench_matrix[:, 1:]
+    modulator = SigmaDeltaModulator.for_platform(params)
+    demand = np.array([3.0, 0.0, 7.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+    modulator.step(demand)  # 0.3, 0.7 and 0.1 N s owed on valves 0, 2 and 5; nothing fires
+    np.testing.assert_allclose(modulator.owed_wrench_n_s, wrench @ (demand * 0.1), atol=1e-12)
+    assert np.any(modulator.owed_wrench_n_s != 0.0)
+    with pytest.raises(ValueError, match="needs the modulator's wrench_matrix"):
+        _ = SigmaDeltaModulator(8, 10.0, 0.1).owed_wrench_n_s
