@@ -3,18 +3,21 @@
 Prints one JSON object:
 
 - ``plan_s_median``, ``plan_s_max``: wall time of `plan_trajectory` (both stages) over 20
-  seeded random Monte Carlo problems (start x~U[-2,2], y~U[-4,4], theta~U[-pi,pi], goal
-  the origin), the NLP built beforehand (``build_s``, once per platform and settings);
+  seeded random Monte Carlo problems (starts drawn as the goal task draws them, in the
+  platform's start box: on REACSA x~U[-2,2], y~U[-4,4], theta~U[-pi,pi]; goal the
+  origin), the NLP built beforehand (``build_s``, once per platform and settings);
 - ``tvlqr_s_median``: computing the TVLQR gains for each of those plans;
-- ``tick_us_median``: one controller tick of `ReferencePolicy` (estimator step, TVLQR
-  control, and the modulator on slot starts), timed over the first 3000 steps of an
-  episode with the env's observations recorded beforehand, median of per-block means.
+- ``tick_us_median``: one controller tick of the reference policy (estimator step,
+  TVLQR control, and the modulator on slot starts), timed over the first 3000 steps of
+  an episode (or all of it, if shorter) with the env's observations recorded beforehand,
+  median of per-block means.
 
-Run: ``python benchmarks/stack_speed.py`` (about a minute).
+Run: ``python benchmarks/stack_speed.py [--platform FILE]`` (about a minute).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import time
@@ -24,9 +27,10 @@ import numpy as np
 
 import ff_gym  # noqa: F401  (registers the envs)
 from baselines.planner import PlannerSettings, cached_planner
-from baselines.reference_policy import ReferencePolicy
+from baselines.policies import load_policy
 from baselines.tvlqr import TVLQRFollower
 from ff_gym.params import load_platform
+from ff_gym.tasks import GoalPoseTask
 
 PROBLEMS = 20
 TICKS = 3000
@@ -34,18 +38,20 @@ BLOCK = 100
 
 
 def main() -> None:
-    params = load_platform()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--platform", default=None, help="platform TOML (default: REACSA's)")
+    args = parser.parse_args()
+    params = load_platform(args.platform)
     started = time.perf_counter()
     planner = cached_planner(params, PlannerSettings())
     build_s = time.perf_counter() - started
     rng = np.random.default_rng(2024)
     wheel = params.wheel.start_speed_rad_s
     goal = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, wheel])
+    task = GoalPoseTask.for_floor(params.floor)
     plan_times, gain_times, plans = [], [], []
     for _ in range(PROBLEMS):
-        start = np.array(
-            [rng.uniform(-2, 2), rng.uniform(-4, 4), rng.uniform(-np.pi, np.pi), 0, 0, 0, wheel]
-        )
+        start = np.array(task.sample_start(rng, wheel))
         started = time.perf_counter()
         plan = planner.plan(start, goal)
         plan_times.append(time.perf_counter() - started)
@@ -54,17 +60,19 @@ def main() -> None:
         gain_times.append(time.perf_counter() - started)
         plans.append(plan)
 
-    env = gym.make("FloatingPlatform-v0")
-    policy = ReferencePolicy(env)
-    observation, _ = env.reset(seed=3)
+    env = gym.make("FloatingPlatform-v0", platform=params)
+    policy = load_policy("reference", env)
+    observation, info = env.reset(seed=3)
     observations = [observation]
-    policy.reset(observation)
+    policy.reset(observation, info)
     for _ in range(TICKS):
-        observation, *_ = env.step(policy(observation))
+        observation, _, terminated, truncated, _ = env.step(policy(observation))
         observations.append(observation)
+        if terminated or truncated:
+            break
     policy.reset(observations[0], trajectory=policy.trajectory)
     block_means = []
-    for block in range(TICKS // BLOCK):
+    for block in range(len(observations) // BLOCK):
         chunk = observations[block * BLOCK : (block + 1) * BLOCK]
         started = time.perf_counter()
         for observation in chunk:
