@@ -65,7 +65,7 @@ from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world
 from ff_gym.model import STATE_DIM, PlatformModel
-from ff_gym.tasks import SuccessThresholds, TrackingTask, task_errors
+from ff_gym.tasks import SuccessThresholds, task_errors
 
 MODULATIONS = ("valve", "wrench")  # per-valve Sigma-Delta (paper), or jointly in wrench space
 
@@ -182,7 +182,7 @@ class ReferencePolicy:
         )
         self.success = success or SuccessThresholds()
         self.quantization_feedback = quantization_feedback
-        self._tracking_task = isinstance(base.task, TrackingTask)
+        self._base = base  # its task, this episode's (a reset may give it a new reference)
         self._given_trajectory = trajectory
         thrusters = params.thrusters
         self._nominal_thrust = thrusters.nominal_thrust_n
@@ -227,8 +227,8 @@ class ReferencePolicy:
         if trajectory is None:
             trajectory = self._given_trajectory
         if trajectory is None:
-            if self._tracking_task:
-                raise ValueError("a tracking task needs the trajectory to follow")
+            if len(self._base.task.reference_states()):
+                raise ValueError("a task that follows a reference needs the trajectory to follow")
             start = np.zeros(STATE_DIM)
             start[[0, 1, 2, 6]] = measured
             goal = observation[MEASUREMENT_SIZE:]

@@ -17,7 +17,7 @@ __all__ = [
     "load_platform",
 ]
 
-# Each task's time limit is the env's, in seconds (`ff_gym.env.DEFAULT_EPISODE_S`).
+# Each task's time limit is the env's, in seconds (`ff_gym.tasks.Task.episode_s`).
 register(
     id="FloatingPlatform-v0",
     entry_point="ff_gym.env:FloatingPlatformEnv",

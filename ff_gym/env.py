@@ -1,11 +1,13 @@
-"""FloatingPlatform: an air-bearing platform with 8 binary thrusters and a reaction wheel.
+"""FloatingPlatform: an air-bearing platform with binary thrusters and a reaction wheel.
 
-The platform of Bredenbeck et al. (ESA's REACSA): a 221.67 kg stack floating on a 4.8 m x
-9.0 m epoxy floor, pushed by eight cold-gas valves (10 N each, open or closed for whole
-100 ms slots) and turned by a reaction wheel. The floor is slightly uneven (up to 1 mm/m),
-which pushes the platform with up to 2.2 N. The env steps a plant (`ff_gym.plant`): by default
-`ff_gym.simulated_plant.SimulatedPlant`, pymunk at 100 Hz; `hardware.env` steps the real
-platform through the same env.
+By default the platform of Bredenbeck et al. (ESA's REACSA): a 221.67 kg stack floating
+on a 4.8 m x 9.0 m epoxy floor, pushed by eight cold-gas valves (10 N each, open or closed
+for whole 100 ms slots) and turned by a reaction wheel. The floor is slightly uneven (up
+to 1 mm/m), which pushes the platform with up to 2.2 N. The env steps a plant
+(`ff_gym.plant`): by default `ff_gym.simulated_plant.SimulatedPlant`, pymunk at the
+platform's physics rate (100 Hz on REACSA); `hardware.env` steps the real platform through
+the same env. Another platform file (``platform=``) sets every count, size and rate below;
+the numbers given are REACSA's (n = 8 valves, 10 steps a slot).
 
 ## Action space (``action_type``; see `ff_gym.actions`)
 
@@ -108,15 +110,10 @@ from ff_gym.plant import Plant, PlantStep, StartSpec
 from ff_gym.sensors import SensorOptions
 from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant
 from ff_gym.tasks import (
-    GoalPoseTask,
-    ReferenceTrajectory,
-    StabilizeTask,
     SuccessThresholds,
     Task,
-    TaskError,
-    TrackingTask,
     as_state,
-    straight_line_reference,
+    make_task,
     task_errors,
 )
 
@@ -125,8 +122,6 @@ MEASUREMENT_SIZE = 4  # observation: measured x, y, yaw, wheel speed; then the r
 # Bounds of a reference's velocities (observation space): far beyond what 20 N moves on the floor.
 MAX_REFERENCE_SPEED_M_S = 2.0
 MAX_REFERENCE_YAW_RATE_RAD_S = 2.0 * math.pi
-# Default time limit of an episode per task (s): the paper's Monte Carlo allows 140 s.
-DEFAULT_EPISODE_S = {"goal": 150.0, "stabilize": 120.0, "tracking": 150.0}
 PlantFactory = Callable[[PlatformParams], Plant]
 
 
@@ -144,29 +139,6 @@ class RewardWeights:
     failure_penalty: float = 10.0
     overspeed_per_m: float = 0.0
     speed_limit_m_s: float = 0.1
-
-
-def make_task(task: str | Task, params: PlatformParams, reference: Any = None) -> Task:
-    """A task object from its name ("goal", "stabilize", "tracking") or as given."""
-    if not isinstance(task, str):
-        return task
-    if task == "goal":
-        return GoalPoseTask.for_floor(params.floor)
-    if task == "stabilize":
-        return StabilizeTask()
-    if task == "tracking":
-        return TrackingTask(_as_reference(reference, params))
-    raise ValueError(f"task must be 'goal', 'stabilize' or 'tracking', got {task!r}")
-
-
-def _as_reference(reference: Any, params: PlatformParams) -> ReferenceTrajectory:
-    if reference is None:
-        return straight_line_reference(params.wheel.start_speed_rad_s)
-    if isinstance(reference, ReferenceTrajectory):
-        return reference
-    if isinstance(reference, dict) and set(reference) == {"times_s", "states"}:
-        return ReferenceTrajectory(reference["times_s"], reference["states"])
-    raise TaskError("reference must be a ReferenceTrajectory or {'times_s': ..., 'states': ...}")
 
 
 class FloatingPlatformEnv(gym.Env):
@@ -210,12 +182,11 @@ class FloatingPlatformEnv(gym.Env):
         self.render_mode = render_mode
         self.task = make_task(task, params, reference)
         self._fence = self._floor_fence(params)
-        if isinstance(self.task, TrackingTask):
-            self._check_reference(self.task.reference.states, "reference")
+        self._check_reference(self.task.reference_states(), "reference")
         self.reward_weights = reward_weights or RewardWeights()
         self.success = success or SuccessThresholds()
         if max_episode_s is None:
-            max_episode_s = DEFAULT_EPISODE_S.get(getattr(self.task, "name", ""), math.inf)
+            max_episode_s = self.task.episode_s
         if not max_episode_s > 0:
             raise ValueError(f"max_episode_s must be > 0, got {max_episode_s}")
         self.max_episode_s = float(max_episode_s)
@@ -286,10 +257,8 @@ class FloatingPlatformEnv(gym.Env):
         wheel_speed = self.params.wheel.start_speed_rad_s
         task = self.task
         if "reference" in options:
-            if not isinstance(task, TrackingTask):
-                raise ValueError("reset option 'reference' needs the tracking task")
-            task = TrackingTask(_as_reference(options["reference"], self.params), task.settle_s)
-            self._check_reference(task.reference.states, "reference")
+            task = task.with_reference(options["reference"], wheel_speed)
+            self._check_reference(task.reference_states(), "reference")
         start, goal = self._pose_options(options)
         plant_options = {k: options[k] for k in self.plant.reset_options if k in options}
         episode = self.plant.episode_options(plant_options, task.disturbances())
@@ -323,7 +292,7 @@ class FloatingPlatformEnv(gym.Env):
         random start on a plant that cannot place the platform: there it starts where it is."""
         if start is not None:
             return start
-        if not self.plant.places_start and isinstance(task, GoalPoseTask):
+        if not self.plant.places_start and task.random_start:
             return None
         wheel_speed = self.params.wheel.start_speed_rad_s
         return lambda rng: task.sample_start(rng, wheel_speed)
@@ -464,9 +433,7 @@ class FloatingPlatformEnv(gym.Env):
         self._commanded_input = np.array((0.0, *[self._nominal_thrust * v for v in valves]))
 
     def _reference_at(self, time_s: float) -> tuple[float, ...]:
-        if isinstance(self.task, TrackingTask):
-            return self.task.reference(time_s)
-        return self._goal
+        return self.task.reference_at(time_s, self._goal)
 
     def _potential_of(self, errors) -> float:
         weights = self.reward_weights

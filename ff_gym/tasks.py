@@ -1,7 +1,11 @@
 """Tasks: where an episode starts, what the platform should do, and when it has done it.
 
-A task gives the start state, the reference state at each time (7 numbers, the same layout
-as the state), the error terms against it, and whether the episode ends on success.
+A task (`Task`) gives the start state (``sample_start``; ``random_start`` says whether it
+is drawn), the reference state at each time (``reference_at``: 7 numbers, the same layout
+as the state), the disturbances it applies, when it ends (``end_time_s``), its default
+time limit (``episode_s``, s) and whether the episode ends on success. `TASKS` maps a
+task's name to its factory (``factory(params, reference)``): a new task is one class and
+one entry there.
 
 - `GoalPoseTask`: the paper's Monte Carlo: start at rest in the floor's start box
   (`GoalPoseTask.for_floor`; on REACSA the paper's x~U[-2,2], y~U[-4,4]), theta~U[-pi,pi];
@@ -18,15 +22,16 @@ Success is the paper's (sec. IV-A): distance < 0.05 m, speed < 0.05 m/s, yaw err
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from ff_gym.disturbances import Disturbance, ImpulseDisturbance
 from ff_gym.geometry import CubicHermite, wrap_angle
 from ff_gym.model import STATE_DIM
-from ff_gym.params import FloorParams
+from ff_gym.params import FloorParams, PlatformParams
 
 
 @dataclass(frozen=True)
@@ -65,6 +70,9 @@ def task_errors(state: tuple[float, ...], reference: tuple[float, ...]) -> TaskE
     )
 
 
+NO_REFERENCE = np.zeros((0, STATE_DIM))  # a pose task's reference states: none
+
+
 class TaskError(ValueError):
     """A task is configured with bad values (shape, NaN, ordering)."""
 
@@ -93,6 +101,8 @@ class GoalPoseTask:
     goal: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = "goal"
     terminate_on_success: bool = True
+    random_start: bool = True
+    episode_s: float = 150.0  # the paper's Monte Carlo allows 140 s
 
     @classmethod
     def for_floor(
@@ -109,6 +119,15 @@ class GoalPoseTask:
     def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
         return as_state(self.goal, "goal", wheel_speed)
 
+    def reference_at(self, time_s: float, goal: tuple[float, ...]) -> tuple[float, ...]:
+        return goal
+
+    def reference_states(self) -> np.ndarray:
+        return NO_REFERENCE
+
+    def with_reference(self, reference: Any, wheel_speed: float) -> Task:
+        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
+
     def disturbances(self) -> list[Disturbance]:
         return []
 
@@ -124,12 +143,23 @@ class StabilizeTask:
     disturbance: Disturbance = field(default_factory=ImpulseDisturbance.paper)
     name: str = "stabilize"
     terminate_on_success: bool = False
+    random_start: bool = False
+    episode_s: float = 120.0
 
     def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]:
         return as_state(self.pose, "start", wheel_speed)
 
     def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
         return as_state(self.pose, "goal", wheel_speed)
+
+    def reference_at(self, time_s: float, goal: tuple[float, ...]) -> tuple[float, ...]:
+        return goal
+
+    def reference_states(self) -> np.ndarray:
+        return NO_REFERENCE
+
+    def with_reference(self, reference: Any, wheel_speed: float) -> Task:
+        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
 
     def disturbances(self) -> list[Disturbance]:
         return [self.disturbance]
@@ -220,12 +250,23 @@ class TrackingTask:
     settle_s: float = 15.0
     name: str = "tracking"
     terminate_on_success: bool = False
+    random_start: bool = False
+    episode_s: float = 150.0
 
     def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]:
         return self.reference(0.0)
 
     def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
         return self.reference(self.reference.duration_s)
+
+    def reference_at(self, time_s: float, goal: tuple[float, ...]) -> tuple[float, ...]:
+        return self.reference(time_s)
+
+    def reference_states(self) -> np.ndarray:
+        return self.reference.states
+
+    def with_reference(self, reference: Any, wheel_speed: float) -> TrackingTask:
+        return TrackingTask(as_reference(reference, wheel_speed), self.settle_s)
 
     def disturbances(self) -> list[Disturbance]:
         return []
@@ -234,4 +275,59 @@ class TrackingTask:
         return self.reference.duration_s + self.settle_s
 
 
-Task = GoalPoseTask | StabilizeTask | TrackingTask
+class Task(Protocol):
+    """What the env asks of a task (see the module docstring)."""
+
+    name: str
+    terminate_on_success: bool
+    random_start: bool
+    episode_s: float
+
+    def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]: ...
+
+    def default_goal(self, wheel_speed: float) -> tuple[float, ...]: ...
+
+    def reference_at(self, time_s: float, goal: tuple[float, ...]) -> tuple[float, ...]: ...
+
+    def reference_states(self) -> np.ndarray:
+        """The states (n, 7) a reference passes through (none for a pose task)."""
+        ...
+
+    def with_reference(self, reference: Any, wheel_speed: float) -> Task:
+        """This task with another reference (the ``reference`` reset option)."""
+        ...
+
+    def disturbances(self) -> list[Disturbance]: ...
+
+    def end_time_s(self) -> float: ...
+
+
+def as_reference(reference: Any, wheel_speed_rad_s: float) -> ReferenceTrajectory:
+    """A tracking reference: a `ReferenceTrajectory`, ``{"times_s": ..., "states": ...}``,
+    or None for `straight_line_reference` at the platform's wheel speed."""
+    if reference is None:
+        return straight_line_reference(wheel_speed_rad_s)
+    if isinstance(reference, ReferenceTrajectory):
+        return reference
+    if isinstance(reference, dict) and set(reference) == {"times_s", "states"}:
+        return ReferenceTrajectory(reference["times_s"], reference["states"])
+    raise TaskError("reference must be a ReferenceTrajectory or {'times_s': ..., 'states': ...}")
+
+
+# name -> factory(params, reference): the env's ``task="name"``.
+TASKS: dict[str, Callable[[PlatformParams, Any], Task]] = {
+    "goal": lambda params, reference: GoalPoseTask.for_floor(params.floor),
+    "stabilize": lambda params, reference: StabilizeTask(),
+    "tracking": lambda params, reference: TrackingTask(
+        as_reference(reference, params.wheel.start_speed_rad_s)
+    ),
+}
+
+
+def make_task(task: str | Task, params: PlatformParams, reference: Any = None) -> Task:
+    """A task from its name in `TASKS` (``reference`` is the tracking task's), or as given."""
+    if not isinstance(task, str):
+        return task
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {tuple(TASKS)}, got {task!r}")
+    return TASKS[task](params, reference)

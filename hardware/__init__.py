@@ -3,8 +3,9 @@
 ``gym.make("hardware:FloatingPlatformHardware-v0", link_config="lab.toml")`` imports this
 package and makes `hardware.env.HardwareFloatingPlatformEnv` (goal task, 150 s limit), the
 same spaces and info as ``FloatingPlatform-v0``. Modules: `config` (link TOML), `messages`
-(ROS 2 types, CDR), `link` (rmw_zenoh conventions), `mcap_log`, `emulator`, `env`,
-`deploy`, `cli` (``ff-gym emulate`` and ``ff-gym deploy``). Needs the ``hardware`` extra.
+(ROS 2 types, CDR), `link` (the transport seam; zenoh with rmw_zenoh's conventions),
+`mcap_log`, `plant` (the platform behind the link), `env`, `emulator`, `deploy`, `cli`
+(``ff-gym emulate`` and ``ff-gym deploy``). Needs the ``hardware`` extra.
 """
 
 from gymnasium.envs.registration import register

@@ -471,3 +471,14 @@ def test_stable_baselines3_trains_on_the_unwrapped_default_spaces(algorithm):
 def test_bad_constructor_arguments_raise(kwargs, message):
     with pytest.raises(ValueError, match=message):
         gym.make("FloatingPlatform-v0", **kwargs)
+
+
+def test_tasks_come_from_one_registry_with_their_own_time_limits():
+    from ff_gym.tasks import TASKS
+
+    limits = {name: FloatingPlatformEnv(task=name).max_episode_s for name in TASKS}
+    assert limits == {"goal": 150.0, "stabilize": 120.0, "tracking": 150.0}
+    with pytest.raises(
+        ValueError, match=r"task must be one of \('goal', 'stabilize', 'tracking'\)"
+    ):
+        FloatingPlatformEnv(task="orbit")
