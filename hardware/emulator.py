@@ -11,8 +11,9 @@ the motion-capture pose (``PoseStamped``, the sensors' noise on), the wheel stat
 Commands are applied as a valve driver does:
 
 - a valve command opens its valves for one valve slot (100 ms on REACSA), starting at the
-  next physics step once the current slot has run out (a command that arrives early waits for the slot end);
-  a slot with no new command keeps the last one while the deadman allows;
+  next physics step once the current slot has run out (a command that arrives early waits
+  for the slot end); a slot with no new command keeps the last one while the deadman
+  allows;
 - the deadman: when no valve command has come for ``safety.deadman_s`` (300 ms by
   default), every valve closes and the wheel torque drops to zero until commands return;
 - the e-stop topic (``std_msgs/Bool``): true closes every valve and zeroes the torque
