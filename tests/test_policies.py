@@ -72,9 +72,13 @@ def test_the_agent_and_the_reference_give_the_same_metrics_record():
     assert agent_keys == set(reference.summary()) - {"tvlqr"}
     assert agent.summary()["plan_duration_s"] != agent.summary()["plan_duration_s"]  # NaN
     assert agent.policy["policy"].endswith("ppo-goal") and agent.policy["algo"] == "ppo"
-    # wheel saturation is measured from the 100 Hz states for every policy
+    # wheel saturation: the env-rate steps whose true wheel speed is at rated or stopped
+    rated = env.unwrapped.params.wheel.rated_speed_rad_s
     for log in (agent, reference):
-        assert log.summary()["wheel_saturated_s"] == log.wheel_saturated_s()
+        speeds = np.abs(log.states[:, 6])
+        steps = np.count_nonzero((speeds >= rated - 1e-6) | (speeds <= 1e-6))
+        assert log.summary()["wheel_saturated_s"] == pytest.approx(steps * env.unwrapped.dt)
+        assert len(speeds) == len(log.times_s) == round(log.times_s[-1] / env.unwrapped.dt) + 1
 
 
 def test_the_loader_resolves_every_kind_of_name():
