@@ -66,3 +66,21 @@ def register(commands: Any) -> None:
     add_stack_arguments(deploy, thrust_spread=False)
     deploy.add_argument("--out", type=Path, default=Path("out") / "deploy")
     deploy.set_defaults(func=_deploy)
+    _register_make_test_certs(commands)
+
+
+def _make_test_certs(args: argparse.Namespace) -> None:
+    from hardware.security import run_from_arguments
+
+    run_from_arguments(args)
+
+
+def _register_make_test_certs(commands: Any) -> None:
+    """Add ``make-test-certs`` (hardware.security) to the ``ff-gym`` subparsers."""
+    from hardware.security import build_parser
+
+    make_certs = commands.add_parser(
+        "make-test-certs", help="TEST certificates and router rules for the link's security"
+    )
+    build_parser(make_certs)
+    make_certs.set_defaults(func=_make_test_certs)

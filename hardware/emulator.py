@@ -8,25 +8,26 @@ given by ``--platform`` and publishes
 the motion-capture pose (``PoseStamped``, the sensors' noise on), the wheel state
 (``JointState``: speed and applied torque) and the valve state it applies.
 
-Commands are applied as a valve driver does:
+Commands are applied as a lab's valve driver must apply them (`hardware.valve_driver`):
+on receipt (valves a command opens mid-slot wait for the slot's end, 100 ms slots on
+REACSA), a slot with no new command keeps the last one; old or backlogged commands are
+dropped; the deadman (``safety.deadman_s``) and the e-stop close
+every valve at once and latch, with the wheel torque at zero: the controller's re-arm
+(``topics.rearm``, sent at each reset) clears the deadman, only the operator (SIGUSR1 to
+this process) clears the e-stop. The wheel torque command applies from the next step,
+within the motor's limits.
 
-- a valve command opens its valves for one valve slot (100 ms on REACSA), starting at the
-  next physics step once the current slot has run out (a command that arrives early waits
-  for the slot end); a slot with no new command keeps the last one while the deadman
-  allows;
-- the deadman: when no valve command has come for ``safety.deadman_s`` (300 ms by
-  default), every valve closes and the wheel torque drops to zero until commands return;
-- the e-stop topic (``std_msgs/Bool``): true closes every valve and zeroes the torque
-  until a false arrives;
-- the wheel torque command applies from the next step, within the motor's limits.
-
-It prints ``ready`` on stdout when its topics are declared, and stops cleanly on SIGINT or
-SIGTERM (valves closed first).
+It listens on ``tcp/127.0.0.1:PORT`` (``--listen-port``) as the router of its own graph,
+and joins the lab's router from ``--config`` only with ``--join-lab-router`` (so that a
+rehearsal never publishes simulated poses into the real graph). It prints ``ready`` on
+stdout when its topics are declared, stops cleanly on SIGINT or SIGTERM (valves closed
+first), and prints the driver's counts as one JSON line when it stops.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import signal
 import sys
@@ -42,6 +43,7 @@ from ff_gym.simulated_plant import SimulatedPlant
 from hardware import messages
 from hardware.config import LinkConfig, load_link_config
 from hardware.link import Received, open_link
+from hardware.valve_driver import ValveDriver
 
 
 class PlatformEmulator:
@@ -60,16 +62,18 @@ class PlatformEmulator:
         self.plant = SimulatedPlant(params, floor)
         start = (*start_pose, 0.0, 0.0, 0.0, params.wheel.start_speed_rad_s)
         self.plant.reset(np.random.default_rng(seed), start, self.plant.episode_options({}, ()))
-        self.closed = (False,) * params.thrusters.count
         self.dt = params.rates.physics_dt_s
-        self.steps_per_slot = params.rates.steps_per_valve_slot
+        safety = config.safety
+        self.driver = ValveDriver(
+            params.thrusters.count,
+            1.0 / params.rates.valve_hz,
+            self.dt / 2,
+            safety.deadman_s,
+            safety.max_command_age_s,
+        )
         self._lock = threading.Lock()
-        self._pending_valves: tuple[bool, ...] | None = None
-        self._last_valve_command_ns = 0
         self._torque_nm = 0.0
-        self._estop = False
         self._stop = threading.Event()
-        self.applied_valves = self.closed
         self.link = open_link(config, messages.codec_for(params.thrusters.count))
         topics, qos = config.topics, config.qos
         reliable = qos.measurements == "reliable"
@@ -81,12 +85,17 @@ class PlatformEmulator:
         self.link.subscribe(topics.valve_command, messages.VALVE_COMMAND_TYPE, self._on_valves)
         self.link.subscribe(topics.wheel_torque, messages.WHEEL_TORQUE_TYPE, self._on_torque)
         self.link.subscribe(topics.estop, messages.ESTOP_TYPE, self._on_estop)
+        self.link.subscribe(topics.rearm, messages.ESTOP_TYPE, self._on_rearm)
+
+    @property
+    def applied_valves(self) -> tuple[bool, ...]:
+        return self.driver.applied
 
     def _on_valves(self, received: Received) -> None:
         valves = tuple(bool(v) for v in received.message.open)
+        stamp = messages.stamp_to_ns(received.message.header.stamp)
         with self._lock:
-            self._pending_valves = valves
-            self._last_valve_command_ns = time.monotonic_ns()
+            self.driver.command(valves, stamp, time.monotonic_ns(), received.received_ns)
 
     def _on_torque(self, received: Received) -> None:
         torque = float(received.message.torque_nm)
@@ -96,17 +105,25 @@ class PlatformEmulator:
 
     def _on_estop(self, received: Received) -> None:
         with self._lock:
-            self._estop = bool(received.message.data)
+            self.driver.estop(bool(received.message.data))
+
+    def _on_rearm(self, received: Received) -> None:
+        if received.message.data:
+            with self._lock:
+                self.driver.rearm(received.attachment.source_timestamp_ns)
+
+    def rearm_estop(self) -> None:
+        """The operator's re-arm button (SIGUSR1 in `run_from_arguments`)."""
+        with self._lock:
+            self.driver.rearm_estop()
 
     def stop(self) -> None:
         self._stop.set()
 
     def run(self, duration_s: float = math.inf) -> None:
         """Step in real time until `stop`, a signal handler calling it, or `duration_s`."""
-        deadman_ns = int(self.config.safety.deadman_s * 1e9)
         period_ns = int(self.dt * 1e9)
         started = time.monotonic_ns()
-        slot_start_step = -self.steps_per_slot
         step = 0
         try:
             while not self._stop.is_set() and step * self.dt < duration_s:
@@ -114,25 +131,13 @@ class PlatformEmulator:
                 delay = (deadline - time.monotonic_ns()) / 1e9
                 if delay > 0:
                     time.sleep(delay)
-                now = time.monotonic_ns()
                 with self._lock:
-                    alive = now - self._last_valve_command_ns <= deadman_ns and not self._estop
-                    pending = self._pending_valves
-                    torque = self._torque_nm if alive else 0.0
-                    if not alive:
-                        self._pending_valves = None
-                if not alive:
-                    self.applied_valves = self.closed
-                elif pending is not None and step - slot_start_step >= self.steps_per_slot:
-                    with self._lock:
-                        self._pending_valves = None
-                    self.applied_valves = pending
-                    slot_start_step = step
-                self._publish(self.plant.step(torque, self.applied_valves), time.time_ns())
+                    valves = self.driver.step(time.monotonic_ns())
+                    torque = 0.0 if self.driver.latched else self._torque_nm
+                self._publish(self.plant.step(torque, valves), time.time_ns())
                 step += 1
         finally:
             self.plant.stop()
-            self.applied_valves = self.closed
             self.link.close()
 
     def _publish(self, result: PlantStep, stamp_ns: int) -> None:
@@ -145,11 +150,16 @@ class PlatformEmulator:
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(prog="ff-gym emulate", description=__doc__)
     parser.add_argument("--config", type=Path, default=None, help="link TOML (default: lab's)")
-    parser.add_argument(
+    endpoint = parser.add_mutually_exclusive_group(required=True)
+    endpoint.add_argument(
         "--listen-port",
         type=int,
-        default=None,
-        help="listen as a peer on tcp/127.0.0.1:PORT instead of the config's endpoints",
+        help="be the router of its own graph on tcp/127.0.0.1:PORT (rehearsals, tests)",
+    )
+    endpoint.add_argument(
+        "--join-lab-router",
+        action="store_true",
+        help="join the router of --config's endpoints (publishes simulated poses there)",
     )
     parser.add_argument(
         "--platform", type=Path, default=None, help="platform TOML (default: REACSA's)"
@@ -168,8 +178,10 @@ def run_from_arguments(args: argparse.Namespace) -> None:
     emulator = PlatformEmulator(config, tuple(args.start), args.floor, args.seed, args.platform)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: emulator.stop())
+    signal.signal(signal.SIGUSR1, lambda *_: emulator.rearm_estop())
     print("ready", flush=True)
     emulator.run(args.duration_s)
+    print(json.dumps({"driver": emulator.driver.counts.as_dict()}), flush=True)
 
 
 def main(argv: list[str] | None = None) -> None:

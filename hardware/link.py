@@ -33,6 +33,7 @@ import hashlib
 import itertools
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -89,9 +90,11 @@ class Attachment:
 
 @dataclass
 class TopicStats:
-    """Counts of one subscription: accepted samples and each reason for a drop."""
+    """Counts of one subscription: accepted samples, each reason for a drop, and the
+    publishers whose sequence numbers it keeps (at most `MAX_PUBLISHERS`)."""
 
     accepted: int = 0
+    publishers: int = 0
     dropped: dict[str, int] = field(
         default_factory=lambda: dict.fromkeys(
             ("wrong_type_hash", "bad_attachment", "malformed_cdr", "duplicate", "reordered"), 0
@@ -99,26 +102,38 @@ class TopicStats:
     )
 
     def as_dict(self) -> dict[str, int]:
-        return {"accepted": self.accepted, **{f"dropped_{k}": v for k, v in self.dropped.items()}}
+        return {
+            "accepted": self.accepted,
+            "publishers": self.publishers,
+            **{f"dropped_{k}": v for k, v in self.dropped.items()},
+        }
 
 
 @dataclass(frozen=True)
 class Received:
-    """A decoded sample, with its attachment and the local receive time (ns, CLOCK_REALTIME)."""
+    """A decoded sample: its CDR ``data``, attachment, and the local receive time (ns) on
+    the wall clock (``received_ns``, CLOCK_REALTIME, for stamps) and the monotonic one
+    (``received_monotonic_ns``, for ages)."""
 
     message: Any
     attachment: Attachment
     received_ns: int
+    data: bytes = b""
+    received_monotonic_ns: int = 0
 
 
 TrafficHook = Callable[[str, str, bytes, int], None]  # (topic, typename, cdr, time_ns)
+MAX_PUBLISHERS = 256  # per subscription: the publishers whose sequence numbers are kept
 
 
 class RosLink:
     """One zenoh session speaking rmw_zenoh's conventions for the configured topics.
 
     ``on_traffic(topic, typename, cdr_bytes, time_ns)``, if given, sees every message sent
-    and every message accepted (the MCAP log hooks in here). `close` is idempotent.
+    (the MCAP log hooks in here; a receiver logs what it accepts from ``Received.data``,
+    after its own checks). Per subscription, sequence numbers are kept for the
+    `MAX_PUBLISHERS` most recent publishers. `close` is idempotent, and no callback runs
+    after it.
     """
 
     def __init__(
@@ -161,10 +176,12 @@ class RosLink:
         returned `TopicStats` counts what was accepted and dropped."""
         stats = TopicStats()
         expected_hash = self.codec.type_hash(typename)
-        last_sequence: dict[bytes, int] = {}
+        last_sequence: OrderedDict[bytes, int] = OrderedDict()  # bounded, least recent out
         lock = threading.Lock()
 
         def on_sample(sample: zenoh.Sample) -> None:
+            if self._closed:
+                return  # zenoh may still deliver while the session closes
             with lock:
                 if str(sample.key_expr).rsplit("/", 1)[-1] != expected_hash:
                     stats.dropped["wrong_type_hash"] += 1
@@ -188,11 +205,12 @@ class RosLink:
                     stats.dropped[reason] += 1
                     return
                 last_sequence[attachment.gid] = attachment.sequence
+                last_sequence.move_to_end(attachment.gid)
+                if len(last_sequence) > MAX_PUBLISHERS:
+                    last_sequence.popitem(last=False)
+                stats.publishers = len(last_sequence)
                 stats.accepted += 1
-            received_ns = time.time_ns()
-            if self.on_traffic is not None:
-                self.on_traffic(topic, typename, data, received_ns)
-            callback(Received(message, attachment, received_ns))
+            callback(Received(message, attachment, time.time_ns(), data, time.monotonic_ns()))
 
         key = self.key_expression(topic, typename, type_hash="*")
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))

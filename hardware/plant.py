@@ -3,7 +3,8 @@
 `LinkPlant` is the `ff_gym.plant.Plant` that `hardware.env.HardwareFloatingPlatformEnv`
 steps. It has no true state (the env estimates it) and cannot place the platform:
 
-- **Reset** closes the valves, refuses to start on stale or missing data, checks the
+- **Reset** closes the valves, re-arms the valve driver (clears its deadman latch, never
+  its e-stop: `hardware.valve_driver`), refuses to start on stale or missing data, checks the
   platform is within ``start_tolerance`` of the start (or, with ``wait_for_operator``,
   waits for the operator to place it, as in the paper), and spins the wheel to its start
   speed. No reset option of its own: floors, platform variations and disturbances belong to
@@ -12,8 +13,13 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   sends the wheel torque (every step), the valve command (at slot starts) and a heartbeat,
   and returns the newest accepted measurement. ``extra`` (the env's ``info``) has
   ``loop`` (jitter: wake minus deadline, s; overrun; measurement age, s; totals), ``link``
-  (per topic: accepted and dropped samples) and ``dry_run``.
-- **Safety.** `stop` closes the valves and zeroes the torque at once. Valves close on
+  (per topic: accepted and dropped samples, the sender's clock offset and its steps) and
+  ``dry_run``. Times and ages are on the monotonic clock.
+- **Safety.** `stop` closes the valves and zeroes the torque at once and latches until the
+  next reset. No action goes out that was computed on a pose older than
+  ``max_measurement_age_s`` or after a step woke more than ``max_loop_overrun_s`` late (a
+  stalled controller): the step sends all-closed instead and ends the episode with that
+  reason. Valves close on
   `close`, on SIGINT and SIGTERM (the handler closes them, then raises KeyboardInterrupt /
   SystemExit in the main thread so that ``finally`` blocks and `close` run), and at exit.
   `safety_stop` ends an episode when the newest pose is older than
@@ -23,10 +29,12 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   gets its torque).
 - **Input checks.** Samples the link drops (wrong type hash, bad attachment, malformed
   CDR, duplicates, reordering) and those this plant drops (NaN or infinite values, stamps
-  from the future beyond ``max_future_stamp_s``, stamps older than the newest) are counted
-  and never reach the measurement.
-- **Logs.** With ``log_path``, every message in and out and the loop timing go to an MCAP
-  file (ROS 2 encoding, opens in Foxglove), complete after `close` or SIGTERM.
+  it cannot vouch for or ahead of the sender's clock by more than ``max_future_stamp_s``,
+  stamps older than the newest; see `_Latest`) are counted and never reach the
+  measurement.
+- **Logs.** With ``log_path``, every message out, every accepted message in (dropped ones
+  on ``<topic>/dropped``) and the loop timing go to an MCAP file (ROS 2 encoding, opens in
+  Foxglove), all on the wall clock, complete after `close` or SIGTERM.
 """
 
 from __future__ import annotations
@@ -36,7 +44,7 @@ import math
 import signal
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,11 +56,12 @@ from ff_gym.geometry import wrap_angle
 from ff_gym.params import PlatformParams
 from ff_gym.plant import PlantStep, StartSpec, State
 from hardware import messages
+from hardware.clock import StampClock
 from hardware.config import LinkConfig
 from hardware.link import Received, open_link
 from hardware.mcap_log import McapLog
 
-SEMANTIC_DROPS = ("non_finite", "future_stamp", "old_stamp")
+SEMANTIC_DROPS = ("non_finite", "unverified_stamp", "future_stamp", "old_stamp")
 Measurement = tuple[float, float, float, float]
 
 
@@ -61,31 +70,57 @@ class SafetyStopError(RuntimeError):
 
 
 class _Latest:
-    """The newest accepted measurement of one topic, written by the link's thread."""
+    """The newest accepted measurement of one topic, written by the link's thread.
 
-    def __init__(self) -> None:
+    A sample is dropped (counted by reason) when a value is not finite, its stamp lies
+    ahead of the sender's clock by more than ``max_future_s`` or too far behind it to be
+    vouched for (`hardware.clock.StampClock`), or it is stamped no later than the newest
+    (ordered anew after a clock step). An accepted sample was taken, on this process's monotonic
+    clock, at its arrival minus the excess latency it arrived with: its age needs no
+    agreement between the clocks, and no clock step moves it.
+    """
+
+    def __init__(self, max_future_s: float) -> None:
         self.lock = threading.Lock()
+        self.clock = StampClock(ahead_s=max_future_s)
         self.values: tuple[float, ...] | None = None
         self.stamp_ns = 0
+        self.taken_ns = 0  # monotonic
         self.count = 0
         self.dropped = dict.fromkeys(SEMANTIC_DROPS, 0)
 
-    def offer(self, values: tuple[float, ...], stamp_ns: int, max_future_ns: int) -> None:
-        now = time.time_ns()
+    def offer(self, received: Received, values: tuple[float, ...], stamp_ns: int) -> bool:
+        """Take the sample if it passes (see the class docstring); whether it did."""
         with self.lock:
+            steps = self.clock.steps
+            latency_s, vouched = self.clock.observe(stamp_ns, received.received_ns)
+            if self.clock.steps != steps:
+                self.stamp_ns = 0  # the sender's clock stepped: its stamps order anew
             if not all(map(math.isfinite, values)):
-                self.dropped["non_finite"] += 1
-            elif stamp_ns > now + max_future_ns:
-                self.dropped["future_stamp"] += 1
+                reason = "non_finite"
+            elif not vouched:
+                reason = "future_stamp" if latency_s < 0 else "unverified_stamp"
             elif stamp_ns <= self.stamp_ns:
-                self.dropped["old_stamp"] += 1
+                reason = "old_stamp"
             else:
                 self.values, self.stamp_ns = values, stamp_ns
+                self.taken_ns = received.received_monotonic_ns - int(max(latency_s, 0.0) * 1e9)
                 self.count += 1
+                return True
+            self.dropped[reason] += 1
+            return False
 
     def read(self) -> tuple[tuple[float, ...] | None, int, int]:
+        """The values, when they were taken (monotonic ns) and how many were accepted."""
         with self.lock:
-            return self.values, self.stamp_ns, self.count
+            return self.values, self.taken_ns, self.count
+
+    def stats(self) -> dict[str, float | int | None]:
+        with self.lock:
+            return {
+                **{f"dropped_{k}": v for k, v in self.dropped.items()},
+                **self.clock.as_dict(),
+            }
 
 
 @dataclass(frozen=True)
@@ -143,25 +178,21 @@ class LinkPlant:
         self._heartbeat_out = self.link.publisher(
             topics.heartbeat, messages.HEARTBEAT_TYPE, reliable
         )
-        self._pose = _Latest()
-        self._wheel = _Latest()
-        future_ns = int(config.safety.max_future_stamp_s * 1e9)
+        self._rearm_out = self.link.publisher(topics.rearm, messages.ESTOP_TYPE, reliable)
+        future_s = config.safety.max_future_stamp_s
+        self._pose = _Latest(future_s)
+        self._wheel = _Latest(future_s)
         self._link_stats = {
-            "pose": self.link.subscribe(
-                topics.pose,
-                messages.POSE_TYPE,
-                lambda r: self._pose.offer(_pose_values(r), _stamp(r), future_ns),
-            ),
-            "wheel_state": self.link.subscribe(
-                topics.wheel_state,
-                messages.WHEEL_STATE_TYPE,
-                lambda r: self._wheel.offer(_wheel_values(r), _stamp(r), future_ns),
+            "pose": self._subscribe(topics.pose, messages.POSE_TYPE, self._pose, _pose_values),
+            "wheel_state": self._subscribe(
+                topics.wheel_state, messages.WHEEL_STATE_TYPE, self._wheel, _wheel_values
             ),
         }
         half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
         margin = params.body.radius_m + config.safety.stopping_distance_m
         self.geofence = (half_x - margin, half_y - margin)
         self._heartbeats = 0
+        self._measurement_taken_ns = 0  # monotonic: when the last returned pose was taken
         self._stopped = False
         self._valves = self._closed_valves
         self._open_time = np.zeros(self._count)
@@ -224,6 +255,24 @@ class LinkPlant:
             return f"propellant_budget: {open_time:.1f} valve-s"
         return None
 
+    def _subscribe(
+        self,
+        topic: str,
+        typename: str,
+        latest: _Latest,
+        values: Callable[[Received], tuple[float, ...]],
+    ) -> Any:
+        """Subscribe `latest` to `topic`; log what it accepts on the topic's channel and
+        what it drops on ``<topic>/dropped``."""
+
+        def on_received(received: Received) -> None:
+            accepted = latest.offer(received, values(received), _stamp(received))
+            if self._log is not None and not self._closed:
+                channel = topic if accepted else f"{topic}/dropped"
+                self._log_traffic(channel, typename, received.data, received.received_ns)
+
+        return self.link.subscribe(topic, typename, on_received)
+
     def _log_traffic(self, topic: str, typename: str, data: bytes, time_ns: int) -> None:
         log = self._log
         channel = self._log_channels.get(topic)
@@ -242,6 +291,7 @@ class LinkPlant:
 
     def reset(self, rng: np.random.Generator, start: StartSpec, episode: None) -> PlantStep:
         self.stop()
+        self._rearm_out.publish(messages.estop(True))  # clears the driver's deadman latch
         measurement = self._wait_for_data()
         if start is not None:
             measurement = self._check_start(start(rng) if callable(start) else start)
@@ -252,16 +302,19 @@ class LinkPlant:
         self._pose_count = self._pose.read()[2]
         self._loop = {"overruns": 0, "steps": 0, "max_jitter_s": 0.0}
         self._deadline_ns: int | None = None  # the clock starts at the first step
+        self._guard: str | None = None  # why no action may go out any more this episode
         self._step_index = 0
         return self._result(measurement, True, 0.0, 0.0, 0.0, False)
 
     def _measurement(self) -> tuple[Measurement | None, float]:
-        """Newest (x, y, yaw, wheel speed) and the pose's age (s); None before any data."""
-        pose, stamp_ns, _ = self._pose.read()
+        """Newest (x, y, yaw, wheel speed) and the pose's age (s, monotonic clock); None
+        before any data."""
+        pose, taken_ns, _ = self._pose.read()
         wheel, _, _ = self._wheel.read()
         if pose is None or wheel is None:
             return None, math.inf
-        return (*pose, wheel[0]), (time.time_ns() - stamp_ns) / 1e9
+        self._measurement_taken_ns = taken_ns
+        return (*pose, wheel[0]), (time.monotonic_ns() - taken_ns) / 1e9
 
     def _wait_for_data(self) -> Measurement:
         deadline = time.monotonic() + self.options.data_timeout_s
@@ -338,6 +391,19 @@ class LinkPlant:
         jitter_s = (wake_ns - self._deadline_ns) / 1e9
         if overrun:  # catch up: the next deadline is one period from now, not in the past
             self._deadline_ns = wake_ns
+        # No action goes out that was computed on stale data or after a stall (the first
+        # of an episode acts on the reset's measurement: the platform at rest at its start).
+        safety = self.config.safety
+        acted_on_age_s = (wake_ns - self._measurement_taken_ns) / 1e9 if self._step_index else 0.0
+        if jitter_s > safety.max_loop_overrun_s:
+            self._guard = f"loop_overrun: the step woke {jitter_s * 1000:.0f} ms late"
+        elif acted_on_age_s > safety.max_measurement_age_s:
+            self._guard = (
+                f"stale_measurement: the action was computed on a pose "
+                f"{acted_on_age_s * 1000:.0f} ms old"
+            )
+        if self._guard is not None:
+            self.stop()
         stamp = time.time_ns()
         limit = self.params.wheel.torque_limit_nm
         torque_nm = 0.0 if self._stopped else min(max(torque_nm, -limit), limit)
@@ -361,9 +427,11 @@ class LinkPlant:
         loop["steps"] += 1
         loop["overruns"] += int(overrun)
         loop["max_jitter_s"] = max(loop["max_jitter_s"], jitter_s)
-        if self._log is not None:
+        if self._log is not None:  # on the log's one timebase, the wall clock
+            wake_epoch_ns = time.time_ns() - (time.monotonic_ns() - wake_ns)
+            deadline_epoch_ns = wake_epoch_ns - (wake_ns - self._deadline_ns)
             self._log.write_timing(
-                self._step_index, self._deadline_ns, wake_ns, jitter_s, overrun, age_s
+                self._step_index, deadline_epoch_ns, wake_epoch_ns, jitter_s, overrun, age_s
             )
         self._age_s = age_s
         return self._result(
@@ -385,13 +453,13 @@ class LinkPlant:
         overrun: bool,
     ) -> PlantStep:
         safety = self.config.safety
-        fault = None
-        if self._age_s > safety.max_measurement_age_s and self._step_index > 0:
+        fault = self._guard
+        if fault is None and self._age_s > safety.max_measurement_age_s and self._step_index > 0:
             fault = f"stale_measurement: the newest pose is {self._age_s * 1000:.0f} ms old"
         valves = np.array(self._valves, dtype=float)
         link = {name: stats.as_dict() for name, stats in self._link_stats.items()}
         for name, latest in (("pose", self._pose), ("wheel_state", self._wheel)):
-            link[name].update({f"dropped_{k}": v for k, v in latest.dropped.items()})
+            link[name].update(latest.stats())
         return PlantStep(
             measurement,
             fresh,

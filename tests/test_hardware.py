@@ -24,7 +24,7 @@ from ff_gym.simulated_plant import SimulatedPlant
 from hardware import messages
 from hardware.config import load_link_config
 from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
-from hardware.link import Attachment
+from hardware.link import Attachment, RosLink
 from hardware.mcap_log import read_messages
 from hardware.plant import LinkPlant
 
@@ -152,6 +152,14 @@ def test_sigterm_of_the_env_sends_all_closed_and_completes_its_log(emulator, obs
     logged = [m for m in read_messages(log) if m.topic == topics.valve_command]
     last = messages.default_codec().decode(messages.VALVE_COMMAND_TYPE, logged[-1].data)
     assert not any(last.open)
+    # One timebase: every channel's log times span the same 50 ms-wide window of the run.
+    spans = {}
+    for message in read_messages(log):
+        first, last_ns = spans.get(message.topic, (message.log_time_ns, message.log_time_ns))
+        spans[message.topic] = (min(first, message.log_time_ns), max(last_ns, message.log_time_ns))
+    assert {topics.pose, topics.valve_command, "/ff_gym/loop_timing"} <= set(spans)
+    for channel in (topics.pose, "/ff_gym/loop_timing"):
+        assert abs(spans[channel][1] - spans[topics.valve_command][1]) < 50_000_000, channel
 
 
 def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulator, observer):
@@ -177,8 +185,9 @@ def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulato
         )
         wrong_hash.put(pose(now), attachment=Attachment(1, now, bytes(16)).encode())
         intruder.publish_bytes(pose(now, x=math.nan))  # NaN pose
-        intruder.publish_bytes(pose(now + 10**9))  # a second in the future
-        old = now - 5 * 10**8  # half a second old: behind the emulator's newest pose
+        intruder.publish_bytes(pose(now + 10**8))  # 0.1 s ahead of the sender's clock
+        intruder.publish_bytes(pose(now - 10**9))  # a second behind: nothing can vouch for it
+        old = now - 2 * 10**8  # 0.2 s old: behind the emulator's newest pose
         intruder.publish_bytes(pose(old), attachment=Attachment(7, now, intruder.gid))
         intruder.publish_bytes(pose(old), attachment=Attachment(7, now, intruder.gid))  # duplicate
         intruder.publish_bytes(pose(old), attachment=Attachment(6, now, intruder.gid))  # reordered
@@ -193,6 +202,7 @@ def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulato
             "wrong_type_hash",
             "non_finite",
             "future_stamp",
+            "unverified_stamp",
             "duplicate",
             "reordered",
             "old_stamp",
@@ -261,10 +271,11 @@ def test_safety_bounds_end_the_episode_with_valves_closed(emulator, overrides, a
         env.close()
 
 
-def test_estop_closes_the_emulator_valves_while_commands_ask_open(emulator, observer):
+def test_the_estop_closes_at_once_and_latches_until_the_operator_rearms(emulator, observer):
     topics = load_link_config().topics
     valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
     estop = observer.publisher(topics.estop, messages.ESTOP_TYPE, reliable=True)
+    rearm = observer.publisher(topics.rearm, messages.ESTOP_TYPE, reliable=True)
     process = _env_process(emulator[0])
     try:
         assert valve_state.wait_for(lambda m: all(m.open), timeout_s=2.0) is not None
@@ -272,10 +283,13 @@ def test_estop_closes_the_emulator_valves_while_commands_ask_open(emulator, obse
         pressed = time.monotonic()
         valve_state.samples.clear()
         closed_at = valve_state.wait_for(lambda m: not any(m.open), timeout_s=1.0)
-        assert closed_at is not None and closed_at - pressed < 0.1
-        time.sleep(0.3)  # the env keeps commanding open: the valves stay closed
-        assert not any(any(m.open) for _, m in valve_state.samples[-10:])
+        assert closed_at is not None and closed_at - pressed < 0.015  # within a step
+        # A network "false" and the controller's re-arm do not clear it; commands still ask open.
         estop.publish(messages.estop(False))
+        rearm.publish(messages.estop(True))
+        time.sleep(0.5)
+        assert not any(any(m.open) for _, m in valve_state.samples)
+        emulator[1].send_signal(signal.SIGUSR1)  # the operator's re-arm at the driver
         valve_state.samples.clear()
         assert valve_state.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
     finally:
@@ -334,3 +348,56 @@ def test_a_stop_latches_until_the_next_reset(emulator, observer):
         assert commands.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
     finally:
         env.close()
+
+
+def test_a_stalled_controller_ends_its_episode_with_the_valves_closed(emulator, observer):
+    """SIGSTOP of the env for 1 s: the driver's deadman closes and latches the valves; on
+    resuming, the env sends no stale action, ends the episode (loop overrun) and the valves
+    stay closed until its next reset re-arms the driver."""
+    topics = load_link_config().topics
+    valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
+    process = _env_process(emulator[0])
+    try:
+        assert valve_state.wait_for(lambda m: all(m.open), timeout_s=2.0) is not None
+        process.send_signal(signal.SIGSTOP)
+        stalled = time.monotonic()
+        time.sleep(1.0)
+        process.send_signal(signal.SIGCONT)
+        line = process.stdout.readline().strip()
+        ended = time.monotonic()
+        assert line.startswith("terminated: loop_overrun"), line
+        with valve_state._lock:
+            during = [m for t, m in valve_state.samples if stalled + 0.45 < t < ended]
+        assert len(during) > 50 and not any(any(m.open) for m in during)
+    finally:
+        process.kill()
+        process.wait()
+
+
+def test_the_emulator_joins_no_router_unless_told():
+    result = subprocess.run(
+        [sys.executable, "-m", "hardware.emulator"], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 2
+    assert "--listen-port" in result.stderr and "--join-lab-router" in result.stderr
+
+
+def test_a_subscription_keeps_sequence_state_for_a_bounded_number_of_publishers(emulator, observer):
+    from hardware.link import MAX_PUBLISHERS
+
+    topic = "/ff_gym/test/many_publishers"
+    subscriber = RosLink(load_link_config().on_loopback_port(emulator[0]))
+    try:
+        received = []
+        stats = subscriber.subscribe(topic, messages.ESTOP_TYPE, received.append)
+        publisher = observer.publisher(topic, messages.ESTOP_TYPE, reliable=True)
+        data = observer.codec.encode(messages.ESTOP_TYPE, messages.estop(False))
+        now = time.time_ns()
+        for gid in range(20_000):  # 20,000 publisher ids, one sample each
+            publisher.publish_bytes(data, attachment=Attachment(1, now, gid.to_bytes(16, "big")))
+        deadline = time.monotonic() + 20.0
+        while stats.accepted < 20_000 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert stats.accepted == 20_000 and stats.publishers == MAX_PUBLISHERS
+    finally:
+        subscriber.close()
