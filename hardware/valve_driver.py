@@ -76,7 +76,12 @@ class ValveDriver:
     ) -> None:
         """A valve command received at monotonic `received_ns` (this machine's epoch
         `arrival_epoch_ns`, for the stamp check)."""
+        steps = self._clock.steps
         latency_s, vouched = self._clock.observe(stamp_ns, arrival_epoch_ns)
+        if self._clock.steps != steps:  # the sender's clock stepped: move its old stamps along
+            shift_ns = int(self._clock.last_step_s * 1e9)
+            self._newest_stamp_ns -= shift_ns
+            self._rearm_stamp_ns -= shift_ns
         if not vouched or latency_s > self.max_command_age_s:
             self.counts.dropped_late += 1
             return

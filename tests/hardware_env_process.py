@@ -2,11 +2,17 @@
 
 Connects to the emulator (router) on ``--port``, resets, then steps forever with every
 valve commanded open (``--valves open``) or closed, logging to ``--log``. Prints
-``stepping`` once it has sent its first open command. SIGTERM or SIGKILL ends it.
+``stepping`` once it has sent its first open command, ``terminated: REASON`` when an
+episode ends, and on exit the pose link's stats as one JSON line. ``--clock-step-s S``
+steps this process's wall clock (``time.time_ns``, what stamps and arrivals use) by S
+seconds 0.5 s after it starts stepping, as an NTP step would. SIGTERM or SIGKILL ends it.
 """
 
 import argparse
+import json
 import sys
+import threading
+import time
 
 import numpy as np
 
@@ -18,7 +24,11 @@ def main() -> None:
     parser.add_argument("--port", type=int, required=True)
     parser.add_argument("--log", default=None)
     parser.add_argument("--valves", choices=("open", "closed"), default="open")
+    parser.add_argument("--clock-step-s", type=float, default=0.0)
     args = parser.parse_args()
+    wall_clock = time.time_ns
+    offset_ns = [0]
+    time.time_ns = lambda: wall_clock() + offset_ns[0]
     env = HardwareFloatingPlatformEnv(
         connect_port=args.port, log_path=args.log, link_overrides={"safety.max_speed_m_s": 10.0}
     )
@@ -26,8 +36,11 @@ def main() -> None:
         env.reset()
         action = np.full(9, 1.0 if args.valves == "open" else -1.0, dtype=np.float32)
         action[0] = 0.0
-        env.step(action)
+        *_, info = env.step(action)
         print("stepping", flush=True)
+        if args.clock_step_s:
+            step = int(args.clock_step_s * 1e9)
+            threading.Timer(0.5, lambda: offset_ns.__setitem__(0, step)).start()
         while True:
             *_, terminated, _, info = env.step(action)
             if terminated:
@@ -35,7 +48,7 @@ def main() -> None:
                 env.reset()
     finally:
         env.close()
-        print("closed", flush=True)
+        print(json.dumps(info["link"]["pose"]), flush=True)
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ port of 127.0.0.1, as the lab's rmw_zenoh router would; the env and the test's o
 observer connect to it as clients. Multicast scouting is off everywhere.
 """
 
+import json
 import math
 import os
 import signal
@@ -108,10 +109,11 @@ def test_killing_the_emulator_ends_the_episode_within_100_ms(emulator):
         env.close()
 
 
-def _env_process(port, log=None):
+def _env_process(port, log=None, *arguments):
     command = [sys.executable, str(HERE / "hardware_env_process.py"), "--port", str(port)]
     if log is not None:
         command += ["--log", str(log)]
+    command += list(arguments)
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     assert process.stdout.readline().strip() == "stepping"
     return process
@@ -401,3 +403,50 @@ def test_a_subscription_keeps_sequence_state_for_a_bounded_number_of_publishers(
         assert stats.accepted == 20_000 and stats.publishers == MAX_PUBLISHERS
     finally:
         subscriber.close()
+
+
+@pytest.mark.parametrize("step_s", [-1.0, 1.0])
+def test_a_step_of_the_env_clock_neither_blinds_nor_stops_a_healthy_run(emulator, observer, step_s):
+    """The env's wall clock steps by 1 s mid-run (its stamps and arrival times with it):
+    staleness is on the monotonic clock, and the stamp clocks re-anchor, so the run goes
+    on, the driver keeps the valves open, and the step is reported."""
+    topics = load_link_config().topics
+    valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
+    process = _env_process(emulator[0], None, "--clock-step-s", str(step_s))
+    stepping = time.monotonic()
+    try:
+        time.sleep(2.5)  # the step comes 0.5 s in
+        assert process.poll() is None
+        stopped = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        output, _ = process.communicate(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert "terminated" not in output, output
+    pose = json.loads(output.strip().splitlines()[-1])
+    assert pose["clock_steps"] == 1
+    assert pose["last_clock_step_s"] == pytest.approx(step_s, abs=0.05)  # arrivals moved
+    with valve_state._lock:
+        states = [m.open for t, m in valve_state.samples if stepping + 0.2 < t < stopped]
+    assert len(states) > 150
+    closed = sum(1 for s in states if not all(s))
+    assert closed <= 10, closed  # a slot at most, while the step confirms
+
+
+def test_an_all_closed_command_closes_the_valves_within_15_ms_of_receipt(emulator, observer):
+    topics = load_link_config().topics
+    valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
+    commands = observer.publisher(topics.valve_command, messages.VALVE_COMMAND_TYPE, True)
+    delays = []
+    for _ in range(5):
+        commands.publish(messages.valve_command([True] * 8, time.time_ns()))
+        assert valve_state.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
+        time.sleep(0.12)  # mid-slot or past it: closing never waits
+        valve_state.samples.clear()
+        commands.publish(messages.valve_command([False] * 8, time.time_ns()))
+        sent = time.monotonic()
+        closed_at = valve_state.wait_for(lambda m: not any(m.open), timeout_s=1.0)
+        delays.append(closed_at - sent)
+        time.sleep(0.12)
+    assert max(delays) < 0.015, delays
