@@ -25,12 +25,16 @@ def main() -> None:
     parser.add_argument("--log", default=None)
     parser.add_argument("--valves", choices=("open", "closed"), default="open")
     parser.add_argument("--clock-step-s", type=float, default=0.0)
+    parser.add_argument("--config", default=None, help="link TOML (e.g. with security on)")
     args = parser.parse_args()
     wall_clock = time.time_ns
     offset_ns = [0]
     time.time_ns = lambda: wall_clock() + offset_ns[0]
     env = HardwareFloatingPlatformEnv(
-        connect_port=args.port, log_path=args.log, link_overrides={"safety.max_speed_m_s": 10.0}
+        link_config=args.config,
+        link_overrides={"safety.max_speed_m_s": 10.0},
+        connect_port=args.port,
+        log_path=args.log,
     )
     try:
         env.reset()

@@ -8,11 +8,13 @@ scouting is off everywhere.
 """
 
 import json
+import signal
 import stat
 import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -282,3 +284,39 @@ def test_the_controller_drives_the_platform_and_another_identity_cannot_take_ove
         assert not any(any(m.open) for _, m in valve_state.samples)
     finally:
         intruder.close()
+
+
+def _secure_env_process(port, controller_file, *arguments):
+    """tests/hardware_env_process.py as the controller identity, over TLS."""
+    script = str(Path(__file__).parent / "hardware_env_process.py")
+    command = [sys.executable, script, "--port", str(port), "--config", str(controller_file)]
+    process = subprocess.Popen([*command, *arguments], stdout=subprocess.PIPE, text=True)
+    assert process.stdout.readline().strip() == "stepping"
+    return process
+
+
+@pytest.mark.parametrize(("signum", "bound_s"), [(signal.SIGKILL, 0.4), (signal.SIGTERM, 0.15)])
+def test_with_tls_on_a_killed_or_terminated_controller_still_closes_the_valves(
+    secure_emulator, link_files, signum, bound_s
+):
+    """The fail-safe paths hold over TLS: SIGKILL (the driver's deadman) and SIGTERM (the
+    env's all-closed command) close the valves within their bounds."""
+    mocap = RosLink(load_link_config(link_files["mocap"]).on_loopback_port(secure_emulator))
+    try:
+        topics = mocap.config.topics
+        valve_state = Watcher(mocap, topics.valve_state, messages.VALVE_COMMAND_TYPE)
+        process = _secure_env_process(secure_emulator, link_files["controller"])
+        try:
+            assert valve_state.wait_for(lambda m: all(m.open), timeout_s=3.0) is not None
+            process.send_signal(signum)
+            sent = time.monotonic()
+            valve_state.samples.clear()
+            closed_at = valve_state.wait_for(lambda m: not any(m.open), timeout_s=2.0)
+            assert closed_at is not None and closed_at - sent < bound_s
+            process.wait(timeout=10)
+            assert process.returncode == (-signal.SIGKILL if signum == signal.SIGKILL else 143)
+        finally:
+            if process.poll() is None:
+                process.kill()
+    finally:
+        mocap.close()
