@@ -89,8 +89,23 @@ def as_state(value: object, name: str, wheel_speed_rad_s: float) -> tuple[float,
     return tuple(float(v) for v in array)
 
 
+class _PoseTask:
+    """A task whose reference is its goal pose at rest: no reference states to follow."""
+
+    name: str
+
+    def reference_at(self, time_s: float, goal: tuple[float, ...]) -> tuple[float, ...]:
+        return goal
+
+    def reference_states(self) -> np.ndarray:
+        return NO_REFERENCE
+
+    def with_reference(self, reference: Any, wheel_speed: float) -> Task:
+        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
+
+
 @dataclass(frozen=True)
-class GoalPoseTask:
+class GoalPoseTask(_PoseTask):
     """Reach a goal pose at rest from a random start (the paper's Monte Carlo).
 
     A start is the pose (x, y, theta) ~ U[start_low, start_high] (m, m, rad), at rest.
@@ -119,15 +134,6 @@ class GoalPoseTask:
     def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
         return as_state(self.goal, "goal", wheel_speed)
 
-    def reference_at(self, time_s: float, goal: tuple[float, ...]) -> tuple[float, ...]:
-        return goal
-
-    def reference_states(self) -> np.ndarray:
-        return NO_REFERENCE
-
-    def with_reference(self, reference: Any, wheel_speed: float) -> Task:
-        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
-
     def disturbances(self) -> list[Disturbance]:
         return []
 
@@ -136,7 +142,7 @@ class GoalPoseTask:
 
 
 @dataclass(frozen=True)
-class StabilizeTask:
+class StabilizeTask(_PoseTask):
     """Hold a pose at rest against a disturbance (the paper's impulse by default)."""
 
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -151,15 +157,6 @@ class StabilizeTask:
 
     def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
         return as_state(self.pose, "goal", wheel_speed)
-
-    def reference_at(self, time_s: float, goal: tuple[float, ...]) -> tuple[float, ...]:
-        return goal
-
-    def reference_states(self) -> np.ndarray:
-        return NO_REFERENCE
-
-    def with_reference(self, reference: Any, wheel_speed: float) -> Task:
-        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
 
     def disturbances(self) -> list[Disturbance]:
         return [self.disturbance]

@@ -61,8 +61,11 @@ def emulator_process(
     start: tuple[float, float, float] = (0.0, 0.0, 0.0),
     floor: str = "flat",
     platform: Path | None = None,
+    config: Path | None = None,
 ) -> Iterator[subprocess.Popen]:
-    """The emulator in its own process, listening on ``tcp/127.0.0.1:port``; stopped after."""
+    """The emulator in its own process, the router on ``127.0.0.1:port`` (with `config`'s
+    link settings, e.g. security on); stopped after. A start failure raises RuntimeError
+    with the emulator's own last line."""
     command = [
         sys.executable,
         "-m",
@@ -74,6 +77,7 @@ def emulator_process(
         "--floor",
         floor,
         *(["--platform", str(platform)] if platform is not None else []),
+        *(["--config", str(config)] if config is not None else []),
     ]
     with tempfile.TemporaryFile(mode="w+") as errors:
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True)

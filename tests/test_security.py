@@ -12,7 +12,6 @@ import signal
 import stat
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from baselines import cli
 from ff_gym.params import ParameterError
 from hardware import messages
 from hardware.config import load_link_config
-from hardware.deploy import free_port
+from hardware.deploy import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
 from hardware.link import LinkError, RosLink
 from hardware.security import (
@@ -58,26 +57,8 @@ def link_files(certs):
 def secure_emulator(link_files):
     """The emulator as the TLS router with access control (the mocap identity); its port."""
     port = free_port()
-    command = [
-        *(sys.executable, "-m", "hardware.emulator", "--listen-port", str(port)),
-        *("--config", str(link_files["mocap"]), "--floor", "flat"),
-        *("--start", *(str(v) for v in START)),
-    ]
-    with tempfile.TemporaryFile(mode="w+") as errors:
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True)
-        try:
-            if process.stdout.readline().strip() != "ready":
-                process.wait(timeout=5)
-                errors.seek(0)
-                pytest.fail(f"the secure emulator did not start: {errors.read()[-2000:]}")
-            yield port
-        finally:
-            process.terminate()
-            try:
-                process.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+    with emulator_process(port, START, "flat", config=link_files["mocap"]):
+        yield port
 
 
 def link_as(link_files, identity, port):
