@@ -76,6 +76,15 @@ TIMING_SCHEMA = {
             "type": ["number", "null"],
             "description": "age of the newest measurement at wake, s; null if there is none",
         },
+        "clock_offset_s": {
+            "type": ["number", "null"],
+            "description": "the motion capture's stamps against this clock (arrival - stamp "
+            "of the fastest recent pose), s; null before any",
+        },
+        "clock_steps": {
+            "type": ["integer", "null"],
+            "description": "steps of that offset seen so far (a clock set on either side)",
+        },
     },
     "required": ["step", "deadline_ns", "wake_ns", "jitter_s", "overrun", "measurement_age_s"],
 }
@@ -199,6 +208,8 @@ class McapLog:
         jitter_s: float | None,
         overrun: bool,
         measurement_age_s: float | None,
+        clock_offset_s: float | None = None,
+        clock_steps: int | None = None,
     ) -> None:
         """Logs one loop step on `TIMING_TOPIC` at log time `wake_ns` (fields: `TIMING_SCHEMA`).
 
@@ -215,6 +226,8 @@ class McapLog:
             "jitter_s": _finite_or_none(jitter_s),
             "overrun": bool(overrun),
             "measurement_age_s": _finite_or_none(measurement_age_s),
+            "clock_offset_s": _finite_or_none(clock_offset_s),
+            "clock_steps": clock_steps,
         }
         self.write(channel_id, json.dumps(record).encode(), int(wake_ns))
 

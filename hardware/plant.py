@@ -430,8 +430,17 @@ class LinkPlant:
         if self._log is not None:  # on the log's one timebase, the wall clock
             wake_epoch_ns = time.time_ns() - (time.monotonic_ns() - wake_ns)
             deadline_epoch_ns = wake_epoch_ns - (wake_ns - self._deadline_ns)
+            clock = self._pose.clock
+            offset_s = None if clock.offset_ns is None else clock.offset_ns / 1e9
             self._log.write_timing(
-                self._step_index, deadline_epoch_ns, wake_epoch_ns, jitter_s, overrun, age_s
+                self._step_index,
+                deadline_epoch_ns,
+                wake_epoch_ns,
+                jitter_s,
+                overrun,
+                age_s,
+                offset_s,
+                clock.steps,
             )
         self._age_s = age_s
         return self._result(

@@ -162,6 +162,8 @@ def test_sigterm_of_the_env_sends_all_closed_and_completes_its_log(emulator, obs
     assert {topics.pose, topics.valve_command, "/ff_gym/loop_timing"} <= set(spans)
     for channel in (topics.pose, "/ff_gym/loop_timing"):
         assert abs(spans[channel][1] - spans[topics.valve_command][1]) < 50_000_000, channel
+    timing = [json.loads(m.data) for m in read_messages(log) if m.topic == "/ff_gym/loop_timing"]
+    assert timing[-1]["clock_steps"] == 0 and abs(timing[-1]["clock_offset_s"]) < 0.05
 
 
 def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulator, observer):

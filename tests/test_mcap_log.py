@@ -81,6 +81,8 @@ def timing(i: int) -> dict:
         "jitter_s": 1e-6 * i,
         "overrun": i % 7 == 0,
         "measurement_age_s": None if i == 0 else 0.004,
+        "clock_offset_s": None if i == 0 else 0.0021,
+        "clock_steps": 0,
     }
 
 
