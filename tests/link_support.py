@@ -4,7 +4,11 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from hardware.config import DEFAULT_LINK_FILE
+from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
 
 START = (0.15, 0.1, 0.0)  # where the emulator fixture places the platform
 
@@ -46,3 +50,27 @@ def loopback_link_file(directory: Path, port: int) -> Path:
     path = directory / "link.toml"
     path.write_text(text)
     return path
+
+
+def check_a_lost_platform_ends_the_episode_within_100_ms(emulator_process, **env_kwargs):
+    """Kill the emulator mid-episode: the env notices within 100 ms (stale measurements),
+    and a reset then refuses to start."""
+    idle = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
+    env = HardwareFloatingPlatformEnv(**env_kwargs)
+    try:
+        env.reset()
+        for _ in range(20):
+            env.step(idle)
+        emulator_process.kill()
+        killed = time.monotonic()
+        for _ in range(100):
+            *_, terminated, _, info = env.step(idle)
+            if terminated:
+                break
+        noticed = time.monotonic() - killed
+        assert terminated and info["safety_stop"].startswith("stale_measurement")
+        assert noticed < 0.1
+        with pytest.raises(SafetyStopError, match="no fresh measurements"):
+            env.reset()
+    finally:
+        env.close()

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from link_support import START, Watcher
+from link_support import START, Watcher, check_a_lost_platform_ends_the_episode_within_100_ms
 from mcap.reader import make_reader
 
 from baselines.reference_policy import ReferencePolicy
@@ -89,24 +89,7 @@ def test_registered_for_gym_make_with_the_simulated_spaces(emulator):
 
 def test_killing_the_emulator_ends_the_episode_within_100_ms(emulator):
     port, process = emulator
-    env = HardwareFloatingPlatformEnv(connect_port=port)
-    try:
-        env.reset()
-        for _ in range(20):
-            env.step(IDLE)
-        process.kill()
-        killed = time.monotonic()
-        for _ in range(100):
-            *_, terminated, _, info = env.step(IDLE)
-            if terminated:
-                break
-        noticed = time.monotonic() - killed
-        assert terminated and info["safety_stop"].startswith("stale_measurement")
-        assert noticed < 0.1
-        with pytest.raises(SafetyStopError, match="no fresh measurements"):
-            env.reset()
-    finally:
-        env.close()
+    check_a_lost_platform_ends_the_episode_within_100_ms(process, connect_port=port)
 
 
 def _env_process(port, log=None, *arguments):
@@ -114,7 +97,7 @@ def _env_process(port, log=None, *arguments):
     if log is not None:
         command += ["--log", str(log)]
     command += list(arguments)
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert process.stdout.readline().strip() == "stepping"
     return process
 
@@ -144,8 +127,9 @@ def test_sigterm_of_the_env_sends_all_closed_and_completes_its_log(emulator, obs
     assert commands.wait_for(lambda m: all(m.open), timeout_s=2.0) is not None
     time.sleep(0.3)
     process.send_signal(signal.SIGTERM)
-    process.wait(timeout=10)
+    _, stderr = process.communicate(timeout=10)
     assert process.returncode == 128 + signal.SIGTERM
+    assert "Traceback" not in stderr, stderr  # nothing raised while closing, or after
     time.sleep(0.1)
     assert not any(commands.samples[-1][1].open), "the last valve command was not all-closed"
     with log.open("rb") as handle:

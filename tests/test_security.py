@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import zenoh
 from cryptography import x509
-from link_support import START, Watcher
+from link_support import START, Watcher, check_a_lost_platform_ends_the_episode_within_100_ms
 
 from baselines import cli
 from ff_gym.params import ParameterError
@@ -301,3 +301,11 @@ def test_with_tls_on_a_killed_or_terminated_controller_still_closes_the_valves(
                 process.kill()
     finally:
         mocap.close()
+
+
+def test_with_tls_on_a_lost_platform_ends_the_episode_within_100_ms(link_files):
+    port = free_port()
+    with emulator_process(port, START, "flat", config=link_files["mocap"]) as process:
+        check_a_lost_platform_ends_the_episode_within_100_ms(
+            process, link_config=load_link_config(link_files["controller"]).on_loopback_port(port)
+        )
