@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Iterable, Sequence
-from importlib.metadata import entry_points
+from importlib.metadata import entry_points, version
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +45,15 @@ def _steps_progress(description: str):
     return bar
 
 
+def print_json(value: Any) -> None:
+    """`value` as strict JSON on stdout (NaN and infinities as null): stdout carries only
+    the summary, so ``ff-gym ... | jq`` works; everything else goes to stderr."""
+    print(json.dumps(experiments.strict_json(value), indent=2, default=str), flush=True)
+
+
 def _print_summary(summary: dict[str, Any], out: Path) -> None:
-    headline = {k: v for k, v in summary.items() if k not in HEADLINE_SKIP}
-    print(json.dumps(experiments.strict_json(headline), indent=2, default=str))
-    print(f"summary.json (and any figures) written to {out}/")
+    print_json({k: v for k, v in summary.items() if k not in HEADLINE_SKIP})
+    print(f"summary.json (and any figures) written to {out}/", file=sys.stderr)
 
 
 def stack_config(args: argparse.Namespace) -> StackConfig:
@@ -137,7 +143,7 @@ def _line(args: argparse.Namespace) -> None:
         args.out, args.seed, args.floor, progress=_steps_progress("line"), **_stack(args)
     )
     _print_summary(summary, args.out)
-    print(experiments.on_time_table(summary))
+    print(experiments.on_time_table(summary), file=sys.stderr)
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -162,8 +168,8 @@ def _train(args: argparse.Namespace) -> None:
     except ValueError as error:
         raise SystemExit(f"ff-gym train: {error}") from None
     summary = train(config, args.out)
-    print(json.dumps(summary, indent=2, default=str))
-    print(f"model, normalization, config and logs written to {args.out}/")
+    print_json(summary)
+    print(f"model, normalization, config and logs written to {args.out}/", file=sys.stderr)
 
 
 def _evaluate(args: argparse.Namespace) -> None:
@@ -211,10 +217,14 @@ def seed_int(text: str) -> int:
 
 
 def out_dir(text: str) -> Path:
-    """argparse type: a directory to write to (created when missing), checked up front."""
+    """argparse type: a directory to write to (created when missing), checked up front:
+    it, or its nearest existing parent, must be a writable directory."""
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{path} exists and is not a directory")
+    existing = next(p for p in (path, *path.absolute().parents) if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{existing} is not a writable directory")
     return path
 
 
@@ -228,16 +238,28 @@ def platform_file(text: str) -> Path:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="ff-gym", description="Floating-platform experiments with the paper's stack."
+        prog="ff-gym",
+        description="Floating-platform experiments with the paper's stack. Each command "
+        "prints its summary as JSON on stdout (progress and notes on stderr).",
+        formatter_class=DefaultsHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version('ff-gym')}")
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of an error, not one line"
     )
     commands = parser.add_subparsers(dest="command", required=True)
+    _defaults_in_help(commands)
 
     def add(
         name: str, help_text: str, func, default_out: str, floor: bool = True, stack: bool = True
     ):
         command = commands.add_parser(name, help=help_text, description=help_text)
-        command.add_argument("--out", type=out_dir, default=Path("out") / default_out)
-        command.add_argument("--seed", type=seed_int, default=0)
+        command.add_argument(
+            "--out", type=out_dir, default=Path("out") / default_out, help="output folder"
+        )
+        command.add_argument(
+            "--seed", type=seed_int, default=0, help="seed of the scenarios (and the floor draws)"
+        )
         command.add_argument(
             "--platform",
             type=platform_file,
@@ -246,7 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
             help="a platform TOML file (default: REACSA, ff_gym/platforms/reacsa.toml)",
         )
         if floor:
-            command.add_argument("--floor", choices=experiments.FLOORS, default="random")
+            command.add_argument(
+                "--floor",
+                choices=experiments.FLOORS,
+                default="random",
+                help="the seeded uneven floor map, or a flat floor",
+            )
         if stack:
             add_stack_arguments(command)
         command.set_defaults(func=func)
@@ -263,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     montecarlo = add(
         "montecarlo", "the paper's Monte Carlo of random starts", _montecarlo, "montecarlo"
     )
-    montecarlo.add_argument("--episodes", type=positive_int, default=100)
+    montecarlo.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
     montecarlo.add_argument(
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
     )
@@ -317,9 +344,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="'reference', 'reference:FOLLOWER', a shipped agent's name (e.g. ppo-goal) or "
         "an agent DIR",
     )
-    evaluate.add_argument("--episodes", type=positive_int, default=100)
-    evaluate.add_argument("--level", type=int, choices=(0, 1, 2, 3), default=None)
-    evaluate.add_argument("--workers", type=positive_int, default=None)
+    evaluate.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
+    evaluate.add_argument(
+        "--level",
+        type=int,
+        choices=(0, 1, 2, 3),
+        default=None,
+        help="domain randomization level (default: an agent's training level; 0)",
+    )
+    evaluate.add_argument(
+        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
+    )
     for plugin in entry_points(group=PLUGIN_GROUP):
         try:
             plugin.load()(commands)
@@ -332,9 +367,50 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help with each option's default, unless it has none or its text already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        no_default = action.default is None or action.default is False
+        if no_default or action.default == argparse.SUPPRESS or "default" in text:
+            return text
+        if action.option_strings and action.nargs != 0:
+            return f"{text} (default: %(default)s)".lstrip()
+        return text
+
+
+def _defaults_in_help(commands: Any) -> None:
+    """Every subcommand's ``--help`` shows each option's default (plugins' too)."""
+    add_parser = commands.add_parser
+
+    def add_with_defaults(*args: Any, **kwargs: Any) -> argparse.ArgumentParser:
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        return add_parser(*args, **kwargs)
+
+    commands.add_parser = add_with_defaults
+
+
 def main(argv: Sequence[str] | None = None) -> None:
+    """Run a subcommand. An error a user can cause ends in one line on stderr naming it
+    (exit 1; argparse's usage errors exit 2), Ctrl-C in one line (exit 130); ``--debug``
+    shows the traceback instead."""
     args = build_parser().parse_args(argv)
-    args.func(args)
+    try:
+        args.func(args)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"ff-gym {args.command}: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
+    except Exception as error:
+        if args.debug:
+            raise
+        print(
+            f"ff-gym {args.command}: {type(error).__name__}: {error} (--debug shows where)",
+            file=sys.stderr,
+        )
+        raise SystemExit(1) from None
 
 
 if __name__ == "__main__":

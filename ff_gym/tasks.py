@@ -248,7 +248,7 @@ class TrackingTask:
     name: str = "tracking"
     terminate_on_success: bool = False
     random_start: bool = False
-    episode_s: float = 150.0
+    episode_s: float = math.inf  # the reference's end plus settle_s ends it
 
     def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]:
         return self.reference(0.0)

@@ -6,7 +6,6 @@ Registered through the ``ff_gym.commands`` entry-point group (see `baselines.cli
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,10 +18,11 @@ def _emulate(args: argparse.Namespace) -> None:
 
 
 def _deploy(args: argparse.Namespace) -> None:
+    from baselines.cli import print_json
     from hardware.deploy import exit_line, run_deploy
 
     summary, status = run_deploy(args)
-    print(json.dumps(summary, indent=2, default=str))
+    print_json(summary)
     line = exit_line(summary, status, args.out)
     if line is not None:
         print(line, file=sys.stderr)
@@ -31,7 +31,7 @@ def _deploy(args: argparse.Namespace) -> None:
 
 def register(commands: Any) -> None:
     """Add ``emulate`` and ``deploy`` to the ``ff-gym`` subparsers."""
-    from baselines.cli import add_stack_arguments, platform_file  # deploy runs any policy
+    from baselines.cli import add_stack_arguments, out_dir, platform_file
     from hardware.deploy import positive_seconds
     from hardware.emulator import build_parser
 
@@ -53,9 +53,28 @@ def register(commands: Any) -> None:
     deploy.add_argument(
         "--platform", type=platform_file, default=None, help="platform TOML (default: REACSA's)"
     )
-    deploy.add_argument("--start", type=float, nargs=3, default=(0.3, 0.2, 0.0))
-    deploy.add_argument("--goal", type=float, nargs=3, default=(0.0, 0.0, 0.0))
-    deploy.add_argument("--floor", choices=("random", "flat"), default="flat")
+    deploy.add_argument(
+        "--start",
+        type=float,
+        nargs=3,
+        default=(0.3, 0.2, 0.0),
+        metavar=("X_M", "Y_M", "YAW_RAD"),
+        help="where the platform starts (checked on the platform; the emulator starts there)",
+    )
+    deploy.add_argument(
+        "--goal",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 0.0),
+        metavar=("X_M", "Y_M", "YAW_RAD"),
+        help="the goal pose, at rest",
+    )
+    deploy.add_argument(
+        "--floor",
+        choices=("random", "flat"),
+        default="flat",
+        help="the emulator's floor (--target emulator only)",
+    )
     deploy.add_argument(
         "--max-seconds",
         type=positive_seconds,
@@ -64,7 +83,12 @@ def register(commands: Any) -> None:
     )
     deploy.add_argument("--dry-run", action="store_true", help="never open a valve")
     add_stack_arguments(deploy, thrust_spread=False)
-    deploy.add_argument("--out", type=Path, default=Path("out") / "deploy")
+    deploy.add_argument(
+        "--out",
+        type=out_dir,
+        default=Path("out") / "deploy",
+        help="folder for summary.json, trace.npz and the MCAP log",
+    )
     deploy.set_defaults(func=_deploy)
     _register_make_test_certs(commands)
 

@@ -196,6 +196,7 @@ class ProgressLine:
             f"valve time {float(np.sum(info['valve_open_time_s'])):.1f} s  "
             f"link: pose {pose['accepted']} accepted, {dropped} dropped, "
             f"age {loop['measurement_age_s'] * 1e3:.0f} ms, overruns {loop['overruns']}",
+            file=sys.stderr,
             flush=True,
         )
 
@@ -264,7 +265,7 @@ def run_deploy(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
             progress = ProgressLine()
             recorder = RecordingPolicy(load_policy(args.policy, env, stack_config(args)), env)
             summary.update(recorder.describe())
-            print(checklist(env, args.policy, args.target), flush=True)
+            print(checklist(env, args.policy, args.target), file=sys.stderr, flush=True)
             log = run_episode(
                 env,
                 recorder,

@@ -53,3 +53,48 @@ def test_evaluate_names_a_bad_policy_in_one_line(tmp_path):
                 str(tmp_path),
             ]
         )
+
+
+def test_version_and_defaults_in_help(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--version"])
+    assert exit_info.value.code == 0 and capsys.readouterr().out.startswith("ff-gym 0.")
+    with pytest.raises(SystemExit):
+        cli.main(["montecarlo", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "episodes to run (default: 100)" in text and "(default: out/montecarlo)" in text
+
+
+def test_stdout_is_the_summary_as_strict_json_and_notes_go_to_stderr(tmp_path, capsys):
+    cli.main(["evaluate", "--episodes", "1", "--workers", "1", "--out", str(tmp_path)])
+    output = capsys.readouterr()
+    summary = json.loads(output.out)  # NaN would be refused by a strict parser
+    json.dumps(summary, allow_nan=False)
+    assert summary["episodes"] == 1 and "written to" in output.err
+
+
+def test_an_error_past_the_front_door_is_one_line_and_debug_shows_the_traceback(
+    tmp_path, capsys, monkeypatch
+):
+    def fails(*args, **kwargs):
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(cli.experiments, "run_montecarlo", fails)
+    argv = ["montecarlo", "--episodes", "1", "--out", str(tmp_path)]
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    assert exit_info.value.code == 1
+    assert capsys.readouterr().err.strip() == (
+        "ff-gym montecarlo: OSError: No space left on device (--debug shows where)"
+    )
+    with pytest.raises(OSError, match="No space left"):
+        cli.main(["--debug", *argv])
+
+
+def test_an_out_folder_that_cannot_be_written_is_refused_before_any_work(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["demo", "--out", str(blocker / "demo")])
+    assert exit_info.value.code == 2
+    assert f"{blocker} is not a writable directory" in capsys.readouterr().err

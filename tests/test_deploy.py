@@ -37,9 +37,10 @@ def deploy(*arguments: str) -> int:
 
 def test_the_reference_policy_reaches_the_goal(tmp_path, capsys):
     status = deploy("--start", "0.1", "0.1", "0.0", "--out", str(tmp_path))
-    output = capsys.readouterr().out
+    output = capsys.readouterr()
     assert status == 0
-    assert "Pre-run checklist" in output and "deadman" in output
+    assert "Pre-run checklist" in output.err and "deadman" in output.err
+    assert json.loads(output.out)["success"]  # stdout is the summary, as strict JSON
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["end_reason"] == "success"
     assert summary["errors"]["final_position_error_m"] < 0.05
@@ -71,7 +72,7 @@ def test_a_dry_run_ends_by_its_time_limit_without_opening_a_valve(tmp_path, caps
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["end_reason"] == "time_limit" and summary["simulated_s"] == pytest.approx(1.5)
     assert summary["propellant"]["valve_open_time_total_s"] == 0.0
-    assert "time limit:        1.5 s" in capsys.readouterr().out
+    assert "time limit:        1.5 s" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
@@ -212,7 +213,7 @@ def test_a_signal_before_the_first_step_stops_the_run_with_its_summary(tmp_path)
     command = [sys.executable, "-m", "baselines.cli", "deploy", "--out", str(tmp_path)]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert process.stdout.readline().startswith("Pre-run checklist")
+        assert process.stderr.readline().startswith("Pre-run checklist")
         process.send_signal(signal.SIGINT)  # now: resetting or planning, before any step
         _, stderr = process.communicate(timeout=20)
     finally:

@@ -477,8 +477,22 @@ def test_tasks_come_from_one_registry_with_their_own_time_limits():
     from ff_gym.tasks import TASKS
 
     limits = {name: FloatingPlatformEnv(task=name).max_episode_s for name in TASKS}
-    assert limits == {"goal": 150.0, "stabilize": 120.0, "tracking": 150.0}
+    assert limits == {"goal": 150.0, "stabilize": 120.0, "tracking": math.inf}
     with pytest.raises(
         ValueError, match=r"task must be one of \('goal', 'stabilize', 'tracking'\)"
     ):
         FloatingPlatformEnv(task="orbit")
+
+
+def test_a_tracking_episode_ends_at_its_references_end_plus_settling_however_long():
+    times = np.array([0.0, 100.0, 200.0])
+    states = np.zeros((3, 7))
+    states[:, 6] = 27.2
+    env = gym.make("FloatingPlatformTracking-v0", floor="flat", sensor_noise=False)
+    env.reset(seed=0, options={"reference": {"times_s": times, "states": states}})
+    truncated, steps = False, 0
+    while not truncated:
+        *_, terminated, truncated, info = env.step(hold_action())
+        assert not terminated
+        steps += 1
+    assert info["time_s"] == pytest.approx(215.0) and steps == 21_500
