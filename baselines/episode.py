@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,6 +65,37 @@ class EpisodeLog:
     final_errors: tuple[float, float]
     policy: dict[str, Any] = dataclasses.field(default_factory=dict)
     stats: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def write_csv(self, path: Path) -> Path:
+        """The time series as CSV (one row per env step, a header naming each column with
+        its unit: true state, measurement, estimate, reference, valves 0/1, wheel torque),
+        written atomically, to re-plot from."""
+        state = ("x_m", "y_m", "yaw_rad", "vx_m_s", "vy_m_s", "yaw_rate_rad_s", "wheel_rad_s")
+        measured = ("x_m", "y_m", "yaw_rad", "wheel_rad_s")
+        columns = [
+            "time_s",
+            *(f"true_{name}" for name in state),
+            *(f"measured_{name}" for name in measured),
+            *(f"estimated_{name}" for name in state),
+            *(f"reference_{name}" for name in state),
+            *(f"valve_{i}" for i in range(self.valves.shape[1])),
+            "wheel_torque_nm",
+        ]
+        table = np.column_stack(
+            (
+                self.times_s,
+                self.states,
+                self.measurements,
+                self.estimates,
+                self.references,
+                self.valves.astype(float),
+                self.wheel_torque_nm,
+            )
+        )
+        partial = path.with_suffix(".csv.partial")
+        np.savetxt(partial, table, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
+        os.replace(partial, path)
+        return path
 
     def thinned(self, every: int) -> EpisodeLog:
         """A copy keeping every `every`-th sample (and the last): for figures of many runs."""

@@ -323,7 +323,9 @@ def run_demo(
 
 
 def _episode_figures(log: EpisodeLog, env: gym.Env, out: Path, name: str) -> None:
+    """The paper's figures of one episode, and its time series as CSV to re-plot from."""
     params = env.unwrapped.params
+    log.write_csv(out / f"{name}_timeseries.csv")
     figures.plot_ground_track([log], out / f"{name}_ground_track.png", params.floor.size_m)
     figures.plot_coordinates(log, out / f"{name}_coordinates.png")
     figures.plot_velocities(log, out / f"{name}_velocities.png")
@@ -375,6 +377,7 @@ def run_stabilize(
     write_summary(out, summary)
     params = env.unwrapped.params
     figures.plot_stabilize(controlled, uncontrolled, out / "stabilize.png", params.floor.size_m)
+    uncontrolled.write_csv(out / "stabilize_uncontrolled_timeseries.csv")
     _episode_figures(controlled, env, out, "stabilize_controlled")
     env.close()
     return summary

@@ -240,11 +240,16 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         "timesteps_done": timesteps_done,
         "stopped_by_wall_budget": timesteps_done < config.timesteps,
         "lineage": [*parents, own],  # every run this agent continued, then this one
-        "best_mean_reward": float(evaluation.best_mean_reward),
+        # None before any evaluation (SB3 starts it at -inf, which is not JSON)
+        "best_mean_reward": _finite_or_none(evaluation.best_mean_reward),
         "evaluations": len(evaluation.evaluations_timesteps),
     }
     (out / "train_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
 
 
 def training_lineage(directory: str | Path) -> list[dict[str, Any]]:

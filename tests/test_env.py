@@ -60,7 +60,9 @@ def test_gymnasium_and_sb3_checkers_pass(env_id, action_type):
 def test_registered_ids_have_time_limits_in_seconds():
     for env_id in ENV_IDS:
         env = gym.make(env_id)
-        assert 120.0 <= env.unwrapped.max_episode_s <= 150.0
+        base = env.unwrapped
+        limit_s = min(base.max_episode_s, base.task.end_time_s())
+        assert 75.0 <= limit_s <= 150.0, env_id  # tracking: its default line's end + 15 s
         assert env.spec.max_episode_steps is None  # the env's own limit, not a step count
 
 

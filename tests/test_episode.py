@@ -70,3 +70,18 @@ def test_wheel_saturation_counts_the_100_hz_states(env):
     start = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     log = run_episode(env, ScriptedPolicy(env), seed=0, options={"start_state": start})
     assert log.wheel_saturated_s() == pytest.approx(len(log.times_s) * env.unwrapped.dt)
+
+
+def test_the_time_series_is_written_as_csv_with_named_columns(tmp_path):
+    env = gym.make("FloatingPlatform-v0", floor="flat", max_episode_steps=30)
+    open_valve_0 = np.array([0.0, 1.0] + [-1.0] * 7, dtype=np.float32)
+    log = run_episode(env, ScriptedPolicy(env, [open_valve_0] * 30), seed=3)
+    path = log.write_csv(tmp_path / "run.csv")
+    header = path.read_text().splitlines()[0].split(",")
+    table = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert header[:2] == ["time_s", "true_x_m"] and header[-1] == "wheel_torque_nm"
+    assert table.shape == (31, len(header)) and "valve_7" in header
+    np.testing.assert_allclose(table[:, 0], log.times_s)
+    np.testing.assert_allclose(table[:, header.index("true_vx_m_s")], log.states[:, 3], rtol=1e-8)
+    assert table[:, header.index("valve_0")].max() == 1.0
+    assert not list(tmp_path.glob("*.partial"))

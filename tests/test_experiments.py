@@ -56,18 +56,20 @@ def test_line_reports_the_on_time_table(tmp_path, capsys):
     assert times["followed_total"] > 0 and times["optimal_total"] > 0
     assert summary["tracking_error_m_mean"] < 0.025
     assert summary["tracking_error_rad_mean"] < 0.01
-    assert "Optimal" in capsys.readouterr().out
+    assert "Optimal" in capsys.readouterr().err  # the table is prose: stdout is the JSON
     for name in ("ground_track", "coordinates", "velocities", "actuation"):
         assert (tmp_path / f"line_{name}.png").exists()
+    assert (tmp_path / "line_timeseries.csv").stat().st_size > 10_000
 
 
 def test_demo_cli_prints_metrics_and_writes_figures(tmp_path, capsys):
     cli.main(["demo", "--seed", "4", "--out", str(tmp_path)])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["errors"]["tracking_error_m"] < 0.025
-    assert json.loads(capsys.readouterr().out.split("summary.json (and")[0])["seed"] == 4
+    assert json.loads(capsys.readouterr().out)["seed"] == 4  # stdout is the summary alone
     for name in ("ground_track", "coordinates", "velocities", "actuation"):
         assert (tmp_path / f"demo_{name}.png").stat().st_size > 10_000
+    assert (tmp_path / "demo_timeseries.csv").stat().st_size > 10_000
 
 
 @pytest.mark.parametrize(
