@@ -2,7 +2,8 @@
 
 Subcommands here: ``demo``, ``stabilize``, ``montecarlo``, ``line``, ``train``,
 ``evaluate``. Each writes ``summary.json`` (and figures) to ``--out`` and prints the
-summary's headline numbers; each takes ``--platform FILE`` (a platform TOML).
+summary's headline numbers; each takes ``--platform FILE`` (a platform TOML), and each
+simulation command ``--floor random|flat|PATH`` (a measured map, with ``--floor-spacing``).
 Other packages add subcommands through the ``ff_gym.commands`` entry-point group: each
 entry point is a function ``register(subparsers)`` that adds its parser and sets
 ``func`` (the hardware package adds ``emulate`` and ``deploy`` this way, so this module
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Iterable, Sequence
@@ -26,6 +28,8 @@ from baselines import experiments
 from baselines.followers import FOLLOWERS
 from baselines.reference_policy import MODULATIONS, StackConfig
 from baselines.rl import TrainConfig
+from ff_gym.params import load_platform
+from ff_gym.simulated_plant import resolve_floor
 
 HEADLINE_SKIP = ("episodes_detail",)
 PLUGIN_GROUP = "ff_gym.commands"
@@ -63,14 +67,56 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
     return StackConfig(args.follower, feedforward, modulation)
 
 
+def floor_spec(args: argparse.Namespace) -> experiments.Floor:
+    """The floor from --floor, --floor-spacing and --floor-allow-steep; a map is loaded
+    and checked against the platform here, before any work (a refusal is one line)."""
+    if not isinstance(args.floor, Path):
+        if args.floor_spacing is not None or args.floor_allow_steep:
+            args.parser.error("--floor-spacing and --floor-allow-steep go with --floor PATH")
+        return args.floor
+    if args.floor_spacing is None:
+        args.parser.error("--floor PATH needs --floor-spacing M (the map's grid spacing)")
+    spec = {"path": str(args.floor), "spacing_m": args.floor_spacing}
+    if args.floor_allow_steep:
+        spec["allow_steep"] = True
+    resolve_floor(spec, load_platform(args.platform), rng=None)
+    return spec
+
+
 def _stack(args: argparse.Namespace) -> dict[str, Any]:
-    """`stack_config`, --thrust-spread and --platform, as keyword arguments of the
-    experiments."""
+    """`stack_config`, --thrust-spread, --platform and `floor_spec`, as keyword arguments
+    of the experiments."""
     return {
         "stack": stack_config(args),
         "thrust_spread": args.thrust_spread,
         "platform": args.platform,
+        "floor": floor_spec(args),
     }
+
+
+def add_floor_arguments(command: argparse.ArgumentParser) -> None:
+    """--floor, --floor-spacing and --floor-allow-steep (`floor_spec`)."""
+    command.add_argument(
+        "--floor",
+        type=floor_choice,
+        default="random",
+        metavar="{random,flat,PATH}",
+        help="random: the seeded uneven map; flat; or a measured map, a .npy or .csv of "
+        "heights in m, rows y, columns x (docs/floor_maps.md)",
+    )
+    command.add_argument(
+        "--floor-spacing",
+        type=positive_float,
+        default=None,
+        metavar="M",
+        help="grid spacing of the --floor PATH map, m (required with a PATH)",
+    )
+    command.add_argument(
+        "--floor-allow-steep",
+        action="store_true",
+        help="accept a --floor PATH map steeper than the platform's floor.max_slope, "
+        "with a warning",
+    )
 
 
 def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
@@ -113,7 +159,7 @@ def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = 
 
 def _demo(args: argparse.Namespace) -> None:
     summary = experiments.run_demo(
-        args.seed, args.out, args.floor, _steps_progress("demo"), **_stack(args)
+        args.seed, args.out, progress=_steps_progress("demo"), **_stack(args)
     )
     _print_summary(summary, args.out)
 
@@ -130,8 +176,7 @@ def _montecarlo(args: argparse.Namespace) -> None:
         args.episodes,
         args.seed,
         args.out,
-        args.floor,
-        args.workers,
+        workers=args.workers,
         progress=_episodes_progress(args.episodes, "Monte Carlo"),
         **_stack(args),
     )
@@ -140,7 +185,7 @@ def _montecarlo(args: argparse.Namespace) -> None:
 
 def _line(args: argparse.Namespace) -> None:
     summary = experiments.run_line(
-        args.out, args.seed, args.floor, progress=_steps_progress("line"), **_stack(args)
+        args.out, args.seed, progress=_steps_progress("line"), **_stack(args)
     )
     _print_summary(summary, args.out)
     print(experiments.on_time_table(summary), file=sys.stderr)
@@ -208,6 +253,14 @@ def positive_int(text: str) -> int:
     return value
 
 
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
+    return value
+
+
 def seed_int(text: str) -> int:
     """argparse type: a seed, an integer >= 0."""
     value = int(text)
@@ -225,6 +278,20 @@ def out_dir(text: str) -> Path:
     existing = next(p for p in (path, *path.absolute().parents) if p.exists())
     if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
         raise argparse.ArgumentTypeError(f"{existing} is not a writable directory")
+    return path
+
+
+def floor_choice(text: str) -> str | Path:
+    """argparse type: one of `experiments.FLOORS`, or an existing .npy or .csv map file."""
+    if text in experiments.FLOORS:
+        return text
+    path = Path(text)
+    if path.suffix not in (".npy", ".csv"):
+        raise argparse.ArgumentTypeError(
+            f"expected {', '.join(experiments.FLOORS)} or a .npy/.csv map file, got {text!r}"
+        )
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{path} is not a file")
     return path
 
 
@@ -250,9 +317,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     _defaults_in_help(commands)
 
-    def add(
-        name: str, help_text: str, func, default_out: str, floor: bool = True, stack: bool = True
-    ):
+    def add(name: str, help_text: str, func, default_out: str, simulation: bool = True):
+        """A subcommand with --out, --seed, --platform and, for a simulation command, the
+        floor and reference-stack options."""
         command = commands.add_parser(name, help=help_text, description=help_text)
         command.add_argument(
             "--out", type=out_dir, default=Path("out") / default_out, help="output folder"
@@ -267,25 +334,18 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="FILE",
             help="a platform TOML file (default: REACSA, ff_gym/platforms/reacsa.toml)",
         )
-        if floor:
-            command.add_argument(
-                "--floor",
-                choices=experiments.FLOORS,
-                default="random",
-                help="the seeded uneven floor map, or a flat floor",
-            )
-        if stack:
+        if simulation:
+            add_floor_arguments(command)
             add_stack_arguments(command)
-        command.set_defaults(func=func)
+        command.set_defaults(func=func, parser=command)
         return command
 
     add("demo", "plan and follow one random start; the paper's figures", _demo, "demo")
     add(
         "stabilize",
-        "the paper's impulse, controlled and uncontrolled, uneven floor",
+        "the paper's impulse, controlled and uncontrolled (the paper's floor: random)",
         _stabilize,
         "stabilize",
-        floor=False,
     )
     montecarlo = add(
         "montecarlo", "the paper's Monte Carlo of random starts", _montecarlo, "montecarlo"
@@ -295,9 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
     )
     add("line", "the 2.2 m straight line with a 180 deg turn (table III)", _line, "line")
-    training = add(
-        "train", "train a PPO or SAC agent (needs the rl extra)", _train, "train", False, False
-    )
+    training = add("train", "train a PPO or SAC agent (needs the rl extra)", _train, "train", False)
     training.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     training.add_argument("--timesteps", type=positive_int, default=1_000_000)
     training.add_argument("--level", type=int, choices=(0, 1, 2, 3), default=0)
@@ -336,7 +394,6 @@ def build_parser() -> argparse.ArgumentParser:
         "a policy (the reference stack or a saved agent) on the Monte Carlo scenarios",
         _evaluate,
         "evaluate",
-        False,
     )
     evaluate.add_argument(
         "--policy",

@@ -7,7 +7,9 @@ layer over these.
 Scenarios are seeded: the Monte Carlo's episode i resets the env with the i-th seed of
 ``montecarlo_seeds(episodes, seed)``, so any policy (`baselines.policies.load_policy`:
 the reference stack or an agent) is run on the same starts. ``platform`` is a platform
-file (default: the env's, REACSA).
+file (default: the env's, REACSA); ``floor`` is "random" (the seeded uneven map), "flat"
+or a measured map's spec ``{"path": ..., "spacing_m": ...[, "allow_steep": True]}`` (see
+`ff_gym.simulated_plant.resolve_floor`), the env's ``floor`` option.
 """
 
 from __future__ import annotations
@@ -33,19 +35,21 @@ from ff_gym.geometry import world_to_body
 from ff_gym.wrappers import DomainRandomization
 
 FLOORS = ("random", "flat")
+Floor = str | dict[str, Any]  # one of FLOORS, or a measured map's spec (JSON-ready)
 StepProgress = Callable[[int], Any] | None  # progress(total_steps) -> a bar with update(n)
 Platform = str | Path | None  # a platform TOML file; None: the env's default (REACSA)
 
 
 def make_env(
     task_id: str = "FloatingPlatform-v0",
-    floor: str = "random",
+    floor: Floor = "random",
     platform: Platform = None,
     **kwargs: Any,
 ) -> gym.Env:
-    """The registered env with the uneven (seeded random) or a flat floor; noise on."""
-    if floor not in FLOORS:
-        raise ValueError(f"floor must be one of {FLOORS}, got {floor!r}")
+    """The registered env on the uneven (seeded random), a flat or a measured floor; noise
+    on."""
+    if not isinstance(floor, dict) and floor not in FLOORS:
+        raise ValueError(f"floor must be one of {FLOORS} or a floor map spec, got {floor!r}")
     if platform is not None:
         kwargs["platform"] = str(platform)
     return gym.make(task_id, floor=floor, **kwargs)
@@ -156,7 +160,7 @@ _worker: dict[str, Any] = {}
 
 def _init_worker(
     policy: str,
-    floor: str,
+    floor: Floor,
     level: int,
     stack: StackConfig,
     thrust_spread: bool,
@@ -166,6 +170,8 @@ def _init_worker(
     env = DomainRandomization(
         make_env(floor=floor, platform=platform, thrust_spread=thrust_spread), level
     )
+    if level and floor != "random":  # randomization would draw a random floor instead
+        options = {**options, "floor": env.unwrapped.heightmap}
     _worker.update(env=env, policy=load_policy(policy, env, stack), options=options)
 
 
@@ -208,7 +214,7 @@ def run_montecarlo(
     episodes: int,
     seed: int,
     out: Path,
-    floor: str = "random",
+    floor: Floor = "random",
     workers: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
     level: int = 0,
@@ -223,7 +229,8 @@ def run_montecarlo(
     `stack`), at a domain-randomization `level` of `ff_gym.wrappers.DomainRandomization`
     (0: nominal; None: an agent's training level, else 0), optionally with the
     platform's per-valve thrust spread or with given per-valve thrusts
-    (`valve_thrust_n`, N, the env's reset option, every episode). Episodes run in
+    (`valve_thrust_n`, N, the env's reset option, every episode), on `floor` (at a level
+    >= 1 only "random" draws a new map per episode; "flat" or a map holds). Episodes run in
     `workers` forked processes, each with its own env and policy.
 
     Means and medians are over the episodes that have the metric (a failed episode has
@@ -297,7 +304,7 @@ def run_montecarlo(
 def run_demo(
     seed: int,
     out: Path,
-    floor: str = "random",
+    floor: Floor = "random",
     progress: StepProgress = None,
     stack: StackConfig = PAPER_STACK,
     thrust_spread: bool = False,
@@ -348,16 +355,18 @@ def run_stabilize(
     stack: StackConfig = PAPER_STACK,
     thrust_spread: bool = False,
     platform: Platform = None,
+    floor: Floor = "random",
 ) -> dict[str, Any]:
-    """The paper's impulse at the origin on the uneven floor, controlled and uncontrolled
-    (valves closed)."""
+    """The paper's impulse at the origin, controlled and uncontrolled (valves closed), on
+    `floor` (the paper's: the uneven random map)."""
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env("FloatingPlatformStabilize-v0", "random", platform, thrust_spread=thrust_spread)
+    env = make_env("FloatingPlatformStabilize-v0", floor, platform, thrust_spread=thrust_spread)
     policy = load_policy("reference", env, stack)
     controlled = run_episode(env, policy, seed=seed, progress=progress)
     uncontrolled = run_episode(env, ScriptedPolicy(env), seed=seed, progress=progress)
     summary: dict[str, Any] = {
-        "scenario": "paper impulse (5000 N, 5000 N, 1000 N m for 1 ms) at the origin, uneven floor",
+        "scenario": "paper impulse (5000 N, 5000 N, 1000 N m for 1 ms) at the origin",
+        "floor": floor,
         "seed": seed,
         **_setup(policy.describe(), thrust_spread, [controlled]),
         "simulated_s": float(controlled.times_s[-1]),
@@ -389,7 +398,7 @@ def run_stabilize(
 def run_line(
     out: Path,
     seed: int = 0,
-    floor: str = "random",
+    floor: Floor = "random",
     length_m: float = 2.2,
     turn_rad: float = math.pi,
     progress: StepProgress = None,

@@ -1,19 +1,23 @@
 """The floor: a heightmap on a regular grid and the slope force it exerts.
 
 A `Heightmap` holds heights ``h[i, j]`` (m) at ``x = x0 + j * spacing``,
-``y = y0 + i * spacing`` (rows along y, columns along x). The slope force on a body of
+``y = y0 + i * spacing``: rows are y, columns are x, row 0 at the smallest y (the first
+line of a map file is the floor's -y edge). The slope force on a body of
 mass m is ``-m g grad h``; the gradient is computed on the grid (central differences) and
 interpolated bilinearly, so the force field is continuous. Outside the grid the nearest
 edge value holds.
 
 Sources: `random_heightmap` (seeded smooth field plus a tilt, gradient bounded to the
-floor's `max_slope`), `planar_heightmap`, `flat_heightmap`, and `load_heightmap` (a
-measured map from `.npy` or `.csv`, with its grid spacing).
+floor's `max_slope`), `planar_heightmap`, `flat_heightmap`, `load_heightmap` (a
+measured map from `.npy` or `.csv`, with its grid spacing) and `load_floor_map` (the same,
+checked against a platform's floor: it must span the floor, and its steepest slope must
+stay within the floor's `max_slope` unless the caller allows a steeper one).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -165,7 +169,10 @@ def random_heightmap(floor: FloorParams, rng: np.random.Generator) -> Heightmap:
 def load_heightmap(
     path: str | Path, spacing_m: float, origin_m: tuple[float, float] | None = None
 ) -> Heightmap:
-    """Load heights (m) from `.npy` or `.csv` (rows along y); centred on the origin by default."""
+    """Load heights (m) from `.npy` or `.csv`, oriented as the module docstring says
+    (rows are y); the grid's (x0, y0) corner at `origin_m` (m), by default the grid
+    centred on the origin. Any parse error, non-finite height or spacing that is not
+    > 0 is a `HeightmapError` naming the file."""
     path = Path(path)
     try:
         if path.suffix == ".npy":
@@ -187,3 +194,49 @@ def load_heightmap(
         return Heightmap(heights, spacing_m, origin_m)
     except HeightmapError as error:
         raise HeightmapError(f"{path}: {error}") from None
+
+
+def load_floor_map(
+    path: str | Path,
+    spacing_m: float,
+    floor: FloorParams,
+    origin_m: tuple[float, float] | None = None,
+    allow_steep: bool = False,
+) -> Heightmap:
+    """`load_heightmap`, checked against the platform's `floor`: the map must span the
+    whole floor rectangle (every position the platform can reach; a map that would fit
+    only transposed is named so), and its steepest node slope must not exceed
+    ``floor.max_slope``, or with `allow_steep` it is accepted with a warning. Each refusal
+    is a one-line `HeightmapError` naming the file."""
+    heightmap = load_heightmap(path, spacing_m, origin_m)
+    x_min, x_max, y_min, y_max = heightmap.extent_m
+    size_x, size_y = floor.size_m
+    if not heightmap.covers(floor):
+        span = (x_max - x_min, y_max - y_min)
+        if not _spans(span, floor.size_m) and _spans(span[::-1], floor.size_m):
+            raise HeightmapError(
+                f"{path}: the map spans {span[0]:g} m in x (columns) by {span[1]:g} m in y "
+                f"(rows) and fits the {size_x:g} x {size_y:g} m floor only transposed: rows "
+                "are y, columns are x (transpose the array)"
+            )
+        raise HeightmapError(
+            f"{path}: the map covers x [{x_min:g}, {x_max:g}] m, y [{y_min:g}, {y_max:g}] m "
+            f"but must cover the whole floor, x [{-size_x / 2:g}, {size_x / 2:g}] m, "
+            f"y [{-size_y / 2:g}, {size_y / 2:g}] m"
+        )
+    slope = heightmap.max_slope
+    if slope > floor.max_slope * (1 + 1e-9):  # a saved random map meets the bound, rounded
+        message = (
+            f"{path}: steepest slope {slope:.3g} exceeds the platform's floor.max_slope "
+            f"{floor.max_slope:.3g}"
+        )
+        if not allow_steep:
+            raise HeightmapError(f"{message} (allow_steep / --floor-allow-steep accepts it)")
+        warnings.warn(f"{message}; accepted (allow_steep)", UserWarning, stacklevel=2)
+    return heightmap
+
+
+def _spans(span: tuple[float, float], size: tuple[float, float]) -> bool:
+    """True when a grid spanning `span` (x, y; m) is at least the floor `size` (x, y; m)."""
+    tolerance = 2e-9  # `Heightmap.covers` allows 1e-9 at each edge
+    return span[0] >= size[0] - tolerance and span[1] >= size[1] - tolerance

@@ -22,7 +22,7 @@ from ff_gym.floor import (
     Heightmap,
     HeightmapError,
     flat_heightmap,
-    load_heightmap,
+    load_floor_map,
     planar_heightmap,
     random_heightmap,
 )
@@ -33,11 +33,15 @@ from ff_gym.sensors import SensorOptions, Sensors
 
 SIMULATION_RESET_OPTIONS = ("floor", "disturbances", "platform", "valve_thrust_n")
 RANDOM_FLOOR = "random"
+MAP_KEYS = {"path", "spacing_m"}  # a measured floor map's spec; optional keys below
+MAP_OPTIONAL_KEYS = {"origin_m", "allow_steep"}
 
 
 def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | None) -> Heightmap:
     """A heightmap from a floor spec: "flat", "random" (a map drawn from `rng`), a
-    `Heightmap`, ``{"tilt": (sx, sy)}`` or ``{"path": ..., "spacing_m": ...[, "origin_m"]}``."""
+    `Heightmap`, ``{"tilt": (sx, sy)}`` or a measured map ``{"path": ..., "spacing_m":
+    ...[, "origin_m": (x0, y0)][, "allow_steep": True]}``, checked against the platform's
+    floor by `ff_gym.floor.load_floor_map`."""
     floor = params.floor
     if isinstance(spec, Heightmap):
         return spec
@@ -50,14 +54,16 @@ def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | 
         if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
             raise HeightmapError(f"floor tilt must be 2 finite numbers, got {spec['tilt']!r}")
         return planar_heightmap(floor, (float(tilt[0]), float(tilt[1])))
-    if isinstance(spec, dict) and set(spec) in (
-        {"path", "spacing_m"},
-        {"path", "spacing_m", "origin_m"},
-    ):
-        return load_heightmap(Path(spec["path"]), float(spec["spacing_m"]), spec.get("origin_m"))
+    if isinstance(spec, dict) and MAP_KEYS <= set(spec) <= {*MAP_KEYS, *MAP_OPTIONAL_KEYS}:
+        allow_steep = spec.get("allow_steep", False)
+        if not isinstance(allow_steep, bool):
+            raise HeightmapError(f"floor allow_steep must be True or False, got {allow_steep!r}")
+        return load_floor_map(
+            Path(spec["path"]), float(spec["spacing_m"]), floor, spec.get("origin_m"), allow_steep
+        )
     raise HeightmapError(
         "floor must be 'flat', 'random', a Heightmap, {'tilt': (sx, sy)} or "
-        f"{{'path': ..., 'spacing_m': ...}}, got {spec!r}"
+        f"{{'path': ..., 'spacing_m': ...[, 'origin_m': ...][, 'allow_steep': ...]}}, got {spec!r}"
     )
 
 

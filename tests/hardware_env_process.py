@@ -3,7 +3,8 @@
 Connects to the emulator (router) on ``--port``, resets, then steps forever with every
 valve commanded open (``--valves open``) or closed, logging to ``--log``. Prints
 ``stepping`` once it has sent its first open command, ``terminated: REASON`` when an
-episode ends, and on exit the pose link's stats as one JSON line. ``--clock-step-s S``
+episode ends (``--once``: then it stops), and on exit the pose link's stats as one JSON
+line. ``--clock-step-s S``
 steps this process's wall clock (``time.time_ns``, what stamps and arrivals use) by S
 seconds 0.5 s after it starts stepping, as an NTP step would. SIGTERM or SIGKILL ends it.
 """
@@ -26,6 +27,7 @@ def main() -> None:
     parser.add_argument("--valves", choices=("open", "closed"), default="open")
     parser.add_argument("--clock-step-s", type=float, default=0.0)
     parser.add_argument("--config", default=None, help="link TOML (e.g. with security on)")
+    parser.add_argument("--once", action="store_true", help="stop after the first episode")
     args = parser.parse_args()
     wall_clock = time.time_ns
     offset_ns = [0]
@@ -49,6 +51,8 @@ def main() -> None:
             *_, terminated, _, info = env.step(action)
             if terminated:
                 print(f"terminated: {info['safety_stop']}", flush=True)
+                if args.once:
+                    break
                 env.reset()
     finally:
         env.close()

@@ -1,8 +1,10 @@
-"""The ff-gym simulation commands: --platform, the policy names of evaluate, --follower."""
+"""The ff-gym simulation commands: --platform, --floor, the policy names of evaluate,
+--follower."""
 
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import ff_gym
@@ -10,6 +12,8 @@ from baselines import cli
 from baselines.followers import FOLLOWERS
 
 HEXA_FILE = Path(ff_gym.__file__).parent / "platforms" / "hexa.toml"
+EXAMPLE_MAP = Path(ff_gym.__file__).parent / "floors" / "example_tilt.csv"
+SIMULATION_COMMANDS = ("demo", "stabilize", "montecarlo", "line", "evaluate")
 
 
 def test_evaluate_runs_the_reference_on_another_platform_file(tmp_path):
@@ -98,3 +102,65 @@ def test_an_out_folder_that_cannot_be_written_is_refused_before_any_work(tmp_pat
         cli.main(["demo", "--out", str(blocker / "demo")])
     assert exit_info.value.code == 2
     assert f"{blocker} is not a writable directory" in capsys.readouterr().err
+
+
+def test_every_simulation_command_takes_a_floor_map():
+    parser = cli.build_parser()
+    argv = ["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.1", "--floor-allow-steep"]
+    for command in SIMULATION_COMMANDS:
+        args = parser.parse_args([command, *argv])
+        assert cli.floor_spec(args) == {
+            "path": str(EXAMPLE_MAP),
+            "spacing_m": 0.1,
+            "allow_steep": True,
+        }
+        assert cli.floor_spec(parser.parse_args([command, "--floor", "flat"])) == "flat"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["train", *argv])
+
+
+def test_montecarlo_runs_on_the_example_floor_map(tmp_path):
+    argv = ["montecarlo", "--episodes", "1", "--workers", "1", "--out", str(tmp_path)]
+    cli.main([*argv, "--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.1"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["floor"] == {"path": str(EXAMPLE_MAP), "spacing_m": 0.1}
+    assert summary["success_rate"] == 1.0
+
+
+@pytest.mark.parametrize(
+    ("floor_argv", "code", "message"),
+    [
+        (["--floor", "no/such/floor.csv", "--floor-spacing", "0.1"], 2, "is not a file"),
+        (["--floor", "bumpy"], 2, "expected random, flat or a .npy/.csv map file"),
+        (["--floor", str(EXAMPLE_MAP)], 2, "--floor PATH needs --floor-spacing M"),
+        (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0"], 2, "must be a number > 0"),
+        (["--floor", "flat", "--floor-spacing", "0.1"], 2, "go with --floor PATH"),
+        (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.05"], 1, "must cover the whole"),
+    ],
+)
+def test_a_bad_floor_fails_in_one_line_before_any_work(tmp_path, capsys, floor_argv, code, message):
+    out = tmp_path / "demo"
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["demo", "--out", str(out), *floor_argv])
+    assert exit_info.value.code == code
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and message in errors[0]
+    assert not out.exists()
+
+
+def test_a_steep_floor_map_needs_the_flag_and_then_warns(tmp_path, capsys):
+    path = tmp_path / "steep.npy"
+    np.save(path, 50 * np.loadtxt(EXAMPLE_MAP, delimiter=","))
+    argv = ["montecarlo", "--out", str(tmp_path / "out"), "--floor", str(path)]
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*argv, "--floor-spacing", "0.1"])
+    assert exit_info.value.code == 1
+    assert capsys.readouterr().err.strip() == (
+        f"ff-gym montecarlo: HeightmapError: {path}: steepest slope 0.0125 exceeds the "
+        "platform's floor.max_slope 0.001 (allow_steep / --floor-allow-steep accepts it) "
+        "(--debug shows where)"
+    )
+    args = cli.build_parser().parse_args([*argv, "--floor-spacing", "0.1", "--floor-allow-steep"])
+    with pytest.warns(UserWarning, match="steepest slope 0.0125 .* accepted"):
+        assert cli.floor_spec(args)["allow_steep"] is True
+    assert not (tmp_path / "out").exists()

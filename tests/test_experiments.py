@@ -1,11 +1,14 @@
 """The experiments and the ``ff-gym`` CLI: summaries with their documented keys, figures."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import ff_gym
 from baselines import cli, experiments
+from baselines.reference_policy import PAPER_STACK
 
 MONTECARLO_KEYS = {
     "episodes",
@@ -75,7 +78,7 @@ def test_demo_cli_prints_metrics_and_writes_figures(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["demo", "--floor", "bumpy"], "invalid choice"),
+        (["demo", "--floor", "bumpy"], "expected random, flat or a .npy/.csv map file"),
         (["montecarlo", "--episodes", "0"], "must be an integer >= 1"),
         (["montecarlo", "--workers", "-3"], "must be an integer >= 1"),
         (["demo", "--seed", "-1"], "a seed must be >= 0"),
@@ -134,6 +137,18 @@ def test_stabilize_cli_reports_the_hold_radius(tmp_path):
 def test_bad_floor_is_rejected():
     with pytest.raises(ValueError, match="floor"):
         experiments.make_env("FloatingPlatform-v0", "bumpy")
+
+
+@pytest.mark.parametrize("level", [0, 1])
+def test_a_floor_map_holds_in_the_monte_carlo_workers_at_every_level(level):
+    path = Path(ff_gym.__file__).parent / "floors" / "example_tilt.csv"
+    spec = {"path": str(path), "spacing_m": 0.1}
+    experiments._init_worker("reference", spec, level, PAPER_STACK, False, {}, None)
+    env = experiments._worker["env"]
+    env.reset(seed=5, options=experiments._worker["options"])
+    floor = env.unwrapped.params.floor
+    np.testing.assert_allclose(env.unwrapped.heightmap.gradient(0.5, 1.0), floor.tilt)
+    env.close()
 
 
 def test_line_with_the_mpc_follower_records_how_it_ran(tmp_path):

@@ -1,11 +1,17 @@
-"""Heightmaps: bounded random floors, exact planes, files in and errors out."""
+"""Heightmaps: bounded random floors, exact planes, files in and errors out, measured maps
+checked against the platform's floor."""
 
+from pathlib import Path
+
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import ff_gym
 from ff_gym.floor import (
     HeightmapError,
     flat_heightmap,
+    load_floor_map,
     load_heightmap,
     planar_heightmap,
     random_heightmap,
@@ -13,6 +19,7 @@ from ff_gym.floor import (
 from ff_gym.params import load_platform
 
 FLOOR = load_platform().floor
+EXAMPLE_MAP = Path(ff_gym.__file__).parent / "floors" / "example_tilt.csv"
 
 
 def test_random_floor_reaches_but_never_exceeds_max_slope():
@@ -88,3 +95,76 @@ def test_bad_spacing_and_missing_file_raise(tmp_path):
         load_heightmap(tmp_path / "ok.npy", spacing_m=0.0)
     with pytest.raises(HeightmapError, match="cannot read"):
         load_heightmap(tmp_path / "missing.npy", spacing_m=0.1)
+
+
+def _floor_plane(spacing_m: float = 0.1) -> np.ndarray:
+    """REACSA's tilt as a plane on the centred grid that just spans the floor (rows y,
+    columns x)."""
+    xs = np.arange(round(FLOOR.size_m[0] / spacing_m) + 1) * spacing_m - FLOOR.size_m[0] / 2
+    ys = np.arange(round(FLOOR.size_m[1] / spacing_m) + 1) * spacing_m - FLOOR.size_m[1] / 2
+    return FLOOR.tilt[0] * xs[None, :] + FLOOR.tilt[1] * ys[:, None]
+
+
+def test_example_map_is_the_platform_tilt_over_the_whole_floor():
+    heightmap = load_floor_map(EXAMPLE_MAP, 0.1, FLOOR)
+    assert heightmap.heights_m.shape == (91, 49)  # rows y (9.0 m), columns x (4.8 m)
+    assert heightmap.extent_m == pytest.approx((-2.4, 2.4, -4.5, 4.5))
+    np.testing.assert_allclose(heightmap.heights_m, _floor_plane(), atol=1e-12)
+    for x, y in [(0.0, 0.0), (-2.0, 3.9), (1.7, -4.1)]:
+        np.testing.assert_allclose(heightmap.gradient(x, y), FLOOR.tilt, rtol=1e-9)
+
+
+def test_the_env_steps_on_the_example_map():
+    env = gym.make("FloatingPlatform-v0", floor={"path": str(EXAMPLE_MAP), "spacing_m": 0.1})
+    env.reset(seed=0)
+    np.testing.assert_allclose(env.unwrapped.heightmap.gradient(0.3, -0.2), FLOOR.tilt)
+    for _ in range(5):
+        _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert np.isfinite(reward) and not (terminated or truncated)
+    env.close()
+
+
+def test_a_transposed_map_is_refused_as_transposed(tmp_path):
+    path = tmp_path / "floor.npy"
+    np.save(path, _floor_plane().T)
+    with pytest.raises(HeightmapError, match="only transposed: rows are y, columns are x") as error:
+        load_floor_map(path, 0.1, FLOOR)
+    assert str(path) in str(error.value)
+
+
+@pytest.mark.parametrize(
+    ("rows", "cols", "origin_m"),
+    [(40, 49, None), (91, 20, None), (91, 49, (0.0, 0.0))],  # short in y, in x; off-centre
+)
+def test_a_map_that_misses_part_of_the_floor_is_refused(tmp_path, rows, cols, origin_m):
+    path = tmp_path / "floor.csv"
+    np.savetxt(path, _floor_plane()[:rows, :cols], delimiter=",")
+    with pytest.raises(HeightmapError, match="must cover the whole floor") as error:
+        load_floor_map(path, 0.1, FLOOR, origin_m)
+    assert str(path) in str(error.value) and "transposed" not in str(error.value)
+
+
+def test_a_steep_map_is_refused_unless_allowed_then_accepted_with_a_warning(tmp_path):
+    path = tmp_path / "steep.npy"
+    np.save(path, 50 * _floor_plane())  # 50 x the tilt: 12.5 mm/m against a 1 mm/m bound
+    message = r"steepest slope 0.0125 exceeds the platform's floor.max_slope 0.001"
+    with pytest.raises(HeightmapError, match=message) as error:
+        load_floor_map(path, 0.1, FLOOR)
+    assert str(path) in str(error.value) and "\n" not in str(error.value)
+    with pytest.warns(UserWarning, match=message):
+        heightmap = load_floor_map(path, 0.1, FLOOR, allow_steep=True)
+    assert heightmap.max_slope == pytest.approx(0.0125)
+
+
+def test_the_floor_spec_carries_the_override_to_the_env(tmp_path):
+    path = tmp_path / "steep.npy"
+    np.save(path, 50 * _floor_plane())
+    spec = {"path": str(path), "spacing_m": 0.1}
+    with pytest.raises(HeightmapError, match=r"exceeds the platform's floor\.max_slope"):
+        gym.make("FloatingPlatform-v0", floor=spec)
+    with pytest.warns(UserWarning, match="accepted"):
+        env = gym.make("FloatingPlatform-v0", floor={**spec, "allow_steep": True})
+    assert env.unwrapped.heightmap.max_slope == pytest.approx(0.0125)
+    with pytest.raises(HeightmapError, match="allow_steep must be True or False"):
+        env.reset(options={"floor": {**spec, "allow_steep": "yes"}})
+    env.close()

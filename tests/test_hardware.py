@@ -344,7 +344,7 @@ def test_a_stalled_controller_ends_its_episode_with_the_valves_closed(emulator, 
     stay closed until its next reset re-arms the driver."""
     topics = load_link_config().topics
     valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
-    process = _env_process(emulator[0])
+    process = _env_process(emulator[0], None, "--once")
     try:
         assert valve_state.wait_for(lambda m: all(m.open), timeout_s=2.0) is not None
         process.send_signal(signal.SIGSTOP)
@@ -352,8 +352,11 @@ def test_a_stalled_controller_ends_its_episode_with_the_valves_closed(emulator, 
         time.sleep(1.0)
         process.send_signal(signal.SIGCONT)
         line = process.stdout.readline().strip()
+        # The step the stall interrupted ends it: woken late, or on the stale pose it reads.
+        assert line.startswith(("terminated: loop_overrun", "terminated: stale_meas")), line
+        process.wait(timeout=10)  # --once: it closes the link and exits, no new episode
+        time.sleep(0.3)
         ended = time.monotonic()
-        assert line.startswith("terminated: loop_overrun"), line
         with valve_state._lock:
             during = [m for t, m in valve_state.samples if stalled + 0.45 < t < ended]
         assert len(during) > 50 and not any(any(m.open) for m in during)
