@@ -355,9 +355,11 @@ def test_wrapper_passes_gymnasium_and_sb3_env_checkers():
         warnings.simplefilter("always")
         gym_check_env(EstimatedState(FloatingPlatformEnv()), skip_render_check=True)
         sb3_check_env(EstimatedState(FloatingPlatformEnv()), warn=True)
+    # The checkers' own warnings (not another test's background threads, e.g. a closing log).
+    checkers = [w for w in caught if "gymnasium" in w.filename or "stable_baselines3" in w.filename]
     unexpected = [
         str(w.message)
-        for w in caught
+        for w in checkers
         if not any(known in str(w.message) for known in KNOWN_CHECKER_WARNINGS)
     ]
     assert not unexpected
