@@ -110,7 +110,7 @@ class PlatformEmulator:
     def _on_rearm(self, received: Received) -> None:
         if received.message.data:
             with self._lock:
-                self.driver.rearm(received.attachment.source_timestamp_ns)
+                self.driver.rearm(received.attachment.source_timestamp_ns, time.monotonic_ns())
 
     def rearm_estop(self) -> None:
         """The operator's re-arm button (SIGUSR1 in `run_from_arguments`)."""

@@ -113,13 +113,15 @@ class ValveDriver:
         """The operator's local re-arm of the e-stop."""
         self.estop_latched = False
 
-    def rearm(self, stamp_ns: int) -> None:
-        """The controller's re-arm (clears a deadman latch; not the e-stop): valves stay
-        closed until a command stamped after `stamp_ns`."""
+    def rearm(self, stamp_ns: int, received_ns: int) -> None:
+        """The controller's re-arm (clears a deadman latch; not the e-stop), received at
+        monotonic `received_ns`: valves stay closed until a command stamped after
+        `stamp_ns`. The deadman waits for the next command, unless a valve is open (a
+        command that overtook the re-arm): then it runs on from the re-arm."""
         self.counts.rearms += 1
         self.deadman_latched = False
         self._rearm_stamp_ns = max(self._rearm_stamp_ns, stamp_ns)
-        self._last_command_ns = None
+        self._last_command_ns = received_ns if any(self.applied) else None
 
     def step(self, now_ns: int) -> tuple[bool, ...]:
         """The valves for the physics step that starts at monotonic `now_ns`."""

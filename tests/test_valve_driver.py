@@ -65,7 +65,7 @@ def test_the_deadman_closes_and_latches_until_the_controllers_rearm():
     assert d.step(301 * MS) == CLOSED and d.deadman_latched
     sender.send(OPEN, 320 * MS)  # the stalled controller resumes: ignored
     assert d.step(400 * MS) == CLOSED and d.counts.ignored_while_latched == 1
-    d.rearm(stamp_ns=500 * MS + sender.offset)
+    d.rearm(stamp_ns=500 * MS + sender.offset, received_ns=500 * MS)
     sender.send(OPEN, 510 * MS)  # a fresh command after the re-arm
     assert d.step(520 * MS) == OPEN and d.counts.deadman_trips == 1
 
@@ -78,7 +78,7 @@ def test_the_estop_latches_and_no_network_message_clears_it():
     d.estop(True)
     assert d.applied == CLOSED  # at once
     d.estop(False)  # a network "false" changes nothing
-    d.rearm(stamp_ns=50 * MS + sender.offset)  # nor does the controller's re-arm
+    d.rearm(stamp_ns=50 * MS + sender.offset, received_ns=50 * MS)  # nor the controller's
     sender.send(OPEN, 60 * MS)
     assert d.step(60 * MS) == CLOSED and d.estop_latched
     d.rearm_estop()  # the operator, at the driver
@@ -103,3 +103,15 @@ def test_the_stamp_clock_takes_a_step_in_its_stride_but_not_a_spoof():
     assert [v for _, v in results] == [False, False, True, True, True]
     assert clock.steps == 1 and clock.last_step_s == pytest.approx(1.0)
     assert results[-1][0] == pytest.approx(0.0)
+
+
+def test_a_rearm_that_arrives_after_an_opening_command_keeps_the_deadman_running():
+    """Topics are delivered independently: the reset's re-arm may overtake nothing or be
+    overtaken by the first command. Either way, with a valve open the deadman runs."""
+    d = driver()
+    sender = Sender(d)
+    d.rearm(stamp_ns=sender.offset, received_ns=0)
+    sender.send(OPEN, 10 * MS)  # stamped after the re-arm: opens
+    d.rearm(stamp_ns=sender.offset, received_ns=12 * MS)  # a duplicate, delivered late
+    assert d.step(20 * MS) == OPEN
+    assert d.step(320 * MS) == CLOSED and d.deadman_latched  # the controller died at 10 ms
