@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+POSE_METAVAR = ("X_M", "Y_M", "YAW_RAD")
+
 
 def _emulate(args: argparse.Namespace) -> None:
     from hardware.emulator import run_from_arguments
@@ -53,22 +55,17 @@ def register(commands: Any) -> None:
     deploy.add_argument(
         "--platform", type=platform_file, default=None, help="platform TOML (default: REACSA's)"
     )
-    deploy.add_argument(
-        "--start",
-        type=float,
-        nargs=3,
-        default=(0.3, 0.2, 0.0),
-        metavar=("X_M", "Y_M", "YAW_RAD"),
-        help="where the platform starts (checked on the platform; the emulator starts there)",
-    )
-    deploy.add_argument(
-        "--goal",
-        type=float,
-        nargs=3,
-        default=(0.0, 0.0, 0.0),
-        metavar=("X_M", "Y_M", "YAW_RAD"),
-        help="the goal pose, at rest",
-    )
+    for name, default, text in (
+        (
+            "--start",
+            (0.3, 0.2, 0.0),
+            "where the platform starts (checked; the emulator starts there)",
+        ),
+        ("--goal", (0.0, 0.0, 0.0), "the goal pose, at rest"),
+    ):
+        deploy.add_argument(
+            name, type=float, nargs=3, default=default, metavar=POSE_METAVAR, help=text
+        )
     deploy.add_argument(
         "--floor",
         choices=("random", "flat"),
