@@ -10,7 +10,7 @@ One `PlatformPhysics.step()` advances one physics step (1 / physics_hz; 10 ms on
    viscous/Coulomb friction and stiction; the body gets minus the wheel's momentum change;
 3. pymunk: each open valve's force at its mount point, the floor's slope force
    ``-m g grad h`` at the centre, disturbance impulses, the wheel reaction torque; one
-   ``space.step(dt)`` (semi-implicit Euler, no damping, no gravity in the plane).
+   ``space.step(dt)`` (pymunk's own integrator, no damping, no gravity in the plane).
 """
 
 from __future__ import annotations
