@@ -8,9 +8,12 @@ One `PlatformPhysics.step()` advances one physics step (1 / physics_hz; 10 ms on
    open time and impulse are accounted per valve;
 2. wheel (`ReactionWheel`): motor torque within its limit, none past rated speed, optional
    viscous/Coulomb friction and stiction; the body gets minus the wheel's momentum change;
-3. pymunk: each open valve's force at its mount point, the floor's slope force
-   ``-m g grad h`` at the centre, disturbance impulses, the wheel reaction torque; one
-   ``space.step(dt)`` (pymunk's own integrator, no damping, no gravity in the plane).
+3. pymunk: one ``space.step(dt)`` whose body integration callbacks move the body exactly
+   for the step's held inputs (`ff_gym.rigid_body`): the open valves' body-frame force and
+   their torque about the centre, the floor's slope force ``-m g grad h`` at the centre
+   (its gradient taken at the step's start), disturbance impulses spread over the step, and
+   the wheel's reaction torque. pymunk's own integrator (position advanced with the
+   step's starting velocity) is not used; docs/architecture.md has the two compared.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import pymunk
 from ff_gym.disturbances import Disturbance
 from ff_gym.floor import Heightmap
 from ff_gym.params import PlatformParams, ThrusterParams, WheelParams
+from ff_gym.rigid_body import step_rigid_body
 
 
 @dataclass(frozen=True)
@@ -152,9 +156,11 @@ class ReactionWheel:
 
 
 # pymunk's Body routes attribute writes through a generic __setattr__; calling the property
-# setters directly halves the cost of the two writes made every step.
-_set_force = pymunk.Body.force.fset
-_set_torque = pymunk.Body.torque.fset
+# setters directly halves the cost of the writes made every step.
+_set_position = pymunk.Body.position.fset
+_set_angle = pymunk.Body.angle.fset
+_set_velocity = pymunk.Body.velocity.fset
+_set_angular_velocity = pymunk.Body.angular_velocity.fset
 
 
 class PlatformPhysics:
@@ -174,9 +180,11 @@ class PlatformPhysics:
         body = params.body
         self._body = pymunk.Body(body.mass_kg, body.yaw_inertia_kg_m2)
         self._space.add(self._body, pymunk.Circle(self._body, body.radius_m))
-        self._valve_forces = [tuple(unit.direction) for unit in params.thrusters.units]
-        self._valve_points = [tuple(unit.mount_point) for unit in params.thrusters.units]
+        self._body.position_func = self._integrate
+        units = params.thrusters.units
+        self._valve_wrenches = [(*unit.direction, unit.torque_arm_m) for unit in units]
         self._slope_factor = -body.mass_kg * params.floor.gravity_m_s2
+        self._mass_kg, self._inertia_kg_m2 = body.mass_kg, body.yaw_inertia_kg_m2
         self.reset((0.0,) * 6 + (params.wheel.start_speed_rad_s,), self.valves.thrust_n)
 
     def reset(self, state: Sequence[float], thrust_n: np.ndarray) -> None:
@@ -210,30 +218,49 @@ class PlatformPhysics:
         thrusts = self.valves.advance()
         if thrusts is not self._thrusts:  # the valve bank returns the same list until it changes
             self._thrusts = thrusts
-            self._open_valve_forces = [
-                ((dx * thrust, dy * thrust), point)
-                for thrust, (dx, dy), point in zip(thrusts, self._valve_forces, self._valve_points)
-                if thrust
-            ]
+            fx = fy = torque = 0.0
+            for thrust, (dx, dy, arm) in zip(thrusts, self._valve_wrenches):
+                fx += dx * thrust
+                fy += dy * thrust
+                torque += arm * thrust
+            self._valve_wrench = (fx, fy), torque
         self.wheel_torque_nm, wheel_body_torque = self.wheel.advance(wheel_torque_command_nm)
         slope_x, slope_y = self.heightmap.gradient(self._state[0], self._state[1])
         dt = self.dt
-        body = self._body
-        _set_force(
-            body,
+        valve_force, valve_torque = self._valve_wrench
+        self._held = (
+            valve_force,
             (
                 self._slope_factor * slope_x + impulse_x / dt,
                 self._slope_factor * slope_y + impulse_y / dt,
             ),
+            float(valve_torque + wheel_body_torque + impulse_tau / dt),
         )
-        _set_torque(body, wheel_body_torque + impulse_tau / dt)
-        apply_force = body.apply_force_at_local_point
-        for force, point in self._open_valve_forces:
-            apply_force(force, point)
-        self._space.step(dt)
+        self._space.step(dt)  # `_integrate` moves the body and updates the state
         self._steps += 1
         self.time_s = self._steps * dt
-        self._read_state()
+
+    def _integrate(self, body: pymunk.Body, dt: float) -> None:
+        """pymunk's position callback: the exact step for the held inputs, pose and velocity.
+
+        The body carries no force, so pymunk's own velocity update that follows leaves the
+        velocity written here as it is (no gravity, no damping).
+        """
+        force_body, force_world, torque = self._held
+        x, y, theta, vx, vy, omega = step_rigid_body(
+            self._state[:6],
+            force_body,
+            force_world,
+            torque,
+            dt,
+            self._mass_kg,
+            self._inertia_kg_m2,
+        )
+        _set_position(body, (x, y))
+        _set_angle(body, theta)
+        _set_velocity(body, (vx, vy))
+        _set_angular_velocity(body, omega)
+        self._state = (x, y, theta, vx, vy, omega, self.wheel.speed_rad_s)
 
     def _read_state(self) -> None:
         body = self._body

@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from ff_gym.disturbances import ImpulseDisturbance, WrenchProfile
 from ff_gym.floor import flat_heightmap, planar_heightmap
@@ -41,54 +40,53 @@ def run_inputs(physics, valve_slots, torques):
     return np.array(states)
 
 
-def test_pymunk_agrees_with_the_model():
-    """Same inputs, flat floor, no noise: pymunk against eq. 3 integrated to 1e-10.
+def rk4_reference(start, valve_slots, torques, substeps):
+    """Eq. 3 (`PlatformModel.f`) by classical RK4, `substeps` per physics step, inputs held."""
+    x = np.array(start, dtype=float)
+    h = DT / substeps
+    states = [x]
+    for i, torque in enumerate(torques):
+        u = np.concatenate([[torque], NOMINAL * np.array(valve_slots[i // SLOT])])
+        for _ in range(substeps):
+            k1 = MODEL.f(x, u)
+            k2 = MODEL.f(x + h / 2 * k1, u)
+            k3 = MODEL.f(x + h / 2 * k2, u)
+            k4 = MODEL.f(x + h * k3, u)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        states.append(x)
+    return np.array(states)
 
-    pymunk integrates by semi-implicit Euler with the force held in the world frame over a
-    step. For an acceleration of bounded magnitude a, the position of that scheme leads the
-    exact one by at most a * dt * T / 2 after T seconds (the velocity is updated before the
-    position), the same holds for yaw with the angular acceleration, and holding the force
-    direction over a step while yaw turns by |thetadot| dt adds a velocity error of
-    a * |thetadot| * dt per step, at most a * max|thetadot| * T in all.
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pymunk_agrees_with_the_model_after_a_minute_of_thrusting(seed):
+    """Same inputs held per step, flat floor, nothing else on: the simulated pose stays
+    within 0.1 mm and 0.1 mrad of eq. 3 integrated independently (RK4 on the model, not
+    the plant's code) over 60 s of random valve slots at 50% duty and random wheel torque.
+
+    The reference's own error is checked first: doubling its step changes it by far less
+    than the bound (RK4's error grows 16-fold per doubling), so the comparison measures
+    the plant, not the yardstick.
     """
-    rng = np.random.default_rng(0)
-    slots = 100  # 10 s
-    valve_slots = [tuple(rng.random(8) < 0.15) for _ in range(slots)]
-    torques = rng.uniform(-0.5, 0.5, slots * SLOT)
+    rng = np.random.default_rng(seed)
+    slots = 600  # 60 s
+    valve_slots = [tuple(rng.random(8) < 0.5) for _ in range(slots)]
+    torques = rng.uniform(-0.3, 0.3, slots * SLOT)
     physics = make_physics()
     physics.reset(start_state(), NOMINAL)
     simulated = run_inputs(physics, valve_slots, torques)
+    expected = rk4_reference(start_state(), valve_slots, torques, substeps=2)
+    coarser = rk4_reference(start_state(), valve_slots, torques, substeps=1)
+    assert np.max(np.abs(coarser - expected)) < 1e-7
 
-    x = np.array(start_state(), dtype=float)
-    expected = [x]
-    for i, torque in enumerate(torques):
-        u = np.concatenate([[torque], NOMINAL * np.array(valve_slots[i // SLOT])])
-        x = solve_ivp(lambda _, s, u=u: MODEL.f(s, u), (0, DT), x, rtol=1e-10, atol=1e-12).y[:, -1]
-        expected.append(x)
-    expected = np.array(expected)
-
-    duration = slots * SLOT * DT
-    inputs = np.array(
-        [
-            np.concatenate([[t], NOMINAL * np.array(valve_slots[i // SLOT])])
-            for i, t in enumerate(torques)
-        ]
-    )
-    accelerations = np.array([MODEL.input_matrix(0.0) @ u for u in inputs])
-    linear = np.max(np.hypot(accelerations[:, 3], accelerations[:, 4]))
-    angular = np.max(np.abs(accelerations[:, 5]))
-    max_rate = np.max(np.abs(simulated[:, 5]))
-    position_bound = linear * DT * duration / 2
-    yaw_bound = angular * DT * duration / 2
-    velocity_bound = linear * max_rate * duration + linear * DT
-    position_error = np.max(np.hypot(*(simulated[:, :2] - expected[:, :2]).T))
-    assert position_error <= position_bound
-    assert np.max(np.abs(simulated[:, 2] - expected[:, 2])) <= yaw_bound
-    assert np.max(np.hypot(*(simulated[:, 3:5] - expected[:, 3:5]).T)) <= velocity_bound
+    position_error = np.hypot(*(simulated[:, :2] - expected[:, :2]).T)
+    assert np.max(position_error) <= 1e-4
+    assert np.max(np.abs(simulated[:, 2] - expected[:, 2])) <= 1e-4
+    assert np.max(np.hypot(*(simulated[:, 3:5] - expected[:, 3:5]).T)) <= 1e-6
     # The wheel is integrated exactly (constant torque per step, no saturation here).
+    assert np.all(np.abs(simulated[:, 6]) < PARAMS.wheel.rated_speed_rad_s)
     np.testing.assert_allclose(simulated[:, 6], expected[:, 6], atol=1e-9)
-    # And the bounds are tight enough to mean something: millimetres over 10 s.
-    assert position_bound < 1e-2 and yaw_bound < 0.05
+    # And the inputs moved it: a test of a platform at rest would bound nothing.
+    assert np.ptp(simulated[:, 0]) > 0.5 and np.ptp(simulated[:, 2]) > 1.0
 
 
 def test_tilted_floor_drifts_at_g_times_slope():

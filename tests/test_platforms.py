@@ -121,9 +121,10 @@ def test_each_valve_pushes_the_body_the_way_the_model_says(valve):
     u = np.zeros(7)
     u[1 + valve] = HEXA.thrusters.nominal_thrust_n
     np.testing.assert_allclose(info["commanded_input"], u)
+    start = np.array([0.3, -0.2, theta, 0.0, 0.0, 0.0, HEXA.wheel.start_speed_rad_s])
     dt = env.unwrapped.dt
-    expected = MODEL.input_matrix(theta)[3:6] @ u * dt  # velocity change over the step
-    np.testing.assert_allclose(info["state"][3:6], expected, rtol=1e-9, atol=1e-15)
+    expected = solve_ivp(lambda _, x: MODEL.f(x, u), (0.0, dt), start, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(info["state"], expected.y[:, -1], rtol=1e-9, atol=1e-15)
     env.close()
 
 
