@@ -113,6 +113,7 @@ from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant
 from ff_gym.tasks import (
     SuccessThresholds,
     Task,
+    TaskErrors,
     as_state,
     make_task,
     task_errors,
@@ -140,6 +141,41 @@ class RewardWeights:
     failure_penalty: float = 10.0
     overspeed_per_m: float = 0.0
     speed_limit_m_s: float = 0.1
+
+
+def progress_potential(weights: RewardWeights, errors: TaskErrors) -> Any:
+    """Phi of the reward (see the module docstring): floats, or arrays of many platforms."""
+    return -(
+        errors.position_m
+        + weights.yaw_weight_m_per_rad * abs(errors.yaw_rad)
+        + weights.speed_weight_s * errors.speed_m_s
+        + weights.yaw_rate_weight_m_s_per_rad * abs(errors.yaw_rate_rad_s)
+    )
+
+
+def step_reward(
+    weights: RewardWeights,
+    potential_change: Any,
+    errors: TaskErrors,
+    success: Any,
+    valve_seconds: Any,
+    torque_fraction: Any,
+    dt: float,
+    terminate_on_success: bool,
+    failed: Any,
+) -> Any:
+    """One step's reward (see the module docstring) from its terms: floats and bools, or
+    arrays of many platforms."""
+    overspeed_m_s = errors.speed_m_s - weights.speed_limit_m_s
+    bonus = weights.success_bonus if terminate_on_success else weights.hold_reward_per_s * dt
+    return (
+        potential_change
+        - weights.propellant_per_valve_s * valve_seconds
+        - weights.wheel_effort_per_s * torque_fraction * torque_fraction * dt
+        - weights.overspeed_per_m * ((overspeed_m_s > 0) * overspeed_m_s) * dt
+        + success * bonus
+        - failed * weights.failure_penalty
+    )
 
 
 class FloatingPlatformEnv(gym.Env):
@@ -278,7 +314,7 @@ class FloatingPlatformEnv(gym.Env):
         state = self._observe_state(first, reset=True)
         reference = self._reference_at(0.0)
         errors = task_errors(state, reference)
-        self._potential = self._potential_of(errors)
+        self._potential = progress_potential(self.reward_weights, errors)
         self._episode_ready = True
         self._trail = [(state[0], state[1])]
         if self._renderer is not None:
@@ -403,26 +439,19 @@ class FloatingPlatformEnv(gym.Env):
         self, errors: Any, success: bool, valve_seconds: float, torque_nm: float, failed: bool
     ) -> float:
         """The step's reward (see the module docstring); advances the progress potential."""
-        weights = self.reward_weights
-        potential = self._potential_of(errors)
-        torque_fraction = torque_nm / self.params.wheel.torque_limit_nm
-        overspeed_m_s = max(0.0, errors.speed_m_s - weights.speed_limit_m_s)
-        reward = (
-            potential
-            - self._potential
-            - weights.propellant_per_valve_s * valve_seconds
-            - weights.wheel_effort_per_s * torque_fraction * torque_fraction * self.dt
-            - weights.overspeed_per_m * overspeed_m_s * self.dt
+        potential = progress_potential(self.reward_weights, errors)
+        reward = step_reward(
+            self.reward_weights,
+            potential - self._potential,
+            errors,
+            success,
+            valve_seconds,
+            torque_nm / self.params.wheel.torque_limit_nm,
+            self.dt,
+            self.task.terminate_on_success,
+            failed,
         )
         self._potential = potential
-        if success:
-            reward += (
-                weights.success_bonus
-                if self.task.terminate_on_success
-                else weights.hold_reward_per_s * self.dt
-            )
-        if failed:
-            reward -= weights.failure_penalty
         return reward
 
     def _latch(self, valves: tuple[bool, ...]) -> None:
@@ -435,15 +464,6 @@ class FloatingPlatformEnv(gym.Env):
 
     def _reference_at(self, time_s: float) -> tuple[float, ...]:
         return self.task.reference_at(time_s, self._goal)
-
-    def _potential_of(self, errors) -> float:
-        weights = self.reward_weights
-        return -(
-            errors.position_m
-            + weights.yaw_weight_m_per_rad * abs(errors.yaw_rad)
-            + weights.speed_weight_s * errors.speed_m_s
-            + weights.yaw_rate_weight_m_s_per_rad * abs(errors.yaw_rate_rad_s)
-        )
 
     def _observation(
         self, measurement: tuple[float, ...], reference: tuple[float, ...]

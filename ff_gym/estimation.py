@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -78,6 +79,64 @@ class EstimatorTuning:
                 )
 
 
+@dataclass(frozen=True)
+class FilterConstants:
+    """The numbers both filters run on, from the platform and the tuning (one place for
+    `StateEstimator` and the batched estimator of `ff_gym.vector`).
+
+    ``input_columns`` (1 + n, 4): per unit of each input, the body-frame accelerations
+    (x, y), the yaw and the wheel accelerations (eq. 3's B(0), rows 3..6, transposed).
+    Densities are of white accelerations (process noise); variances are the measurements'.
+    """
+
+    input_columns: np.ndarray
+    torque_limit_nm: float
+    rated_speed_rad_s: float
+    wheel_inertia_kg_m2: float
+    acceleration_density: float
+    yaw_acceleration_density: float
+    wheel_acceleration_density: float
+    position_variance_m2: float
+    yaw_variance_rad2: float
+    wheel_variance_rad2_s2: float
+    initial_speed_variance: float
+    initial_yaw_rate_variance: float
+
+    @classmethod
+    def of(cls, params: PlatformParams, tuning: EstimatorTuning) -> FilterConstants:
+        model = PlatformModel(params)
+        # B(theta) = rotation of B(0) in the velocity rows: take B(0) from the model once,
+        # check the factorization, and rotate with the yaw estimate at run time.
+        b0 = model.input_matrix(0.0)
+        theta = 0.7
+        rotated = b0.copy()
+        rotated[3], rotated[4] = body_to_world(b0[3], b0[4], theta)
+        if not np.allclose(model.input_matrix(theta), rotated, rtol=0.0, atol=1e-12):
+            raise ValueError("the model's input matrix is not B(0) rotated by theta")
+        if np.any(b0[:3]) or np.any(b0[6, 1:]):  # inputs drive accelerations; only tau the wheel
+            raise ValueError("the model's input matrix has terms the estimator does not use")
+        body, wheel, sensors = params.body, params.wheel, params.sensors
+        return cls(
+            input_columns=b0[3:7].T.copy(),
+            torque_limit_nm=wheel.torque_limit_nm,
+            rated_speed_rad_s=wheel.rated_speed_rad_s,
+            wheel_inertia_kg_m2=wheel.inertia_kg_m2,
+            acceleration_density=tuning.force_noise_density_n2_s / body.mass_kg**2,
+            yaw_acceleration_density=(
+                tuning.torque_noise_density_n2m2_s + tuning.wheel_torque_noise_density_n2m2_s
+            )
+            / body.yaw_inertia_kg_m2**2,
+            wheel_acceleration_density=(
+                tuning.wheel_torque_noise_density_n2m2_s / wheel.inertia_kg_m2**2
+            ),
+            position_variance_m2=max(sensors.pose_position_variance_m2, _MIN_VARIANCE),
+            yaw_variance_rad2=max(sensors.pose_yaw_variance_rad2, _MIN_VARIANCE),
+            wheel_variance_rad2_s2=max(sensors.wheel_speed_variance_rad2_s2, _MIN_VARIANCE),
+            initial_speed_variance=tuning.initial_speed_std_m_s**2,
+            initial_yaw_rate_variance=tuning.initial_yaw_rate_std_rad_s**2,
+        )
+
+
 class StateEstimator:
     """Full-state estimate ``[x, y, theta, xdot, ydot, thetadot, omega_rw]`` from the sensors.
 
@@ -93,29 +152,17 @@ class StateEstimator:
         self.model = model = PlatformModel(params)
         self.dt = params.rates.physics_dt_s
         self._input_dim = model.input_dim
-        # B(theta) = rotation of B(0) in the velocity rows: take B(0) from the model once,
-        # check the factorization, and rotate with the yaw estimate at run time.
-        b0 = model.input_matrix(0.0)
-        theta = 0.7
-        rotated = b0.copy()
-        rotated[3], rotated[4] = body_to_world(b0[3], b0[4], theta)
-        if not np.allclose(model.input_matrix(theta), rotated, rtol=0.0, atol=1e-12):
-            raise ValueError("the model's input matrix is not B(0) rotated by theta")
-        if np.any(b0[:3]) or np.any(b0[6, 1:]):  # inputs drive accelerations; only tau the wheel
-            raise ValueError("the model's input matrix has terms the estimator does not use")
-        self._columns = [tuple(float(v) for v in b0[3:7, j]) for j in range(model.input_dim)]
-        body, wheel, sensors = params.body, params.wheel, params.sensors
-        self._torque_limit = wheel.torque_limit_nm
-        self._rated_speed = wheel.rated_speed_rad_s
-        self._wheel_inertia = wheel.inertia_kg_m2
-        self._q_acc = tuning.force_noise_density_n2_s / body.mass_kg**2
-        self._q_yaw = (
-            tuning.torque_noise_density_n2m2_s + tuning.wheel_torque_noise_density_n2m2_s
-        ) / body.yaw_inertia_kg_m2**2
-        self._q_wheel = tuning.wheel_torque_noise_density_n2m2_s / wheel.inertia_kg_m2**2
-        self._r_pos = max(sensors.pose_position_variance_m2, _MIN_VARIANCE)
-        self._r_yaw = max(sensors.pose_yaw_variance_rad2, _MIN_VARIANCE)
-        self._r_wheel = max(sensors.wheel_speed_variance_rad2_s2, _MIN_VARIANCE)
+        self.constants = constants = FilterConstants.of(params, tuning)
+        self._columns = [tuple(column) for column in constants.input_columns.tolist()]
+        self._torque_limit = constants.torque_limit_nm
+        self._rated_speed = constants.rated_speed_rad_s
+        self._wheel_inertia = constants.wheel_inertia_kg_m2
+        self._q_acc = constants.acceleration_density
+        self._q_yaw = constants.yaw_acceleration_density
+        self._q_wheel = constants.wheel_acceleration_density
+        self._r_pos = constants.position_variance_m2
+        self._r_yaw = constants.yaw_variance_rad2
+        self._r_wheel = constants.wheel_variance_rad2_s2
         self._noise_dt = math.nan
         self._ready = False
 
@@ -124,11 +171,10 @@ class StateEstimator:
     def reset(self, measurement: Sequence[float] | np.ndarray) -> None:
         """Start from one measurement ``[x, y, theta, omega_rw]``, at rest."""
         x, y, theta, wheel = self._measurement(measurement)
-        tuning = self.tuning
         self._x, self._y, self._th, self._w = x, y, theta, wheel
         self._vx = self._vy = self._om = 0.0
-        self._p = [self._r_pos, 0.0, tuning.initial_speed_std_m_s**2]
-        self._py = [self._r_yaw, 0.0, tuning.initial_yaw_rate_std_rad_s**2]
+        self._p = (self._r_pos, 0.0, self.constants.initial_speed_variance)
+        self._py = (self._r_yaw, 0.0, self.constants.initial_yaw_rate_variance)
         self._pw = self._r_wheel
         self._ready = True
 
@@ -199,20 +245,8 @@ class StateEstimator:
         self._w += wheel_acc * dt
         if dt != self._noise_dt:
             self._set_noise(dt)
-        q0, q1, q2 = self._q_pos_terms
-        p00, p01, p11 = self._p
-        self._p = [
-            p00 + dt * (2.0 * p01 + dt * p11) + q0,
-            p01 + dt * p11 + q1,
-            p11 + q2,
-        ]
-        q0, q1, q2 = self._q_yaw_terms
-        p00, p01, p11 = self._py
-        self._py = [
-            p00 + dt * (2.0 * p01 + dt * p11) + q0,
-            p01 + dt * p11 + q1,
-            p11 + q2,
-        ]
+        self._p = propagate_covariance(self._p, dt, self._q_pos_terms)
+        self._py = propagate_covariance(self._py, dt, self._q_yaw_terms)
         self._pw += self._q_wheel_term
 
     def _input_accelerations(self, u: list[float], dt: float) -> tuple[float, float, float, float]:
@@ -238,31 +272,23 @@ class StateEstimator:
         return (*body_to_world(abx, aby, self._th), alpha, wheel_acc)
 
     def _set_noise(self, dt: float) -> None:
-        """Discrete process noise of white acceleration over dt: q [dt^3/3, dt^2/2, dt]."""
-        terms = (dt**3 / 3.0, dt * dt / 2.0, dt)
-        self._q_pos_terms = tuple(self._q_acc * t for t in terms)
-        self._q_yaw_terms = tuple(self._q_yaw * t for t in terms)
+        self._q_pos_terms = process_noise(self._q_acc, dt)
+        self._q_yaw_terms = process_noise(self._q_yaw, dt)
         self._q_wheel_term = self._q_wheel * dt
         self._noise_dt = dt
 
     def _update(self, measured: tuple[float, float, float, float]) -> None:
         mx, my, mtheta, mwheel = measured
-        p00, p01, p11 = self._p
-        inv = 1.0 / (p00 + self._r_pos)
-        k0, k1 = p00 * inv, p01 * inv
+        (k0, k1), self._p = correct_covariance(self._p, self._r_pos)
         ex, ey = mx - self._x, my - self._y
         self._x += k0 * ex
         self._vx += k1 * ex
         self._y += k0 * ey
         self._vy += k1 * ey
-        self._p = [p00 - k0 * p00, p01 - k0 * p01, p11 - k1 * p01]
-        p00, p01, p11 = self._py
-        inv = 1.0 / (p00 + self._r_yaw)
-        k0, k1 = p00 * inv, p01 * inv
+        (k0, k1), self._py = correct_covariance(self._py, self._r_yaw)
         innovation = wrap_angle(mtheta - self._th)  # Log(R_meas R_est^T)
         self._th += k0 * innovation  # R_est <- R_est Exp(k0 innovation)
         self._om += k1 * innovation
-        self._py = [p00 - k0 * p00, p01 - k0 * p01, p11 - k1 * p01]
         pw = self._pw
         gain = pw / (pw + self._r_wheel)
         self._w += gain * (mwheel - self._w)
@@ -320,6 +346,31 @@ class StateEstimator:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0, got {dt!r}")
         return float(dt)
+
+
+Covariance = tuple[Any, Any, Any]  # (p00, p01, p11) of a [position, rate] pair
+
+
+def process_noise(density: float, dt: float) -> Covariance:
+    """Discrete process noise of a white acceleration of `density` over dt:
+    density [dt^3/3, dt^2/2, dt]."""
+    return density * (dt**3 / 3.0), density * (dt * dt / 2.0), density * dt
+
+
+def propagate_covariance(p: Covariance, dt: float, q: Covariance) -> Covariance:
+    """The covariance of a [position, rate] pair after dt, plus process noise `q`. Entries
+    are floats, or arrays of many filters."""
+    p00, p01, p11 = p
+    return p00 + dt * (2.0 * p01 + dt * p11) + q[0], p01 + dt * p11 + q[1], p11 + q[2]
+
+
+def correct_covariance(p: Covariance, variance: Any) -> tuple[tuple[Any, Any], Covariance]:
+    """Kalman gains (position, rate) for a position measurement of `variance`, and the
+    corrected covariance. Entries are floats, or arrays of many filters."""
+    p00, p01, p11 = p
+    inv = 1.0 / (p00 + variance)
+    k0, k1 = p00 * inv, p01 * inv
+    return (k0, k1), (p00 - k0 * p00, p01 - k0 * p01, p11 - k1 * p01)
 
 
 def _as_numbers(value: object, length: int, name: str) -> list:

@@ -146,14 +146,22 @@ def random_heightmap(floor: FloorParams, rng: np.random.Generator) -> Heightmap:
     Bumps are white noise smoothed with a Gaussian of `correlation_length_m` (by FFT);
     they are scaled so that tilt plus bumps reach exactly `max_slope` at the steepest node.
     """
+    heights = random_floor_heights(floor, rng, 1)[0]
+    return Heightmap(heights, floor.grid_spacing_m, floor_grid_origin(floor))
+
+
+def random_floor_heights(floor: FloorParams, rng: np.random.Generator, count: int) -> np.ndarray:
+    """Heights (count, rows, cols) of `count` maps as `random_heightmap` draws them (the
+    first of them is the map `random_heightmap` draws from the same generator), on the
+    grid of `floor_grid_origin`."""
     xs, ys = _floor_grid(floor, floor.grid_spacing_m)
-    noise = rng.standard_normal((len(ys), len(xs)))
+    noise = rng.standard_normal((count, len(ys), len(xs)))
     ky = np.fft.fftfreq(len(ys), floor.grid_spacing_m)[:, None]
     kx = np.fft.fftfreq(len(xs), floor.grid_spacing_m)[None, :]
     sigma = floor.correlation_length_m
     kernel = np.exp(-2 * (math.pi * sigma) ** 2 * (kx**2 + ky**2))
     bumps = np.real(np.fft.ifft2(np.fft.fft2(noise) * kernel))
-    bumps_gy, bumps_gx = np.gradient(bumps, floor.grid_spacing_m)
+    bumps_gy, bumps_gx = np.gradient(bumps, floor.grid_spacing_m, axis=(1, 2))
     tilt_x, tilt_y = floor.tilt
     # Largest scale s with |tilt + s * grad(bumps)| <= max_slope at every node.
     a = bumps_gx**2 + bumps_gy**2
@@ -161,9 +169,16 @@ def random_heightmap(floor: FloorParams, rng: np.random.Generator) -> Heightmap:
     c = tilt_x**2 + tilt_y**2 - floor.max_slope**2
     with np.errstate(divide="ignore", invalid="ignore"):
         roots = (-b + np.sqrt(np.maximum(b * b - 4 * a * c, 0.0))) / (2 * a)
-    scale = float(np.min(roots[a > 0])) if np.any(a > 0) else 0.0
-    heights = tilt_x * xs[None, :] + tilt_y * ys[:, None] + scale * bumps
-    return Heightmap(heights, floor.grid_spacing_m, (float(xs[0]), float(ys[0])))
+    scale = np.min(np.where(a > 0, roots, np.inf), axis=(1, 2))
+    scale = np.where(np.isfinite(scale), scale, 0.0)
+    tilt = tilt_x * xs[None, :] + tilt_y * ys[:, None]
+    return tilt[None] + scale[:, None, None] * bumps
+
+
+def floor_grid_origin(floor: FloorParams) -> tuple[float, float]:
+    """The corner (x0, y0) (m) of the grid the generated maps of `floor` use."""
+    xs, ys = _floor_grid(floor, floor.grid_spacing_m)
+    return float(xs[0]), float(ys[0])
 
 
 def load_heightmap(

@@ -22,8 +22,9 @@ Success is the paper's (sec. IV-A): distance < 0.05 m, speed < 0.05 m/s, yaw err
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -45,26 +46,32 @@ class SuccessThresholds:
 
 
 class TaskErrors(NamedTuple):
-    """Errors of a state against the reference (yaw wrapped)."""
+    """Errors of a state against the reference (yaw wrapped): floats for one platform,
+    arrays for many (`task_errors` with ``numpy``)."""
 
-    position_m: float
-    speed_m_s: float
-    yaw_rad: float
-    yaw_rate_rad_s: float
+    position_m: Any
+    speed_m_s: Any
+    yaw_rad: Any
+    yaw_rate_rad_s: Any
 
-    def within(self, thresholds: SuccessThresholds) -> bool:
+    def within(self, thresholds: SuccessThresholds) -> Any:
+        """In the success set (a bool, or a bool array)."""
         return (
-            self.position_m < thresholds.position_m
-            and self.speed_m_s < thresholds.speed_m_s
-            and abs(self.yaw_rad) < thresholds.yaw_rad
-            and abs(self.yaw_rate_rad_s) < thresholds.yaw_rate_rad_s
+            (self.position_m < thresholds.position_m)
+            & (self.speed_m_s < thresholds.speed_m_s)
+            & (abs(self.yaw_rad) < thresholds.yaw_rad)
+            & (abs(self.yaw_rate_rad_s) < thresholds.yaw_rate_rad_s)
         )
 
 
-def task_errors(state: tuple[float, ...], reference: tuple[float, ...]) -> TaskErrors:
+def task_errors(
+    state: Sequence[Any], reference: Sequence[Any], ops: ModuleType = math
+) -> TaskErrors:
+    """Errors of `state` against `reference` (7 entries each: floats with ``ops=math``, or
+    arrays of many platforms with ``ops=numpy``)."""
     return TaskErrors(
-        position_m=math.hypot(state[0] - reference[0], state[1] - reference[1]),
-        speed_m_s=math.hypot(state[3] - reference[3], state[4] - reference[4]),
+        position_m=ops.hypot(state[0] - reference[0], state[1] - reference[1]),
+        speed_m_s=ops.hypot(state[3] - reference[3], state[4] - reference[4]),
         yaw_rad=wrap_angle(state[2] - reference[2]),
         yaw_rate_rad_s=state[5] - reference[5],
     )

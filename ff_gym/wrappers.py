@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -30,12 +30,13 @@ def estimate_bounds(observation_space: spaces.Box) -> tuple[np.ndarray, np.ndarr
 def estimated_observation(
     state: np.ndarray, observation: np.ndarray, low: np.ndarray, high: np.ndarray
 ) -> np.ndarray:
-    """`EstimatedState`'s observation (14,): the estimated state (7,), yaw wrapped and
-    clipped into `estimate_bounds`, then the env observation's reference."""
+    """`EstimatedState`'s observation (..., 14): the estimated state (..., 7), yaw wrapped
+    and clipped into `estimate_bounds`, then the env observation's reference (the last
+    axis; leading axes are platforms stepped at once)."""
     estimate = state.copy()
-    estimate[2] = wrap_angle(estimate[2])
+    estimate[..., 2] = wrap_angle(estimate[..., 2])
     np.clip(estimate, low, high, out=estimate)
-    return np.concatenate((estimate, observation[MEASUREMENT_SIZE:]))
+    return np.concatenate((estimate, observation[..., MEASUREMENT_SIZE:]), axis=-1)
 
 
 class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -162,19 +163,23 @@ class ValveShield:
         return action, shielded
 
     def closed(self, valves: np.ndarray, estimated: np.ndarray) -> np.ndarray:
-        """The commanded `valves` (bool per valve) to close this slot."""
-        estimate, reference = estimated[:REFERENCE_SIZE], estimated[REFERENCE_SIZE:]
-        velocity_error = estimate[3:5] - reference[3:5]
-        directions = self._body_directions
-        world_directions = np.column_stack(
-            body_to_world(directions[:, 0], directions[:, 1], estimate[2], np)
+        """The commanded `valves` (bool, (..., n)) to close this slot, for `EstimatedState`'s
+        observation (..., 14); leading axes are platforms stepped at once."""
+        velocity_error = (
+            estimated[..., 3:5] - estimated[..., REFERENCE_SIZE + 3 : REFERENCE_SIZE + 5]
         )
-        delta_v = self._speed_gain_per_valve_m_s * world_directions[valves].sum(axis=0)
-        predicted = velocity_error + delta_v
-        speed, predicted_speed = np.linalg.norm(velocity_error), np.linalg.norm(predicted)
-        if predicted_speed <= self.speed_limit_m_s or predicted_speed <= speed:
-            return np.zeros_like(valves)
-        return valves & (world_directions @ predicted > 0.0)
+        directions = self._body_directions
+        world_x, world_y = body_to_world(
+            directions[:, 0], directions[:, 1], estimated[..., 2, None], np
+        )  # (..., n) each
+        gain = self._speed_gain_per_valve_m_s
+        predicted_x = velocity_error[..., 0] + gain * (world_x * valves).sum(axis=-1)
+        predicted_y = velocity_error[..., 1] + gain * (world_y * valves).sum(axis=-1)
+        speed = np.hypot(velocity_error[..., 0], velocity_error[..., 1])
+        predicted_speed = np.hypot(predicted_x, predicted_y)
+        speeding_up = (predicted_speed > self.speed_limit_m_s) & (predicted_speed > speed)
+        pushing = world_x * predicted_x[..., None] + world_y * predicted_y[..., None] > 0.0
+        return valves & pushing & speeding_up[..., None]
 
 
 class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -263,11 +268,12 @@ class GoalRelativeObservation(gym.ObservationWrapper, gym.utils.RecordConstructo
 
 
 def goal_relative_observation(estimated: np.ndarray) -> np.ndarray:
-    """`GoalRelativeObservation`'s observation (8,) float32 of `EstimatedState`'s (14,)."""
-    x, y, yaw, vx, vy, yaw_rate, wheel = estimated[:REFERENCE_SIZE]
-    rx, ry, ryaw, rvx, rvy, ryaw_rate, rwheel = estimated[REFERENCE_SIZE:]
+    """`GoalRelativeObservation`'s observation (..., 8) float32 of `EstimatedState`'s
+    (..., 14); leading axes are platforms stepped at once."""
+    x, y, yaw, vx, vy, yaw_rate, wheel = np.moveaxis(estimated[..., :REFERENCE_SIZE], -1, 0)
+    rx, ry, ryaw, rvx, rvy, ryaw_rate, rwheel = np.moveaxis(estimated[..., REFERENCE_SIZE:], -1, 0)
     yaw_error = wrap_angle(ryaw - yaw)
-    relative = np.array(
+    relative = np.stack(
         (
             *world_to_body(rx - x, ry - y, yaw, np),
             np.sin(yaw_error),
@@ -275,7 +281,8 @@ def goal_relative_observation(estimated: np.ndarray) -> np.ndarray:
             *world_to_body(rvx - vx, rvy - vy, yaw, np),
             ryaw_rate - yaw_rate,
             wheel - rwheel,
-        )
+        ),
+        axis=-1,
     )
     return np.clip(relative / _SCALES, -10.0, 10.0).astype(np.float32)
 
@@ -283,29 +290,67 @@ def goal_relative_observation(estimated: np.ndarray) -> np.ndarray:
 RANDOMIZATION_LEVELS = (0, 1, 2, 3)
 
 
+@dataclass(frozen=True)
+class RandomizationDraw:
+    """One draw of `DomainRandomization` for ``count`` episodes: each valve's thrust (N,
+    (count, n); 0 for a failed valve), and the factors on the sensor noise variances, the
+    mass and the yaw inertia ((count,) each)."""
+
+    valve_thrust_n: np.ndarray
+    noise_scale: np.ndarray
+    mass_scale: np.ndarray
+    inertia_scale: np.ndarray
+
+
+def draw_randomization(
+    level: int, nominal: PlatformParams, rng: np.random.Generator, count: int
+) -> RandomizationDraw:
+    """The platform variations of `level` (see `DomainRandomization`) for `count` episodes."""
+    thrusters = nominal.thrusters
+    ones = np.ones(count)
+    if level == 0:
+        thrust = np.full((count, thrusters.count), thrusters.nominal_thrust_n)
+        return RandomizationDraw(thrust, ones, ones, ones)
+    thrust = thrusters.nominal_thrust_n + thrusters.thrust_spread_n * rng.standard_normal(
+        (count, thrusters.count)
+    )
+    noise = rng.uniform(0.5, 2.0, count)
+    mass, inertia = ones, ones
+    if level >= 2:
+        mass, inertia = rng.uniform(0.9, 1.1, count), rng.uniform(0.9, 1.1, count)
+    if level >= 3:
+        thrust[np.arange(count), rng.integers(thrusters.count, size=count)] = 0.0
+    return RandomizationDraw(np.maximum(thrust, 0.0), noise, mass, inertia)
+
+
 class DomainRandomization(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Per-episode randomization of the platform, chosen by one ``level``.
 
-    - 0: nominal (nothing drawn);
+    - 0: the nominal platform, on the env's floor (a new random floor map each episode
+      with ``new_floor_each_episode``: what training uses, so that no agent learns one
+      floor);
     - 1: per-valve thrust spread (the platform's ``thrust_spread_n``), a new random floor
       map, sensor noise variances times U[0.5, 2];
     - 2: level 1, and mass and yaw inertia times U[0.9, 1.1];
     - 3: level 2, and one valve (drawn uniformly) failed: no thrust all episode.
 
-    Draws come from a generator seeded by the ``seed`` given to `reset` (and continued
-    across resets), so a seed reproduces the episode. It passes its draws as reset options
-    (``platform``, ``valve_thrust_n``, ``floor``), so it must sit outside any wrapper that
-    changes them.
+    Platform draws come from a generator seeded by the ``seed`` given to `reset` (and
+    continued across resets), so a seed reproduces the episode; the floor map is drawn from
+    the env's own generator. It passes its draws as reset options (``platform``,
+    ``valve_thrust_n``, ``floor``), so it must sit outside any wrapper that changes them.
     """
 
-    def __init__(self, env: gym.Env, level: int):
-        gym.utils.RecordConstructorArgs.__init__(self, level=level)
+    def __init__(self, env: gym.Env, level: int, new_floor_each_episode: bool = False):
+        gym.utils.RecordConstructorArgs.__init__(
+            self, level=level, new_floor_each_episode=new_floor_each_episode
+        )
         super().__init__(env)
         if level not in RANDOMIZATION_LEVELS:
             raise ValueError(f"level must be one of {RANDOMIZATION_LEVELS}, got {level!r}")
         if not hasattr(env.unwrapped, "nominal_params"):
             raise ValueError("DomainRandomization needs a FloatingPlatformEnv inside")
         self.level = level
+        self.new_floor_each_episode = new_floor_each_episode
         self._rng = np.random.default_rng()
 
     def reset(
@@ -318,13 +363,10 @@ class DomainRandomization(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _draw(self) -> dict[str, Any]:
         if self.level == 0:
-            return {}
-        rng, nominal = self._rng, self.env.unwrapped.nominal_params
-        thrusters = nominal.thrusters
-        thrust = thrusters.nominal_thrust_n + thrusters.thrust_spread_n * rng.standard_normal(
-            thrusters.count
-        )
-        noise = rng.uniform(0.5, 2.0)
+            return {"floor": "random"} if self.new_floor_each_episode else {}
+        nominal = self.env.unwrapped.nominal_params
+        draw = draw_randomization(self.level, nominal, self._rng, 1)
+        noise = float(draw.noise_scale[0])
         sensors = replace(
             nominal.sensors,
             pose_position_variance_m2=nominal.sensors.pose_position_variance_m2 * noise,
@@ -335,25 +377,25 @@ class DomainRandomization(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self.level >= 2:
             body = replace(
                 body,
-                mass_kg=body.mass_kg * rng.uniform(0.9, 1.1),
-                yaw_inertia_kg_m2=body.yaw_inertia_kg_m2 * rng.uniform(0.9, 1.1),
+                mass_kg=body.mass_kg * float(draw.mass_scale[0]),
+                yaw_inertia_kg_m2=body.yaw_inertia_kg_m2 * float(draw.inertia_scale[0]),
             )
-        if self.level >= 3:
-            thrust[rng.integers(thrusters.count)] = 0.0
         platform = replace(nominal, body=body, sensors=sensors)
-        return {"platform": platform, "valve_thrust_n": np.maximum(thrust, 0.0), "floor": "random"}
+        return {"platform": platform, "valve_thrust_n": draw.valve_thrust_n[0], "floor": "random"}
 
 
 def make_learning_env(
     env_id: str = "FloatingPlatform-v0",
     level: int = 0,
     speed_limit_m_s: float | None = None,
+    new_floor_each_episode: bool = True,
     **env_kwargs: Any,
 ) -> gym.Env:
-    """The RL stack on `gym.make(env_id)`: domain randomization at `level`, the
-    estimator, 10 Hz decisions, a `SpeedShield` if `speed_limit_m_s` is given, and
-    goal-relative observations."""
-    env = DomainRandomization(gym.make(env_id, **env_kwargs), level)
+    """The RL stack on `gym.make(env_id)`: domain randomization at `level` (a new random
+    floor map each episode unless `new_floor_each_episode` is off), the estimator, 10 Hz
+    decisions, a `SpeedShield` if `speed_limit_m_s` is given, and goal-relative
+    observations."""
+    env = DomainRandomization(gym.make(env_id, **env_kwargs), level, new_floor_each_episode)
     env = ValveRateDecisions(EstimatedState(env))
     if speed_limit_m_s is not None:
         env = SpeedShield(env, speed_limit_m_s)

@@ -45,6 +45,17 @@ def test_a_seed_reproduces_a_randomized_episode(level):
     assert np.array_equal(runs[0], runs[1])
 
 
+@pytest.mark.parametrize("level", [0, 3])
+def test_every_level_draws_a_new_floor_map_each_episode(level):
+    env = make_learning_env(level=level)
+    maps = []
+    for seed in (5, None, None):
+        env.reset(seed=seed)
+        maps.append(env.unwrapped.heightmap.heights_m)
+    assert not np.array_equal(maps[0], maps[1]) and not np.array_equal(maps[1], maps[2])
+    env.close()
+
+
 def test_one_decision_is_one_valve_slot_and_sums_the_rewards():
     inner = gym.make("FloatingPlatform-v0")
     env = ValveRateDecisions(inner)
@@ -120,14 +131,17 @@ BRAKE_BODY_Y[[0, 2, 5]] = (0.0, 1.0, 1.0)  # valves 1 and 4: body -y
 
 
 def _shielded_env(speed_limit_m_s: float | None) -> gym.Env:
-    return make_learning_env(speed_limit_m_s=speed_limit_m_s, sensor_noise=False, floor="flat")
+    return make_learning_env(speed_limit_m_s=speed_limit_m_s, sensor_noise=False)
+
+
+FLAT_START = {"start_state": (0.0, -3.0, 0.0), "floor": "flat"}  # overrides the floor draw
 
 
 def test_the_speed_shield_holds_the_speed_at_its_limit_and_lets_braking_through():
     speeds = {}
     for limit in (None, 0.1):
         env = _shielded_env(limit)
-        env.reset(seed=1, options={"start_state": (0.0, -3.0, 0.0)})
+        env.reset(seed=1, options=FLAT_START)
         shielded = 0
         for _ in range(60):  # 6 s of full push: an unshielded platform reaches ~0.5 m/s
             *_, info = env.step(PUSH_BODY_Y)
@@ -147,7 +161,7 @@ def test_the_speed_shield_holds_the_speed_at_its_limit_and_lets_braking_through(
 def test_the_speed_shield_passes_an_action_through_below_its_limit():
     for limit in (None, 0.5):
         env = _shielded_env(limit)
-        env.reset(seed=1, options={"start_state": (0.0, -3.0, 0.0)})
+        env.reset(seed=1, options=FLAT_START)
         for _ in range(20):
             observation, *_ = env.step(PUSH_BODY_Y)
         if limit is None:
