@@ -21,11 +21,13 @@ __all__ = [
 register(
     id="FloatingPlatform-v0",
     entry_point="ff_gym.env:FloatingPlatformEnv",
+    vector_entry_point="ff_gym.vector.env:FloatingPlatformVectorEnv",
     kwargs={"task": "goal"},
 )
 register(
     id="FloatingPlatformStabilize-v0",
     entry_point="ff_gym.env:FloatingPlatformEnv",
+    vector_entry_point="ff_gym.vector.env:FloatingPlatformVectorEnv",
     kwargs={"task": "stabilize"},
 )
 register(

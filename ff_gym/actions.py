@@ -60,9 +60,9 @@ class ContinuousActions:
             if not -1.0 <= value <= 1.0:
                 raise ActionError(f"action[{index}] = {value} is outside [-1, 1]")
 
-    def decode_batch(self, actions: object) -> tuple[np.ndarray, np.ndarray]:
-        """Wheel torques (count,) (N m) and valve commands (count, n) of many actions."""
-        array = _as_batch(actions, 1 + self.valve_count, self.name)
+    def decode_batch(self, actions: object, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """Wheel torques (count,) (N m) and valve commands (count, n) of `count` actions."""
+        array = _as_batch(actions, count, 1 + self.valve_count, self.name)
         _raise_for_rows(~((array >= -1.0) & (array <= 1.0)), array, self.name, "in [-1, 1]")
         return array[:, 0].astype(float) * self.torque_limit_nm, array[:, 1:] > 0.0
 
@@ -72,13 +72,16 @@ class ContinuousActions:
         return np.array([fraction, *(1.0 if v else -1.0 for v in valves)], dtype=np.float32)
 
 
-def _as_batch(actions: object, length: int, form: str) -> np.ndarray:
+def _as_batch(actions: object, count: int, length: int, form: str) -> np.ndarray:
     """`actions` as an array (count, length) of numbers, or ActionError naming the problem."""
     array = np.asarray(actions)
     if not (np.issubdtype(array.dtype, np.number) or array.dtype == bool):
         raise ActionError(f"{form} actions must be numeric, got dtype {array.dtype}")
-    if array.ndim != 2 or array.shape[1] != length:
-        raise ActionError(f"{form} actions must have shape (num_envs, {length}), got {array.shape}")
+    if array.shape != (count, length):
+        raise ActionError(
+            f"{form} actions must have shape (num_envs, {length}) = ({count}, {length}), "
+            f"got {array.shape}"
+        )
     return array
 
 
@@ -115,9 +118,9 @@ class MultiBinaryActions:
         torque = (int(positive) - int(negative)) * self.torque_limit_nm
         return float(torque), tuple(bool(v) for v in values[: self.valve_count])
 
-    def decode_batch(self, actions: object) -> tuple[np.ndarray, np.ndarray]:
-        """Wheel torques (count,) (N m) and valve commands (count, n) of many actions."""
-        array = _as_batch(actions, self.valve_count + 2, self.name)
+    def decode_batch(self, actions: object, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """Wheel torques (count,) (N m) and valve commands (count, n) of `count` actions."""
+        array = _as_batch(actions, count, self.valve_count + 2, self.name)
         _raise_for_rows((array != 0) & (array != 1), array, self.name, "0 or 1")
         n = self.valve_count
         torque = (array[:, n].astype(float) - array[:, n + 1]) * self.torque_limit_nm
@@ -144,9 +147,9 @@ class MultiDiscreteActions:
         _check_integers(values, self._highs, self.name)
         return self.torque_levels_nm[int(values[0])], tuple(bool(v) for v in values[1:])
 
-    def decode_batch(self, actions: object) -> tuple[np.ndarray, np.ndarray]:
-        """Wheel torques (count,) (N m) and valve commands (count, n) of many actions."""
-        array = _as_batch(actions, 1 + self.valve_count, self.name)
+    def decode_batch(self, actions: object, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """Wheel torques (count,) (N m) and valve commands (count, n) of `count` actions."""
+        array = _as_batch(actions, count, 1 + self.valve_count, self.name)
         highs = np.array(self._highs)
         outside = (array < 0) | (array >= highs) | (array != np.round(array))
         _raise_for_rows(outside, array, self.name, "an integer in range")

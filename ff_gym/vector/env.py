@@ -1,0 +1,168 @@
+"""`FloatingPlatform-v0` for N platforms at once: ``gym.make_vec(..., "vector_entry_point")``.
+
+`FloatingPlatformVectorEnv` steps N simulated platforms with array operations
+(`ff_gym.vector.simulation.BatchedSimulation`) and gives, per platform, what
+`ff_gym.env.FloatingPlatformEnv` gives: the same action and observation spaces (batched),
+rewards, episode ends and info keys (arrays with the platform first). It takes the env's
+constructor arguments (a pose task; every simulation option) and ``num_envs``.
+
+Autoreset is same-step (``metadata["autoreset_mode"]``): a platform whose episode ends is
+reset at once; its last observation is in ``info["final_obs"]`` and its last info in
+``info["final_info"]`` (``info["_final_obs"]`` marks which). All random draws (starts,
+floor maps, noise) come from the vector env's ``np_random``, seeded by ``reset(seed=...)``.
+
+Reset options (``reset(options={...})``): ``reset_mask`` (bool (num_envs,), which to
+reset; default all), ``start_state`` and ``goal_state`` (one pose or state for all, or one
+per reset platform), ``floor`` ("flat", "random", a `Heightmap` on the platform's grid, a
+measured map spec) and ``valve_thrust_n`` ((n,) or one row per reset platform).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ff_gym.env import FloatingPlatformEnv
+from ff_gym.tasks import as_state
+from ff_gym.vector.simulation import BatchedSimulation, SimulationStep
+
+VECTOR_RESET_OPTIONS = ("reset_mask", "start_state", "goal_state", "floor", "valve_thrust_n")
+
+
+class FloatingPlatformVectorEnv(VectorEnv):
+    """N platforms of `FloatingPlatformEnv` (see the module docstring)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, **env_kwargs: Any):
+        if env_kwargs.get("render_mode") is not None:
+            raise ValueError("the batched simulator does not render; use FloatingPlatform-v0")
+        self.template = FloatingPlatformEnv(**env_kwargs)
+        self.simulation = BatchedSimulation(self.template, num_envs)
+        self.num_envs = num_envs
+        self.params = self.template.params
+        self.action_form = self.template.action_form
+        self.single_action_space = self.template.action_space
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.single_observation_space = self.template.observation_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._ready = False
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(VECTOR_RESET_OPTIONS))
+        if unknown:
+            raise ValueError(
+                f"unknown reset option {unknown[0]!r}; known: {list(VECTOR_RESET_OPTIONS)}"
+            )
+        mask = np.asarray(options.pop("reset_mask", np.ones(self.num_envs, dtype=bool)))
+        if mask.shape != (self.num_envs,) or mask.dtype != bool:
+            raise ValueError(f"reset_mask must be bool of shape ({self.num_envs},)")
+        if not self._ready and not mask.all():
+            raise ValueError("the first reset must reset every env (reset_mask all True)")
+        index = np.flatnonzero(mask)
+        episode = episode_options(self.simulation, options, len(index))
+        super().reset(seed=seed)
+        self.simulation.reset(self.np_random, index, **episode)
+        self._ready = True
+        return self._observation(self.simulation.sensors.last), {}
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        torque_nm, valves = self.action_form.decode_batch(
+            actions, self.num_envs
+        )  # raises before any change
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        result = self.simulation.step(self.np_random, torque_nm, valves)
+        observation = self._observation(result.measurement)
+        info = self._info(result)
+        done = result.terminated | result.truncated
+        if done.any():
+            info = _with_final(info, observation, done)
+            index = np.flatnonzero(done)
+            self.simulation.reset(self.np_random, index)
+            observation[index] = self._observation(self.simulation.sensors.last)[index]
+        return observation, result.reward, result.terminated, result.truncated, info
+
+    def _observation(self, measurement: np.ndarray) -> np.ndarray:
+        return np.concatenate((measurement, self.simulation.reference), axis=1)
+
+    def _info(self, result: SimulationStep) -> dict[str, Any]:
+        simulation = self.simulation
+        valves = simulation.physics.valves
+        errors = result.errors
+        return {
+            "time_s": simulation.step_index * simulation.dt,
+            "state": simulation.state,
+            "valves_open": simulation.latched.copy(),
+            "valve_thrust_n": valves.thrust_now_n.copy(),
+            "valve_open_time_s": valves.open_time_s.copy(),
+            "valve_impulse_n_s": valves.impulse_n_s.copy(),
+            "commanded_input": result.commanded_input,
+            "wheel_torque_nm": simulation.physics.wheel_torque_nm,
+            "position_error_m": errors.position_m,
+            "speed_error_m_s": errors.speed_m_s,
+            "yaw_error_rad": errors.yaw_rad,
+            "yaw_rate_error_rad_s": errors.yaw_rate_rad_s,
+            "is_success": result.success,
+            "off_floor": result.off_floor,
+            "measurement_fresh": result.fresh.copy(),
+            "slot_phase": simulation.step_index % simulation.steps_per_slot,
+        }
+
+
+def episode_options(
+    simulation: BatchedSimulation, options: dict[str, Any], count: int
+) -> dict[str, Any]:
+    """The reset options ``start_state``, ``goal_state``, ``floor`` and ``valve_thrust_n``
+    for `count` platforms as `BatchedSimulation.reset` takes them, checked."""
+    episode: dict[str, Any] = {}
+    wheel_speed = simulation.params.wheel.start_speed_rad_s
+    fence = simulation.fence
+    for name, key in (("start_state", "starts"), ("goal_state", "goals")):
+        if name not in options:
+            continue
+        rows = np.asarray(options[name], dtype=float)
+        rows = np.broadcast_to(rows, (count, rows.shape[-1])) if rows.ndim == 1 else rows
+        if len(rows) != count:
+            raise ValueError(f"{name} needs one row per reset env ({count}), got {len(rows)}")
+        states = np.array([as_state(row, name, wheel_speed) for row in rows])
+        outside = (np.abs(states[:, 0]) > fence[0]) | (np.abs(states[:, 1]) > fence[1])
+        if outside.any():
+            env = int(np.flatnonzero(outside)[0])
+            raise ValueError(
+                f"{name} of env {env} ({states[env, 0]:.3f}, {states[env, 1]:.3f}) is off the "
+                f"floor: the centre must lie within |x| <= {fence[0]:.3f} m, "
+                f"|y| <= {fence[1]:.3f} m"
+            )
+        episode[key] = states
+    if "floor" in options:
+        episode["floor"] = options["floor"]
+    if "valve_thrust_n" in options:
+        n = simulation.params.thrusters.count
+        thrust = np.broadcast_to(np.asarray(options["valve_thrust_n"], dtype=float), (count, n))
+        if not (np.all(np.isfinite(thrust)) and np.all(thrust >= 0)):
+            raise ValueError(f"valve_thrust_n must be finite thrusts >= 0 N, shape ({n},)")
+        episode["valve_thrust_n"] = thrust.copy()
+    return episode
+
+
+def _with_final(info: dict[str, Any], observation: np.ndarray, done: np.ndarray) -> dict[str, Any]:
+    """`info` with Gymnasium's same-step autoreset keys for the platforms `done`."""
+    final_obs = np.full(len(done), None, dtype=object)
+    for env in np.flatnonzero(done):
+        final_obs[env] = observation[env].copy()
+    return {
+        **info,
+        "final_obs": final_obs,
+        "_final_obs": done,
+        "final_info": info,
+        "_final_info": done,
+    }

@@ -1,0 +1,182 @@
+"""The RL stack of `ff_gym.wrappers.make_learning_env` for N platforms at once.
+
+`LearningVectorEnv` is, per platform, what ``make_learning_env(env_id, level,
+speed_limit_m_s, new_floor_each_episode, **env_kwargs)`` is: domain randomization at
+``level`` (a new random floor map every episode by default), the estimator
+(`ff_gym.vector.estimator`, at every physics step, on the nominal platform), one decision
+per valve slot (the action held over the slot's steps, rewards summed, the episode ending
+at the step that ends it), the speed shield when ``speed_limit_m_s`` is given, and the
+goal-relative observation ``Box(-10, 10, (8,), float32)``. It uses the same functions as
+those wrappers (`draw_randomization`, `estimated_observation`, `ValveShield.closed`,
+`goal_relative_observation`).
+
+Autoreset is same-step, as in `ff_gym.vector.env`. `reset` takes the options
+``start_state`` (one pose or state for all, or one per platform) and ``floor`` (a floor
+spec for all) for the episodes it starts; later episodes draw both. Every random draw
+comes from the vector env's ``np_random`` (one generator for all platforms), seeded by
+``reset(seed=...)``. ``info`` after a step: ``is_success``, ``off_floor`` (at each
+platform's last physics step), ``valves_shielded`` (bool (num_envs, n): closed by the
+shield this decision) and the autoreset keys.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ff_gym.actions import ContinuousActions
+from ff_gym.env import FloatingPlatformEnv
+from ff_gym.simulated_plant import RANDOM_FLOOR
+from ff_gym.vector.env import episode_options
+from ff_gym.vector.estimator import BatchedEstimator
+from ff_gym.vector.simulation import BatchedSimulation
+from ff_gym.wrappers import (
+    GOAL_RELATIVE_SCALES,
+    RANDOMIZATION_LEVELS,
+    ValveShield,
+    draw_randomization,
+    estimate_bounds,
+    estimated_observation,
+    goal_relative_observation,
+)
+
+LEARNING_RESET_OPTIONS = ("start_state", "floor")  # for the reset that starts every platform
+
+
+class LearningVectorEnv(VectorEnv):
+    """N platforms behind the learning wrappers (see the module docstring)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        level: int = 0,
+        speed_limit_m_s: float | None = None,
+        new_floor_each_episode: bool = True,
+        **env_kwargs: Any,
+    ):
+        if level not in RANDOMIZATION_LEVELS:
+            raise ValueError(f"level must be one of {RANDOMIZATION_LEVELS}, got {level!r}")
+        self.template = template = FloatingPlatformEnv(**env_kwargs)
+        if not isinstance(template.action_form, ContinuousActions):
+            raise ValueError("the learning stack needs the env's continuous actions")
+        self.simulation = BatchedSimulation(template, num_envs)
+        self.level = level
+        self._floor = RANDOM_FLOOR if level or new_floor_each_episode else None
+        self.num_envs = num_envs
+        self.params = template.params
+        self.action_form = template.action_form
+        self.estimator = BatchedEstimator(template.params, num_envs)
+        self._bounds = estimate_bounds(template.observation_space)
+        self.shield = (
+            None if speed_limit_m_s is None else ValveShield(template.params, speed_limit_m_s)
+        )
+        self.single_action_space = template.action_space
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.single_observation_space = spaces.Box(
+            -10.0, 10.0, (len(GOAL_RELATIVE_SCALES),), np.float32
+        )
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._estimated = np.zeros((num_envs, 14))
+        self._ready = False
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(LEARNING_RESET_OPTIONS))
+        if unknown:
+            raise ValueError(
+                f"unknown reset option {unknown[0]!r}; known: {list(LEARNING_RESET_OPTIONS)}"
+            )
+        episode = episode_options(self.simulation, options, self.num_envs)
+        super().reset(seed=seed)
+        self._start(np.arange(self.num_envs), **episode)
+        self._ready = True
+        return goal_relative_observation(self._estimated), {}
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        torque_nm, valves = self.action_form.decode_batch(
+            actions, self.num_envs
+        )  # raises before any change
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        shielded = np.zeros_like(valves)
+        if self.shield is not None:
+            shielded = self.shield.closed(valves, self._estimated)
+            valves = valves & ~shielded
+        count, rng = self.num_envs, self.np_random
+        total = np.zeros(count)
+        active = np.ones(count, dtype=bool)
+        terminated = np.zeros(count, dtype=bool)
+        truncated = np.zeros(count, dtype=bool)
+        success = np.zeros(count, dtype=bool)
+        off_floor = np.zeros(count, dtype=bool)
+        final_estimates = np.zeros((count, 14))
+        for _ in range(self.simulation.steps_per_slot):
+            result = self.simulation.step(rng, torque_nm, valves)
+            self.estimator.step(result.measurement, result.commanded_input, result.fresh)
+            total += np.where(active, result.reward, 0.0)
+            ended = (result.terminated | result.truncated) & active
+            if ended.any():  # these platforms' decision ends here; later steps do not count
+                terminated[ended], truncated[ended] = (
+                    result.terminated[ended],
+                    result.truncated[ended],
+                )
+                success[ended], off_floor[ended] = result.success[ended], result.off_floor[ended]
+                final_estimates[ended] = self._estimate()[ended]
+                active &= ~ended
+        success[active], off_floor[active] = result.success[active], result.off_floor[active]
+        done = ~active
+        estimated = self._estimate()
+        estimated[done] = final_estimates[done]
+        self._estimated = estimated
+        observation = goal_relative_observation(estimated)
+        info: dict[str, Any] = {
+            "is_success": success,
+            "off_floor": off_floor,
+            "valves_shielded": shielded,
+        }
+        if done.any():
+            final_obs = np.full(count, None, dtype=object)
+            index = np.flatnonzero(done)
+            for env in index:
+                final_obs[env] = observation[env].copy()
+            info.update(
+                final_obs=final_obs, _final_obs=done, final_info=dict(info), _final_info=done
+            )
+            self._start(index)
+            observation[index] = goal_relative_observation(self._estimated[index])
+        return observation, total, terminated, truncated, info
+
+    def _start(self, index: np.ndarray, floor: Any = None, starts: Any = None) -> None:
+        """New episodes on platforms `index`: the level's draws and floor maps (unless a
+        reset gives `floor` and `starts`)."""
+        draw = draw_randomization(self.level, self.params, self.np_random, len(index))
+        measurement = self.simulation.reset(
+            self.np_random,
+            index,
+            floor=self._floor if floor is None else floor,
+            starts=starts,
+            valve_thrust_n=draw.valve_thrust_n if self.level else None,
+            mass_scale=draw.mass_scale,
+            inertia_scale=draw.inertia_scale,
+            noise_scale=draw.noise_scale,
+        )
+        self.estimator.reset(index, measurement)
+        self._estimated[index] = self._estimate()[index]
+
+    def _estimate(self) -> np.ndarray:
+        """`EstimatedState`'s observation (num_envs, 14) of the current estimates."""
+        observation = np.concatenate(
+            (self.simulation.sensors.last, self.simulation.reference), axis=1
+        )
+        low, high = self._bounds
+        return estimated_observation(self.estimator.state, observation, low, high)

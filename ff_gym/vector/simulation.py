@@ -1,0 +1,214 @@
+"""N simulated platforms with their task, reward and episode end, stepped at once.
+
+`BatchedSimulation` is what `ff_gym.env.FloatingPlatformEnv` with its `SimulatedPlant` is,
+for N platforms of one platform file at once: the same physics (`ff_gym.vector.physics`),
+sensors (`ff_gym.vector.sensors`), task starts (the task's own `sample_start`) and goals,
+reward (`ff_gym.env.step_reward`), success set, floor fence and time limit. It runs pose tasks
+(``goal``, ``stabilize``: a reference that is the goal at rest); a tracking reference runs
+on the pymunk env. It does not reset platforms by itself: the vector envs of this package
+choose when (autoreset) and with what.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ff_gym.env import FloatingPlatformEnv, progress_potential, step_reward
+from ff_gym.floor import floor_grid_origin, random_floor_heights
+from ff_gym.geometry import wrap_angle
+from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant, resolve_floor
+from ff_gym.tasks import TaskErrors, task_errors
+from ff_gym.vector.physics import BatchedPhysics, impulse_table
+from ff_gym.vector.sensors import BatchedSensors
+
+
+class SimulationStep(NamedTuple):
+    """What one physics step gives for every platform (first axis: the platform)."""
+
+    measurement: np.ndarray  # (count, 4): measured x, y, yaw (wrapped), wheel speed
+    fresh: np.ndarray  # (count,) bool: the sample was not dropped
+    reward: np.ndarray  # (count,)
+    terminated: np.ndarray  # (count,) bool: left the floor, or a goal reached
+    truncated: np.ndarray  # (count,) bool: the time limit
+    success: np.ndarray  # (count,) bool: inside the success set
+    off_floor: np.ndarray  # (count,) bool
+    errors: TaskErrors  # arrays (count,) each
+    commanded_input: np.ndarray  # (count, 1 + n): torque commanded, nominal thrust x latched
+
+
+class BatchedSimulation:
+    """N platforms as `template` (a `FloatingPlatformEnv` on its `SimulatedPlant`) is one.
+
+    The template fixes everything: the platform, the task, the reward weights, the success
+    set, the time limit, the physics and sensor options, the disturbances and the default
+    floor map (each platform's until a reset gives another: ``"random"``, a new map per
+    platform from the reset's generator, or a `Heightmap` on the same grid). Mass, yaw
+    inertia, valve thrusts and sensor noise may differ per platform from one reset to the
+    next (domain randomization); the valve geometry, wheel and rates are the file's.
+    """
+
+    def __init__(self, template: FloatingPlatformEnv, count: int):
+        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {count!r}")
+        plant = template.plant
+        if not isinstance(plant, SimulatedPlant):
+            raise ValueError(
+                "the batched simulator needs a FloatingPlatformEnv on its SimulatedPlant"
+            )
+        task = template.task
+        if len(task.reference_states()):
+            raise ValueError(
+                f"the batched simulator runs pose tasks (goal, stabilize), not {task.name!r}; "
+                "a tracking reference runs on FloatingPlatform-v0"
+            )
+        self.params = params = template.params
+        self.count = count
+        self.task = task
+        self.physics_options = plant.physics_options
+        self.reward_weights = template.reward_weights
+        self.success = template.success
+        self.end_time_s = min(task.end_time_s(), template.max_episode_s)
+        self.dt = params.rates.physics_dt_s
+        self.steps_per_slot = params.rates.steps_per_valve_slot
+        self.default_floor = plant.heightmap
+        episode_steps = (
+            math.ceil(self.end_time_s / self.dt) if math.isfinite(self.end_time_s) else 0
+        )
+        impulses = impulse_table(
+            (*task.disturbances(), *plant.disturbances), self.dt, episode_steps
+        )
+        self.physics = BatchedPhysics(
+            params, count, self.default_floor, self.physics_options, impulses
+        )
+        self.physics.floors.set_heightmap(np.arange(count), self.default_floor)
+        self.sensors = BatchedSensors(params.sensors, plant.sensor_options, count, self.dt)
+        half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
+        self.fence = (half_x - params.body.radius_m, half_y - params.body.radius_m)
+        wheel_speed = params.wheel.start_speed_rad_s
+        self.goal = np.tile(task.default_goal(wheel_speed), (count, 1))
+        self.reference = self.goal.copy()  # the observation's reference: the goal, yaw wrapped
+        self.reference[:, 2] = wrap_angle(self.goal[:, 2])
+        self._potential = np.zeros(count)
+        self.latched = np.zeros((count, params.thrusters.count), dtype=bool)
+        self._nominal_thrust = params.thrusters.nominal_thrust_n
+
+    @property
+    def step_index(self) -> np.ndarray:
+        """Physics steps (count,) since each platform's reset."""
+        return self.physics.steps
+
+    @property
+    def state(self) -> np.ndarray:
+        """True states (count, 7), yaw unwrapped."""
+        return np.stack(self.physics.state, axis=1)
+
+    def reset(
+        self,
+        rng: np.random.Generator,
+        index: np.ndarray,
+        *,
+        floor: Any = None,
+        starts: np.ndarray | None = None,
+        goals: np.ndarray | None = None,
+        valve_thrust_n: np.ndarray | None = None,
+        mass_scale: np.ndarray | None = None,
+        inertia_scale: np.ndarray | None = None,
+        noise_scale: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Start a new episode on platforms `index`; returns their first measurements.
+
+        Draws from `rng` in the pymunk plant's order: floor maps (``floor="random"``), the
+        task's starts (unless ``starts`` (k, 7) are given), the thrust spread (when the
+        physics option is on and no ``valve_thrust_n`` (k, n) is given), the first samples.
+        ``floor=None`` gives the default map; scales default to 1.
+        """
+        index = np.asarray(index, dtype=np.intp)
+        k = len(index)
+        params = self.params
+        floors = self.physics.floors
+        if floor is None:
+            floors.set_heightmap(index, self.default_floor)
+        elif isinstance(floor, str) and floor == RANDOM_FLOOR:
+            if floors.origin_m != floor_grid_origin(params.floor):
+                raise ValueError("random floor maps need the platform's own floor grid")
+            floors.set_maps(index, random_floor_heights(params.floor, rng, k))
+        else:
+            floors.set_heightmap(index, resolve_floor(floor, params, rng=None))
+        wheel_speed = params.wheel.start_speed_rad_s
+        if starts is None:
+            starts = np.array([self.task.sample_start(rng, wheel_speed) for _ in range(k)])
+        thrusters = params.thrusters
+        if valve_thrust_n is None:
+            valve_thrust_n = np.full((k, thrusters.count), thrusters.nominal_thrust_n)
+            if self.physics_options.thrust_spread:
+                spread = thrusters.thrust_spread_n * rng.standard_normal((k, thrusters.count))
+                valve_thrust_n = np.maximum(valve_thrust_n + spread, 0.0)
+        ones = np.ones(k)
+        body = params.body
+        self.physics.reset(
+            index,
+            starts,
+            valve_thrust_n,
+            body.mass_kg * (ones if mass_scale is None else mass_scale),
+            body.yaw_inertia_kg_m2 * (ones if inertia_scale is None else inertia_scale),
+        )
+        self.goal[index] = (
+            np.tile(self.task.default_goal(wheel_speed), (k, 1)) if goals is None else goals
+        )
+        self.reference[index] = self.goal[index]
+        self.reference[index, 2] = wrap_angle(self.goal[index, 2])
+        self.latched[index] = False
+        true = np.asarray(starts, dtype=float)[:, [0, 1, 2, 6]]
+        self.sensors.reset(rng, index, true, ones if noise_scale is None else noise_scale)
+        errors = task_errors(np.asarray(starts, dtype=float).T, self.goal[index].T, np)
+        self._potential[index] = progress_potential(self.reward_weights, errors)
+        return self.sensors.last[index]
+
+    def step(
+        self, rng: np.random.Generator, torque_nm: np.ndarray, valves: np.ndarray
+    ) -> SimulationStep:
+        """One physics step of every platform: wheel torques (count,) (N m, commanded) and
+        valve commands (count, n), taken only where a valve slot starts."""
+        physics = self.physics
+        latch = physics.steps % self.steps_per_slot == 0
+        physics.valves.command(latch, valves)
+        self.latched[latch] = valves[latch]
+        physics.step(torque_nm)
+        state = physics.state
+        x, y = state[0], state[1]
+        measurement = self.sensors.measure(rng, np.stack((x, y, state[2], state[6]), axis=1))
+        errors = task_errors(state, self.goal.T, np)
+        off_floor = (np.abs(x) > self.fence[0]) | (np.abs(y) > self.fence[1])
+        success = errors.within(self.success)
+        potential = progress_potential(self.reward_weights, errors)
+        reward = step_reward(
+            self.reward_weights,
+            potential - self._potential,
+            errors,
+            success,
+            physics.valves.open_valve_seconds,
+            torque_nm / self.params.wheel.torque_limit_nm,
+            self.dt,
+            self.task.terminate_on_success,
+            off_floor,
+        )
+        self._potential = potential
+        terminated = off_floor | (success & self.task.terminate_on_success)
+        truncated = physics.steps * self.dt >= self.end_time_s - 1e-9
+        commanded = np.empty((self.count, 1 + self.latched.shape[1]))
+        commanded[:, 0] = torque_nm
+        commanded[:, 1:] = self.latched * self._nominal_thrust
+        return SimulationStep(
+            measurement,
+            self.sensors.fresh,
+            reward,
+            terminated,
+            truncated,
+            success,
+            off_floor,
+            errors,
+            commanded,
+        )
