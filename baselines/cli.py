@@ -27,7 +27,7 @@ from tqdm import tqdm
 from baselines import experiments
 from baselines.followers import FOLLOWERS
 from baselines.reference_policy import MODULATIONS, StackConfig
-from baselines.rl import TrainConfig
+from baselines.rl import BACKENDS, TrainConfig
 from ff_gym.params import load_platform
 from ff_gym.simulated_plant import resolve_floor
 
@@ -68,8 +68,13 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
 
 
 def floor_spec(args: argparse.Namespace) -> experiments.Floor:
-    """The floor from --floor, --floor-spacing and --floor-allow-steep; a map is loaded
-    and checked against the platform here, before any work (a refusal is one line)."""
+    """The floor from --floor, --floor-seed, --floor-spacing and --floor-allow-steep; a map
+    is loaded and checked against the platform here, before any work (a refusal is one
+    line)."""
+    if args.floor_seed is not None:
+        if args.floor != "random":
+            args.parser.error("--floor-seed draws the uneven map; it goes with --floor random")
+        return {"seed": args.floor_seed}
     if not isinstance(args.floor, Path):
         if args.floor_spacing is not None or args.floor_allow_steep:
             args.parser.error("--floor-spacing and --floor-allow-steep go with --floor PATH")
@@ -95,7 +100,7 @@ def _stack(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def add_floor_arguments(command: argparse.ArgumentParser) -> None:
-    """--floor, --floor-spacing and --floor-allow-steep (`floor_spec`)."""
+    """--floor, --floor-seed, --floor-spacing and --floor-allow-steep (`floor_spec`)."""
     command.add_argument(
         "--floor",
         type=floor_choice,
@@ -103,6 +108,14 @@ def add_floor_arguments(command: argparse.ArgumentParser) -> None:
         metavar="{random,flat,PATH}",
         help="random: the seeded uneven map; flat; or a measured map, a .npy or .csv of "
         "heights in m, rows y, columns x (docs/floor_maps.md)",
+    )
+    command.add_argument(
+        "--floor-seed",
+        type=seed_int,
+        default=None,
+        metavar="S",
+        help="the uneven map drawn from seed S (default: the env's, seed 0): a floor that "
+        "training never saw",
     )
     command.add_argument(
         "--floor-spacing",
@@ -209,6 +222,10 @@ def _train(args: argparse.Namespace) -> None:
             max_wall_s=args.max_minutes * 60.0 if args.max_minutes is not None else None,
             speed_limit_m_s=args.speed_limit,
             platform=None if args.platform is None else str(args.platform),
+            backend=args.backend,
+            n_steps=args.n_steps,
+            batch_size=args.batch_size,
+            n_epochs=args.n_epochs,
         )
     except ValueError as error:
         raise SystemExit(f"ff-gym train: {error}") from None
@@ -359,7 +376,18 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     training.add_argument("--timesteps", type=positive_int, default=1_000_000)
     training.add_argument("--level", type=int, choices=(0, 1, 2, 3), default=0)
-    training.add_argument("--envs", type=positive_int, default=None, help="default: CPU count")
+    training.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="pymunk",
+        help="pymunk: one env per process; vector: the batched simulator in this process",
+    )
+    training.add_argument(
+        "--envs", type=positive_int, default=None, help="default: CPU count (pymunk), 256 (vector)"
+    )
+    training.add_argument("--n-steps", type=positive_int, default=None, help="PPO rollout per env")
+    training.add_argument("--batch-size", type=positive_int, default=None, help="minibatch size")
+    training.add_argument("--n-epochs", type=positive_int, default=None, help="PPO epochs")
     training.add_argument("--eval-every", type=positive_int, default=50_000)
     training.add_argument("--learning-rate", type=float, default=TrainConfig.learning_rate)
     training.add_argument(

@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 
 ALGORITHMS = ("ppo", "sac")
+BACKENDS = ("pymunk", "vector")  # one pymunk env per process, or the batched simulator
+VECTOR_ENVS = 256  # the vector backend's default number of platforms
 
 
 @dataclass(frozen=True)
@@ -55,13 +57,23 @@ class TrainConfig:
     max_wall_s: float | None = None  # stop early once the run has taken this long (s)
     speed_limit_m_s: float | None = None  # a SpeedShield in the learning env (m/s), or none
     platform: str | None = None  # a platform TOML file; None: the env's default (REACSA)
+    backend: str = "pymunk"  # "pymunk": one env per process; "vector": ff_gym.vector batched
+    n_steps: int | None = None  # PPO's rollout steps per env; None: SB3's default
+    batch_size: int | None = None  # minibatch; None: SB3's default
+    n_epochs: int | None = None  # PPO's epochs per rollout; None: SB3's default
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ValueError(f"algo must be one of {ALGORITHMS}, got {self.algo!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         for name in ("timesteps", "eval_every_steps", "eval_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("n_steps", "batch_size", "n_epochs"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if self.envs < 0 or self.seed < 0:
             raise ValueError("envs and seed must be >= 0")
         for name in ("max_wall_s", "speed_limit_m_s"):  # optional, positive when given
@@ -73,6 +85,7 @@ class TrainConfig:
         if isinstance(self.net_arch, list):
             object.__setattr__(self, "net_arch", tuple(self.net_arch))
         self.reward()  # unknown or non-finite reward weight names fail here, not in a worker
+        self.algorithm_settings()  # PPO-only settings on SAC fail here
 
     def reward(self) -> Any:
         """The env's `RewardWeights` with this config's overrides."""
@@ -91,7 +104,19 @@ class TrainConfig:
 
     @property
     def env_count(self) -> int:
-        return self.envs or os.cpu_count() or 1
+        """Envs trained on: `envs`, else one per CPU core (pymunk) or `VECTOR_ENVS`."""
+        if self.envs:
+            return self.envs
+        return VECTOR_ENVS if self.backend == "vector" else os.cpu_count() or 1
+
+    def algorithm_settings(self) -> dict[str, Any]:
+        """The SB3 keyword arguments this config sets beyond the algorithm's defaults."""
+        settings = {"batch_size": self.batch_size}
+        if self.algo == "ppo":
+            settings |= {"n_steps": self.n_steps, "n_epochs": self.n_epochs}
+        elif self.n_steps is not None or self.n_epochs is not None:
+            raise ValueError("n_steps and n_epochs are PPO's; SAC has neither")
+        return {name: value for name, value in settings.items() if value is not None}
 
 
 def _make_env(config: TrainConfig, rank: int):
@@ -112,33 +137,64 @@ def _make_env(config: TrainConfig, rank: int):
     return make
 
 
-def _vector_env(config: TrainConfig, count: int, offset: int):
+def _vector_env(config: TrainConfig, count: int, offset: int, backend: str):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
+    if backend == "vector":
+        from baselines.sb3_vector_env import SB3VectorEnv
+        from ff_gym.vector.learning import LearningVectorEnv
+
+        platform = {} if config.platform is None else {"platform": config.platform}
+        envs = LearningVectorEnv(
+            count,
+            config.level,
+            config.speed_limit_m_s,
+            reward_weights=config.reward(),
+            **platform,
+        )
+        return VecMonitor(SB3VectorEnv(envs, seed=config.seed * 1000 + offset))
     makers = [_make_env(config, offset + i) for i in range(count)]
     vector = SubprocVecEnv(makers, start_method="fork") if count > 1 else DummyVecEnv(makers)
     return VecMonitor(vector)
 
 
 class _ProgressBar:
-    """A tqdm bar over training timesteps (an SB3 callback)."""
+    """A tqdm bar over training timesteps with decisions/s, the mean return of the last
+    episodes and the last evaluation's success rate (an SB3 callback)."""
 
-    def __new__(cls, total: int):
+    def __new__(cls, total: int, evaluation: Any):
         from stable_baselines3.common.callbacks import BaseCallback
         from tqdm import tqdm
 
         class ProgressBar(BaseCallback):
             def _on_training_start(self) -> None:
-                self.bar = tqdm(total=total, unit="step", desc="training", file=sys.stderr)
+                self.bar = tqdm(total=total, unit="decision", desc="training", file=sys.stderr)
+                self.shown = 0.0
 
             def _on_step(self) -> bool:
                 self.bar.update(self.training_env.num_envs)
+                now = time.perf_counter()
+                if now - self.shown >= 1.0:  # the postfix at most once a second
+                    self.shown = now
+                    self.bar.set_postfix_str(_progress_text(self.model, evaluation), refresh=False)
                 return True
 
             def _on_training_end(self) -> None:
                 self.bar.close()
 
         return ProgressBar()
+
+
+def _progress_text(model: Any, evaluation: Any) -> str:
+    """``return R | eval success S`` for the progress bar (tqdm adds the rate)."""
+    parts = []
+    episodes = model.ep_info_buffer
+    if episodes:
+        parts.append(f"return {np.mean([episode['r'] for episode in episodes]):.1f}")
+    successes = evaluation.evaluations_successes
+    if successes:
+        parts.append(f"eval success {np.mean(successes[-1]):.0%}")
+    return " | ".join(parts)
 
 
 class _WallBudget:
@@ -175,13 +231,16 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
     started = time.perf_counter()
     train_env = VecNormalize(
-        _vector_env(config, config.env_count, 0),
+        _vector_env(config, config.env_count, 0, config.backend),
         norm_obs=True,
         norm_reward=config.algo == "ppo",
         gamma=config.gamma,
     )
     eval_env = VecNormalize(
-        _vector_env(config, 1, 10_000), norm_obs=True, norm_reward=False, training=False
+        _vector_env(config, 1, 10_000, "pymunk"),  # evaluated on the reference implementation
+        norm_obs=True,
+        norm_reward=False,
+        training=False,
     )
 
     class SyncNormalization(EvalCallback):
@@ -200,6 +259,7 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     )
     algorithm = PPO if config.algo == "ppo" else SAC
     settings = {
+        **config.algorithm_settings(),
         "learning_rate": config.learning_rate,
         "gamma": config.gamma,
         "tensorboard_log": str(out / "tb"),
@@ -218,7 +278,7 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         model = algorithm.load(Path(config.init_from) / "model.zip", env=train_env, **settings)
         model.set_random_seed(config.seed)
         train_env.obs_rms = parent.normalization.obs_rms.copy()
-    callbacks = [evaluation, _ProgressBar(config.timesteps)]
+    callbacks = [evaluation, _ProgressBar(config.timesteps, evaluation)]
     if config.max_wall_s is not None:
         callbacks.append(_WallBudget(started + config.max_wall_s))
     steps_before = model.num_timesteps
@@ -228,6 +288,12 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         callback=CallbackList(callbacks),
     )
     timesteps_done = model.num_timesteps - steps_before
+    if timesteps_done < config.timesteps:
+        print(
+            f"training stopped by its wall budget of {config.max_wall_s:g} s after "
+            f"{timesteps_done} of {config.timesteps} decisions; saving what it learned",
+            file=sys.stderr,
+        )
     model.save(out / "model.zip")
     train_env.save(str(out / "vecnormalize.pkl"))
     train_env.close()
@@ -238,6 +304,7 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         "config": own["config"],
         "wall_s": wall_s,
         "timesteps_done": timesteps_done,
+        "decisions_per_s": timesteps_done / wall_s,
         "stopped_by_wall_budget": timesteps_done < config.timesteps,
         "lineage": [*parents, own],  # every run this agent continued, then this one
         # None before any evaluation (SB3 starts it at -inf, which is not JSON)

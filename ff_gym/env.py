@@ -82,7 +82,8 @@ numbers at rest, or 7 state numbers) and ``reference`` (tracking: ``{"times_s": 
 ``floor`` ("flat", "random" for a new map from the env's generator, a `Heightmap`, a
 measured map ``{"path": ..., "spacing_m": ...}`` with optional ``origin_m`` and
 ``allow_steep``, checked against the platform's floor (see docs/floor_maps.md), or
-``{"tilt": (sx, sy)}``), ``disturbances`` (a list), ``platform`` (a `PlatformParams` for
+``{"tilt": (sx, sy)}`` or ``{"seed": S}``, the random map drawn from seed S),
+``disturbances`` (a list), ``platform`` (a `PlatformParams` for
 this episode that differs from the env's only in body, thrust values and sensor noise:
 domain randomization; without it an episode uses the env's own) and ``valve_thrust_n``
 (each valve's thrust this episode, N; 0 for a failed valve). Anything else, or a bad

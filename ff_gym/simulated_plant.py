@@ -39,7 +39,8 @@ MAP_OPTIONAL_KEYS = {"origin_m", "allow_steep"}
 
 def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | None) -> Heightmap:
     """A heightmap from a floor spec: "flat", "random" (a map drawn from `rng`), a
-    `Heightmap`, ``{"tilt": (sx, sy)}`` or a measured map ``{"path": ..., "spacing_m":
+    `Heightmap`, ``{"tilt": (sx, sy)}``, ``{"seed": S}`` (the random map drawn from seed S,
+    an int >= 0) or a measured map ``{"path": ..., "spacing_m":
     ...[, "origin_m": (x0, y0)][, "allow_steep": True]}``, checked against the platform's
     floor by `ff_gym.floor.load_floor_map`."""
     floor = params.floor
@@ -54,6 +55,11 @@ def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | 
         if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
             raise HeightmapError(f"floor tilt must be 2 finite numbers, got {spec['tilt']!r}")
         return planar_heightmap(floor, (float(tilt[0]), float(tilt[1])))
+    if isinstance(spec, dict) and set(spec) == {"seed"}:
+        seed = spec["seed"]
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise HeightmapError(f"floor seed must be an integer >= 0, got {seed!r}")
+        return random_heightmap(floor, np.random.default_rng(int(seed)))
     if isinstance(spec, dict) and MAP_KEYS <= set(spec) <= {*MAP_KEYS, *MAP_OPTIONAL_KEYS}:
         allow_steep = spec.get("allow_steep", False)
         if not isinstance(allow_steep, bool):
@@ -62,7 +68,7 @@ def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | 
             Path(spec["path"]), float(spec["spacing_m"]), floor, spec.get("origin_m"), allow_steep
         )
     raise HeightmapError(
-        "floor must be 'flat', 'random', a Heightmap, {'tilt': (sx, sy)} or "
+        "floor must be 'flat', 'random', a Heightmap, {'tilt': (sx, sy)}, {'seed': S} or "
         f"{{'path': ..., 'spacing_m': ...[, 'origin_m': ...][, 'allow_steep': ...]}}, got {spec!r}"
     )
 

@@ -115,8 +115,26 @@ def test_every_simulation_command_takes_a_floor_map():
             "allow_steep": True,
         }
         assert cli.floor_spec(parser.parse_args([command, "--floor", "flat"])) == "flat"
+        seeded = parser.parse_args([command, "--floor-seed", "7"])
+        assert cli.floor_spec(seeded) == {"seed": 7}
     with pytest.raises(SystemExit):
         parser.parse_args(["train", *argv])
+
+
+def test_evaluate_on_a_floor_of_another_seed_records_it(tmp_path):
+    """--floor-seed S: the uneven map drawn from seed S, another than the env's own."""
+    argv = ["evaluate", "--episodes", "1", "--workers", "1", "--seed", "3"]
+    starts, floors = [], []
+    for index, floor in enumerate(([], ["--floor-seed", "11"])):
+        cli.main([*argv, "--out", str(tmp_path / str(index)), *floor])
+        summary = json.loads((tmp_path / str(index) / "summary.json").read_text())
+        floors.append(summary["floor"])
+        starts.append(summary["episodes_detail"][0]["start"])
+        slope_time = summary["episodes_detail"][0]["slope_valve_time_s"]
+        starts[-1].append(slope_time)
+    assert floors == ["random", {"seed": 11}]
+    assert starts[0][:3] == starts[1][:3]  # the same scenario
+    assert starts[0][3] != starts[1][3]  # on another floor
 
 
 def test_montecarlo_runs_on_the_example_floor_map(tmp_path):
@@ -135,6 +153,7 @@ def test_montecarlo_runs_on_the_example_floor_map(tmp_path):
         (["--floor", str(EXAMPLE_MAP)], 2, "--floor PATH needs --floor-spacing M"),
         (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0"], 2, "must be a number > 0"),
         (["--floor", "flat", "--floor-spacing", "0.1"], 2, "go with --floor PATH"),
+        (["--floor", "flat", "--floor-seed", "3"], 2, "goes with --floor random"),
         (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.05"], 1, "must cover the whole"),
     ],
 )

@@ -110,12 +110,40 @@ def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
     assert wall_s == pytest.approx(sum(run["wall_s"] for run in lineage))
 
 
-def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path):
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_the_vector_backend_trains_on_the_batched_simulator(algo, tmp_path, capsys):
+    """A short run on 16 batched platforms: the same saved agent as the pymunk backend's,
+    evaluated (on the pymunk env) during training; the bar shows the rate and the return."""
+    ppo = {"n_steps": 32, "n_epochs": 2} if algo == "ppo" else {}
+    config = TrainConfig(
+        algo=algo,
+        backend="vector",
+        envs=16,
+        timesteps=4096,
+        eval_every_steps=2048,
+        eval_episodes=1,
+        batch_size=256,
+        speed_limit_m_s=0.1,
+        **ppo,
+    )
+    summary = train(config, tmp_path / "agent")
+    assert summary["timesteps_done"] >= config.timesteps and summary["evaluations"] == 2
+    assert summary["decisions_per_s"] > 0
+    agent = SavedAgent.load(tmp_path / "agent")
+    assert agent.config.backend == "vector" and agent.model.n_envs == 16
+    if algo == "ppo":
+        assert agent.model.n_steps == 32 and agent.model.batch_size == 256
+    progress = capsys.readouterr().err
+    assert "decision/s" in progress and "return" in progress
+
+
+def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
     from baselines.rl import training_totals
 
     config = TrainConfig(timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=4.0)
     summary = train(config, tmp_path / "agent")
     assert summary["stopped_by_wall_budget"]
+    assert "stopped by its wall budget of 4 s after" in capsys.readouterr().err
     assert 0 < summary["timesteps_done"] < config.timesteps
     assert summary["wall_s"] < 60.0  # stopped near the 4 s budget, not after 10M steps
     agent = SavedAgent.load(tmp_path / "agent")
@@ -133,6 +161,9 @@ def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path):
         ({"max_wall_s": float("nan")}, "max_wall_s"),
         ({"speed_limit_m_s": 0.0}, "speed_limit_m_s"),
         ({"speed_limit_m_s": float("inf")}, "speed_limit_m_s"),
+        ({"backend": "gpu"}, "backend must be one of"),
+        ({"n_steps": 0}, "n_steps must be an integer"),
+        ({"algo": "sac", "n_epochs": 4}, "PPO's; SAC has neither"),
     ],
 )
 def test_bad_training_configs_are_refused(overrides, message):

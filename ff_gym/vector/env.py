@@ -105,7 +105,7 @@ class FloatingPlatformVectorEnv(VectorEnv):
             "valve_thrust_n": valves.thrust_now_n.copy(),
             "valve_open_time_s": valves.open_time_s.copy(),
             "valve_impulse_n_s": valves.impulse_n_s.copy(),
-            "commanded_input": result.commanded_input,
+            "commanded_input": result.commanded_input.copy(),
             "wheel_torque_nm": simulation.physics.wheel_torque_nm,
             "position_error_m": errors.position_m,
             "speed_error_m_s": errors.speed_m_s,

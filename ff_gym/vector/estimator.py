@@ -97,8 +97,11 @@ class BatchedEstimator:
         (k0, k1), p = correct_covariance(self._p, c.position_variance_m2)
         (j0, j1), py = correct_covariance(self._py, c.yaw_variance_rad2)
         gain = self._pw / (self._pw + c.wheel_variance_rad2_s2)
-        for gains in (k0, k1, j0, j1, gain):
-            gains[stale] = 0.0  # a stale sample corrects nothing
+        if stale.any():
+            for gains in (k0, k1, j0, j1, gain):
+                gains[stale] = 0.0  # a stale sample corrects nothing
+            p = tuple(np.where(fresh, new, old) for new, old in zip(p, self._p))
+            py = tuple(np.where(fresh, new, old) for new, old in zip(py, self._py))
         ex, ey = measurement[:, 0] - self.x, measurement[:, 1] - self.y
         innovation = wrap_angle(measurement[:, 2] - self.theta)  # Log(R_meas R_est^T)
         self.x += k0 * ex
@@ -108,6 +111,5 @@ class BatchedEstimator:
         self.theta += j0 * innovation
         self.omega += j1 * innovation
         self.wheel += gain * (measurement[:, 3] - self.wheel)
-        self._p = tuple(np.where(fresh, new, old) for new, old in zip(p, self._p))
-        self._py = tuple(np.where(fresh, new, old) for new, old in zip(py, self._py))
-        self._pw = np.where(fresh, self._pw - gain * self._pw, self._pw)
+        self._p, self._py = p, py
+        self._pw = self._pw - gain * self._pw  # unchanged where the gain is 0

@@ -111,6 +111,8 @@ class BatchedValves:
         self.impulse_n_s = np.zeros((count, n))
         self.thrust_now_n = np.zeros((count, n))
         self.open_valve_seconds = np.zeros(count)
+        self._fractions = np.zeros((count, n))  # each valve's open share of this step
+        self._changed = True  # a command or reset since the last step: recompute the thrusts
 
     def reset(self, index: np.ndarray, thrust_n: np.ndarray) -> None:
         """Close the valves of platforms `index`, zero their accounting, set their thrusts."""
@@ -120,13 +122,25 @@ class BatchedValves:
             array[index] = False if array.dtype == bool else 0.0
         self.thrust_now_n[index] = 0.0
         self.open_valve_seconds[index] = 0.0
+        self._changed = True
 
     def command(self, latch: np.ndarray, valves: np.ndarray) -> None:
         """Platforms where `latch` is True latch `valves` (bool (count, n)) for their slot."""
-        self.commanded[latch] = valves[latch]
+        if latch.any():
+            self.commanded[latch] = valves[latch]
+            self._changed = True
 
     def advance(self) -> np.ndarray:
-        """Thrust (N, (count, n)) of each valve averaged over this step; the accounting."""
+        """Thrust (N, (count, n)) of each valve averaged over this step; the accounting.
+
+        Returns the same array object until a thrust changes (a new command, a reset, or
+        every step with a valve delay or decay)."""
+        steady = not (self._changed or self._delay_whole or self._delay_fraction)
+        if steady and not self.options.thrust_decay:
+            self.open_time_s += self._fractions * self.dt
+            self.impulse_n_s += self.thrust_now_n * self.dt
+            return self.thrust_now_n
+        self._changed = False
         fractions: np.ndarray = self.commanded
         if self._delay_whole or self._delay_fraction:
             depth = len(self._history)
@@ -146,6 +160,7 @@ class BatchedValves:
             self.open_duration_s = np.where(
                 fractions > 0, self.open_duration_s + fractions * self.dt, 0.0
             )
+        self._fractions = fractions
         self.thrust_now_n = thrust * fractions
         self.open_valve_seconds = fractions.sum(axis=1) * self.dt
         self.open_time_s += fractions * self.dt
@@ -240,6 +255,8 @@ class BatchedPhysics:
         self._impulses = impulses  # (steps, 3) per step of an episode (`impulse_table`)
         self.steps = np.zeros(count, dtype=np.intp)  # physics steps since each one's reset
         self.wheel_torque_nm = np.zeros(count)
+        self._thrust: np.ndarray | None = None
+        self._wrench = np.zeros((count, 3))
         zeros = np.zeros(count)
         self.state = [zeros.copy() for _ in range(7)]
 
@@ -266,7 +283,10 @@ class BatchedPhysics:
         """Advance every platform one physics step with its latched valves and this torque."""
         x, y, theta, vx, vy, omega, _ = self.state
         thrust = self.valves.advance()
-        wrench = thrust @ self._wrench_per_thrust  # (count, 3), body frame
+        if thrust is not self._thrust:  # the valves return the same array until it changes
+            self._thrust = thrust
+            self._wrench = thrust @ self._wrench_per_thrust  # (count, 3), body frame
+        wrench = self._wrench
         self.wheel_torque_nm, wheel_body_torque = self.wheel.advance(wheel_torque_command_nm)
         slope_x, slope_y = self.floors.gradient(x, y)
         weight = -self.mass_kg * self._gravity

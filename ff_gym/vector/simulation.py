@@ -37,6 +37,7 @@ class SimulationStep(NamedTuple):
     off_floor: np.ndarray  # (count,) bool
     errors: TaskErrors  # arrays (count,) each
     commanded_input: np.ndarray  # (count, 1 + n): torque commanded, nominal thrust x latched
+    # (the simulation's own array, overwritten by the next step: copy to keep it)
 
 
 class BatchedSimulation:
@@ -93,6 +94,7 @@ class BatchedSimulation:
         self.reference[:, 2] = wrap_angle(self.goal[:, 2])
         self._potential = np.zeros(count)
         self.latched = np.zeros((count, params.thrusters.count), dtype=bool)
+        self._commanded = np.zeros((count, 1 + params.thrusters.count))
         self._nominal_thrust = params.thrusters.nominal_thrust_n
 
     @property
@@ -161,6 +163,7 @@ class BatchedSimulation:
         self.reference[index] = self.goal[index]
         self.reference[index, 2] = wrap_angle(self.goal[index, 2])
         self.latched[index] = False
+        self._commanded[index] = 0.0
         true = np.asarray(starts, dtype=float)[:, [0, 1, 2, 6]]
         self.sensors.reset(rng, index, true, ones if noise_scale is None else noise_scale)
         errors = task_errors(np.asarray(starts, dtype=float).T, self.goal[index].T, np)
@@ -175,7 +178,10 @@ class BatchedSimulation:
         physics = self.physics
         latch = physics.steps % self.steps_per_slot == 0
         physics.valves.command(latch, valves)
-        self.latched[latch] = valves[latch]
+        if latch.any():
+            self.latched[latch] = valves[latch]
+            self._commanded[latch, 1:] = valves[latch] * self._nominal_thrust
+        self._commanded[:, 0] = torque_nm
         physics.step(torque_nm)
         state = physics.state
         x, y = state[0], state[1]
@@ -198,9 +204,6 @@ class BatchedSimulation:
         self._potential = potential
         terminated = off_floor | (success & self.task.terminate_on_success)
         truncated = physics.steps * self.dt >= self.end_time_s - 1e-9
-        commanded = np.empty((self.count, 1 + self.latched.shape[1]))
-        commanded[:, 0] = torque_nm
-        commanded[:, 1:] = self.latched * self._nominal_thrust
         return SimulationStep(
             measurement,
             self.sensors.fresh,
@@ -210,5 +213,5 @@ class BatchedSimulation:
             success,
             off_floor,
             errors,
-            commanded,
+            self._commanded,
         )
