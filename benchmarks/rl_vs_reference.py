@@ -1,32 +1,37 @@
-"""RL agents against the reference stack on the same seeded Monte Carlo scenarios.
+"""Trained agents against the reference stack on the same seeded scenarios and unseen floors.
 
-For each randomization level: train PPO and SAC (or load them with ``--agents DIR``, where
-DIR/<algo>_level<L>/ holds saved agents), then evaluate every agent and the reference
-stack on the same ``--episodes`` scenarios (``--seed``, one the training never used) and
-write ``docs/benchmarks.md``'s results section (between its ``results`` markers): every
-metric, training steps and wall time (of the agent's whole lineage, when it continued
-another), and the learning curves (``docs/benchmarks_learning_curves.png``). Prints the
-table rows as JSON.
+For each randomization level, the reference stack and every agent of ``--agents`` (shipped
+names, e.g. ``ppo-goal``, or agent directories) run `ff-gym evaluate`'s Monte Carlo on the
+same ``--episodes`` scenarios (``--seed``) on the uneven map drawn from ``--floor-seed``
+(at levels >= 1 every episode draws its own map from its scenario seed instead): seeds
+and maps no training used. Each row has every metric `evaluate` reports, the median
+propellant against the reference's, the commanded valve time the agent's speed shield
+closed (as a share of what the agent commanded), and the agent's training: decisions,
+wall time and decisions/s of its whole lineage, and its backend.
 
-Long: training takes up to ``--timesteps`` per agent (``--no-train`` evaluates only the
-agents present). Example (what docs/benchmarks.md reports)::
+Writes ``results.md`` and the learning curves (``learning_curves.png``, from each agent's
+``evaluations.npz`` where it has one) to ``--out``; with ``--doc`` also replaces the
+results section of ``docs/benchmarks.md`` and its figure. Prints the rows as JSON, one per
+line. What docs/benchmarks.md reports::
 
-    python benchmarks/rl_vs_reference.py --levels 0 1 2 3 --algos ppo sac --no-train \\
-        --agents /work/runs/agents --seed 777
+    python benchmarks/rl_vs_reference.py --levels 0 1 2 3 --agents ppo-goal sac-goal \\
+        --episodes 100 --seed 777 --floor-seed 4242 --doc
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from baselines.experiments import run_montecarlo
+from baselines.policies import SHIPPED_AGENTS
 from baselines.report import cell, lookup, replace_results
-from baselines.rl import TrainConfig, train, training_lineage, training_totals
+from baselines.rl import training_lineage, training_totals
 
 ROOT = Path(__file__).resolve().parents[1]
 COLUMNS = (
@@ -36,103 +41,133 @@ COLUMNS = (
     ("final_position_error_m_mean", "final position error (m)"),
     ("final_yaw_error_rad_mean", "final yaw error (rad)"),
     ("valve_open_time_s_median", "valve time, median (s)"),
+    ("propellant_vs_reference", "valve time vs reference"),
+    ("shield_share", "commanded valve time shielded"),
     ("wheel_saturated_s_max", "wheel saturated, max (s)"),
 )
+TRAINING = ("backend", "decisions", "wall (min)", "decisions/s")
+
+
+def agent_directory(spec: str) -> Path:
+    """A shipped agent's directory by name, or the directory given."""
+    shipped = SHIPPED_AGENTS / spec
+    return shipped if shipped.is_dir() else Path(spec)
+
+
+def shield_share(summary: dict) -> float | None:
+    """Valve time the shield closed over the valve time the agent commanded (closed plus
+    opened), summed over the episodes; None without a shield."""
+    closed = opened = 0.0
+    for episode in summary.get("episodes_detail", []):
+        shield = episode.get("shield")
+        if not shield or "propellant" not in episode:
+            return None
+        closed += shield["valve_time_shielded_s"]
+        opened += episode["propellant"]["valve_open_time_total_s"]
+    return closed / (closed + opened) if closed + opened else None
+
+
+def training_cells(directory: Path) -> list:
+    lineage = training_lineage(directory)
+    decisions, wall_s = training_totals(directory)
+    backends = sorted({run["config"].get("backend", "pymunk") for run in lineage})
+    return ["+".join(backends), decisions, wall_s / 60.0, decisions / wall_s]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--levels", type=int, nargs="+", default=[0])
-    parser.add_argument("--algos", nargs="+", default=["ppo", "sac"])
-    parser.add_argument("--timesteps", type=int, default=1_500_000)
+    parser.add_argument("--agents", nargs="+", default=["ppo-goal"])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=777)
-    parser.add_argument("--agents", type=Path, default=ROOT / "out" / "agents")
+    parser.add_argument("--floor-seed", type=int, default=4242)
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "rl_vs_reference")
-    parser.add_argument(
-        "--no-train", action="store_true", help="skip agents missing from --agents (listed as such)"
-    )
+    parser.add_argument("--doc", action="store_true", help="also write docs/benchmarks.md")
     args = parser.parse_args()
+    directories = {spec: agent_directory(spec) for spec in args.agents}
+    for directory in directories.values():
+        training_totals(directory)  # a missing or foreign agent fails here, before any work
+    floor = {"seed": args.floor_seed}
     rows, curves = [], {}
     for level in args.levels:
         reference = run_montecarlo(
-            args.episodes, args.seed, args.out / f"reference_level{level}", level=level
+            args.episodes, args.seed, args.out / f"reference_level{level}", floor, level=level
         )
         rows.append({"policy": "reference", "level": level, "summary": reference})
-        for algo in args.algos:
-            directory = args.agents / f"{algo}_level{level}"
-            if not (directory / "model.zip").exists():
-                if args.no_train:
-                    rows.append({"policy": f"{algo} (not trained)", "level": level, "summary": {}})
-                    continue
-                config = TrainConfig(algo=algo, timesteps=args.timesteps, level=level, seed=1)
-                train(config, directory)
-            totals = training_totals(directory)  # with the runs it continued
+        for spec, directory in directories.items():
             result = run_montecarlo(
                 args.episodes,
                 args.seed,
-                args.out / f"{algo}_level{level}",
+                args.out / f"{Path(spec).name}_level{level}",
+                floor,
                 level=level,
                 policy=str(directory),
             )
             result["propellant_vs_reference"] = (
                 result["valve_open_time_s_median"] / reference["valve_open_time_s_median"]
             )
-            rows.append({"policy": algo, "level": level, "summary": result, "training": totals})
-            evaluations = np.load(directory / "evaluations.npz")
-            stage = (
-                " (last stage of a continued run)" if len(training_lineage(directory)) > 1 else ""
+            result["shield_share"] = shield_share(result)
+            rows.append(
+                {
+                    "policy": Path(spec).name,
+                    "level": level,
+                    "summary": result,
+                    "training": training_cells(directory),
+                }
             )
-            curves[f"{algo}, level {level}{stage}"] = (
-                evaluations["timesteps"],
-                evaluations["results"].mean(axis=1),
-            )
-    _write_markdown(rows, curves, args)
-    for row in rows:
-        print(
-            json.dumps(
-                {k: lookup(row["summary"], k) for k, _ in COLUMNS}
-                | {"policy": row["policy"], "level": row["level"]}
-            )
+            if (directory / "evaluations.npz").exists():
+                evaluations = np.load(directory / "evaluations.npz")
+                curves[Path(spec).name] = (evaluations["timesteps"], evaluations["results"])
+    results = _markdown(rows, curves, args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.md").write_text(results + "\n")
+    if args.doc:
+        shutil.copyfile(
+            args.out / "learning_curves.png", ROOT / "docs" / "benchmarks_learning_curves.png"
         )
+        replace_results(ROOT / "docs" / "benchmarks.md", results)
+    for row in rows:
+        values = {key: lookup(row["summary"], key) for key, _ in COLUMNS}
+        print(json.dumps(values | {"policy": row["policy"], "level": row["level"]}))
 
 
-def _write_markdown(rows: list[dict], curves: dict, args: argparse.Namespace) -> None:
+def _markdown(rows: list[dict], curves: dict, args: argparse.Namespace) -> str:
     figure = Figure(figsize=(7, 4))
     axes = figure.add_subplot()
-    for label, (steps, rewards) in curves.items():
-        axes.plot(steps, rewards, label=label)
-    axes.set_xlabel("training steps of the run (10 Hz decisions)")
+    for label, (steps, returns) in curves.items():
+        axes.plot(steps, returns.mean(axis=1), label=label)
+    axes.set_xlabel("training decisions of the agent's last run (10 Hz)")
     axes.set_ylabel("mean evaluation return")
     axes.grid(alpha=0.3)
     if curves:
         axes.legend()
-    figure.savefig(ROOT / "docs" / "benchmarks_learning_curves.png", dpi=110)
-    header = "| policy | level | " + " | ".join(name for _, name in COLUMNS)
-    header += " | valve time vs reference | training steps | training wall (min) |"
-    levels = " ".join(map(str, args.levels))
+    args.out.mkdir(parents=True, exist_ok=True)
+    figure.savefig(args.out / "learning_curves.png", dpi=110)
+    header = [
+        "policy",
+        "level",
+        *(name for _, name in COLUMNS),
+        *(f"training {t}" for t in TRAINING),
+    ]
     lines = [
-        f"Generated by `python benchmarks/rl_vs_reference.py --levels {levels}"
-        f" --algos {' '.join(args.algos)} --episodes {args.episodes} --seed {args.seed}"
-        f"{' --no-train' if args.no_train else ''}`: "
-        f"{args.episodes} Monte Carlo scenarios per level (seed {args.seed}, never used in "
-        "training), uneven floor, sensor noise on.",
+        f"Generated by `python benchmarks/rl_vs_reference.py --levels "
+        f"{' '.join(map(str, args.levels))} --agents {' '.join(args.agents)} --episodes "
+        f"{args.episodes} --seed {args.seed} --floor-seed {args.floor_seed} --doc`: "
+        f"{args.episodes} Monte Carlo scenarios per level (seed {args.seed}), on the uneven "
+        f"map of floor seed {args.floor_seed} at level 0 and a map per episode at levels "
+        ">= 1 (none of them used in training), sensor noise on.",
         "",
-        header,
-        "|" + "---|" * (len(COLUMNS) + 5),
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
     ]
     for row in rows:
-        summary, training = row["summary"], row.get("training")
-        cells = [cell(lookup(summary, key)) for key, _ in COLUMNS]
-        ratio = cell(summary.get("propellant_vs_reference"))
-        steps, wall = (cell(training[0]), cell(training[1] / 60.0)) if training else ("-", "-")
+        values = [cell(lookup(row["summary"], key)) for key, _ in COLUMNS]
+        training = [cell(value) for value in row.get("training", ["-"] * len(TRAINING))]
         lines.append(
-            f"| {row['policy']} | {row['level']} | "
-            + " | ".join(cells)
-            + f" | {ratio} | {steps} | {wall} |"
+            f"| {row['policy']} | {row['level']} | " + " | ".join(values + training) + " |"
         )
     lines += ["", "![learning curves](benchmarks_learning_curves.png)"]
-    replace_results(ROOT / "docs" / "benchmarks.md", "\n".join(lines))
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
