@@ -270,6 +270,19 @@ def positive_int(text: str) -> int:
     return value
 
 
+MAX_EPISODES = 1_000_000  # about a week of Monte Carlo on two cores
+
+
+def episode_count(text: str) -> int:
+    """argparse type: an episode count in [1, MAX_EPISODES]."""
+    value = positive_int(text)
+    if value > MAX_EPISODES:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {MAX_EPISODES:,} (split a larger study into runs), got {value}"
+        )
+    return value
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     value = float(text)
@@ -367,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     montecarlo = add(
         "montecarlo", "the paper's Monte Carlo of random starts", _montecarlo, "montecarlo"
     )
-    montecarlo.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
+    montecarlo.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
     montecarlo.add_argument(
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
     )
@@ -429,7 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="'reference', 'reference:FOLLOWER', a shipped agent's name (e.g. ppo-goal) or "
         "an agent DIR",
     )
-    evaluate.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
+    evaluate.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
     evaluate.add_argument(
         "--level",
         type=int,

@@ -247,13 +247,52 @@ def run_montecarlo(
     workers = min(workers or os.cpu_count() or 1, episodes)
     options = {} if valve_thrust_n is None else {"valve_thrust_n": list(valve_thrust_n)}
     initargs = (policy, floor, level, stack, thrust_spread, options, platform)
-    if workers > 1:
-        context = multiprocessing.get_context("fork")
-        with context.Pool(workers, _init_worker, initargs) as pool:
-            results = list(progress(pool.imap(_montecarlo_episode, seeds)))
-    else:
-        _init_worker(*initargs)
-        results = [_montecarlo_episode(s) for s in progress(seeds)]
+    settings = {
+        "floor": floor,
+        "level": level,
+        "seed": seed,
+        "thrust_spread": thrust_spread,
+        "options": options,
+        "workers": workers,
+        "started": started,
+    }
+    results: list[tuple[dict[str, Any], EpisodeLog | None]] = []
+    try:
+        if workers > 1:
+            context = multiprocessing.get_context("fork")
+            with context.Pool(workers, _init_worker, initargs) as pool:
+                results.extend(progress(pool.imap(_montecarlo_episode, seeds)))
+        else:
+            _init_worker(*initargs)
+            results.extend(_montecarlo_episode(s) for s in progress(seeds))
+    except KeyboardInterrupt:  # keep what finished, marked as such, then stop as asked
+        if results:
+            summary = _montecarlo_summary(results, env, description, settings)
+            write_summary(out, {"incomplete": True, "episodes_requested": episodes, **summary})
+        env.close()
+        raise
+    summary = _montecarlo_summary(results, env, description, settings)
+    write_summary(out, summary)
+    figures.plot_montecarlo(
+        [log for _, log in results if log is not None],
+        out / "montecarlo.png",
+        env.unwrapped.params.floor.size_m,
+    )
+    env.close()
+    return summary
+
+
+def _montecarlo_summary(
+    results: list[tuple[dict[str, Any], EpisodeLog | None]],
+    env: gym.Env,
+    description: dict[str, Any],
+    settings: dict[str, Any],
+) -> dict[str, Any]:
+    """`run_montecarlo`'s summary of the episodes in `results` under its `settings` (floor,
+    level, seed, thrust_spread, options, workers and the start time)."""
+    floor, level, seed = settings["floor"], settings["level"], settings["seed"]
+    thrust_spread, options = settings["thrust_spread"], settings["options"]
+    workers, started = settings["workers"], settings["started"]
     records = [record for record, _ in results]
     logs = [log for _, log in results if log is not None]
     followed = [r for r in records if "errors" in r]  # planned, then followed
@@ -263,7 +302,7 @@ def run_montecarlo(
     slope = sum(_values(followed, "slope_valve_time_s"))
     open_time = sum(_values(followed, "propellant", "valve_open_time_total_s"))
     after_plan = [r["time_to_success_s"] - r["plan_duration_s"] for r in followed]
-    summary = {
+    return {
         "scenario": _montecarlo_scenario(env.unwrapped.params),
         "floor": floor,
         "level": level,
@@ -292,10 +331,6 @@ def run_montecarlo(
         "wall_s": time.perf_counter() - started,
         "episodes_detail": records,
     }
-    write_summary(out, summary)
-    figures.plot_montecarlo(logs, out / "montecarlo.png", env.unwrapped.params.floor.size_m)
-    env.close()
-    return summary
 
 
 # ------------------------------------------------------------------------------ demo

@@ -104,6 +104,15 @@ def test_an_out_folder_that_cannot_be_written_is_refused_before_any_work(tmp_pat
     assert f"{blocker} is not a writable directory" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("command", ["montecarlo", "evaluate"])
+def test_a_huge_episode_count_is_refused_in_one_line(tmp_path, capsys, command):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([command, "--episodes", "100000000000", "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    assert "--episodes: must be at most 1,000,000" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_every_simulation_command_takes_a_floor_map():
     parser = cli.build_parser()
     argv = ["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.1", "--floor-allow-steep"]

@@ -186,3 +186,23 @@ def test_follower_options_are_refused_for_an_agent(tmp_path):
     with pytest.raises(ValueError, match="apply to the reference policy"):
         experiments.run_montecarlo(1, 0, tmp_path, policy="ppo-goal", stack=StackConfig("mpc"))
     assert not (tmp_path / "summary.json").exists()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_interrupted_monte_carlo_keeps_the_finished_episodes_marked_incomplete(
+    tmp_path, workers
+):
+    def interrupted(episodes):
+        for index, episode in enumerate(episodes):
+            if index == 2:
+                raise KeyboardInterrupt  # what Ctrl-C raises in the main process
+            yield episode
+
+    with pytest.raises(KeyboardInterrupt):
+        experiments.run_montecarlo(
+            6, 0, tmp_path, floor="flat", workers=workers, progress=interrupted
+        )
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["incomplete"] is True and summary["episodes_requested"] == 6
+    assert summary["episodes"] == 2 and len(summary["episodes_detail"]) == 2
+    assert summary["success_rate"] == 1.0
