@@ -3,7 +3,8 @@
 Both envs come from `gym.make` (with their default wrappers), take random actions drawn
 up front from their action spaces' bounds with one seeded generator (so the action
 sampler's own cost, ~15 us per call for a Box, is not what is measured), and reset when an
-episode ends (resets included in the time). Prints one JSON object.
+episode ends (resets included in the time). Each run's rates go to stderr as it ends; the
+last line on stdout is one JSON object.
 
     python benchmarks/env_speed.py [--steps N] [--repeats R]
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import gymnasium as gym
@@ -46,6 +48,11 @@ def main() -> None:
     for repeat in range(args.repeats):  # interleaved, so both see the same machine load
         ff.append(steps_per_second("FloatingPlatform-v0", args.steps, seed=repeat))
         pendulum.append(steps_per_second("Pendulum-v1", args.steps, seed=repeat))
+        print(
+            f"run {repeat + 1}/{args.repeats}: FloatingPlatform-v0 {ff[-1]:,.0f} steps/s, "
+            f"Pendulum-v1 {pendulum[-1]:,.0f} steps/s",
+            file=sys.stderr,
+        )
     result = {
         "ff_steps_per_s": round(max(ff)),
         "pendulum_steps_per_s": round(max(pendulum)),
