@@ -1,0 +1,182 @@
+"""The planner's promises, measured: each on the problems that used to break it.
+
+Prints one JSON object (its last line):
+
+- ``min_time``: per limit set (``default``; ``loose``: 0.3 m/s, 0.5 rad/s), on seeded random
+  Monte Carlo starts to the origin (drawn as the goal task draws them) plus four short
+  moves, stage one's t_f* with the default regularization against the unregularized
+  optimum (``excess_max``, ``excess_median``: t_f* / t_f,exact - 1; negative where the
+  unregularized solve stopped at a longer local optimum), and the wall time and IPOPT
+  iterations of each stage one (``speedup_median``: the ratio of median wall times);
+- ``floor_margin``: t_f* from starts at the margin (x = 2.0 m), past it (2.049 m) and
+  moving out at 0.05 m/s from 1.99 m (REACSA's floor; other floors: the same distances
+  from the margin);
+- ``midpoints``: a 3.12 rad turn with the yaw rate limited to 0.002 rad/s (40 and 100
+  knots): t_f*, the largest midpoint yaw rate, where the forward check puts the end;
+- ``huge_alpha``: alpha 1e3, 1e4 and 1e5 (40 knots): a verified plan's floor clearance,
+  or the refusal;
+- ``verification``: over the default Monte Carlo plans (both stages), the largest end
+  error found by the forward check (metres, and as a fraction of its tolerance), and the
+  median wall time of the check and of the whole plan.
+
+Run: ``python benchmarks/planner_promises.py [--problems N] [--platform FILE]``
+(about two minutes with the default 16 problems).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from baselines.planner import PlannerSettings, PlanningError, TrajectoryPlanner
+from ff_gym.params import PlatformParams, load_platform
+from ff_gym.tasks import GoalPoseTask
+
+LIMITS = {"default": {}, "loose": {"max_speed_m_s": 0.3, "max_yaw_rate_rad_s": 0.5}}
+SHORT_MOVES = ([0.3, 0.2, 0.5], [0.1, 0.0, 0.0], [0.0, 0.0, 1.0], [-0.5, 0.4, -2.0])
+
+
+def _state(
+    pose: list[float], wheel: float, velocity: tuple[float, ...] = (0.0, 0.0, 0.0)
+) -> np.ndarray:
+    return np.array([*pose, *velocity, wheel])
+
+
+def _min_time(params: PlatformParams, starts: list[np.ndarray], goal: np.ndarray) -> dict:
+    results: dict[str, Any] = {}
+    for name, limits in LIMITS.items():
+        regularized = TrajectoryPlanner(params, PlannerSettings(**limits))
+        exact = TrajectoryPlanner(params, PlannerSettings(min_time_regularization=0.0, **limits))
+        excess, stages = [], {"regularized": [], "exact": []}
+        for start in starts:
+            times = {}
+            for label, planner in (("regularized", regularized), ("exact", exact)):
+                plan = planner.plan_min_time(start, goal)
+                times[label] = plan.min_time_s
+                stages[label].append(plan.solver_stats["min_time"])
+            excess.append(times["regularized"] / times["exact"] - 1)
+        walls = {label: [s["wall_s"] for s in stage] for label, stage in stages.items()}
+        results[name] = {
+            "problems": len(starts),
+            "bound": regularized.settings.min_time_regularization,
+            "excess_max": max(excess),
+            "excess_median": statistics.median(excess),
+            "excess_min": min(excess),
+            **{
+                f"{label}_{key}": value
+                for label, stage in stages.items()
+                for key, value in (
+                    ("wall_s_median", round(statistics.median(walls[label]), 4)),
+                    ("wall_s_max", round(max(walls[label]), 4)),
+                    ("iterations_mean", round(statistics.mean(s["iterations"] for s in stage), 1)),
+                )
+            },
+            "speedup_median": round(
+                statistics.median(walls["exact"]) / statistics.median(walls["regularized"]), 2
+            ),
+        }
+    return results
+
+
+def _floor_margin(planner: TrajectoryPlanner, goal: np.ndarray, wheel: float) -> dict:
+    margin_x = planner.settings.position_bounds_m[0]
+    cases = {
+        "at_margin": _state([margin_x, 0.0, 0.0], wheel),
+        "past_margin": _state([margin_x + 0.049, 0.0, 0.0], wheel),
+        "moving_out": _state([margin_x - 0.01, 0.0, 0.0], wheel, (0.05, 0.0, 0.0)),
+    }
+    return {
+        name: {"x_m": float(start[0]), "min_time_s": planner.plan(start, goal).min_time_s}
+        for name, start in cases.items()
+    }
+
+
+def _outcome(planner: TrajectoryPlanner, start: np.ndarray, goal: np.ndarray) -> dict:
+    try:
+        plan = planner.plan(start, goal)
+    except PlanningError as error:
+        return {"refused": f"{type(error).__name__}: {error}"}
+    return {"min_time_s": plan.min_time_s, "duration_s": plan.duration_s, "plan": plan}
+
+
+def _midpoints(params: PlatformParams, goal: np.ndarray, wheel: float) -> dict:
+    start = _state([1.74, 2.527, -3.124], wheel)
+    results = {}
+    for knots in (40, 100):
+        settings = PlannerSettings(
+            knots=knots, max_yaw_rate_rad_s=0.002, min_time_bounds_s=(0.5, 3000.0)
+        )
+        outcome = _outcome(TrajectoryPlanner(params, settings), start, goal)
+        plan = outcome.pop("plan", None)
+        if plan is not None:
+            middle = (plan.times[:-1] + plan.times[1:]) / 2
+            rates = [abs(plan.state_at(float(t))[5]) for t in middle]
+            outcome["midpoint_yaw_rate_max_rad_s"] = max(rates)
+            outcome["end_position_error_m"] = plan.solver_stats["verification"][
+                "end_position_error_m"
+            ]
+        results[f"knots_{knots}"] = outcome
+    return results
+
+
+def _huge_alpha(params: PlatformParams, goal: np.ndarray, wheel: float) -> dict:
+    start = _state([0.548, -1.842, -2.884], wheel)
+    results = {}
+    for alpha in (1e3, 1e4, 1e5):
+        planner = TrajectoryPlanner(params, PlannerSettings(knots=40, alpha=alpha))
+        outcome = _outcome(planner, start, goal)
+        plan = outcome.pop("plan", None)
+        if plan is not None:
+            outcome.update(plan.solver_stats["verification"])
+        results[f"{alpha:g}"] = outcome
+    return results
+
+
+def _verification(planner: TrajectoryPlanner, starts: list[np.ndarray], goal: np.ndarray) -> dict:
+    checks, walls = [], []
+    for start in starts:
+        started = time.perf_counter()
+        plan = planner.plan(start, goal)
+        walls.append(time.perf_counter() - started)
+        checks.append(plan.solver_stats["verification"])
+    return {
+        "plans": len(starts),
+        "end_position_error_m_max": max(c["end_position_error_m"] for c in checks),
+        "end_error_over_tolerance_max": max(c["end_error_over_tolerance"] for c in checks),
+        "tolerance": [float(v) for v in planner.end_tolerance],
+        "check_s_median": round(statistics.median(c["wall_s"] for c in checks), 4),
+        "plan_s_median": round(statistics.median(walls), 4),
+        "plan_s_max": round(max(walls), 4),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--problems", type=int, default=16, help="Monte Carlo starts")
+    parser.add_argument("--platform", default=None, help="platform TOML (default: REACSA's)")
+    args = parser.parse_args()
+    params = load_platform(args.platform)
+    wheel = params.wheel.start_speed_rad_s
+    goal = _state([0.0, 0.0, 0.0], wheel)
+    rng = np.random.default_rng(2024)
+    task = GoalPoseTask.for_floor(params.floor)
+    monte_carlo = [np.array(task.sample_start(rng, wheel)) for _ in range(args.problems)]
+    default = TrajectoryPlanner(params, PlannerSettings())
+    results = {
+        "platform": params.name,
+        "min_time": _min_time(params, monte_carlo + [_state(m, wheel) for m in SHORT_MOVES], goal),
+        "floor_margin": _floor_margin(default, goal, wheel),
+        "midpoints": _midpoints(params, goal, wheel),
+        "huge_alpha": _huge_alpha(params, goal, wheel),
+        "verification": _verification(default, monte_carlo, goal),
+    }
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()
