@@ -235,13 +235,9 @@ class StateEstimator:
 
     def _predict(self, u: list[float], dt: float) -> None:
         ax, ay, alpha, wheel_acc = self._input_accelerations(u, dt)
-        half_dt2 = 0.5 * dt * dt
-        self._x += self._vx * dt + ax * half_dt2
-        self._y += self._vy * dt + ay * half_dt2
-        self._vx += ax * dt
-        self._vy += ay * dt
-        self._th += self._om * dt + alpha * half_dt2
-        self._om += alpha * dt
+        self._x, self._vx = held_acceleration(self._x, self._vx, ax, dt)
+        self._y, self._vy = held_acceleration(self._y, self._vy, ay, dt)
+        self._th, self._om = held_acceleration(self._th, self._om, alpha, dt)
         self._w += wheel_acc * dt
         if dt != self._noise_dt:
             self._set_noise(dt)
@@ -349,6 +345,11 @@ class StateEstimator:
 
 
 Covariance = tuple[Any, Any, Any]  # (p00, p01, p11) of a [position, rate] pair
+
+
+def held_acceleration(position: Any, rate: Any, acceleration: Any, dt: float) -> tuple[Any, Any]:
+    """Position and rate after dt with the acceleration held (floats, or arrays of many)."""
+    return position + (rate * dt + acceleration * (0.5 * dt * dt)), rate + acceleration * dt
 
 
 def process_noise(density: float, dt: float) -> Covariance:

@@ -104,6 +104,26 @@ class PlatformModel:
         x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
         return self.state_matrix() @ x + self.input_matrix(x[2]) @ u
 
+    def integrate_held(
+        self, x: np.ndarray, inputs: np.ndarray, dt: float, substeps: int
+    ) -> np.ndarray:
+        """States (k + 1, 7) from `x` through `inputs` (k, 1 + n), each held for `dt` s,
+        by classical RK4 in `substeps` steps per input: eq. 3 integrated independently of
+        the plant's own step (the yardstick of tests/test_physics.py and
+        benchmarks/integration_accuracy.py)."""
+        x = np.asarray(x, dtype=float)
+        h = dt / substeps
+        states = [x]
+        for u in np.asarray(inputs, dtype=float):
+            for _ in range(substeps):
+                k1 = self.f(x, u)
+                k2 = self.f(x + h / 2 * k1, u)
+                k3 = self.f(x + h / 2 * k2, u)
+                k4 = self.f(x + h * k3, u)
+                x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            states.append(x)
+        return np.array(states)
+
     def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(df/dx, df/du) at (x, u), numpy; for linearization about a trajectory."""
         x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)

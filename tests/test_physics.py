@@ -42,19 +42,9 @@ def run_inputs(physics, valve_slots, torques):
 
 def rk4_reference(start, valve_slots, torques, substeps):
     """Eq. 3 (`PlatformModel.f`) by classical RK4, `substeps` per physics step, inputs held."""
-    x = np.array(start, dtype=float)
-    h = DT / substeps
-    states = [x]
-    for i, torque in enumerate(torques):
-        u = np.concatenate([[torque], NOMINAL * np.array(valve_slots[i // SLOT])])
-        for _ in range(substeps):
-            k1 = MODEL.f(x, u)
-            k2 = MODEL.f(x + h / 2 * k1, u)
-            k3 = MODEL.f(x + h / 2 * k2, u)
-            k4 = MODEL.f(x + h * k3, u)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        states.append(x)
-    return np.array(states)
+    slots = np.repeat(np.array(valve_slots, dtype=float), SLOT, axis=0)[: len(torques)]
+    inputs = np.column_stack((torques, NOMINAL * slots))
+    return MODEL.integrate_held(start, inputs, DT, substeps)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

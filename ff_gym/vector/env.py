@@ -32,12 +32,14 @@ from ff_gym.vector.simulation import BatchedSimulation, SimulationStep
 VECTOR_RESET_OPTIONS = ("reset_mask", "start_state", "goal_state", "floor", "valve_thrust_n")
 
 
-class FloatingPlatformVectorEnv(VectorEnv):
-    """N platforms of `FloatingPlatformEnv` (see the module docstring)."""
+class BatchedVectorEnv(VectorEnv):
+    """What the vector envs of this package share: a `FloatingPlatformEnv` of
+    `env_kwargs` as the template of a `BatchedSimulation` of `num_envs` platforms, its
+    batched action space, and actions checked before anything changes."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, **env_kwargs: Any):
+    def __init__(self, num_envs: int, env_kwargs: dict[str, Any]):
         if env_kwargs.get("render_mode") is not None:
             raise ValueError("the batched simulator does not render; use FloatingPlatform-v0")
         self.template = FloatingPlatformEnv(**env_kwargs)
@@ -47,19 +49,28 @@ class FloatingPlatformVectorEnv(VectorEnv):
         self.action_form = self.template.action_form
         self.single_action_space = self.template.action_space
         self.action_space = batch_space(self.single_action_space, num_envs)
+        self._ready = False
+
+    def _decode(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Wheel torques and valve commands of `actions`; raises before any change."""
+        torque_nm, valves = self.action_form.decode_batch(actions, self.num_envs)
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        return torque_nm, valves
+
+
+class FloatingPlatformVectorEnv(BatchedVectorEnv):
+    """N platforms of `FloatingPlatformEnv` (see the module docstring)."""
+
+    def __init__(self, num_envs: int = 1, **env_kwargs: Any):
+        super().__init__(num_envs, env_kwargs)
         self.single_observation_space = self.template.observation_space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._ready = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(VECTOR_RESET_OPTIONS))
-        if unknown:
-            raise ValueError(
-                f"unknown reset option {unknown[0]!r}; known: {list(VECTOR_RESET_OPTIONS)}"
-            )
+        options = checked_option_names(options, VECTOR_RESET_OPTIONS)
         mask = np.asarray(options.pop("reset_mask", np.ones(self.num_envs, dtype=bool)))
         if mask.shape != (self.num_envs,) or mask.dtype != bool:
             raise ValueError(f"reset_mask must be bool of shape ({self.num_envs},)")
@@ -75,11 +86,7 @@ class FloatingPlatformVectorEnv(VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        torque_nm, valves = self.action_form.decode_batch(
-            actions, self.num_envs
-        )  # raises before any change
-        if not self._ready:
-            raise RuntimeError("call reset() before step()")
+        torque_nm, valves = self._decode(actions)
         result = self.simulation.step(self.np_random, torque_nm, valves)
         observation = self._observation(result.measurement)
         info = self._info(result)
@@ -116,6 +123,15 @@ class FloatingPlatformVectorEnv(VectorEnv):
             "measurement_fresh": result.fresh.copy(),
             "slot_phase": simulation.step_index % simulation.steps_per_slot,
         }
+
+
+def checked_option_names(options: dict[str, Any] | None, known: tuple[str, ...]) -> dict:
+    """A copy of the reset `options`; ValueError naming the first one not `known`."""
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ValueError(f"unknown reset option {unknown[0]!r}; known: {list(known)}")
+    return options
 
 
 def episode_options(

@@ -15,6 +15,7 @@ from ff_gym.estimation import (
     EstimatorTuning,
     FilterConstants,
     correct_covariance,
+    held_acceleration,
     process_noise,
     propagate_covariance,
 )
@@ -79,14 +80,10 @@ class BatchedEstimator:
         accelerations = u[:, 1:] @ c.input_columns[1:] + torque[:, None] * c.input_columns[0]
         ax, ay = body_to_world(accelerations[:, 0], accelerations[:, 1], self.theta, np)
         alpha, wheel_acc = accelerations[:, 2], accelerations[:, 3]
-        half_dt2 = 0.5 * dt * dt
-        self.x += self.vx * dt + ax * half_dt2
-        self.y += self.vy * dt + ay * half_dt2
-        self.vx += ax * dt
-        self.vy += ay * dt
-        self.theta += self.omega * dt + alpha * half_dt2
-        self.omega += alpha * dt
-        self.wheel += wheel_acc * dt
+        self.x, self.vx = held_acceleration(self.x, self.vx, ax, dt)
+        self.y, self.vy = held_acceleration(self.y, self.vy, ay, dt)
+        self.theta, self.omega = held_acceleration(self.theta, self.omega, alpha, dt)
+        self.wheel = self.wheel + wheel_acc * dt
         self._p = propagate_covariance(self._p, dt, self._q_position)
         self._py = propagate_covariance(self._py, dt, self._q_yaw)
         self._pw = self._pw + self._q_wheel

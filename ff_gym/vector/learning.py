@@ -25,15 +25,11 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ff_gym.actions import ContinuousActions
-from ff_gym.env import FloatingPlatformEnv
 from ff_gym.simulated_plant import RANDOM_FLOOR
-from ff_gym.vector.env import episode_options
+from ff_gym.vector.env import BatchedVectorEnv, checked_option_names, episode_options
 from ff_gym.vector.estimator import BatchedEstimator
-from ff_gym.vector.simulation import BatchedSimulation
 from ff_gym.wrappers import (
     GOAL_RELATIVE_SCALES,
     RANDOMIZATION_LEVELS,
@@ -47,10 +43,8 @@ from ff_gym.wrappers import (
 LEARNING_RESET_OPTIONS = ("start_state", "floor")  # for the reset that starts every platform
 
 
-class LearningVectorEnv(VectorEnv):
+class LearningVectorEnv(BatchedVectorEnv):
     """N platforms behind the learning wrappers (see the module docstring)."""
-
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(
         self,
@@ -62,38 +56,27 @@ class LearningVectorEnv(VectorEnv):
     ):
         if level not in RANDOMIZATION_LEVELS:
             raise ValueError(f"level must be one of {RANDOMIZATION_LEVELS}, got {level!r}")
-        self.template = template = FloatingPlatformEnv(**env_kwargs)
-        if not isinstance(template.action_form, ContinuousActions):
+        if env_kwargs.get("action_type", "continuous") != "continuous":
             raise ValueError("the learning stack needs the env's continuous actions")
-        self.simulation = BatchedSimulation(template, num_envs)
+        super().__init__(num_envs, env_kwargs)
+        template = self.template
         self.level = level
         self._floor = RANDOM_FLOOR if level or new_floor_each_episode else None
-        self.num_envs = num_envs
-        self.params = template.params
-        self.action_form = template.action_form
         self.estimator = BatchedEstimator(template.params, num_envs)
         self._bounds = estimate_bounds(template.observation_space)
         self.shield = (
             None if speed_limit_m_s is None else ValveShield(template.params, speed_limit_m_s)
         )
-        self.single_action_space = template.action_space
-        self.action_space = batch_space(self.single_action_space, num_envs)
         self.single_observation_space = spaces.Box(
             -10.0, 10.0, (len(GOAL_RELATIVE_SCALES),), np.float32
         )
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._estimated = np.zeros((num_envs, 14))
-        self._ready = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(LEARNING_RESET_OPTIONS))
-        if unknown:
-            raise ValueError(
-                f"unknown reset option {unknown[0]!r}; known: {list(LEARNING_RESET_OPTIONS)}"
-            )
+        options = checked_option_names(options, LEARNING_RESET_OPTIONS)
         episode = episode_options(self.simulation, options, self.num_envs)
         super().reset(seed=seed)
         self._start(np.arange(self.num_envs), **episode)
@@ -103,11 +86,7 @@ class LearningVectorEnv(VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        torque_nm, valves = self.action_form.decode_batch(
-            actions, self.num_envs
-        )  # raises before any change
-        if not self._ready:
-            raise RuntimeError("call reset() before step()")
+        torque_nm, valves = self._decode(actions)
         shielded = np.zeros_like(valves)
         if self.shield is not None:
             shielded = self.shield.closed(valves, self._estimated)
