@@ -3,7 +3,7 @@
 In one run, on this machine:
 
 - physics steps/s of `FloatingPlatform-v0` through ``gym.make`` (pymunk) and of
-  `ff_gym.vector.FloatingPlatformVectorEnv` at N = 1, 64, 256, 1024;
+  `ff_gym.vector.FloatingPlatformVectorEnv` at N = 1, 64, 256, 1024, 2048;
 - decisions/s (10 Hz) of the learning env: `make_learning_env(level=0)` (pymunk) and
   `ff_gym.vector.learning.LearningVectorEnv(level=0)` at the same N;
 - end to end, PPO training decisions/s of ``ff-gym train`` (`baselines.rl.train`, no
@@ -33,7 +33,7 @@ from ff_gym.vector import FloatingPlatformVectorEnv
 from ff_gym.vector.learning import LearningVectorEnv
 from ff_gym.wrappers import make_learning_env
 
-NUM_ENVS = (1, 64, 256, 1024)
+NUM_ENVS = (1, 64, 256, 1024, 2048)
 
 
 def per_second(step, actions: np.ndarray, seconds: float, per_call: int) -> float:
@@ -98,7 +98,7 @@ def main() -> None:
     result["vector_decisions_per_s"] = round(decisions[best])
     result["best_num_envs"] = best
     result["ratio"] = round(decisions[best] / result["pymunk_decisions_per_s"], 1)
-    vector_settings = {"envs": 512, "n_steps": 64, "batch_size": 4096, "n_epochs": 5}
+    vector_settings = {"envs": 512, "n_steps": 64, "batch_size": 1024, "n_epochs": 10}
     result["ppo_vector_settings"] = vector_settings
     result["ppo_vector_decisions_per_s"] = ppo_rate("vector", args.ppo_vector, **vector_settings)
     report("PPO, vector backend, decisions/s", result["ppo_vector_decisions_per_s"])

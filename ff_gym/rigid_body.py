@@ -8,8 +8,8 @@ then quadratic in time, ``theta(s) = theta0 + omega0 s + alpha s^2 / 2`` with
     v(dt) = v0 + F_w dt / m + (1 / m) int_0^dt R(theta(s)) ds F_b
     p(dt) = p0 + v0 dt + F_w dt^2 / (2 m) + (1 / m) int_0^dt (dt - s) R(theta(s)) ds F_b
 
-Yaw and yaw rate are exact; the two integrals of the rotation are taken by 3-point
-Gauss-Legendre quadrature (exact where the integrand is a polynomial of degree <= 5 in s).
+Yaw and yaw rate are exact; the two integrals of the rotation are taken by 2-point
+Gauss-Legendre quadrature (exact where the integrand is a polynomial of degree <= 3 in s).
 ``trig`` is the module whose ``cos`` and ``sin`` apply: `math` for floats (the pymunk
 plant), `numpy` for arrays of bodies stepped at once.
 """
@@ -23,8 +23,8 @@ from typing import Any
 from ff_gym.geometry import body_to_world
 
 # Gauss-Legendre nodes on [0, 1] and weights summing to 1.
-_ROOT = math.sqrt(0.6) / 2
-QUADRATURE = ((0.5 - _ROOT, 5 / 18), (0.5, 8 / 18), (0.5 + _ROOT, 5 / 18))
+_ROOT = math.sqrt(3.0) / 6
+QUADRATURE = ((0.5 - _ROOT, 0.5), (0.5 + _ROOT, 0.5))
 
 
 def step_rigid_body(

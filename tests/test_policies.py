@@ -10,7 +10,7 @@ import ff_gym  # noqa: F401
 from baselines.episode import run_episode
 from baselines.policies import SHIPPED_AGENTS, AgentPolicy, load_policy
 from baselines.reference_policy import ReferencePolicy, StackConfig
-from baselines.rl import SavedAgent
+from baselines.rl import SavedAgent, TrainConfig, train
 from ff_gym.wrappers import (
     DomainRandomization,
     EstimatedState,
@@ -34,32 +34,49 @@ class ActionRecorder(gym.Wrapper):
         return self.env.step(action)
 
 
+@pytest.fixture(scope="module")
+def shielded_agent(tmp_path_factory):
+    """A briefly trained agent behind a 0.1 m/s speed shield (the shipped one has none)."""
+    directory = tmp_path_factory.mktemp("agents") / "shielded"
+    config = TrainConfig(
+        timesteps=256, envs=1, eval_every_steps=256, eval_episodes=1, speed_limit_m_s=0.1
+    )
+    train(config, directory)
+    return directory
+
+
 @pytest.mark.parametrize("level", [0, 3])
-def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(level):
+@pytest.mark.parametrize("which", ["shipped", "shielded"])
+def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
+    level, which, shielded_agent
+):
     """Same seeded episode: the 100 Hz policy and the learning wrappers (estimator, 10 Hz
     decisions, shield, goal-relative observation, normalization) send the env the same
     actions at every step, and the shield closes the same valve time."""
-    agent = SavedAgent.load(AGENT)
-    assert agent.config.speed_limit_m_s is not None  # the shipped agent has a shield
+    directory = AGENT if which == "shipped" else shielded_agent
+    agent = SavedAgent.load(directory)
+    limit = agent.config.speed_limit_m_s
+    assert (limit is None) == (which == "shipped")
     stack_env = ActionRecorder(gym.make("FloatingPlatform-v0", max_episode_steps=3000))
     stack = ValveRateDecisions(EstimatedState(DomainRandomization(stack_env, level)))
-    stack = GoalRelativeObservation(SpeedShield(stack, agent.config.speed_limit_m_s))
+    stack = GoalRelativeObservation(stack if limit is None else SpeedShield(stack, limit))
     observation, _ = stack.reset(seed=11)
     shielded_s, done = 0.0, False
     while not done:
         observation, _, terminated, truncated, info = stack.step(agent.decide(observation))
-        shielded_s += 0.1 * int(np.sum(info["valves_shielded"]))
+        shielded_s += 0.1 * int(np.sum(info.get("valves_shielded", 0)))
         done = terminated or truncated
 
     policy_env = ActionRecorder(gym.make("FloatingPlatform-v0", max_episode_steps=3000))
     env = DomainRandomization(policy_env, level)
-    policy = load_policy(str(AGENT), env)
+    policy = load_policy(str(directory), env)
     assert isinstance(policy, AgentPolicy)
     log = run_episode(env, policy, seed=11)
     assert len(policy_env.actions) == len(stack_env.actions) > 100
     np.testing.assert_array_equal(np.array(policy_env.actions), np.array(stack_env.actions))
     summary = log.summary()
-    assert summary["shield"]["valve_time_shielded_s"] == pytest.approx(shielded_s)
+    if limit is not None:
+        assert summary["shield"]["valve_time_shielded_s"] == pytest.approx(shielded_s)
     assert np.all(np.isfinite(log.estimates))  # its estimator is recorded
 
 

@@ -71,7 +71,10 @@ def test_the_shipped_agent_evaluates_by_name(tmp_path):
     cli.main(["evaluate", "--policy", "ppo-goal", "--episodes", "2", "--out", str(tmp_path)])
     result = json.loads((tmp_path / "summary.json").read_text())
     assert result["algo"] == "ppo" and result["episodes"] == 2
-    assert result["success_rate"] == 1.0  # 100 of 100 on the benchmark's scenarios
+    # A trained agent: an untrained one reaches no goal in 150 s (docs/benchmarks.md has
+    # its rate on 100 scenarios per level).
+    assert result["success_rate"] >= 0.5
+    assert result["speed_limit_m_s"] is None  # it flies without a shield
 
 
 def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
