@@ -48,14 +48,14 @@ def test_the_reference_policy_reaches_the_goal(tmp_path, capsys):
 
 
 def test_the_shipped_agent_reaches_the_goal_with_the_actions_evaluate_computes(tmp_path):
-    """The agent runs with its estimator, normalization, 10 Hz decisions and shield: the
+    """The agent runs with its estimator, normalization and 10 Hz decisions: the
     actions it sent are those the same loader's agent computes on a simulated env for the
     same observations (what ``ff-gym evaluate`` runs)."""
     assert deploy("--policy", "ppo-goal", "--max-seconds", "40", "--out", str(tmp_path)) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
     assert summary["wall_s"] >= 0.9 * summary["simulated_s"]  # real time, not faster
-    assert summary["speed_limit_m_s"] == 0.1  # loaded behind its shield
+    assert summary["speed_limit_m_s"] is None  # it flies without a shield
     trace = np.load(tmp_path / "trace.npz")
     observations, actions = trace["observations"], trace["actions"]
     assert len(actions) == round(summary["simulated_s"] / 0.01) and len(actions) > 100
