@@ -144,6 +144,12 @@ class RewardWeights:
     speed_limit_m_s: float = 0.1
 
 
+def floor_fence(params: PlatformParams) -> tuple[float, float]:
+    """Largest |x|, |y| (m) of the centre with the platform's rim still on the floor."""
+    half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
+    return half_x - params.body.radius_m, half_y - params.body.radius_m
+
+
 def progress_potential(weights: RewardWeights, errors: TaskErrors) -> Any:
     """Phi of the reward (see the module docstring): floats, or arrays of many platforms."""
     return -(
@@ -219,7 +225,7 @@ class FloatingPlatformEnv(gym.Env):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
         self.task = make_task(task, params, reference)
-        self._fence = self._floor_fence(params)
+        self._fence = floor_fence(params)
         self._check_reference(self.task.reference_states(), "reference")
         self.reward_weights = reward_weights or RewardWeights()
         self.success = success or SuccessThresholds()
@@ -261,12 +267,6 @@ class FloatingPlatformEnv(gym.Env):
         return getattr(self.plant, "heightmap", None)
 
     # ----------------------------------------------------------------------------- spaces
-
-    @staticmethod
-    def _floor_fence(params: PlatformParams) -> tuple[float, float]:
-        """Largest |x|, |y| of the centre with the platform's rim still on the floor."""
-        half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
-        return half_x - params.body.radius_m, half_y - params.body.radius_m
 
     def _make_observation_space(self) -> spaces.Box:
         half_x, half_y = (s / 2 + 1.0 for s in self.params.floor.size_m)

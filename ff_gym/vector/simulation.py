@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ff_gym.env import FloatingPlatformEnv, progress_potential, step_reward
+from ff_gym.env import FloatingPlatformEnv, floor_fence, progress_potential, step_reward
 from ff_gym.floor import floor_grid_origin, random_floor_heights
 from ff_gym.geometry import wrap_angle
 from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant, resolve_floor
@@ -86,12 +86,10 @@ class BatchedSimulation:
         )
         self.physics.floors.set_heightmap(np.arange(count), self.default_floor)
         self.sensors = BatchedSensors(params.sensors, plant.sensor_options, count, self.dt)
-        half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
-        self.fence = (half_x - params.body.radius_m, half_y - params.body.radius_m)
-        wheel_speed = params.wheel.start_speed_rad_s
-        self.goal = np.tile(task.default_goal(wheel_speed), (count, 1))
-        self.reference = self.goal.copy()  # the observation's reference: the goal, yaw wrapped
-        self.reference[:, 2] = wrap_angle(self.goal[:, 2])
+        self.fence = floor_fence(params)
+        self.goal = np.zeros((count, 7))
+        self.reference = np.zeros((count, 7))  # the observation's reference: the goal, yaw wrapped
+        self._set_goals(np.arange(count), None)
         self._potential = np.zeros(count)
         self.latched = np.zeros((count, params.thrusters.count), dtype=bool)
         self._commanded = np.zeros((count, 1 + params.thrusters.count))
@@ -157,11 +155,7 @@ class BatchedSimulation:
             body.mass_kg * (ones if mass_scale is None else mass_scale),
             body.yaw_inertia_kg_m2 * (ones if inertia_scale is None else inertia_scale),
         )
-        self.goal[index] = (
-            np.tile(self.task.default_goal(wheel_speed), (k, 1)) if goals is None else goals
-        )
-        self.reference[index] = self.goal[index]
-        self.reference[index, 2] = wrap_angle(self.goal[index, 2])
+        self._set_goals(index, goals)
         self.latched[index] = False
         self._commanded[index] = 0.0
         true = np.asarray(starts, dtype=float)[:, [0, 1, 2, 6]]
@@ -169,6 +163,15 @@ class BatchedSimulation:
         errors = task_errors(np.asarray(starts, dtype=float).T, self.goal[index].T, np)
         self._potential[index] = progress_potential(self.reward_weights, errors)
         return self.sensors.last[index]
+
+    def _set_goals(self, index: np.ndarray, goals: np.ndarray | None) -> None:
+        """Platforms `index` get `goals` (len(index), 7), or the task's default goal."""
+        if goals is None:
+            wheel_speed = self.params.wheel.start_speed_rad_s
+            goals = np.tile(self.task.default_goal(wheel_speed), (len(index), 1))
+        self.goal[index] = goals
+        self.reference[index] = goals
+        self.reference[index, 2] = wrap_angle(self.goal[index, 2])
 
     def step(
         self, rng: np.random.Generator, torque_nm: np.ndarray, valves: np.ndarray
