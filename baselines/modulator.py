@@ -149,47 +149,69 @@ class ThrustRedistribution:
         return redistribute_negative_thrust(thrust_n, self.pairs, self.substitutes)
 
 
+def valve_thrusts(valve_thrust_n: float | Sequence[float] | np.ndarray, count: int) -> np.ndarray:
+    """Each valve's thrust (N, (count,)): one number for all `count` valves, or one per
+    valve; ValueError unless each is finite and >= 0 and one at least is positive."""
+    try:
+        thrust = np.broadcast_to(np.asarray(valve_thrust_n, dtype=float), (count,))
+    except (TypeError, ValueError):
+        thrust = None
+    if thrust is None or not (
+        np.all(np.isfinite(thrust)) and thrust.min() >= 0 and thrust.max() > 0
+    ):
+        raise ValueError(
+            f"valve_thrust_n: must be one thrust for all valves or one for each of the {count}, "
+            f"each finite and >= 0 N, at least one positive; got {valve_thrust_n!r}"
+        )
+    return thrust.copy()
+
+
 class SigmaDeltaModulator:
     """Per-valve Sigma-Delta modulation of thrust (N) into one on/off state per valve slot.
 
     Each slot, valve i's integrator w_i (N s, desired minus delivered impulse) gains the
-    slot's desired impulse f_i * slot_s; when w_i >= threshold_fraction * epsilon the valve
-    opens for the slot and w_i loses one pulse, epsilon = nominal_thrust_n * slot_s (the
-    paper: one pulse resets the integrator). Desired thrust above nominal is clipped to
-    nominal: a valve cannot deliver more, and the integrator then cannot wind up.
+    slot's desired impulse f_i * slot_s; when w_i >= threshold_fraction * epsilon_i the
+    valve opens for the slot and w_i loses one pulse (the paper: one pulse resets the
+    integrator), epsilon_i = F_i * slot_s, F_i the valve's thrust (``valve_thrust_n``: one
+    number for all valves or one per valve; the platform file's ``thrust_per_valve_n`` in
+    `for_platform`). Desired thrust above F_i is clipped to F_i: a valve cannot deliver
+    more, and the integrator then cannot wind up. A valve with F_i = 0 never opens.
 
-    With inputs in [0, nominal], w stays in [(threshold_fraction - 1) epsilon,
-    threshold_fraction * epsilon): the delivered impulse never differs from the desired one
+    With inputs in [0, F_i], w_i stays in [(threshold_fraction - 1) epsilon_i,
+    threshold_fraction * epsilon_i): the delivered impulse never differs from the desired one
     by more than a pulse. The default is the paper's: fire at one full pulse
     (threshold_fraction = 1), so delivery lags by up to a pulse, half a pulse on average.
     A threshold of 0.5 rounds instead (the error stays within half a pulse either way, no
     mean lag); in the closed loop of `baselines.reference_policy` it spent more valve
     time than the paper's threshold (weight search in `baselines.tvlqr.TVLQRWeights`).
-    Delivered impulse is taken to be nominal; thrust spread and decay are left to the
-    closed loop.
+    Delivered impulse is taken to be F_i; thrust spread and decay are left to the closed
+    loop, the valve delay to the estimator.
     """
 
     def __init__(
         self,
         valve_count: int,
-        nominal_thrust_n: float,
+        valve_thrust_n: float | Sequence[float] | np.ndarray,
         slot_s: float,
         threshold_fraction: float = 1.0,
         wrench_matrix: np.ndarray | None = None,
     ):
         if not isinstance(valve_count, numbers.Integral) or valve_count < 1:
             raise ValueError(f"valve_count: must be a positive integer, got {valve_count!r}")
-        for name, value in (("nominal_thrust_n", nominal_thrust_n), ("slot_s", slot_s)):
-            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: must be positive and finite, got {value!r}")
+        thrust = valve_thrusts(valve_thrust_n, int(valve_count))
+        if not (isinstance(slot_s, numbers.Real) and math.isfinite(slot_s) and slot_s > 0):
+            raise ValueError(f"slot_s: must be positive and finite, got {slot_s!r}")
         if not (isinstance(threshold_fraction, numbers.Real) and 0 < threshold_fraction <= 1):
             raise ValueError(f"threshold_fraction: must lie in (0, 1], got {threshold_fraction!r}")
         self._valve_count = int(valve_count)
-        self._nominal_thrust_n = float(nominal_thrust_n)
         self._slot_s = float(slot_s)
         self._threshold_fraction = float(threshold_fraction)
-        self._pulse_n_s = self._nominal_thrust_n * self._slot_s
-        self._threshold_n_s = self._threshold_fraction * self._pulse_n_s
+        self._thrust_n = thrust.tolist()
+        self._pulses_n_s = (thrust * self._slot_s).tolist()
+        self._thresholds_n_s = [
+            self._threshold_fraction * pulse if pulse > 0 else math.inf  # never fires
+            for pulse in self._pulses_n_s
+        ]
         self._integrators = [0.0] * self._valve_count
         self._wrench_matrix = wrench_matrix
 
@@ -197,20 +219,21 @@ class SigmaDeltaModulator:
     def for_platform(
         cls, params: PlatformParams, threshold_fraction: float = 1.0
     ) -> SigmaDeltaModulator:
-        """A modulator with the platform's valve count, nominal thrust, valve slot and
-        body wrench matrix (for `owed_wrench_n_s`)."""
+        """A modulator with the platform's valve count, each valve's thrust
+        (``thrust_per_valve_n``), valve slot and body wrench matrix (for
+        `owed_wrench_n_s`)."""
         return cls(
             params.thrusters.count,
-            params.thrusters.nominal_thrust_n,
+            params.thrusters.thrust_per_valve_n,
             1.0 / params.rates.valve_hz,
             threshold_fraction,
             PlatformModel(params).body_wrench_matrix[:, 1:],
         )
 
     @property
-    def pulse_impulse_n_s(self) -> float:
-        """epsilon: the impulse (N s) of one valve open for one slot at nominal thrust."""
-        return self._pulse_n_s
+    def pulse_impulses_n_s(self) -> tuple[float, ...]:
+        """epsilon_i: the impulse (N s) of each valve open for one slot at its thrust."""
+        return tuple(self._pulses_n_s)
 
     @property
     def threshold_fraction(self) -> float:
@@ -240,16 +263,12 @@ class SigmaDeltaModulator:
         `redistribute_negative_thrust`. Returns True for each valve to open.
         """
         demands = self._checked_demands(thrust_n)
-        nominal, slot, threshold, pulse = (
-            self._nominal_thrust_n,
-            self._slot_s,
-            self._threshold_n_s,
-            self._pulse_n_s,
-        )
-        integrators = self._integrators
+        slot, integrators = self._slot_s, self._integrators
         opened = []
-        for i, demand in enumerate(demands):
-            w = integrators[i] + min(demand, nominal) * slot
+        for i, (demand, limit, threshold, pulse) in enumerate(
+            zip(demands, self._thrust_n, self._thresholds_n_s, self._pulses_n_s)
+        ):
+            w = integrators[i] + min(demand, limit) * slot
             fire = w >= threshold
             integrators[i] = w - pulse if fire else w
             opened.append(fire)
@@ -283,22 +302,25 @@ class WrenchModulator:
 
         |w - W_S|^2_M + pulse_price * sum_{i in S} |W_i|^2_M,    M = diag(1, 1, 1 / arm^2),
 
-    opens and is subtracted (W_S the set's nominal wrench impulse, W_i one valve's pulse,
-    arm the torque arm that makes a newton-second and a newton-metre-second comparable).
+    opens and is subtracted (W_S the set's wrench impulse, W_i valve i's pulse at its thrust
+    F_i, arm the torque arm that makes a newton-second and a newton-metre-second
+    comparable). ``valve_thrust_n`` gives F_i: one number for all valves or one per valve
+    (the platform file's ``thrust_per_valve_n`` in `for_platform`).
     A set fires once a fraction (1 + pulse_price) / 2 of its impulse is owed along its
     direction: ``pulse_price`` = 1 is the paper's threshold (a full pulse), near 0 it rounds
     (half a pulse); the default 0.5 fires at three quarters, which tracked best in the MPC's
     closed loop (docs/mpc.md). Two valves whose torques cancel fire together, as one pure
-    force. Thrusts are clipped to [0, nominal] as in `SigmaDeltaModulator`, so a slot never
-    asks for more than the valves give. ``pulse_price`` must lie in (0, 1]: above 1 a set
-    would wait for more than its own impulse, and at 0 a set and the same set plus a
-    cancelling pair tie (propellant for no wrench).
+    force. Thrusts are clipped to [0, F_i] as in `SigmaDeltaModulator`, so a slot never
+    asks for more than the valves give; a set with a valve of F_i = 0 is never opened.
+    ``pulse_price`` must lie in (0, 1]: above 1 a set would wait for more than its own
+    impulse, and at 0 a set and the same set plus a cancelling pair tie (propellant for no
+    wrench).
     """
 
     def __init__(
         self,
         wrench_matrix: np.ndarray,
-        nominal_thrust_n: float,
+        valve_thrust_n: float | Sequence[float] | np.ndarray,
         slot_s: float,
         arm_m: float,
         pulse_price: float = 0.5,
@@ -309,31 +331,30 @@ class WrenchModulator:
         count = wrench_matrix.shape[1]
         if not 1 <= count <= 12:
             raise ValueError(f"wrench_matrix: 1 to 12 valves (2^n sets are searched), got {count}")
-        for name, value in (
-            ("nominal_thrust_n", nominal_thrust_n),
-            ("slot_s", slot_s),
-            ("arm_m", arm_m),
-        ):
+        thrust = valve_thrusts(valve_thrust_n, count)
+        for name, value in (("slot_s", slot_s), ("arm_m", arm_m)):
             if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be positive and finite, got {value!r}")
         if not (isinstance(pulse_price, numbers.Real) and 0 < pulse_price <= 1):
             raise ValueError(f"pulse_price: must lie in (0, 1], got {pulse_price!r}")
-        self._nominal_thrust_n, self._slot_s = float(nominal_thrust_n), float(slot_s)
-        self._pulse_n_s = self._nominal_thrust_n * self._slot_s
+        self._thrust_n, self._slot_s = thrust, float(slot_s)
+        pulses = wrench_matrix.T * (thrust * self._slot_s)[:, None]  # W_i (n, 3)
         self._wrench_matrix = wrench_matrix
-        self._sets = (np.arange(2**count)[:, None] >> np.arange(count)) & 1 == 1
-        self._set_impulses = self._sets @ (wrench_matrix.T * self._pulse_n_s)
+        sets = (np.arange(2**count)[:, None] >> np.arange(count)) & 1 == 1
+        self._sets = sets[~(sets & (thrust == 0)).any(axis=1)]
+        self._set_impulses = self._sets @ pulses
         self._metric = np.array([1.0, 1.0, 1.0 / arm_m**2])
-        pulse_sizes = (wrench_matrix.T * self._pulse_n_s) ** 2 @ self._metric  # |W_i|^2_M
+        pulse_sizes = pulses**2 @ self._metric  # |W_i|^2_M
         self._set_prices = pulse_price * (self._sets @ pulse_sizes)
         self._owed = np.zeros(3)
 
     @classmethod
     def for_platform(cls, params: PlatformParams, pulse_price: float = 0.5) -> WrenchModulator:
-        """The platform's valves (body wrench per newton), nominal thrust, slot and radius."""
+        """The platform's valves (body wrench per newton), each valve's thrust
+        (``thrust_per_valve_n``), slot and radius."""
         return cls(
             PlatformModel(params).body_wrench_matrix[:, 1:],
-            params.thrusters.nominal_thrust_n,
+            params.thrusters.thrust_per_valve_n,
             1.0 / params.rates.valve_hz,
             params.body.radius_m,
             pulse_price,
@@ -357,7 +378,7 @@ class WrenchModulator:
             )
         if not np.all(np.isfinite(thrust)) or np.any(thrust < 0):
             raise ValueError("thrust_n: must be finite and >= 0")
-        desired = self._wrench_matrix @ np.minimum(thrust, self._nominal_thrust_n) * self._slot_s
+        desired = self._wrench_matrix @ np.minimum(thrust, self._thrust_n) * self._slot_s
         residuals = (self._owed + desired) - self._set_impulses
         costs = (residuals * residuals) @ self._metric + self._set_prices
         best = int(np.argmin(costs))

@@ -6,12 +6,13 @@ Every valve slot (10 Hz) `MPCFollower` solves, over a horizon of ``N`` slots,
     min  sum_k dt (e_k' Q e_k + (u_k - u0_k)' R (u_k - u0_k) + c_prop sum_i f_ik)
          + e_N' S(t_N) e_N + c_wheel sum_k (s_k_low + s_k_high)
     s.t. e_{k+1} = A_k e_k + B_k (u_k - u0_k) + defect_k + G_k w,   e_0 = x_hat - x0(t)
-         0 <= f_ik <= f_max,   |tau_k| <= tau_max,
+         0 <= f_ik <= f_max_i,   |tau_k| <= tau_max,
          w_low - s_k_low <= omega0_{k+1} + e_{k+1, wheel} <= w_high + s_k_high,  s >= 0
 
 - e = x - x0 is the error from the plan x0 (yaw wrapped), u = [tau, f_0 .. f_n-1] the
   absolute input (valve thrusts non-negative: the MPC picks the valve that pushes the right
-  way itself), u0 the plan's input averaged over the slot;
+  way itself), u0 the plan's input averaged over the slot; f_max_i is valve i's thrust
+  from the platform file (``thrust_per_valve_n``);
 - A_k, B_k: eq. 3 (`ff_gym.model`) linearized about the plan at the slot's middle and
   discretized exactly for a held input (A is nilpotent: A^4 = 0); ``defect_k`` is what
   the plan's own motion differs from that prediction (x0 is a Hermite spline with a
@@ -145,7 +146,7 @@ class MPCProblem:
         self.inputs = cp.Variable((horizon, inputs), name="inputs")
         self.slack = cp.Variable((horizon, 2), nonneg=True, name="wheel_slack")
 
-        thrust_max = params.thrusters.nominal_thrust_n
+        thrust_max = np.array(params.thrusters.thrust_per_valve_n)  # each valve's own (N)
         torque_max = params.wheel.torque_limit_nm
         state_root = np.sqrt(settings.state_weights * self.slot_s)
         input_weights = settings.weights.input_weights_for(params.thrusters.count)
@@ -359,7 +360,7 @@ class MPCFollower:
         self, t: float, state: np.ndarray, disturbance_wrench: Sequence[float] = NO_WRENCH
     ) -> np.ndarray:
         """The input [tau (N m), f_0 .. f_n-1 (N)] at t s for the state x (7,): thrusts in
-        [0, f_max] held for the slot, the wheel torque in its limits; `disturbance_wrench`
+        [0, f_max_i] held for the slot, the wheel torque in its limits; `disturbance_wrench`
         (world force, N, and yaw torque, N m) enters the prediction. In a slot whose solve
         failed it is the TVLQR law instead (`TVLQRFollower.control`: signed, unclipped
         thrusts, no disturbance term), which `baselines.reference_policy` redistributes

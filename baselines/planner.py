@@ -12,11 +12,13 @@ CasADi's ``nlpsol`` on SX expressions:
    inputs / alpha^2: an exact solution of the slower problem's dynamics).
 
 Bounds (all in `PlannerSettings`, resolved from the platform's parameters when left
-None): thrust in [0, nominal], wheel torque within its limit, wheel speed in
-[min, rated] (the wheel is kept spinning one way, as the paper does to avoid stiction),
-|xdot|, |ydot| <= max_speed and |thetadot| <= max_yaw_rate (slow, smooth motion), and the
-platform's rim inside the floor with a margin. The state bounds hold at the knots and at
-the collocation midpoints, so no motion (a turn, a burst of speed) hides between knots.
+None): each valve's thrust in [0, its own thrust] (the platform file's
+``thrust_per_valve_n``, scaled by ``thrust_max_n`` / nominal), wheel torque within its
+limit, wheel speed in [min, rated] (the wheel is kept spinning one way, as the paper does
+to avoid stiction), |xdot|, |ydot| <= max_speed and |thetadot| <= max_yaw_rate (slow,
+smooth motion), and the platform's rim inside the floor with a margin. The state bounds
+hold at the knots and at the collocation midpoints, so no motion (a turn, a burst of
+speed) hides between knots.
 A start past the margin (but on the floor) gets the margin as soon as it can reach it:
 near the start the position bounds widen to hold the start and the distance it needs to
 stop, then shrink back along a path the platform can fly (`_start_relaxation`). Start and
@@ -102,9 +104,12 @@ class PlannerSettings:
     - ``max_speed_m_s``, ``max_yaw_rate_rad_s``: per-axis bounds on the world velocities
       and on the yaw rate. Default 0.1 m/s and 0.1 rad/s: on REACSA the body rate the wheel
       alone can absorb from half rated speed is 0.105 rad/s.
-    - ``thrust_max_n`` (None: nominal thrust), ``wheel_torque_limit_nm`` (None: the
-      wheel's limit), ``wheel_speed_min_rad_s``, ``wheel_speed_max_rad_s`` (None: 25% and
-      75% of rated: the plan leaves the follower a quarter of the wheel's range each way).
+    - ``thrust_max_n`` (None: nominal thrust): valve i's thrust bound is
+      ``thrust_per_valve_n[i] * thrust_max_n / nominal_thrust_n``
+      (`TrajectoryPlanner.valve_thrust_max_n`), by default each valve's own thrust.
+    - ``wheel_torque_limit_nm`` (None: the wheel's limit), ``wheel_speed_min_rad_s``,
+      ``wheel_speed_max_rad_s`` (None: 25% and 75% of rated: the plan leaves the follower
+      a quarter of the wheel's range each way).
     - ``floor_margin_m``: clearance kept between the rim and the floor's edge; the centre
       stays within ``position_bounds_m`` (None: half the floor minus radius and margin).
       A start past them, still on the floor, is brought back within them as soon as the
@@ -190,7 +195,8 @@ class PlannerSettings:
         checks = {
             "thrust_max_n": (
                 0 < self.thrust_max_n <= params.thrusters.nominal_thrust_n,
-                f"in (0, {params.thrusters.nominal_thrust_n}] N (nominal thrust)",
+                f"in (0, {params.thrusters.nominal_thrust_n}] N (nominal thrust; each valve's "
+                "bound is its own thrust times thrust_max_n / nominal)",
             ),
             "wheel_torque_limit_nm": (
                 0 < self.wheel_torque_limit_nm <= wheel.torque_limit_nm,
@@ -265,12 +271,19 @@ class TrajectoryPlanner:
 
     ``plan(start_state, goal_state)`` takes two 7-vectors ``[x, y, theta, xdot, ydot,
     thetadot, omega_rw]`` and returns a `Trajectory`, or raises a `PlanningError`.
+    ``valve_thrust_max_n`` (N, (n,)) is each valve's thrust bound.
     """
 
     def __init__(self, params: PlatformParams, settings: PlannerSettings | None = None):
         self.params = params
         self.model = PlatformModel(params)
         self.settings = (settings or PlannerSettings()).resolved(params)
+        thrusters = params.thrusters
+        relative = np.array(thrusters.thrust_per_valve_n) / thrusters.nominal_thrust_n
+        self.valve_thrust_max_n = self.settings.thrust_max_n * relative
+        # One valve's bound (N) where a guess needs one valve's push: the median, which one
+        # failed valve does not make zero.
+        self._one_valve_n = float(np.median(self.valve_thrust_max_n))
         self._build()
 
     # ------------------------------------------------------------------ building
@@ -312,9 +325,9 @@ class TrajectoryPlanner:
         decision = casadi.vertcat(casadi.vec(states), casadi.vec(inputs), final_time)
         weights = casadi.DM([settings.wheel_torque_weight] + [settings.thrust_weight] * (m - 1))
         effort = casadi.sum2(casadi.sum1(weights * inputs**2))
-        input_scale = casadi.DM(
-            [settings.wheel_torque_limit_nm] + [settings.thrust_max_n] * (m - 1)
-        )
+        # u_max of E; a valve without thrust (bound 0, so u = 0) divides by 1 instead.
+        thrust_scale = np.where(self.valve_thrust_max_n > 0, self.valve_thrust_max_n, 1.0)
+        input_scale = casadi.DM([settings.wheel_torque_limit_nm, *thrust_scale])
         normalized_effort = casadi.sumsqr(inputs / input_scale) / (n * m)
         options = {
             "ipopt.print_level": 0,
@@ -491,7 +504,7 @@ class TrajectoryPlanner:
         final = slice(None) if settings.fix_final_wheel_speed else slice(0, STATE_DIM - 1)
         state_lower[-1, final] = state_upper[-1, final] = goal[final]
         input_low = np.array([-settings.wheel_torque_limit_nm] + [0.0] * (m - 1))
-        input_high = np.array([settings.wheel_torque_limit_nm] + [settings.thrust_max_n] * (m - 1))
+        input_high = np.array([settings.wheel_torque_limit_nm, *self.valve_thrust_max_n])
         lower = np.concatenate(
             [state_lower.ravel(), np.tile(input_low, n), [settings.min_time_bounds_s[0]]]
         )
@@ -506,13 +519,13 @@ class TrajectoryPlanner:
         stops if it moves outward (that one no closer to the floor's edge than half the
         margin: a plan may use all the room it is given, and must not graze the edge
         between knots); then the time it needs to stop and the time it needs to get back
-        within the bound along the smoothstep from rest. Those use one valve's thrust over
-        the mass as the acceleration and keep the speed limit: a return the platform can
-        fly whatever its yaw (REACSA, with two co-located valves per direction, pushes at
-        least twice as hard in any direction). No widening where start and stopping point
-        lie within the bound."""
+        within the bound along the smoothstep from rest. Those use one valve's thrust (the
+        median bound) over the mass as the acceleration and keep the speed limit: a return
+        the platform can fly whatever its yaw (REACSA, with two co-located valves per
+        direction, pushes at least twice as hard in any direction). No widening where start
+        and stopping point lie within the bound."""
         settings = self.settings
-        acceleration = settings.thrust_max_n / self.params.body.mass_kg
+        acceleration = self._one_valve_n / self.params.body.mass_kg
         floor_reach = np.asarray(self.params.floor.size_m) / 2 - self.params.body.radius_m
         relaxation = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 1.0])
         for axis, bound in enumerate(settings.position_bounds_m):
@@ -558,9 +571,10 @@ class TrajectoryPlanner:
 
     def _time_guess(self, start: np.ndarray, goal: np.ndarray) -> float:
         """A physically sensible t_f: accelerate, cruise at the speed limit, brake; the
-        accelerations of two valves at full thrust (for yaw, on the mean torque arm)."""
+        accelerations of two valves at full thrust (the median bound; for yaw, on the mean
+        torque arm)."""
         params, settings = self.params, self.settings
-        two_valves = 2 * settings.thrust_max_n
+        two_valves = 2 * self._one_valve_n
         arm_m = float(np.mean(np.abs(self.model.thruster_torque_arms_m)))
         linear = _rest_to_rest_time(
             float(np.hypot(*(goal[:2] - start[:2]))),

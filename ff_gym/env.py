@@ -66,13 +66,14 @@ against the reference (true state, not the measurement).
 ``time_s``; ``state`` (true, yaw unwrapped); ``valves_open`` (the command
 held in this slot); ``valve_thrust_n`` (thrust each valve delivered this step, after delay,
 spread and decay); ``valve_open_time_s`` and ``valve_impulse_n_s`` (per valve, since
-reset); ``commanded_input`` (u = [tau, f0..f7] as commanded, nominal thrust: what an
-estimator should use); ``wheel_torque_nm`` (motor torque applied); the errors
-``position_error_m``, ``speed_error_m_s``, ``yaw_error_rad``, ``yaw_rate_error_rad_s``;
-``is_success``; ``off_floor``; ``measurement_fresh``; ``slot_phase``; ``safety_stop``
-(None, or why the plant stopped the episode). Where the plant has no true state (the real
-platform), ``state`` and the errors come from `ff_gym.estimation.StateEstimator`
-driven by the commanded input.
+reset); ``commanded_input`` (u = [tau, f0..f7] as commanded, each valve's thrust and
+delay as the platform file gives them, no spread, decay or extra delay: what an estimator
+should use, `ff_gym.physics.CommandedInput`); ``wheel_torque_nm`` (motor torque
+applied); the errors ``position_error_m``, ``speed_error_m_s``, ``yaw_error_rad``,
+``yaw_rate_error_rad_s``; ``is_success``; ``off_floor``; ``measurement_fresh``;
+``slot_phase``; ``safety_stop`` (None, or why the plant stopped the episode). Where the
+plant has no true state (the real platform), ``state`` and the errors come from
+`ff_gym.estimation.StateEstimator` driven by the commanded input.
 
 ## Reset options
 
@@ -107,7 +108,7 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.estimation import StateEstimator
 from ff_gym.geometry import wrap_angle
 from ff_gym.params import PlatformParams, load_platform
-from ff_gym.physics import PhysicsOptions
+from ff_gym.physics import CommandedInput, PhysicsOptions
 from ff_gym.plant import Plant, PlantStep, StartSpec
 from ff_gym.sensors import SensorOptions
 from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant
@@ -193,6 +194,8 @@ class FloatingPlatformEnv(gym.Env):
     options (``floor``, ``floor_seed``, ``thrust_spread``, ``thrust_decay``,
     ``valve_delay_s``, ``wheel_friction``, ``sensor_noise``, ``sensor_latency_s``,
     ``sensor_dropout``, ``disturbances``), which another plant does not take.
+    ``valve_delay_s`` is extra delay (s) beyond the platform file's
+    ``thrusters.valve_delay_s``; `ff_gym.physics.PhysicsOptions` has the others.
     """
 
     # One frame a step: 100 on REACSA; each env sets its own platform's physics rate.
@@ -307,6 +310,7 @@ class FloatingPlatformEnv(gym.Env):
             goal = task.default_goal(wheel_speed)
         self.params = self.plant.params
         self._nominal_thrust = self.params.thrusters.nominal_thrust_n
+        self._input = CommandedInput(self.params)
         self.task, self._goal = task, goal
         self._step_index = 0
         self._end_time_s = min(task.end_time_s(), self.max_episode_s)
@@ -320,7 +324,7 @@ class FloatingPlatformEnv(gym.Env):
         self._trail = [(state[0], state[1])]
         if self._renderer is not None:
             self._renderer.set_floor(self.heightmap)
-        info = self._info(first, state, errors, errors.within(self.success), 0.0, False, None)
+        info = self._info(first, state, errors, errors.within(self.success), False, None)
         if self.render_mode == "human":
             self.render()
         return self._observation(first.measurement, reference), info
@@ -390,7 +394,7 @@ class FloatingPlatformEnv(gym.Env):
         result = self.plant.step(torque_nm, valves if slot_start else None)
         if slot_start:
             self._latch(result.valves_open)
-        self._commanded_input[0] = torque_nm  # the input that acted during this step
+        self._input.step(torque_nm, result.valves_open if slot_start else None)
         self._step_index += 1
         time_s = self._step_index * self.dt
         state = self._observe_state(result)
@@ -417,7 +421,7 @@ class FloatingPlatformEnv(gym.Env):
                 self._trail.append((x, y))
             if self.render_mode == "human":
                 self.render()
-        info = self._info(result, state, errors, success, torque_nm, off_floor, safety_stop)
+        info = self._info(result, state, errors, success, off_floor, safety_stop)
         observation = self._observation(result.measurement, reference)
         return observation, reward, terminated, truncated, info
 
@@ -432,7 +436,7 @@ class FloatingPlatformEnv(gym.Env):
         if reset:
             self.estimator.reset(result.measurement)
         else:
-            self.estimator.step(result.measurement, self._commanded_input, fresh=result.fresh)
+            self.estimator.step(result.measurement, self._input.value, fresh=result.fresh)
         self._state = tuple(self.estimator.state.tolist())
         return self._state
 
@@ -461,7 +465,6 @@ class FloatingPlatformEnv(gym.Env):
             return
         self._valves_latched = valves
         self._valves_open = np.array(valves)
-        self._commanded_input = np.array((0.0, *[self._nominal_thrust * v for v in valves]))
 
     def _reference_at(self, time_s: float) -> tuple[float, ...]:
         return self.task.reference_at(time_s, self._goal)
@@ -478,12 +481,9 @@ class FloatingPlatformEnv(gym.Env):
         state: tuple[float, ...],
         errors: Any,
         success: bool,
-        torque_command_nm: float,
         off_floor: bool,
         safety_stop: str | None,
     ) -> dict[str, Any]:
-        commanded_input = self._commanded_input.copy()
-        commanded_input[0] = torque_command_nm
         return {
             "time_s": self._step_index * self.dt,
             "state": np.array(state),
@@ -491,7 +491,7 @@ class FloatingPlatformEnv(gym.Env):
             "valve_thrust_n": result.valve_thrust_n.copy(),
             "valve_open_time_s": result.valve_open_time_s.copy(),
             "valve_impulse_n_s": result.valve_impulse_n_s.copy(),
-            "commanded_input": commanded_input,
+            "commanded_input": self._input.value.copy(),
             "wheel_torque_nm": result.wheel_torque_nm,
             "position_error_m": errors.position_m,
             "speed_error_m_s": errors.speed_m_s,

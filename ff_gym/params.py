@@ -1,8 +1,9 @@
 """Platform parameters: one TOML file per platform, loaded into frozen dataclasses.
 
 `load_platform()` reads `ff_gym/platforms/reacsa.toml` (or another file) and returns a
-`PlatformParams`. Every key is required, no unknown key is accepted, types and ranges are
-checked, and each problem raises `ParameterError` naming the key, e.g.
+`PlatformParams`. Every key is required except those with a default (below), no unknown
+key is accepted, types and ranges are checked, and each problem raises `ParameterError`
+naming the key, e.g.
 ``thrusters.units[3].direction: must not be the zero vector``.
 
 Overrides replace single values after the file is read, by dotted key:
@@ -82,7 +83,15 @@ class ThrusterUnit:
 
 @dataclass(frozen=True)
 class ThrusterParams:
-    """Cold-gas valves: nominal thrust, its spread between valves, pulse decay, geometry."""
+    """Cold-gas valves: nominal thrust, its spread between valves, pulse decay, geometry,
+    and what a calibration measured (both optional in the file):
+
+    - ``valve_thrust_n``: each valve's own thrust (N), one per unit; empty: every valve
+      gives ``nominal_thrust_n``. The plants, the planner and the followers use it; the
+      spread (``thrust_spread_n``, when the env draws it) is drawn around it.
+    - ``valve_delay_s``: from the command's slot start to the valve's thrust (s), which the
+      plants apply and the reference stack's estimator accounts for.
+    """
 
     nominal_thrust_n: float
     thrust_spread_n: float
@@ -90,6 +99,8 @@ class ThrusterParams:
     decay_time_constant_s: float
     decay_floor_fraction: float
     units: tuple[ThrusterUnit, ...]
+    valve_thrust_n: tuple[float, ...] = ()
+    valve_delay_s: float = 0.0
 
     def __post_init__(self) -> None:
         _check(
@@ -101,12 +112,23 @@ class ThrusterParams:
                 "decay_time_constant_s": _positive,
                 "decay_floor_fraction": _fraction,
                 "units": lambda units: None if units else "must list at least one thruster",
+                "valve_thrust_n": lambda thrusts: (
+                    None
+                    if not thrusts or (len(thrusts) == len(self.units) and min(thrusts) >= 0)
+                    else f"must be empty or {len(self.units)} thrusts >= 0 N, one per unit"
+                ),
+                "valve_delay_s": _non_negative,
             },
         )
 
     @property
     def count(self) -> int:
         return len(self.units)
+
+    @property
+    def thrust_per_valve_n(self) -> tuple[float, ...]:
+        """Each valve's thrust (N): ``valve_thrust_n``, or the nominal thrust for all."""
+        return self.valve_thrust_n or (self.nominal_thrust_n,) * self.count
 
 
 @dataclass(frozen=True)
@@ -249,9 +271,9 @@ def load_dataclass(
 ) -> Any:
     """Build the frozen dataclass `cls` from a TOML file, with dotted-key overrides.
 
-    Every key is required and unknown keys are refused; each error is a `ParameterError`
-    that starts with the dotted key path. Fields may be floats, ints, bools, strings,
-    tuples of those, or nested dataclasses (TOML tables).
+    Every key is required unless its field has a default, and unknown keys are refused;
+    each error is a `ParameterError` that starts with the dotted key path. Fields may be
+    floats, ints, bools, strings, tuples of those, or nested dataclasses (TOML tables).
     """
     try:
         table = tomllib.loads(path.read_text())
@@ -271,9 +293,7 @@ def _set_dotted(table: dict[str, Any], dotted_key: str, value: Any) -> None:
         if not isinstance(node.get(part), dict):
             raise ParameterError(f"{dotted_key}: no such section {part!r} to override")
         node = node[part]
-    if leaf not in node:
-        raise ParameterError(f"{dotted_key}: no such key to override")
-    node[leaf] = value
+    node[leaf] = value  # a key the dataclass does not know is refused by `_build`
 
 
 def _build(cls: type, table: Any, path: str) -> Any:
@@ -285,10 +305,15 @@ def _build(cls: type, table: Any, path: str) -> Any:
     unknown = sorted(set(table) - set(names))
     if unknown:
         raise ParameterError(f"{_join(path, unknown[0])}: unknown key")
+    optional = {
+        field.name for field in dataclasses.fields(cls) if field.default is not dataclasses.MISSING
+    }
     values = {}
     for name in names:
         key = _join(path, name)
         if name not in table:
+            if name in optional:
+                continue
             raise ParameterError(f"{key}: missing")
         values[name] = _convert(hints[name], table[name], key)
     try:
@@ -334,3 +359,44 @@ def _convert(hint: Any, value: Any, key: str) -> Any:
 
 def _join(path: str, name: str) -> str:
     return f"{path}.{name}" if path else name
+
+
+def platform_toml(params: PlatformParams, header: str = "") -> str:
+    """`params` as a platform file that `load_platform` reads back to the same values
+    (floats written exactly); `header` lines become comments at the top."""
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    tables: list[tuple[str, Any]] = []
+    for field in dataclasses.fields(params):
+        value = getattr(params, field.name)
+        if dataclasses.is_dataclass(value):
+            tables.append((field.name, value))
+        else:
+            lines.append(f"{field.name} = {_toml_value(value)}")
+    for name, table in tables:
+        lines += ["", f"[{name}]"]
+        for field in dataclasses.fields(table):
+            value = getattr(table, field.name)
+            if isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
+                lines.append(f"{field.name} = [")
+                lines += [f"  {_toml_value(item)}," for item in value]
+                lines.append("]")
+            else:
+                lines.append(f"{field.name} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if dataclasses.is_dataclass(value):
+        items = (
+            f"{f.name} = {_toml_value(getattr(value, f.name))}" for f in dataclasses.fields(value)
+        )
+        return "{ " + ", ".join(items) + " }"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, float):
+        return repr(float(value))  # numpy floats too
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(item) for item in value) + "]"
+    return str(value)

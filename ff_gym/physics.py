@@ -3,9 +3,10 @@
 One `PlatformPhysics.step()` advances one physics step (1 / physics_hz; 10 ms on REACSA):
 
 1. valves (`ValveBank`): the command latched for the current valve slot (1 / valve_hz),
-   shifted by the valve delay (fractional steps give fractional thrust), each valve's
-   thrust (nominal, or drawn per episode with the spread; optional decay on long pulses);
-   open time and impulse are accounted per valve;
+   shifted by the valve delay (the platform file's ``valve_delay_s`` plus the option's;
+   fractional steps give fractional thrust), each valve's thrust (the file's
+   ``thrust_per_valve_n``, or drawn per episode with the spread around it; optional decay
+   on long pulses); open time and impulse are accounted per valve;
 2. wheel (`ReactionWheel`): motor torque within its limit, none past rated speed, optional
    viscous/Coulomb friction and stiction; the body gets minus the wheel's momentum change;
 3. pymunk: one ``space.step(dt)`` whose body integration callbacks move the body exactly
@@ -34,7 +35,9 @@ from ff_gym.rigid_body import step_rigid_body
 
 @dataclass(frozen=True)
 class PhysicsOptions:
-    """Fidelity switches; all off gives the paper's ideal model (eq. 3)."""
+    """Fidelity switches beyond the platform file; all off gives the file's model (eq. 3
+    with each valve's thrust and delay as the file gives them). ``valve_delay_s`` is extra
+    delay (s) added to the file's ``thrusters.valve_delay_s``."""
 
     thrust_spread: bool = False
     thrust_decay: bool = False
@@ -46,21 +49,34 @@ class PhysicsOptions:
             raise ValueError(f"valve_delay_s must be finite and >= 0, got {self.valve_delay_s}")
 
 
+def valve_delay_s(thrusters: ThrusterParams, options: PhysicsOptions) -> float:
+    """Delay (s) from a valve command's slot start to its thrust: the platform file's plus
+    the option's extra."""
+    return thrusters.valve_delay_s + options.valve_delay_s
+
+
 class ValveBank:
-    """Binary valves held for whole slots, with delay, per-valve thrust and accounting."""
+    """Binary valves held for whole slots, with delay, per-valve thrust and accounting.
+
+    The delay is `valve_delay_s` (file plus option); each valve's thrust is the file's
+    ``thrust_per_valve_n`` unless `reset` gives others.
+    """
 
     def __init__(self, thrusters: ThrusterParams, physics_dt_s: float, options: PhysicsOptions):
         self.params = thrusters
         self.dt = physics_dt_s
         self.options = options
-        delay_steps = options.valve_delay_s / physics_dt_s
+        delay_steps = valve_delay_s(thrusters, options) / physics_dt_s
         self._delay_whole = math.floor(delay_steps + 1e-9)
         self._delay_fraction = max(delay_steps - self._delay_whole, 0.0)
-        self.reset(np.full(thrusters.count, thrusters.nominal_thrust_n))
+        self.reset()
 
-    def reset(self, thrust_n: np.ndarray) -> None:
-        """Close every valve, zero the accounting; `thrust_n` is each valve's thrust (N)."""
+    def reset(self, thrust_n: Sequence[float] | np.ndarray | None = None) -> None:
+        """Close every valve, zero the accounting; `thrust_n` is each valve's thrust (N;
+        None: the platform file's ``thrust_per_valve_n``)."""
         count = self.params.count
+        if thrust_n is None:
+            thrust_n = self.params.thrust_per_valve_n
         self.thrust_n = np.array(thrust_n, dtype=float)
         closed = (False,) * count
         self._history = deque([closed] * (self._delay_whole + 2), maxlen=self._delay_whole + 2)
@@ -73,6 +89,7 @@ class ValveBank:
         self.impulse_n_s = np.zeros(count)
         self.thrust_now_n = np.zeros(count)  # thrust averaged over this step (N)
         self._thrust_now = [0.0] * count  # the same as floats, for the physics loop
+        self._step_open_time_s = self._step_impulse_n_s = np.zeros(count)  # this step's
 
     def command(self, valves: Sequence[bool]) -> None:
         """Latch the command for the slot that starts now."""
@@ -105,9 +122,45 @@ class ValveBank:
                 )
             self.thrust_now_n = thrust * self.open_fraction
             self._thrust_now = self.thrust_now_n.tolist()
-        self.open_time_s += self.open_fraction * dt
-        self.impulse_n_s += self.thrust_now_n * dt
+            self._step_open_time_s = self.open_fraction * dt
+            self._step_impulse_n_s = self.thrust_now_n * dt
+        self.open_time_s += self._step_open_time_s
+        self.impulse_n_s += self._step_impulse_n_s
         return self._thrust_now
+
+
+class CommandedInput:
+    """The input u = [tau, f_0 .. f_n-1] (N m, N) that acted during each physics step as
+    the platform file models it: what an estimator predicts with.
+
+    The wheel torque commanded, and each valve's thrust as a `ValveBank` of the file alone
+    gives it (``thrust_per_valve_n``, the file's ``valve_delay_s``; no spread, decay or
+    extra delay: the model does not know them), averaged over the step.
+    """
+
+    def __init__(self, params: PlatformParams):
+        self._valves = ValveBank(params.thrusters, params.rates.physics_dt_s, PhysicsOptions())
+        self.value = np.zeros(1 + params.thrusters.count)
+        self._thrust: list[float] | None = None  # the valve bank's last list, copied to value
+
+    def reset(self) -> None:
+        """Valves closed and nothing in flight (a new episode)."""
+        self._valves.reset()
+        self.value[:] = 0.0
+        self._thrust = None
+
+    def step(self, torque_nm: float, valves: Sequence[bool] | None) -> np.ndarray:
+        """The input (1 + n,) of the step that starts now; `valves` is the command latched
+        at this step (a slot start), None on the slot's other steps. Returns `value`, which
+        the next step overwrites."""
+        if valves is not None:
+            self._valves.command(valves)
+        self.value[0] = torque_nm
+        thrust = self._valves.advance()
+        if thrust is not self._thrust:  # the bank returns the same list until it changes
+            self._thrust = thrust
+            self.value[1:] = thrust
+        return self.value
 
 
 class ReactionWheel:

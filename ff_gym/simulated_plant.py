@@ -5,7 +5,9 @@ platform emulator (`hardware.emulator`) runs behind the lab's topics. Its reset 
 ``floor`` (a floor spec, see `resolve_floor`), ``disturbances`` (a list of objects with
 ``impulse(t0, t1)``), ``platform`` (a `PlatformParams` for this episode that differs from
 the plant's own only in body, thrust values and sensor noise: domain randomization) and
-``valve_thrust_n`` (each valve's thrust this episode, N; 0 for a failed valve).
+``valve_thrust_n`` (each valve's thrust this episode, N; 0 for a failed valve). Without
+``valve_thrust_n`` each valve gives the platform file's thrust (``thrust_per_valve_n``),
+with the spread drawn around it when that physics option is on.
 """
 
 from __future__ import annotations
@@ -75,9 +77,9 @@ def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | 
 
 @dataclass(frozen=True)
 class SimulatedEpisode:
-    """One episode's checked settings: the platform, per-valve thrusts (None: nominal, or
-    drawn with the spread), the floor (a `Heightmap`, or `RANDOM_FLOOR` to draw one at
-    reset) and the disturbances."""
+    """One episode's checked settings: the platform, per-valve thrusts (None: the
+    platform file's, or drawn with the spread around them), the floor (a `Heightmap`, or
+    `RANDOM_FLOOR` to draw one at reset) and the disturbances."""
 
     platform: PlatformParams
     valve_thrust_n: np.ndarray | None
@@ -151,7 +153,7 @@ class SimulatedPlant:
         if episode.platform is not self.params:
             self._build(episode.platform)
         thrusters = self.params.thrusters
-        thrust = np.full(thrusters.count, thrusters.nominal_thrust_n)
+        thrust = np.array(thrusters.thrust_per_valve_n)
         if self.physics_options.thrust_spread:
             thrust = thrust + thrusters.thrust_spread_n * rng.standard_normal(thrusters.count)
             thrust = np.maximum(thrust, 0.0)

@@ -134,7 +134,8 @@ class ValveRateDecisions(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 
 class ValveShield:
-    """The speed shield's rule (see `SpeedShield`) for a platform's nominal parameters.
+    """The speed shield's rule (see `SpeedShield`) for a platform's nominal parameters
+    (the platform file: each valve's thrust is its ``thrust_per_valve_n``).
 
     `apply(form, action, estimated)` returns the action with the valves closed that would
     push the estimated speed relative to the reference past ``speed_limit_m_s``, and which
@@ -145,10 +146,12 @@ class ValveShield:
         if not (np.isfinite(speed_limit_m_s) and speed_limit_m_s > 0):
             raise ValueError(f"speed_limit_m_s must be a positive number, got {speed_limit_m_s}")
         self.speed_limit_m_s = float(speed_limit_m_s)
-        self._body_directions = PlatformModel(nominal).thruster_directions
         slot_s = nominal.rates.steps_per_valve_slot * nominal.rates.physics_dt_s
-        self._speed_gain_per_valve_m_s = (
-            nominal.thrusters.nominal_thrust_n * slot_s / nominal.body.mass_kg
+        thrusters = nominal.thrusters
+        self._speed_gain_per_valve_m_s = thrusters.nominal_thrust_n * slot_s / nominal.body.mass_kg
+        # Body-frame directions (n, 2), each scaled by its valve's thrust over nominal.
+        self._thrust_directions = PlatformModel(nominal).thruster_directions * (
+            np.array(thrusters.thrust_per_valve_n)[:, None] / thrusters.nominal_thrust_n
         )
 
     def apply(
@@ -168,7 +171,7 @@ class ValveShield:
         velocity_error = (
             estimated[..., 3:5] - estimated[..., REFERENCE_SIZE + 3 : REFERENCE_SIZE + 5]
         )
-        directions = self._body_directions
+        directions = self._thrust_directions
         world_x, world_y = body_to_world(
             directions[:, 0], directions[:, 1], estimated[..., 2, None], np
         )  # (..., n) each
@@ -188,14 +191,15 @@ class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Wraps `ValveRateDecisions` (one action per 100 ms slot) around `EstimatedState`,
     with the env's continuous action form. Before each slot it predicts the velocity
     relative to the reference at the slot's end, from the estimate and the commanded
-    valves at nominal thrust (no floor force): ``e_v' = e_v + R(yaw) sum_i f_i d_i / m *
-    slot``. If ``|e_v'|`` exceeds the limit and is larger than ``|e_v|`` (the valves
-    speed the platform up), every commanded valve whose world-frame direction has a
-    positive component along ``e_v'`` is closed for that slot. Valves that brake, and
-    the wheel torque, pass unchanged; the floor's slope can still push the platform past
-    the limit. ``info["valves_shielded"]`` (bool per valve) says which valves were closed
-    on this decision. Observations, rewards and episode ends pass through. The rule is
-    `ValveShield`'s (the agent policy of `baselines.policies` runs the same one).
+    valves at the platform file's thrusts (``thrust_per_valve_n``; no floor force):
+    ``e_v' = e_v + R(yaw) sum_i f_i d_i / m * slot``. If ``|e_v'|`` exceeds the limit and
+    is larger than ``|e_v|`` (the valves speed the platform up), every commanded valve
+    whose world-frame direction has a positive component along ``e_v'`` is closed for that
+    slot. Valves that brake, and the wheel torque, pass unchanged; the floor's slope can
+    still push the platform past the limit. ``info["valves_shielded"]`` (bool per valve)
+    says which valves were closed on this decision. Observations, rewards and episode
+    ends pass through. The rule is `ValveShield`'s (the agent policy of
+    `baselines.policies` runs the same one).
     """
 
     def __init__(self, env: gym.Env, speed_limit_m_s: float):
@@ -305,15 +309,15 @@ class RandomizationDraw:
 def draw_randomization(
     level: int, nominal: PlatformParams, rng: np.random.Generator, count: int
 ) -> RandomizationDraw:
-    """The platform variations of `level` (see `DomainRandomization`) for `count` episodes."""
+    """The platform variations of `level` (see `DomainRandomization`) for `count` episodes;
+    valve thrusts are the platform file's (``thrust_per_valve_n``), spread around them
+    from level 1."""
     thrusters = nominal.thrusters
     ones = np.ones(count)
+    base = np.array(thrusters.thrust_per_valve_n)
     if level == 0:
-        thrust = np.full((count, thrusters.count), thrusters.nominal_thrust_n)
-        return RandomizationDraw(thrust, ones, ones, ones)
-    thrust = thrusters.nominal_thrust_n + thrusters.thrust_spread_n * rng.standard_normal(
-        (count, thrusters.count)
-    )
+        return RandomizationDraw(np.tile(base, (count, 1)), ones, ones, ones)
+    thrust = base + thrusters.thrust_spread_n * rng.standard_normal((count, thrusters.count))
     noise = rng.uniform(0.5, 2.0, count)
     mass, inertia = ones, ones
     if level >= 2:
@@ -329,8 +333,9 @@ class DomainRandomization(gym.Wrapper, gym.utils.RecordConstructorArgs):
     - 0: the nominal platform, on the env's floor (a new random floor map each episode
       with ``new_floor_each_episode``: what training uses, so that no agent learns one
       floor);
-    - 1: per-valve thrust spread (the platform's ``thrust_spread_n``), a new random floor
-      map, sensor noise variances times U[0.5, 2];
+    - 1: per-valve thrust spread (the platform's ``thrust_spread_n``, around each valve's
+      ``thrust_per_valve_n``), a new random floor map, sensor noise variances times
+      U[0.5, 2];
     - 2: level 1, and mass and yaw inertia times U[0.9, 1.1];
     - 3: level 2, and one valve (drawn uniformly) failed: no thrust all episode.
 

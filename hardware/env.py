@@ -12,7 +12,7 @@ steps a `hardware.plant.LinkPlant` instead of the simulation; what that changes:
 - **State.** The true state is unknown: ``info["state"]``, errors, success and reward come
   from the env's `ff_gym.estimation.StateEstimator` (driven by the commanded input).
   ``valve_thrust_n``, ``valve_open_time_s`` and ``valve_impulse_n_s`` are the commanded
-  valves at nominal thrust.
+  valves at the platform file's thrust of each valve (``thrust_per_valve_n``).
 - **Reset** waits for data, checks the platform is at the start (a goal task without a
   ``start_state`` starts where the platform is) and spins the wheel up.
 - **Safety.** An episode ends (terminated, valves closed, the reason in

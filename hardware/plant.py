@@ -33,7 +33,8 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   stamps older than the newest; see `_Latest`) are counted and never reach the
   measurement.
 - **Logs.** With ``log_path``, every message out, every accepted message in (dropped ones
-  on ``<topic>/dropped``) and the loop timing go to an MCAP file (ROS 2 encoding, opens in
+  on ``<topic>/dropped``), the valve driver's state (``valve_state``, for replay and
+  identification) and the loop timing go to an MCAP file (ROS 2 encoding, opens in
   Foxglove), all on the wall clock, complete after `close` or SIGTERM.
 """
 
@@ -157,7 +158,7 @@ class LinkPlant:
         self.dt = params.rates.physics_dt_s
         self._steps_per_slot = params.rates.steps_per_valve_slot
         self._count = params.thrusters.count
-        self._nominal_thrust = params.thrusters.nominal_thrust_n
+        self._valve_thrust_n = np.array(params.thrusters.thrust_per_valve_n)
         self._closed_valves = (False,) * self._count
         self._log = McapLog(options.log_path) if options.log_path is not None else None
         self._log_channels: dict[str, int] = {}
@@ -188,6 +189,10 @@ class LinkPlant:
                 topics.wheel_state, messages.WHEEL_STATE_TYPE, self._wheel, _wheel_values
             ),
         }
+        if self._log is not None:  # the valve driver's report: for replay and identification
+            self.link.subscribe(
+                topics.valve_state, messages.VALVE_COMMAND_TYPE, self._log_valve_state
+            )
         half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
         margin = params.body.radius_m + config.safety.stopping_distance_m
         self.geofence = (half_x - margin, half_y - margin)
@@ -272,6 +277,13 @@ class LinkPlant:
                 self._log_traffic(channel, typename, received.data, received.received_ns)
 
         return self.link.subscribe(topic, typename, on_received)
+
+    def _log_valve_state(self, received: Received) -> None:
+        if not self._closed:
+            topic = self.config.topics.valve_state
+            self._log_traffic(
+                topic, messages.VALVE_COMMAND_TYPE, received.data, received.received_ns
+            )
 
     def _log_traffic(self, topic: str, typename: str, data: bytes, time_ns: int) -> None:
         log = self._log
@@ -475,9 +487,9 @@ class LinkPlant:
             None,
             self._valves,
             open_valve_seconds,
-            valves * self._nominal_thrust,
+            valves * self._valve_thrust_n,
             self._open_time.copy(),
-            self._open_time * self._nominal_thrust,
+            self._open_time * self._valve_thrust_n,
             torque_nm,
             fault,
             {

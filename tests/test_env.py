@@ -260,6 +260,50 @@ def test_thrust_spread_is_drawn_per_episode_from_the_seed():
     assert np.std(impulses[0] / 0.1) == pytest.approx(0.7, rel=0.8)  # spread of 0.7 N
 
 
+CALIBRATION = {
+    "thrusters.valve_thrust_n": [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 7.0, 13.0],
+    "thrusters.valve_delay_s": 0.015,
+}
+
+
+def test_thrust_spread_is_drawn_around_the_files_valve_thrusts():
+    """Same seed, same draws: with the spread on, a calibrated file's valves differ from
+    the nominal file's by exactly the calibration."""
+    drawn = []
+    for overrides in (None, CALIBRATION):
+        env = FloatingPlatformEnv(floor="flat", thrust_spread=True, platform_overrides=overrides)
+        env.reset(seed=3)
+        drawn.append(env.plant.physics.valves.thrust_n.copy())
+    np.testing.assert_allclose(
+        drawn[1] - drawn[0], np.array(CALIBRATION["thrusters.valve_thrust_n"]) - 10.0, atol=1e-12
+    )
+    assert np.std(drawn[0] - 10.0) > 0.1  # the spread was drawn
+
+
+def test_a_calibrated_file_thrusts_and_reports_each_valve_as_calibrated():
+    """Valves 1 and 6 open from step 0, 15 ms file delay plus 10 ms extra (option): the
+    plant's thrust starts half a step into step 2 and holds each valve's own thrust;
+    ``commanded_input`` (the estimator's input) knows only the file: 1.5 steps late."""
+    env = FloatingPlatformEnv(floor="flat", valve_delay_s=0.01, platform_overrides=CALIBRATION)
+    env.reset(seed=0)
+    delivered, commanded = [], []
+    for _ in range(20):
+        _, _, _, _, info = env.step(hold_action(valves=(1, 6) if len(delivered) < 10 else ()))
+        delivered.append(info["valve_thrust_n"][[1, 6]])
+        commanded.append(info["commanded_input"][[2, 7]])
+    own = np.array([12.0, 7.0])
+    np.testing.assert_allclose(delivered[:2], 0.0)
+    np.testing.assert_allclose(delivered[2], own / 2)
+    np.testing.assert_allclose(delivered[3:12], np.tile(own, (9, 1)))
+    np.testing.assert_allclose(delivered[12], own / 2)
+    np.testing.assert_allclose(commanded[0], 0.0)
+    np.testing.assert_allclose(commanded[1], own / 2)
+    np.testing.assert_allclose(commanded[2:11], np.tile(own, (9, 1)))
+    np.testing.assert_allclose(commanded[11], own / 2)
+    np.testing.assert_allclose(commanded[12:], 0.0)
+    np.testing.assert_allclose(info["valve_impulse_n_s"][[1, 6]], own * 0.1)
+
+
 @pytest.mark.parametrize(
     ("floor", "expected_drift"),
     [("flat", 0.0), ({"tilt": (1e-3, 0.0)}, -9.81e-3)],
@@ -479,9 +523,9 @@ def test_tasks_come_from_one_registry_with_their_own_time_limits():
     from ff_gym.tasks import TASKS
 
     limits = {name: FloatingPlatformEnv(task=name).max_episode_s for name in TASKS}
-    assert limits == {"goal": 150.0, "stabilize": 120.0, "tracking": math.inf}
+    assert limits == {"goal": 150.0, "stabilize": 120.0, "hold": 600.0, "tracking": math.inf}
     with pytest.raises(
-        ValueError, match=r"task must be one of \('goal', 'stabilize', 'tracking'\)"
+        ValueError, match=r"task must be one of \('goal', 'stabilize', 'hold', 'tracking'\)"
     ):
         FloatingPlatformEnv(task="orbit")
 

@@ -20,6 +20,8 @@ from ff_gym.params import DEFAULT_PLATFORM_FILE, load_platform
 
 NOMINAL_N, SLOT_S = 10.0, 0.1
 PULSE_N_S = NOMINAL_N * SLOT_S
+CALIBRATED_N = [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 0.0, 13.0]  # valve 6 gives no thrust
+CALIBRATED = load_platform(overrides={"thrusters.valve_thrust_n": CALIBRATED_N})
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +108,41 @@ def test_for_platform_reads_valves_thrust_and_slot(params):
     modulator = SigmaDeltaModulator.for_platform(params)
     assert len(modulator.integrators) == params.thrusters.count
     expected = params.thrusters.nominal_thrust_n / params.rates.valve_hz
-    assert modulator.pulse_impulse_n_s == pytest.approx(expected)
+    assert modulator.pulse_impulses_n_s == pytest.approx((expected,) * 8)
+    calibrated = SigmaDeltaModulator.for_platform(CALIBRATED)
+    assert calibrated.pulse_impulses_n_s == pytest.approx(np.array(CALIBRATED_N) * SLOT_S)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    demands=st.lists(
+        st.lists(st.floats(0.0, 15.0), min_size=8, max_size=8), min_size=1, max_size=100
+    ),
+    threshold_fraction=st.sampled_from([0.5, 1.0]),
+)
+def test_each_valve_pulses_its_own_impulse(demands, threshold_fraction):
+    """A calibrated file: valve i's pulse is its thrust times the slot, and its demand is
+    clipped to its thrust, so desired minus delivered stays within one of its own pulses
+    (a valve of no thrust never opens)."""
+    modulator = SigmaDeltaModulator.for_platform(CALIBRATED, threshold_fraction)
+    demands = np.array(demands)
+    own = np.array(CALIBRATED_N)
+    pulses = own * SLOT_S
+    desired = np.cumsum(np.minimum(demands, own) * SLOT_S, axis=0)
+    opened = np.array([modulator.step(row) for row in demands])
+    errors = desired - np.cumsum(opened, axis=0) * pulses
+    assert np.all(errors >= (threshold_fraction - 1) * pulses - 1e-9)
+    assert np.all(errors < threshold_fraction * pulses + 1e-9)
+    assert not opened[:, own == 0].any()
+
+
+def test_a_strong_valve_fires_less_often_for_the_same_demand():
+    """6 N asked of every valve: each fires a share 6 / F_i of the slots (all of them where
+    F_i <= 6 N), never the share of a nominal 10 N valve."""
+    modulator = SigmaDeltaModulator(3, [5.0, 10.0, 12.0], SLOT_S)
+    duty = np.mean([modulator.step([6.0, 6.0, 6.0]) for _ in range(600)], axis=0)
+    np.testing.assert_allclose(duty, [1.0, 0.6, 0.5], atol=0.01)
+    assert modulator.integrators[0] == pytest.approx(0.0, abs=1e-12)  # clipped: no windup
 
 
 def test_opposing_pairs_of_reacsa(params):
@@ -230,8 +266,12 @@ def test_step_rejects_bad_thrust(thrust, message):
     [
         ((0, NOMINAL_N, SLOT_S), "valve_count"),
         ((2.5, NOMINAL_N, SLOT_S), "valve_count"),
-        ((3, 0.0, SLOT_S), "nominal_thrust_n"),
-        ((3, None, SLOT_S), "nominal_thrust_n"),
+        ((3, 0.0, SLOT_S), "valve_thrust_n"),
+        ((3, None, SLOT_S), "valve_thrust_n"),
+        ((3, [10.0, 10.0], SLOT_S), "valve_thrust_n: must be one thrust for all valves or one"),
+        ((3, [10.0, -1.0, 10.0], SLOT_S), "valve_thrust_n"),
+        ((3, [0.0, 0.0, 0.0], SLOT_S), "at least one positive"),
+        ((3, [10.0, np.inf, 10.0], SLOT_S), "valve_thrust_n"),
         ((3, NOMINAL_N, float("nan")), "slot_s"),
         ((3, NOMINAL_N, SLOT_S, 0.0), "threshold_fraction"),
         ((3, NOMINAL_N, SLOT_S, 1.5), "threshold_fraction"),
@@ -328,3 +368,25 @@ def test_sigma_delta_reports_the_wrench_impulse_it_still_owes():
     assert np.any(modulator.owed_wrench_n_s != 0.0)
     with pytest.raises(ValueError, match="needs the modulator's wrench_matrix"):
         _ = SigmaDeltaModulator(8, 10.0, 0.1).owed_wrench_n_s
+
+
+@given(st.lists(st.floats(0.0, 14.0), min_size=8, max_size=8), st.integers(5, 60))
+@settings(max_examples=40, deadline=None)
+def test_wrench_modulator_pulses_each_valves_own_impulse(thrusts, slots):
+    """A calibrated file: what it owes is exactly desired (clipped to each valve's thrust)
+    minus delivered at each valve's thrust; the valve of no thrust never opens."""
+    modulator = WrenchModulator.for_platform(CALIBRATED)
+    wrench, own = _body_wrench(CALIBRATED), np.array(CALIBRATED_N)
+    desired = delivered = np.zeros(3)
+    for _ in range(slots):
+        valves = np.array(modulator.step(thrusts), dtype=float)
+        assert valves[6] == 0.0
+        desired = desired + wrench @ np.minimum(thrusts, own) * SLOT_S
+        delivered = delivered + wrench @ (valves * own) * SLOT_S
+    np.testing.assert_allclose(desired - delivered, modulator.owed_wrench_n_s, atol=1e-9)
+    assert np.abs(desired - delivered).max() <= 3.0 * 13.0 * SLOT_S  # 3 of the largest pulse
+
+
+def test_wrench_modulator_rejects_bad_valve_thrusts():
+    with pytest.raises(ValueError, match="valve_thrust_n"):
+        WrenchModulator(_body_wrench(load_platform()), [10.0] * 7, SLOT_S, 0.35)

@@ -76,6 +76,20 @@ def test_prediction_respects_every_constraint(plan: Trajectory, wheel_fraction: 
         np.testing.assert_allclose(errors[k + 1], predicted, atol=1e-7)
 
 
+def test_each_valve_is_bounded_by_its_own_calibrated_thrust(plan: Trajectory) -> None:
+    """A calibrated file: the large error of the test above drives the valves to their own
+    thrusts, above nominal for a strong valve, never above any valve's own."""
+    own = np.array([8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 0.0, 13.0])
+    calibrated = load_platform(overrides={"thrusters.valve_thrust_n": own.tolist()})
+    follower = MPCFollower(plan, calibrated, MPCSettings())
+    state = plan.state_at(0.0) + np.array([0.5, -0.4, 0.6, 0.05, 0.05, 0.1, 0.0])
+    state[6] = 0.5 * calibrated.wheel.rated_speed_rad_s
+    follower.control(0.0, state)
+    peak = follower.problem.inputs.value[:, 1:].max(axis=0)
+    assert np.all(peak <= own + 1e-6)
+    assert peak[7] > 12.99 and peak[0] > 7.99  # at their own bounds, 13 N and 8 N
+
+
 def test_first_move_is_the_discrete_time_varying_lqr() -> None:
     """Propellant term off, constraints inactive (interior plan input, small error), the
     TVLQR cost-to-go as terminal cost: the first move is u0 + K_0 e_0 of the backward

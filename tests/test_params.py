@@ -157,10 +157,75 @@ def test_overrides_replace_single_values_and_are_validated():
     assert params.body.yaw_inertia_kg_m2 == 12.223  # untouched
     with pytest.raises(ParameterError, match=r"^body\.mass_kg: must be positive"):
         load_platform(overrides={"body.mass_kg": -5.0})
-    with pytest.raises(ParameterError, match=r"^body\.weight: no such key"):
+    with pytest.raises(ParameterError, match=r"^body\.weight: unknown key"):
         load_platform(overrides={"body.weight": 5.0})
     with pytest.raises(ParameterError, match=r"^engine\.power: no such section"):
         load_platform(overrides={"engine.power": 5.0})
+
+
+CALIBRATION = (
+    "\nvalve_thrust_n = [9.4, 10.3, 10.0, 9.8, 10.6, 9.9, 10.1, 0.0]\nvalve_delay_s = 0.015\n"
+)
+
+
+def add_calibration(text: str) -> str:
+    """The REACSA file with a calibration's keys in its [thrusters] table."""
+    return text.replace("decay_floor_fraction = 0.6", "decay_floor_fraction = 0.6" + CALIBRATION)
+
+
+def test_calibrated_valve_thrusts_and_delay_are_optional_keys(tmp_path):
+    default = load_platform().thrusters
+    assert default.valve_thrust_n == () and default.valve_delay_s == 0.0
+    assert default.thrust_per_valve_n == (10.0,) * 8  # empty: every valve nominal
+    calibrated = load_platform(write_platform(tmp_path, add_calibration)).thrusters
+    assert calibrated.valve_thrust_n == (9.4, 10.3, 10.0, 9.8, 10.6, 9.9, 10.1, 0.0)
+    assert calibrated.thrust_per_valve_n == calibrated.valve_thrust_n
+    assert calibrated.valve_delay_s == 0.015
+    assert calibrated.nominal_thrust_n == 10.0  # the normalization stays nominal
+
+
+@pytest.mark.parametrize(
+    ("calibration", "key"),
+    [
+        (
+            "valve_thrust_n = [10.0, 10.0]",
+            "thrusters.valve_thrust_n: must be empty or 8 thrusts >= 0 N, one per unit",
+        ),
+        (
+            "valve_thrust_n = [10.0, 10.0, 10.0, -0.5, 10.0, 10.0, 10.0, 10.0]",
+            "thrusters.valve_thrust_n: must be empty or 8 thrusts >= 0 N, one per unit",
+        ),
+        ('valve_thrust_n = ["strong"]', "thrusters.valve_thrust_n[0]: must be a number"),
+        ("valve_delay_s = -0.01", "thrusters.valve_delay_s: must not be negative"),
+        ("valve_delay_s = [0.01]", "thrusters.valve_delay_s: must be a number"),
+    ],
+)
+def test_bad_calibration_is_one_clear_line(tmp_path, calibration, key):
+    path = write_platform(
+        tmp_path,
+        lambda t: t.replace(
+            "decay_floor_fraction = 0.6", f"decay_floor_fraction = 0.6\n{calibration}"
+        ),
+    )
+    with pytest.raises(ParameterError) as error:
+        load_platform(path)
+    assert str(error.value).startswith(key), str(error.value)
+    assert "\n" not in str(error.value)
+
+
+def test_overrides_set_the_optional_calibration_keys():
+    params = load_platform(
+        overrides={
+            "thrusters.valve_delay_s": 0.02,
+            "thrusters.valve_thrust_n": [9.0, 11.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0],
+        }
+    )
+    assert params.thrusters.valve_delay_s == 0.02
+    assert params.thrusters.thrust_per_valve_n[:2] == (9.0, 11.0)
+    with pytest.raises(ParameterError, match=r"^thrusters\.valve_delay_s: must not be negative"):
+        load_platform(overrides={"thrusters.valve_delay_s": -1.0})
+    with pytest.raises(ParameterError, match=r"^thrusters\.valve_thrust_n: must be empty or 8"):
+        load_platform(overrides={"thrusters.valve_thrust_n": [10.0] * 7})
 
 
 def test_another_platform_file_describes_another_platform(tmp_path):

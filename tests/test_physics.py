@@ -9,7 +9,7 @@ from ff_gym.disturbances import ImpulseDisturbance, WrenchProfile
 from ff_gym.floor import flat_heightmap, planar_heightmap
 from ff_gym.model import PlatformModel
 from ff_gym.params import load_platform
-from ff_gym.physics import PhysicsOptions, PlatformPhysics
+from ff_gym.physics import CommandedInput, PhysicsOptions, PlatformPhysics, valve_delay_s
 
 PARAMS = load_platform()
 MODEL = PlatformModel(PARAMS)
@@ -212,3 +212,81 @@ def test_wrench_profile_delivers_its_integral():
         (2.0, -1.0, 0.1),
         rtol=1e-9,
     )
+
+
+CALIBRATED = load_platform(
+    overrides={
+        "thrusters.valve_thrust_n": [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 7.0, 13.0],
+        "thrusters.valve_delay_s": 0.015,
+    }
+)
+
+
+def test_a_calibrated_file_gives_each_valve_its_thrust_after_its_delay():
+    """Each valve fired alone for one slot: its thrust is the file's, starting 15 ms (the
+    file) + 10 ms (the option) after the slot's start, and its pulse moves the body by
+    that valve's impulse."""
+    physics = PlatformPhysics(
+        CALIBRATED, flat_heightmap(CALIBRATED.floor), PhysicsOptions(valve_delay_s=0.01)
+    )
+    expected = np.array(CALIBRATED.thrusters.valve_thrust_n)
+    np.testing.assert_array_equal(physics.valves.thrust_n, expected)  # the default
+    mass = CALIBRATED.body.mass_kg
+    for valve, thrust_n in enumerate(expected):
+        physics.reset((0, 0, 0, 0, 0, 0, 27.2), physics.valves.thrust_n)
+        command = [False] * 8
+        command[valve] = True
+        trace = []
+        for i in range(3 * SLOT):
+            if i % SLOT == 0:
+                physics.valves.command(tuple(command) if i == 0 else (False,) * 8)
+            physics.step(0.0)
+            trace.append(physics.valves.thrust_now_n[valve])
+        # 25 ms: two steps closed, half a step open, then whole steps; the same at the end.
+        assert trace[:2] == [0.0, 0.0] and trace[2] == pytest.approx(thrust_n / 2)
+        assert trace[3:12] == pytest.approx([thrust_n] * 9)
+        assert trace[12] == pytest.approx(thrust_n / 2) and trace[13:] == [0.0] * 17
+        assert physics.valves.impulse_n_s[valve] == pytest.approx(0.1 * thrust_n)
+        speed = math.hypot(physics.state[3], physics.state[4])
+        assert speed * mass == pytest.approx(0.1 * thrust_n, rel=1e-3)  # turned by < 1 mrad
+
+
+def test_the_delay_option_adds_to_the_files():
+    options = PhysicsOptions(valve_delay_s=0.02)
+    for params, delay_s, closed_steps, first_share in (
+        (PARAMS, 0.02, 2, 1.0),
+        (CALIBRATED, 0.035, 3, 0.5),
+    ):
+        assert valve_delay_s(params.thrusters, options) == pytest.approx(delay_s)
+        physics = PlatformPhysics(params, flat_heightmap(params.floor), options)
+        physics.valves.command((True,) + (False,) * 7)
+        for _ in range(closed_steps):
+            physics.step(0.0)
+            assert physics.valves.thrust_now_n[0] == 0.0
+        physics.step(0.0)
+        share = physics.valves.thrust_now_n[0] / params.thrusters.thrust_per_valve_n[0]
+        assert share == pytest.approx(first_share)
+
+
+def test_commanded_input_is_the_files_thrust_after_the_files_delay_only():
+    """The estimator's input: the torque as commanded, each valve's calibrated thrust
+    shifted by the file's 15 ms (1.5 steps); a reset drops what is in flight."""
+    commanded = CommandedInput(CALIBRATED)
+    valves = (True, False, True, False, False, False, False, True)
+    inputs = [commanded.step(0.1 * k, valves if k == 0 else None).copy() for k in range(SLOT)]
+    inputs += [commanded.step(0.0, (False,) * 8).copy()] + [
+        commanded.step(0.0, None).copy() for _ in range(3)
+    ]
+    inputs = np.array(inputs)
+    thrust = np.array(CALIBRATED.thrusters.valve_thrust_n) * valves
+    np.testing.assert_allclose(inputs[:SLOT, 0], 0.1 * np.arange(SLOT))  # the torque
+    np.testing.assert_array_equal(inputs[0, 1:], 0.0)
+    np.testing.assert_allclose(inputs[1, 1:], thrust / 2)  # 1.5 steps late
+    np.testing.assert_allclose(inputs[2 : SLOT + 1, 1:], np.tile(thrust, (SLOT - 1, 1)))
+    np.testing.assert_allclose(inputs[SLOT + 1, 1:], thrust / 2)
+    np.testing.assert_array_equal(inputs[SLOT + 2 :, 1:], 0.0)
+    commanded.step(0.0, valves)  # opening, its thrust not yet arrived
+    commanded.reset()
+    assert not commanded.value.any()
+    for _ in range(3):
+        np.testing.assert_array_equal(commanded.step(0.0, None), 0.0)

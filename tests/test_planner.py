@@ -133,6 +133,27 @@ def test_time_optimal_stage_is_bang_bang(planner):
     assert np.mean((slower.inputs[:, 1:] > 0.5) & (slower.inputs[:, 1:] < 9.5)) > 0.1
 
 
+CALIBRATED_N = [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 0.0, 13.0]  # valve 6 gives no thrust
+
+
+def test_each_valve_is_bounded_by_its_own_calibrated_thrust():
+    """A calibrated file: valve i's bound is its thrust (times thrust_max_n / nominal), so
+    the time-optimal plan drives a strong valve above nominal, a weak one only to its own
+    thrust, and a valve of no thrust not at all."""
+    calibrated = load_platform(overrides={"thrusters.valve_thrust_n": CALIBRATED_N})
+    planner = cached_planner(calibrated, PlannerSettings())
+    np.testing.assert_array_equal(planner.valve_thrust_max_n, CALIBRATED_N)
+    halved = TrajectoryPlanner(calibrated, PlannerSettings(knots=10, thrust_max_n=5.0))
+    np.testing.assert_allclose(halved.valve_thrust_max_n, np.array(CALIBRATED_N) / 2)
+    fastest = planner.plan_min_time(STARTS[0], GOAL)
+    peak = fastest.inputs[:, 1:].max(axis=0)
+    assert np.all(peak <= np.array(CALIBRATED_N) + 1e-6)
+    assert peak[1] == pytest.approx(12.0, abs=1e-3)  # above the nominal 10 N
+    assert peak[6] <= 1e-6
+    slower = planner.plan(STARTS[0], GOAL)  # stage two and the forward check on this file
+    assert np.all(slower.inputs[:, 1:].max(axis=0) <= np.array(CALIBRATED_N) + 1e-6)
+
+
 LOOSE_LIMITS = {"max_speed_m_s": 0.3, "max_yaw_rate_rad_s": 0.5}
 
 

@@ -80,7 +80,43 @@ def test_commanded_input_matches_what_acted_in_the_env(env):
     policy.reset(observation)
     for step in range(300):
         observation, _, _, _, info = env.step(policy(observation))
-        assert np.allclose(policy._commanded, info["commanded_input"]), step
+        assert np.allclose(policy._input.value, info["commanded_input"]), step
+
+
+CALIBRATION = {
+    "thrusters.valve_thrust_n": [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 7.0, 13.0],
+    "thrusters.valve_delay_s": 0.015,
+}
+
+
+def test_on_a_calibrated_file_the_estimator_input_is_each_valves_delayed_thrust():
+    """The policy predicts with what the file says acted: a valve that opens at a slot's
+    start gives nothing in that step, half its own thrust in the next (15 ms), then all of
+    it; the same as the env's ``commanded_input``. And it reaches the goal."""
+    env = gym.make("FloatingPlatform-v0", platform_overrides=CALIBRATION)
+    own = np.array(CALIBRATION["thrusters.valve_thrust_n"])
+    policy = ReferencePolicy(env)
+    observation, info = env.reset(seed=6, options={"start_state": (0.5, 0.5, 0.5)})
+    policy.reset(observation, info)
+    opened, inputs = [], []
+    for _ in range(3000):
+        observation, _, terminated, truncated, info = env.step(policy(observation))
+        opened.append(info["valves_open"])
+        inputs.append(policy._input.value[1:].copy())
+        np.testing.assert_allclose(policy._input.value, info["commanded_input"])
+        if terminated or truncated:
+            break
+    assert info["is_success"]
+    opened, inputs = np.array(opened), np.array(inputs)
+    slot = env.unwrapped.params.rates.steps_per_valve_slot
+    starts = range(slot, len(opened) - 2, slot)
+    newly = [(k, v) for k in starts for v in np.flatnonzero(opened[k] & ~opened[k - 1])]
+    assert len(newly) > 10
+    for k, valve in newly:
+        assert inputs[k, valve] == 0.0
+        assert inputs[k + 1, valve] == pytest.approx(own[valve] / 2)
+        assert inputs[k + 2, valve] == pytest.approx(own[valve])
+    env.close()
 
 
 def test_failed_planning_leaves_the_policy_unusable_not_on_the_old_plan(env):

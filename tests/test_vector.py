@@ -83,6 +83,39 @@ def test_sixty_seconds_of_the_same_inputs_give_the_same_motion():
     assert np.all(np.ptp(batched[:, :, 2], axis=0) > 1.0)
 
 
+CALIBRATED = load_platform(
+    overrides={
+        "thrusters.valve_thrust_n": [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 7.0, 13.0],
+        "thrusters.valve_delay_s": 0.015,
+    }
+)
+
+
+def test_a_calibrated_file_gives_the_same_motion_and_estimator_input():
+    """A platform file with each valve's thrust and a delay (plus 10 ms extra, the spread
+    drawn around the file's thrusts from the same seed): the batched platform delivers
+    the pymunk env's thrusts, moves as it does, and reports the same commanded input."""
+    steps = 1000
+    kwargs = {"platform": CALIBRATED, "sensor_noise": False, "floor": "flat"}
+    kwargs |= {"valve_delay_s": 0.01, "thrust_spread": True}
+    actions = random_inputs(3, steps, 1, duty=0.5)
+    vector = FloatingPlatformVectorEnv(num_envs=1, **kwargs)
+    env = gym.make("FloatingPlatform-v0", **kwargs)
+    vector.reset(seed=5, options={"start_state": STARTS[0]})
+    env.reset(seed=5, options={"start_state": STARTS[0]})
+    drawn = vector.unwrapped.simulation.physics.valves.thrust_n[0]
+    np.testing.assert_array_equal(drawn, env.unwrapped.plant.physics.valves.thrust_n)
+    assert np.abs(drawn - CALIBRATED.thrusters.valve_thrust_n).max() < 3.0  # around the file
+    for k in range(steps):
+        *_, batched = vector.step(actions[k])
+        *_, info = env.step(actions[k, 0])
+        np.testing.assert_allclose(batched["valve_thrust_n"][0], info["valve_thrust_n"])
+        np.testing.assert_allclose(batched["commanded_input"][0], info["commanded_input"])
+        assert np.max(np.abs(batched["state"][0] - info["state"])) < BOUND, k
+    assert info["valve_impulse_n_s"].min() > 1.0  # every valve fired
+    env.close()
+
+
 def test_with_noise_on_the_statistics_agree():
     """Sensor noise, dropouts and latency on: the dropout rate and the measurement error's
     spread of 32 batched platforms against 32 pymunk envs, same inputs."""
@@ -164,15 +197,18 @@ def test_a_seed_reproduces_the_batched_run_bit_for_bit():
     assert data_equivalence(runs[0], runs[1], exact=True)
 
 
-def test_the_learning_stack_runs_batched_with_the_same_semantics():
+@pytest.mark.parametrize("platform", [PARAMS, CALIBRATED], ids=["reacsa", "calibrated"])
+def test_the_learning_stack_runs_batched_with_the_same_semantics(platform):
     """Noise off, one floor and start: the batched learning env and `make_learning_env` give
-    the same observations, rewards and episode ends decision by decision, shield on."""
+    the same observations, rewards and episode ends decision by decision, shield on; on a
+    calibrated file too (the estimator's input and the shield use its valves)."""
     heightmap = random_heightmap(PARAMS.floor, np.random.default_rng(8))
     options = {"start_state": STARTS[1], "floor": heightmap}
     decisions = 300
     actions = random_inputs(2, decisions, 1, duty=0.4)[:, 0]
-    batched_env = LearningVectorEnv(num_envs=1, speed_limit_m_s=0.05, sensor_noise=False)
-    env = make_learning_env(speed_limit_m_s=0.05, sensor_noise=False)
+    kwargs = {"speed_limit_m_s": 0.05, "sensor_noise": False, "platform": platform}
+    batched_env = LearningVectorEnv(num_envs=1, **kwargs)
+    env = make_learning_env(**kwargs)
     batched, _ = batched_env.reset(seed=0, options=options)
     single, _ = env.reset(seed=0, options=options)
     shielded = 0
@@ -204,6 +240,19 @@ def test_randomization_levels_draw_per_platform(level):
     assert np.all(failed == (1 if level == 3 else 0))
     noise = envs.simulation.sensors.std[:, 0] ** 2 / PARAMS.sensors.pose_position_variance_m2
     assert 0.5 <= noise.min() < 0.7 and 1.8 < noise.max() <= 2.0
+
+
+@pytest.mark.parametrize("level", [0, 1])
+def test_randomization_draws_around_the_files_valve_thrusts(level):
+    envs = LearningVectorEnv(num_envs=256, level=level, platform=CALIBRATED)
+    envs.reset(seed=0)
+    thrust = envs.simulation.physics.valves.thrust_n
+    calibrated = np.array(CALIBRATED.thrusters.valve_thrust_n)
+    if level == 0:
+        np.testing.assert_array_equal(thrust, np.tile(calibrated, (256, 1)))
+    else:  # the mean of 256 draws of spread 0.7 N: within 0.2 N of each valve's own
+        np.testing.assert_allclose(thrust.mean(axis=0), calibrated, atol=0.2)
+        assert thrust.std(axis=0).min() > 0.5
 
 
 def test_every_platform_gets_its_own_floor_map_each_episode():

@@ -1,12 +1,14 @@
 """The physics of N platforms stepped at once with array operations.
 
 The same model as `ff_gym.physics.PlatformPhysics`, step for step: valve commands latched
-per slot and shifted by the valve delay (fractional steps give fractional thrust), each
-platform's own per-valve thrusts, optional decay on long pulses; the wheel's torque limit,
-no torque past rated speed and optional friction; the slope force ``-m g grad h`` from each
-platform's own heightmap (gradient on the grid, bilinear, clamped at the edges, taken at the
-step's start position); disturbance impulses spread over their step; and the body moved by
-`ff_gym.rigid_body.step_rigid_body` on arrays. Every array's first axis is the platform.
+per slot and shifted by the valve delay (`ff_gym.physics.valve_delay_s`: the platform
+file's plus the option's; fractional steps give fractional thrust), each platform's own
+per-valve thrusts (the file's ``thrust_per_valve_n`` until a reset sets others), optional
+decay on long pulses; the wheel's torque limit, no torque past rated speed and optional
+friction; the slope force ``-m g grad h`` from each platform's own heightmap (gradient on
+the grid, bilinear, clamped at the edges, taken at the step's start position); disturbance
+impulses spread over their step; and the body moved by `ff_gym.rigid_body.step_rigid_body`
+on arrays. Every array's first axis is the platform.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.floor import Heightmap, HeightmapError
 from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams
-from ff_gym.physics import PhysicsOptions
+from ff_gym.physics import PhysicsOptions, valve_delay_s
 from ff_gym.rigid_body import step_rigid_body
 
 
@@ -98,13 +100,13 @@ class BatchedValves:
         self.params = params.thrusters
         self.dt = physics_dt_s
         self.options = options
-        delay_steps = options.valve_delay_s / physics_dt_s
+        delay_steps = valve_delay_s(self.params, options) / physics_dt_s
         self._delay_whole = math.floor(delay_steps + 1e-9)
         self._delay_fraction = max(delay_steps - self._delay_whole, 0.0)
         n = self.params.count
         self._history = np.zeros((self._delay_whole + 2, count, n), dtype=bool)
         self._newest = 0  # index of the newest entry of the history ring
-        self.thrust_n = np.full((count, n), self.params.nominal_thrust_n)
+        self.thrust_n = np.tile(np.array(self.params.thrust_per_valve_n), (count, 1))
         self.commanded = np.zeros((count, n), dtype=bool)
         self.open_duration_s = np.zeros((count, n))
         self.open_time_s = np.zeros((count, n))
@@ -114,9 +116,10 @@ class BatchedValves:
         self._fractions = np.zeros((count, n))  # each valve's open share of this step
         self._changed = True  # a command or reset since the last step: recompute the thrusts
 
-    def reset(self, index: np.ndarray, thrust_n: np.ndarray) -> None:
-        """Close the valves of platforms `index`, zero their accounting, set their thrusts."""
-        self.thrust_n[index] = thrust_n
+    def reset(self, index: np.ndarray, thrust_n: np.ndarray | None = None) -> None:
+        """Close the valves of platforms `index`, zero their accounting, set their thrusts
+        (N, (len(index), n); None: the platform file's ``thrust_per_valve_n``)."""
+        self.thrust_n[index] = self.params.thrust_per_valve_n if thrust_n is None else thrust_n
         self._history[:, index] = False
         for array in (self.commanded, self.open_duration_s, self.open_time_s, self.impulse_n_s):
             array[index] = False if array.dtype == bool else 0.0

@@ -19,9 +19,10 @@ import numpy as np
 from ff_gym.env import FloatingPlatformEnv, floor_fence, progress_potential, step_reward
 from ff_gym.floor import floor_grid_origin, random_floor_heights
 from ff_gym.geometry import wrap_angle
+from ff_gym.physics import PhysicsOptions
 from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant, resolve_floor
 from ff_gym.tasks import TaskErrors, task_errors
-from ff_gym.vector.physics import BatchedPhysics, impulse_table
+from ff_gym.vector.physics import BatchedPhysics, BatchedValves, impulse_table
 from ff_gym.vector.sensors import BatchedSensors
 
 
@@ -36,8 +37,9 @@ class SimulationStep(NamedTuple):
     success: np.ndarray  # (count,) bool: inside the success set
     off_floor: np.ndarray  # (count,) bool
     errors: TaskErrors  # arrays (count,) each
-    commanded_input: np.ndarray  # (count, 1 + n): torque commanded, nominal thrust x latched
-    # (the simulation's own array, overwritten by the next step: copy to keep it)
+    commanded_input: np.ndarray  # (count, 1 + n): torque commanded and each valve's thrust as
+    # the platform file models it (`ff_gym.physics.CommandedInput`, batched); the
+    # simulation's own array, overwritten by the next step: copy to keep it
 
 
 class BatchedSimulation:
@@ -93,7 +95,9 @@ class BatchedSimulation:
         self._potential = np.zeros(count)
         self.latched = np.zeros((count, params.thrusters.count), dtype=bool)
         self._commanded = np.zeros((count, 1 + params.thrusters.count))
-        self._nominal_thrust = params.thrusters.nominal_thrust_n
+        # The valves as the platform file models them (the estimator's input).
+        self._modelled_valves = BatchedValves(params, count, self.dt, PhysicsOptions())
+        self._modelled_thrust: np.ndarray | None = None  # its last array, copied to _commanded
 
     @property
     def step_index(self) -> np.ndarray:
@@ -122,8 +126,9 @@ class BatchedSimulation:
 
         Draws from `rng` in the pymunk plant's order: floor maps (``floor="random"``), the
         task's starts (unless ``starts`` (k, 7) are given), the thrust spread (when the
-        physics option is on and no ``valve_thrust_n`` (k, n) is given), the first samples.
-        ``floor=None`` gives the default map; scales default to 1.
+        physics option is on and no ``valve_thrust_n`` (k, n) is given: around the platform
+        file's ``thrust_per_valve_n``), the first samples. ``floor=None`` gives the default
+        map; scales default to 1.
         """
         index = np.asarray(index, dtype=np.intp)
         k = len(index)
@@ -142,7 +147,7 @@ class BatchedSimulation:
             starts = np.array([self.task.sample_start(rng, wheel_speed) for _ in range(k)])
         thrusters = params.thrusters
         if valve_thrust_n is None:
-            valve_thrust_n = np.full((k, thrusters.count), thrusters.nominal_thrust_n)
+            valve_thrust_n = np.tile(np.array(thrusters.thrust_per_valve_n), (k, 1))
             if self.physics_options.thrust_spread:
                 spread = thrusters.thrust_spread_n * rng.standard_normal((k, thrusters.count))
                 valve_thrust_n = np.maximum(valve_thrust_n + spread, 0.0)
@@ -157,6 +162,7 @@ class BatchedSimulation:
         )
         self._set_goals(index, goals)
         self.latched[index] = False
+        self._modelled_valves.reset(index)
         self._commanded[index] = 0.0
         true = np.asarray(starts, dtype=float)[:, [0, 1, 2, 6]]
         self.sensors.reset(rng, index, true, ones if noise_scale is None else noise_scale)
@@ -181,10 +187,14 @@ class BatchedSimulation:
         physics = self.physics
         latch = physics.steps % self.steps_per_slot == 0
         physics.valves.command(latch, valves)
+        self._modelled_valves.command(latch, valves)
         if latch.any():
             self.latched[latch] = valves[latch]
-            self._commanded[latch, 1:] = valves[latch] * self._nominal_thrust
         self._commanded[:, 0] = torque_nm
+        thrust = self._modelled_valves.advance()
+        if thrust is not self._modelled_thrust:  # the same array until a thrust changes
+            self._modelled_thrust = thrust
+            self._commanded[:, 1:] = thrust
         physics.step(torque_nm)
         state = physics.state
         x, y = state[0], state[1]
