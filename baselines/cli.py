@@ -61,10 +61,14 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
 
 
 def stack_config(args: argparse.Namespace) -> StackConfig:
-    """The reference stack from --follower, --disturbance-feedforward and --modulation."""
+    """The reference stack from --follower, --disturbance-feedforward, --modulation and
+    --floor-feedforward."""
     feedforward = {"auto": None, "on": True, "off": False}[args.disturbance_feedforward]
     modulation = None if args.modulation == "auto" else args.modulation
-    return StackConfig(args.follower, feedforward, modulation)
+    return StackConfig(args.follower, feedforward, modulation, args.floor_feedforward)
+
+
+TILTED_FLOOR = "tilted"  # --floor tilted: a plane with the platform file's floor.tilt
 
 
 def floor_spec(args: argparse.Namespace) -> experiments.Floor:
@@ -78,6 +82,8 @@ def floor_spec(args: argparse.Namespace) -> experiments.Floor:
     if not isinstance(args.floor, Path):
         if args.floor_spacing is not None or args.floor_allow_steep:
             args.parser.error("--floor-spacing and --floor-allow-steep go with --floor PATH")
+        if args.floor == TILTED_FLOOR:
+            return {"tilt": list(load_platform(args.platform).floor.tilt)}
         return args.floor
     if args.floor_spacing is None:
         args.parser.error("--floor PATH needs --floor-spacing M (the map's grid spacing)")
@@ -105,9 +111,10 @@ def add_floor_arguments(command: argparse.ArgumentParser) -> None:
         "--floor",
         type=floor_choice,
         default="random",
-        metavar="{random,flat,PATH}",
-        help="random: the seeded uneven map; flat; or a measured map, a .npy or .csv of "
-        "heights in m, rows y, columns x (docs/floor_maps.md)",
+        metavar="{random,flat,tilted,PATH}",
+        help="random: the seeded uneven map; flat; tilted: a plane with the platform file's "
+        "floor.tilt; or a measured map, a .npy or .csv of heights in m, rows y, columns x "
+        "(docs/floor_maps.md)",
     )
     command.add_argument(
         "--floor-seed",
@@ -133,8 +140,8 @@ def add_floor_arguments(command: argparse.ArgumentParser) -> None:
 
 
 def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
-    """--follower, --disturbance-feedforward, --modulation (`stack_config`) and, unless told not to,
-    --thrust-spread (a simulation option)."""
+    """--follower, --disturbance-feedforward, --modulation, --floor-feedforward
+    (`stack_config`) and, unless told not to, --thrust-spread (a simulation option)."""
     command.add_argument(
         "--follower",
         choices=tuple(FOLLOWERS),
@@ -160,6 +167,12 @@ def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = 
         "(auto: the follower's default, "
         + ", ".join(f"{entry.modulation} for {name}" for name, entry in FOLLOWERS.items())
         + ")",
+    )
+    command.add_argument(
+        "--floor-feedforward",
+        action="store_true",
+        help="cancel the platform file's floor tilt (floor.tilt, e.g. identified) as a known "
+        "force; the disturbance feed-forward's estimate supersedes it",
     )
     if not thrust_spread:
         return
@@ -312,13 +325,15 @@ def out_dir(text: str) -> Path:
 
 
 def floor_choice(text: str) -> str | Path:
-    """argparse type: one of `experiments.FLOORS`, or an existing .npy or .csv map file."""
-    if text in experiments.FLOORS:
+    """argparse type: one of `experiments.FLOORS`, ``tilted``, or an existing .npy or .csv
+    map file."""
+    if text in (*experiments.FLOORS, TILTED_FLOOR):
         return text
     path = Path(text)
     if path.suffix not in (".npy", ".csv"):
         raise argparse.ArgumentTypeError(
-            f"expected {', '.join(experiments.FLOORS)} or a .npy/.csv map file, got {text!r}"
+            f"expected {', '.join(experiments.FLOORS)}, {TILTED_FLOOR} or a .npy/.csv map "
+            f"file, got {text!r}"
         )
     if not path.is_file():
         raise argparse.ArgumentTypeError(f"{path} is not a file")

@@ -13,6 +13,7 @@ without one, and an episode of a single step still gives a figure.
                    params.wheel.rated_speed_rad_s)
     plot_montecarlo(logs, "montecarlo.png", params.floor.size_m)
     plot_stabilize(controlled, uncontrolled, "stabilize.png", params.floor.size_m)
+    plot_replay(replay, "out/replay")  # a flight log against its re-simulation (PNG + PDF)
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
 from baselines.episode import EpisodeLog
+from ff_gym.replay import Replay
 
 DPI = 120
 FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {
@@ -38,6 +40,8 @@ FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {
     "actuation": (12.0, 7.5),
     "montecarlo": (13.0, 8.0),
     "stabilize": (12.0, 9.0),
+    "replay_track": (6.0, 6.0),
+    "replay_series": (12.0, 10.0),
 }
 LOG_FLOOR = 1e-4  # smallest distance (m) or speed (m/s) drawn on a log axis
 YAW_LINEAR_DEG = 1.0  # yaw errors within this are drawn linearly, beyond on a log scale
@@ -425,3 +429,58 @@ def plot_stabilize(
     distance_ax.legend(loc="lower right", fontsize="small")
     yaw_ax.set_xlabel("time (s)")
     return _save(figure, path)
+
+
+def plot_replay(replay: Replay, out: str | Path) -> list[Path]:
+    """A flight log against its re-simulation (`ff_gym.replay.replay`): the ground track
+    (``replay_track``) and, over time, x, y, yaw, their rates, the wheel speed and the
+    position and yaw residuals with the sensor noise (``replay_series``); PNG and PDF."""
+    out = Path(out)
+    record, states = replay.record, replay.states
+    times = record.times_s
+    logged = {"color": "0.4", "linewidth": 0.8, "label": "logged"}
+    simulated = {"color": "C0", "linewidth": 1.2, "label": f"simulated ({replay.params.name})"}
+    figure = _new_figure("replay_track")
+    ax = figure.add_subplot()
+    ax.plot(record.pose[:, 0], record.pose[:, 1], **logged)
+    ax.plot(states[:, 0], states[:, 1], **simulated)
+    ax.set(xlabel="x (m)", ylabel="y (m)", aspect="equal", title="ground track")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    paths = _save_both(figure, out / "replay_track")
+    figure = _new_figure("replay_series")
+    axes = figure.subplots(4, 2, sharex=True).T.ravel()
+    rows = (
+        ("x (m)", record.pose[:, 0], states[:, 0]),
+        ("y (m)", record.pose[:, 1], states[:, 1]),
+        ("yaw (rad)", record.pose[:, 2], states[:, 2]),
+        ("wheel speed (rad/s)", record.wheel_speed_rad_s, replay.wheel_speed_rad_s),
+        ("x rate (m/s)", replay.logged_velocities[:, 0], states[:, 3]),
+        ("y rate (m/s)", replay.logged_velocities[:, 1], states[:, 4]),
+        ("yaw rate (rad/s)", replay.logged_velocities[:, 2], states[:, 5]),
+    )
+    for ax, (label, log_values, sim_values) in zip(axes, rows):
+        ax.plot(times, log_values, **logged)
+        ax.plot(times, sim_values, **simulated)
+        ax.set_ylabel(label)
+    axes[0].legend(loc="best", fontsize="small")
+    ax = axes[-1]
+    noise = replay.summary()["residuals"]
+    ax.plot(times, replay.position_residual_m, color="C3", linewidth=0.8, label="position (m)")
+    ax.plot(times, np.abs(replay.yaw_residual_rad), color="C2", linewidth=0.8, label="|yaw| (rad)")
+    ax.axhline(noise["position_m"]["noise_rms"], color="C3", linestyle=":", label="noise rms")
+    ax.set_ylabel("residual")
+    ax.set_yscale("log")
+    ax.legend(loc="best", fontsize="small")
+    for ax in axes:
+        _time_axis(ax, float(times[0]), float(times[-1]))
+    for ax in axes[3::4]:
+        ax.set_xlabel("time (s)")
+    return paths + _save_both(figure, out / "replay_series")
+
+
+def _save_both(figure: Figure, stem: Path) -> list[Path]:
+    """`figure` as ``stem.png`` (at DPI) and ``stem.pdf``; released after."""
+    pdf = stem.with_suffix(".pdf")
+    figure.savefig(pdf, format="pdf")
+    return [pdf, _save(figure, stem.with_suffix(".png"))]

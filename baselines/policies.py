@@ -19,6 +19,7 @@ agent's name (a directory under ``baselines/agents``) or an agent directory.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Protocol
@@ -31,6 +32,7 @@ from baselines.trajectory import Trajectory
 from ff_gym.actions import ContinuousActions
 from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import StateEstimator
+from ff_gym.physics import CommandedInput
 from ff_gym.wrappers import (
     ValveShield,
     estimate_bounds,
@@ -98,11 +100,12 @@ class AgentPolicy:
 
     the `StateEstimator` on the nominal platform, reset from the first measurement and
     stepped every env step with the input this policy commanded (the torque as the env's
-    action form decodes it, nominal thrust for each valve it opened) and the measurement
-    (a measurement equal to the previous one bit for bit is a dropped sample); one
-    decision at every valve slot's start, held for the slot, from the clipped estimated
-    observation, relative to the goal, normalized, deterministic; the `ValveShield` when
-    the agent was trained with a speed limit.
+    action form decodes it, the valves it opened as the platform file models them:
+    `ff_gym.physics.CommandedInput`, as the env's ``info["commanded_input"]``) and the
+    measurement (a measurement equal to the previous one bit for bit is a dropped
+    sample); one decision at every valve slot's start, held for the slot, from the
+    clipped estimated observation, relative to the goal, normalized, deterministic; the
+    `ValveShield` when the agent was trained with a speed limit.
     """
 
     def __init__(self, agent: SavedAgent, env: Any, name: str):
@@ -123,8 +126,7 @@ class AgentPolicy:
         self._shield = None if limit is None else ValveShield(nominal, limit)
         self._steps_per_slot = nominal.rates.steps_per_valve_slot
         self._slot_s = self._steps_per_slot * base.dt
-        self._nominal_thrust = nominal.thrusters.nominal_thrust_n
-        self._commanded = np.zeros(1 + nominal.thrusters.count)
+        self._input = CommandedInput(nominal)
         self._stats = ShieldStats()
 
     @classmethod
@@ -147,6 +149,7 @@ class AgentPolicy:
     def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
         measured = observation[:MEASUREMENT_SIZE]
         self.estimator.reset(measured)
+        self._input.reset()
         self._previous = measured.tolist()
         self._step = 0
         self._stats = ShieldStats()
@@ -155,11 +158,13 @@ class AgentPolicy:
         measured = observation[:MEASUREMENT_SIZE]
         if self._step > 0:
             values = measured.tolist()
-            self.estimator.step(measured, self._commanded, fresh=values != self._previous)
+            self.estimator.step(measured, self._input.value, fresh=values != self._previous)
             self._previous = values
-        if self._step % self._steps_per_slot == 0:
+        slot_start = self._step % self._steps_per_slot == 0
+        if slot_start:
             self._decide(observation)
         self._step += 1
+        self._input.step(self._torque_nm, self._valves if slot_start else None)
         return self._action
 
     def _decide(self, observation: np.ndarray) -> None:
@@ -168,9 +173,7 @@ class AgentPolicy:
         if self._shield is not None:
             action, shielded = self._shield.apply(self.action_form, action, estimated)
             self._stats.valve_time_shielded_s += self._slot_s * int(np.sum(shielded))
-        torque_nm, valves = self.action_form.decode(action)
-        self._commanded[0] = torque_nm
-        self._commanded[1:] = np.array(valves) * self._nominal_thrust
+        self._torque_nm, self._valves = self.action_form.decode(action)
         self._action = action
 
 
@@ -193,7 +196,7 @@ def load_policy(
     if name == "reference":
         stack = stack or PAPER_STACK
         if follower:
-            stack = StackConfig(follower, stack.disturbance_feedforward, stack.modulation)
+            stack = dataclasses.replace(stack, follower=follower)
         return stack.policy(env, trajectory)
     if trajectory is not None:
         raise ValueError(f"policy {spec!r} is an agent: it follows no given trajectory")

@@ -14,9 +14,10 @@ It reads only what the sensors give (the observation's measured pose and wheel s
 and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-B, fig. 2):
 
 1. the estimator (`ff_gym.estimation.StateEstimator`) predicts with the input it
-   commanded on the previous step and corrects with the new measurement; a measurement
-   equal to the previous one bit for bit is taken as a dropped sample (noisy sensors
-   never repeat exactly) and only predicted over;
+   commanded on the previous step, as the platform file models it (each valve's thrust
+   and delay, `ff_gym.physics.CommandedInput`), and corrects with the new measurement; a
+   measurement equal to the previous one bit for bit is taken as a dropped sample (noisy
+   sensors never repeat exactly) and only predicted over;
 2. the follower (`baselines.followers`: TVLQR by default, ``follower="tvlqr"``) gives the
    continuous input about the plan from x_fb, the estimate plus the velocity change the
    modulator still owes: B(theta) times each valve's integrator (desired minus
@@ -29,7 +30,10 @@ and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-
    says; off for TVLQR, the paper's stack has none) the estimator is
    `ff_gym.disturbance_estimation.DisturbanceEstimator` and the follower gets its
    estimated force and torque (the floor's slope, valve mismatch): TVLQR adds the thrust
-   that cancels it, the MPC takes it into its prediction;
+   that cancels it, the MPC takes it into its prediction. Without it, the floor
+   feed-forward (``floor_feedforward``, off in the paper's stack) gives the follower the
+   slope force of the platform file's floor tilt (``floor.tilt``, e.g. identified by
+   ``ff-gym identify``) as a known disturbance;
 3. the wheel gets its torque every step (clipped to its limit); at the start of each
    valve slot the thrust commands, with negative ones moved to the co-located opposite
    valve (`baselines.modulator.redistribute_negative_thrust`), go through the
@@ -65,6 +69,8 @@ from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world
 from ff_gym.model import STATE_DIM, PlatformModel
+from ff_gym.params import PlatformParams
+from ff_gym.physics import CommandedInput
 from ff_gym.tasks import SuccessThresholds, task_errors
 
 MODULATIONS = ("valve", "wrench")  # per-valve Sigma-Delta (paper), or jointly in wrench space
@@ -75,11 +81,14 @@ class StackConfig:
     """How the reference stack is assembled: the follower (a name in
     `baselines.followers.FOLLOWERS`; "tvlqr" is the paper's), the disturbance feed-forward
     and the modulation ("valve": per-valve Sigma-Delta, the paper's; "wrench":
-    `baselines.modulator.WrenchModulator`). None means the follower's registered default."""
+    `baselines.modulator.WrenchModulator`). None means the follower's registered default.
+    ``floor_feedforward``: cancel the platform file's floor tilt as a known force (when
+    the disturbance feed-forward is off; its estimate includes the floor)."""
 
     follower: str = "tvlqr"
     disturbance_feedforward: bool | None = None
     modulation: str | None = None
+    floor_feedforward: bool = False
 
     def __post_init__(self) -> None:
         follower_entry(self.follower)
@@ -109,6 +118,7 @@ class StackConfig:
             disturbance_feedforward=self.disturbance_feedforward,
             modulation=self.modulation,
             trajectory=trajectory,
+            floor_feedforward=self.floor_feedforward,
         )
 
     def describe(self) -> dict[str, Any]:
@@ -117,10 +127,19 @@ class StackConfig:
             "follower": self.follower,
             "disturbance_feedforward": self.feedforward,
             "modulation": self.modulator,
+            "floor_feedforward": self.floor_feedforward,
         }
 
 
 PAPER_STACK = StackConfig()  # the paper's: TVLQR, no disturbance feed-forward
+
+
+def floor_wrench(params: PlatformParams) -> tuple[float, float, float]:
+    """The slope force (N, world frame) of the platform file's floor tilt on the body,
+    ``-m g grad h``, and no torque: the floor feed-forward's known disturbance."""
+    weight = params.body.mass_kg * params.floor.gravity_m_s2
+    slope_x, slope_y = params.floor.tilt
+    return (-weight * slope_x, -weight * slope_y, 0.0)
 
 
 def hold_trajectory(state: np.ndarray, model: PlatformModel, duration_s: float = 1.0) -> Trajectory:
@@ -157,6 +176,7 @@ class ReferencePolicy:
         follower_settings: Any = None,
         modulation: str | None = None,
         trajectory: Trajectory | None = None,
+        floor_feedforward: bool = False,
     ):
         base = env.unwrapped
         self.params = params = base.params
@@ -169,7 +189,9 @@ class ReferencePolicy:
         self.dt = base.dt
         self.model = PlatformModel(params)
         self.planner = cached_planner(params, planner_settings or PlannerSettings())
-        self.stack = stack = StackConfig(follower, disturbance_feedforward, modulation)
+        self.stack = stack = StackConfig(
+            follower, disturbance_feedforward, modulation, floor_feedforward
+        )
         entry = follower_entry(follower)
         self._make_follower = entry.factory
         self.follower_settings = follower_settings or entry.settings()
@@ -180,12 +202,13 @@ class ReferencePolicy:
             if disturbance_feedforward
             else StateEstimator(params, estimator_tuning)
         )
+        self._known_wrench = floor_wrench(params) if floor_feedforward else NO_WRENCH
         self.success = success or SuccessThresholds()
         self.quantization_feedback = quantization_feedback
         self._base = base  # its task, this episode's (a reset may give it a new reference)
         self._given_trajectory = trajectory
         thrusters = params.thrusters
-        self._nominal_thrust = thrusters.nominal_thrust_n
+        self._input = CommandedInput(params)
         self._torque_limit = params.wheel.torque_limit_nm
         self._steps_per_slot = params.rates.steps_per_valve_slot
         self._redistribute = ThrustRedistribution.for_platform(params)
@@ -244,7 +267,7 @@ class ReferencePolicy:
         self._step = 0
         self._previous_measurement = measured.tolist()
         self._owed_velocity = [0.0, 0.0, 0.0]
-        self._commanded = np.zeros(self.model.input_dim)
+        self._input.reset()
         self._valves = (False,) * self.params.thrusters.count
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
@@ -255,7 +278,7 @@ class ReferencePolicy:
         measured_values = measured.tolist()
         if self._step > 0:
             fresh = measured_values != self._previous_measurement
-            self.estimator.step(measured, self._commanded, fresh=fresh)
+            self.estimator.step(measured, self._input.value, fresh=fresh)
         self._previous_measurement = measured_values
         state = self.estimator.state
         if self.quantization_feedback:
@@ -264,13 +287,18 @@ class ReferencePolicy:
             state[4] += owed_y
             state[5] += owed_yaw_rate
         t = self._step * self.dt
-        wrench = self.estimator.disturbance_wrench if self.disturbance_feedforward else NO_WRENCH
+        wrench = (
+            self.estimator.disturbance_wrench
+            if self.disturbance_feedforward
+            else self._known_wrench
+        )
         command = self.follower.control(t, state, wrench)
         torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
-        if self._step % self._steps_per_slot == 0:
+        slot_start = self._step % self._steps_per_slot == 0
+        if slot_start:
             self._start_slot(command)
         self._step += 1
-        self._commanded[0] = torque
+        self._input.step(torque, self._valves if slot_start else None)
         action = self._slot_action.copy()  # the valves are held for the slot
         action[0] = torque / self._torque_limit
         return action
@@ -279,8 +307,6 @@ class ReferencePolicy:
         """Modulate the valves for the slot that starts now, and hold them."""
         thrust = self._redistribute(command[1:])
         self._valves = self.modulator.step(thrust)
-        self._commanded[1:] = self._valves
-        self._commanded[1:] *= self._nominal_thrust
         self._slot_action = self.action_form.encode(0.0, self._valves)
         # The velocity the modulator still owes (desired minus delivered impulse), as a
         # body wrench impulse rotated to the world at the current yaw; once per slot.

@@ -11,7 +11,8 @@ one entry there.
   (`GoalPoseTask.for_floor`; on REACSA the paper's x~U[-2,2], y~U[-4,4]), theta~U[-pi,pi];
   goal the origin at rest. Ends (terminated) on entering the success set.
 - `StabilizeTask`: start at rest at a pose, the paper's impulse at t = 0, hold the pose.
-  Never ends on success; the time limit truncates it.
+  Never ends on success; the time limit truncates it. Task ``hold`` is the same without
+  the impulse (station keeping, and the identification maneuvers of ``ff-gym excite``).
 - `TrackingTask`: follow a given trajectory (times, states), cubic between samples, the
   last state held after the end. Truncated `settle_s` after the trajectory ends.
 
@@ -150,10 +151,11 @@ class GoalPoseTask(_PoseTask):
 
 @dataclass(frozen=True)
 class StabilizeTask(_PoseTask):
-    """Hold a pose at rest against a disturbance (the paper's impulse by default)."""
+    """Hold a pose at rest against a disturbance (the paper's impulse by default; None:
+    none)."""
 
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    disturbance: Disturbance = field(default_factory=ImpulseDisturbance.paper)
+    disturbance: Disturbance | None = field(default_factory=ImpulseDisturbance.paper)
     name: str = "stabilize"
     terminate_on_success: bool = False
     random_start: bool = False
@@ -166,7 +168,7 @@ class StabilizeTask(_PoseTask):
         return as_state(self.pose, "goal", wheel_speed)
 
     def disturbances(self) -> list[Disturbance]:
-        return [self.disturbance]
+        return [] if self.disturbance is None else [self.disturbance]
 
     def end_time_s(self) -> float:
         return math.inf
@@ -322,6 +324,7 @@ def as_reference(reference: Any, wheel_speed_rad_s: float) -> ReferenceTrajector
 TASKS: dict[str, Callable[[PlatformParams, Any], Task]] = {
     "goal": lambda params, reference: GoalPoseTask.for_floor(params.floor),
     "stabilize": lambda params, reference: StabilizeTask(),
+    "hold": lambda params, reference: StabilizeTask(disturbance=None, name="hold", episode_s=600.0),
     "tracking": lambda params, reference: TrackingTask(
         as_reference(reference, params.wheel.start_speed_rad_s)
     ),

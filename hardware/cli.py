@@ -1,4 +1,5 @@
-"""The hardware subcommands of ``ff-gym``: ``emulate`` and ``deploy``.
+"""The hardware subcommands of ``ff-gym``: ``emulate``, ``deploy``, ``excite``, ``replay``,
+``identify`` and ``make-test-certs``.
 
 Registered through the ``ff_gym.commands`` entry-point group (see `baselines.cli`).
 """
@@ -33,7 +34,7 @@ def _deploy(args: argparse.Namespace) -> None:
 
 def register(commands: Any) -> None:
     """Add ``emulate`` and ``deploy`` to the ``ff-gym`` subparsers."""
-    from baselines.cli import add_stack_arguments, out_dir, platform_file
+    from baselines.cli import add_floor_arguments, add_stack_arguments, out_dir, platform_file
     from hardware.deploy import positive_seconds
     from hardware.emulator import build_parser
 
@@ -66,11 +67,14 @@ def register(commands: Any) -> None:
         deploy.add_argument(
             name, type=float, nargs=3, default=default, metavar=POSE_METAVAR, help=text
         )
+    add_floor_arguments(deploy)
+    deploy.set_defaults(floor="flat")
     deploy.add_argument(
-        "--floor",
-        choices=("random", "flat"),
-        default="flat",
-        help="the emulator's floor (--target emulator only)",
+        "--emulator-platform",
+        type=platform_file,
+        default=None,
+        help="the platform the emulator emulates (--target emulator; default: --platform): "
+        "a hidden truth the policy's --platform file may not match",
     )
     deploy.add_argument(
         "--max-seconds",
@@ -87,7 +91,31 @@ def register(commands: Any) -> None:
         help="folder for summary.json, trace.npz and the MCAP log",
     )
     deploy.set_defaults(func=_deploy)
+    _register_excite(commands)
+    from hardware.log_commands import register as register_log_commands
+
+    register_log_commands(commands)
     _register_make_test_certs(commands)
+
+
+def _excite(args: argparse.Namespace) -> None:
+    from hardware.excite import print_result, run_excite
+
+    print_result(*run_excite(args))
+
+
+def _register_excite(commands: Any) -> None:
+    """Add ``excite`` (hardware.excite) to the ``ff-gym`` subparsers."""
+    from hardware.excite import add_arguments
+
+    excite = commands.add_parser(
+        "excite",
+        help="the identification maneuver, logged to MCAP (sim, emulator or the lab)",
+        description="Example: ff-gym excite --target sim --platform truth.toml --floor tilted "
+        "--out out/excite",
+    )
+    add_arguments(excite)
+    excite.set_defaults(func=_excite)
 
 
 def _make_test_certs(args: argparse.Namespace) -> None:

@@ -31,7 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -59,12 +59,13 @@ def free_port() -> int:
 def emulator_process(
     port: int,
     start: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    floor: str = "flat",
+    floor: Sequence[str] = ("--floor", "flat"),
     platform: Path | None = None,
     config: Path | None = None,
 ) -> Iterator[subprocess.Popen]:
     """The emulator in its own process, the router on ``127.0.0.1:port`` (with `config`'s
-    link settings, e.g. security on); stopped after. A start failure raises RuntimeError
+    link settings, e.g. security on), emulating `platform` on the floor its `floor`
+    options give (`floor_arguments`); stopped after. A start failure raises RuntimeError
     with the emulator's own last line."""
     command = [
         sys.executable,
@@ -74,8 +75,7 @@ def emulator_process(
         str(port),
         "--start",
         *(str(v) for v in start),
-        "--floor",
-        floor,
+        *floor,
         *(["--platform", str(platform)] if platform is not None else []),
         *(["--config", str(config)] if config is not None else []),
     ]
@@ -224,8 +224,25 @@ def checklist(env: HardwareFloatingPlatformEnv, policy: str, target: str) -> str
     return "\n".join(lines)
 
 
-def run_deploy(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
-    """Run one episode; returns the summary and the exit status (see the module docstring)."""
+def floor_arguments(args: argparse.Namespace) -> list[str]:
+    """The emulator's floor options from the command's own (`baselines.cli.floor_spec`)."""
+    options = ["--floor", str(args.floor)]
+    if args.floor_seed is not None:
+        options += ["--floor-seed", str(args.floor_seed)]
+    if args.floor_spacing is not None:
+        options += ["--floor-spacing", str(args.floor_spacing)]
+    if args.floor_allow_steep:
+        options.append("--floor-allow-steep")
+    return options
+
+
+def run_deploy(
+    args: argparse.Namespace, make_policy: Callable[[Any], Any] | None = None
+) -> tuple[dict[str, Any], int]:
+    """Run one episode; returns the summary and the exit status (see the module docstring).
+    The policy is ``args.policy`` (`baselines.policies.load_policy`), or ``make_policy(env)``
+    if given; ``args.task`` (default the goal task) and ``args.emulator_platform`` (the
+    emulated platform, default ``args.platform``) are optional."""
     stop = SignalStop()  # first: a signal from here on ends the run with its summary
     from baselines.experiments import write_summary
 
@@ -248,7 +265,8 @@ def run_deploy(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
             stack.callback(stop.restore)  # last: after the env has closed its log
             if args.target == "emulator":
                 port = free_port()
-                stack.enter_context(emulator_process(port, start, args.floor, args.platform))
+                emulated = getattr(args, "emulator_platform", None) or args.platform
+                stack.enter_context(emulator_process(port, start, floor_arguments(args), emulated))
                 env_kwargs: dict[str, Any] = {"connect_port": port}
             else:
                 env_kwargs = {"link_config": Path(args.target)}
@@ -257,13 +275,19 @@ def run_deploy(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
                 log_path=log_path,
                 platform=args.platform,
                 max_episode_s=args.max_seconds,
+                task=getattr(args, "task", "goal"),
                 **env_kwargs,
             )
             stack.callback(env.close)
             stop.attach(env)
             summary["mcap_log"] = str(log_path)
             progress = ProgressLine()
-            recorder = RecordingPolicy(load_policy(args.policy, env, stack_config(args)), env)
+            policy = (
+                make_policy(env)
+                if make_policy is not None
+                else load_policy(args.policy, env, stack_config(args))
+            )
+            recorder = RecordingPolicy(policy, env)
             summary.update(recorder.describe())
             print(checklist(env, args.policy, args.target), file=sys.stderr, flush=True)
             log = run_episode(

@@ -4,9 +4,12 @@ It stands in for the lab (motion capture, wheel driver, valve driver) in tests a
 rehearsals: run ``ff-gym emulate`` (or ``python -m hardware.emulator``) in its own process.
 Every physics step (10 ms on REACSA), on absolute deadlines, it steps the simulated plant
 (`ff_gym.simulated_plant.SimulatedPlant`: pymunk, floor, sensors) of the platform file
-given by ``--platform`` and publishes
-the motion-capture pose (``PoseStamped``, the sensors' noise on), the wheel state
-(``JointState``: speed and applied torque) and the valve state it applies.
+given by ``--platform`` on the floor given by ``--floor`` (the hidden truth a controller or
+an identification may not know: each valve's thrust and delay, mass, inertia and wheel
+friction as that file says, friction on) and publishes the motion-capture pose
+(``PoseStamped``, the sensors' noise on), the wheel state (``JointState``: speed and applied
+torque) and the valve state it applies, all stamped with the step's deadline on the wall
+clock (so that samples sit on the physics grid, whatever the scheduling jitter).
 
 Commands are applied as a lab's valve driver must apply them (`hardware.valve_driver`):
 on receipt (valves a command opens mid-slot wait for the slot's end, 100 ms slots on
@@ -34,10 +37,13 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from baselines.cli import add_floor_arguments, floor_spec
 from ff_gym.params import load_platform
+from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import PlantStep
 from ff_gym.simulated_plant import SimulatedPlant
 from hardware import messages
@@ -53,13 +59,15 @@ class PlatformEmulator:
         self,
         config: LinkConfig,
         start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
-        floor: str = "random",
+        floor: Any = "random",
         seed: int = 0,
         platform: str | Path | None = None,
     ):
         self.config = config
         self.params = params = load_platform(platform)
-        self.plant = SimulatedPlant(params, floor)
+        self.plant = SimulatedPlant(
+            params, floor, physics_options=PhysicsOptions(wheel_friction=True)
+        )
         start = (*start_pose, 0.0, 0.0, 0.0, params.wheel.start_speed_rad_s)
         self.plant.reset(np.random.default_rng(seed), start, self.plant.episode_options({}, ()))
         self.dt = params.rates.physics_dt_s
@@ -124,6 +132,7 @@ class PlatformEmulator:
         """Step in real time until `stop`, a signal handler calling it, or `duration_s`."""
         period_ns = int(self.dt * 1e9)
         started = time.monotonic_ns()
+        started_wall = time.time_ns()
         step = 0
         try:
             while not self._stop.is_set() and step * self.dt < duration_s:
@@ -134,7 +143,7 @@ class PlatformEmulator:
                 with self._lock:
                     valves = self.driver.step(time.monotonic_ns())
                     torque = 0.0 if self.driver.latched else self._torque_nm
-                self._publish(self.plant.step(torque, valves), time.time_ns())
+                self._publish(self.plant.step(torque, valves), started_wall + step * period_ns)
                 step += 1
         finally:
             self.plant.stop()
@@ -164,10 +173,20 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--platform", type=Path, default=None, help="platform TOML (default: REACSA's)"
     )
-    parser.add_argument("--start", type=float, nargs=3, default=(0.0, 0.0, 0.0))
-    parser.add_argument("--floor", choices=("random", "flat"), default="random")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--duration-s", type=float, default=math.inf)
+    parser.add_argument(
+        "--start",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 0.0),
+        metavar=("X_M", "Y_M", "YAW_RAD"),
+        help="where the platform starts (m, m, rad)",
+    )
+    add_floor_arguments(parser)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the floor and sensor noise")
+    parser.add_argument(
+        "--duration-s", type=float, default=math.inf, help="stop after this long, s"
+    )
+    parser.set_defaults(parser=parser)
     return parser
 
 
@@ -175,7 +194,8 @@ def run_from_arguments(args: argparse.Namespace) -> None:
     config = load_link_config(args.config)
     if args.listen_port is not None:
         config = config.on_loopback_port(args.listen_port, listen=True)
-    emulator = PlatformEmulator(config, tuple(args.start), args.floor, args.seed, args.platform)
+    floor = floor_spec(args)
+    emulator = PlatformEmulator(config, tuple(args.start), floor, args.seed, args.platform)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: emulator.stop())
     signal.signal(signal.SIGUSR1, lambda *_: emulator.rearm_estop())

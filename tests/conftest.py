@@ -14,7 +14,7 @@ def emulator():
     from hardware.deploy import emulator_process, free_port
 
     port = free_port()
-    with emulator_process(port, START, "flat") as process:
+    with emulator_process(port, START) as process:
         yield port, process
 
 

@@ -158,7 +158,7 @@ def test_montecarlo_runs_on_the_example_floor_map(tmp_path):
     ("floor_argv", "code", "message"),
     [
         (["--floor", "no/such/floor.csv", "--floor-spacing", "0.1"], 2, "is not a file"),
-        (["--floor", "bumpy"], 2, "expected random, flat or a .npy/.csv map file"),
+        (["--floor", "bumpy"], 2, "expected random, flat, tilted or a .npy/.csv map file"),
         (["--floor", str(EXAMPLE_MAP)], 2, "--floor PATH needs --floor-spacing M"),
         (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0"], 2, "must be a number > 0"),
         (["--floor", "flat", "--floor-spacing", "0.1"], 2, "go with --floor PATH"),

@@ -45,6 +45,12 @@ def test_the_reference_policy_reaches_the_goal(tmp_path, capsys):
     assert summary["success"] and summary["end_reason"] == "success"
     assert summary["errors"]["final_position_error_m"] < 0.05
     assert Path(summary["mcap_log"]).stat().st_size > 10_000
+    # the log replays: the emulator's own platform file reproduces it to the sensor noise
+    cli.main(["replay", summary["mcap_log"], "--out", str(tmp_path / "replay")])
+    replay = json.loads(capsys.readouterr().out)
+    assert replay["valve_source"] == "valve_state" and replay["duration_s"] > 2
+    for name in ("position_m", "yaw_rad", "wheel_speed_rad_s"):
+        assert replay["residuals"][name]["rms_over_noise"] < 1.5, name
 
 
 def test_the_shipped_agent_reaches_the_goal_with_the_actions_evaluate_computes(tmp_path):

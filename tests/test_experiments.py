@@ -78,7 +78,7 @@ def test_demo_cli_prints_metrics_and_writes_figures(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["demo", "--floor", "bumpy"], "expected random, flat or a .npy/.csv map file"),
+        (["demo", "--floor", "bumpy"], "expected random, flat, tilted or a .npy/.csv map file"),
         (["montecarlo", "--episodes", "0"], "must be an integer >= 1"),
         (["montecarlo", "--workers", "-3"], "must be an integer >= 1"),
         (["demo", "--seed", "-1"], "a seed must be >= 0"),

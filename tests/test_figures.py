@@ -130,7 +130,7 @@ def pixels_near(path: Path, rgb: tuple[float, float, float], tolerance: float = 
     return int(np.all(np.abs(image - np.array(rgb)) < tolerance, axis=-1).sum())
 
 
-KINDS = sorted(figures.FIGURE_SIZES_IN)
+KINDS = sorted(k for k in figures.FIGURE_SIZES_IN if not k.startswith("replay"))  # test_sim2real
 
 
 @pytest.fixture(scope="module")

@@ -45,19 +45,35 @@ def shielded_agent(tmp_path_factory):
     return directory
 
 
-@pytest.mark.parametrize("level", [0, 3])
-@pytest.mark.parametrize("which", ["shipped", "shielded"])
+CALIBRATION = {
+    "thrusters.valve_thrust_n": [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 7.0, 13.0],
+    "thrusters.valve_delay_s": 0.015,
+}
+
+
+@pytest.mark.parametrize(
+    ("level", "which", "overrides"),
+    [
+        (0, "shipped", None),
+        (0, "shielded", None),
+        (3, "shipped", None),
+        (3, "shielded", None),
+        (3, "shielded", CALIBRATION),
+    ],
+)
 def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
-    level, which, shielded_agent
+    level, which, overrides, shielded_agent
 ):
     """Same seeded episode: the 100 Hz policy and the learning wrappers (estimator, 10 Hz
     decisions, shield, goal-relative observation, normalization) send the env the same
-    actions at every step, and the shield closes the same valve time."""
+    actions at every step, and the shield closes the same valve time; on a calibrated file
+    too (the estimator's input and the shield use its valves' thrusts and delay)."""
     directory = AGENT if which == "shipped" else shielded_agent
     agent = SavedAgent.load(directory)
     limit = agent.config.speed_limit_m_s
     assert (limit is None) == (which == "shipped")
-    stack_env = ActionRecorder(gym.make("FloatingPlatform-v0", max_episode_steps=3000))
+    kwargs = {"max_episode_steps": 3000, "platform_overrides": overrides}
+    stack_env = ActionRecorder(gym.make("FloatingPlatform-v0", **kwargs))
     stack = ValveRateDecisions(EstimatedState(DomainRandomization(stack_env, level)))
     stack = GoalRelativeObservation(stack if limit is None else SpeedShield(stack, limit))
     observation, _ = stack.reset(seed=11)
@@ -67,7 +83,7 @@ def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
         shielded_s += 0.1 * int(np.sum(info.get("valves_shielded", 0)))
         done = terminated or truncated
 
-    policy_env = ActionRecorder(gym.make("FloatingPlatform-v0", max_episode_steps=3000))
+    policy_env = ActionRecorder(gym.make("FloatingPlatform-v0", **kwargs))
     env = DomainRandomization(policy_env, level)
     policy = load_policy(str(directory), env)
     assert isinstance(policy, AgentPolicy)
@@ -107,6 +123,7 @@ def test_the_loader_resolves_every_kind_of_name():
         "follower": "tvlqr",
         "disturbance_feedforward": False,
         "modulation": "valve",
+        "floor_feedforward": False,
     }
     mpc = load_policy("reference:mpc", env)
     assert mpc.describe()["follower"] == "mpc" and mpc.describe()["modulation"] == "wrench"

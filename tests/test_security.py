@@ -57,7 +57,7 @@ def link_files(certs):
 def secure_emulator(link_files):
     """The emulator as the TLS router with access control (the mocap identity); its port."""
     port = free_port()
-    with emulator_process(port, START, "flat", config=link_files["mocap"]):
+    with emulator_process(port, START, config=link_files["mocap"]):
         yield port
 
 
@@ -305,7 +305,7 @@ def test_with_tls_on_a_killed_or_terminated_controller_still_closes_the_valves(
 
 def test_with_tls_on_a_lost_platform_ends_the_episode_within_100_ms(link_files):
     port = free_port()
-    with emulator_process(port, START, "flat", config=link_files["mocap"]) as process:
+    with emulator_process(port, START, config=link_files["mocap"]) as process:
         check_a_lost_platform_ends_the_episode_within_100_ms(
             process, link_config=load_link_config(link_files["controller"]).on_loopback_port(port)
         )

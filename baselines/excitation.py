@@ -1,0 +1,165 @@
+"""The identification maneuver: a policy that makes a platform's parameters observable.
+
+`ExcitationPolicy` acts on the env's observation like every policy (`baselines.policies`),
+so ``ff-gym excite`` runs it unchanged in simulation, on the emulator and on the platform,
+behind every safety bound of the env it runs on. Each valve slot it commands:
+
+- **a hold**: a PD law on the estimated state (the paper's Kalman filter,
+  `ff_gym.estimation.StateEstimator`, predicting with `ff_gym.physics.CommandedInput`)
+  toward a setpoint that visits the corners of a square
+  of side ``square_m`` around the start, ``dwell_s`` at each, with the yaw setpoint
+  alternating by ``yaw_swing_rad``; the commanded acceleration is bounded by
+  ``max_acceleration_m_s2`` and the speed by ``max_speed_m_s``. The wrench goes to the valves
+  as in the reference stack: least-squares thrusts, negative ones moved to the opposite valve
+  (`baselines.modulator.ThrustRedistribution`), Sigma-Delta pulses;
+- **probe pulses**: one valve more for one slot every ``probe_every_slots`` slots, the
+  valves in turn, so that each valve fires alone many times (its thrust, and with the
+  wheel's known torque the mass and inertia, become separable);
+- **a wheel torque square wave**: ``+wheel_torque_nm``, 0, ``-wheel_torque_nm``, 0, each
+  for ``wheel_phase_s``: a known torque on the body (the yaw inertia) and coasting phases
+  (the wheel's friction).
+
+Which parameter each part identifies is in docs/sim2real.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from baselines.modulator import SigmaDeltaModulator, ThrustRedistribution
+from ff_gym.env import MEASUREMENT_SIZE
+from ff_gym.estimation import StateEstimator
+from ff_gym.geometry import world_to_body
+from ff_gym.model import PlatformModel
+from ff_gym.physics import CommandedInput
+
+
+@dataclass(frozen=True)
+class ExcitationSettings:
+    """The maneuver's shape; SI units. See the module docstring."""
+
+    square_m: float = 1.0
+    dwell_s: float = 20.0
+    yaw_swing_rad: float = 0.4
+    position_gain_1_s2: float = 0.04
+    velocity_gain_1_s: float = 0.3
+    yaw_gain_1_s2: float = 0.08
+    yaw_rate_gain_1_s: float = 0.5
+    max_acceleration_m_s2: float = 0.05
+    max_speed_m_s: float = 0.1
+    probe_every_slots: int = 7
+    wheel_torque_nm: float = 0.2
+    wheel_phase_s: float = 4.0
+    settle_s: float = 2.0  # hold still at the start first: the initial state
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"excitation {name} must be finite and >= 0, got {value}")
+        if self.probe_every_slots < 1 or self.wheel_phase_s <= 0 or self.dwell_s <= 0:
+            raise ValueError("excitation probe_every_slots, wheel_phase_s, dwell_s must be > 0")
+
+
+class ExcitationPolicy:
+    """The maneuver of the module docstring on `env` (its nominal platform file)."""
+
+    def __init__(self, env: Any, settings: ExcitationSettings | None = None):
+        base = env.unwrapped
+        self.settings = settings = settings or ExcitationSettings()
+        self.params = params = base.nominal_params
+        limit = params.wheel.torque_limit_nm
+        if settings.wheel_torque_nm > limit:
+            raise ValueError(
+                f"excitation wheel_torque_nm {settings.wheel_torque_nm} exceeds the wheel's "
+                f"torque limit {limit} N m"
+            )
+        self.action_form = base.action_form
+        self.estimator = StateEstimator(params)
+        self.dt = base.dt
+        self._steps_per_slot = params.rates.steps_per_valve_slot
+        self._wrench_matrix = PlatformModel(params).body_wrench_matrix[:, 1:]
+        self._allocation = np.linalg.pinv(self._wrench_matrix)
+        self._redistribute = ThrustRedistribution.for_platform(params)
+        self._input = CommandedInput(params)
+        self._count = params.thrusters.count
+
+    def describe(self) -> dict[str, Any]:
+        return {"policy": "excitation", **asdict(self.settings)}
+
+    def episode_stats(self) -> dict[str, Any]:
+        return {}
+
+    def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
+        measured = observation[:MEASUREMENT_SIZE]
+        self.estimator.reset(measured)
+        self._start = np.array(measured[:3], dtype=float)
+        self._previous = measured.tolist()
+        self._modulator = SigmaDeltaModulator.for_platform(self.params)
+        self._input.reset()
+        self._torque_nm, self._valves = 0.0, (False,) * self._count
+        self._step = 0
+        self._slot = 0
+        self._action = self.action_form.encode(0.0, (False,) * self._count)
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        measured = observation[:MEASUREMENT_SIZE]
+        if self._step > 0:
+            values = measured.tolist()
+            self.estimator.step(measured, self._input.value, fresh=values != self._previous)
+            self._previous = values
+        slot_start = self._step % self._steps_per_slot == 0
+        if slot_start:
+            self._decide(self._step * self.dt)
+            self._slot += 1
+        self._input.step(self._torque_nm, self._valves if slot_start else None)
+        self._step += 1
+        return self._action
+
+    def setpoint(self, time_s: float) -> np.ndarray:
+        """(x, y, yaw) the hold steers to at `time_s`: the start while settling, then the
+        square's corners in turn."""
+        s = self.settings
+        if time_s < s.settle_s:
+            return self._start
+        corner = int((time_s - s.settle_s) // s.dwell_s) % 4
+        offsets = ((0.5, 0.5), (-0.5, 0.5), (-0.5, -0.5), (0.5, -0.5))[corner]
+        swing = s.yaw_swing_rad * (1 if corner % 2 == 0 else -1)
+        dx, dy = (s.square_m * offset for offset in offsets)
+        return self._start + np.array([dx, dy, swing])
+
+    def wheel_torque_nm(self, time_s: float) -> float:
+        """The square wave: +torque, 0, -torque, 0, each for ``wheel_phase_s``."""
+        s = self.settings
+        if time_s < s.settle_s:
+            return 0.0
+        phase = int((time_s - s.settle_s) // s.wheel_phase_s) % 4
+        return (s.wheel_torque_nm, 0.0, -s.wheel_torque_nm, 0.0)[phase]
+
+    def _decide(self, time_s: float) -> None:
+        s = self.settings
+        x, y, theta, vx, vy, omega, _ = self.estimator.state
+        goal = self.setpoint(time_s)
+        acceleration = s.position_gain_1_s2 * (goal[:2] - (x, y)) - s.velocity_gain_1_s * np.array(
+            (vx, vy)
+        )
+        speed = math.hypot(vx, vy)
+        if speed > s.max_speed_m_s:  # only brake past the speed bound
+            acceleration = -s.velocity_gain_1_s * np.array((vx, vy))
+        norm = float(np.hypot(*acceleration))
+        if norm > s.max_acceleration_m_s2:
+            acceleration *= s.max_acceleration_m_s2 / norm
+        angular = s.yaw_gain_1_s2 * (goal[2] - theta) - s.yaw_rate_gain_1_s * omega
+        body = self.params.body
+        force_x, force_y = world_to_body(*(body.mass_kg * acceleration), theta, math)
+        wheel_torque = self.wheel_torque_nm(time_s)
+        torque = body.yaw_inertia_kg_m2 * angular + wheel_torque  # the wheel pushes back
+        thrust = self._redistribute(self._allocation @ np.array([force_x, force_y, torque]))
+        valves = list(self._modulator.step(thrust))
+        if time_s >= s.settle_s and self._slot % s.probe_every_slots == 0:
+            valves[(self._slot // s.probe_every_slots) % self._count] = True
+        self._torque_nm, self._valves = wheel_torque, tuple(bool(v) for v in valves)
+        self._action = self.action_form.encode(wheel_torque, self._valves)

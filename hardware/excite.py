@@ -1,0 +1,155 @@
+"""``ff-gym excite``: the identification maneuver (`baselines.excitation`), logged to MCAP.
+
+``--target emulator`` or ``--target CONFIG`` (a lab's link TOML) runs it as ``ff-gym deploy``
+runs a policy (`hardware.deploy.run_deploy`): on the hardware env with the deadman, the
+geofence, the speed limit, the propellant budget and every other safety bound active, the
+task ``hold`` (no success ends it), for ``--duration-s``. ``--target sim`` runs the same
+policy on the simulated plant, faster than real time, and writes the same log format
+(`hardware.flight_log.FlightLogWriter`), stamps starting at 0 ns (a seed gives the same file).
+
+``--platform`` and ``--floor`` say what is simulated (``sim``) or emulated (``emulator``): the
+hidden truth that identification should find; ``--model`` is the platform file the
+maneuver's controller uses (default: the shipped REACSA file, or ``--platform`` on a lab).
+The output folder gets ``excite.mcap`` (sim; written whole or not at all) or the deploy
+runner's log, and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.excitation import ExcitationPolicy
+from ff_gym.params import load_platform
+
+DEFAULT_DURATION_S = 600.0
+
+
+def run_excite(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    """Run the maneuver on ``args.target``; (summary, exit status)."""
+    if args.target != "sim":
+        from hardware.deploy import run_deploy
+
+        args.policy, args.goal, args.max_seconds = "excitation", args.start, args.duration_s
+        args.dry_run, args.task = False, "hold"
+        args.emulator_platform = args.platform
+        args.platform = args.model or (args.platform if args.target != "emulator" else None)
+        summary, status = run_deploy(args, make_policy=ExcitationPolicy)
+        return summary, status
+    return _excite_sim(args), 0
+
+
+def _excite_sim(args: argparse.Namespace) -> dict[str, Any]:
+    from baselines.cli import floor_spec
+    from baselines.experiments import write_summary
+    from ff_gym.env import FloatingPlatformEnv
+    from ff_gym.physics import PhysicsOptions
+    from ff_gym.simulated_plant import SimulatedPlant
+    from hardware.config import load_link_config
+    from hardware.flight_log import FlightLogWriter, RecordingPlant
+
+    truth = load_platform(args.platform)
+    model = load_platform(args.model)
+    floor = floor_spec(args)
+    topics = load_link_config(args.config).topics
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "excite.mcap"
+    partial = args.out / "excite.mcap.partial"
+    partial.unlink(missing_ok=True)
+    options = PhysicsOptions(wheel_friction=True)
+    try:
+        with FlightLogWriter(partial, truth, topics) as writer:
+
+            def plant(_: Any) -> RecordingPlant:
+                return RecordingPlant(SimulatedPlant(truth, floor, physics_options=options), writer)
+
+            env = FloatingPlatformEnv(
+                task="hold", platform=model, max_episode_s=args.duration_s, plant=plant
+            )
+            policy = ExcitationPolicy(env)
+            observation, info = env.reset(
+                seed=args.seed, options={"start_state": tuple(args.start)}
+            )
+            policy.reset(observation, info)
+            steps, end = 0, None
+            while end is None:
+                observation, _, terminated, truncated, info = env.step(policy(observation))
+                steps += 1
+                if terminated or truncated:
+                    end = "time_limit" if truncated else info.get("end_reason", "terminated")
+            env.close()
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    os.replace(partial, path)
+    summary = {
+        "target": "sim",
+        "mcap_log": str(path),
+        "end_reason": end,
+        "duration_s": steps * truth.rates.physics_dt_s,
+        "platform": str(args.platform) if args.platform else "REACSA (shipped)",
+        "model": str(args.model) if args.model else "REACSA (shipped)",
+        "floor": floor,
+        "seed": args.seed,
+        "valve_open_time_s": float(np.sum(info["valve_open_time_s"])),
+        "excitation": policy.describe(),
+    }
+    write_summary(args.out, summary)
+    return summary
+
+
+def add_arguments(command: argparse.ArgumentParser) -> None:
+    """The options of ``ff-gym excite``."""
+    from baselines.cli import add_floor_arguments, out_dir, platform_file, seed_int
+    from hardware.deploy import positive_seconds
+
+    command.add_argument(
+        "--target", default="sim", help="'sim', 'emulator' or the lab's link CONFIG (TOML)"
+    )
+    command.add_argument(
+        "--platform",
+        type=platform_file,
+        default=None,
+        help="the platform simulated or emulated (sim, emulator), or the lab's file "
+        "(default: REACSA's shipped file)",
+    )
+    command.add_argument(
+        "--model",
+        type=platform_file,
+        default=None,
+        help="the platform file the maneuver's controller uses (default: REACSA's shipped "
+        "file; on a lab target --platform)",
+    )
+    add_floor_arguments(command)
+    command.add_argument(
+        "--start",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 0.0),
+        metavar=("X_M", "Y_M", "YAW_RAD"),
+        help="where the maneuver starts and circles around (m, m, rad)",
+    )
+    command.add_argument(
+        "--duration-s", type=positive_seconds, default=DEFAULT_DURATION_S, help="length, s"
+    )
+    command.add_argument("--seed", type=seed_int, default=0, help="seed of the simulated noise")
+    command.add_argument(
+        "--config", type=Path, default=None, help="link TOML for the topic names (sim)"
+    )
+    command.add_argument(
+        "--out", type=out_dir, default=Path("out") / "excite", help="output folder"
+    )
+
+
+def print_result(summary: dict[str, Any], status: int) -> None:
+    from baselines.cli import print_json
+
+    print_json(summary)
+    if status:
+        print(f"ff-gym excite: ended by {summary.get('end_reason')}", file=sys.stderr)
+        raise SystemExit(status)

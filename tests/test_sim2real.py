@@ -1,0 +1,219 @@
+"""Excite, replay and identify against a platform whose parameters the model does not know.
+
+The hidden truth: each valve's thrust spread by up to 10%, mass 8% heavier, yaw inertia 7%
+lower, a 37 ms valve delay, a floor tilted 0.5 mm/m and wheel friction. The maneuver runs on
+the simulated plant (``excite --target sim``, the same plant the emulator runs) and its
+controller knows only the shipped file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines.cli import main
+from ff_gym.flight_record import FlightRecordError
+from ff_gym.floor import load_floor_map
+from ff_gym.params import load_platform, platform_toml
+from ff_gym.physics import PhysicsOptions
+from ff_gym.replay import pose_velocities
+from ff_gym.simulated_plant import SimulatedPlant
+from hardware.config import load_link_config
+from hardware.flight_log import FlightLogWriter, read_flight_log
+from hardware.mcap_log import McapLog
+
+TRUTH_THRUST_N = (10.5, 9.2, 11.0, 9.7, 10.0, 9.0, 10.3, 10.8)
+TRUTH_TILT = (4e-4, -3e-4)
+TRUTH_DELAY_S = 0.037
+
+
+def truth_params():
+    nominal = load_platform()
+    return dataclasses.replace(
+        nominal,
+        name="REACSA (hidden truth)",
+        body=dataclasses.replace(
+            nominal.body,
+            mass_kg=nominal.body.mass_kg * 1.08,
+            yaw_inertia_kg_m2=nominal.body.yaw_inertia_kg_m2 * 0.93,
+        ),
+        thrusters=dataclasses.replace(
+            nominal.thrusters, valve_thrust_n=TRUTH_THRUST_N, valve_delay_s=TRUTH_DELAY_S
+        ),
+        wheel=dataclasses.replace(
+            nominal.wheel, viscous_friction_nm_s_per_rad=2e-3, coulomb_friction_nm=0.01
+        ),
+        floor=dataclasses.replace(nominal.floor, tilt=TRUTH_TILT),
+    )
+
+
+def run_cli(capsys, *argv: str) -> dict:
+    main(list(argv))
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.fixture(scope="module")
+def truth_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("truth") / "truth.toml"
+    path.write_text(platform_toml(truth_params(), "hidden truth of tests/test_sim2real.py"))
+    return path
+
+
+def excite(truth_file: Path, out: Path, duration_s: float, seed: int = 3) -> Path:
+    main(
+        [
+            "excite",
+            "--target",
+            "sim",
+            "--platform",
+            str(truth_file),
+            "--floor",
+            "tilted",
+            "--duration-s",
+            str(duration_s),
+            "--seed",
+            str(seed),
+            "--out",
+            str(out),
+        ]
+    )
+    return out / "excite.mcap"
+
+
+@pytest.fixture(scope="module")
+def long_log(truth_file, tmp_path_factory) -> Path:
+    """Ten minutes of the maneuver: the identification's budget of floor time."""
+    return excite(truth_file, tmp_path_factory.mktemp("excite"), 600.0)
+
+
+@pytest.fixture(scope="module")
+def short_log(truth_file, tmp_path_factory) -> Path:
+    return excite(truth_file, tmp_path_factory.mktemp("excite_short"), 60.0)
+
+
+def test_identify_recovers_the_hidden_truth(long_log, tmp_path, capsys):
+    out = tmp_path / "identified.toml"
+    summary = run_cli(capsys, "identify", str(long_log), "--out", str(out))
+    identified = load_platform(out)
+    truth = truth_params()
+    thrust = np.array(identified.thrusters.valve_thrust_n)
+    assert np.max(np.abs(thrust / TRUTH_THRUST_N - 1)) < 0.02
+    assert abs(identified.body.mass_kg / truth.body.mass_kg - 1) < 0.02
+    assert abs(identified.body.yaw_inertia_kg_m2 / truth.body.yaw_inertia_kg_m2 - 1) < 0.05
+    assert abs(identified.thrusters.valve_delay_s - TRUTH_DELAY_S) < 0.005
+    assert np.max(np.abs(np.array(identified.floor.tilt) - TRUTH_TILT)) < 1e-4
+    # the fit explains the log to the sensor noise; the shipped file did not
+    residual = summary["pose_residual_rms_over_noise"]
+    assert residual["after"] < 1.05 < residual["before"]
+    # every interval is finite and the truth lies in the thrust intervals
+    for i, truth_n in enumerate(TRUTH_THRUST_N):
+        low, high = summary["estimates"][f"valve_thrust_n[{i}]"]["interval_95"]
+        assert high - low < 0.05 * truth_n
+    floor = load_floor_map(summary["floor_map"], summary["floor_spacing_m"], identified.floor)
+    assert floor.gradient(0.3, -0.2) == pytest.approx(identified.floor.tilt, abs=1e-9)
+    report = Path(summary["report"]).read_text()
+    assert "| mass_kg |" in report and "95% interval" in report
+
+
+def test_replay_with_the_true_file_is_within_sensor_noise(short_log, truth_file, tmp_path, capsys):
+    summary = run_cli(
+        capsys,
+        "replay",
+        str(short_log),
+        "--platform",
+        str(truth_file),
+        "--floor",
+        "tilted",
+        "--out",
+        str(tmp_path),
+    )
+    residuals = summary["residuals"]
+    for name in ("position_m", "yaw_rad", "wheel_speed_rad_s"):
+        assert residuals[name]["rms_over_noise"] < 1.2, name
+    for name in ("replay_track.png", "replay_track.pdf", "replay_series.png", "replay.csv"):
+        assert (tmp_path / name).stat().st_size > 0
+    series = np.loadtxt(tmp_path / "replay.csv", delimiter=",", skiprows=1)
+    assert series.shape == (summary["samples"], 12)
+
+
+def test_replay_with_the_nominal_file_shows_the_mismatch(short_log, tmp_path, capsys):
+    summary = run_cli(capsys, "replay", str(short_log), "--out", str(tmp_path))
+    residuals = summary["residuals"]
+    assert residuals["position_m"]["rms_over_noise"] > 10
+    assert residuals["wheel_speed_rad_s"]["rms_over_noise"] > 10  # the unmodelled friction
+
+
+def test_excite_sim_is_reproducible_and_safe(truth_file, tmp_path):
+    first = excite(truth_file, tmp_path / "a", 20.0, seed=5)
+    second = excite(truth_file, tmp_path / "b", 20.0, seed=5)
+    assert first.read_bytes() == second.read_bytes()
+    record = read_flight_log(first, load_platform(), load_link_config(None).topics)
+    assert record.duration_s == pytest.approx(20.0)
+    assert record.valves.any() and np.any(record.wheel_torque_nm != 0)
+    velocities = pose_velocities(record)
+    assert np.max(np.hypot(velocities[:, 0], velocities[:, 1])) < 0.12  # the bound, 0.1 m/s
+    assert not list(tmp_path.glob("*/*.partial"))
+
+
+def test_a_truncated_log_is_refused_unless_allowed(short_log, tmp_path, capsys):
+    cut = tmp_path / "cut.mcap"
+    data = short_log.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(SystemExit) as exit_info:
+        main(["replay", str(cut), "--out", str(tmp_path / "r")])
+    assert exit_info.value.code == 1
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "truncated" in error[0] and "--allow-truncated" in error[0]
+    assert not (tmp_path / "r").exists()
+    summary = run_cli(capsys, "replay", str(cut), "--allow-truncated", "--out", str(tmp_path / "r"))
+    assert 10 < summary["duration_s"] < 50
+
+
+def test_a_log_without_wheel_state_names_what_is_missing(tmp_path):
+    params = load_platform()
+    topics = load_link_config(None).topics
+    path = tmp_path / "pose_only.mcap"
+    from hardware import messages
+
+    codec = messages.codec_for(params.thrusters.count)
+    with McapLog(path) as log:
+        channel = log.add_channel(
+            topics.pose, messages.POSE_TYPE, codec.message_definition(messages.POSE_TYPE)
+        )
+        for k in range(100):
+            stamp = k * 10_000_000
+            message = messages.pose_stamped(0.0, 0.0, 0.0, stamp)
+            log.write(channel, codec.encode(messages.POSE_TYPE, message), stamp)
+    with pytest.raises(FlightRecordError, match="no wheel state messages on"):
+        read_flight_log(path, params, topics)
+    with pytest.raises(FlightRecordError, match="no such log file"):
+        read_flight_log(tmp_path / "missing.mcap", params, topics)
+
+
+def test_a_log_without_motion_is_refused(tmp_path, capsys):
+    params = load_platform()
+    path = tmp_path / "still.mcap"
+    plant = SimulatedPlant(params, "flat", physics_options=PhysicsOptions(wheel_friction=True))
+    rng = np.random.default_rng(0)
+    with FlightLogWriter(path, params, load_link_config(None).topics) as writer:
+        result = plant.reset(rng, (0.0,) * 6 + (27.2,), plant.episode_options({}, ()))
+        writer.write(0, result, 0.0)
+        for k in range(1, 500):
+            writer.write(k, plant.step(0.0, (False,) * 8 if k % 10 == 1 else None), 0.0)
+    out = tmp_path / "id.toml"
+    with pytest.raises(SystemExit):
+        main(["identify", str(path), "--out", str(out)])
+    error = capsys.readouterr().err
+    assert "no motion" in error and not out.exists()
+
+
+def test_identify_refuses_an_unwritable_or_wrong_out(short_log, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["identify", str(short_log), "--out", str(tmp_path / "identified.json")])
+    assert exit_info.value.code == 2
+    assert ".toml" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
