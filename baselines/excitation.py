@@ -4,9 +4,8 @@
 so ``ff-gym excite`` runs it unchanged in simulation, on the emulator and on the platform,
 behind every safety bound of the env it runs on. Each valve slot it commands:
 
-- **a hold**: a PD law on the estimated state (the paper's Kalman filter,
-  `ff_gym.estimation.StateEstimator`, predicting with `ff_gym.physics.CommandedInput`)
-  toward a setpoint that visits the corners of a square
+- **a hold**: a PD law on the estimated state (`baselines.slot_policy.SlotPolicy`: the
+  paper's Kalman filter) toward a setpoint that visits the corners of a square
   of side ``square_m`` around the start, ``dwell_s`` at each, with the yaw setpoint
   alternating by ``yaw_swing_rad``; the commanded acceleration is bounded by
   ``max_acceleration_m_s2`` and the speed by ``max_speed_m_s``. The wrench goes to the valves
@@ -31,11 +30,9 @@ from typing import Any
 import numpy as np
 
 from baselines.modulator import SigmaDeltaModulator, ThrustRedistribution
-from ff_gym.env import MEASUREMENT_SIZE
-from ff_gym.estimation import StateEstimator
+from baselines.slot_policy import SlotPolicy
 from ff_gym.geometry import world_to_body
 from ff_gym.model import PlatformModel
-from ff_gym.physics import CommandedInput
 
 
 @dataclass(frozen=True)
@@ -64,27 +61,21 @@ class ExcitationSettings:
             raise ValueError("excitation probe_every_slots, wheel_phase_s, dwell_s must be > 0")
 
 
-class ExcitationPolicy:
+class ExcitationPolicy(SlotPolicy):
     """The maneuver of the module docstring on `env` (its nominal platform file)."""
 
     def __init__(self, env: Any, settings: ExcitationSettings | None = None):
-        base = env.unwrapped
         self.settings = settings = settings or ExcitationSettings()
-        self.params = params = base.nominal_params
+        self.params = params = env.unwrapped.nominal_params
         limit = params.wheel.torque_limit_nm
         if settings.wheel_torque_nm > limit:
             raise ValueError(
                 f"excitation wheel_torque_nm {settings.wheel_torque_nm} exceeds the wheel's "
                 f"torque limit {limit} N m"
             )
-        self.action_form = base.action_form
-        self.estimator = StateEstimator(params)
-        self.dt = base.dt
-        self._steps_per_slot = params.rates.steps_per_valve_slot
-        self._wrench_matrix = PlatformModel(params).body_wrench_matrix[:, 1:]
-        self._allocation = np.linalg.pinv(self._wrench_matrix)
+        super().__init__(env, params)
+        self._allocation = np.linalg.pinv(PlatformModel(params).body_wrench_matrix[:, 1:])
         self._redistribute = ThrustRedistribution.for_platform(params)
-        self._input = CommandedInput(params)
         self._count = params.thrusters.count
 
     def describe(self) -> dict[str, Any]:
@@ -94,30 +85,9 @@ class ExcitationPolicy:
         return {}
 
     def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
-        measured = observation[:MEASUREMENT_SIZE]
-        self.estimator.reset(measured)
-        self._start = np.array(measured[:3], dtype=float)
-        self._previous = measured.tolist()
+        super().reset(observation, info)
+        self._start = np.array(observation[:3], dtype=float)
         self._modulator = SigmaDeltaModulator.for_platform(self.params)
-        self._input.reset()
-        self._torque_nm, self._valves = 0.0, (False,) * self._count
-        self._step = 0
-        self._slot = 0
-        self._action = self.action_form.encode(0.0, (False,) * self._count)
-
-    def __call__(self, observation: np.ndarray) -> np.ndarray:
-        measured = observation[:MEASUREMENT_SIZE]
-        if self._step > 0:
-            values = measured.tolist()
-            self.estimator.step(measured, self._input.value, fresh=values != self._previous)
-            self._previous = values
-        slot_start = self._step % self._steps_per_slot == 0
-        if slot_start:
-            self._decide(self._step * self.dt)
-            self._slot += 1
-        self._input.step(self._torque_nm, self._valves if slot_start else None)
-        self._step += 1
-        return self._action
 
     def setpoint(self, time_s: float) -> np.ndarray:
         """(x, y, yaw) the hold steers to at `time_s`: the start while settling, then the
@@ -139,7 +109,9 @@ class ExcitationPolicy:
         phase = int((time_s - s.settle_s) // s.wheel_phase_s) % 4
         return (s.wheel_torque_nm, 0.0, -s.wheel_torque_nm, 0.0)[phase]
 
-    def _decide(self, time_s: float) -> None:
+    def _decide(
+        self, observation: np.ndarray, time_s: float
+    ) -> tuple[float, tuple[bool, ...], np.ndarray]:
         s = self.settings
         x, y, theta, vx, vy, omega, _ = self.estimator.state
         goal = self.setpoint(time_s)
@@ -161,5 +133,5 @@ class ExcitationPolicy:
         valves = list(self._modulator.step(thrust))
         if time_s >= s.settle_s and self._slot % s.probe_every_slots == 0:
             valves[(self._slot // s.probe_every_slots) % self._count] = True
-        self._torque_nm, self._valves = wheel_torque, tuple(bool(v) for v in valves)
-        self._action = self.action_form.encode(wheel_torque, self._valves)
+        valves = tuple(bool(v) for v in valves)
+        return wheel_torque, valves, self.action_form.encode(wheel_torque, valves)

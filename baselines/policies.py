@@ -28,11 +28,9 @@ import numpy as np
 
 from baselines.reference_policy import PAPER_STACK, StackConfig
 from baselines.rl import SavedAgent
+from baselines.slot_policy import SlotPolicy
 from baselines.trajectory import Trajectory
 from ff_gym.actions import ContinuousActions
-from ff_gym.env import MEASUREMENT_SIZE
-from ff_gym.estimation import StateEstimator
-from ff_gym.physics import CommandedInput
 from ff_gym.wrappers import (
     ValveShield,
     estimate_bounds,
@@ -93,17 +91,15 @@ class ShieldStats:
         return cls(sum(s.valve_time_shielded_s for s in stats))
 
 
-class AgentPolicy:
+class AgentPolicy(SlotPolicy):
     """A saved agent (`baselines.rl.SavedAgent`) on the env's own observation, behind the
     pipeline it was trained behind (`ff_gym.wrappers.make_learning_env`), computed by the
     same functions as those wrappers:
 
-    the `StateEstimator` on the nominal platform, reset from the first measurement and
-    stepped every env step with the input this policy commanded (the torque as the env's
-    action form decodes it, the valves it opened as the platform file models them:
-    `ff_gym.physics.CommandedInput`, as the env's ``info["commanded_input"]``) and the
-    measurement (a measurement equal to the previous one bit for bit is a dropped
-    sample); one decision at every valve slot's start, held for the slot, from the
+    the `StateEstimator` on the nominal platform, kept by `baselines.slot_policy.SlotPolicy`
+    (the torque as the env's action form decodes it, the valves it opened as the platform
+    file models them, as the env's ``info["commanded_input"]``); one decision at every
+    valve slot's start, held for the slot, from the
     clipped estimated observation, relative to the goal, normalized, deterministic; the
     `ValveShield` when the agent was trained with a speed limit.
     """
@@ -111,8 +107,7 @@ class AgentPolicy:
     def __init__(self, agent: SavedAgent, env: Any, name: str):
         base = env.unwrapped
         self.agent, self.config, self.name = agent, agent.config, name
-        self.action_form = base.action_form
-        if not isinstance(self.action_form, ContinuousActions):
+        if not isinstance(base.action_form, ContinuousActions):
             raise ValueError(f"agent {name} needs the env's continuous actions")
         if agent.model.action_space.shape != env.action_space.shape:
             raise ValueError(
@@ -120,13 +115,10 @@ class AgentPolicy:
                 f"{env.action_space.shape} (another platform's valve count?)"
             )
         nominal = base.nominal_params
-        self.estimator = StateEstimator(nominal)
+        super().__init__(env, nominal)
         self._low, self._high = estimate_bounds(env.observation_space)
         limit = self.config.speed_limit_m_s
         self._shield = None if limit is None else ValveShield(nominal, limit)
-        self._steps_per_slot = nominal.rates.steps_per_valve_slot
-        self._slot_s = self._steps_per_slot * base.dt
-        self._input = CommandedInput(nominal)
         self._stats = ShieldStats()
 
     @classmethod
@@ -147,34 +139,19 @@ class AgentPolicy:
         return {"shield": self._stats}
 
     def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
-        measured = observation[:MEASUREMENT_SIZE]
-        self.estimator.reset(measured)
-        self._input.reset()
-        self._previous = measured.tolist()
-        self._step = 0
+        super().reset(observation, info)
         self._stats = ShieldStats()
 
-    def __call__(self, observation: np.ndarray) -> np.ndarray:
-        measured = observation[:MEASUREMENT_SIZE]
-        if self._step > 0:
-            values = measured.tolist()
-            self.estimator.step(measured, self._input.value, fresh=values != self._previous)
-            self._previous = values
-        slot_start = self._step % self._steps_per_slot == 0
-        if slot_start:
-            self._decide(observation)
-        self._step += 1
-        self._input.step(self._torque_nm, self._valves if slot_start else None)
-        return self._action
-
-    def _decide(self, observation: np.ndarray) -> None:
+    def _decide(
+        self, observation: np.ndarray, time_s: float
+    ) -> tuple[float, tuple[bool, ...], np.ndarray]:
         estimated = estimated_observation(self.estimator.state, observation, self._low, self._high)
         action = self.agent.decide(goal_relative_observation(estimated))
         if self._shield is not None:
             action, shielded = self._shield.apply(self.action_form, action, estimated)
             self._stats.valve_time_shielded_s += self._slot_s * int(np.sum(shielded))
-        self._torque_nm, self._valves = self.action_form.decode(action)
-        self._action = action
+        torque_nm, valves = self.action_form.decode(action)
+        return torque_nm, valves, action
 
 
 def load_policy(

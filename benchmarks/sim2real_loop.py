@@ -1,10 +1,11 @@
 """Closing the loop: the paper's stack with the identified platform file vs the shipped one,
 on a platform that differs from the shipped file.
 
-The hidden truth (as in tests/test_sim2real.py): valve thrusts spread by up to 10%, mass +8%,
-yaw inertia -7%, a 37 ms valve delay, a floor tilted 0.5 mm/m, wheel friction. It runs as
-the simulated plant the emulator runs (`ff_gym.simulated_plant.SimulatedPlant`, friction
-on), faster than real time; the controllers see it only through the sensors.
+The hidden truth (tests/hidden_truth.toml, also the tests'): valve thrusts spread by up to
+10%, mass +8%, yaw inertia -7%, a 37 ms valve delay, a floor tilted 0.5 mm/m, wheel
+friction. It runs as the simulated plant the emulator runs
+(`ff_gym.simulated_plant.SimulatedPlant`, friction on), faster than real time; the
+controllers see it only through the sensors.
 
 1. ``ff-gym excite --target sim`` on the truth for ``--excite-s`` seconds (the maneuver's
    controller knows only the shipped file);
@@ -19,9 +20,12 @@ Prints progress on stderr and one JSON object on its last line: per stack and fi
 mean over episodes of the mean tracking error against the plan (m), the propellant
 (valve-s) and the success rate; ``tracking_error_ratio`` per stack (identified over
 shipped) and ``truth_model_ratio`` (the truth file over the shipped one, with the floor
-feed-forward: what knowing the platform exactly gives). Writes the truth, the log and the
-identified file to ``--out`` (default ``out/sim2real_loop``); the commands' own summaries
-go to stderr.
+feed-forward: what knowing the platform exactly gives); ``disturbance_feedforward/shipped``
+(the online disturbance estimate on the shipped file) and ``truth_ablations`` (the truth
+without its valve delay, its wheel friction or its thrust spread, each followed with its
+own file and the floor feed-forward: what each imperfection costs when it is known).
+Writes the log and the identified file to ``--out`` (default
+``out/sim2real_loop``); the commands' own summaries go to stderr.
 
 Run: ``python benchmarks/sim2real_loop.py [--starts 10] [--excite-s 600] [--seed 0]``
 """
@@ -44,32 +48,27 @@ from baselines.episode import run_episode
 from baselines.policies import load_policy
 from baselines.reference_policy import PAPER_STACK, StackConfig
 from ff_gym.env import FloatingPlatformEnv
-from ff_gym.params import PlatformParams, load_platform, platform_toml
+from ff_gym.params import PlatformParams, load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.simulated_plant import SimulatedPlant
 from ff_gym.tasks import GoalPoseTask
 
-TRUTH_THRUST_N = (10.5, 9.2, 11.0, 9.7, 10.0, 9.0, 10.3, 10.8)
+HIDDEN_TRUTH_FILE = Path(__file__).parents[1] / "tests" / "hidden_truth.toml"
 
 
-def hidden_truth() -> PlatformParams:
-    nominal = load_platform()
-    return dataclasses.replace(
-        nominal,
-        name="REACSA (hidden truth)",
-        body=dataclasses.replace(
-            nominal.body,
-            mass_kg=nominal.body.mass_kg * 1.08,
-            yaw_inertia_kg_m2=nominal.body.yaw_inertia_kg_m2 * 0.93,
+def truth_ablations(truth: PlatformParams) -> dict[str, PlatformParams]:
+    """The truth with one imperfection removed each: what it costs the stack that knows it."""
+    replace = dataclasses.replace
+    return {
+        "no_valve_delay": replace(truth, thrusters=replace(truth.thrusters, valve_delay_s=0.0)),
+        "no_wheel_friction": replace(
+            truth,
+            wheel=replace(truth.wheel, viscous_friction_nm_s_per_rad=0.0, coulomb_friction_nm=0.0),
         ),
-        thrusters=dataclasses.replace(
-            nominal.thrusters, valve_thrust_n=TRUTH_THRUST_N, valve_delay_s=0.037
+        "nominal_valve_thrusts": replace(
+            truth, thrusters=replace(truth.thrusters, valve_thrust_n=())
         ),
-        wheel=dataclasses.replace(
-            nominal.wheel, viscous_friction_nm_s_per_rad=2e-3, coulomb_friction_nm=0.01
-        ),
-        floor=dataclasses.replace(nominal.floor, tilt=(4e-4, -3e-4)),
-    )
+    }
 
 
 def episodes(
@@ -113,9 +112,8 @@ def pooled(results: list) -> dict:
 def run(args: argparse.Namespace) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    truth = hidden_truth()
-    truth_file = out / "truth.toml"
-    truth_file.write_text(platform_toml(truth, "the hidden truth of benchmarks/sim2real_loop.py"))
+    truth_file = HIDDEN_TRUTH_FILE
+    truth = load_platform(truth_file)
     excite = [
         *("excite", "--target", "sim", "--platform", str(truth_file), "--floor", "tilted"),
         *("--duration-s", str(args.excite_s), "--seed", str(args.seed)),
@@ -137,11 +135,19 @@ def run(args: argparse.Namespace) -> dict:
     starts = [task.sample_start(rng, wheel) for _ in range(args.starts)]
     models = {"shipped": load_platform(), "identified": identified, "truth": truth}
     stacks = {"paper": PAPER_STACK, "floor_feedforward": StackConfig(floor_feedforward=True)}
+    disturbance = StackConfig(disturbance_feedforward=True)
     results = {
         f"{stack}/{model}": pooled(episodes(models[model], truth, starts, args.seed, config))
         for stack, config in stacks.items()
         for model in ("shipped", "identified", "truth")
         if not (stack == "paper" and model == "truth")
+    }
+    results["disturbance_feedforward/shipped"] = pooled(
+        episodes(load_platform(), truth, starts, args.seed, disturbance)
+    )
+    ablations = {
+        name: pooled(episodes(variant, variant, starts, args.seed, stacks["floor_feedforward"]))
+        for name, variant in truth_ablations(truth).items()
     }
     ratios = {
         stack: results[f"{stack}/identified"]["tracking_error_m"]
@@ -159,6 +165,7 @@ def run(args: argparse.Namespace) -> dict:
         "tracking_error_ratio": ratios,
         "truth_model_ratio": results["floor_feedforward/truth"]["tracking_error_m"]
         / results["floor_feedforward/shipped"]["tracking_error_m"],
+        "truth_ablations": ablations,
     }
 
 

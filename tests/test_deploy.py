@@ -229,3 +229,25 @@ def test_a_signal_before_the_first_step_stops_the_run_with_its_summary(tmp_path)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["end_reason"] == "stopped" and summary["signal"] == "SIGINT"
     assert np.load(tmp_path / "trace.npz")["actions"].shape[0] <= 1
+
+
+def test_excite_on_an_emulated_hidden_truth_logs_what_replay_explains(tmp_path, capsys):
+    """The emulator runs a platform file the maneuver's controller does not know; the log
+    of ``excite --target emulator`` replays to the noise with that file, not the shipped."""
+    truth = Path(__file__).parent / "hidden_truth.toml"
+    cli.main(
+        [
+            *("excite", "--target", "emulator", "--platform", str(truth), "--floor", "tilted"),
+            *("--duration-s", "12", "--out", str(tmp_path / "excite")),
+        ]
+    )
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["end_reason"] == "time_limit" and summary["policy"] == "excitation"
+    log = summary["mcap_log"]
+    replays = {}
+    for name, platform in (("truth", ["--platform", str(truth)]), ("shipped", [])):
+        cli.main(["replay", log, *platform, "--floor", "tilted", "--out", str(tmp_path / name)])
+        replays[name] = json.loads(capsys.readouterr().out)["residuals"]
+    assert replays["truth"]["yaw_rad"]["rms_over_noise"] < 1.5
+    assert replays["truth"]["position_m"]["rms_over_noise"] < 1.5
+    assert replays["shipped"]["wheel_speed_rad_s"]["rms_over_noise"] > 5  # unknown friction

@@ -8,8 +8,8 @@ controller knows only the shipped file.
 
 from __future__ import annotations
 
-import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +18,7 @@ import pytest
 from baselines.cli import main
 from ff_gym.flight_record import FlightRecordError
 from ff_gym.floor import load_floor_map
-from ff_gym.params import load_platform, platform_toml
+from ff_gym.params import load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.replay import pose_velocities
 from ff_gym.simulated_plant import SimulatedPlant
@@ -26,29 +26,19 @@ from hardware.config import load_link_config
 from hardware.flight_log import FlightLogWriter, read_flight_log
 from hardware.mcap_log import McapLog
 
-TRUTH_THRUST_N = (10.5, 9.2, 11.0, 9.7, 10.0, 9.0, 10.3, 10.8)
-TRUTH_TILT = (4e-4, -3e-4)
-TRUTH_DELAY_S = 0.037
+HIDDEN_TRUTH_FILE = Path(__file__).parent / "hidden_truth.toml"
+TRUTH = load_platform(HIDDEN_TRUTH_FILE)
+TRUTH_THRUST_N = TRUTH.thrusters.valve_thrust_n
+TRUTH_TILT = TRUTH.floor.tilt
+TRUTH_DELAY_S = TRUTH.thrusters.valve_delay_s
 
 
-def truth_params():
+def test_the_hidden_truth_differs_from_the_shipped_file_as_documented():
     nominal = load_platform()
-    return dataclasses.replace(
-        nominal,
-        name="REACSA (hidden truth)",
-        body=dataclasses.replace(
-            nominal.body,
-            mass_kg=nominal.body.mass_kg * 1.08,
-            yaw_inertia_kg_m2=nominal.body.yaw_inertia_kg_m2 * 0.93,
-        ),
-        thrusters=dataclasses.replace(
-            nominal.thrusters, valve_thrust_n=TRUTH_THRUST_N, valve_delay_s=TRUTH_DELAY_S
-        ),
-        wheel=dataclasses.replace(
-            nominal.wheel, viscous_friction_nm_s_per_rad=2e-3, coulomb_friction_nm=0.01
-        ),
-        floor=dataclasses.replace(nominal.floor, tilt=TRUTH_TILT),
-    )
+    assert np.max(np.abs(np.array(TRUTH_THRUST_N) / 10.0 - 1)) == pytest.approx(0.10)
+    assert TRUTH.body.mass_kg / nominal.body.mass_kg == pytest.approx(1.08)
+    assert TRUTH.body.yaw_inertia_kg_m2 / nominal.body.yaw_inertia_kg_m2 == pytest.approx(0.93)
+    assert math.hypot(*TRUTH_TILT) == pytest.approx(5e-4)
 
 
 def run_cli(capsys, *argv: str) -> dict:
@@ -57,10 +47,8 @@ def run_cli(capsys, *argv: str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def truth_file(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("truth") / "truth.toml"
-    path.write_text(platform_toml(truth_params(), "hidden truth of tests/test_sim2real.py"))
-    return path
+def truth_file() -> Path:
+    return HIDDEN_TRUTH_FILE
 
 
 def excite(truth_file: Path, out: Path, duration_s: float, seed: int = 3) -> Path:
@@ -99,7 +87,7 @@ def test_identify_recovers_the_hidden_truth(long_log, tmp_path, capsys):
     out = tmp_path / "identified.toml"
     summary = run_cli(capsys, "identify", str(long_log), "--out", str(out))
     identified = load_platform(out)
-    truth = truth_params()
+    truth = TRUTH
     thrust = np.array(identified.thrusters.valve_thrust_n)
     assert np.max(np.abs(thrust / TRUTH_THRUST_N - 1)) < 0.02
     assert abs(identified.body.mass_kg / truth.body.mass_kg - 1) < 0.02
