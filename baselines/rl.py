@@ -82,6 +82,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a positive number, got {value}")
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
+        if not (np.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise ValueError(f"learning_rate must be a positive number, got {self.learning_rate}")
         if isinstance(self.net_arch, list):
             object.__setattr__(self, "net_arch", tuple(self.net_arch))
         self.reward()  # unknown or non-finite reward weight names fail here, not in a worker

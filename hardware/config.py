@@ -9,6 +9,7 @@ mutual TLS and (in a router) the access control of `hardware.security`.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 from dataclasses import dataclass, replace
@@ -87,6 +88,9 @@ class LinkSettings:
         for endpoint in (*self.connect, *self.listen):
             if "/" not in endpoint:
                 raise ParameterError(f"connect: {endpoint!r} is not an endpoint like tcp/host:port")
+            port = endpoint.rsplit(":", 1)[-1]
+            if not (port.isdigit() and 1 <= int(port) <= 65535):
+                raise ParameterError(f"connect: {endpoint!r} needs a port in 1..65535")
             if self.security.enabled and not endpoint.startswith("tls/"):
                 raise ParameterError(
                     f"connect: {endpoint!r} is not a tls/ endpoint, and security is enabled"
@@ -224,3 +228,14 @@ def load_link_config(
         if getattr(security, name)
     }
     return replace(config, link=replace(config.link, security=replace(security, **files)))
+
+
+def port_number(text: str) -> int:
+    """argparse type: a TCP port, 1..65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = 0
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port must be an integer in 1..65535, got {text!r}")
+    return port

@@ -47,7 +47,7 @@ from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import PlantStep
 from ff_gym.simulated_plant import SimulatedPlant
 from hardware import messages
-from hardware.config import LinkConfig, load_link_config
+from hardware.config import LinkConfig, load_link_config, port_number
 from hardware.link import Received, open_link
 from hardware.valve_driver import ValveDriver
 
@@ -162,7 +162,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     endpoint = parser.add_mutually_exclusive_group(required=True)
     endpoint.add_argument(
         "--listen-port",
-        type=int,
+        type=port_number,
         help="be the router of its own graph on tcp/127.0.0.1:PORT (rehearsals, tests)",
     )
     endpoint.add_argument(

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import re
 import threading
 import time
 from collections import OrderedDict
@@ -126,6 +127,24 @@ TrafficHook = Callable[[str, str, bytes, int], None]  # (topic, typename, cdr, t
 MAX_PUBLISHERS = 256  # per subscription: the publishers whose sequence numbers are kept
 
 
+def session_error(config: LinkConfig, error: str) -> str:
+    """One line for a zenoh session that would not open: what failed, on which endpoints,
+    and what to do (zenoh's own text without its source paths)."""
+    link = config.link
+    reason = re.sub(r" at /\S+\.rs:\d+\.?", "", error).strip()
+    if "Address already in use" in error:
+        return (
+            f"cannot listen on {', '.join(link.listen)}: the port is in use (another "
+            "emulator or router?); choose another port or stop that process"
+        )
+    if "Unable to connect" in error:
+        return (
+            f"no zenoh router reachable at {', '.join(link.connect)}: start the lab's router "
+            "(rmw_zenohd) or the emulator, or check [link] connect in the link config"
+        )
+    return f"cannot open the zenoh session ({link.mode}, {link.listen or link.connect}): {reason}"
+
+
 class RosLink:
     """One zenoh session speaking rmw_zenoh's conventions for the configured topics.
 
@@ -148,7 +167,7 @@ class RosLink:
         try:
             self.session = zenoh.open(config.link.zenoh_config())
         except zenoh.ZError as error:
-            raise LinkError(f"cannot open the zenoh session ({config.link}): {error}") from None
+            raise LinkError(session_error(config, str(error))) from None
         self._entity_ids = itertools.count(1)
         self._zid = str(self.session.zid())
         self._closed = False

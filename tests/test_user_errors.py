@@ -1,0 +1,69 @@
+"""Failures a user can cause end in one line that names the problem and what to do, and
+leave nothing behind: a port in use, no router, a port out of range, a bad training
+setting. Real zenoh sessions on loopback."""
+
+from __future__ import annotations
+
+import socket
+
+import pytest
+
+from baselines.cli import main
+from baselines.rl import TrainConfig
+from ff_gym.params import ParameterError
+from hardware.config import load_link_config
+from hardware.deploy import free_port
+from hardware.link import LinkError, open_link
+
+
+def one_line_error(capsys, argv: list[str]) -> tuple[int, str]:
+    """The exit status and the error line of ``ff-gym ARGV`` (argparse's usage errors:
+    the last line, after the usage)."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    code = exit_info.value.code
+    if isinstance(code, str):  # SystemExit(message): Python prints it, exit status 1
+        return 1, code
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 or len(lines) == 1, lines
+    return code, lines[-1]
+
+
+def test_a_port_in_use_is_named_with_what_to_do():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        config = load_link_config().on_loopback_port(port, listen=True)
+        with pytest.raises(LinkError) as error:
+            open_link(config)
+    text = str(error.value)
+    assert f"tcp/127.0.0.1:{port}" in text and "in use" in text
+    assert ".rs" not in text and "LinkSettings(" not in text
+
+
+def test_no_router_reachable_is_named_with_what_to_do():
+    config = load_link_config().on_loopback_port(free_port())
+    with pytest.raises(LinkError) as error:
+        open_link(config)
+    text = str(error.value)
+    assert "no zenoh router reachable" in text and "rmw_zenohd" in text
+    assert ".rs" not in text and "LinkSettings(" not in text
+
+
+def test_ports_out_of_range_are_refused_before_anything_opens(capsys):
+    code, line = one_line_error(capsys, ["emulate", "--listen-port", "99999"])
+    assert code == 2 and "1..65535" in line
+    with pytest.raises(ParameterError, match="needs a port in 1..65535"):
+        load_link_config(overrides={"link.connect": ["tcp/127.0.0.1:70000"]})
+
+
+def test_a_bad_training_setting_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "agent"
+    code, line = one_line_error(
+        capsys, ["train", "--learning-rate", "-1", "--timesteps", "10", "--out", str(out)]
+    )
+    assert code == 1 and "learning_rate must be a positive number" in line
+    assert not out.exists()
+    with pytest.raises(ValueError, match="learning_rate"):
+        TrainConfig(learning_rate=float("nan"))
