@@ -1,4 +1,4 @@
-"""The walkthrough notebook runs top to bottom on its short settings."""
+"""The walkthrough notebook runs top to bottom in its default (short) mode, on 2 scenarios."""
 
 import os
 from pathlib import Path
@@ -10,7 +10,7 @@ NOTEBOOK = Path(__file__).parents[1] / "notebooks" / "walkthrough.ipynb"
 
 
 def test_walkthrough_notebook_executes(tmp_path, monkeypatch):
-    monkeypatch.setenv("FF_GYM_NOTEBOOK_SHORT", "1")
+    monkeypatch.setenv("FF_GYM_NOTEBOOK_SCENARIOS", "2")
     monkeypatch.setenv("FF_GYM_NOTEBOOK_OUT", str(tmp_path))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     notebook = nbformat.read(NOTEBOOK, as_version=4)
