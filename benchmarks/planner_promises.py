@@ -1,4 +1,4 @@
-"""The planner's promises, measured: each on the problems that used to break it.
+"""The planner's promises, measured: each on the problems that test it hardest.
 
 Prints one JSON object (its last line):
 

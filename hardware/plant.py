@@ -163,11 +163,17 @@ class LinkPlant:
         self._log = McapLog(options.log_path) if options.log_path is not None else None
         self._log_channels: dict[str, int] = {}
         self._closed = False
-        self.link = open_link(
-            config,
-            messages.codec_for(self._count),
-            on_traffic=self._log_traffic if self._log else None,
-        )
+        try:
+            self.link = open_link(
+                config,
+                messages.codec_for(self._count),
+                on_traffic=self._log_traffic if self._log else None,
+            )
+        except BaseException:  # no link, no log: nothing half-written stays behind
+            if self._log is not None:
+                self._log.close()
+                self._log.path.unlink(missing_ok=True)
+            raise
         topics, qos = config.topics, config.qos
         reliable = qos.commands == "reliable"
         self._valves_out = self.link.publisher(

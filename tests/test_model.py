@@ -69,7 +69,8 @@ def test_jacobians_match_finite_differences(model):
 
 
 def test_opposite_pairs_cancel_force_and_add_torque(model):
-    """DESIGN.md: pairs (0,5), (1,4), (2,7), (3,6) push the same way with opposite torques."""
+    """The paper's layout: pairs (0,5), (1,4), (2,7), (3,6) push the same way with opposite
+    torques."""
     wrench = model.body_wrench_matrix
     for a, b in [(0, 5), (1, 4), (2, 7), (3, 6)]:
         np.testing.assert_allclose(wrench[:2, 1 + a], wrench[:2, 1 + b])

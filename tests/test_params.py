@@ -1,4 +1,4 @@
-"""Platform parameters: the REACSA file holds DESIGN.md's numbers; bad files name the key."""
+"""Platform parameters: the REACSA file holds the paper's numbers; bad files name the key."""
 
 import math
 import tomllib
@@ -40,7 +40,7 @@ def test_reacsa_file_holds_the_design_table():
 
 def test_thruster_geometry_matches_design_table():
     r = 0.35
-    expected = [  # (direction, mount point, torque per newton) from DESIGN.md
+    expected = [  # (direction, mount point, torque per newton) of the paper's eq. 3
         ((0, 1), (r, 0), r),
         ((0, -1), (r, 0), -r),
         ((-1, 0), (0, r), r),

@@ -67,3 +67,16 @@ def test_a_bad_training_setting_writes_nothing(tmp_path, capsys):
     assert not out.exists()
     with pytest.raises(ValueError, match="learning_rate"):
         TrainConfig(learning_rate=float("nan"))
+
+
+def test_deploy_without_a_router_leaves_its_summary_and_no_empty_log(tmp_path, capsys):
+    from link_support import loopback_link_file
+
+    config = loopback_link_file(tmp_path, free_port())
+    out = tmp_path / "deploy"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["deploy", "--target", str(config), "--max-seconds", "1", "--out", str(out)])
+    assert exit_info.value.code == 1
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "no zenoh router reachable" in line and "valves closed" in line
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
