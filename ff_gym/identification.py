@@ -40,6 +40,8 @@ from ff_gym.replay import (
 )
 
 WHEEL_WINDOW_STEPS = 10
+GAP_STEPS = 10  # missing poses in a row that no segment spans
+MAX_EVALUATIONS = 100  # of each least-squares solve (it converges in far fewer)
 Z_95 = 1.96
 _GLOBAL_STEP = 1e-5  # in the scaled units of `_Globals`
 
@@ -151,11 +153,11 @@ class _BodyFit:
         filled = np.interp(record.times_s, record.times_s[valid], speeds[valid])
         self.wheel_torque = wheel_body_torque_nm(filled, params)
         self.length = segment_steps
-        starts = np.arange(0, record.steps - segment_steps, segment_steps)
         seen = np.isfinite(record.pose[:, 0])
+        starts = segment_starts(seen, segment_steps)
         window = np.arange(segment_steps + 1)
         enough = seen[starts[:, None] + window].mean(axis=1) > 0.8
-        self.starts = starts[enough & seen[starts]]
+        self.starts = starts[enough]
         if len(self.starts) == 0:
             raise FlightRecordError(f"{record.source}: no segment of {segment_steps} steps")
         velocities = pose_velocities(record)
@@ -236,6 +238,7 @@ class _BodyFit:
             method="trf",
             tr_solver="lsmr",
             x_scale=np.tile(INITIAL_STATE_STEPS * 1e3, self.segment_count),
+            max_nfev=MAX_EVALUATIONS,
         )
         return np.concatenate([result.x, scaled]), _rms(result.fun)
 
@@ -258,6 +261,7 @@ class _BodyFit:
                     np.full(self.globals.size, 0.01),
                 ]
             ),
+            max_nfev=MAX_EVALUATIONS,
         )
         jacobian = self.jacobian(result.x)
         information = (jacobian.T @ jacobian).toarray()
@@ -265,6 +269,21 @@ class _BodyFit:
         noise = 2 * result.cost / dof
         covariance = noise * np.linalg.pinv(information)[self.state_size :, self.state_size :]
         return result.x, covariance, _rms(result.fun)
+
+
+def segment_starts(seen: np.ndarray, length: int) -> np.ndarray:
+    """First samples of segments of `length` steps within each stretch of the record that
+    has no gap (`GAP_STEPS` missing poses in a row: a dropout, or the seam between two
+    logs), each starting on a pose that arrived."""
+    missing = np.concatenate([[0], (~seen).astype(int), [0]])
+    edges = np.flatnonzero(np.diff(missing))
+    gaps = [(a, b) for a, b in zip(edges[::2], edges[1::2]) if b - a >= GAP_STEPS]
+    bounds = [0, *(i for gap in gaps for i in gap), len(seen)]
+    starts = []
+    for begin, end in zip(bounds[::2], bounds[1::2]):
+        grid = np.arange(begin, end - length, length)
+        starts.extend(int(k) for k in grid if seen[k])
+    return np.array(starts, dtype=np.intp)
 
 
 def _rms(residuals: np.ndarray) -> float:

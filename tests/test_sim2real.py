@@ -205,3 +205,17 @@ def test_identify_refuses_an_unwritable_or_wrong_out(short_log, tmp_path, capsys
     assert exit_info.value.code == 2
     assert ".toml" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+def test_identify_pools_several_logs(truth_file, short_log, tmp_path, capsys):
+    second = excite(truth_file, tmp_path / "second", 30.0, seed=9)
+    capsys.readouterr()  # excite's own summary
+    out = tmp_path / "pooled.toml"
+    pooled = run_cli(capsys, "identify", str(short_log), str(second), "--out", str(out))
+    alone = run_cli(capsys, "identify", str(short_log), "--out", str(tmp_path / "alone.toml"))
+    assert pooled["logs"] == [str(short_log), str(second)]
+    assert pooled["duration_s"] == pytest.approx(90.0)
+    assert pooled["segments"] == alone["segments"] + 10  # 3 s segments of the 30 s log
+    for name, estimate in pooled["estimates"].items():  # more data, tighter intervals
+        if not name.startswith("floor") and estimate["std"] > 0:
+            assert estimate["std"] < alone["estimates"][name]["std"] * 1.05, name
