@@ -151,6 +151,16 @@ def floor_fence(params: PlatformParams) -> tuple[float, float]:
     return half_x - params.body.radius_m, half_y - params.body.radius_m
 
 
+def check_on_floor(state: Sequence[float], fence: tuple[float, float], name: str) -> None:
+    """ValueError naming `name` unless the centre (x, y) = state[:2] is within `fence`
+    (`floor_fence`)."""
+    if abs(state[0]) > fence[0] or abs(state[1]) > fence[1]:
+        raise ValueError(
+            f"{name} ({state[0]:.3f}, {state[1]:.3f}) is off the floor: the centre must lie "
+            f"within |x| <= {fence[0]:.3f} m, |y| <= {fence[1]:.3f} m"
+        )
+
+
 def progress_potential(weights: RewardWeights, errors: TaskErrors) -> Any:
     """Phi of the reward (see the module docstring): floats, or arrays of many platforms."""
     return -(
@@ -347,24 +357,17 @@ class FloatingPlatformEnv(gym.Env):
         start = goal = None
         if "start_state" in options:
             start = as_state(options["start_state"], "start_state", wheel_speed)
-            self._check_on_floor(start, "start_state")
+            check_on_floor(start, self._fence, "start_state")
             self._check_wheel_speed(start, "start_state")
         if "goal_state" in options:
             goal = as_state(options["goal_state"], "goal_state", wheel_speed)
             self._check_reference(np.array([goal]), "goal_state")
         return start, goal
 
-    def _check_on_floor(self, state: tuple[float, ...], name: str) -> None:
-        if abs(state[0]) > self._fence[0] or abs(state[1]) > self._fence[1]:
-            raise ValueError(
-                f"{name} ({state[0]:.3f}, {state[1]:.3f}) is off the floor: the centre must lie "
-                f"within |x| <= {self._fence[0]:.3f} m, |y| <= {self._fence[1]:.3f} m"
-            )
-
     def _check_reference(self, states: np.ndarray, name: str) -> None:
         """A reference must stay on the floor and within the observation space's bounds."""
         for row in states:
-            self._check_on_floor(row, name)
+            check_on_floor(row, self._fence, name)
             self._check_wheel_speed(row, name)
             if math.hypot(row[3], row[4]) > MAX_REFERENCE_SPEED_M_S:
                 raise ValueError(f"{name} speed exceeds {MAX_REFERENCE_SPEED_M_S} m/s")

@@ -24,12 +24,28 @@ def _deploy(args: argparse.Namespace) -> None:
     from baselines.cli import print_json
     from hardware.deploy import exit_line, run_deploy
 
+    check_poses(args)
+
     summary, status = run_deploy(args)
     print_json(summary)
     line = exit_line(summary, status, args.out)
     if line is not None:
         print(line, file=sys.stderr)
     raise SystemExit(status)
+
+
+def check_poses(args: argparse.Namespace) -> None:
+    """A usage error (exit 2, one line, nothing started or written) for a --start or
+    --goal off the platform file's floor."""
+    from ff_gym.env import check_on_floor, floor_fence
+    from ff_gym.params import load_platform
+
+    fence = floor_fence(load_platform(args.platform))
+    for name in ("start", "goal"):
+        try:
+            check_on_floor(getattr(args, name), fence, f"--{name}")
+        except ValueError as error:
+            args.parser.error(str(error))
 
 
 def register(commands: Any) -> None:
@@ -90,7 +106,7 @@ def register(commands: Any) -> None:
         default=Path("out") / "deploy",
         help="folder for summary.json, trace.npz and the MCAP log",
     )
-    deploy.set_defaults(func=_deploy)
+    deploy.set_defaults(func=_deploy, parser=deploy)
     _register_excite(commands)
     from hardware.log_commands import register as register_log_commands
 
@@ -115,7 +131,7 @@ def _register_excite(commands: Any) -> None:
         "--out out/excite",
     )
     add_arguments(excite)
-    excite.set_defaults(func=_excite)
+    excite.set_defaults(func=_excite, parser=excite)
 
 
 def _make_test_certs(args: argparse.Namespace) -> None:

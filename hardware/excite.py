@@ -32,10 +32,14 @@ DEFAULT_DURATION_S = 600.0
 
 def run_excite(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     """Run the maneuver on ``args.target``; (summary, exit status)."""
+    from hardware.cli import check_poses
+
+    args.goal = args.start
+    check_poses(args)
     if args.target != "sim":
         from hardware.deploy import run_deploy
 
-        args.policy, args.goal, args.max_seconds = "excitation", args.start, args.duration_s
+        args.policy, args.max_seconds = "excitation", args.duration_s
         args.dry_run, args.task = False, "hold"
         args.emulator_platform = args.platform
         args.platform = args.model or (args.platform if args.target != "emulator" else None)

@@ -54,7 +54,7 @@ def test_no_router_reachable_is_named_with_what_to_do():
 def test_ports_out_of_range_are_refused_before_anything_opens(capsys):
     code, line = one_line_error(capsys, ["emulate", "--listen-port", "99999"])
     assert code == 2 and "1..65535" in line
-    with pytest.raises(ParameterError, match="needs a port in 1..65535"):
+    with pytest.raises(ParameterError, match=r"needs a port in 1\.\.65535"):
         load_link_config(overrides={"link.connect": ["tcp/127.0.0.1:70000"]})
 
 
@@ -80,3 +80,13 @@ def test_deploy_without_a_router_leaves_its_summary_and_no_empty_log(tmp_path, c
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert "no zenoh router reachable" in line and "valves closed" in line
     assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+
+
+@pytest.mark.parametrize("command", ["deploy", "excite"])
+def test_a_start_off_the_floor_is_a_usage_error_before_anything_starts(
+    command, tmp_path, capsys
+):
+    out = tmp_path / "out"
+    code, line = one_line_error(capsys, [command, "--start", "5", "0", "0", "--out", str(out)])
+    assert code == 2 and "--start (5.000, 0.000) is off the floor" in line
+    assert not out.exists()
