@@ -1,9 +1,10 @@
 """The ``ff-gym`` command: the paper's experiments from the shell.
 
 Subcommands here: ``demo``, ``stabilize``, ``montecarlo``, ``line``, ``train``,
-``evaluate``. Each writes ``summary.json`` (and figures) to ``--out`` and prints the
-summary's headline numbers; each takes ``--platform FILE`` (a platform TOML), and each
-simulation command ``--floor random|flat|PATH`` (a measured map, with ``--floor-spacing``).
+``evaluate``, ``compare``. Each writes ``summary.json`` (and figures, PNG and PDF, and
+their time series, CSV) to ``--out`` and prints the summary's headline numbers; each
+takes ``--platform FILE`` (a platform TOML), and each simulation command ``--floor
+random|flat|PATH`` (a measured map, with ``--floor-spacing``).
 Other packages add subcommands through the ``ff_gym.commands`` entry-point group: each
 entry point is a function ``register(subparsers)`` that adds its parser and sets
 ``func`` (the hardware package adds ``emulate`` and ``deploy`` this way, so this module
@@ -32,6 +33,7 @@ from ff_gym.params import load_platform
 from ff_gym.simulated_plant import resolve_floor
 
 HEADLINE_SKIP = ("episodes_detail",)
+COMPARED_POLICIES = ("reference", "reference:mpc", "ppo-goal")  # compare's default
 PLUGIN_GROUP = "ff_gym.commands"
 
 
@@ -264,6 +266,27 @@ def _evaluate(args: argparse.Namespace) -> None:
     _print_summary(summary, args.out)
 
 
+def _compare(args: argparse.Namespace) -> None:
+    def progress(label: str):
+        return _episodes_progress(args.episodes, label)
+
+    try:
+        summary = experiments.run_compare(
+            args.policies,
+            args.episodes,
+            args.seed,
+            args.out,
+            floor=floor_spec(args),
+            level=args.level,
+            workers=args.workers,
+            progress=progress,
+            platform=args.platform,
+        )
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"ff-gym compare: {error}") from None
+    _print_summary(summary, args.out)
+
+
 def name_value(text: str) -> tuple[str, float]:
     """argparse type: ``NAME=VALUE`` with a float value."""
     name, separator, value = text.partition("=")
@@ -466,6 +489,34 @@ def build_parser() -> argparse.ArgumentParser:
         help="domain randomization level (default: an agent's training level; 0)",
     )
     evaluate.add_argument(
+        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
+    )
+    compare = add(
+        "compare",
+        "several policies on the same Monte Carlo scenarios, side by side (a figure and a "
+        "CSV of every episode; each policy's evaluation in its own folder)",
+        _compare,
+        "compare",
+        simulation=False,
+    )
+    add_floor_arguments(compare)
+    compare.add_argument(
+        "--policies",
+        nargs="+",
+        default=list(COMPARED_POLICIES),
+        metavar="POLICY",
+        help="policies as evaluate's --policy names them: 'reference', 'reference:FOLLOWER', "
+        "a shipped agent, an agent DIR (default: " + " ".join(COMPARED_POLICIES) + ")",
+    )
+    compare.add_argument("--episodes", type=episode_count, default=100, help="episodes per policy")
+    compare.add_argument(
+        "--level",
+        type=int,
+        choices=(0, 1, 2, 3),
+        default=0,
+        help="domain randomization level, the same for every policy",
+    )
+    compare.add_argument(
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
     )
     for plugin in entry_points(group=PLUGIN_GROUP):

@@ -1,8 +1,10 @@
 """The paper's experiments (sec. IV-A) with the reference stack: metrics and figures.
 
-Each ``run_*`` function runs its scenario, writes its PNG figures and ``summary.json`` to
-``out``, and returns the summary (a JSON-ready dict). The CLI (`baselines.cli`) is a thin
-layer over these.
+Each ``run_*`` function runs its scenario and writes to ``out`` its ``summary.json``, its
+figures (PNG and PDF, `baselines.figures`, over the floor's heightmap where the run had
+one floor) and its time series (CSV, to re-plot from), and returns the summary (a
+JSON-ready dict) with the files under "figures" and "data". The summary is on disk before
+any figure is drawn. The CLI (`baselines.cli`) is a thin layer over these.
 
 Scenarios are seeded: the Monte Carlo's episode i resets the env with the i-th seed of
 ``montecarlo_seeds(episodes, seed)``, so any policy (`baselines.policies.load_policy`:
@@ -14,14 +16,17 @@ or a measured map's spec ``{"path": ..., "spacing_m": ...[, "allow_steep": True]
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import multiprocessing
 import os
+import re
 import time
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -31,6 +36,7 @@ from baselines.episode import EpisodeLog, pooled_stats, run_episode
 from baselines.planner import PlanningError, plan_trajectory
 from baselines.policies import ScriptedPolicy, load_policy
 from baselines.reference_policy import PAPER_STACK, StackConfig
+from ff_gym.floor import Heightmap
 from ff_gym.geometry import world_to_body
 from ff_gym.wrappers import DomainRandomization
 
@@ -87,6 +93,79 @@ def strict_json(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def _with_files(out: Path, summary: dict[str, Any], write: Callable[[], list[Path]]) -> None:
+    """Write `summary`, then the files `write` writes (figures and CSVs), then `summary`
+    again with their paths under "figures" (PNG, PDF) and "data" (CSV)."""
+    write_summary(out, summary)
+    files = write()
+    summary["figures"] = [str(path) for path in files if path.suffix != ".csv"]
+    summary["data"] = [str(path) for path in files if path.suffix == ".csv"]
+    write_summary(out, summary)
+
+
+def write_table(path: Path, columns: Sequence[str], rows: Iterable[dict[str, Any]]) -> Path:
+    """`rows` as CSV with a header of `columns`, written atomically; a missing, None or
+    NaN value is an empty field."""
+    partial = path.with_suffix(".csv.partial")
+    with partial.open("w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(columns)
+        for row in rows:
+            values = [strict_json(row.get(column)) for column in columns]
+            writer.writerow(["" if value is None else value for value in values])
+    os.replace(partial, path)
+    return path
+
+
+EPISODE_COLUMNS: dict[str, tuple[str | int, ...]] = {  # CSV column: its place in a record
+    "seed": ("seed",),
+    "start_x_m": ("start", 0),
+    "start_y_m": ("start", 1),
+    "start_yaw_rad": ("start", 2),
+    "success": ("success",),
+    "end_reason": ("end_reason",),
+    "time_to_success_s": ("time_to_success_s",),
+    "plan_duration_s": ("plan_duration_s",),
+    "tracking_error_m": ("errors", "tracking_error_m"),
+    "tracking_error_rad": ("errors", "tracking_error_rad"),
+    "final_position_error_m": ("errors", "final_position_error_m"),
+    "final_yaw_error_rad": ("errors", "final_yaw_error_rad"),
+    "valve_open_time_s": ("propellant", "valve_open_time_total_s"),
+    "valve_impulse_n_s": ("propellant", "valve_impulse_total_n_s"),
+    "propellant_ratio": ("propellant", "propellant_ratio"),
+    "wheel_saturated_s": ("wheel_saturated_s",),
+    "simulated_s": ("simulated_s",),
+    "planning_error": ("planning_error",),
+}
+EPISODE_TABLE = ("policy", "episode", *EPISODE_COLUMNS)  # the columns of an episodes CSV
+
+
+def episode_rows(policy: str, records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row of EPISODE_TABLE per Monte Carlo episode record, in order."""
+    rows = []
+    for index, record in enumerate(records):
+        row: dict[str, Any] = {"policy": policy, "episode": index}
+        for column, keys in EPISODE_COLUMNS.items():
+            found = _values([record], *keys)
+            row[column] = found[0] if found else None
+        rows.append(row)
+    return rows
+
+
+def policy_label(spec: str, description: dict[str, Any]) -> str:
+    """A short name of the policy `spec` names (`load_policy`) and `describe`s:
+    ``reference (FOLLOWER)`` for the reference stack, else the agent's directory name."""
+    if "follower" in description:
+        return f"reference ({description['follower']})"
+    return Path(spec).name
+
+
+def known_floor(env: gym.Env, floor: Floor, level: int) -> Heightmap | None:
+    """The one floor of a Monte Carlo on `floor` at randomization `level` (the env's map),
+    or None when the episodes draw a map each (a random floor at a level >= 1)."""
+    return None if level and floor == "random" else env.unwrapped.heightmap
 
 
 def _finite(values: Iterable[float]) -> list[float]:
@@ -158,6 +237,33 @@ def outcome_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
 _worker: dict[str, Any] = {}
 
 
+class EpisodeSetup(NamedTuple):
+    """What decides a Monte Carlo episode besides its seed: the policy spec
+    (`load_policy`), floor, randomization level, reference stack, thrust spread, reset
+    options and platform file (`montecarlo_run`'s arguments)."""
+
+    policy: str
+    floor: Floor
+    level: int
+    stack: StackConfig
+    thrust_spread: bool
+    options: dict[str, Any]
+    platform: Platform
+
+
+def montecarlo_episode(setup: EpisodeSetup, seed: int) -> dict[str, Any]:
+    """The record of the Monte Carlo episode of reset seed `seed` under `setup`, run by the
+    episode function of `montecarlo_run`'s workers on this process's env and policy (built
+    anew when the process last ran another setup): the same record as `montecarlo_run`'s,
+    whatever ran before it here."""
+    if _worker.get("setup") != setup:
+        if "env" in _worker:
+            _worker["env"].close()
+        _init_worker(*setup)
+    record, _ = _montecarlo_episode(seed)
+    return record
+
+
 def _init_worker(
     policy: str,
     floor: Floor,
@@ -167,12 +273,13 @@ def _init_worker(
     options: dict[str, Any],
     platform: Platform,
 ) -> None:
+    setup = EpisodeSetup(policy, floor, level, stack, thrust_spread, options, platform)
     env = DomainRandomization(
         make_env(floor=floor, platform=platform, thrust_spread=thrust_spread), level
     )
     if level and floor != "random":  # randomization would draw a random floor instead
         options = {**options, "floor": env.unwrapped.heightmap}
-    _worker.update(env=env, policy=load_policy(policy, env, stack), options=options)
+    _worker.update(env=env, policy=load_policy(policy, env, stack), options=options, setup=setup)
 
 
 def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
@@ -210,20 +317,30 @@ def _montecarlo_scenario(params: Any) -> str:
     )
 
 
-def run_montecarlo(
+@dataclass
+class MonteCarloRun:
+    """What `montecarlo_run` ran: its ``summary`` (as in ``summary.json``) and each
+    episode's log, thinned to one sample per valve slot (None: the start could not be
+    planned), in the order of the seeds."""
+
+    summary: dict[str, Any]
+    logs: list[EpisodeLog | None]
+
+
+def montecarlo_run(
     episodes: int,
     seed: int,
     out: Path,
     floor: Floor = "random",
     workers: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
-    level: int = 0,
+    level: int | None = 0,
     stack: StackConfig = PAPER_STACK,
     thrust_spread: bool = False,
     valve_thrust_n: Sequence[float] | None = None,
     policy: str = "reference",
     platform: Platform = None,
-) -> dict[str, Any]:
+) -> MonteCarloRun:
     """The paper's Monte Carlo: random starts to the origin, with the policy `policy`
     names (`baselines.policies.load_policy`; the reference stack is assembled as
     `stack`), at a domain-randomization `level` of `ff_gym.wrappers.DomainRandomization`
@@ -233,9 +350,12 @@ def run_montecarlo(
     >= 1 only "random" draws a new map per episode; "flat" or a map holds). Episodes run in
     `workers` forked processes, each with its own env and policy.
 
-    Means and medians are over the episodes that have the metric (a failed episode has
-    no time to success; one that could not be planned has no tracking error, a policy
-    without a plan has none of the plan's metrics); the success rate counts every episode.
+    Writes ``summary.json``, ``montecarlo.png``/``.pdf`` (`figures.plot_montecarlo`),
+    ``episodes.csv`` (one EPISODE_TABLE row per episode) and each episode's time series at
+    one sample per valve slot (``timeseries/episode_NNN.csv``). Means and medians are over
+    the episodes that have the metric (a failed episode has no time to success; one that
+    could not be planned has no tracking error, a policy without a plan has none of the
+    plan's metrics); the success rate counts every episode.
     """
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -246,7 +366,7 @@ def run_montecarlo(
     seeds = montecarlo_seeds(episodes, seed)
     workers = min(workers or os.cpu_count() or 1, episodes)
     options = {} if valve_thrust_n is None else {"valve_thrust_n": list(valve_thrust_n)}
-    initargs = (policy, floor, level, stack, thrust_spread, options, platform)
+    initargs = EpisodeSetup(policy, floor, level, stack, thrust_spread, options, platform)
     settings = {
         "floor": floor,
         "level": level,
@@ -272,14 +392,38 @@ def run_montecarlo(
         env.close()
         raise
     summary = _montecarlo_summary(results, env, description, settings)
-    write_summary(out, summary)
-    figures.plot_montecarlo(
-        [log for _, log in results if log is not None],
-        out / "montecarlo.png",
-        env.unwrapped.params.floor.size_m,
-    )
+    logs = [log for _, log in results]
+    label = policy_label(policy, description)
+
+    def write() -> list[Path]:
+        (out / "timeseries").mkdir(exist_ok=True)
+        width = max(3, len(str(len(logs) - 1)))
+        return [
+            *figures.plot_montecarlo(
+                [log for log in logs if log is not None],
+                out / "montecarlo",
+                env.unwrapped.params.floor.size_m,
+                known_floor(env, floor, level),
+                title=f"{label}, randomization level {level}",
+            ),
+            write_table(
+                out / "episodes.csv", EPISODE_TABLE, episode_rows(label, summary["episodes_detail"])
+            ),
+            *(
+                log.write_csv(out / "timeseries" / f"episode_{index:0{width}d}.csv")
+                for index, log in enumerate(logs)
+                if log is not None
+            ),
+        ]
+
+    _with_files(out, summary, write)
     env.close()
-    return summary
+    return MonteCarloRun(summary, logs)
+
+
+def run_montecarlo(*args: Any, **kwargs: Any) -> dict[str, Any]:
+    """`montecarlo_run` (same arguments), its summary."""
+    return montecarlo_run(*args, **kwargs).summary
 
 
 def _montecarlo_summary(
@@ -333,6 +477,90 @@ def _montecarlo_summary(
     }
 
 
+# --------------------------------------------------------------------------- compare
+
+COMPARED = (  # each policy's entries in a comparison's summary, from its Monte Carlo's
+    "episodes",
+    "success_rate",
+    "time_to_success_s",
+    "tracking_error_m_mean",
+    "final_position_error_m_mean",
+    "valve_open_time_s_median",
+    "wheel_saturated_s_max",
+    "wall_s",
+)
+
+
+def run_compare(
+    policies: Sequence[str],
+    episodes: int,
+    seed: int,
+    out: Path,
+    floor: Floor = "random",
+    level: int = 0,
+    workers: int | None = None,
+    progress: Callable[[str], Callable[[Iterable], Iterable]] = lambda label: lambda it: it,
+    platform: Platform = None,
+) -> dict[str, Any]:
+    """`policies` (`load_policy` specs) on the same Monte Carlo scenarios: for each, its
+    `montecarlo_run` (`episodes` from `seed` on `floor` at randomization `level`, all of
+    its files) in ``out/NAME`` (NAME from its `policy_label`); then ``compare.png``/``.pdf``
+    (`figures.plot_compare`, the tracks of the first scenario) and ``compare_episodes.csv``
+    (every policy's EPISODE_TABLE rows, as in its ``episodes.csv``). `progress(label)` wraps
+    that policy's episodes. Every policy is loaded before any runs, so a bad one fails first.
+    """
+    env = make_env(floor=floor, platform=platform)
+    labels = [policy_label(spec, load_policy(spec, env).describe()) for spec in policies]
+    folders = [re.sub(r"[^\w.-]+", "-", label).strip("-") for label in labels]
+    if len(set(folders)) < len(folders):
+        raise ValueError(f"the policies {list(policies)} name one policy twice: {labels}")
+    runs = {
+        label: montecarlo_run(
+            episodes,
+            seed,
+            out / folder,
+            floor=floor,
+            workers=workers,
+            progress=progress(label),
+            level=level,
+            policy=spec,
+            platform=platform,
+        )
+        for spec, label, folder in zip(policies, labels, folders)
+    }
+    summary: dict[str, Any] = {
+        "scenario": _montecarlo_scenario(env.unwrapped.params),
+        "floor": floor,
+        "level": level,
+        "seed": seed,
+        "episodes": episodes,
+        "policies": {
+            label: {"policy": spec, "out": str(out / folder)}
+            | {key: run.summary[key] for key in COMPARED}
+            for (label, run), spec, folder in zip(runs.items(), policies, folders)
+        },
+    }
+    records = {label: run.summary["episodes_detail"] for label, run in runs.items()}
+
+    def write() -> list[Path]:
+        rows = [row for label in runs for row in episode_rows(label, records[label])]
+        first = {label: run.logs[0] for label, run in runs.items() if run.logs[0] is not None}
+        return [
+            *figures.plot_compare(
+                records,
+                first,
+                out / "compare",
+                env.unwrapped.params.floor.size_m,
+                known_floor(env, floor, level),
+            ),
+            write_table(out / "compare_episodes.csv", EPISODE_TABLE, rows),
+        ]
+
+    _with_files(out, summary, write)
+    env.close()
+    return summary
+
+
 # ------------------------------------------------------------------------------ demo
 
 
@@ -358,25 +586,32 @@ def run_demo(
         **log.summary(),
         "slope_valve_time_s": slope_valve_time_s(log, env),
     }
-    write_summary(out, summary)
-    _episode_figures(log, env, out, "demo")
+    _with_files(out, summary, lambda: _episode_figures(log, env, out, "demo"))
     env.close()
     return summary
 
 
-def _episode_figures(log: EpisodeLog, env: gym.Env, out: Path, name: str) -> None:
-    """The paper's figures of one episode, and its time series as CSV to re-plot from."""
-    params = env.unwrapped.params
-    log.write_csv(out / f"{name}_timeseries.csv")
-    figures.plot_ground_track([log], out / f"{name}_ground_track.png", params.floor.size_m)
-    figures.plot_coordinates(log, out / f"{name}_coordinates.png")
-    figures.plot_velocities(log, out / f"{name}_velocities.png")
-    figures.plot_actuation(
-        log,
-        out / f"{name}_actuation.png",
-        params.wheel.torque_limit_nm,
-        params.wheel.rated_speed_rad_s,
-    )
+def _episode_figures(log: EpisodeLog, env: gym.Env, out: Path, name: str) -> list[Path]:
+    """The paper's figures of one episode on the env's floor (``NAME_ground_track``,
+    ``_coordinates``, ``_velocities``, ``_actuation``) and its time series
+    (``NAME_timeseries.csv``); the paths written."""
+    base = env.unwrapped
+    params = base.params
+    stem = str(out / name)
+    return [
+        log.write_csv(out / f"{name}_timeseries.csv"),
+        *figures.plot_ground_track(
+            [log], f"{stem}_ground_track", params.floor.size_m, base.heightmap
+        ),
+        *figures.plot_coordinates(log, f"{stem}_coordinates"),
+        *figures.plot_velocities(log, f"{stem}_velocities"),
+        *figures.plot_actuation(
+            log,
+            f"{stem}_actuation",
+            params.wheel.torque_limit_nm,
+            params.wheel.rated_speed_rad_s,
+        ),
+    ]
 
 
 # ------------------------------------------------------------------------ stabilize
@@ -418,11 +653,22 @@ def run_stabilize(
             "wheel_saturated_s": log.wheel_saturated_s(),
             "off_floor": log.off_floor,
         }
-    write_summary(out, summary)
-    params = env.unwrapped.params
-    figures.plot_stabilize(controlled, uncontrolled, out / "stabilize.png", params.floor.size_m)
-    uncontrolled.write_csv(out / "stabilize_uncontrolled_timeseries.csv")
-    _episode_figures(controlled, env, out, "stabilize_controlled")
+    base = env.unwrapped
+
+    def write() -> list[Path]:
+        return [
+            *figures.plot_stabilize(
+                controlled,
+                uncontrolled,
+                out / "stabilize",
+                base.params.floor.size_m,
+                base.heightmap,
+            ),
+            uncontrolled.write_csv(out / "stabilize_uncontrolled_timeseries.csv"),
+            *_episode_figures(controlled, env, out, "stabilize_controlled"),
+        ]
+
+    _with_files(out, summary, write)
     env.close()
     return summary
 
@@ -480,8 +726,7 @@ def run_line(
         "final_distance_m": float(np.hypot(*(log.states[-1, :2] - goal[:2]))),
         "simulated_s": float(log.times_s[-1]),
     }
-    write_summary(out, summary)
-    _episode_figures(log, env, out, "line")
+    _with_files(out, summary, lambda: _episode_figures(log, env, out, "line"))
     env.close()
     return summary
 

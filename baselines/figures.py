@@ -1,58 +1,128 @@
-"""The paper's figures (section IV-A) of recorded episodes, as PNG files.
+"""The paper's figures (section IV-A) of recorded episodes, as PNG and PDF at print size.
 
-Each function draws one figure of `baselines.episode.EpisodeLog` s, writes it to ``path``
-as a PNG of ``FIGURE_SIZES_IN[name]`` inches at ``DPI`` and returns the path. Figures are
-built on `matplotlib.figure.Figure` directly, not pyplot: no display is needed, none stays
-open. NaN estimates or references are left out, an episode without a plan is drawn
-without one, and an episode of a single step still gives a figure.
+Each function draws one figure and writes it as ``STEM.png`` (at DPI) and ``STEM.pdf``
+(vector, TrueType fonts embedded), each written whole or not at all, and returns both
+paths, PNG first (a ``.png`` or ``.pdf`` suffix given with the stem is dropped). A figure
+is ``FIGURE_SIZES_IN[name]`` inches wide and high, its width a paper's single column
+(3.5 in) or both columns (7 in), so the 7-8 pt fonts of PAPER_STYLE are their printed
+size. Figures are built on `matplotlib.figure.Figure` directly, not pyplot: no display is
+needed, none stays open. NaN estimates or references are left out, an episode without a
+plan is drawn without one, and an episode of a single step still gives a figure.
 
-    plot_ground_track([log], "track.png", params.floor.size_m)
-    plot_coordinates(log, "coordinates.png")
-    plot_velocities(log, "velocities.png")
-    plot_actuation(log, "actuation.png", params.wheel.torque_limit_nm,
+Top views are drawn over the floor's `ff_gym.floor.Heightmap` when one is given (None:
+the floor is unknown, as on hardware, or differs between the episodes drawn), shaded by
+the height above the lowest point shown (mm). A top view of one scenario is zoomed to the
+motion (at least MIN_VIEW_M a side), with a locator of the whole floor when it shows less
+than half of it. A legend lists exactly what is drawn: each labelled artist, and a black
+key for each kind of track mark (`TRACK_MARKS`) drawn in the episodes' colours.
+
+    plot_ground_track([log], "out/track", params.floor.size_m, env.unwrapped.heightmap)
+    plot_coordinates(log, "out/coordinates")
+    plot_velocities(log, "out/velocities")
+    plot_actuation(log, "out/actuation", params.wheel.torque_limit_nm,
                    params.wheel.rated_speed_rad_s)
-    plot_montecarlo(logs, "montecarlo.png", params.floor.size_m)
-    plot_stabilize(controlled, uncontrolled, "stabilize.png", params.floor.size_m)
-    plot_replay(replay, "out/replay")  # a flight log against its re-simulation (PNG + PDF)
+    plot_montecarlo(logs, "out/montecarlo", params.floor.size_m, heightmap)
+    plot_stabilize(controlled, uncontrolled, "out/stabilize", params.floor.size_m, heightmap)
+    plot_compare({"reference (tvlqr)": records, ...}, {"reference (tvlqr)": log, ...},
+                 "out/compare", params.floor.size_m, heightmap)
+    plot_replay(replay, "out/replay", heightmap)  # a flight log against its re-simulation
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from matplotlib import colormaps
+from matplotlib import colormaps, rc_context
 from matplotlib.axes import Axes
+from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
 from baselines.episode import EpisodeLog
+from ff_gym.floor import Heightmap
 from ff_gym.replay import Replay
 
-DPI = 120
-FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {
-    "ground_track": (6.0, 9.0),
-    "coordinates": (9.0, 7.0),
-    "velocities": (9.0, 7.0),
-    "actuation": (12.0, 7.5),
-    "montecarlo": (13.0, 8.0),
-    "stabilize": (12.0, 9.0),
-    "replay_track": (6.0, 6.0),
-    "replay_series": (12.0, 10.0),
+SINGLE_COLUMN_IN, DOUBLE_COLUMN_IN = 3.5, 7.0  # a two-column paper's widths
+DPI = 300
+FORMATS = ("png", "pdf")
+FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {  # (width, height) at print size
+    "ground_track": (SINGLE_COLUMN_IN, 3.6),
+    "coordinates": (SINGLE_COLUMN_IN, 3.6),
+    "velocities": (SINGLE_COLUMN_IN, 3.6),
+    "actuation": (DOUBLE_COLUMN_IN, 3.6),
+    "montecarlo": (DOUBLE_COLUMN_IN, 3.8),
+    "stabilize": (DOUBLE_COLUMN_IN, 6.4),
+    "compare": (DOUBLE_COLUMN_IN, 4.2),
+    "replay_track": (SINGLE_COLUMN_IN, 3.5),
+    "replay_series": (DOUBLE_COLUMN_IN, 5.5),
+}
+PAPER_STYLE: dict[str, Any] = {  # fonts in pt at print size
+    "font.size": 8,
+    "axes.labelsize": 8,
+    "axes.titlesize": 8,
+    "figure.titlesize": 9,
+    "xtick.labelsize": 7,
+    "ytick.labelsize": 7,
+    "legend.fontsize": 7,
+    "legend.framealpha": 0.85,
+    "lines.linewidth": 1.0,
+    "lines.markersize": 4.0,
+    "axes.linewidth": 0.6,
+    "grid.linewidth": 0.4,
+    "xtick.major.width": 0.6,
+    "ytick.major.width": 0.6,
+    "pdf.fonttype": 42,  # TrueType in the PDF, as publishers ask (no Type 3)
+    "mathtext.fontset": "dejavusans",
 }
 LOG_FLOOR = 1e-4  # smallest distance (m) or speed (m/s) drawn on a log axis
-YAW_LINEAR_DEG = 1.0  # yaw errors within this are drawn linearly, beyond on a log scale
 HEADING_ARROWS = 6  # per track
 ARROW_FRACTION = 0.05  # heading arrow length over the side of the view
 MIN_VIEW_M = 0.1  # smallest side of a zoomed top view
+MIN_VIEW_ASPECT = 0.75  # a zoomed view's shorter side is at least this fraction of its longer
+VIEW_MARGIN = 0.06  # margin around the drawn points, a fraction of the view's longer side
+LOCATOR_BELOW = 0.5  # a zoomed view showing less than this of each floor side gets a locator
+LOCATOR_SIZE = 0.34  # locator inset, a fraction of its axes
 PLAN_SAMPLES = 300  # points per drawn plan
+FLOOR_SAMPLES = 200  # heightmap samples along the longer side of the floor shown
+FLOOR_FILL = "0.96"  # the floor without a heightmap
+FLOOR_COLORMAP = ListedColormap(colormaps["bone_r"](np.linspace(0.04, 0.42, 256)), name="floor")
+FLAT_RELIEF_MM = 1e-3  # colour scale of a floor with no relief in view
 STATE_STYLES: dict[str, dict] = {
-    "true": {"color": "C0", "linewidth": 1.5},
-    "estimate": {"color": "C1", "linewidth": 0.8},
-    "plan": {"color": "k", "linestyle": "--", "linewidth": 1.2},
+    "true": {"color": "C0", "linewidth": 1.2},
+    "estimate": {"color": "C1", "linewidth": 0.7},
+    "plan": {"color": "k", "linestyle": "--", "linewidth": 0.9},
+}
+POSE_LABELS = ("$x$", "$y$", r"$\theta$", "position (m)", "yaw (deg)")  # `_draw_pose_pair`
+RATE_LABELS = (r"$\dot{x}$", r"$\dot{y}$", r"$\dot{\theta}$", "velocity (m/s)", "yaw rate (deg/s)")
+COMPARE_LABELS = (  # `plot_compare`'s panels
+    "success rate (%)",
+    "time to success (s)",
+    "tracking error (mm)",
+    "valve open time (s)",
+)
+TRACK_MARKS: dict[str, tuple[str, dict]] = {  # gid of a drawn mark: legend label, black key
+    "track": ("followed", {"color": "k"}),
+    "plan": ("plan", {"color": "k", "linestyle": "--"}),
+    "start": ("start", {"color": "k", "marker": "o", "linestyle": "none"}),
+    "end": ("end", {"color": "k", "marker": "s", "markerfacecolor": "none", "ls": "none"}),
+    "failed": ("end (failed)", {"color": "k", "marker": "x", "linestyle": "none"}),
+    "goal": ("goal", {"color": "k", "marker": "*", "markersize": 7, "linestyle": "none"}),
+    "heading": ("heading", {"color": "k", "marker": r"$\rightarrow$", "ms": 8, "ls": "none"}),
+}
+ABOVE = {"loc": "lower left", "bbox_to_anchor": (0.0, 1.0), "frameon": False}  # legend over axes
+COLORBAR_BOUNDS = (1.04, 0.0, 0.045, 1.0)  # a top view's colorbar, in its axes' fraction
+ROOM_GRID = 20  # cells per side of a view, to find the corner with most room
+CORNERS = {  # legend location: (inset anchor, inset origin in axes fraction)
+    "upper right": ("NE", (1 - LOCATOR_SIZE, 1 - LOCATOR_SIZE)),
+    "upper left": ("NW", (0.0, 1 - LOCATOR_SIZE)),
+    "lower left": ("SW", (0.0, 0.0)),
+    "lower right": ("SE", (1 - LOCATOR_SIZE, 0.0)),
 }
 
 
@@ -96,45 +166,44 @@ def _speed_m_s(log: EpisodeLog) -> np.ndarray:
     return np.maximum(np.hypot(log.states[:, 3], log.states[:, 4]), LOG_FLOOR)
 
 
-def _yaw_error_deg(log: EpisodeLog) -> np.ndarray:
-    """Yaw error (T,) deg from the goal (or 0), unwrapped: whole turns taken still count."""
-    error = log.states[:, 2] - _goal_or_origin(log)[2]
-    return np.degrees(_same_branch(error, np.zeros_like(error)))
-
-
 def _plan_xy(log: EpisodeLog) -> np.ndarray:
-    """The plan's path (PLAN_SAMPLES, 2) m; empty without a plan."""
+    """The plan's path (PLAN_SAMPLES, 2) m; empty without a plan or for a plan that holds
+    one position (it shows as its goal)."""
     if log.trajectory is None:
         return np.empty((0, 2))
     times = np.linspace(0.0, log.trajectory.duration_s, PLAN_SAMPLES)
-    return log.trajectory.sample(times)[0][:, :2]
+    xy = log.trajectory.sample(times)[0][:, :2]
+    return xy if np.ptp(xy, axis=0).max() > 0 else np.empty((0, 2))
 
 
-# ---------------------------------------------------------------- drawing helpers
+def _succeeded(log: EpisodeLog) -> bool:
+    return math.isfinite(log.time_to_success_s)
 
 
-def _new_figure(name: str, right_in: float = 0.3) -> Figure:
-    """A figure of FIGURE_SIZES_IN[name] with fixed margins (in) for the tick and axis
-    labels (a fixed layout draws in two thirds of the time of a constrained one)."""
-    width_in, height_in = FIGURE_SIZES_IN[name]
-    figure = Figure(figsize=(width_in, height_in))
-    figure.subplots_adjust(
-        left=0.9 / width_in,
-        right=1.0 - right_in / width_in,
-        bottom=0.65 / height_in,
-        top=1.0 - 0.4 / height_in,
-        hspace=0.35,
-        wspace=0.25,
-    )
-    return figure
+# ---------------------------------------------------------------- figure and files
 
 
-def _save(figure: Figure, path: str | Path) -> Path:
-    """Write `figure` as a PNG at DPI and release its artists."""
-    path = Path(path)
-    figure.savefig(path, dpi=DPI, format="png")
+def _new_figure(name: str) -> Figure:
+    """A figure of FIGURE_SIZES_IN[name], laid out to fit its labels at print size."""
+    return Figure(figsize=FIGURE_SIZES_IN[name], layout="constrained")
+
+
+def _save(figure: Figure, stem: str | Path) -> list[Path]:
+    """Write `figure` as ``stem.png`` (at DPI) and ``stem.pdf``, each whole or not at all,
+    release its artists and return the paths (PNG first)."""
+    stem = Path(stem)
+    if stem.suffix in (".png", ".pdf"):
+        stem = stem.with_suffix("")
+    paths = []
+    for form in FORMATS:
+        path = stem.with_name(f"{stem.name}.{form}")
+        partial = path.with_name(f"{path.name}.partial")
+        figure.savefig(partial, format=form, dpi=DPI)
+        os.replace(partial, path)
+        paths.append(path)
+        figure.set_layout_engine("none")  # laid out once: the next format keeps it
     figure.clear()
-    return path
+    return paths
 
 
 def _colors(count: int) -> list:
@@ -142,6 +211,24 @@ def _colors(count: int) -> list:
     if count <= 10:
         return [colormaps["tab10"](i) for i in range(count)]
     return [colormaps["turbo"](v) for v in np.linspace(0.05, 0.95, count)]
+
+
+def _legend(ax: Axes, *others: Axes, on: Axes | Figure | None = None, **placement: Any) -> None:
+    """A legend on `on` (default `ax`) of what `ax` and `others` (its twins) draw: every
+    labelled artist, then a black key for each `TRACK_MARKS` gid drawn; no legend when
+    there is neither."""
+    handles, labels = [], []
+    for axes in (ax, *others):
+        found = axes.get_legend_handles_labels()
+        handles += found[0]
+        labels += found[1]
+    drawn = {artist.get_gid() for axes in (ax, *others) for artist in axes.get_children()}
+    for gid, (label, key) in TRACK_MARKS.items():
+        if gid in drawn:
+            handles.append(Line2D([], [], **key))
+            labels.append(label)
+    if handles:
+        (on or ax).legend(handles, labels, **placement)
 
 
 def _time_axis(ax: Axes, start_s: float, end_s: float) -> None:
@@ -154,57 +241,166 @@ def _time_axis(ax: Axes, start_s: float, end_s: float) -> None:
 def _mark_plan_end(ax: Axes, log: EpisodeLog) -> None:
     """A dotted vertical line where the plan ends, when it ends within the episode."""
     if log.trajectory is not None and log.trajectory.duration_s < log.times_s[-1]:
-        ax.axvline(log.trajectory.duration_s, color="0.5", linestyle=":", linewidth=1)
+        ax.axvline(log.trajectory.duration_s, color="0.5", ls=":", lw=0.8, label="plan end")
+
+
+# ---------------------------------------------------------------- top views
+
+
+def _view_box(points_xy: np.ndarray, min_aspect: float) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) corners (m) of a view of `points_xy` (N, 2): their box, each side at
+    least MIN_VIEW_M and `min_aspect` of the longer, grown by VIEW_MARGIN all round."""
+    low, high = points_xy.min(axis=0), points_xy.max(axis=0)
+    half = np.maximum((high - low) / 2, MIN_VIEW_M / 2)
+    half = np.maximum(half, min_aspect * half.max())
+    half += VIEW_MARGIN * 2 * half.max()
+    centre = (low + high) / 2
+    return centre - half, centre + half
+
+
+def _corners_by_room(points_xy: np.ndarray, low: np.ndarray, high: np.ndarray) -> list[str]:
+    """The CORNERS of the view [low, high], least covered by `points_xy` first: by the
+    cells of a ROOM_GRID grid over the view that points fall in, per quadrant (so that a
+    long hold at one place counts as little as passing through it)."""
+    cells = np.unique(np.floor(ROOM_GRID * (points_xy - low) / (high - low)), axis=0)
+    right, upper = (cells >= ROOM_GRID / 2).T
+
+    def crowding(corner: str) -> int:
+        vertical, horizontal = corner.split()
+        return int(np.sum((upper == (vertical == "upper")) & (right == (horizontal == "right"))))
+
+    return sorted(CORNERS, key=crowding)
+
+
+def _draw_floor(
+    ax: Axes,
+    floor_size_m: tuple[float, float],
+    heightmap: Heightmap | None,
+    low: np.ndarray,
+    high: np.ndarray,
+) -> None:
+    """The floor's outline (centred on the origin) and, with `heightmap`, its heights over
+    the part of the view [low, high] (m) on the floor, in mm above the lowest point shown,
+    with a colorbar on the right; without one, a plain fill."""
+    half = np.array(floor_size_m) / 2
+    fill = "none" if heightmap is not None else FLOOR_FILL
+    ax.add_patch(Rectangle(-half, *floor_size_m, fc=fill, ec="0.3", lw=0.8, zorder=0.5))
+    shown_low, shown_high = np.maximum(low, -half), np.minimum(high, half)
+    if heightmap is None or np.any(shown_high <= shown_low):
+        return
+    span = shown_high - shown_low
+    counts = np.maximum(2, np.round(FLOOR_SAMPLES * span / span.max()).astype(int))
+    xs, ys = (np.linspace(a, b, n) for a, b, n in zip(shown_low, shown_high, counts))
+    heights_mm = 1e3 * heightmap.heights_at(xs, ys)
+    heights_mm -= heights_mm.min()
+    image = ax.imshow(
+        heights_mm,
+        extent=(shown_low[0], shown_high[0], shown_low[1], shown_high[1]),
+        origin="lower",
+        cmap=FLOOR_COLORMAP,
+        vmin=0.0,
+        vmax=max(float(heights_mm.max()), FLAT_RELIEF_MM),
+        interpolation="bilinear",
+        zorder=0,
+    )
+    bar_ax = ax.inset_axes(COLORBAR_BOUNDS)  # follows the axes' equal-aspect box
+    bar = ax.figure.colorbar(image, cax=bar_ax)
+    bar.set_label("floor height above lowest shown (mm)")
+
+
+def _floor_locator(
+    ax: Axes,
+    floor_size_m: tuple[float, float],
+    low: np.ndarray,
+    high: np.ndarray,
+    paths: Sequence[tuple[np.ndarray, Any]],
+    corner: str,
+) -> None:
+    """A small view of the whole floor in `corner` of `ax`: the (x, y) `paths` in their
+    colours and the main view [low, high] outlined in red (and ringed when tiny)."""
+    anchor, origin = CORNERS[corner]
+    inset = ax.inset_axes([*origin, LOCATOR_SIZE, LOCATOR_SIZE])
+    half = np.array(floor_size_m) / 2
+    inset.add_patch(Rectangle(-half, *floor_size_m, fc=FLOOR_FILL, ec="0.3", lw=0.6))
+    for xy, color in paths:
+        inset.plot(*xy.T, color=color, linewidth=0.5)
+    inset.add_patch(Rectangle(low, *(high - low), fc="none", ec="C3", lw=0.8))
+    if np.max(high - low) < 0.05 * np.max(floor_size_m):
+        inset.plot(*(low + high) / 2, marker="o", ms=6, mfc="none", mec="C3", mew=0.8)
+    margin = 0.03 * np.max(floor_size_m)
+    inset.set(
+        xlim=(-half[0] - margin, half[0] + margin), ylim=(-half[1] - margin, half[1] + margin)
+    )
+    inset.set_aspect("equal", anchor=anchor)
+    inset.set_axis_off()
 
 
 def _top_view(
     ax: Axes,
-    logs: Sequence[EpisodeLog],
-    colors: Sequence,
+    points: Sequence[np.ndarray],
     floor_size_m: tuple[float, float],
-    detailed: bool,
-    whole_floor: bool = True,
-) -> None:
-    """The floor (outline centred on the origin) and each log's track in its colour, in
-    equal axes (m); the view spans the whole floor and the tracks, or (``whole_floor``
-    False) only the tracks, plans and goals. See `_draw_track` for `detailed`."""
-    width, height = floor_size_m
-    floor = Rectangle((-width / 2, -height / 2), width, height, fc="0.96", ec="0.3", zorder=0)
-    ax.add_patch(floor)
-    ax.plot([0], [0], marker="+", color="0.3", markersize=10, linestyle="none")
-    points = [log.states[:, :2] for log in logs]
-    if detailed:
-        points += [_plan_xy(log) for log in logs]
-        points += [goal[None, :2] for goal in map(_goal, logs) if goal is not None]
-    if whole_floor:
-        points.append(np.array([[-width / 2, -height / 2], [width / 2, height / 2]]))
-    points_xy = np.concatenate(points)
-    low, high = points_xy.min(axis=0), points_xy.max(axis=0)
-    side = max(float(np.max(high - low)), MIN_VIEW_M)
-    centre, half = (low + high) / 2, np.maximum((high - low) / 2, MIN_VIEW_M / 2) + 0.05 * side
-    ax.set_xlim(centre[0] - half[0], centre[0] + half[0])
-    ax.set_ylim(centre[1] - half[1], centre[1] + half[1])
+    heightmap: Heightmap | None,
+    zoom: bool,
+    locator_paths: Sequence[tuple[np.ndarray, Any]] = (),
+) -> tuple[float, str]:
+    """Equal axes (m) over the floor (`_draw_floor`) spanning the (N, 2) `points`: zoomed
+    to them (`zoom`; with a `_floor_locator` of `locator_paths` when the view shows less
+    than LOCATOR_BELOW of each floor side) or the whole floor (also without `points`).
+    Returns the view's longer side (m) and the corner with most room left for a legend."""
+    points_xy = np.concatenate([np.asarray(p).reshape(-1, 2) for p in (*points, ())])
+    zoom = zoom and len(points_xy) > 0
+    if not zoom:
+        half = np.array(floor_size_m) / 2
+        points_xy = np.concatenate((points_xy, [-half, half]))
+    low, high = _view_box(points_xy, MIN_VIEW_ASPECT if zoom else 0.0)
+    _draw_floor(ax, floor_size_m, heightmap, low, high)
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
     ax.set_aspect("equal", adjustable="box")
-    for log, color in zip(logs, colors):
-        _draw_track(ax, log, color, detailed, arrow_m=ARROW_FRACTION * side)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, alpha=0.3)
+    corners = _corners_by_room(points_xy, low, high)
+    if zoom and np.all(high - low < LOCATOR_BELOW * np.array(floor_size_m)):
+        locator = corners[0]
+        _floor_locator(ax, floor_size_m, low, high, locator_paths, locator)
+        # a legend is wider than the locator: not beside it, in the other row
+        corners = [c for c in corners if c.split()[0] != locator.split()[0]]
+    return float(np.max(high - low)), corners[0]
 
 
-def _draw_track(ax: Axes, log: EpisodeLog, color, detailed: bool, arrow_m: float) -> None:
-    """One episode's followed track (solid) and start marker (o); `detailed` adds its plan
-    (dashed, on top), end (s) and goal (*) markers and heading arrows of `arrow_m` m."""
+def _track_points(logs: Sequence[EpisodeLog], detailed: bool) -> list[np.ndarray]:
+    """The positions (m) a top view of `logs` must show: tracks, and with `detailed` also
+    plans and goals."""
+    points = [log.states[:, :2] for log in logs]
+    if detailed:
+        points += [_plan_xy(log) for log in logs]
+        points += [goal[:2] for goal in map(_goal, logs) if goal is not None]
+    return points
+
+
+def _draw_track(
+    ax: Axes, log: EpisodeLog, color, detailed: bool, arrow_m: float, label: str = ""
+) -> None:
+    """One episode's followed track (solid; labelled `label`, else marked "track") and
+    start (o); `detailed` adds its plan (dashed), end (s), goal (*) and heading arrows of
+    `arrow_m` m, otherwise a failed episode's end (x). Marks carry their TRACK_MARKS gid."""
     xy = log.states[:, :2]
-    ax.plot(*xy.T, color=color, linewidth=1.8 if detailed else 0.8, alpha=0.6 if detailed else 1)
-    ax.plot(*xy[0], marker="o", color=color, markersize=6 if detailed else 3)
+    named = {"label": label} if label else {"gid": "track"}
+    ax.plot(*xy.T, color=color, linewidth=1.2 if detailed else 0.6, **named)
+    mark = {"color": color, "linestyle": "none", "zorder": 3}  # over the tracks
+    ax.plot(*xy[0], marker="o", ms=4 if detailed else 2.5, gid="start", **mark)
     if not detailed:
+        if not _succeeded(log):
+            ax.plot(*xy[-1], marker="x", ms=4, gid="failed", **mark)
         return
-    ax.plot(*_plan_xy(log).T, color=color, linestyle="--", linewidth=1.2)
-    ax.plot(*xy[-1], marker="s", color=color, markersize=7, markerfacecolor="none")
+    plan_xy = _plan_xy(log)
+    if len(plan_xy):
+        ax.plot(*plan_xy.T, color=color, linestyle="--", linewidth=0.9, gid="plan")
+    ax.plot(*xy[-1], marker="s", mfc="none", ms=5, gid="end", **mark)
     goal = _goal(log)
     if goal is not None:
-        ax.plot(*goal[:2], marker="*", color=color, markersize=12, markeredgecolor="k")
+        ax.plot(*goal[:2], marker="*", ms=9, mec="k", mew=0.5, gid="goal", **mark)
     rows = np.unique(np.linspace(0, len(xy) - 1, HEADING_ARROWS).round().astype(int))
     yaw = log.states[rows, 2]
     ax.quiver(
@@ -215,28 +411,45 @@ def _draw_track(ax: Axes, log: EpisodeLog, color, detailed: bool, arrow_m: float
         angles="xy",
         scale_units="xy",
         scale=1.0,
-        width=0.006,
+        width=0.008,
+        gid="heading",
     )
 
 
-def _track_legend(ax: Axes, detailed: bool) -> None:
-    """A legend of the line styles and markers (colours tell the episodes apart)."""
-    handles = [
-        Line2D([], [], color="k", label="followed"),
-        Line2D([], [], color="k", marker="o", linestyle="none", label="start"),
-    ]
-    if detailed:
-        handles += [
-            Line2D([], [], color="k", linestyle="--", label="plan"),
-            Line2D([], [], color="k", marker="s", markerfacecolor="none", ls="none", label="end"),
-            Line2D([], [], color="k", marker="*", markersize=10, ls="none", label="goal"),
-        ]
-    ax.legend(handles=handles, loc="upper right", fontsize="small")
+def _draw_tracks(
+    ax: Axes,
+    logs: Sequence[EpisodeLog],
+    colors: Sequence,
+    floor_size_m: tuple[float, float],
+    heightmap: Heightmap | None,
+    detailed: bool,
+    zoom: bool,
+    labels: Sequence[str] = (),
+    legend_columns: int = 0,
+) -> None:
+    """`_top_view` of `logs` with each one's `_draw_track` in its colour (labelled with
+    `labels` when given) and the legend in the corner with most room (or, given
+    `legend_columns`, below the figure in that many columns)."""
+    points = _track_points(logs, detailed)
+    paths = [(log.states[:, :2], color) for log, color in zip(logs, colors)]
+    side_m, corner = _top_view(ax, points, floor_size_m, heightmap, zoom, paths)
+    for log, color, label in zip(logs, colors, labels or [""] * len(logs)):
+        _draw_track(ax, log, color, detailed, ARROW_FRACTION * side_m, label)
+    if not detailed and logs:
+        goals = np.unique([_goal_or_origin(log)[:2] for log in logs], axis=0)
+        ax.plot(*goals.T, marker="*", color="k", ms=7, ls="none", zorder=3, gid="goal")
+    if legend_columns:
+        _legend(ax, on=ax.figure, loc="outside lower center", ncols=legend_columns)
+    else:
+        _legend(ax, loc=corner)
+
+
+# ---------------------------------------------------------------- time series
 
 
 def _plot_state_panels(
-    log: EpisodeLog, path: str | Path, name: str, columns: Sequence[int], labels: Sequence[str]
-) -> Path:
+    log: EpisodeLog, stem: str | Path, name: str, columns: Sequence[int], labels: Sequence[str]
+) -> list[Path]:
     """Stacked panels of the state `columns` vs time: true (solid), estimate (thin), plan
     (dashed); angular columns (2 and 5) in degrees, yaw of each curve on the true branch."""
     figure = _new_figure(name)
@@ -255,9 +468,42 @@ def _plot_state_panels(
         _mark_plan_end(ax, log)
         _time_axis(ax, times[0], times[-1])
         ax.set_ylabel(label)
-    axes[0].legend(loc="upper right", fontsize="small", ncols=3)
+    _legend(axes[0], ncols=4, **ABOVE)
     axes[-1].set_xlabel("time (s)")
-    return _save(figure, path)
+    return _save(figure, stem)
+
+
+def _plot_over_time(
+    ax: Axes,
+    logs: Sequence[EpisodeLog],
+    colors: Sequence,
+    quantity: Callable[[EpisodeLog], np.ndarray],
+    ylabel: str,
+    linewidth: float,
+) -> None:
+    """`quantity` (T,) of every log vs time, one colour each."""
+    for log, color in zip(logs, colors):
+        ax.plot(log.times_s, quantity(log), color=color, linewidth=linewidth)
+    start_s = min((log.times_s[0] for log in logs), default=0.0)
+    _time_axis(ax, start_s, max((log.times_s[-1] for log in logs), default=0.0))
+    ax.set_ylabel(ylabel)
+
+
+def _draw_pose_pair(
+    ax: Axes, log: EpisodeLog, columns: tuple[int, int, int], labels: Sequence[str]
+) -> None:
+    """The true state's two linear `columns` (left axis, `labels[3]`) and its angular one
+    (deg, dashed, right axis, `labels[4]`) vs time, named `labels[:3]` in one legend."""
+    times = log.times_s
+    for column, label, color in zip(columns[:2], labels, ("C0", "C1")):
+        ax.plot(times, log.states[:, column], color=color, label=label)
+    twin = ax.twinx()
+    angle_deg = np.degrees(log.states[:, columns[2]])
+    twin.plot(times, angle_deg, color="C2", linestyle="--", label=labels[2])
+    ax.set_ylabel(labels[3])
+    twin.set_ylabel(labels[4])
+    _time_axis(ax, times[0], times[-1])
+    _legend(ax, twin, on=twin, ncols=3, **ABOVE)
 
 
 def _open_intervals(times_s: np.ndarray, is_open: np.ndarray) -> list[tuple[float, float]]:
@@ -277,7 +523,7 @@ def _draw_valve_raster(ax: Axes, log: EpisodeLog) -> None:
     for valve in range(count):
         bars = _open_intervals(log.times_s, log.valves[:, valve])
         ax.broken_barh(
-            bars, (valve - 0.35, 0.7), facecolors=colors[valve], edgecolors=colors[valve], lw=0.6
+            bars, (valve - 0.35, 0.7), facecolors=colors[valve], edgecolors=colors[valve], lw=0.4
         )
     ax.set_yticks(range(count))
     ax.set_ylim(count - 0.5, -0.5)  # thruster 0 on top
@@ -290,164 +536,242 @@ def _draw_valve_raster(ax: Axes, log: EpisodeLog) -> None:
     totals.set_ylabel("open time")
 
 
-def _plot_over_time(
-    ax: Axes,
-    logs: Sequence[EpisodeLog],
-    colors: Sequence,
-    quantity: Callable[[EpisodeLog], np.ndarray],
-    ylabel: str,
-    linewidth: float,
-    labels: Sequence[str | None] | None = None,
-) -> None:
-    """`quantity` (T,) of every log vs time, one colour (and legend label) each."""
-    for log, color, label in zip(logs, colors, labels or [None] * len(logs)):
-        ax.plot(log.times_s, quantity(log), color=color, linewidth=linewidth, label=label)
-    _time_axis(ax, min(log.times_s[0] for log in logs), max(log.times_s[-1] for log in logs))
-    ax.set_ylabel(ylabel)
-
-
 def _threshold(ax: Axes, value: float, unit: str) -> None:
     """A dashed horizontal success threshold at `value` (in `unit`), labelled."""
-    ax.axhline(value, color="k", linestyle="--", linewidth=1, label=f"success < {value:g} {unit}")
+    ax.axhline(value, color="k", linestyle="--", linewidth=0.8, label=f"success < {value:g} {unit}")
 
 
 # ---------------------------------------------------------------- the figures
 
 
+@rc_context(PAPER_STYLE)
 def plot_ground_track(
     logs: Sequence[EpisodeLog],
-    path: str | Path,
+    stem: str | Path,
     floor_size_m: tuple[float, float],
+    heightmap: Heightmap | None,
     title: str = "",
-) -> Path:
-    """Top view of the floor (`floor_size_m` x, y in m, centred on the origin) with each
-    episode's track, plan, start, end, goal and heading arrows, one colour each."""
+) -> list[Path]:
+    """Top view zoomed to the episodes (on the floor of `floor_size_m` x, y in m, centred
+    on the origin, over `heightmap` when given) with each episode's track, plan, start,
+    end, goal and heading arrows, one colour each."""
     figure = _new_figure("ground_track")
     ax = figure.subplots()
-    _top_view(ax, logs, _colors(len(logs)), floor_size_m, detailed=True)
-    _track_legend(ax, detailed=True)
+    colors = _colors(len(logs))
+    _draw_tracks(ax, logs, colors, floor_size_m, heightmap, True, zoom=True, legend_columns=3)
     if title:
         ax.set_title(title)
-    return _save(figure, path)
+    return _save(figure, stem)
 
 
-def plot_coordinates(log: EpisodeLog, path: str | Path) -> Path:
+@rc_context(PAPER_STYLE)
+def plot_coordinates(log: EpisodeLog, stem: str | Path) -> list[Path]:
     """x (m), y (m) and yaw (deg) vs time: true, estimated and planned (after its end the
     plan's final pose; a dotted line marks the end)."""
-    return _plot_state_panels(log, path, "coordinates", (0, 1, 2), ("x (m)", "y (m)", "θ (deg)"))
+    labels = ("$x$ (m)", "$y$ (m)", r"$\theta$ (deg)")
+    return _plot_state_panels(log, stem, "coordinates", (0, 1, 2), labels)
 
 
-def plot_velocities(log: EpisodeLog, path: str | Path) -> Path:
+@rc_context(PAPER_STYLE)
+def plot_velocities(log: EpisodeLog, stem: str | Path) -> list[Path]:
     """xdot, ydot (m/s) and yaw rate (deg/s) vs time: true, estimated and planned."""
-    labels = ("ẋ (m/s)", "ẏ (m/s)", "θ̇ (deg/s)")
-    return _plot_state_panels(log, path, "velocities", (3, 4, 5), labels)
+    labels = (r"$\dot{x}$ (m/s)", r"$\dot{y}$ (m/s)", r"$\dot{\theta}$ (deg/s)")
+    return _plot_state_panels(log, stem, "velocities", (3, 4, 5), labels)
 
 
+@rc_context(PAPER_STYLE)
 def plot_actuation(
-    log: EpisodeLog, path: str | Path, torque_limit_nm: float, rated_speed_rad_s: float
-) -> Path:
+    log: EpisodeLog, stem: str | Path, torque_limit_nm: float, rated_speed_rad_s: float
+) -> list[Path]:
     """The paper's actuation figure: wheel motor torque (N m, with its limits) top left,
     wheel speed (rad/s, measured raw and estimated, with the rated speed) top right, and
     each thruster's open 0.1 s slots and total open time below."""
-    figure = _new_figure("actuation", right_in=1.1)
+    figure = _new_figure("actuation")
     grid = figure.add_gridspec(2, 2, height_ratios=(1.0, 1.2))
     torque_ax, speed_ax = figure.add_subplot(grid[0, 0]), figure.add_subplot(grid[0, 1])
     times = log.times_s
+    limit = {"color": "r", "linestyle": "--", "linewidth": 0.8}
 
-    torque_ax.plot(times, log.wheel_torque_nm, drawstyle="steps-post", linewidth=0.8)
-    for sign in (1, -1):
-        torque_ax.axhline(sign * torque_limit_nm, color="r", linestyle="--", linewidth=1)
-    torque_ax.set_ylabel("wheel motor torque (N m)")
+    torque_ax.plot(times, log.wheel_torque_nm, drawstyle="steps-post", lw=0.6, label="torque")
+    torque_ax.axhline(torque_limit_nm, label="limit", **limit)
+    torque_ax.axhline(-torque_limit_nm, **limit)
+    torque_ax.set_ylabel("wheel torque (N m)")
 
-    speed_ax.plot(times, log.measurements[:, 3], color="0.55", linewidth=1.6, label="raw")
+    speed_ax.plot(times, log.measurements[:, 3], color="0.55", linewidth=1.2, label="raw")
     if np.any(np.isfinite(log.estimates[:, 6])):
-        speed_ax.plot(times, log.estimates[:, 6], color="C1", linewidth=0.8, label="estimate")
-    for sign in (1, -1):
-        speed_ax.axhline(sign * rated_speed_rad_s, color="r", linestyle="--", linewidth=1)
+        speed_ax.plot(times, log.estimates[:, 6], color="C1", linewidth=0.7, label="estimate")
+    speed_ax.axhline(rated_speed_rad_s, label="rated", **limit)
+    speed_ax.axhline(-rated_speed_rad_s, **limit)
     speed_ax.set_ylabel("wheel speed (rad/s)")
-    speed_ax.legend(loc="upper right", fontsize="small")
 
     for ax in (torque_ax, speed_ax):
         _time_axis(ax, times[0], times[-1])
         ax.set_xlabel("time (s)")
+        _legend(ax, ncols=3, **ABOVE)
     _draw_valve_raster(figure.add_subplot(grid[1, :]), log)
-    return _save(figure, path)
+    return _save(figure, stem)
 
 
+@rc_context(PAPER_STYLE)
 def plot_montecarlo(
     logs: Sequence[EpisodeLog],
-    path: str | Path,
+    stem: str | Path,
     floor_size_m: tuple[float, float],
+    heightmap: Heightmap | None,
     thresholds: tuple[float, float] = (0.05, 0.05),
-) -> Path:
-    """The paper's Monte Carlo figure: every episode's ground track on the floor (left);
+    title: str = "",
+) -> list[Path]:
+    """The paper's Monte Carlo figure: every episode's ground track on the whole floor
+    (left, over `heightmap` when given; an episode that did not succeed ends in x);
     distance to the goal (m) and speed (m/s) vs time (right, log y) with the success
-    `thresholds` (distance m, speed m/s) dashed."""
+    `thresholds` (distance m, speed m/s) dashed; `title` above."""
     figure = _new_figure("montecarlo")
-    grid = figure.add_gridspec(2, 2, width_ratios=(1.0, 1.6))
+    grid = figure.add_gridspec(2, 2, width_ratios=(1.0, 1.5))
     track_ax = figure.add_subplot(grid[:, 0])
     distance_ax = figure.add_subplot(grid[0, 1])
     speed_ax = figure.add_subplot(grid[1, 1], sharex=distance_ax)
     colors = _colors(len(logs))
-    _top_view(track_ax, logs, colors, floor_size_m, detailed=False)
-    _track_legend(track_ax, detailed=False)
-    track_ax.set_title(f"{len(logs)} episodes")
-    _plot_over_time(distance_ax, logs, colors, _distance_m, "distance to goal (m)", 0.8)
-    _plot_over_time(speed_ax, logs, colors, _speed_m_s, "speed (m/s)", 0.8)
+    _draw_tracks(track_ax, logs, colors, floor_size_m, heightmap, False, zoom=False)
+    successes = sum(map(_succeeded, logs))
+    track_ax.set_title(f"{len(logs)} episodes, {successes} successful")
+    _plot_over_time(distance_ax, logs, colors, _distance_m, "distance to goal (m)", 0.6)
+    _plot_over_time(speed_ax, logs, colors, _speed_m_s, "speed (m/s)", 0.6)
     for ax, threshold, unit in zip((distance_ax, speed_ax), thresholds, ("m", "m/s")):
         _threshold(ax, threshold, unit)
         ax.set_yscale("log")
-        ax.legend(loc="upper right", fontsize="small")
+        _legend(ax, loc="upper right")
     speed_ax.set_xlabel("time (s)")
-    return _save(figure, path)
+    if title:
+        figure.suptitle(title)
+    return _save(figure, stem)
 
 
+@rc_context(PAPER_STYLE)
 def plot_stabilize(
     controlled: EpisodeLog,
     uncontrolled: EpisodeLog,
-    path: str | Path,
+    stem: str | Path,
     floor_size_m: tuple[float, float],
-) -> Path:
-    """The controlled and the uncontrolled response to the same push: each ground track,
-    zoomed to it (left, controlled on top), and the distance from the goal (the origin; m,
-    log y) and yaw error (deg, unwrapped; linear within YAW_LINEAR_DEG, log beyond) vs
-    time (right)."""
+    heightmap: Heightmap | None,
+) -> list[Path]:
+    """The paper's stabilization figure: the controlled (left) and the uncontrolled
+    (right) response to the same push, each column its ground track zoomed to its motion
+    (over `heightmap` when given), its coordinates x, y (m) and yaw (deg), and its
+    velocities (m/s) and yaw rate (deg/s) vs time."""
     figure = _new_figure("stabilize")
-    grid = figure.add_gridspec(2, 2, width_ratios=(1.0, 1.8))
-    logs, colors, labels = (controlled, uncontrolled), ("C0", "C3"), ("controlled", "uncontrolled")
-    for row, (log, color, label) in enumerate(zip(logs, colors, labels)):
-        track_ax = figure.add_subplot(grid[row, 0])
-        _top_view(track_ax, [log], [color], floor_size_m, detailed=True, whole_floor=False)
-        track_ax.set_title(label)
-    _track_legend(track_ax, detailed=True)  # on the uncontrolled track
-    distance_ax = figure.add_subplot(grid[0, 1])
-    yaw_ax = figure.add_subplot(grid[1, 1], sharex=distance_ax)
-    _plot_over_time(distance_ax, logs, colors, _distance_m, "distance from goal (m)", 1.2, labels)
-    _plot_over_time(yaw_ax, logs, colors, _yaw_error_deg, "yaw error (deg)", 1.2, labels)
-    distance_ax.set_yscale("log")
-    yaw_ax.set_yscale("symlog", linthresh=YAW_LINEAR_DEG)
-    distance_ax.legend(loc="lower right", fontsize="small")
-    yaw_ax.set_xlabel("time (s)")
-    return _save(figure, path)
+    grid = figure.add_gridspec(3, 2, height_ratios=(1.6, 1.0, 1.0))
+    columns = (
+        (controlled, "C0", "controlled"),
+        (uncontrolled, "C3", "uncontrolled (valves closed)"),
+    )
+    for column, (log, color, title) in enumerate(columns):
+        track_ax = figure.add_subplot(grid[0, column])
+        _draw_tracks(track_ax, [log], [color], floor_size_m, heightmap, True, zoom=True)
+        track_ax.set_title(title)
+        pose_ax = figure.add_subplot(grid[1, column])
+        _draw_pose_pair(pose_ax, log, (0, 1, 2), POSE_LABELS)
+        rate_ax = figure.add_subplot(grid[2, column], sharex=pose_ax)
+        _draw_pose_pair(rate_ax, log, (3, 4, 5), RATE_LABELS)
+        rate_ax.set_xlabel("time (s)")
+    return _save(figure, stem)
 
 
-def plot_replay(replay: Replay, out: str | Path) -> list[Path]:
+def _strip(ax: Axes, position: int, values: Sequence[float], color, empty: str) -> None:
+    """A box (quartiles, whiskers at 1.5 IQR) and every finite value as a dot spread
+    across it (deterministically) at x `position`; the text `empty` when there is none."""
+    values = np.asarray([v for v in values if math.isfinite(v)])
+    if len(values) == 0:
+        ax.text(position, 0.5, empty, transform=ax.get_xaxis_transform(), ha="center")
+        return
+    ax.boxplot(
+        values,
+        positions=[position],
+        widths=0.55,
+        showfliers=False,
+        medianprops={"color": "k"},
+        boxprops={"linewidth": 0.7},
+        whiskerprops={"linewidth": 0.7},
+        capprops={"linewidth": 0.7},
+    )
+    spread = 0.4 * (((np.arange(len(values)) * 0.618034) % 1.0) - 0.5)
+    ax.plot(position + spread, values, "o", color=color, ms=2.5, alpha=0.7, mew=0)
+
+
+@rc_context(PAPER_STYLE)
+def plot_compare(
+    records: Mapping[str, Sequence[Mapping[str, Any]]],
+    tracks: Mapping[str, EpisodeLog],
+    stem: str | Path,
+    floor_size_m: tuple[float, float],
+    heightmap: Heightmap | None,
+) -> list[Path]:
+    """Policies side by side on the same scenarios: the ground tracks of one scenario
+    (left; `tracks`: policy name -> that episode's log, over `heightmap` when given) and,
+    from each policy's per-episode `records` (`baselines.episode.EpisodeLog.summary`
+    records, in one colour per policy), the success rate (%), the time to success (s),
+    the tracking error of the plan (mm) and the valve open time (s) per episode."""
+    figure = _new_figure("compare")
+    names = list(records)
+    colors = dict(zip(names, _colors(len(names))))
+    grid = figure.add_gridspec(2, 3, width_ratios=(1.3, 1.0, 1.0))
+    track_ax = figure.add_subplot(grid[:, 0])
+    drawn = [name for name in names if name in tracks]
+    _draw_tracks(
+        track_ax,
+        [tracks[name] for name in drawn],
+        [colors[name] for name in drawn],
+        floor_size_m,
+        heightmap,
+        True,
+        zoom=True,
+        labels=drawn,
+        legend_columns=5,
+    )
+    track_ax.set_title("one scenario")
+    panels = [figure.add_subplot(grid[row, column]) for row in (0, 1) for column in (1, 2)]
+    success_ax, time_ax, tracking_ax, valve_ax = panels
+    for position, name in enumerate(names):
+        episodes = records[name]
+        successes = sum(bool(r["success"]) for r in episodes)
+        success_ax.bar(position, 100.0 * successes / len(episodes), color=colors[name], width=0.6)
+        success_ax.text(position, 2.0, f"{successes}/{len(episodes)}", ha="center", va="bottom")
+        times = [r["time_to_success_s"] for r in episodes]
+        _strip(time_ax, position, times, colors[name], "no success")
+        tracking = [1e3 * r["errors"]["tracking_error_m"] for r in episodes if "errors" in r]
+        _strip(tracking_ax, position, tracking, colors[name], "no plan")
+        valve = [r["propellant"]["valve_open_time_total_s"] for r in episodes if "propellant" in r]
+        _strip(valve_ax, position, valve, colors[name], "none")
+    success_ax.set_ylim(0.0, 105.0)
+    for ax, label in zip(panels, COMPARE_LABELS):
+        ax.set_ylabel(label)
+        ax.set_xticks(range(len(names)), names, rotation=20, ha="right")
+        ax.tick_params(axis="x", labelbottom=ax in (tracking_ax, valve_ax))  # the lower row
+        ax.set_xlim(-0.6, len(names) - 0.4)
+        ax.grid(True, axis="y", alpha=0.3)
+    return _save(figure, stem)
+
+
+@rc_context(PAPER_STYLE)
+def plot_replay(replay: Replay, out: str | Path, heightmap: Heightmap | None = None) -> list[Path]:
     """A flight log against its re-simulation (`ff_gym.replay.replay`): the ground track
-    (``replay_track``) and, over time, x, y, yaw, their rates, the wheel speed and the
-    position and yaw residuals with the sensor noise (``replay_series``); PNG and PDF."""
+    zoomed to the motion over `heightmap` when given (``replay_track``) and, over time,
+    x, y, yaw, their rates, the wheel speed and the position and yaw residuals with the
+    sensor noise (``replay_series``)."""
     out = Path(out)
     record, states = replay.record, replay.states
     times = record.times_s
     logged = {"color": "0.4", "linewidth": 0.8, "label": "logged"}
-    simulated = {"color": "C0", "linewidth": 1.2, "label": f"simulated ({replay.params.name})"}
+    simulated = {"color": "C0", "linewidth": 1.0, "label": f"simulated ({replay.params.name})"}
     figure = _new_figure("replay_track")
     ax = figure.add_subplot()
+    paths = [(record.pose[:, :2], logged["color"]), (states[:, :2], simulated["color"])]
+    finite = [xy[np.all(np.isfinite(xy), axis=1)] for xy, _ in paths]
+    _top_view(ax, finite, replay.params.floor.size_m, heightmap, True, paths)
     ax.plot(record.pose[:, 0], record.pose[:, 1], **logged)
     ax.plot(states[:, 0], states[:, 1], **simulated)
-    ax.set(xlabel="x (m)", ylabel="y (m)", aspect="equal", title="ground track")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    paths = _save_both(figure, out / "replay_track")
+    ax.set_title("ground track")
+    _legend(ax, on=figure, loc="outside lower center", ncols=2)
+    written = _save(figure, out / "replay_track")
     figure = _new_figure("replay_series")
     axes = figure.subplots(4, 2, sharex=True).T.ravel()
     rows = (
@@ -463,7 +787,7 @@ def plot_replay(replay: Replay, out: str | Path) -> list[Path]:
         ax.plot(times, log_values, **logged)
         ax.plot(times, sim_values, **simulated)
         ax.set_ylabel(label)
-    axes[0].legend(loc="best", fontsize="small")
+    _legend(axes[0], loc="best")
     ax = axes[-1]
     noise = replay.summary()["residuals"]
     ax.plot(times, replay.position_residual_m, color="C3", linewidth=0.8, label="position (m)")
@@ -471,16 +795,9 @@ def plot_replay(replay: Replay, out: str | Path) -> list[Path]:
     ax.axhline(noise["position_m"]["noise_rms"], color="C3", linestyle=":", label="noise rms")
     ax.set_ylabel("residual")
     ax.set_yscale("log")
-    ax.legend(loc="best", fontsize="small")
+    _legend(ax, loc="best")
     for ax in axes:
         _time_axis(ax, float(times[0]), float(times[-1]))
     for ax in axes[3::4]:
         ax.set_xlabel("time (s)")
-    return paths + _save_both(figure, out / "replay_series")
-
-
-def _save_both(figure: Figure, stem: Path) -> list[Path]:
-    """`figure` as ``stem.png`` (at DPI) and ``stem.pdf``; released after."""
-    pdf = stem.with_suffix(".pdf")
-    figure.savefig(pdf, format="pdf")
-    return [pdf, _save(figure, stem.with_suffix(".png"))]
+    return written + _save(figure, out / "replay_series")

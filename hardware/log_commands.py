@@ -44,7 +44,8 @@ def run_replay(args: argparse.Namespace) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     _write_atomic(args.out / "replay.csv", _replay_csv(result))
     summary = result.summary()
-    summary["figures"] = [str(p) for p in plot_replay(result, args.out)]
+    summary["figures"] = [str(p) for p in plot_replay(result, args.out, heightmap)]
+    summary["data"] = [str(args.out / "replay.csv")]
     write_summary(args.out, summary)
     return summary
 

@@ -13,7 +13,7 @@ from baselines.followers import FOLLOWERS
 
 HEXA_FILE = Path(ff_gym.__file__).parent / "platforms" / "hexa.toml"
 EXAMPLE_MAP = Path(ff_gym.__file__).parent / "floors" / "example_tilt.csv"
-SIMULATION_COMMANDS = ("demo", "stabilize", "montecarlo", "line", "evaluate")
+SIMULATION_COMMANDS = ("demo", "stabilize", "montecarlo", "line", "evaluate", "compare")
 
 
 def test_evaluate_runs_the_reference_on_another_platform_file(tmp_path):
@@ -192,3 +192,24 @@ def test_a_steep_floor_map_needs_the_flag_and_then_warns(tmp_path, capsys):
     with pytest.warns(UserWarning, match="steepest slope 0.0125 .* accepted"):
         assert cli.floor_spec(args)["allow_steep"] is True
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("policies", "message"),
+    [
+        (["reference", "nope"], "ff-gym compare: policy 'nope' is neither"),
+        (["reference", "reference:tvlqr"], "name one policy twice"),
+    ],
+)
+def test_compare_refuses_a_bad_policy_list_before_any_work(tmp_path, policies, message):
+    out = tmp_path / "compare"
+    with pytest.raises(SystemExit, match=message):
+        cli.main(["compare", "--policies", *policies, "--episodes", "1", "--out", str(out)])
+    assert not out.exists()
+
+
+def test_compare_runs_every_policy_at_one_level_and_names_followers_in_the_policies():
+    args = cli.build_parser().parse_args(["compare"])
+    assert args.policies == list(cli.COMPARED_POLICIES) and args.level == 0
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["compare", "--follower", "mpc"])  # use reference:mpc

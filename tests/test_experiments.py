@@ -1,5 +1,7 @@
-"""The experiments and the ``ff-gym`` CLI: summaries with their documented keys, figures."""
+"""The experiments and the ``ff-gym`` CLI: summaries with their documented keys, figures
+(PNG and PDF) and time series (CSV) listed in them, the comparison of policies."""
 
+import csv
 import json
 from pathlib import Path
 
@@ -22,6 +24,26 @@ MONTECARLO_KEYS = {
     "episodes_detail",
 }
 EPISODE_KEYS = {"start", "plan_duration_s", "time_to_success_s", "errors", "propellant"}
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def assert_files_listed(summary: dict, out: Path, figures: set[str], data: set[str]) -> None:
+    """The summary lists exactly `figures` (each as PNG and PDF) and `data` (CSV) in
+    `out`, and each file exists, whole."""
+    listed = {Path(p) for p in summary["figures"]}
+    assert listed == {out / f"{name}.{form}" for name in figures for form in ("png", "pdf")}
+    assert {Path(p) for p in summary["data"]} == {out / name for name in data}
+    for path in listed:
+        assert path.read_bytes()[:4] in (b"\x89PNG", b"%PDF")
+    assert not list(out.rglob("*.partial"))
+    assert json.loads((out / "summary.json").read_text())["figures"] == summary["figures"]
+
+
+EPISODE_FIGURES = ("ground_track", "coordinates", "velocities", "actuation")
 
 
 def test_montecarlo_seeds_are_reproducible_and_distinct():
@@ -47,8 +69,15 @@ def test_montecarlo_cli_writes_its_summary_and_figure(tmp_path, capsys):
     assert summary["success_rate"] == 1.0
     starts = np.array([r["start"] for r in summary["episodes_detail"]])
     assert np.all(np.abs(starts[:, 0]) <= 2) and np.all(np.abs(starts[:, 1]) <= 4)
-    assert (tmp_path / "montecarlo.png").stat().st_size > 10_000
     assert '"success_rate": 1.0' in capsys.readouterr().out
+    series = {f"timeseries/episode_{i:03d}.csv" for i in range(2)}
+    assert_files_listed(summary, tmp_path, {"montecarlo"}, {"episodes.csv", *series})
+    rows = read_rows(tmp_path / "episodes.csv")
+    assert [int(r["seed"]) for r in rows] == experiments.montecarlo_seeds(2, 3)
+    assert [r["policy"] for r in rows] == ["reference (tvlqr)"] * 2
+    assert all(r["success"] == "True" and r["planning_error"] == "" for r in rows)
+    episode = np.loadtxt(tmp_path / "timeseries/episode_001.csv", delimiter=",", skiprows=1)
+    assert episode[-1, 0] == pytest.approx(summary["episodes_detail"][1]["simulated_s"])
 
 
 def test_line_reports_the_on_time_table(tmp_path, capsys):
@@ -60,8 +89,8 @@ def test_line_reports_the_on_time_table(tmp_path, capsys):
     assert summary["tracking_error_m_mean"] < 0.025
     assert summary["tracking_error_rad_mean"] < 0.01
     assert "Optimal" in capsys.readouterr().err  # the table is prose: stdout is the JSON
-    for name in ("ground_track", "coordinates", "velocities", "actuation"):
-        assert (tmp_path / f"line_{name}.png").exists()
+    figures = {f"line_{name}" for name in EPISODE_FIGURES}
+    assert_files_listed(summary, tmp_path, figures, {"line_timeseries.csv"})
     assert (tmp_path / "line_timeseries.csv").stat().st_size > 10_000
 
 
@@ -70,8 +99,8 @@ def test_demo_cli_prints_metrics_and_writes_figures(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["errors"]["tracking_error_m"] < 0.025
     assert json.loads(capsys.readouterr().out)["seed"] == 4  # stdout is the summary alone
-    for name in ("ground_track", "coordinates", "velocities", "actuation"):
-        assert (tmp_path / f"demo_{name}.png").stat().st_size > 10_000
+    figures = {f"demo_{name}" for name in EPISODE_FIGURES}
+    assert_files_listed(summary, tmp_path, figures, {"demo_timeseries.csv"})
     assert (tmp_path / "demo_timeseries.csv").stat().st_size > 10_000
 
 
@@ -131,7 +160,9 @@ def test_stabilize_cli_reports_the_hold_radius(tmp_path):
     controlled, free = summary["controlled"], summary["uncontrolled"]
     assert controlled["hold_radius_m"] < 0.03 and controlled["hold_yaw_error_deg"] < 2.0
     assert free["hold_radius_m"] > 10 * controlled["hold_radius_m"]
-    assert (tmp_path / "stabilize.png").stat().st_size > 10_000
+    figures = {"stabilize", *(f"stabilize_controlled_{name}" for name in EPISODE_FIGURES)}
+    data = {f"stabilize_{run}_timeseries.csv" for run in ("controlled", "uncontrolled")}
+    assert_files_listed(summary, tmp_path, figures, data)
 
 
 def test_bad_floor_is_rejected():
@@ -206,3 +237,26 @@ def test_an_interrupted_monte_carlo_keeps_the_finished_episodes_marked_incomplet
     assert summary["incomplete"] is True and summary["episodes_requested"] == 6
     assert summary["episodes"] == 2 and len(summary["episodes_detail"]) == 2
     assert summary["success_rate"] == 1.0
+
+
+def test_compare_runs_each_policy_on_the_scenarios_evaluate_runs(tmp_path, capsys):
+    """compare's rows of a policy are evaluate's episodes of it on the same seeds, floor
+    and level; every policy starts from the same poses; each policy's evaluation lands in
+    its own folder; the figure and the CSV are listed."""
+    common = ["--episodes", "2", "--seed", "5", "--floor", "flat", "--workers", "1"]
+    out = tmp_path / "compare"
+    cli.main(["compare", "--policies", "reference", "ppo-goal", *common, "--out", str(out)])
+    summary = json.loads(capsys.readouterr().out)
+    assert list(summary["policies"]) == ["reference (tvlqr)", "ppo-goal"]
+    assert_files_listed(summary, out, {"compare"}, {"compare_episodes.csv"})
+    rows = read_rows(out / "compare_episodes.csv")
+    assert len(rows) == 4
+    starts = [(r["start_x_m"], r["start_y_m"], r["start_yaw_rad"]) for r in rows]
+    assert starts[:2] == starts[2:]  # the reference's rows, then the agent's
+    assert rows[:2] == read_rows(out / "reference-tvlqr" / "episodes.csv")
+    evaluated = tmp_path / "evaluate"
+    cli.main(["evaluate", "--policy", "ppo-goal", "--level", "0", *common, "--out", str(evaluated)])
+    assert rows[2:] == read_rows(evaluated / "episodes.csv")
+    evaluation = json.loads((evaluated / "summary.json").read_text())
+    assert summary["policies"]["ppo-goal"]["success_rate"] == evaluation["success_rate"]
+    assert (out / "ppo-goal" / "montecarlo.pdf").exists()
