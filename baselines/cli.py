@@ -424,9 +424,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add("line", "the 2.2 m straight line with a 180 deg turn (table III)", _line, "line")
     training = add("train", "train a PPO or SAC agent (needs the rl extra)", _train, "train", False)
-    training.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    training.add_argument("--timesteps", type=positive_int, default=1_000_000)
-    training.add_argument("--level", type=int, choices=(0, 1, 2, 3), default=0)
+    training.add_argument(
+        "--algo", choices=("ppo", "sac"), default="ppo", help="stable-baselines3 algorithm"
+    )
+    training.add_argument(
+        "--timesteps",
+        type=positive_int,
+        default=1_000_000,
+        help="decisions to train for (10 per simulated second per env)",
+    )
+    training.add_argument(
+        "--level",
+        type=int,
+        choices=(0, 1, 2, 3),
+        default=0,
+        help="domain randomization (ff_gym.wrappers.DomainRandomization): 0 nominal; 1 valve "
+        "thrust spread and sensor noise; 2 also mass and inertia; 3 also a failed valve",
+    )
     training.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -434,13 +448,26 @@ def build_parser() -> argparse.ArgumentParser:
         help="pymunk: one env per process; vector: the batched simulator in this process",
     )
     training.add_argument(
-        "--envs", type=positive_int, default=None, help="default: CPU count (pymunk), 256 (vector)"
+        "--envs",
+        type=positive_int,
+        default=None,
+        help="envs stepped at once (default: CPU count with pymunk, 256 with vector)",
     )
     training.add_argument("--n-steps", type=positive_int, default=None, help="PPO rollout per env")
     training.add_argument("--batch-size", type=positive_int, default=None, help="minibatch size")
     training.add_argument("--n-epochs", type=positive_int, default=None, help="PPO epochs")
-    training.add_argument("--eval-every", type=positive_int, default=50_000)
-    training.add_argument("--learning-rate", type=float, default=TrainConfig.learning_rate)
+    training.add_argument(
+        "--eval-every",
+        type=positive_int,
+        default=50_000,
+        help="decisions between evaluations on the pymunk env",
+    )
+    training.add_argument(
+        "--learning-rate",
+        type=positive_float,
+        default=TrainConfig.learning_rate,
+        help="the optimizer's learning rate",
+    )
     training.add_argument(
         "--gamma", type=float, default=TrainConfig.gamma, help="discount per 0.1 s decision"
     )
@@ -544,13 +571,29 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
         return text
 
 
+EXAMPLES = {  # each simulation subcommand's example, shown at the end of its --help
+    "demo": "ff-gym demo --seed 3 --floor flat --out out/demo",
+    "stabilize": "ff-gym stabilize --out out/stabilize",
+    "montecarlo": "ff-gym montecarlo --episodes 100 --seed 0 --out out/montecarlo",
+    "line": "ff-gym line --follower mpc --out out/line",
+    "train": "ff-gym train --backend vector --envs 512 --timesteps 3000000 --out out/ppo",
+    "evaluate": "ff-gym evaluate --policy ppo-goal --episodes 100 --seed 777 --floor-seed 4242",
+    "compare": "ff-gym compare --policies reference reference:mpc ppo-goal --episodes 20",
+}
+
+
 def _defaults_in_help(commands: Any) -> None:
-    """Every subcommand's ``--help`` shows each option's default (plugins' too)."""
+    """Every subcommand's ``--help`` shows each option's default (plugins' too), a
+    description (its one-line help unless it has its own) and its example (`EXAMPLES`, or
+    the plugin's ``epilog``)."""
     add_parser = commands.add_parser
 
-    def add_with_defaults(*args: Any, **kwargs: Any) -> argparse.ArgumentParser:
+    def add_with_defaults(name: str, *args: Any, **kwargs: Any) -> argparse.ArgumentParser:
         kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
-        return add_parser(*args, **kwargs)
+        kwargs.setdefault("description", kwargs.get("help"))
+        if name in EXAMPLES:
+            kwargs.setdefault("epilog", f"example: {EXAMPLES[name]}")
+        return add_parser(name, *args, **kwargs)
 
     commands.add_parser = add_with_defaults
 

@@ -55,12 +55,19 @@ def register(commands: Any) -> None:
     from hardware.emulator import build_parser
 
     emulate = commands.add_parser(
-        "emulate", help="the platform emulator behind the lab's topics (real time)"
+        "emulate",
+        help="the platform emulator behind the lab's topics (real time)",
+        epilog="example: ff-gym emulate --listen-port 7447 --platform tests/hidden_truth.toml "
+        "--floor tilted",
     )
     build_parser(emulate)
     emulate.set_defaults(func=_emulate)
 
-    deploy = commands.add_parser("deploy", help="run a policy on the hardware env")
+    deploy = commands.add_parser(
+        "deploy",
+        help="run a policy on the hardware env",
+        epilog="example: ff-gym deploy --target emulator --policy reference --start 0.3 0.2 0",
+    )
     deploy.add_argument(
         "--policy",
         default="reference",
@@ -127,7 +134,7 @@ def _register_excite(commands: Any) -> None:
     excite = commands.add_parser(
         "excite",
         help="the identification maneuver, logged to MCAP (sim, emulator or the lab)",
-        description="Example: ff-gym excite --target sim --platform truth.toml --floor tilted "
+        epilog="example: ff-gym excite --target sim --platform truth.toml --floor tilted "
         "--out out/excite",
     )
     add_arguments(excite)
@@ -145,7 +152,9 @@ def _register_make_test_certs(commands: Any) -> None:
     from hardware.security import build_parser
 
     make_certs = commands.add_parser(
-        "make-test-certs", help="TEST certificates and router rules for the link's security"
+        "make-test-certs",
+        help="TEST certificates and router rules for the link's security",
+        epilog="example: ff-gym make-test-certs out/certs",
     )
     build_parser(make_certs)
     make_certs.set_defaults(func=_make_test_certs)

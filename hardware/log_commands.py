@@ -174,7 +174,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     replay = commands.add_parser(
         "replay",
         help="re-simulate a flight log with a platform file; where model and log part",
-        description=f"{run_replay.__doc__ or ''}Example: ff-gym replay out/excite/excite.mcap "
+        epilog="example: ff-gym replay out/excite/excite.mcap --platform identified.toml "
         "--out out/replay",
     )
     replay.add_argument("logs", nargs=1, type=Path, metavar="LOG.mcap")
@@ -193,7 +193,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     identify = commands.add_parser(
         "identify",
         help="fit valve thrusts, mass, inertia, valve delay, floor tilt, wheel friction",
-        description="Example: ff-gym identify out/excite/excite.mcap --out identified.toml",
+        epilog="example: ff-gym identify out/excite/excite.mcap --out identified.toml",
     )
     identify.add_argument("logs", nargs="+", type=Path, metavar="LOG.mcap")
     common(identify)

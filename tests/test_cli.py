@@ -213,3 +213,20 @@ def test_compare_runs_every_policy_at_one_level_and_names_followers_in_the_polic
     assert args.policies == list(cli.COMPARED_POLICIES) and args.level == 0
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["compare", "--follower", "mpc"])  # use reference:mpc
+
+
+def test_every_subcommand_has_a_description_an_example_that_parses_and_option_help():
+    import argparse
+    import shlex
+
+    parser = cli.build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in commands.choices.items():
+        assert command.description, name
+        assert command.epilog and command.epilog.startswith("example: ff-gym "), name
+        argv = shlex.split(command.epilog.removeprefix("example: ff-gym "))
+        assert argv[0] == name
+        cli.build_parser().parse_args(argv)  # the example is a valid command line
+        for action in command._actions:
+            if action.option_strings and action.dest != "help":
+                assert action.help, (name, action.option_strings)
