@@ -31,8 +31,10 @@ Every valve slot (10 Hz) `MPCFollower` solves, over a horizon of ``N`` slots,
   over before the wheel saturates, and the wheel drifts back toward the plan's speed.
 
 The problem is built once per (platform, settings) with cvxpy parameters (DPP) and
-re-solved each slot, warm-started, with OSQP (or Clarabel). The first input's thrusts
-go to the Sigma-Delta modulator; the wheel torque is refined at every env step between solves:
+re-solved each slot, warm-started, with OSQP (or Clarabel); a follower's first solve
+starts the solver afresh, so that an episode's result does not depend on the episodes
+run before it in the same process. The first input's thrusts go to the Sigma-Delta
+modulator; the wheel torque is refined at every env step between solves:
 tau = tau_0 + K_wheel(t) (x - x_pred(t)), K_wheel the TVLQR gain's wheel row and x_pred
 the MPC's prediction. A solve that fails (solver error, status not optimal, non-finite
 answer) falls back to the TVLQR law for that slot and is counted in `fallbacks`; the
@@ -191,8 +193,9 @@ class MPCProblem:
                 raise ValueError(f"{name}_k has a changing entry the MPC took as constant")
         return state_matrices[:, self._a_mask], input_matrices[:, self._b_mask]
 
-    def solve(self) -> bool:
-        """Solve with the current parameter values; True when the solver reports optimal."""
+    def solve(self, warm_start: bool = True) -> bool:
+        """Solve with the current parameter values, from the solver state of the last solve
+        (`warm_start`) or from a new solver; True when the solver reports optimal."""
         settings = self.settings
         options = {"max_iter": settings.max_iterations}
         if settings.solver == "OSQP":
@@ -200,7 +203,7 @@ class MPCProblem:
         try:
             with warnings.catch_warnings():  # an inaccurate answer is a failure, handled here
                 warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=settings.solver, warm_start=True, **options)
+                self.problem.solve(solver=settings.solver, warm_start=warm_start, **options)
         except cp.error.SolverError:
             return False
         return self.problem.status == cp.OPTIMAL and np.all(np.isfinite(self.inputs.value))
@@ -402,7 +405,7 @@ class MPCFollower:
         problem.wheel_high.value = self._wheel_band[1] - wheel_plan
         problem.terminal_root.value = self._terminal_roots[j + horizon]
         started = time.perf_counter()
-        solved = problem.solve()
+        solved = problem.solve(warm_start=self.stats.solves > 0)  # afresh in a new episode
         self.stats.solve_times_s.append(time.perf_counter() - started)
         self._fell_back = not solved
         if solved:

@@ -57,8 +57,7 @@ def register(commands: Any) -> None:
     emulate = commands.add_parser(
         "emulate",
         help="the platform emulator behind the lab's topics (real time)",
-        epilog="example: ff-gym emulate --listen-port 7447 --platform tests/hidden_truth.toml "
-        "--floor tilted",
+        epilog="example: ff-gym emulate --listen-port 7447 --floor tilted --seed 1",
     )
     build_parser(emulate)
     emulate.set_defaults(func=_emulate)
@@ -134,7 +133,7 @@ def _register_excite(commands: Any) -> None:
     excite = commands.add_parser(
         "excite",
         help="the identification maneuver, logged to MCAP (sim, emulator or the lab)",
-        epilog="example: ff-gym excite --target sim --platform truth.toml --floor tilted "
+        epilog="example: ff-gym excite --target sim --floor tilted --duration-s 600 "
         "--out out/excite",
     )
     add_arguments(excite)

@@ -174,8 +174,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     replay = commands.add_parser(
         "replay",
         help="re-simulate a flight log with a platform file; where model and log part",
-        epilog="example: ff-gym replay out/excite/excite.mcap --platform identified.toml "
-        "--out out/replay",
+        epilog="example: ff-gym replay out/excite/excite.mcap --floor tilted --out out/replay",
     )
     replay.add_argument("logs", nargs=1, type=Path, metavar="LOG.mcap")
     common(replay)

@@ -11,7 +11,7 @@ import pytest
 
 from baselines.episode import run_episode
 from baselines.experiments import make_env
-from baselines.mpc import MPCFollower, MPCSettings, discretize
+from baselines.mpc import MPCFollower, MPCSettings, cached_mpc_problem, discretize
 from baselines.planner import plan_trajectory
 from baselines.reference_policy import ReferencePolicy, StackConfig
 from baselines.trajectory import Trajectory
@@ -196,3 +196,20 @@ def test_discretization_is_the_matrix_exponential() -> None:
         exact = scipy.linalg.expm(augmented * step)
         np.testing.assert_allclose(a_disc[k], exact[:7, :7], atol=1e-14)
         np.testing.assert_allclose(b_disc[k], exact[:7, 7:], atol=1e-14)
+
+
+def test_an_episode_does_not_depend_on_the_episodes_before_it() -> None:
+    """The solver is shared by every follower of a process: an episode run after another
+    one (whose last solve the solver would warm-start from) is bit-identical to the same
+    episode in a fresh process (a problem built anew)."""
+    cached_mpc_problem.cache_clear()
+    env = make_env("FloatingPlatform-v0", "random", max_episode_s=8.0)
+    policy = ReferencePolicy(env, follower="mpc")
+    fresh = run_episode(env, policy, seed=11)
+    run_episode(env, policy, seed=12)
+    again = run_episode(env, policy, seed=11)
+    env.close()
+    assert fresh.stats["mpc"].solves > 50
+    np.testing.assert_array_equal(again.states, fresh.states)
+    np.testing.assert_array_equal(again.valves, fresh.valves)
+    np.testing.assert_array_equal(again.wheel_torque_nm, fresh.wheel_torque_nm)

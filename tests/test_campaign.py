@@ -1,0 +1,300 @@
+"""Campaigns (baselines/campaign.py) on a local Ray instance of 2 CPUs, loopback only: a
+grid's rows are `ff-gym evaluate`'s, a killed worker and a failing cell stop no other
+cell, an interrupted run resumes with only what was missing, a bad file is one line,
+training runs join the grid, and without Ray every other command still works."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from baselines import campaign, cli
+from baselines.campaign_table import Table, read_table
+from baselines.experiments import EPISODE_COLUMNS
+
+# Not imported here: `campaign.start_ray` imports it, so as to keep it on the loopback.
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs ray")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def ray_instance():
+    ray = campaign.start_ray(workers=2)
+    yield ray
+    ray.shutdown()
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def _listening_sockets(pids: set[int]) -> list[str]:
+    """The local addresses (hex, as /proc/net has them) of the TCP sockets that `pids`
+    listen on."""
+    inodes = set()
+    for pid in pids:
+        with_fds = Path(f"/proc/{pid}/fd")
+        for fd in with_fds.glob("*") if with_fds.exists() else ():
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    addresses = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] == "0A" and fields[9] in inodes:  # LISTEN
+                addresses.append(fields[1].rsplit(":", 1)[0])
+    return addresses
+
+
+def _descendants(root: int) -> set[int]:
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(text.rsplit(")", 1)[1].split()[1])
+    found, frontier = set(), {root}
+    while frontier:
+        frontier = {pid for pid, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def test_the_local_instance_listens_on_the_loopback_only(ray_instance):
+    addresses = _listening_sockets(_descendants(os.getpid()) | {os.getpid()})
+    assert addresses, "the Ray instance should listen somewhere"
+    loopback = ("0100007F", "0000000000000000FFFF00000100007F", "00000000000000000000000001000000")
+    assert all(address in loopback for address in addresses), addresses
+
+
+def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
+    """2 policies x 2 levels x 2 floors x 3 seeds on 2 workers: every row's metrics are
+    the text of `ff-gym evaluate`'s episodes.csv for that cell (run with 2 processes)."""
+    file = _write(
+        tmp_path / "grid.toml",
+        """
+        episodes = 3
+        policies = ["reference", "ppo-goal"]
+        levels = [0, 1]
+        floors = ["random", 5]
+        seeds = [0]
+        """,
+    )
+    out = tmp_path / "out"
+    summary = campaign.run_campaign(campaign.load_campaign(file), out)
+    assert (summary["cells"], summary["ran"], summary["failed"]) == (8, 24, 0)
+    rows = {campaign.row_key(row): row for row in read_table(out / "episodes.csv")}
+    assert len(rows) == 24 and len({row["worker"] for row in rows.values()}) == 2
+    for policy in ("reference", "ppo-goal"):
+        for level in (0, 1):
+            for floor, arguments in (("random", []), ("seed=5", ["--floor-seed", "5"])):
+                folder = tmp_path / f"{policy}-{level}-{floor}"
+                options = ["--episodes", "3", "--workers", "2", "--out", str(folder)]
+                cli.main(
+                    ["evaluate", "--policy", policy, "--level", str(level), *arguments, *options]
+                )
+                for expected in read_table(folder / "episodes.csv"):
+                    key = (policy, str(level), floor, "0", "", "False", expected["episode"])
+                    row = rows[key]
+                    assert {c: row[c] for c in EPISODE_COLUMNS} == {
+                        c: expected[c] for c in EPISODE_COLUMNS
+                    }, key
+    cells = read_table(out / "cells.csv")
+    assert len(cells) == 8 and all(cell["episodes"] == "3" for cell in cells)
+    assert (out / "report.md").read_text().count("| reference |") == 4
+    assert (out / "success_rate.png").stat().st_size > 10_000
+
+
+def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp_path):
+    """The worker that wrote the first row is killed (SIGKILL) while it runs its next
+    episode: Ray reruns that task; a policy that cannot load fails its own cell, recorded
+    with its error, and no other."""
+    (tmp_path / "broken").mkdir()  # a directory, but no agent in it
+    file = _write(
+        tmp_path / "grid.toml",
+        """
+        episodes = 4
+        policies = ["ppo-goal", "broken"]
+        levels = [0, 1]
+        """,
+    )
+    out = tmp_path / "out"
+    killed = []
+
+    def kill_first_worker() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            rows = read_table(out / "episodes.csv") if (out / "episodes.csv").exists() else []
+            if rows:
+                pid = int(rows[0]["worker"].rsplit(":", 1)[1])
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_first_worker)
+    killer.start()
+    summary = campaign.run_campaign(campaign.load_campaign(file), out)
+    killer.join()
+    assert killed, "no worker was killed"
+    rows = read_table(out / "episodes.csv")
+    assert sorted((r["level"], r["episode"]) for r in rows) == [
+        (level, episode) for level in "01" for episode in "0123"
+    ]
+    assert {r["policy"] for r in rows} == {"ppo-goal"}
+    failures = read_table(out / "failures.csv")
+    assert len(failures) == 8 and {f["policy"] for f in failures} == {"broken"}
+    assert all("FileNotFoundError" in f["error"] for f in failures), failures[0]
+    assert (summary["ran"], summary["failed"]) == (8, 8)
+    report = (out / "report.md").read_text()
+    assert "## Failures" in report and "broken, level 1" in report
+
+
+def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path):
+    file = _write(
+        tmp_path / "grid.toml",
+        """
+        episodes = 5
+        policies = ["ppo-goal"]
+        levels = [0, 1]
+        """,
+    )
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "baselines.cli", "campaign", str(file), "--out", str(out)]
+    process = subprocess.Popen(
+        [*command, "--workers", "1"], stderr=subprocess.PIPE, text=True, cwd=ROOT
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if (out / "episodes.csv").exists() and len(read_table(out / "episodes.csv")) >= 2:
+            break
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert "ff-gym campaign: interrupted" in stderr
+    lines = (out / "episodes.csv").read_text().splitlines()
+    interrupted = read_table(out / "episodes.csv")
+    assert 2 <= len(interrupted) < 10 and len(lines) == len(interrupted) + 1
+    assert all(row["worker"] and row["wall_s"] for row in interrupted)  # no torn row
+    summary = campaign.run_campaign(campaign.load_campaign(file), out)
+    assert summary["already_done"] == len(interrupted)
+    assert summary["ran"] == 10 - len(interrupted)
+    rows = read_table(out / "episodes.csv")
+    assert rows[: len(interrupted)] == interrupted
+    assert len({campaign.row_key(row) for row in rows}) == len(rows) == 10
+
+
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [
+        ("episodes = 3\npolices = ['reference']\n", "polices: unknown key"),
+        ("episodes = 3\npolicies = ['reference']\nlevels = [0, 5]\n", "levels: expected"),
+        ("policies = ['reference']\n", "episodes: missing"),
+        ("episodes = 3\npolicies = ['nope']\n", "policies: 'nope' is neither"),
+        ("episodes = 3\npolicies = ['reference']\nfloors = ['bumpy']\n", "floors: expected"),
+        ("episodes = 3\n[train.a]\nalgo = 'dqn'\n", "train.a: algo must be one of"),
+        ("episodes = 3\n[train.a]\nsteps = 5\n", "train.a.steps: unknown setting"),
+        ("episodes = [\n", "not TOML"),
+    ],
+)
+def test_a_malformed_campaign_file_is_one_line_naming_the_key(tmp_path, text, named):
+    file = tmp_path / "bad.toml"
+    file.write_text(text)
+    with pytest.raises(SystemExit) as raised:
+        cli.main(["campaign", str(file), "--out", str(tmp_path / "out")])
+    message = str(raised.value.code)
+    assert message.startswith(f"ff-gym campaign: {file}: ") and "\n" not in message
+    assert named in message
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_training_run_is_trained_once_then_evaluated(ray_instance, tmp_path):
+    file = _write(
+        tmp_path / "train.toml",
+        """
+        episodes = 1
+        [train.tiny]
+        algo = "ppo"
+        timesteps = 128
+        n_steps = 64
+        batch_size = 64
+        n_epochs = 1
+        eval_every_steps = 1000000
+        eval_episodes = 1
+        [train.broken]
+        env_id = "NoSuchEnv-v0"
+        """,
+    )
+    out = tmp_path / "out"
+    first = campaign.run_campaign(campaign.load_campaign(file), out)
+    assert (first["ran"], first["failed"]) == (1, 1) and set(first["trained_wall_s"]) == {"tiny"}
+    assert (out / "agents" / "tiny" / "model.zip").is_file()
+    assert read_table(out / "episodes.csv")[0]["policy"] == "tiny"
+    (failure,) = read_table(out / "failures.csv")
+    assert failure["policy"] == "broken" and "NoSuchEnv" in failure["error"], failure
+    again = campaign.run_campaign(campaign.load_campaign(file), out)
+    assert (again["ran"], again["failed"], again["trained_wall_s"]) == (0, 1, {})
+
+
+@pytest.mark.parametrize("file", sorted((ROOT / "baselines" / "campaigns").glob("*.toml")))
+def test_the_shipped_campaign_files_load(file):
+    loaded = campaign.load_campaign(file)
+    assert loaded.cells() and loaded.episodes >= 1
+
+
+def test_a_torn_last_row_is_dropped_and_the_table_goes_on(tmp_path):
+    path = tmp_path / "table.csv"
+    table = Table.open(path, ("a", "b"))
+    table.append({"a": 1, "b": 0.1 + 0.2})
+    with path.open("a") as file:
+        file.write("2,0.")  # a crash mid-row
+    table = Table.open(path, ("a", "b"))
+    assert table.rows == [{"a": "1", "b": "0.30000000000000004"}]
+    table.append({"a": 3})
+    assert read_table(path) == [{"a": "1", "b": "0.30000000000000004"}, {"a": "3", "b": ""}]
+    with pytest.raises(ValueError, match="columns"):
+        Table.open(path, ("a", "c"))
+
+
+def test_without_ray_campaign_names_the_extra_and_the_rest_works(tmp_path):
+    """Ray made unimportable: ``campaign`` is one line naming the extra; ``evaluate``
+    and ``campaign-report`` run."""
+    shim = "import sys; sys.modules['ray'] = None; from baselines.cli import main; main()"
+
+    def ff_gym(*arguments: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-c", shim, *arguments],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=300,
+        )
+
+    example = ROOT / "baselines" / "campaigns" / "example.toml"
+    result = ff_gym("campaign", str(example), "--out", str(tmp_path / "campaign"))
+    assert result.returncode == 1
+    assert result.stderr.strip() == f"ff-gym campaign: {campaign.MISSING_RAY}"
+    evaluate = tmp_path / "evaluate"
+    result = ff_gym("evaluate", "--policy", "ppo-goal", "--episodes", "1", "--out", str(evaluate))
+    assert result.returncode == 0, result.stderr
+    table = Table.open(evaluate / "campaign" / "episodes.csv", campaign.TABLE)
+    table.append({"policy": "ppo-goal", "level": 0, "floor": "random", "episode": 0})
+    result = ff_gym("campaign-report", str(evaluate / "campaign"))
+    assert result.returncode == 0, result.stderr
+    assert (evaluate / "campaign" / "report.md").is_file()
