@@ -18,6 +18,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from collections.abc import Iterable, Sequence
 from importlib.metadata import entry_points, version
 from pathlib import Path
@@ -29,6 +30,7 @@ from baselines import experiments
 from baselines.followers import FOLLOWERS
 from baselines.reference_policy import MODULATIONS, StackConfig
 from baselines.rl import BACKENDS, TrainConfig
+from ff_gym.floor import HeightmapError
 from ff_gym.params import load_platform
 from ff_gym.simulated_plant import resolve_floor
 
@@ -92,7 +94,10 @@ def floor_spec(args: argparse.Namespace) -> experiments.Floor:
     spec = {"path": str(args.floor), "spacing_m": args.floor_spacing}
     if args.floor_allow_steep:
         spec["allow_steep"] = True
-    resolve_floor(spec, load_platform(args.platform), rng=None)
+    try:
+        resolve_floor(spec, load_platform(args.platform), rng=None)
+    except HeightmapError as error:  # a map the platform's floor refuses: a usage error
+        args.parser.error(str(error))
     return spec
 
 
@@ -603,6 +608,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     (exit 1; argparse's usage errors exit 2), Ctrl-C in one line (exit 130); ``--debug``
     shows the traceback instead."""
     args = build_parser().parse_args(argv)
+    if not args.debug:  # a warning is one line too: "ff-gym CMD: warning: ..."
+        warnings.formatwarning = lambda message, *_: f"ff-gym {args.command}: warning: {message}\n"
     try:
         args.func(args)
     except KeyboardInterrupt:

@@ -163,7 +163,7 @@ def test_montecarlo_runs_on_the_example_floor_map(tmp_path):
         (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0"], 2, "must be a number > 0"),
         (["--floor", "flat", "--floor-spacing", "0.1"], 2, "go with --floor PATH"),
         (["--floor", "flat", "--floor-seed", "3"], 2, "goes with --floor random"),
-        (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.05"], 1, "must cover the whole"),
+        (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.05"], 2, "must cover the whole"),
     ],
 )
 def test_a_bad_floor_fails_in_one_line_before_any_work(tmp_path, capsys, floor_argv, code, message):
@@ -182,11 +182,10 @@ def test_a_steep_floor_map_needs_the_flag_and_then_warns(tmp_path, capsys):
     argv = ["montecarlo", "--out", str(tmp_path / "out"), "--floor", str(path)]
     with pytest.raises(SystemExit) as exit_info:
         cli.main([*argv, "--floor-spacing", "0.1"])
-    assert exit_info.value.code == 1
-    assert capsys.readouterr().err.strip() == (
-        f"ff-gym montecarlo: HeightmapError: {path}: steepest slope 0.0125 exceeds the "
-        "platform's floor.max_slope 0.001 (allow_steep / --floor-allow-steep accepts it) "
-        "(--debug shows where)"
+    assert exit_info.value.code == 2  # a usage error: the map the command was given
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"ff-gym montecarlo: error: {path}: steepest slope 0.0125 exceeds the "
+        "platform's floor.max_slope 0.001 (allow_steep / --floor-allow-steep accepts it)"
     )
     args = cli.build_parser().parse_args([*argv, "--floor-spacing", "0.1", "--floor-allow-steep"])
     with pytest.warns(UserWarning, match="steepest slope 0.0125 .* accepted"):
@@ -230,3 +229,25 @@ def test_every_subcommand_has_a_description_an_example_that_parses_and_option_he
         for action in command._actions:
             if action.option_strings and action.dest != "help":
                 assert action.help, (name, action.option_strings)
+
+
+def test_a_warning_is_one_line_naming_the_command(tmp_path):
+    """In a process of its own: pytest records warnings itself."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "steep.npy"
+    np.save(path, 50 * np.loadtxt(EXAMPLE_MAP, delimiter=","))
+    argv = ["demo", "--seed", "3", "--floor", str(path), "--floor-spacing", "0.1"]
+    argv += ["--floor-allow-steep", "--out", str(tmp_path / "demo")]
+    result = subprocess.run(
+        [sys.executable, "-c", f"from baselines.cli import main; main({argv!r})"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    warnings = [line for line in result.stderr.splitlines() if ": warning: " in line]
+    assert warnings == [
+        f"ff-gym demo: warning: {path}: steepest slope 0.0125 exceeds the platform's "
+        "floor.max_slope 0.001; accepted (allow_steep)"
+    ]
