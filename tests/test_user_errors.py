@@ -83,9 +83,7 @@ def test_deploy_without_a_router_leaves_its_summary_and_no_empty_log(tmp_path, c
 
 
 @pytest.mark.parametrize("command", ["deploy", "excite"])
-def test_a_start_off_the_floor_is_a_usage_error_before_anything_starts(
-    command, tmp_path, capsys
-):
+def test_a_start_off_the_floor_is_a_usage_error_before_anything_starts(command, tmp_path, capsys):
     out = tmp_path / "out"
     code, line = one_line_error(capsys, [command, "--start", "5", "0", "0", "--out", str(out)])
     assert code == 2 and "--start (5.000, 0.000) is off the floor" in line
