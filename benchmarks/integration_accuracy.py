@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
@@ -101,6 +102,7 @@ def main() -> None:
     }
     result: dict[str, object] = {"seconds": args.seconds, "seeds": args.seeds}
     for duty in (0.1, 0.5):
+        print(f"{duty:.0%} valve duty: {args.seeds} seeds", file=sys.stderr, flush=True)
         worst = {name: [0.0, 0.0] for name in plants}
         for seed in range(args.seeds):
             valve_slots, torques = inputs(seed, duty, args.seconds)

@@ -85,6 +85,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as directory:
         certs = Path(directory)
         make_test_certificates(certs)
+        print("plain link, then TLS", file=sys.stderr, flush=True)
         results = {
             "plain": run(args.steps, None, None),
             "tls": run(

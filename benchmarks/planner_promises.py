@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 from typing import Any
 
@@ -50,6 +51,7 @@ def _state(
 def _min_time(params: PlatformParams, starts: list[np.ndarray], goal: np.ndarray) -> dict:
     results: dict[str, Any] = {}
     for name, limits in LIMITS.items():
+        print(f"minimum time, {name} limits: {len(starts)} problems", file=sys.stderr, flush=True)
         regularized = TrajectoryPlanner(params, PlannerSettings(**limits))
         exact = TrajectoryPlanner(params, PlannerSettings(min_time_regularization=0.0, **limits))
         excess, stages = [], {"regularized": [], "exact": []}

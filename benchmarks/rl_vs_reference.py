@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +91,7 @@ def main() -> None:
     floor = {"seed": args.floor_seed}
     rows, curves = [], {}
     for level in args.levels:
+        print(f"level {level}: reference, {', '.join(directories)}", file=sys.stderr, flush=True)
         reference = run_montecarlo(
             args.episodes, args.seed, args.out / f"reference_level{level}", floor, level=level
         )

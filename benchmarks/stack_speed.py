@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 
 import gymnasium as gym
@@ -50,6 +51,7 @@ def main() -> None:
     goal = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, wheel])
     task = GoalPoseTask.for_floor(params.floor)
     plan_times, gain_times, plans = [], [], []
+    print(f"{PROBLEMS} plans, then {TICKS} policy ticks", file=sys.stderr, flush=True)
     for _ in range(PROBLEMS):
         start = np.array(task.sample_start(rng, wheel))
         started = time.perf_counter()
