@@ -608,6 +608,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     (exit 1; argparse's usage errors exit 2), Ctrl-C in one line (exit 130); ``--debug``
     shows the traceback instead."""
     args = build_parser().parse_args(argv)
+    formatwarning = warnings.formatwarning
     if not args.debug:  # a warning is one line too: "ff-gym CMD: warning: ..."
         warnings.formatwarning = lambda message, *_: f"ff-gym {args.command}: warning: {message}\n"
     try:
@@ -625,6 +626,8 @@ def main(argv: Sequence[str] | None = None) -> None:
             file=sys.stderr,
         )
         raise SystemExit(1) from None
+    finally:
+        warnings.formatwarning = formatwarning  # main() may run again in this process
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ import math
 import multiprocessing
 import os
 import re
+import signal
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -264,6 +265,15 @@ def montecarlo_episode(setup: EpisodeSetup, seed: int) -> dict[str, Any]:
     return record
 
 
+def _init_pool_worker(*setup: Any) -> None:
+    """`_init_worker` in a forked pool process, whose signal handlers are its parent's (a
+    library's may catch SIGTERM and carry on): the pool's terminate must end it, and Ctrl-C
+    is the parent's to handle."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _init_worker(*setup)
+
+
 def _init_worker(
     policy: str,
     floor: Floor,
@@ -380,7 +390,7 @@ def montecarlo_run(
     try:
         if workers > 1:
             context = multiprocessing.get_context("fork")
-            with context.Pool(workers, _init_worker, initargs) as pool:
+            with context.Pool(workers, _init_pool_worker, initargs) as pool:
                 results.extend(progress(pool.imap(_montecarlo_episode, seeds)))
         else:
             _init_worker(*initargs)

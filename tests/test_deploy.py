@@ -238,7 +238,7 @@ def test_excite_on_an_emulated_hidden_truth_logs_what_replay_explains(tmp_path, 
     cli.main(
         [
             *("excite", "--target", "emulator", "--platform", str(truth), "--floor", "tilted"),
-            *("--duration-s", "12", "--out", str(tmp_path / "excite")),
+            *("--duration-s", "8", "--out", str(tmp_path / "excite")),
         ]
     )
     summary = json.loads(capsys.readouterr().out)

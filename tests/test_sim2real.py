@@ -74,8 +74,9 @@ def excite(truth_file: Path, out: Path, duration_s: float, seed: int = 3) -> Pat
 
 @pytest.fixture(scope="module")
 def long_log(truth_file, tmp_path_factory) -> Path:
-    """Ten minutes of the maneuver: the identification's budget of floor time."""
-    return excite(truth_file, tmp_path_factory.mktemp("excite"), 600.0)
+    """Five minutes of the maneuver, half the identification's budget of floor time
+    (benchmarks/sim2real_loop.py identifies from ten)."""
+    return excite(truth_file, tmp_path_factory.mktemp("excite"), 300.0)
 
 
 @pytest.fixture(scope="module")

@@ -63,10 +63,10 @@ def test_a_bad_training_setting_writes_nothing(tmp_path, capsys):
     code, line = one_line_error(
         capsys, ["train", "--learning-rate", "-1", "--timesteps", "10", "--out", str(out)]
     )
-    assert code == 1 and "learning_rate must be a positive number" in line
+    assert code == 2 and "--learning-rate: must be a number > 0, got -1" in line
     assert not out.exists()
-    with pytest.raises(ValueError, match="learning_rate"):
-        TrainConfig(learning_rate=float("nan"))
+    with pytest.raises(ValueError, match="learning_rate must be a positive number"):
+        TrainConfig(learning_rate=float("nan"))  # the Python API checks it too
 
 
 def test_deploy_without_a_router_leaves_its_summary_and_no_empty_log(tmp_path, capsys):
