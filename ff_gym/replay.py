@@ -276,7 +276,9 @@ def replay(
 
 
 def _modelled_wheel(record: FlightRecord, params: PlatformParams) -> np.ndarray:
-    """Wheel speed (T,) from the first logged speed through the logged motor torques."""
+    """Wheel speed (T,) from the first logged speed through the logged motor torques; a
+    wheel sample that did not arrive took its step's torque with it, so the model restarts
+    from the next logged speed after one."""
     speeds = record.wheel_speed_rad_s
     first = speeds[np.isfinite(speeds)]
     if not len(first):
@@ -285,7 +287,12 @@ def _modelled_wheel(record: FlightRecord, params: PlatformParams) -> np.ndarray:
     wheel.speed_rad_s = float(first[0])
     out = np.empty(record.steps)
     out[0] = wheel.speed_rad_s
+    torque_lost = False
     for k in range(1, record.steps):
         wheel.advance(float(record.wheel_torque_nm[k]))
+        if np.isnan(speeds[k]):
+            torque_lost = True  # the sample carried the step's torque: the record holds a guess
+        elif torque_lost:
+            wheel.speed_rad_s, torque_lost = float(speeds[k]), False
         out[k] = wheel.speed_rad_s
     return out

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import math
 import os
 import signal
@@ -290,6 +291,8 @@ def run_deploy(
             recorder = RecordingPolicy(policy, env)
             summary.update(recorder.describe())
             print(checklist(env, args.policy, args.target), file=sys.stderr, flush=True)
+            gc.collect()
+            gc.freeze()  # the real-time loop's collections skip everything loaded so far
             log = run_episode(
                 env,
                 recorder,

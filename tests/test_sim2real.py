@@ -220,3 +220,20 @@ def test_identify_pools_several_logs(truth_file, short_log, tmp_path, capsys):
     for name, estimate in pooled["estimates"].items():  # more data, tighter intervals
         if not name.startswith("floor") and estimate["std"] > 0:
             assert estimate["std"] < alone["estimates"][name]["std"] * 1.05, name
+
+
+def test_a_lost_wheel_sample_does_not_count_as_model_error(short_log):
+    """A wheel state that did not arrive took its step's torque with it (the record holds
+    the last one): the replayed wheel restarts from the next logged speed."""
+    import dataclasses
+
+    from ff_gym.replay import replay
+
+    record = read_flight_log(short_log, TRUTH, load_link_config(None).topics)
+    torque, speed = record.wheel_torque_nm.copy(), record.wheel_speed_rad_s.copy()
+    changes = np.flatnonzero(np.diff(torque) != 0) + 1
+    k = int(changes[len(changes) // 2])
+    torque[k], speed[k] = torque[k - 1], np.nan  # as read_flight_log holds a lost sample
+    lossy = dataclasses.replace(record, wheel_torque_nm=torque, wheel_speed_rad_s=speed)
+    residual = replay(lossy, TRUTH, None).summary()["residuals"]["wheel_speed_rad_s"]
+    assert residual["rms_over_noise"] < 1.2
