@@ -182,6 +182,7 @@ class _ProgressBar:
                 return True
 
             def _on_training_end(self) -> None:
+                self.bar.set_postfix_str(_progress_text(self.model, evaluation), refresh=False)
                 self.bar.close()
 
         return ProgressBar()

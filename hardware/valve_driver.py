@@ -8,10 +8,12 @@ link callbacks and stepped once per physics step:
   valve less than a slot (less half a physics step) after the last command that opened
   one closes what it closes at once and opens the rest when that slot runs out. An e-stop
   or a deadman trip closes every valve at once.
-- **Old commands are dropped** (and counted): one whose excess latency against the
-  sender's clock (`hardware.clock.StampClock`: the time it waited in queues beyond the
-  fastest command's) exceeds ``max_command_age_s`` or cannot be vouched for (a backlog
-  released after a stall), and one stamped no later than the newest accepted command.
+- **Old commands are dropped** (and counted): one stamped no later than the newest
+  accepted command, and one whose excess latency against the sender's clock
+  (`hardware.clock.StampClock`: the time it waited in queues beyond the fastest command's)
+  exceeds ``max_command_age_s`` or cannot be vouched for (a backlog released after a
+  stall). A late command still closes what it closes; it opens nothing and does not feed
+  the deadman.
 - **Stops latch.** The e-stop (``estop(True)``) latches: no network message clears it, only
   `rearm_estop`, a local action on the driver (the operator's button; the emulator maps it
   to SIGUSR1). The deadman (no command for ``deadman_s`` once commands have flowed) latches
@@ -82,11 +84,12 @@ class ValveDriver:
             shift_ns = int(self._clock.last_step_s * 1e9)
             self._newest_stamp_ns -= shift_ns
             self._rearm_stamp_ns -= shift_ns
-        if not vouched or latency_s > self.max_command_age_s:
-            self.counts.dropped_late += 1
-            return
         if stamp_ns <= self._newest_stamp_ns:
             self.counts.dropped_old_stamp += 1
+            return
+        if not vouched or latency_s > self.max_command_age_s:
+            self.counts.dropped_late += 1
+            self._close_only(valves)  # a late command still closes (never opens)
             return
         if self.latched or stamp_ns <= self._rearm_stamp_ns:
             self.counts.ignored_while_latched += 1
@@ -144,6 +147,11 @@ class ValveDriver:
         self.applied = valves
         self._slot_started_ns = now_ns
         self._pending = None
+
+    def _close_only(self, valves: tuple[bool, ...]) -> None:
+        self.applied = tuple(a and v for a, v in zip(self.applied, valves))
+        if self._pending is not None:
+            self._pending = tuple(p and v for p, v in zip(self._pending, valves))
 
     def _close(self) -> None:
         self.applied = self.closed

@@ -115,3 +115,16 @@ def test_a_rearm_that_arrives_after_an_opening_command_keeps_the_deadman_running
     d.rearm(stamp_ns=sender.offset, received_ns=12 * MS)  # a duplicate, delivered late
     assert d.step(20 * MS) == OPEN
     assert d.step(320 * MS) == CLOSED and d.deadman_latched  # the controller died at 10 ms
+
+
+def test_a_late_command_closes_what_it_closes_and_opens_nothing():
+    """Closing is always safe: a command that waited too long in queues still closes its
+    valves at once, but opens none and does not feed the deadman."""
+    d = driver()
+    sender = Sender(d)
+    sender.send(OPEN, 0)
+    assert d.step(0) == OPEN
+    sender.send((True, False, True, False), 150 * MS, delay_ms=80)  # late
+    assert d.applied == (True, False, False, False) and d.counts.dropped_late == 1
+    assert d.step(200 * MS) == (True, False, False, False)  # valve 2 never opened
+    assert d.step(301 * MS) == CLOSED and d.deadman_latched  # from the last fresh command
