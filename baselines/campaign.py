@@ -57,8 +57,9 @@ from baselines.followers import follower_entry
 from baselines.policies import SHIPPED_AGENTS
 from baselines.reference_policy import PAPER_STACK
 from baselines.rl import TrainConfig
+from ff_gym.arguments import TILTED_FLOOR
 from ff_gym.params import load_platform
-from ff_gym.simulated_plant import resolve_floor
+from ff_gym.simulated_plant import FLOORS, resolve_floor
 from ff_gym.wrappers import RANDOMIZATION_LEVELS
 
 CELL_KEYS = ("policy", "level", "floor", "base_seed", "platform", "thrust_spread")
@@ -66,7 +67,7 @@ EXTRA_METRICS = ("slope_valve_time_s", "wheel_speed_max_rad_s", "plan_time_s", "
 TABLE = (*CELL_KEYS, "episode", *EPISODE_COLUMNS, *EXTRA_METRICS, "worker")
 FAILURES = (*CELL_KEYS, "episode", "seed", "error")
 KEYS = ("episodes", "policies", "levels", "floors", "seeds", "platform", "thrust_spread", "train")
-NAMED_FLOORS = ("random", "flat", "tilted")
+NAMED_FLOORS = (*FLOORS, TILTED_FLOOR)
 TRAIN_KEYS = tuple(
     f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("platform", "init_from")
 )
@@ -525,7 +526,7 @@ def _run_tasks(
 
 def register(commands: Any) -> None:
     """Add ``campaign`` and ``campaign-report`` to the ``ff-gym`` subparsers."""
-    from baselines.cli import out_dir, positive_int
+    from ff_gym.arguments import out_dir, positive_int
 
     text = "run a campaign file's grid of evaluations (and training runs) as Ray tasks"
     command = commands.add_parser(

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import os
 import sys
 import warnings
 from collections.abc import Iterable, Sequence
@@ -30,9 +28,15 @@ from baselines import experiments
 from baselines.followers import FOLLOWERS
 from baselines.reference_policy import MODULATIONS, StackConfig
 from baselines.rl import BACKENDS, TrainConfig
-from ff_gym.floor import HeightmapError
-from ff_gym.params import load_platform
-from ff_gym.simulated_plant import resolve_floor
+from ff_gym.arguments import (
+    add_floor_arguments,
+    floor_spec,
+    out_dir,
+    platform_file,
+    positive_float,
+    positive_int,
+    seed_int,
+)
 
 HEADLINE_SKIP = ("episodes_detail",)
 COMPARED_POLICIES = ("reference", "reference:mpc", "ppo-goal")  # compare's default
@@ -72,35 +76,6 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
     return StackConfig(args.follower, feedforward, modulation, args.floor_feedforward)
 
 
-TILTED_FLOOR = "tilted"  # --floor tilted: a plane with the platform file's floor.tilt
-
-
-def floor_spec(args: argparse.Namespace) -> experiments.Floor:
-    """The floor from --floor, --floor-seed, --floor-spacing and --floor-allow-steep; a map
-    is loaded and checked against the platform here, before any work (a refusal is one
-    line)."""
-    if args.floor_seed is not None:
-        if args.floor != "random":
-            args.parser.error("--floor-seed draws the uneven map; it goes with --floor random")
-        return {"seed": args.floor_seed}
-    if not isinstance(args.floor, Path):
-        if args.floor_spacing is not None or args.floor_allow_steep:
-            args.parser.error("--floor-spacing and --floor-allow-steep go with --floor PATH")
-        if args.floor == TILTED_FLOOR:
-            return {"tilt": list(load_platform(args.platform).floor.tilt)}
-        return args.floor
-    if args.floor_spacing is None:
-        args.parser.error("--floor PATH needs --floor-spacing M (the map's grid spacing)")
-    spec = {"path": str(args.floor), "spacing_m": args.floor_spacing}
-    if args.floor_allow_steep:
-        spec["allow_steep"] = True
-    try:
-        resolve_floor(spec, load_platform(args.platform), rng=None)
-    except HeightmapError as error:  # a map the platform's floor refuses: a usage error
-        args.parser.error(str(error))
-    return spec
-
-
 def _stack(args: argparse.Namespace) -> dict[str, Any]:
     """`stack_config`, --thrust-spread, --platform and `floor_spec`, as keyword arguments
     of the experiments."""
@@ -110,40 +85,6 @@ def _stack(args: argparse.Namespace) -> dict[str, Any]:
         "platform": args.platform,
         "floor": floor_spec(args),
     }
-
-
-def add_floor_arguments(command: argparse.ArgumentParser) -> None:
-    """--floor, --floor-seed, --floor-spacing and --floor-allow-steep (`floor_spec`)."""
-    command.add_argument(
-        "--floor",
-        type=floor_choice,
-        default="random",
-        metavar="{random,flat,tilted,PATH}",
-        help="random: the seeded uneven map; flat; tilted: a plane with the platform file's "
-        "floor.tilt; or a measured map, a .npy or .csv of heights in m, rows y, columns x "
-        "(docs/floor_maps.md)",
-    )
-    command.add_argument(
-        "--floor-seed",
-        type=seed_int,
-        default=None,
-        metavar="S",
-        help="the uneven map drawn from seed S (default: the env's, seed 0): a floor that "
-        "training never saw",
-    )
-    command.add_argument(
-        "--floor-spacing",
-        type=positive_float,
-        default=None,
-        metavar="M",
-        help="grid spacing of the --floor PATH map, m (required with a PATH)",
-    )
-    command.add_argument(
-        "--floor-allow-steep",
-        action="store_true",
-        help="accept a --floor PATH map steeper than the platform's floor.max_slope, "
-        "with a warning",
-    )
 
 
 def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
@@ -303,14 +244,6 @@ def name_value(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
-    return value
-
-
 MAX_EPISODES = 1_000_000  # about a week of Monte Carlo on two cores
 
 
@@ -322,58 +255,6 @@ def episode_count(text: str) -> int:
             f"must be at most {MAX_EPISODES:,} (split a larger study into runs), got {value}"
         )
     return value
-
-
-def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
-    return value
-
-
-def seed_int(text: str) -> int:
-    """argparse type: a seed, an integer >= 0."""
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
-    return value
-
-
-def out_dir(text: str) -> Path:
-    """argparse type: a directory to write to (created when missing), checked up front:
-    it, or its nearest existing parent, must be a writable directory."""
-    path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise argparse.ArgumentTypeError(f"{path} exists and is not a directory")
-    existing = next(p for p in (path, *path.absolute().parents) if p.exists())
-    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
-        raise argparse.ArgumentTypeError(f"{existing} is not a writable directory")
-    return path
-
-
-def floor_choice(text: str) -> str | Path:
-    """argparse type: one of `experiments.FLOORS`, ``tilted``, or an existing .npy or .csv
-    map file."""
-    if text in (*experiments.FLOORS, TILTED_FLOOR):
-        return text
-    path = Path(text)
-    if path.suffix not in (".npy", ".csv"):
-        raise argparse.ArgumentTypeError(
-            f"expected {', '.join(experiments.FLOORS)}, {TILTED_FLOOR} or a .npy/.csv map "
-            f"file, got {text!r}"
-        )
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"{path} is not a file")
-    return path
-
-
-def platform_file(text: str) -> Path:
-    """argparse type: an existing platform file."""
-    path = Path(text)
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"{path} is not a file")
-    return path
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -39,9 +39,9 @@ from baselines.policies import ScriptedPolicy, load_policy
 from baselines.reference_policy import PAPER_STACK, StackConfig
 from ff_gym.floor import Heightmap
 from ff_gym.geometry import world_to_body
+from ff_gym.simulated_plant import FLOORS
 from ff_gym.wrappers import DomainRandomization
 
-FLOORS = ("random", "flat")
 Floor = str | dict[str, Any]  # one of FLOORS, or a measured map's spec (JSON-ready)
 StepProgress = Callable[[int], Any] | None  # progress(total_steps) -> a bar with update(n)
 Platform = str | Path | None  # a platform TOML file; None: the env's default (REACSA)

@@ -35,6 +35,7 @@ from ff_gym.sensors import SensorOptions, Sensors
 
 SIMULATION_RESET_OPTIONS = ("floor", "disturbances", "platform", "valve_thrust_n")
 RANDOM_FLOOR = "random"
+FLOORS = (RANDOM_FLOOR, "flat")  # the floors a word names (a spec is the other kind)
 MAP_KEYS = {"path", "spacing_m"}  # a measured floor map's spec; optional keys below
 MAP_OPTIONAL_KEYS = {"origin_m", "allow_steep"}
 

@@ -50,7 +50,8 @@ def check_poses(args: argparse.Namespace) -> None:
 
 def register(commands: Any) -> None:
     """Add ``emulate`` and ``deploy`` to the ``ff-gym`` subparsers."""
-    from baselines.cli import add_floor_arguments, add_stack_arguments, out_dir, platform_file
+    from baselines.cli import add_stack_arguments
+    from ff_gym.arguments import add_floor_arguments, out_dir, platform_file
     from hardware.deploy import positive_seconds
     from hardware.emulator import build_parser
 

@@ -226,7 +226,7 @@ def checklist(env: HardwareFloatingPlatformEnv, policy: str, target: str) -> str
 
 
 def floor_arguments(args: argparse.Namespace) -> list[str]:
-    """The emulator's floor options from the command's own (`baselines.cli.floor_spec`)."""
+    """The emulator's floor options from the command's own (`ff_gym.arguments.floor_spec`)."""
     options = ["--floor", str(args.floor)]
     if args.floor_seed is not None:
         options += ["--floor-seed", str(args.floor_seed)]

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.cli import add_floor_arguments, floor_spec
+from ff_gym.arguments import add_floor_arguments, floor_spec
 from ff_gym.params import load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import PlantStep

@@ -49,8 +49,8 @@ def run_excite(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
 
 
 def _excite_sim(args: argparse.Namespace) -> dict[str, Any]:
-    from baselines.cli import floor_spec
     from baselines.experiments import write_summary
+    from ff_gym.arguments import floor_spec
     from ff_gym.env import FloatingPlatformEnv
     from ff_gym.physics import PhysicsOptions
     from ff_gym.simulated_plant import SimulatedPlant
@@ -109,7 +109,7 @@ def _excite_sim(args: argparse.Namespace) -> dict[str, Any]:
 
 def add_arguments(command: argparse.ArgumentParser) -> None:
     """The options of ``ff-gym excite``."""
-    from baselines.cli import add_floor_arguments, out_dir, platform_file, seed_int
+    from ff_gym.arguments import add_floor_arguments, out_dir, platform_file, seed_int
     from hardware.deploy import positive_seconds
 
     command.add_argument(

@@ -31,9 +31,9 @@ def _records(args: argparse.Namespace, params: PlatformParams) -> list[FlightRec
 
 
 def run_replay(args: argparse.Namespace) -> dict:
-    from baselines.cli import floor_spec
     from baselines.experiments import write_summary
     from baselines.figures import plot_replay
+    from ff_gym.arguments import floor_spec
     from ff_gym.replay import replay
     from ff_gym.simulated_plant import resolve_floor
 
@@ -153,7 +153,7 @@ def toml_out(text: str) -> Path:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add ``replay`` and ``identify`` to the ``ff-gym`` subparsers."""
-    from baselines.cli import add_floor_arguments, out_dir, platform_file, positive_float
+    from ff_gym.arguments import add_floor_arguments, out_dir, platform_file, positive_float
 
     def common(command: argparse.ArgumentParser) -> None:
         command.add_argument(

@@ -10,6 +10,7 @@ import pytest
 import ff_gym
 from baselines import cli
 from baselines.followers import FOLLOWERS
+from ff_gym.arguments import floor_spec
 
 HEXA_FILE = Path(ff_gym.__file__).parent / "platforms" / "hexa.toml"
 EXAMPLE_MAP = Path(ff_gym.__file__).parent / "floors" / "example_tilt.csv"
@@ -118,14 +119,14 @@ def test_every_simulation_command_takes_a_floor_map():
     argv = ["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.1", "--floor-allow-steep"]
     for command in SIMULATION_COMMANDS:
         args = parser.parse_args([command, *argv])
-        assert cli.floor_spec(args) == {
+        assert floor_spec(args) == {
             "path": str(EXAMPLE_MAP),
             "spacing_m": 0.1,
             "allow_steep": True,
         }
-        assert cli.floor_spec(parser.parse_args([command, "--floor", "flat"])) == "flat"
+        assert floor_spec(parser.parse_args([command, "--floor", "flat"])) == "flat"
         seeded = parser.parse_args([command, "--floor-seed", "7"])
-        assert cli.floor_spec(seeded) == {"seed": 7}
+        assert floor_spec(seeded) == {"seed": 7}
     with pytest.raises(SystemExit):
         parser.parse_args(["train", *argv])
 
@@ -189,7 +190,7 @@ def test_a_steep_floor_map_needs_the_flag_and_then_warns(tmp_path, capsys):
     )
     args = cli.build_parser().parse_args([*argv, "--floor-spacing", "0.1", "--floor-allow-steep"])
     with pytest.warns(UserWarning, match="steepest slope 0.0125 .* accepted"):
-        assert cli.floor_spec(args)["allow_steep"] is True
+        assert floor_spec(args)["allow_steep"] is True
     assert not (tmp_path / "out").exists()
 
 
