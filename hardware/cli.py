@@ -36,10 +36,12 @@ def _deploy(args: argparse.Namespace) -> None:
 
 def check_poses(args: argparse.Namespace) -> None:
     """A usage error (exit 2, one line, nothing started or written) for a --start or
-    --goal off the platform file's floor."""
+    --goal off the platform file's floor, or a --config beside a lab's --target."""
     from ff_gym.env import check_on_floor, floor_fence
     from ff_gym.params import load_platform
 
+    if args.config is not None and args.target not in ("emulator", "sim"):
+        args.parser.error("--config goes with --target emulator (a lab's link TOML is --target)")
     fence = floor_fence(load_platform(args.platform))
     for name in ("start", "goal"):
         try:
@@ -75,6 +77,14 @@ def register(commands: Any) -> None:
     )
     deploy.add_argument(
         "--target", default="emulator", help="'emulator' or the lab's link CONFIG (TOML)"
+    )
+    deploy.add_argument(
+        "--config",
+        type=platform_file,
+        default=None,
+        metavar="FILE",
+        help="with --target emulator: the rehearsal's link TOML (topics, QoS, safety bounds; "
+        "default: the lab's)",
     )
     deploy.add_argument(
         "--platform", type=platform_file, default=None, help="platform TOML (default: REACSA's)"

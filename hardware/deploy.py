@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import gc
 import math
 import os
 import signal
@@ -267,8 +266,11 @@ def run_deploy(
             if args.target == "emulator":
                 port = free_port()
                 emulated = getattr(args, "emulator_platform", None) or args.platform
-                stack.enter_context(emulator_process(port, start, floor_arguments(args), emulated))
-                env_kwargs: dict[str, Any] = {"connect_port": port}
+                emulator = emulator_process(
+                    port, start, floor_arguments(args), emulated, args.config
+                )
+                stack.enter_context(emulator)
+                env_kwargs: dict[str, Any] = {"connect_port": port, "link_config": args.config}
             else:
                 env_kwargs = {"link_config": Path(args.target)}
             env = HardwareFloatingPlatformEnv(
@@ -291,8 +293,6 @@ def run_deploy(
             recorder = RecordingPolicy(policy, env)
             summary.update(recorder.describe())
             print(checklist(env, args.policy, args.target), file=sys.stderr, flush=True)
-            gc.collect()
-            gc.freeze()  # the real-time loop's collections skip everything loaded so far
             log = run_episode(
                 env,
                 recorder,

@@ -143,7 +143,10 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
     )
     command.add_argument("--seed", type=seed_int, default=0, help="seed of the simulated noise")
     command.add_argument(
-        "--config", type=Path, default=None, help="link TOML for the topic names (sim)"
+        "--config",
+        type=Path,
+        default=None,
+        help="link TOML: the topic names (sim), the rehearsal's link settings (emulator)",
     )
     command.add_argument(
         "--out", type=out_dir, default=Path("out") / "excite", help="output folder"

@@ -7,8 +7,10 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   its e-stop: `hardware.valve_driver`), refuses to start on stale or missing data, checks the
   platform is within ``start_tolerance`` of the start (or, with ``wait_for_operator``,
   waits for the operator to place it, as in the paper), and spins the wheel to its start
-  speed. No reset option of its own: floors, platform variations and disturbances belong to
-  the simulation, and a task's push is the operator's.
+  speed. It freezes the objects that exist out of the garbage collector until `close`
+  (`gc.freeze`), so that no full collection stalls the real-time steps. No reset option
+  of its own: floors, platform variations and disturbances belong to the simulation, and a
+  task's push is the operator's.
 - **Step** runs on absolute deadlines at the physics rate: it sleeps until its deadline,
   sends the wheel torque (every step), the valve command (at slot starts) and a heartbeat,
   and returns the newest accepted measurement. ``extra`` (the env's ``info``) has
@@ -41,6 +43,7 @@ steps. It has no true state (the env estimates it) and cannot place the platform
 from __future__ import annotations
 
 import atexit
+import gc
 import math
 import signal
 import threading
@@ -245,6 +248,7 @@ class LinkPlant:
             self.stop()
         finally:
             self._closed = True
+            gc.unfreeze()
             for signum, handler in self._previous_handlers.items():
                 if signal.getsignal(signum) == self._on_signal:
                     signal.signal(signum, handler)
@@ -309,6 +313,10 @@ class LinkPlant:
 
     def reset(self, rng: np.random.Generator, start: StartSpec, episode: None) -> PlantStep:
         self.stop()
+        # The steps' garbage collections skip every object that exists now: a full
+        # collection of a process with torch loaded stalls the loop past its overrun bound.
+        gc.collect()
+        gc.freeze()
         self._rearm_out.publish(messages.estop(True))  # clears the driver's deadman latch
         measurement = self._wait_for_data()
         if start is not None:

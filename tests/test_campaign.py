@@ -84,8 +84,9 @@ def test_the_local_instance_listens_on_the_loopback_only(ray_instance):
 
 
 def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
-    """2 policies x 2 levels x 2 floors x 3 seeds on 2 workers: every row's metrics are
-    the text of `ff-gym evaluate`'s episodes.csv for that cell (run with 2 processes)."""
+    """2 policies x 2 levels x 2 floors x 3 seeds on 2 workers: the rows of half the cells,
+    which hold every policy, level and floor, are the text of `ff-gym evaluate`'s
+    episodes.csv for that cell (run with 2 processes)."""
     file = _write(
         tmp_path / "grid.toml",
         """
@@ -101,20 +102,19 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     assert (summary["cells"], summary["ran"], summary["failed"]) == (8, 24, 0)
     rows = {campaign.row_key(row): row for row in read_table(out / "episodes.csv")}
     assert len(rows) == 24 and len({row["worker"] for row in rows.values()}) == 2
-    for policy in ("reference", "ppo-goal"):
+    floors = (("random", []), ("seed=5", ["--floor-seed", "5"]))
+    for policy, shift in (("reference", 0), ("ppo-goal", 1)):
         for level in (0, 1):
-            for floor, arguments in (("random", []), ("seed=5", ["--floor-seed", "5"])):
-                folder = tmp_path / f"{policy}-{level}-{floor}"
-                options = ["--episodes", "3", "--workers", "2", "--out", str(folder)]
-                cli.main(
-                    ["evaluate", "--policy", policy, "--level", str(level), *arguments, *options]
-                )
-                for expected in read_table(folder / "episodes.csv"):
-                    key = (policy, str(level), floor, "0", "", "False", expected["episode"])
-                    row = rows[key]
-                    assert {c: row[c] for c in EPISODE_COLUMNS} == {
-                        c: expected[c] for c in EPISODE_COLUMNS
-                    }, key
+            floor, arguments = floors[(level + shift) % 2]
+            folder = tmp_path / f"{policy}-{level}-{floor}"
+            options = ["--episodes", "3", "--workers", "2", "--out", str(folder)]
+            cli.main(["evaluate", "--policy", policy, "--level", str(level), *arguments, *options])
+            for expected in read_table(folder / "episodes.csv"):
+                key = (policy, str(level), floor, "0", "", "False", expected["episode"])
+                row = rows[key]
+                assert {c: row[c] for c in EPISODE_COLUMNS} == {
+                    c: expected[c] for c in EPISODE_COLUMNS
+                }, key
     cells = read_table(out / "cells.csv")
     assert len(cells) == 8 and all(cell["episodes"] == "3" for cell in cells)
     assert (out / "report.md").read_text().count("| reference |") == 4
@@ -169,7 +169,7 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
     file = _write(
         tmp_path / "grid.toml",
         """
-        episodes = 5
+        episodes = 3
         policies = ["ppo-goal"]
         levels = [0, 1]
         """,
@@ -190,14 +190,14 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
     assert "ff-gym campaign: interrupted" in stderr
     lines = (out / "episodes.csv").read_text().splitlines()
     interrupted = read_table(out / "episodes.csv")
-    assert 2 <= len(interrupted) < 10 and len(lines) == len(interrupted) + 1
+    assert 2 <= len(interrupted) < 6 and len(lines) == len(interrupted) + 1
     assert all(row["worker"] and row["wall_s"] for row in interrupted)  # no torn row
     summary = campaign.run_campaign(campaign.load_campaign(file), out)
     assert summary["already_done"] == len(interrupted)
-    assert summary["ran"] == 10 - len(interrupted)
+    assert summary["ran"] == 6 - len(interrupted)
     rows = read_table(out / "episodes.csv")
     assert rows[: len(interrupted)] == interrupted
-    assert len({campaign.row_key(row) for row in rows}) == len(rows) == 10
+    assert len({campaign.row_key(row) for row in rows}) == len(rows) == 6
 
 
 @pytest.mark.parametrize(

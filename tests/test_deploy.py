@@ -15,7 +15,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from link_support import START, Watcher, loopback_link_file
+from link_support import (
+    SHARED_MACHINE_TIMING,
+    START,
+    Watcher,
+    link_file,
+    shared_machine_link_file,
+)
 from mcap.reader import make_reader
 
 from baselines import cli
@@ -36,9 +42,10 @@ def deploy(*arguments: str) -> int:
 
 
 def test_the_reference_policy_reaches_the_goal(tmp_path, capsys):
-    status = deploy("--start", "0.1", "0.1", "0.0", "--out", str(tmp_path))
+    timing = shared_machine_link_file(tmp_path)
+    status = deploy("--config", str(timing), "--start", "0.1", "0.1", "0.0", "--out", str(tmp_path))
     output = capsys.readouterr()
-    assert status == 0
+    assert status == 0, output.err
     assert "Pre-run checklist" in output.err and "deadman" in output.err
     assert json.loads(output.out)["success"]  # stdout is the summary, as strict JSON
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -57,7 +64,9 @@ def test_the_shipped_agent_reaches_the_goal_with_the_actions_evaluate_computes(t
     """The agent runs with its estimator, normalization and 10 Hz decisions: the
     actions it sent are those the same loader's agent computes on a simulated env for the
     same observations (what ``ff-gym evaluate`` runs)."""
-    assert deploy("--policy", "ppo-goal", "--max-seconds", "40", "--out", str(tmp_path)) == 0
+    timing = ["--config", str(shared_machine_link_file(tmp_path))]
+    status = deploy(*timing, "--policy", "ppo-goal", "--max-seconds", "40", "--out", str(tmp_path))
+    assert status == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
     assert summary["wall_s"] >= 0.9 * summary["simulated_s"]  # real time, not faster
@@ -73,9 +82,10 @@ def test_the_shipped_agent_reaches_the_goal_with_the_actions_evaluate_computes(t
 
 
 def test_a_dry_run_ends_by_its_time_limit_without_opening_a_valve(tmp_path, capsys):
-    status = deploy("--dry-run", "--max-seconds", "1.5", "--out", str(tmp_path))
-    assert status == 0
+    timing = ["--config", str(shared_machine_link_file(tmp_path))]
+    status = deploy(*timing, "--dry-run", "--max-seconds", "1.5", "--out", str(tmp_path))
     summary = json.loads((tmp_path / "summary.json").read_text())
+    assert status == 0, summary
     assert summary["end_reason"] == "time_limit" and summary["simulated_s"] == pytest.approx(1.5)
     assert summary["propellant"]["valve_open_time_total_s"] == 0.0
     assert "time limit:        1.5 s" in capsys.readouterr().err
@@ -94,7 +104,7 @@ def test_a_signal_closes_the_valves_and_leaves_summary_trace_and_log(
         "baselines.cli",
         "deploy",
         "--target",
-        str(loopback_link_file(tmp_path, emulator[0])),
+        str(shared_machine_link_file(tmp_path, emulator[0])),
         "--start",
         *map(str, START),
         "--goal",
@@ -145,6 +155,7 @@ def test_a_tracking_task_on_the_platform_tracks_its_reference(emulator):
         task="tracking",
         reference=reference,
         max_episode_s=plan.duration_s + 1.0,
+        link_overrides=SHARED_MACHINE_TIMING,
     )
     try:
         observation, info = env.reset()
@@ -156,7 +167,7 @@ def test_a_tracking_task_on_the_platform_tracks_its_reference(emulator):
             observation, _, terminated, truncated, info = env.step(policy(observation))
             errors.append(info["position_error_m"])
             to_end.append(np.hypot(*(info["state"][:2] - end[:2])))
-        assert truncated and not terminated and info["safety_stop"] is None
+        assert truncated and not terminated and info["safety_stop"] is None, info
         assert info["time_s"] == pytest.approx(plan.duration_s + 1.0, abs=0.011)
         halfway = len(errors) // 2
         assert to_end[halfway] > 0.1  # mid-move, far from the end pose ...
@@ -171,11 +182,12 @@ def test_the_six_valve_platform_runs_end_to_end_through_emulator_and_deploy(tmp_
     valves, both followers reach the goal in real time."""
     hexa = PLATFORMS_DIR / "hexa.toml"
     status = deploy(
+        "--config", str(shared_machine_link_file(tmp_path)),
         "--platform", str(hexa), "--policy", policy, "--start", "0.2", "0.1", "0.3",
         "--max-seconds", "30", "--out", str(tmp_path),
     )  # fmt: skip
-    assert status == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
+    assert status == 0, summary
     assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
     assert len(summary["propellant"]["valve_open_time_s"]) == 6
     assert summary["wall_s"] >= 0.9 * summary["simulated_s"]
@@ -204,7 +216,7 @@ def test_a_policy_the_loader_cannot_name_ends_in_one_line_with_a_summary(tmp_pat
 
 
 def test_a_platform_away_from_the_start_is_refused_with_a_summary(emulator, tmp_path, capsys):
-    link = loopback_link_file(tmp_path, emulator[0])
+    link = link_file(tmp_path, emulator[0])
     status = deploy("--target", str(link), "--start", "1.0", "1.0", "0.0", "--out", str(tmp_path))
     assert status == 1
     assert "not at the start" in capsys.readouterr().err.strip().splitlines()[-1]
@@ -239,6 +251,7 @@ def test_excite_on_an_emulated_hidden_truth_logs_what_replay_explains(tmp_path, 
         [
             *("excite", "--target", "emulator", "--platform", str(truth), "--floor", "tilted"),
             *("--duration-s", "8", "--out", str(tmp_path / "excite")),
+            *("--config", str(shared_machine_link_file(tmp_path))),
         ]
     )
     summary = json.loads(capsys.readouterr().out)

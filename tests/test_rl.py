@@ -9,11 +9,14 @@ from baselines import cli
 from baselines.rl import SavedAgent, TrainConfig, train
 from ff_gym.wrappers import make_learning_env
 
+SHORT_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}  # rollouts of 64, not 2048
+
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
     speed_limit_m_s = 0.1 if algo == "ppo" else None  # the shield, trained and evaluated
     config = TrainConfig(
+        **(SHORT_PPO if algo == "ppo" else {}),
         algo=algo,
         timesteps=256,
         envs=1,
@@ -82,10 +85,13 @@ def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
     its own reward weights and discount, and records the lineage (steps, wall time)."""
     from baselines.rl import training_lineage, training_totals
 
-    parent_config = TrainConfig(timesteps=256, envs=1, eval_every_steps=256, eval_episodes=1)
+    parent_config = TrainConfig(
+        timesteps=256, envs=1, eval_every_steps=256, eval_episodes=1, **SHORT_PPO
+    )
     train(parent_config, tmp_path / "parent")
     parent = SavedAgent.load(tmp_path / "parent")
     child_config = TrainConfig(
+        **SHORT_PPO,
         timesteps=128,
         envs=1,
         eval_every_steps=128,
@@ -143,7 +149,9 @@ def test_the_vector_backend_trains_on_the_batched_simulator(algo, tmp_path, caps
 def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
     from baselines.rl import training_totals
 
-    config = TrainConfig(timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=4.0)
+    config = TrainConfig(
+        timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=4.0, **SHORT_PPO
+    )
     summary = train(config, tmp_path / "agent")
     assert summary["stopped_by_wall_budget"]
     assert "stopped by its wall budget of 4 s after" in capsys.readouterr().err
@@ -175,7 +183,8 @@ def test_bad_training_configs_are_refused(overrides, message):
 
 
 def test_a_parent_of_another_algorithm_is_refused(tmp_path):
-    train(TrainConfig(timesteps=128, envs=1, eval_every_steps=128, eval_episodes=1), tmp_path / "p")
+    parent = TrainConfig(timesteps=128, envs=1, eval_every_steps=128, eval_episodes=1, **SHORT_PPO)
+    train(parent, tmp_path / "p")
     config = TrainConfig(algo="sac", timesteps=64, envs=1, init_from=str(tmp_path / "p"))
     with pytest.raises(ValueError, match="init_from"):
         train(config, tmp_path / "child")

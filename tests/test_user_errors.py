@@ -70,9 +70,9 @@ def test_a_bad_training_setting_writes_nothing(tmp_path, capsys):
 
 
 def test_deploy_without_a_router_leaves_its_summary_and_no_empty_log(tmp_path, capsys):
-    from link_support import loopback_link_file
+    from link_support import link_file
 
-    config = loopback_link_file(tmp_path, free_port())
+    config = link_file(tmp_path, free_port())
     out = tmp_path / "deploy"
     with pytest.raises(SystemExit) as exit_info:
         main(["deploy", "--target", str(config), "--max-seconds", "1", "--out", str(out)])
@@ -87,4 +87,15 @@ def test_a_start_off_the_floor_is_a_usage_error_before_anything_starts(command, 
     out = tmp_path / "out"
     code, line = one_line_error(capsys, [command, "--start", "5", "0", "0", "--out", str(out)])
     assert code == 2 and "--start (5.000, 0.000) is off the floor" in line
+    assert not out.exists()
+
+
+def test_a_rehearsal_config_beside_a_lab_target_is_a_usage_error(tmp_path, capsys):
+    from link_support import link_file
+
+    config = link_file(tmp_path, free_port())
+    out = tmp_path / "out"
+    argv = ["deploy", "--target", str(config), "--config", str(config), "--out", str(out)]
+    code, line = one_line_error(capsys, argv)
+    assert code == 2 and "--config goes with --target emulator" in line
     assert not out.exists()
