@@ -2,8 +2,8 @@
 
 A campaign file (TOML, docs/campaigns.md) names a grid: policies x randomization levels x
 floors x Monte Carlo seeds, ``episodes`` episodes per cell, and optionally training runs
-(``[train.NAME]``: `baselines.rl.TrainConfig` fields) whose agents join the grid as
-policies named NAME. `run_campaign` runs each episode (and each training run) as one Ray
+(``[train.NAME]``: `baselines.rl.TrainConfig` fields; ``[sweep.NAME]``: such fields crossed
+with a grid of them) whose agents join the grid as policies named after the run. `run_campaign` runs each episode (and each training run) as one Ray
 task, on a local Ray instance or a cluster, and appends each result to one table as it
 arrives. A cell is ``ff-gym evaluate --policy P --level L --floor F --seed S --episodes
 N``: each task runs `baselines.experiments.montecarlo_episode`, the episode function of
@@ -33,6 +33,7 @@ import dataclasses
 import itertools
 import logging
 import os
+import re
 import shutil
 import socket
 import sys
@@ -66,7 +67,17 @@ CELL_KEYS = ("policy", "level", "floor", "base_seed", "platform", "thrust_spread
 EXTRA_METRICS = ("slope_valve_time_s", "wheel_speed_max_rad_s", "plan_time_s", "wall_s")
 TABLE = (*CELL_KEYS, "episode", *EPISODE_COLUMNS, *EXTRA_METRICS, "worker")
 FAILURES = (*CELL_KEYS, "episode", "seed", "error")
-KEYS = ("episodes", "policies", "levels", "floors", "seeds", "platform", "thrust_spread", "train")
+KEYS = (
+    "episodes",
+    "policies",
+    "levels",
+    "floors",
+    "seeds",
+    "platform",
+    "thrust_spread",
+    "train",
+    "sweep",
+)
 NAMED_FLOORS = (*FLOORS, TILTED_FLOOR)
 TRAIN_KEYS = tuple(
     f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("platform", "init_from")
@@ -191,7 +202,12 @@ def load_campaign(path: Path) -> Campaign:
         if not isinstance(spec, str):
             raise bad("policies", f"expected policy names, got {spec!r}")
         policies[spec] = _policy(spec, base, bad)
-    trainings = _trainings(data.get("train", {}), platform_path, set(policies), bad)
+    runs = _named_runs(data.get("train", {}), "train", bad)
+    for name, run in _sweep_runs(data.get("sweep", {}), bad).items():
+        if name in runs:
+            raise bad(run[0], f"its run {name} is also a [train.{name}] run")
+        runs[name] = run
+    trainings = _trainings(runs, platform_path, set(policies), bad)
     if not policies and not trainings:
         raise bad("policies", "no policy to evaluate (and no [train.NAME] run)")
     for key, values in (("levels", levels), ("seeds", seeds), ("floors", floors)):
@@ -278,26 +294,66 @@ def _policy(spec: str, base: Path, bad: Bad) -> str:
     return str(directory)
 
 
-def _trainings(
-    tables: Any, platform: str | None, policies: set[str], bad: Bad
-) -> dict[str, TrainConfig]:
-    """The ``[train.NAME]`` runs as configs (one env unless they say otherwise)."""
+Run = tuple[str, dict[str, Any]]  # (the file's key that names the run, its settings)
+
+
+def _named_runs(tables: Any, section: str, bad: Bad) -> dict[str, Run]:
+    """The ``[SECTION.NAME]`` tables, each a table."""
     if not isinstance(tables, dict):
-        raise bad("train", "expected [train.NAME] tables")
-    trainings = {}
+        raise bad(section, f"expected [{section}.NAME] tables")
     for name, settings in tables.items():
-        key = f"train.{name}"
         if not isinstance(settings, dict):
-            raise bad(key, "expected a table of training settings")
+            raise bad(f"{section}.{name}", "expected a table of training settings")
+    return {name: (f"{section}.{name}", settings) for name, settings in tables.items()}
+
+
+def _sweep_runs(tables: Any, bad: Bad) -> dict[str, Run]:
+    """The training runs of the ``[sweep.NAME]`` tables: a sweep's settings crossed with
+    every combination of the lists in its ``grid`` table, one run per combination, named
+    ``NAME-KEY=VALUE-...`` in the grid's order (a value that is a table, a list or not a
+    plain word by its position: ``KEY#1``)."""
+    runs = {}
+    for name, (key, settings) in _named_runs(tables, "sweep", bad).items():
+        grid = settings.get("grid")
+        if not isinstance(grid, dict) or not grid:
+            raise bad(key, "expected a [sweep.NAME.grid] table of lists to cross")
+        fixed = {k: v for k, v in settings.items() if k != "grid"}
+        for axis, values in grid.items():
+            if axis not in TRAIN_KEYS:
+                raise bad(f"{key}.grid.{axis}", f"unknown setting (known: {', '.join(TRAIN_KEYS)})")
+            if not isinstance(values, list) or not values:
+                raise bad(f"{key}.grid.{axis}", f"expected a non-empty list, got {values!r}")
+            if axis in fixed:
+                raise bad(f"{key}.grid.{axis}", "is also a fixed setting of the sweep")
+        for combination in itertools.product(*(enumerate(values) for values in grid.values())):
+            labels = [_grid_label(axis, *item) for axis, item in zip(grid, combination)]
+            chosen = {axis: value for axis, (_, value) in zip(grid, combination)}
+            runs["-".join([name, *labels])] = (key, {**fixed, **chosen})
+    return runs
+
+
+def _grid_label(axis: str, index: int, value: Any) -> str:
+    """``axis=value`` for a plain word or number, ``axis#index`` otherwise."""
+    text = str(value)
+    plain = isinstance(value, str | int | float) and re.fullmatch(r"[A-Za-z0-9_.+-]+", text)
+    return f"{axis}={text}" if plain else f"{axis}#{index}"
+
+
+def _trainings(
+    runs: dict[str, Run], platform: str | None, policies: set[str], bad: Bad
+) -> dict[str, TrainConfig]:
+    """The training runs as configs (one env unless they say otherwise)."""
+    trainings = {}
+    for name, (key, settings) in runs.items():
         if name in policies or name != Path(name).name or name.startswith("."):
-            raise bad(key, "the name must be a plain folder name and not one of the policies")
+            raise bad(key, f"{name}: the name must be a plain folder name and not a policy")
         unknown = sorted(set(settings) - set(TRAIN_KEYS))
         if unknown:
             raise bad(f"{key}.{unknown[0]}", f"unknown setting (known: {', '.join(TRAIN_KEYS)})")
         try:
             trainings[name] = TrainConfig(**{"envs": 1, **settings, "platform": platform})
         except (ValueError, TypeError) as error:
-            raise bad(key, str(error)) from None
+            raise bad(key, f"{name}: {error}" if key != f"train.{name}" else str(error)) from None
     return trainings
 
 

@@ -210,6 +210,11 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
         ("episodes = 3\npolicies = ['reference']\nfloors = ['bumpy']\n", "floors: expected"),
         ("episodes = 3\n[train.a]\nalgo = 'dqn'\n", "train.a: algo must be one of"),
         ("episodes = 3\n[train.a]\nsteps = 5\n", "train.a.steps: unknown setting"),
+        ("episodes = 3\n[sweep.s]\nseed = 1\n", "sweep.s: expected a [sweep.NAME.grid]"),
+        ("episodes = 3\n[sweep.s.grid]\nsteps = [1]\n", "sweep.s.grid.steps: unknown setting"),
+        ("episodes = 3\n[sweep.s.grid]\nseed = 1\n", "sweep.s.grid.seed: expected a non-empty"),
+        ("episodes = 3\n[sweep.s]\nseed = 1\n[sweep.s.grid]\nseed = [2]\n", "also a fixed"),
+        ("episodes = 3\n[sweep.s.grid]\nalgo = ['dqn']\n", "sweep.s: s-algo=dqn: algo must"),
         ("episodes = [\n", "not TOML"),
     ],
 )
@@ -224,12 +229,35 @@ def test_a_malformed_campaign_file_is_one_line_naming_the_key(tmp_path, text, na
     assert not (tmp_path / "out").exists()
 
 
-def test_a_training_run_is_trained_once_then_evaluated(ray_instance, tmp_path):
+def test_a_sweep_crosses_its_grid_into_named_training_runs(tmp_path):
+    file = _write(
+        tmp_path / "sweep.toml",
+        """
+        episodes = 1
+        [sweep.goal]
+        timesteps = 1000
+        [sweep.goal.grid]
+        algo = ["ppo", "sac"]
+        seed = [0, 1]
+        reward_weights = [{}, {propellant_per_valve_s = 0.3}]
+        """,
+    )
+    trainings = campaign.load_campaign(file).trainings
+    assert len(trainings) == 8
+    config = trainings["goal-algo=sac-seed=1-reward_weights#1"]
+    assert (config.algo, config.seed, config.timesteps) == ("sac", 1, 1000)
+    assert config.reward_weights == {"propellant_per_valve_s": 0.3}
+    assert trainings["goal-algo=ppo-seed=0-reward_weights#0"].reward_weights == {}
+
+
+def test_training_runs_are_trained_once_then_evaluated(ray_instance, tmp_path):
+    """A sweep of two seeds: each run trains once, its agent is evaluated as a policy; a
+    run that cannot start fails alone; a rerun trains nothing."""
     file = _write(
         tmp_path / "train.toml",
         """
         episodes = 1
-        [train.tiny]
+        [sweep.tiny]
         algo = "ppo"
         timesteps = 128
         n_steps = 64
@@ -237,15 +265,17 @@ def test_a_training_run_is_trained_once_then_evaluated(ray_instance, tmp_path):
         n_epochs = 1
         eval_every_steps = 1000000
         eval_episodes = 1
+        grid = { seed = [0, 1] }
         [train.broken]
         env_id = "NoSuchEnv-v0"
         """,
     )
     out = tmp_path / "out"
     first = campaign.run_campaign(campaign.load_campaign(file), out)
-    assert (first["ran"], first["failed"]) == (1, 1) and set(first["trained_wall_s"]) == {"tiny"}
-    assert (out / "agents" / "tiny" / "model.zip").is_file()
-    assert read_table(out / "episodes.csv")[0]["policy"] == "tiny"
+    trained = {"tiny-seed=0", "tiny-seed=1"}
+    assert (first["ran"], first["failed"]) == (2, 1) and set(first["trained_wall_s"]) == trained
+    assert all((out / "agents" / name / "model.zip").is_file() for name in trained)
+    assert {row["policy"] for row in read_table(out / "episodes.csv")} == trained
     (failure,) = read_table(out / "failures.csv")
     assert failure["policy"] == "broken" and "NoSuchEnv" in failure["error"], failure
     again = campaign.run_campaign(campaign.load_campaign(file), out)
