@@ -21,6 +21,7 @@ from ff_gym.params import ParameterError, load_dataclass
 DEFAULT_LINK_FILE = Path(__file__).parent / "config" / "orbit_lab.toml"
 QOS_CHOICES = ("reliable", "best_effort")
 MODES = ("peer", "client", "router")
+ROS_DISTRO = "jazzy"  # the rmw_zenoh wire format of `hardware.messages` and `hardware.link`
 CERTIFICATE_FILES = ("ca_certificate", "certificate", "private_key")
 
 
@@ -79,6 +80,11 @@ class LinkSettings:
     security: SecuritySettings
 
     def __post_init__(self) -> None:
+        if self.ros_distro != ROS_DISTRO:
+            raise ParameterError(
+                f"ros_distro: the link speaks {ROS_DISTRO!r} (its type hashes and key "
+                f"expressions), got {self.ros_distro!r}"
+            )
         if not 0 <= self.domain_id <= 232:
             raise ParameterError(f"domain_id: must be in [0, 232], got {self.domain_id}")
         if self.mode not in MODES:

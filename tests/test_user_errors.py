@@ -58,6 +58,11 @@ def test_ports_out_of_range_are_refused_before_anything_opens(capsys):
         load_link_config(overrides={"link.connect": ["tcp/127.0.0.1:70000"]})
 
 
+def test_a_link_config_for_another_ros_distro_is_refused():
+    with pytest.raises(ParameterError, match="ros_distro: the link speaks 'jazzy'"):
+        load_link_config(overrides={"link.ros_distro": "humble"})
+
+
 def test_a_bad_training_setting_writes_nothing(tmp_path, capsys):
     out = tmp_path / "agent"
     code, line = one_line_error(
