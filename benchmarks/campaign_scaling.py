@@ -14,6 +14,9 @@ Monte Carlo seed 0, ``--episodes`` episodes each. In one run, on this machine:
 Each at 1 and 2 workers; ``ray_overhead`` is Ray's time over the multiprocessing path's,
 minus one, at each count, ``scaling`` each path's speed-up from 1 to 2 workers, and
 ``rows_identical`` whether Ray's rows hold the multiprocessing path's metrics bit for bit.
+``machine_scaling_before`` and ``_after`` are the machine's own speed-up from 1 to 2
+processes, measured before and after the paths (a pure-Python loop alone, then two at
+once): the ceiling of either path's scaling on a shared machine.
 Progress goes to stderr; the last line on stdout is one JSON object.
 
     python benchmarks/campaign_scaling.py [--episodes 10]
@@ -57,6 +60,25 @@ def multiprocessing_rate(grid: campaign.Campaign, workers: int) -> tuple[float, 
     return len(rows) / (time.perf_counter() - started), rows
 
 
+def _spin(iterations: int) -> float:
+    """Seconds of a pure-Python loop of `iterations` additions."""
+    started = time.perf_counter()
+    total = 0
+    for i in range(iterations):
+        total += i
+    return time.perf_counter() - started
+
+
+def machine_scaling(iterations: int = 20_000_000) -> float:
+    """The speed-up of the same work from 1 to 2 processes on this machine now."""
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        alone = pool.apply(_spin, (iterations,))
+        started = time.perf_counter()
+        pool.map(_spin, [iterations, iterations], chunksize=1)
+        both = time.perf_counter() - started
+    return 2 * alone / both
+
+
 def metrics_text(row: dict) -> list[str]:
     """The EPISODE_COLUMNS of `row` as the table's text (a table row is text already)."""
     values = [row[column] for column in experiments.EPISODE_COLUMNS]
@@ -95,6 +117,7 @@ def main() -> None:
     result = {"episodes": len(grid.cells()) * grid.episodes, "policies": list(POLICIES)}
     baseline_rows = None
     identical = True
+    result["machine_scaling_before"] = machine_scaling()
     for workers in WORKERS:
         print(f"multiprocessing, {workers} workers", file=sys.stderr)
         rate, baseline_rows = multiprocessing_rate(grid, workers)
@@ -109,6 +132,7 @@ def main() -> None:
             row = by_key[(expected["policy"], str(expected["episode"]))]
             identical &= metrics_text(row) == metrics_text(expected)
     result["rows_identical"] = identical
+    result["machine_scaling_after"] = machine_scaling()
     for workers in WORKERS:
         result[f"ray_overhead_{workers}"] = (
             result[f"multiprocessing_{workers}_episodes_per_s"]
