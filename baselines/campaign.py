@@ -3,12 +3,13 @@
 A campaign file (TOML, docs/campaigns.md) names a grid: policies x randomization levels x
 floors x Monte Carlo seeds, ``episodes`` episodes per cell, and optionally training runs
 (``[train.NAME]``: `baselines.rl.TrainConfig` fields; ``[sweep.NAME]``: such fields crossed
-with a grid of them) whose agents join the grid as policies named after the run. `run_campaign` runs each episode (and each training run) as one Ray
-task, on a local Ray instance or a cluster, and appends each result to one table as it
-arrives. A cell is ``ff-gym evaluate --policy P --level L --floor F --seed S --episodes
-N``: each task runs `baselines.experiments.montecarlo_episode`, the episode function of
-evaluate's workers, so a cell's rows hold evaluate's ``episodes.csv`` values bit for bit,
-whatever the number of workers and the order the tasks ran in.
+with a grid of them) whose agents join the grid as policies named after the run.
+`run_campaign` runs each episode (and each training run) as one Ray task, on a local Ray
+instance or a cluster, and appends each result to one table as it arrives. A cell is
+``ff-gym evaluate --policy P --level L --floor F --seed S --episodes N``: each task runs
+`baselines.experiments.montecarlo_episode`, the episode function of evaluate's workers, so
+a cell's rows hold evaluate's ``episodes.csv`` values bit for bit, whatever the number of
+workers and the order the tasks ran in.
 
 Files in ``out``:
 

@@ -368,9 +368,9 @@ def montecarlo_run(
     plan's metrics); the success rate counts every episode.
     """
     started = time.perf_counter()
-    out.mkdir(parents=True, exist_ok=True)
     env = make_env(floor=floor, platform=platform)
     description = load_policy(policy, env, stack).describe()  # a bad spec fails here, once
+    out.mkdir(parents=True, exist_ok=True)  # only then: a failure leaves no folder behind
     if level is None:
         level = description.get("trained_level", 0)
     seeds = montecarlo_seeds(episodes, seed)

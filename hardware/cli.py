@@ -134,7 +134,7 @@ def register(commands: Any) -> None:
 def _excite(args: argparse.Namespace) -> None:
     from hardware.excite import print_result, run_excite
 
-    print_result(*run_excite(args))
+    print_result(*run_excite(args), args.out)
 
 
 def _register_excite(commands: Any) -> None:

@@ -317,8 +317,11 @@ def run_deploy(
     return summary, status
 
 
-def exit_line(summary: dict[str, Any], status: int, out: Path) -> str | None:
-    """The one stderr line for a run that did not end normally (None if it did)."""
+def exit_line(
+    summary: dict[str, Any], status: int, out: Path, command: str = "deploy"
+) -> str | None:
+    """The one stderr line of ``ff-gym COMMAND`` for a run that did not end normally (None
+    if it did)."""
     if status == 0:
         return None
     if "signal" in summary:
@@ -329,7 +332,7 @@ def exit_line(summary: dict[str, Any], status: int, out: Path) -> str | None:
         why = summary["error"]
     else:
         why = f"the episode ended by {summary.get('end_reason')}"
-    return f"ff-gym deploy: {why}; valves closed; summary in {out / 'summary.json'}"
+    return f"ff-gym {command}: {why}; valves closed; summary in {out / 'summary.json'}"
 
 
 def positive_seconds(text: str) -> float:

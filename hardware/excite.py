@@ -153,10 +153,13 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
     )
 
 
-def print_result(summary: dict[str, Any], status: int) -> None:
+def print_result(summary: dict[str, Any], status: int, out: Path) -> None:
+    """The summary on stdout; a failed run's one line (`hardware.deploy.exit_line`) on
+    stderr and its exit status."""
     from baselines.cli import print_json
+    from hardware.deploy import exit_line
 
     print_json(summary)
     if status:
-        print(f"ff-gym excite: ended by {summary.get('end_reason')}", file=sys.stderr)
+        print(exit_line(summary, status, out, "excite"), file=sys.stderr)
         raise SystemExit(status)

@@ -43,9 +43,11 @@ def test_follower_choices_come_from_the_registry():
         parser.parse_args(["demo", "--follower", "pid"])
 
 
-def test_evaluate_names_a_bad_policy_in_one_line(tmp_path):
+def test_evaluate_names_a_bad_policy_in_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "out"
     with pytest.raises(SystemExit, match=r"ff-gym evaluate: policy 'nope' is neither"):
-        cli.main(["evaluate", "--policy", "nope", "--episodes", "1", "--out", str(tmp_path)])
+        cli.main(["evaluate", "--policy", "nope", "--episodes", "1", "--out", str(out)])
+    assert not out.exists()
     with pytest.raises(SystemExit, match=r"acts on \(9,\) actions; the env has \(7,\)"):
         cli.main(
             [

@@ -104,3 +104,9 @@ def test_a_rehearsal_config_beside_a_lab_target_is_a_usage_error(tmp_path, capsy
     code, line = one_line_error(capsys, argv)
     assert code == 2 and "--config goes with --target emulator" in line
     assert not out.exists()
+
+
+def test_excite_with_a_missing_link_config_names_it(tmp_path, capsys):
+    argv = ["excite", "--target", str(tmp_path / "lab.toml"), "--out", str(tmp_path / "out")]
+    code, line = one_line_error(capsys, argv)
+    assert code == 1 and "link config file not found" in line and "lab.toml" in line
