@@ -6,6 +6,7 @@ training runs join the grid, and without Ray every other command still works."""
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import os
 import signal
 import subprocess
@@ -84,9 +85,8 @@ def test_the_local_instance_listens_on_the_loopback_only(ray_instance):
 
 
 def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
-    """2 policies x 2 levels x 2 floors x 3 seeds on 2 workers: the rows of half the cells,
-    which hold every policy, level and floor, are the text of `ff-gym evaluate`'s
-    episodes.csv for that cell (run with 2 processes)."""
+    """2 policies x 2 levels x 2 floors x 3 seeds on 2 workers: every row's metrics are
+    the text of `ff-gym evaluate`'s episodes.csv for that cell (run with 2 processes)."""
     file = _write(
         tmp_path / "grid.toml",
         """
@@ -103,18 +103,18 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     rows = {campaign.row_key(row): row for row in read_table(out / "episodes.csv")}
     assert len(rows) == 24 and len({row["worker"] for row in rows.values()}) == 2
     floors = (("random", []), ("seed=5", ["--floor-seed", "5"]))
-    for policy, shift in (("reference", 0), ("ppo-goal", 1)):
-        for level in (0, 1):
-            floor, arguments = floors[(level + shift) % 2]
-            folder = tmp_path / f"{policy}-{level}-{floor}"
-            options = ["--episodes", "3", "--workers", "2", "--out", str(folder)]
-            cli.main(["evaluate", "--policy", policy, "--level", str(level), *arguments, *options])
-            for expected in read_table(folder / "episodes.csv"):
-                key = (policy, str(level), floor, "0", "", "False", expected["episode"])
-                row = rows[key]
-                assert {c: row[c] for c in EPISODE_COLUMNS} == {
-                    c: expected[c] for c in EPISODE_COLUMNS
-                }, key
+    for policy, level, (floor, arguments) in itertools.product(
+        ("reference", "ppo-goal"), (0, 1), floors
+    ):
+        folder = tmp_path / f"{policy}-{level}-{floor}"
+        options = ["--episodes", "3", "--workers", "2", "--out", str(folder)]
+        cli.main(["evaluate", "--policy", policy, "--level", str(level), *arguments, *options])
+        for expected in read_table(folder / "episodes.csv"):
+            key = (policy, str(level), floor, "0", "", "False", expected["episode"])
+            row = rows[key]
+            assert {c: row[c] for c in EPISODE_COLUMNS} == {
+                c: expected[c] for c in EPISODE_COLUMNS
+            }, key
     cells = read_table(out / "cells.csv")
     assert len(cells) == 8 and all(cell["episodes"] == "3" for cell in cells)
     assert (out / "report.md").read_text().count("| reference |") == 4
