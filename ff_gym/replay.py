@@ -11,8 +11,9 @@ platform file's and fits only the initial state.
 
 `replay` simulates the whole record from one initial state: the logged pose at the first
 sample and the velocity that best explains the first ``fit_s`` seconds (least squares), and
-the wheel from its logged speed at the first sample through the logged motor torques with
-the file's friction (`ff_gym.physics.ReactionWheel`). Thrust decay is not modelled.
+the wheel through the logged motor torques with the file's friction
+(`ff_gym.physics.ReactionWheel`), from the speed that fits its logged samples best, and
+afresh after each lost wheel sample (`_modelled_wheel`). Thrust decay is not modelled.
 """
 
 from __future__ import annotations
@@ -276,23 +277,32 @@ def replay(
 
 
 def _modelled_wheel(record: FlightRecord, params: PlatformParams) -> np.ndarray:
-    """Wheel speed (T,) from the first logged speed through the logged motor torques; a
-    wheel sample that did not arrive took its step's torque with it, so the model restarts
-    from the next logged speed after one."""
+    """Wheel speed (T,) through the logged motor torques. A wheel sample that did not arrive
+    took its step's torque with it, so the model restarts at the first logged sample after
+    a lost one (and at the first of all); each such segment starts from the speed that fits
+    its logged samples best (the first sample plus the segment's mean residual: one sample
+    alone would carry its sensor noise through the whole segment)."""
     speeds = record.wheel_speed_rad_s
-    first = speeds[np.isfinite(speeds)]
-    if not len(first):
+    logged = np.isfinite(speeds)
+    if not logged.any():
         raise FlightRecordError(f"{record.source}: no wheel speed sample")
-    wheel = ReactionWheel(params.wheel, record.dt_s, friction=True)
-    wheel.speed_rad_s = float(first[0])
+    restarts = np.flatnonzero(logged & ~np.concatenate([[False], logged[:-1]]))
+    ends = [*restarts[1:], record.steps]
     out = np.empty(record.steps)
-    out[0] = wheel.speed_rad_s
-    torque_lost = False
-    for k in range(1, record.steps):
-        wheel.advance(float(record.wheel_torque_nm[k]))
-        if np.isnan(speeds[k]):
-            torque_lost = True  # the sample carried the step's torque: the record holds a guess
-        elif torque_lost:
-            wheel.speed_rad_s, torque_lost = float(speeds[k]), False
-        out[k] = wheel.speed_rad_s
+    out[: restarts[0]] = speeds[restarts[0]]
+
+    def run(start: int, end: int, speed: float) -> np.ndarray:
+        wheel = ReactionWheel(params.wheel, record.dt_s, friction=True)
+        wheel.speed_rad_s = speed
+        segment = [speed]
+        for k in range(start + 1, end):
+            wheel.advance(float(record.wheel_torque_nm[k]))
+            segment.append(wheel.speed_rad_s)
+        return np.array(segment)
+
+    for start, end in zip(restarts, ends):
+        first = run(start, end, float(speeds[start]))
+        inside = logged[start:end]
+        offset = float(np.mean(speeds[start:end][inside] - first[inside]))
+        out[start:end] = run(start, end, float(speeds[start]) + offset)
     return out
