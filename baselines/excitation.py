@@ -7,7 +7,11 @@ behind every safety bound of the env it runs on. Each valve slot it commands:
 - **a hold**: a PD law on the estimated state (`baselines.slot_policy.SlotPolicy`: the
   paper's Kalman filter) toward a setpoint that visits the corners of a square
   of side ``square_m`` around the start, ``dwell_s`` at each, with the yaw setpoint
-  alternating by ``yaw_swing_rad``; the commanded acceleration is bounded by
+  alternating by ``yaw_swing_rad``; or, with ``survey_x_m`` and ``survey_y_m`` both > 0, a
+  **floor survey**: the setpoint sweeps a rectangle of that size centred on the start in
+  lanes along x ``lane_spacing_m`` apart, at ``survey_speed_m_s`` (with its velocity fed
+  forward), there and back, the yaw setpoint alternating by lane, so the logs cover the
+  floor a heightmap is identified on. The commanded acceleration is bounded by
   ``max_acceleration_m_s2`` and the speed by ``max_speed_m_s``. The wrench goes to the valves
   as in the reference stack: least-squares thrusts, negative ones moved to the opposite valve
   (`baselines.modulator.ThrustRedistribution`), Sigma-Delta pulses;
@@ -52,6 +56,10 @@ class ExcitationSettings:
     wheel_torque_nm: float = 0.2
     wheel_phase_s: float = 4.0
     settle_s: float = 2.0  # hold still at the start first: the initial state
+    survey_x_m: float = 0.0
+    survey_y_m: float = 0.0
+    lane_spacing_m: float = 0.5
+    survey_speed_m_s: float = 0.08
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -59,6 +67,25 @@ class ExcitationSettings:
                 raise ValueError(f"excitation {name} must be finite and >= 0, got {value}")
         if self.probe_every_slots < 1 or self.wheel_phase_s <= 0 or self.dwell_s <= 0:
             raise ValueError("excitation probe_every_slots, wheel_phase_s, dwell_s must be > 0")
+        if self.surveys and not (self.lane_spacing_m > 0 and self.survey_speed_m_s > 0):
+            raise ValueError("a survey's lane_spacing_m and survey_speed_m_s must be > 0")
+
+    @property
+    def surveys(self) -> bool:
+        """True when the hold sweeps the survey rectangle instead of the square."""
+        return self.survey_x_m > 0 and self.survey_y_m > 0
+
+    def survey_path(self) -> np.ndarray:
+        """The survey's lanes as a closed polyline (K, 2) of offsets from the start (m):
+        along x on each lane, y stepping by at most ``lane_spacing_m``, then back."""
+        lanes = max(2, math.ceil(self.survey_y_m / self.lane_spacing_m) + 1)
+        half_x, half_y = self.survey_x_m / 2, self.survey_y_m / 2
+        points = []
+        for k, y in enumerate(np.linspace(-half_y, half_y, lanes)):
+            ends = (-half_x, half_x) if k % 2 == 0 else (half_x, -half_x)
+            points += [(ends[0], y), (ends[1], y)]
+        there = np.array(points)
+        return np.vstack([there, there[-2::-1]])
 
 
 class ExcitationPolicy(SlotPolicy):
@@ -75,6 +102,10 @@ class ExcitationPolicy(SlotPolicy):
             )
         super().__init__(env, params)
         self._allocation = np.linalg.pinv(PlatformModel(params).body_wrench_matrix[:, 1:])
+        if settings.surveys:
+            self._path = settings.survey_path()
+            steps = np.hypot(*np.diff(self._path, axis=0).T)
+            self._path_lengths = np.concatenate([[0.0], np.cumsum(steps)])
         self._redistribute = ThrustRedistribution.for_platform(params)
         self._count = params.thrusters.count
 
@@ -89,17 +120,32 @@ class ExcitationPolicy(SlotPolicy):
         self._start = np.array(observation[:3], dtype=float)
         self._modulator = SigmaDeltaModulator.for_platform(self.params)
 
-    def setpoint(self, time_s: float) -> np.ndarray:
-        """(x, y, yaw) the hold steers to at `time_s`: the start while settling, then the
-        square's corners in turn."""
+    def setpoint(self, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x, y, yaw) the hold steers to at `time_s` and its velocity (xdot, ydot): the
+        start while settling, then the square's corners in turn or the survey's lanes."""
         s = self.settings
         if time_s < s.settle_s:
-            return self._start
+            return self._start, np.zeros(2)
+        if s.surveys:
+            return self._survey_setpoint(s.survey_speed_m_s * (time_s - s.settle_s))
         corner = int((time_s - s.settle_s) // s.dwell_s) % 4
         offsets = ((0.5, 0.5), (-0.5, 0.5), (-0.5, -0.5), (0.5, -0.5))[corner]
         swing = s.yaw_swing_rad * (1 if corner % 2 == 0 else -1)
         dx, dy = (s.square_m * offset for offset in offsets)
-        return self._start + np.array([dx, dy, swing])
+        return self._start + np.array([dx, dy, swing]), np.zeros(2)
+
+    def _survey_setpoint(self, distance_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """The point `distance_m` along the survey's closed path, and its velocity."""
+        path, lengths = self._path, self._path_lengths
+        distance = distance_m % lengths[-1]
+        k = min(int(np.searchsorted(lengths, distance, side="right")) - 1, len(path) - 2)
+        step = path[k + 1] - path[k]
+        direction = step / np.hypot(*step)
+        position = path[k] + direction * (distance - lengths[k])
+        lane = int(np.argmin(np.abs(np.unique(path[:, 1]) - position[1])))
+        swing = self.settings.yaw_swing_rad * (1 if lane % 2 == 0 else -1)
+        pose = self._start + np.array([position[0], position[1], swing])
+        return pose, direction * self.settings.survey_speed_m_s
 
     def wheel_torque_nm(self, time_s: float) -> float:
         """The square wave: +torque, 0, -torque, 0, each for ``wheel_phase_s``."""
@@ -114,9 +160,9 @@ class ExcitationPolicy(SlotPolicy):
     ) -> tuple[float, tuple[bool, ...], np.ndarray]:
         s = self.settings
         x, y, theta, vx, vy, omega, _ = self.estimator.state
-        goal = self.setpoint(time_s)
-        acceleration = s.position_gain_1_s2 * (goal[:2] - (x, y)) - s.velocity_gain_1_s * np.array(
-            (vx, vy)
+        goal, goal_velocity = self.setpoint(time_s)
+        acceleration = s.position_gain_1_s2 * (goal[:2] - (x, y)) + s.velocity_gain_1_s * (
+            goal_velocity - (vx, vy)
         )
         speed = math.hypot(vx, vy)
         if speed > s.max_speed_m_s:  # only brake past the speed bound

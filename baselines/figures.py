@@ -26,6 +26,7 @@ key for each kind of track mark (`TRACK_MARKS`) drawn in the episodes' colours.
     plot_compare({"reference (tvlqr)": records, ...}, {"reference (tvlqr)": log, ...},
                  "out/compare", params.floor.size_m, heightmap)
     plot_replay(replay, "out/replay", heightmap)  # a flight log against its re-simulation
+    plot_floor_fit(identification.floor, "out/identified_floor", floor_size_m, record)
 """
 
 from __future__ import annotations
@@ -45,7 +46,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
 from baselines.episode import EpisodeLog
+from ff_gym.flight_record import FlightRecord
 from ff_gym.floor import Heightmap
+from ff_gym.floor_identification import FloorFit
 from ff_gym.replay import Replay
 
 SINGLE_COLUMN_IN, DOUBLE_COLUMN_IN = 3.5, 7.0  # a two-column paper's widths
@@ -61,6 +64,7 @@ FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {  # (width, height) at print 
     "compare": (DOUBLE_COLUMN_IN, 4.2),
     "replay_track": (SINGLE_COLUMN_IN, 3.5),
     "replay_series": (DOUBLE_COLUMN_IN, 5.5),
+    "floor_fit": (DOUBLE_COLUMN_IN, 4.4),
 }
 PAPER_STYLE: dict[str, Any] = {  # fonts in pt at print size
     "font.size": 8,
@@ -801,3 +805,41 @@ def plot_replay(replay: Replay, out: str | Path, heightmap: Heightmap | None = N
     for ax in axes[3::4]:
         ax.set_xlabel("time (s)")
     return written + _save(figure, out / "replay_series")
+
+
+@rc_context(PAPER_STYLE)
+def plot_floor_fit(
+    fit: FloorFit,
+    stem: str | Path,
+    floor_size_m: tuple[float, float],
+    records: Sequence[FlightRecord] = (),
+) -> list[Path]:
+    """An identified heightmap (`ff_gym.floor_identification`) over the whole floor: its
+    slope at each node and the slope's posterior standard deviation, each with the covered
+    nodes outlined and the logged tracks of `records`."""
+    figure = _new_figure("floor_fit")
+    heightmap = fit.heightmap
+    rows, cols = heightmap.heights_m.shape
+    x0, y0 = heightmap.origin_m
+    xs = x0 + heightmap.spacing_m * np.arange(cols)
+    ys = y0 + heightmap.spacing_m * np.arange(rows)
+    half = np.array(floor_size_m) / 2
+    slope_y, slope_x = np.gradient(heightmap.heights_m, heightmap.spacing_m)
+    panels = (
+        ("slope (mm/m)", 1e3 * np.hypot(slope_x, slope_y)),
+        ("its std (mm/m)", 1e3 * fit.slope_std),
+    )
+    for ax, (label, values) in zip(figure.subplots(1, 2), panels):
+        image = ax.pcolormesh(xs, ys, values, shading="gouraud", cmap=FLOOR_COLORMAP)
+        figure.colorbar(image, ax=ax, label=label, shrink=0.9)
+        if fit.covered.any() and not fit.covered.all():
+            ax.contour(xs, ys, fit.covered.astype(float), levels=[0.5], colors="C3")
+        for record in records:
+            ax.plot(record.pose[:, 0], record.pose[:, 1], color="0.2", linewidth=0.4)
+        ax.add_patch(Rectangle(-half, *floor_size_m, fc="none", ec="0.3", lw=0.8))
+        ax.set(xlim=(-half[0], half[0]), ylim=(-half[1], half[1]), xlabel="x (m)", ylabel="y (m)")
+        ax.set_aspect("equal")
+    figure.suptitle(
+        f"identified floor: {100 * fit.covered_fraction:.0f}% of the nodes covered (red outline)"
+    )
+    return _save(figure, stem)

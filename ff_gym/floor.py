@@ -120,8 +120,27 @@ class Heightmap:
         )
 
 
-def _floor_grid(floor: FloorParams, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Node coordinates covering the floor with one spare node beyond each edge."""
+def grid_cells(
+    shape: tuple[int, int],
+    spacing_m: float,
+    origin_m: tuple[float, float],
+    x: np.ndarray,
+    y: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j, tu, tv) of points (x, y) on a grid of `shape` (rows, cols): the cell's lower
+    node (row i, column j) and the fractions across it, clamped at the edges as
+    `Heightmap.gradient` clamps; the bilinear weights of nodes (i, j), (i, j + 1),
+    (i + 1, j), (i + 1, j + 1) are (1 - tu)(1 - tv), tu (1 - tv), (1 - tu) tv, tu tv."""
+    rows, cols = shape
+    u = np.clip((x - origin_m[0]) / spacing_m, 0.0, cols - 1.000001)
+    v = np.clip((y - origin_m[1]) / spacing_m, 0.0, rows - 1.000001)
+    j, i = u.astype(np.intp), v.astype(np.intp)
+    return i, j, u - j, v - i
+
+
+def floor_grid(floor: FloorParams, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Node coordinates (xs, ys) covering the floor with one spare node beyond each edge,
+    symmetric about the origin (the grid `load_heightmap` centres by default)."""
     half_x, half_y = floor.size_m[0] / 2, floor.size_m[1] / 2
     nx = math.ceil(half_x / spacing_m) + 1
     ny = math.ceil(half_y / spacing_m) + 1
@@ -130,7 +149,7 @@ def _floor_grid(floor: FloorParams, spacing_m: float) -> tuple[np.ndarray, np.nd
 
 def planar_heightmap(floor: FloorParams, slope: tuple[float, float]) -> Heightmap:
     """A tilted plane h = sx * x + sy * y over the floor."""
-    xs, ys = _floor_grid(floor, floor.grid_spacing_m)
+    xs, ys = floor_grid(floor, floor.grid_spacing_m)
     heights = slope[0] * xs[None, :] + slope[1] * ys[:, None]
     return Heightmap(heights, floor.grid_spacing_m, (float(xs[0]), float(ys[0])))
 
@@ -154,7 +173,7 @@ def random_floor_heights(floor: FloorParams, rng: np.random.Generator, count: in
     """Heights (count, rows, cols) of `count` maps as `random_heightmap` draws them (the
     first of them is the map `random_heightmap` draws from the same generator), on the
     grid of `floor_grid_origin`."""
-    xs, ys = _floor_grid(floor, floor.grid_spacing_m)
+    xs, ys = floor_grid(floor, floor.grid_spacing_m)
     noise = rng.standard_normal((count, len(ys), len(xs)))
     ky = np.fft.fftfreq(len(ys), floor.grid_spacing_m)[:, None]
     kx = np.fft.fftfreq(len(xs), floor.grid_spacing_m)[None, :]
@@ -177,7 +196,7 @@ def random_floor_heights(floor: FloorParams, rng: np.random.Generator, count: in
 
 def floor_grid_origin(floor: FloorParams) -> tuple[float, float]:
     """The corner (x0, y0) (m) of the grid the generated maps of `floor` use."""
-    xs, ys = _floor_grid(floor, floor.grid_spacing_m)
+    xs, ys = floor_grid(floor, floor.grid_spacing_m)
     return float(xs[0]), float(ys[0])
 
 

@@ -1,6 +1,6 @@
 """System identification: a platform's parameters estimated from flight records.
 
-Two fits on the real equations (eq. 3 as the plant steps it, `ff_gym.replay`):
+Three fits on the real equations (eq. 3 as the plant steps it, `ff_gym.replay`):
 
 - **Body** (scipy's ``least_squares``, multiple shooting): each record is cut into segments
   of ``segment_s``; each segment has its own initial state (x, y, theta and their rates), and
@@ -12,6 +12,9 @@ Two fits on the real equations (eq. 3 as the plant steps it, `ff_gym.replay`):
 - **Wheel friction** (linear least squares): over windows of `WHEEL_WINDOW_STEPS` steps, the
   wheel's momentum change minus the logged motor torque's impulse is the friction's impulse,
   ``-b omega - c sign(omega)`` summed over the window.
+- **Floor heightmap** (linear least squares with a smoothness prior,
+  `ff_gym.floor_identification`): the slope beyond the tilt, from what the body fit leaves
+  in the positions, on the nodes the logs cover; elsewhere the tilt.
 
 Intervals are 95% (1.96 standard deviations) from the Jacobian at the optimum, the noise
 scaled by the fit's own residual. Residuals "before" are those of the platform file's
@@ -29,6 +32,8 @@ from scipy import sparse
 from scipy.optimize import least_squares
 
 from ff_gym.flight_record import FlightRecord, FlightRecordError
+from ff_gym.floor import Heightmap
+from ff_gym.floor_identification import FloorFit, HeightGrid
 from ff_gym.params import PlatformParams
 from ff_gym.replay import (
     INITIAL_STATE_STEPS,
@@ -43,18 +48,29 @@ WHEEL_WINDOW_STEPS = 10
 GAP_STEPS = 10  # missing poses in a row that no segment spans
 MAX_EVALUATIONS = 100  # of each least-squares solve (it converges in far fewer)
 Z_95 = 1.96
+FLOOR_ITERATIONS = 3  # Gauss-Newton steps of the joint body and floor fit
 _GLOBAL_STEP = 1e-5  # in the scaled units of `_Globals`
 
 
 @dataclass(frozen=True)
 class IdentificationOptions:
-    """``segment_s``: length of a multiple-shooting segment (s)."""
+    """``segment_s``: length of a multiple-shooting segment of the body fit (s);
+    ``heightmap_spacing_m``: node spacing of the identified heightmap (m; None: half the
+    platform file's ``floor.correlation_length_m``; 0: no heightmap, the tilt alone);
+    ``floor_segment_s``: the heightmap fit's segments (s; longer: a slope acts as t^2)."""
 
     segment_s: float = 3.0
+    heightmap_spacing_m: float | None = None
+    floor_segment_s: float = 12.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.segment_s) and self.segment_s > 0):
-            raise ValueError(f"segment_s must be > 0 s, got {self.segment_s}")
+        for name in ("segment_s", "floor_segment_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be > 0 s, got {value}")
+        spacing = self.heightmap_spacing_m
+        if spacing is not None and not (math.isfinite(spacing) and spacing >= 0):
+            raise ValueError(f"heightmap_spacing_m must be >= 0 m, got {spacing}")
 
 
 @dataclass(frozen=True)
@@ -83,7 +99,8 @@ class Estimate:
 @dataclass(frozen=True)
 class Identification:
     """The result: ``estimates`` by name, ``params`` (the platform file with them),
-    ``tilt`` (dh/dx, dh/dy), the fit's normalized residual RMS before and after, and sizes."""
+    ``tilt`` (dh/dx, dh/dy), the fit's normalized residual RMS before and after, sizes, and
+    ``floor`` (the heightmap, `ff_gym.floor_identification`; None when not asked for)."""
 
     estimates: dict[str, Estimate]
     params: PlatformParams
@@ -93,11 +110,13 @@ class Identification:
     segments: int
     samples: int
     duration_s: float
+    floor: FloorFit | None
 
     def summary(self) -> dict[str, object]:
         return {
             "estimates": {name: e.as_dict() for name, e in self.estimates.items()},
             "floor_tilt": list(self.tilt),
+            "floor_heightmap": self.floor.summary() if self.floor else None,
             "pose_residual_rms_over_noise": {
                 "before": self.residual_rms_before,
                 "after": self.residual_rms_after,
@@ -145,8 +164,14 @@ class _Globals:
 class _BodyFit:
     """The multiple-shooting problem over one (concatenated) record."""
 
-    def __init__(self, record: FlightRecord, params: PlatformParams, segment_steps: int):
-        self.record, self.params = record, params
+    def __init__(
+        self,
+        record: FlightRecord,
+        params: PlatformParams,
+        segment_steps: int,
+        heightmap: Heightmap | None = None,
+    ):
+        self.record, self.params, self.heightmap = record, params, heightmap
         self.globals = _Globals(params)
         speeds = record.wheel_speed_rad_s
         valid = np.isfinite(speeds)
@@ -166,23 +191,32 @@ class _BodyFit:
         self.segment_count = len(self.starts)
         self.state_size = 6 * self.segment_count
 
-    def _simulate(self, states: np.ndarray, scaled: np.ndarray) -> np.ndarray:
-        """Normalized residuals (rows, S, L + 1, 3) for `states` (rows, S, 6) and
-        `scaled` globals (rows, size), every row a full set of segments."""
+    def _states(self, states: np.ndarray, scaled: np.ndarray) -> np.ndarray:
+        """Simulated states (rows * S, L + 1, 6) from `states` (rows, S, 6) and `scaled`
+        globals (rows, size), every row a full set of segments."""
         rows, segments = states.shape[:2]
-        repeated = np.repeat(scaled, segments, axis=0)
-        simulated = simulate_logged_inputs(
+        return simulate_logged_inputs(
             self.record,
             self.params,
-            None,
+            self.heightmap,
             self.wheel_torque,
             np.tile(self.starts, rows),
             self.length,
             states.reshape(-1, 6),
-            self.globals.rows(repeated),
+            self.globals.rows(np.repeat(scaled, segments, axis=0)),
         )
+
+    def _simulate(self, states: np.ndarray, scaled: np.ndarray) -> np.ndarray:
+        """Normalized residuals (rows, S, L + 1, 3) of `_states`."""
+        rows, segments = states.shape[:2]
+        simulated = self._states(states, scaled)
         residual = pose_residuals(np.tile(self.measured, (rows, 1, 1)), simulated, self.params)
         return residual.reshape(rows, segments, self.length + 1, 3)
+
+    def simulated(self, vector: np.ndarray) -> np.ndarray:
+        """The segments' simulated states (S, L + 1, 6) at `vector`."""
+        states, scaled = self.split(vector)
+        return self._states(states[None], scaled[None])
 
     def split(self, vector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return vector[: self.state_size].reshape(-1, 6), vector[self.state_size :]
@@ -340,16 +374,114 @@ def identify(
             raise FlightRecordError(
                 f"{record.source}: logged at another physics step than the platform file's"
             )
-    segment_steps = max(10, round(options.segment_s / params.rates.physics_dt_s))
+    dt = params.rates.physics_dt_s
+    segment_steps = max(10, round(options.segment_s / dt))
     record = records[0] if len(records) == 1 else FlightRecord.concatenate(records, 20)
     problem = _BodyFit(record, params, segment_steps)
     start, rms_before = problem.fit_states(problem.globals.initial())
     fitted, covariance, rms_after = problem.fit_all(start)
+    friction = wheel_friction(record, params)
+    estimates = _estimates(problem, fitted, covariance, friction, (0.0, 0.0))
+    spacing = options.heightmap_spacing_m
+    if spacing is None:
+        spacing = params.floor.correlation_length_m / 2
+    floor = None
+    if spacing > 0 and params.floor.max_slope > 0:
+        tilt = _tilt(estimates)
+        grid = HeightGrid(_identified_params(params, estimates, tilt).floor, spacing)
+        floor_steps = max(segment_steps, round(options.floor_segment_s / dt))
+        _, scaled = problem.split(fitted)
+        scaled, covariance, floor = _fit_body_and_floor(
+            record, params, floor_steps, grid, scaled, covariance
+        )
+        problem = _BodyFit(record, params, segment_steps, floor.heightmap)
+        fitted, rms_after = problem.fit_states(scaled)
+        estimates = _estimates(problem, fitted, covariance, friction, tilt)
+    identified = _identified_params(params, estimates, _tilt(estimates))
+    if floor is not None:
+        identified = _with_max_slope(identified, floor.heightmap.max_slope)
+    return Identification(
+        estimates,
+        identified,
+        _tilt(estimates),
+        rms_before,
+        rms_after,
+        problem.segment_count,
+        int(np.sum(np.isfinite(record.pose[:, 0]))),
+        sum(r.duration_s for r in records),
+        floor,
+    )
+
+
+def _fit_body_and_floor(
+    record: FlightRecord,
+    params: PlatformParams,
+    floor_steps: int,
+    grid: HeightGrid,
+    scaled: np.ndarray,
+    covariance: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, FloorFit]:
+    """The body's parameters, the initial states of segments of `floor_steps` and the
+    heights on `grid` fitted together (Gauss-Newton, `FLOOR_ITERATIONS` steps, with the
+    grid's prior), from the body fit's globals `scaled` and the tilt plane, the tilt held
+    (the map carries it); (globals, their covariance, the floor). An uneven floor that the
+    body fit took for one tilt biases mass and thrusts; this fit undoes that."""
+    count = len(params.thrusters.thrust_per_valve_n)
+    plane = grid.plane(grid.floor.tilt)
+    heights = plane.copy()
+    prior = grid.prior()
+    held = scaled.copy()
+    held[count + 3 :] = 0.0
+    problem = _BodyFit(record, params, floor_steps, grid.heightmap(heights))
+    vector, _ = problem.fit_states(held)
+    free = np.flatnonzero(
+        np.arange(len(vector)) < problem.state_size + count + 3
+    )  # every column but the tilt's
+    seen = np.isfinite(problem.measured[:, :, 0])
+    rms_tilt = None
+    for _ in range(FLOOR_ITERATIONS):
+        residual = problem.residuals(vector)
+        rms_tilt = _rms(residual) if rms_tilt is None else rms_tilt
+        columns = sparse.hstack(
+            [
+                problem.jacobian(vector)[:, free],
+                grid.columns(problem.simulated(vector), seen, params),
+            ],
+            format="csr",
+        )
+        normal = (columns.T @ columns).toarray()
+        normal[-grid.nodes :, -grid.nodes :] += prior
+        gradient = columns.T @ residual
+        gradient[-grid.nodes :] += prior @ (heights - plane)
+        step = np.linalg.solve(normal, -gradient)
+        vector[free] += step[: -grid.nodes]
+        heights = heights + step[-grid.nodes :]
+        problem = _BodyFit(record, params, floor_steps, grid.heightmap(heights))
+    residual = problem.residuals(vector)
+    dof = max(len(residual) - len(free), 1)
+    joint = np.linalg.inv(normal) * max(float(residual @ residual) / dof, 1.0)
+    globals_covariance = covariance.copy()  # the tilt's entries stay the body fit's
+    body = slice(len(free) - (count + 3), len(free))
+    globals_covariance[: count + 3, : count + 3] = joint[body, body]
+    floor = grid.result(heights, joint[-grid.nodes :, -grid.nodes :], rms_tilt, _rms(residual))
+    _, fitted_globals = problem.split(vector)
+    return fitted_globals, globals_covariance, floor
+
+
+def _estimates(
+    problem: _BodyFit,
+    fitted: np.ndarray,
+    covariance: np.ndarray,
+    friction: tuple[Estimate, Estimate],
+    tilt_offset: tuple[float, float],
+) -> dict[str, Estimate]:
+    """The body fit's estimates by name (the floor tilt plus `tilt_offset`, the tilt of the
+    map it was fitted on) and the wheel's `friction`."""
     _, scaled = problem.split(fitted)
     std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     g = problem.globals
     n = g.count
-    body, thrusters = params.body, params.thrusters
+    body, thrusters = g.params.body, g.params.thrusters
     estimates: dict[str, Estimate] = {}
     for i in range(n):
         estimates[f"valve_thrust_n[{i}]"] = Estimate(
@@ -371,24 +503,24 @@ def identify(
         max(scaled[n + 2], 0.0) * g.dt,
         std[n + 2] * g.dt,
     )
-    tilt = (float(1e-3 * scaled[n + 3]), float(1e-3 * scaled[n + 4]))
-    for axis, index in (("x", n + 3), ("y", n + 4)):
+    for axis, offset, index in (("x", tilt_offset[0], n + 3), ("y", tilt_offset[1], n + 4)):
         estimates[f"floor_tilt_{axis}"] = Estimate(
-            f"floor_tilt_{axis}", 0.0, 1e-3 * scaled[index], 1e-3 * std[index]
+            f"floor_tilt_{axis}", 0.0, offset + 1e-3 * scaled[index], 1e-3 * std[index]
         )
-    viscous, coulomb = wheel_friction(record, params)
-    estimates[viscous.name], estimates[coulomb.name] = viscous, coulomb
-    identified = _identified_params(params, estimates, tilt)
-    return Identification(
-        estimates,
-        identified,
-        tilt,
-        rms_before,
-        rms_after,
-        problem.segment_count,
-        int(np.sum(np.isfinite(record.pose[:, 0]))),
-        sum(r.duration_s for r in records),
-    )
+    for estimate in friction:
+        estimates[estimate.name] = estimate
+    return estimates
+
+
+def _tilt(estimates: dict[str, Estimate]) -> tuple[float, float]:
+    return float(estimates["floor_tilt_x"].value), float(estimates["floor_tilt_y"].value)
+
+
+def _with_max_slope(params: PlatformParams, slope: float) -> PlatformParams:
+    """`params` with the floor's slope bound raised to `slope` if it exceeds it."""
+    floor = params.floor
+    bound = max(floor.max_slope, slope * (1 + 1e-9))
+    return dataclasses.replace(params, floor=dataclasses.replace(floor, max_slope=bound))
 
 
 def _identified_params(

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.excitation import ExcitationPolicy
+from baselines.excitation import ExcitationPolicy, ExcitationSettings
 from ff_gym.params import load_platform
 
 DEFAULT_DURATION_S = 600.0
@@ -36,6 +36,7 @@ def run_excite(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
 
     args.goal = args.start
     check_poses(args)
+    settings = _settings(args)
     if args.target != "sim":
         from hardware.deploy import run_deploy
 
@@ -43,12 +44,30 @@ def run_excite(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
         args.dry_run, args.task = False, "hold"
         args.emulator_platform = args.platform
         args.platform = args.model or (args.platform if args.target != "emulator" else None)
-        summary, status = run_deploy(args, make_policy=ExcitationPolicy)
+        summary, status = run_deploy(args, make_policy=lambda env: ExcitationPolicy(env, settings))
         return summary, status
-    return _excite_sim(args), 0
+    return _excite_sim(args, settings), 0
 
 
-def _excite_sim(args: argparse.Namespace) -> dict[str, Any]:
+def _settings(args: argparse.Namespace) -> ExcitationSettings:
+    """The maneuver: the square, or with ``--survey`` the survey, whose corners must lie on
+    the floor (a usage error otherwise)."""
+    from ff_gym.env import check_on_floor, floor_fence
+
+    if args.survey is None:
+        return ExcitationSettings()
+    size_x, size_y = args.survey
+    fence = floor_fence(load_platform(args.platform))
+    for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
+        corner = (args.start[0] + sx * size_x / 2, args.start[1] + sy * size_y / 2)
+        try:
+            check_on_floor(corner, fence, "a corner of --survey around --start")
+        except ValueError as error:
+            args.parser.error(str(error))
+    return ExcitationSettings(survey_x_m=size_x, survey_y_m=size_y)
+
+
+def _excite_sim(args: argparse.Namespace, settings: ExcitationSettings) -> dict[str, Any]:
     from baselines.experiments import write_summary
     from ff_gym.arguments import floor_spec
     from ff_gym.env import FloatingPlatformEnv
@@ -75,7 +94,7 @@ def _excite_sim(args: argparse.Namespace) -> dict[str, Any]:
             env = FloatingPlatformEnv(
                 task="hold", platform=model, max_episode_s=args.duration_s, plant=plant
             )
-            policy = ExcitationPolicy(env)
+            policy = ExcitationPolicy(env, settings)
             observation, info = env.reset(
                 seed=args.seed, options={"start_state": tuple(args.start)}
             )
@@ -109,7 +128,13 @@ def _excite_sim(args: argparse.Namespace) -> dict[str, Any]:
 
 def add_arguments(command: argparse.ArgumentParser) -> None:
     """The options of ``ff-gym excite``."""
-    from ff_gym.arguments import add_floor_arguments, out_dir, platform_file, seed_int
+    from ff_gym.arguments import (
+        add_floor_arguments,
+        out_dir,
+        platform_file,
+        positive_float,
+        seed_int,
+    )
     from hardware.deploy import positive_seconds
 
     command.add_argument(
@@ -137,6 +162,15 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
         default=(0.0, 0.0, 0.0),
         metavar=("X_M", "Y_M", "YAW_RAD"),
         help="where the maneuver starts and circles around (m, m, rad)",
+    )
+    command.add_argument(
+        "--survey",
+        type=positive_float,
+        nargs=2,
+        default=None,
+        metavar=("X_M", "Y_M"),
+        help="sweep a rectangle of X by Y m centred on --start in lanes 0.5 m apart instead "
+        "of the 1 m square: logs that cover the floor for its heightmap",
     )
     command.add_argument(
         "--duration-s", type=positive_seconds, default=DEFAULT_DURATION_S, help="length, s"

@@ -4,9 +4,10 @@
 to ``--out``, ``summary.json`` (residual statistics), ``replay.csv`` (the time series) and
 the figures (`baselines.figures.plot_replay`). ``identify LOG.mcap [...] --out FILE.toml``
 fits the platform's parameters (`ff_gym.identification`) and writes the platform file, the
-floor map beside it (``FILE_floor.csv``, the identified tilt on the floor's grid, read with
-``--floor FILE_floor.csv --floor-spacing`` the spacing the report states) and the report
-(``FILE_report.md``). Every file is written whole or not at all.
+floor map beside it (``FILE_floor.csv``: the identified heightmap, or with
+``--heightmap-spacing 0`` the tilt on the floor's grid; read with ``--floor FILE_floor.csv
+--floor-spacing`` the spacing the report states), its figure (``FILE_floor.png`` and
+``.pdf``) and the report (``FILE_report.md``). Every file is written whole or not at all.
 """
 
 from __future__ import annotations
@@ -75,11 +76,16 @@ def run_identify(args: argparse.Namespace) -> dict:
 
     params = load_platform(args.platform)
     records = _records(args, params)
-    result = identify(records, params, IdentificationOptions(args.segment_s))
+    result = identify(
+        records, params, IdentificationOptions(args.segment_s, args.heightmap_spacing)
+    )
     out: Path = args.out
     floor_path = out.with_name(f"{out.stem}_floor.csv")
     report_path = out.with_name(f"{out.stem}_report.md")
-    heightmap = planar_heightmap(result.params.floor, result.tilt)
+    if result.floor is not None:
+        heightmap = result.floor.heightmap
+    else:
+        heightmap = planar_heightmap(result.params.floor, result.tilt)
     header = (
         f"Identified by ff-gym identify from {len(records)} log(s), starting from "
         f"{args.platform or 'the shipped REACSA file'}:\n"
@@ -98,9 +104,16 @@ def run_identify(args: argparse.Namespace) -> dict:
     }
     _write_atomic(out, platform_toml(result.params, header))
     _write_atomic(
-        floor_path, "\n".join(",".join(f"{h:.9g}" for h in row) for row in heightmap.heights_m)
+        floor_path, "\n".join(",".join(repr(float(h)) for h in row) for row in heightmap.heights_m)
     )
     _write_atomic(report_path, _report(summary))
+    if result.floor is not None:
+        from baselines.figures import plot_floor_fit
+
+        figures = plot_floor_fit(
+            result.floor, floor_path.with_suffix(""), params.floor.size_m, records
+        )
+        summary["figures"] = [str(path) for path in figures]
     return summary
 
 
@@ -126,6 +139,20 @@ def _report(summary: dict) -> str:
             f"| {name} | {estimate['nominal']:.6g} | {estimate['value']:.6g} | "
             f"{estimate['std']:.3g} | [{low:.6g}, {high:.6g}] |"
         )
+    floor = summary["floor_heightmap"]
+    if floor is None:
+        lines += ["", "Floor: the tilt alone (no heightmap asked for)."]
+    else:
+        residual = floor["position_residual_rms_over_noise"]
+        lines += [
+            "",
+            f"Floor heightmap ({floor['spacing_m']:g} m nodes, fitted jointly with the body's "
+            f"parameters): {100 * floor['covered_fraction']:.0f}% of the floor's "
+            "nodes covered (slope known to 5% of the floor's max_slope); elsewhere the map "
+            f"is the tilt. Pose residual RMS over noise: {residual['tilt_only']:.3f} with the "
+            f"tilt alone, {residual['heightmap']:.3f} with the map. Steepest slope "
+            f"{floor['max_slope']:.3g}.",
+        ]
     lines += [
         "",
         f"Platform file: {summary['platform_file']}; floor map: {summary['floor_map']} "
@@ -153,7 +180,13 @@ def toml_out(text: str) -> Path:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add ``replay`` and ``identify`` to the ``ff-gym`` subparsers."""
-    from ff_gym.arguments import add_floor_arguments, out_dir, platform_file, positive_float
+    from ff_gym.arguments import (
+        add_floor_arguments,
+        non_negative_float,
+        out_dir,
+        platform_file,
+        positive_float,
+    )
 
     def common(command: argparse.ArgumentParser) -> None:
         command.add_argument(
@@ -200,6 +233,14 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--segment-s", type=positive_float, default=3.0, help="multiple-shooting segment, s"
     )
     identify.add_argument(
+        "--heightmap-spacing",
+        type=non_negative_float,
+        default=None,
+        metavar="M",
+        help="node spacing of the floor's heightmap, m (default: half the platform file's "
+        "floor.correlation_length_m; 0: the tilt alone)",
+    )
+    identify.add_argument(
         "--out", type=toml_out, required=True, help="the platform file to write (.toml)"
     )
     identify.set_defaults(func=lambda args: _print(run_identify(args)))
@@ -214,4 +255,4 @@ def _print(summary: dict) -> None:
 
 def _written(summary: dict) -> list[str]:
     keys = ("platform_file", "floor_map", "report")
-    return [summary[k] for k in keys if k in summary] or summary.get("figures", [])
+    return [summary[k] for k in keys if k in summary] + summary.get("figures", [])

@@ -272,7 +272,8 @@ def drawn(monkeypatch) -> list[Drawn]:
     return record_drawn(monkeypatch)
 
 
-KINDS = sorted(k for k in figures.FIGURE_SIZES_IN if not k.startswith("replay"))  # test_sim2real
+# replay and floor_fit draw flight logs: tests/test_sim2real.py
+KINDS = sorted(k for k in figures.FIGURE_SIZES_IN if not k.startswith(("replay", "floor_fit")))
 
 
 @pytest.fixture(scope="module")

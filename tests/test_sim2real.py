@@ -103,7 +103,8 @@ def test_identify_recovers_the_hidden_truth(long_log, tmp_path, capsys):
         low, high = summary["estimates"][f"valve_thrust_n[{i}]"]["interval_95"]
         assert high - low < 0.05 * truth_n
     floor = load_floor_map(summary["floor_map"], summary["floor_spacing_m"], identified.floor)
-    assert floor.gradient(0.3, -0.2) == pytest.approx(identified.floor.tilt, abs=1e-9)
+    for point in ((0.3, -0.2), (-0.4, 0.4), (2.0, -4.0)):  # on the square and far from it
+        assert floor.gradient(*point) == pytest.approx(TRUTH_TILT, abs=1e-4)
     report = Path(summary["report"]).read_text()
     assert "| mass_kg |" in report and "95% interval" in report
 
@@ -212,8 +213,12 @@ def test_identify_pools_several_logs(truth_file, short_log, tmp_path, capsys):
     second = excite(truth_file, tmp_path / "second", 30.0, seed=9)
     capsys.readouterr()  # excite's own summary
     out = tmp_path / "pooled.toml"
-    pooled = run_cli(capsys, "identify", str(short_log), str(second), "--out", str(out))
-    alone = run_cli(capsys, "identify", str(short_log), "--out", str(tmp_path / "alone.toml"))
+    no_map = ("--heightmap-spacing", "0")  # the body's intervals; the map is tested above
+    pooled = run_cli(capsys, "identify", str(short_log), str(second), *no_map, "--out", str(out))
+    alone = run_cli(
+        capsys, "identify", str(short_log), *no_map, "--out", str(tmp_path / "alone.toml")
+    )
+    assert pooled["floor_heightmap"] is None
     assert pooled["logs"] == [str(short_log), str(second)]
     assert pooled["duration_s"] == pytest.approx(90.0)
     assert pooled["segments"] == alone["segments"] + 10  # 3 s segments of the 30 s log
@@ -237,3 +242,97 @@ def test_a_lost_wheel_sample_does_not_count_as_model_error(short_log):
     lossy = dataclasses.replace(record, wheel_torque_nm=torque, wheel_speed_rad_s=speed)
     residual = replay(lossy, TRUTH, None).summary()["residuals"]["wheel_speed_rad_s"]
     assert residual["rms_over_noise"] < 1.2
+
+
+SURVEY_FLOOR_SEED = 5
+
+
+@pytest.fixture(scope="module")
+def survey_log(truth_file, tmp_path_factory) -> Path:
+    """The survey maneuver over 2 x 2 m of an uneven floor (the random map of a seed: tilt
+    plus bumps, slope up to 1 mm/m) for one pass of its lanes."""
+    out = tmp_path_factory.mktemp("survey")
+    main(
+        [
+            *("excite", "--target", "sim", "--platform", str(truth_file), "--floor", "random"),
+            *("--floor-seed", str(SURVEY_FLOOR_SEED), "--survey", "2", "2"),
+            *("--duration-s", "160", "--seed", "3", "--out", str(out)),
+        ]
+    )
+    return out / "excite.mcap"
+
+
+def gradient_error(first, second, half_m: float) -> float:
+    """RMS of the difference of two maps' gradients over a square of half side `half_m`."""
+    points = [
+        (x, y) for x in np.linspace(-half_m, half_m, 19) for y in np.linspace(-half_m, half_m, 19)
+    ]
+    difference = [np.subtract(first.gradient(*p), second.gradient(*p)) for p in points]
+    return float(np.sqrt(np.mean(np.sum(np.square(difference), axis=1))))
+
+
+def test_identify_maps_an_uneven_floor_where_the_survey_covers_it(survey_log, tmp_path, capsys):
+    from ff_gym.floor import planar_heightmap
+    from ff_gym.simulated_plant import resolve_floor
+
+    capsys.readouterr()
+    out = tmp_path / "identified.toml"
+    summary = run_cli(capsys, "identify", str(survey_log), "--out", str(out))
+    identified = load_platform(out)
+    truth_floor = resolve_floor({"seed": SURVEY_FLOOR_SEED}, TRUTH, None)
+    floor = load_floor_map(summary["floor_map"], summary["floor_spacing_m"], identified.floor)
+    tilt_only = planar_heightmap(identified.floor, identified.floor.tilt)
+    # on the surveyed square the map finds the bumps that one tilt leaves out
+    assert gradient_error(floor, truth_floor, 0.9) < 0.1 * gradient_error(
+        tilt_only, truth_floor, 0.9
+    )
+    fit = summary["floor_heightmap"]
+    residual = fit["position_residual_rms_over_noise"]
+    assert residual["heightmap"] < 1.05 < 1.5 < residual["tilt_only"]
+    assert 0.05 < fit["covered_fraction"] < 0.5  # the survey covers a tenth of the floor
+    # the body's parameters are not biased by the slope that one tilt cannot explain
+    thrust = np.array(identified.thrusters.valve_thrust_n)
+    assert np.max(np.abs(thrust / TRUTH_THRUST_N - 1)) < 0.02
+    assert abs(identified.body.mass_kg / TRUTH.body.mass_kg - 1) < 0.02
+    assert abs(identified.body.yaw_inertia_kg_m2 / TRUTH.body.yaw_inertia_kg_m2 - 1) < 0.05
+    assert "covered" in Path(summary["report"]).read_text()
+    png, pdf = (Path(path) for path in summary["figures"])
+    assert (
+        png.suffix == ".png"
+        and pdf.suffix == ".pdf"
+        and min(png.stat().st_size, pdf.stat().st_size) > 0
+    )
+
+
+def test_the_floor_columns_are_the_simulated_response_to_a_height(short_log):
+    """`HeightGrid.columns` (the analytic response of the poses to one node's height)
+    against re-simulating the log with that node raised."""
+    from ff_gym.floor_identification import HeightGrid
+    from ff_gym.replay import RowParameters, simulate_logged_inputs, wheel_body_torque_nm
+
+    record = read_flight_log(short_log, TRUTH, load_link_config(None).topics)
+    grid = HeightGrid(TRUTH.floor, 0.5)
+    heights = grid.plane(TRUTH_TILT)
+    starts, length = np.array([200, 1500]), 1000
+    speeds = np.nan_to_num(record.wheel_speed_rad_s, nan=TRUTH.wheel.start_speed_rad_s)
+    torque = wheel_body_torque_nm(speeds, TRUTH)
+    initial = np.column_stack([record.pose[starts], np.zeros((2, 3))])
+    rows = RowParameters.of_platform(TRUTH, 2)
+
+    def simulate(heights: np.ndarray) -> np.ndarray:
+        return simulate_logged_inputs(
+            record, TRUTH, grid.heightmap(heights), torque, starts, length, initial, rows
+        )
+
+    base = simulate(heights)
+    seen = np.ones(base.shape[:2], dtype=bool)
+    columns = grid.columns(base, seen, TRUTH).toarray()
+    sigma = math.sqrt(TRUTH.sensors.pose_position_variance_m2)
+    node = int(np.argmax(np.abs(columns).sum(axis=0)))  # a node the segments cross
+    raised = heights.copy()
+    raised[node] += 1e-4
+    moved = -(simulate(raised)[..., :3] - base[..., :3]) / sigma / 1e-4  # d residual / d h
+    expected = columns[:, node].reshape(moved.shape)
+    assert np.max(np.abs(expected[..., :2])) > 10  # the node moves the positions
+    np.testing.assert_allclose(expected[..., :2], moved[..., :2], atol=0.02 * np.max(np.abs(moved)))
+    assert not expected[..., 2].any()  # the slope puts no torque on the body

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ff_gym.disturbances import Disturbance
-from ff_gym.floor import Heightmap, HeightmapError
+from ff_gym.floor import Heightmap, HeightmapError, grid_cells
 from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams
 from ff_gym.physics import PhysicsOptions, valve_delay_s
@@ -69,10 +69,8 @@ class BatchedFloors:
         where a platform has moved to another cell (or its map changed): a platform crosses
         a 0.1 m cell every few dozen steps, and the gather is the costly part.
         """
-        rows, cols = self.shape
-        u = np.clip((x - self.origin_m[0]) / self.spacing_m, 0.0, cols - 1.000001)
-        v = np.clip((y - self.origin_m[1]) / self.spacing_m, 0.0, rows - 1.000001)
-        j, i = u.astype(np.intp), v.astype(np.intp)
+        cols = self.shape[1]
+        i, j, tu, tv = grid_cells(self.shape, self.spacing_m, self.origin_m, x, y)
         cell = i * cols + j
         moved = np.flatnonzero(cell != self._cell)
         if len(moved):
@@ -84,7 +82,6 @@ class BatchedFloors:
             corners[1][:, moved] = nodes[base + 1].T
             corners[2][:, moved] = nodes[base + cols].T
             corners[3][:, moved] = nodes[base + cols + 1].T
-        tu, tv = u - j, v - i
         c00, c01, c10, c11 = self._corners
         w00, w01, w10, w11 = (1 - tu) * (1 - tv), tu * (1 - tv), (1 - tu) * tv, tu * tv
         gradient = w00 * c00 + w01 * c01 + w10 * c10 + w11 * c11
