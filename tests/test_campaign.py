@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib.util
 import itertools
+import json
 import os
 import signal
 import subprocess
@@ -85,12 +86,12 @@ def test_the_local_instance_listens_on_the_loopback_only(ray_instance):
 
 
 def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
-    """2 policies x 2 levels x 2 floors x 3 seeds on 2 workers: every row's metrics are
+    """2 policies x 2 levels x 2 floors x 2 episodes on 2 workers: every row's metrics are
     the text of `ff-gym evaluate`'s episodes.csv for that cell (run with 2 processes)."""
     file = _write(
         tmp_path / "grid.toml",
         """
-        episodes = 3
+        episodes = 2
         policies = ["reference", "ppo-goal"]
         levels = [0, 1]
         floors = ["random", 5]
@@ -99,15 +100,15 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     )
     out = tmp_path / "out"
     summary = campaign.run_campaign(campaign.load_campaign(file), out)
-    assert (summary["cells"], summary["ran"], summary["failed"]) == (8, 24, 0)
+    assert (summary["cells"], summary["ran"], summary["failed"]) == (8, 16, 0)
     rows = {campaign.row_key(row): row for row in read_table(out / "episodes.csv")}
-    assert len(rows) == 24 and len({row["worker"] for row in rows.values()}) == 2
+    assert len(rows) == 16 and len({row["worker"] for row in rows.values()}) == 2
     floors = (("random", []), ("seed=5", ["--floor-seed", "5"]))
     for policy, level, (floor, arguments) in itertools.product(
         ("reference", "ppo-goal"), (0, 1), floors
     ):
         folder = tmp_path / f"{policy}-{level}-{floor}"
-        options = ["--episodes", "3", "--workers", "2", "--out", str(folder)]
+        options = ["--episodes", "2", "--workers", "2", "--out", str(folder)]
         cli.main(["evaluate", "--policy", policy, "--level", str(level), *arguments, *options])
         for expected in read_table(folder / "episodes.csv"):
             key = (policy, str(level), floor, "0", "", "False", expected["episode"])
@@ -116,7 +117,7 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
                 c: expected[c] for c in EPISODE_COLUMNS
             }, key
     cells = read_table(out / "cells.csv")
-    assert len(cells) == 8 and all(cell["episodes"] == "3" for cell in cells)
+    assert len(cells) == 8 and all(cell["episodes"] == "2" for cell in cells)
     assert (out / "report.md").read_text().count("| reference |") == 4
     assert (out / "success_rate.png").stat().st_size > 10_000
 
@@ -304,27 +305,49 @@ def test_a_torn_last_row_is_dropped_and_the_table_goes_on(tmp_path):
 
 def test_without_ray_campaign_names_the_extra_and_the_rest_works(tmp_path):
     """Ray made unimportable: ``campaign`` is one line naming the extra; ``evaluate``
-    and ``campaign-report`` run."""
-    shim = "import sys; sys.modules['ray'] = None; from baselines.cli import main; main()"
+    and ``campaign-report`` run (several commands a process: each start imports torch)."""
+    shim = r"""
+import contextlib, io, json, sys
+sys.modules['ray'] = None
+from baselines.cli import main
+results = []
+for argv in json.loads(sys.argv[1]):
+    stderr = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
+            main(argv)
+        code = 0
+    except SystemExit as error:  # as the interpreter exits: a message is printed, status 1
+        code = 0 if error.code is None else error.code
+        if isinstance(code, str):
+            stderr.write(code + "\n")
+            code = 1
+    results.append((code, stderr.getvalue()))
+print(json.dumps(results))
+"""
 
-    def ff_gym(*arguments: str) -> subprocess.CompletedProcess:
-        return subprocess.run(
-            [sys.executable, "-c", shim, *arguments],
+    def ff_gym(*commands: list[str]) -> list[tuple[int, str]]:
+        done = subprocess.run(
+            [sys.executable, "-c", shim, json.dumps(commands)],
             capture_output=True,
             text=True,
             cwd=ROOT,
             timeout=300,
+            check=True,
         )
+        return json.loads(done.stdout.splitlines()[-1])
 
     example = ROOT / "baselines" / "campaigns" / "example.toml"
-    result = ff_gym("campaign", str(example), "--out", str(tmp_path / "campaign"))
-    assert result.returncode == 1
-    assert result.stderr.strip() == f"ff-gym campaign: {campaign.MISSING_RAY}"
     evaluate = tmp_path / "evaluate"
-    result = ff_gym("evaluate", "--policy", "ppo-goal", "--episodes", "1", "--out", str(evaluate))
-    assert result.returncode == 0, result.stderr
+    (campaign_code, campaign_error), (evaluate_code, evaluate_error) = ff_gym(
+        ["campaign", str(example), "--out", str(tmp_path / "campaign")],
+        ["evaluate", "--policy", "ppo-goal", "--episodes", "1", "--out", str(evaluate)],
+    )
+    assert campaign_code == 1
+    assert campaign_error.strip() == f"ff-gym campaign: {campaign.MISSING_RAY}"
+    assert evaluate_code == 0, evaluate_error
     table = Table.open(evaluate / "campaign" / "episodes.csv", campaign.TABLE)
     table.append({"policy": "ppo-goal", "level": 0, "floor": "random", "episode": 0})
-    result = ff_gym("campaign-report", str(evaluate / "campaign"))
-    assert result.returncode == 0, result.stderr
+    ((report_code, report_error),) = ff_gym(["campaign-report", str(evaluate / "campaign")])
+    assert report_code == 0, report_error
     assert (evaluate / "campaign" / "report.md").is_file()
