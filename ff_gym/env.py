@@ -48,7 +48,10 @@ No velocity is measured: use `ff_gym.wrappers.EstimatedState` for a filtered ful
         - failure_penalty         when the platform leaves the floor
 
 with ``Phi = -(d + yaw_weight |e_yaw| + speed_weight |e_v| + yaw_rate_weight |e_w|)``
-against the reference (true state, not the measurement).
+against the reference (true state, not the measurement). Behind a speed shield
+(`ff_gym.wrappers.SpeedShield`, and the batched learning env's) each decision also pays
+``shielded_per_valve_s`` per valve-second the shield closed: commanded valve time that
+never opened, priced so that an agent learns not to lean on the shield.
 
 ## Episode end
 
@@ -143,6 +146,7 @@ class RewardWeights:
     failure_penalty: float = 10.0
     overspeed_per_m: float = 0.0
     speed_limit_m_s: float = 0.1
+    shielded_per_valve_s: float = 0.0
 
 
 def floor_fence(params: PlatformParams) -> tuple[float, float]:

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ff_gym.actions import ContinuousActions
-from ff_gym.env import MEASUREMENT_SIZE
+from ff_gym.env import MEASUREMENT_SIZE, RewardWeights
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
 from ff_gym.model import STATE_DIM, PlatformModel
@@ -146,7 +146,7 @@ class ValveShield:
         if not (np.isfinite(speed_limit_m_s) and speed_limit_m_s > 0):
             raise ValueError(f"speed_limit_m_s must be a positive number, got {speed_limit_m_s}")
         self.speed_limit_m_s = float(speed_limit_m_s)
-        slot_s = nominal.rates.steps_per_valve_slot * nominal.rates.physics_dt_s
+        self.slot_s = slot_s = nominal.rates.steps_per_valve_slot * nominal.rates.physics_dt_s
         thrusters = nominal.thrusters
         self._speed_gain_per_valve_m_s = thrusters.nominal_thrust_n * slot_s / nominal.body.mass_kg
         # Body-frame directions (n, 2), each scaled by its valve's thrust over nominal.
@@ -225,11 +225,19 @@ class SpeedShield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self._observation, info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        form = self.env.unwrapped.action_form
-        action, shielded = self.shield.apply(form, action, self._observation)
+        base = self.env.unwrapped
+        action, shielded = self.shield.apply(base.action_form, action, self._observation)
         self._observation, reward, terminated, truncated, info = self.env.step(action)
         info["valves_shielded"] = shielded
+        reward -= shielded_price(base.reward_weights, shielded.sum(), self.shield)
         return self._observation, reward, terminated, truncated, info
+
+
+def shielded_price(weights: RewardWeights, closed_valves: Any, shield: ValveShield) -> Any:
+    """The reward's charge for `closed_valves` (a count, or counts per platform) that the
+    shield closed for one slot: ``shielded_per_valve_s`` per valve-second (see the env's
+    docstring)."""
+    return weights.shielded_per_valve_s * shield.slot_s * closed_valves
 
 
 GOAL_RELATIVE_SCALES = (

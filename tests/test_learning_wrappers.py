@@ -158,6 +158,31 @@ def test_the_speed_shield_holds_the_speed_at_its_limit_and_lets_braking_through(
     assert 0.09 < speeds[0.1] <= 0.1 + 0.01
 
 
+def test_the_shield_charges_the_valve_time_it_closed_at_its_price():
+    """The same pushes with and without a price on shielded valve-seconds: the rewards
+    differ by exactly the price times the slot times the valves closed."""
+    from ff_gym.env import RewardWeights
+
+    rewards, closed = {}, []
+    for price in (0.0, 2.0):
+        env = make_learning_env(
+            speed_limit_m_s=0.1,
+            sensor_noise=False,
+            reward_weights=RewardWeights(shielded_per_valve_s=price),
+        )
+        env.reset(seed=1, options=FLAT_START)
+        rewards[price] = []
+        for _ in range(60):
+            _, reward, *_, info = env.step(PUSH_BODY_Y)
+            rewards[price].append(reward)
+            if price:
+                closed.append(int(info["valves_shielded"].sum()))
+        env.close()
+    assert sum(closed) > 0
+    charged = np.subtract(rewards[0.0], rewards[2.0])
+    np.testing.assert_allclose(charged, 2.0 * 0.1 * np.array(closed), atol=1e-12)
+
+
 def test_the_speed_shield_passes_an_action_through_below_its_limit():
     for limit in (None, 0.5):
         env = _shielded_env(limit)

@@ -16,6 +16,7 @@ from gymnasium.utils.env_checker import data_equivalence
 
 import ff_gym  # noqa: F401  (registers the envs)
 from ff_gym.disturbances import ImpulseDisturbance, WrenchProfile
+from ff_gym.env import RewardWeights
 from ff_gym.floor import random_heightmap
 from ff_gym.params import load_platform
 from ff_gym.vector import FloatingPlatformVectorEnv
@@ -206,7 +207,12 @@ def test_the_learning_stack_runs_batched_with_the_same_semantics(platform):
     options = {"start_state": STARTS[1], "floor": heightmap}
     decisions = 300
     actions = random_inputs(2, decisions, 1, duty=0.4)[:, 0]
-    kwargs = {"speed_limit_m_s": 0.05, "sensor_noise": False, "platform": platform}
+    kwargs = {
+        "speed_limit_m_s": 0.05,
+        "sensor_noise": False,
+        "platform": platform,
+        "reward_weights": RewardWeights(shielded_per_valve_s=1.0),  # its charge too
+    }
     batched_env = LearningVectorEnv(num_envs=1, **kwargs)
     env = make_learning_env(**kwargs)
     batched, _ = batched_env.reset(seed=0, options=options)

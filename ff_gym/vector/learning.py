@@ -38,6 +38,7 @@ from ff_gym.wrappers import (
     estimate_bounds,
     estimated_observation,
     goal_relative_observation,
+    shielded_price,
 )
 
 LEARNING_RESET_OPTIONS = ("start_state", "floor")  # for the reset that starts every platform
@@ -113,6 +114,8 @@ class LearningVectorEnv(BatchedVectorEnv):
                 final_estimates[ended] = self._estimate()[ended]
                 active &= ~ended
         success[active], off_floor[active] = result.success[active], result.off_floor[active]
+        if self.shield is not None:
+            total -= shielded_price(self.simulation.reward_weights, shielded.sum(1), self.shield)
         done = ~active
         estimated = self._estimate()
         estimated[done] = final_estimates[done]
