@@ -7,6 +7,8 @@ task ``hold`` (no success ends it), for ``--duration-s``. ``--target sim`` runs 
 policy on the simulated plant, faster than real time, and writes the same log format
 (`hardware.flight_log.FlightLogWriter`), stamps starting at 0 ns (a seed gives the same file).
 
+``--survey X Y`` sweeps an X by Y m rectangle around ``--start`` instead of the 1 m square
+(logs for the floor's heightmap; its corners must lie on the floor).
 ``--platform`` and ``--floor`` say what is simulated (``sim``) or emulated (``emulator``): the
 hidden truth that identification should find; ``--model`` is the platform file the
 maneuver's controller uses (default: the shipped REACSA file, or ``--platform`` on a lab).
