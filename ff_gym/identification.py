@@ -49,6 +49,7 @@ GAP_STEPS = 10  # missing poses in a row that no segment spans
 MAX_EVALUATIONS = 100  # of each least-squares solve (it converges in far fewer)
 Z_95 = 1.96
 FLOOR_ITERATIONS = 3  # Gauss-Newton steps of the joint body and floor fit
+START_TOLERANCE = 1e-5  # of the tilt fit that starts the joint fit
 _GLOBAL_STEP = 1e-5  # in the scaled units of `_Globals`
 
 
@@ -276,8 +277,11 @@ class _BodyFit:
         )
         return np.concatenate([result.x, scaled]), _rms(result.fun)
 
-    def fit_all(self, start: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """Everything fitted from `start`; (vector, covariance of the globals, RMS)."""
+    def fit_all(
+        self, start: np.ndarray, tolerance: float = 1e-8
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """Everything fitted from `start` to `least_squares`' `tolerance`; (vector,
+        covariance of the globals, RMS)."""
         lower, upper = self.globals.bounds()
         result = least_squares(
             self.residuals,
@@ -296,6 +300,9 @@ class _BodyFit:
                 ]
             ),
             max_nfev=MAX_EVALUATIONS,
+            ftol=tolerance,
+            xtol=tolerance,
+            gtol=tolerance,
         )
         jacobian = self.jacobian(result.x)
         information = (jacobian.T @ jacobian).toarray()
@@ -377,16 +384,18 @@ def identify(
     dt = params.rates.physics_dt_s
     segment_steps = max(10, round(options.segment_s / dt))
     record = records[0] if len(records) == 1 else FlightRecord.concatenate(records, 20)
-    problem = _BodyFit(record, params, segment_steps)
-    start, rms_before = problem.fit_states(problem.globals.initial())
-    fitted, covariance, rms_after = problem.fit_all(start)
-    friction = wheel_friction(record, params)
-    estimates = _estimates(problem, fitted, covariance, friction, (0.0, 0.0))
     spacing = options.heightmap_spacing_m
     if spacing is None:
         spacing = params.floor.correlation_length_m / 2
+    with_map = spacing > 0 and params.floor.max_slope > 0
+    problem = _BodyFit(record, params, segment_steps)
+    start, rms_before = problem.fit_states(problem.globals.initial())
+    # the joint fit refines the body from here: a start is enough
+    fitted, covariance, rms_after = problem.fit_all(start, START_TOLERANCE if with_map else 1e-8)
+    friction = wheel_friction(record, params)
+    estimates = _estimates(problem, fitted, covariance, friction, (0.0, 0.0))
     floor = None
-    if spacing > 0 and params.floor.max_slope > 0:
+    if with_map:
         tilt = _tilt(estimates)
         grid = HeightGrid(_identified_params(params, estimates, tilt).floor, spacing)
         floor_steps = max(segment_steps, round(options.floor_segment_s / dt))
