@@ -88,7 +88,7 @@ def one_floor(seed: int, args: argparse.Namespace, truth: PlatformParams) -> dic
             )
             fit = summary["floor_heightmap"]
             result["covered_fraction"] = fit["covered_fraction"]
-            result["pose_residual_rms_over_noise"] = fit["position_residual_rms_over_noise"]
+            result["pose_residual_rms_over_noise"] = fit["pose_residual_rms_over_noise"]
         else:
             floor = planar_heightmap(identified.floor, identified.floor.tilt)
         result[name] = {

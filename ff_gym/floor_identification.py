@@ -40,8 +40,9 @@ COVERED_SLOPE_STD = 0.05  # of max_slope: a node whose slope is known this well 
 class FloorFit:
     """The identified floor: ``heightmap`` (tilt included), ``slope_std`` (rows, cols) the
     posterior standard deviation of |grad h| at each node, ``covered`` (rows, cols) the nodes
-    it identifies, their share ``covered_fraction`` of the floor's nodes, and the position
-    residual RMS over the sensor noise on the tilt alone and on the map."""
+    it identifies, their share ``covered_fraction`` of the floor's nodes, and the pose
+    residual RMS over the sensor noise of the fit's segments on the tilt alone and on the
+    map."""
 
     heightmap: Heightmap
     slope_std: np.ndarray
@@ -59,7 +60,7 @@ class FloorFit:
             "covered_fraction": self.covered_fraction,
             "covered_slope_std_max": float(covered.max()) if covered.size else None,
             "max_slope": self.heightmap.max_slope,
-            "position_residual_rms_over_noise": {
+            "pose_residual_rms_over_noise": {
                 "tilt_only": self.residual_rms_tilt,
                 "heightmap": self.residual_rms_map,
             },

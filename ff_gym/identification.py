@@ -1,6 +1,6 @@
 """System identification: a platform's parameters estimated from flight records.
 
-Three fits on the real equations (eq. 3 as the plant steps it, `ff_gym.replay`):
+Fits on the real equations (eq. 3 as the plant steps it, `ff_gym.replay`):
 
 - **Body** (scipy's ``least_squares``, multiple shooting): each record is cut into segments
   of ``segment_s``; each segment has its own initial state (x, y, theta and their rates), and
@@ -12,9 +12,12 @@ Three fits on the real equations (eq. 3 as the plant steps it, `ff_gym.replay`):
 - **Wheel friction** (linear least squares): over windows of `WHEEL_WINDOW_STEPS` steps, the
   wheel's momentum change minus the logged motor torque's impulse is the friction's impulse,
   ``-b omega - c sign(omega)`` summed over the window.
-- **Floor heightmap** (linear least squares with a smoothness prior,
-  `ff_gym.floor_identification`): the slope beyond the tilt, from what the body fit leaves
-  in the positions, on the nodes the logs cover; elsewhere the tilt.
+- **Body and floor heightmap** (Gauss-Newton, `_fit_body_and_floor`): from the body fit's
+  estimates, the same parameters but the tilt, the initial states of longer segments
+  (``floor_segment_s``: a slope moves the position as t^2) and the heights of a grid
+  (`ff_gym.floor_identification`: analytic columns, a prior from the platform file's floor)
+  fitted together, so an uneven floor does not bias the mass and thrusts; where no log
+  passes the map is the tilt. The body's estimates and intervals are this fit's.
 
 Intervals are 95% (1.96 standard deviations) from the Jacobian at the optimum, the noise
 scaled by the fit's own residual. Residuals "before" are those of the platform file's
@@ -443,9 +446,7 @@ def _fit_body_and_floor(
     held[count + 3 :] = 0.0
     problem = _BodyFit(record, params, floor_steps, grid.heightmap(heights))
     vector, _ = problem.fit_states(held)
-    free = np.flatnonzero(
-        np.arange(len(vector)) < problem.state_size + count + 3
-    )  # every column but the tilt's
+    free = problem.state_size + count + 3  # every column but the tilt's (the last two)
     seen = np.isfinite(problem.measured[:, :, 0])
     rms_tilt = None
     for _ in range(FLOOR_ITERATIONS):
@@ -453,7 +454,7 @@ def _fit_body_and_floor(
         rms_tilt = _rms(residual) if rms_tilt is None else rms_tilt
         columns = sparse.hstack(
             [
-                problem.jacobian(vector)[:, free],
+                problem.jacobian(vector)[:, :free],
                 grid.columns(problem.simulated(vector), seen, params),
             ],
             format="csr",
@@ -463,14 +464,14 @@ def _fit_body_and_floor(
         gradient = columns.T @ residual
         gradient[-grid.nodes :] += prior @ (heights - plane)
         step = np.linalg.solve(normal, -gradient)
-        vector[free] += step[: -grid.nodes]
+        vector[:free] += step[: -grid.nodes]
         heights = heights + step[-grid.nodes :]
         problem = _BodyFit(record, params, floor_steps, grid.heightmap(heights))
     residual = problem.residuals(vector)
-    dof = max(len(residual) - len(free), 1)
+    dof = max(len(residual) - free, 1)
     joint = np.linalg.inv(normal) * max(float(residual @ residual) / dof, 1.0)
     globals_covariance = covariance.copy()  # the tilt's entries stay the body fit's
-    body = slice(len(free) - (count + 3), len(free))
+    body = slice(problem.state_size, free)
     globals_covariance[: count + 3, : count + 3] = joint[body, body]
     floor = grid.result(heights, joint[-grid.nodes :, -grid.nodes :], rms_tilt, _rms(residual))
     _, fitted_globals = problem.split(vector)

@@ -143,7 +143,7 @@ def _report(summary: dict) -> str:
     if floor is None:
         lines += ["", "Floor: the tilt alone (no heightmap asked for)."]
     else:
-        residual = floor["position_residual_rms_over_noise"]
+        residual = floor["pose_residual_rms_over_noise"]
         lines += [
             "",
             f"Floor heightmap ({floor['spacing_m']:g} m nodes, fitted jointly with the body's "

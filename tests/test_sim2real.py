@@ -287,7 +287,7 @@ def test_identify_maps_an_uneven_floor_where_the_survey_covers_it(survey_log, tm
         tilt_only, truth_floor, 0.9
     )
     fit = summary["floor_heightmap"]
-    residual = fit["position_residual_rms_over_noise"]
+    residual = fit["pose_residual_rms_over_noise"]
     assert residual["heightmap"] < 1.05 < 1.5 < residual["tilt_only"]
     assert 0.05 < fit["covered_fraction"] < 0.5  # the survey covers a tenth of the floor
     # the body's parameters are not biased by the slope that one tilt cannot explain
