@@ -149,6 +149,28 @@ def test_excite_sim_is_reproducible_and_safe(truth_file, tmp_path):
     assert not list(tmp_path.glob("*/*.partial"))
 
 
+def test_a_survey_off_the_floor_is_a_usage_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(
+            [
+                "excite",
+                "--survey",
+                "3",
+                "6",
+                "--start",
+                "1.5",
+                "0",
+                "0",
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+    assert exit_info.value.code == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "a corner of --survey around --start" in error and "off the floor" in error
+    assert not (tmp_path / "x").exists()
+
+
 def test_a_truncated_log_is_refused_unless_allowed(short_log, tmp_path, capsys):
     cut = tmp_path / "cut.mcap"
     data = short_log.read_bytes()
