@@ -106,6 +106,7 @@ class ExcitationPolicy(SlotPolicy):
             self._path = settings.survey_path()
             steps = np.hypot(*np.diff(self._path, axis=0).T)
             self._path_lengths = np.concatenate([[0.0], np.cumsum(steps)])
+            self._lanes_y = np.unique(self._path[:, 1])
         self._redistribute = ThrustRedistribution.for_platform(params)
         self._count = params.thrusters.count
 
@@ -142,7 +143,7 @@ class ExcitationPolicy(SlotPolicy):
         step = path[k + 1] - path[k]
         direction = step / np.hypot(*step)
         position = path[k] + direction * (distance - lengths[k])
-        lane = int(np.argmin(np.abs(np.unique(path[:, 1]) - position[1])))
+        lane = int(np.argmin(np.abs(self._lanes_y - position[1])))
         swing = self.settings.yaw_swing_rad * (1 if lane % 2 == 0 else -1)
         pose = self._start + np.array([position[0], position[1], swing])
         return pose, direction * self.settings.survey_speed_m_s

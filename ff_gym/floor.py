@@ -147,11 +147,15 @@ def floor_grid(floor: FloorParams, spacing_m: float) -> tuple[np.ndarray, np.nda
     return spacing_m * np.arange(-nx, nx + 1), spacing_m * np.arange(-ny, ny + 1)
 
 
-def planar_heightmap(floor: FloorParams, slope: tuple[float, float]) -> Heightmap:
-    """A tilted plane h = sx * x + sy * y over the floor."""
-    xs, ys = floor_grid(floor, floor.grid_spacing_m)
+def planar_heightmap(
+    floor: FloorParams, slope: tuple[float, float], spacing_m: float | None = None
+) -> Heightmap:
+    """A tilted plane h = sx * x + sy * y over the floor, on `floor_grid` of `spacing_m`
+    (None: the floor's ``grid_spacing_m``)."""
+    spacing_m = floor.grid_spacing_m if spacing_m is None else spacing_m
+    xs, ys = floor_grid(floor, spacing_m)
     heights = slope[0] * xs[None, :] + slope[1] * ys[:, None]
-    return Heightmap(heights, floor.grid_spacing_m, (float(xs[0]), float(ys[0])))
+    return Heightmap(heights, spacing_m, (float(xs[0]), float(ys[0])))
 
 
 def flat_heightmap(floor: FloorParams) -> Heightmap:

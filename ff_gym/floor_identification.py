@@ -30,7 +30,7 @@ from functools import cached_property
 import numpy as np
 from scipy import sparse
 
-from ff_gym.floor import Heightmap, floor_grid, grid_cells
+from ff_gym.floor import Heightmap, floor_grid, grid_cells, planar_heightmap
 from ff_gym.params import FloorParams, PlatformParams
 
 COVERED_SLOPE_STD = 0.05  # of max_slope: a node whose slope is known this well is covered
@@ -95,8 +95,7 @@ class HeightGrid:
 
     def plane(self, tilt: tuple[float, float]) -> np.ndarray:
         """Heights of the plane of gradient `tilt` through the origin."""
-        xs, ys = self.axes
-        return (tilt[0] * xs[None, :] + tilt[1] * ys[:, None]).ravel()
+        return planar_heightmap(self.floor, tilt, self.spacing_m).heights_m.ravel()
 
     def heightmap(self, heights: np.ndarray) -> Heightmap:
         return Heightmap(heights.reshape(self.shape), self.spacing_m, self.origin_m)

@@ -558,8 +558,6 @@ def _identified_params(
         ),
         coulomb_friction_nm=float(max(estimates["coulomb_friction_nm"].value, 0.0)),
     )
-    slope = math.hypot(*tilt)
-    floor = dataclasses.replace(
-        params.floor, tilt=tilt, max_slope=max(params.floor.max_slope, slope * (1 + 1e-9))
-    )
+    bounded = _with_max_slope(params, math.hypot(*tilt))
+    floor = dataclasses.replace(bounded.floor, tilt=tilt)
     return dataclasses.replace(params, body=body, thrusters=thrusters, wheel=wheel, floor=floor)
