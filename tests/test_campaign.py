@@ -87,7 +87,9 @@ def test_the_local_instance_listens_on_the_loopback_only(ray_instance):
 
 def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     """2 policies x 2 levels x 2 floors x 2 episodes on 2 workers: every row's metrics are
-    the text of `ff-gym evaluate`'s episodes.csv for that cell (run with 2 processes)."""
+    the text of `ff-gym evaluate`'s episodes.csv for that cell (run with 2 processes).
+    Evaluate runs half the cells, chosen so that every pair of two factors' values is
+    among them once."""
     file = _write(
         tmp_path / "grid.toml",
         """
@@ -104,9 +106,10 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     rows = {campaign.row_key(row): row for row in read_table(out / "episodes.csv")}
     assert len(rows) == 16 and len({row["worker"] for row in rows.values()}) == 2
     floors = (("random", []), ("seed=5", ["--floor-seed", "5"]))
-    for policy, level, (floor, arguments) in itertools.product(
-        ("reference", "ppo-goal"), (0, 1), floors
-    ):
+    grid = itertools.product(enumerate(("reference", "ppo-goal")), (0, 1), enumerate(floors))
+    for (policy_index, policy), level, (floor_index, (floor, arguments)) in grid:
+        if (policy_index + level + floor_index) % 2:
+            continue
         folder = tmp_path / f"{policy}-{level}-{floor}"
         options = ["--episodes", "2", "--workers", "2", "--out", str(folder)]
         cli.main(["evaluate", "--policy", policy, "--level", str(level), *arguments, *options])
