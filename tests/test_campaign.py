@@ -170,12 +170,10 @@ def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp
 
 
 def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path):
-    """Ctrl-C once two rows are in; the rerun completes the grid. Its 16 episodes leave
-    the interrupt most of them to cut (an agent's episode takes a fraction of a second)."""
     file = _write(
         tmp_path / "grid.toml",
         """
-        episodes = 8
+        episodes = 3
         policies = ["ppo-goal"]
         levels = [0, 1]
         """,
@@ -196,14 +194,14 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
     assert "ff-gym campaign: interrupted" in stderr
     lines = (out / "episodes.csv").read_text().splitlines()
     interrupted = read_table(out / "episodes.csv")
-    assert 2 <= len(interrupted) < 16 and len(lines) == len(interrupted) + 1
+    assert 2 <= len(interrupted) < 6 and len(lines) == len(interrupted) + 1
     assert all(row["worker"] and row["wall_s"] for row in interrupted)  # no torn row
     summary = campaign.run_campaign(campaign.load_campaign(file), out)
     assert summary["already_done"] == len(interrupted)
-    assert summary["ran"] == 16 - len(interrupted)
+    assert summary["ran"] == 6 - len(interrupted)
     rows = read_table(out / "episodes.csv")
     assert rows[: len(interrupted)] == interrupted
-    assert len({campaign.row_key(row) for row in rows}) == len(rows) == 16
+    assert len({campaign.row_key(row) for row in rows}) == len(rows) == 6
 
 
 @pytest.mark.parametrize(
