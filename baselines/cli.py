@@ -187,6 +187,7 @@ def _train(args: argparse.Namespace) -> None:
             n_steps=args.n_steps,
             batch_size=args.batch_size,
             n_epochs=args.n_epochs,
+            history=args.history,
         )
     except ValueError as error:
         raise SystemExit(f"ff-gym train: {error}") from None
@@ -380,6 +381,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="M_PER_S",
         help="shield the valves: none may push the estimated speed past this (m/s)",
+    )
+    training.add_argument(
+        "--history",
+        type=int,
+        default=0,
+        metavar="DECISIONS",
+        help="past decisions (observations and commands) the agent sees besides the current "
+        "one; a continued agent needs its own (default 0)",
     )
     evaluate = add(
         "evaluate",

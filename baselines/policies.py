@@ -31,7 +31,9 @@ from baselines.rl import SavedAgent
 from baselines.slot_policy import SlotPolicy
 from baselines.trajectory import Trajectory
 from ff_gym.actions import ContinuousActions
+from ff_gym.decision_history import DecisionHistory, applied_command
 from ff_gym.wrappers import (
+    GOAL_RELATIVE_SCALES,
     ValveShield,
     estimate_bounds,
     estimated_observation,
@@ -120,6 +122,11 @@ class AgentPolicy(SlotPolicy):
         limit = self.config.speed_limit_m_s
         self._shield = None if limit is None else ValveShield(nominal, limit)
         self._stats = ShieldStats()
+        self._history = None
+        if self.config.history:
+            self._history = DecisionHistory(
+                1, self.config.history, len(GOAL_RELATIVE_SCALES), env.action_space.shape[0]
+            )
 
     @classmethod
     def load(cls, directory: str | Path, env: Any) -> AgentPolicy:
@@ -146,11 +153,19 @@ class AgentPolicy(SlotPolicy):
         self, observation: np.ndarray, time_s: float
     ) -> tuple[float, tuple[bool, ...], np.ndarray]:
         estimated = estimated_observation(self.estimator.state, observation, self._low, self._high)
-        action = self.agent.decide(goal_relative_observation(estimated))
+        relative = goal_relative_observation(estimated)[None]
+        if self._history is not None:
+            relative = (
+                self._history.push(relative, self._command[None])
+                if self._slot
+                else self._history.start(np.arange(1), relative)
+            )
+        action = self.agent.decide(relative[0])
         if self._shield is not None:
             action, shielded = self._shield.apply(self.action_form, action, estimated)
             self._stats.valve_time_shielded_s += self._slot_s * int(np.sum(shielded))
         torque_nm, valves = self.action_form.decode(action)
+        self._command = applied_command(np.float64(action[0]), np.array(valves))
         return torque_nm, valves, action
 
 

@@ -61,6 +61,7 @@ class TrainConfig:
     n_steps: int | None = None  # PPO's rollout steps per env; None: SB3's default
     batch_size: int | None = None  # minibatch; None: SB3's default
     n_epochs: int | None = None  # PPO's epochs per rollout; None: SB3's default
+    history: int = 0  # past decisions in the observation (ff_gym.decision_history)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -76,6 +77,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if self.envs < 0 or self.seed < 0:
             raise ValueError("envs and seed must be >= 0")
+        if isinstance(self.history, bool) or int(self.history) != self.history or self.history < 0:
+            raise ValueError(f"history must be an integer >= 0, got {self.history!r}")
         for name in ("max_wall_s", "speed_limit_m_s"):  # optional, positive when given
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
@@ -130,6 +133,7 @@ def _make_env(config: TrainConfig, rank: int):
             config.env_id,
             config.level,
             config.speed_limit_m_s,
+            history=config.history,
             reward_weights=config.reward(),
             **platform,
         )
@@ -151,6 +155,7 @@ def _vector_env(config: TrainConfig, count: int, offset: int, backend: str):
             count,
             config.level,
             config.speed_limit_m_s,
+            history=config.history,
             reward_weights=config.reward(),
             **platform,
         )
@@ -228,6 +233,11 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
             raise ValueError(
                 f"init_from {config.init_from} is a {parent.config.algo} {parent.config.net_arch}"
                 f" agent; this config asks for {config.algo} {config.net_arch}"
+            )
+        if parent.config.history != config.history:
+            raise ValueError(
+                f"init_from {config.init_from} sees {parent.config.history} past decisions; "
+                f"this config asks for {config.history}"
             )
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
@@ -399,7 +409,8 @@ class SavedAgent:
         return cls(model, normalization, config)
 
     def decide(self, observation: np.ndarray) -> np.ndarray:
-        """The deterministic action for one goal-relative observation (8,)."""
+        """The deterministic action for one observation of `make_learning_env` (the
+        goal-relative (8,), then the history its config asks for)."""
         normalized = self.normalization.normalize_obs(observation[None, :])
         action, _ = self.model.predict(normalized, deterministic=True)
         return action[0]

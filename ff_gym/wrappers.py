@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ff_gym.actions import ContinuousActions
+from ff_gym.decision_history import DecisionHistoryObservation
 from ff_gym.env import MEASUREMENT_SIZE, RewardWeights
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
@@ -402,14 +403,17 @@ def make_learning_env(
     level: int = 0,
     speed_limit_m_s: float | None = None,
     new_floor_each_episode: bool = True,
+    history: int = 0,
     **env_kwargs: Any,
 ) -> gym.Env:
     """The RL stack on `gym.make(env_id)`: domain randomization at `level` (a new random
     floor map each episode unless `new_floor_each_episode` is off), the estimator, 10 Hz
     decisions, a `SpeedShield` if `speed_limit_m_s` is given, and goal-relative
-    observations."""
+    observations, with the last `history` decisions in them if > 0
+    (`ff_gym.decision_history`)."""
     env = DomainRandomization(gym.make(env_id, **env_kwargs), level, new_floor_each_episode)
     env = ValveRateDecisions(EstimatedState(env))
     if speed_limit_m_s is not None:
         env = SpeedShield(env, speed_limit_m_s)
-    return GoalRelativeObservation(env)
+    env = GoalRelativeObservation(env)
+    return DecisionHistoryObservation(env, history) if history else env

@@ -11,6 +11,7 @@ from baselines.episode import run_episode
 from baselines.policies import SHIPPED_AGENTS, AgentPolicy, load_policy
 from baselines.reference_policy import ReferencePolicy, StackConfig
 from baselines.rl import SavedAgent, TrainConfig, train
+from ff_gym.decision_history import DecisionHistoryObservation
 from ff_gym.wrappers import (
     DomainRandomization,
     EstimatedState,
@@ -36,10 +37,16 @@ class ActionRecorder(gym.Wrapper):
 
 @pytest.fixture(scope="module")
 def shielded_agent(tmp_path_factory):
-    """A briefly trained agent behind a 0.1 m/s speed shield (the shipped one has none)."""
+    """A briefly trained agent behind a 0.1 m/s speed shield, seeing the last two decisions
+    (the shipped one has neither)."""
     directory = tmp_path_factory.mktemp("agents") / "shielded"
     config = TrainConfig(
-        timesteps=256, envs=1, eval_every_steps=256, eval_episodes=1, speed_limit_m_s=0.1
+        timesteps=256,
+        envs=1,
+        eval_every_steps=256,
+        eval_episodes=1,
+        speed_limit_m_s=0.1,
+        history=2,
     )
     train(config, directory)
     return directory
@@ -65,7 +72,7 @@ def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
     level, which, overrides, shielded_agent
 ):
     """Same seeded episode: the 100 Hz policy and the learning wrappers (estimator, 10 Hz
-    decisions, shield, goal-relative observation, normalization) send the env the same
+    decisions, shield, goal-relative observation, history, normalization) send the env the same
     actions at every step, and the shield closes the same valve time; on a calibrated file
     too (the estimator's input and the shield use its valves' thrusts and delay)."""
     directory = AGENT if which == "shipped" else shielded_agent
@@ -76,6 +83,8 @@ def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
     stack_env = ActionRecorder(gym.make("FloatingPlatform-v0", **kwargs))
     stack = ValveRateDecisions(EstimatedState(DomainRandomization(stack_env, level)))
     stack = GoalRelativeObservation(stack if limit is None else SpeedShield(stack, limit))
+    if agent.config.history:
+        stack = DecisionHistoryObservation(stack, agent.config.history)
     observation, _ = stack.reset(seed=11)
     shielded_s, done = 0.0, False
     while not done:

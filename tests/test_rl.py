@@ -175,6 +175,8 @@ def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
         ({"backend": "gpu"}, "backend must be one of"),
         ({"n_steps": 0}, "n_steps must be an integer"),
         ({"algo": "sac", "n_epochs": 4}, "PPO's; SAC has neither"),
+        ({"history": -1}, "history must be an integer >= 0"),
+        ({"history": 1.5}, "history must be an integer >= 0"),
     ],
 )
 def test_bad_training_configs_are_refused(overrides, message):
@@ -182,9 +184,13 @@ def test_bad_training_configs_are_refused(overrides, message):
         TrainConfig(**overrides)
 
 
-def test_a_parent_of_another_algorithm_is_refused(tmp_path):
+def test_a_parent_of_another_algorithm_or_history_is_refused(tmp_path):
     parent = TrainConfig(timesteps=128, envs=1, eval_every_steps=128, eval_episodes=1, **SHORT_PPO)
     train(parent, tmp_path / "p")
     config = TrainConfig(algo="sac", timesteps=64, envs=1, init_from=str(tmp_path / "p"))
     with pytest.raises(ValueError, match="init_from"):
         train(config, tmp_path / "child")
+    config = TrainConfig(timesteps=64, envs=1, init_from=str(tmp_path / "p"), history=1)
+    with pytest.raises(ValueError, match="sees 0 past decisions; this config asks for 1"):
+        train(config, tmp_path / "child")
+    assert not (tmp_path / "child").exists()  # refused before anything was written

@@ -27,6 +27,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
+from ff_gym.decision_history import DecisionHistory, applied_command, history_space
 from ff_gym.simulated_plant import RANDOM_FLOOR
 from ff_gym.vector.env import BatchedVectorEnv, checked_option_names, episode_options
 from ff_gym.vector.estimator import BatchedEstimator
@@ -53,6 +54,7 @@ class LearningVectorEnv(BatchedVectorEnv):
         level: int = 0,
         speed_limit_m_s: float | None = None,
         new_floor_each_episode: bool = True,
+        history: int = 0,
         **env_kwargs: Any,
     ):
         if level not in RANDOMIZATION_LEVELS:
@@ -68,8 +70,13 @@ class LearningVectorEnv(BatchedVectorEnv):
         self.shield = (
             None if speed_limit_m_s is None else ValveShield(template.params, speed_limit_m_s)
         )
-        self.single_observation_space = spaces.Box(
-            -10.0, 10.0, (len(GOAL_RELATIVE_SCALES),), np.float32
+        space = spaces.Box(-10.0, 10.0, (len(GOAL_RELATIVE_SCALES),), np.float32)
+        command_size = self.single_action_space.shape[0]
+        self.history = (
+            DecisionHistory(num_envs, history, space.shape[0], command_size) if history else None
+        )
+        self.single_observation_space = (
+            history_space(space, command_size, history) if history else space
         )
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._estimated = np.zeros((num_envs, 14))
@@ -82,7 +89,10 @@ class LearningVectorEnv(BatchedVectorEnv):
         super().reset(seed=seed)
         self._start(np.arange(self.num_envs), **episode)
         self._ready = True
-        return goal_relative_observation(self._estimated), {}
+        observation = goal_relative_observation(self._estimated)
+        if self.history is not None:
+            observation = self.history.start(np.arange(self.num_envs), observation)
+        return observation, {}
 
     def step(
         self, actions: Any
@@ -121,6 +131,9 @@ class LearningVectorEnv(BatchedVectorEnv):
         estimated[done] = final_estimates[done]
         self._estimated = estimated
         observation = goal_relative_observation(estimated)
+        if self.history is not None:
+            command = applied_command(np.asarray(actions, dtype=float)[:, 0], valves)
+            observation = self.history.push(observation, command)
         info: dict[str, Any] = {
             "is_success": success,
             "off_floor": off_floor,
@@ -135,7 +148,10 @@ class LearningVectorEnv(BatchedVectorEnv):
                 final_obs=final_obs, _final_obs=done, final_info=dict(info), _final_info=done
             )
             self._start(index)
-            observation[index] = goal_relative_observation(self._estimated[index])
+            first = goal_relative_observation(self._estimated[index])
+            if self.history is not None:
+                first = self.history.start(index, first)
+            observation[index] = first
         return observation, total, terminated, truncated, info
 
     def _start(self, index: np.ndarray, floor: Any = None, starts: Any = None) -> None:
