@@ -179,6 +179,7 @@ def _train(args: argparse.Namespace) -> None:
             learning_rate=args.learning_rate,
             gamma=args.gamma,
             reward_weights=dict(args.reward_weight),
+            success_thresholds=dict(args.success_threshold),
             init_from=str(args.init_from) if args.init_from else None,
             max_wall_s=args.max_minutes * 60.0 if args.max_minutes is not None else None,
             speed_limit_m_s=args.speed_limit,
@@ -365,6 +366,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="NAME=VALUE",
         help="override a RewardWeights field, e.g. propellant_per_valve_s=0.3 (repeatable)",
+    )
+    training.add_argument(
+        "--success-threshold",
+        type=name_value,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a SuccessThresholds field while training, e.g. position_m=0.035 "
+        "(repeatable; evaluation keeps the paper's set)",
     )
     training.add_argument(
         "--init-from", type=Path, default=None, help="continue training this saved agent DIR"

@@ -12,8 +12,10 @@ observation normalization are the start, trained further under this config's rew
 weights, discount and learning rate (a fine-tuning stage; the config records the parent,
 ``train_summary.json`` the whole lineage). The reward normalization (PPO) starts afresh:
 new weights or discount change the return's scale, so the value function re-fits in the
-first updates. A run can have a wall-time budget (``max_wall_s``): it stops there and
-saves as usual; ``train_summary.json`` records the timesteps it really trained.
+first updates. Training may use a tighter success set than the paper's
+(``success_thresholds``), so that an agent aims inside the set it is evaluated on. A run
+can have a wall-time budget (``max_wall_s``): it stops there and saves as usual;
+``train_summary.json`` records the timesteps it really trained.
 
 `SavedAgent.load(directory)` reads a saved agent; `baselines.policies.AgentPolicy` runs it
 on the env's own observation.
@@ -53,6 +55,7 @@ class TrainConfig:
     gamma: float = 0.99
     net_arch: tuple[int, ...] = (64, 64)
     reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
+    success_thresholds: dict[str, float] = dataclasses.field(default_factory=dict)  # training's
     init_from: str | None = None  # a saved agent's directory to continue training
     max_wall_s: float | None = None  # stop early once the run has taken this long (s)
     speed_limit_m_s: float | None = None  # a SpeedShield in the learning env (m/s), or none
@@ -90,22 +93,29 @@ class TrainConfig:
         if isinstance(self.net_arch, list):
             object.__setattr__(self, "net_arch", tuple(self.net_arch))
         self.reward()  # unknown or non-finite reward weight names fail here, not in a worker
+        self.success()
         self.algorithm_settings()  # PPO-only settings on SAC fail here
 
     def reward(self) -> Any:
         """The env's `RewardWeights` with this config's overrides."""
         from ff_gym.env import RewardWeights
 
-        known = {field.name for field in dataclasses.fields(RewardWeights)}
-        unknown = sorted(set(self.reward_weights) - known)
-        if unknown:
-            raise ValueError(f"unknown reward weights {unknown}; known: {sorted(known)}")
-        for name, value in self.reward_weights.items():
-            if isinstance(value, bool) or not (
-                isinstance(value, (int, float)) and np.isfinite(value)
-            ):
-                raise ValueError(f"reward weight {name} must be a finite number, got {value!r}")
-        return RewardWeights(**self.reward_weights)
+        return _overridden(RewardWeights, self.reward_weights, "reward weight")
+
+    def success(self) -> Any:
+        """The env's `SuccessThresholds` during training, with this config's overrides."""
+        from ff_gym.tasks import SuccessThresholds
+
+        thresholds = _overridden(SuccessThresholds, self.success_thresholds, "success threshold")
+        for name, value in self.success_thresholds.items():
+            if value <= 0:
+                raise ValueError(f"success threshold {name} must be > 0, got {value!r}")
+        return thresholds
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of the training envs' `FloatingPlatformEnv`."""
+        platform = {} if self.platform is None else {"platform": self.platform}
+        return {"reward_weights": self.reward(), "success": self.success(), **platform}
 
     @property
     def env_count(self) -> int:
@@ -124,18 +134,28 @@ class TrainConfig:
         return {name: value for name, value in settings.items() if value is not None}
 
 
+def _overridden(kind: type, overrides: dict[str, float], what: str) -> Any:
+    """`kind()` (a dataclass of floats) with `overrides`; one ValueError naming a bad one."""
+    known = {field.name for field in dataclasses.fields(kind)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"unknown {what}s {unknown}; known: {sorted(known)}")
+    for name, value in overrides.items():
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) and np.isfinite(value)):
+            raise ValueError(f"{what} {name} must be a finite number, got {value!r}")
+    return kind(**overrides)
+
+
 def _make_env(config: TrainConfig, rank: int):
     def make():
         from ff_gym.wrappers import make_learning_env
 
-        platform = {} if config.platform is None else {"platform": config.platform}
         env = make_learning_env(
             config.env_id,
             config.level,
             config.speed_limit_m_s,
             history=config.history,
-            reward_weights=config.reward(),
-            **platform,
+            **config.env_kwargs(),
         )
         env.reset(seed=config.seed * 1000 + rank)
         return env
@@ -150,14 +170,12 @@ def _vector_env(config: TrainConfig, count: int, offset: int, backend: str):
         from baselines.sb3_vector_env import SB3VectorEnv
         from ff_gym.vector.learning import LearningVectorEnv
 
-        platform = {} if config.platform is None else {"platform": config.platform}
         envs = LearningVectorEnv(
             count,
             config.level,
             config.speed_limit_m_s,
             history=config.history,
-            reward_weights=config.reward(),
-            **platform,
+            **config.env_kwargs(),
         )
         return VecMonitor(SB3VectorEnv(envs, seed=config.seed * 1000 + offset))
     makers = [_make_env(config, offset + i) for i in range(count)]

@@ -176,6 +176,9 @@ def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
         ({"n_steps": 0}, "n_steps must be an integer"),
         ({"algo": "sac", "n_epochs": 4}, "PPO's; SAC has neither"),
         ({"history": -1}, "history must be an integer >= 0"),
+        ({"success_thresholds": {"distance_m": 0.03}}, "unknown success thresholds"),
+        ({"success_thresholds": {"position_m": 0.0}}, "success threshold position_m must be > 0"),
+        ({"success_thresholds": {"yaw_rad": "x"}}, "yaw_rad must be a finite number"),
         ({"history": 1.5}, "history must be an integer >= 0"),
     ],
 )
@@ -194,3 +197,17 @@ def test_a_parent_of_another_algorithm_or_history_is_refused(tmp_path):
     with pytest.raises(ValueError, match="sees 0 past decisions; this config asks for 1"):
         train(config, tmp_path / "child")
     assert not (tmp_path / "child").exists()  # refused before anything was written
+
+
+def test_training_success_thresholds_reach_both_backends():
+    """A training run may aim inside a tighter success set than the paper's; both training
+    envs are built with it (evaluation builds its own env with the paper's)."""
+    from ff_gym.vector.learning import LearningVectorEnv
+
+    config = TrainConfig(success_thresholds={"position_m": 0.035, "yaw_rad": 0.03})
+    batched = LearningVectorEnv(2, **config.env_kwargs())
+    single = make_learning_env(**config.env_kwargs())
+    for success in (batched.simulation.success, single.unwrapped.success):
+        assert (success.position_m, success.yaw_rad, success.speed_m_s) == (0.035, 0.03, 0.05)
+    assert make_learning_env().unwrapped.success.position_m == 0.05
+    single.close()

@@ -72,6 +72,15 @@ def test_a_bad_training_setting_writes_nothing(tmp_path, capsys):
     assert not out.exists()
     with pytest.raises(ValueError, match="learning_rate must be a positive number"):
         TrainConfig(learning_rate=float("nan"))  # the Python API checks it too
+    for argv, message in (
+        (["--success-threshold", "position_m=-0.01"], "success threshold position_m must be > 0"),
+        (["--history", "-2"], "history must be an integer >= 0, got -2"),
+    ):
+        code, line = one_line_error(
+            capsys, ["train", *argv, "--timesteps", "10", "--out", str(out)]
+        )
+        assert code != 0 and message in line
+        assert not out.exists()
 
 
 def test_deploy_without_a_router_leaves_its_summary_and_no_empty_log(tmp_path, capsys):
