@@ -37,8 +37,8 @@ class ActionRecorder(gym.Wrapper):
 
 @pytest.fixture(scope="module")
 def shielded_agent(tmp_path_factory):
-    """A briefly trained agent behind a 0.1 m/s speed shield, seeing the last two decisions
-    (the shipped one has neither)."""
+    """A briefly trained agent behind a 0.1 m/s speed shield (the shipped one has none),
+    seeing the last two decisions as the shipped one does."""
     directory = tmp_path_factory.mktemp("agents") / "shielded"
     config = TrainConfig(
         timesteps=256,
