@@ -255,7 +255,8 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         if parent.config.history != config.history:
             raise ValueError(
                 f"init_from {config.init_from} sees {parent.config.history} past decisions; "
-                f"this config asks for {config.history}"
+                f"this config asks for {config.history} (a continued agent keeps its "
+                f"observation: history={parent.config.history})"
             )
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
