@@ -2,9 +2,9 @@
 
 For each randomization level, the reference stack and every agent of ``--agents`` (shipped
 names, e.g. ``ppo-goal``, or agent directories) run `ff-gym evaluate`'s Monte Carlo on the
-same ``--episodes`` scenarios (``--seed``) on the uneven map drawn from ``--floor-seed``
-(at levels >= 1 every episode draws its own map from its scenario seed instead): seeds
-and maps no training used. Each row has every metric `evaluate` reports, the median
+same ``--episodes`` scenarios (``--seed``) on the uneven map drawn from ``--floor-seed``,
+at every level (levels >= 1 randomize the platform on that one map): a scenario seed and
+a map no training used. Each row has every metric `evaluate` reports, the median
 propellant against the reference's, the commanded valve time the agent's speed shield
 closed (as a share of what the agent commanded), and the agent's training: decisions,
 wall time and decisions/s of its whole lineage, and its backend.
@@ -156,8 +156,8 @@ def _markdown(rows: list[dict], curves: dict, args: argparse.Namespace) -> str:
         f"{' '.join(map(str, args.levels))} --agents {' '.join(args.agents)} --episodes "
         f"{args.episodes} --seed {args.seed} --floor-seed {args.floor_seed} --doc`: "
         f"{args.episodes} Monte Carlo scenarios per level (seed {args.seed}), on the uneven "
-        f"map of floor seed {args.floor_seed} at level 0 and a map per episode at levels "
-        ">= 1 (none of them used in training), sensor noise on.",
+        f"map of floor seed {args.floor_seed} at every level (one map for all episodes, "
+        "not used in training), sensor noise on.",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
