@@ -1,7 +1,7 @@
 """A memory of the last decisions for the learning stack: what was seen and what was done.
 
-An agent that sees only the current estimate cannot tell a valve that fires from one that
-has failed: both leave the same observation behind a decision that commanded it. With
+The current estimate alone does not say what the agent's last commands did (whether a
+valve it opened pushed, or has failed); the history puts them beside it. With
 ``length`` k > 0 the observation of a decision is the current goal-relative observation,
 followed by those of the k decisions before it, then the commands applied in those k
 decisions (newest first): ``[o_t, o_t-1, ..., o_t-k, c_t-1, ..., c_t-k]``. A command is
