@@ -189,6 +189,7 @@ def _train(args: argparse.Namespace) -> None:
             batch_size=args.batch_size,
             n_epochs=args.n_epochs,
             history=args.history,
+            processes=args.processes,
         )
     except ValueError as error:
         raise SystemExit(f"ff-gym train: {error}") from None
@@ -399,6 +400,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DECISIONS",
         help="past decisions (observations and commands) the agent sees besides the current "
         "one; a continued agent needs its own (default 0)",
+    )
+    training.add_argument(
+        "--processes",
+        type=positive_int,
+        default=1,
+        help="PPO on the vector backend: split the envs over this many processes, "
+        "gradients averaged every minibatch (default 1)",
     )
     evaluate = add(
         "evaluate",

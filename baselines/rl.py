@@ -14,8 +14,11 @@ weights, discount and learning rate (a fine-tuning stage; the config records the
 new weights or discount change the return's scale, so the value function re-fits in the
 first updates. Training may use a tighter success set than the paper's
 (``success_thresholds``), so that an agent aims inside the set it is evaluated on. A run
-can have a wall-time budget (``max_wall_s``): it stops there and saves as usual;
-``train_summary.json`` records the timesteps it really trained.
+can have a wall-time budget (``max_wall_s``): it stops at the first rollout's end past it
+(after the update on that rollout) and saves as usual; ``train_summary.json`` records
+the timesteps it really trained. PPO on the vector backend can split its envs over
+processes (``processes``, `baselines.data_parallel`): one agent, its gradients averaged
+over the processes at every minibatch.
 
 `SavedAgent.load(directory)` reads a saved agent; `baselines.policies.AgentPolicy` runs it
 on the env's own observation.
@@ -33,6 +36,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from baselines.data_parallel import TrainingGroup
 
 ALGORITHMS = ("ppo", "sac")
 BACKENDS = ("pymunk", "vector")  # one pymunk env per process, or the batched simulator
@@ -65,6 +70,7 @@ class TrainConfig:
     batch_size: int | None = None  # minibatch; None: SB3's default
     n_epochs: int | None = None  # PPO's epochs per rollout; None: SB3's default
     history: int = 0  # past decisions in the observation (ff_gym.decision_history)
+    processes: int = 1  # PPO on the vector backend: the envs split over this many processes
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -82,6 +88,7 @@ class TrainConfig:
             raise ValueError("envs and seed must be >= 0")
         if isinstance(self.history, bool) or int(self.history) != self.history or self.history < 0:
             raise ValueError(f"history must be an integer >= 0, got {self.history!r}")
+        self._check_processes()
         for name in ("max_wall_s", "speed_limit_m_s"):  # optional, positive when given
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
@@ -95,6 +102,20 @@ class TrainConfig:
         self.reward()  # unknown or non-finite reward weight names fail here, not in a worker
         self.success()
         self.algorithm_settings()  # PPO-only settings on SAC fail here
+
+    def _check_processes(self) -> None:
+        processes = self.processes
+        if isinstance(processes, bool) or int(processes) != processes or processes < 1:
+            raise ValueError(f"processes must be an integer >= 1, got {processes!r}")
+        if processes == 1:
+            return
+        if self.algo != "ppo" or self.backend != "vector":
+            raise ValueError("processes > 1 trains PPO on the vector backend only")
+        if self.batch_size is None:
+            raise ValueError("processes > 1 needs batch_size (each process takes its share)")
+        for name, value in (("envs", self.env_count), ("batch_size", self.batch_size)):
+            if value % processes:
+                raise ValueError(f"{name} {value} does not split over {processes} processes")
 
     def reward(self) -> Any:
         """The env's `RewardWeights` with this config's overrides."""
@@ -187,7 +208,7 @@ class _ProgressBar:
     """A tqdm bar over training timesteps with decisions/s, the mean return of the last
     episodes and the last evaluation's success rate (an SB3 callback)."""
 
-    def __new__(cls, total: int, evaluation: Any):
+    def __new__(cls, total: int, evaluation: Any, processes: int = 1):
         from stable_baselines3.common.callbacks import BaseCallback
         from tqdm import tqdm
 
@@ -197,7 +218,7 @@ class _ProgressBar:
                 self.shown = 0.0
 
             def _on_step(self) -> bool:
-                self.bar.update(self.training_env.num_envs)
+                self.bar.update(self.training_env.num_envs * processes)
                 now = time.perf_counter()
                 if now - self.shown >= 1.0:  # the postfix at most once a second
                     self.shown = now
@@ -223,30 +244,36 @@ def _progress_text(model: Any, evaluation: Any) -> str:
     return " | ".join(parts)
 
 
-class _WallBudget:
-    """Stops training once `deadline` (a `time.perf_counter` value) has passed (an SB3 callback)."""
+class _GroupPace:
+    """Keeps a `TrainingGroup` in step at every rollout's end (an SB3 callback): shares rank
+    0's normalization and stops every process once rank 0 is past `deadline` (a
+    `time.perf_counter` value, or None), after the update on the rollout just collected."""
 
-    def __new__(cls, deadline: float):
+    def __new__(cls, group: TrainingGroup, deadline: float | None):
         from stable_baselines3.common.callbacks import BaseCallback
 
-        class WallBudget(BaseCallback):
-            def _on_step(self) -> bool:
-                return time.perf_counter() < deadline
+        class GroupPace(BaseCallback):
+            stop = False
 
-        return WallBudget()
+            def _on_rollout_end(self) -> None:
+                group.share_normalization(self.training_env)
+                late = deadline is not None and time.perf_counter() >= deadline
+                self.stop = group.broadcast_flag(late)
+
+            def _on_step(self) -> bool:
+                return not self.stop
+
+        return GroupPace()
 
 
 def train(config: TrainConfig, out: Path) -> dict[str, Any]:
-    """Train, save the agent, its normalization and config to `out`; returns a summary."""
-    import torch
-    from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
-    from stable_baselines3.common.vec_env import VecNormalize
+    """Train, save the agent, its normalization and config to `out`; returns a summary.
 
-    parent, parents = None, []
+    With ``config.processes`` > 1 the training runs as a `TrainingGroup`: this process is
+    its rank 0 and saves; the others are spawned here and end with it."""
+    parent = None
     if config.init_from is not None:  # checked before any env or file is made
         parent = SavedAgent.load(config.init_from)
-        parents = training_lineage(config.init_from)
         if parent.config.algo != config.algo or tuple(parent.config.net_arch) != config.net_arch:
             raise ValueError(
                 f"init_from {config.init_from} is a {parent.config.algo} {parent.config.net_arch}"
@@ -259,67 +286,103 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
                 f"observation: history={parent.config.history})"
             )
     out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(1)
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
+    with TrainingGroup.start(config.processes, _follow, (config,)) as group:
+        return _learn(config, group, parent, out)
+
+
+def _follow(config: TrainConfig, rank: int, size: int, store_path: str) -> None:
+    """A spawned process of a `TrainingGroup`: trains its share and saves nothing."""
+    group = TrainingGroup.join(rank, size, store_path)
+    try:
+        parent = None if config.init_from is None else SavedAgent.load(config.init_from)
+        _learn(config, group, parent, None)
+    finally:
+        group.close()
+
+
+def _learn(
+    config: TrainConfig, group: TrainingGroup, parent: SavedAgent | None, out: Path | None
+) -> dict[str, Any] | None:
+    """This process's part of `train`; rank 0 (with `out`) evaluates, saves, summarizes."""
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    leader = group.rank == 0
+    torch.set_num_threads(1)
     started = time.perf_counter()
+    count = config.env_count // group.size
     train_env = VecNormalize(
-        _vector_env(config, config.env_count, 0, config.backend),
+        _vector_env(config, count, group.rank * count, config.backend),
         norm_obs=True,
         norm_reward=config.algo == "ppo",
         gamma=config.gamma,
-    )
-    eval_env = VecNormalize(
-        _vector_env(config, 1, 10_000, "pymunk"),  # evaluated on the reference implementation
-        norm_obs=True,
-        norm_reward=False,
-        training=False,
-    )
-
-    class SyncNormalization(EvalCallback):
-        def _on_step(self) -> bool:
-            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-                eval_env.obs_rms = train_env.obs_rms.copy()
-            return super()._on_step()
-
-    evaluation = SyncNormalization(
-        eval_env,
-        n_eval_episodes=config.eval_episodes,
-        eval_freq=max(config.eval_every_steps // config.env_count, 1),
-        log_path=str(out),
-        deterministic=True,
-        verbose=0,
     )
     algorithm = PPO if config.algo == "ppo" else SAC
     settings = {
         **config.algorithm_settings(),
         "learning_rate": config.learning_rate,
         "gamma": config.gamma,
-        "tensorboard_log": str(out / "tb"),
+        "tensorboard_log": str(out / "tb") if leader else None,
         "device": "cpu",
         "verbose": 0,
     }
-    if config.init_from is None:
+    if group.size > 1:
+        settings["batch_size"] = config.batch_size // group.size
+    seed = config.seed + group.rank  # the processes' own exploration noise
+    if parent is None:
         model = algorithm(
             "MlpPolicy",
             train_env,
-            seed=config.seed,
+            seed=config.seed,  # the same initial weights in every process
             policy_kwargs={"net_arch": list(config.net_arch)},
             **settings,
         )
+        if group.rank:
+            model.set_random_seed(seed)
     else:
         model = algorithm.load(Path(config.init_from) / "model.zip", env=train_env, **settings)
-        model.set_random_seed(config.seed)
+        model.set_random_seed(seed)
         train_env.obs_rms = parent.normalization.obs_rms.copy()
-    callbacks = [evaluation, _ProgressBar(config.timesteps, evaluation)]
-    if config.max_wall_s is not None:
-        callbacks.append(_WallBudget(started + config.max_wall_s))
+    group.average_gradients(model.policy)
+    deadline = None if config.max_wall_s is None else started + config.max_wall_s
+    callbacks = [_GroupPace(group, deadline)]
+    if leader:
+        eval_env = VecNormalize(
+            _vector_env(config, 1, 10_000, "pymunk"),  # evaluated on the reference implementation
+            norm_obs=True,
+            norm_reward=False,
+            training=False,
+        )
+
+        class SyncNormalization(EvalCallback):
+            def _on_step(self) -> bool:
+                if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                    eval_env.obs_rms = train_env.obs_rms.copy()
+                return super()._on_step()
+
+        evaluation = SyncNormalization(
+            eval_env,
+            n_eval_episodes=config.eval_episodes,
+            eval_freq=max(config.eval_every_steps // config.env_count, 1),
+            log_path=str(out),
+            deterministic=True,
+            verbose=0,
+        )
+        callbacks += [evaluation, _ProgressBar(config.timesteps, evaluation, group.size)]
     steps_before = model.num_timesteps
     model.learn(
-        total_timesteps=config.timesteps,
+        total_timesteps=-(-config.timesteps // group.size),  # this process's share
         reset_num_timesteps=config.init_from is None,  # a continued run counts on
         callback=CallbackList(callbacks),
     )
-    timesteps_done = model.num_timesteps - steps_before
+    if not leader:
+        train_env.close()
+        return None
+    timesteps_done = (model.num_timesteps - steps_before) * group.size
+    model.num_timesteps = steps_before + timesteps_done  # the group's count, saved with it
     if timesteps_done < config.timesteps:
         print(
             f"training stopped by its wall budget of {config.max_wall_s:g} s after "
@@ -332,6 +395,7 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     eval_env.close()
     wall_s = time.perf_counter() - started
     own = {"config": dataclasses.asdict(config), "wall_s": wall_s, "timesteps_done": timesteps_done}
+    parents = [] if config.init_from is None else training_lineage(config.init_from)
     summary = {
         "config": own["config"],
         "wall_s": wall_s,

@@ -7,7 +7,8 @@ In one run, on this machine:
 - decisions/s (10 Hz) of the learning env: `make_learning_env(level=0)` (pymunk) and
   `ff_gym.vector.learning.LearningVectorEnv(level=0)` at the same N;
 - end to end, PPO training decisions/s of ``ff-gym train`` (`baselines.rl.train`, no
-  evaluations) with ``--backend pymunk`` (one env per core) and ``--backend vector``.
+  evaluations) with ``--backend pymunk`` (one env per core) and ``--backend vector``, in
+  one process and split over two (``--processes 2``).
 
 Random actions are drawn up front from one seeded generator; resets are included.
 Progress goes to stderr; the last line on stdout is one JSON object.
@@ -102,6 +103,10 @@ def main() -> None:
     result["ppo_vector_settings"] = vector_settings
     result["ppo_vector_decisions_per_s"] = ppo_rate("vector", args.ppo_vector, **vector_settings)
     report("PPO, vector backend, decisions/s", result["ppo_vector_decisions_per_s"])
+    result["ppo_vector_two_processes_decisions_per_s"] = ppo_rate(
+        "vector", args.ppo_vector, processes=2, **vector_settings
+    )
+    report("PPO, vector backend, 2 processes", result["ppo_vector_two_processes_decisions_per_s"])
     result["ppo_pymunk_decisions_per_s"] = ppo_rate("pymunk", args.ppo_pymunk)
     report("PPO, pymunk backend, decisions/s", result["ppo_pymunk_decisions_per_s"])
     result["ppo_ratio"] = round(
@@ -109,7 +114,15 @@ def main() -> None:
     )
     for key in ("pymunk_steps_per_s", "pymunk_decisions_per_s"):
         result[key] = round(result[key])
-    for key in ("ppo_vector_decisions_per_s", "ppo_pymunk_decisions_per_s"):
+    result["ppo_two_processes_speedup"] = round(
+        result["ppo_vector_two_processes_decisions_per_s"] / result["ppo_vector_decisions_per_s"],
+        2,
+    )
+    for key in (
+        "ppo_vector_decisions_per_s",
+        "ppo_vector_two_processes_decisions_per_s",
+        "ppo_pymunk_decisions_per_s",
+    ):
         result[key] = round(result[key])
     print(json.dumps(result))
 

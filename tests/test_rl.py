@@ -180,6 +180,18 @@ def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
         ({"success_thresholds": {"position_m": 0.0}}, "success threshold position_m must be > 0"),
         ({"success_thresholds": {"yaw_rad": "x"}}, "yaw_rad must be a finite number"),
         ({"history": 1.5}, "history must be an integer >= 0"),
+        ({"processes": 0}, "processes must be an integer >= 1"),
+        ({"processes": 2}, "PPO on the vector backend only"),
+        ({"processes": 2, "backend": "vector", "algo": "sac"}, "PPO on the vector backend"),
+        ({"processes": 2, "backend": "vector"}, "needs batch_size"),
+        (
+            {"processes": 2, "backend": "vector", "batch_size": 64, "envs": 3},
+            "envs 3 does not split over 2 processes",
+        ),
+        (
+            {"processes": 2, "backend": "vector", "batch_size": 63, "envs": 4},
+            "batch_size 63 does not split",
+        ),
     ],
 )
 def test_bad_training_configs_are_refused(overrides, message):

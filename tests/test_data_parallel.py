@@ -1,0 +1,98 @@
+"""Data-parallel training: real spawned processes in a real gloo group over loopback."""
+
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.data_parallel import TrainingGroup
+from baselines.rl import SavedAgent, TrainConfig, train
+
+SAMPLES = 8  # split evenly over two processes
+
+
+def _module_and_batch(weights_seed: int) -> tuple[torch.nn.Module, torch.Tensor]:
+    torch.manual_seed(weights_seed)
+    module = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Tanh(), torch.nn.Linear(4, 2))
+    batch = torch.from_numpy(np.random.default_rng(7).normal(size=(SAMPLES, 3))).float()
+    return module, batch
+
+
+def _loss(module: torch.nn.Module, batch: torch.Tensor) -> torch.Tensor:
+    return (module(batch) ** 2).sum(dim=1).mean()
+
+
+def _backward_on_share(group: TrainingGroup, module: torch.nn.Module, batch: torch.Tensor):
+    group.average_gradients(module)
+    share = SAMPLES // group.size
+    _loss(module, batch[group.rank * share : (group.rank + 1) * share]).backward()
+
+
+def _gradient_follower(rank: int, size: int, store_path: str) -> None:
+    group = TrainingGroup.join(rank, size, store_path)
+    module, batch = _module_and_batch(weights_seed=rank + 100)  # other weights: rank 0's win
+    _backward_on_share(group, module, batch)
+    group.close()
+
+
+def test_averaged_gradients_are_the_whole_batch_gradient_of_rank_0s_weights():
+    with TrainingGroup.start(2, _gradient_follower, ()) as group:
+        module, batch = _module_and_batch(weights_seed=0)
+        _backward_on_share(group, module, batch)
+    whole, _ = _module_and_batch(weights_seed=0)
+    _loss(whole, batch).backward()
+    for averaged, expected in zip(module.parameters(), whole.parameters(), strict=True):
+        torch.testing.assert_close(averaged.grad, expected.grad, rtol=1e-6, atol=1e-7)
+    alone, _ = _module_and_batch(weights_seed=0)  # its own half only: not the same
+    _loss(alone, batch[: SAMPLES // 2]).backward()
+    assert not torch.allclose(alone[0].weight.grad, whole[0].weight.grad)
+
+
+def _ending_follower(rank: int, size: int, store_path: str) -> None:
+    TrainingGroup.join(rank, size, store_path)
+    os._exit(3)  # ends without a word, as a killed process would
+
+
+def _failing_follower(rank: int, size: int, store_path: str) -> None:
+    raise SystemExit(4)  # before joining
+
+
+def test_a_process_that_ends_early_fails_the_training_with_its_code():
+    ended = pytest.raises(RuntimeError, match="process 1 ended with code 3")
+    with ended, TrainingGroup.start(2, _ending_follower, ()) as group:
+        while True:
+            group.broadcast_flag(False)
+    failed = pytest.raises(RuntimeError, match=r"ended \(code 4\) before joining")
+    with failed, TrainingGroup.start(2, _failing_follower, ()):
+        pass
+
+
+def _small_config(**overrides) -> TrainConfig:
+    settings = {
+        "backend": "vector",
+        "envs": 8,
+        "n_steps": 16,
+        "batch_size": 32,
+        "n_epochs": 2,
+        "timesteps": 512,
+        "eval_every_steps": 256,
+        "eval_episodes": 1,
+        "seed": 5,
+        "processes": 2,
+    }
+    return TrainConfig(**(settings | overrides))
+
+
+def test_two_processes_train_one_agent_reproducibly(tmp_path):
+    config = _small_config()
+    first = train(config, tmp_path / "a")
+    train(config, tmp_path / "b")
+    assert first["timesteps_done"] == 512  # both processes' decisions
+    assert first["evaluations"] >= 1  # rank 0 evaluated while the other waited
+    one, two = SavedAgent.load(tmp_path / "a"), SavedAgent.load(tmp_path / "b")
+    assert one.model.num_timesteps == 512
+    assert one.model.n_envs == 4 and one.model.batch_size == 16  # each process's share
+    for a, b in zip(one.model.policy.parameters(), two.model.policy.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert np.array_equal(one.normalization.obs_rms.mean, two.normalization.obs_rms.mean)
