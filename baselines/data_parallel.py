@@ -9,28 +9,42 @@ called `start`, evaluates, reports and saves. At every rollout's end it sends th
 its observation and return normalization (`share_normalization`) and whether to stop
 (`broadcast_flag`), so every process runs the same number of rollouts.
 
-The processes talk through torch.distributed's gloo backend bound to the loopback
-interface, with a file store in a temporary directory as the rendezvous: no port is
-chosen and nothing leaves the machine. A process that ends early takes the others down:
-its peers' next collective fails, and rank 0 says which process ended and with what code.
+The processes hand data over in shared memory: memory-mapped files in a temporary
+directory, one slot per process, and per-process counters of the hand-overs each has
+arrived at and finished. A waiting process spins for a moment, then polls: a blocking
+primitive (a socket, a semaphore) would cost a scheduler wake-up at every minibatch.
+Nothing leaves the machine. A process that ends early takes the others down: whoever waits for it
+raises, and rank 0 says which process ended and with what code.
 """
 
 from __future__ import annotations
 
 import contextlib
 import multiprocessing
-import os
 import shutil
-import socket
 import tempfile
+import time
 from collections.abc import Callable, Iterator
-from datetime import timedelta
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-JOIN_POLL_S = 0.5  # how often rank 0 checks, while waiting for the others, that they live
-COLLECTIVE_TIMEOUT = timedelta(minutes=30)  # rank 0's evaluations run while the rest wait
+SPIN_S = 0.002  # a wait spins this long before it polls
+POLL_S = 1e-4  # then sleeps this long between looks
+LIVENESS_S = 0.5  # and checks this often that the processes it waits for live
+
+
+@dataclass(frozen=True)
+class Rendezvous:
+    """What a spawned process needs to join its group: the shared directory, the group's
+    size, its rank and a lock used only as a memory barrier around every hand-over."""
+
+    directory: str
+    size: int
+    rank: int
+    fence: Any
 
 
 class TrainingGroup:
@@ -39,48 +53,50 @@ class TrainingGroup:
     A group of one (`alone`) is a plain single-process training: every method is then the
     identity."""
 
-    def __init__(self, rank: int, size: int):
-        self.rank, self.size = rank, size
+    def __init__(self, rendezvous: Rendezvous | None, processes: tuple = ()):
+        self.rank = 0 if rendezvous is None else rendezvous.rank
+        self.size = 1 if rendezvous is None else rendezvous.size
+        if rendezvous is None:
+            return
+        self._rendezvous, self._processes = rendezvous, processes
+        self._handovers = 0
+        counters = Path(rendezvous.directory) / "counters"
+        self._arrived, self._done = np.memmap(counters, np.int64, "r+", shape=(2, self.size))
+        self._blocks: dict[str, np.ndarray] = {}
 
     @classmethod
     def alone(cls) -> TrainingGroup:
-        return cls(0, 1)
+        return cls(None)
 
     @classmethod
     @contextlib.contextmanager
     def start(
         cls, size: int, follower: Callable[..., None], args: tuple[Any, ...]
     ) -> Iterator[TrainingGroup]:
-        """Rank 0 of `size` here; ranks 1.. run ``follower(*args, rank, size, store_path)``
-        in spawned processes, which must call `join`. On leaving, the group is closed and
-        the other processes have ended; RuntimeError (one line) if one of them ended early."""
+        """Rank 0 of `size` here; ranks 1.. run ``follower(*args, rendezvous)`` in spawned
+        processes, which must `join` with it. On leaving, the other processes have ended;
+        RuntimeError (one line) if one of them ended early."""
         if size == 1:
             yield cls.alone()
             return
         directory = tempfile.mkdtemp(prefix="ff-gym-training-")
-        store_path = os.path.join(directory, "store")
+        np.memmap(Path(directory) / "counters", np.int64, "w+", shape=(2, size)).flush()
         context = multiprocessing.get_context("spawn")  # a fork would copy torch's state
-        processes = [
-            context.Process(target=follower, args=(*args, rank, size, store_path), daemon=True)
+        fence = context.Lock()
+        processes = tuple(
+            context.Process(
+                target=follower,
+                args=(*args, Rendezvous(directory, size, rank, fence)),
+                daemon=True,
+            )
             for rank in range(1, size)
-        ]
+        )
         try:
             for process in processes:
                 process.start()
-            group = cls._join(0, size, store_path, processes)
-            try:
-                yield group
-            except RuntimeError as error:
-                ended = [
-                    f"process {rank} ended with code {process.exitcode}"
-                    for rank, process in enumerate(processes, 1)
-                    if process.exitcode not in (None, 0)
-                ]
-                if ended:
-                    raise RuntimeError(f"training failed: {', '.join(ended)}") from error
-                raise
-            finally:
-                _leave()
+            group = cls(Rendezvous(directory, size, 0, fence), processes)
+            group.broadcast_flag(True)  # returns once every process has joined
+            yield group
             for process in processes:
                 process.join()
         finally:
@@ -91,37 +107,11 @@ class TrainingGroup:
             shutil.rmtree(directory, ignore_errors=True)
 
     @classmethod
-    def join(cls, rank: int, size: int, store_path: str) -> TrainingGroup:
-        """A follower's entry: this process as `rank` of the group started at `store_path`;
-        call `close` when done."""
-        return cls._join(rank, size, store_path, ())
-
-    @classmethod
-    def _join(cls, rank: int, size: int, store_path: str, others: tuple | list) -> TrainingGroup:
-        import torch.distributed as dist
-
-        store = dist.FileStore(store_path, size)
-        store.set(f"joined/{rank}", "1")
-        keys = [f"joined/{other}" for other in range(size)]
-        while True:  # rank 0 watches the processes it started while they come up
-            try:
-                store.wait(keys, timedelta(seconds=JOIN_POLL_S))
-                break
-            except RuntimeError:  # the wait timed out
-                ended = [process.exitcode for process in others if process.exitcode is not None]
-                if ended:
-                    raise RuntimeError(
-                        f"a training process ended (code {ended[0]}) before joining"
-                    ) from None
-        with _gloo_on_loopback():
-            dist.init_process_group(
-                "gloo", store=store, rank=rank, world_size=size, timeout=COLLECTIVE_TIMEOUT
-            )
-        return cls(rank, size)
-
-    def close(self) -> None:
-        if self.size > 1:
-            _leave()
+    def join(cls, rendezvous: Rendezvous) -> TrainingGroup:
+        """A spawned process's entry into the group `start` made."""
+        group = cls(rendezvous)
+        group.broadcast_flag(True)
+        return group
 
     def average_gradients(self, module: Any) -> None:
         """Give every process rank 0's parameters of `module` (a torch module), then average
@@ -129,12 +119,11 @@ class TrainingGroup:
         if self.size == 1:
             return
         import torch
-        import torch.distributed as dist
 
         parameters = [parameter for parameter in module.parameters() if parameter.requires_grad]
         with torch.no_grad():
-            for parameter in parameters:
-                dist.broadcast(parameter, 0)
+            flat = torch.cat([parameter.reshape(-1) for parameter in parameters])
+            _unflatten(torch.from_numpy(self._broadcast("parameters", flat.numpy())), parameters)
         pending = [len(parameters)]
 
         def arrived(_: Any) -> None:
@@ -143,13 +132,8 @@ class TrainingGroup:
                 return
             pending[0] = len(parameters)
             gradients = [parameter.grad for parameter in parameters]
-            flat = torch.cat([gradient.reshape(-1) for gradient in gradients])
-            dist.all_reduce(flat)
-            flat /= self.size
-            offset = 0
-            for gradient in gradients:
-                gradient.copy_(flat[offset : offset + gradient.numel()].view_as(gradient))
-                offset += gradient.numel()
+            flat = torch.cat([gradient.reshape(-1) for gradient in gradients]).numpy()
+            _unflatten(torch.from_numpy(self._average("gradients", flat)), gradients)
 
         for parameter in parameters:
             parameter.register_post_accumulate_grad_hook(arrived)
@@ -159,14 +143,9 @@ class TrainingGroup:
         `VecNormalize`: ``obs_rms``, ``ret_rms``) with rank 0's."""
         if self.size == 1:
             return
-        import torch
-        import torch.distributed as dist
-
         statistics = [normalization.obs_rms, normalization.ret_rms]
         packed = [np.r_[rms.mean.ravel(), rms.var.ravel(), rms.count] for rms in statistics]
-        flat = torch.from_numpy(np.concatenate(packed))
-        dist.broadcast(flat, 0)
-        values = flat.numpy()
+        values = self._broadcast("normalization", np.concatenate(packed))
         offset = 0
         for rms in statistics:
             size = rms.mean.size
@@ -179,34 +158,82 @@ class TrainingGroup:
         """Rank 0's `flag`, in every process."""
         if self.size == 1:
             return flag
-        import torch
-        import torch.distributed as dist
+        return bool(self._broadcast("flag", np.array([float(flag)]))[0])
 
-        value = torch.tensor([float(flag)])
-        dist.broadcast(value, 0)
-        return bool(value.item())
+    def _broadcast(self, name: str, values: np.ndarray) -> np.ndarray:
+        """Rank 0's `values` (the same shape and dtype in every process)."""
+        return self._handover(name, values, self.rank == 0, lambda slots: slots[0].copy())
+
+    def _average(self, name: str, values: np.ndarray) -> np.ndarray:
+        """The mean of every process's `values`, summed in rank order (the same bits in
+        every process)."""
+
+        def mean(slots: np.ndarray) -> np.ndarray:
+            total = slots[0].copy()
+            for slot in slots[1:]:
+                total += slot
+            return total / self.size
+
+        return self._handover(name, values, True, mean)
+
+    def _handover(
+        self,
+        name: str,
+        values: np.ndarray,
+        writes: bool,
+        read: Callable[[np.ndarray], np.ndarray],
+    ) -> np.ndarray:
+        """Once everyone has read the last hand-over, put `values` in this process's slot
+        of block `name` (if `writes`); once everyone has, return ``read(slots)``."""
+        block = self._block(name, values)
+        self._wait(self._done, self._handovers)
+        self._handovers += 1
+        if writes:
+            block[self.rank] = values
+        with self._rendezvous.fence:  # the slot is written before the counter says so
+            self._arrived[self.rank] = self._handovers
+        self._wait(self._arrived, self._handovers)
+        with self._rendezvous.fence:  # and read after every counter said so
+            result = read(block)
+        self._done[self.rank] = self._handovers
+        return result
+
+    def _block(self, name: str, values: np.ndarray) -> np.ndarray:
+        """The shared (size, *values.shape) block `name`, made by whoever comes first."""
+        block = self._blocks.get(name)
+        if block is None:
+            path = Path(self._rendezvous.directory) / name
+            shape = (self.size, *values.shape)
+            with path.open("a+b") as handle:  # every process asks for the same size
+                handle.truncate(int(np.prod(shape)) * values.dtype.itemsize)
+            block = self._blocks[name] = np.memmap(path, values.dtype, "r+", shape=shape)
+        return block
+
+    def _wait(self, counters: np.ndarray, handover: int) -> None:
+        """Until every process's `counters` entry is at least `handover`."""
+        spin_until = time.perf_counter() + SPIN_S
+        check_at = time.perf_counter() + LIVENESS_S
+        while (counters < handover).any():
+            now = time.perf_counter()
+            if now < spin_until:
+                continue
+            time.sleep(POLL_S)
+            if now >= check_at:
+                check_at = now + LIVENESS_S
+                self._check_alive()
+
+    def _check_alive(self) -> None:
+        for rank, process in enumerate(self._processes, 1):
+            if process.exitcode is not None:
+                raise RuntimeError(f"training process {rank} ended with code {process.exitcode}")
+        parent = multiprocessing.parent_process()
+        if self.rank and parent is not None and not parent.is_alive():
+            raise RuntimeError("the training's rank 0 ended")
 
 
-def _leave() -> None:
-    import torch.distributed as dist
-
-    if dist.is_initialized():
-        dist.destroy_process_group()
-
-
-@contextlib.contextmanager
-def _gloo_on_loopback() -> Iterator[None]:
-    """Gloo binds to the interface ``GLOO_SOCKET_IFNAME`` names: here the loopback one,
-    whatever the environment says, restored afterwards."""
-    name = "GLOO_SOCKET_IFNAME"
-    before = os.environ.get(name)
-    os.environ[name] = next(
-        interface for _, interface in socket.if_nameindex() if interface.startswith("lo")
-    )
-    try:
-        yield
-    finally:
-        if before is None:
-            os.environ.pop(name)
-        else:
-            os.environ[name] = before
+def _unflatten(flat: Any, tensors: list[Any]) -> None:
+    """Copy the concatenation `flat` back into `tensors`, in order."""
+    offset = 0
+    for tensor in tensors:
+        tensor.copy_(flat[offset : offset + tensor.numel()].view_as(tensor))
+        offset += tensor.numel()

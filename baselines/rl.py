@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.data_parallel import TrainingGroup
+from baselines.data_parallel import Rendezvous, TrainingGroup
 
 ALGORITHMS = ("ppo", "sac")
 BACKENDS = ("pymunk", "vector")  # one pymunk env per process, or the batched simulator
@@ -291,14 +291,11 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
         return _learn(config, group, parent, out)
 
 
-def _follow(config: TrainConfig, rank: int, size: int, store_path: str) -> None:
+def _follow(config: TrainConfig, rendezvous: Rendezvous) -> None:
     """A spawned process of a `TrainingGroup`: trains its share and saves nothing."""
-    group = TrainingGroup.join(rank, size, store_path)
-    try:
-        parent = None if config.init_from is None else SavedAgent.load(config.init_from)
-        _learn(config, group, parent, None)
-    finally:
-        group.close()
+    group = TrainingGroup.join(rendezvous)
+    parent = None if config.init_from is None else SavedAgent.load(config.init_from)
+    _learn(config, group, parent, None)
 
 
 def _learn(
@@ -337,7 +334,10 @@ def _learn(
             "MlpPolicy",
             train_env,
             seed=config.seed,  # the same initial weights in every process
-            policy_kwargs={"net_arch": list(config.net_arch)},
+            policy_kwargs={
+                "net_arch": list(config.net_arch),
+                "optimizer_kwargs": {"fused": True},  # Adam in one kernel: same update, faster
+            },
             **settings,
         )
         if group.rank:

@@ -1,4 +1,4 @@
-"""Data-parallel training: real spawned processes in a real gloo group over loopback."""
+"""Data-parallel training: real spawned processes handing over in shared memory."""
 
 import os
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.data_parallel import TrainingGroup
+from baselines.data_parallel import Rendezvous, TrainingGroup
 from baselines.rl import SavedAgent, TrainConfig, train
 
 SAMPLES = 8  # split evenly over two processes
@@ -29,11 +29,10 @@ def _backward_on_share(group: TrainingGroup, module: torch.nn.Module, batch: tor
     _loss(module, batch[group.rank * share : (group.rank + 1) * share]).backward()
 
 
-def _gradient_follower(rank: int, size: int, store_path: str) -> None:
-    group = TrainingGroup.join(rank, size, store_path)
-    module, batch = _module_and_batch(weights_seed=rank + 100)  # other weights: rank 0's win
+def _gradient_follower(rendezvous: Rendezvous) -> None:
+    group = TrainingGroup.join(rendezvous)
+    module, batch = _module_and_batch(weights_seed=group.rank + 100)  # rank 0's weights win
     _backward_on_share(group, module, batch)
-    group.close()
 
 
 def test_averaged_gradients_are_the_whole_batch_gradient_of_rank_0s_weights():
@@ -49,12 +48,12 @@ def test_averaged_gradients_are_the_whole_batch_gradient_of_rank_0s_weights():
     assert not torch.allclose(alone[0].weight.grad, whole[0].weight.grad)
 
 
-def _ending_follower(rank: int, size: int, store_path: str) -> None:
-    TrainingGroup.join(rank, size, store_path)
+def _ending_follower(rendezvous: Rendezvous) -> None:
+    TrainingGroup.join(rendezvous)
     os._exit(3)  # ends without a word, as a killed process would
 
 
-def _failing_follower(rank: int, size: int, store_path: str) -> None:
+def _failing_follower(rendezvous: Rendezvous) -> None:
     raise SystemExit(4)  # before joining
 
 
@@ -63,7 +62,7 @@ def test_a_process_that_ends_early_fails_the_training_with_its_code():
     with ended, TrainingGroup.start(2, _ending_follower, ()) as group:
         while True:
             group.broadcast_flag(False)
-    failed = pytest.raises(RuntimeError, match=r"ended \(code 4\) before joining")
+    failed = pytest.raises(RuntimeError, match="process 1 ended with code 4")
     with failed, TrainingGroup.start(2, _failing_follower, ()):
         pass
 
