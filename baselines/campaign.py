@@ -542,9 +542,10 @@ def _ray_initialized() -> bool:
 
 
 def _training_cpus(config: TrainConfig, cpus: int) -> int:
-    """The CPUs a training run takes: one per env process (pymunk), else one; at most the
-    cluster's."""
-    return max(1, min(config.env_count if config.backend == "pymunk" else 1, cpus))
+    """The CPUs a training run takes: one per env process (pymunk), else one per training
+    process (``processes``); at most the cluster's."""
+    taken = config.env_count if config.backend == "pymunk" else config.processes
+    return max(1, min(taken, cpus))
 
 
 def _run_tasks(

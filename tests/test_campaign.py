@@ -354,3 +354,14 @@ print(json.dumps(results))
     ((report_code, report_error),) = ff_gym(["campaign-report", str(evaluate / "campaign")])
     assert report_code == 0, report_error
     assert (evaluate / "campaign" / "report.md").is_file()
+
+
+def test_a_training_asks_the_cluster_for_the_cpus_it_uses():
+    from baselines.campaign import _training_cpus
+    from baselines.rl import TrainConfig
+
+    assert _training_cpus(TrainConfig(envs=3), 8) == 3  # pymunk: a process per env
+    assert _training_cpus(TrainConfig(envs=3), 2) == 2  # never more than the cluster has
+    assert _training_cpus(TrainConfig(backend="vector", envs=8), 8) == 1
+    vector_over_two = TrainConfig(backend="vector", envs=8, batch_size=64, processes=2)
+    assert _training_cpus(vector_over_two, 8) == 2
