@@ -99,7 +99,7 @@ def main() -> None:
     result["vector_decisions_per_s"] = round(decisions[best])
     result["best_num_envs"] = best
     result["ratio"] = round(decisions[best] / result["pymunk_decisions_per_s"], 1)
-    vector_settings = {"envs": 512, "n_steps": 64, "batch_size": 1024, "n_epochs": 10}
+    vector_settings = {"envs": 512, "n_steps": 64, "batch_size": 1024, "n_epochs": 5}  # shipped
     result["ppo_vector_settings"] = vector_settings
     result["ppo_vector_decisions_per_s"] = ppo_rate("vector", args.ppo_vector, **vector_settings)
     report("PPO, vector backend, decisions/s", result["ppo_vector_decisions_per_s"])
