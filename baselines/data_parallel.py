@@ -13,8 +13,10 @@ The processes hand data over in shared memory: memory-mapped files in a temporar
 directory, one slot per process, and per-process counters of the hand-overs each has
 arrived at and finished. A waiting process spins for a moment, then polls: a blocking
 primitive (a socket, a semaphore) would cost a scheduler wake-up at every minibatch.
-Nothing leaves the machine. A process that ends early takes the others down: whoever waits for it
-raises, and rank 0 says which process ended and with what code.
+Nothing leaves the machine. A process that ends early ends the training: rank 0, which
+waits on every process, raises naming it and its exit code and ends the others; a process
+whose rank 0 has ended raises too. `check_same_weights` at the end of a training proves
+that the processes stayed in step.
 """
 
 from __future__ import annotations
@@ -75,7 +77,7 @@ class TrainingGroup:
     ) -> Iterator[TrainingGroup]:
         """Rank 0 of `size` here; ranks 1.. run ``follower(*args, rendezvous)`` in spawned
         processes, which must `join` with it. On leaving, the other processes have ended;
-        RuntimeError (one line) if one of them ended early."""
+        RuntimeError (one line) if one of them ended early or failed."""
         if size == 1:
             yield cls.alone()
             return
@@ -99,6 +101,13 @@ class TrainingGroup:
             yield group
             for process in processes:
                 process.join()
+            ended = [
+                f"process {rank} ended with code {process.exitcode}"
+                for rank, process in enumerate(processes, 1)
+                if process.exitcode
+            ]
+            if ended:
+                raise RuntimeError(f"training {', '.join(ended)}")
         finally:
             for process in processes:
                 if process.is_alive():
@@ -137,6 +146,18 @@ class TrainingGroup:
 
         for parameter in parameters:
             parameter.register_post_accumulate_grad_hook(arrived)
+
+    def check_same_weights(self, module: Any) -> None:
+        """RuntimeError in every process unless all hold rank 0's parameters of `module`."""
+        if self.size == 1:
+            return
+        import torch
+
+        parameters = [parameter for parameter in module.parameters() if parameter.requires_grad]
+        flat = torch.cat([parameter.detach().reshape(-1) for parameter in parameters]).numpy()
+        differs = not np.array_equal(self._broadcast("parameters", flat), flat)
+        if self._average("flag", np.array([float(differs)]))[0] > 0:
+            raise RuntimeError("the training processes' weights diverged")
 
     def share_normalization(self, normalization: Any) -> None:
         """Overwrite the others' running statistics in `normalization` (an SB3
@@ -190,13 +211,25 @@ class TrainingGroup:
         self._handovers += 1
         if writes:
             block[self.rank] = values
-        with self._rendezvous.fence:  # the slot is written before the counter says so
+        with self._fence():  # the slot is written before the counter says so
             self._arrived[self.rank] = self._handovers
         self._wait(self._arrived, self._handovers)
-        with self._rendezvous.fence:  # and read after every counter said so
+        with self._fence():  # and read after every counter said so, before this one says so
             result = read(block)
-        self._done[self.rank] = self._handovers
+            self._done[self.rank] = self._handovers
         return result
+
+    @contextlib.contextmanager
+    def _fence(self) -> Iterator[None]:
+        """The group's lock held, as a memory barrier; a process that ended holding it is
+        reported, not waited for."""
+        lock = self._rendezvous.fence
+        while not lock.acquire(timeout=LIVENESS_S):
+            self._check_alive()
+        try:
+            yield
+        finally:
+            lock.release()
 
     def _block(self, name: str, values: np.ndarray) -> np.ndarray:
         """The shared (size, *values.shape) block `name`, made by whoever comes first."""
@@ -218,8 +251,8 @@ class TrainingGroup:
             if now < spin_until:
                 continue
             time.sleep(POLL_S)
-            if now >= check_at:
-                check_at = now + LIVENESS_S
+            if now >= check_at and (counters < handover).any():  # (one that arrived and ended
+                check_at = now + LIVENESS_S  # in the sleep is not an early end)
                 self._check_alive()
 
     def _check_alive(self) -> None:

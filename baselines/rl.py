@@ -107,6 +107,7 @@ class TrainConfig:
         processes = self.processes
         if isinstance(processes, bool) or int(processes) != processes or processes < 1:
             raise ValueError(f"processes must be an integer >= 1, got {processes!r}")
+        object.__setattr__(self, "processes", int(processes))
         if processes == 1:
             return
         if self.algo != "ppo" or self.backend != "vector":
@@ -328,7 +329,11 @@ def _learn(
     }
     if group.size > 1:
         settings["batch_size"] = config.batch_size // group.size
-    seed = config.seed + group.rank  # the processes' own exploration noise
+    seed = (  # the processes' own exploration noise, apart from other runs' seeds too
+        config.seed
+        if group.rank == 0
+        else int(np.random.SeedSequence([config.seed, group.rank]).generate_state(1)[0])
+    )
     if parent is None:
         model = algorithm(
             "MlpPolicy",
@@ -336,7 +341,7 @@ def _learn(
             seed=config.seed,  # the same initial weights in every process
             policy_kwargs={
                 "net_arch": list(config.net_arch),
-                "optimizer_kwargs": {"fused": True},  # Adam in one kernel: same update, faster
+                "optimizer_kwargs": {"fused": True},  # Adam's formula in one fused kernel
             },
             **settings,
         )
@@ -347,6 +352,7 @@ def _learn(
         model.set_random_seed(seed)
         train_env.obs_rms = parent.normalization.obs_rms.copy()
     group.average_gradients(model.policy)
+    steps_before = model.num_timesteps
     deadline = None if config.max_wall_s is None else started + config.max_wall_s
     callbacks = [_GroupPace(group, deadline)]
     if leader:
@@ -358,7 +364,8 @@ def _learn(
         )
 
         class SyncNormalization(EvalCallback):
-            def _on_step(self) -> bool:
+            def _on_step(self) -> bool:  # the group's decisions on the learning curve
+                self.num_timesteps = steps_before + (self.num_timesteps - steps_before) * group.size
                 if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
                     eval_env.obs_rms = train_env.obs_rms.copy()
                 return super()._on_step()
@@ -372,12 +379,12 @@ def _learn(
             verbose=0,
         )
         callbacks += [evaluation, _ProgressBar(config.timesteps, evaluation, group.size)]
-    steps_before = model.num_timesteps
     model.learn(
         total_timesteps=-(-config.timesteps // group.size),  # this process's share
         reset_num_timesteps=config.init_from is None,  # a continued run counts on
         callback=CallbackList(callbacks),
     )
+    group.check_same_weights(model.policy)
     if not leader:
         train_env.close()
         return None

@@ -53,6 +53,12 @@ def _ending_follower(rendezvous: Rendezvous) -> None:
     os._exit(3)  # ends without a word, as a killed process would
 
 
+def _fence_holding_follower(rendezvous: Rendezvous) -> None:
+    TrainingGroup.join(rendezvous)
+    rendezvous.fence.acquire()
+    os._exit(5)  # killed while holding the group's lock
+
+
 def _failing_follower(rendezvous: Rendezvous) -> None:
     raise SystemExit(4)  # before joining
 
@@ -60,6 +66,10 @@ def _failing_follower(rendezvous: Rendezvous) -> None:
 def test_a_process_that_ends_early_fails_the_training_with_its_code():
     ended = pytest.raises(RuntimeError, match="process 1 ended with code 3")
     with ended, TrainingGroup.start(2, _ending_follower, ()) as group:
+        while True:
+            group.broadcast_flag(False)
+    holding = pytest.raises(RuntimeError, match="process 1 ended with code 5")
+    with holding, TrainingGroup.start(2, _fence_holding_follower, ()) as group:
         while True:
             group.broadcast_flag(False)
     failed = pytest.raises(RuntimeError, match="process 1 ended with code 4")
@@ -89,9 +99,16 @@ def test_two_processes_train_one_agent_reproducibly(tmp_path):
     train(config, tmp_path / "b")
     assert first["timesteps_done"] == 512  # both processes' decisions
     assert first["evaluations"] >= 1  # rank 0 evaluated while the other waited
+    curve = np.load(tmp_path / "a" / "evaluations.npz")["timesteps"]
+    assert curve[0] == 256  # the group's decisions, not rank 0's alone
     one, two = SavedAgent.load(tmp_path / "a"), SavedAgent.load(tmp_path / "b")
     assert one.model.num_timesteps == 512
     assert one.model.n_envs == 4 and one.model.batch_size == 16  # each process's share
     for a, b in zip(one.model.policy.parameters(), two.model.policy.parameters(), strict=True):
         assert torch.equal(a, b)
     assert np.array_equal(one.normalization.obs_rms.mean, two.normalization.obs_rms.mean)
+
+
+def test_a_whole_number_of_processes_given_as_a_float_is_an_int():
+    config = _small_config(processes=2.0)
+    assert config.processes == 2 and isinstance(config.processes, int)
