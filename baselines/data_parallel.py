@@ -129,10 +129,10 @@ class TrainingGroup:
             return
         import torch
 
-        parameters = [parameter for parameter in module.parameters() if parameter.requires_grad]
+        parameters = _trained(module)
         with torch.no_grad():
-            flat = torch.cat([parameter.reshape(-1) for parameter in parameters])
-            _unflatten(torch.from_numpy(self._broadcast("parameters", flat.numpy())), parameters)
+            flat = self._broadcast("parameters", _flatten(parameters))
+            _unflatten(torch.from_numpy(flat), parameters)
         pending = [len(parameters)]
 
         def arrived(_: Any) -> None:
@@ -141,7 +141,7 @@ class TrainingGroup:
                 return
             pending[0] = len(parameters)
             gradients = [parameter.grad for parameter in parameters]
-            flat = torch.cat([gradient.reshape(-1) for gradient in gradients]).numpy()
+            flat = _flatten(gradients)
             _unflatten(torch.from_numpy(self._average("gradients", flat)), gradients)
 
         for parameter in parameters:
@@ -151,10 +151,7 @@ class TrainingGroup:
         """RuntimeError in every process unless all hold rank 0's parameters of `module`."""
         if self.size == 1:
             return
-        import torch
-
-        parameters = [parameter for parameter in module.parameters() if parameter.requires_grad]
-        flat = torch.cat([parameter.detach().reshape(-1) for parameter in parameters]).numpy()
+        flat = _flatten(_trained(module))
         differs = not np.array_equal(self._broadcast("parameters", flat), flat)
         if self._average("flag", np.array([float(differs)]))[0] > 0:
             raise RuntimeError("the training processes' weights diverged")
@@ -262,6 +259,18 @@ class TrainingGroup:
         parent = multiprocessing.parent_process()
         if self.rank and parent is not None and not parent.is_alive():
             raise RuntimeError("the training's rank 0 ended")
+
+
+def _trained(module: Any) -> list[Any]:
+    """The parameters of `module` (a torch module) that training changes, in order."""
+    return [parameter for parameter in module.parameters() if parameter.requires_grad]
+
+
+def _flatten(tensors: list[Any]) -> np.ndarray:
+    """`tensors` concatenated into one flat array (a copy)."""
+    import torch
+
+    return torch.cat([tensor.detach().reshape(-1) for tensor in tensors]).numpy()
 
 
 def _unflatten(flat: Any, tensors: list[Any]) -> None:
