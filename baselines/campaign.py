@@ -56,6 +56,7 @@ from baselines.experiments import (
     write_summary,
 )
 from baselines.followers import follower_entry
+from baselines.hold import hold
 from baselines.policies import SHIPPED_AGENTS
 from baselines.reference_policy import PAPER_STACK
 from baselines.rl import TrainConfig
@@ -493,6 +494,7 @@ def run_campaign(
 
         def finished(item: tuple[Cell, int, int], result: dict[str, Any]) -> None:
             table.append(episode_row(item[0], item[1], result))
+            hold(f"result:{len(table.rows) - len(done)}")
 
         def failed(item: tuple[Cell, int, int], error: str) -> None:
             cell, episode, seed = item

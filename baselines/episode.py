@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from baselines.hold import hold
 from baselines.trajectory import Trajectory
 from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.geometry import wrap_angle
@@ -245,6 +246,7 @@ def run_episode(
         limit = round(base.max_episode_s / base.dt)
     bar = progress(limit or 0) if progress is not None else None
     record(observation, info)
+    hold("first-step")
     terminated = truncated = stopped = False
     while not (terminated or truncated):
         if should_stop is not None and should_stop():

@@ -34,6 +34,7 @@ import numpy as np
 
 from baselines import figures
 from baselines.episode import EpisodeLog, pooled_stats, run_episode
+from baselines.hold import hold
 from baselines.planner import PlanningError, plan_trajectory
 from baselines.policies import ScriptedPolicy, load_policy
 from baselines.reference_policy import PAPER_STACK, StackConfig
@@ -387,14 +388,23 @@ def montecarlo_run(
         "started": started,
     }
     results: list[tuple[dict[str, Any], EpisodeLog | None]] = []
+
+    def keep(arriving: Iterable[tuple[dict[str, Any], EpisodeLog | None]]) -> None:
+        try:
+            for result in arriving:
+                results.append(result)
+                hold(f"result:{len(results)}")
+        finally:  # a progress bar ends its line now, before the interrupt's line
+            getattr(arriving, "close", lambda: None)()
+
     try:
         if workers > 1:
             context = multiprocessing.get_context("fork")
             with context.Pool(workers, _init_pool_worker, initargs) as pool:
-                results.extend(progress(pool.imap(_montecarlo_episode, seeds)))
+                keep(progress(pool.imap(_montecarlo_episode, seeds)))
         else:
             _init_worker(*initargs)
-            results.extend(_montecarlo_episode(s) for s in progress(seeds))
+            keep(progress(map(_montecarlo_episode, seeds)))
     except KeyboardInterrupt:  # keep what finished, marked as such, then stop as asked
         if results:
             summary = _montecarlo_summary(results, env, description, settings)

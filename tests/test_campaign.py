@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from hold_support import wait_for_hold
 
 from baselines import campaign, cli
 from baselines.campaign_table import Table, read_table
@@ -170,6 +171,8 @@ def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp
 
 
 def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path):
+    """Ctrl-C when the second row is written (the command holds there, `baselines.hold`):
+    exactly two whole rows stay, and the rerun runs the other four."""
     file = _write(
         tmp_path / "grid.toml",
         """
@@ -181,26 +184,29 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
     out = tmp_path / "out"
     command = [sys.executable, "-m", "baselines.cli", "campaign", str(file), "--out", str(out)]
     process = subprocess.Popen(
-        [*command, "--workers", "1"], stderr=subprocess.PIPE, text=True, cwd=ROOT
+        [*command, "--workers", "1"],
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "FF_GYM_HOLD": "result:2"},
     )
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and process.poll() is None:
-        if (out / "episodes.csv").exists() and len(read_table(out / "episodes.csv")) >= 2:
-            break
-        time.sleep(0.05)
-    process.send_signal(signal.SIGINT)
-    _, stderr = process.communicate(timeout=60)
+    try:
+        wait_for_hold(process, "result:2")
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
     assert process.returncode == 130, stderr
     assert "ff-gym campaign: interrupted" in stderr
     lines = (out / "episodes.csv").read_text().splitlines()
     interrupted = read_table(out / "episodes.csv")
-    assert 2 <= len(interrupted) < 6 and len(lines) == len(interrupted) + 1
+    assert len(interrupted) == 2 and len(lines) == 3
     assert all(row["worker"] and row["wall_s"] for row in interrupted)  # no torn row
     summary = campaign.run_campaign(campaign.load_campaign(file), out)
-    assert summary["already_done"] == len(interrupted)
-    assert summary["ran"] == 6 - len(interrupted)
+    assert summary["already_done"] == 2 and summary["ran"] == 4
     rows = read_table(out / "episodes.csv")
-    assert rows[: len(interrupted)] == interrupted
+    assert rows[:2] == interrupted
     assert len({campaign.row_key(row) for row in rows}) == len(rows) == 6
 
 

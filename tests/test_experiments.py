@@ -3,10 +3,15 @@
 
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hold_support import wait_for_hold
 
 import ff_gym
 from baselines import cli, experiments
@@ -237,6 +242,33 @@ def test_an_interrupted_monte_carlo_keeps_the_finished_episodes_marked_incomplet
     assert summary["incomplete"] is True and summary["episodes_requested"] == 6
     assert summary["episodes"] == 2 and len(summary["episodes_detail"]) == 2
     assert summary["success_rate"] == 1.0
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_of_evaluate_leaves_the_finished_episodes_marked_incomplete(tmp_path, workers):
+    """``ff-gym evaluate`` in its own process, Ctrl-C when the second episode is kept (the
+    command holds there, `baselines.hold`): exit 130 in one line, both episodes kept."""
+    command = [sys.executable, "-m", "baselines.cli", "evaluate", "--policy", "ppo-goal"]
+    command += ["--episodes", "6", "--workers", workers, "--out", str(tmp_path)]
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "FF_GYM_HOLD": "result:2"},
+    )
+    try:
+        wait_for_hold(process, "result:2")
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130 and "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == "ff-gym evaluate: interrupted"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["incomplete"] is True and summary["episodes_requested"] == 6
+    assert summary["episodes"] == 2 and len(summary["episodes_detail"]) == 2
 
 
 def test_compare_runs_each_policy_on_the_scenarios_evaluate_runs(tmp_path, capsys):

@@ -226,8 +226,7 @@ def test_a_crashed_log_is_readable_up_to_its_last_chunk(tmp_path, death):
     try:
         flushed = int(child.stdout.readline().split()[1])  # steps in flushed chunks
         if death == "kill":
-            assert child.stdout.readline().strip() == "writing"
-            time.sleep(0.05)
+            assert child.stdout.readline().strip() == "writing"  # chunks past the flush
             child.send_signal(signal.SIGKILL)
         assert child.wait(timeout=10) != 0
     finally:
@@ -300,9 +299,10 @@ def on_sigterm(signum, frame):
 
 
 def child(mode: str, path: str) -> None:
-    """Crash modes: write 100 steps, flush, report, write on in 1 KiB chunks, then die
-    (``exit``: os._exit(1) after 50 steps; ``kill``: wait for SIGKILL). ``sigterm``: write
-    until SIGTERM, close in ``finally``, report the steps written."""
+    """Crash modes: write 100 steps, flush, report, write on in 1 KiB chunks until the file
+    holds two more of them, then die (``exit``: os._exit(1); ``kill``: say "writing", write
+    on and wait for SIGKILL). ``sigterm``: write until SIGTERM, close in ``finally``, report
+    the steps written."""
     if mode == "sigterm":
         signal.signal(signal.SIGTERM, on_sigterm)
         log = McapLog(path)
@@ -326,13 +326,14 @@ def child(mode: str, path: str) -> None:
         write_step(log, channels, i)
     log.flush()
     print("flushed", 100, flush=True)
+    grown = Path(path).stat().st_size + 2 * 1024  # two chunks past the flush
     for i in range(100, 10_000):
         write_step(log, channels, i)
-        if i == 101 and mode == "kill":
+        if grown is not None and Path(path).stat().st_size >= grown:  # the writer thread's
+            if mode == "exit":
+                os._exit(1)
             print("writing", flush=True)
-        if i == 150 and mode == "exit":
-            time.sleep(0.05)  # the writer thread catches up with the queue
-            os._exit(1)
+            grown = None
         time.sleep(0.0005)
 
 
