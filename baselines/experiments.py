@@ -4,7 +4,7 @@ Each ``run_*`` function runs its scenario and writes to ``out`` its ``summary.js
 figures (PNG and PDF, `baselines.figures`, over the floor's heightmap where the run had
 one floor) and its time series (CSV, to re-plot from), and returns the summary (a
 JSON-ready dict) with the files under "figures" and "data". The summary is on disk before
-any figure is drawn. The CLI (`baselines.cli`) is a thin layer over these.
+any figure is drawn. The CLI (`baselines.commands.cli`) is a thin layer over these.
 
 Scenarios are seeded: the Monte Carlo's episode i resets the env with the i-th seed of
 ``montecarlo_seeds(episodes, seed)``, so any policy (`baselines.policies.load_policy`:
@@ -33,11 +33,11 @@ import gymnasium as gym
 import numpy as np
 
 from baselines import figures
-from baselines.episode import EpisodeLog, pooled_stats, run_episode
-from baselines.hold import hold
-from baselines.planner import PlanningError, plan_trajectory
+from baselines.control.planner import PlanningError, plan_trajectory
+from baselines.evaluation.episode import EpisodeLog, pooled_stats, run_episode
+from baselines.evaluation.hold import hold
 from baselines.policies import ScriptedPolicy, load_policy
-from baselines.reference_policy import PAPER_STACK, StackConfig
+from baselines.policies.reference import PAPER_STACK, StackConfig
 from ff_gym.floor import Heightmap
 from ff_gym.geometry import world_to_body
 from ff_gym.simulated_plant import FLOORS

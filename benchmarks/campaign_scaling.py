@@ -7,7 +7,7 @@ Monte Carlo seed 0, ``--episodes`` episodes each. In one run, on this machine:
   of that many processes, each with its env and policy; evaluate runs one worker in its
   own process instead, here a pool of one too, so that no measurement inherits what an
   earlier one built), without the files evaluate writes afterwards;
-- ``ray``: `baselines.campaign.run_campaign` on a local Ray instance of that many CPUs,
+- ``ray``: `baselines.campaigns.campaign.run_campaign` on a local Ray instance of that many CPUs,
   its workers started (and the episode code imported) beforehand; the time from the first
   task's submission to the last result (``tasks_wall_s``), rows written as they arrive.
 
@@ -33,8 +33,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from baselines import campaign, experiments
-from baselines.campaign_table import csv_line, read_table
+from baselines import experiments
+from baselines.campaigns import campaign
+from baselines.campaigns.table import csv_line, read_table
 
 POLICIES = ("reference", "ppo-goal")
 WORKERS = (1, 2)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.cli import main as ff_gym
+from baselines.commands.cli import main as ff_gym
 from ff_gym.floor import Heightmap, load_floor_map, planar_heightmap
 from ff_gym.params import PlatformParams, load_platform
 from ff_gym.simulated_plant import resolve_floor

@@ -5,7 +5,7 @@ wheel torque, flat floor, every imperfection off) for 60 s: the plant as it ship
 exact step of `ff_gym.rigid_body` in pymunk's position callback) and the same body moved by
 pymunk's own integrator (the world-frame force and torque handed to pymunk each step). Each is
 held against eq. 3 integrated by RK4 with 2 substeps per physics step (its own error is
-below 1e-10 m here, see tests/test_physics.py). Step times are the best of R interleaved
+below 1e-10 m here, see tests/ff_gym/test_physics.py). Step times are the best of R interleaved
 runs. Prints one JSON object.
 
     python benchmarks/integration_accuracy.py [--seeds 5] [--repeats 5]

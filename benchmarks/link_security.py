@@ -1,7 +1,7 @@
 """Timing of the hardware env's 100 Hz loop against the emulator, with and without TLS.
 
 For each mode (``plain``: tcp, security off; ``tls``: mutual TLS with the router's access
-control, TEST certificates from `hardware.security.make_test_certificates`), starts the
+control, TEST certificates from `hardware.link.security.make_test_certificates`), starts the
 emulator as the router on a free loopback port, resets the env as the controller identity
 and steps it ``--steps`` times with every valve commanded open on even valve slots and
 closed on odd ones. Prints one JSON object: per mode, the p50, p99 and max of
@@ -25,7 +25,7 @@ import numpy as np
 
 from hardware.deploy import free_port
 from hardware.env import HardwareFloatingPlatformEnv
-from hardware.security import make_test_certificates
+from hardware.link.security import make_test_certificates
 
 START = (0.15, 0.1, 0.0)
 

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from baselines import experiments
-from baselines.reference_policy import PAPER_STACK, StackConfig
-from baselines.report import lookup, replace_results, table
+from baselines.evaluation.report import lookup, replace_results, table
+from baselines.policies.reference import PAPER_STACK, StackConfig
 from ff_gym.params import PlatformParams, load_platform
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.planner import PlannerSettings, PlanningError, TrajectoryPlanner
+from baselines.control.planner import PlannerSettings, PlanningError, TrajectoryPlanner
 from ff_gym.params import PlatformParams, load_platform
 from ff_gym.tasks import GoalPoseTask
 

@@ -8,7 +8,7 @@ per policy, the end (success, safety stop), and the p50, p99 and max of the poli
 compute time per step, of ``info["loop"]["jitter_s"]`` (wake minus deadline) and of
 ``info["loop"]["measurement_age_s"]``, in milliseconds. Run it with nothing else running:
 the tests' runs of the same controllers use looser bounds because the suite shares the
-machine (tests/link_support.py).
+machine (tests/support/link_support.py).
 
 Run: ``python benchmarks/realtime_loop.py [--policies reference reference:mpc ppo-goal]``
 (about 1 min).

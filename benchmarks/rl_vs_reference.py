@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from baselines.evaluation.report import cell, lookup, replace_results
 from baselines.experiments import run_montecarlo
+from baselines.learning.rl import training_lineage, training_totals
 from baselines.policies import SHIPPED_AGENTS
-from baselines.report import cell, lookup, replace_results
-from baselines.rl import training_lineage, training_totals
 
 ROOT = Path(__file__).resolve().parents[1]
 COLUMNS = (

@@ -43,10 +43,10 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.cli import main as ff_gym
-from baselines.episode import run_episode
+from baselines.commands.cli import main as ff_gym
+from baselines.evaluation.episode import run_episode
 from baselines.policies import load_policy
-from baselines.reference_policy import PAPER_STACK, StackConfig
+from baselines.policies.reference import PAPER_STACK, StackConfig
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.params import PlatformParams, load_platform
 from ff_gym.physics import PhysicsOptions

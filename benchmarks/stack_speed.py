@@ -27,9 +27,9 @@ import gymnasium as gym
 import numpy as np
 
 import ff_gym  # noqa: F401  (registers the envs)
-from baselines.planner import PlannerSettings, cached_planner
+from baselines.control.planner import PlannerSettings, cached_planner
+from baselines.control.tvlqr import TVLQRFollower
 from baselines.policies import load_policy
-from baselines.tvlqr import TVLQRFollower
 from ff_gym.params import load_platform
 from ff_gym.tasks import GoalPoseTask
 

@@ -11,7 +11,7 @@ A pre-run checklist is printed first, then a progress line at least every
 limit (``--max-seconds``, default the task's), an error, or SIGINT / SIGTERM: the valves
 close at once, the episode ends at the next step (before the first step, the run stops
 where it is). In every case ``--out`` receives ``summary.json`` (``end_reason``; the
-metrics of `baselines.episode.EpisodeLog.summary` once an episode ran; ``signal``,
+metrics of `baselines.evaluation.episode.EpisodeLog.summary` once an episode ran; ``signal``,
 ``safety_stop`` or ``error`` when one ended it); once the platform is connected also the
 complete MCAP log, and once the policy is loaded ``trace.npz`` (each step's observation
 and action). Exit status: 0 when the episode ended by success or its time limit, 128 +
@@ -257,8 +257,8 @@ def run_deploy(
     }
     recorder: RecordingPolicy | None = None
     try:
-        from baselines.cli import stack_config
-        from baselines.episode import run_episode
+        from baselines.commands.cli import stack_config
+        from baselines.evaluation.episode import run_episode
         from baselines.policies import load_policy
 
         with contextlib.ExitStack() as stack:

@@ -46,9 +46,9 @@ from ff_gym.params import load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import PlantStep
 from ff_gym.simulated_plant import SimulatedPlant
-from hardware import messages
-from hardware.config import LinkConfig, load_link_config, port_number
-from hardware.link import Received, open_link
+from hardware.link import messages
+from hardware.link.config import LinkConfig, load_link_config, port_number
+from hardware.link.rmw_zenoh import Received, open_link
 from hardware.valve_driver import ValveDriver
 
 

@@ -31,7 +31,7 @@ from typing import Any
 
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.params import PlatformParams
-from hardware.config import LinkConfig, load_link_config
+from hardware.link.config import LinkConfig, load_link_config
 from hardware.plant import LinkPlant, LinkPlantOptions, SafetyStopError
 
 __all__ = ["HardwareFloatingPlatformEnv", "SafetyStopError"]

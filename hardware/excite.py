@@ -1,11 +1,11 @@
-"""``ff-gym excite``: the identification maneuver (`baselines.excitation`), logged to MCAP.
+"""``ff-gym excite``: the identification maneuver (`baselines.policies.excitation`), logged to MCAP.
 
 ``--target emulator`` or ``--target CONFIG`` (a lab's link TOML) runs it as ``ff-gym deploy``
 runs a policy (`hardware.deploy.run_deploy`): on the hardware env with the deadman, the
 geofence, the speed limit, the propellant budget and every other safety bound active, the
 task ``hold`` (no success ends it), for ``--duration-s``. ``--target sim`` runs the same
 policy on the simulated plant, faster than real time, and writes the same log format
-(`hardware.flight_log.FlightLogWriter`), stamps starting at 0 ns (a seed gives the same file).
+(`hardware.logs.flight_log.FlightLogWriter`), stamps starting at 0 ns (a seed gives the same file).
 
 ``--survey X Y`` sweeps an X by Y m rectangle around ``--start`` instead of the 1 m square
 (logs for the floor's heightmap; its corners must lie on the floor).
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.excitation import ExcitationPolicy, ExcitationSettings
+from baselines.policies.excitation import ExcitationPolicy, ExcitationSettings
 from ff_gym.params import load_platform
 
 DEFAULT_DURATION_S = 600.0
@@ -34,7 +34,7 @@ DEFAULT_DURATION_S = 600.0
 
 def run_excite(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     """Run the maneuver on ``args.target``; (summary, exit status)."""
-    from hardware.cli import check_poses
+    from hardware.commands import check_poses
 
     args.goal = args.start
     check_poses(args)
@@ -75,8 +75,8 @@ def _excite_sim(args: argparse.Namespace, settings: ExcitationSettings) -> dict[
     from ff_gym.env import FloatingPlatformEnv
     from ff_gym.physics import PhysicsOptions
     from ff_gym.simulated_plant import SimulatedPlant
-    from hardware.config import load_link_config
-    from hardware.flight_log import FlightLogWriter, RecordingPlant
+    from hardware.link.config import load_link_config
+    from hardware.logs.flight_log import FlightLogWriter, RecordingPlant
 
     truth = load_platform(args.platform)
     model = load_platform(args.model)
@@ -192,7 +192,7 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
 def print_result(summary: dict[str, Any], status: int, out: Path) -> None:
     """The summary on stdout; a failed run's one line (`hardware.deploy.exit_line`) on
     stderr and its exit status."""
-    from baselines.cli import print_json
+    from baselines.commands.cli import print_json
     from hardware.deploy import exit_line
 
     print_json(summary)

@@ -59,11 +59,11 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.geometry import wrap_angle
 from ff_gym.params import PlatformParams
 from ff_gym.plant import PlantStep, StartSpec, State
-from hardware import messages
-from hardware.clock import StampClock
-from hardware.config import LinkConfig
-from hardware.link import Received, open_link
-from hardware.mcap_log import McapLog
+from hardware.link import messages
+from hardware.link.clock import StampClock
+from hardware.link.config import LinkConfig
+from hardware.link.rmw_zenoh import Received, open_link
+from hardware.logs.mcap_log import McapLog
 
 SEMANTIC_DROPS = ("non_finite", "unverified_stamp", "future_stamp", "old_stamp")
 Measurement = tuple[float, float, float, float]
@@ -78,7 +78,7 @@ class _Latest:
 
     A sample is dropped (counted by reason) when a value is not finite, its stamp lies
     ahead of the sender's clock by more than ``max_future_s`` or too far behind it to be
-    vouched for (`hardware.clock.StampClock`), or it is stamped no later than the newest
+    vouched for (`hardware.link.clock.StampClock`), or it is stamped no later than the newest
     (ordered anew after a clock step). An accepted sample was taken, on this process's monotonic
     clock, at its arrival minus the excess latency it arrived with: its age needs no
     agreement between the clocks, and no clock step moves it.

@@ -10,7 +10,7 @@ link callbacks and stepped once per physics step:
   or a deadman trip closes every valve at once.
 - **Old commands are dropped** (and counted): one stamped no later than the newest
   accepted command, and one whose excess latency against the sender's clock
-  (`hardware.clock.StampClock`: the time it waited in queues beyond the fastest command's)
+  (`hardware.link.clock.StampClock`: the time it waited in queues beyond the fastest command's)
   exceeds ``max_command_age_s`` or cannot be vouched for (a backlog released after a
   stall). A late command still closes what it closes; it opens nothing and does not feed
   the deadman.
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from hardware.clock import StampClock
+from hardware.link.clock import StampClock
 
 
 @dataclass

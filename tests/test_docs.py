@@ -15,9 +15,9 @@ import pytest
 
 pytest.importorskip("rosbags")
 
-from hardware import messages
-from hardware.config import load_link_config
-from hardware.mcap_log import TIMING_SCHEMA, TIMING_TOPIC
+from hardware.link import messages
+from hardware.link.config import load_link_config
+from hardware.logs.mcap_log import TIMING_SCHEMA, TIMING_TOPIC
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "hardware" / "foxglove" / "ff_gym_layout.json"
@@ -154,7 +154,7 @@ def test_layout_message_paths_read_values_from_a_log(layout: dict, tmp_path: Pat
     decoder = pytest.importorskip("mcap_ros2.decoder")
     from mcap.reader import make_reader
 
-    from hardware.mcap_log import McapLog
+    from hardware.logs.mcap_log import McapLog
 
     topics = load_link_config().topics
     codec = messages.default_codec()

@@ -8,12 +8,12 @@ import socket
 
 import pytest
 
-from baselines.cli import main
-from baselines.rl import TrainConfig
+from baselines.commands.cli import main
+from baselines.learning.rl import TrainConfig
 from ff_gym.params import ParameterError
-from hardware.config import load_link_config
 from hardware.deploy import free_port
-from hardware.link import LinkError, open_link
+from hardware.link.config import load_link_config
+from hardware.link.rmw_zenoh import LinkError, open_link
 
 
 def one_line_error(capsys, argv: list[str]) -> tuple[int, str]:

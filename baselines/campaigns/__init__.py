@@ -1,0 +1,2 @@
+"""Campaigns: grids of policies, levels, floors and platforms (and training sweeps) run as Ray
+tasks, their episode table and their report."""

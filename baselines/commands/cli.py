@@ -1,0 +1,542 @@
+"""The ``ff-gym`` command: the paper's experiments from the shell.
+
+Subcommands here: ``demo``, ``stabilize``, ``montecarlo``, ``line``, ``train``,
+``evaluate``, ``compare``. Each writes ``summary.json`` (and figures, PNG and PDF, and
+their time series, CSV) to ``--out`` and prints the summary's headline numbers; each
+takes ``--platform FILE`` (a platform TOML), and each simulation command ``--floor
+random|flat|PATH`` (a measured map, with ``--floor-spacing``).
+Other packages add subcommands through the ``ff_gym.commands`` entry-point group: each
+entry point is a function ``register(subparsers)`` that adds its parser and sets
+``func`` (the hardware package adds ``emulate`` and ``deploy`` this way, so this module
+never imports it and a user without the hardware extra keeps every simulation command).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from collections.abc import Iterable, Sequence
+from importlib.metadata import entry_points, version
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from baselines import experiments
+from baselines.control.followers import FOLLOWERS
+from baselines.learning.rl import BACKENDS, TrainConfig
+from baselines.policies.reference import MODULATIONS, StackConfig
+from ff_gym.arguments import (
+    add_floor_arguments,
+    floor_spec,
+    out_dir,
+    platform_file,
+    positive_float,
+    positive_int,
+    seed_int,
+)
+
+HEADLINE_SKIP = ("episodes_detail",)
+COMPARED_POLICIES = ("reference", "reference:mpc", "ppo-goal")  # compare's default
+PLUGIN_GROUP = "ff_gym.commands"
+
+
+def _episodes_progress(total: int, description: str):
+    def wrap(iterable: Iterable) -> Iterable:
+        return tqdm(iterable, total=total, desc=description, unit="episode", file=sys.stderr)
+
+    return wrap
+
+
+def _steps_progress(description: str):
+    def bar(total: int) -> tqdm:
+        return tqdm(total=total or None, desc=description, unit="step", file=sys.stderr)
+
+    return bar
+
+
+def print_json(value: Any) -> None:
+    """`value` as strict JSON on stdout (NaN and infinities as null): stdout carries only
+    the summary, so ``ff-gym ... | jq`` works; everything else goes to stderr."""
+    print(json.dumps(experiments.strict_json(value), indent=2, default=str), flush=True)
+
+
+def _print_summary(summary: dict[str, Any], out: Path) -> None:
+    print_json({k: v for k, v in summary.items() if k not in HEADLINE_SKIP})
+    print(f"summary.json (and any figures) written to {out}/", file=sys.stderr)
+
+
+def stack_config(args: argparse.Namespace) -> StackConfig:
+    """The reference stack from --follower, --disturbance-feedforward, --modulation and
+    --floor-feedforward."""
+    feedforward = {"auto": None, "on": True, "off": False}[args.disturbance_feedforward]
+    modulation = None if args.modulation == "auto" else args.modulation
+    return StackConfig(args.follower, feedforward, modulation, args.floor_feedforward)
+
+
+def _stack(args: argparse.Namespace) -> dict[str, Any]:
+    """`stack_config`, --thrust-spread, --platform and `floor_spec`, as keyword arguments
+    of the experiments."""
+    return {
+        "stack": stack_config(args),
+        "thrust_spread": args.thrust_spread,
+        "platform": args.platform,
+        "floor": floor_spec(args),
+    }
+
+
+def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
+    """--follower, --disturbance-feedforward, --modulation, --floor-feedforward
+    (`stack_config`) and, unless told not to, --thrust-spread (a simulation option)."""
+    command.add_argument(
+        "--follower",
+        choices=tuple(FOLLOWERS),
+        default="tvlqr",
+        help="; ".join(f"{name}: {entry.description}" for name, entry in FOLLOWERS.items()),
+    )
+    command.add_argument(
+        "--disturbance-feedforward",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="cancel the estimated floor/valve disturbance (auto: the follower's default, "
+        + ", ".join(
+            f"{'on' if entry.disturbance_feedforward else 'off'} for {name}"
+            for name, entry in FOLLOWERS.items()
+        )
+        + ")",
+    )
+    command.add_argument(
+        "--modulation",
+        choices=("auto", *MODULATIONS),
+        default="auto",
+        help="valve: per-valve Sigma-Delta (paper); wrench: valves chosen jointly "
+        "(auto: the follower's default, "
+        + ", ".join(f"{entry.modulation} for {name}" for name, entry in FOLLOWERS.items())
+        + ")",
+    )
+    command.add_argument(
+        "--floor-feedforward",
+        action="store_true",
+        help="cancel the platform file's floor tilt (floor.tilt, e.g. identified) as a known "
+        "force; the disturbance feed-forward's estimate supersedes it",
+    )
+    if not thrust_spread:
+        return
+    command.add_argument(
+        "--thrust-spread",
+        action="store_true",
+        help="draw each valve's thrust per episode with the platform's spread (0.7 N)",
+    )
+
+
+def _demo(args: argparse.Namespace) -> None:
+    summary = experiments.run_demo(
+        args.seed, args.out, progress=_steps_progress("demo"), **_stack(args)
+    )
+    _print_summary(summary, args.out)
+
+
+def _stabilize(args: argparse.Namespace) -> None:
+    summary = experiments.run_stabilize(
+        args.out, args.seed, progress=_steps_progress("stabilize"), **_stack(args)
+    )
+    _print_summary(summary, args.out)
+
+
+def _montecarlo(args: argparse.Namespace) -> None:
+    summary = experiments.run_montecarlo(
+        args.episodes,
+        args.seed,
+        args.out,
+        workers=args.workers,
+        progress=_episodes_progress(args.episodes, "Monte Carlo"),
+        **_stack(args),
+    )
+    _print_summary(summary, args.out)
+
+
+def _line(args: argparse.Namespace) -> None:
+    summary = experiments.run_line(
+        args.out, args.seed, progress=_steps_progress("line"), **_stack(args)
+    )
+    _print_summary(summary, args.out)
+    print(experiments.on_time_table(summary), file=sys.stderr)
+
+
+def _train(args: argparse.Namespace) -> None:
+    from baselines.learning.rl import train
+
+    try:
+        config = TrainConfig(
+            algo=args.algo,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            level=args.level,
+            envs=args.envs or 0,
+            eval_every_steps=args.eval_every,
+            learning_rate=args.learning_rate,
+            gamma=args.gamma,
+            reward_weights=dict(args.reward_weight),
+            success_thresholds=dict(args.success_threshold),
+            init_from=str(args.init_from) if args.init_from else None,
+            max_wall_s=args.max_minutes * 60.0 if args.max_minutes is not None else None,
+            speed_limit_m_s=args.speed_limit,
+            platform=None if args.platform is None else str(args.platform),
+            backend=args.backend,
+            n_steps=args.n_steps,
+            batch_size=args.batch_size,
+            n_epochs=args.n_epochs,
+            history=args.history,
+            processes=args.processes,
+        )
+    except ValueError as error:
+        raise SystemExit(f"ff-gym train: {error}") from None
+    summary = train(config, args.out)
+    print_json(summary)
+    print(f"model, normalization, config and logs written to {args.out}/", file=sys.stderr)
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    try:
+        summary = experiments.run_montecarlo(
+            args.episodes,
+            args.seed,
+            args.out,
+            workers=args.workers,
+            progress=_episodes_progress(args.episodes, "evaluate"),
+            level=args.level,
+            policy=args.policy,
+            **_stack(args),
+        )
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"ff-gym evaluate: {error}") from None
+    _print_summary(summary, args.out)
+
+
+def _compare(args: argparse.Namespace) -> None:
+    def progress(label: str):
+        return _episodes_progress(args.episodes, label)
+
+    try:
+        summary = experiments.run_compare(
+            args.policies,
+            args.episodes,
+            args.seed,
+            args.out,
+            floor=floor_spec(args),
+            level=args.level,
+            workers=args.workers,
+            progress=progress,
+            platform=args.platform,
+        )
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"ff-gym compare: {error}") from None
+    _print_summary(summary, args.out)
+
+
+def name_value(text: str) -> tuple[str, float]:
+    """argparse type: ``NAME=VALUE`` with a float value."""
+    name, separator, value = text.partition("=")
+    if not separator or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
+
+
+MAX_EPISODES = 1_000_000  # about a week of Monte Carlo on two cores
+
+
+def episode_count(text: str) -> int:
+    """argparse type: an episode count in [1, MAX_EPISODES]."""
+    value = positive_int(text)
+    if value > MAX_EPISODES:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {MAX_EPISODES:,} (split a larger study into runs), got {value}"
+        )
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ff-gym",
+        description="Floating-platform experiments with the paper's stack. Each command "
+        "prints its summary as JSON on stdout (progress and notes on stderr).",
+        formatter_class=DefaultsHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version('ff-gym')}")
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of an error, not one line"
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    _defaults_in_help(commands)
+
+    def add(name: str, help_text: str, func, default_out: str, simulation: bool = True):
+        """A subcommand with --out, --seed, --platform and, for a simulation command, the
+        floor and reference-stack options."""
+        command = commands.add_parser(name, help=help_text, description=help_text)
+        command.add_argument(
+            "--out", type=out_dir, default=Path("out") / default_out, help="output folder"
+        )
+        command.add_argument(
+            "--seed", type=seed_int, default=0, help="seed of the scenarios (and the floor draws)"
+        )
+        command.add_argument(
+            "--platform",
+            type=platform_file,
+            default=None,
+            metavar="FILE",
+            help="a platform TOML file (default: REACSA, ff_gym/platforms/reacsa.toml)",
+        )
+        if simulation:
+            add_floor_arguments(command)
+            add_stack_arguments(command)
+        command.set_defaults(func=func, parser=command)
+        return command
+
+    add("demo", "plan and follow one random start; the paper's figures", _demo, "demo")
+    add(
+        "stabilize",
+        "the paper's impulse, controlled and uncontrolled (the paper's floor: random)",
+        _stabilize,
+        "stabilize",
+    )
+    montecarlo = add(
+        "montecarlo", "the paper's Monte Carlo of random starts", _montecarlo, "montecarlo"
+    )
+    montecarlo.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
+    montecarlo.add_argument(
+        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
+    )
+    add("line", "the 2.2 m straight line with a 180 deg turn (table III)", _line, "line")
+    training = add("train", "train a PPO or SAC agent (needs the rl extra)", _train, "train", False)
+    training.add_argument(
+        "--algo", choices=("ppo", "sac"), default="ppo", help="stable-baselines3 algorithm"
+    )
+    training.add_argument(
+        "--timesteps",
+        type=positive_int,
+        default=1_000_000,
+        help="decisions to train for (10 per simulated second per env)",
+    )
+    training.add_argument(
+        "--level",
+        type=int,
+        choices=(0, 1, 2, 3),
+        default=0,
+        help="domain randomization (ff_gym.wrappers.DomainRandomization): 0 nominal; 1 valve "
+        "thrust spread and sensor noise; 2 also mass and inertia; 3 also a failed valve",
+    )
+    training.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="pymunk",
+        help="pymunk: one env per process; vector: the batched simulator in this process",
+    )
+    training.add_argument(
+        "--envs",
+        type=positive_int,
+        default=None,
+        help="envs stepped at once (default: CPU count with pymunk, 256 with vector)",
+    )
+    training.add_argument("--n-steps", type=positive_int, default=None, help="PPO rollout per env")
+    training.add_argument("--batch-size", type=positive_int, default=None, help="minibatch size")
+    training.add_argument("--n-epochs", type=positive_int, default=None, help="PPO epochs")
+    training.add_argument(
+        "--eval-every",
+        type=positive_int,
+        default=50_000,
+        help="decisions between evaluations on the pymunk env",
+    )
+    training.add_argument(
+        "--learning-rate",
+        type=positive_float,
+        default=TrainConfig.learning_rate,
+        help="the optimizer's learning rate",
+    )
+    training.add_argument(
+        "--gamma", type=float, default=TrainConfig.gamma, help="discount per 0.1 s decision"
+    )
+    training.add_argument(
+        "--reward-weight",
+        type=name_value,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a RewardWeights field, e.g. propellant_per_valve_s=0.3 (repeatable)",
+    )
+    training.add_argument(
+        "--success-threshold",
+        type=name_value,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a SuccessThresholds field while training, e.g. position_m=0.035 "
+        "(repeatable; evaluation keeps the paper's set)",
+    )
+    training.add_argument(
+        "--init-from", type=Path, default=None, help="continue training this saved agent DIR"
+    )
+    training.add_argument(
+        "--max-minutes",
+        type=float,
+        default=None,
+        help="wall-time budget: stop early (and save) once the run has taken this long",
+    )
+    training.add_argument(
+        "--speed-limit",
+        type=float,
+        default=None,
+        metavar="M_PER_S",
+        help="shield the valves: none may push the estimated speed past this (m/s)",
+    )
+    training.add_argument(
+        "--history",
+        type=int,
+        default=0,
+        metavar="DECISIONS",
+        help="past decisions (observations and commands) the agent sees besides the current "
+        "one; a continued agent needs its own (default 0)",
+    )
+    training.add_argument(
+        "--processes",
+        type=positive_int,
+        default=1,
+        help="PPO on the vector backend: split the envs over this many processes, "
+        "gradients averaged every minibatch (default 1)",
+    )
+    evaluate = add(
+        "evaluate",
+        "a policy (the reference stack or a saved agent) on the Monte Carlo scenarios",
+        _evaluate,
+        "evaluate",
+    )
+    evaluate.add_argument(
+        "--policy",
+        default="reference",
+        help="'reference', 'reference:FOLLOWER', a shipped agent's name (e.g. ppo-goal) or "
+        "an agent DIR",
+    )
+    evaluate.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
+    evaluate.add_argument(
+        "--level",
+        type=int,
+        choices=(0, 1, 2, 3),
+        default=None,
+        help="domain randomization level (default: an agent's training level; 0)",
+    )
+    evaluate.add_argument(
+        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
+    )
+    compare = add(
+        "compare",
+        "several policies on the same Monte Carlo scenarios, side by side (a figure and a "
+        "CSV of every episode; each policy's evaluation in its own folder)",
+        _compare,
+        "compare",
+        simulation=False,
+    )
+    add_floor_arguments(compare)
+    compare.add_argument(
+        "--policies",
+        nargs="+",
+        default=list(COMPARED_POLICIES),
+        metavar="POLICY",
+        help="policies as evaluate's --policy names them: 'reference', 'reference:FOLLOWER', "
+        "a shipped agent, an agent DIR (default: " + " ".join(COMPARED_POLICIES) + ")",
+    )
+    compare.add_argument("--episodes", type=episode_count, default=100, help="episodes per policy")
+    compare.add_argument(
+        "--level",
+        type=int,
+        choices=(0, 1, 2, 3),
+        default=0,
+        help="domain randomization level, the same for every policy",
+    )
+    compare.add_argument(
+        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
+    )
+    for plugin in entry_points(group=PLUGIN_GROUP):
+        try:
+            plugin.load()(commands)
+        except Exception as error:  # a broken plugin must not take the simulation commands
+            print(
+                f"ff-gym: subcommands of {plugin.name!r} ({plugin.value}) are unavailable: "
+                f"{type(error).__name__}: {error}",
+                file=sys.stderr,
+            )
+    return parser
+
+
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help with each option's default, unless it has none or its text already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        no_default = action.default is None or action.default is False
+        if no_default or action.default == argparse.SUPPRESS or "default" in text:
+            return text
+        if action.option_strings and action.nargs != 0:
+            return f"{text} (default: %(default)s)".lstrip()
+        return text
+
+
+EXAMPLES = {  # each simulation subcommand's example, shown at the end of its --help
+    "demo": "ff-gym demo --seed 3 --floor flat --out out/demo",
+    "stabilize": "ff-gym stabilize --out out/stabilize",
+    "montecarlo": "ff-gym montecarlo --episodes 100 --seed 0 --out out/montecarlo",
+    "line": "ff-gym line --follower mpc --out out/line",
+    "train": "ff-gym train --backend vector --envs 512 --timesteps 3000000 --out out/ppo",
+    "evaluate": "ff-gym evaluate --policy ppo-goal --episodes 100 --seed 777 --floor-seed 4242",
+    "compare": "ff-gym compare --policies reference reference:mpc ppo-goal --episodes 20",
+}
+
+
+def _defaults_in_help(commands: Any) -> None:
+    """Every subcommand's ``--help`` shows each option's default (plugins' too), a
+    description (its one-line help unless it has its own) and its example (`EXAMPLES`, or
+    the plugin's ``epilog``)."""
+    add_parser = commands.add_parser
+
+    def add_with_defaults(name: str, *args: Any, **kwargs: Any) -> argparse.ArgumentParser:
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        kwargs.setdefault("description", kwargs.get("help"))
+        if name in EXAMPLES:
+            kwargs.setdefault("epilog", f"example: {EXAMPLES[name]}")
+        return add_parser(name, *args, **kwargs)
+
+    commands.add_parser = add_with_defaults
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Run a subcommand. An error a user can cause ends in one line on stderr naming it
+    (exit 1; argparse's usage errors exit 2), Ctrl-C in one line (exit 130); ``--debug``
+    shows the traceback instead."""
+    args = build_parser().parse_args(argv)
+    formatwarning = warnings.formatwarning
+    if not args.debug:  # a warning is one line too: "ff-gym CMD: warning: ..."
+        warnings.formatwarning = lambda message, *_: f"ff-gym {args.command}: warning: {message}\n"
+    try:
+        args.func(args)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"ff-gym {args.command}: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
+    except Exception as error:
+        if args.debug:
+            raise
+        print(
+            f"ff-gym {args.command}: {type(error).__name__}: {error} (--debug shows where)",
+            file=sys.stderr,
+        )
+        raise SystemExit(1) from None
+    finally:
+        warnings.formatwarning = formatwarning  # main() may run again in this process
+
+
+if __name__ == "__main__":
+    main()

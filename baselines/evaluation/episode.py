@@ -1,0 +1,317 @@
+"""One episode of any policy (`baselines.policies.Policy`) in the env, recorded, and one
+metrics record of it (`EpisodeLog.summary`) for every policy."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from baselines.control.trajectory import Trajectory
+from baselines.evaluation.hold import hold
+from ff_gym.env import MEASUREMENT_SIZE
+from ff_gym.geometry import wrap_angle
+from ff_gym.model import STATE_DIM
+
+if TYPE_CHECKING:
+    from baselines.policies import Policy
+
+
+@dataclass
+class EpisodeLog:
+    """Time series of one episode at the env rate (arrays of length T = steps + 1).
+
+    ``times_s`` (T,); ``states`` (T, 7) true state (yaw unwrapped); ``measurements``
+    (T, 4) what the sensors gave; ``estimates`` (T, 7) the policy's estimate (NaN when the
+    policy has none); ``references`` (T, 7) the plan's state at each time (NaN without
+    a plan); ``valves`` (T, n) bool, the valve command held at each step (row t: during
+    the step that starts at times_s[t]; the last row repeats the one before);
+    ``wheel_torque_nm`` (T,) motor torque applied; ``valve_open_time_s`` (n,) and
+    ``valve_impulse_n_s`` (n,) totals; ``trajectory`` the plan (None without one);
+    ``plan_time_s`` wall time of planning; ``time_to_success_s`` when a goal task ended
+    in success (NaN otherwise); ``terminated``, ``truncated``, ``off_floor``;
+    ``end_reason`` (`END_REASONS`); ``final_errors`` the env's position (m) and absolute
+    yaw (rad) errors from its reference at the end; ``wall_s`` the episode's wall time;
+    ``nominal_thrust_n`` and ``rated_wheel_speed_rad_s`` of the platform; ``policy`` the
+    policy's ``describe()``; ``stats`` its ``episode_stats()`` (name -> stats with
+    ``summary()``).
+    """
+
+    times_s: np.ndarray
+    states: np.ndarray
+    measurements: np.ndarray
+    estimates: np.ndarray
+    references: np.ndarray
+    valves: np.ndarray
+    wheel_torque_nm: np.ndarray
+    valve_open_time_s: np.ndarray
+    valve_impulse_n_s: np.ndarray
+    trajectory: Trajectory | None
+    plan_time_s: float
+    time_to_success_s: float
+    terminated: bool
+    truncated: bool
+    off_floor: bool
+    wall_s: float
+    nominal_thrust_n: float
+    rated_wheel_speed_rad_s: float
+    end_reason: str
+    final_errors: tuple[float, float]
+    policy: dict[str, Any] = dataclasses.field(default_factory=dict)
+    stats: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def write_csv(self, path: Path) -> Path:
+        """The time series as CSV (one row per env step, a header naming each column with
+        its unit: true state, measurement, estimate, reference, valves 0/1, wheel torque),
+        written atomically, to re-plot from."""
+        state = ("x_m", "y_m", "yaw_rad", "vx_m_s", "vy_m_s", "yaw_rate_rad_s", "wheel_rad_s")
+        measured = ("x_m", "y_m", "yaw_rad", "wheel_rad_s")
+        columns = [
+            "time_s",
+            *(f"true_{name}" for name in state),
+            *(f"measured_{name}" for name in measured),
+            *(f"estimated_{name}" for name in state),
+            *(f"reference_{name}" for name in state),
+            *(f"valve_{i}" for i in range(self.valves.shape[1])),
+            "wheel_torque_nm",
+        ]
+        table = np.column_stack(
+            (
+                self.times_s,
+                self.states,
+                self.measurements,
+                self.estimates,
+                self.references,
+                self.valves.astype(float),
+                self.wheel_torque_nm,
+            )
+        )
+        partial = path.with_suffix(".csv.partial")
+        np.savetxt(partial, table, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
+        os.replace(partial, path)
+        return path
+
+    def thinned(self, every: int) -> EpisodeLog:
+        """A copy keeping every `every`-th sample (and the last): for figures of many runs."""
+        keep = np.unique(np.append(np.arange(0, len(self.times_s), every), len(self.times_s) - 1))
+        series = ("times_s", "states", "measurements", "estimates", "references", "valves")
+        thinned = {name: getattr(self, name)[keep] for name in series}
+        return dataclasses.replace(self, wheel_torque_nm=self.wheel_torque_nm[keep], **thinned)
+
+    def tracking_errors(self) -> tuple[float, float]:
+        """Mean position (m) and yaw (rad) error of the true state against the plan, over
+        the plan's duration (NaN without a plan)."""
+        if self.trajectory is None:
+            return math.nan, math.nan
+        during = self.times_s <= self.trajectory.duration_s
+        position = np.hypot(*(self.states[during, :2] - self.references[during, :2]).T)
+        yaw = np.abs(wrap_angle(self.states[during, 2] - self.references[during, 2]))
+        return float(np.mean(position)), float(np.mean(yaw))
+
+    def planned_valve_on_time_s(self) -> np.ndarray | None:
+        """The plan's on-time per valve over the episode's span (a goal episode ends at
+        success, often before the plan's last seconds); None without a plan."""
+        if self.trajectory is None:
+            return None
+        return self.trajectory.valve_on_time_s(self.nominal_thrust_n, float(self.times_s[-1]))
+
+    def propellant_ratio(self) -> float:
+        """Valve open time followed over planned in the same span (sum over valves); NaN
+        without a plan."""
+        planned_per_valve = self.planned_valve_on_time_s()
+        if planned_per_valve is None:
+            return math.nan
+        planned = float(np.sum(planned_per_valve))
+        return float(np.sum(self.valve_open_time_s)) / planned if planned > 0 else math.inf
+
+    def hold_errors(self, last_s: float) -> tuple[float, float]:
+        """Largest distance (m) and yaw error (rad) from the final reference over the
+        last `last_s` seconds."""
+        window = self.times_s >= self.times_s[-1] - last_s
+        goal = self.references[-1] if np.all(np.isfinite(self.references[-1])) else None
+        target = goal if goal is not None else np.zeros(STATE_DIM)
+        distance = np.hypot(*(self.states[window, :2] - target[:2]).T)
+        yaw = np.abs(wrap_angle(self.states[window, 2] - target[2]))
+        return float(np.max(distance)), float(np.max(yaw))
+
+    def final_goal_errors(self) -> tuple[float, float]:
+        """Final position (m) and yaw (rad) error: from the plan's state at the end, or
+        (without a plan) the env's own errors from its reference."""
+        if self.trajectory is None:
+            return self.final_errors
+        final, goal = self.states[-1], self.references[-1]
+        return float(np.hypot(*(final[:2] - goal[:2]))), float(abs(wrap_angle(final[2] - goal[2])))
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready metrics of this episode, the same keys for every policy: outcome and
+        ``end_reason``, ``errors``, ``propellant`` (the plan's entries NaN/None without a
+        plan), wheel saturation, and each of the policy's ``stats`` under its name."""
+        position_error, yaw_error = self.tracking_errors()
+        final_position_error, final_yaw_error = self.final_goal_errors()
+        planned = self.planned_valve_on_time_s()
+        return {
+            "start": [float(v) for v in self.states[0, :3]],
+            "plan_duration_s": self.trajectory.duration_s if self.trajectory else math.nan,
+            "plan_time_s": self.plan_time_s if self.trajectory else math.nan,
+            "time_to_success_s": self.time_to_success_s,
+            "success": bool(math.isfinite(self.time_to_success_s)),
+            "off_floor": self.off_floor,
+            "end_reason": self.end_reason,
+            "errors": {
+                "tracking_error_m": position_error,
+                "tracking_error_rad": yaw_error,
+                "final_position_error_m": final_position_error,
+                "final_yaw_error_rad": final_yaw_error,
+            },
+            "propellant": {
+                "valve_open_time_s": [float(v) for v in self.valve_open_time_s],
+                "valve_open_time_total_s": float(np.sum(self.valve_open_time_s)),
+                "valve_impulse_total_n_s": float(np.sum(self.valve_impulse_n_s)),
+                "planned_valve_on_time_s": None if planned is None else planned.tolist(),
+                "propellant_ratio": self.propellant_ratio(),
+            },
+            "wheel_saturated_s": self.wheel_saturated_s(),
+            "wheel_speed_max_rad_s": float(np.max(np.abs(self.states[:, 6]))),
+            "simulated_s": float(self.times_s[-1]),
+            "wall_s": self.wall_s,
+            **{name: stats.summary() for name, stats in self.stats.items()},
+        }
+
+    def wheel_saturated_s(self) -> float:
+        """Time (s) the wheel spent at or beyond its rated speed, or stopped."""
+        speed, rated_speed_rad_s = np.abs(self.states[:, 6]), self.rated_wheel_speed_rad_s
+        dt = float(self.times_s[1] - self.times_s[0]) if len(self.times_s) > 1 else 0.0
+        return float(np.sum((speed >= rated_speed_rad_s - 1e-6) | (speed <= 1e-6)) * dt)
+
+
+def pooled_stats(logs: list[EpisodeLog]) -> dict[str, Any]:
+    """The policies' ``stats`` of several episodes, pooled per name (``pooled``), as
+    summaries: e.g. an MPC follower's solve times over a whole Monte Carlo."""
+    names = dict.fromkeys(name for log in logs for name in log.stats)
+    pooled = {}
+    for name in names:
+        stats = [log.stats[name] for log in logs if name in log.stats]
+        pooled[name] = type(stats[0]).pooled(stats).summary()
+    return pooled
+
+
+END_REASONS = ("success", "off_floor", "time_limit", "safety_stop", "stopped", "terminated")
+
+
+def run_episode(
+    env: Any,
+    policy: Policy,
+    seed: int | None = None,
+    options: dict[str, Any] | None = None,
+    progress: Callable[[int], Any] | None = None,
+    on_step: Callable[[dict[str, Any]], Any] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> EpisodeLog:
+    """Run `policy` for one episode of `env` to its end and record it.
+
+    ``policy.reset(observation, info)``, then ``policy(observation)`` each step.
+    ``progress(total_steps)``, if given, makes a progress bar (e.g. tqdm) updated per step
+    (total: the env's time limit in steps, 0 without one); ``on_step(info)`` is called after every
+    ``env.step``; ``should_stop()`` is polled before every step, and True ends the
+    episode cleanly (``end_reason`` "stopped"). Otherwise the episode ends by "success",
+    "off_floor", "safety_stop" (``info["safety_stop"]`` set), "time_limit" (truncated) or
+    "terminated" (another termination). The policy's ``trajectory``, ``plan_time_s`` and
+    ``estimator`` are recorded when it has them.
+    """
+    started = time.perf_counter()
+    observation, info = env.reset(seed=seed, options=options)
+    base = env.unwrapped
+    policy.reset(observation, info)
+    plan = getattr(policy, "trajectory", None)
+    estimator = getattr(policy, "estimator", None)
+    rows: dict[str, list] = {name: [] for name in ("t", "x", "m", "e", "v", "tau")}
+    no_estimate = np.full(STATE_DIM, np.nan)
+
+    def record(observation: np.ndarray, info: dict[str, Any]) -> None:
+        rows["t"].append(info["time_s"])
+        rows["x"].append(info["state"])
+        rows["m"].append(observation[:MEASUREMENT_SIZE])
+        rows["v"].append(info["valves_open"])
+        rows["tau"].append(info["wheel_torque_nm"])
+
+    limit = getattr(env.spec, "max_episode_steps", None) if env.spec else None
+    if limit is None and math.isfinite(base.max_episode_s):
+        limit = round(base.max_episode_s / base.dt)
+    bar = progress(limit or 0) if progress is not None else None
+    record(observation, info)
+    hold("first-step")
+    terminated = truncated = stopped = False
+    while not (terminated or truncated):
+        if should_stop is not None and should_stop():
+            stopped = True
+            break
+        action = policy(observation)
+        # The estimate after the policy has taken in this observation: same row.
+        rows["e"].append(estimator.state if estimator is not None else no_estimate)
+        observation, _, terminated, truncated, info = env.step(action)
+        record(observation, info)
+        if on_step is not None:
+            on_step(info)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    rows["e"].append(rows["e"][-1] if rows["e"] else no_estimate)  # no estimate after the end
+    times = np.array(rows["t"])
+    valves = np.array(rows["v"], dtype=bool)
+    valves[:-1] = valves[1:]  # info after step t holds the command of step t
+    torques = np.array(rows["tau"], dtype=float)
+    torques[:-1] = torques[1:]
+    references = (
+        np.array([plan.state_at(t) for t in times])
+        if plan is not None
+        else np.full((len(times), STATE_DIM), np.nan)
+    )
+    success = bool(terminated and info.get("is_success"))
+    return EpisodeLog(
+        times_s=times,
+        states=np.array(rows["x"], dtype=float),
+        measurements=np.array(rows["m"], dtype=float),
+        estimates=np.array(rows["e"], dtype=float),
+        references=references,
+        valves=valves,
+        wheel_torque_nm=torques,
+        valve_open_time_s=np.array(info["valve_open_time_s"], dtype=float),
+        valve_impulse_n_s=np.array(info["valve_impulse_n_s"], dtype=float),
+        trajectory=plan,
+        plan_time_s=float(getattr(policy, "plan_time_s", 0.0)),
+        time_to_success_s=info["time_s"] if success else math.nan,
+        terminated=bool(terminated),
+        truncated=bool(truncated),
+        off_floor=bool(info.get("off_floor", False)),
+        wall_s=time.perf_counter() - started,
+        nominal_thrust_n=base.params.thrusters.nominal_thrust_n,
+        rated_wheel_speed_rad_s=base.params.wheel.rated_speed_rad_s,
+        end_reason=_end_reason(info, success, terminated, truncated, stopped),
+        final_errors=(float(info["position_error_m"]), abs(float(info["yaw_error_rad"]))),
+        policy=policy.describe(),
+        stats=policy.episode_stats(),
+    )
+
+
+def _end_reason(
+    info: dict[str, Any], success: bool, terminated: bool, truncated: bool, stopped: bool
+) -> str:
+    if stopped:
+        return "stopped"
+    if info.get("safety_stop"):
+        return "safety_stop"
+    if success:
+        return "success"
+    if info.get("off_floor"):
+        return "off_floor"
+    if truncated:
+        return "time_limit"
+    return "terminated"

@@ -1,0 +1,112 @@
+"""A trained agent as a policy, behind everything it was trained behind."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.learning.rl import SavedAgent
+from baselines.policies.slot import SlotPolicy
+from ff_gym.actions import ContinuousActions
+from ff_gym.decision_history import DecisionHistory, applied_command
+from ff_gym.wrappers import (
+    GOAL_RELATIVE_SCALES,
+    ValveShield,
+    estimate_bounds,
+    estimated_observation,
+    goal_relative_observation,
+)
+
+
+class ShieldStats:
+    """Per-episode counter of an agent's speed shield: the commanded valve time (s) it
+    closed (valves closed times the slot length, per decision)."""
+
+    def __init__(self, valve_time_shielded_s: float = 0.0):
+        self.valve_time_shielded_s = valve_time_shielded_s
+
+    def summary(self) -> dict[str, float]:
+        return {"valve_time_shielded_s": self.valve_time_shielded_s}
+
+    @classmethod
+    def pooled(cls, stats: Sequence[ShieldStats]) -> ShieldStats:
+        return cls(sum(s.valve_time_shielded_s for s in stats))
+
+
+class AgentPolicy(SlotPolicy):
+    """A saved agent (`baselines.learning.rl.SavedAgent`) on the env's own observation, behind the
+    pipeline it was trained behind (`ff_gym.wrappers.make_learning_env`), computed by the
+    same functions as those wrappers:
+
+    the `StateEstimator` on the nominal platform, kept by `baselines.policies.slot.SlotPolicy`
+    (the torque as the env's action form decodes it, the valves it opened as the platform
+    file models them, as the env's ``info["commanded_input"]``); one decision at every
+    valve slot's start, held for the slot, from the
+    clipped estimated observation, relative to the goal, normalized, deterministic; the
+    `ValveShield` when the agent was trained with a speed limit.
+    """
+
+    def __init__(self, agent: SavedAgent, env: Any, name: str):
+        base = env.unwrapped
+        self.agent, self.config, self.name = agent, agent.config, name
+        if not isinstance(base.action_form, ContinuousActions):
+            raise ValueError(f"agent {name} needs the env's continuous actions")
+        if agent.model.action_space.shape != env.action_space.shape:
+            raise ValueError(
+                f"agent {name} acts on {agent.model.action_space.shape} actions; the env has "
+                f"{env.action_space.shape} (another platform's valve count?)"
+            )
+        nominal = base.nominal_params
+        super().__init__(env, nominal)
+        self._low, self._high = estimate_bounds(env.observation_space)
+        limit = self.config.speed_limit_m_s
+        self._shield = None if limit is None else ValveShield(nominal, limit)
+        self._stats = ShieldStats()
+        self._history = None
+        if self.config.history:
+            self._history = DecisionHistory(
+                1, self.config.history, len(GOAL_RELATIVE_SCALES), env.action_space.shape[0]
+            )
+
+    @classmethod
+    def load(cls, directory: str | Path, env: Any) -> AgentPolicy:
+        """The agent saved in `directory` (see `SavedAgent.load`) on `env`."""
+        return cls(SavedAgent.load(directory), env, str(directory))
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: the agent's directory, algorithm, shield and training level."""
+        return {
+            "policy": self.name,
+            "algo": self.config.algo,
+            "speed_limit_m_s": self.config.speed_limit_m_s,
+            "trained_level": self.config.level,
+        }
+
+    def episode_stats(self) -> dict[str, Any]:
+        return {"shield": self._stats}
+
+    def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
+        super().reset(observation, info)
+        self._stats = ShieldStats()
+
+    def _decide(
+        self, observation: np.ndarray, time_s: float
+    ) -> tuple[float, tuple[bool, ...], np.ndarray]:
+        estimated = estimated_observation(self.estimator.state, observation, self._low, self._high)
+        relative = goal_relative_observation(estimated)[None]
+        if self._history is not None:
+            relative = (
+                self._history.push(relative, self._command[None])
+                if self._slot
+                else self._history.start(np.arange(1), relative)
+            )
+        action = self.agent.decide(relative[0])
+        if self._shield is not None:
+            action, shielded = self._shield.apply(self.action_form, action, estimated)
+            self._stats.valve_time_shielded_s += self._slot_s * int(np.sum(shielded))
+        torque_nm, valves = self.action_form.decode(action)
+        self._command = applied_command(np.float64(action[0]), np.array(valves))
+        return torque_nm, valves, action

@@ -1,0 +1,334 @@
+"""The paper's stack as one policy: planner, follower (TVLQR), Sigma-Delta modulator, estimator.
+
+Point it at a `ff_gym.env.FloatingPlatformEnv` (simulated or the hardware subclass: it
+only needs the env's ``params``, ``dt`` and ``action_form``) and call it with each
+observation::
+
+    policy = ReferencePolicy(env)
+    observation, info = env.reset(seed=1)
+    policy.reset(observation, info)           # plans from the measured start to the goal
+    while True:
+        observation, reward, terminated, truncated, info = env.step(policy(observation))
+
+It reads only what the sensors give (the observation's measured pose and wheel speed
+and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-B, fig. 2):
+
+1. the estimator (`ff_gym.estimation.StateEstimator`) predicts with the input it
+   commanded on the previous step, as the platform file models it (each valve's thrust
+   and delay, `ff_gym.physics.CommandedInput`), and corrects with the new measurement; a
+   measurement equal to the previous one bit for bit is taken as a dropped sample (noisy
+   sensors never repeat exactly) and only predicted over;
+2. the follower (`baselines.control.followers`: TVLQR by default, ``follower="tvlqr"``) gives the
+   continuous input about the plan from x_fb, the estimate plus the velocity change the
+   modulator still owes: B(theta) times each valve's integrator (desired minus
+   delivered impulse, N s). A pulse delivers its impulse in one lump; without this term
+   the follower sees the ripple of its own pulses as tracking error and fires opposing
+   valves against it. This is an addition to the paper (``quantization_feedback=False``
+   gives the paper's plain loop); on the flat floor it cuts the median propellant ratio
+   from 1.49 to 1.14 at the same gains (docs/results.md). With the disturbance
+   feed-forward (the follower's registered default unless ``disturbance_feedforward``
+   says; off for TVLQR, the paper's stack has none) the estimator is
+   `ff_gym.disturbance_estimation.DisturbanceEstimator` and the follower gets its
+   estimated force and torque (the floor's slope, valve mismatch): TVLQR adds the thrust
+   that cancels it, the MPC takes it into its prediction. Without it, the floor
+   feed-forward (``floor_feedforward``, off in the paper's stack) gives the follower the
+   slope force of the platform file's floor tilt (``floor.tilt``, e.g. identified by
+   ``ff-gym identify``) as a known disturbance;
+3. the wheel gets its torque every step (clipped to its limit); at the start of each
+   valve slot the thrust commands, with negative ones moved to the co-located opposite
+   valve (`baselines.control.modulator.redistribute_negative_thrust`), go through the
+   Sigma-Delta modulator, whose pulses are held for the slot (``modulation="wrench"``:
+   `baselines.control.modulator.WrenchModulator` picks the valve set jointly, so that paired
+   valves fire together; the MPC's default).
+
+On reset it plans with `baselines.control.planner` from the measured pose, at rest, to the
+observation's reference (the goal); a start already within the success set of the goal
+(the stabilize task) or a given ``trajectory`` skips planning.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from baselines.control.followers import Follower, follower_entry
+from baselines.control.modulator import (
+    SigmaDeltaModulator,
+    ThrustRedistribution,
+    WrenchModulator,
+)
+from baselines.control.planner import PlannerSettings, cached_planner
+from baselines.control.trajectory import Trajectory
+from baselines.control.tvlqr import NO_WRENCH
+from ff_gym.disturbance_estimation import DisturbanceEstimator
+from ff_gym.env import MEASUREMENT_SIZE
+from ff_gym.estimation import EstimatorTuning, StateEstimator
+from ff_gym.geometry import body_to_world
+from ff_gym.model import STATE_DIM, PlatformModel
+from ff_gym.params import PlatformParams
+from ff_gym.physics import CommandedInput
+from ff_gym.tasks import SuccessThresholds, task_errors
+
+MODULATIONS = ("valve", "wrench")  # per-valve Sigma-Delta (paper), or jointly in wrench space
+
+
+@dataclass(frozen=True)
+class StackConfig:
+    """How the reference stack is assembled: the follower (a name in
+    `baselines.control.followers.FOLLOWERS`; "tvlqr" is the paper's), the disturbance feed-forward
+    and the modulation ("valve": per-valve Sigma-Delta, the paper's; "wrench":
+    `baselines.control.modulator.WrenchModulator`). None means the follower's registered default.
+    ``floor_feedforward``: cancel the platform file's floor tilt as a known force (when
+    the disturbance feed-forward is off; its estimate includes the floor)."""
+
+    follower: str = "tvlqr"
+    disturbance_feedforward: bool | None = None
+    modulation: str | None = None
+    floor_feedforward: bool = False
+
+    def __post_init__(self) -> None:
+        follower_entry(self.follower)
+        if self.modulation not in (None, *MODULATIONS):
+            raise ValueError(f"modulation must be one of {MODULATIONS}, got {self.modulation!r}")
+
+    @property
+    def feedforward(self) -> bool:
+        """The disturbance feed-forward this config resolves to."""
+        if self.disturbance_feedforward is None:
+            return follower_entry(self.follower).disturbance_feedforward
+        return self.disturbance_feedforward
+
+    @property
+    def modulator(self) -> str:
+        """The modulation this config resolves to."""
+        if self.modulation is None:
+            return follower_entry(self.follower).modulation
+        return self.modulation
+
+    def policy(self, env: Any, trajectory: Trajectory | None = None) -> ReferencePolicy:
+        """A `ReferencePolicy` on `env` assembled this way (following `trajectory` in
+        every episode instead of planning, if given)."""
+        return ReferencePolicy(
+            env,
+            follower=self.follower,
+            disturbance_feedforward=self.disturbance_feedforward,
+            modulation=self.modulation,
+            trajectory=trajectory,
+            floor_feedforward=self.floor_feedforward,
+        )
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: the follower, the resolved feed-forward and modulation."""
+        return {
+            "follower": self.follower,
+            "disturbance_feedforward": self.feedforward,
+            "modulation": self.modulator,
+            "floor_feedforward": self.floor_feedforward,
+        }
+
+
+PAPER_STACK = StackConfig()  # the paper's: TVLQR, no disturbance feed-forward
+
+
+def floor_wrench(params: PlatformParams) -> tuple[float, float, float]:
+    """The slope force (N, world frame) of the platform file's floor tilt on the body,
+    ``-m g grad h``, and no torque: the floor feed-forward's known disturbance."""
+    weight = params.body.mass_kg * params.floor.gravity_m_s2
+    slope_x, slope_y = params.floor.tilt
+    return (-weight * slope_x, -weight * slope_y, 0.0)
+
+
+def hold_trajectory(state: np.ndarray, model: PlatformModel, duration_s: float = 1.0) -> Trajectory:
+    """A plan that stays at `state` at rest with zero input (TVLQR then holds it)."""
+    rest = np.array(state, dtype=float)
+    rest[3:6] = 0.0
+    states = np.array([rest, rest])
+    inputs = np.zeros((2, model.input_dim))
+    derivatives = np.array([model.f(rest, inputs[0])] * 2)
+    return Trajectory(np.array([0.0, duration_s]), states, inputs, derivatives, 0.0, 0.0)
+
+
+class ReferencePolicy:
+    """Planner + follower + modulator + estimator, acting on the env's observations.
+
+    `reset(observation, info)` before each episode, then ``policy(observation)`` returns
+    the action for the env's default continuous action form. ``follower`` names a
+    `baselines.control.followers.FOLLOWERS` entry, built with ``follower_settings`` (its
+    registered settings type; None: its defaults); ``trajectory``, if given, is followed
+    in every episode instead of planning (a tracking task's plan). Attributes after
+    reset: ``trajectory`` (the plan followed), ``plan_time_s`` (wall time of planning and
+    the follower's construction), ``follower``.
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        planner_settings: PlannerSettings | None = None,
+        estimator_tuning: EstimatorTuning | None = None,
+        success: SuccessThresholds | None = None,
+        quantization_feedback: bool = True,
+        disturbance_feedforward: bool | None = None,
+        follower: str = "tvlqr",
+        follower_settings: Any = None,
+        modulation: str | None = None,
+        trajectory: Trajectory | None = None,
+        floor_feedforward: bool = False,
+    ):
+        base = env.unwrapped
+        self.params = params = base.params
+        self.action_form = base.action_form
+        if self.action_form.name != "continuous":
+            raise ValueError(
+                f"ReferencePolicy drives the continuous action form (a continuous wheel "
+                f"torque); the env has {self.action_form.name!r}: use action_type='continuous'"
+            )
+        self.dt = base.dt
+        self.model = PlatformModel(params)
+        self.planner = cached_planner(params, planner_settings or PlannerSettings())
+        self.stack = stack = StackConfig(
+            follower, disturbance_feedforward, modulation, floor_feedforward
+        )
+        entry = follower_entry(follower)
+        self._make_follower = entry.factory
+        self.follower_settings = follower_settings or entry.settings()
+        self.disturbance_feedforward = disturbance_feedforward = stack.feedforward
+        self.modulation = modulation = stack.modulator
+        self.estimator = (
+            DisturbanceEstimator(params, estimator_tuning)
+            if disturbance_feedforward
+            else StateEstimator(params, estimator_tuning)
+        )
+        self._known_wrench = floor_wrench(params) if floor_feedforward else NO_WRENCH
+        self.success = success or SuccessThresholds()
+        self.quantization_feedback = quantization_feedback
+        self._base = base  # its task, this episode's (a reset may give it a new reference)
+        self._given_trajectory = trajectory
+        thrusters = params.thrusters
+        self._input = CommandedInput(params)
+        self._torque_limit = params.wheel.torque_limit_nm
+        self._steps_per_slot = params.rates.steps_per_valve_slot
+        self._redistribute = ThrustRedistribution.for_platform(params)
+        self.modulator = (
+            WrenchModulator.for_platform(params)
+            if modulation == "wrench"
+            else SigmaDeltaModulator.for_platform(params)
+        )
+        self.trajectory: Trajectory | None = None
+        self.follower: Follower | None = None
+        self.plan_time_s = 0.0
+        self._valves: tuple[bool, ...] = (False,) * thrusters.count
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: ``{"policy": "reference"}`` and the stack (`StackConfig.describe`)."""
+        return {"policy": "reference", **self.stack.describe()}
+
+    def episode_stats(self) -> dict[str, Any]:
+        """The follower's stats of this episode, under the follower's name."""
+        return {} if self.follower is None else {self.stack.follower: self.follower.stats}
+
+    def reset(
+        self,
+        observation: np.ndarray,
+        info: dict[str, Any] | None = None,
+        trajectory: Trajectory | None = None,
+    ) -> None:
+        """Start an episode from its first observation (`info` is not read); plan unless
+        given a `trajectory` (here or at construction).
+
+        A tracking task needs its trajectory (the observation shows only the reference's
+        current state). If planning fails (a `baselines.control.planner.PlanningError`) the policy
+        is left unusable until a reset succeeds, never on the previous episode's plan.
+        """
+        observation = self._checked(observation)
+        measured = observation[:MEASUREMENT_SIZE]
+        self.follower = self.trajectory = None
+        started = time.perf_counter()
+        if trajectory is None:
+            trajectory = self._given_trajectory
+        if trajectory is None:
+            if len(self._base.task.reference_states()):
+                raise ValueError("a task that follows a reference needs the trajectory to follow")
+            start = np.zeros(STATE_DIM)
+            start[[0, 1, 2, 6]] = measured
+            goal = observation[MEASUREMENT_SIZE:]
+            if task_errors(tuple(start), tuple(goal)).within(self.success):
+                trajectory = hold_trajectory(goal, self.model)
+            else:
+                trajectory = self.planner.plan(start, goal)
+        follower = self._make_follower(trajectory, self.params, self.follower_settings)
+        self.plan_time_s = time.perf_counter() - started
+        self.estimator.reset(measured)
+        self.modulator.reset()
+        self.trajectory, self.follower = trajectory, follower
+        self._step = 0
+        self._previous_measurement = measured.tolist()
+        self._owed_velocity = [0.0, 0.0, 0.0]
+        self._input.reset()
+        self._valves = (False,) * self.params.thrusters.count
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        """The action for this observation (one env step of ``dt`` s)."""
+        if self.follower is None:
+            raise RuntimeError("call reset(observation) before using the policy")
+        measured = self._checked(observation, check_reference=False)[:MEASUREMENT_SIZE]
+        measured_values = measured.tolist()
+        if self._step > 0:
+            fresh = measured_values != self._previous_measurement
+            self.estimator.step(measured, self._input.value, fresh=fresh)
+        self._previous_measurement = measured_values
+        state = self.estimator.state
+        if self.quantization_feedback:
+            owed_x, owed_y, owed_yaw_rate = self._owed_velocity
+            state[3] += owed_x
+            state[4] += owed_y
+            state[5] += owed_yaw_rate
+        t = self._step * self.dt
+        wrench = (
+            self.estimator.disturbance_wrench
+            if self.disturbance_feedforward
+            else self._known_wrench
+        )
+        command = self.follower.control(t, state, wrench)
+        torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
+        slot_start = self._step % self._steps_per_slot == 0
+        if slot_start:
+            self._start_slot(command)
+        self._step += 1
+        self._input.step(torque, self._valves if slot_start else None)
+        action = self._slot_action.copy()  # the valves are held for the slot
+        action[0] = torque / self._torque_limit
+        return action
+
+    def _start_slot(self, command: np.ndarray) -> None:
+        """Modulate the valves for the slot that starts now, and hold them."""
+        thrust = self._redistribute(command[1:])
+        self._valves = self.modulator.step(thrust)
+        self._slot_action = self.action_form.encode(0.0, self._valves)
+        # The velocity the modulator still owes (desired minus delivered impulse), as a
+        # body wrench impulse rotated to the world at the current yaw; once per slot.
+        force_x, force_y, torque = self.modulator.owed_wrench_n_s
+        world_x, world_y = body_to_world(force_x, force_y, self.estimator.state[2])
+        body = self.params.body
+        self._owed_velocity = [
+            world_x / body.mass_kg,
+            world_y / body.mass_kg,
+            torque / body.yaw_inertia_kg_m2,
+        ]
+
+    @staticmethod
+    def _checked(observation: Any, check_reference: bool = True) -> np.ndarray:
+        """The observation as float64 (11,); ValueError on a wrong shape or a non-finite
+        entry (per step only the measurement is used, and only it is checked)."""
+        size = MEASUREMENT_SIZE + STATE_DIM
+        if not (type(observation) is np.ndarray and observation.dtype == np.float64):
+            observation = np.asarray(observation, dtype=float)
+        if observation.shape != (size,):
+            raise ValueError(f"observation must have shape ({size},), got {observation.shape}")
+        checked = observation if check_reference else observation[:MEASUREMENT_SIZE]
+        if not all(map(math.isfinite, checked.tolist())):
+            raise ValueError("observation has non-finite entries")
+        return observation

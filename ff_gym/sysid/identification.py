@@ -1,0 +1,563 @@
+"""System identification: a platform's parameters estimated from flight records.
+
+Fits on the real equations (eq. 3 as the plant steps it, `ff_gym.sysid.replay`):
+
+- **Body** (scipy's ``least_squares``, multiple shooting): each record is cut into segments
+  of ``segment_s``; each segment has its own initial state (x, y, theta and their rates), and
+  all share the parameters: each valve's thrust, the mass, the yaw inertia, the valve delay
+  and a constant floor tilt. The residual is the logged pose minus the simulated one in units
+  of the sensor noise. The wheel enters through its logged speed (the torque it puts on the
+  body is minus its momentum change, whatever its friction), so the wheel's known torque
+  fixes the scale that separates thrust from mass and inertia.
+- **Wheel friction** (linear least squares): over windows of `WHEEL_WINDOW_STEPS` steps, the
+  wheel's momentum change minus the logged motor torque's impulse is the friction's impulse,
+  ``-b omega - c sign(omega)`` summed over the window.
+- **Body and floor heightmap** (Gauss-Newton, `_fit_body_and_floor`): from the body fit's
+  estimates, the same parameters but the tilt, the initial states of longer segments
+  (``floor_segment_s``: a slope moves the position as t^2) and the heights of a grid
+  (`ff_gym.sysid.floor_identification`: analytic columns, a prior from the platform file's floor)
+  fitted together, so an uneven floor does not bias the mass and thrusts; where no log
+  passes the map is the tilt. The body's estimates and intervals are this fit's.
+
+Intervals are 95% (1.96 standard deviations) from the Jacobian at the optimum, the noise
+scaled by the fit's own residual. Residuals "before" are those of the platform file's
+parameters with only the segments' initial states fitted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+from scipy.optimize import least_squares
+
+from ff_gym.floor import Heightmap
+from ff_gym.params import PlatformParams
+from ff_gym.sysid.flight_record import FlightRecord, FlightRecordError
+from ff_gym.sysid.floor_identification import FloorFit, HeightGrid
+from ff_gym.sysid.replay import (
+    INITIAL_STATE_STEPS,
+    RowParameters,
+    pose_residuals,
+    pose_velocities,
+    simulate_logged_inputs,
+    wheel_body_torque_nm,
+)
+
+WHEEL_WINDOW_STEPS = 10
+GAP_STEPS = 10  # missing poses in a row that no segment spans
+MAX_EVALUATIONS = 100  # of each least-squares solve (it converges in far fewer)
+Z_95 = 1.96
+FLOOR_ITERATIONS = 3  # Gauss-Newton steps of the joint body and floor fit
+START_TOLERANCE = 1e-5  # of the tilt fit that starts the joint fit
+_GLOBAL_STEP = 1e-5  # in the scaled units of `_Globals`
+
+
+@dataclass(frozen=True)
+class IdentificationOptions:
+    """``segment_s``: length of a multiple-shooting segment of the body fit (s);
+    ``heightmap_spacing_m``: node spacing of the identified heightmap (m; None: half the
+    platform file's ``floor.correlation_length_m``; 0: no heightmap, the tilt alone);
+    ``floor_segment_s``: the heightmap fit's segments (s; longer: a slope acts as t^2)."""
+
+    segment_s: float = 3.0
+    heightmap_spacing_m: float | None = None
+    floor_segment_s: float = 12.0
+
+    def __post_init__(self) -> None:
+        for name in ("segment_s", "floor_segment_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be > 0 s, got {value}")
+        spacing = self.heightmap_spacing_m
+        if spacing is not None and not (math.isfinite(spacing) and spacing >= 0):
+            raise ValueError(f"heightmap_spacing_m must be >= 0 m, got {spacing}")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One parameter: the file's value, the estimate, its standard deviation; units in the
+    name."""
+
+    name: str
+    nominal: float
+    value: float
+    std: float
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        return self.value - Z_95 * self.std, self.value + Z_95 * self.std
+
+    def as_dict(self) -> dict[str, float | list[float]]:
+        return {
+            "nominal": self.nominal,
+            "value": self.value,
+            "std": self.std,
+            "interval_95": list(self.interval),
+        }
+
+
+@dataclass(frozen=True)
+class Identification:
+    """The result: ``estimates`` by name, ``params`` (the platform file with them),
+    ``tilt`` (dh/dx, dh/dy), the fit's normalized residual RMS before and after, sizes, and
+    ``floor`` (the heightmap, `ff_gym.sysid.floor_identification`; None when not asked for)."""
+
+    estimates: dict[str, Estimate]
+    params: PlatformParams
+    tilt: tuple[float, float]
+    residual_rms_before: float
+    residual_rms_after: float
+    segments: int
+    samples: int
+    duration_s: float
+    floor: FloorFit | None
+
+    def summary(self) -> dict[str, object]:
+        return {
+            "estimates": {name: e.as_dict() for name, e in self.estimates.items()},
+            "floor_tilt": list(self.tilt),
+            "floor_heightmap": self.floor.summary() if self.floor else None,
+            "pose_residual_rms_over_noise": {
+                "before": self.residual_rms_before,
+                "after": self.residual_rms_after,
+            },
+            "segments": self.segments,
+            "pose_samples": self.samples,
+            "duration_s": self.duration_s,
+        }
+
+
+class _Globals:
+    """The shared parameters, scaled to order one: relative thrust, mass and inertia
+    changes, the delay in physics steps, the tilt in mm per m."""
+
+    def __init__(self, params: PlatformParams):
+        self.params = params
+        self.thrust = np.array(params.thrusters.thrust_per_valve_n)
+        self.count = len(self.thrust)
+        self.size = self.count + 5
+        self.dt = params.rates.physics_dt_s
+
+    def initial(self) -> np.ndarray:
+        values = np.zeros(self.size)
+        values[self.count + 2] = self.params.thrusters.valve_delay_s / self.dt
+        return values
+
+    def rows(self, scaled: np.ndarray) -> RowParameters:
+        """Parameters of each row of `scaled` (R, size)."""
+        body, n = self.params.body, self.count
+        return RowParameters(
+            self.thrust * (1 + scaled[:, :n]),
+            body.mass_kg * (1 + scaled[:, n]),
+            body.yaw_inertia_kg_m2 * (1 + scaled[:, n + 1]),
+            np.maximum(scaled[:, n + 2], 0.0) * self.dt,
+            1e-3 * scaled[:, n + 3 : n + 5],
+        )
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lower = np.full(self.size, -np.inf)
+        lower[: self.count + 2] = -0.9
+        lower[self.count + 2] = 0.0
+        return lower, np.full(self.size, np.inf)
+
+
+class _BodyFit:
+    """The multiple-shooting problem over one (concatenated) record."""
+
+    def __init__(
+        self,
+        record: FlightRecord,
+        params: PlatformParams,
+        segment_steps: int,
+        heightmap: Heightmap | None = None,
+    ):
+        self.record, self.params, self.heightmap = record, params, heightmap
+        self.globals = _Globals(params)
+        speeds = record.wheel_speed_rad_s
+        valid = np.isfinite(speeds)
+        filled = np.interp(record.times_s, record.times_s[valid], speeds[valid])
+        self.wheel_torque = wheel_body_torque_nm(filled, params)
+        self.length = segment_steps
+        seen = np.isfinite(record.pose[:, 0])
+        starts = segment_starts(seen, segment_steps)
+        window = np.arange(segment_steps + 1)
+        enough = seen[starts[:, None] + window].mean(axis=1) > 0.8
+        self.starts = starts[enough]
+        if len(self.starts) == 0:
+            raise FlightRecordError(f"{record.source}: no segment of {segment_steps} steps")
+        velocities = pose_velocities(record)
+        self.initial_states = np.column_stack([record.pose[self.starts], velocities[self.starts]])
+        self.measured = record.pose[self.starts[:, None] + window]  # (S, L + 1, 3)
+        self.segment_count = len(self.starts)
+        self.state_size = 6 * self.segment_count
+
+    def _states(self, states: np.ndarray, scaled: np.ndarray) -> np.ndarray:
+        """Simulated states (rows * S, L + 1, 6) from `states` (rows, S, 6) and `scaled`
+        globals (rows, size), every row a full set of segments."""
+        rows, segments = states.shape[:2]
+        return simulate_logged_inputs(
+            self.record,
+            self.params,
+            self.heightmap,
+            self.wheel_torque,
+            np.tile(self.starts, rows),
+            self.length,
+            states.reshape(-1, 6),
+            self.globals.rows(np.repeat(scaled, segments, axis=0)),
+        )
+
+    def _simulate(self, states: np.ndarray, scaled: np.ndarray) -> np.ndarray:
+        """Normalized residuals (rows, S, L + 1, 3) of `_states`."""
+        rows, segments = states.shape[:2]
+        simulated = self._states(states, scaled)
+        residual = pose_residuals(np.tile(self.measured, (rows, 1, 1)), simulated, self.params)
+        return residual.reshape(rows, segments, self.length + 1, 3)
+
+    def simulated(self, vector: np.ndarray) -> np.ndarray:
+        """The segments' simulated states (S, L + 1, 6) at `vector`."""
+        states, scaled = self.split(vector)
+        return self._states(states[None], scaled[None])
+
+    def split(self, vector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return vector[: self.state_size].reshape(-1, 6), vector[self.state_size :]
+
+    def residuals(self, vector: np.ndarray) -> np.ndarray:
+        states, scaled = self.split(vector)
+        return self._simulate(states[None], scaled[None]).ravel()
+
+    def jacobian(self, vector: np.ndarray, with_globals: bool = True) -> sparse.csr_matrix:
+        """Forward differences, all columns in one batch: each segment's state columns
+        touch only its own residuals."""
+        states, scaled = self.split(vector)
+        size = self.globals.size if with_globals else 0
+        batch_states = np.repeat(states[None], 7 + size, axis=0)
+        batch_globals = np.repeat(scaled[None], 7 + size, axis=0)
+        for c in range(6):
+            batch_states[1 + c, :, c] += INITIAL_STATE_STEPS[c]
+        for g in range(size):
+            batch_globals[7 + g, g] += _GLOBAL_STEP
+        residuals = self._simulate(batch_states, batch_globals)
+        base = residuals[0]
+        block = (self.length + 1) * 3
+        segments = self.segment_count
+        state_columns = (residuals[1:7] - base) / INITIAL_STATE_STEPS[:, None, None, None]
+        # (6, S, L + 1, 3) -> entries (segment s, residual i, column 6 s + c)
+        values = state_columns.reshape(6, segments, block).transpose(1, 2, 0).ravel()
+        rows = np.repeat(np.arange(segments * block), 6)
+        columns = (6 * np.arange(segments)[:, None, None] + np.arange(6)).repeat(block, axis=1)
+        matrix = sparse.csr_matrix(
+            (values, (rows, columns.ravel())),
+            shape=(segments * block, self.state_size),
+        )
+        if not with_globals:
+            return matrix
+        global_columns = ((residuals[7:] - base) / _GLOBAL_STEP).reshape(size, -1).T
+        dense = sparse.csr_matrix(global_columns)
+        return sparse.hstack([matrix, dense], format="csr")
+
+    def fit_states(self, scaled: np.ndarray) -> tuple[np.ndarray, float]:
+        """Segment states fitted with the globals held; (vector, residual RMS)."""
+        fixed = np.concatenate([self.initial_states.ravel(), scaled])
+
+        def residuals(states: np.ndarray) -> np.ndarray:
+            return self.residuals(np.concatenate([states, scaled]))
+
+        def jacobian(states: np.ndarray) -> sparse.csr_matrix:
+            return self.jacobian(np.concatenate([states, scaled]), with_globals=False)
+
+        result = least_squares(
+            residuals,
+            fixed[: self.state_size],
+            jac=jacobian,
+            method="trf",
+            tr_solver="lsmr",
+            x_scale=np.tile(INITIAL_STATE_STEPS * 1e3, self.segment_count),
+            max_nfev=MAX_EVALUATIONS,
+        )
+        return np.concatenate([result.x, scaled]), _rms(result.fun)
+
+    def fit_all(
+        self, start: np.ndarray, tolerance: float = 1e-8
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """Everything fitted from `start` to `least_squares`' `tolerance`; (vector,
+        covariance of the globals, RMS)."""
+        lower, upper = self.globals.bounds()
+        result = least_squares(
+            self.residuals,
+            start,
+            jac=self.jacobian,
+            method="trf",
+            tr_solver="lsmr",
+            bounds=(
+                np.concatenate([np.full(self.state_size, -np.inf), lower]),
+                np.concatenate([np.full(self.state_size, np.inf), upper]),
+            ),
+            x_scale=np.concatenate(
+                [
+                    np.tile(INITIAL_STATE_STEPS * 1e3, self.segment_count),
+                    np.full(self.globals.size, 0.01),
+                ]
+            ),
+            max_nfev=MAX_EVALUATIONS,
+            ftol=tolerance,
+            xtol=tolerance,
+            gtol=tolerance,
+        )
+        jacobian = self.jacobian(result.x)
+        information = (jacobian.T @ jacobian).toarray()
+        dof = max(jacobian.shape[0] - jacobian.shape[1], 1)
+        noise = 2 * result.cost / dof
+        covariance = noise * np.linalg.pinv(information)[self.state_size :, self.state_size :]
+        return result.x, covariance, _rms(result.fun)
+
+
+def segment_starts(seen: np.ndarray, length: int) -> np.ndarray:
+    """First samples of segments of `length` steps within each stretch of the record that
+    has no gap (`GAP_STEPS` missing poses in a row: a dropout, or the seam between two
+    logs), each starting on a pose that arrived."""
+    missing = np.concatenate([[0], (~seen).astype(int), [0]])
+    edges = np.flatnonzero(np.diff(missing))
+    gaps = [(a, b) for a, b in zip(edges[::2], edges[1::2]) if b - a >= GAP_STEPS]
+    bounds = [0, *(i for gap in gaps for i in gap), len(seen)]
+    starts = []
+    for begin, end in zip(bounds[::2], bounds[1::2]):
+        grid = np.arange(begin, end - length, length)
+        starts.extend(int(k) for k in grid if seen[k])
+    return np.array(starts, dtype=np.intp)
+
+
+def _rms(residuals: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(residuals**2)))
+
+
+def wheel_friction(record: FlightRecord, params: PlatformParams) -> tuple[Estimate, Estimate]:
+    """Viscous (N m s/rad) and Coulomb (N m) friction of the wheel (module docstring)."""
+    wheel, dt, m = params.wheel, record.dt_s, WHEEL_WINDOW_STEPS
+    speed, torque = record.wheel_speed_rad_s, record.wheel_torque_nm
+    windows = np.arange(0, record.steps - m, m)
+    steps = windows[:, None] + np.arange(m + 1)
+    span = speed[steps]
+    usable = np.all(np.isfinite(span), axis=1) & np.all(
+        np.abs(span) > wheel.stiction_speed_rad_s, axis=1
+    )
+    span, steps = span[usable], steps[usable]
+    if len(span) < 10:
+        raise FlightRecordError(f"{record.source}: too few wheel speed samples for friction")
+    target = wheel.inertia_kg_m2 * (span[:, -1] - span[:, 0]) - dt * torque[steps[:, 1:]].sum(1)
+    design = -dt * np.column_stack([span[:, :-1].sum(1), np.sign(span[:, :-1]).sum(1)])
+    solution, *_ = np.linalg.lstsq(design, target, rcond=None)
+    residual = target - design @ solution
+    noise = residual @ residual / max(len(target) - 2, 1)
+    covariance = noise * np.linalg.pinv(design.T @ design)
+    std = np.sqrt(np.diag(covariance))
+    return (
+        Estimate(
+            "viscous_friction_nm_s_per_rad",
+            wheel.viscous_friction_nm_s_per_rad,
+            float(solution[0]),
+            float(std[0]),
+        ),
+        Estimate(
+            "coulomb_friction_nm", wheel.coulomb_friction_nm, float(solution[1]), float(std[1])
+        ),
+    )
+
+
+def identify(
+    records: list[FlightRecord],
+    params: PlatformParams,
+    options: IdentificationOptions | None = None,
+) -> Identification:
+    """Estimate the parameters of the module docstring from `records` (each checked for
+    motion) on the platform file `params` (the starting point and every other number)."""
+    options = options or IdentificationOptions()
+    if not records:
+        raise FlightRecordError("no flight record to identify from")
+    position_noise = math.sqrt(params.sensors.pose_position_variance_m2)
+    for record in records:
+        record.check_motion(position_noise)
+        if not math.isclose(record.dt_s, params.rates.physics_dt_s, rel_tol=1e-9):
+            raise FlightRecordError(
+                f"{record.source}: logged at another physics step than the platform file's"
+            )
+    dt = params.rates.physics_dt_s
+    segment_steps = max(10, round(options.segment_s / dt))
+    record = records[0] if len(records) == 1 else FlightRecord.concatenate(records, 20)
+    spacing = options.heightmap_spacing_m
+    if spacing is None:
+        spacing = params.floor.correlation_length_m / 2
+    with_map = spacing > 0 and params.floor.max_slope > 0
+    problem = _BodyFit(record, params, segment_steps)
+    start, rms_before = problem.fit_states(problem.globals.initial())
+    # the joint fit refines the body from here: a start is enough
+    fitted, covariance, rms_after = problem.fit_all(start, START_TOLERANCE if with_map else 1e-8)
+    friction = wheel_friction(record, params)
+    estimates = _estimates(problem, fitted, covariance, friction, (0.0, 0.0))
+    floor = None
+    if with_map:
+        tilt = _tilt(estimates)
+        grid = HeightGrid(_identified_params(params, estimates, tilt).floor, spacing)
+        floor_steps = max(segment_steps, round(options.floor_segment_s / dt))
+        _, scaled = problem.split(fitted)
+        scaled, covariance, floor = _fit_body_and_floor(
+            record, params, floor_steps, grid, scaled, covariance
+        )
+        problem = _BodyFit(record, params, segment_steps, floor.heightmap)
+        fitted, rms_after = problem.fit_states(scaled)
+        estimates = _estimates(problem, fitted, covariance, friction, tilt)
+    identified = _identified_params(params, estimates, _tilt(estimates))
+    if floor is not None:
+        identified = _with_max_slope(identified, floor.heightmap.max_slope)
+    return Identification(
+        estimates,
+        identified,
+        _tilt(estimates),
+        rms_before,
+        rms_after,
+        problem.segment_count,
+        int(np.sum(np.isfinite(record.pose[:, 0]))),
+        sum(r.duration_s for r in records),
+        floor,
+    )
+
+
+def _fit_body_and_floor(
+    record: FlightRecord,
+    params: PlatformParams,
+    floor_steps: int,
+    grid: HeightGrid,
+    scaled: np.ndarray,
+    covariance: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, FloorFit]:
+    """The body's parameters, the initial states of segments of `floor_steps` and the
+    heights on `grid` fitted together (Gauss-Newton, `FLOOR_ITERATIONS` steps, with the
+    grid's prior), from the body fit's globals `scaled` and the tilt plane, the tilt held
+    (the map carries it); (globals, their covariance, the floor). An uneven floor that the
+    body fit took for one tilt biases mass and thrusts; this fit undoes that."""
+    count = len(params.thrusters.thrust_per_valve_n)
+    plane = grid.plane(grid.floor.tilt)
+    heights = plane.copy()
+    prior = grid.prior()
+    held = scaled.copy()
+    held[count + 3 :] = 0.0
+    problem = _BodyFit(record, params, floor_steps, grid.heightmap(heights))
+    vector, _ = problem.fit_states(held)
+    free = problem.state_size + count + 3  # every column but the tilt's (the last two)
+    seen = np.isfinite(problem.measured[:, :, 0])
+    rms_tilt = None
+    for _ in range(FLOOR_ITERATIONS):
+        residual = problem.residuals(vector)
+        rms_tilt = _rms(residual) if rms_tilt is None else rms_tilt
+        columns = sparse.hstack(
+            [
+                problem.jacobian(vector)[:, :free],
+                grid.columns(problem.simulated(vector), seen, params),
+            ],
+            format="csr",
+        )
+        normal = (columns.T @ columns).toarray()
+        normal[-grid.nodes :, -grid.nodes :] += prior
+        gradient = columns.T @ residual
+        gradient[-grid.nodes :] += prior @ (heights - plane)
+        step = np.linalg.solve(normal, -gradient)
+        vector[:free] += step[: -grid.nodes]
+        heights = heights + step[-grid.nodes :]
+        problem = _BodyFit(record, params, floor_steps, grid.heightmap(heights))
+    residual = problem.residuals(vector)
+    dof = max(len(residual) - free, 1)
+    joint = np.linalg.inv(normal) * max(float(residual @ residual) / dof, 1.0)
+    globals_covariance = covariance.copy()  # the tilt's entries stay the body fit's
+    body = slice(problem.state_size, free)
+    globals_covariance[: count + 3, : count + 3] = joint[body, body]
+    floor = grid.result(heights, joint[-grid.nodes :, -grid.nodes :], rms_tilt, _rms(residual))
+    _, fitted_globals = problem.split(vector)
+    return fitted_globals, globals_covariance, floor
+
+
+def _estimates(
+    problem: _BodyFit,
+    fitted: np.ndarray,
+    covariance: np.ndarray,
+    friction: tuple[Estimate, Estimate],
+    tilt_offset: tuple[float, float],
+) -> dict[str, Estimate]:
+    """The body fit's estimates by name (the floor tilt plus `tilt_offset`, the tilt of the
+    map it was fitted on) and the wheel's `friction`."""
+    _, scaled = problem.split(fitted)
+    std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+    g = problem.globals
+    n = g.count
+    body, thrusters = g.params.body, g.params.thrusters
+    estimates: dict[str, Estimate] = {}
+    for i in range(n):
+        estimates[f"valve_thrust_n[{i}]"] = Estimate(
+            f"valve_thrust_n[{i}]",
+            float(g.thrust[i]),
+            float(g.thrust[i] * (1 + scaled[i])),
+            float(g.thrust[i] * std[i]),
+        )
+    for name, index, nominal in (
+        ("mass_kg", n, body.mass_kg),
+        ("yaw_inertia_kg_m2", n + 1, body.yaw_inertia_kg_m2),
+    ):
+        estimates[name] = Estimate(
+            name, nominal, nominal * (1 + scaled[index]), nominal * std[index]
+        )
+    estimates["valve_delay_s"] = Estimate(
+        "valve_delay_s",
+        thrusters.valve_delay_s,
+        max(scaled[n + 2], 0.0) * g.dt,
+        std[n + 2] * g.dt,
+    )
+    for axis, offset, index in (("x", tilt_offset[0], n + 3), ("y", tilt_offset[1], n + 4)):
+        estimates[f"floor_tilt_{axis}"] = Estimate(
+            f"floor_tilt_{axis}", 0.0, offset + 1e-3 * scaled[index], 1e-3 * std[index]
+        )
+    for estimate in friction:
+        estimates[estimate.name] = estimate
+    return estimates
+
+
+def _tilt(estimates: dict[str, Estimate]) -> tuple[float, float]:
+    return float(estimates["floor_tilt_x"].value), float(estimates["floor_tilt_y"].value)
+
+
+def _with_max_slope(params: PlatformParams, slope: float) -> PlatformParams:
+    """`params` with the floor's slope bound raised to `slope` if it exceeds it."""
+    floor = params.floor
+    bound = max(floor.max_slope, slope * (1 + 1e-9))
+    return dataclasses.replace(params, floor=dataclasses.replace(floor, max_slope=bound))
+
+
+def _identified_params(
+    params: PlatformParams, estimates: dict[str, Estimate], tilt: tuple[float, float]
+) -> PlatformParams:
+    """`params` with the estimates in place (friction clipped at zero, the floor's slope
+    bound raised to the tilt if it exceeds it)."""
+    count = params.thrusters.count
+    thrusters = dataclasses.replace(
+        params.thrusters,
+        valve_thrust_n=tuple(
+            float(max(estimates[f"valve_thrust_n[{i}]"].value, 0.0)) for i in range(count)
+        ),
+        valve_delay_s=float(estimates["valve_delay_s"].value),
+    )
+    body = dataclasses.replace(
+        params.body,
+        mass_kg=float(estimates["mass_kg"].value),
+        yaw_inertia_kg_m2=float(estimates["yaw_inertia_kg_m2"].value),
+    )
+    wheel = dataclasses.replace(
+        params.wheel,
+        viscous_friction_nm_s_per_rad=float(
+            max(estimates["viscous_friction_nm_s_per_rad"].value, 0.0)
+        ),
+        coulomb_friction_nm=float(max(estimates["coulomb_friction_nm"].value, 0.0)),
+    )
+    bounded = _with_max_slope(params, math.hypot(*tilt))
+    floor = dataclasses.replace(bounded.floor, tilt=tilt)
+    return dataclasses.replace(params, body=body, thrusters=thrusters, wheel=wheel, floor=floor)

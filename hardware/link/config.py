@@ -1,0 +1,249 @@
+"""Link configuration of the hardware env and the emulator: one TOML file, frozen dataclasses.
+
+The lab's defaults are in ``hardware/config/orbit_lab.toml``; `load_link_config` reads it
+(or another file) with dotted-key overrides, e.g. ``{"link.connect": ["tcp/10.0.0.2:7447"]}``.
+Every zenoh session is opened from `LinkSettings.zenoh_config`: multicast scouting as the
+file says (off by default), only the endpoints it lists and, with ``[link.security]`` on,
+mutual TLS and (in a router) the access control of `hardware.link.security`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from ff_gym.params import ParameterError, load_dataclass
+
+DEFAULT_LINK_FILE = Path(__file__).parents[1] / "config" / "orbit_lab.toml"
+QOS_CHOICES = ("reliable", "best_effort")
+MODES = ("peer", "client", "router")
+ROS_DISTRO = (
+    "jazzy"  # the rmw_zenoh wire format of `hardware.link.messages` and `hardware.link.rmw_zenoh`
+)
+CERTIFICATE_FILES = ("ca_certificate", "certificate", "private_key")
+
+
+@dataclass(frozen=True)
+class SecuritySettings:
+    """Mutual TLS and the router's access control (see hardware/SECURITY.md).
+
+    On (``enabled``): every endpoint is ``tls/``; this process proves its identity with
+    ``certificate`` and ``private_key`` (PEM; the identity is the certificate's common name)
+    and trusts only peers whose certificate ``ca_certificate`` signed. A process in router
+    mode also lets only ``controller_names`` publish ``controller_topics`` and only
+    ``mocap_names`` publish ``mocap_topics``; any authenticated identity may do the rest.
+    Relative paths are relative to the link TOML's folder (`load_link_config`).
+    """
+
+    enabled: bool
+    ca_certificate: str
+    certificate: str
+    private_key: str
+    controller_names: tuple[str, ...]
+    controller_topics: tuple[str, ...]
+    mocap_names: tuple[str, ...]
+    mocap_topics: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("controller_names", "mocap_names"):
+            if not all(getattr(self, name)):
+                raise ParameterError(f"{name}: common names must not be empty strings")
+        for name in ("controller_topics", "mocap_topics"):
+            for topic in getattr(self, name):
+                if not (topic.startswith("/") and len(topic) > 1 and " " not in topic):
+                    raise ParameterError(f"{name}: {topic!r} is not an absolute ROS 2 topic name")
+        if not self.enabled:
+            return
+        for name in CERTIFICATE_FILES:
+            if not getattr(self, name):
+                raise ParameterError(f"{name}: give a PEM file when security is enabled")
+        for name in ("controller_names", "mocap_names"):
+            if not getattr(self, name):
+                raise ParameterError(f"{name}: give at least one common name")
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """Which transport (`hardware.link.rmw_zenoh.TRANSPORTS`), and where and how it reaches the
+    lab's ROS 2 graph."""
+
+    transport: str
+    domain_id: int
+    ros_distro: str
+    mode: str
+    connect: tuple[str, ...]
+    listen: tuple[str, ...]
+    multicast_scouting: bool
+    node_name: str
+    security: SecuritySettings
+
+    def __post_init__(self) -> None:
+        if self.ros_distro != ROS_DISTRO:
+            raise ParameterError(
+                f"ros_distro: the link speaks {ROS_DISTRO!r} (its type hashes and key "
+                f"expressions), got {self.ros_distro!r}"
+            )
+        if not 0 <= self.domain_id <= 232:
+            raise ParameterError(f"domain_id: must be in [0, 232], got {self.domain_id}")
+        if self.mode not in MODES:
+            raise ParameterError(f"mode: must be one of {MODES}, got {self.mode!r}")
+        if not (self.connect or self.listen):
+            raise ParameterError("connect: give at least one endpoint to connect or listen on")
+        for endpoint in (*self.connect, *self.listen):
+            if "/" not in endpoint:
+                raise ParameterError(f"connect: {endpoint!r} is not an endpoint like tcp/host:port")
+            port = endpoint.rsplit(":", 1)[-1]
+            if not (port.isdigit() and 1 <= int(port) <= 65535):
+                raise ParameterError(f"connect: {endpoint!r} needs a port in 1..65535")
+            if self.security.enabled and not endpoint.startswith("tls/"):
+                raise ParameterError(
+                    f"connect: {endpoint!r} is not a tls/ endpoint, and security is enabled"
+                )
+
+    def zenoh_options(self) -> dict[str, Any]:
+        """The zenoh config entries of these settings: json5 path -> JSON value."""
+        options: dict[str, Any] = {
+            "mode": self.mode,
+            "connect/endpoints": list(self.connect),
+            "listen/endpoints": list(self.listen),
+            "scouting/multicast/enabled": self.multicast_scouting,
+        }
+        if self.security.enabled:
+            from hardware.link.security import security_options
+
+            options.update(security_options(self))
+        return options
+
+    def zenoh_config(self) -> Any:
+        """A `zenoh.Config` with these endpoints and scouting (nothing else is contacted),
+        and the security options when security is enabled."""
+        import zenoh
+
+        config = zenoh.Config()
+        for path, value in self.zenoh_options().items():
+            config.insert_json5(path, json.dumps(value))
+        return config
+
+
+@dataclass(frozen=True)
+class TopicNames:
+    """ROS 2 topic names (absolute, e.g. ``/ff_gym/mocap/pose``)."""
+
+    pose: str
+    wheel_state: str
+    valve_command: str
+    valve_state: str
+    wheel_torque: str
+    heartbeat: str
+    estop: str
+    rearm: str
+
+    def __post_init__(self) -> None:
+        for name, topic in vars(self).items():
+            if not (topic.startswith("/") and len(topic) > 1 and " " not in topic):
+                raise ParameterError(f"{name}: {topic!r} is not an absolute ROS 2 topic name")
+
+
+@dataclass(frozen=True)
+class QosSettings:
+    """Reliability of commands and of measurements."""
+
+    commands: str
+    measurements: str
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if value not in QOS_CHOICES:
+                raise ParameterError(f"{name}: must be one of {QOS_CHOICES}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """Bounds the hardware env and the emulator enforce (SI units)."""
+
+    deadman_s: float
+    max_measurement_age_s: float
+    max_future_stamp_s: float
+    max_speed_m_s: float
+    stopping_distance_m: float
+    propellant_budget_valve_s: float
+    start_tolerance_m: float
+    start_tolerance_rad: float
+    wheel_spin_up_tolerance_rad_s: float
+    max_command_age_s: float
+    max_loop_overrun_s: float
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value > 0):
+                raise ParameterError(f"{name}: must be finite and > 0, got {value}")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    link: LinkSettings
+    topics: TopicNames
+    qos: QosSettings
+    safety: SafetySettings
+
+    def __post_init__(self) -> None:
+        security = self.link.security
+        if not security.enabled:
+            return
+        topics = self.topics
+        for key, topic in (
+            ("controller_topics", topics.valve_command),
+            ("controller_topics", topics.wheel_torque),
+            ("controller_topics", topics.heartbeat),
+            ("controller_topics", topics.rearm),
+            ("mocap_topics", topics.pose),
+            ("mocap_topics", topics.wheel_state),
+        ):
+            if topic not in getattr(security, key):
+                raise ParameterError(f"link.security.{key}: must include {topic}")
+
+    def on_loopback_port(self, port: int, listen: bool = False) -> LinkConfig:
+        """This config on ``127.0.0.1:port`` (``tls/`` with security on, else ``tcp/``): the
+        router listening there (as the emulator is, standing in for the lab's rmw_zenoh
+        router), or a client of it."""
+        scheme = "tls" if self.link.security.enabled else "tcp"
+        endpoint = (f"{scheme}/127.0.0.1:{port}",)
+        link = replace(
+            self.link,
+            mode="router" if listen else "client",
+            connect=() if listen else endpoint,
+            listen=endpoint if listen else (),
+            multicast_scouting=False,
+        )
+        return replace(self, link=link)
+
+
+def load_link_config(
+    path: str | Path | None = None, overrides: dict[str, Any] | None = None
+) -> LinkConfig:
+    """Read a link TOML file (default: the lab's) and apply dotted-key overrides; the
+    security section's relative paths are taken relative to the file's folder."""
+    path = Path(path) if path is not None else DEFAULT_LINK_FILE
+    config = load_dataclass(LinkConfig, path, overrides, "link config file")
+    security = config.link.security
+    files = {
+        name: str(path.parent / Path(getattr(security, name)).expanduser())
+        for name in CERTIFICATE_FILES
+        if getattr(security, name)
+    }
+    return replace(config, link=replace(config.link, security=replace(security, **files)))
+
+
+def port_number(text: str) -> int:
+    """argparse type: a TCP port, 1..65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = 0
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port must be an integer in 1..65535, got {text!r}")
+    return port

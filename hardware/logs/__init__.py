@@ -1,0 +1,2 @@
+"""Flight logs: MCAP writing and reading, flight records from logs, and the replay and
+identification runs on them."""

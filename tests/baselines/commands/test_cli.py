@@ -1,0 +1,256 @@
+"""The ff-gym simulation commands: --platform, --floor, the policy names of evaluate,
+--follower."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ff_gym
+from baselines.commands import cli
+from baselines.control.followers import FOLLOWERS
+from ff_gym.arguments import floor_spec
+
+HEXA_FILE = Path(ff_gym.__file__).parent / "platforms" / "hexa.toml"
+EXAMPLE_MAP = Path(ff_gym.__file__).parent / "floors" / "example_tilt.csv"
+SIMULATION_COMMANDS = ("demo", "stabilize", "montecarlo", "line", "evaluate", "compare")
+
+
+def test_evaluate_runs_the_reference_on_another_platform_file(tmp_path):
+    argv = ["evaluate", "--platform", str(HEXA_FILE), "--episodes", "1", "--workers", "1"]
+    cli.main([*argv, "--out", str(tmp_path)])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    (episode,) = summary["episodes_detail"]
+    assert len(episode["propellant"]["valve_open_time_s"]) == 6  # HEXA's valves
+    assert episode["end_reason"] == "success" and summary["success_rate"] == 1.0
+
+
+def test_every_simulation_command_takes_a_platform_file():
+    parser = cli.build_parser()
+    for command in ("demo", "stabilize", "montecarlo", "line", "evaluate", "train"):
+        args = parser.parse_args([command, "--platform", str(HEXA_FILE)])
+        assert args.platform == HEXA_FILE
+    with pytest.raises(SystemExit):
+        parser.parse_args(["demo", "--platform", "no/such/platform.toml"])
+
+
+def test_follower_choices_come_from_the_registry():
+    parser = cli.build_parser()
+    for name in FOLLOWERS:
+        assert parser.parse_args(["demo", "--follower", name]).follower == name
+    with pytest.raises(SystemExit):
+        parser.parse_args(["demo", "--follower", "pid"])
+
+
+def test_evaluate_names_a_bad_policy_in_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit, match=r"ff-gym evaluate: policy 'nope' is neither"):
+        cli.main(["evaluate", "--policy", "nope", "--episodes", "1", "--out", str(out)])
+    assert not out.exists()
+    with pytest.raises(SystemExit, match=r"acts on \(9,\) actions; the env has \(7,\)"):
+        cli.main(
+            [
+                "evaluate",
+                "--policy",
+                "ppo-goal",
+                "--platform",
+                str(HEXA_FILE),
+                "--out",
+                str(tmp_path),
+            ]
+        )
+
+
+def test_version_and_defaults_in_help(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--version"])
+    assert exit_info.value.code == 0 and capsys.readouterr().out.startswith("ff-gym 0.")
+    with pytest.raises(SystemExit):
+        cli.main(["montecarlo", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "episodes to run (default: 100)" in text and "(default: out/montecarlo)" in text
+
+
+def test_stdout_is_the_summary_as_strict_json_and_notes_go_to_stderr(tmp_path, capsys):
+    cli.main(["evaluate", "--episodes", "1", "--workers", "1", "--out", str(tmp_path)])
+    output = capsys.readouterr()
+    summary = json.loads(output.out)  # NaN would be refused by a strict parser
+    json.dumps(summary, allow_nan=False)
+    assert summary["episodes"] == 1 and "written to" in output.err
+
+
+def test_an_error_past_the_front_door_is_one_line_and_debug_shows_the_traceback(
+    tmp_path, capsys, monkeypatch
+):
+    def fails(*args, **kwargs):
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(cli.experiments, "run_montecarlo", fails)
+    argv = ["montecarlo", "--episodes", "1", "--out", str(tmp_path)]
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    assert exit_info.value.code == 1
+    assert capsys.readouterr().err.strip() == (
+        "ff-gym montecarlo: OSError: No space left on device (--debug shows where)"
+    )
+    with pytest.raises(OSError, match="No space left"):
+        cli.main(["--debug", *argv])
+
+
+def test_an_out_folder_that_cannot_be_written_is_refused_before_any_work(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["demo", "--out", str(blocker / "demo")])
+    assert exit_info.value.code == 2
+    assert f"{blocker} is not a writable directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["montecarlo", "evaluate"])
+def test_a_huge_episode_count_is_refused_in_one_line(tmp_path, capsys, command):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([command, "--episodes", "100000000000", "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    assert "--episodes: must be at most 1,000,000" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_every_simulation_command_takes_a_floor_map():
+    parser = cli.build_parser()
+    argv = ["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.1", "--floor-allow-steep"]
+    for command in SIMULATION_COMMANDS:
+        args = parser.parse_args([command, *argv])
+        assert floor_spec(args) == {
+            "path": str(EXAMPLE_MAP),
+            "spacing_m": 0.1,
+            "allow_steep": True,
+        }
+        assert floor_spec(parser.parse_args([command, "--floor", "flat"])) == "flat"
+        seeded = parser.parse_args([command, "--floor-seed", "7"])
+        assert floor_spec(seeded) == {"seed": 7}
+    with pytest.raises(SystemExit):
+        parser.parse_args(["train", *argv])
+
+
+def test_evaluate_on_a_floor_of_another_seed_records_it(tmp_path):
+    """--floor-seed S: the uneven map drawn from seed S, another than the env's own."""
+    argv = ["evaluate", "--episodes", "1", "--workers", "1", "--seed", "3"]
+    starts, floors = [], []
+    for index, floor in enumerate(([], ["--floor-seed", "11"])):
+        cli.main([*argv, "--out", str(tmp_path / str(index)), *floor])
+        summary = json.loads((tmp_path / str(index) / "summary.json").read_text())
+        floors.append(summary["floor"])
+        starts.append(summary["episodes_detail"][0]["start"])
+        slope_time = summary["episodes_detail"][0]["slope_valve_time_s"]
+        starts[-1].append(slope_time)
+    assert floors == ["random", {"seed": 11}]
+    assert starts[0][:3] == starts[1][:3]  # the same scenario
+    assert starts[0][3] != starts[1][3]  # on another floor
+
+
+def test_montecarlo_runs_on_the_example_floor_map(tmp_path):
+    argv = ["montecarlo", "--episodes", "1", "--workers", "1", "--out", str(tmp_path)]
+    cli.main([*argv, "--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.1"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["floor"] == {"path": str(EXAMPLE_MAP), "spacing_m": 0.1}
+    assert summary["success_rate"] == 1.0
+
+
+@pytest.mark.parametrize(
+    ("floor_argv", "code", "message"),
+    [
+        (["--floor", "no/such/floor.csv", "--floor-spacing", "0.1"], 2, "is not a file"),
+        (["--floor", "bumpy"], 2, "expected random, flat, tilted or a .npy/.csv map file"),
+        (["--floor", str(EXAMPLE_MAP)], 2, "--floor PATH needs --floor-spacing M"),
+        (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0"], 2, "must be a number > 0"),
+        (["--floor", "flat", "--floor-spacing", "0.1"], 2, "go with --floor PATH"),
+        (["--floor", "flat", "--floor-seed", "3"], 2, "goes with --floor random"),
+        (["--floor", str(EXAMPLE_MAP), "--floor-spacing", "0.05"], 2, "must cover the whole"),
+    ],
+)
+def test_a_bad_floor_fails_in_one_line_before_any_work(tmp_path, capsys, floor_argv, code, message):
+    out = tmp_path / "demo"
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["demo", "--out", str(out), *floor_argv])
+    assert exit_info.value.code == code
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and message in errors[0]
+    assert not out.exists()
+
+
+def test_a_steep_floor_map_needs_the_flag_and_then_warns(tmp_path, capsys):
+    path = tmp_path / "steep.npy"
+    np.save(path, 50 * np.loadtxt(EXAMPLE_MAP, delimiter=","))
+    argv = ["montecarlo", "--out", str(tmp_path / "out"), "--floor", str(path)]
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*argv, "--floor-spacing", "0.1"])
+    assert exit_info.value.code == 2  # a usage error: the map the command was given
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"ff-gym montecarlo: error: {path}: steepest slope 0.0125 exceeds the "
+        "platform's floor.max_slope 0.001 (allow_steep / --floor-allow-steep accepts it)"
+    )
+    args = cli.build_parser().parse_args([*argv, "--floor-spacing", "0.1", "--floor-allow-steep"])
+    with pytest.warns(UserWarning, match="steepest slope 0.0125 .* accepted"):
+        assert floor_spec(args)["allow_steep"] is True
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("policies", "message"),
+    [
+        (["reference", "nope"], "ff-gym compare: policy 'nope' is neither"),
+        (["reference", "reference:tvlqr"], "name one policy twice"),
+    ],
+)
+def test_compare_refuses_a_bad_policy_list_before_any_work(tmp_path, policies, message):
+    out = tmp_path / "compare"
+    with pytest.raises(SystemExit, match=message):
+        cli.main(["compare", "--policies", *policies, "--episodes", "1", "--out", str(out)])
+    assert not out.exists()
+
+
+def test_compare_runs_every_policy_at_one_level_and_names_followers_in_the_policies():
+    args = cli.build_parser().parse_args(["compare"])
+    assert args.policies == list(cli.COMPARED_POLICIES) and args.level == 0
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["compare", "--follower", "mpc"])  # use reference:mpc
+
+
+def test_every_subcommand_has_a_description_an_example_that_parses_and_option_help():
+    import argparse
+    import shlex
+
+    parser = cli.build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in commands.choices.items():
+        assert command.description, name
+        assert command.epilog and command.epilog.startswith("example: ff-gym "), name
+        argv = shlex.split(command.epilog.removeprefix("example: ff-gym "))
+        assert argv[0] == name
+        cli.build_parser().parse_args(argv)  # the example is a valid command line
+        for action in command._actions:
+            if action.option_strings and action.dest != "help":
+                assert action.help, (name, action.option_strings)
+
+
+def test_a_warning_is_one_line_naming_the_command(tmp_path):
+    """In a process of its own: pytest records warnings itself."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "steep.npy"
+    np.save(path, 50 * np.loadtxt(EXAMPLE_MAP, delimiter=","))
+    argv = ["demo", "--seed", "3", "--floor", str(path), "--floor-spacing", "0.1"]
+    argv += ["--floor-allow-steep", "--out", str(tmp_path / "demo")]
+    result = subprocess.run(
+        [sys.executable, "-c", f"from baselines.commands.cli import main; main({argv!r})"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    warnings = [line for line in result.stderr.splitlines() if ": warning: " in line]
+    assert warnings == [
+        f"ff-gym demo: warning: {path}: steepest slope 0.0125 exceeds the platform's "
+        "floor.max_slope 0.001; accepted (allow_steep)"
+    ]

@@ -1,0 +1,225 @@
+"""RL training and evaluation end to end: short PPO and SAC runs, saved, loaded, evaluated."""
+
+import json
+
+import numpy as np
+import pytest
+
+from baselines.commands import cli
+from baselines.learning.rl import SavedAgent, TrainConfig, train
+from ff_gym.wrappers import make_learning_env
+
+SHORT_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}  # rollouts of 64, not 2048
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
+    speed_limit_m_s = 0.1 if algo == "ppo" else None  # the shield, trained and evaluated
+    config = TrainConfig(
+        **(SHORT_PPO if algo == "ppo" else {}),
+        algo=algo,
+        timesteps=256,
+        envs=1,
+        eval_every_steps=128,
+        eval_episodes=1,
+        seed=3,
+        speed_limit_m_s=speed_limit_m_s,
+    )
+    summary = train(config, tmp_path / "agent")
+    assert summary["evaluations"] >= 1
+    saved = json.loads((tmp_path / "agent" / "config.json").read_text())
+    assert TrainConfig(**saved) == config  # the exact config, to repeat the run
+    assert (tmp_path / "agent" / "evaluations.npz").exists()
+    assert any((tmp_path / "agent" / "tb").iterdir())
+    agent = SavedAgent.load(tmp_path / "agent")
+    env = make_learning_env()
+    observation, _ = env.reset(seed=0)
+    action = agent.decide(observation)
+    assert env.action_space.contains(action)
+    assert np.array_equal(action, agent.decide(observation))  # deterministic
+    cli.main(
+        [
+            "evaluate",
+            "--policy",
+            str(tmp_path / "agent"),
+            "--episodes",
+            "1",
+            "--out",
+            str(tmp_path / "ev"),
+        ]
+    )
+    result = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    for key in (
+        "success_rate",
+        "time_to_success_s",
+        "final_position_error_m_mean",
+        "valve_open_time_s_median",
+        "wheel_saturated_s_max",
+        "episodes_detail",
+    ):
+        assert key in result
+    assert result["episodes"] == 1 and result["algo"] == algo
+    assert result["speed_limit_m_s"] == speed_limit_m_s
+    assert "valve_time_shielded_s" in result["episodes_detail"][0]["shield"]
+
+
+def test_loading_something_that_is_not_an_agent_fails_clearly(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a saved agent"):
+        SavedAgent.load(tmp_path)
+    with pytest.raises(ValueError, match="algo"):
+        TrainConfig(algo="dqn")
+
+
+def test_the_shipped_agent_evaluates_by_name(tmp_path):
+    cli.main(["evaluate", "--policy", "ppo-goal", "--episodes", "2", "--out", str(tmp_path)])
+    result = json.loads((tmp_path / "summary.json").read_text())
+    assert result["algo"] == "ppo" and result["episodes"] == 2
+    # A trained agent: an untrained one reaches no goal in 150 s (docs/benchmarks.md has
+    # its rate on 100 scenarios per level).
+    assert result["success_rate"] >= 0.5
+    assert result["speed_limit_m_s"] is None  # it flies without a shield
+
+
+def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
+    """init_from: the child starts from the parent's policy and normalization, trains under
+    its own reward weights and discount, and records the lineage (steps, wall time)."""
+    from baselines.learning.rl import training_lineage, training_totals
+
+    parent_config = TrainConfig(
+        timesteps=256, envs=1, eval_every_steps=256, eval_episodes=1, **SHORT_PPO
+    )
+    train(parent_config, tmp_path / "parent")
+    parent = SavedAgent.load(tmp_path / "parent")
+    child_config = TrainConfig(
+        **SHORT_PPO,
+        timesteps=128,
+        envs=1,
+        eval_every_steps=128,
+        eval_episodes=1,
+        gamma=0.998,
+        learning_rate=1e-12,  # so that the child's weights stay the parent's
+        reward_weights={"propellant_per_valve_s": 0.3},
+        init_from=str(tmp_path / "parent"),
+    )
+    train(child_config, tmp_path / "child")
+    child = SavedAgent.load(tmp_path / "child")
+    assert child.model.gamma == 0.998 and child.config == child_config
+    assert child.model.num_timesteps > parent.model.num_timesteps  # it counted on
+    parent_weights = parent.model.policy.state_dict()
+    for name, weights in child.model.policy.state_dict().items():
+        assert np.allclose(weights.numpy(), parent_weights[name].numpy(), atol=1e-6), name
+    # the parent's observation statistics were the start, then updated by the child's steps
+    assert child.normalization.obs_rms.count > parent.normalization.obs_rms.count
+    lineage = training_lineage(tmp_path / "child")
+    assert [run["config"]["timesteps"] for run in lineage] == [256, 128]
+    # PPO collects whole rollouts, so each run did at least what it asked for
+    assert all(run["timesteps_done"] >= run["config"]["timesteps"] for run in lineage)
+    steps, wall_s = training_totals(tmp_path / "child")
+    assert steps == child.model.num_timesteps == sum(run["timesteps_done"] for run in lineage)
+    assert wall_s == pytest.approx(sum(run["wall_s"] for run in lineage))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_the_vector_backend_trains_on_the_batched_simulator(algo, tmp_path, capsys):
+    """A short run on 16 batched platforms: the same saved agent as the pymunk backend's,
+    evaluated (on the pymunk env) during training; the bar shows the rate and the return."""
+    ppo = {"n_steps": 32, "n_epochs": 2} if algo == "ppo" else {}
+    config = TrainConfig(
+        algo=algo,
+        backend="vector",
+        envs=16,
+        timesteps=4096,
+        eval_every_steps=2048,
+        eval_episodes=1,
+        batch_size=256,
+        speed_limit_m_s=0.1,
+        **ppo,
+    )
+    summary = train(config, tmp_path / "agent")
+    assert summary["timesteps_done"] >= config.timesteps and summary["evaluations"] == 2
+    assert summary["decisions_per_s"] > 0
+    agent = SavedAgent.load(tmp_path / "agent")
+    assert agent.config.backend == "vector" and agent.model.n_envs == 16
+    if algo == "ppo":
+        assert agent.model.n_steps == 32 and agent.model.batch_size == 256
+    progress = capsys.readouterr().err
+    assert "decision/s" in progress and "return" in progress
+
+
+def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
+    from baselines.learning.rl import training_totals
+
+    config = TrainConfig(
+        timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=4.0, **SHORT_PPO
+    )
+    summary = train(config, tmp_path / "agent")
+    assert summary["stopped_by_wall_budget"]
+    assert "stopped by its wall budget of 4 s after" in capsys.readouterr().err
+    assert 0 < summary["timesteps_done"] < config.timesteps
+    assert summary["wall_s"] < 60.0  # stopped near the 4 s budget, not after 10M steps
+    agent = SavedAgent.load(tmp_path / "agent")
+    assert agent.model.num_timesteps == summary["timesteps_done"]
+    assert training_totals(tmp_path / "agent")[0] == summary["timesteps_done"]
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"reward_weights": {"propellant": 1.0}}, "unknown reward weights"),
+        ({"reward_weights": {"success_bonus": float("nan")}}, "finite"),
+        ({"gamma": 1.0}, "gamma"),
+        ({"max_wall_s": 0.0}, "max_wall_s"),
+        ({"max_wall_s": float("nan")}, "max_wall_s"),
+        ({"speed_limit_m_s": 0.0}, "speed_limit_m_s"),
+        ({"speed_limit_m_s": float("inf")}, "speed_limit_m_s"),
+        ({"backend": "gpu"}, "backend must be one of"),
+        ({"n_steps": 0}, "n_steps must be an integer"),
+        ({"algo": "sac", "n_epochs": 4}, "PPO's; SAC has neither"),
+        ({"history": -1}, "history must be an integer >= 0"),
+        ({"success_thresholds": {"distance_m": 0.03}}, "unknown success thresholds"),
+        ({"success_thresholds": {"position_m": 0.0}}, "success threshold position_m must be > 0"),
+        ({"success_thresholds": {"yaw_rad": "x"}}, "yaw_rad must be a finite number"),
+        ({"history": 1.5}, "history must be an integer >= 0"),
+        ({"processes": 0}, "processes must be an integer >= 1"),
+        ({"processes": 2}, "PPO on the vector backend only"),
+        ({"processes": 2, "backend": "vector", "algo": "sac"}, "PPO on the vector backend"),
+        ({"processes": 2, "backend": "vector"}, "needs batch_size"),
+        (
+            {"processes": 2, "backend": "vector", "batch_size": 64, "envs": 3},
+            "envs 3 does not split over 2 processes",
+        ),
+        (
+            {"processes": 2, "backend": "vector", "batch_size": 63, "envs": 4},
+            "batch_size 63 does not split",
+        ),
+    ],
+)
+def test_bad_training_configs_are_refused(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        TrainConfig(**overrides)
+
+
+def test_a_parent_of_another_algorithm_or_history_is_refused(tmp_path):
+    parent = TrainConfig(timesteps=128, envs=1, eval_every_steps=128, eval_episodes=1, **SHORT_PPO)
+    train(parent, tmp_path / "p")
+    config = TrainConfig(algo="sac", timesteps=64, envs=1, init_from=str(tmp_path / "p"))
+    with pytest.raises(ValueError, match="init_from"):
+        train(config, tmp_path / "child")
+    config = TrainConfig(timesteps=64, envs=1, init_from=str(tmp_path / "p"), history=1)
+    with pytest.raises(ValueError, match="sees 0 past decisions; this config asks for 1"):
+        train(config, tmp_path / "child")
+    assert not (tmp_path / "child").exists()  # refused before anything was written
+
+
+def test_training_success_thresholds_reach_both_backends():
+    """A training run may aim inside a tighter success set than the paper's; both training
+    envs are built with it (evaluation builds its own env with the paper's)."""
+    from ff_gym.vector.learning import LearningVectorEnv
+
+    config = TrainConfig(success_thresholds={"position_m": 0.035, "yaw_rad": 0.03})
+    batched = LearningVectorEnv(2, **config.env_kwargs())
+    single = make_learning_env(**config.env_kwargs())
+    for success in (batched.simulation.success, single.unwrapped.success):
+        assert (success.position_m, success.yaw_rad, success.speed_m_s) == (0.035, 0.03, 0.05)
+    assert make_learning_env().unwrapped.success.position_m == 0.05
+    single.close()

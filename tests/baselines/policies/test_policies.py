@@ -1,0 +1,172 @@
+"""The policy seam: the shipped agent behind its pipeline, the loader and its errors."""
+
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ff_gym  # noqa: F401
+from baselines.evaluation.episode import run_episode
+from baselines.learning.rl import SavedAgent, TrainConfig, train
+from baselines.policies import SHIPPED_AGENTS, AgentPolicy, load_policy
+from baselines.policies.reference import ReferencePolicy, StackConfig
+from ff_gym.decision_history import DecisionHistoryObservation
+from ff_gym.wrappers import (
+    DomainRandomization,
+    EstimatedState,
+    GoalRelativeObservation,
+    SpeedShield,
+    ValveRateDecisions,
+)
+
+AGENT = SHIPPED_AGENTS / "ppo-goal"
+
+
+class ActionRecorder(gym.Wrapper):
+    """Records every action that reaches the env."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.actions = []
+
+    def step(self, action):
+        self.actions.append(np.array(action, dtype=np.float64))
+        return self.env.step(action)
+
+
+@pytest.fixture(scope="module")
+def shielded_agent(tmp_path_factory):
+    """A briefly trained agent behind a 0.1 m/s speed shield (the shipped one has none),
+    seeing the last two decisions as the shipped one does."""
+    directory = tmp_path_factory.mktemp("agents") / "shielded"
+    config = TrainConfig(
+        timesteps=256,
+        envs=1,
+        eval_every_steps=256,
+        eval_episodes=1,
+        speed_limit_m_s=0.1,
+        history=2,
+    )
+    train(config, directory)
+    return directory
+
+
+CALIBRATION = {
+    "thrusters.valve_thrust_n": [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 7.0, 13.0],
+    "thrusters.valve_delay_s": 0.015,
+}
+
+
+@pytest.mark.parametrize(
+    ("level", "which", "overrides"),
+    [
+        (0, "shipped", None),
+        (0, "shielded", None),
+        (3, "shipped", None),
+        (3, "shielded", None),
+        (3, "shielded", CALIBRATION),
+    ],
+)
+def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
+    level, which, overrides, shielded_agent
+):
+    """Same seeded episode: the 100 Hz policy and the learning wrappers (estimator, 10 Hz
+    decisions, shield, goal-relative observation, history, normalization) send the env the same
+    actions at every step, and the shield closes the same valve time; on a calibrated file
+    too (the estimator's input and the shield use its valves' thrusts and delay)."""
+    directory = AGENT if which == "shipped" else shielded_agent
+    agent = SavedAgent.load(directory)
+    limit = agent.config.speed_limit_m_s
+    assert (limit is None) == (which == "shipped")
+    kwargs = {"max_episode_steps": 3000, "platform_overrides": overrides}
+    stack_env = ActionRecorder(gym.make("FloatingPlatform-v0", **kwargs))
+    stack = ValveRateDecisions(EstimatedState(DomainRandomization(stack_env, level)))
+    stack = GoalRelativeObservation(stack if limit is None else SpeedShield(stack, limit))
+    if agent.config.history:
+        stack = DecisionHistoryObservation(stack, agent.config.history)
+    observation, _ = stack.reset(seed=11)
+    shielded_s, done = 0.0, False
+    while not done:
+        observation, _, terminated, truncated, info = stack.step(agent.decide(observation))
+        shielded_s += 0.1 * int(np.sum(info.get("valves_shielded", 0)))
+        done = terminated or truncated
+
+    policy_env = ActionRecorder(gym.make("FloatingPlatform-v0", **kwargs))
+    env = DomainRandomization(policy_env, level)
+    policy = load_policy(str(directory), env)
+    assert isinstance(policy, AgentPolicy)
+    log = run_episode(env, policy, seed=11)
+    assert len(policy_env.actions) == len(stack_env.actions) > 100
+    np.testing.assert_array_equal(np.array(policy_env.actions), np.array(stack_env.actions))
+    summary = log.summary()
+    if limit is not None:
+        assert summary["shield"]["valve_time_shielded_s"] == pytest.approx(shielded_s)
+    assert np.all(np.isfinite(log.estimates))  # its estimator is recorded
+
+
+def test_the_agent_and_the_reference_give_the_same_metrics_record():
+    env = gym.make("FloatingPlatform-v0", max_episode_steps=400)
+    options = {"start_state": (0.4, -0.3, 0.5)}
+    agent = run_episode(env, load_policy("ppo-goal", env), seed=2, options=options)
+    reference = run_episode(env, load_policy("reference", env), seed=2, options=options)
+    agent_keys = set(agent.summary()) - {"shield"}
+    assert agent_keys == set(reference.summary()) - {"tvlqr"}
+    assert agent.summary()["plan_duration_s"] != agent.summary()["plan_duration_s"]  # NaN
+    assert agent.policy["policy"].endswith("ppo-goal") and agent.policy["algo"] == "ppo"
+    # wheel saturation: the env-rate steps whose true wheel speed is at rated or stopped
+    rated = env.unwrapped.params.wheel.rated_speed_rad_s
+    for log in (agent, reference):
+        speeds = np.abs(log.states[:, 6])
+        steps = np.count_nonzero((speeds >= rated - 1e-6) | (speeds <= 1e-6))
+        assert log.summary()["wheel_saturated_s"] == pytest.approx(steps * env.unwrapped.dt)
+        assert len(speeds) == len(log.times_s) == round(log.times_s[-1] / env.unwrapped.dt) + 1
+
+
+def test_the_loader_resolves_every_kind_of_name():
+    env = gym.make("FloatingPlatform-v0")
+    reference = load_policy("reference", env)
+    assert isinstance(reference, ReferencePolicy)
+    assert reference.describe() == {
+        "policy": "reference",
+        "follower": "tvlqr",
+        "disturbance_feedforward": False,
+        "modulation": "valve",
+        "floor_feedforward": False,
+    }
+    mpc = load_policy("reference:mpc", env)
+    assert mpc.describe()["follower"] == "mpc" and mpc.describe()["modulation"] == "wrench"
+    no_feedforward = load_policy("reference:mpc", env, StackConfig(disturbance_feedforward=False))
+    assert no_feedforward.describe()["disturbance_feedforward"] is False
+    assert isinstance(load_policy("ppo-goal", env), AgentPolicy)
+    assert isinstance(load_policy(str(AGENT), env), AgentPolicy)
+
+
+def test_bad_policy_specs_fail_with_one_clear_error(tmp_path):
+    env = gym.make("FloatingPlatform-v0")
+    with pytest.raises(FileNotFoundError, match=r"neither 'reference'.*ppo-goal"):
+        load_policy("no-such-agent", env)
+    with pytest.raises(ValueError, match="follower must be one of"):
+        load_policy("reference:pid", env)
+    (tmp_path / "file.zip").write_bytes(b"not an agent")
+    with pytest.raises(ValueError, match="not a directory"):
+        load_policy(str(tmp_path / "file.zip"), env)
+    with pytest.raises(FileNotFoundError, match="not a saved agent: missing"):
+        load_policy(str(tmp_path), env)
+    truncated = tmp_path / "truncated"
+    shutil.copytree(AGENT, truncated)
+    data = (truncated / "model.zip").read_bytes()
+    (truncated / "model.zip").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"model\.zip is not a readable ppo model"):
+        load_policy(str(truncated), env)
+    (truncated / "config.json").write_text('{"algo": "dqn"}')
+    with pytest.raises(ValueError, match=r"config\.json is not a TrainConfig"):
+        load_policy(str(truncated), env)
+    with pytest.raises(ValueError, match="apply to the reference policy"):
+        load_policy("ppo-goal", env, StackConfig("mpc"))
+
+
+def test_an_agent_refuses_an_env_it_cannot_drive():
+    binary = gym.make("FloatingPlatform-v0", action_type="multibinary")
+    with pytest.raises(ValueError, match="continuous actions"):
+        load_policy("ppo-goal", binary)
