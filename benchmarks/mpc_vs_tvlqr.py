@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from baselines import experiments
-from baselines.evaluation.report import lookup, replace_results, table
+from baselines.evaluation.results import lookup, markdown_table, replace_results
 from baselines.policies.reference import PAPER_STACK, StackConfig
 from ff_gym.params import PlatformParams, load_platform
 
@@ -262,11 +262,11 @@ def markdown(results: dict[str, Any], args: argparse.Namespace) -> str:
         "",
         "### Targets",
         "",
-        *table(["target", "MPC", "met"], targets(results)),
+        *markdown_table(["target", "MPC", "met"], targets(results)),
     ]
     for scenario, rows in ROWS.items():
         lines += ["", f"### {TITLES[scenario]}", ""]
-        lines += table(
+        lines += markdown_table(
             ["metric", "TVLQR (paper)", "MPC"],
             [
                 [label, results[scenario]["tvlqr"].get(key), results[scenario]["mpc"].get(key)]

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from baselines.evaluation.report import cell, lookup, replace_results
+from baselines.evaluation.results import cell, lookup, replace_results
 from baselines.experiments import run_montecarlo
 from baselines.learning.rl import training_lineage, training_totals
 from baselines.policies import SHIPPED_AGENTS

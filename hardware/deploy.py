@@ -257,7 +257,7 @@ def run_deploy(
     }
     recorder: RecordingPolicy | None = None
     try:
-        from baselines.commands.cli import stack_config
+        from baselines.commands.options import stack_config
         from baselines.evaluation.episode import run_episode
         from baselines.policies import load_policy
 

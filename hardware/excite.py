@@ -192,7 +192,7 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
 def print_result(summary: dict[str, Any], status: int, out: Path) -> None:
     """The summary on stdout; a failed run's one line (`hardware.deploy.exit_line`) on
     stderr and its exit status."""
-    from baselines.commands.cli import print_json
+    from baselines.commands.options import print_json
     from hardware.deploy import exit_line
 
     print_json(summary)

@@ -630,7 +630,7 @@ def register(commands: Any) -> None:
 def _campaign(args: argparse.Namespace) -> None:
     from tqdm import tqdm
 
-    from baselines.commands.cli import print_json
+    from baselines.commands.options import print_json
 
     try:
         import_ray(local=args.address is None)

@@ -14,135 +14,53 @@ never imports it and a user without the hardware extra keeps every simulation co
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from importlib.metadata import entry_points, version
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from baselines import experiments
-from baselines.control.followers import FOLLOWERS
+from baselines.commands.options import (
+    DefaultsHelpFormatter,
+    add_level_argument,
+    add_platform_argument,
+    add_stack_arguments,
+    episode_count,
+    episodes_progress,
+    experiment_options,
+    name_value,
+    print_json,
+    print_summary,
+    steps_progress,
+)
 from baselines.learning.rl import BACKENDS, TrainConfig
-from baselines.policies.reference import MODULATIONS, StackConfig
 from ff_gym.arguments import (
     add_floor_arguments,
     floor_spec,
     out_dir,
-    platform_file,
     positive_float,
     positive_int,
     seed_int,
 )
 
-HEADLINE_SKIP = ("episodes_detail",)
 COMPARED_POLICIES = ("reference", "reference:mpc", "ppo-goal")  # compare's default
 PLUGIN_GROUP = "ff_gym.commands"
 
 
-def _episodes_progress(total: int, description: str):
-    def wrap(iterable: Iterable) -> Iterable:
-        return tqdm(iterable, total=total, desc=description, unit="episode", file=sys.stderr)
-
-    return wrap
-
-
-def _steps_progress(description: str):
-    def bar(total: int) -> tqdm:
-        return tqdm(total=total or None, desc=description, unit="step", file=sys.stderr)
-
-    return bar
-
-
-def print_json(value: Any) -> None:
-    """`value` as strict JSON on stdout (NaN and infinities as null): stdout carries only
-    the summary, so ``ff-gym ... | jq`` works; everything else goes to stderr."""
-    print(json.dumps(experiments.strict_json(value), indent=2, default=str), flush=True)
-
-
-def _print_summary(summary: dict[str, Any], out: Path) -> None:
-    print_json({k: v for k, v in summary.items() if k not in HEADLINE_SKIP})
-    print(f"summary.json (and any figures) written to {out}/", file=sys.stderr)
-
-
-def stack_config(args: argparse.Namespace) -> StackConfig:
-    """The reference stack from --follower, --disturbance-feedforward, --modulation and
-    --floor-feedforward."""
-    feedforward = {"auto": None, "on": True, "off": False}[args.disturbance_feedforward]
-    modulation = None if args.modulation == "auto" else args.modulation
-    return StackConfig(args.follower, feedforward, modulation, args.floor_feedforward)
-
-
-def _stack(args: argparse.Namespace) -> dict[str, Any]:
-    """`stack_config`, --thrust-spread, --platform and `floor_spec`, as keyword arguments
-    of the experiments."""
-    return {
-        "stack": stack_config(args),
-        "thrust_spread": args.thrust_spread,
-        "platform": args.platform,
-        "floor": floor_spec(args),
-    }
-
-
-def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
-    """--follower, --disturbance-feedforward, --modulation, --floor-feedforward
-    (`stack_config`) and, unless told not to, --thrust-spread (a simulation option)."""
-    command.add_argument(
-        "--follower",
-        choices=tuple(FOLLOWERS),
-        default="tvlqr",
-        help="; ".join(f"{name}: {entry.description}" for name, entry in FOLLOWERS.items()),
-    )
-    command.add_argument(
-        "--disturbance-feedforward",
-        choices=("auto", "on", "off"),
-        default="auto",
-        help="cancel the estimated floor/valve disturbance (auto: the follower's default, "
-        + ", ".join(
-            f"{'on' if entry.disturbance_feedforward else 'off'} for {name}"
-            for name, entry in FOLLOWERS.items()
-        )
-        + ")",
-    )
-    command.add_argument(
-        "--modulation",
-        choices=("auto", *MODULATIONS),
-        default="auto",
-        help="valve: per-valve Sigma-Delta (paper); wrench: valves chosen jointly "
-        "(auto: the follower's default, "
-        + ", ".join(f"{entry.modulation} for {name}" for name, entry in FOLLOWERS.items())
-        + ")",
-    )
-    command.add_argument(
-        "--floor-feedforward",
-        action="store_true",
-        help="cancel the platform file's floor tilt (floor.tilt, e.g. identified) as a known "
-        "force; the disturbance feed-forward's estimate supersedes it",
-    )
-    if not thrust_spread:
-        return
-    command.add_argument(
-        "--thrust-spread",
-        action="store_true",
-        help="draw each valve's thrust per episode with the platform's spread (0.7 N)",
-    )
-
-
 def _demo(args: argparse.Namespace) -> None:
     summary = experiments.run_demo(
-        args.seed, args.out, progress=_steps_progress("demo"), **_stack(args)
+        args.seed, args.out, progress=steps_progress("demo"), **experiment_options(args)
     )
-    _print_summary(summary, args.out)
+    print_summary(summary, args.out)
 
 
 def _stabilize(args: argparse.Namespace) -> None:
     summary = experiments.run_stabilize(
-        args.out, args.seed, progress=_steps_progress("stabilize"), **_stack(args)
+        args.out, args.seed, progress=steps_progress("stabilize"), **experiment_options(args)
     )
-    _print_summary(summary, args.out)
+    print_summary(summary, args.out)
 
 
 def _montecarlo(args: argparse.Namespace) -> None:
@@ -151,17 +69,17 @@ def _montecarlo(args: argparse.Namespace) -> None:
         args.seed,
         args.out,
         workers=args.workers,
-        progress=_episodes_progress(args.episodes, "Monte Carlo"),
-        **_stack(args),
+        progress=episodes_progress(args.episodes, "Monte Carlo"),
+        **experiment_options(args),
     )
-    _print_summary(summary, args.out)
+    print_summary(summary, args.out)
 
 
 def _line(args: argparse.Namespace) -> None:
     summary = experiments.run_line(
-        args.out, args.seed, progress=_steps_progress("line"), **_stack(args)
+        args.out, args.seed, progress=steps_progress("line"), **experiment_options(args)
     )
-    _print_summary(summary, args.out)
+    print_summary(summary, args.out)
     print(experiments.on_time_table(summary), file=sys.stderr)
 
 
@@ -205,19 +123,19 @@ def _evaluate(args: argparse.Namespace) -> None:
             args.seed,
             args.out,
             workers=args.workers,
-            progress=_episodes_progress(args.episodes, "evaluate"),
+            progress=episodes_progress(args.episodes, "evaluate"),
             level=args.level,
             policy=args.policy,
-            **_stack(args),
+            **experiment_options(args),
         )
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"ff-gym evaluate: {error}") from None
-    _print_summary(summary, args.out)
+    print_summary(summary, args.out)
 
 
 def _compare(args: argparse.Namespace) -> None:
     def progress(label: str):
-        return _episodes_progress(args.episodes, label)
+        return episodes_progress(args.episodes, label)
 
     try:
         summary = experiments.run_compare(
@@ -233,31 +151,7 @@ def _compare(args: argparse.Namespace) -> None:
         )
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"ff-gym compare: {error}") from None
-    _print_summary(summary, args.out)
-
-
-def name_value(text: str) -> tuple[str, float]:
-    """argparse type: ``NAME=VALUE`` with a float value."""
-    name, separator, value = text.partition("=")
-    if not separator or not name:
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    try:
-        return name, float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
-
-
-MAX_EPISODES = 1_000_000  # about a week of Monte Carlo on two cores
-
-
-def episode_count(text: str) -> int:
-    """argparse type: an episode count in [1, MAX_EPISODES]."""
-    value = positive_int(text)
-    if value > MAX_EPISODES:
-        raise argparse.ArgumentTypeError(
-            f"must be at most {MAX_EPISODES:,} (split a larger study into runs), got {value}"
-        )
-    return value
+    print_summary(summary, args.out)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -284,13 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
         command.add_argument(
             "--seed", type=seed_int, default=0, help="seed of the scenarios (and the floor draws)"
         )
-        command.add_argument(
-            "--platform",
-            type=platform_file,
-            default=None,
-            metavar="FILE",
-            help="a platform TOML file (default: REACSA, ff_gym/platforms/reacsa.toml)",
-        )
+        add_platform_argument(command)
         if simulation:
             add_floor_arguments(command)
             add_stack_arguments(command)
@@ -322,12 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=1_000_000,
         help="decisions to train for (10 per simulated second per env)",
     )
-    training.add_argument(
-        "--level",
-        type=int,
-        choices=(0, 1, 2, 3),
-        default=0,
-        help="domain randomization (ff_gym.wrappers.DomainRandomization): 0 nominal; 1 valve "
+    add_level_argument(
+        training,
+        0,
+        "domain randomization (ff_gym.wrappers.DomainRandomization): 0 nominal; 1 valve "
         "thrust spread and sensor noise; 2 also mass and inertia; 3 also a failed valve",
     )
     training.add_argument(
@@ -421,12 +307,10 @@ def build_parser() -> argparse.ArgumentParser:
         "an agent DIR",
     )
     evaluate.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
-    evaluate.add_argument(
-        "--level",
-        type=int,
-        choices=(0, 1, 2, 3),
-        default=None,
-        help="domain randomization level (default: an agent's training level; 0)",
+    add_level_argument(
+        evaluate,
+        None,
+        "domain randomization level (default: an agent's training level; 0)",
     )
     evaluate.add_argument(
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
@@ -449,12 +333,10 @@ def build_parser() -> argparse.ArgumentParser:
         "a shipped agent, an agent DIR (default: " + " ".join(COMPARED_POLICIES) + ")",
     )
     compare.add_argument("--episodes", type=episode_count, default=100, help="episodes per policy")
-    compare.add_argument(
-        "--level",
-        type=int,
-        choices=(0, 1, 2, 3),
-        default=0,
-        help="domain randomization level, the same for every policy",
+    add_level_argument(
+        compare,
+        0,
+        "domain randomization level, the same for every policy",
     )
     compare.add_argument(
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
@@ -469,19 +351,6 @@ def build_parser() -> argparse.ArgumentParser:
                 file=sys.stderr,
             )
     return parser
-
-
-class DefaultsHelpFormatter(argparse.HelpFormatter):
-    """Help with each option's default, unless it has none or its text already says it."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        no_default = action.default is None or action.default is False
-        if no_default or action.default == argparse.SUPPRESS or "default" in text:
-            return text
-        if action.option_strings and action.nargs != 0:
-            return f"{text} (default: %(default)s)".lstrip()
-        return text
 
 
 EXAMPLES = {  # each simulation subcommand's example, shown at the end of its --help

@@ -32,7 +32,6 @@ key for each kind of track mark (`TRACK_MARKS`) drawn in the episodes' colours.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -46,44 +45,17 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
 from baselines.evaluation.episode import EpisodeLog
+from baselines.figures.style import (
+    PAPER_STYLE,
+    distinct_colors,
+    new_figure,
+    save_figure,
+)
 from ff_gym.floor import Heightmap
 from ff_gym.sysid.flight_record import FlightRecord
 from ff_gym.sysid.floor_identification import FloorFit
 from ff_gym.sysid.replay import Replay
 
-SINGLE_COLUMN_IN, DOUBLE_COLUMN_IN = 3.5, 7.0  # a two-column paper's widths
-DPI = 300
-FORMATS = ("png", "pdf")
-FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {  # (width, height) at print size
-    "ground_track": (SINGLE_COLUMN_IN, 3.6),
-    "coordinates": (SINGLE_COLUMN_IN, 3.6),
-    "velocities": (SINGLE_COLUMN_IN, 3.6),
-    "actuation": (DOUBLE_COLUMN_IN, 3.6),
-    "montecarlo": (DOUBLE_COLUMN_IN, 3.8),
-    "stabilize": (DOUBLE_COLUMN_IN, 6.4),
-    "compare": (DOUBLE_COLUMN_IN, 4.2),
-    "replay_track": (SINGLE_COLUMN_IN, 3.5),
-    "replay_series": (DOUBLE_COLUMN_IN, 5.5),
-    "floor_fit": (DOUBLE_COLUMN_IN, 4.4),
-}
-PAPER_STYLE: dict[str, Any] = {  # fonts in pt at print size
-    "font.size": 8,
-    "axes.labelsize": 8,
-    "axes.titlesize": 8,
-    "figure.titlesize": 9,
-    "xtick.labelsize": 7,
-    "ytick.labelsize": 7,
-    "legend.fontsize": 7,
-    "legend.framealpha": 0.85,
-    "lines.linewidth": 1.0,
-    "lines.markersize": 4.0,
-    "axes.linewidth": 0.6,
-    "grid.linewidth": 0.4,
-    "xtick.major.width": 0.6,
-    "ytick.major.width": 0.6,
-    "pdf.fonttype": 42,  # TrueType in the PDF, as publishers ask (no Type 3)
-    "mathtext.fontset": "dejavusans",
-}
 LOG_FLOOR = 1e-4  # smallest distance (m) or speed (m/s) drawn on a log axis
 HEADING_ARROWS = 6  # per track
 ARROW_FRACTION = 0.05  # heading arrow length over the side of the view
@@ -185,36 +157,6 @@ def _succeeded(log: EpisodeLog) -> bool:
 
 
 # ---------------------------------------------------------------- figure and files
-
-
-def _new_figure(name: str) -> Figure:
-    """A figure of FIGURE_SIZES_IN[name], laid out to fit its labels at print size."""
-    return Figure(figsize=FIGURE_SIZES_IN[name], layout="constrained")
-
-
-def _save(figure: Figure, stem: str | Path) -> list[Path]:
-    """Write `figure` as ``stem.png`` (at DPI) and ``stem.pdf``, each whole or not at all,
-    release its artists and return the paths (PNG first)."""
-    stem = Path(stem)
-    if stem.suffix in (".png", ".pdf"):
-        stem = stem.with_suffix("")
-    paths = []
-    for form in FORMATS:
-        path = stem.with_name(f"{stem.name}.{form}")
-        partial = path.with_name(f"{path.name}.partial")
-        figure.savefig(partial, format=form, dpi=DPI)
-        os.replace(partial, path)
-        paths.append(path)
-        figure.set_layout_engine("none")  # laid out once: the next format keeps it
-    figure.clear()
-    return paths
-
-
-def _colors(count: int) -> list:
-    """`count` distinct colours: tab10 up to ten, a continuous map beyond."""
-    if count <= 10:
-        return [colormaps["tab10"](i) for i in range(count)]
-    return [colormaps["turbo"](v) for v in np.linspace(0.05, 0.95, count)]
 
 
 def _legend(ax: Axes, *others: Axes, on: Axes | Figure | None = None, **placement: Any) -> None:
@@ -456,7 +398,7 @@ def _plot_state_panels(
 ) -> list[Path]:
     """Stacked panels of the state `columns` vs time: true (solid), estimate (thin), plan
     (dashed); angular columns (2 and 5) in degrees, yaw of each curve on the true branch."""
-    figure = _new_figure(name)
+    figure = new_figure(name)
     axes = figure.subplots(len(columns), 1, sharex=True)
     times = log.times_s
     for ax, column, label in zip(axes, columns, labels):
@@ -474,7 +416,7 @@ def _plot_state_panels(
         ax.set_ylabel(label)
     _legend(axes[0], ncols=4, **ABOVE)
     axes[-1].set_xlabel("time (s)")
-    return _save(figure, stem)
+    return save_figure(figure, stem)
 
 
 def _plot_over_time(
@@ -523,7 +465,7 @@ def _draw_valve_raster(ax: Axes, log: EpisodeLog) -> None:
     """One row per valve, a bar over each open slot (edged so that a 0.1 s slot stays
     visible on a long run), the valve's total open time on the right."""
     count = log.valves.shape[1]
-    colors = _colors(count)
+    colors = distinct_colors(count)
     for valve in range(count):
         bars = _open_intervals(log.times_s, log.valves[:, valve])
         ax.broken_barh(
@@ -559,13 +501,13 @@ def plot_ground_track(
     """Top view zoomed to the episodes (on the floor of `floor_size_m` x, y in m, centred
     on the origin, over `heightmap` when given) with each episode's track, plan, start,
     end, goal and heading arrows, one colour each."""
-    figure = _new_figure("ground_track")
+    figure = new_figure("ground_track")
     ax = figure.subplots()
-    colors = _colors(len(logs))
+    colors = distinct_colors(len(logs))
     _draw_tracks(ax, logs, colors, floor_size_m, heightmap, True, zoom=True, legend_columns=3)
     if title:
         ax.set_title(title)
-    return _save(figure, stem)
+    return save_figure(figure, stem)
 
 
 @rc_context(PAPER_STYLE)
@@ -590,7 +532,7 @@ def plot_actuation(
     """The paper's actuation figure: wheel motor torque (N m, with its limits) top left,
     wheel speed (rad/s, measured raw and estimated, with the rated speed) top right, and
     each thruster's open 0.1 s slots and total open time below."""
-    figure = _new_figure("actuation")
+    figure = new_figure("actuation")
     grid = figure.add_gridspec(2, 2, height_ratios=(1.0, 1.2))
     torque_ax, speed_ax = figure.add_subplot(grid[0, 0]), figure.add_subplot(grid[0, 1])
     times = log.times_s
@@ -613,7 +555,7 @@ def plot_actuation(
         ax.set_xlabel("time (s)")
         _legend(ax, ncols=3, **ABOVE)
     _draw_valve_raster(figure.add_subplot(grid[1, :]), log)
-    return _save(figure, stem)
+    return save_figure(figure, stem)
 
 
 @rc_context(PAPER_STYLE)
@@ -629,12 +571,12 @@ def plot_montecarlo(
     (left, over `heightmap` when given; an episode that did not succeed ends in x);
     distance to the goal (m) and speed (m/s) vs time (right, log y) with the success
     `thresholds` (distance m, speed m/s) dashed; `title` above."""
-    figure = _new_figure("montecarlo")
+    figure = new_figure("montecarlo")
     grid = figure.add_gridspec(2, 2, width_ratios=(1.0, 1.5))
     track_ax = figure.add_subplot(grid[:, 0])
     distance_ax = figure.add_subplot(grid[0, 1])
     speed_ax = figure.add_subplot(grid[1, 1], sharex=distance_ax)
-    colors = _colors(len(logs))
+    colors = distinct_colors(len(logs))
     _draw_tracks(track_ax, logs, colors, floor_size_m, heightmap, False, zoom=False)
     successes = sum(map(_succeeded, logs))
     track_ax.set_title(f"{len(logs)} episodes, {successes} successful")
@@ -647,7 +589,7 @@ def plot_montecarlo(
     speed_ax.set_xlabel("time (s)")
     if title:
         figure.suptitle(title)
-    return _save(figure, stem)
+    return save_figure(figure, stem)
 
 
 @rc_context(PAPER_STYLE)
@@ -662,7 +604,7 @@ def plot_stabilize(
     (right) response to the same push, each column its ground track zoomed to its motion
     (over `heightmap` when given), its coordinates x, y (m) and yaw (deg), and its
     velocities (m/s) and yaw rate (deg/s) vs time."""
-    figure = _new_figure("stabilize")
+    figure = new_figure("stabilize")
     grid = figure.add_gridspec(3, 2, height_ratios=(1.6, 1.0, 1.0))
     columns = (
         (controlled, "C0", "controlled"),
@@ -677,7 +619,7 @@ def plot_stabilize(
         rate_ax = figure.add_subplot(grid[2, column], sharex=pose_ax)
         _draw_pose_pair(rate_ax, log, (3, 4, 5), RATE_LABELS)
         rate_ax.set_xlabel("time (s)")
-    return _save(figure, stem)
+    return save_figure(figure, stem)
 
 
 def _strip(ax: Axes, position: int, values: Sequence[float], color, empty: str) -> None:
@@ -714,9 +656,9 @@ def plot_compare(
     from each policy's per-episode `records` (`baselines.evaluation.episode.EpisodeLog.summary`
     records, in one colour per policy), the success rate (%), the time to success (s),
     the tracking error of the plan (mm) and the valve open time (s) per episode."""
-    figure = _new_figure("compare")
+    figure = new_figure("compare")
     names = list(records)
-    colors = dict(zip(names, _colors(len(names))))
+    colors = dict(zip(names, distinct_colors(len(names))))
     grid = figure.add_gridspec(2, 3, width_ratios=(1.3, 1.0, 1.0))
     track_ax = figure.add_subplot(grid[:, 0])
     drawn = [name for name in names if name in tracks]
@@ -752,7 +694,7 @@ def plot_compare(
         ax.tick_params(axis="x", labelbottom=ax in (tracking_ax, valve_ax))  # the lower row
         ax.set_xlim(-0.6, len(names) - 0.4)
         ax.grid(True, axis="y", alpha=0.3)
-    return _save(figure, stem)
+    return save_figure(figure, stem)
 
 
 @rc_context(PAPER_STYLE)
@@ -766,7 +708,7 @@ def plot_replay(replay: Replay, out: str | Path, heightmap: Heightmap | None = N
     times = record.times_s
     logged = {"color": "0.4", "linewidth": 0.8, "label": "logged"}
     simulated = {"color": "C0", "linewidth": 1.0, "label": f"simulated ({replay.params.name})"}
-    figure = _new_figure("replay_track")
+    figure = new_figure("replay_track")
     ax = figure.add_subplot()
     paths = [(record.pose[:, :2], logged["color"]), (states[:, :2], simulated["color"])]
     finite = [xy[np.all(np.isfinite(xy), axis=1)] for xy, _ in paths]
@@ -775,8 +717,8 @@ def plot_replay(replay: Replay, out: str | Path, heightmap: Heightmap | None = N
     ax.plot(states[:, 0], states[:, 1], **simulated)
     ax.set_title("ground track")
     _legend(ax, on=figure, loc="outside lower center", ncols=2)
-    written = _save(figure, out / "replay_track")
-    figure = _new_figure("replay_series")
+    written = save_figure(figure, out / "replay_track")
+    figure = new_figure("replay_series")
     axes = figure.subplots(4, 2, sharex=True).T.ravel()
     rows = (
         ("x (m)", record.pose[:, 0], states[:, 0]),
@@ -804,7 +746,7 @@ def plot_replay(replay: Replay, out: str | Path, heightmap: Heightmap | None = N
         _time_axis(ax, float(times[0]), float(times[-1]))
     for ax in axes[3::4]:
         ax.set_xlabel("time (s)")
-    return written + _save(figure, out / "replay_series")
+    return written + save_figure(figure, out / "replay_series")
 
 
 @rc_context(PAPER_STYLE)
@@ -817,7 +759,7 @@ def plot_floor_fit(
     """An identified heightmap (`ff_gym.sysid.floor_identification`) over the whole floor: its
     slope at each node and the slope's posterior standard deviation, each with the covered
     nodes outlined and the logged tracks of `records`."""
-    figure = _new_figure("floor_fit")
+    figure = new_figure("floor_fit")
     heightmap = fit.heightmap
     rows, cols = heightmap.heights_m.shape
     x0, y0 = heightmap.origin_m
@@ -842,4 +784,4 @@ def plot_floor_fit(
     figure.suptitle(
         f"identified floor: {100 * fit.covered_fraction:.0f}% of the nodes covered (red outline)"
     )
-    return _save(figure, stem)
+    return save_figure(figure, stem)

@@ -21,7 +21,7 @@ def _emulate(args: argparse.Namespace) -> None:
 
 
 def _deploy(args: argparse.Namespace) -> None:
-    from baselines.commands.cli import print_json
+    from baselines.commands.options import print_json
     from hardware.deploy import exit_line, run_deploy
 
     check_poses(args)
@@ -52,7 +52,7 @@ def check_poses(args: argparse.Namespace) -> None:
 
 def register(commands: Any) -> None:
     """Add ``emulate`` and ``deploy`` to the ``ff-gym`` subparsers."""
-    from baselines.commands.cli import add_stack_arguments
+    from baselines.commands.options import add_stack_arguments
     from ff_gym.arguments import add_floor_arguments, out_dir, platform_file
     from hardware.deploy import positive_seconds
     from hardware.emulator import build_parser

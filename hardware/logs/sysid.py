@@ -247,7 +247,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def _print(summary: dict) -> None:
-    from baselines.commands.cli import print_json
+    from baselines.commands.options import print_json
 
     print_json(summary)
     print("written: " + ", ".join(_written(summary)), file=sys.stderr)

@@ -45,7 +45,7 @@ def assert_files_listed(summary: dict, out: Path, figures: set[str], data: set[s
     assert {Path(p) for p in summary["data"]} == {out / name for name in data}
     for path in listed:
         assert path.read_bytes()[:4] in (b"\x89PNG", b"%PDF")
-    assert not list(out.rglob("*.partial"))
+    assert not list(out.rglob("*.partial*"))
     assert json.loads((out / "summary.json").read_text())["figures"] == summary["figures"]
 
 

@@ -84,4 +84,4 @@ def test_the_time_series_is_written_as_csv_with_named_columns(tmp_path):
     np.testing.assert_allclose(table[:, 0], log.times_s)
     np.testing.assert_allclose(table[:, header.index("true_vx_m_s")], log.states[:, 3], rtol=1e-8)
     assert table[:, header.index("valve_0")].max() == 1.0
-    assert not list(tmp_path.glob("*.partial"))
+    assert not list(tmp_path.glob("*.partial*"))

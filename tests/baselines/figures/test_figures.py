@@ -23,6 +23,7 @@ from matplotlib.text import Text
 from baselines import figures
 from baselines.control.trajectory import Trajectory
 from baselines.evaluation.episode import EpisodeLog
+from baselines.figures import style
 from ff_gym.floor import random_heightmap
 from ff_gym.params import load_platform
 
@@ -123,8 +124,8 @@ def records(success: bool, plan: bool, count: int = 4) -> list[dict[str, Any]]:
 
 def expected_size(kind: str) -> tuple[int, int]:
     """(width, height) px of figure `kind`: its size in inches times the DPI."""
-    width_in, height_in = figures.FIGURE_SIZES_IN[kind]
-    return round(width_in * figures.DPI), round(height_in * figures.DPI)
+    width_in, height_in = style.FIGURE_SIZES_IN[kind]
+    return round(width_in * style.DPI), round(height_in * style.DPI)
 
 
 def png_size(path: Path) -> tuple[int, int]:
@@ -256,13 +257,13 @@ class Drawn:
 def record_drawn(monkeypatch: pytest.MonkeyPatch) -> list[Drawn]:
     """What each figure saved from now on showed (`Drawn`), in order."""
     seen: list[Drawn] = []
-    save = figures._save
+    save = style.save_figure
 
     def keep(figure: Figure, stem):
         seen.append(Drawn.of(figure))
         return save(figure, stem)
 
-    monkeypatch.setattr(figures, "_save", keep)
+    monkeypatch.setattr(figures, "save_figure", keep)
     return seen
 
 
@@ -273,7 +274,7 @@ def drawn(monkeypatch) -> list[Drawn]:
 
 
 # replay and floor_fit draw flight logs: tests/hardware/logs/test_sysid.py
-KINDS = sorted(k for k in figures.FIGURE_SIZES_IN if not k.startswith(("replay", "floor_fit")))
+KINDS = sorted(k for k in style.FIGURE_SIZES_IN if not k.startswith(("replay", "floor_fit")))
 
 
 @pytest.fixture(scope="module")
@@ -292,8 +293,8 @@ def rendered(tmp_path_factory) -> dict[str, tuple[list[Path], Drawn]]:
 
 
 def test_figures_are_a_paper_column_or_both_wide():
-    for kind, (width_in, height_in) in figures.FIGURE_SIZES_IN.items():
-        assert width_in in (figures.SINGLE_COLUMN_IN, figures.DOUBLE_COLUMN_IN), kind
+    for kind, (width_in, height_in) in style.FIGURE_SIZES_IN.items():
+        assert width_in in (style.SINGLE_COLUMN_IN, style.DOUBLE_COLUMN_IN), kind
         assert 2.0 <= height_in <= 9.0, kind
 
 
@@ -302,9 +303,9 @@ def test_each_figure_is_a_png_and_a_pdf_of_its_stated_size(kind, rendered):
     (png, pdf), _ = rendered[kind]
     assert (png.name, pdf.name) == (f"{kind}.png", f"{kind}.pdf")
     assert png_size(png) == expected_size(kind)
-    assert pdf_size_in(pdf) == pytest.approx(figures.FIGURE_SIZES_IN[kind], abs=0.01)
+    assert pdf_size_in(pdf) == pytest.approx(style.FIGURE_SIZES_IN[kind], abs=0.01)
     assert colour_count(png) > 50  # drawn, not a blank canvas
-    assert not list(png.parent.glob("*.partial"))
+    assert not list(png.parent.glob("*.partial*"))
     assert plt.get_fignums() == []
 
 

@@ -146,7 +146,7 @@ def test_excite_sim_is_reproducible_and_safe(truth_file, tmp_path):
     assert record.valves.any() and np.any(record.wheel_torque_nm != 0)
     velocities = pose_velocities(record)
     assert np.max(np.hypot(velocities[:, 0], velocities[:, 1])) < 0.12  # the bound, 0.1 m/s
-    assert not list(tmp_path.glob("*/*.partial"))
+    assert not list(tmp_path.glob("*/*.partial*"))
 
 
 def test_a_survey_off_the_floor_is_a_usage_error(tmp_path, capsys):

@@ -1,0 +1,166 @@
+"""Options and helpers the ff-gym subcommands share: each option declared once here, the
+summary printed as strict JSON on stdout, progress bars on stderr."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from baselines.control.followers import FOLLOWERS
+from baselines.evaluation.results import strict_json
+from baselines.policies.reference import MODULATIONS, StackConfig
+from ff_gym.arguments import floor_spec, platform_file, positive_int
+from ff_gym.wrappers import RANDOMIZATION_LEVELS
+
+HEADLINE_SKIP = ("episodes_detail",)
+
+
+def episodes_progress(total: int, description: str):
+    def wrap(iterable: Iterable) -> Iterable:
+        return tqdm(iterable, total=total, desc=description, unit="episode", file=sys.stderr)
+
+    return wrap
+
+
+def steps_progress(description: str):
+    def bar(total: int) -> tqdm:
+        return tqdm(total=total or None, desc=description, unit="step", file=sys.stderr)
+
+    return bar
+
+
+def print_json(value: Any) -> None:
+    """`value` as strict JSON on stdout (NaN and infinities as null): stdout carries only
+    the summary, so ``ff-gym ... | jq`` works; everything else goes to stderr."""
+    print(json.dumps(strict_json(value), indent=2, default=str), flush=True)
+
+
+def print_summary(summary: dict[str, Any], out: Path) -> None:
+    print_json({k: v for k, v in summary.items() if k not in HEADLINE_SKIP})
+    print(f"summary.json (and any figures) written to {out}/", file=sys.stderr)
+
+
+def stack_config(args: argparse.Namespace) -> StackConfig:
+    """The reference stack from --follower, --disturbance-feedforward, --modulation and
+    --floor-feedforward."""
+    feedforward = {"auto": None, "on": True, "off": False}[args.disturbance_feedforward]
+    modulation = None if args.modulation == "auto" else args.modulation
+    return StackConfig(args.follower, feedforward, modulation, args.floor_feedforward)
+
+
+def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
+    """`stack_config`, --thrust-spread, --platform and `floor_spec`, as keyword arguments
+    of the experiments."""
+    return {
+        "stack": stack_config(args),
+        "thrust_spread": args.thrust_spread,
+        "platform": args.platform,
+        "floor": floor_spec(args),
+    }
+
+
+def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
+    """--follower, --disturbance-feedforward, --modulation, --floor-feedforward
+    (`stack_config`) and, unless told not to, --thrust-spread (a simulation option)."""
+    command.add_argument(
+        "--follower",
+        choices=tuple(FOLLOWERS),
+        default="tvlqr",
+        help="; ".join(f"{name}: {entry.description}" for name, entry in FOLLOWERS.items()),
+    )
+    command.add_argument(
+        "--disturbance-feedforward",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="cancel the estimated floor/valve disturbance (auto: the follower's default, "
+        + ", ".join(
+            f"{'on' if entry.disturbance_feedforward else 'off'} for {name}"
+            for name, entry in FOLLOWERS.items()
+        )
+        + ")",
+    )
+    command.add_argument(
+        "--modulation",
+        choices=("auto", *MODULATIONS),
+        default="auto",
+        help="valve: per-valve Sigma-Delta (paper); wrench: valves chosen jointly "
+        "(auto: the follower's default, "
+        + ", ".join(f"{entry.modulation} for {name}" for name, entry in FOLLOWERS.items())
+        + ")",
+    )
+    command.add_argument(
+        "--floor-feedforward",
+        action="store_true",
+        help="cancel the platform file's floor tilt (floor.tilt, e.g. identified) as a known "
+        "force; the disturbance feed-forward's estimate supersedes it",
+    )
+    if not thrust_spread:
+        return
+    command.add_argument(
+        "--thrust-spread",
+        action="store_true",
+        help="draw each valve's thrust per episode with the platform's spread (0.7 N)",
+    )
+
+
+def name_value(text: str) -> tuple[str, float]:
+    """argparse type: ``NAME=VALUE`` with a float value."""
+    name, separator, value = text.partition("=")
+    if not separator or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
+
+
+MAX_EPISODES = 1_000_000  # about a week of Monte Carlo on two cores
+
+
+def episode_count(text: str) -> int:
+    """argparse type: an episode count in [1, MAX_EPISODES]."""
+    value = positive_int(text)
+    if value > MAX_EPISODES:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {MAX_EPISODES:,} (split a larger study into runs), got {value}"
+        )
+    return value
+
+
+def add_platform_argument(command: argparse.ArgumentParser, help_text: str | None = None) -> None:
+    """--platform FILE: a platform TOML (default: REACSA's shipped file)."""
+    command.add_argument(
+        "--platform",
+        type=platform_file,
+        default=None,
+        metavar="FILE",
+        help=help_text or "a platform TOML file (default: REACSA, ff_gym/platforms/reacsa.toml)",
+    )
+
+
+def add_level_argument(
+    command: argparse.ArgumentParser, default: int | None, help_text: str
+) -> None:
+    """--level: a domain-randomization level of `ff_gym.wrappers.RANDOMIZATION_LEVELS`."""
+    command.add_argument(
+        "--level", type=int, choices=tuple(RANDOMIZATION_LEVELS), default=default, help=help_text
+    )
+
+
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help with each option's default, unless it has none or its text already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        no_default = action.default is None or action.default is False
+        if no_default or action.default == argparse.SUPPRESS or "default" in text:
+            return text
+        if action.option_strings and action.nargs != 0:
+            return f"{text} (default: %(default)s)".lstrip()
+        return text

@@ -1,0 +1,109 @@
+"""Results files: summaries as strict JSON, CSV tables, markdown tables and the docs' result
+sections, each written whole (`ff_gym.files`), and the one statistic of finite values."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ff_gym.files import write_text_whole
+
+
+def strict_json(value: Any) -> Any:
+    """`value` with numpy scalars and arrays as Python values and NaN/inf as None."""
+    if isinstance(value, dict):
+        return {key: strict_json(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [strict_json(item) for item in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(path: Path, value: Any) -> Path:
+    """`value` as strict JSON (`strict_json`), indented, written whole; returns `path`."""
+    return write_text_whole(path, json.dumps(strict_json(value), indent=2, allow_nan=False) + "\n")
+
+
+def write_summary(out: Path, summary: dict[str, Any]) -> Path:
+    """Write ``out/summary.json`` (`write_json`), creating `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    return write_json(out / "summary.json", summary)
+
+
+def with_files(out: Path, summary: dict[str, Any], write: Callable[[], list[Path]]) -> None:
+    """Write `summary`, then the files `write` writes (figures and CSVs), then `summary`
+    again with their paths under "figures" (PNG, PDF) and "data" (CSV)."""
+    write_summary(out, summary)
+    files = write()
+    summary["figures"] = [str(path) for path in files if path.suffix != ".csv"]
+    summary["data"] = [str(path) for path in files if path.suffix == ".csv"]
+    write_summary(out, summary)
+
+
+def write_table(path: Path, columns: Sequence[str], rows: Iterable[dict[str, Any]]) -> Path:
+    """`rows` as CSV with a header of `columns`, written whole; a missing, None or NaN value
+    is an empty field."""
+    text = io.StringIO(newline="")
+    writer = csv.writer(text)
+    writer.writerow(columns)
+    for row in rows:
+        values = [strict_json(row.get(column)) for column in columns]
+        writer.writerow(["" if value is None else value for value in values])
+    return write_text_whole(path, text.getvalue())
+
+
+def statistic(values: Iterable[float], reduce: Callable[[list[float]], Any]) -> float:
+    """`reduce` of the finite `values` as a float; NaN when there is none (a NaN is written
+    as null by `strict_json` and as an empty field by `write_table`)."""
+    finite = [float(v) for v in values if math.isfinite(v)]
+    return float(reduce(finite)) if finite else math.nan
+
+
+def lookup(summary: dict[str, Any], dotted: str) -> Any:
+    """``summary[a][b]...`` for ``dotted = "a.b..."``; None where a key is missing."""
+    value: Any = summary
+    for key in dotted.split("."):
+        value = value.get(key) if isinstance(value, dict) else None
+    return value
+
+
+def cell(value: Any) -> str:
+    """A table cell: 3 significant digits for floats, "-" for a missing or NaN value."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+def markdown_table(
+    header: Sequence[str], rows: Iterable[Sequence[Any]], format_cell: Callable[[Any], str] = cell
+) -> list[str]:
+    """Markdown lines of a table; the rows' values go through `format_cell`."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(format_cell(value) for value in row) + " |" for row in rows]
+    return lines
+
+
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+
+
+def replace_results(path: Path, results: str) -> None:
+    """Write `results` between the ``results`` markers of the Markdown file at `path`,
+    keeping the hand-written text around them (a new file gets just the markers)."""
+    text = path.read_text() if path.exists() else f"{BEGIN}\n{END}\n"
+    pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.S)
+    if not pattern.search(text):
+        raise ValueError(f"{path} has no {BEGIN} ... {END} section to replace")
+    write_text_whole(path, pattern.sub(lambda _: f"{BEGIN}\n{results}\n{END}", text))

@@ -1,0 +1,77 @@
+"""The figures' look: print sizes of a two-column paper, fonts at printed size, colours,
+and the one way a figure is made (`new_figure`) and written (`save_figure`: PNG at DPI and
+PDF, each whole or not at all)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.figure import Figure
+
+from ff_gym.files import written_whole
+
+SINGLE_COLUMN_IN, DOUBLE_COLUMN_IN = 3.5, 7.0  # a two-column paper's widths
+DPI = 300
+FORMATS = ("png", "pdf")
+FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {  # (width, height) at print size
+    "ground_track": (SINGLE_COLUMN_IN, 3.6),
+    "coordinates": (SINGLE_COLUMN_IN, 3.6),
+    "velocities": (SINGLE_COLUMN_IN, 3.6),
+    "actuation": (DOUBLE_COLUMN_IN, 3.6),
+    "montecarlo": (DOUBLE_COLUMN_IN, 3.8),
+    "stabilize": (DOUBLE_COLUMN_IN, 6.4),
+    "compare": (DOUBLE_COLUMN_IN, 4.2),
+    "replay_track": (SINGLE_COLUMN_IN, 3.5),
+    "replay_series": (DOUBLE_COLUMN_IN, 5.5),
+    "floor_fit": (DOUBLE_COLUMN_IN, 4.4),
+}
+PAPER_STYLE: dict[str, Any] = {  # fonts in pt at print size
+    "font.size": 8,
+    "axes.labelsize": 8,
+    "axes.titlesize": 8,
+    "figure.titlesize": 9,
+    "xtick.labelsize": 7,
+    "ytick.labelsize": 7,
+    "legend.fontsize": 7,
+    "legend.framealpha": 0.85,
+    "lines.linewidth": 1.0,
+    "lines.markersize": 4.0,
+    "axes.linewidth": 0.6,
+    "grid.linewidth": 0.4,
+    "xtick.major.width": 0.6,
+    "ytick.major.width": 0.6,
+    "pdf.fonttype": 42,  # TrueType in the PDF, as publishers ask (no Type 3)
+    "mathtext.fontset": "dejavusans",
+}
+
+
+def new_figure(name: str) -> Figure:
+    """A figure of FIGURE_SIZES_IN[name], laid out to fit its labels at print size."""
+    return Figure(figsize=FIGURE_SIZES_IN[name], layout="constrained")
+
+
+def save_figure(figure: Figure, stem: str | Path) -> list[Path]:
+    """Write `figure` as ``stem.png`` (at DPI) and ``stem.pdf``, each whole or not at all,
+    release its artists and return the paths (PNG first)."""
+    stem = Path(stem)
+    if stem.suffix in (".png", ".pdf"):
+        stem = stem.with_suffix("")
+    paths = []
+    for form in FORMATS:
+        path = stem.with_name(f"{stem.name}.{form}")
+        with written_whole(path) as partial:
+            figure.savefig(partial, format=form, dpi=DPI)
+        paths.append(path)
+        figure.set_layout_engine("none")  # laid out once: the next format keeps it
+    figure.clear()
+    return paths
+
+
+def distinct_colors(count: int) -> list:
+    """`count` distinct colours: tab10 up to ten, a continuous map beyond."""
+    if count <= 10:
+        return [colormaps["tab10"](i) for i in range(count)]
+    return [colormaps["turbo"](v) for v in np.linspace(0.05, 0.95, count)]
