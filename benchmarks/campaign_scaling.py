@@ -33,9 +33,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from baselines import experiments
 from baselines.campaigns import campaign
 from baselines.campaigns.table import csv_line, read_table
+from baselines.evaluation import montecarlo
 
 POLICIES = ("reference", "ppo-goal")
 WORKERS = (1, 2)
@@ -49,15 +49,15 @@ def fixed_campaign(folder: Path, episodes: int) -> campaign.Campaign:
 
 def multiprocessing_rate(grid: campaign.Campaign, workers: int) -> tuple[float, list[dict]]:
     """(episodes/s, the episode rows) of the grid's cells run one after the other as
-    `montecarlo_run` runs a cell's episodes on `workers` processes."""
+    `evaluate` runs a cell's episodes on `workers` processes."""
     rows, started = [], time.perf_counter()
     for cell in grid.cells():
-        setup = grid.setup(cell, Path())
-        seeds = experiments.montecarlo_seeds(grid.episodes, cell.base_seed)
+        scenario = grid.setup(cell, Path())
+        seeds = montecarlo.montecarlo_seeds(grid.episodes, cell.base_seed)
         context = multiprocessing.get_context("fork")
-        with context.Pool(workers, experiments._init_worker, setup) as pool:
-            results = list(pool.imap(experiments._montecarlo_episode, seeds))
-        rows += experiments.episode_rows(cell.policy, [record for record, _ in results])
+        with context.Pool(workers, montecarlo._init_worker, (scenario,)) as pool:
+            results = list(pool.imap(montecarlo._montecarlo_episode, seeds))
+        rows += montecarlo.episode_rows(cell.policy, [record for record, _ in results])
     return len(rows) / (time.perf_counter() - started), rows
 
 
@@ -82,7 +82,7 @@ def machine_scaling(iterations: int = 20_000_000) -> float:
 
 def metrics_text(row: dict) -> list[str]:
     """The EPISODE_COLUMNS of `row` as the table's text (a table row is text already)."""
-    values = [row[column] for column in experiments.EPISODE_COLUMNS]
+    values = [row[column] for column in montecarlo.EPISODE_COLUMNS]
     return next(csv.reader([csv_line(values)]))
 
 

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from baselines import experiments
-from baselines.evaluation.results import lookup, markdown_table, replace_results
+from baselines.evaluation.montecarlo import Scenario
+from baselines.evaluation.results import lookup, markdown_table, replace_results, strict_json
 from baselines.policies.reference import PAPER_STACK, StackConfig
 from ff_gym.params import PlatformParams, load_platform
 
@@ -121,24 +122,22 @@ def run(
     for name, stack in STACKS.items():
         print(f"{name}: Monte Carlo, mismatch, stabilize, line", file=sys.stderr, flush=True)
         started = time.perf_counter()
-        setup = {"stack": stack, "thrust_spread": True}
+        scenario = Scenario(stack=stack, thrust_spread=True)
         montecarlo = experiments.run_montecarlo(
-            episodes, seed, out / name / "montecarlo", "random", workers, **setup
+            out / name / "montecarlo", seed, episodes, scenario, workers
         )
         results["montecarlo"][name] = _montecarlo_metrics(montecarlo)
         mismatch = experiments.run_montecarlo(
-            mismatch_episodes,
-            seed,
             out / name / "mismatch",
-            "random",
+            seed,
+            mismatch_episodes,
+            Scenario(stack=stack, valve_thrust_n=thrusts),
             workers,
-            stack=stack,
-            valve_thrust_n=thrusts,
         )
         results["mismatch"][name] = _montecarlo_metrics(mismatch)
-        stabilize = experiments.run_stabilize(out / name / "stabilize", seed, **setup)
+        stabilize = experiments.run_stabilize(out / name / "stabilize", seed, scenario)
         results["stabilize"][name] = _stabilize_metrics(stabilize)
-        line = experiments.run_line(out / name / "line", seed, "random", **setup)
+        line = experiments.run_line(out / name / "line", seed, scenario)
         results["line"][name] = _line_metrics(line)
         results["montecarlo"][name]["wall_s_all_scenarios"] = time.perf_counter() - started
     return results
@@ -293,7 +292,7 @@ def main() -> None:
     for scenario in results.values():
         for metrics in scenario.values():
             metrics.pop("saturation_per_episode_s", None)
-    print(json.dumps(experiments.strict_json(results), indent=2))
+    print(json.dumps(strict_json(results), indent=2))
 
 
 if __name__ == "__main__":

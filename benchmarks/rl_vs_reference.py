@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from baselines.evaluation.montecarlo import Scenario
 from baselines.evaluation.results import cell, lookup, replace_results
 from baselines.experiments import run_montecarlo
 from baselines.learning.rl import training_lineage, training_totals
@@ -93,17 +94,18 @@ def main() -> None:
     for level in args.levels:
         print(f"level {level}: reference, {', '.join(directories)}", file=sys.stderr, flush=True)
         reference = run_montecarlo(
-            args.episodes, args.seed, args.out / f"reference_level{level}", floor, level=level
+            args.out / f"reference_level{level}",
+            args.seed,
+            args.episodes,
+            Scenario(floor=floor, level=level),
         )
         rows.append({"policy": "reference", "level": level, "summary": reference})
         for spec, directory in directories.items():
             result = run_montecarlo(
-                args.episodes,
-                args.seed,
                 args.out / f"{Path(spec).name}_level{level}",
-                floor,
-                level=level,
-                policy=str(directory),
+                args.seed,
+                args.episodes,
+                Scenario(policy=str(directory), floor=floor, level=level),
             )
             result["propellant_vs_reference"] = (
                 result["valve_open_time_s_median"] / reference["valve_open_time_s_median"]

@@ -1,14 +1,12 @@
-"""The ``ff-gym`` command: the paper's experiments from the shell.
+"""The ``ff-gym`` command: its assembly and its front door.
 
-Subcommands here: ``demo``, ``stabilize``, ``montecarlo``, ``line``, ``train``,
-``evaluate``, ``compare``. Each writes ``summary.json`` (and figures, PNG and PDF, and
-their time series, CSV) to ``--out`` and prints the summary's headline numbers; each
-takes ``--platform FILE`` (a platform TOML), and each simulation command ``--floor
-random|flat|PATH`` (a measured map, with ``--floor-spacing``).
-Other packages add subcommands through the ``ff_gym.commands`` entry-point group: each
-entry point is a function ``register(subparsers)`` that adds its parser and sets
-``func`` (the hardware package adds ``emulate`` and ``deploy`` this way, so this module
-never imports it and a user without the hardware extra keeps every simulation command).
+`build_parser` gathers every subcommand: the simulation commands
+(`baselines.commands.simulation`), ``train`` and ``campaign``, then those of other packages
+through the ``ff_gym.commands`` entry-point group: each entry point is a function
+``register(subparsers)`` that adds its parsers and sets ``func`` (the hardware package adds
+its commands this way, so that `baselines` never imports it and a user without the hardware
+extra keeps every simulation command). `main` runs one: an error a user can cause is one
+line on stderr.
 """
 
 from __future__ import annotations
@@ -21,66 +19,18 @@ from importlib.metadata import entry_points, version
 from pathlib import Path
 from typing import Any
 
-from baselines import experiments
+from baselines.commands import simulation
 from baselines.commands.options import (
     DefaultsHelpFormatter,
+    add_command,
     add_level_argument,
-    add_platform_argument,
-    add_stack_arguments,
-    episode_count,
-    episodes_progress,
-    experiment_options,
     name_value,
     print_json,
-    print_summary,
-    steps_progress,
 )
 from baselines.learning.rl import BACKENDS, TrainConfig
-from ff_gym.arguments import (
-    add_floor_arguments,
-    floor_spec,
-    out_dir,
-    positive_float,
-    positive_int,
-    seed_int,
-)
+from ff_gym.arguments import positive_float, positive_int
 
-COMPARED_POLICIES = ("reference", "reference:mpc", "ppo-goal")  # compare's default
 PLUGIN_GROUP = "ff_gym.commands"
-
-
-def _demo(args: argparse.Namespace) -> None:
-    summary = experiments.run_demo(
-        args.seed, args.out, progress=steps_progress("demo"), **experiment_options(args)
-    )
-    print_summary(summary, args.out)
-
-
-def _stabilize(args: argparse.Namespace) -> None:
-    summary = experiments.run_stabilize(
-        args.out, args.seed, progress=steps_progress("stabilize"), **experiment_options(args)
-    )
-    print_summary(summary, args.out)
-
-
-def _montecarlo(args: argparse.Namespace) -> None:
-    summary = experiments.run_montecarlo(
-        args.episodes,
-        args.seed,
-        args.out,
-        workers=args.workers,
-        progress=episodes_progress(args.episodes, "Monte Carlo"),
-        **experiment_options(args),
-    )
-    print_summary(summary, args.out)
-
-
-def _line(args: argparse.Namespace) -> None:
-    summary = experiments.run_line(
-        args.out, args.seed, progress=steps_progress("line"), **experiment_options(args)
-    )
-    print_summary(summary, args.out)
-    print(experiments.on_time_table(summary), file=sys.stderr)
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -116,45 +66,9 @@ def _train(args: argparse.Namespace) -> None:
     print(f"model, normalization, config and logs written to {args.out}/", file=sys.stderr)
 
 
-def _evaluate(args: argparse.Namespace) -> None:
-    try:
-        summary = experiments.run_montecarlo(
-            args.episodes,
-            args.seed,
-            args.out,
-            workers=args.workers,
-            progress=episodes_progress(args.episodes, "evaluate"),
-            level=args.level,
-            policy=args.policy,
-            **experiment_options(args),
-        )
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"ff-gym evaluate: {error}") from None
-    print_summary(summary, args.out)
-
-
-def _compare(args: argparse.Namespace) -> None:
-    def progress(label: str):
-        return episodes_progress(args.episodes, label)
-
-    try:
-        summary = experiments.run_compare(
-            args.policies,
-            args.episodes,
-            args.seed,
-            args.out,
-            floor=floor_spec(args),
-            level=args.level,
-            workers=args.workers,
-            progress=progress,
-            platform=args.platform,
-        )
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"ff-gym compare: {error}") from None
-    print_summary(summary, args.out)
-
-
 def build_parser() -> argparse.ArgumentParser:
+    """The ``ff-gym`` parser with every subcommand (a plugin that fails to load is reported
+    on stderr; the others stay)."""
     parser = argparse.ArgumentParser(
         prog="ff-gym",
         description="Floating-platform experiments with the paper's stack. Each command "
@@ -167,40 +81,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True)
     _defaults_in_help(commands)
-
-    def add(name: str, help_text: str, func, default_out: str, simulation: bool = True):
-        """A subcommand with --out, --seed, --platform and, for a simulation command, the
-        floor and reference-stack options."""
-        command = commands.add_parser(name, help=help_text, description=help_text)
-        command.add_argument(
-            "--out", type=out_dir, default=Path("out") / default_out, help="output folder"
-        )
-        command.add_argument(
-            "--seed", type=seed_int, default=0, help="seed of the scenarios (and the floor draws)"
-        )
-        add_platform_argument(command)
-        if simulation:
-            add_floor_arguments(command)
-            add_stack_arguments(command)
-        command.set_defaults(func=func, parser=command)
-        return command
-
-    add("demo", "plan and follow one random start; the paper's figures", _demo, "demo")
-    add(
-        "stabilize",
-        "the paper's impulse, controlled and uncontrolled (the paper's floor: random)",
-        _stabilize,
-        "stabilize",
+    simulation.register(commands)
+    training = add_command(
+        commands,
+        "train",
+        "train a PPO or SAC agent (needs the rl extra)",
+        _train,
+        "train",
+        "ff-gym train --backend vector --envs 512 --timesteps 3000000 --out out/ppo",
+        simulation=False,
     )
-    montecarlo = add(
-        "montecarlo", "the paper's Monte Carlo of random starts", _montecarlo, "montecarlo"
-    )
-    montecarlo.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
-    montecarlo.add_argument(
-        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
-    )
-    add("line", "the 2.2 m straight line with a 180 deg turn (table III)", _line, "line")
-    training = add("train", "train a PPO or SAC agent (needs the rl extra)", _train, "train", False)
     training.add_argument(
         "--algo", choices=("ppo", "sac"), default="ppo", help="stable-baselines3 algorithm"
     )
@@ -294,53 +184,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="PPO on the vector backend: split the envs over this many processes, "
         "gradients averaged every minibatch (default 1)",
     )
-    evaluate = add(
-        "evaluate",
-        "a policy (the reference stack or a saved agent) on the Monte Carlo scenarios",
-        _evaluate,
-        "evaluate",
-    )
-    evaluate.add_argument(
-        "--policy",
-        default="reference",
-        help="'reference', 'reference:FOLLOWER', a shipped agent's name (e.g. ppo-goal) or "
-        "an agent DIR",
-    )
-    evaluate.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
-    add_level_argument(
-        evaluate,
-        None,
-        "domain randomization level (default: an agent's training level; 0)",
-    )
-    evaluate.add_argument(
-        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
-    )
-    compare = add(
-        "compare",
-        "several policies on the same Monte Carlo scenarios, side by side (a figure and a "
-        "CSV of every episode; each policy's evaluation in its own folder)",
-        _compare,
-        "compare",
-        simulation=False,
-    )
-    add_floor_arguments(compare)
-    compare.add_argument(
-        "--policies",
-        nargs="+",
-        default=list(COMPARED_POLICIES),
-        metavar="POLICY",
-        help="policies as evaluate's --policy names them: 'reference', 'reference:FOLLOWER', "
-        "a shipped agent, an agent DIR (default: " + " ".join(COMPARED_POLICIES) + ")",
-    )
-    compare.add_argument("--episodes", type=episode_count, default=100, help="episodes per policy")
-    add_level_argument(
-        compare,
-        0,
-        "domain randomization level, the same for every policy",
-    )
-    compare.add_argument(
-        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
-    )
     for plugin in entry_points(group=PLUGIN_GROUP):
         try:
             plugin.load()(commands)
@@ -353,28 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-EXAMPLES = {  # each simulation subcommand's example, shown at the end of its --help
-    "demo": "ff-gym demo --seed 3 --floor flat --out out/demo",
-    "stabilize": "ff-gym stabilize --out out/stabilize",
-    "montecarlo": "ff-gym montecarlo --episodes 100 --seed 0 --out out/montecarlo",
-    "line": "ff-gym line --follower mpc --out out/line",
-    "train": "ff-gym train --backend vector --envs 512 --timesteps 3000000 --out out/ppo",
-    "evaluate": "ff-gym evaluate --policy ppo-goal --episodes 100 --seed 777 --floor-seed 4242",
-    "compare": "ff-gym compare --policies reference reference:mpc ppo-goal --episodes 20",
-}
-
-
 def _defaults_in_help(commands: Any) -> None:
-    """Every subcommand's ``--help`` shows each option's default (plugins' too), a
-    description (its one-line help unless it has its own) and its example (`EXAMPLES`, or
-    the plugin's ``epilog``)."""
+    """Every subcommand's ``--help`` (plugins' too) shows each option's default and a
+    description (its one-line help unless it has its own)."""
     add_parser = commands.add_parser
 
     def add_with_defaults(name: str, *args: Any, **kwargs: Any) -> argparse.ArgumentParser:
         kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
         kwargs.setdefault("description", kwargs.get("help"))
-        if name in EXAMPLES:
-            kwargs.setdefault("epilog", f"example: {EXAMPLES[name]}")
         return add_parser(name, *args, **kwargs)
 
     commands.add_parser = add_with_defaults

@@ -6,16 +6,24 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
 from baselines.control.followers import FOLLOWERS
+from baselines.evaluation.montecarlo import Scenario
 from baselines.evaluation.results import strict_json
 from baselines.policies.reference import MODULATIONS, StackConfig
-from ff_gym.arguments import floor_spec, platform_file, positive_int
+from ff_gym.arguments import (
+    add_floor_arguments,
+    floor_spec,
+    out_dir,
+    platform_file,
+    positive_int,
+    seed_int,
+)
 from ff_gym.wrappers import RANDOMIZATION_LEVELS
 
 HEADLINE_SKIP = ("episodes_detail",)
@@ -54,15 +62,16 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
     return StackConfig(args.follower, feedforward, modulation, args.floor_feedforward)
 
 
-def experiment_options(args: argparse.Namespace) -> dict[str, Any]:
-    """`stack_config`, --thrust-spread, --platform and `floor_spec`, as keyword arguments
-    of the experiments."""
-    return {
-        "stack": stack_config(args),
-        "thrust_spread": args.thrust_spread,
-        "platform": args.platform,
-        "floor": floor_spec(args),
-    }
+def scenario_of(args: argparse.Namespace, **fields: Any) -> Scenario:
+    """The `Scenario` of a simulation command: `stack_config`, --thrust-spread, --platform
+    and `floor_spec`, then `fields` (e.g. ``policy=``, ``level=``)."""
+    return Scenario(
+        stack=stack_config(args),
+        thrust_spread=args.thrust_spread,
+        platform=args.platform,
+        floor=floor_spec(args),
+        **fields,
+    )
 
 
 def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
@@ -131,6 +140,41 @@ def episode_count(text: str) -> int:
             f"must be at most {MAX_EPISODES:,} (split a larger study into runs), got {value}"
         )
     return value
+
+
+def add_command(
+    commands: Any,
+    name: str,
+    help_text: str,
+    func: Callable[[argparse.Namespace], None],
+    default_out: str,
+    example: str,
+    simulation: bool = True,
+) -> argparse.ArgumentParser:
+    """A subcommand with --out, --seed, --platform and, for a simulation command, the floor
+    and reference-stack options; ``func(args)`` runs it; its help ends with `example`."""
+    command = commands.add_parser(
+        name, help=help_text, description=help_text, epilog=f"example: {example}"
+    )
+    command.add_argument(
+        "--out", type=out_dir, default=Path("out") / default_out, help="output folder"
+    )
+    command.add_argument(
+        "--seed", type=seed_int, default=0, help="seed of the scenarios (and the floor draws)"
+    )
+    add_platform_argument(command)
+    if simulation:
+        add_floor_arguments(command)
+        add_stack_arguments(command)
+    command.set_defaults(func=func, parser=command)
+    return command
+
+
+def add_workers_argument(command: argparse.ArgumentParser) -> None:
+    """--workers: the processes that run episodes."""
+    command.add_argument(
+        "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
+    )
 
 
 def add_platform_argument(command: argparse.ArgumentParser, help_text: str | None = None) -> None:

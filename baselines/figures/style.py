@@ -1,15 +1,27 @@
 """The figures' look: print sizes of a two-column paper, fonts at printed size, colours,
-and the one way a figure is made (`new_figure`) and written (`save_figure`: PNG at DPI and
-PDF, each whole or not at all)."""
+legends and time axes, and the one way a figure is made (`new_figure`) and written
+(`save_figure`).
+
+Every plot function of the wing draws one figure and writes it as ``STEM.png`` (at DPI)
+and ``STEM.pdf`` (vector, TrueType fonts embedded), each written whole or not at all, and
+returns both paths, PNG first (a ``.png`` or ``.pdf`` suffix given with the stem is
+dropped). A figure is ``FIGURE_SIZES_IN[name]`` inches wide and high, its width a paper's
+single column (3.5 in) or both columns (7 in), so the 7-8 pt fonts of PAPER_STYLE are
+their printed size. Figures are built on `matplotlib.figure.Figure` directly, not pyplot:
+no display is needed, none stays open. A legend lists exactly what is drawn (`legend`).
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib import colormaps
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from ff_gym.files import written_whole
 
@@ -75,3 +87,34 @@ def distinct_colors(count: int) -> list:
     if count <= 10:
         return [colormaps["tab10"](i) for i in range(count)]
     return [colormaps["turbo"](v) for v in np.linspace(0.05, 0.95, count)]
+
+
+def legend(
+    ax: Axes,
+    *others: Axes,
+    on: Axes | Figure | None = None,
+    marks: Mapping[str, tuple[str, dict]] | None = None,
+    **placement: Any,
+) -> None:
+    """A legend on `on` (default `ax`) of what `ax` and `others` (its twins) draw: every
+    labelled artist, then for each gid of `marks` (gid -> label, `Line2D` properties of its
+    key) that an artist of theirs carries, its key; no legend when there is neither."""
+    handles, labels = [], []
+    for axes in (ax, *others):
+        found = axes.get_legend_handles_labels()
+        handles += found[0]
+        labels += found[1]
+    drawn = {artist.get_gid() for axes in (ax, *others) for artist in axes.get_children()}
+    for gid, (label, key) in (marks or {}).items():
+        if gid in drawn:
+            handles.append(Line2D([], [], **key))
+            labels.append(label)
+    if handles:
+        (on or ax).legend(handles, labels, **placement)
+
+
+def time_axis(ax: Axes, start_s: float, end_s: float) -> None:
+    """Time limits (when the span is not empty) and a grid."""
+    if end_s > start_s:
+        ax.set_xlim(start_s, end_s)
+    ax.grid(True, alpha=0.3)

@@ -64,13 +64,13 @@ from baselines.control.modulator import (
 from baselines.control.planner import PlannerSettings, cached_planner
 from baselines.control.trajectory import Trajectory
 from baselines.control.tvlqr import NO_WRENCH
+from baselines.policies.slot import EstimatorLoop
 from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
-from ff_gym.physics import CommandedInput
 from ff_gym.tasks import SuccessThresholds, task_errors
 
 MODULATIONS = ("valve", "wrench")  # per-valve Sigma-Delta (paper), or jointly in wrench space
@@ -208,9 +208,8 @@ class ReferencePolicy:
         self._base = base  # its task, this episode's (a reset may give it a new reference)
         self._given_trajectory = trajectory
         thrusters = params.thrusters
-        self._input = CommandedInput(params)
+        self._loop = EstimatorLoop(self.estimator, params)
         self._torque_limit = params.wheel.torque_limit_nm
-        self._steps_per_slot = params.rates.steps_per_valve_slot
         self._redistribute = ThrustRedistribution.for_platform(params)
         self.modulator = (
             WrenchModulator.for_platform(params)
@@ -261,13 +260,10 @@ class ReferencePolicy:
                 trajectory = self.planner.plan(start, goal)
         follower = self._make_follower(trajectory, self.params, self.follower_settings)
         self.plan_time_s = time.perf_counter() - started
-        self.estimator.reset(measured)
+        self._loop.reset(measured)
         self.modulator.reset()
         self.trajectory, self.follower = trajectory, follower
-        self._step = 0
-        self._previous_measurement = measured.tolist()
         self._owed_velocity = [0.0, 0.0, 0.0]
-        self._input.reset()
         self._valves = (False,) * self.params.thrusters.count
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
@@ -275,18 +271,14 @@ class ReferencePolicy:
         if self.follower is None:
             raise RuntimeError("call reset(observation) before using the policy")
         measured = self._checked(observation, check_reference=False)[:MEASUREMENT_SIZE]
-        measured_values = measured.tolist()
-        if self._step > 0:
-            fresh = measured_values != self._previous_measurement
-            self.estimator.step(measured, self._input.value, fresh=fresh)
-        self._previous_measurement = measured_values
+        slot_start = self._loop.observe(measured)
         state = self.estimator.state
         if self.quantization_feedback:
             owed_x, owed_y, owed_yaw_rate = self._owed_velocity
             state[3] += owed_x
             state[4] += owed_y
             state[5] += owed_yaw_rate
-        t = self._step * self.dt
+        t = self._loop.step * self.dt
         wrench = (
             self.estimator.disturbance_wrench
             if self.disturbance_feedforward
@@ -294,20 +286,15 @@ class ReferencePolicy:
         )
         command = self.follower.control(t, state, wrench)
         torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
-        slot_start = self._step % self._steps_per_slot == 0
         if slot_start:
             self._start_slot(command)
-        self._step += 1
-        self._input.step(torque, self._valves if slot_start else None)
-        action = self._slot_action.copy()  # the valves are held for the slot
-        action[0] = torque / self._torque_limit
-        return action
+        self._loop.commanded(torque, self._valves if slot_start else None)
+        return self.action_form.encode(torque, self._valves)  # the valves held for the slot
 
     def _start_slot(self, command: np.ndarray) -> None:
         """Modulate the valves for the slot that starts now, and hold them."""
         thrust = self._redistribute(command[1:])
         self._valves = self.modulator.step(thrust)
-        self._slot_action = self.action_form.encode(0.0, self._valves)
         # The velocity the modulator still owes (desired minus delivered impulse), as a
         # body wrench impulse rotated to the world at the current yaw; once per slot.
         force_x, force_y, torque = self.modulator.owed_wrench_n_s

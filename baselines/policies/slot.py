@@ -1,13 +1,17 @@
-"""The base of policies that decide once per valve slot on an estimated state.
+"""Policies on an estimated state: the estimator loop every such policy runs, and the base of
+those that decide once per valve slot.
 
-`SlotPolicy` keeps the paper's Kalman filter (`ff_gym.estimation.StateEstimator` on the
-platform file it is given) up to date at every env step: reset from the first
-measurement, then stepped with the input the policy commanded as the file models it
-(`ff_gym.physics.CommandedInput`) and the measurement (one equal to the previous bit for
-bit is a dropped sample). At each valve slot's start it asks the subclass's
+`EstimatorLoop` keeps an estimator up to date at every env step: reset from the first
+measurement, then stepped with the input the policy commanded at the step before, as the
+platform file models it (`ff_gym.physics.CommandedInput`), and the measurement (one equal
+to the previous bit for bit is a dropped sample). The reference stack
+(`baselines.policies.reference.ReferencePolicy`) runs it with its own estimator.
+
+`SlotPolicy` runs it with the paper's Kalman filter (`ff_gym.estimation.StateEstimator` on
+the platform file it is given) and, at each valve slot's start, asks the subclass's
 ``_decide(observation, time_s)`` for ``(torque_nm, valves, action)`` and holds that action
-for the slot. `baselines.policies.AgentPolicy` and `baselines.policies.excitation.ExcitationPolicy`
-are its kinds.
+for the slot. `baselines.policies.AgentPolicy` and
+`baselines.policies.excitation.ExcitationPolicy` are its kinds.
 """
 
 from __future__ import annotations
@@ -22,6 +26,42 @@ from ff_gym.params import PlatformParams
 from ff_gym.physics import CommandedInput
 
 
+class EstimatorLoop:
+    """An estimator stepped at every env step with what was commanded (module docstring)."""
+
+    def __init__(self, estimator: Any, params: PlatformParams):
+        self.estimator = estimator
+        self._input = CommandedInput(params)
+        self._steps_per_slot = params.rates.steps_per_valve_slot
+        self.step = 0  # env steps taken since the reset
+
+    @property
+    def commanded_input(self) -> np.ndarray:
+        """The input ``[tau, f0 ..]`` acting now as the file models it (what the estimator
+        predicts with at the next step)."""
+        return self._input.value
+
+    def reset(self, measured: np.ndarray) -> None:
+        """Start from the episode's first measurement."""
+        self.estimator.reset(measured)
+        self._input.reset()
+        self._previous = measured.tolist()
+        self.step = 0
+
+    def observe(self, measured: np.ndarray) -> bool:
+        """Take in this step's measurement; whether a valve slot starts at this step."""
+        if self.step > 0:
+            values = measured.tolist()
+            self.estimator.step(measured, self._input.value, fresh=values != self._previous)
+            self._previous = values
+        return self.step % self._steps_per_slot == 0
+
+    def commanded(self, torque_nm: float, valves: tuple[bool, ...] | None) -> None:
+        """What this step commands: the wheel torque and, at a slot's start, the valves."""
+        self._input.step(torque_nm, valves)
+        self.step += 1
+
+
 class SlotPolicy:
     """Estimate every step, decide every slot (see the module docstring)."""
 
@@ -30,9 +70,8 @@ class SlotPolicy:
         self.action_form = base.action_form
         self.dt = base.dt
         self.estimator = StateEstimator(params)
-        self._input = CommandedInput(params)
-        self._steps_per_slot = params.rates.steps_per_valve_slot
-        self._slot_s = self._steps_per_slot * base.dt
+        self._loop = EstimatorLoop(self.estimator, params)
+        self._slot_s = params.rates.steps_per_valve_slot * base.dt
         self._idle = (0.0, (False,) * params.thrusters.count)
 
     def _decide(
@@ -42,26 +81,16 @@ class SlotPolicy:
         raise NotImplementedError
 
     def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
-        measured = observation[:MEASUREMENT_SIZE]
-        self.estimator.reset(measured)
-        self._input.reset()
-        self._previous = measured.tolist()
-        self._step = 0
+        self._loop.reset(observation[:MEASUREMENT_SIZE])
         self._slot = 0  # slots decided so far
         self._torque_nm, self._valves = self._idle
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
-        measured = observation[:MEASUREMENT_SIZE]
-        if self._step > 0:
-            values = measured.tolist()
-            self.estimator.step(measured, self._input.value, fresh=values != self._previous)
-            self._previous = values
-        slot_start = self._step % self._steps_per_slot == 0
+        slot_start = self._loop.observe(observation[:MEASUREMENT_SIZE])
         if slot_start:
             self._torque_nm, self._valves, self._action = self._decide(
-                observation, self._step * self.dt
+                observation, self._loop.step * self.dt
             )
             self._slot += 1
-        self._step += 1
-        self._input.step(self._torque_nm, self._valves if slot_start else None)
+        self._loop.commanded(self._torque_nm, self._valves if slot_start else None)
         return self._action

@@ -16,7 +16,8 @@ from hold_support import wait_for_hold
 import ff_gym
 from baselines import experiments
 from baselines.commands import cli
-from baselines.policies.reference import PAPER_STACK
+from baselines.evaluation import montecarlo
+from baselines.evaluation.montecarlo import Scenario
 
 MONTECARLO_KEYS = {
     "episodes",
@@ -53,11 +54,11 @@ EPISODE_FIGURES = ("ground_track", "coordinates", "velocities", "actuation")
 
 
 def test_montecarlo_seeds_are_reproducible_and_distinct():
-    seeds = experiments.montecarlo_seeds(50, 7)
-    assert seeds == experiments.montecarlo_seeds(50, 7)
-    assert len(set(seeds)) == 50 and seeds != experiments.montecarlo_seeds(50, 8)
+    seeds = montecarlo.montecarlo_seeds(50, 7)
+    assert seeds == montecarlo.montecarlo_seeds(50, 7)
+    assert len(set(seeds)) == 50 and seeds != montecarlo.montecarlo_seeds(50, 8)
     with pytest.raises(ValueError, match="episodes"):
-        experiments.montecarlo_seeds(0, 7)
+        montecarlo.montecarlo_seeds(0, 7)
 
 
 def test_montecarlo_cli_writes_its_summary_and_figure(tmp_path, capsys):
@@ -79,7 +80,7 @@ def test_montecarlo_cli_writes_its_summary_and_figure(tmp_path, capsys):
     series = {f"timeseries/episode_{i:03d}.csv" for i in range(2)}
     assert_files_listed(summary, tmp_path, {"montecarlo"}, {"episodes.csv", *series})
     rows = read_rows(tmp_path / "episodes.csv")
-    assert [int(r["seed"]) for r in rows] == experiments.montecarlo_seeds(2, 3)
+    assert [int(r["seed"]) for r in rows] == montecarlo.montecarlo_seeds(2, 3)
     assert [r["policy"] for r in rows] == ["reference (tvlqr)"] * 2
     assert all(r["success"] == "True" and r["planning_error"] == "" for r in rows)
     episode = np.loadtxt(tmp_path / "timeseries/episode_001.csv", delimiter=",", skiprows=1)
@@ -173,16 +174,16 @@ def test_stabilize_cli_reports_the_hold_radius(tmp_path):
 
 def test_bad_floor_is_rejected():
     with pytest.raises(ValueError, match="floor"):
-        experiments.make_env("FloatingPlatform-v0", "bumpy")
+        montecarlo.make_env("FloatingPlatform-v0", "bumpy")
 
 
 @pytest.mark.parametrize("level", [0, 1])
 def test_a_floor_map_holds_in_the_monte_carlo_workers_at_every_level(level):
     path = Path(ff_gym.__file__).parent / "floors" / "example_tilt.csv"
     spec = {"path": str(path), "spacing_m": 0.1}
-    experiments._init_worker("reference", spec, level, PAPER_STACK, False, {}, None)
-    env = experiments._worker["env"]
-    env.reset(seed=5, options=experiments._worker["options"])
+    montecarlo._init_worker(Scenario(floor=spec, level=level))
+    env = montecarlo._worker["env"]
+    env.reset(seed=5, options=montecarlo._worker["options"])
     floor = env.unwrapped.params.floor
     np.testing.assert_allclose(env.unwrapped.heightmap.gradient(0.5, 1.0), floor.tilt)
     env.close()
@@ -221,7 +222,8 @@ def test_follower_options_are_refused_for_an_agent(tmp_path):
     from baselines.policies.reference import StackConfig
 
     with pytest.raises(ValueError, match="apply to the reference policy"):
-        experiments.run_montecarlo(1, 0, tmp_path, policy="ppo-goal", stack=StackConfig("mpc"))
+        scenario = Scenario(policy="ppo-goal", stack=StackConfig("mpc"))
+        experiments.run_montecarlo(tmp_path, 0, 1, scenario)
     assert not (tmp_path / "summary.json").exists()
 
 
@@ -237,7 +239,7 @@ def test_an_interrupted_monte_carlo_keeps_the_finished_episodes_marked_incomplet
 
     with pytest.raises(KeyboardInterrupt):
         experiments.run_montecarlo(
-            6, 0, tmp_path, floor="flat", workers=workers, progress=interrupted
+            tmp_path, 0, 6, Scenario(floor="flat"), workers=workers, progress=interrupted
         )
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["incomplete"] is True and summary["episodes_requested"] == 6

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import ff_gym
-from baselines.commands import cli
+from baselines.commands import cli, simulation
 from baselines.control.followers import FOLLOWERS
 from ff_gym.arguments import floor_spec
 
@@ -86,7 +86,7 @@ def test_an_error_past_the_front_door_is_one_line_and_debug_shows_the_traceback(
     def fails(*args, **kwargs):
         raise OSError("No space left on device")
 
-    monkeypatch.setattr(cli.experiments, "run_montecarlo", fails)
+    monkeypatch.setattr(simulation.experiments, "run_montecarlo", fails)
     argv = ["montecarlo", "--episodes", "1", "--out", str(tmp_path)]
     with pytest.raises(SystemExit) as exit_info:
         cli.main(argv)
@@ -212,7 +212,7 @@ def test_compare_refuses_a_bad_policy_list_before_any_work(tmp_path, policies, m
 
 def test_compare_runs_every_policy_at_one_level_and_names_followers_in_the_policies():
     args = cli.build_parser().parse_args(["compare"])
-    assert args.policies == list(cli.COMPARED_POLICIES) and args.level == 0
+    assert args.policies == list(simulation.COMPARED_POLICIES) and args.level == 0
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["compare", "--follower", "mpc"])  # use reference:mpc
 

@@ -23,7 +23,7 @@ from matplotlib.text import Text
 from baselines import figures
 from baselines.control.trajectory import Trajectory
 from baselines.evaluation.episode import EpisodeLog
-from baselines.figures import style
+from baselines.figures import episodes, style, top_view, tracks
 from ff_gym.floor import random_heightmap
 from ff_gym.params import load_platform
 
@@ -188,7 +188,7 @@ def floor_pixel_fraction(path: Path) -> float:
     image = matplotlib.image.imread(path)[::4, ::4, :3]
     tinted = np.ptp(image, axis=-1) > 0.03
     found = np.zeros(image.shape[:2], dtype=bool)
-    for colour in figures.FLOOR_COLORMAP(np.linspace(0.0, 1.0, 48))[:, :3]:
+    for colour in top_view.FLOOR_COLORMAP(np.linspace(0.0, 1.0, 48))[:, :3]:
         found |= np.all(np.abs(image - colour) < 0.012, axis=-1)
     return float((found & tinted).mean())
 
@@ -219,7 +219,7 @@ class Drawn:
         def expected(axes_group) -> set[str]:
             names = {label for ax in axes_group for label in ax.get_legend_handles_labels()[1]}
             gids = {a.get_gid() for ax in axes_group for a in ax.get_children()}
-            return names | {label for gid, (label, _) in figures.TRACK_MARKS.items() if gid in gids}
+            return names | {label for gid, (label, _) in tracks.TRACK_MARKS.items() if gid in gids}
 
         legends = []
         for ax in figure.axes:
@@ -244,7 +244,7 @@ class Drawn:
             for ax in figure.axes
             if is_top_view(ax)
             for line in ax.get_lines()
-            if line.get_label().startswith("_") and line.get_gid() not in figures.TRACK_MARKS
+            if line.get_label().startswith("_") and line.get_gid() not in tracks.TRACK_MARKS
         )
         texts = {
             text.get_text(): text.get_fontsize()
@@ -263,7 +263,7 @@ def record_drawn(monkeypatch: pytest.MonkeyPatch) -> list[Drawn]:
         seen.append(Drawn.of(figure))
         return save(figure, stem)
 
-    monkeypatch.setattr(figures, "save_figure", keep)
+    monkeypatch.setattr(style, "save_figure", keep)
     return seen
 
 
@@ -354,7 +354,7 @@ def test_the_stabilize_views_are_zoomed_to_each_motion(radius_m, drawn, tmp_path
         xlim, ylim, locator = figure.views[title]
         low, high = log.states[:, :2].min(axis=0), log.states[:, :2].max(axis=0)
         assert xlim[0] < low[0] and high[0] < xlim[1] and ylim[0] < low[1] and high[1] < ylim[1]
-        side = max(np.max(high - low), figures.MIN_VIEW_M)
+        side = max(np.max(high - low), top_view.MIN_VIEW_M)
         assert np.ptp(xlim) == pytest.approx(side, rel=0.15)
         assert np.ptp(ylim) == pytest.approx(side, rel=0.15)
         assert locator == (np.ptp(xlim) < 0.5 * FLOOR_M[0])
@@ -460,5 +460,5 @@ def test_open_valves_show_in_the_raster_and_only_there(rendered, tmp_path):
 def test_open_intervals_merge_consecutive_slots_and_ignore_the_last_row():
     times = np.arange(8) * 0.1
     is_open = np.array([0, 1, 1, 0, 1, 0, 0, 1], dtype=bool)
-    intervals = figures._open_intervals(times, is_open)
+    intervals = episodes.open_intervals(times, is_open)
     assert np.allclose(intervals, [(0.1, 0.2), (0.4, 0.1)])

@@ -80,7 +80,7 @@ def test_commanded_input_matches_what_acted_in_the_env(env):
     policy.reset(observation)
     for step in range(300):
         observation, _, _, _, info = env.step(policy(observation))
-        assert np.allclose(policy._input.value, info["commanded_input"]), step
+        assert np.allclose(policy._loop.commanded_input, info["commanded_input"]), step
 
 
 CALIBRATION = {
@@ -102,8 +102,8 @@ def test_on_a_calibrated_file_the_estimator_input_is_each_valves_delayed_thrust(
     for _ in range(3000):
         observation, _, terminated, truncated, info = env.step(policy(observation))
         opened.append(info["valves_open"])
-        inputs.append(policy._input.value[1:].copy())
-        np.testing.assert_allclose(policy._input.value, info["commanded_input"])
+        inputs.append(policy._loop.commanded_input[1:].copy())
+        np.testing.assert_allclose(policy._loop.commanded_input, info["commanded_input"])
         if terminated or truncated:
             break
     assert info["is_success"]

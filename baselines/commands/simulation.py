@@ -1,0 +1,168 @@
+"""The simulation subcommands: ``demo``, ``stabilize``, ``montecarlo``, ``line`` (the
+paper's section IV-A), ``evaluate`` and ``compare`` (any policy on the Monte Carlo's
+scenarios). Each writes ``summary.json`` (and figures, PNG and PDF, and their time series,
+CSV) to ``--out`` and prints the summary's headline numbers."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from baselines import experiments
+from baselines.commands.options import (
+    add_command,
+    add_level_argument,
+    add_workers_argument,
+    episode_count,
+    episodes_progress,
+    print_summary,
+    scenario_of,
+    steps_progress,
+)
+from baselines.evaluation.montecarlo import Scenario
+from ff_gym.arguments import add_floor_arguments, floor_spec
+
+COMPARED_POLICIES = ("reference", "reference:mpc", "ppo-goal")  # compare's default
+
+
+def _demo(args: argparse.Namespace) -> None:
+    summary = experiments.run_demo(
+        args.out, args.seed, scenario_of(args), progress=steps_progress("demo")
+    )
+    print_summary(summary, args.out)
+
+
+def _stabilize(args: argparse.Namespace) -> None:
+    summary = experiments.run_stabilize(
+        args.out, args.seed, scenario_of(args), progress=steps_progress("stabilize")
+    )
+    print_summary(summary, args.out)
+
+
+def _montecarlo(args: argparse.Namespace) -> None:
+    summary = experiments.run_montecarlo(
+        args.out,
+        args.seed,
+        args.episodes,
+        scenario_of(args),
+        args.workers,
+        episodes_progress(args.episodes, "Monte Carlo"),
+    )
+    print_summary(summary, args.out)
+
+
+def _line(args: argparse.Namespace) -> None:
+    summary = experiments.run_line(
+        args.out, args.seed, scenario_of(args), progress=steps_progress("line")
+    )
+    print_summary(summary, args.out)
+    print(experiments.on_time_table(summary), file=sys.stderr)
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    try:
+        summary = experiments.run_montecarlo(
+            args.out,
+            args.seed,
+            args.episodes,
+            scenario_of(args, policy=args.policy, level=args.level),
+            args.workers,
+            episodes_progress(args.episodes, "evaluate"),
+        )
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"ff-gym evaluate: {error}") from None
+    print_summary(summary, args.out)
+
+
+def _compare(args: argparse.Namespace) -> None:
+    def progress(label: str) -> Any:
+        return episodes_progress(args.episodes, label)
+
+    scenario = Scenario(floor=floor_spec(args), level=args.level, platform=args.platform)
+    try:
+        summary = experiments.run_compare(
+            args.out, args.seed, args.episodes, args.policies, scenario, args.workers, progress
+        )
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"ff-gym compare: {error}") from None
+    print_summary(summary, args.out)
+
+
+def register(commands: Any) -> None:
+    """Add the simulation subcommands to the ``ff-gym`` subparsers."""
+    add_command(
+        commands,
+        "demo",
+        "plan and follow one random start; the paper's figures",
+        _demo,
+        "demo",
+        "ff-gym demo --seed 3 --floor flat --out out/demo",
+    )
+    add_command(
+        commands,
+        "stabilize",
+        "the paper's impulse, controlled and uncontrolled (the paper's floor: random)",
+        _stabilize,
+        "stabilize",
+        "ff-gym stabilize --out out/stabilize",
+    )
+    montecarlo = add_command(
+        commands,
+        "montecarlo",
+        "the paper's Monte Carlo of random starts",
+        _montecarlo,
+        "montecarlo",
+        "ff-gym montecarlo --episodes 100 --seed 0 --out out/montecarlo",
+    )
+    montecarlo.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
+    add_workers_argument(montecarlo)
+    add_command(
+        commands,
+        "line",
+        "the 2.2 m straight line with a 180 deg turn (table III)",
+        _line,
+        "line",
+        "ff-gym line --follower mpc --out out/line",
+    )
+    evaluate = add_command(
+        commands,
+        "evaluate",
+        "a policy (the reference stack or a saved agent) on the Monte Carlo scenarios",
+        _evaluate,
+        "evaluate",
+        "ff-gym evaluate --policy ppo-goal --episodes 100 --seed 777 --floor-seed 4242",
+    )
+    evaluate.add_argument(
+        "--policy",
+        default="reference",
+        help="'reference', 'reference:FOLLOWER', a shipped agent's name (e.g. ppo-goal) or "
+        "an agent DIR",
+    )
+    evaluate.add_argument("--episodes", type=episode_count, default=100, help="episodes to run")
+    add_level_argument(
+        evaluate, None, "domain randomization level (default: an agent's training level; 0)"
+    )
+    add_workers_argument(evaluate)
+    compare = add_command(
+        commands,
+        "compare",
+        "several policies on the same Monte Carlo scenarios, side by side (a figure and a "
+        "CSV of every episode; each policy's evaluation in its own folder)",
+        _compare,
+        "compare",
+        "ff-gym compare --policies reference reference:mpc ppo-goal --episodes 20",
+        simulation=False,
+    )
+    add_floor_arguments(compare)
+    compare.add_argument(
+        "--policies",
+        nargs="+",
+        default=list(COMPARED_POLICIES),
+        metavar="POLICY",
+        help="policies as evaluate's --policy names them: 'reference', 'reference:FOLLOWER', "
+        "a shipped agent, an agent DIR (default: " + " ".join(COMPARED_POLICIES) + ")",
+    )
+    compare.add_argument("--episodes", type=episode_count, default=100, help="episodes per policy")
+    add_level_argument(compare, 0, "domain randomization level, the same for every policy")
+    add_workers_argument(compare)

@@ -1,0 +1,414 @@
+"""The Monte Carlo engine: a policy on seeded scenarios, episodes in forked workers.
+
+A `Scenario` is what every episode of an evaluation shares (policy, floor, randomization
+level, reference stack, thrust spread, per-valve thrusts, platform); `evaluate` runs it on
+``montecarlo_seeds(episodes, seed)``, so that every policy meets the same starts, and writes
+its summary, episode table, time series and figure. `scenario_episode` is the episode
+function of its workers, for other runners (the campaigns) to call.
+
+``platform`` is a platform file (default: the env's, REACSA); ``floor`` is "random" (the
+seeded uneven map), "flat" or a measured map's spec ``{"path": ..., "spacing_m": ...[,
+"allow_steep": True]}`` (see `ff_gym.simulated_plant.resolve_floor`), the env's ``floor``
+option.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from baselines import figures
+from baselines.control.planner import PlanningError
+from baselines.evaluation.episode import EpisodeLog, pooled_stats, run_episode
+from baselines.evaluation.hold import hold
+from baselines.evaluation.results import statistic, with_files, write_summary, write_table
+from baselines.policies import load_policy
+from baselines.policies.reference import PAPER_STACK, StackConfig
+from ff_gym.floor import Heightmap
+from ff_gym.geometry import world_to_body
+from ff_gym.simulated_plant import FLOORS
+from ff_gym.wrappers import DomainRandomization
+
+Floor = str | dict[str, Any]  # one of FLOORS, or a measured map's spec (JSON-ready)
+Platform = str | Path | None  # a platform TOML file; None: the env's default (REACSA)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What decides an episode of an evaluation besides its seed: the policy (a
+    `load_policy` spec), the floor, the randomization `level` of
+    `ff_gym.wrappers.DomainRandomization` (0: nominal; None: an agent's training level,
+    else 0), the reference stack (for ``reference``), the platform's per-valve thrust
+    spread, given per-valve thrusts (`valve_thrust_n`, N, the env's reset option, every
+    episode) and the platform file. At a level >= 1 only the "random" floor draws a new map
+    per episode; "flat" or a map holds."""
+
+    policy: str = "reference"
+    floor: Floor = "random"
+    level: int | None = 0
+    stack: StackConfig = PAPER_STACK
+    thrust_spread: bool = False
+    valve_thrust_n: Sequence[float] | None = None
+    platform: Platform = None
+
+    def reset_options(self) -> dict[str, Any]:
+        """The env's reset options every episode gets."""
+        return {} if self.valve_thrust_n is None else {"valve_thrust_n": list(self.valve_thrust_n)}
+
+
+PAPER_SCENARIO = Scenario()  # the paper's Monte Carlo: the reference stack, uneven floor, nominal
+
+
+def make_env(
+    task_id: str = "FloatingPlatform-v0",
+    floor: Floor = "random",
+    platform: Platform = None,
+    **kwargs: Any,
+) -> gym.Env:
+    """The registered env on the uneven (seeded random), a flat or a measured floor; noise
+    on."""
+    if not isinstance(floor, dict) and floor not in FLOORS:
+        raise ValueError(f"floor must be one of {FLOORS} or a floor map spec, got {floor!r}")
+    if platform is not None:
+        kwargs["platform"] = str(platform)
+    return gym.make(task_id, floor=floor, **kwargs)
+
+
+def montecarlo_seeds(episodes: int, seed: int) -> list[int]:
+    """The reset seed of each Monte Carlo episode (shared by every policy's evaluation)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes)]
+
+
+EPISODE_COLUMNS: dict[str, tuple[str | int, ...]] = {  # CSV column: its place in a record
+    "seed": ("seed",),
+    "start_x_m": ("start", 0),
+    "start_y_m": ("start", 1),
+    "start_yaw_rad": ("start", 2),
+    "success": ("success",),
+    "end_reason": ("end_reason",),
+    "time_to_success_s": ("time_to_success_s",),
+    "plan_duration_s": ("plan_duration_s",),
+    "tracking_error_m": ("errors", "tracking_error_m"),
+    "tracking_error_rad": ("errors", "tracking_error_rad"),
+    "final_position_error_m": ("errors", "final_position_error_m"),
+    "final_yaw_error_rad": ("errors", "final_yaw_error_rad"),
+    "valve_open_time_s": ("propellant", "valve_open_time_total_s"),
+    "valve_impulse_n_s": ("propellant", "valve_impulse_total_n_s"),
+    "propellant_ratio": ("propellant", "propellant_ratio"),
+    "wheel_saturated_s": ("wheel_saturated_s",),
+    "simulated_s": ("simulated_s",),
+    "planning_error": ("planning_error",),
+}
+EPISODE_TABLE = ("policy", "episode", *EPISODE_COLUMNS)  # the columns of an episodes CSV
+
+
+def episode_rows(policy: str, records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row of EPISODE_TABLE per Monte Carlo episode record, in order."""
+    rows = []
+    for index, record in enumerate(records):
+        row: dict[str, Any] = {"policy": policy, "episode": index}
+        for column, keys in EPISODE_COLUMNS.items():
+            found = _values([record], *keys)
+            row[column] = found[0] if found else None
+        rows.append(row)
+    return rows
+
+
+def policy_label(spec: str, description: dict[str, Any]) -> str:
+    """A short name of the policy `spec` names (`load_policy`) and `describe`s:
+    ``reference (FOLLOWER)`` for the reference stack, else the agent's directory name."""
+    if "follower" in description:
+        return f"reference ({description['follower']})"
+    return Path(spec).name
+
+
+def known_floor(env: gym.Env, floor: Floor, level: int) -> Heightmap | None:
+    """The one floor of a Monte Carlo on `floor` at randomization `level` (the env's map),
+    or None when the episodes draw a map each (a random floor at a level >= 1)."""
+    return None if level and floor == "random" else env.unwrapped.heightmap
+
+
+def slope_valve_time_s(log: EpisodeLog, env: gym.Env) -> float:
+    """Valve open time (s) that the floor's slope alone demands along the followed path.
+
+    The slope force -m g grad h at each true position, in the body frame, needs
+    (|F_x| + |F_y|) / f_nom valve-seconds per second to cancel; integrated over the run.
+    """
+    base = env.unwrapped
+    params = base.params
+    weight = params.body.mass_kg * params.floor.gravity_m_s2
+    total = 0.0
+    dt = float(log.times_s[1] - log.times_s[0])
+    for x, y, theta in log.states[:, :3]:
+        gx, gy = base.heightmap.gradient(x, y)
+        body_x, body_y = world_to_body(gx, gy, theta)
+        total += (abs(body_x) + abs(body_y)) * weight * dt
+    return total / params.thrusters.nominal_thrust_n
+
+
+def _values(records: list[dict[str, Any]], *keys: str) -> list[Any]:
+    """The nested entry ``record[key0][key1]...`` of each record that has it."""
+    found = []
+    for record in records:
+        value: Any = record
+        try:
+            for key in keys:
+                value = value[key]
+        except (KeyError, TypeError):
+            continue
+        found.append(value)
+    return found
+
+
+def outcome_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Metrics every policy has (reference or agent), over per-episode records."""
+    return {
+        "episodes": len(records),
+        "success_rate": float(np.mean([r["success"] for r in records])),
+        "time_to_success_s": {
+            "median": statistic(_values(records, "time_to_success_s"), np.median),
+            "max": statistic(_values(records, "time_to_success_s"), max),
+        },
+        "final_position_error_m_mean": statistic(
+            _values(records, "errors", "final_position_error_m"), np.mean
+        ),
+        "final_yaw_error_rad_mean": statistic(
+            _values(records, "errors", "final_yaw_error_rad"), np.mean
+        ),
+        "valve_open_time_s_median": statistic(
+            _values(records, "propellant", "valve_open_time_total_s"), np.median
+        ),
+        "wheel_saturated_s_max": statistic(_values(records, "wheel_saturated_s"), max),
+    }
+
+
+_worker: dict[str, Any] = {}
+
+
+def scenario_episode(scenario: Scenario, seed: int) -> dict[str, Any]:
+    """The record of the episode of reset seed `seed` under `scenario` (its level resolved),
+    run on this process's env and policy (built anew when the process last ran another
+    scenario): the same record as `evaluate`'s, whatever ran before it here."""
+    if _worker.get("scenario") != scenario:
+        if "env" in _worker:
+            _worker["env"].close()
+        _init_worker(scenario)
+    record, _ = _montecarlo_episode(seed)
+    return record
+
+
+def _init_pool_worker(scenario: Scenario) -> None:
+    """`_init_worker` in a forked pool process, whose signal handlers are its parent's (a
+    library's may catch SIGTERM and carry on): the pool's terminate must end it, and Ctrl-C
+    is the parent's to handle."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _init_worker(scenario)
+
+
+def _init_worker(scenario: Scenario) -> None:
+    env = DomainRandomization(
+        make_env(
+            floor=scenario.floor, platform=scenario.platform, thrust_spread=scenario.thrust_spread
+        ),
+        scenario.level,
+    )
+    options = scenario.reset_options()
+    if scenario.level and scenario.floor != "random":  # else a level draws a random floor
+        options = {**options, "floor": env.unwrapped.heightmap}
+    policy = load_policy(scenario.policy, env, scenario.stack)
+    _worker.update(env=env, policy=policy, options=options, scenario=scenario)
+
+
+def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
+    """One Monte Carlo episode; a start that cannot be planned is a recorded failure."""
+    env, policy, options = _worker["env"], _worker["policy"], _worker["options"]
+    try:
+        log = run_episode(env, policy, seed=seed, options=options)
+    except PlanningError as error:
+        observation, _ = env.reset(seed=seed, options=options)
+        return {
+            "seed": seed,
+            "start": [float(v) for v in observation[:3]],
+            "success": False,
+            "time_to_success_s": math.nan,
+            "planning_error": f"{type(error).__name__}: {error}",
+        }, None
+    record = {"seed": seed, **log.summary()}
+    record["slope_valve_time_s"] = slope_valve_time_s(log, env)
+    return record, log.thinned(10)
+
+
+def policy_setup(
+    description: dict[str, Any], thrust_spread: bool, logs: list[EpisodeLog]
+) -> dict[str, Any]:
+    """The summary keys that say how the policy ran: its description, the thrust spread,
+    and its stats pooled over `logs` (e.g. the MPC's solve statistics)."""
+    return {**description, "thrust_spread": thrust_spread, **pooled_stats(logs)}
+
+
+def montecarlo_scenario(params: Any) -> str:
+    half_x, half_y = (f"{h:g}" for h in params.floor.start_half_extent_m)
+    return (
+        f"paper Monte Carlo: start x~U[-{half_x},{half_x}], y~U[-{half_y},{half_y}], "
+        "theta~U[-pi,pi] to the origin"
+    )
+
+
+@dataclass
+class Evaluation:
+    """What `evaluate` ran: its ``summary`` (as in ``summary.json``) and each episode's log,
+    thinned to one sample per valve slot (None: the start could not be planned), in the
+    order of the seeds."""
+
+    summary: dict[str, Any]
+    logs: list[EpisodeLog | None]
+
+
+def evaluate(
+    out: Path,
+    seed: int,
+    episodes: int,
+    scenario: Scenario = PAPER_SCENARIO,
+    workers: int | None = None,
+    progress: Callable[[Iterable], Iterable] = lambda it: it,
+) -> Evaluation:
+    """`scenario` on the Monte Carlo's random starts to the origin (the reset seeds
+    ``montecarlo_seeds(episodes, seed)``), episodes in `workers` forked processes (default
+    the CPU count), each with its own env and policy; `progress` wraps the arriving results.
+
+    Writes ``summary.json``, ``montecarlo.png``/``.pdf`` (`figures.plot_montecarlo`),
+    ``episodes.csv`` (one EPISODE_TABLE row per episode) and each episode's time series at
+    one sample per valve slot (``timeseries/episode_NNN.csv``). Means and medians are over
+    the episodes that have the metric (a failed episode has no time to success; one that
+    could not be planned has no tracking error, a policy without a plan has none of the
+    plan's metrics); the success rate counts every episode. Ctrl-C keeps the finished
+    episodes in ``summary.json``, marked ``incomplete``, and raises KeyboardInterrupt.
+    """
+    started = time.perf_counter()
+    env = make_env(floor=scenario.floor, platform=scenario.platform)
+    policy = load_policy(scenario.policy, env, scenario.stack)  # a bad spec fails here, once
+    description = policy.describe()
+    out.mkdir(parents=True, exist_ok=True)  # only then: a failure leaves no folder behind
+    if scenario.level is None:
+        scenario = dataclasses.replace(scenario, level=description.get("trained_level", 0))
+    seeds = montecarlo_seeds(episodes, seed)
+    workers = min(workers or os.cpu_count() or 1, episodes)
+    settings = {"seed": seed, "workers": workers, "started": started}
+    results: list[tuple[dict[str, Any], EpisodeLog | None]] = []
+
+    def keep(arriving: Iterable[tuple[dict[str, Any], EpisodeLog | None]]) -> None:
+        try:
+            for result in arriving:
+                results.append(result)
+                hold(f"result:{len(results)}")
+        finally:  # a progress bar ends its line now, before the interrupt's line
+            getattr(arriving, "close", lambda: None)()
+
+    try:
+        if workers > 1:
+            context = multiprocessing.get_context("fork")
+            with context.Pool(workers, _init_pool_worker, (scenario,)) as pool:
+                keep(progress(pool.imap(_montecarlo_episode, seeds)))
+        else:
+            _init_worker(scenario)
+            keep(progress(map(_montecarlo_episode, seeds)))
+    except KeyboardInterrupt:  # keep what finished, marked as such, then stop as asked
+        if results:
+            summary = _montecarlo_summary(results, env, description, scenario, settings)
+            write_summary(out, {"incomplete": True, "episodes_requested": episodes, **summary})
+        env.close()
+        raise
+    summary = _montecarlo_summary(results, env, description, scenario, settings)
+    logs = [log for _, log in results]
+    label = policy_label(scenario.policy, description)
+
+    def write() -> list[Path]:
+        (out / "timeseries").mkdir(exist_ok=True)
+        width = max(3, len(str(len(logs) - 1)))
+        return [
+            *figures.plot_montecarlo(
+                [log for log in logs if log is not None],
+                out / "montecarlo",
+                env.unwrapped.params.floor.size_m,
+                known_floor(env, scenario.floor, scenario.level),
+                title=f"{label}, randomization level {scenario.level}",
+            ),
+            write_table(
+                out / "episodes.csv", EPISODE_TABLE, episode_rows(label, summary["episodes_detail"])
+            ),
+            *(
+                log.write_csv(out / "timeseries" / f"episode_{index:0{width}d}.csv")
+                for index, log in enumerate(logs)
+                if log is not None
+            ),
+        ]
+
+    with_files(out, summary, write)
+    env.close()
+    return Evaluation(summary, logs)
+
+
+def _montecarlo_summary(
+    results: list[tuple[dict[str, Any], EpisodeLog | None]],
+    env: gym.Env,
+    description: dict[str, Any],
+    scenario: Scenario,
+    settings: dict[str, Any],
+) -> dict[str, Any]:
+    """`evaluate`'s summary of the episodes in `results` of `scenario` (its level resolved)
+    under its `settings` (seed, workers and the start time)."""
+    seed, workers, started = settings["seed"], settings["workers"], settings["started"]
+    records = [record for record, _ in results]
+    logs = [log for _, log in results if log is not None]
+    followed = [r for r in records if "errors" in r]  # planned, then followed
+    planned = sum(
+        sum(v) for v in _values(followed, "propellant", "planned_valve_on_time_s") if v is not None
+    )
+    slope = sum(_values(followed, "slope_valve_time_s"))
+    open_time = sum(_values(followed, "propellant", "valve_open_time_total_s"))
+    after_plan = [r["time_to_success_s"] - r["plan_duration_s"] for r in followed]
+    return {
+        "scenario": montecarlo_scenario(env.unwrapped.params),
+        "floor": scenario.floor,
+        "level": scenario.level,
+        "seed": seed,
+        **policy_setup(description, scenario.thrust_spread, logs),
+        **scenario.reset_options(),
+        **outcome_summary(records),
+        "planning_failures": len(records) - len(followed),
+        "time_after_plan_end_s_max": statistic(after_plan, max),
+        "tracking_error_m_mean": statistic(
+            _values(followed, "errors", "tracking_error_m"), np.mean
+        ),
+        "tracking_error_rad_mean": statistic(
+            _values(followed, "errors", "tracking_error_rad"), np.mean
+        ),
+        "propellant_ratio_median": statistic(
+            _values(followed, "propellant", "propellant_ratio"), np.median
+        ),
+        "propellant": {
+            "planned_valve_time_s": planned,
+            "followed_valve_time_s": open_time,
+            "slope_demand_valve_time_s": slope,
+            "ratio_without_slope_demand": (open_time - slope) / planned if planned else math.nan,
+        },
+        "plan_time_s_median": statistic(_values(followed, "plan_time_s"), np.median),
+        "plan_time_s_max": statistic(_values(followed, "plan_time_s"), max),
+        "workers": workers,
+        "wall_s": time.perf_counter() - started,
+        "episodes_detail": records,
+    }
