@@ -321,18 +321,3 @@ def on_time_table(summary: dict[str, Any]) -> str:
         values = [f"{v:.2f} s" for v in times[name]] + [f"{times[name + '_total']:.2f} s"]
         rows.append(f"{name.capitalize():8} | " + " | ".join(values))
     return "\n".join(rows)
-
-
-# TEMPORARY (removed when the campaigns wing imports from baselines.evaluation): the names the
-# campaign runner imported from here before the Monte Carlo engine moved out.
-from baselines.evaluation.montecarlo import (  # noqa: E402
-    EPISODE_COLUMNS,  # noqa: F401
-    Floor,  # noqa: F401
-    montecarlo_seeds,  # noqa: F401
-)
-from baselines.evaluation.montecarlo import scenario_episode as montecarlo_episode  # noqa: E402,F401
-from baselines.evaluation.results import strict_json, write_summary  # noqa: E402,F401
-
-
-def EpisodeSetup(policy, floor, level, stack, thrust_spread, options, platform):  # noqa: N802
-    return Scenario(policy, floor, level, stack, thrust_spread, options.get("valve_thrust_n"), platform)

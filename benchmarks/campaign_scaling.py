@@ -7,7 +7,7 @@ Monte Carlo seed 0, ``--episodes`` episodes each. In one run, on this machine:
   of that many processes, each with its env and policy; evaluate runs one worker in its
   own process instead, here a pool of one too, so that no measurement inherits what an
   earlier one built), without the files evaluate writes afterwards;
-- ``ray``: `baselines.campaigns.campaign.run_campaign` on a local Ray instance of that many CPUs,
+- ``ray``: `baselines.campaigns.run.run_campaign` on a local Ray instance of that many CPUs,
   its workers started (and the episode code imported) beforehand; the time from the first
   task's submission to the last result (``tasks_wall_s``), rows written as they arrive.
 
@@ -33,7 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from baselines.campaigns import campaign
+from baselines.campaigns import run
+from baselines.campaigns.grid import Campaign, load_campaign
 from baselines.campaigns.table import csv_line, read_table
 from baselines.evaluation import montecarlo
 
@@ -41,18 +42,18 @@ POLICIES = ("reference", "ppo-goal")
 WORKERS = (1, 2)
 
 
-def fixed_campaign(folder: Path, episodes: int) -> campaign.Campaign:
+def fixed_campaign(folder: Path, episodes: int) -> Campaign:
     file = folder / "campaign.toml"
     file.write_text(f"episodes = {episodes}\npolicies = {list(POLICIES)}\n")
-    return campaign.load_campaign(file)
+    return load_campaign(file)
 
 
-def multiprocessing_rate(grid: campaign.Campaign, workers: int) -> tuple[float, list[dict]]:
+def multiprocessing_rate(grid: Campaign, workers: int) -> tuple[float, list[dict]]:
     """(episodes/s, the episode rows) of the grid's cells run one after the other as
     `evaluate` runs a cell's episodes on `workers` processes."""
     rows, started = [], time.perf_counter()
     for cell in grid.cells():
-        scenario = grid.setup(cell, Path())
+        scenario = grid.scenario(cell, Path())
         seeds = montecarlo.montecarlo_seeds(grid.episodes, cell.base_seed)
         context = multiprocessing.get_context("fork")
         with context.Pool(workers, montecarlo._init_worker, (scenario,)) as pool:
@@ -96,14 +97,14 @@ def _warm_up() -> None:
     time.sleep(1.0)
 
 
-def ray_rate(grid: campaign.Campaign, workers: int, out: Path) -> tuple[float, float, list]:
+def ray_rate(grid: Campaign, workers: int, out: Path) -> tuple[float, float, list]:
     """(episodes/s, warm-up s, the table's rows) of the grid on a local Ray instance."""
-    ray = campaign.start_ray(workers=workers)
+    ray = run.start_ray(workers=workers)
     try:
         started = time.perf_counter()
         ray.get([ray.remote(_warm_up).remote() for _ in range(workers)])
         warm_up_s = time.perf_counter() - started
-        summary = campaign.run_campaign(grid, out)
+        summary = run.run_campaign(grid, out)
     finally:
         ray.shutdown()
     return summary["episodes_per_s"], warm_up_s, read_table(out / "episodes.csv")

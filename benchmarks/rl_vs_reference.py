@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 from baselines.evaluation.montecarlo import Scenario
 from baselines.evaluation.results import cell, lookup, replace_results
 from baselines.experiments import run_montecarlo
-from baselines.learning.rl import training_lineage, training_totals
+from baselines.learning.agent import training_lineage, training_totals
 from baselines.policies import SHIPPED_AGENTS
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,9 +6,10 @@ In one run, on this machine:
   `ff_gym.vector.FloatingPlatformVectorEnv` at N = 1, 64, 256, 1024, 2048;
 - decisions/s (10 Hz) of the learning env: `make_learning_env(level=0)` (pymunk) and
   `ff_gym.vector.learning.LearningVectorEnv(level=0)` at the same N;
-- end to end, PPO training decisions/s of ``ff-gym train`` (`baselines.learning.rl.train`, no
-  evaluations) with ``--backend pymunk`` (one env per core) and ``--backend vector``, in
-  one process and split over two (``--processes 2``).
+- end to end, PPO training decisions/s of ``ff-gym train``
+  (`baselines.learning.train.train`, no evaluations) with ``--backend pymunk`` (one env
+  per core) and ``--backend vector``, in one process and split over two
+  (``--processes 2``).
 
 Random actions are drawn up front from one seeded generator; resets are included.
 Progress goes to stderr; the last line on stdout is one JSON object.
@@ -29,7 +30,8 @@ import gymnasium as gym
 import numpy as np
 
 import ff_gym  # noqa: F401  (registers FloatingPlatform-v0)
-from baselines.learning.rl import TrainConfig, train
+from baselines.learning.config import TrainConfig
+from baselines.learning.train import train
 from ff_gym.vector import FloatingPlatformVectorEnv
 from ff_gym.vector.learning import LearningVectorEnv
 from ff_gym.wrappers import make_learning_env

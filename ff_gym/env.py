@@ -518,7 +518,7 @@ class FloatingPlatformEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode= to the env")
             return None
-        from ff_gym.rendering import TopViewRenderer
+        from ff_gym.rendering import TopViewRenderer  # pygame: only when rendering
 
         if self._renderer is None:
             self._renderer = TopViewRenderer(

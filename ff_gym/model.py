@@ -64,7 +64,7 @@ class PlatformModel:
         body = self.params.body
         wrench = self.body_wrench_matrix
         if _is_casadi(theta):
-            import casadi
+            import casadi  # symbols only (the planner's): a heavy import the env never needs
 
             zeros = casadi.DM.zeros(3, self.input_dim)
             wheel_row = casadi.DM(self._wheel_row()).T
@@ -94,7 +94,7 @@ class PlatformModel:
     def f(self, x: Any, u: Any) -> Any:
         """xdot = f(x, u) of eq. 3 for one state (7,) and input (1 + n,)."""
         if _is_casadi(x) or _is_casadi(u):
-            import casadi
+            import casadi  # symbols only (the planner's): a heavy import the env never needs
 
             x, u = (
                 casadi.vcat([x[i] for i in range(STATE_DIM)]),

@@ -62,7 +62,7 @@ NEAR_LIMIT_FRACTION = 0.9  # the wheel bar turns red beyond this fraction of rat
 
 def _import_pygame() -> Any:
     """pygame, imported on first use without its greeting on stdout (which JSON tools read)."""
-    with contextlib.redirect_stdout(io.StringIO()):
+    with contextlib.redirect_stdout(io.StringIO()):  # pygame: only when rendering
         import pygame
         import pygame.gfxdraw
         import pygame.surfarray

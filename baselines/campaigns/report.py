@@ -2,30 +2,37 @@
 
 `write_report(out)` writes to ``out``:
 
-- ``cells.csv``: one row per cell (`baselines.campaigns.campaign.CELL_KEYS`) with its episodes,
+- ``cells.csv``: one row per cell (`baselines.campaigns.table.CELL_KEYS`) with its episodes,
   success rate, median time to success (s), mean final position error (m), median valve
   open time (s), median propellant ratio (followed / planned valve time), longest wheel
   saturation (s), planning failures, and the failures still without a result with the
   last one's error;
 - ``report.md``: that table in markdown, then the figures;
-- ``success_rate.png``, ``valve_open_time.png``, ``time_to_success.png``: per floor, each
-  policy at each randomization level (episodes pooled over the cell's seeds).
+- ``success_rate``, ``valve_open_time``, ``time_to_success`` (PNG and PDF,
+  `baselines.figures.style.save_figure`): per floor, each policy at each randomization
+  level (episodes pooled over the cell's seeds).
 
-Means and medians are over the episodes that have the metric (a failed episode has no
-time to success); the success rate counts every finished episode.
+Every file is written whole (`ff_gym.files`). Means and medians are over the episodes that
+have the metric (a failed episode has no time to success), `statistic`'s NaN where none
+has it (an empty field in ``cells.csv``, an empty cell in ``report.md``); the success rate
+counts every finished episode.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib import rc_context
+from matplotlib.figure import Figure
 
-from baselines.campaigns.campaign import CELL_KEYS, FAILURES, TABLE, row_key
-from baselines.campaigns.table import csv_line, read_table
+from baselines.campaigns.table import CELL_KEYS, FAILURES, TABLE, csv_line, read_table, row_key
+from baselines.evaluation.results import markdown_table, statistic
+from baselines.figures.style import PAPER_STYLE, distinct_colors, save_figure
+from ff_gym.files import write_text_whole
 
 CELL_COLUMNS = (
     *CELL_KEYS,
@@ -40,6 +47,19 @@ CELL_COLUMNS = (
     "failures",
     "last_error",
 )
+MARKDOWN_COLUMNS = (  # report.md's table: its header, the CELL_COLUMNS entry, the format
+    ("policy", "policy", ""),
+    ("level", "level", ""),
+    ("floor", "floor", ""),
+    ("seed", "base_seed", ""),
+    ("episodes", "episodes", ""),
+    ("success", "success_rate", ".0%"),
+    ("t success (s)", "time_to_success_s_median", ".1f"),
+    ("final error (m)", "final_position_error_m_mean", ".4f"),
+    ("valve time (s)", "valve_open_time_s_median", ".1f"),
+    ("propellant ratio", "propellant_ratio_median", ".2f"),
+    ("failures", "failures", ""),
+)
 FIGURES = (  # file stem: (the column shown, its axis label, bars of a rate or boxes)
     ("success_rate", "success", "success rate", "rate"),
     ("valve_open_time", "valve_open_time_s", "valve open time (s)", "box"),
@@ -47,14 +67,13 @@ FIGURES = (  # file stem: (the column shown, its axis label, bars of a rate or b
 )
 
 
+PANEL_IN = (4.5, 3.6)  # (width, height) of a figure's panel, one per floor (not a paper size)
+
+
 def _numbers(rows: Sequence[dict[str, str]], column: str) -> list[float]:
     """The finite numbers of `column` (empty fields and NaN left out)."""
     values = [float(row[column]) for row in rows if row[column] not in ("", "nan")]
     return [value for value in values if math.isfinite(value)]
-
-
-def _stat(values: list[float], reduce: Callable[[list[float]], Any]) -> float | None:
-    return float(reduce(values)) if values else None
 
 
 def cell_summaries(out: Path) -> list[dict[str, Any]]:
@@ -78,18 +97,20 @@ def cell_summaries(out: Path) -> list[dict[str, Any]]:
             {
                 **dict(zip(CELL_KEYS, key)),
                 "episodes": len(episodes),
-                "success_rate": _stat([row["success"] == "True" for row in episodes], np.mean),
-                "time_to_success_s_median": _stat(
+                "success_rate": statistic([row["success"] == "True" for row in episodes], np.mean),
+                "time_to_success_s_median": statistic(
                     _numbers(episodes, "time_to_success_s"), np.median
                 ),
-                "final_position_error_m_mean": _stat(
+                "final_position_error_m_mean": statistic(
                     _numbers(episodes, "final_position_error_m"), np.mean
                 ),
-                "valve_open_time_s_median": _stat(
+                "valve_open_time_s_median": statistic(
                     _numbers(episodes, "valve_open_time_s"), np.median
                 ),
-                "propellant_ratio_median": _stat(_numbers(episodes, "propellant_ratio"), np.median),
-                "wheel_saturated_s_max": _stat(_numbers(episodes, "wheel_saturated_s"), max),
+                "propellant_ratio_median": statistic(
+                    _numbers(episodes, "propellant_ratio"), np.median
+                ),
+                "wheel_saturated_s_max": statistic(_numbers(episodes, "wheel_saturated_s"), max),
                 "planning_failures": sum(row["planning_error"] != "" for row in episodes),
                 "failures": len(failed),
                 "last_error": next(reversed(failed.values()), ""),
@@ -98,52 +119,39 @@ def cell_summaries(out: Path) -> list[dict[str, Any]]:
     return summaries
 
 
+def _text(value: Any, spec: str) -> str:
+    """`value` formatted by `spec`; a NaN (no data) is empty."""
+    return "" if isinstance(value, float) and math.isnan(value) else format(value, spec)
+
+
 def _markdown(summaries: list[dict[str, Any]]) -> str:
-    header = ["policy", "level", "floor", "seed", "episodes", "success", "t success (s)"]
-    header += ["final error (m)", "valve time (s)", "propellant ratio", "failures"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-
-    def number(value: float | None, digits: str) -> str:
-        return "" if value is None else format(value, digits)
-
-    for cell in summaries:
-        rate = "" if cell["success_rate"] is None else f"{cell['success_rate']:.0%}"
-        values = [cell[key] for key in ("policy", "level", "floor", "base_seed", "episodes")]
-        values += [
-            rate,
-            number(cell["time_to_success_s_median"], ".1f"),
-            number(cell["final_position_error_m_mean"], ".4f"),
-            number(cell["valve_open_time_s_median"], ".1f"),
-            number(cell["propellant_ratio_median"], ".2f"),
-            cell["failures"],
-        ]
-        lines.append("| " + " | ".join(str(value) for value in values) + " |")
-    return "\n".join(lines)
+    """The cells as a markdown table (`MARKDOWN_COLUMNS`)."""
+    header = [title for title, _, _ in MARKDOWN_COLUMNS]
+    rows = [[_text(cell[key], spec) for _, key, spec in MARKDOWN_COLUMNS] for cell in summaries]
+    return "\n".join(markdown_table(header, rows, format_cell=str))
 
 
-def _figure(rows: list[dict[str, str]], column: str, label: str, kind: str, path: Path) -> Path:
+@rc_context(PAPER_STYLE)
+def _figure(
+    rows: list[dict[str, str]], column: str, label: str, kind: str, stem: Path
+) -> list[Path]:
     """Per floor (a panel each), every policy at every level: the rate of `column` (bars)
-    or its distribution (boxes)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    or its distribution (boxes); written as ``stem.png`` and ``stem.pdf``."""
     floors = list(dict.fromkeys(row["floor"] for row in rows))
     policies = list(dict.fromkeys(row["policy"] for row in rows))
     levels = sorted({int(row["level"]) for row in rows})
-    figure, axes = plt.subplots(
-        1, len(floors), figsize=(4.5 * len(floors), 3.6), squeeze=False, sharey=True
-    )
+    width_in, height_in = PANEL_IN
+    figure = Figure(figsize=(width_in * len(floors), height_in), layout="constrained")
+    axes = figure.subplots(1, len(floors), squeeze=False, sharey=True)
     width = 0.8 / len(policies)
     cells: dict[tuple[str, str, int], list[dict[str, str]]] = {}
     for row in rows:
         cells.setdefault((row["floor"], row["policy"], int(row["level"])), []).append(row)
+    colors = distinct_colors(len(policies))
     for axis, floor in zip(axes[0], floors):
-        for index, policy in enumerate(policies):
+        for index, (policy, color) in enumerate(zip(policies, colors)):
             positions = np.arange(len(levels)) + (index - (len(policies) - 1) / 2) * width
             groups = [cells.get((floor, policy, level), []) for level in levels]
-            color = f"C{index}"
             if kind == "rate":
                 rates = [np.mean([r[column] == "True" for r in g]) if g else np.nan for g in groups]
                 axis.bar(positions, rates, width, color=color, label=policy)
@@ -157,6 +165,7 @@ def _figure(rows: list[dict[str, str]], column: str, label: str, kind: str, path
                         widths=width * 0.9,
                         patch_artist=True,
                         manage_ticks=False,
+                        medianprops={"color": "black"},  # seen on a box of any colour
                     )
                     for box in boxes["boxes"]:
                         box.set_facecolor(color)
@@ -166,11 +175,8 @@ def _figure(rows: list[dict[str, str]], column: str, label: str, kind: str, path
         axis.set_title(f"floor {floor}")
         axis.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel(label)
-    axes[0][-1].legend(fontsize="small")
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    axes[0][-1].legend()
+    return save_figure(figure, stem)
 
 
 def write_report(out: Path) -> list[Path]:
@@ -178,13 +184,13 @@ def write_report(out: Path) -> list[Path]:
     tables; the paths written (no figure without a finished episode)."""
     summaries = cell_summaries(out)
     rows = read_table(out / "episodes.csv")
-    cells = out / "cells.csv"
-    cells.write_text(
+    cells = write_text_whole(
+        out / "cells.csv",
         csv_line(CELL_COLUMNS)
-        + "".join(csv_line([cell[key] for key in CELL_COLUMNS]) for cell in summaries)
+        + "".join(csv_line([cell[key] for key in CELL_COLUMNS]) for cell in summaries),
     )
     figures = [
-        _figure(rows, column, label, kind, out / f"{stem}.png")
+        _figure(rows, column, label, kind, out / stem)
         for stem, column, label, kind in FIGURES
         if rows
     ]
@@ -208,7 +214,6 @@ def write_report(out: Path) -> list[Path]:
             for cell in errors
         ]
         lines.append("")
-    lines += [f"![{path.stem}]({path.name})" for path in figures]
-    report = out / "report.md"
-    report.write_text("\n".join(lines) + "\n")
-    return [cells, report, *figures]
+    lines += [f"![{png.stem}]({png.name})" for png, *_ in figures]
+    report = write_text_whole(out / "report.md", "\n".join(lines) + "\n")
+    return [cells, report, *(path for paths in figures for path in paths)]

@@ -1,10 +1,16 @@
-"""A campaign's tables: append-only CSV files that a crash or Ctrl-C leaves consistent.
+"""A campaign's tables: their columns, and append-only CSV files that a crash or Ctrl-C leaves
+consistent.
+
+``episodes.csv`` has the columns `TABLE`: the cell's keys (`CELL_KEYS`), the episode's
+index, every per-episode metric of ``ff-gym evaluate``'s ``episodes.csv``
+(`baselines.evaluation.montecarlo.EPISODE_COLUMNS`), `EXTRA_METRICS` and the worker that ran it;
+``failures.csv`` the columns `FAILURES`. A row is known by `row_key`.
 
 A `Table` is a CSV file with a fixed header. `append` writes one row as one ``write``
 call on a file opened for appending, then syncs it to disk, so a row is on disk whole or
 not at all; `Table.open` drops a torn last line (one without its newline, which only a
 power cut can leave) before appending more. Values are written as `write_table` writes
-them (`baselines.experiments.strict_json`: floats in full precision, a missing, None or
+them (`baselines.evaluation.results.strict_json`: floats in full precision, a missing, None or
 NaN value as an empty field), so a row of a campaign and a row of ``ff-gym evaluate``'s
 ``episodes.csv`` hold the same text for the same number.
 """
@@ -18,7 +24,19 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from baselines.experiments import strict_json
+from baselines.evaluation.montecarlo import EPISODE_COLUMNS
+from baselines.evaluation.results import strict_json
+from ff_gym.files import write_text_whole
+
+CELL_KEYS = ("policy", "level", "floor", "base_seed", "platform", "thrust_spread")
+EXTRA_METRICS = ("slope_valve_time_s", "wheel_speed_max_rad_s", "plan_time_s", "wall_s")
+TABLE = (*CELL_KEYS, "episode", *EPISODE_COLUMNS, *EXTRA_METRICS, "worker")
+FAILURES = (*CELL_KEYS, "episode", "seed", "error")
+
+
+def row_key(row: dict[str, str]) -> tuple[str, ...]:
+    """The key of a table row: its cell's keys and its episode (`grid.Cell.key`)."""
+    return (*(row[key] for key in CELL_KEYS), row["episode"])
 
 
 def csv_line(values: Sequence[Any]) -> str:
@@ -44,7 +62,7 @@ class Table:
             text = text[: text.rfind("\n") + 1]
         if not text:
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(csv_line(columns))
+            write_text_whole(path, csv_line(columns))
             return cls(path, columns, [])
         if path.stat().st_size != len(text.encode()):
             with path.open("r+") as file:

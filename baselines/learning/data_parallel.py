@@ -127,7 +127,7 @@ class TrainingGroup:
         each backward pass's gradients over the group once all of them have arrived."""
         if self.size == 1:
             return
-        import torch
+        import torch  # the rl extra: a group of one (no torch needed) never gets here
 
         parameters = _trained(module)
         with torch.no_grad():
@@ -268,7 +268,7 @@ def _trained(module: Any) -> list[Any]:
 
 def _flatten(tensors: list[Any]) -> np.ndarray:
     """`tensors` concatenated into one flat array (a copy)."""
-    import torch
+    import torch  # the rl extra
 
     return torch.cat([tensor.detach().reshape(-1) for tensor in tensors]).numpy()
 

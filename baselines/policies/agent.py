@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.learning.rl import SavedAgent
+from baselines.learning.agent import SavedAgent
 from baselines.policies.slot import SlotPolicy
 from ff_gym.actions import ContinuousActions
 from ff_gym.decision_history import DecisionHistory, applied_command
@@ -37,9 +37,9 @@ class ShieldStats:
 
 
 class AgentPolicy(SlotPolicy):
-    """A saved agent (`baselines.learning.rl.SavedAgent`) on the env's own observation, behind the
-    pipeline it was trained behind (`ff_gym.wrappers.make_learning_env`), computed by the
-    same functions as those wrappers:
+    """A saved agent (`baselines.learning.agent.SavedAgent`) on the env's own observation,
+    behind the pipeline it was trained behind (`ff_gym.wrappers.make_learning_env`), computed
+    by the same functions as those wrappers:
 
     the `StateEstimator` on the nominal platform, kept by `baselines.policies.slot.SlotPolicy`
     (the torque as the env's action form decodes it, the valves it opened as the platform

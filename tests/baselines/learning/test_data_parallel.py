@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from baselines.learning.agent import SavedAgent
+from baselines.learning.config import TrainConfig
 from baselines.learning.data_parallel import Rendezvous, TrainingGroup
-from baselines.learning.rl import SavedAgent, TrainConfig, train
+from baselines.learning.train import train
 
 SAMPLES = 8  # split evenly over two processes
 

@@ -1,6 +1,7 @@
 """The policy seam: the shipped agent behind its pipeline, the loader and its errors."""
 
 import shutil
+import zipfile
 
 import gymnasium as gym
 import numpy as np
@@ -8,7 +9,9 @@ import pytest
 
 import ff_gym  # noqa: F401
 from baselines.evaluation.episode import run_episode
-from baselines.learning.rl import SavedAgent, TrainConfig, train
+from baselines.learning.agent import SavedAgent
+from baselines.learning.config import TrainConfig
+from baselines.learning.train import train
 from baselines.policies import SHIPPED_AGENTS, AgentPolicy, load_policy
 from baselines.policies.reference import ReferencePolicy, StackConfig
 from ff_gym.decision_history import DecisionHistoryObservation
@@ -170,3 +173,17 @@ def test_an_agent_refuses_an_env_it_cannot_drive():
     binary = gym.make("FloatingPlatform-v0", action_type="multibinary")
     with pytest.raises(ValueError, match="continuous actions"):
         load_policy("ppo-goal", binary)
+
+
+@pytest.mark.parametrize("name", ["ppo-goal", "sac-goal"])
+def test_a_shipped_agent_pickles_no_project_module(name):
+    """The shipped files name only stable-baselines3's and the standard library's classes,
+    so that moving a module of this project never breaks loading them."""
+    directory = SHIPPED_AGENTS / name
+    pickled = [(directory / "vecnormalize.pkl").read_bytes()]
+    with zipfile.ZipFile(directory / "model.zip") as archive:
+        pickled += [archive.read(member) for member in archive.namelist()]
+    for data in pickled:
+        for project in (b"ff_gym.", b"hardware.", b"baselines."):  # not stable_baselines3.
+            assert project not in data, (name, project)
+    assert load_policy(name, gym.make("FloatingPlatform-v0")).describe()["policy"]

@@ -1,7 +1,7 @@
-"""Campaigns (baselines/campaigns/campaign.py) on a local Ray instance of 2 CPUs, loopback only: a
+"""Campaigns on Ray (baselines/campaigns/run.py), a local instance of 2 CPUs, loopback only: a
 grid's rows are `ff-gym evaluate`'s, a killed worker and a failing cell stop no other
-cell, an interrupted run resumes with only what was missing, a bad file is one line,
-training runs join the grid, and without Ray every other command still works."""
+cell, an interrupted run resumes with only what was missing, training runs join the grid,
+and without Ray every other command still works."""
 
 from __future__ import annotations
 
@@ -20,12 +20,14 @@ from pathlib import Path
 import pytest
 from hold_support import wait_for_hold
 
-from baselines.campaigns import campaign
-from baselines.campaigns.table import Table, read_table
+from baselines.campaigns import run
+from baselines.campaigns.grid import load_campaign
+from baselines.campaigns.table import TABLE, Table, read_table, row_key
 from baselines.commands import cli
-from baselines.experiments import EPISODE_COLUMNS
+from baselines.evaluation.montecarlo import EPISODE_COLUMNS
+from baselines.learning.config import TrainConfig
 
-# Not imported here: `campaign.start_ray` imports it, so as to keep it on the loopback.
+# Not imported here: `run.start_ray` imports it, so as to keep it on the loopback.
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs ray")
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -33,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[3]
 
 @pytest.fixture(scope="module")
 def ray_instance():
-    ray = campaign.start_ray(workers=2)
+    ray = run.start_ray(workers=2)
     yield ray
     ray.shutdown()
 
@@ -103,9 +105,9 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
         """,
     )
     out = tmp_path / "out"
-    summary = campaign.run_campaign(campaign.load_campaign(file), out)
+    summary = run.run_campaign(load_campaign(file), out)
     assert (summary["cells"], summary["ran"], summary["failed"]) == (8, 16, 0)
-    rows = {campaign.row_key(row): row for row in read_table(out / "episodes.csv")}
+    rows = {row_key(row): row for row in read_table(out / "episodes.csv")}
     assert len(rows) == 16 and len({row["worker"] for row in rows.values()}) == 2
     floors = (("random", []), ("seed=5", ["--floor-seed", "5"]))
     grid = itertools.product(enumerate(("reference", "ppo-goal")), (0, 1), enumerate(floors))
@@ -155,7 +157,7 @@ def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp
 
     killer = threading.Thread(target=kill_first_worker)
     killer.start()
-    summary = campaign.run_campaign(campaign.load_campaign(file), out)
+    summary = run.run_campaign(load_campaign(file), out)
     killer.join()
     assert killed, "no worker was killed"
     rows = read_table(out / "episodes.csv")
@@ -212,61 +214,11 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
     interrupted = read_table(out / "episodes.csv")
     assert len(interrupted) == 2 and len(lines) == 3
     assert all(row["worker"] and row["wall_s"] for row in interrupted)  # no torn row
-    summary = campaign.run_campaign(campaign.load_campaign(file), out)
+    summary = run.run_campaign(load_campaign(file), out)
     assert summary["already_done"] == 2 and summary["ran"] == 4
     rows = read_table(out / "episodes.csv")
     assert rows[:2] == interrupted
-    assert len({campaign.row_key(row) for row in rows}) == len(rows) == 6
-
-
-@pytest.mark.parametrize(
-    ("text", "named"),
-    [
-        ("episodes = 3\npolices = ['reference']\n", "polices: unknown key"),
-        ("episodes = 3\npolicies = ['reference']\nlevels = [0, 5]\n", "levels: expected"),
-        ("policies = ['reference']\n", "episodes: missing"),
-        ("episodes = 3\npolicies = ['nope']\n", "policies: 'nope' is neither"),
-        ("episodes = 3\npolicies = ['reference']\nfloors = ['bumpy']\n", "floors: expected"),
-        ("episodes = 3\n[train.a]\nalgo = 'dqn'\n", "train.a: algo must be one of"),
-        ("episodes = 3\n[train.a]\nsteps = 5\n", "train.a.steps: unknown setting"),
-        ("episodes = 3\n[sweep.s]\nseed = 1\n", "sweep.s: expected a [sweep.NAME.grid]"),
-        ("episodes = 3\n[sweep.s.grid]\nsteps = [1]\n", "sweep.s.grid.steps: unknown setting"),
-        ("episodes = 3\n[sweep.s.grid]\nseed = 1\n", "sweep.s.grid.seed: expected a non-empty"),
-        ("episodes = 3\n[sweep.s]\nseed = 1\n[sweep.s.grid]\nseed = [2]\n", "also a fixed"),
-        ("episodes = 3\n[sweep.s.grid]\nalgo = ['dqn']\n", "sweep.s: s-algo=dqn: algo must"),
-        ("episodes = [\n", "not TOML"),
-    ],
-)
-def test_a_malformed_campaign_file_is_one_line_naming_the_key(tmp_path, text, named):
-    file = tmp_path / "bad.toml"
-    file.write_text(text)
-    with pytest.raises(SystemExit) as raised:
-        cli.main(["campaign", str(file), "--out", str(tmp_path / "out")])
-    message = str(raised.value.code)
-    assert message.startswith(f"ff-gym campaign: {file}: ") and "\n" not in message
-    assert named in message
-    assert not (tmp_path / "out").exists()
-
-
-def test_a_sweep_crosses_its_grid_into_named_training_runs(tmp_path):
-    file = _write(
-        tmp_path / "sweep.toml",
-        """
-        episodes = 1
-        [sweep.goal]
-        timesteps = 1000
-        [sweep.goal.grid]
-        algo = ["ppo", "sac"]
-        seed = [0, 1]
-        reward_weights = [{}, {propellant_per_valve_s = 0.3}]
-        """,
-    )
-    trainings = campaign.load_campaign(file).trainings
-    assert len(trainings) == 8
-    config = trainings["goal-algo=sac-seed=1-reward_weights#1"]
-    assert (config.algo, config.seed, config.timesteps) == ("sac", 1, 1000)
-    assert config.reward_weights == {"propellant_per_valve_s": 0.3}
-    assert trainings["goal-algo=ppo-seed=0-reward_weights#0"].reward_weights == {}
+    assert len({row_key(row) for row in rows}) == len(rows) == 6
 
 
 def test_training_runs_are_trained_once_then_evaluated(ray_instance, tmp_path):
@@ -290,35 +242,15 @@ def test_training_runs_are_trained_once_then_evaluated(ray_instance, tmp_path):
         """,
     )
     out = tmp_path / "out"
-    first = campaign.run_campaign(campaign.load_campaign(file), out)
+    first = run.run_campaign(load_campaign(file), out)
     trained = {"tiny-seed=0", "tiny-seed=1"}
     assert (first["ran"], first["failed"]) == (2, 1) and set(first["trained_wall_s"]) == trained
     assert all((out / "agents" / name / "model.zip").is_file() for name in trained)
     assert {row["policy"] for row in read_table(out / "episodes.csv")} == trained
     (failure,) = read_table(out / "failures.csv")
     assert failure["policy"] == "broken" and "NoSuchEnv" in failure["error"], failure
-    again = campaign.run_campaign(campaign.load_campaign(file), out)
+    again = run.run_campaign(load_campaign(file), out)
     assert (again["ran"], again["failed"], again["trained_wall_s"]) == (0, 1, {})
-
-
-@pytest.mark.parametrize("file", sorted((ROOT / "baselines" / "campaigns").glob("*.toml")))
-def test_the_shipped_campaign_files_load(file):
-    loaded = campaign.load_campaign(file)
-    assert loaded.cells() and loaded.episodes >= 1
-
-
-def test_a_torn_last_row_is_dropped_and_the_table_goes_on(tmp_path):
-    path = tmp_path / "table.csv"
-    table = Table.open(path, ("a", "b"))
-    table.append({"a": 1, "b": 0.1 + 0.2})
-    with path.open("a") as file:
-        file.write("2,0.")  # a crash mid-row
-    table = Table.open(path, ("a", "b"))
-    assert table.rows == [{"a": "1", "b": "0.30000000000000004"}]
-    table.append({"a": 3})
-    assert read_table(path) == [{"a": "1", "b": "0.30000000000000004"}, {"a": "3", "b": ""}]
-    with pytest.raises(ValueError, match="columns"):
-        Table.open(path, ("a", "c"))
 
 
 def test_without_ray_campaign_names_the_extra_and_the_rest_works(tmp_path):
@@ -362,9 +294,9 @@ print(json.dumps(results))
         ["evaluate", "--policy", "ppo-goal", "--episodes", "1", "--out", str(evaluate)],
     )
     assert campaign_code == 1
-    assert campaign_error.strip() == f"ff-gym campaign: {campaign.MISSING_RAY}"
+    assert campaign_error.strip() == f"ff-gym campaign: {run.MISSING_RAY}"
     assert evaluate_code == 0, evaluate_error
-    table = Table.open(evaluate / "campaign" / "episodes.csv", campaign.TABLE)
+    table = Table.open(evaluate / "campaign" / "episodes.csv", TABLE)
     table.append({"policy": "ppo-goal", "level": 0, "floor": "random", "episode": 0})
     ((report_code, report_error),) = ff_gym(["campaign-report", str(evaluate / "campaign")])
     assert report_code == 0, report_error
@@ -372,11 +304,8 @@ print(json.dumps(results))
 
 
 def test_a_training_asks_the_cluster_for_the_cpus_it_uses():
-    from baselines.campaigns.campaign import _training_cpus
-    from baselines.learning.rl import TrainConfig
-
-    assert _training_cpus(TrainConfig(envs=3), 8) == 3  # pymunk: a process per env
-    assert _training_cpus(TrainConfig(envs=3), 2) == 2  # never more than the cluster has
-    assert _training_cpus(TrainConfig(backend="vector", envs=8), 8) == 1
+    assert run._training_cpus(TrainConfig(envs=3), 8) == 3  # pymunk: a process per env
+    assert run._training_cpus(TrainConfig(envs=3), 2) == 2  # never more than the cluster has
+    assert run._training_cpus(TrainConfig(backend="vector", envs=8), 8) == 1
     vector_over_two = TrainConfig(backend="vector", envs=8, batch_size=64, processes=2)
-    assert _training_cpus(vector_over_two, 8) == 2
+    assert run._training_cpus(vector_over_two, 8) == 2

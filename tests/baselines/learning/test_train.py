@@ -1,4 +1,5 @@
-"""RL training and evaluation end to end: short PPO and SAC runs, saved, loaded, evaluated."""
+"""Training end to end (baselines/learning/train.py): short PPO and SAC runs, saved, loaded,
+evaluated; continued runs, wall budgets and the vector backend."""
 
 import json
 
@@ -6,7 +7,9 @@ import numpy as np
 import pytest
 
 from baselines.commands import cli
-from baselines.learning.rl import SavedAgent, TrainConfig, train
+from baselines.learning.agent import SavedAgent, training_lineage, training_totals
+from baselines.learning.config import TrainConfig
+from baselines.learning.train import train
 from ff_gym.wrappers import make_learning_env
 
 SHORT_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}  # rollouts of 64, not 2048
@@ -63,28 +66,9 @@ def test_short_training_saves_loads_and_evaluates(algo, tmp_path):
     assert "valve_time_shielded_s" in result["episodes_detail"][0]["shield"]
 
 
-def test_loading_something_that_is_not_an_agent_fails_clearly(tmp_path):
-    with pytest.raises(FileNotFoundError, match="not a saved agent"):
-        SavedAgent.load(tmp_path)
-    with pytest.raises(ValueError, match="algo"):
-        TrainConfig(algo="dqn")
-
-
-def test_the_shipped_agent_evaluates_by_name(tmp_path):
-    cli.main(["evaluate", "--policy", "ppo-goal", "--episodes", "2", "--out", str(tmp_path)])
-    result = json.loads((tmp_path / "summary.json").read_text())
-    assert result["algo"] == "ppo" and result["episodes"] == 2
-    # A trained agent: an untrained one reaches no goal in 150 s (docs/benchmarks.md has
-    # its rate on 100 scenarios per level).
-    assert result["success_rate"] >= 0.5
-    assert result["speed_limit_m_s"] is None  # it flies without a shield
-
-
 def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
     """init_from: the child starts from the parent's policy and normalization, trains under
     its own reward weights and discount, and records the lineage (steps, wall time)."""
-    from baselines.learning.rl import training_lineage, training_totals
-
     parent_config = TrainConfig(
         timesteps=256, envs=1, eval_every_steps=256, eval_episodes=1, **SHORT_PPO
     )
@@ -147,8 +131,6 @@ def test_the_vector_backend_trains_on_the_batched_simulator(algo, tmp_path, caps
 
 
 def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
-    from baselines.learning.rl import training_totals
-
     config = TrainConfig(
         timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=4.0, **SHORT_PPO
     )
@@ -162,43 +144,6 @@ def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
     assert training_totals(tmp_path / "agent")[0] == summary["timesteps_done"]
 
 
-@pytest.mark.parametrize(
-    ("overrides", "message"),
-    [
-        ({"reward_weights": {"propellant": 1.0}}, "unknown reward weights"),
-        ({"reward_weights": {"success_bonus": float("nan")}}, "finite"),
-        ({"gamma": 1.0}, "gamma"),
-        ({"max_wall_s": 0.0}, "max_wall_s"),
-        ({"max_wall_s": float("nan")}, "max_wall_s"),
-        ({"speed_limit_m_s": 0.0}, "speed_limit_m_s"),
-        ({"speed_limit_m_s": float("inf")}, "speed_limit_m_s"),
-        ({"backend": "gpu"}, "backend must be one of"),
-        ({"n_steps": 0}, "n_steps must be an integer"),
-        ({"algo": "sac", "n_epochs": 4}, "PPO's; SAC has neither"),
-        ({"history": -1}, "history must be an integer >= 0"),
-        ({"success_thresholds": {"distance_m": 0.03}}, "unknown success thresholds"),
-        ({"success_thresholds": {"position_m": 0.0}}, "success threshold position_m must be > 0"),
-        ({"success_thresholds": {"yaw_rad": "x"}}, "yaw_rad must be a finite number"),
-        ({"history": 1.5}, "history must be an integer >= 0"),
-        ({"processes": 0}, "processes must be an integer >= 1"),
-        ({"processes": 2}, "PPO on the vector backend only"),
-        ({"processes": 2, "backend": "vector", "algo": "sac"}, "PPO on the vector backend"),
-        ({"processes": 2, "backend": "vector"}, "needs batch_size"),
-        (
-            {"processes": 2, "backend": "vector", "batch_size": 64, "envs": 3},
-            "envs 3 does not split over 2 processes",
-        ),
-        (
-            {"processes": 2, "backend": "vector", "batch_size": 63, "envs": 4},
-            "batch_size 63 does not split",
-        ),
-    ],
-)
-def test_bad_training_configs_are_refused(overrides, message):
-    with pytest.raises(ValueError, match=message):
-        TrainConfig(**overrides)
-
-
 def test_a_parent_of_another_algorithm_or_history_is_refused(tmp_path):
     parent = TrainConfig(timesteps=128, envs=1, eval_every_steps=128, eval_episodes=1, **SHORT_PPO)
     train(parent, tmp_path / "p")
@@ -209,17 +154,3 @@ def test_a_parent_of_another_algorithm_or_history_is_refused(tmp_path):
     with pytest.raises(ValueError, match="sees 0 past decisions; this config asks for 1"):
         train(config, tmp_path / "child")
     assert not (tmp_path / "child").exists()  # refused before anything was written
-
-
-def test_training_success_thresholds_reach_both_backends():
-    """A training run may aim inside a tighter success set than the paper's; both training
-    envs are built with it (evaluation builds its own env with the paper's)."""
-    from ff_gym.vector.learning import LearningVectorEnv
-
-    config = TrainConfig(success_thresholds={"position_m": 0.035, "yaw_rad": 0.03})
-    batched = LearningVectorEnv(2, **config.env_kwargs())
-    single = make_learning_env(**config.env_kwargs())
-    for success in (batched.simulation.success, single.unwrapped.success):
-        assert (success.position_m, success.yaw_rad, success.speed_m_s) == (0.035, 0.03, 0.05)
-    assert make_learning_env().unwrapped.success.position_m == 0.05
-    single.close()
