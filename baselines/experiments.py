@@ -41,7 +41,7 @@ from baselines.evaluation.montecarlo import (
     policy_setup,
     slope_valve_time_s,
 )
-from baselines.evaluation.results import with_files, write_table
+from baselines.evaluation.results import markdown_table, with_files, write_table
 from baselines.policies import ScriptedPolicy, load_policy
 
 StepProgress = Callable[[int], Any] | None  # progress(total_steps) -> a bar with update(n)
@@ -311,13 +311,18 @@ def run_line(
     return summary
 
 
+ON_TIME_ROWS = ("optimal", "followed")
+
+
 def on_time_table(summary: dict[str, Any]) -> str:
-    """The paper's table III as text: optimal vs followed on-time per thruster."""
+    """The paper's table III as a markdown table: optimal vs followed on-time (s) per
+    thruster and their sums."""
     times = summary["valve_on_time_s"]
-    count = len(times["optimal"])
-    header = "Thruster | " + " | ".join(str(i) for i in range(count)) + " | sum"
-    rows = [header]
-    for name in ("optimal", "followed"):
-        values = [f"{v:.2f} s" for v in times[name]] + [f"{times[name + '_total']:.2f} s"]
-        rows.append(f"{name.capitalize():8} | " + " | ".join(values))
-    return "\n".join(rows)
+    header = ["thruster", *map(str, range(len(times["optimal"]))), "sum"]
+    rows = [
+        [name.capitalize(), *times[name], times[f"{name}_total"]]
+        for name in ("optimal", "followed")
+    ]
+    return "\n".join(
+        markdown_table(header, rows, lambda v: v if isinstance(v, str) else f"{v:.2f} s")
+    )

@@ -30,7 +30,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from baselines.evaluation.montecarlo import Scenario
-from baselines.evaluation.results import cell, lookup, replace_results
+from baselines.evaluation.results import lookup, markdown_table, replace_results
 from baselines.experiments import run_montecarlo
 from baselines.learning.agent import training_lineage, training_totals
 from baselines.policies import SHIPPED_AGENTS
@@ -161,15 +161,19 @@ def _markdown(rows: list[dict], curves: dict, args: argparse.Namespace) -> str:
         f"map of floor seed {args.floor_seed} at every level (one map for all episodes, "
         "not used in training), sensor noise on.",
         "",
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
     ]
-    for row in rows:
-        values = [cell(lookup(row["summary"], key)) for key, _ in COLUMNS]
-        training = [cell(value) for value in row.get("training", ["-"] * len(TRAINING))]
-        lines.append(
-            f"| {row['policy']} | {row['level']} | " + " | ".join(values + training) + " |"
-        )
+    lines += markdown_table(
+        header,
+        [
+            [
+                row["policy"],
+                row["level"],
+                *(lookup(row["summary"], key) for key, _ in COLUMNS),
+                *row.get("training", ["-"] * len(TRAINING)),
+            ]
+            for row in rows
+        ],
+    )
     lines += ["", "![learning curves](benchmarks_learning_curves.png)"]
     return "\n".join(lines)
 

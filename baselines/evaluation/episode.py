@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ import numpy as np
 from baselines.control.trajectory import Trajectory
 from baselines.evaluation.hold import hold
 from ff_gym.env import MEASUREMENT_SIZE
+from ff_gym.files import written_whole
 from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM
 
@@ -93,9 +93,10 @@ class EpisodeLog:
                 self.wheel_torque_nm,
             )
         )
-        partial = path.with_suffix(".csv.partial")
-        np.savetxt(partial, table, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
-        os.replace(partial, path)
+        with written_whole(path) as partial:
+            np.savetxt(
+                partial, table, delimiter=",", header=",".join(columns), comments="", fmt="%.9g"
+            )
         return path
 
     def thinned(self, every: int) -> EpisodeLog:
