@@ -57,8 +57,10 @@ def run_montecarlo(
     progress: EpisodesProgress = lambda it: it,
 ) -> dict[str, Any]:
     """The paper's Monte Carlo of random starts to the origin with `scenario`'s policy
-    (default the reference stack): `evaluate`'s summary."""
-    return evaluate(out, seed, episodes, scenario, workers, progress).summary
+    (default the reference stack): `evaluate`'s summary, with its figure."""
+    return evaluate(
+        out, seed, episodes, scenario, workers, progress, figures.plot_montecarlo
+    ).summary
 
 
 # --------------------------------------------------------------------------- compare
@@ -106,6 +108,7 @@ def run_compare(
             dataclasses.replace(scenario, policy=spec),
             workers,
             progress(label),
+            figures.plot_montecarlo,
         )
         for spec, label, folder in zip(policies, labels, folders)
     }

@@ -1,7 +1,7 @@
 """Timing of the hardware env's 100 Hz loop against the emulator, with and without TLS.
 
 For each mode (``plain``: tcp, security off; ``tls``: mutual TLS with the router's access
-control, TEST certificates from `hardware.link.security.make_test_certificates`), starts the
+control, TEST certificates from `hardware.link.certificates.make_test_certificates`), starts the
 emulator as the router on a free loopback port, resets the env as the controller identity
 and steps it ``--steps`` times with every valve commanded open on even valve slots and
 closed on odd ones. Prints one JSON object: per mode, the p50, p99 and max of
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -23,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from hardware.deploy import free_port
+from hardware.emulator import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
-from hardware.link.security import make_test_certificates
+from hardware.link.certificates import make_test_certificates
 
 START = (0.15, 0.1, 0.0)
 
@@ -42,14 +41,7 @@ def percentiles_ms(values: list[float]) -> dict[str, float]:
 def run(steps: int, emulator_config: Path | None, env_config: Path | None) -> dict[str, Any]:
     """Step the env `steps` times against a fresh emulator; the loop's timing."""
     port = free_port()
-    command = [sys.executable, "-m", "hardware.emulator", "--listen-port", str(port)]
-    command += ["--floor", "flat", "--start", *(str(v) for v in START)]
-    if emulator_config is not None:
-        command += ["--config", str(emulator_config)]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
-    try:
-        if process.stdout.readline().strip() != "ready":
-            raise RuntimeError("the emulator did not start")
+    with emulator_process(port, START, config=emulator_config):
         env = HardwareFloatingPlatformEnv(
             link_config=env_config, connect_port=port, link_overrides={"safety.max_speed_m_s": 10}
         )
@@ -67,9 +59,6 @@ def run(steps: int, emulator_config: Path | None, env_config: Path | None) -> di
                     break
         finally:
             env.close()
-    finally:
-        process.terminate()
-        process.wait(timeout=10)
     return {
         "steps": len(jitter),
         "jitter_ms": percentiles_ms(jitter),

@@ -29,8 +29,9 @@ import numpy as np
 
 from baselines import experiments
 from baselines.evaluation.montecarlo import Scenario
-from baselines.evaluation.results import lookup, markdown_table, replace_results, strict_json
+from baselines.evaluation.results import lookup, markdown_table, replace_results
 from baselines.policies.reference import PAPER_STACK, StackConfig
+from ff_gym.files import strict_json
 from ff_gym.params import PlatformParams, load_platform
 
 ROOT = Path(__file__).resolve().parents[1]

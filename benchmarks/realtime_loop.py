@@ -25,7 +25,7 @@ from typing import Any
 from link_security import percentiles_ms
 
 from baselines.policies import load_policy
-from hardware.deploy import emulator_process, free_port
+from hardware.emulator import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
 
 POLICIES = ("reference", "reference:mpc", "ppo-goal")

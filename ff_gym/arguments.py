@@ -1,17 +1,22 @@
 """The argparse types and the floor options that every ``ff-gym`` command shares (the
 simulation commands and the hardware ones alike). Each type raises
-`argparse.ArgumentTypeError` with the problem in one line."""
+`argparse.ArgumentTypeError` with the problem in one line.
+
+The floor options (`add_floor_arguments`) are read into a `FloorOptions`, which renders
+them back to a command line for a process that parses them again (the emulator) and turns
+them into the floor spec of `ff_gym.simulated_plant.resolve_floor` (`floor_spec`).
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ff_gym.floor import HeightmapError
-from ff_gym.params import load_platform
+from ff_gym.params import PlatformParams, load_platform
 from ff_gym.simulated_plant import FLOORS, resolve_floor
 
 TILTED_FLOOR = "tilted"  # --floor tilted: a plane with the platform file's floor.tilt
@@ -76,6 +81,17 @@ def floor_choice(text: str) -> str | Path:
     return path
 
 
+def port_number(text: str) -> int:
+    """argparse type: a TCP port, 1..65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = 0
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port must be an integer in 1..65535, got {text!r}")
+    return port
+
+
 def platform_file(text: str) -> Path:
     """argparse type: an existing platform file."""
     path = Path(text)
@@ -118,27 +134,71 @@ def add_floor_arguments(command: argparse.ArgumentParser) -> None:
     )
 
 
-def floor_spec(args: argparse.Namespace) -> str | dict[str, Any]:
-    """The floor from --floor, --floor-seed, --floor-spacing and --floor-allow-steep; a map
-    is loaded and checked against the platform here, before any work (a refusal is one
-    line)."""
-    if args.floor_seed is not None:
-        if args.floor != "random":
-            args.parser.error("--floor-seed draws the uneven map; it goes with --floor random")
-        return {"seed": args.floor_seed}
-    if not isinstance(args.floor, Path):
-        if args.floor_spacing is not None or args.floor_allow_steep:
-            args.parser.error("--floor-spacing and --floor-allow-steep go with --floor PATH")
-        if args.floor == TILTED_FLOOR:
-            return {"tilt": list(load_platform(args.platform).floor.tilt)}
-        return args.floor
-    if args.floor_spacing is None:
-        args.parser.error("--floor PATH needs --floor-spacing M (the map's grid spacing)")
-    spec = {"path": str(args.floor), "spacing_m": args.floor_spacing}
-    if args.floor_allow_steep:
-        spec["allow_steep"] = True
+@dataclass(frozen=True)
+class FloorOptions:
+    """The floor as `add_floor_arguments`' options give it, before a platform checks it:
+    ``floor`` (one of `FLOORS`, ``tilted`` or a map file), ``seed`` (of the uneven map),
+    ``spacing_m`` (of the map file's grid, m) and ``allow_steep``."""
+
+    floor: str | Path = "random"
+    seed: int | None = None
+    spacing_m: float | None = None
+    allow_steep: bool = False
+
+    @property
+    def needs_platform(self) -> bool:
+        """Whether `spec` needs the platform: a tilt is its floor's, a map is checked on it."""
+        return self.floor == TILTED_FLOOR or isinstance(self.floor, Path)
+
+    def argv(self) -> list[str]:
+        """These options as a command line, for a process that parses them again."""
+        argv = ["--floor", str(self.floor)]
+        if self.seed is not None:
+            argv += ["--floor-seed", str(self.seed)]
+        if self.spacing_m is not None:
+            argv += ["--floor-spacing", str(self.spacing_m)]
+        if self.allow_steep:
+            argv.append("--floor-allow-steep")
+        return argv
+
+    def spec(self, params: PlatformParams | None) -> str | dict[str, Any]:
+        """The floor spec of `ff_gym.simulated_plant.resolve_floor`, a map loaded and
+        checked against `params`' floor (None unless `needs_platform`); ValueError, one
+        line, for options that do not go together or a map the floor refuses."""
+        if self.seed is not None:
+            if self.floor != "random":
+                raise ValueError("--floor-seed draws the uneven map; it goes with --floor random")
+            return {"seed": self.seed}
+        if not isinstance(self.floor, Path):
+            if self.spacing_m is not None or self.allow_steep:
+                raise ValueError("--floor-spacing and --floor-allow-steep go with --floor PATH")
+            if self.floor == TILTED_FLOOR:
+                return {"tilt": list(params.floor.tilt)}
+            return self.floor
+        if self.spacing_m is None:
+            raise ValueError("--floor PATH needs --floor-spacing M (the map's grid spacing)")
+        spec: dict[str, Any] = {"path": str(self.floor), "spacing_m": self.spacing_m}
+        if self.allow_steep:
+            spec["allow_steep"] = True
+        resolve_floor(spec, params, rng=None)  # HeightmapError: a map the floor refuses
+        return spec
+
+
+def floor_options(args: argparse.Namespace) -> FloorOptions:
+    """The `FloorOptions` of --floor, --floor-seed, --floor-spacing and --floor-allow-steep."""
+    return FloorOptions(args.floor, args.floor_seed, args.floor_spacing, args.floor_allow_steep)
+
+
+def floor_spec(
+    args: argparse.Namespace, params: PlatformParams | None = None
+) -> str | dict[str, Any]:
+    """The floor spec of the floor options (`FloorOptions.spec`) on `params` (default:
+    ``args.platform``'s, read only when needed), checked here, before any work: options
+    that do not go together, or a map the platform refuses, are a usage error (one line)."""
+    options = floor_options(args)
+    if params is None and options.needs_platform:
+        params = load_platform(args.platform)
     try:
-        resolve_floor(spec, load_platform(args.platform), rng=None)
-    except HeightmapError as error:  # a map the platform's floor refuses: a usage error
+        return options.spec(params)
+    except ValueError as error:  # a HeightmapError too
         args.parser.error(str(error))
-    return spec

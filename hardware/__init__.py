@@ -1,11 +1,10 @@
-"""The hardware env (ROS 2 over zenoh), the platform emulator and the deploy runner.
+"""The floating platform on real hardware: the hardware env over the lab's ROS 2 link, the
+platform emulator, and the deploy, excite and identification runs (the ``hardware`` extra).
 
 ``gym.make("hardware:FloatingPlatformHardware-v0", link_config="lab.toml")`` imports this
 package and makes `hardware.env.HardwareFloatingPlatformEnv` (goal task, 150 s limit), the
-same spaces and info as ``FloatingPlatform-v0``. Modules: `config` (link TOML), `messages`
-(ROS 2 types, CDR), `link` (the transport seam; zenoh with rmw_zenoh's conventions),
-`mcap_log`, `plant` (the platform behind the link), `env`, `emulator`, `deploy`, `cli`
-(``ff-gym emulate`` and ``ff-gym deploy``). Needs the ``hardware`` extra.
+same spaces and info as ``FloatingPlatform-v0``. Folders: `hardware.link` (the lab link),
+`hardware.logs` (flight logs), `hardware.commands` (the ``ff-gym`` hardware commands).
 """
 
 from gymnasium.envs.registration import register

@@ -1,42 +1,48 @@
 """``ff-gym deploy``: run any policy on the hardware env, against the emulator or the lab.
 
-``--target emulator`` starts `hardware.emulator` in a second process on a free loopback
-port and connects to it; ``--target CONFIG`` uses the lab's link TOML. ``--policy`` is
-anything `baselines.policies.load_policy` resolves (``reference``, ``reference:mpc``, a
-shipped agent's name such as ``ppo-goal``, an agent directory), loaded with everything it
-runs behind; this module is where ``hardware`` imports ``baselines``.
+`run_deploy` runs one `DeploySpec`. Its ``target`` ``"emulator"`` starts `hardware.emulator`
+in a second process on a free loopback port and connects to it; any other target is the
+lab's link TOML. Its ``policy`` is anything `baselines.policies.load_policy` resolves
+(``reference``, ``reference:mpc``, a shipped agent's name such as ``ppo-goal``, an agent
+directory), loaded with everything it runs behind; this module, `hardware.excite` and
+`hardware.logs.sysid` are where ``hardware`` imports ``baselines``.
 
 A pre-run checklist is printed first, then a progress line at least every
 `PROGRESS_EVERY_S` seconds. The episode ends by the task (success), a safety stop, the time
-limit (``--max-seconds``, default the task's), an error, or SIGINT / SIGTERM: the valves
+limit (``max_seconds``, default the task's), an error, or SIGINT / SIGTERM: the valves
 close at once, the episode ends at the next step (before the first step, the run stops
-where it is). In every case ``--out`` receives ``summary.json`` (``end_reason``; the
+where it is). In every case ``out`` receives ``summary.json`` (``end_reason``; the
 metrics of `baselines.evaluation.episode.EpisodeLog.summary` once an episode ran; ``signal``,
 ``safety_stop`` or ``error`` when one ended it); once the platform is connected also the
 complete MCAP log, and once the policy is loaded ``trace.npz`` (each step's observation
 and action). Exit status: 0 when the episode ended by success or its time limit, 128 +
 the signal's number after a signal (130 for Ctrl-C, 143 for SIGTERM), 1 otherwise (a
-safety stop, leaving the floor, an error), each but 0 with one line on stderr.
+safety stop, leaving the floor, an error), each but 0 with one line on stderr
+(`exit_line`).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-import math
 import os
 import signal
-import socket
-import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from baselines.evaluation.episode import run_episode
+from baselines.evaluation.results import write_summary
+from baselines.policies import load_policy
+from baselines.policies.reference import PAPER_STACK, StackConfig
+from ff_gym.arguments import FloorOptions
+from ff_gym.files import written_whole
+from ff_gym.params import PlatformParams
+from hardware.emulator import FLAT_FLOOR, Pose, emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
 
 PROGRESS_EVERY_S = 5.0
@@ -48,55 +54,35 @@ class StopRequestedError(BaseException):
     policy or resetting); a BaseException, so that no ``except Exception`` swallows it."""
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
+@dataclass(frozen=True)
+class DeploySpec:
+    """One deploy run.
 
+    - ``target``: "emulator" (started here on a free loopback port) or a lab's link TOML;
+    - ``policy``: what `baselines.policies.load_policy` resolves, with ``stack``; named in
+      the summary and the checklist also when `run_deploy` is handed the policy;
+    - ``platform``: the parameters the env and the policy are built on;
+    - ``start``, ``goal``: poses (m, m, rad), the goal at rest; ``out``: the output folder;
+    - with the emulator: ``config`` (the rehearsal's link TOML; None: the lab's),
+      ``emulator_platform`` (the file it emulates; None: the shipped REACSA) and ``floor``
+      (the floor it emulates, on that platform);
+    - ``max_seconds``: the time limit (None: the task's); ``dry_run``: no valve ever
+      opens; ``task``: the env's task.
+    """
 
-@contextlib.contextmanager
-def emulator_process(
-    port: int,
-    start: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    floor: Sequence[str] = ("--floor", "flat"),
-    platform: Path | None = None,
-    config: Path | None = None,
-) -> Iterator[subprocess.Popen]:
-    """The emulator in its own process, the router on ``127.0.0.1:port`` (with `config`'s
-    link settings, e.g. security on), emulating `platform` on the floor its `floor`
-    options give (`floor_arguments`); stopped after. A start failure raises RuntimeError
-    with the emulator's own last line."""
-    command = [
-        sys.executable,
-        "-m",
-        "hardware.emulator",
-        "--listen-port",
-        str(port),
-        "--start",
-        *(str(v) for v in start),
-        *floor,
-        *(["--platform", str(platform)] if platform is not None else []),
-        *(["--config", str(config)] if config is not None else []),
-    ]
-    with tempfile.TemporaryFile(mode="w+") as errors:
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True)
-        try:
-            line = process.stdout.readline()
-            if line.strip() != "ready":
-                process.wait(timeout=5)
-                errors.seek(0)
-                last = (errors.read().strip().splitlines() or [line.strip()])[-1]
-                raise RuntimeError(f"the emulator did not start: {last}")
-            yield process
-        finally:
-            if process.poll() is None:
-                process.terminate()
-                try:
-                    process.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait()
+    target: str
+    policy: str
+    platform: PlatformParams
+    start: Pose
+    goal: Pose
+    out: Path
+    stack: StackConfig = PAPER_STACK
+    config: Path | None = None
+    emulator_platform: Path | None = None
+    floor: FloorOptions = FLAT_FLOOR
+    max_seconds: float | None = None
+    dry_run: bool = False
+    task: str = "goal"
 
 
 class RecordingPolicy:
@@ -123,15 +109,16 @@ class RecordingPolicy:
     def save(self, path: Path) -> None:
         """Observations (T, observation size) and actions (T, action size) as an ``.npz``
         file, atomically (T may be 0)."""
-        partial = path.with_suffix(".partial.npz")
         observation_size, action_size = self._sizes
         steps = len(self.actions)
-        np.savez(
-            partial,
-            observations=np.array(self.observations, np.float64).reshape(steps, observation_size),
-            actions=np.array(self.actions, np.float32).reshape(steps, action_size),
-        )
-        os.replace(partial, path)
+        with written_whole(path) as partial:
+            np.savez(
+                partial,
+                observations=np.array(self.observations, np.float64).reshape(
+                    steps, observation_size
+                ),
+                actions=np.array(self.actions, np.float32).reshape(steps, action_size),
+            )
 
 
 class SignalStop:
@@ -224,61 +211,40 @@ def checklist(env: HardwareFloatingPlatformEnv, policy: str, target: str) -> str
     return "\n".join(lines)
 
 
-def floor_arguments(args: argparse.Namespace) -> list[str]:
-    """The emulator's floor options from the command's own (`ff_gym.arguments.floor_spec`)."""
-    options = ["--floor", str(args.floor)]
-    if args.floor_seed is not None:
-        options += ["--floor-seed", str(args.floor_seed)]
-    if args.floor_spacing is not None:
-        options += ["--floor-spacing", str(args.floor_spacing)]
-    if args.floor_allow_steep:
-        options.append("--floor-allow-steep")
-    return options
-
-
 def run_deploy(
-    args: argparse.Namespace, make_policy: Callable[[Any], Any] | None = None
+    spec: DeploySpec, make_policy: Callable[[HardwareFloatingPlatformEnv], Any] | None = None
 ) -> tuple[dict[str, Any], int]:
     """Run one episode; returns the summary and the exit status (see the module docstring).
-    The policy is ``args.policy`` (`baselines.policies.load_policy`), or ``make_policy(env)``
-    if given; ``args.task`` (default the goal task) and ``args.emulator_platform`` (the
-    emulated platform, default ``args.platform``) are optional."""
+    The policy is ``spec.policy`` (`baselines.policies.load_policy`), or ``make_policy(env)``
+    if given."""
     stop = SignalStop()  # first: a signal from here on ends the run with its summary
-    from baselines.experiments import write_summary
-
-    args.out.mkdir(parents=True, exist_ok=True)
-    start, goal = tuple(args.start), tuple(args.goal)
-    log_path = args.out / f"deploy_{time.strftime('%Y%m%d_%H%M%S')}_{os.getpid()}.mcap"
+    spec.out.mkdir(parents=True, exist_ok=True)
+    log_path = spec.out / f"deploy_{time.strftime('%Y%m%d_%H%M%S')}_{os.getpid()}.mcap"
     summary: dict[str, Any] = {
-        "target": args.target,
-        "policy": args.policy,
-        "dry_run": args.dry_run,
+        "target": spec.target,
+        "policy": spec.policy,
+        "dry_run": spec.dry_run,
         "mcap_log": None,
     }
     recorder: RecordingPolicy | None = None
     try:
-        from baselines.commands.options import stack_config
-        from baselines.evaluation.episode import run_episode
-        from baselines.policies import load_policy
-
         with contextlib.ExitStack() as stack:
             stack.callback(stop.restore)  # last: after the env has closed its log
-            if args.target == "emulator":
+            if spec.target == "emulator":
                 port = free_port()
-                emulated = getattr(args, "emulator_platform", None) or args.platform
                 emulator = emulator_process(
-                    port, start, floor_arguments(args), emulated, args.config
+                    port, spec.start, spec.floor, spec.emulator_platform, spec.config
                 )
                 stack.enter_context(emulator)
-                env_kwargs: dict[str, Any] = {"connect_port": port, "link_config": args.config}
+                env_kwargs: dict[str, Any] = {"connect_port": port, "link_config": spec.config}
             else:
-                env_kwargs = {"link_config": Path(args.target)}
+                env_kwargs = {"link_config": Path(spec.target)}
             env = HardwareFloatingPlatformEnv(
-                dry_run=args.dry_run,
+                dry_run=spec.dry_run,
                 log_path=log_path,
-                platform=args.platform,
-                max_episode_s=args.max_seconds,
-                task=getattr(args, "task", "goal"),
+                platform=spec.platform,
+                max_episode_s=spec.max_seconds,
+                task=spec.task,
                 **env_kwargs,
             )
             stack.callback(env.close)
@@ -288,15 +254,15 @@ def run_deploy(
             policy = (
                 make_policy(env)
                 if make_policy is not None
-                else load_policy(args.policy, env, stack_config(args))
+                else load_policy(spec.policy, env, spec.stack)
             )
             recorder = RecordingPolicy(policy, env)
             summary.update(recorder.describe())
-            print(checklist(env, args.policy, args.target), file=sys.stderr, flush=True)
+            print(checklist(env, spec.policy, spec.target), file=sys.stderr, flush=True)
             log = run_episode(
                 env,
                 recorder,
-                options={"start_state": start, "goal_state": goal},
+                options={"start_state": spec.start, "goal_state": spec.goal},
                 on_step=progress,
                 should_stop=stop,
             )
@@ -311,9 +277,9 @@ def run_deploy(
         status = 128 + stop.signum
     else:
         status = 0 if summary.get("end_reason") in NORMAL_ENDS else 1
-    write_summary(args.out, summary)
+    write_summary(spec.out, summary)
     if recorder is not None:
-        recorder.save(args.out / "trace.npz")
+        recorder.save(spec.out / "trace.npz")
     return summary, status
 
 
@@ -333,11 +299,3 @@ def exit_line(
     else:
         why = f"the episode ended by {summary.get('end_reason')}"
     return f"ff-gym {command}: {why}; valves closed; summary in {out / 'summary.json'}"
-
-
-def positive_seconds(text: str) -> float:
-    """argparse type: a finite number of seconds > 0."""
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
-    return value

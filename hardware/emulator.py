@@ -30,26 +30,34 @@ first), and prints the driver's counts as one JSON line when it stops.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import signal
+import socket
+import subprocess
 import sys
+import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ff_gym.arguments import add_floor_arguments, floor_spec
-from ff_gym.params import load_platform
+from ff_gym.arguments import FloorOptions, add_floor_arguments, floor_spec, port_number
+from ff_gym.params import PlatformParams, load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import PlantStep
 from ff_gym.simulated_plant import SimulatedPlant
 from hardware.link import messages
-from hardware.link.config import LinkConfig, load_link_config, port_number
-from hardware.link.rmw_zenoh import Received, open_link
+from hardware.link.config import LinkConfig, load_link_config
+from hardware.link.transport import Received, open_link
 from hardware.valve_driver import ValveDriver
+
+Pose = tuple[float, float, float]  # x (m), y (m), yaw (rad)
+FLAT_FLOOR = FloorOptions("flat")
 
 
 class PlatformEmulator:
@@ -58,13 +66,15 @@ class PlatformEmulator:
     def __init__(
         self,
         config: LinkConfig,
-        start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        start_pose: Pose = (0.0, 0.0, 0.0),
         floor: Any = "random",
         seed: int = 0,
-        platform: str | Path | None = None,
+        params: PlatformParams | None = None,
     ):
+        """`floor` is a floor spec (`ff_gym.simulated_plant.resolve_floor`); `params` the
+        platform emulated (None: the shipped REACSA file)."""
         self.config = config
-        self.params = params = load_platform(platform)
+        self.params = params = params or load_platform()
         self.plant = SimulatedPlant(
             params, floor, physics_options=PhysicsOptions(wheel_friction=True)
         )
@@ -156,8 +166,66 @@ class PlatformEmulator:
         self._valve_state.publish(messages.valve_command(result.valves_open, stamp_ns))
 
 
-def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="ff-gym emulate", description=__doc__)
+# The emulator in a second process (``ff-gym deploy --target emulator``, the tests): its
+# command line is rendered here and parsed by the process's own entry below.
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@contextlib.contextmanager
+def emulator_process(
+    port: int,
+    start: Pose = (0.0, 0.0, 0.0),
+    floor: FloorOptions = FLAT_FLOOR,
+    platform: Path | None = None,
+    config: Path | None = None,
+) -> Iterator[subprocess.Popen]:
+    """The emulator in its own process, the router on ``127.0.0.1:port`` (with `config`'s
+    link settings, e.g. security on), emulating the `platform` file (None: the shipped
+    REACSA) on the `floor` the process resolves against it; stopped after. A start failure
+    raises RuntimeError with the emulator's own last line."""
+    command = [
+        sys.executable,
+        "-m",
+        "hardware.emulator",
+        "--listen-port",
+        str(port),
+        "--start",
+        *(str(v) for v in start),
+        *floor.argv(),
+        *(["--platform", str(platform)] if platform is not None else []),
+        *(["--config", str(config)] if config is not None else []),
+    ]
+    with tempfile.TemporaryFile(mode="w+") as errors:
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True)
+        try:
+            line = process.stdout.readline()
+            if line.strip() != "ready":
+                process.wait(timeout=5)
+                errors.seek(0)
+                last = (errors.read().strip().splitlines() or [line.strip()])[-1]
+                raise RuntimeError(f"the emulator did not start: {last}")
+            yield process
+        finally:
+            if process.poll() is None:
+                process.terminate()
+                try:
+                    process.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+
+
+# The process's own entry: ``python -m hardware.emulator``, and ``ff-gym emulate`` with it.
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The emulator process's options."""
     parser.add_argument("--config", type=Path, default=None, help="link TOML (default: lab's)")
     endpoint = parser.add_mutually_exclusive_group(required=True)
     endpoint.add_argument(
@@ -186,16 +254,17 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--duration-s", type=float, default=math.inf, help="stop after this long, s"
     )
-    parser.set_defaults(parser=parser)
-    return parser
 
 
 def run_from_arguments(args: argparse.Namespace) -> None:
+    """Run the emulator the options say until a signal (or ``--duration-s``): ``ready``
+    first, the driver's counts last, each one line on stdout."""
     config = load_link_config(args.config)
     if args.listen_port is not None:
         config = config.on_loopback_port(args.listen_port, listen=True)
-    floor = floor_spec(args)
-    emulator = PlatformEmulator(config, tuple(args.start), floor, args.seed, args.platform)
+    params = load_platform(args.platform)
+    floor = floor_spec(args, params)
+    emulator = PlatformEmulator(config, tuple(args.start), floor, args.seed, params)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: emulator.stop())
     signal.signal(signal.SIGUSR1, lambda *_: emulator.rearm_estop())
@@ -205,7 +274,11 @@ def run_from_arguments(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    run_from_arguments(build_parser().parse_args(argv))
+    """``python -m hardware.emulator``: the options of `add_arguments`."""
+    parser = argparse.ArgumentParser(prog="ff-gym emulate", description=__doc__)
+    add_arguments(parser)
+    parser.set_defaults(parser=parser)
+    run_from_arguments(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

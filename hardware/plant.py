@@ -62,7 +62,7 @@ from ff_gym.plant import PlantStep, StartSpec, State
 from hardware.link import messages
 from hardware.link.clock import StampClock
 from hardware.link.config import LinkConfig
-from hardware.link.rmw_zenoh import Received, open_link
+from hardware.link.transport import Received, open_link
 from hardware.logs.mcap_log import McapLog
 
 SEMANTIC_DROPS = ("non_finite", "unverified_stamp", "future_stamp", "old_stamp")

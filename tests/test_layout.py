@@ -13,7 +13,7 @@ ARGPARSE_DOORS = (  # where argv is read: the commands, their shared types, the 
     "baselines/commands/*.py",
     "hardware/commands/*.py",
     "ff_gym/arguments.py",
-    "hardware/emulator/__main__.py",
+    "hardware/emulator.py",  # the emulator process's own entry (python -m hardware.emulator)
 )
 MAX_MODULES = 8  # per folder of baselines/ and hardware/ (ff_gym keeps its flat core)
 
@@ -102,6 +102,26 @@ def test_no_module_imports_itself_through_others():
     assert _circles(_graph()) == []
 
 
+def _wing(module: str) -> str:
+    """The wing of `module`: its folder below a package (``baselines.control``), else the
+    module itself (``hardware.deploy``); ff_gym's flat core is one wing."""
+    parts = module.split(".")
+    if len(parts) > 2 or (len(parts) == 2 and (ROOT / parts[0] / parts[1]).is_dir()):
+        return ".".join(parts[:2])
+    return parts[0] if parts[0] == "ff_gym" else module
+
+
+def test_wings_only_import_downward():
+    wings: dict[str, set[str]] = {}
+    for module, targets in _graph().items():
+        wing = _wing(module)
+        wings.setdefault(wing, set()).update(_wing(t) for t in targets if _wing(t) != wing)
+    for targets in list(wings.values()):
+        for target in targets:
+            wings.setdefault(target, set())
+    assert _circles(wings) == []
+
+
 def test_argparse_is_read_only_at_the_door():
     outside = []
     for path in MODULES.values():
@@ -122,7 +142,10 @@ def test_every_import_inside_a_function_says_why():
             if not in_function:
                 continue
             first = node.lineno - 1  # a run of imports shares the reason above its first
-            while lines[first - 1].strip().startswith(("import ", "from ")):
+            while (
+                lines[first - 1].strip().startswith(("import ", "from "))
+                or not lines[first - 1].strip()
+            ):
                 first -= 1
             said = lines[first - 1 : node.end_lineno]
             if not any("#" in line for line in said):

@@ -9,11 +9,11 @@ import socket
 import pytest
 
 from baselines.commands.cli import main
-from baselines.learning.rl import TrainConfig
+from baselines.learning.config import TrainConfig
 from ff_gym.params import ParameterError
-from hardware.deploy import free_port
+from hardware.emulator import free_port
 from hardware.link.config import load_link_config
-from hardware.link.rmw_zenoh import LinkError, open_link
+from hardware.link.transport import LinkError, open_link
 
 
 def one_line_error(capsys, argv: list[str]) -> tuple[int, str]:

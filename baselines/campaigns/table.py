@@ -10,7 +10,7 @@ A `Table` is a CSV file with a fixed header. `append` writes one row as one ``wr
 call on a file opened for appending, then syncs it to disk, so a row is on disk whole or
 not at all; `Table.open` drops a torn last line (one without its newline, which only a
 power cut can leave) before appending more. Values are written as `write_table` writes
-them (`baselines.evaluation.results.strict_json`: floats in full precision, a missing, None or
+them (`ff_gym.files.strict_json`: floats in full precision, a missing, None or
 NaN value as an empty field), so a row of a campaign and a row of ``ff-gym evaluate``'s
 ``episodes.csv`` hold the same text for the same number.
 """
@@ -25,8 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.evaluation.montecarlo import EPISODE_COLUMNS
-from baselines.evaluation.results import strict_json
-from ff_gym.files import write_text_whole
+from ff_gym.files import strict_json, write_text_whole
 
 CELL_KEYS = ("policy", "level", "floor", "base_seed", "platform", "thrust_spread")
 EXTRA_METRICS = ("slope_valve_time_s", "wheel_speed_max_rad_s", "plan_time_s", "wall_s")

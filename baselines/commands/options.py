@@ -14,7 +14,6 @@ from tqdm import tqdm
 
 from baselines.control.followers import FOLLOWERS
 from baselines.evaluation.montecarlo import Scenario
-from baselines.evaluation.results import strict_json
 from baselines.policies.reference import MODULATIONS, StackConfig
 from ff_gym.arguments import (
     add_floor_arguments,
@@ -24,6 +23,7 @@ from ff_gym.arguments import (
     positive_int,
     seed_int,
 )
+from ff_gym.files import strict_json
 from ff_gym.wrappers import RANDOMIZATION_LEVELS
 
 HEADLINE_SKIP = ("episodes_detail",)

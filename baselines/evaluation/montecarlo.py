@@ -28,7 +28,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from baselines import figures
 from baselines.control.planner import PlanningError
 from baselines.evaluation.episode import EpisodeLog, pooled_stats, run_episode
 from baselines.evaluation.hold import hold
@@ -42,6 +41,8 @@ from ff_gym.wrappers import DomainRandomization
 
 Floor = str | dict[str, Any]  # one of FLOORS, or a measured map's spec (JSON-ready)
 Platform = str | Path | None  # a platform TOML file; None: the env's default (REACSA)
+# plot(logs, stem, floor_size_m, heightmap, title=...) -> the files it wrote (PNG, PDF)
+EpisodesFigure = Callable[..., list[Path]]
 
 
 @dataclass(frozen=True)
@@ -285,12 +286,14 @@ def evaluate(
     scenario: Scenario = PAPER_SCENARIO,
     workers: int | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
+    plot: EpisodesFigure | None = None,
 ) -> Evaluation:
     """`scenario` on the Monte Carlo's random starts to the origin (the reset seeds
     ``montecarlo_seeds(episodes, seed)``), episodes in `workers` forked processes (default
     the CPU count), each with its own env and policy; `progress` wraps the arriving results.
 
-    Writes ``summary.json``, ``montecarlo.png``/``.pdf`` (`figures.plot_montecarlo`),
+    Writes ``summary.json``, the figure `plot` draws of the episodes (``montecarlo.png`` and
+    ``.pdf`` with `baselines.figures.plot_montecarlo`; none without `plot`),
     ``episodes.csv`` (one EPISODE_TABLE row per episode) and each episode's time series at
     one sample per valve slot (``timeseries/episode_NNN.csv``). Means and medians are over
     the episodes that have the metric (a failed episode has no time to success; one that
@@ -339,14 +342,19 @@ def evaluate(
     def write() -> list[Path]:
         (out / "timeseries").mkdir(exist_ok=True)
         width = max(3, len(str(len(logs) - 1)))
-        return [
-            *figures.plot_montecarlo(
+        figure = (
+            []
+            if plot is None
+            else plot(
                 [log for log in logs if log is not None],
                 out / "montecarlo",
                 env.unwrapped.params.floor.size_m,
                 known_floor(env, scenario.floor, scenario.level),
                 title=f"{label}, randomization level {scenario.level}",
-            ),
+            )
+        )
+        return [
+            *figure,
             write_table(
                 out / "episodes.csv", EPISODE_TABLE, episode_rows(label, summary["episodes_detail"])
             ),

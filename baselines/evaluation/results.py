@@ -1,38 +1,18 @@
-"""Results files: summaries as strict JSON, CSV tables, markdown tables and the docs' result
-sections, each written whole (`ff_gym.files`), and the one statistic of finite values."""
+"""Results files: summaries as strict JSON (`ff_gym.files.write_json`), CSV tables, markdown
+tables and the docs' result sections, each written whole, and the one statistic of finite
+values."""
 
 from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import re
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from ff_gym.files import write_text_whole
-
-
-def strict_json(value: Any) -> Any:
-    """`value` with numpy scalars and arrays as Python values and NaN/inf as None."""
-    if isinstance(value, dict):
-        return {key: strict_json(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [strict_json(item) for item in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def write_json(path: Path, value: Any) -> Path:
-    """`value` as strict JSON (`strict_json`), indented, written whole; returns `path`."""
-    return write_text_whole(path, json.dumps(strict_json(value), indent=2, allow_nan=False) + "\n")
+from ff_gym.files import strict_json, write_json, write_text_whole
 
 
 def write_summary(out: Path, summary: dict[str, Any]) -> Path:

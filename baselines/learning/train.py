@@ -36,12 +36,11 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from baselines.evaluation.results import write_json
 from baselines.learning.agent import SavedAgent, training_lineage
 from baselines.learning.algorithms import ALGORITHMS
 from baselines.learning.config import TrainConfig
 from baselines.learning.data_parallel import Rendezvous, TrainingGroup
-from ff_gym.files import written_whole
+from ff_gym.files import write_json, written_whole
 from ff_gym.vector.learning import LearningVectorEnv
 from ff_gym.wrappers import make_learning_env
 

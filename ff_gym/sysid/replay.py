@@ -31,6 +31,7 @@ from ff_gym.params import PlatformParams
 from ff_gym.physics import ReactionWheel
 from ff_gym.rigid_body import step_rigid_body
 from ff_gym.sysid.flight_record import FlightRecord, FlightRecordError
+from ff_gym.vector.physics import BatchedFloors
 
 VELOCITY_WINDOW_S = 0.5  # smoothing window of velocities derived from logged poses
 # finite-difference steps of an initial state (m, m, rad, m/s, m/s, rad/s)
@@ -131,8 +132,6 @@ def _floor_gradient(heightmap: Heightmap | None, count: int):
     if heightmap is None or not np.any(heightmap.heights_m - heightmap.heights_m.flat[0]):
         zeros = np.zeros(count)
         return lambda x, y: (zeros, zeros)
-    from ff_gym.vector.physics import BatchedFloors
-
     floors = BatchedFloors(count, heightmap)
     floors.set_heightmap(np.arange(count), heightmap)
     return floors.gradient

@@ -1,2 +1,2 @@
-"""The lab link: its configuration, the zenoh session (TLS, access control), the transport
-seam with rmw_zenoh conventions, the messages and the clocks."""
+"""The lab link: its configuration (plain data), the zenoh session's options, the transport
+seam with its registry, rmw_zenoh's conventions, the messages, the clocks, test certificates."""

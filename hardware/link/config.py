@@ -2,15 +2,13 @@
 
 The lab's defaults are in ``hardware/config/orbit_lab.toml``; `load_link_config` reads it
 (or another file) with dotted-key overrides, e.g. ``{"link.connect": ["tcp/10.0.0.2:7447"]}``.
-Every zenoh session is opened from `LinkSettings.zenoh_config`: multicast scouting as the
-file says (off by default), only the endpoints it lists and, with ``[link.security]`` on,
-mutual TLS and (in a router) the access control of `hardware.link.security`.
+Plain data, checked when built: what a session makes of it (multicast scouting as the file
+says, off by default, only the endpoints it lists and, with ``[link.security]`` on, mutual
+TLS and a router's access control) is `hardware.link.session`'s.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -68,7 +66,7 @@ class SecuritySettings:
 
 @dataclass(frozen=True)
 class LinkSettings:
-    """Which transport (`hardware.link.rmw_zenoh.TRANSPORTS`), and where and how it reaches the
+    """Which transport (`hardware.link.transport.TRANSPORTS`), and where and how it reaches the
     lab's ROS 2 graph."""
 
     transport: str
@@ -103,30 +101,6 @@ class LinkSettings:
                 raise ParameterError(
                     f"connect: {endpoint!r} is not a tls/ endpoint, and security is enabled"
                 )
-
-    def zenoh_options(self) -> dict[str, Any]:
-        """The zenoh config entries of these settings: json5 path -> JSON value."""
-        options: dict[str, Any] = {
-            "mode": self.mode,
-            "connect/endpoints": list(self.connect),
-            "listen/endpoints": list(self.listen),
-            "scouting/multicast/enabled": self.multicast_scouting,
-        }
-        if self.security.enabled:
-            from hardware.link.security import security_options
-
-            options.update(security_options(self))
-        return options
-
-    def zenoh_config(self) -> Any:
-        """A `zenoh.Config` with these endpoints and scouting (nothing else is contacted),
-        and the security options when security is enabled."""
-        import zenoh
-
-        config = zenoh.Config()
-        for path, value in self.zenoh_options().items():
-            config.insert_json5(path, json.dumps(value))
-        return config
 
 
 @dataclass(frozen=True)
@@ -236,14 +210,3 @@ def load_link_config(
         if getattr(security, name)
     }
     return replace(config, link=replace(config.link, security=replace(security, **files)))
-
-
-def port_number(text: str) -> int:
-    """argparse type: a TCP port, 1..65535."""
-    try:
-        port = int(text)
-    except ValueError:
-        port = 0
-    if not 1 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"a port must be an integer in 1..65535, got {text!r}")
-    return port

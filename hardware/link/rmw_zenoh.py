@@ -6,9 +6,10 @@ zenoh key expression (rmw_zenoh's convention)::
     0/ff_gym/mocap/pose/geometry_msgs::msg::dds_::PoseStamped_/RIHS01_<sha256 hex>
 
 Payloads are CDR (`hardware.link.messages.MessageCodec`, rosbags). Each sample carries
-rmw_zenoh's attachment: the publisher's sequence number (int64), the source time stamp
-(int64, ns) and its 16-byte GID, serialized with zenoh's ext serializer (as rmw_zenoh 0.2+
-writes it; the older keyed form, with the field names before each value, is read too).
+rmw_zenoh's attachment (`hardware.link.transport.Attachment`): the publisher's sequence
+number (int64), the source time stamp (int64, ns) and its 16-byte GID, serialized with
+zenoh's ext serializer (`encode_attachment`, as rmw_zenoh 0.2+ writes it; the older keyed
+form, with the field names before each value, is read too: `decode_attachment`).
 
 Subscriptions listen on every type hash of their topic and type, so a publisher with
 another definition of the type is seen, counted and dropped rather than silently missed.
@@ -16,11 +17,8 @@ Per subscription, `TopicStats` counts what arrived and why anything was dropped:
 type hash, a bad attachment, CDR that does not decode, a duplicate or an out-of-order
 sequence number (per publisher GID). Content checks (NaN, time stamps) are the receiver's.
 
-The link seam: the hardware plant (`hardware.plant.LinkPlant`) needs only `Link`: typed
-publishers, subscriptions that deliver decoded `Received` samples and count drops, the
-codec, and ``close``. `open_link` builds the transport that the link config names
-(``[link] transport``) from `TRANSPORTS`; another middleware is one more module with a
-class of that shape and one entry there.
+`RosLink` is the ``zenoh`` transport of `hardware.link.transport.TRANSPORTS` (the `Link`
+seam); its session is opened with the options of `hardware.link.session`.
 
 Not done: rmw_zenoh's liveliness tokens (graph discovery), so ``ros2 topic list`` on the
 lab's side does not show these endpoints; ``ros2 topic echo <topic> <type>`` with the type
@@ -31,100 +29,67 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import json
 import re
 import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import zenoh
 import zenoh.ext as zenoh_ext
 
-from hardware.link.config import LinkConfig
+from hardware.link.config import LinkConfig, LinkSettings
 from hardware.link.messages import MessageCodec, MessageError, default_codec
+from hardware.link.session import zenoh_options
+from hardware.link.transport import Attachment, LinkError, Received, TopicStats, TrafficHook
 
 GID_SIZE = 16  # RMW_GID_STORAGE_SIZE
 _KEYED_PREFIX = b"\x0fsequence_number"  # the older attachment form starts with this key
 _ATTACHMENT_TYPE = tuple[zenoh_ext.Int64, zenoh_ext.Int64, bytes]
 _KEYED_ATTACHMENT_TYPE = tuple[str, zenoh_ext.Int64, str, zenoh_ext.Int64, str, bytes]
+MAX_PUBLISHERS = 256  # per subscription: the publishers whose sequence numbers are kept
 
 
-class LinkError(RuntimeError):
-    """The link cannot be opened or used."""
-
-
-@dataclass(frozen=True)
-class Attachment:
-    """rmw_zenoh's per-sample metadata."""
-
-    sequence: int
-    source_timestamp_ns: int
-    gid: bytes
-
-    def encode(self) -> zenoh.ZBytes:
-        return zenoh_ext.z_serialize(
-            (zenoh_ext.Int64(self.sequence), zenoh_ext.Int64(self.source_timestamp_ns), self.gid)
-        )
-
-    @staticmethod
-    def decode(data: bytes) -> Attachment:
-        """Parse either attachment form; ValueError when it is neither."""
-        try:
-            if data.startswith(_KEYED_PREFIX):
-                keyed = zenoh_ext.z_deserialize(_KEYED_ATTACHMENT_TYPE, zenoh.ZBytes(data))
-                names = (keyed[0], keyed[2], keyed[4])
-                if names != ("sequence_number", "source_timestamp", "source_gid"):
-                    raise ValueError(f"unexpected attachment keys {names}")
-                sequence, stamp, gid = keyed[1], keyed[3], keyed[5]
-            else:
-                if len(data) != 8 + 8 + 1 + GID_SIZE:
-                    raise ValueError(f"attachment of {len(data)} bytes")
-                sequence, stamp, gid = zenoh_ext.z_deserialize(_ATTACHMENT_TYPE, zenoh.ZBytes(data))
-        except zenoh_ext.ZDeserializeError as error:
-            raise ValueError(f"attachment does not deserialize: {error}") from None
-        if len(gid) != GID_SIZE:
-            raise ValueError(f"GID of {len(gid)} bytes, need {GID_SIZE}")
-        return Attachment(int(sequence), int(stamp), bytes(gid))
-
-
-@dataclass
-class TopicStats:
-    """Counts of one subscription: accepted samples, each reason for a drop, and the
-    publishers whose sequence numbers it keeps (at most `MAX_PUBLISHERS`)."""
-
-    accepted: int = 0
-    publishers: int = 0
-    dropped: dict[str, int] = field(
-        default_factory=lambda: dict.fromkeys(
-            ("wrong_type_hash", "bad_attachment", "malformed_cdr", "duplicate", "reordered"), 0
+def encode_attachment(attachment: Attachment) -> zenoh.ZBytes:
+    """rmw_zenoh's attachment of a sample (the ext-serialized form of rmw_zenoh 0.2+)."""
+    return zenoh_ext.z_serialize(
+        (
+            zenoh_ext.Int64(attachment.sequence),
+            zenoh_ext.Int64(attachment.source_timestamp_ns),
+            attachment.gid,
         )
     )
 
-    def as_dict(self) -> dict[str, int]:
-        return {
-            "accepted": self.accepted,
-            "publishers": self.publishers,
-            **{f"dropped_{k}": v for k, v in self.dropped.items()},
-        }
+
+def decode_attachment(data: bytes) -> Attachment:
+    """Parse either attachment form; ValueError when it is neither."""
+    try:
+        if data.startswith(_KEYED_PREFIX):
+            keyed = zenoh_ext.z_deserialize(_KEYED_ATTACHMENT_TYPE, zenoh.ZBytes(data))
+            names = (keyed[0], keyed[2], keyed[4])
+            if names != ("sequence_number", "source_timestamp", "source_gid"):
+                raise ValueError(f"unexpected attachment keys {names}")
+            sequence, stamp, gid = keyed[1], keyed[3], keyed[5]
+        else:
+            if len(data) != 8 + 8 + 1 + GID_SIZE:
+                raise ValueError(f"attachment of {len(data)} bytes")
+            sequence, stamp, gid = zenoh_ext.z_deserialize(_ATTACHMENT_TYPE, zenoh.ZBytes(data))
+    except zenoh_ext.ZDeserializeError as error:
+        raise ValueError(f"attachment does not deserialize: {error}") from None
+    if len(gid) != GID_SIZE:
+        raise ValueError(f"GID of {len(gid)} bytes, need {GID_SIZE}")
+    return Attachment(int(sequence), int(stamp), bytes(gid))
 
 
-@dataclass(frozen=True)
-class Received:
-    """A decoded sample: its CDR ``data``, attachment, and the local receive time (ns) on
-    the wall clock (``received_ns``, CLOCK_REALTIME, for stamps) and the monotonic one
-    (``received_monotonic_ns``, for ages)."""
-
-    message: Any
-    attachment: Attachment
-    received_ns: int
-    data: bytes = b""
-    received_monotonic_ns: int = 0
-
-
-TrafficHook = Callable[[str, str, bytes, int], None]  # (topic, typename, cdr, time_ns)
-MAX_PUBLISHERS = 256  # per subscription: the publishers whose sequence numbers are kept
+def zenoh_config(settings: LinkSettings) -> zenoh.Config:
+    """A `zenoh.Config` of `settings` (`hardware.link.session.zenoh_options`): these
+    endpoints and scouting, nothing else contacted, and security when it is enabled."""
+    config = zenoh.Config()
+    for path, value in zenoh_options(settings).items():
+        config.insert_json5(path, json.dumps(value))
+    return config
 
 
 def session_error(config: LinkConfig, error: str) -> str:
@@ -165,7 +130,7 @@ class RosLink:
         self.codec = codec or default_codec()
         self.on_traffic = on_traffic
         try:
-            self.session = zenoh.open(config.link.zenoh_config())
+            self.session = zenoh.open(zenoh_config(config.link))
         except zenoh.ZError as error:
             raise LinkError(session_error(config, str(error))) from None
         self._entity_ids = itertools.count(1)
@@ -206,7 +171,7 @@ class RosLink:
                     stats.dropped["wrong_type_hash"] += 1
                     return
                 try:
-                    attachment = Attachment.decode(
+                    attachment = decode_attachment(
                         sample.attachment.to_bytes() if sample.attachment is not None else b""
                     )
                 except ValueError:
@@ -264,42 +229,7 @@ class RosPublisher:
         if attachment is None:
             self._sequence += 1
             attachment = Attachment(self._sequence, now, self.gid)
-        self._publisher.put(data, attachment=attachment.encode())
+        self._publisher.put(data, attachment=encode_attachment(attachment))
         hook = self._link.on_traffic
         if hook is not None:
             hook(self.topic, self.typename, data, now)
-
-
-class Publisher(Protocol):
-    """Sends one topic's messages."""
-
-    def publish(self, message: Any) -> bytes: ...
-
-
-class Link(Protocol):
-    """A lab transport: what `hardware.plant.LinkPlant` and the emulator talk through."""
-
-    codec: MessageCodec
-
-    def publisher(self, topic: str, typename: str, reliable: bool) -> Publisher: ...
-
-    def subscribe(
-        self, topic: str, typename: str, callback: Callable[[Received], None]
-    ) -> TopicStats: ...
-
-    def close(self) -> None: ...
-
-
-TRANSPORTS: dict[str, Callable[..., Link]] = {"zenoh": RosLink}
-
-
-def open_link(
-    config: LinkConfig, codec: MessageCodec | None = None, on_traffic: TrafficHook | None = None
-) -> Link:
-    """The link of the transport `config` names, open."""
-    transport = TRANSPORTS.get(config.link.transport)
-    if transport is None:
-        raise LinkError(
-            f"link.transport {config.link.transport!r} is not one of {sorted(TRANSPORTS)}"
-        )
-    return transport(config, codec, on_traffic)

@@ -1,2 +1,2 @@
-"""Flight logs: MCAP writing and reading, flight records from logs, and the replay and
-identification runs on them."""
+"""Flight logs: MCAP writing and reading, flight records from logs and simulated runs, and
+the replay and identification runs on them."""

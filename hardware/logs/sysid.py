@@ -1,57 +1,86 @@
 """``ff-gym replay`` and ``ff-gym identify``: the model held against flight logs.
 
-``replay LOG.mcap`` re-simulates a log with a platform file (`ff_gym.sysid.replay`) and writes,
-to ``--out``, ``summary.json`` (residual statistics), ``replay.csv`` (the time series) and
-the figures (`baselines.figures.plot_replay`). ``identify LOG.mcap [...] --out FILE.toml``
-fits the platform's parameters (`ff_gym.sysid.identification`) and writes the platform file, the
-floor map beside it (``FILE_floor.csv``: the identified heightmap, or with
-``--heightmap-spacing 0`` the tilt on the floor's grid; read with ``--floor FILE_floor.csv
---floor-spacing`` the spacing the report states), its figure (``FILE_floor.png`` and
-``.pdf``) and the report (``FILE_report.md``). Every file is written whole or not at all.
+`run_replay` re-simulates a log with a platform file (`ff_gym.sysid.replay`) and writes, to
+its folder, ``summary.json`` (residual statistics), ``replay.csv`` (the time series) and the
+figures (`baselines.figures.sysid.plot_replay`). `run_identify` fits the platform's
+parameters to logs (`ff_gym.sysid.identification`) and writes the platform file, the floor
+map beside it (``FILE_floor.csv``: the identified heightmap, or with a heightmap spacing of
+0 the tilt on the floor's grid; read with ``--floor FILE_floor.csv --floor-spacing`` the
+spacing the report states), its figure (``FILE_floor.png`` and ``.pdf``) and the report
+(``FILE_report.md``). Every file is written whole or not at all.
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ff_gym.params import PlatformParams, load_platform, platform_toml
+from baselines.evaluation.results import markdown_table, write_summary
+from baselines.figures.sysid import plot_floor_fit, plot_replay
+from ff_gym.files import write_text_whole
+from ff_gym.floor import planar_heightmap
+from ff_gym.params import PlatformParams, platform_toml
+from ff_gym.simulated_plant import resolve_floor
 from ff_gym.sysid.flight_record import FlightRecord
+from ff_gym.sysid.identification import IdentificationOptions, identify
+from ff_gym.sysid.replay import Replay, replay
+from hardware.link.config import TopicNames
+from hardware.logs.flight_log import read_flight_log
 
 
-def _records(args: argparse.Namespace, params: PlatformParams) -> list[FlightRecord]:
-    from hardware.link.config import load_link_config
-    from hardware.logs.flight_log import read_flight_log
+@dataclass(frozen=True)
+class ReplaySpec:
+    """One replay: the flight ``log`` and its ``topics``, the ``platform`` and the
+    ``floor`` (a spec of `ff_gym.simulated_plant.resolve_floor`) it is re-simulated with,
+    the ``out`` folder, ``fit_s`` (the seconds at the log's start whose poses fix the
+    initial velocity) and ``allow_truncated`` (read a log that did not close up to its
+    last complete chunk)."""
 
-    topics = load_link_config(args.config).topics
-    return [read_flight_log(path, params, topics, args.allow_truncated) for path in args.logs]
+    log: Path
+    topics: TopicNames
+    platform: PlatformParams
+    floor: str | dict[str, Any]
+    out: Path
+    fit_s: float = 20.0
+    allow_truncated: bool = False
 
 
-def run_replay(args: argparse.Namespace) -> dict:
-    from baselines.experiments import write_summary
-    from baselines.figures import plot_replay
-    from ff_gym.arguments import floor_spec
-    from ff_gym.simulated_plant import resolve_floor
-    from ff_gym.sysid.replay import replay
+@dataclass(frozen=True)
+class IdentifySpec:
+    """One identification: the flight ``logs`` and their ``topics``, the ``platform`` it
+    starts from and its ``platform_file`` (None: the shipped REACSA; named in the written
+    file), ``out`` (the platform file to write, .toml), ``segment_s`` (multiple-shooting
+    segment, s), ``heightmap_spacing_m`` (None: half the platform's
+    ``floor.correlation_length_m``; 0: the tilt alone) and ``allow_truncated``."""
 
-    params = load_platform(args.platform)
-    heightmap = resolve_floor(floor_spec(args), params, rng=None)
-    (record,) = _records(args, params)
-    result = replay(record, params, heightmap, args.fit_s)
-    args.out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(args.out / "replay.csv", _replay_csv(result))
+    logs: tuple[Path, ...]
+    topics: TopicNames
+    platform: PlatformParams
+    platform_file: Path | None
+    out: Path
+    segment_s: float = 3.0
+    heightmap_spacing_m: float | None = None
+    allow_truncated: bool = False
+
+
+def run_replay(spec: ReplaySpec) -> dict[str, Any]:
+    """Replay the log and write the files (see the module docstring); the summary."""
+    heightmap = resolve_floor(spec.floor, spec.platform, rng=None)
+    record = read_flight_log(spec.log, spec.platform, spec.topics, spec.allow_truncated)
+    result = replay(record, spec.platform, heightmap, spec.fit_s)
+    spec.out.mkdir(parents=True, exist_ok=True)
+    write_text_whole(spec.out / "replay.csv", _replay_csv(result))
     summary = result.summary()
-    summary["figures"] = [str(p) for p in plot_replay(result, args.out, heightmap)]
-    summary["data"] = [str(args.out / "replay.csv")]
-    write_summary(args.out, summary)
+    summary["figures"] = [str(p) for p in plot_replay(result, spec.out, heightmap)]
+    summary["data"] = [str(spec.out / "replay.csv")]
+    write_summary(spec.out, summary)
     return summary
 
 
-def _replay_csv(result) -> str:
+def _replay_csv(result: Replay) -> str:
     header = (
         "time_s,x_log_m,y_log_m,yaw_log_rad,wheel_log_rad_s,"
         "x_sim_m,y_sim_m,yaw_sim_rad,xdot_sim_m_s,ydot_sim_m_s,yawdot_sim_rad_s,wheel_sim_rad_s"
@@ -70,16 +99,17 @@ def _replay_csv(result) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_identify(args: argparse.Namespace) -> dict:
-    from ff_gym.floor import planar_heightmap
-    from ff_gym.sysid.identification import IdentificationOptions, identify
-
-    params = load_platform(args.platform)
-    records = _records(args, params)
+def run_identify(spec: IdentifySpec) -> dict[str, Any]:
+    """Identify the platform from the logs and write the files (see the module docstring);
+    the summary, with the paths written."""
+    params = spec.platform
+    records: list[FlightRecord] = [
+        read_flight_log(path, params, spec.topics, spec.allow_truncated) for path in spec.logs
+    ]
     result = identify(
-        records, params, IdentificationOptions(args.segment_s, args.heightmap_spacing)
+        records, params, IdentificationOptions(spec.segment_s, spec.heightmap_spacing_m)
     )
-    out: Path = args.out
+    out = spec.out
     floor_path = out.with_name(f"{out.stem}_floor.csv")
     report_path = out.with_name(f"{out.stem}_report.md")
     if result.floor is not None:
@@ -88,8 +118,8 @@ def run_identify(args: argparse.Namespace) -> dict:
         heightmap = planar_heightmap(result.params.floor, result.tilt)
     header = (
         f"Identified by ff-gym identify from {len(records)} log(s), starting from "
-        f"{args.platform or 'the shipped REACSA file'}:\n"
-        + "\n".join(f"  {path}" for path in args.logs)
+        f"{spec.platform_file or 'the shipped REACSA file'}:\n"
+        + "\n".join(f"  {path}" for path in spec.logs)
         + f"\nFloor: --floor {floor_path} --floor-spacing {heightmap.spacing_m:g} "
         f"(or --floor tilted with this file)"
     )
@@ -99,17 +129,15 @@ def run_identify(args: argparse.Namespace) -> dict:
         "floor_spacing_m": heightmap.spacing_m,
         "floor_origin_m": list(heightmap.origin_m),
         "report": str(report_path),
-        "logs": [str(path) for path in args.logs],
+        "logs": [str(path) for path in spec.logs],
         **result.summary(),
     }
-    _write_atomic(out, platform_toml(result.params, header))
-    _write_atomic(
+    write_text_whole(out, platform_toml(result.params, header))
+    write_text_whole(
         floor_path, "\n".join(",".join(repr(float(h)) for h in row) for row in heightmap.heights_m)
     )
-    _write_atomic(report_path, _report(summary))
+    write_text_whole(report_path, _report(summary))
     if result.floor is not None:
-        from baselines.figures import plot_floor_fit
-
         figures = plot_floor_fit(
             result.floor, floor_path.with_suffix(""), params.floor.size_m, records
         )
@@ -130,15 +158,21 @@ def _report(summary: dict) -> str:
         f"to the noise): {residual['before']:.3f} with the starting file, "
         f"{residual['after']:.3f} identified.",
         "",
-        "| parameter | file | identified | std | 95% interval |",
-        "|---|---|---|---|---|",
     ]
-    for name, estimate in summary["estimates"].items():
-        low, high = estimate["interval_95"]
-        lines.append(
-            f"| {name} | {estimate['nominal']:.6g} | {estimate['value']:.6g} | "
-            f"{estimate['std']:.3g} | [{low:.6g}, {high:.6g}] |"
-        )
+    lines += markdown_table(
+        ("parameter", "file", "identified", "std", "95% interval"),
+        (
+            (
+                name,
+                f"{estimate['nominal']:.6g}",
+                f"{estimate['value']:.6g}",
+                f"{estimate['std']:.3g}",
+                "[{:.6g}, {:.6g}]".format(*estimate["interval_95"]),
+            )
+            for name, estimate in summary["estimates"].items()
+        ),
+        format_cell=str,
+    )
     floor = summary["floor_heightmap"]
     if floor is None:
         lines += ["", "Floor: the tilt alone (no heightmap asked for)."]
@@ -159,100 +193,3 @@ def _report(summary: dict) -> str:
         f"(spacing {summary['floor_spacing_m']:g} m, rows y, columns x).",
     ]
     return "\n".join(lines) + "\n"
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    partial = path.with_name(path.name + ".partial")
-    partial.write_text(text)
-    os.replace(partial, path)
-
-
-def toml_out(text: str) -> Path:
-    """argparse type: a .toml file to write, in a writable directory."""
-    path = Path(text)
-    if path.suffix != ".toml":
-        raise argparse.ArgumentTypeError(f"the platform file to write must end in .toml: {text}")
-    parent = path.absolute().parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise argparse.ArgumentTypeError(f"{parent} is not a writable directory")
-    return path
-
-
-def register(commands: argparse._SubParsersAction) -> None:
-    """Add ``replay`` and ``identify`` to the ``ff-gym`` subparsers."""
-    from ff_gym.arguments import (
-        add_floor_arguments,
-        non_negative_float,
-        out_dir,
-        platform_file,
-        positive_float,
-    )
-
-    def common(command: argparse.ArgumentParser) -> None:
-        command.add_argument(
-            "--platform",
-            type=platform_file,
-            default=None,
-            help="platform TOML (default: REACSA's shipped file)",
-        )
-        command.add_argument(
-            "--config", type=Path, default=None, help="link TOML naming the log's topics"
-        )
-        command.add_argument(
-            "--allow-truncated",
-            action="store_true",
-            help="read a log that did not close (a crash) up to its last complete chunk",
-        )
-
-    replay = commands.add_parser(
-        "replay",
-        help="re-simulate a flight log with a platform file; where model and log part",
-        epilog="example: ff-gym replay out/excite/excite.mcap --floor tilted --out out/replay",
-    )
-    replay.add_argument("logs", nargs=1, type=Path, metavar="LOG.mcap")
-    common(replay)
-    add_floor_arguments(replay)
-    replay.set_defaults(floor="flat")
-    replay.add_argument(
-        "--fit-s",
-        type=positive_float,
-        default=20.0,
-        help="seconds at the log's start whose poses fix the initial velocity",
-    )
-    replay.add_argument("--out", type=out_dir, default=Path("out") / "replay", help="folder")
-    replay.set_defaults(func=lambda args: _print(run_replay(args)))
-
-    identify = commands.add_parser(
-        "identify",
-        help="fit valve thrusts, mass, inertia, valve delay, floor tilt, wheel friction",
-        epilog="example: ff-gym identify out/excite/excite.mcap --out identified.toml",
-    )
-    identify.add_argument("logs", nargs="+", type=Path, metavar="LOG.mcap")
-    common(identify)
-    identify.add_argument(
-        "--segment-s", type=positive_float, default=3.0, help="multiple-shooting segment, s"
-    )
-    identify.add_argument(
-        "--heightmap-spacing",
-        type=non_negative_float,
-        default=None,
-        metavar="M",
-        help="node spacing of the floor's heightmap, m (default: half the platform file's "
-        "floor.correlation_length_m; 0: the tilt alone)",
-    )
-    identify.add_argument(
-        "--out", type=toml_out, required=True, help="the platform file to write (.toml)"
-    )
-    identify.set_defaults(func=lambda args: _print(run_identify(args)))
-
-
-def _print(summary: dict) -> None:
-    from baselines.commands.options import print_json
-
-    print_json(summary)
-    print("written: " + ", ".join(_written(summary)), file=sys.stderr)
-
-
-def _written(summary: dict) -> list[str]:
-    keys = ("platform_file", "floor_map", "report")
-    return [summary[k] for k in keys if k in summary] + summary.get("figures", [])

@@ -11,7 +11,7 @@ from link_support import START
 
 @pytest.fixture
 def emulator():
-    from hardware.deploy import emulator_process, free_port
+    from hardware.emulator import emulator_process, free_port
 
     port = free_port()
     with emulator_process(port, START) as process:

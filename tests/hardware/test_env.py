@@ -30,7 +30,8 @@ from ff_gym.simulated_plant import SimulatedPlant
 from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
 from hardware.link import messages
 from hardware.link.config import load_link_config
-from hardware.link.rmw_zenoh import Attachment, RosLink
+from hardware.link.rmw_zenoh import RosLink, encode_attachment
+from hardware.link.transport import Attachment
 from hardware.logs.mcap_log import read_messages
 from hardware.plant import LinkPlant
 
@@ -179,7 +180,7 @@ def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulato
         wrong_hash = observer.session.declare_publisher(
             observer.key_expression(topics.pose, messages.POSE_TYPE, "RIHS01_" + "0" * 64)
         )
-        wrong_hash.put(pose(now), attachment=Attachment(1, now, bytes(16)).encode())
+        wrong_hash.put(pose(now), attachment=encode_attachment(Attachment(1, now, bytes(16))))
         intruder.publish_bytes(pose(now, x=math.nan))  # NaN pose
         intruder.publish_bytes(pose(now + 10**8))  # 0.1 s ahead of the sender's clock
         intruder.publish_bytes(pose(now - 10**9))  # a second behind: nothing can vouch for it
@@ -316,7 +317,7 @@ def test_an_exception_inside_step_closes_the_valves(emulator, observer, monkeypa
 
 
 def test_an_unknown_transport_is_refused_in_one_line():
-    from hardware.link.rmw_zenoh import LinkError
+    from hardware.link.transport import LinkError
 
     config = load_link_config(overrides={"link.transport": "dds"})
     with pytest.raises(LinkError, match=r"link.transport 'dds' is not one of \['zenoh'\]"):

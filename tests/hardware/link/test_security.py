@@ -1,4 +1,5 @@
-"""The link's security (hardware/link/security.py): mutual TLS and the router's access control.
+"""The link's security: mutual TLS and the router's access control (hardware/link/session.py),
+and the TEST certificates (hardware/link/certificates.py).
 
 The emulator runs in its own process as the zenoh router on ``tls/127.0.0.1:PORT`` with the
 motion capture's TEST identity and a link config whose ``[link.security]`` is on, so it
@@ -23,12 +24,10 @@ from link_support import START, Watcher, check_a_lost_platform_ends_the_episode_
 
 from baselines.commands import cli
 from ff_gym.params import ParameterError
-from hardware.deploy import emulator_process, free_port
+from hardware.emulator import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
 from hardware.link import messages
-from hardware.link.config import load_link_config
-from hardware.link.rmw_zenoh import LinkError, RosLink
-from hardware.link.security import (
+from hardware.link.certificates import (
     IDENTITIES,
     LINK_FILE_IDENTITIES,
     README_FILE,
@@ -36,6 +35,10 @@ from hardware.link.security import (
     common_name,
     make_test_certificates,
 )
+from hardware.link.config import load_link_config
+from hardware.link.rmw_zenoh import RosLink, zenoh_config
+from hardware.link.session import zenoh_options
+from hardware.link.transport import LinkError
 
 OPEN_ALL = np.ones(9, dtype=np.float32)
 
@@ -69,7 +72,7 @@ def link_as(link_files, identity, port):
 def test_security_is_off_by_default_and_its_options_when_on(link_files, certs):
     default = load_link_config()
     assert not default.link.security.enabled
-    assert set(default.on_loopback_port(7447).link.zenoh_options()) == {
+    assert set(zenoh_options(default.on_loopback_port(7447).link)) == {
         "mode",
         "connect/endpoints",
         "listen/endpoints",
@@ -83,7 +86,7 @@ def test_security_is_off_by_default_and_its_options_when_on(link_files, certs):
     client = secure.on_loopback_port(port).link
     router = secure.on_loopback_port(port, listen=True).link
     assert client.connect == (f"tls/127.0.0.1:{port}",) and router.listen == client.connect
-    client_options, router_options = client.zenoh_options(), router.zenoh_options()
+    client_options, router_options = zenoh_options(client), zenoh_options(router)
     assert client_options["transport/link/protocols"] == ["tls"]
     tls = client_options["transport/link/tls"]
     assert tls["enable_mtls"] and tls["verify_name_on_connect"]
@@ -97,7 +100,7 @@ def test_security_is_off_by_default_and_its_options_when_on(link_files, certs):
         "0/ff_gym/mocap/pose/*/*",
         "0/ff_gym/wheel/state/*/*",
     ]
-    zenoh.open(router.zenoh_config()).close()  # zenoh accepts every key, and the rules
+    zenoh.open(zenoh_config(router)).close()  # zenoh accepts every key, and the rules
 
 
 def test_security_refuses_plain_endpoints_unprotected_commands_and_missing_files(link_files):
@@ -111,7 +114,7 @@ def test_security_refuses_plain_endpoints_unprotected_commands_and_missing_files
         load_link_config(path, {"link.security.private_key": ""})
     missing = load_link_config(path, {"link.security.certificate": "nowhere.pem"})
     with pytest.raises(ParameterError, match="certificate: no file"):
-        missing.link.zenoh_config()
+        zenoh_config(missing.link)
 
 
 def test_make_test_certs_writes_a_test_ca_and_one_identity_each(tmp_path):

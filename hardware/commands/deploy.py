@@ -1,0 +1,107 @@
+"""``ff-gym deploy``: a policy on the hardware env (`hardware.deploy`), against the emulator
+or the lab."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from baselines.commands.options import add_platform_argument, add_stack_arguments, stack_config
+from ff_gym.arguments import add_floor_arguments, floor_options, out_dir, platform_file
+from ff_gym.params import load_platform
+from hardware.commands.options import (
+    POSE_METAVAR,
+    Command,
+    check_config_beside_target,
+    check_poses,
+    positive_seconds,
+    print_run,
+)
+from hardware.deploy import DeploySpec, run_deploy
+
+
+def add_arguments(command: argparse.ArgumentParser) -> None:
+    command.add_argument(
+        "--policy",
+        default="reference",
+        help="reference, reference:mpc, a shipped agent's name (ppo-goal) or an agent DIR",
+    )
+    command.add_argument(
+        "--target", default="emulator", help="'emulator' or the lab's link CONFIG (TOML)"
+    )
+    command.add_argument(
+        "--config",
+        type=platform_file,
+        default=None,
+        metavar="FILE",
+        help="with --target emulator: the rehearsal's link TOML (topics, QoS, safety bounds; "
+        "default: the lab's)",
+    )
+    add_platform_argument(command, "platform TOML (default: REACSA's)")
+    for name, default, text in (
+        (
+            "--start",
+            (0.3, 0.2, 0.0),
+            "where the platform starts (checked; the emulator starts there)",
+        ),
+        ("--goal", (0.0, 0.0, 0.0), "the goal pose, at rest"),
+    ):
+        command.add_argument(
+            name, type=float, nargs=3, default=default, metavar=POSE_METAVAR, help=text
+        )
+    add_floor_arguments(command)
+    command.set_defaults(floor="flat")
+    command.add_argument(
+        "--emulator-platform",
+        type=platform_file,
+        default=None,
+        help="the platform the emulator emulates (--target emulator; default: --platform): "
+        "a hidden truth the policy's --platform file may not match",
+    )
+    command.add_argument(
+        "--max-seconds",
+        type=positive_seconds,
+        default=None,
+        help="episode time limit (default: the task's, 150 s to reach a goal)",
+    )
+    command.add_argument("--dry-run", action="store_true", help="never open a valve")
+    add_stack_arguments(command, thrust_spread=False)
+    command.add_argument(
+        "--out",
+        type=out_dir,
+        default=Path("out") / "deploy",
+        help="folder for summary.json, trace.npz and the MCAP log",
+    )
+
+
+def run(args: argparse.Namespace) -> None:
+    """Check the options, run the episode, print its summary; exit with its status."""
+    check_config_beside_target(args)
+    params = load_platform(args.platform)
+    check_poses(args, params, ("start", "goal"))
+    spec = DeploySpec(
+        target=args.target,
+        policy=args.policy,
+        platform=params,
+        start=tuple(args.start),
+        goal=tuple(args.goal),
+        out=args.out,
+        stack=stack_config(args),
+        config=args.config,
+        emulator_platform=args.emulator_platform or args.platform,
+        floor=floor_options(args),
+        max_seconds=args.max_seconds,
+        dry_run=args.dry_run,
+    )
+    summary, status = run_deploy(spec)
+    print_run(summary, status, args.out, "deploy")
+    raise SystemExit(0)  # deploy always ends with its exit status, 0 too
+
+
+COMMAND = Command(
+    name="deploy",
+    help="run a policy on the hardware env",
+    example="ff-gym deploy --target emulator --policy reference --start 0.3 0.2 0",
+    add_arguments=add_arguments,
+    run=run,
+)

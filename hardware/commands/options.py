@@ -1,0 +1,73 @@
+"""What the hardware commands share: the `Command` each command module declares, the poses
+checked on the floor, the seconds type, and how a run's summary and failure are printed."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from baselines.commands.options import print_json
+from ff_gym.env import check_on_floor, floor_fence
+from ff_gym.params import PlatformParams
+from hardware.deploy import exit_line
+
+POSE_METAVAR = ("X_M", "Y_M", "YAW_RAD")
+LINK_TARGETS = ("emulator", "sim")  # the targets --config goes with; any other is a lab's TOML
+
+
+@dataclass(frozen=True)
+class Command:
+    """One ``ff-gym`` subcommand: its ``name``, one-line ``help``, the ``example`` that ends
+    its ``--help``, ``add_arguments(parser)`` (its options) and ``run(args)``."""
+
+    name: str
+    help: str
+    example: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], None]
+
+    def register(self, commands: Any) -> None:
+        """Add this command to the ``ff-gym`` subparsers `commands`."""
+        parser = commands.add_parser(self.name, help=self.help, epilog=f"example: {self.example}")
+        self.add_arguments(parser)
+        parser.set_defaults(func=self.run, parser=parser)
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+    return value
+
+
+def check_config_beside_target(args: argparse.Namespace) -> None:
+    """A usage error for a --config beside a lab's --target (its link TOML is the target)."""
+    if args.config is not None and args.target not in LINK_TARGETS:
+        args.parser.error("--config goes with --target emulator (a lab's link TOML is --target)")
+
+
+def check_poses(args: argparse.Namespace, params: PlatformParams, names: tuple[str, ...]) -> None:
+    """A usage error (exit 2, one line, nothing started or written) for a pose option of
+    `names` (``start``: --start) off the floor of `params`."""
+    fence = floor_fence(params)
+    for name in names:
+        try:
+            check_on_floor(getattr(args, name), fence, f"--{name}")
+        except ValueError as error:
+            args.parser.error(str(error))
+
+
+def print_run(summary: dict[str, Any], status: int, out: Path, command: str) -> None:
+    """The run's summary on stdout; a failed run's one line (`hardware.deploy.exit_line`)
+    on stderr, and its exit status."""
+    print_json(summary)
+    line = exit_line(summary, status, out, command)
+    if line is not None:
+        print(line, file=sys.stderr)
+        raise SystemExit(status)

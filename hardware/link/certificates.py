@@ -1,0 +1,211 @@
+"""TEST certificates for the link's security (``ff-gym make-test-certs DIR``).
+
+`make_test_certificates` writes a TEST CA, one certificate per identity of `IDENTITIES`,
+the lab router's security settings (``router-security.json5``, from
+`hardware.link.session.router_config`) and link TOMLs with security on as the test
+identities, every file written whole. For tests and rehearsals only: see
+hardware/SECURITY.md.
+"""
+
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+from ff_gym.files import write_text_whole, written_whole
+from hardware.link.config import DEFAULT_LINK_FILE, load_link_config
+from hardware.link.session import router_config
+
+IDENTITIES = ("controller", "mocap", "router", "intruder")  # CN "ff-gym-<identity>"
+TEST_ORGANIZATION = "ff-gym TEST certificates, not for production"
+ROUTER_FILE = "router-security.json5"
+README_FILE = "README-TEST-CERTIFICATES.txt"
+LINK_FILE_IDENTITIES = ("controller", "mocap", "intruder")  # test-link-<identity>.toml
+
+
+def common_name(identity: str) -> str:
+    """The certificate common name of a test identity."""
+    return f"ff-gym-{identity}"
+
+
+def secure_link_text(base: str, identity: str) -> str:
+    """A link TOML's text `base` with security on, `identity`'s test files (beside it) and
+    ``tls/`` instead of ``tcp/`` endpoints; ValueError when a key is not found once."""
+    values = {
+        "enabled": "true",
+        "ca_certificate": '"test-ca.pem"',
+        "certificate": f'"test-{identity}.pem"',
+        "private_key": f'"test-{identity}.key"',
+    }
+    text = base
+    for key, value in values.items():
+        text, count = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
+        if count != 1:
+            raise ValueError(f"the link TOML has no line starting '{key} = '")
+    for key in ("connect", "listen"):
+        text = re.sub(
+            rf"^{key} = .*$", lambda line: line[0].replace('"tcp/', '"tls/'), text, flags=re.M
+        )
+    return text
+
+
+def make_test_certificates(
+    directory: Path,
+    hosts: tuple[str, ...] = (),
+    days: int = 90,
+    listen: str = "tls/[::]:7447",
+    link_file: Path | None = None,
+) -> list[Path]:
+    """Write a TEST CA (``test-ca.pem``; its key is not kept), for each of `IDENTITIES` a
+    certificate ``test-<identity>.pem`` (CN ``ff-gym-<identity>``, valid for `days`, for
+    ``localhost``, ``127.0.0.1`` and `hosts`) with its key ``test-<identity>.key`` (mode
+    0600), the router's `router_config` for `link_file` (default: the lab's link TOML) as
+    ``router-security.json5``, for each of `LINK_FILE_IDENTITIES` that link TOML with its
+    identity (`secure_link_text`) as ``test-link-<identity>.toml``, and a README saying they
+    are test material. Returns the paths written."""
+    # cryptography (the hardware extra) is imported by the one command that makes certificates
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+    link_file = link_file or DEFAULT_LINK_FILE
+    directory.mkdir(parents=True, exist_ok=True)
+    now = datetime.datetime.now(datetime.UTC)
+    start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=days)
+
+    def name(common: str) -> x509.Name:
+        return x509.Name(
+            [
+                x509.NameAttribute(NameOID.ORGANIZATION_NAME, TEST_ORGANIZATION),
+                x509.NameAttribute(NameOID.COMMON_NAME, common),
+            ]
+        )
+
+    def builder(subject: x509.Name, issuer: x509.Name, key: Any) -> x509.CertificateBuilder:
+        return (
+            x509.CertificateBuilder()
+            .subject_name(subject)
+            .issuer_name(issuer)
+            .public_key(key)
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(start)
+            .not_valid_after(end)
+        )
+
+    ca_key = ec.generate_private_key(ec.SECP256R1())
+    ca_name = name("ff-gym TEST CA")
+    ca = (
+        builder(ca_name, ca_name, ca_key.public_key())
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=False,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                key_cert_sign=True,
+                crl_sign=True,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .add_extension(x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key()), False)
+        .sign(ca_key, hashes.SHA256())
+    )
+    written = [_write_whole(directory / "test-ca.pem", ca.public_bytes(serialization.Encoding.PEM))]
+
+    alt_names: list[x509.GeneralName] = []
+    for host in ("localhost", "127.0.0.1", *hosts):
+        try:
+            alt_names.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            alt_names.append(x509.DNSName(host))
+    for identity in IDENTITIES:
+        key = ec.generate_private_key(ec.SECP256R1())
+        certificate = (
+            builder(name(common_name(identity)), ca_name, key.public_key())
+            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+            .add_extension(x509.SubjectAlternativeName(alt_names), critical=False)
+            .add_extension(
+                x509.ExtendedKeyUsage(
+                    [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+                ),
+                critical=False,
+            )
+            .add_extension(
+                x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), False
+            )
+            .sign(ca_key, hashes.SHA256())
+        )
+        pem = _write_whole(
+            directory / f"test-{identity}.pem",
+            certificate.public_bytes(serialization.Encoding.PEM),
+        )
+        key_file = _write_whole(
+            directory / f"test-{identity}.key",
+            key.private_bytes(
+                serialization.Encoding.PEM,
+                serialization.PrivateFormat.PKCS8,
+                serialization.NoEncryption(),
+            ),
+            private=True,
+        )
+        written += [pem, key_file]
+
+    folder = directory.resolve()
+    router = router_config(
+        load_link_config(link_file),
+        folder / "test-router.pem",
+        folder / "test-router.key",
+        folder / "test-ca.pem",
+        listen,
+    )
+    router_file = write_text_whole(
+        directory / ROUTER_FILE,
+        "// TEST security settings of the lab's zenoh router (rmw_zenohd), made by\n"
+        "// `ff-gym make-test-certs`: merge into the router's config file; hardware/SECURITY.md.\n"
+        + json.dumps(router, indent=2)
+        + "\n",
+    )
+    base = link_file.read_text()
+    link_files = [
+        write_text_whole(directory / f"test-link-{identity}.toml", secure_link_text(base, identity))
+        for identity in LINK_FILE_IDENTITIES
+    ]
+    readme = write_text_whole(
+        directory / README_FILE,
+        "TEST CERTIFICATES made by `ff-gym make-test-certs`: for tests and rehearsals only.\n"
+        "The CA's key was discarded, and these keys are stored unencrypted; a lab's own CA\n"
+        "issues the certificates of the platform. See hardware/SECURITY.md.\n\n"
+        + "".join(
+            f"test-{identity}.pem / .key: common name {common_name(identity)}\n"
+            for identity in IDENTITIES
+        )
+        + f"hosts: localhost, 127.0.0.1{''.join(', ' + h for h in hosts)}; "
+        f"valid until {end:%Y-%m-%d %H:%M} UTC\n"
+        "test-link-<identity>.toml: the link config with security on as that identity;\n"
+        f"{ROUTER_FILE}: the router's TLS and access control, to merge into its config.\n",
+    )
+    return [*written, router_file, *link_files, readme]
+
+
+def _write_whole(path: Path, data: bytes, private: bool = False) -> Path:
+    """Write `data` to `path` whole or not at all (`ff_gym.files.written_whole`); a
+    `private` file (a key) is readable by its user only (0600) from its first byte."""
+    with written_whole(path) as partial:
+        if not private:
+            partial.write_bytes(data)
+            return path
+        descriptor = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(descriptor, "wb") as stream:
+            stream.write(data)
+        os.chmod(partial, 0o600)  # also when a partial file was left with other permissions
+    return path
