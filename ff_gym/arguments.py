@@ -100,6 +100,17 @@ def platform_file(text: str) -> Path:
     return path
 
 
+def add_platform_argument(command: argparse.ArgumentParser, help_text: str | None = None) -> None:
+    """--platform FILE: a platform TOML (default: REACSA's shipped file)."""
+    command.add_argument(
+        "--platform",
+        type=platform_file,
+        default=None,
+        metavar="FILE",
+        help=help_text or "a platform TOML file (default: REACSA, ff_gym/platforms/reacsa.toml)",
+    )
+
+
 def add_floor_arguments(command: argparse.ArgumentParser) -> None:
     """--floor, --floor-seed, --floor-spacing and --floor-allow-steep (`floor_spec`)."""
     command.add_argument(

@@ -46,7 +46,13 @@ from typing import Any
 
 import numpy as np
 
-from ff_gym.arguments import FloorOptions, add_floor_arguments, floor_spec, port_number
+from ff_gym.arguments import (
+    FloorOptions,
+    add_floor_arguments,
+    add_platform_argument,
+    floor_spec,
+    port_number,
+)
 from ff_gym.params import PlatformParams, load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import PlantStep
@@ -238,9 +244,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="join the router of --config's endpoints (publishes simulated poses there)",
     )
-    parser.add_argument(
-        "--platform", type=Path, default=None, help="platform TOML (default: REACSA's)"
-    )
+    add_platform_argument(parser, "the platform TOML emulated (default: REACSA's)")
     parser.add_argument(
         "--start",
         type=float,

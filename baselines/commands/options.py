@@ -17,9 +17,9 @@ from baselines.evaluation.montecarlo import Scenario
 from baselines.policies.reference import MODULATIONS, StackConfig
 from ff_gym.arguments import (
     add_floor_arguments,
+    add_platform_argument,
     floor_spec,
     out_dir,
-    platform_file,
     positive_int,
     seed_int,
 )
@@ -174,17 +174,6 @@ def add_workers_argument(command: argparse.ArgumentParser) -> None:
     """--workers: the processes that run episodes."""
     command.add_argument(
         "--workers", type=positive_int, default=None, help="processes (default: CPU count)"
-    )
-
-
-def add_platform_argument(command: argparse.ArgumentParser, help_text: str | None = None) -> None:
-    """--platform FILE: a platform TOML (default: REACSA's shipped file)."""
-    command.add_argument(
-        "--platform",
-        type=platform_file,
-        default=None,
-        metavar="FILE",
-        help=help_text or "a platform TOML file (default: REACSA, ff_gym/platforms/reacsa.toml)",
     )
 
 

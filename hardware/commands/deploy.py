@@ -6,8 +6,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from baselines.commands.options import add_platform_argument, add_stack_arguments, stack_config
-from ff_gym.arguments import add_floor_arguments, floor_options, out_dir, platform_file
+from baselines.commands.options import add_stack_arguments, stack_config
+from ff_gym.arguments import (
+    add_floor_arguments,
+    add_platform_argument,
+    floor_options,
+    out_dir,
+    platform_file,
+)
 from ff_gym.params import load_platform
 from hardware.commands.options import (
     POSE_METAVAR,

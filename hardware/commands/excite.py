@@ -6,10 +6,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from baselines.commands.options import add_platform_argument
 from baselines.policies.excitation import ExcitationSettings
 from ff_gym.arguments import (
     add_floor_arguments,
+    add_platform_argument,
     floor_options,
     floor_spec,
     out_dir,

@@ -9,9 +9,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from baselines.commands.options import add_platform_argument, print_json
+from baselines.commands.options import print_json
 from ff_gym.arguments import (
     add_floor_arguments,
+    add_platform_argument,
     floor_spec,
     non_negative_float,
     out_dir,
