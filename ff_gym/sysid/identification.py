@@ -461,6 +461,8 @@ def _fit_body_and_floor(
         )
         normal = (columns.T @ columns).toarray()
         normal[-grid.nodes :, -grid.nodes :] += prior
+        unseen = ~normal.any(axis=1)  # a segment state no sample sees (finite differences
+        normal[unseen, unseen] = 1.0  # that moved nothing): held where it is, not a 0/0
         gradient = columns.T @ residual
         gradient[-grid.nodes :] += prior @ (heights - plane)
         step = np.linalg.solve(normal, -gradient)

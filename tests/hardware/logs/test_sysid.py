@@ -223,6 +223,34 @@ def test_a_log_without_motion_is_refused(tmp_path, capsys):
     assert "no motion" in error and not out.exists()
 
 
+def test_identify_of_a_minute_on_the_shipped_file_holds_what_no_sample_sees(tmp_path, capsys):
+    """``excite --target sim --floor tilted`` (seed 0, 60 s, the shipped file) then
+    ``identify`` with its map: one segment's initial state gets no Jacobian column in the
+    joint body-and-floor fit; it is held, not a singular solve, and the body is found."""
+    excite_out = tmp_path / "excite"
+    main(
+        [
+            "excite",
+            "--target",
+            "sim",
+            "--floor",
+            "tilted",
+            "--duration-s",
+            "60",
+            "--out",
+            str(excite_out),
+        ]
+    )
+    capsys.readouterr()
+    out = tmp_path / "identified.toml"
+    summary = run_cli(
+        capsys, "identify", str(tmp_path / "excite" / "excite.mcap"), "--out", str(out)
+    )
+    shipped = load_platform()
+    assert abs(load_platform(out).body.mass_kg / shipped.body.mass_kg - 1) < 0.02
+    assert summary["pose_residual_rms_over_noise"]["after"] < 1.05
+
+
 def test_identify_refuses_an_unwritable_or_wrong_out(short_log, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["identify", str(short_log), "--out", str(tmp_path / "identified.json")])
