@@ -3,15 +3,12 @@
 
 import csv
 import json
-import os
-import signal
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hold_support import wait_for_hold
+from hold_support import interrupt_at
 
 import ff_gym
 from baselines import experiments
@@ -253,21 +250,8 @@ def test_ctrl_c_of_evaluate_leaves_the_finished_episodes_marked_incomplete(tmp_p
     command holds there, `baselines.evaluation.hold`): exit 130 in one line, both episodes kept."""
     command = [sys.executable, "-m", "baselines.commands.cli", "evaluate", "--policy", "ppo-goal"]
     command += ["--episodes", "6", "--workers", workers, "--out", str(tmp_path)]
-    process = subprocess.Popen(
-        command,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "FF_GYM_HOLD": "result:2"},
-    )
-    try:
-        wait_for_hold(process, "result:2")
-        process.send_signal(signal.SIGINT)
-        _, stderr = process.communicate(timeout=60)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 130 and "Traceback" not in stderr
+    status, stderr = interrupt_at(command, "result:2")
+    assert status == 130 and "Traceback" not in stderr
     assert stderr.strip().splitlines()[-1] == "ff-gym evaluate: interrupted"
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["incomplete"] is True and summary["episodes_requested"] == 6

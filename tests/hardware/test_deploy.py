@@ -6,7 +6,6 @@ a complete MCAP log.
 """
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -16,7 +15,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from hold_support import wait_for_hold
+from hold_support import interrupt_at
 from link_support import (
     SHARED_MACHINE_TIMING,
     START,
@@ -229,23 +228,12 @@ def test_a_platform_away_from_the_start_is_refused_with_a_summary(emulator, tmp_
 
 
 def test_a_signal_before_the_first_step_stops_the_run_with_its_summary(tmp_path):
-    """Ctrl-C while the emulator starts, the policy loads or the plan is made."""
+    """Ctrl-C once the emulator has started, the policy loaded and the plan is made, before
+    any step."""
     command = [sys.executable, "-m", "baselines.commands.cli", "deploy", "--out", str(tmp_path)]
-    process = subprocess.Popen(
-        command,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "FF_GYM_HOLD": "first-step"},
-    )
-    try:
-        assert wait_for_hold(process, "first-step").startswith("Pre-run checklist")
-        process.send_signal(signal.SIGINT)  # reset and planned, no step taken
-        _, stderr = process.communicate(timeout=20)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 130 and "Traceback" not in stderr
+    status, stderr = interrupt_at(command, "first-step")
+    assert status == 130 and "Traceback" not in stderr
+    assert stderr.startswith("Pre-run checklist")
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["end_reason"] == "stopped" and summary["signal"] == "SIGINT"
     assert np.load(tmp_path / "trace.npz")["actions"].shape[0] == 0

@@ -1,5 +1,8 @@
-"""Waiting for a command held by ``FF_GYM_HOLD`` (`baselines.evaluation.hold`) to signal it."""
+"""Running a command held by ``FF_GYM_HOLD`` (`baselines.evaluation.hold`) and signalling it
+at that point."""
 
+import os
+import signal
 import subprocess
 import threading
 
@@ -24,3 +27,26 @@ def wait_for_hold(process: subprocess.Popen, point: str, timeout_s: float = HOLD
     text = "".join(lines)
     assert lines and announced in lines[-1], f"no hold at {point}:\n{text[-2000:]}"
     return text
+
+
+def interrupt_at(
+    command: list[str], point: str, signum: int = signal.SIGINT, **popen: object
+) -> tuple[int, str]:
+    """Run `command` held at `point`, send it `signum` there; (its exit status, its whole
+    stderr). The process is killed if it does not end within a minute of the signal."""
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "FF_GYM_HOLD": point},
+        **popen,
+    )
+    try:
+        before = wait_for_hold(process, point)
+        process.send_signal(signum)
+        _, after = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    return process.returncode, before + after

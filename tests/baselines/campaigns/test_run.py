@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hold_support import wait_for_hold
+from hold_support import interrupt_at
 
 from baselines.campaigns import run
 from baselines.campaigns.grid import load_campaign
@@ -194,21 +194,8 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
         "--out",
         str(out),
     ]
-    process = subprocess.Popen(
-        [*command, "--workers", "1"],
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-        env={**os.environ, "FF_GYM_HOLD": "result:2"},
-    )
-    try:
-        wait_for_hold(process, "result:2")
-        process.send_signal(signal.SIGINT)
-        _, stderr = process.communicate(timeout=60)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 130, stderr
+    status, stderr = interrupt_at([*command, "--workers", "1"], "result:2", cwd=ROOT)
+    assert status == 130, stderr
     assert "ff-gym campaign: interrupted" in stderr
     lines = (out / "episodes.csv").read_text().splitlines()
     interrupted = read_table(out / "episodes.csv")
