@@ -1,10 +1,13 @@
 """The house rules, held on the source: no import circle, argparse only at the door, a few
-modules a folder, and a reason beside every import made inside a function."""
+modules a folder, a reason beside every import made inside a function, and every dotted
+name the docs and docstrings give still there."""
 
 from __future__ import annotations
 
 import ast
 import fnmatch
+import importlib
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -167,3 +170,35 @@ def test_a_folder_of_baselines_or_hardware_holds_a_few_modules():
                 docstring = ast.get_docstring(ast.parse(init))
                 assert docstring, f"{_relative(folder)}/__init__.py says nothing of its job"
     assert crowded == {}
+
+
+DOTTED = re.compile(r"`((?:ff_gym|baselines|hardware)(?:\.[A-Za-z_]\w*)+)`")
+NOT_OBJECTS = {"ff_gym.commands"}  # the entry-point group the hardware commands join
+
+
+def _resolves(dotted: str) -> bool:
+    """Whether `dotted` names a module, or a name (or a protocol's annotated field) in one."""
+    parts = dotted.split(".")
+    for split in range(len(parts), 0, -1):
+        module_name = ".".join(parts[:split])
+        if _project_module(module_name) != module_name:
+            continue
+        found: object = importlib.import_module(module_name)
+        for name in parts[split:]:
+            if not hasattr(found, name):
+                return name in getattr(found, "__annotations__", {})
+            found = getattr(found, name)
+        return True
+    return False
+
+
+def test_every_dotted_name_in_the_docs_and_docstrings_resolves():
+    pages = [ROOT / "README.md", *(ROOT / "docs").rglob("*.md"), *(ROOT / "hardware").glob("*.md")]
+    sources = [*pages, *MODULES.values(), *(ROOT / "benchmarks").glob("*.py")]
+    stale = {
+        f"{_relative(path)}: {name}"
+        for path in sources
+        for name in set(DOTTED.findall(path.read_text()))
+        if name not in NOT_OBJECTS and not _resolves(name)
+    }
+    assert sorted(stale) == []
