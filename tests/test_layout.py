@@ -202,3 +202,22 @@ def test_every_dotted_name_in_the_docs_and_docstrings_resolves():
         if name not in NOT_OBJECTS and not _resolves(name)
     }
     assert sorted(stale) == []
+
+
+REPOSITORY_PATH = re.compile(
+    r"(?<![\w./-])((?:ff_gym|baselines|hardware|tests|docs|benchmarks|notebooks)/[\w./-]*"
+    r"(?:\.(?:py|md|toml|json|csv|ipynb|txt|npy|msg)|/))(?![\w*])"
+)
+
+
+def test_every_repository_path_the_docs_and_code_give_exists():
+    pages = [ROOT / "README.md", *(ROOT / "docs").rglob("*.md"), *(ROOT / "hardware").glob("*.md")]
+    sources = [*pages, *MODULES.values(), *(ROOT / "benchmarks").glob("*.py")]
+    sources += (ROOT / "tests").rglob("*.py")
+    missing = {
+        f"{_relative(path)}: {name}"
+        for path in sources
+        for name in set(REPOSITORY_PATH.findall(path.read_text()))
+        if "NAME" not in name and not (ROOT / name).exists()
+    }
+    assert sorted(missing) == []
