@@ -113,7 +113,7 @@ class FloatingPlatformVectorEnv(BatchedVectorEnv):
             "valve_open_time_s": valves.open_time_s.copy(),
             "valve_impulse_n_s": valves.impulse_n_s.copy(),
             "commanded_input": result.commanded_input.copy(),
-            "wheel_torque_nm": simulation.physics.wheel_torque_nm,
+            "wheel_torque_nm": simulation.physics.wheel_torque_nm.copy(),
             "position_error_m": errors.position_m,
             "speed_error_m_s": errors.speed_m_s,
             "yaw_error_rad": errors.yaw_rad,
@@ -122,6 +122,7 @@ class FloatingPlatformVectorEnv(BatchedVectorEnv):
             "off_floor": result.off_floor,
             "measurement_fresh": result.fresh.copy(),
             "slot_phase": simulation.step_index % simulation.steps_per_slot,
+            "safety_stop": np.full(simulation.count, None, dtype=object),  # no plant stops here
         }
 
 

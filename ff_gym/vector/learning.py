@@ -12,7 +12,8 @@ those wrappers (`draw_randomization`, `estimated_observation`, `ValveShield.clos
 
 Autoreset is same-step, as in `ff_gym.vector.env`. `reset` takes the options
 ``start_state`` (one pose or state for all, or one per platform) and ``floor`` (a floor
-spec for all) for the episodes it starts; later episodes draw both. Every random draw
+spec for all) for the episodes it starts; later episodes draw their starts, and their floor
+maps when new maps are drawn each episode (else a platform keeps its map). Every random draw
 comes from the vector env's ``np_random`` (one generator for all platforms), seeded by
 ``reset(seed=...)``. ``info`` after a step: ``is_success``, ``off_floor`` (at each
 platform's last physics step), ``valves_shielded`` (bool (num_envs, n): closed by the

@@ -127,20 +127,18 @@ class BatchedSimulation:
         Draws from `rng` in the pymunk plant's order: floor maps (``floor="random"``), the
         task's starts (unless ``starts`` (k, 7) are given), the thrust spread (when the
         physics option is on and no ``valve_thrust_n`` (k, n) is given: around the platform
-        file's ``thrust_per_valve_n``), the first samples. ``floor=None`` gives the default
-        map; scales default to 1.
+        file's ``thrust_per_valve_n``), the first samples. ``floor=None`` keeps each
+        platform's map (as the pymunk plant keeps its own); scales default to 1.
         """
         index = np.asarray(index, dtype=np.intp)
         k = len(index)
         params = self.params
         floors = self.physics.floors
-        if floor is None:
-            floors.set_heightmap(index, self.default_floor)
-        elif isinstance(floor, str) and floor == RANDOM_FLOOR:
+        if isinstance(floor, str) and floor == RANDOM_FLOOR:
             if floors.origin_m != floor_grid_origin(params.floor):
                 raise ValueError("random floor maps need the platform's own floor grid")
             floors.set_maps(index, random_floor_heights(params.floor, rng, k))
-        else:
+        elif floor is not None:
             floors.set_heightmap(index, resolve_floor(floor, params, rng=None))
         wheel_speed = params.wheel.start_speed_rad_s
         if starts is None:

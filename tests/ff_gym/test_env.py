@@ -248,16 +248,30 @@ def test_valve_command_is_sampled_at_slot_starts_only():
 
 
 def test_thrust_spread_is_drawn_per_episode_from_the_seed():
+    """Every episode draws each valve's thrust around the file's 10 N with the spread
+    (0.7 N): a seed repeats its draws, another seed gives others, and the thrusts of 100
+    episodes (800 draws, each from a 0.1 s slot's impulse with every valve open) have the
+    spread's statistics. The sample std of 800 normal draws has a relative standard error
+    of 1 / sqrt(2 * 799) = 2.5%, so it lies within 10% of 0.7 N (4 standard errors) with
+    probability 1 - 6e-5; the mean lies within 0.1 N of 10 N (4 standard errors of 0.025 N)
+    likewise. Seed 0 gives 0.665 N and 10.019 N."""
     env = FloatingPlatformEnv(floor="flat", thrust_spread=True)
-    impulses = []
-    for seed in (3, 3, 4):
+    spread = env.params.thrusters.thrust_spread_n
+    assert spread == 0.7
+
+    def slot_thrust(seed: int | None) -> np.ndarray:
+        """Each valve's thrust (N) over the first slot of an episode, all valves open."""
         env.reset(seed=seed)
         for _ in range(10):
             _, _, _, _, info = env.step(hold_action(valves=range(8)))
-        impulses.append(info["valve_impulse_n_s"])
-    np.testing.assert_array_equal(impulses[0], impulses[1])
-    assert not np.array_equal(impulses[0], impulses[2])
-    assert np.std(impulses[0] / 0.1) == pytest.approx(0.7, rel=0.8)  # spread of 0.7 N
+        return info["valve_impulse_n_s"] / 0.1
+
+    np.testing.assert_array_equal(slot_thrust(3), slot_thrust(3))
+    assert not np.array_equal(slot_thrust(3), slot_thrust(4))
+    thrusts = np.array([slot_thrust(0)] + [slot_thrust(None) for _ in range(99)])
+    assert len(np.unique(thrusts)) == 800  # a new draw for every valve of every episode
+    assert thrusts.std(ddof=1) == pytest.approx(spread, rel=0.1)
+    assert thrusts.mean() == pytest.approx(10.0, abs=0.1)
 
 
 CALIBRATION = {

@@ -49,13 +49,16 @@ def rk4_reference(start, valve_slots, torques, substeps):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_pymunk_agrees_with_the_model_after_a_minute_of_thrusting(seed):
-    """Same inputs held per step, flat floor, nothing else on: the simulated pose stays
-    within 0.1 mm and 0.1 mrad of eq. 3 integrated independently (RK4 on the model, not
+    """Same inputs held per step, flat floor, nothing else on: the simulated state stays
+    within 1e-9 m and 1e-10 rad of eq. 3 integrated independently (RK4 on the model, not
     the plant's code) over 60 s of random valve slots at 50% duty and random wheel torque.
+    Measured on seeds 0, 1, 2: at most 9.0e-12 m, 2.7e-13 rad, 5.8e-13 m/s, 8.7e-15
+    rad/s and 3.6e-13 rad/s of wheel speed; each bound is about two orders above.
 
-    The reference's own error is checked first: doubling its step changes it by far less
-    than the bound (RK4's error grows 16-fold per doubling), so the comparison measures
-    the plant, not the yardstick.
+    The reference's own error is checked first: doubling its step changes it by 6.5e-11
+    at most (measured; checked below 2e-10), so its own error, 1/15 of that (RK4's error
+    grows 16-fold per doubling), stays under 1.4e-11, two orders under the position bound:
+    a failure is the plant's, not the yardstick's.
     """
     rng = np.random.default_rng(seed)
     slots = 600  # 60 s
@@ -66,15 +69,16 @@ def test_pymunk_agrees_with_the_model_after_a_minute_of_thrusting(seed):
     simulated = run_inputs(physics, valve_slots, torques)
     expected = rk4_reference(start_state(), valve_slots, torques, substeps=2)
     coarser = rk4_reference(start_state(), valve_slots, torques, substeps=1)
-    assert np.max(np.abs(coarser - expected)) < 1e-7
+    assert np.max(np.abs(coarser - expected)) < 2e-10
 
     position_error = np.hypot(*(simulated[:, :2] - expected[:, :2]).T)
-    assert np.max(position_error) <= 1e-4
-    assert np.max(np.abs(simulated[:, 2] - expected[:, 2])) <= 1e-4
-    assert np.max(np.hypot(*(simulated[:, 3:5] - expected[:, 3:5]).T)) <= 1e-6
+    assert np.max(position_error) <= 1e-9
+    assert np.max(np.abs(simulated[:, 2] - expected[:, 2])) <= 1e-10
+    assert np.max(np.hypot(*(simulated[:, 3:5] - expected[:, 3:5]).T)) <= 1e-10
+    assert np.max(np.abs(simulated[:, 5] - expected[:, 5])) <= 1e-12
     # The wheel is integrated exactly (constant torque per step, no saturation here).
     assert np.all(np.abs(simulated[:, 6]) < PARAMS.wheel.rated_speed_rad_s)
-    np.testing.assert_allclose(simulated[:, 6], expected[:, 6], atol=1e-9)
+    np.testing.assert_allclose(simulated[:, 6], expected[:, 6], rtol=0, atol=1e-10)
     # And the inputs moved it: a test of a platform at rest would bound nothing.
     assert np.ptp(simulated[:, 0]) > 0.5 and np.ptp(simulated[:, 2]) > 1.0
 

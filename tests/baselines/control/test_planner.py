@@ -4,6 +4,7 @@ optimum at any limits, starts past the floor margin, bounded midpoints, refused 
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -211,19 +212,27 @@ def test_turn_cannot_happen_between_knots_with_a_tiny_yaw_rate_limit():
         TrajectoryPlanner(PARAMS, quick).plan(start, GOAL)
 
 
-@pytest.mark.parametrize("alpha", [1e3, 1e5])
-def test_huge_alpha_never_returns_a_plan_that_leaves_the_floor(alpha):
-    # At alpha 1e5 the inputs are 1e-10 of stage one's: IPOPT's tolerance on them adds up
-    # over 3e6 s to a plan that passes the planner's collocation checks and drifts 60 m.
-    planner = TrajectoryPlanner(PARAMS, PlannerSettings(knots=40, alpha=alpha))
-    start = np.array([0.548, -1.842, -2.884, 0.0, 0.0, 0.0, WHEEL])
-    try:
-        plan = planner.plan(start, GOAL)
-    except PlanVerificationError as error:
-        assert alpha == 1e5 and "off the floor" in str(error)
-        return
+HUGE_ALPHA_START = np.array([0.548, -1.842, -2.884, 0.0, 0.0, 0.0, WHEEL])
+
+
+def test_alpha_1e3_plans_a_slow_move_that_stays_on_the_floor():
+    planner = TrajectoryPlanner(PARAMS, PlannerSettings(knots=40, alpha=1e3))
+    plan = planner.plan(HUGE_ALPHA_START, GOAL)
+    assert plan.duration_s == pytest.approx(1e3 * plan.min_time_s)
     path = simulate(plan).sol(np.linspace(0.0, plan.duration_s, 4000))
     assert np.all(np.abs(path[:2]).max(axis=1) <= FLOOR_REACH)
+    assert plan.solver_stats["verification"]["end_error_over_tolerance"] < 0.01
+
+
+def test_alpha_1e5_is_refused_by_the_forward_check_off_the_floor():
+    # At alpha 1e5 (t_f 2.9e6 s) the inputs are 1e-10 of stage one's: IPOPT's tolerance on
+    # them adds up to a plan that passes stage two and its collocation checks (no
+    # SolverError) and, integrated forward, takes the rim 59.5 m off the floor.
+    planner = TrajectoryPlanner(PARAMS, PlannerSettings(knots=40, alpha=1e5))
+    with pytest.raises(PlanVerificationError, match="off the floor") as refused:
+        planner.plan(HUGE_ALPHA_START, GOAL)
+    metres_off = re.search(r"rim (\S+) m off the floor", str(refused.value)).group(1)
+    assert float(metres_off) > 1.0  # tens of metres, not a hair past the tolerance
 
 
 def test_forward_check_refuses_a_plan_that_misses_the_goal(planner, plan):

@@ -1,13 +1,16 @@
 """The batched simulator held against the pymunk env it batches.
 
 Noise off, both are driven by the same seeded valve and wheel inputs on the same floor map
-with the same disturbances, and their states are compared over 60 s. Both move the body
+with the same disturbances, and their states are compared over 60 s, and over episodes
+that end (success, off the floor, the time limit; the stabilize task). Both move the body
 with the exact step of `ff_gym.rigid_body` (math on floats, numpy on arrays), so what
 separates them is rounding: numpy's and libm's cos/sin differ in the last bit, and the
-batched valve wrench is a matrix product summed in another order. Grown over 6000 steps
-that stays below 1e-9 m and 1e-9 rad; the bound is set there, five orders of magnitude
-under the 0.1 mm both are held to against eq. 3 (tests/ff_gym/test_physics.py).
+batched valve wrench is a matrix product summed in another order. Grown over the 6000
+steps of the 60 s test that reaches 7.5e-14 m and 5.7e-14 rad (the ending episodes:
+3e-17); the bound is 1e-11, two orders above.
 """
+
+from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -19,13 +22,14 @@ from ff_gym.disturbances import ImpulseDisturbance, WrenchProfile
 from ff_gym.env import RewardWeights
 from ff_gym.floor import random_heightmap
 from ff_gym.params import load_platform
+from ff_gym.tasks import SuccessThresholds
 from ff_gym.vector import FloatingPlatformVectorEnv
 from ff_gym.vector.learning import LearningVectorEnv
 from ff_gym.wrappers import make_learning_env
 
 PARAMS = load_platform()
 SLOT = PARAMS.rates.steps_per_valve_slot
-BOUND = 1e-9
+BOUND = 1e-11
 STARTS = [(0.3, -1.0, 0.4), (-0.8, 2.0, -2.5), (1.2, 0.5, 3.0)]
 FIDELITY = {"valve_delay_s": 0.025, "thrust_decay": True, "wheel_friction": True}
 
@@ -117,6 +121,164 @@ def test_a_calibrated_file_gives_the_same_motion_and_estimator_input():
     env.close()
 
 
+class Episode(NamedTuple):
+    """One platform's first episode, step by step, and how it ended."""
+
+    rewards: np.ndarray  # (steps,)
+    states: np.ndarray  # (steps, 7): the true state after each step
+    successes: np.ndarray  # (steps,) bool: inside the success set after each step
+    terminated: bool
+    truncated: bool
+    info: dict  # the last step's info
+    observation: np.ndarray  # the last step's observation
+
+
+def batched_episodes(vector: FloatingPlatformVectorEnv, actions: np.ndarray) -> list[Episode]:
+    """Step `vector` (reset) with `actions` (steps, num_envs, 9) until every platform's
+    first episode has ended; what each does after its autoreset is not kept."""
+    steps, count = actions.shape[:2]
+    rewards, successes = np.empty((steps, count)), np.empty((steps, count), dtype=bool)
+    states = np.empty((steps, count, 7))
+    episodes: dict[int, Episode] = {}
+    for k, action in enumerate(actions):
+        _, rewards[k], terminated, truncated, info = vector.step(action)
+        last = info.get("final_info", info)  # where a platform ended: before its autoreset
+        states[k], successes[k] = last["state"], last["is_success"]
+        for env in sorted(set(np.flatnonzero(terminated | truncated)) - set(episodes)):
+            episodes[env] = Episode(
+                rewards[: k + 1, env].copy(),
+                states[: k + 1, env].copy(),
+                successes[: k + 1, env].copy(),
+                bool(terminated[env]),
+                bool(truncated[env]),
+                {key: value[env] for key, value in last.items()},
+                info["final_obs"][env],
+            )
+        if len(episodes) == count:
+            return [episodes[env] for env in range(count)]
+    raise AssertionError(f"platforms {sorted(set(range(count)) - set(episodes))} never ended")
+
+
+def pymunk_episode(kwargs: dict, options: dict, actions: np.ndarray) -> Episode:
+    """One episode of the pymunk env, reset with `options`, stepped with `actions` (steps,
+    9) until it ends."""
+    env = gym.make("FloatingPlatform-v0", **kwargs)
+    env.reset(seed=0, options=options)
+    rewards, states, successes = [], [], []
+    for action in actions:
+        observation, reward, terminated, truncated, info = env.step(action)
+        rewards.append(reward)
+        states.append(info["state"])
+        successes.append(info["is_success"])
+        if terminated or truncated:
+            env.close()
+            return Episode(
+                np.array(rewards),
+                np.array(states),
+                np.array(successes),
+                terminated,
+                truncated,
+                info,
+                observation,
+            )
+    raise AssertionError("the pymunk episode never ended")
+
+
+def assert_same_episode(batched: Episode, pymunk: Episode) -> None:
+    """The same motion, success and reward every step, the same end at the same step,
+    and the same last observation and info (``safety_stop``: None on both, which no
+    simulation sets)."""
+    assert len(batched.rewards) == len(pymunk.rewards)
+    assert (batched.terminated, batched.truncated) == (pymunk.terminated, pymunk.truncated)
+    np.testing.assert_allclose(batched.states, pymunk.states, rtol=0, atol=BOUND)
+    np.testing.assert_array_equal(batched.successes, pymunk.successes)
+    np.testing.assert_allclose(batched.rewards, pymunk.rewards, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(batched.observation, pymunk.observation, rtol=0, atol=BOUND)
+    assert set(batched.info) == set(pymunk.info)
+    assert batched.info.pop("safety_stop") is pymunk.info["safety_stop"] is None
+    for key, value in batched.info.items():
+        np.testing.assert_allclose(value, pymunk.info[key], rtol=0, atol=BOUND, err_msg=key)
+
+
+def hold(steps: int, valves: tuple[int, ...] = ()) -> np.ndarray:
+    """Continuous actions (steps, 9): these valves open, no wheel torque."""
+    actions = np.full((steps, 9), -1.0, dtype=np.float32)
+    actions[:, 0] = 0.0
+    actions[:, [1 + valve for valve in valves]] = 1.0
+    return actions
+
+
+ENDINGS_FLOOR = random_heightmap(PARAMS.floor, np.random.default_rng(42))
+
+
+def test_success_off_floor_and_time_limit_end_as_on_pymunk():
+    """Three goal-task episodes, noise off, on one floor map with delay, decay and wheel
+    friction, a 5 s limit: one brakes (valves 3 and 6: +x) and coasts into the success set,
+    one is pushed (valves 0 and 5: +y) over the floor's edge, one runs random inputs to the
+    limit. Each ends at the same step with the same flags, rewards, last observation and
+    last info (``final_obs``, ``final_info``) on both backends."""
+    steps = 500
+    wheel = PARAMS.wheel.start_speed_rad_s
+    starts = [
+        (0.2, 0.05, 0.0, -0.1, 0.0, 0.0, wheel),  # 0.2 m from the goal at 0.1 m/s
+        (0.5, 3.95, 0.0, 0.0, 0.0, 0.0, wheel),  # 0.2 m from the edge (|y| <= 4.15 m)
+        (-0.5, -1.0, 0.5, 0.0, 0.0, 0.0, wheel),
+    ]
+    actions = random_inputs(4, steps, 3)
+    actions[:, 0] = np.concatenate((hold(90, (3, 6)), hold(steps - 90)))
+    actions[:, 1] = hold(steps, (0, 5))
+    kwargs = {"sensor_noise": False, "floor": ENDINGS_FLOOR, "max_episode_s": 5.0, **FIDELITY}
+    vector = FloatingPlatformVectorEnv(num_envs=3, **kwargs)
+    vector.reset(seed=0, options={"start_state": starts})
+    batched = batched_episodes(vector, actions)
+    for env, start in enumerate(starts):
+        assert_same_episode(
+            batched[env], pymunk_episode(kwargs, {"start_state": start}, actions[:, env])
+        )
+    success, off_floor, limit = batched
+    # Success at 3.58 s: terminated, the bonus (10) in the last step's reward.
+    assert len(success.rewards) == 358 and success.terminated and not success.truncated
+    assert success.info["is_success"] and success.rewards[-1] > 9.0
+    # Off the floor at 2.25 s (0.2 m at 20 N on 221.67 kg takes 2.1 s; then the valve
+    # delay and the decay): terminated, the penalty (-10) in the last step's reward.
+    assert len(off_floor.rewards) == 225 and off_floor.terminated and not off_floor.truncated
+    assert off_floor.info["off_floor"] and off_floor.rewards[-1] < -9.0
+    # The limit: truncated after step 500 (5 s), neither success nor off the floor.
+    assert len(limit.rewards) == 500 and limit.truncated and not limit.terminated
+    assert not (limit.info["is_success"] or limit.info["off_floor"])
+    assert limit.info["time_s"] == pytest.approx(5.0)
+    assert limit.info["wheel_torque_nm"] != 0.0  # the last step's torque, not the reset's
+
+
+def test_the_stabilize_task_runs_batched_as_on_pymunk():
+    """The stabilize task (the paper's impulse at t = 0) on both backends, noise off, same
+    floor and inputs for 10 s (its limit here): one platform left to drift, one on random
+    inputs. A success set wider than the paper's (0.3 m, 0.1 m/s, 0.3 rad, 0.1 rad/s) lets
+    both collect the hold reward and leave: motion, success and rewards agree step by step,
+    and both episodes are truncated at 10 s."""
+    steps = 1000
+    kwargs = {"task": "stabilize", "sensor_noise": False, "floor": ENDINGS_FLOOR}
+    kwargs |= {"max_episode_s": 10.0, "success": SuccessThresholds(0.3, 0.1, 0.3, 0.1)}
+    kwargs |= FIDELITY
+    actions = random_inputs(5, steps, 2, duty=0.2)
+    actions[:, 0] = hold(steps)
+    vector = FloatingPlatformVectorEnv(num_envs=2, **kwargs)
+    vector.reset(seed=0)
+    batched = batched_episodes(vector, actions)
+    for env in range(2):
+        assert_same_episode(batched[env], pymunk_episode(kwargs, {}, actions[:, env]))
+    drifting, driven = batched
+    for episode in batched:
+        assert len(episode.rewards) == steps and episode.truncated and not episode.terminated
+    # The impulse (5 N s in x and y on 221.67 kg) moved it; the yaw error (at 0.08 rad/s)
+    # passes 0.3 rad after 3.67 s and it leaves the set for good.
+    np.testing.assert_allclose(drifting.states[0, 3:5], 5.0 / 221.67, atol=1e-4)  # + slope
+    assert drifting.successes[:367].all() and not drifting.successes[367:].any()
+    # The inputs move the other one 0.27 m; it crosses the set's border five times.
+    assert np.ptp(driven.states[:, 0]) > 0.2
+    assert np.count_nonzero(np.diff(driven.successes)) == 5
+
+
 def test_with_noise_on_the_statistics_agree():
     """Sensor noise, dropouts and latency on: the dropout rate and the measurement error's
     spread of 32 batched platforms against 32 pymunk envs, same inputs."""
@@ -172,7 +334,7 @@ def test_make_vec_gives_the_batched_env_with_same_step_autoreset():
     push = np.ones((4, 9), dtype=np.float32)
     push[:, 0] = 0.0
     push[:, 1:] = -1.0
-    push[:, [1, 2]] = 1.0  # two valves pushing the same way (body +y)
+    push[:, [1, 6]] = 1.0  # valves 0 and 5: both push body +y, their torques cancel
     for _ in range(3000):
         observation, reward, terminated, _, info = envs.step(push)
         if terminated.any():
@@ -201,8 +363,9 @@ def test_a_seed_reproduces_the_batched_run_bit_for_bit():
 @pytest.mark.parametrize("platform", [PARAMS, CALIBRATED], ids=["reacsa", "calibrated"])
 def test_the_learning_stack_runs_batched_with_the_same_semantics(platform):
     """Noise off, one floor and start: the batched learning env and `make_learning_env` give
-    the same observations, rewards and episode ends decision by decision, shield on; on a
-    calibrated file too (the estimator's input and the shield use its valves)."""
+    the same observations, rewards and episode ends decision by decision, shield on, to
+    the 25 s limit; on a calibrated file too (the estimator's input and the shield use its
+    valves)."""
     heightmap = random_heightmap(PARAMS.floor, np.random.default_rng(8))
     options = {"start_state": STARTS[1], "floor": heightmap}
     decisions = 300
@@ -212,6 +375,7 @@ def test_the_learning_stack_runs_batched_with_the_same_semantics(platform):
         "sensor_noise": False,
         "platform": platform,
         "reward_weights": RewardWeights(shielded_per_valve_s=1.0),  # its charge too
+        "max_episode_s": 25.0,
     }
     batched_env = LearningVectorEnv(num_envs=1, **kwargs)
     env = make_learning_env(**kwargs)
@@ -220,13 +384,46 @@ def test_the_learning_stack_runs_batched_with_the_same_semantics(platform):
     shielded = 0
     for k in range(decisions):
         np.testing.assert_allclose(batched[0], single, atol=1e-5)
-        batched, batched_reward, batched_end, _, batched_info = batched_env.step(actions[k : k + 1])
-        single, reward, end, _, info = env.step(actions[k])
+        batched, batched_reward, batched_end, batched_cut, batched_info = batched_env.step(
+            actions[k : k + 1]
+        )
+        single, reward, end, cut, info = env.step(actions[k])
         assert batched_reward[0] == pytest.approx(reward, abs=1e-6)
-        assert batched_end[0] == end
+        assert (batched_end[0], batched_cut[0]) == (end, cut)
         assert np.array_equal(batched_info["valves_shielded"][0], info["valves_shielded"])
         shielded += int(info["valves_shielded"].sum())
+        if end or cut:
+            break
+    assert k + 1 == 250 and cut and not end  # the limit, at decision 250
+    np.testing.assert_allclose(batched_info["final_obs"][0], single, atol=1e-5)
     assert shielded > 0  # the shield was exercised
+    env.close()
+
+
+def test_the_learning_stack_ends_mid_decision_as_on_pymunk():
+    """Pushed over the floor's edge (valves 0 and 5: +y, from 0.2 m inside), the platform
+    leaves at physics step 225, halfway through decision 23: the batched learning env and
+    `make_learning_env` end that decision there, with the same reward (its steps up to
+    the edge, and the penalty) and the same last observation."""
+    kwargs = {"sensor_noise": False, **FIDELITY}
+    options = {"start_state": (0.5, 3.95, 0.0), "floor": ENDINGS_FLOOR}
+    push = hold(1, (0, 5))
+    batched_env = LearningVectorEnv(num_envs=1, **kwargs)
+    env = make_learning_env(**kwargs)
+    batched_env.reset(seed=0, options=options)
+    env.reset(seed=0, options=options)
+    ended_at = None
+    for decision in range(1, 40):
+        _, batched_reward, batched_end, batched_cut, batched_info = batched_env.step(push)
+        single, reward, end, cut, info = env.step(push[0])
+        assert batched_reward[0] == pytest.approx(reward, abs=1e-6)
+        assert (batched_end[0], batched_cut[0]) == (end, cut)
+        if end or cut:
+            ended_at = decision
+            break
+    assert ended_at == 23 and end and info["off_floor"] and batched_info["off_floor"][0]
+    assert reward < -9.0  # the penalty
+    np.testing.assert_allclose(batched_info["final_obs"][0], single, atol=1e-5)
     env.close()
 
 
@@ -261,12 +458,66 @@ def test_randomization_draws_around_the_files_valve_thrusts(level):
         assert thrust.std(axis=0).min() > 0.5
 
 
+FLOOR_POINTS = [(x, y) for x in (-1.5, 0.0, 1.5) for y in (-3.0, 0.0, 3.0)]
+
+
+def floor_slopes(envs) -> np.ndarray:
+    """Each platform's floor slope (num_envs, 18) at nine points: a print of its map."""
+    floors, count = envs.simulation.physics.floors, envs.num_envs
+    slopes = [floors.gradient(np.full(count, x), np.full(count, y)) for x, y in FLOOR_POINTS]
+    return np.concatenate([np.column_stack(slope) for slope in slopes], axis=1)
+
+
+def map_slopes(heightmap) -> np.ndarray:
+    """`floor_slopes` of one `Heightmap`."""
+    return np.concatenate([heightmap.gradient(x, y) for x, y in FLOOR_POINTS])
+
+
 def test_every_platform_gets_its_own_floor_map_each_episode():
-    envs = LearningVectorEnv(num_envs=3)
+    """Three platforms over four episodes each (the first reset, two autoresets at the
+    0.3 s limit, another reset): twelve different maps, each kept for its episode."""
+    envs = LearningVectorEnv(num_envs=3, max_episode_s=0.3)
     envs.reset(seed=0)
-    floors = envs.simulation.physics.floors
-    gradients = [floors.gradient(np.full(3, x), np.full(3, 0.5)) for x in (-1.0, 0.3)]
-    assert len({float(g) for g in gradients[0][0]}) == 3  # three different maps
+    maps = [floor_slopes(envs)]
+    for decision in range(1, 7):
+        _, _, terminated, truncated, _ = envs.step(np.zeros((3, 9), dtype=np.float32))
+        assert not terminated.any() and truncated.all() == (decision % 3 == 0)
+        if decision % 3:  # within an episode: the same map
+            np.testing.assert_array_equal(floor_slopes(envs), maps[-1])
+        else:
+            maps.append(floor_slopes(envs))
+    envs.reset()
+    maps.append(floor_slopes(envs))
+    every_map = np.concatenate(maps)
+    assert len(np.unique(every_map, axis=0)) == 12
+
+
+def test_a_floor_given_at_reset_stays_for_the_next_episodes_as_on_pymunk():
+    """A map given to ``reset`` is the floor of every later episode (the autoreset's too)
+    until another is given, on the pymunk env and the batched one; so is each platform's
+    own ``"random"`` map."""
+    heightmap = random_heightmap(PARAMS.floor, np.random.default_rng(8))
+    kwargs = {"max_episode_s": 0.1}
+    env = gym.make("FloatingPlatform-v0", **kwargs)
+    assert not np.array_equal(map_slopes(env.unwrapped.heightmap), map_slopes(heightmap))
+    env.reset(seed=0, options={"floor": heightmap})
+    env.reset()
+    assert env.unwrapped.heightmap is heightmap
+    env.close()
+    idle = np.zeros((2, 9), dtype=np.float32)
+    envs = FloatingPlatformVectorEnv(num_envs=2, **kwargs)
+    for floor in (heightmap, "random"):
+        envs.reset(seed=0, options={"floor": floor})
+        given = floor_slopes(envs)
+        for _ in range(10):  # to the limit and its autoreset
+            *_, truncated, _ = envs.step(idle)
+        assert truncated.all()
+        np.testing.assert_array_equal(floor_slopes(envs), given)
+        envs.reset()
+        np.testing.assert_array_equal(floor_slopes(envs), given)
+        if floor is heightmap:
+            np.testing.assert_allclose(given, [map_slopes(heightmap)] * 2, rtol=1e-12)
+    assert not np.any(given[0] == given[1])  # "random": a map of its own for each
 
 
 def test_bad_actions_and_options_raise_one_clear_error():
