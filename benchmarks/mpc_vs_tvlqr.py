@@ -145,7 +145,8 @@ def run(
 
 
 def targets(results: dict[str, Any]) -> list[list[Any]]:
-    """Rows [target, measured, met] of the issue's targets for the MPC."""
+    """Rows [target, measured, met]: each of the MPC's targets (the limits below) against
+    `results`."""
     mc, stab, line = (results[s]["mpc"] for s in ("montecarlo", "stabilize", "line"))
     solve_median = max(r["solve_time_ms_median"] for r in (mc, stab, line))
     solve_p99 = max(r["solve_time_ms_p99"] for r in (mc, stab, line))

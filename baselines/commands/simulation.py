@@ -1,11 +1,14 @@
 """The simulation subcommands: ``demo``, ``stabilize``, ``montecarlo``, ``line`` (the
 paper's section IV-A), ``evaluate`` and ``compare`` (any policy on the Monte Carlo's
 scenarios). Each writes ``summary.json`` (and figures, PNG and PDF, and their time series,
-CSV) to ``--out`` and prints the summary's headline numbers."""
+CSV) to ``--out`` and prints the summary's headline numbers. ``evaluate`` and ``compare``
+name on stderr, before any episode, the randomization level they run at (``evaluate``'s
+default differs between policies: an agent's training level, 0 for the reference stack)."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from typing import Any
 
@@ -20,7 +23,8 @@ from baselines.commands.options import (
     scenario_of,
     steps_progress,
 )
-from baselines.evaluation.montecarlo import Scenario
+from baselines.evaluation.montecarlo import Scenario, level_for, make_env
+from baselines.policies import load_policy
 from ff_gym.arguments import add_floor_arguments, floor_spec
 
 COMPARED_POLICIES = ("reference", "reference:mpc", "ppo-goal")  # compare's default
@@ -60,13 +64,28 @@ def _line(args: argparse.Namespace) -> None:
     print(experiments.on_time_table(summary), file=sys.stderr)
 
 
+def _level_of(scenario: Scenario) -> tuple[int, str]:
+    """`level_for` the scenario's policy, loaded once to ask (a bad spec fails here)."""
+    env = make_env(floor=scenario.floor, platform=scenario.platform)
+    try:
+        return level_for(scenario, load_policy(scenario.policy, env, scenario.stack).describe())
+    finally:
+        env.close()
+
+
 def _evaluate(args: argparse.Namespace) -> None:
     try:
+        scenario = scenario_of(args, policy=args.policy, level=args.level)
+        level, reason = _level_of(scenario)
+        print(
+            f"ff-gym evaluate: randomization level {level} ({reason}; --level to choose)",
+            file=sys.stderr,
+        )
         summary = experiments.run_montecarlo(
             args.out,
             args.seed,
             args.episodes,
-            scenario_of(args, policy=args.policy, level=args.level),
+            dataclasses.replace(scenario, level=level),
             args.workers,
             episodes_progress(args.episodes, "evaluate"),
         )
@@ -80,6 +99,10 @@ def _compare(args: argparse.Namespace) -> None:
         return episodes_progress(args.episodes, label)
 
     scenario = Scenario(floor=floor_spec(args), level=args.level, platform=args.platform)
+    print(
+        f"ff-gym compare: randomization level {args.level} for every policy (--level to choose)",
+        file=sys.stderr,
+    )
     try:
         summary = experiments.run_compare(
             args.out, args.seed, args.episodes, args.policies, scenario, args.workers, progress

@@ -416,7 +416,8 @@ class TrajectoryPlanner:
             )
 
     def _min_time(self, problem: _Problem) -> tuple[np.ndarray, dict[str, Any]]:
-        """Stage one, retried from other final-time guesses (DESIGN: it can collapse)."""
+        """Stage one, retried from the next final-time guess of `TIME_GUESS_SCALES` while IPOPT
+        does not converge."""
         stats: dict[str, Any] = {}
         start, goal = problem.start, problem.goal
         for attempt, scale in enumerate(TIME_GUESS_SCALES):

@@ -86,6 +86,16 @@ def make_env(
     return gym.make(task_id, floor=floor, **kwargs)
 
 
+def level_for(scenario: Scenario, description: dict[str, Any]) -> tuple[int, str]:
+    """The randomization level `scenario` runs at, for a policy that `describe`s itself as
+    `description`, and why: its own level, else an agent's training level, else 0."""
+    if scenario.level is not None:
+        return scenario.level, "as --level asks"
+    if "trained_level" in description:
+        return description["trained_level"], f"{scenario.policy}'s training level"
+    return 0, f"the default for {scenario.policy}, which has no training level"
+
+
 def montecarlo_seeds(episodes: int, seed: int) -> list[int]:
     """The reset seed of each Monte Carlo episode (shared by every policy's evaluation)."""
     if episodes < 1:
@@ -306,8 +316,7 @@ def evaluate(
     policy = load_policy(scenario.policy, env, scenario.stack)  # a bad spec fails here, once
     description = policy.describe()
     out.mkdir(parents=True, exist_ok=True)  # only then: a failure leaves no folder behind
-    if scenario.level is None:
-        scenario = dataclasses.replace(scenario, level=description.get("trained_level", 0))
+    scenario = dataclasses.replace(scenario, level=level_for(scenario, description)[0])
     seeds = montecarlo_seeds(episodes, seed)
     workers = min(workers or os.cpu_count() or 1, episodes)
     settings = {"seed": seed, "workers": workers, "started": started}

@@ -40,7 +40,9 @@ class TrainConfig:
     net_arch: tuple[int, ...] = (64, 64)
     reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
     success_thresholds: dict[str, float] = dataclasses.field(default_factory=dict)  # training's
-    init_from: str | None = None  # a saved agent's directory to continue training
+    # the agent to continue: a shipped agent's name or a directory, relative to the working
+    # directory when given to `train`, to the agent's own in its config.json
+    init_from: str | None = None
     max_wall_s: float | None = None  # stop early once the run has taken this long (s)
     speed_limit_m_s: float | None = None  # a SpeedShield in the learning env (m/s), or none
     platform: str | None = None  # a platform TOML file; None: the env's default (REACSA)

@@ -9,9 +9,11 @@ statistics, needed to run the agent), ``config.json`` (the exact `TrainConfig`, 
 be repeated), ``evaluations.npz`` (the periodic evaluations: the learning curve), ``tb/``
 and ``train_summary.json``; each file but SB3's logs is written whole (`ff_gym.files`).
 
-A run can continue a saved agent (``init_from``): its policy, value function and
-observation normalization are the start, trained further under this config's reward
-weights, discount and learning rate (a fine-tuning stage; the config records the parent,
+A run can continue a saved agent (``init_from``: a shipped agent's name or a directory,
+relative to the working directory): its policy, value function and observation
+normalization are the start, trained further under this config's reward weights, discount
+and learning rate (a fine-tuning stage; ``config.json`` records the parent by name or by
+its path relative to ``out``, `baselines.learning.agent.recorded_parent`, and
 ``train_summary.json`` the whole lineage). The reward normalization starts afresh: new
 weights or discount change the return's scale, so the value function re-fits in the first
 updates. Training may use a tighter success set than the paper's (``success_thresholds``),
@@ -36,7 +38,12 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from baselines.learning.agent import SavedAgent, training_lineage
+from baselines.learning.agent import (
+    SavedAgent,
+    parent_directory,
+    recorded_parent,
+    training_lineage,
+)
 from baselines.learning.algorithms import ALGORITHMS
 from baselines.learning.config import TrainConfig
 from baselines.learning.data_parallel import Rendezvous, TrainingGroup
@@ -54,7 +61,7 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     its rank 0 and saves; the others are spawned here and end with it."""
     parent = None
     if config.init_from is not None:  # checked before any env or file is made
-        parent = SavedAgent.load(config.init_from)
+        parent = SavedAgent.load(parent_directory(config.init_from, Path.cwd()))
         if parent.config.algo != config.algo or tuple(parent.config.net_arch) != config.net_arch:
             raise ValueError(
                 f"init_from {config.init_from} is a {parent.config.algo} {parent.config.net_arch}"
@@ -66,17 +73,19 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
                 f"this config asks for {config.history} (a continued agent keeps its "
                 f"observation: history={parent.config.history})"
             )
+        config = dataclasses.replace(config, init_from=recorded_parent(parent.directory, out))
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "config.json", dataclasses.asdict(config))
-    with TrainingGroup.start(config.processes, _follow, (config,)) as group:
+    directory = None if parent is None else parent.directory  # for the other processes
+    with TrainingGroup.start(config.processes, _follow, (config, directory)) as group:
         return _learn(config, group, parent, out)
 
 
-def _follow(config: TrainConfig, rendezvous: Rendezvous) -> None:
-    """A spawned process of a `TrainingGroup`: trains its share and saves nothing."""
+def _follow(config: TrainConfig, parent: Path | None, rendezvous: Rendezvous) -> None:
+    """A spawned process of a `TrainingGroup`: trains its share (continuing the agent in
+    the directory `parent`, if any) and saves nothing."""
     group = TrainingGroup.join(rendezvous)
-    parent = None if config.init_from is None else SavedAgent.load(config.init_from)
-    _learn(config, group, parent, None)
+    _learn(config, group, None if parent is None else SavedAgent.load(parent), None)
 
 
 def _learn(
@@ -131,14 +140,14 @@ def _learn(
             file=sys.stderr,
         )
     with written_whole(out / "model.zip") as partial:  # (a .zip name: SB3 adds no suffix)
-        model.save(partial)
+        model.save(partial, exclude=["tensorboard_log"])  # the path of --out stays out
     with written_whole(out / "vecnormalize.pkl") as partial:
         train_env.save(str(partial))
     train_env.close()
     eval_env.close()
     wall_s = time.perf_counter() - started
     own = {"config": dataclasses.asdict(config), "wall_s": wall_s, "timesteps_done": timesteps_done}
-    parents = [] if config.init_from is None else training_lineage(config.init_from)
+    parents = [] if parent is None else training_lineage(parent.directory)
     summary = {
         "config": own["config"],
         "wall_s": wall_s,
@@ -193,7 +202,7 @@ def _model(
         if group.rank:
             model.set_random_seed(seed)
     else:
-        model = algorithm.load(Path(config.init_from) / "model.zip", env=train_env, **settings)
+        model = algorithm.load(parent.directory / "model.zip", env=train_env, **settings)
         model.set_random_seed(seed)
         train_env.obs_rms = parent.normalization.obs_rms.copy()
     return model

@@ -254,3 +254,31 @@ def test_a_warning_is_one_line_naming_the_command(tmp_path):
         f"ff-gym demo: warning: {path}: steepest slope 0.0125 exceeds the platform's "
         "floor.max_slope 0.001; accepted (allow_steep)"
     ]
+
+
+@pytest.mark.parametrize(
+    ("argv", "level", "reason"),
+    [
+        (["--policy", "ppo-goal"], 3, "ppo-goal's training level"),
+        ([], 0, "the default for reference, which has no training level"),
+        (["--policy", "ppo-goal", "--level", "1"], 1, "as --level asks"),
+    ],
+)
+def test_evaluate_names_the_level_it_runs_and_why_before_any_episode(
+    tmp_path, capsys, argv, level, reason
+):
+    """evaluate's --level defaults differ between policies (an agent's training level, 0
+    for the reference stack): one stderr line says which level ran, the summary's."""
+    cli.main(["evaluate", *argv, "--episodes", "1", "--workers", "1", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.splitlines()
+    notes = [line for line in err if line.startswith("ff-gym evaluate:")]
+    assert notes == [f"ff-gym evaluate: randomization level {level} ({reason}; --level to choose)"]
+    assert err[0] == notes[0]  # before the progress bar
+    assert json.loads((tmp_path / "summary.json").read_text())["level"] == level
+
+
+def test_compare_names_its_one_level_before_any_episode(tmp_path, capsys):
+    out = tmp_path / "compare"
+    with pytest.raises(SystemExit, match="is neither"):  # fails after the note, before work
+        cli.main(["compare", "--policies", "reference", "nope", "--level", "2", "--out", str(out)])
+    assert "ff-gym compare: randomization level 2 for every policy" in capsys.readouterr().err

@@ -1,13 +1,23 @@
 """Training end to end (baselines/learning/train.py): short PPO and SAC runs, saved, loaded,
 evaluated; continued runs, wall budgets and the vector backend."""
 
+import dataclasses
 import json
+import shutil
+import zipfile
 
 import numpy as np
 import pytest
 
 from baselines.commands import cli
-from baselines.learning.agent import SavedAgent, training_lineage, training_totals
+from baselines.learning import SHIPPED_AGENTS
+from baselines.learning.agent import (
+    SavedAgent,
+    parent_directory,
+    recorded_parent,
+    training_lineage,
+    training_totals,
+)
 from baselines.learning.config import TrainConfig
 from baselines.learning.train import train
 from ff_gym.wrappers import make_learning_env
@@ -87,7 +97,9 @@ def test_training_continues_a_saved_agent_under_new_weights(tmp_path):
     )
     train(child_config, tmp_path / "child")
     child = SavedAgent.load(tmp_path / "child")
-    assert child.model.gamma == 0.998 and child.config == child_config
+    assert child.model.gamma == 0.998
+    # the parent recorded relative to the child's folder, the rest of the config as given
+    assert child.config == dataclasses.replace(child_config, init_from="../parent")
     assert child.model.num_timesteps > parent.model.num_timesteps  # it counted on
     parent_weights = parent.model.policy.state_dict()
     for name, weights in child.model.policy.state_dict().items():
@@ -154,3 +166,54 @@ def test_a_parent_of_another_algorithm_or_history_is_refused(tmp_path):
     with pytest.raises(ValueError, match="sees 0 past decisions; this config asks for 1"):
         train(config, tmp_path / "child")
     assert not (tmp_path / "child").exists()  # refused before anything was written
+
+
+def test_a_continued_agent_records_its_parent_relative_to_itself_and_finds_it_moved(
+    tmp_path, monkeypatch
+):
+    """``init_from`` as typed (relative to the working directory) is recorded relative to
+    the child's folder: no path of this machine in config.json, train_summary.json or
+    model.zip, and the child finds its parent's history after both folders move."""
+    monkeypatch.chdir(tmp_path)
+    short = {"envs": 1, "eval_every_steps": 128, "eval_episodes": 1, **SHORT_PPO}
+    train(TrainConfig(timesteps=128, **short), tmp_path / "runs" / "stage1")
+    child = TrainConfig(timesteps=64, init_from="runs/stage1", **short)
+    train(child, tmp_path / "runs" / "nested" / "stage2")
+    written = tmp_path / "runs" / "nested" / "stage2"
+    assert json.loads((written / "config.json").read_text())["init_from"] == "../../stage1"
+    summary = json.loads((written / "train_summary.json").read_text())
+    assert [run["config"]["init_from"] for run in summary["lineage"]] == [None, "../../stage1"]
+    with zipfile.ZipFile(written / "model.zip") as model:
+        assert str(tmp_path) not in model.read("data").decode()  # (SB3 keeps the tb path)
+    for name in ("config.json", "train_summary.json"):
+        assert str(tmp_path) not in (written / name).read_text()
+    moved = shutil.move(tmp_path / "runs", tmp_path / "elsewhere")
+    del summary["lineage"]  # so that the parent's history is read from the parent
+    (moved / "nested" / "stage2" / "train_summary.json").write_text(json.dumps(summary))
+    lineage = training_lineage(moved / "nested" / "stage2")
+    assert [run["config"]["timesteps"] for run in lineage] == [128, 64]
+    assert training_totals(moved / "nested" / "stage2")[0] >= 128 + 64
+
+
+def test_a_parent_is_recorded_by_a_shipped_agents_name_or_a_path_that_is_not_one(tmp_path):
+    out = tmp_path / "child"
+    assert recorded_parent(SHIPPED_AGENTS / "ppo-goal", out) == "ppo-goal"
+    assert parent_directory("ppo-goal", out) == SHIPPED_AGENTS / "ppo-goal"
+    # a folder inside the output named like a shipped agent stays a path
+    assert recorded_parent(out / "ppo-goal", out) == "./ppo-goal"
+    assert parent_directory("./ppo-goal", out) == out / "ppo-goal"
+    assert parent_directory("../stage1", out).resolve() == tmp_path / "stage1"
+    assert parent_directory(str(tmp_path / "a"), "/elsewhere") == tmp_path / "a"  # absolute
+    for not_a_name in ("", ".", ".."):
+        assert parent_directory(not_a_name, out) == out / not_a_name
+
+
+def test_the_shipped_agent_records_its_first_stage_by_no_machines_path():
+    """ppo-goal continued the README's first ``train`` command's agent (``--out out/stage1``)
+    beside its own folder; its files say so relatively and carry the whole lineage."""
+    directory = SHIPPED_AGENTS / "ppo-goal"
+    assert SavedAgent.load(directory).config.init_from == "../stage1"
+    lineage = training_lineage(directory)
+    assert [run["config"]["level"] for run in lineage] == [0, 3]
+    assert lineage[0]["config"]["init_from"] is None
+    assert lineage[1]["config"]["init_from"] == "../stage1"

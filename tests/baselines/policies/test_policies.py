@@ -178,7 +178,8 @@ def test_an_agent_refuses_an_env_it_cannot_drive():
 @pytest.mark.parametrize("name", ["ppo-goal", "sac-goal"])
 def test_a_shipped_agent_pickles_no_project_module(name):
     """The shipped files name only stable-baselines3's and the standard library's classes,
-    so that moving a module of this project never breaks loading them."""
+    so that moving a module of this project never breaks loading them, and no folder of the
+    machine they were trained on."""
     directory = SHIPPED_AGENTS / name
     pickled = [(directory / "vecnormalize.pkl").read_bytes()]
     with zipfile.ZipFile(directory / "model.zip") as archive:
@@ -186,4 +187,6 @@ def test_a_shipped_agent_pickles_no_project_module(name):
     for data in pickled:
         for project in (b"ff_gym.", b"hardware.", b"baselines."):  # not stable_baselines3.
             assert project not in data, (name, project)
+        for machine_path in (b'"/work/', b'"/root/', b'"/home/', b'"/tmp/'):  # e.g. a tb folder
+            assert machine_path not in data, (name, machine_path)
     assert load_policy(name, gym.make("FloatingPlatform-v0")).describe()["policy"]
