@@ -9,19 +9,20 @@ propellant against the reference's, the commanded valve time the agent's speed s
 closed (as a share of what the agent commanded), and the agent's training: decisions,
 wall time and decisions/s of its whole lineage, and its backend.
 
-Writes ``results.md`` and the learning curves (``learning_curves.png``, from each agent's
-``evaluations.npz`` where it has one) to ``--out``; with ``--doc`` also replaces the
-results section of ``docs/benchmarks.md`` and its figure. Prints the rows as JSON, one per
-line. What docs/benchmarks.md reports::
+Writes the learning curves (``learning_curves.png``, from each agent's ``evaluations.npz``
+where it has one) and each run's summary to ``--out`` and prints the rows as JSON; with
+``--doc`` also writes ``docs/results/rl_vs_reference.json`` (rendered into
+docs/benchmarks.md and README.md by `levels` and the figure markers) and the figure
+``docs/benchmarks_learning_curves.png``. The defaults are the report set of
+docs/benchmarks.md ("Which seeds are for what"): scenario seed 9100, floor seed 9200::
 
-    python benchmarks/rl_vs_reference.py --levels 0 1 2 3 --agents ppo-goal sac-goal \\
-        --episodes 100 --seed 777 --floor-seed 4242 --doc
+    python -m benchmarks.rl_vs_reference --levels 0 1 2 3 --agents ppo-goal sac-goal \\
+        --episodes 100 --doc
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -30,10 +31,12 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from baselines.evaluation.montecarlo import Scenario
-from baselines.evaluation.results import lookup, markdown_table, replace_results
+from baselines.evaluation.results import lookup, markdown_table
 from baselines.experiments import run_montecarlo
 from baselines.learning.agent import training_lineage, training_totals
 from baselines.policies import SHIPPED_AGENTS
+from benchmarks.publish import add_doc_option, publish
+from benchmarks.regenerate import source
 
 ROOT = Path(__file__).resolve().parents[1]
 COLUMNS = (
@@ -48,6 +51,7 @@ COLUMNS = (
     ("wheel_saturated_s_max", "wheel saturated, max (s)"),
 )
 TRAINING = ("backend", "decisions", "wall (min)", "decisions/s")
+DETAIL = ("episodes_detail", "figures", "data")  # per-episode and file lists: not in the record
 
 
 def agent_directory(spec: str) -> Path:
@@ -69,11 +73,17 @@ def shield_share(summary: dict) -> float | None:
     return closed / (closed + opened) if closed + opened else None
 
 
-def training_cells(directory: Path) -> list:
+def training(directory: Path) -> dict:
+    """An agent's whole lineage: backends, decisions, wall time (min), decisions/s."""
     lineage = training_lineage(directory)
     decisions, wall_s = training_totals(directory)
     backends = sorted({run["config"].get("backend", "pymunk") for run in lineage})
-    return ["+".join(backends), decisions, wall_s / 60.0, decisions / wall_s]
+    return {
+        "backend": "+".join(backends),
+        "decisions": decisions,
+        "wall_min": wall_s / 60.0,
+        "decisions_per_s": decisions / wall_s,
+    }
 
 
 def main() -> None:
@@ -81,10 +91,10 @@ def main() -> None:
     parser.add_argument("--levels", type=int, nargs="+", default=[0])
     parser.add_argument("--agents", nargs="+", default=["ppo-goal"])
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--seed", type=int, default=777)
-    parser.add_argument("--floor-seed", type=int, default=4242)
+    parser.add_argument("--seed", type=int, default=9100, help="scenario seed")
+    parser.add_argument("--floor-seed", type=int, default=9200)
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "rl_vs_reference")
-    parser.add_argument("--doc", action="store_true", help="also write docs/benchmarks.md")
+    add_doc_option(parser)
     args = parser.parse_args()
     directories = {spec: agent_directory(spec) for spec in args.agents}
     for directory in directories.values():
@@ -99,7 +109,7 @@ def main() -> None:
             args.episodes,
             Scenario(floor=floor, level=level),
         )
-        rows.append({"policy": "reference", "level": level, "summary": reference})
+        rows.append({"policy": "reference", "level": level, "summary": _kept(reference)})
         for spec, directory in directories.items():
             result = run_montecarlo(
                 args.out / f"{Path(spec).name}_level{level}",
@@ -111,31 +121,37 @@ def main() -> None:
                 result["valve_open_time_s_median"] / reference["valve_open_time_s_median"]
             )
             result["shield_share"] = shield_share(result)
-            rows.append(
-                {
-                    "policy": Path(spec).name,
-                    "level": level,
-                    "summary": result,
-                    "training": training_cells(directory),
-                }
-            )
+            row = {"policy": Path(spec).name, "level": level, "summary": _kept(result)}
+            rows.append(row | {"training": training(directory)})
             if (directory / "evaluations.npz").exists():
                 evaluations = np.load(directory / "evaluations.npz")
                 curves[Path(spec).name] = (evaluations["timesteps"], evaluations["results"])
-    results = _markdown(rows, curves, args)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.md").write_text(results + "\n")
+    figure = learning_curves(curves, args.out)
     if args.doc:
-        shutil.copyfile(
-            args.out / "learning_curves.png", ROOT / "docs" / "benchmarks_learning_curves.png"
-        )
-        replace_results(ROOT / "docs" / "benchmarks.md", results)
+        shutil.copyfile(figure, ROOT / "docs" / "benchmarks_learning_curves.png")
+    results = {
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "floor_seed": args.floor_seed,
+        "rows": rows,
+    }
+    publish("rl_vs_reference", results | {"by": by_policy_and_level(rows)}, args.doc)
+
+
+def _kept(summary: dict) -> dict:
+    return {key: value for key, value in summary.items() if key not in DETAIL}
+
+
+def by_policy_and_level(rows: list[dict]) -> dict:
+    """The rows' summaries as ``{policy: {"level0": summary, ...}}``, for figure markers."""
+    by: dict = {}
     for row in rows:
-        values = {key: lookup(row["summary"], key) for key, _ in COLUMNS}
-        print(json.dumps(values | {"policy": row["policy"], "level": row["level"]}))
+        by.setdefault(row["policy"], {})[f"level{row['level']}"] = row["summary"]
+    return by
 
 
-def _markdown(rows: list[dict], curves: dict, args: argparse.Namespace) -> str:
+def learning_curves(curves: dict, out: Path) -> Path:
+    """``out/learning_curves.png``: each agent's mean evaluation return over its last run."""
     figure = Figure(figsize=(7, 4))
     axes = figure.add_subplot()
     for label, (steps, returns) in curves.items():
@@ -145,8 +161,14 @@ def _markdown(rows: list[dict], curves: dict, args: argparse.Namespace) -> str:
     axes.grid(alpha=0.3)
     if curves:
         axes.legend()
-    args.out.mkdir(parents=True, exist_ok=True)
-    figure.savefig(args.out / "learning_curves.png", dpi=110)
+    out.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out / "learning_curves.png", dpi=110)
+    return out / "learning_curves.png"
+
+
+def levels(record: dict) -> str:
+    """docs/benchmarks.md's table: every policy at every level, with its training."""
+    results = record["results"]
     header = [
         "policy",
         "level",
@@ -154,12 +176,10 @@ def _markdown(rows: list[dict], curves: dict, args: argparse.Namespace) -> str:
         *(f"training {t}" for t in TRAINING),
     ]
     lines = [
-        f"Generated by `python benchmarks/rl_vs_reference.py --levels "
-        f"{' '.join(map(str, args.levels))} --agents {' '.join(args.agents)} --episodes "
-        f"{args.episodes} --seed {args.seed} --floor-seed {args.floor_seed} --doc`: "
-        f"{args.episodes} Monte Carlo scenarios per level (seed {args.seed}), on the uneven "
-        f"map of floor seed {args.floor_seed} at every level (one map for all episodes, "
-        "not used in training), sensor noise on.",
+        f"{results['episodes']} Monte Carlo scenarios per level (scenario seed "
+        f"{results['seed']}), on the uneven map of floor seed {results['floor_seed']} at every "
+        "level (one map for all episodes), sensor noise on; from "
+        f"{source(record)}.",
         "",
     ]
     lines += markdown_table(
@@ -169,12 +189,11 @@ def _markdown(rows: list[dict], curves: dict, args: argparse.Namespace) -> str:
                 row["policy"],
                 row["level"],
                 *(lookup(row["summary"], key) for key, _ in COLUMNS),
-                *row.get("training", ["-"] * len(TRAINING)),
+                *(row["training"].values() if "training" in row else ["-"] * len(TRAINING)),
             ]
-            for row in rows
+            for row in results["rows"]
         ],
     )
-    lines += ["", "![learning curves](benchmarks_learning_curves.png)"]
     return "\n".join(lines)
 
 
