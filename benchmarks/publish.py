@@ -71,15 +71,22 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+# The code a benchmark runs is the code of when it started: read the commit then.
+STARTED_AT = {
+    "commit": _git("rev-parse", "HEAD") or "unknown",
+    "modified": bool(_git("status", "--porcelain", "--untracked-files=no")),
+}
+
+
 def record(name: str, results: dict[str, Any], argv: list[str] | None = None) -> dict[str, Any]:
-    """The results file's content: `results` with how and where they were measured."""
+    """The results file's content: `results` with how and where they were measured (the
+    commit, and whether tracked files differed from it, as the benchmark started)."""
     arguments = sys.argv[1:] if argv is None else argv
     return {
         "benchmark": name,
         "command": shlex.join(["python", "-m", f"benchmarks.{name}", *arguments]),
         "version": version("ff-gym"),
-        "commit": _git("rev-parse", "HEAD") or "unknown",
-        "modified": bool(_git("status", "--porcelain", "--untracked-files=no")),
+        **STARTED_AT,
         "date": datetime.date.today().isoformat(),
         "cpu_count": os.cpu_count(),
         "cpu": cpu_model(),
