@@ -1,7 +1,7 @@
 """Render every measured figure of the docs from the benchmarks' results files.
 
-``python -m benchmarks.regenerate`` rewrites README.md, hardware/README.md and docs/*.md
-from ``docs/results/*.json`` (written by each benchmark's ``--doc``, `benchmarks.publish`);
+``python -m benchmarks.regenerate`` rewrites README.md, hardware/*.md and docs/*.md from
+``docs/results/*.json`` (written by each benchmark's ``--doc``, `benchmarks.publish`);
 ``--check`` renders them in memory and fails, naming each file and line, if a committed doc
 differs (a figure edited by hand, or a results file newer than the docs). A figure sits
 between two markers, invisible in rendered Markdown:
@@ -46,8 +46,12 @@ class RenderError(ValueError):
 
 
 def pages(root: Path) -> list[Path]:
-    """The docs that carry figures: README.md, hardware/README.md and docs/*.md."""
-    return [root / "README.md", root / "hardware" / "README.md", *sorted(root.glob("docs/*.md"))]
+    """The docs that carry figures: README.md, hardware/*.md and docs/*.md."""
+    return [
+        root / "README.md",
+        *sorted(root.glob("hardware/*.md")),
+        *sorted(root.glob("docs/*.md")),
+    ]
 
 
 @functools.cache
