@@ -71,16 +71,19 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-# The code a benchmark runs is the code of when it started: read the commit then.
+# The code a benchmark runs is the code of when it started: read the commit then, and
+# whether a tracked file other than the docs differed from it.
 STARTED_AT = {
     "commit": _git("rev-parse", "HEAD") or "unknown",
-    "modified": bool(_git("status", "--porcelain", "--untracked-files=no")),
+    "modified": bool(
+        _git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!docs", ":!*.md")
+    ),
 }
 
 
 def record(name: str, results: dict[str, Any], argv: list[str] | None = None) -> dict[str, Any]:
     """The results file's content: `results` with how and where they were measured (the
-    commit, and whether tracked files differed from it, as the benchmark started)."""
+    commit, and whether tracked code differed from it, as the benchmark started)."""
     arguments = sys.argv[1:] if argv is None else argv
     return {
         "benchmark": name,
