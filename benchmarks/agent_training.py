@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from baselines.evaluation.results import markdown_table
 from baselines.learning.agent import training_lineage, training_totals
 from baselines.policies import SHIPPED_AGENTS
 from benchmarks.publish import add_doc_option, publish
@@ -39,6 +40,37 @@ def runs(agent: str) -> list[dict[str, Any]]:
             }
         )
     return table
+
+
+def _settings(mapping: dict | None) -> str:
+    return ", ".join(f"{key}={value}" for key, value in (mapping or {}).items()) or "-"
+
+
+def stages(record: dict[str, Any]) -> str:
+    """docs/benchmarks.md's table: every run of every shipped agent, then its total."""
+    rows = []
+    for agent, training in record["results"].items():
+        for number, run in enumerate(training["runs"], start=1):
+            rollout = f"{run['envs']} x {run['n_steps']}" if run["n_steps"] else run["envs"]
+            rows.append(
+                [
+                    agent, number, run["algo"], run["backend"], run["level"], run["seed"],
+                    rollout, run["batch_size"], run["n_epochs"], run["history"], run["gamma"],
+                    run["learning_rate"], _settings(run["reward_weights"]),
+                    _settings(run["success_thresholds"]), run["decisions"], run["wall_min"],
+                    run["decisions_per_s"],
+                ]
+            )  # fmt: skip
+        rows.append(
+            [f"{agent}, all", *["-"] * 13, training["decisions"], training["wall_min"],
+             training["decisions_per_s"]]
+        )  # fmt: skip
+    header = [
+        "agent", "run", "algorithm", "backend", "level", "seed", "platforms x decisions per "
+        "rollout", "minibatch", "epochs", "history", "gamma", "learning rate", "reward weights",
+        "training success set", "decisions", "wall (min)", "decisions/s",
+    ]  # fmt: skip
+    return "\n".join(markdown_table(header, rows))
 
 
 def main() -> None:
