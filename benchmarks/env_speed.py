@@ -3,16 +3,18 @@
 Both envs come from `gym.make` (with their default wrappers), take random actions drawn
 up front from their action spaces' bounds with one seeded generator (so the action
 sampler's own cost, ~15 us per call for a Box, is not what is measured), and reset when an
-episode ends (resets included in the time). Each run's rates go to stderr as it ends; the
-last line on stdout is one JSON object.
+episode ends (resets included in the time). Each run's rates go to stderr as it ends.
+Prints one JSON object: the best rates, ``ratio`` (FloatingPlatform-v0's best over
+Pendulum-v1's, the machine's speed divided out) and ``reference_loop_s``
+(`benchmarks.publish.reference_loop_s`, same run); with ``--doc`` also writes
+``docs/results/env_speed.json`` (quoted in docs/architecture.md, "Decisions")::
 
-    python benchmarks/env_speed.py [--steps N] [--repeats R]
+    python -m benchmarks.env_speed --doc [--steps N] [--repeats R]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -20,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 import ff_gym  # noqa: F401  (registers FloatingPlatform-v0)
+from benchmarks.publish import add_doc_option, publish, reference_loop_s
 
 
 def steps_per_second(env_id: str, steps: int, seed: int) -> float:
@@ -43,6 +46,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--repeats", type=int, default=3, help="best of R interleaved runs")
+    add_doc_option(parser)
     args = parser.parse_args()
     ff, pendulum = [], []
     for repeat in range(args.repeats):  # interleaved, so both see the same machine load
@@ -54,13 +58,14 @@ def main() -> None:
             file=sys.stderr,
         )
     result = {
-        "ff_steps_per_s": round(max(ff)),
-        "pendulum_steps_per_s": round(max(pendulum)),
-        "ratio": round(max(ff) / max(pendulum), 3),
+        "ff_steps_per_s": max(ff),
+        "pendulum_steps_per_s": max(pendulum),
+        "ratio": max(ff) / max(pendulum),
+        "reference_loop_s": reference_loop_s(),
         "steps": args.steps,
         "repeats": args.repeats,
     }
-    print(json.dumps(result))
+    publish("env_speed", result, args.doc)
 
 
 if __name__ == "__main__":

@@ -8,13 +8,15 @@ and with the tilt alone (``--heightmap-spacing 0``). Measured on the surveyed re
 gradient minus the truth's, for the map and for the tilt alone, next to the truth's own
 variation (the RMS of its gradient about its mean there); the largest error of a valve's
 thrust, of the mass and of the yaw inertia for both fits; the covered fraction, the pose
-residuals and each identification's wall time.
+residuals, and the ranges over the seeds that docs/sim2real.md quotes.
 
-Prints progress on stderr and one JSON object on its last line: per seed, and the mean over
-seeds of each number. Writes the logs and identified files to ``--out``.
+Prints progress on stderr and the results as JSON (`benchmarks.publish`): per seed, the
+mean over seeds of each number (``mean``) and the ranges (``range``). Writes the logs and
+identified files to ``--out``; with ``--doc`` also
+``docs/results/heightmap_identification.json`` (rendered into docs/sim2real.md)::
 
-Run: ``python benchmarks/heightmap_identification.py [--seeds 5 6 7] [--survey 2 2]
-[--duration-s 300]``
+    python -m benchmarks.heightmap_identification --seeds 5 6 7 --survey 2 2 \\
+        --duration-s 300 --doc
 """
 
 from __future__ import annotations
@@ -25,12 +27,14 @@ import io
 import json
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 from baselines.commands.cli import main as ff_gym
+from baselines.evaluation.results import markdown_table
+from benchmarks.publish import add_doc_option, publish
+from benchmarks.regenerate import source
 from ff_gym.floor import Heightmap, load_floor_map, planar_heightmap
 from ff_gym.params import PlatformParams, load_platform
 from ff_gym.simulated_plant import resolve_floor
@@ -78,9 +82,7 @@ def one_floor(seed: int, args: argparse.Namespace, truth: PlatformParams) -> dic
     result: dict = {"floor_seed": seed, "truth_slope_variation": variation}
     for name, extra in (("heightmap", ()), ("tilt_only", ("--heightmap-spacing", "0"))):
         out = folder / f"{name}.toml"
-        start = time.perf_counter()
         summary = run("identify", log, *extra, "--out", str(out))
-        wall_s = time.perf_counter() - start
         identified = load_platform(out)
         if name == "heightmap":
             floor = load_floor_map(
@@ -91,10 +93,11 @@ def one_floor(seed: int, args: argparse.Namespace, truth: PlatformParams) -> dic
             result["pose_residual_rms_over_noise"] = fit["pose_residual_rms_over_noise"]
         else:
             floor = planar_heightmap(identified.floor, identified.floor.tilt)
+        error = gradient_error(floor, truth_floor, points)
         result[name] = {
-            "slope_error_rms": gradient_error(floor, truth_floor, points),
+            "slope_error_rms": error,
+            "slope_error_over_variation": error / variation,
             **body_errors(identified, truth),
-            "wall_s": wall_s,
         }
         print(f"floor {seed} {name}: {result[name]}", file=sys.stderr)
     return result
@@ -107,6 +110,7 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=300.0)
     parser.add_argument("--seed", type=int, default=3, help="seed of the sensor noise")
     parser.add_argument("--out", type=Path, default=Path("out") / "heightmap_identification")
+    add_doc_option(parser)
     args = parser.parse_args()
     truth = load_platform(HIDDEN_TRUTH_FILE)
     floors = [one_floor(seed, args, truth) for seed in args.seeds]
@@ -120,7 +124,7 @@ def main() -> None:
             values.append(abs(value))
         return statistics.fmean(values)
 
-    keys = ("slope_error_rms", "thrust_error_max", "mass_error", "yaw_inertia_error", "wall_s")
+    keys = ("slope_error_rms", "thrust_error_max", "mass_error", "yaw_inertia_error")
     summary = {
         "survey_m": args.survey,
         "duration_s": args.duration_s,
@@ -135,7 +139,51 @@ def main() -> None:
             },
         },
     }
-    print(json.dumps(summary))
+    summary["range"] = {
+        f"{fit}_{key}_{end}": function(abs(floor[fit][key]) for floor in floors)
+        for fit in ("heightmap", "tilt_only")
+        for key in ("slope_error_over_variation", "mass_error", "thrust_error_max")
+        for end, function in (("min", min), ("max", max))
+    }
+    publish("heightmap_identification", summary, args.doc)
+
+
+def floors_table(record: dict) -> str:
+    """docs/sim2real.md's table: per floor seed, the map's and the tilt's errors."""
+    results = record["results"]
+    rows = []
+    for floor in results["floors"]:
+        fit, tilt = floor["heightmap"], floor["tilt_only"]
+        residual = floor["pose_residual_rms_over_noise"]
+        rows.append(
+            (
+                floor["floor_seed"],
+                f"{1e3 * floor['truth_slope_variation']:.3f} mm/m",
+                f"{1e3 * fit['slope_error_rms']:.3f} / {1e3 * tilt['slope_error_rms']:.3f} mm/m",
+                f"{residual['tilt_only']:.2f} / {residual['heightmap']:.2f}",
+                f"{100 * fit['mass_error']:+.2f}% / {100 * tilt['mass_error']:+.1f}%",
+                f"{100 * fit['thrust_error_max']:.2f}% / {100 * tilt['thrust_error_max']:.1f}%",
+            )
+        )
+    survey = " x ".join(f"{side:g}" for side in results["survey_m"])
+    lines = [
+        f"A {results['duration_s']:g} s survey of {survey} m per floor seed; from "
+        f"{source(record)}.",
+        "",
+    ]
+    lines += markdown_table(
+        (
+            "floor seed",
+            "truth's slope variation there",
+            "slope error, map / tilt alone",
+            "pose residual over noise, tilt alone / map",
+            "mass error, map / tilt alone",
+            "largest thrust error, map / tilt alone",
+        ),
+        rows,
+        str,
+    )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

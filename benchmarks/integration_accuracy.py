@@ -5,22 +5,28 @@ wheel torque, flat floor, every imperfection off) for 60 s: the plant as it ship
 exact step of `ff_gym.rigid_body` in pymunk's position callback) and the same body moved by
 pymunk's own integrator (the world-frame force and torque handed to pymunk each step). Each is
 held against eq. 3 integrated by RK4 with 2 substeps per physics step (its own error is
-below 1e-10 m here, see tests/ff_gym/test_physics.py). Step times are the best of R interleaved
-runs. Prints one JSON object.
+below 1e-10 m here, see tests/ff_gym/test_physics.py). The errors are the worst over the
+seeds, per valve duty (also in mm and mrad) and over both duties (``_max``). Step times
+are the best of R interleaved runs; they depend on the machine, so ``step_time_ratio``
+(the shipped step's over pymunk's own, same run) and ``reference_loop_s``
+(`benchmarks.publish.reference_loop_s`, same run) come with them.
+Prints one JSON object; with ``--doc`` also writes ``docs/results/integration_accuracy.json``
+(quoted in docs/architecture.md, "Decisions")::
 
-    python benchmarks/integration_accuracy.py [--seeds 5] [--repeats 5]
+    python -m benchmarks.integration_accuracy --doc [--seeds 5] [--repeats 5]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
+from typing import Any
 
 import numpy as np
 import pymunk
 
+from benchmarks.publish import LOOP_ITERATIONS, add_doc_option, publish, reference_loop_s
 from ff_gym.floor import flat_heightmap
 from ff_gym.geometry import body_to_world
 from ff_gym.model import PlatformModel
@@ -95,12 +101,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=5, help="best of R for step times")
     parser.add_argument("--seconds", type=float, default=60.0)
+    add_doc_option(parser)
     args = parser.parse_args()
     plants = {
         "exact": PlatformPhysics(PARAMS, flat_heightmap(PARAMS.floor), PhysicsOptions()),
         "pymunk": PymunkIntegratedPhysics(),
     }
-    result: dict[str, object] = {"seconds": args.seconds, "seeds": args.seeds}
+    result: dict[str, Any] = {"seconds": args.seconds, "seeds": args.seeds}
     for duty in (0.1, 0.5):
         print(f"{duty:.0%} valve duty: {args.seeds} seeds", file=sys.stderr, flush=True)
         worst = {name: [0.0, 0.0] for name in plants}
@@ -111,18 +118,27 @@ def main() -> None:
                 position, yaw = errors(simulate(physics, valve_slots, torques)[0], reference)
                 worst[name] = [max(worst[name][0], position), max(worst[name][1], yaw)]
         for name, (position, yaw) in worst.items():
-            result[f"{name}_position_error_m_duty_{duty}"] = float(f"{position:.3g}")
-            result[f"{name}_yaw_error_rad_duty_{duty}"] = float(f"{yaw:.3g}")
+            percent = round(duty * 100)  # keys without a dot: the docs' markers are dotted paths
+            result[f"{name}_position_error_m_duty_{percent}"] = position
+            result[f"{name}_yaw_error_rad_duty_{percent}"] = yaw
+            result[f"{name}_position_error_mm_duty_{percent}"] = position * 1e3
+            result[f"{name}_yaw_error_mrad_duty_{percent}"] = yaw * 1e3
+            for key, value in (("position_error_m", position), ("yaw_error_rad", yaw)):
+                result[f"{name}_{key}_max"] = max(result.get(f"{name}_{key}_max", 0.0), value)
     valve_slots, torques = inputs(0, 0.5, args.seconds)
     best = {name: float("inf") for name in plants}
     for _ in range(args.repeats):  # interleaved, so both see the same machine load
         for name, physics in plants.items():
             best[name] = min(best[name], simulate(physics, valve_slots, torques)[1])
     steps = len(torques)
-    result["exact_step_us"] = round(best["exact"] / steps * 1e6, 2)
-    result["pymunk_step_us"] = round(best["pymunk"] / steps * 1e6, 2)
-    result["step_time_ratio"] = round(best["exact"] / best["pymunk"], 3)
-    print(json.dumps(result))
+    loop_s = reference_loop_s()
+    result["exact_step_us"] = best["exact"] / steps * 1e6
+    result["pymunk_step_us"] = best["pymunk"] / steps * 1e6
+    result["step_time_ratio"] = best["exact"] / best["pymunk"]
+    result["reference_loop_s"] = loop_s
+    # one step against one iteration of the empty loop
+    result["exact_step_over_loop_iteration"] = best["exact"] / steps / (loop_s / LOOP_ITERATIONS)
+    publish("integration_accuracy", result, args.doc)
 
 
 if __name__ == "__main__":

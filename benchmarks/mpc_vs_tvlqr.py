@@ -7,21 +7,22 @@ wheel, the paper's discussion case: ``--mismatch-episodes`` Monte Carlo starts w
 pair of valves that should cancel mismatches by 10% (`mismatched_thrusts`), so that each
 translation also turns the platform one way and the wheel must absorb it. TVLQR runs as
 the paper's stack (no disturbance feed-forward); the MPC with its defaults (feed-forward
-on). Prints progress on stderr and one JSON object of the numbers; with ``--doc`` also
-writes ``docs/mpc.md``'s results section (between its ``results`` markers) with every
-metric beside its target. Runs write to ``--out`` (default ``out/mpc_vs_tvlqr``).
+on). The MPC's solve times are also given over `reference_loop_s` (measured before and
+after the runs, the best of both), the machine's speed in one number.
 
-Run: ``python benchmarks/mpc_vs_tvlqr.py [--doc]``.
+Prints progress on stderr and the results as JSON (every metric of both followers per
+scenario, the MPC's valve time over TVLQR's, and the figures its targets are judged on);
+with ``--doc`` also writes ``docs/results/mpc_vs_tvlqr.json``, which docs/mpc.md renders
+(`targets`, `tables`). Runs write to ``--out`` (default ``out/mpc_vs_tvlqr``)::
+
+    python -m benchmarks.mpc_vs_tvlqr --episodes 100 --mismatch-episodes 20 --seed 0 --doc
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +30,13 @@ import numpy as np
 
 from baselines import experiments
 from baselines.evaluation.montecarlo import Scenario
-from baselines.evaluation.results import lookup, markdown_table, replace_results
+from baselines.evaluation.results import lookup, markdown_table
 from baselines.policies.reference import PAPER_STACK, StackConfig
-from ff_gym.files import strict_json
+from benchmarks.publish import add_doc_option, publish, reference_loop_s
+from benchmarks.regenerate import source
 from ff_gym.params import PlatformParams, load_platform
 
 ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "mpc.md"
 STACKS = {"tvlqr": PAPER_STACK, "mpc": StackConfig("mpc")}
 
 
@@ -122,7 +123,6 @@ def run(
     thrusts = mismatched_thrusts(load_platform())
     for name, stack in STACKS.items():
         print(f"{name}: Monte Carlo, mismatch, stabilize, line", file=sys.stderr, flush=True)
-        started = time.perf_counter()
         scenario = Scenario(stack=stack, thrust_spread=True)
         montecarlo = experiments.run_montecarlo(
             out / name / "montecarlo", seed, episodes, scenario, workers
@@ -140,16 +140,25 @@ def run(
         results["stabilize"][name] = _stabilize_metrics(stabilize)
         line = experiments.run_line(out / name / "line", seed, scenario)
         results["line"][name] = _line_metrics(line)
-        results["montecarlo"][name]["wall_s_all_scenarios"] = time.perf_counter() - started
     return results
 
 
-def targets(results: dict[str, Any]) -> list[list[Any]]:
-    """Rows [target, measured, met]: each of the MPC's targets (the limits below) against
-    `results`."""
-    mc, stab, line = (results[s]["mpc"] for s in ("montecarlo", "stabilize", "line"))
-    solve_median = max(r["solve_time_ms_median"] for r in (mc, stab, line))
-    solve_p99 = max(r["solve_time_ms_p99"] for r in (mc, stab, line))
+def derived(results: dict[str, Any], loop_s: float) -> dict[str, Any]:
+    """Add to `results` (in place, and returned) what the docs quote beyond the metrics:
+    each scenario's MPC valve time over TVLQR's (and the share it saves), its solve times
+    over the reference loop (`loop_s`), and ``targets``, the figures the MPC's targets are
+    judged on; drop the per-episode saturation lists they are computed from."""
+    for scenario in ROWS:
+        mpc, tvlqr = results[scenario]["mpc"], results[scenario]["tvlqr"]
+        mpc["valve_time_vs_tvlqr"] = (
+            mpc["valve_open_time_s_total"] / tvlqr["valve_open_time_s_total"]
+        )
+        mpc["valve_time_saved_vs_tvlqr"] = 1.0 - mpc["valve_time_vs_tvlqr"]
+        for statistic in ("median", "p99"):
+            mpc[f"solve_time_{statistic}_vs_loop"] = (
+                mpc[f"solve_time_ms_{statistic}"] / 1000.0 / loop_s
+            )
+    timed = [results[s]["mpc"] for s in ("montecarlo", "stabilize", "line")]
     runs = {
         name: results["montecarlo"][name]["saturation_per_episode_s"]
         + results["mismatch"][name]["saturation_per_episode_s"]
@@ -159,34 +168,79 @@ def targets(results: dict[str, Any]) -> list[list[Any]]:
     pairs = [  # runs where TVLQR saturated and both have the metric (planned, followed)
         (t, m) for t, m in zip(runs["tvlqr"], runs["mpc"]) if t > 0 and math.isfinite(m)
     ]
-    saturation_ratio = sum(m for _, m in pairs) / sum(t for t, _ in pairs) if pairs else None
-    mismatch = results["mismatch"]["mpc"]
-    worst_fraction = max(r["wheel_saturated_fraction_max"] for r in (mc, stab, line, mismatch))
+    scenarios = ("montecarlo", "mismatch")
+    results["targets"] = {
+        "solve_time_ms_median_worst": max(r["solve_time_ms_median"] for r in timed),
+        "solve_time_ms_p99_worst": max(r["solve_time_ms_p99"] for r in timed),
+        "solve_time_median_worst_vs_loop": max(r["solve_time_median_vs_loop"] for r in timed),
+        "solve_time_p99_worst_vs_loop": max(r["solve_time_p99_vs_loop"] for r in timed),
+        "runs": len(runs["tvlqr"]),
+        "tvlqr_saturated_runs": sum(1 for t in runs["tvlqr"] if t > 0),
+        "mpc_saturated_runs": sum(1 for m in runs["mpc"] if m > 0),
+        "saturation_pairs": len(pairs),
+        "wheel_saturated_vs_tvlqr": (
+            sum(m for _, m in pairs) / sum(t for t, _ in pairs) if pairs else None
+        ),
+        "wheel_saturated_fraction_worst": max(
+            results[s]["mpc"]["wheel_saturated_fraction_max"] for s in ROWS
+        ),
+        "valve_time_vs_tvlqr_max": max(
+            results[s]["mpc"]["valve_time_vs_tvlqr"] for s in ("montecarlo", "stabilize", "line")
+        ),
+        **{
+            f"{name}_wheel_speed_max_rad_s": max(
+                results[s][name]["wheel_speed_max_rad_s"] for s in scenarios
+            )
+            for name in STACKS
+        },
+    }
+    for scenario in ROWS:
+        for metrics in results[scenario].values():
+            metrics.pop("saturation_per_episode_s", None)
+    return results
+
+
+def targets(results: dict[str, Any]) -> list[list[Any]]:
+    """Rows [target, MPC, met]: each of the MPC's targets against `results`; a timing's
+    figure is given with its ratio to the reference loop and no verdict."""
+    mc, stab, goal = results["montecarlo"]["mpc"], results["stabilize"]["mpc"], results["targets"]
+    ratio = goal["wheel_saturated_vs_tvlqr"]
     propellant = [
-        results[s]["mpc"]["valve_open_time_s_total"]
-        / results[s]["tvlqr"]["valve_open_time_s_total"]
-        for s in ("montecarlo", "stabilize", "line")
+        results[s]["mpc"]["valve_time_vs_tvlqr"] for s in ("montecarlo", "stabilize", "line")
     ]
     return [
-        _at_most("MPC solve median (worst scenario)", solve_median, 10, "{:.2f} ms"),
-        _at_most("MPC solve p99 (worst scenario)", solve_p99, 50, "{:.2f} ms"),
+        _timing("MPC solve median (worst scenario) <= 10 ms", goal, "median"),
+        _timing("MPC solve p99 (worst scenario) <= 50 ms", goal, "p99"),
         ["Monte Carlo success 100%", f"{mc['success_rate']:.0%}", mc["success_rate"] == 1.0],
         _at_most("Monte Carlo tracking", mc["tracking_error_m_mean"], 0.01, "{:.4f} m"),
         _at_most("Monte Carlo tracking", mc["tracking_error_rad_mean"], 0.005, "{:.4f} rad"),
         _at_most("impulse hold, last 60 s", stab["hold_radius_m"], 0.01, "{:.4f} m"),
         _at_most("impulse hold, last 60 s", stab["hold_yaw_error_deg"], 1.0, "{:.2f} deg"),
         [
-            f"wheel saturated <= 0.1 x TVLQR's where TVLQR saturates ({len(pairs)} runs)",
-            "-" if saturation_ratio is None else f"{saturation_ratio:.3f} x",
-            None if saturation_ratio is None else saturation_ratio <= 0.1,
+            "wheel saturated <= 0.1 x TVLQR's where TVLQR saturates "
+            f"({goal['saturation_pairs']} runs)",
+            "-" if ratio is None else f"{ratio:.3f} x",
+            None if ratio is None else ratio <= 0.1,
         ],
-        ["wheel saturated <= 1% of any run", f"{worst_fraction:.2%}", worst_fraction <= 0.01],
+        [
+            "wheel saturated <= 1% of any run",
+            f"{goal['wheel_saturated_fraction_worst']:.2%}",
+            goal["wheel_saturated_fraction_worst"] <= 0.01,
+        ],
         [
             "valve time <= TVLQR + 10% (MC, impulse, line)",
-            ", ".join(f"{p:.3f}" for p in propellant),
+            ", ".join(f"{p:.3f} x" for p in propellant),
             max(propellant) <= 1.1,
         ],
     ]
+
+
+def _timing(label: str, goal: dict[str, Any], statistic: str) -> list[Any]:
+    """A timing's target row: the figure in ms and over the reference loop, no verdict
+    (a timing depends on the machine and its load)."""
+    milliseconds = goal[f"solve_time_ms_{statistic}_worst"]
+    over_loop = goal[f"solve_time_{statistic}_worst_vs_loop"]
+    return [label, f"{milliseconds:.2f} ms ({over_loop:.4f} x the reference loop)", "-"]
 
 
 def _at_most(label: str, value: float, limit: float, text: str) -> list[Any]:
@@ -197,7 +251,9 @@ def _at_most(label: str, value: float, limit: float, text: str) -> list[Any]:
 
 SOLVER_ROWS = [
     ("solve_time_ms_median", "MPC solve, median (ms)"),
+    ("solve_time_median_vs_loop", "MPC solve, median / reference loop"),
     ("solve_time_ms_p99", "MPC solve, 99th percentile (ms)"),
+    ("solve_time_p99_vs_loop", "MPC solve, 99th percentile / reference loop"),
     ("fallbacks", "fallbacks to TVLQR"),
 ]
 SINGLE_RUN_ROWS = [  # the impulse and the line: one run each
@@ -250,18 +306,23 @@ TITLES = {
 }
 
 
-def markdown(results: dict[str, Any], args: argparse.Namespace) -> str:
-    command = (
-        f"python benchmarks/mpc_vs_tvlqr.py --episodes {args.episodes} "
-        f"--mismatch-episodes {args.mismatch_episodes} --seed {args.seed} --doc"
-    )
+def markdown(record: dict[str, Any]) -> str:
+    """docs/mpc.md's results: the targets and every scenario's metrics, both followers."""
+    results = record["results"]
     lines = [
-        f"Generated by `{command}` on {time.strftime('%Y-%m-%d')} ({os.cpu_count()} cores): "
-        "uneven floor, sensor noise, per-valve thrust spread 0.7 N (the mismatch scenario: "
-        "the given mismatch instead); TVLQR as the paper's stack, the MPC with its defaults "
-        "(disturbance feed-forward, wrench modulation).",
+        f"Generated by {source(record)}: uneven floor, sensor noise, per-valve thrust spread "
+        "0.7 N (the mismatch scenario: the given mismatch instead); TVLQR as the paper's "
+        "stack, the MPC with its defaults (disturbance feed-forward, wrench modulation). "
+        "The reference loop (`benchmarks.publish.reference_loop_s`) took "
+        f"{results['reference_loop_s']:.3f} s in the same run (the best of "
+        + " s before and ".join(f"{s:.3f}" for s in results["reference_loop_s_before_after"])
+        + " s after the runs).",
         "",
         "### Targets",
+        "",
+        "The targets are the project's own (the paper sets none for an MPC follower). A "
+        "solve time depends on the machine and its load: it is given in ms and over the "
+        "reference loop, with no verdict.",
         "",
         *markdown_table(["target", "MPC", "met"], targets(results)),
     ]
@@ -284,17 +345,20 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=None, help="default: CPU count")
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "mpc_vs_tvlqr")
-    parser.add_argument(
-        "--doc", action="store_true", help=f"write the results section of {DOC.name}"
-    )
+    add_doc_option(parser)
     args = parser.parse_args()
+    loop_before = reference_loop_s()
     results = run(args.episodes, args.mismatch_episodes, args.seed, args.workers, args.out)
-    if args.doc:
-        replace_results(DOC, markdown(results, args))
-    for scenario in results.values():
-        for metrics in scenario.values():
-            metrics.pop("saturation_per_episode_s", None)
-    print(json.dumps(strict_json(results), indent=2))
+    loop_after = reference_loop_s()
+    loop_s = min(loop_before, loop_after)
+    settings = {
+        "episodes": args.episodes,
+        "mismatch_episodes": args.mismatch_episodes,
+        "seed": args.seed,
+        "reference_loop_s": loop_s,
+        "reference_loop_s_before_after": [loop_before, loop_after],
+    }
+    publish("mpc_vs_tvlqr", settings | derived(results, loop_s), args.doc)
 
 
 if __name__ == "__main__":

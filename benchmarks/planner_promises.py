@@ -1,32 +1,38 @@
 """The planner's promises, measured: each on the problems that test it hardest.
 
-Prints one JSON object (its last line):
+Prints one JSON object; with ``--doc`` also writes ``docs/results/planner_promises.json``,
+rendered into docs/planner.md:
 
 - ``min_time``: per limit set (``default``; ``loose``: 0.3 m/s, 0.5 rad/s), on seeded random
   Monte Carlo starts to the origin (drawn as the goal task draws them) plus four short
   moves, stage one's t_f* with the default regularization against the unregularized
   optimum (``excess_max``, ``excess_median``: t_f* / t_f,exact - 1; negative where the
-  unregularized solve stopped at a longer local optimum), and the wall time and IPOPT
-  iterations of each stage one (``speedup_median``: the ratio of median wall times);
+  unregularized solve stopped at a longer local optimum; ``exact_over_regularized_max``:
+  the largest t_f,exact / t_f* - 1; ``short_moves``: each short move's), and the wall
+  time and IPOPT iterations of each stage one (``speedup_median``, ``speedup_max``: the
+  ratios of the median and of the largest wall times); at the default limits also with
+  ``min_time_regularization = 0.01`` (``w_0_01``);
 - ``floor_margin``: t_f* from starts at the margin (x = 2.0 m), past it (2.049 m) and
   moving out at 0.05 m/s from 1.99 m (REACSA's floor; other floors: the same distances
   from the margin);
 - ``midpoints``: a 3.12 rad turn with the yaw rate limited to 0.002 rad/s (40 and 100
   knots): t_f*, the largest midpoint yaw rate, where the forward check puts the end;
-- ``huge_alpha``: alpha 1e3, 1e4 and 1e5 (40 knots): a verified plan's floor clearance,
-  or the refusal;
+- ``huge_alpha``: alpha 1e3, 1e4 and 1e5 (40 knots): stage two's final time (alpha times
+  t_f*), a verified plan's end error and floor clearance, or the refusal;
 - ``verification``: over the default Monte Carlo plans (both stages), the largest end
   error found by the forward check (metres, and as a fraction of its tolerance), and the
-  median wall time of the check and of the whole plan.
+  median wall time of the check and of the whole plan (``check_share_median``: the
+  median of each plan's check time over its plan time).
 
-Run: ``python benchmarks/planner_promises.py [--problems N] [--platform FILE]``
-(about two minutes with the default 16 problems).
+Wall times depend on the machine; the docs give them as ratios measured in the same run.
+Run (about two minutes with the default 16 problems)::
+
+    python -m benchmarks.planner_promises --doc [--problems N] [--platform FILE]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -35,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from baselines.control.planner import PlannerSettings, PlanningError, TrajectoryPlanner
+from benchmarks.publish import add_doc_option, publish
 from ff_gym.params import PlatformParams, load_platform
 from ff_gym.tasks import GoalPoseTask
 
@@ -48,40 +55,76 @@ def _state(
     return np.array([*pose, *velocity, wheel])
 
 
-def _min_time(params: PlatformParams, starts: list[np.ndarray], goal: np.ndarray) -> dict:
+def _stage_one(stage: list[dict]) -> dict:
+    walls = [s["wall_s"] for s in stage]
+    return {
+        "wall_s_median": statistics.median(walls),
+        "wall_s_max": max(walls),
+        "iterations_mean": statistics.mean(s["iterations"] for s in stage),
+    }
+
+
+def _compared(times: list[float], exact: list[float], stage: list[dict], exact_stage: list[dict]):
+    """A regularized stage one's t_f* (`times`) and solves against the unregularized ones."""
+    excess = [t / e - 1 for t, e in zip(times, exact)]
+    mine, theirs = _stage_one(stage), _stage_one(exact_stage)
+    return {
+        "excess_max": max(excess),
+        "excess_median": statistics.median(excess),
+        "excess_min": min(excess),
+        "exact_over_regularized_max": max(e / t - 1 for t, e in zip(times, exact)),
+        **{key: value for key, value in mine.items() if key.startswith("wall")},
+        "iterations_mean": mine["iterations_mean"],
+        "speedup_median": theirs["wall_s_median"] / mine["wall_s_median"],
+        "speedup_max": theirs["wall_s_max"] / mine["wall_s_max"],
+    }
+
+
+def _min_time(
+    params: PlatformParams, starts: list[np.ndarray], goal: np.ndarray, short: int
+) -> dict:
+    """Stage one at each limit set, regularized against exact; the last `short` starts are
+    the short moves."""
     results: dict[str, Any] = {}
     for name, limits in LIMITS.items():
         print(f"minimum time, {name} limits: {len(starts)} problems", file=sys.stderr, flush=True)
-        regularized = TrajectoryPlanner(params, PlannerSettings(**limits))
-        exact = TrajectoryPlanner(params, PlannerSettings(min_time_regularization=0.0, **limits))
-        excess, stages = [], {"regularized": [], "exact": []}
+        weights = {"regularized": PlannerSettings(**limits).min_time_regularization, "exact": 0.0}
+        if name == "default":
+            weights["w_0_01"] = 0.01
+        planners = {
+            label: TrajectoryPlanner(
+                params, PlannerSettings(min_time_regularization=weight, **limits)
+            )
+            for label, weight in weights.items()
+        }
+        times: dict[str, list[float]] = {label: [] for label in planners}
+        stages: dict[str, list[dict]] = {label: [] for label in planners}
         for start in starts:
-            times = {}
-            for label, planner in (("regularized", regularized), ("exact", exact)):
+            for label, planner in planners.items():
                 plan = planner.plan_min_time(start, goal)
-                times[label] = plan.min_time_s
+                times[label].append(plan.min_time_s)
                 stages[label].append(plan.solver_stats["min_time"])
-            excess.append(times["regularized"] / times["exact"] - 1)
-        walls = {label: [s["wall_s"] for s in stage] for label, stage in stages.items()}
+        regularized = _compared(
+            times["regularized"], times["exact"], stages["regularized"], stages["exact"]
+        )
         results[name] = {
             "problems": len(starts),
-            "bound": regularized.settings.min_time_regularization,
-            "excess_max": max(excess),
-            "excess_median": statistics.median(excess),
-            "excess_min": min(excess),
-            **{
-                f"{label}_{key}": value
-                for label, stage in stages.items()
-                for key, value in (
-                    ("wall_s_median", round(statistics.median(walls[label]), 4)),
-                    ("wall_s_max", round(max(walls[label]), 4)),
-                    ("iterations_mean", round(statistics.mean(s["iterations"] for s in stage), 1)),
+            "bound": weights["regularized"],
+            **{key: value for key, value in regularized.items() if not key.startswith("wall")},
+            **{f"regularized_{k}": v for k, v in _stage_one(stages["regularized"]).items()},
+            **{f"exact_{k}": v for k, v in _stage_one(stages["exact"]).items()},
+            "short_moves": [
+                {"move": move, "excess": t / e - 1, "exact_over_regularized": e / t - 1}
+                for move, t, e in zip(
+                    SHORT_MOVES, times["regularized"][-short:], times["exact"][-short:]
                 )
-            },
-            "speedup_median": round(
-                statistics.median(walls["exact"]) / statistics.median(walls["regularized"]), 2
-            ),
+            ],
         }
+        if "w_0_01" in times:
+            results[name]["w_0_01"] = {
+                "bound": weights["w_0_01"],
+                **_compared(times["w_0_01"], times["exact"], stages["w_0_01"], stages["exact"]),
+            }
     return results
 
 
@@ -119,9 +162,9 @@ def _midpoints(params: PlatformParams, goal: np.ndarray, wheel: float) -> dict:
             middle = (plan.times[:-1] + plan.times[1:]) / 2
             rates = [abs(plan.state_at(float(t))[5]) for t in middle]
             outcome["midpoint_yaw_rate_max_rad_s"] = max(rates)
-            outcome["end_position_error_m"] = plan.solver_stats["verification"][
-                "end_position_error_m"
-            ]
+            miss = plan.solver_stats["verification"]["end_position_error_m"]
+            outcome["end_position_error_m"] = miss
+            outcome["end_position_error_mm"] = miss * 1e3
         results[f"knots_{knots}"] = outcome
     return results
 
@@ -131,7 +174,8 @@ def _huge_alpha(params: PlatformParams, goal: np.ndarray, wheel: float) -> dict:
     results = {}
     for alpha in (1e3, 1e4, 1e5):
         planner = TrajectoryPlanner(params, PlannerSettings(knots=40, alpha=alpha))
-        outcome = _outcome(planner, start, goal)
+        final_time_s = alpha * planner.plan_min_time(start, goal).min_time_s
+        outcome = {"final_time_s": final_time_s, **_outcome(planner, start, goal)}
         plan = outcome.pop("plan", None)
         if plan is not None:
             outcome.update(plan.solver_stats["verification"])
@@ -146,14 +190,16 @@ def _verification(planner: TrajectoryPlanner, starts: list[np.ndarray], goal: np
         plan = planner.plan(start, goal)
         walls.append(time.perf_counter() - started)
         checks.append(plan.solver_stats["verification"])
+    shares = [c["wall_s"] / wall for c, wall in zip(checks, walls)]
     return {
         "plans": len(starts),
         "end_position_error_m_max": max(c["end_position_error_m"] for c in checks),
         "end_error_over_tolerance_max": max(c["end_error_over_tolerance"] for c in checks),
         "tolerance": [float(v) for v in planner.end_tolerance],
-        "check_s_median": round(statistics.median(c["wall_s"] for c in checks), 4),
-        "plan_s_median": round(statistics.median(walls), 4),
-        "plan_s_max": round(max(walls), 4),
+        "check_s_median": statistics.median(c["wall_s"] for c in checks),
+        "plan_s_median": statistics.median(walls),
+        "plan_s_max": max(walls),
+        "check_share_median": statistics.median(shares),
     }
 
 
@@ -161,6 +207,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", type=int, default=16, help="Monte Carlo starts")
     parser.add_argument("--platform", default=None, help="platform TOML (default: REACSA's)")
+    add_doc_option(parser)
     args = parser.parse_args()
     params = load_platform(args.platform)
     wheel = params.wheel.start_speed_rad_s
@@ -171,13 +218,19 @@ def main() -> None:
     default = TrajectoryPlanner(params, PlannerSettings())
     results = {
         "platform": params.name,
-        "min_time": _min_time(params, monte_carlo + [_state(m, wheel) for m in SHORT_MOVES], goal),
+        "monte_carlo_starts": args.problems,
+        "min_time": _min_time(
+            params,
+            monte_carlo + [_state(move, wheel) for move in SHORT_MOVES],
+            goal,
+            len(SHORT_MOVES),
+        ),
         "floor_margin": _floor_margin(default, goal, wheel),
         "midpoints": _midpoints(params, goal, wheel),
         "huge_alpha": _huge_alpha(params, goal, wheel),
         "verification": _verification(default, monte_carlo, goal),
     }
-    print(json.dumps(results))
+    publish("planner_promises", results, args.doc)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@
 differs (a figure edited by hand, or a results file newer than the docs). A figure sits
 between two markers, invisible in rendered Markdown:
 
-- ``<!--=NAME:KEY|FORMAT-->0.24<!--/-->``: the value at KEY of ``docs/results/NAME.json``:
+- ``<!--=NAME:KEY FORMAT-->0.24<!--/-->``: the value at KEY of ``docs/results/NAME.json``:
   a dotted path into its results (a number indexes a list), or ``@FIELD`` a field of the
   record (``@command``, ``@version``, ``@commit``, ``@date``, ``@cpu_count``, ``@cpu``;
   ``@source`` is the sentence of all of them); FORMAT a Python format spec (``.2f``,
@@ -35,7 +35,7 @@ from baselines.evaluation.results import cell
 from ff_gym.files import write_text_whole
 
 ROOT = Path(__file__).resolve().parents[1]
-VALUE = re.compile(r"<!--=(?P<name>[\w-]+):(?P<key>@?[\w.-]+)(?:\|(?P<spec>[^>]*?))?-->.*?<!--/-->")
+VALUE = re.compile(r"<!--=(?P<name>[\w-]+):(?P<key>@?[\w.-]+)(?: (?P<spec>[^ >]+))?-->.*?<!--/-->")
 BLOCK = re.compile(
     r"^<!--block (?P<name>[\w-]+):(?P<function>\w+)-->\n.*?^<!--/block-->$", re.S | re.M
 )

@@ -110,7 +110,7 @@ class PlatformModel:
         """States (k + 1, 7) from `x` through `inputs` (k, 1 + n), each held for `dt` s,
         by classical RK4 in `substeps` steps per input: eq. 3 integrated independently of
         the plant's own step (the yardstick of tests/ff_gym/test_physics.py and
-        benchmarks/integration_accuracy.py)."""
+        ``python -m benchmarks.integration_accuracy``)."""
         x = np.asarray(x, dtype=float)
         h = dt / substeps
         states = [x]

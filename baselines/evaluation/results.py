@@ -1,13 +1,11 @@
-"""Results files: summaries as strict JSON (`ff_gym.files.write_json`), CSV tables, markdown
-tables and the docs' result sections, each written whole, and the one statistic of finite
-values."""
+"""Results files: summaries as strict JSON (`ff_gym.files.write_json`), CSV tables and
+markdown tables, each written whole, and the one statistic of finite values."""
 
 from __future__ import annotations
 
 import csv
 import io
 import math
-import re
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -74,16 +72,3 @@ def markdown_table(
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(format_cell(value) for value in row) + " |" for row in rows]
     return lines
-
-
-BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
-
-
-def replace_results(path: Path, results: str) -> None:
-    """Write `results` between the ``results`` markers of the Markdown file at `path`,
-    keeping the hand-written text around them (a new file gets just the markers)."""
-    text = path.read_text() if path.exists() else f"{BEGIN}\n{END}\n"
-    pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.S)
-    if not pattern.search(text):
-        raise ValueError(f"{path} has no {BEGIN} ... {END} section to replace")
-    write_text_whole(path, pattern.sub(lambda _: f"{BEGIN}\n{results}\n{END}", text))

@@ -24,8 +24,7 @@ and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-
    delivered impulse, N s). A pulse delivers its impulse in one lump; without this term
    the follower sees the ripple of its own pulses as tracking error and fires opposing
    valves against it. This is an addition to the paper (``quantization_feedback=False``
-   gives the paper's plain loop); on the flat floor it cuts the median propellant ratio
-   from 1.49 to 1.14 at the same gains (docs/results.md). With the disturbance
+   gives the paper's plain loop; docs/results.md measures what it changes). With the disturbance
    feed-forward (the follower's registered default unless ``disturbance_feedforward``
    says; off for TVLQR, the paper's stack has none) the estimator is
    `ff_gym.disturbance_estimation.DisturbanceEstimator` and the follower gets its

@@ -26,7 +26,7 @@ def _copy_docs(root: Path) -> None:
 
 
 def _tree(root: Path, page_text: str, results: dict) -> Path:
-    """A repository of one README and one results file ``docs/results/demo.json``."""
+    """A repository of one README and one results file, ``demo.json``."""
     (root / "docs" / "results").mkdir(parents=True)
     (root / "README.md").write_text(page_text)
     record = publish.record("demo", results, argv=["--doc"])
@@ -65,8 +65,8 @@ def test_a_figure_edited_by_hand_fails_the_check_and_names_its_page(tmp_path, ca
 
 def test_values_render_by_their_format_and_missing_ones_as_a_dash(tmp_path):
     page = (
-        "rate <!--=demo:rate|.0%-->?<!--/-->, steps <!--=demo:steps|,.0f-->?<!--/-->, "
-        "first <!--=demo:runs.0.s-->?<!--/--> s, none <!--=demo:gap|.2f-->?<!--/-->, "
+        "rate <!--=demo:rate .0%-->?<!--/-->, steps <!--=demo:steps ,.0f-->?<!--/-->, "
+        "first <!--=demo:runs.0.s-->?<!--/--> s, none <!--=demo:gap .2f-->?<!--/-->, "
         "cores <!--=demo:@cpu_count-->?<!--/-->\n"
     )
     root = _tree(
