@@ -61,12 +61,12 @@ class TVLQRWeights:
     uneven floor: the propellant ratio on the flat floor traded against the tracking error
     on the uneven one. An error of 1/sqrt(Q_ii) costs as much as 1 N on a valve (weight 1):
 
-    - position 3e3 (1.8 cm): stiff enough that the uneven floor's slope force (up to
-      2.2 N) leaves about a centimetre of mean tracking error; 1e4 halves that error but
-      spends 30% more valve time on a flat floor fighting the pulses' ripple, and 3e2
-      saves little propellant for three times the error;
-    - yaw 8e3 (11 mrad, 3.9 mm at the 0.35 m arm): yaw errors stay a few mrad; the wheel,
-      continuous at 100 Hz, carries most of this loop;
+    - position 3e3 (1.8 cm): stiffer weights track the uneven floor's slope force more
+      closely and spend more valve time on a flat floor fighting the pulses' ripple;
+      softer ones save little propellant for a larger error (docs/results.md measures the
+      default; docs/benchmarks.md says which seeds the search may have used);
+    - yaw 8e3 (11 mrad, 3.9 mm at the 0.35 m arm): the wheel, continuous at 100 Hz,
+      carries most of this loop;
     - velocities 2e2 (7 cm/s) and yaw rate 3 (0.6 rad/s): light damping terms; heavier
       ones make the loop chase the velocity ripple of single pulses (4.5 mm/s each);
     - wheel speed 5e-3 (14 rad/s): must be positive, or the wheel speed is an undamped
