@@ -106,4 +106,6 @@ def publish(name: str, results: dict[str, Any], doc: bool) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = write_json(RESULTS / f"{name}.json", record(name, results))
     print(f"wrote {path.relative_to(ROOT)}", file=sys.stderr)
-    subprocess.run([sys.executable, "-m", "benchmarks.regenerate"], cwd=ROOT, check=True)
+    rendered = subprocess.run([sys.executable, "-m", "benchmarks.regenerate"], cwd=ROOT)
+    if rendered.returncode:
+        sys.exit(f"{path.name} is written, but the docs did not render (the line above)")
