@@ -7,7 +7,7 @@ decisions done, wall time (min), decisions/s and its settings (`SETTINGS`: algor
 backend, level, rollout, reward, ...); and the totals of the lineage. With ``--doc`` the
 record feeds docs/benchmarks.md and README.md.
 
-Run: ``python -m benchmarks.agent_training [--doc]`` (a second).
+Run: ``python -m benchmarks.agent_training [--doc]``.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Episodes/s of one fixed campaign through Ray and through the multiprocessing path.
 
 The campaign: the reference stack and the shipped PPO agent, level 0, the env's floor,
-Monte Carlo seed 0, ``--episodes`` episodes each. In one run, on this machine:
+Monte Carlo seed 0, ``--episodes`` episodes each. In one run, on the machine it runs on:
 
 - ``multiprocessing``: each cell as ``ff-gym evaluate`` runs its episodes (a fork pool
   of that many processes, each with its env and policy; evaluate runs one worker in its
@@ -92,7 +92,7 @@ def _spin(iterations: int) -> float:
 
 
 def machine_scaling(iterations: int = 20_000_000) -> float:
-    """The speed-up of the same work from 1 to 2 processes on this machine now."""
+    """The speed-up of the same work from 1 to 2 processes on the machine, at the call."""
     with multiprocessing.get_context("fork").Pool(2) as pool:
         alone = pool.apply(_spin, (iterations,))
         started = time.perf_counter()

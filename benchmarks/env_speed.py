@@ -2,7 +2,7 @@
 
 Both envs come from `gym.make` (with their default wrappers), take random actions drawn
 up front from their action spaces' bounds with one seeded generator (so the action
-sampler's own cost, ~15 us per call for a Box, is not what is measured), and reset when an
+sampler's own cost is not what is measured), and reset when an
 episode ends (resets included in the time). Each run's rates go to stderr as it ends.
 Prints one JSON object: the best rates, ``ratio`` (FloatingPlatform-v0's best over
 Pendulum-v1's, the machine's speed divided out) and ``reference_loop_s``

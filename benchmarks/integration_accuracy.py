@@ -4,8 +4,8 @@ Both step the same `PlatformPhysics` inputs (random valve slots at a given duty,
 wheel torque, flat floor, every imperfection off) for 60 s: the plant as it ships (the
 exact step of `ff_gym.rigid_body` in pymunk's position callback) and the same body moved by
 pymunk's own integrator (the world-frame force and torque handed to pymunk each step). Each is
-held against eq. 3 integrated by RK4 with 2 substeps per physics step (its own error is
-below 1e-10 m here, see tests/ff_gym/test_physics.py). The errors are the worst over the
+held against eq. 3 integrated by RK4 with 2 substeps per physics step
+(tests/ff_gym/test_physics.py bounds its own error). The errors are the worst over the
 seeds, per valve duty (also in mm and mrad) and over both duties (``_max``). Step times
 are the best of R interleaved runs; they depend on the machine, so ``step_time_ratio``
 (the shipped step's over pymunk's own, same run) and ``reference_loop_s``

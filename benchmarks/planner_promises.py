@@ -25,7 +25,7 @@ rendered into docs/planner.md:
   median of each plan's check time over its plan time).
 
 Wall times depend on the machine; the docs give them as ratios measured in the same run.
-Run (about two minutes with the default 16 problems)::
+Run::
 
     python -m benchmarks.planner_promises --doc [--problems N] [--platform FILE]
 """

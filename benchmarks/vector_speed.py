@@ -1,6 +1,6 @@
 """Speed of the batched simulator against the pymunk env, and of PPO on both backends.
 
-In one run, on this machine:
+In one run, on the machine it runs on:
 
 - physics steps/s of `FloatingPlatform-v0` through ``gym.make`` (pymunk) and of
   `ff_gym.vector.FloatingPlatformVectorEnv` at N = 1, 64, 256, 1024, 2048;
