@@ -29,10 +29,10 @@ from baselines import figures
 from baselines.control.planner import plan_trajectory
 from baselines.evaluation.episode import EpisodeLog, run_episode
 from baselines.evaluation.montecarlo import (
-    EPISODE_TABLE,
     PAPER_SCENARIO,
     Scenario,
     episode_rows,
+    episode_table,
     evaluate,
     known_floor,
     make_env,
@@ -74,6 +74,7 @@ COMPARED = (  # each policy's entries in a comparison's summary, from its Monte 
     "valve_open_time_s_median",
     "wheel_saturated_s_max",
     "wall_s",
+    "success_hold",  # with a hold window only
 )
 
 
@@ -90,9 +91,9 @@ def run_compare(
     `evaluate` (`episodes` from `seed`, `scenario` with that policy: its floor, level and
     platform; all of its files) in ``out/NAME`` (NAME from its `policy_label`); then
     ``compare.png``/``.pdf`` (`figures.plot_compare`, the tracks of the first scenario) and
-    ``compare_episodes.csv`` (every policy's EPISODE_TABLE rows, as in its
-    ``episodes.csv``). `progress(label)` wraps that policy's episodes. Every policy is
-    loaded before any runs, so a bad one fails first.
+    ``compare_episodes.csv`` (every policy's rows, as in its ``episodes.csv``; with a hold
+    window, ``scenario.success_hold_s``, its columns too). `progress(label)` wraps that
+    policy's episodes. Every policy is loaded before any runs, so a bad one fails first.
     """
     floor, level = scenario.floor, scenario.level
     env = make_env(floor=floor, platform=scenario.platform)
@@ -118,9 +119,10 @@ def run_compare(
         "level": level,
         "seed": seed,
         "episodes": episodes,
+        **({"success_hold_s": scenario.success_hold_s} if scenario.success_hold_s else {}),
         "policies": {
             label: {"policy": spec, "out": str(out / folder)}
-            | {key: run.summary[key] for key in COMPARED}
+            | {key: run.summary[key] for key in COMPARED if key in run.summary}
             for (label, run), spec, folder in zip(runs.items(), policies, folders)
         },
     }
@@ -137,7 +139,11 @@ def run_compare(
                 env.unwrapped.params.floor.size_m,
                 known_floor(env, floor, level),
             ),
-            write_table(out / "compare_episodes.csv", EPISODE_TABLE, rows),
+            write_table(
+                out / "compare_episodes.csv",
+                episode_table([r for label in runs for r in records[label]]),
+                rows,
+            ),
         ]
 
     with_files(out, summary, write)

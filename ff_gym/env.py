@@ -43,12 +43,14 @@ No velocity is measured: use `ff_gym.wrappers.EstimatedState` for a filtered ful
         - propellant * (valve-seconds opened this step)
         - wheel_effort * (tau / tau_max)^2 * dt
         - overspeed * max(0, |e_v| - speed_limit) * dt   metres travelled faster than the limit
-        + success_bonus           once, when a goal task enters the success set
+        + success_bonus           once, when a goal task first enters the success set
         + hold_reward * dt        each step inside the success set (stabilize, tracking)
         - failure_penalty         when the platform leaves the floor
 
 with ``Phi = -(d + yaw_weight |e_yaw| + speed_weight |e_v| + yaw_rate_weight |e_w|)``
-against the reference (true state, not the measurement). Behind a speed shield
+against the reference (true state, not the measurement). During a goal task's hold window
+(``success_hold_s``, below) every step pays the same terms but the success bonus, which
+was paid once, at the first entry; no hold reward. Behind a speed shield
 (`ff_gym.wrappers.SpeedShield`, and the batched learning env's) each decision also pays
 ``shielded_per_valve_s`` per valve-second the shield closed: commanded valve time that
 never opened, priced so that an agent learns not to lean on the shield.
@@ -57,7 +59,12 @@ never opened, priced so that an agent learns not to lean on the shield.
 
 - terminated: the platform leaves the floor (its rim crosses the floor's edge: failure),
   or a goal task enters the paper's success set (distance < 0.05 m, speed < 0.05 m/s,
-  yaw error < 0.05 rad, yaw rate < 0.05 rad/s);
+  yaw error < 0.05 rad, yaw rate < 0.05 rad/s); with a hold window ``success_hold_s``
+  = S > 0 (the constructor's, for every episode, or the reset option's, for one), a goal
+  episode instead runs on for S seconds (rounded up to whole steps) after it first
+  entered the set, in or out of it, and is terminated then (``info["is_success"]`` at that
+  step: inside the set at the end of the hold); the floor's edge, a safety stop and the
+  time limit still end it earlier. Default 0: terminated on entering, as the paper;
 - terminated too: the plant stops the episode for safety (``info["safety_stop"]`` says
   why; on the real platform: stale measurements, the geofence, the speed limit, the
   propellant budget; never in simulation);
@@ -74,7 +81,9 @@ delay as the platform file gives them, no spread, decay or extra delay: what an 
 should use, `ff_gym.physics.CommandedInput`); ``wheel_torque_nm`` (motor torque
 applied); the errors ``position_error_m``, ``speed_error_m_s``, ``yaw_error_rad``,
 ``yaw_rate_error_rad_s``; ``is_success``; ``off_floor``; ``measurement_fresh``;
-``slot_phase``; ``safety_stop`` (None, or why the plant stopped the episode). Where the
+``slot_phase``; ``safety_stop`` (None, or why the plant stopped the episode);
+``success_time_s`` (when this episode first entered the success set, s; None until it
+has, on every task); ``success_hold_s`` (this episode's hold window, s). Where the
 plant has no true state (the real platform), ``state`` and the errors come from
 `ff_gym.estimation.StateEstimator` driven by the commanded input.
 
@@ -87,6 +96,8 @@ numbers at rest, or 7 state numbers) and ``reference`` (tracking: ``{"times_s": 
 measured map ``{"path": ..., "spacing_m": ...}`` with optional ``origin_m`` and
 ``allow_steep``, checked against the platform's floor (see docs/floor_maps.md), or
 ``{"tilt": (sx, sy)}`` or ``{"seed": S}``, the random map drawn from seed S),
+``success_hold_s`` (this episode's hold window, s >= 0; > 0 only on a task that ends on
+success: the goal task),
 ``disturbances`` (a list), ``platform`` (a `PlatformParams` for
 this episode that differs from the env's only in body, thrust values and sensor noise:
 domain randomization; without it an episode uses the env's own) and ``valve_thrust_n``
@@ -124,7 +135,7 @@ from ff_gym.tasks import (
     task_errors,
 )
 
-ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference")
+ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference", "success_hold_s")
 MEASUREMENT_SIZE = 4  # observation: measured x, y, yaw, wheel speed; then the reference
 # Bounds of a reference's velocities (observation space): far beyond what 20 N moves on the floor.
 MAX_REFERENCE_SPEED_M_S = 2.0
@@ -163,6 +174,26 @@ def check_on_floor(state: Sequence[float], fence: tuple[float, float], name: str
             f"{name} ({state[0]:.3f}, {state[1]:.3f}) is off the floor: the centre must lie "
             f"within |x| <= {fence[0]:.3f} m, |y| <= {fence[1]:.3f} m"
         )
+
+
+def checked_success_hold_s(value: Any, task: Task) -> float:
+    """A hold window (s) for `task`, checked: a finite number >= 0, and > 0 only on a task
+    that ends on success (ValueError naming the problem)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+        raise ValueError(f"success_hold_s must be a number of seconds >= 0, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"success_hold_s must be finite, got {value!r}")
+    if value > 0 and not task.terminate_on_success:
+        raise ValueError(
+            f"success_hold_s needs a task that ends on success (goal); the {task.name!r} task "
+            "never ends on success"
+        )
+    return float(value)
+
+
+def hold_steps(success_hold_s: float, dt: float) -> int:
+    """Whole steps of a hold window: `success_hold_s` rounded up (1e-9 steps of slack)."""
+    return math.ceil(success_hold_s / dt - 1e-9)
 
 
 def progress_potential(weights: RewardWeights, errors: TaskErrors) -> Any:
@@ -210,6 +241,7 @@ class FloatingPlatformEnv(gym.Env):
     ``sensor_dropout``, ``disturbances``), which another plant does not take.
     ``valve_delay_s`` is extra delay (s) beyond the platform file's
     ``thrusters.valve_delay_s``; `ff_gym.physics.PhysicsOptions` has the others.
+    ``success_hold_s`` is every episode's hold window (see the module docstring).
     """
 
     # One frame a step: 100 on REACSA; each env sets its own platform's physics rate.
@@ -228,6 +260,7 @@ class FloatingPlatformEnv(gym.Env):
         max_episode_s: float | None = None,
         render_mode: str | None = None,
         plant: PlantFactory | None = None,
+        success_hold_s: float = 0.0,
         **simulation: Any,
     ):
         if isinstance(platform, PlatformParams):
@@ -251,6 +284,7 @@ class FloatingPlatformEnv(gym.Env):
         if not max_episode_s > 0:
             raise ValueError(f"max_episode_s must be > 0, got {max_episode_s}")
         self.max_episode_s = float(max_episode_s)
+        self.success_hold_s = checked_success_hold_s(success_hold_s, self.task)
         extra = {"wheel_levels": wheel_levels} if action_type == "multidiscrete" else {}
         self.action_form = make_action_form(
             action_type, params.thrusters.count, params.wheel.torque_limit_nm, **extra
@@ -315,6 +349,7 @@ class FloatingPlatformEnv(gym.Env):
             task = task.with_reference(options["reference"], wheel_speed)
             self._check_reference(task.reference_states(), "reference")
         start, goal = self._pose_options(options)
+        hold_s = checked_success_hold_s(options.get("success_hold_s", self.success_hold_s), task)
         plant_options = {k: options[k] for k in self.plant.reset_options if k in options}
         episode = self.plant.episode_options(plant_options, task.disturbances())
 
@@ -328,6 +363,9 @@ class FloatingPlatformEnv(gym.Env):
         self.task, self._goal = task, goal
         self._step_index = 0
         self._end_time_s = min(task.end_time_s(), self.max_episode_s)
+        self._hold_s, self._hold_steps = hold_s, hold_steps(hold_s, self.dt)
+        self._success_time_s: float | None = None  # when the success set was first entered
+        self._success_step = -1
         self._valves_latched: tuple[bool, ...] | None = None
         self._latch(first.valves_open)
         state = self._observe_state(first, reset=True)
@@ -414,12 +452,23 @@ class FloatingPlatformEnv(gym.Env):
             self.plant.stop()
             self._latch((False,) * self.params.thrusters.count)
         success = errors.within(self.success)
+        entered = success and self._success_step < 0  # first entry this episode
+        if entered:
+            self._success_step, self._success_time_s = self._step_index, time_s
+        ends_on_success = self.task.terminate_on_success
         reward = self._reward(
-            errors, success, result.open_valve_seconds, torque_nm, failed=off_floor
+            errors,
+            entered if ends_on_success else success,  # a goal's bonus: once
+            result.open_valve_seconds,
+            torque_nm,
+            failed=off_floor,
         )
-        terminated = (
-            off_floor or safety_stop is not None or (success and self.task.terminate_on_success)
+        held = (
+            ends_on_success
+            and self._success_step >= 0
+            and self._step_index >= self._success_step + self._hold_steps
         )
+        terminated = off_floor or safety_stop is not None or held
         truncated = time_s >= self._end_time_s - 1e-9
         if terminated or truncated:
             self._episode_ready = False
@@ -509,6 +558,8 @@ class FloatingPlatformEnv(gym.Env):
             "measurement_fresh": result.fresh,
             "slot_phase": self._step_index % self._steps_per_slot,
             "safety_stop": safety_stop,
+            "success_time_s": self._success_time_s,
+            "success_hold_s": self._hold_s,
             **result.extra,
         }
 

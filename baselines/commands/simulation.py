@@ -3,7 +3,10 @@ paper's section IV-A), ``evaluate`` and ``compare`` (any policy on the Monte Car
 scenarios). Each writes ``summary.json`` (and figures, PNG and PDF, and their time series,
 CSV) to ``--out`` and prints the summary's headline numbers. ``evaluate`` and ``compare``
 name on stderr, before any episode, the randomization level they run at (``evaluate``'s
-default differs between policies: an agent's training level, 0 for the reference stack)."""
+default differs between policies: an agent's training level, 0 for the reference stack).
+Their ``--hold-s S`` keeps each episode running S seconds after it first enters the success
+set and adds the hold's metrics (`baselines.evaluation.montecarlo`); the paper's metrics
+stay those of the first entry."""
 
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ from baselines.commands.options import (
 )
 from baselines.evaluation.montecarlo import Scenario, level_for, make_env
 from baselines.policies import load_policy
-from ff_gym.arguments import add_floor_arguments, floor_spec
+from ff_gym.arguments import add_floor_arguments, floor_spec, non_negative_float
 
 COMPARED_POLICIES = ("reference", "reference:mpc", "ppo-goal")  # compare's default
 
@@ -75,7 +78,9 @@ def _level_of(scenario: Scenario) -> tuple[int, str]:
 
 def _evaluate(args: argparse.Namespace) -> None:
     try:
-        scenario = scenario_of(args, policy=args.policy, level=args.level)
+        scenario = scenario_of(
+            args, policy=args.policy, level=args.level, success_hold_s=args.hold_s
+        )
         level, reason = _level_of(scenario)
         print(
             f"ff-gym evaluate: randomization level {level} ({reason}; --level to choose)",
@@ -98,7 +103,12 @@ def _compare(args: argparse.Namespace) -> None:
     def progress(label: str) -> Any:
         return episodes_progress(args.episodes, label)
 
-    scenario = Scenario(floor=floor_spec(args), level=args.level, platform=args.platform)
+    scenario = Scenario(
+        floor=floor_spec(args),
+        level=args.level,
+        platform=args.platform,
+        success_hold_s=args.hold_s,
+    )
     print(
         f"ff-gym compare: randomization level {args.level} for every policy (--level to choose)",
         file=sys.stderr,
@@ -167,6 +177,7 @@ def register(commands: Any) -> None:
         evaluate, None, "domain randomization level (default: an agent's training level; 0)"
     )
     add_workers_argument(evaluate)
+    add_hold_argument(evaluate)
     compare = add_command(
         commands,
         "compare",
@@ -189,3 +200,18 @@ def register(commands: Any) -> None:
     compare.add_argument("--episodes", type=episode_count, default=100, help="episodes per policy")
     add_level_argument(compare, 0, "domain randomization level, the same for every policy")
     add_workers_argument(compare)
+    add_hold_argument(compare)
+
+
+def add_hold_argument(command: argparse.ArgumentParser) -> None:
+    """--hold-s: the hold window after an episode first enters the success set."""
+    command.add_argument(
+        "--hold-s",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="keep each episode running S seconds after it first enters the success set and "
+        "report the errors at the hold's end and the largest during it, and the wheel's time "
+        "at saturation and outside 25-75%% of rated speed over the whole episode (the paper's "
+        "metrics stay those of the first entry); default 0: the episode ends on entering",
+    )

@@ -1,5 +1,12 @@
 """One episode of any policy (`baselines.policies.Policy`) in the env, recorded, and one
-metrics record of it (`EpisodeLog.summary`) for every policy."""
+metrics record of it (`EpisodeLog.summary`) for every policy.
+
+A goal episode with a hold window (the env's ``success_hold_s``) runs on past its first
+entry into the success set. Its record keeps every metric of the paper on the span up to
+that entry (time to success, final errors, valve time and propellant, tracking error,
+wheel saturation, simulated time: the values an episode without a hold would have), and
+adds ``success_hold``: the errors at the end of the hold and the largest during it, and
+the wheel's time at saturation and outside the planner's band, over the whole episode."""
 
 from __future__ import annotations
 
@@ -24,6 +31,29 @@ if TYPE_CHECKING:
     from baselines.policies import Policy
 
 
+WHEEL_BAND = (0.25, 0.75)  # the planner's wheel speed band, fractions of rated (signed)
+HOLD_END_REASONS = ("held", "off_floor", "time_limit", "safety_stop", "stopped", "terminated")
+
+
+@dataclass(frozen=True)
+class SuccessHold:
+    """A goal episode's hold window after its first entry into the success set.
+
+    ``window_s`` the window asked (s); ``entry_row`` the row of the log's series at the
+    first entry (None: never entered); at that row, the valve totals
+    (``entry_valve_open_time_s``, ``entry_valve_impulse_n_s``, per valve) and the env's
+    position (m) and absolute yaw (rad) errors (``entry_errors``); ``max_errors`` the
+    largest of those errors from the entry to the end (NaN without an entry).
+    """
+
+    window_s: float
+    entry_row: int | None
+    entry_valve_open_time_s: np.ndarray | None = None
+    entry_valve_impulse_n_s: np.ndarray | None = None
+    entry_errors: tuple[float, float] = (math.nan, math.nan)
+    max_errors: tuple[float, float] = (math.nan, math.nan)
+
+
 @dataclass
 class EpisodeLog:
     """Time series of one episode at the env rate (arrays of length T = steps + 1).
@@ -41,7 +71,9 @@ class EpisodeLog:
     yaw (rad) errors from its reference at the end; ``wall_s`` the episode's wall time;
     ``nominal_thrust_n`` and ``rated_wheel_speed_rad_s`` of the platform; ``policy`` the
     policy's ``describe()``; ``stats`` its ``episode_stats()`` (name -> stats with
-    ``summary()``).
+    ``summary()``; they count the whole episode, a hold included); ``success_hold`` the
+    hold window's record (None: the episode had none). The series, totals and end cover
+    the whole episode, a hold included; `until_success` is the paper's span of it.
     """
 
     times_s: np.ndarray
@@ -66,6 +98,7 @@ class EpisodeLog:
     final_errors: tuple[float, float]
     policy: dict[str, Any] = dataclasses.field(default_factory=dict)
     stats: dict[str, Any] = dataclasses.field(default_factory=dict)
+    success_hold: SuccessHold | None = None
 
     def write_csv(self, path: Path) -> Path:
         """The time series as CSV (one row per env step, a header naming each column with
@@ -100,11 +133,44 @@ class EpisodeLog:
         return path
 
     def thinned(self, every: int) -> EpisodeLog:
-        """A copy keeping every `every`-th sample (and the last): for figures of many runs."""
-        keep = np.unique(np.append(np.arange(0, len(self.times_s), every), len(self.times_s) - 1))
+        """A copy keeping every `every`-th sample (and the last, and a hold's entry): for
+        figures of many runs."""
+        last = len(self.times_s) - 1
+        hold = self.success_hold
+        entry = [] if hold is None or hold.entry_row is None else [hold.entry_row]
+        keep = np.unique(np.append(np.arange(0, len(self.times_s), every), [*entry, last]))
         series = ("times_s", "states", "measurements", "estimates", "references", "valves")
         thinned = {name: getattr(self, name)[keep] for name in series}
+        if entry:
+            row = int(np.searchsorted(keep, entry[0]))
+            thinned["success_hold"] = dataclasses.replace(hold, entry_row=row)
         return dataclasses.replace(self, wheel_torque_nm=self.wheel_torque_nm[keep], **thinned)
+
+    def until_success(self) -> EpisodeLog:
+        """The paper's span of this episode: up to its first entry into the success set, as
+        the episode would have been without a hold window (itself when it ended there)."""
+        hold = self.success_hold
+        if hold is None or hold.entry_row is None or hold.entry_row == len(self.times_s) - 1:
+            return self
+        end = hold.entry_row + 1
+        series = ("times_s", "states", "measurements", "estimates", "references", "valves")
+        span = {name: getattr(self, name)[:end].copy() for name in series}
+        span["wheel_torque_nm"] = self.wheel_torque_nm[:end].copy()
+        if end > 1:  # the last row repeats the one before, as at an episode's end
+            for name in ("estimates", "valves", "wheel_torque_nm"):
+                span[name][-1] = span[name][-2]
+        return dataclasses.replace(
+            self,
+            **span,
+            valve_open_time_s=hold.entry_valve_open_time_s,
+            valve_impulse_n_s=hold.entry_valve_impulse_n_s,
+            terminated=True,
+            truncated=False,
+            off_floor=False,
+            end_reason="success",
+            final_errors=hold.entry_errors,
+            success_hold=None,
+        )
 
     def tracking_errors(self) -> tuple[float, float]:
         """Mean position (m) and yaw (rad) error of the true state against the plan, over
@@ -153,7 +219,47 @@ class EpisodeLog:
     def summary(self) -> dict[str, Any]:
         """JSON-ready metrics of this episode, the same keys for every policy: outcome and
         ``end_reason``, ``errors``, ``propellant`` (the plan's entries NaN/None without a
-        plan), wheel saturation, and each of the policy's ``stats`` under its name."""
+        plan), wheel saturation, and each of the policy's ``stats`` under its name; all of
+        the paper's span (`until_success`). With a hold window, ``success_hold`` too
+        (`success_hold_summary`)."""
+        span = self.until_success()
+        summary = span._span_summary()
+        if self.success_hold is not None:
+            summary["success_hold"] = self.success_hold_summary()
+        return summary
+
+    def success_hold_summary(self) -> dict[str, Any]:
+        """The hold window's metrics: ``window_s`` (asked), ``held_s`` (from the first entry
+        to the end; NaN without an entry), ``end_reason`` (`HOLD_END_REASONS`: "held" when
+        it ran the whole window; None without an entry), the env's position (m) and
+        absolute yaw (rad) errors at the end (``final_*``) and the largest from the entry
+        on (``max_*``), NaN without an entry; and over the whole episode (the hold
+        included, entered or not): ``wheel_saturated_s`` and ``wheel_outside_band_s``."""
+        hold = self.success_hold
+        if hold is None:
+            raise ValueError("this episode had no hold window")
+        entered = hold.entry_row is not None
+        held_s = float(self.times_s[-1] - self.times_s[hold.entry_row]) if entered else math.nan
+        final = self.final_errors if entered else (math.nan, math.nan)
+        if not entered:
+            reason = None
+        elif self.end_reason == "success":
+            reason = "held"
+        else:
+            reason = self.end_reason
+        return {
+            "window_s": hold.window_s,
+            "held_s": held_s,
+            "end_reason": reason,
+            "final_position_error_m": final[0],
+            "final_yaw_error_rad": final[1],
+            "max_position_error_m": hold.max_errors[0],
+            "max_yaw_error_rad": hold.max_errors[1],
+            "wheel_saturated_s": self.wheel_saturated_s(),
+            "wheel_outside_band_s": self.wheel_outside_band_s(),
+        }
+
+    def _span_summary(self) -> dict[str, Any]:
         position_error, yaw_error = self.tracking_errors()
         final_position_error, final_yaw_error = self.final_goal_errors()
         planned = self.planned_valve_on_time_s()
@@ -188,8 +294,18 @@ class EpisodeLog:
     def wheel_saturated_s(self) -> float:
         """Time (s) the wheel spent at or beyond its rated speed, or stopped."""
         speed, rated_speed_rad_s = np.abs(self.states[:, 6]), self.rated_wheel_speed_rad_s
-        dt = float(self.times_s[1] - self.times_s[0]) if len(self.times_s) > 1 else 0.0
-        return float(np.sum((speed >= rated_speed_rad_s - 1e-6) | (speed <= 1e-6)) * dt)
+        return float(np.sum((speed >= rated_speed_rad_s - 1e-6) | (speed <= 1e-6)) * self._dt())
+
+    def wheel_outside_band_s(self) -> float:
+        """Time (s) the wheel's (signed) speed spent outside the planner's band, `WHEEL_BAND`
+        of its rated speed (25-75%: a quarter of the range left each way)."""
+        speed, rated = self.states[:, 6], self.rated_wheel_speed_rad_s
+        low, high = WHEEL_BAND[0] * rated, WHEEL_BAND[1] * rated
+        return float(np.sum((speed < low) | (speed > high)) * self._dt())
+
+    def _dt(self) -> float:
+        """The series' sample interval (s): the env's step (0 with one sample)."""
+        return float(self.times_s[1] - self.times_s[0]) if len(self.times_s) > 1 else 0.0
 
 
 def pooled_stats(logs: list[EpisodeLog]) -> dict[str, Any]:
@@ -223,8 +339,10 @@ def run_episode(
     ``env.step``; ``should_stop()`` is polled before every step, and True ends the
     episode cleanly (``end_reason`` "stopped"). Otherwise the episode ends by "success",
     "off_floor", "safety_stop" (``info["safety_stop"]`` set), "time_limit" (truncated) or
-    "terminated" (another termination). The policy's ``trajectory``, ``plan_time_s`` and
-    ``estimator`` are recorded when it has them.
+    "terminated" (another termination); a goal episode with a hold window
+    (``info["success_hold_s"]`` > 0) that ends at the window's end ends by "success". The
+    policy's ``trajectory``, ``plan_time_s`` and ``estimator`` are recorded when it has
+    them; with a hold window, its `SuccessHold`.
     """
     started = time.perf_counter()
     observation, info = env.reset(seed=seed, options=options)
@@ -248,6 +366,8 @@ def run_episode(
     bar = progress(limit or 0) if progress is not None else None
     record(observation, info)
     hold("first-step")
+    window_s = float(info.get("success_hold_s", 0.0))
+    entry: dict[str, Any] = {}  # with a hold window: the first entry, then the errors' maxima
     terminated = truncated = stopped = False
     while not (terminated or truncated):
         if should_stop is not None and should_stop():
@@ -258,6 +378,8 @@ def run_episode(
         rows["e"].append(estimator.state if estimator is not None else no_estimate)
         observation, _, terminated, truncated, info = env.step(action)
         record(observation, info)
+        if window_s > 0 and (entry or info["success_time_s"] is not None):
+            _track_entry(entry, info, len(rows["t"]) - 1)
         if on_step is not None:
             on_step(info)
         if bar is not None:
@@ -275,7 +397,27 @@ def run_episode(
         if plan is not None
         else np.full((len(times), STATE_DIM), np.nan)
     )
-    success = bool(terminated and info.get("is_success"))
+    ended_in_set = bool(terminated and info.get("is_success"))
+    # The paper's success: a goal task's first entry into the set (a hold's end may be out).
+    entered = bool(base.task.terminate_on_success) and info.get("success_time_s") is not None
+    success = ended_in_set or entered
+    held = entered and terminated and not info.get("off_floor")  # ended by the hold's end
+    if entered:
+        time_to_success_s = float(info["success_time_s"])
+    else:
+        time_to_success_s = info["time_s"] if success else math.nan
+    success_hold = None
+    if window_s > 0:
+        success_hold = SuccessHold(window_s, entry.get("row"))
+        if entry:
+            success_hold = SuccessHold(
+                window_s,
+                entry["row"],
+                entry["valve_open_time_s"],
+                entry["valve_impulse_n_s"],
+                entry["errors"],
+                entry["max_errors"],
+            )
     return EpisodeLog(
         times_s=times,
         states=np.array(rows["x"], dtype=float),
@@ -288,18 +430,35 @@ def run_episode(
         valve_impulse_n_s=np.array(info["valve_impulse_n_s"], dtype=float),
         trajectory=plan,
         plan_time_s=float(getattr(policy, "plan_time_s", 0.0)),
-        time_to_success_s=info["time_s"] if success else math.nan,
+        time_to_success_s=time_to_success_s,
         terminated=bool(terminated),
         truncated=bool(truncated),
         off_floor=bool(info.get("off_floor", False)),
         wall_s=time.perf_counter() - started,
         nominal_thrust_n=base.params.thrusters.nominal_thrust_n,
         rated_wheel_speed_rad_s=base.params.wheel.rated_speed_rad_s,
-        end_reason=_end_reason(info, success, terminated, truncated, stopped),
+        end_reason=_end_reason(info, ended_in_set or held, terminated, truncated, stopped),
         final_errors=(float(info["position_error_m"]), abs(float(info["yaw_error_rad"]))),
         policy=policy.describe(),
         stats=policy.episode_stats(),
+        success_hold=success_hold,
     )
+
+
+def _track_entry(entry: dict[str, Any], info: dict[str, Any], row: int) -> None:
+    """Keeps in `entry` the first entry into the success set (row, valve totals, errors)
+    and the largest errors since."""
+    errors = (float(info["position_error_m"]), abs(float(info["yaw_error_rad"])))
+    if not entry:
+        entry.update(
+            row=row,
+            valve_open_time_s=np.array(info["valve_open_time_s"], dtype=float),
+            valve_impulse_n_s=np.array(info["valve_impulse_n_s"], dtype=float),
+            errors=errors,
+            max_errors=errors,
+        )
+        return
+    entry["max_errors"] = tuple(max(a, b) for a, b in zip(entry["max_errors"], errors))
 
 
 def _end_reason(

@@ -1,7 +1,8 @@
 """The Monte Carlo engine: a policy on seeded scenarios, episodes in forked workers.
 
 A `Scenario` is what every episode of an evaluation shares (policy, floor, randomization
-level, reference stack, thrust spread, per-valve thrusts, platform); `evaluate` runs it on
+level, reference stack, thrust spread, per-valve thrusts, platform, hold window); `evaluate`
+runs it on
 ``montecarlo_seeds(episodes, seed)``, so that every policy meets the same starts, and writes
 its summary, episode table, time series and figure. `scenario_episode` is the episode
 function of its workers, for other runners (the campaigns) to call.
@@ -10,6 +11,14 @@ function of its workers, for other runners (the campaigns) to call.
 seeded uneven map), "flat" or a measured map's spec ``{"path": ..., "spacing_m": ...[,
 "allow_steep": True]}`` (see `ff_gym.simulated_plant.resolve_floor`), the env's ``floor``
 option.
+
+A hold window (``Scenario.success_hold_s`` = S > 0, the env's reset option) keeps each goal
+episode running S seconds after it first enters the success set: every metric of the
+paper keeps its definition and value (they are of the span up to that entry,
+`baselines.evaluation.episode.EpisodeLog.until_success`), and each record gains
+``success_hold``, ``episodes.csv`` the `HOLD_COLUMNS`, the summary ``success_hold_s`` and
+``success_hold`` (`hold_summary`). With S = 0 (the default) none of these keys exists and
+every file is as without the option.
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ from baselines.evaluation.hold import hold
 from baselines.evaluation.results import statistic, with_files, write_summary, write_table
 from baselines.policies import load_policy
 from baselines.policies.reference import PAPER_STACK, StackConfig
+from ff_gym.env import checked_success_hold_s
 from ff_gym.floor import Heightmap
 from ff_gym.geometry import world_to_body
 from ff_gym.simulated_plant import FLOORS
@@ -53,7 +63,8 @@ class Scenario:
     else 0), the reference stack (for ``reference``), the platform's per-valve thrust
     spread, given per-valve thrusts (`valve_thrust_n`, N, the env's reset option, every
     episode) and the platform file. At a level >= 1 only the "random" floor draws a new map
-    per episode; "flat" or a map holds."""
+    per episode; "flat" or a map holds. `success_hold_s`: the hold window after a goal
+    episode first enters the success set (s; 0: none, the paper's episode)."""
 
     policy: str = "reference"
     floor: Floor = "random"
@@ -62,10 +73,17 @@ class Scenario:
     thrust_spread: bool = False
     valve_thrust_n: Sequence[float] | None = None
     platform: Platform = None
+    success_hold_s: float = 0.0
 
     def reset_options(self) -> dict[str, Any]:
-        """The env's reset options every episode gets."""
-        return {} if self.valve_thrust_n is None else {"valve_thrust_n": list(self.valve_thrust_n)}
+        """The env's reset options every episode gets (also in the summary): none at their
+        defaults."""
+        options: dict[str, Any] = {}
+        if self.valve_thrust_n is not None:
+            options["valve_thrust_n"] = list(self.valve_thrust_n)
+        if self.success_hold_s:
+            options["success_hold_s"] = self.success_hold_s
+        return options
 
 
 PAPER_SCENARIO = Scenario()  # the paper's Monte Carlo: the reference stack, uneven floor, nominal
@@ -124,14 +142,34 @@ EPISODE_COLUMNS: dict[str, tuple[str | int, ...]] = {  # CSV column: its place i
     "planning_error": ("planning_error",),
 }
 EPISODE_TABLE = ("policy", "episode", *EPISODE_COLUMNS)  # the columns of an episodes CSV
+HOLD_COLUMNS: dict[str, tuple[str | int, ...]] = {  # with a hold window, after EPISODE_TABLE's
+    "hold_window_s": ("success_hold", "window_s"),
+    "held_s": ("success_hold", "held_s"),
+    "hold_end_reason": ("success_hold", "end_reason"),
+    "hold_final_position_error_m": ("success_hold", "final_position_error_m"),
+    "hold_final_yaw_error_rad": ("success_hold", "final_yaw_error_rad"),
+    "hold_max_position_error_m": ("success_hold", "max_position_error_m"),
+    "hold_max_yaw_error_rad": ("success_hold", "max_yaw_error_rad"),
+    "episode_wheel_saturated_s": ("success_hold", "wheel_saturated_s"),  # the hold included
+    "episode_wheel_outside_band_s": ("success_hold", "wheel_outside_band_s"),
+}
+
+
+def episode_table(records: Sequence[dict[str, Any]]) -> tuple[str, ...]:
+    """The columns of an episodes CSV of `records`: EPISODE_TABLE, then HOLD_COLUMNS when
+    an episode had a hold window."""
+    held = any("success_hold" in record for record in records)
+    return (*EPISODE_TABLE, *HOLD_COLUMNS) if held else EPISODE_TABLE
 
 
 def episode_rows(policy: str, records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row of EPISODE_TABLE per Monte Carlo episode record, in order."""
+    """One row of `episode_table(records)` per Monte Carlo episode record, in order."""
+    held = any("success_hold" in record for record in records)
+    columns = {**EPISODE_COLUMNS, **HOLD_COLUMNS} if held else EPISODE_COLUMNS
     rows = []
     for index, record in enumerate(records):
         row: dict[str, Any] = {"policy": policy, "episode": index}
-        for column, keys in EPISODE_COLUMNS.items():
+        for column, keys in columns.items():
             found = _values([record], *keys)
             row[column] = found[0] if found else None
         rows.append(row)
@@ -206,6 +244,37 @@ def outcome_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+HOLD_METRICS = (  # a record's success_hold entries that `hold_summary` gives statistics of
+    "final_position_error_m",
+    "final_yaw_error_rad",
+    "max_position_error_m",
+    "max_yaw_error_rad",
+    "wheel_saturated_s",
+    "wheel_outside_band_s",
+)
+
+
+def hold_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The hold window's metrics over the episodes that had one: how many entered the
+    success set and how many held it the whole window ("held"), and of each of
+    `HOLD_METRICS` the median, 95th percentile and maximum (the errors over the episodes
+    that entered; the wheel's times, over whole episodes, over all)."""
+    holds = _values(records, "success_hold")
+    summary: dict[str, Any] = {
+        "episodes": len(holds),
+        "entered": sum(hold["end_reason"] is not None for hold in holds),
+        "held": sum(hold["end_reason"] == "held" for hold in holds),
+    }
+    for name in HOLD_METRICS:
+        values = _values(holds, name)
+        summary[name] = {
+            "median": statistic(values, np.median),
+            "p95": statistic(values, lambda v: np.percentile(v, 95)),
+            "max": statistic(values, max),
+        }
+    return summary
+
+
 _worker: dict[str, Any] = {}
 
 
@@ -259,7 +328,7 @@ def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
             "planning_error": f"{type(error).__name__}: {error}",
         }, None
     record = {"seed": seed, **log.summary()}
-    record["slope_valve_time_s"] = slope_valve_time_s(log, env)
+    record["slope_valve_time_s"] = slope_valve_time_s(log.until_success(), env)
     return record, log.thinned(10)
 
 
@@ -313,6 +382,12 @@ def evaluate(
     """
     started = time.perf_counter()
     env = make_env(floor=scenario.floor, platform=scenario.platform)
+    if scenario.success_hold_s:  # a bad hold fails here, once, before any folder
+        try:
+            checked_success_hold_s(scenario.success_hold_s, env.unwrapped.task)
+        except ValueError:
+            env.close()
+            raise
     policy = load_policy(scenario.policy, env, scenario.stack)  # a bad spec fails here, once
     description = policy.describe()
     out.mkdir(parents=True, exist_ok=True)  # only then: a failure leaves no folder behind
@@ -365,7 +440,9 @@ def evaluate(
         return [
             *figure,
             write_table(
-                out / "episodes.csv", EPISODE_TABLE, episode_rows(label, summary["episodes_detail"])
+                out / "episodes.csv",
+                episode_table(summary["episodes_detail"]),
+                episode_rows(label, summary["episodes_detail"]),
             ),
             *(
                 log.write_csv(out / "timeseries" / f"episode_{index:0{width}d}.csv")
@@ -406,6 +483,7 @@ def _montecarlo_summary(
         **policy_setup(description, scenario.thrust_spread, logs),
         **scenario.reset_options(),
         **outcome_summary(records),
+        **({"success_hold": hold_summary(records)} if scenario.success_hold_s else {}),
         "planning_failures": len(records) - len(followed),
         "time_after_plan_end_s_max": statistic(after_plan, max),
         "tracking_error_m_mean": statistic(

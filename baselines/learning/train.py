@@ -23,11 +23,18 @@ rollout) and saves as usual; ``train_summary.json`` records the timesteps it rea
 trained. An algorithm that can (PPO) split its envs over processes on the vector backend
 (``processes``, `baselines.learning.data_parallel`): one agent, its gradients averaged over
 the processes at every minibatch, the processes paced at every rollout's end.
+
+SB3 trains whole rollouts (PPO: envs x ``n_steps`` decisions; SAC: envs x its ``train_freq``
+steps), so a run trains ``timesteps`` rounded up to a whole number of them, and says so in
+one line on stderr before it starts (`planned_timesteps`). The progress bar counts the
+training's decisions up to that total with its own rate; each evaluation has a bar of its
+own (episodes, with their rate), and the training's clock stands still while it runs.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -111,9 +118,11 @@ def _learn(
     model = _model(config, group, parent, train_env, out)
     group.average_gradients(model.policy)
     steps_before = model.num_timesteps
+    planned, rounding = planned_timesteps(config.timesteps, group.size, count, model)
     deadline = None if config.max_wall_s is None else started + config.max_wall_s
     callbacks = [_group_pace(group, deadline)]
     if leader:
+        print(rounding, file=sys.stderr, flush=True)
         eval_env = VecNormalize(
             _vector_env(config, 1, EVAL_RANK, "pymunk"),  # on the reference implementation
             norm_obs=True,
@@ -121,7 +130,7 @@ def _learn(
             training=False,
         )
         evaluation = _evaluation(config, group, train_env, eval_env, steps_before, out)
-        callbacks += [evaluation, _progress_bar(config.timesteps, evaluation, group.size)]
+        callbacks += [_progress_bar(planned, evaluation, group.size), evaluation]
     model.learn(
         total_timesteps=-(-config.timesteps // group.size),  # this process's share
         reset_num_timesteps=config.init_from is None,  # a continued run counts on
@@ -161,6 +170,31 @@ def _learn(
     }
     write_json(out / "train_summary.json", summary)
     return summary
+
+
+def planned_timesteps(timesteps: int, processes: int, envs: int, model: Any) -> tuple[int, str]:
+    """The decisions a run of `timesteps` really trains, over `processes` of `envs` envs
+    each with `model` (each process takes its share, rounded up to whole rollouts: PPO's
+    ``n_steps`` or an off-policy algorithm's ``train_freq`` steps per env), and the line
+    that says so."""
+    steps = getattr(model, "n_steps", None)  # on-policy: the rollout's steps per env
+    if steps is None:  # off-policy: the steps collected between updates (episodes: 1)
+        frequency = getattr(model, "train_freq", None)
+        unit = getattr(getattr(frequency, "unit", None), "value", "step")
+        steps = frequency.frequency if frequency is not None and unit == "step" else 1
+    share = -(-timesteps // processes)
+    rollouts = math.ceil(share / (envs * steps))
+    rollout = envs * processes * steps
+    planned = rollouts * rollout
+    whole = f"{rollouts:,} whole rollout{'s' if rollouts > 1 else ''}"
+    group = envs * processes
+    shape = f"{group:,} env{'s' if group > 1 else ''} x {steps:,} step{'s' if steps > 1 else ''}"
+    if planned == timesteps:
+        return planned, f"training {planned:,} decisions: {whole} of {shape}"
+    return planned, (
+        f"training {planned:,} decisions: {timesteps:,} rounded up to {whole} of {shape} "
+        f"({rollout:,} decisions each)"
+    )
 
 
 def _model(
@@ -263,11 +297,26 @@ def _evaluation(
     from stable_baselines3.common.callbacks import EvalCallback  # the rl extra
 
     class GroupEvaluation(EvalCallback):
+        progress: Any = None  # the progress bar's callback, which shows each evaluation
+
         def _on_step(self) -> bool:  # the group's decisions on the learning curve
             self.num_timesteps = steps_before + (self.num_timesteps - steps_before) * group.size
-            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-                eval_env.obs_rms = train_env.obs_rms.copy()
-            return super()._on_step()
+            due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            if not due:
+                return super()._on_step()
+            eval_env.obs_rms = train_env.obs_rms.copy()
+            if self.progress is not None:
+                self.progress.begin_evaluation(self.n_eval_episodes)
+            try:
+                return super()._on_step()
+            finally:
+                if self.progress is not None:
+                    self.progress.end_evaluation()
+
+        def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+            super()._log_success_callback(locals_, globals_)
+            if locals_["done"] and self.progress is not None:
+                self.progress.episode_evaluated()
 
     return GroupEvaluation(
         eval_env,
@@ -280,17 +329,47 @@ def _evaluation(
 
 
 def _progress_bar(total: int, evaluation: Any, processes: int = 1) -> Any:
-    """A tqdm bar over the group's training timesteps with decisions/s, the mean return of
-    the last episodes and the last evaluation's success rate (an SB3 callback)."""
+    """A tqdm bar over the group's `total` training decisions (never past it) with
+    decisions/s of training alone, the mean return of the last episodes and the last
+    evaluation's success rate; each evaluation of `evaluation` its own bar of episodes,
+    during which the training's clock stands still (an SB3 callback, before `evaluation`
+    in the callback list)."""
     from stable_baselines3.common.callbacks import BaseCallback  # the rl extra
 
     class ProgressBar(BaseCallback):
         def _on_training_start(self) -> None:
             self.bar = tqdm(total=total, unit="decision", desc="training", file=sys.stderr)
             self.shown = 0.0
+            self.evaluating: tqdm | None = None
+            self.paused = 0.0
+            evaluation.progress = self
+
+        def begin_evaluation(self, episodes: int) -> None:
+            """An evaluation starts: the training's clock stops, the evaluation's bar opens
+            (the last one, at the training's end, stays on its line)."""
+            self.bar.refresh()
+            self.paused = time.time()  # tqdm's clock
+            final = self.bar.n >= self.bar.total
+            self.evaluating = tqdm(
+                total=episodes, unit="episode", desc="evaluating", leave=final, file=sys.stderr
+            )
+
+        def episode_evaluated(self) -> None:
+            if self.evaluating is not None:
+                self.evaluating.update(min(1, self.evaluating.total - self.evaluating.n))
+
+        def end_evaluation(self) -> None:
+            """The evaluation's bar closes; the training's clock moves on from where it stood."""
+            if self.evaluating is not None:
+                self.evaluating.close()
+                self.evaluating = None
+            pause = time.time() - self.paused
+            self.bar.start_t += pause
+            self.bar.last_print_t += pause
+            self.bar.set_postfix_str(_progress_text(self.model, evaluation))
 
         def _on_step(self) -> bool:
-            self.bar.update(self.training_env.num_envs * processes)
+            self.bar.update(min(self.training_env.num_envs * processes, total - self.bar.n))
             now = time.perf_counter()
             if now - self.shown >= 1.0:  # the postfix at most once a second
                 self.shown = now

@@ -14,7 +14,12 @@ floor maps, noise) come from the vector env's ``np_random``, seeded by ``reset(s
 Reset options (``reset(options={...})``): ``reset_mask`` (bool (num_envs,), which to
 reset; default all), ``start_state`` and ``goal_state`` (one pose or state for all, or one
 per reset platform), ``floor`` ("flat", "random", a `Heightmap` on the platform's grid, a
-measured map spec) and ``valve_thrust_n`` ((n,) or one row per reset platform).
+measured map spec), ``valve_thrust_n`` ((n,) or one row per reset platform) and
+``success_hold_s`` (the hold window after a goal's success set is first entered, s: one
+for all or one per reset platform; kept by each platform through its autoresets until a
+reset gives another, as its floor map is; default the constructor's ``success_hold_s``,
+every platform's). ``info["success_time_s"]`` is NaN where the env's would be None (not
+entered yet).
 """
 
 from __future__ import annotations
@@ -25,11 +30,18 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ff_gym.env import FloatingPlatformEnv
+from ff_gym.env import FloatingPlatformEnv, checked_success_hold_s
 from ff_gym.tasks import as_state
 from ff_gym.vector.simulation import BatchedSimulation, SimulationStep
 
-VECTOR_RESET_OPTIONS = ("reset_mask", "start_state", "goal_state", "floor", "valve_thrust_n")
+VECTOR_RESET_OPTIONS = (
+    "reset_mask",
+    "start_state",
+    "goal_state",
+    "floor",
+    "valve_thrust_n",
+    "success_hold_s",
+)
 
 
 class BatchedVectorEnv(VectorEnv):
@@ -123,6 +135,8 @@ class FloatingPlatformVectorEnv(BatchedVectorEnv):
             "measurement_fresh": result.fresh.copy(),
             "slot_phase": simulation.step_index % simulation.steps_per_slot,
             "safety_stop": np.full(simulation.count, None, dtype=object),  # no plant stops here
+            "success_time_s": result.success_time_s.copy(),
+            "success_hold_s": simulation.success_hold_s.copy(),
         }
 
 
@@ -168,6 +182,10 @@ def episode_options(
         if not (np.all(np.isfinite(thrust)) and np.all(thrust >= 0)):
             raise ValueError(f"valve_thrust_n must be finite thrusts >= 0 N, shape ({n},)")
         episode["valve_thrust_n"] = thrust.copy()
+    if "success_hold_s" in options:
+        holds = np.broadcast_to(np.asarray(options["success_hold_s"], dtype=object), (count,))
+        task = simulation.task
+        episode["success_hold_s"] = np.array([checked_success_hold_s(h, task) for h in holds])
     return episode
 
 

@@ -3,7 +3,8 @@
 `BatchedSimulation` is what `ff_gym.env.FloatingPlatformEnv` with its `SimulatedPlant` is,
 for N platforms of one platform file at once: the same physics (`ff_gym.vector.physics`),
 sensors (`ff_gym.vector.sensors`), task starts (the task's own `sample_start`) and goals,
-reward (`ff_gym.env.step_reward`), success set, floor fence and time limit. It runs pose tasks
+reward (`ff_gym.env.step_reward`), success set, hold window after it, floor fence and time
+limit. It runs pose tasks
 (``goal``, ``stabilize``: a reference that is the goal at rest); a tracking reference runs
 on the pymunk env. It does not reset platforms by itself: the vector envs of this package
 choose when (autoreset) and with what.
@@ -16,7 +17,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ff_gym.env import FloatingPlatformEnv, floor_fence, progress_potential, step_reward
+from ff_gym.env import (
+    FloatingPlatformEnv,
+    floor_fence,
+    hold_steps,
+    progress_potential,
+    step_reward,
+)
 from ff_gym.floor import floor_grid_origin, random_floor_heights
 from ff_gym.geometry import wrap_angle
 from ff_gym.physics import PhysicsOptions
@@ -32,9 +39,10 @@ class SimulationStep(NamedTuple):
     measurement: np.ndarray  # (count, 4): measured x, y, yaw (wrapped), wheel speed
     fresh: np.ndarray  # (count,) bool: the sample was not dropped
     reward: np.ndarray  # (count,)
-    terminated: np.ndarray  # (count,) bool: left the floor, or a goal reached
+    terminated: np.ndarray  # (count,) bool: left the floor, or a goal reached (and held)
     truncated: np.ndarray  # (count,) bool: the time limit
     success: np.ndarray  # (count,) bool: inside the success set
+    success_time_s: np.ndarray  # (count,): when the episode first entered it (NaN: not yet)
     off_floor: np.ndarray  # (count,) bool
     errors: TaskErrors  # arrays (count,) each
     commanded_input: np.ndarray  # (count, 1 + n): torque commanded and each valve's thrust as
@@ -46,7 +54,8 @@ class BatchedSimulation:
     """N platforms as `template` (a `FloatingPlatformEnv` on its `SimulatedPlant`) is one.
 
     The template fixes everything: the platform, the task, the reward weights, the success
-    set, the time limit, the physics and sensor options, the disturbances and the default
+    set, the hold window after it (each platform's until a reset gives another), the time
+    limit, the physics and sensor options, the disturbances and the default
     floor map (each platform's until a reset gives another: ``"random"``, a new map per
     platform from the reset's generator, or a `Heightmap` on the same grid). Mass, yaw
     inertia, valve thrusts and sensor noise may differ per platform from one reset to the
@@ -93,6 +102,10 @@ class BatchedSimulation:
         self.reference = np.zeros((count, 7))  # the observation's reference: the goal, yaw wrapped
         self._set_goals(np.arange(count), None)
         self._potential = np.zeros(count)
+        self.success_hold_s = np.full(count, template.success_hold_s)
+        self._hold_steps = np.full(count, hold_steps(template.success_hold_s, self.dt))
+        self.success_time_s = np.full(count, np.nan)
+        self._success_step = np.full(count, -1)
         self.latched = np.zeros((count, params.thrusters.count), dtype=bool)
         self._commanded = np.zeros((count, 1 + params.thrusters.count))
         # The valves as the platform file models them (the estimator's input).
@@ -121,6 +134,7 @@ class BatchedSimulation:
         mass_scale: np.ndarray | None = None,
         inertia_scale: np.ndarray | None = None,
         noise_scale: np.ndarray | None = None,
+        success_hold_s: np.ndarray | None = None,
     ) -> np.ndarray:
         """Start a new episode on platforms `index`; returns their first measurements.
 
@@ -128,7 +142,9 @@ class BatchedSimulation:
         task's starts (unless ``starts`` (k, 7) are given), the thrust spread (when the
         physics option is on and no ``valve_thrust_n`` (k, n) is given: around the platform
         file's ``thrust_per_valve_n``), the first samples. ``floor=None`` keeps each
-        platform's map (as the pymunk plant keeps its own); scales default to 1.
+        platform's map (as the pymunk plant keeps its own); scales default to 1;
+        ``success_hold_s`` (k,) (checked by the caller) are the platforms' hold windows from
+        this episode on (None: each keeps its own).
         """
         index = np.asarray(index, dtype=np.intp)
         k = len(index)
@@ -159,6 +175,11 @@ class BatchedSimulation:
             body.yaw_inertia_kg_m2 * (ones if inertia_scale is None else inertia_scale),
         )
         self._set_goals(index, goals)
+        if success_hold_s is not None:
+            self.success_hold_s[index] = success_hold_s
+            self._hold_steps[index] = [hold_steps(s, self.dt) for s in success_hold_s]
+        self.success_time_s[index] = np.nan
+        self._success_step[index] = -1
         self.latched[index] = False
         self._modelled_valves.reset(index)
         self._commanded[index] = 0.0
@@ -200,12 +221,18 @@ class BatchedSimulation:
         errors = task_errors(state, self.goal.T, np)
         off_floor = (np.abs(x) > self.fence[0]) | (np.abs(y) > self.fence[1])
         success = errors.within(self.success)
+        entered = success & (self._success_step < 0)  # first entry this episode
+        steps = physics.steps
+        if entered.any():
+            self._success_step[entered] = steps[entered]
+            self.success_time_s[entered] = steps[entered] * self.dt
+        ends_on_success = self.task.terminate_on_success
         potential = progress_potential(self.reward_weights, errors)
         reward = step_reward(
             self.reward_weights,
             potential - self._potential,
             errors,
-            success,
+            entered if ends_on_success else success,  # a goal's bonus: once
             physics.valves.open_valve_seconds,
             torque_nm / self.params.wheel.torque_limit_nm,
             self.dt,
@@ -213,8 +240,9 @@ class BatchedSimulation:
             off_floor,
         )
         self._potential = potential
-        terminated = off_floor | (success & self.task.terminate_on_success)
-        truncated = physics.steps * self.dt >= self.end_time_s - 1e-9
+        held = (self._success_step >= 0) & (steps >= self._success_step + self._hold_steps)
+        terminated = off_floor | (held & ends_on_success)
+        truncated = steps * self.dt >= self.end_time_s - 1e-9
         return SimulationStep(
             measurement,
             self.sensors.fresh,
@@ -222,6 +250,7 @@ class BatchedSimulation:
             terminated,
             truncated,
             success,
+            self.success_time_s,
             off_floor,
             errors,
             self._commanded,

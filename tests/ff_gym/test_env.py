@@ -37,6 +37,8 @@ INFO_KEYS = {
     "measurement_fresh",
     "slot_phase",
     "safety_stop",
+    "success_time_s",
+    "success_hold_s",
 }
 
 
@@ -382,6 +384,8 @@ def snapshot(env):
         ),
         ({"disturbances": [42]}, ValueError, "no impulse"),
         ({"goal_state": [0, 0, 0, 3.0, 0, 0, 27.2]}, ValueError, "goal_state speed exceeds"),
+        ({"success_hold_s": -1.0}, ValueError, "success_hold_s must be a number of seconds >= 0"),
+        ({"success_hold_s": math.inf}, ValueError, "success_hold_s must be finite"),
     ],
 )
 def test_bad_reset_options_raise_and_change_nothing(options, error, message):
@@ -526,6 +530,8 @@ def test_stable_baselines3_trains_on_the_unwrapped_default_spaces(algorithm):
             {"task": "tracking", "reference": {"times_s": [0, 1], "states": np.full((2, 7), 9.0)}},
             "off the floor",
         ),
+        ({"success_hold_s": -0.5}, "success_hold_s must be a number of seconds >= 0"),
+        ({"task": "stabilize", "success_hold_s": 1.0}, "the 'stabilize' task never ends on"),
     ],
 )
 def test_bad_constructor_arguments_raise(kwargs, message):
@@ -556,3 +562,29 @@ def test_a_tracking_episode_ends_at_its_references_end_plus_settling_however_lon
         assert not terminated
         steps += 1
     assert info["time_s"] == pytest.approx(215.0) and steps == 21_500
+
+
+def test_a_goal_episode_holds_after_first_entering_the_success_set():
+    """Reset at the goal (inside the success set): without a hold the first step ends the
+    episode; with ``success_hold_s`` 0.25 s it runs 25 steps more, ``success_time_s`` the
+    first entry's time, the success bonus paid once; 0 is the paper's episode."""
+    dt = FloatingPlatformEnv().dt
+    ends = {}
+    for hold_s in (None, 0.0, 0.25):
+        env = FloatingPlatformEnv(floor="flat", sensor_noise=False)
+        options = {"start_state": (0.0, 0.0, 0.0)}
+        if hold_s is not None:
+            options["success_hold_s"] = hold_s
+        _, info = env.reset(seed=0, options=options)
+        assert info["success_time_s"] is None and info["success_hold_s"] == (hold_s or 0.0)
+        rewards, terminated, steps = [], False, 0
+        while not terminated:
+            _, reward, terminated, truncated, info = env.step(hold_action())
+            rewards.append(reward)
+            steps += 1
+            assert not truncated
+        assert info["success_time_s"] == pytest.approx(dt)
+        assert sum(r > 5.0 for r in rewards) == 1 and rewards[0] > 9.0
+        ends[hold_s] = (steps, rewards[0])
+    assert ends[None] == ends[0.0] and ends[None][0] == 1
+    assert ends[0.25][0] == 1 + 25

@@ -282,3 +282,73 @@ def test_compare_names_its_one_level_before_any_episode(tmp_path, capsys):
     with pytest.raises(SystemExit, match="is neither"):  # fails after the note, before work
         cli.main(["compare", "--policies", "reference", "nope", "--level", "2", "--out", str(out)])
     assert "ff-gym compare: randomization level 2 for every policy" in capsys.readouterr().err
+
+
+def _without_timing(value):
+    """A summary without its wall-clock entries (they differ from run to run) and the paths
+    of its files (in another folder)."""
+    timing = ("wall_s", "plan_time_s", "plan_time_s_median", "plan_time_s_max", "riccati_time_ms")
+    timing += ("figures", "data")
+    if isinstance(value, dict):
+        return {k: _without_timing(v) for k, v in value.items() if k not in timing}
+    if isinstance(value, list):
+        return [_without_timing(v) for v in value]
+    return value
+
+
+def test_evaluate_holds_the_success_set_for_hold_s_and_keeps_the_papers_metrics(tmp_path):
+    """``evaluate --hold-s 3`` on two episodes: each runs 3 s past its first entry into the
+    success set; the paper's metrics are those of ``--hold-s 0`` (the default, which adds no
+    key and no column), and the hold's are in the records, the CSV and the summary."""
+    argv = ["evaluate", "--episodes", "2", "--workers", "1", "--floor", "flat"]
+    cli.main([*argv, "--out", str(tmp_path / "plain")])
+    cli.main([*argv, "--hold-s", "0", "--out", str(tmp_path / "zero")])
+    cli.main([*argv, "--hold-s", "3", "--out", str(tmp_path / "held")])
+    plain, zero, held = (
+        json.loads((tmp_path / name / "summary.json").read_text())
+        for name in ("plain", "zero", "held")
+    )
+    assert _without_timing(zero) == _without_timing(plain)
+    for name in ("episodes.csv", "timeseries/episode_000.csv", "timeseries/episode_001.csv"):
+        assert (tmp_path / "zero" / name).read_bytes() == (tmp_path / "plain" / name).read_bytes()
+    header = (tmp_path / "plain" / "episodes.csv").read_text().splitlines()[0]
+    assert "hold" not in header and "success_hold" not in json.dumps(plain)
+    assert held["success_hold_s"] == 3.0
+    summary = held.pop("success_hold")
+    assert summary["episodes"] == summary["entered"] == summary["held"] == 2
+    assert summary["final_position_error_m"]["p95"] < 0.2
+    assert summary["wheel_saturated_s"]["max"] == 0.0  # the stack keeps its wheel in band
+    for record, paper in zip(held["episodes_detail"], plain["episodes_detail"]):
+        hold = record.pop("success_hold")
+        # The policy's own counters count the whole episode: 3 s more of 100 Hz controls.
+        assert record.pop("tvlqr")["controls"] == paper.pop("tvlqr")["controls"] + 300
+        assert _without_timing(record) == _without_timing(paper)
+        assert hold["end_reason"] == "held" and hold["held_s"] == pytest.approx(3.0)
+        assert hold["max_position_error_m"] >= hold["final_position_error_m"]
+    assert held.pop("tvlqr")["controls"] == plain.pop("tvlqr")["controls"] + 600
+    assert _without_timing({k: v for k, v in held.items() if k != "success_hold_s"}) == {
+        **_without_timing(plain),
+        "episodes_detail": _without_timing(held["episodes_detail"]),
+    }
+    rows = (tmp_path / "held" / "episodes.csv").read_text().splitlines()
+    assert rows[0].startswith(header + ",hold_window_s,held_s,hold_end_reason")
+    assert len(rows) == 3 and ",held," in rows[1]
+
+
+@pytest.mark.parametrize("command", ["evaluate", "compare"])
+def test_a_negative_hold_is_refused_in_one_line(tmp_path, capsys, command):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([command, "--hold-s", "-1", "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    assert "argument --hold-s: must be a number >= 0, got -1" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_compare_passes_the_hold_to_every_policy(tmp_path):
+    argv = ["compare", "--policies", "reference", "--episodes", "1", "--workers", "1"]
+    cli.main([*argv, "--floor", "flat", "--hold-s", "1", "--out", str(tmp_path)])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["success_hold_s"] == 1.0
+    assert summary["policies"]["reference (tvlqr)"]["success_hold"]["held"] == 1
+    header = (tmp_path / "compare_episodes.csv").read_text().splitlines()[0]
+    assert header.endswith("episode_wheel_saturated_s,episode_wheel_outside_band_s")

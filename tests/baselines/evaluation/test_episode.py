@@ -85,3 +85,53 @@ def test_the_time_series_is_written_as_csv_with_named_columns(tmp_path):
     np.testing.assert_allclose(table[:, header.index("true_vx_m_s")], log.states[:, 3], rtol=1e-8)
     assert table[:, header.index("valve_0")].max() == 1.0
     assert not list(tmp_path.glob("*.partial*"))
+
+
+def test_a_hold_window_keeps_the_papers_metrics_and_adds_its_own():
+    """A start drifting 3 cm/s from 4 cm off the goal enters the success set at once. With
+    a 1 s hold the episode runs on (and leaves the set); the record keeps every metric
+    of the paper at the first entry, as the episode without a hold has them, and adds
+    ``success_hold``: the errors at the hold's end and the largest during it, the wheel's
+    times over the whole episode. A hold of 0 is the episode without one."""
+    env = gym.make("FloatingPlatform-v0", floor="flat")
+    wheel = env.unwrapped.params.wheel.start_speed_rad_s
+    start = (0.04, 0.0, 0.0, 0.03, 0.0, 0.0, wheel)
+    summaries, logs = {}, {}
+    for hold_s in (None, 0.0, 1.0):
+        options = {"start_state": start}
+        if hold_s is not None:
+            options["success_hold_s"] = hold_s
+        logs[hold_s] = run_episode(env, ScriptedPolicy(env), seed=0, options=options)
+        summaries[hold_s] = logs[hold_s].summary()
+    env.close()
+    timing = ("wall_s",)
+    paper = {k: v for k, v in summaries[None].items() if k not in timing}
+    assert {k: v for k, v in summaries[0.0].items() if k not in timing} == paper
+    assert logs[0.0].success_hold is None and "success_hold" not in summaries[0.0]
+    held = {k: v for k, v in summaries[1.0].items() if k not in timing}
+    hold = held.pop("success_hold")
+    assert held == paper  # the paper's metrics: those of the first entry
+    assert paper["end_reason"] == "success" and paper["time_to_success_s"] == pytest.approx(0.01)
+    log = logs[1.0]
+    assert len(log.times_s) == len(logs[None].times_s) + 100  # 1 s more at 100 Hz
+    assert hold["window_s"] == 1.0 and hold["held_s"] == pytest.approx(1.0)
+    assert hold["end_reason"] == "held" and log.end_reason == "success"
+    assert hold["final_position_error_m"] == pytest.approx(0.04 + 0.03 * 1.01, abs=2e-3)
+    assert hold["max_position_error_m"] >= hold["final_position_error_m"] > 0.05  # drifted out
+    assert hold["max_yaw_error_rad"] >= hold["final_yaw_error_rad"]
+    assert hold["wheel_saturated_s"] == log.wheel_saturated_s() == 0.0
+    assert hold["wheel_outside_band_s"] == 0.0  # the wheel holds half its rated speed
+    thinned = log.thinned(10)  # keeps the entry's row, for the paper's span of a figure
+    assert thinned.times_s[thinned.success_hold.entry_row] == log.times_s[1]
+    np.testing.assert_array_equal(log.until_success().states, logs[None].states)
+
+
+def test_the_wheels_band_is_the_planners_25_to_75_percent_of_rated_speed(env):
+    """A wheel at rest is outside the band (and saturated) all episode; at half its rated
+    speed, inside."""
+    rated = env.unwrapped.params.wheel.rated_speed_rad_s
+    for speed, outside in ((0.0, True), (0.5 * rated, False), (0.8 * rated, True)):
+        start = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, speed)
+        log = run_episode(env, ScriptedPolicy(env), seed=0, options={"start_state": start})
+        expected = len(log.times_s) * env.unwrapped.dt if outside else 0.0
+        assert log.wheel_outside_band_s() == pytest.approx(expected)

@@ -3,6 +3,7 @@ evaluated; continued runs, wall budgets and the vector backend."""
 
 import dataclasses
 import json
+import re
 import shutil
 import zipfile
 
@@ -140,6 +141,47 @@ def test_the_vector_backend_trains_on_the_batched_simulator(algo, tmp_path, caps
         assert agent.model.n_steps == 32 and agent.model.batch_size == 256
     progress = capsys.readouterr().err
     assert "decision/s" in progress and "return" in progress
+
+
+def test_timesteps_round_up_to_whole_rollouts_said_at_start_and_the_bar_stops_at_them(
+    tmp_path, capsys
+):
+    """3,000 decisions on 16 batched envs with rollouts of 64 steps train 3 rollouts,
+    3,072 decisions, and one line says so before training; the training bar counts to
+    3,072 and never past it, and the evaluation at the end has its own bar of episodes."""
+    config = TrainConfig(
+        backend="vector",
+        envs=16,
+        timesteps=3000,
+        eval_every_steps=3072,  # once, at the last step
+        eval_episodes=1,
+        n_steps=64,
+        batch_size=256,
+        n_epochs=1,
+    )
+    summary = train(config, tmp_path / "agent")
+    assert summary["timesteps_done"] == 3072 and summary["evaluations"] == 1
+    err = capsys.readouterr().err
+    first = err.splitlines()[0]
+    assert first == (
+        "training 3,072 decisions: 3,000 rounded up to 3 whole rollouts of 16 envs x 64 steps "
+        "(1,024 decisions each)"
+    )
+    counts = [
+        (int(n), int(total))
+        for n, total in re.findall(r"training:[^|]*\|[^|]*\| *(\d+)/(\d+)", err)
+    ]
+    assert counts and all(total == 3072 and n <= total for n, total in counts)
+    assert counts[-1] == (3072, 3072)
+    assert re.search(r"evaluating: 100%[^\n\r]*1/1", err)  # the final evaluation's own line
+
+
+def test_a_whole_number_of_rollouts_is_said_as_it_is(tmp_path, capsys):
+    config = TrainConfig(timesteps=128, envs=1, eval_every_steps=128, eval_episodes=1, **SHORT_PPO)
+    train(config, tmp_path / "agent")
+    assert capsys.readouterr().err.splitlines()[0] == (
+        "training 128 decisions: 2 whole rollouts of 1 env x 64 steps"
+    )
 
 
 def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):

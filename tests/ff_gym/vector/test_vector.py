@@ -197,7 +197,10 @@ def assert_same_episode(batched: Episode, pymunk: Episode) -> None:
     assert set(batched.info) == set(pymunk.info)
     assert batched.info.pop("safety_stop") is pymunk.info["safety_stop"] is None
     for key, value in batched.info.items():
-        np.testing.assert_allclose(value, pymunk.info[key], rtol=0, atol=BOUND, err_msg=key)
+        expected = pymunk.info[key]
+        if key == "success_time_s" and expected is None:  # not entered: NaN in an array
+            expected = np.nan
+        np.testing.assert_allclose(value, expected, rtol=0, atol=BOUND, err_msg=key)
 
 
 def hold(steps: int, valves: tuple[int, ...] = ()) -> np.ndarray:
@@ -248,6 +251,48 @@ def test_success_off_floor_and_time_limit_end_as_on_pymunk():
     assert not (limit.info["is_success"] or limit.info["off_floor"])
     assert limit.info["time_s"] == pytest.approx(5.0)
     assert limit.info["wheel_torque_nm"] != 0.0  # the last step's torque, not the reset's
+
+
+def test_a_hold_window_after_success_ends_as_on_pymunk():
+    """The braking start of the test above reaches the success set at 3.58 s; with a hold
+    window (``success_hold_s``) it runs on: 0.5 s ends it terminated at 4.08 s (out of the
+    set by then), 3 s is cut by the 5 s limit (truncated). Both backends agree step by
+    step (motion, rewards: the success bonus once, at the first entry) and in the last
+    info, ``success_time_s`` and ``success_hold_s`` included; the window given to the
+    constructor is every episode's, as the reset option's is one episode's."""
+    steps = 500
+    wheel = PARAMS.wheel.start_speed_rad_s
+    start = (0.2, 0.05, 0.0, -0.1, 0.0, 0.0, wheel)
+    actions = np.stack([np.concatenate((hold(90, (3, 6)), hold(steps - 90)))] * 2, axis=1)
+    kwargs = {"sensor_noise": False, "floor": ENDINGS_FLOOR, "max_episode_s": 5.0, **FIDELITY}
+    vector = FloatingPlatformVectorEnv(num_envs=2, **kwargs)
+    vector.reset(seed=0, options={"start_state": start, "success_hold_s": [0.5, 3.0]})
+    batched = batched_episodes(vector, actions)
+    for env, hold_s in enumerate((0.5, 3.0)):
+        options = {"start_state": start, "success_hold_s": hold_s}
+        assert_same_episode(batched[env], pymunk_episode(kwargs, options, actions[:, env]))
+    held, cut = batched
+    assert len(held.rewards) == 408 and held.terminated and not held.truncated
+    assert len(cut.rewards) == 500 and cut.truncated and not cut.terminated
+    for episode, hold_s in zip(batched, (0.5, 3.0)):
+        assert episode.info["success_time_s"] == pytest.approx(3.58)
+        assert episode.info["success_hold_s"] == hold_s
+        assert np.count_nonzero(episode.rewards > 5.0) == 1  # the bonus once, at step 358
+        assert episode.rewards[357] > 9.0 and episode.successes[357]
+    assert not held.info["is_success"]  # at the hold's end, outside the set
+    # The constructor's window: every episode's (here the first), as on pymunk.
+    every = {**kwargs, "success_hold_s": 0.5}
+    vector = FloatingPlatformVectorEnv(num_envs=1, **every)
+    vector.reset(seed=0, options={"start_state": start})
+    (batched_held,) = batched_episodes(vector, actions[:, :1])
+    assert_same_episode(batched_held, pymunk_episode(every, {"start_state": start}, actions[:, 0]))
+    assert len(batched_held.rewards) == 408
+    # Bad windows: one line naming the problem.
+    with pytest.raises(ValueError, match="success_hold_s must be a number of seconds >= 0"):
+        vector.reset(options={"success_hold_s": -1.0})
+    stabilize = FloatingPlatformVectorEnv(num_envs=1, task="stabilize")
+    with pytest.raises(ValueError, match="needs a task that ends on success"):
+        stabilize.reset(options={"success_hold_s": 1.0})
 
 
 def test_the_stabilize_task_runs_batched_as_on_pymunk():
