@@ -13,12 +13,25 @@ docs/results.md, "Speed", and docs/planner.md, "What it costs"):
   TVLQR control, and the modulator on slot starts), timed over the first ``--ticks``
   (3000) steps of an episode (or all of it, if shorter) with the env's observations
   recorded beforehand, median of per-block means;
+- ``breakdown``: where each plan's time went, from the planner's own record
+  (``solver_stats["timings_s"]``, `baselines.control.planner.PLAN_TIMINGS`, and ``total``):
+  per part the median and 99th percentile over the problems (``median_s``, ``p99_s``;
+  linear interpolation, so over 20 problems the p99 lies near the largest), the median
+  of its share of each plan's total (``share_median``) and both timings over the reference
+  loop;
+- ``stages``: per IPOPT stage (``min_time``, ``min_effort``), iterations (median, p99, max;
+  stage one's attempts), IPOPT's wall time and what of it went to CasADi's function
+  evaluations (``functions_s_median``, by function, and ``functions_share_median``) and to
+  IPOPT itself (linear algebra, its own steps: ``ipopt_own_s_median``);
+- ``build_timings_s``: the NLP's construction split into its SX expressions and the two
+  ``nlpsol`` (their derivatives) with the helper functions (`TrajectoryPlanner`'s
+  ``build_timings_s``);
 - ``reference_loop_s``: `benchmarks.publish.reference_loop_s`, measured in the same run;
   ``over_reference_loop``: each timing in seconds above divided by it, and
   ``tick_over_loop_iteration``: the tick over one iteration of that loop (the machine's
   speed divided out).
 
-Run (about a minute)::
+Run::
 
     python -m benchmarks.stack_speed --doc [--platform FILE]
 """
@@ -29,21 +42,89 @@ import argparse
 import statistics
 import sys
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 import ff_gym  # noqa: F401  (registers the envs)
-from baselines.control.planner import PlannerSettings, cached_planner
+from baselines.control.planner import IPOPT_FUNCTIONS, PLAN_TIMINGS, PlannerSettings, cached_planner
 from baselines.control.tvlqr import TVLQRFollower
 from baselines.policies import load_policy
 from benchmarks.publish import LOOP_ITERATIONS as LOOP
 from benchmarks.publish import add_doc_option, publish, reference_loop_s
+from benchmarks.regenerate import source
 from ff_gym.params import load_platform
 from ff_gym.tasks import GoalPoseTask
 
 BLOCK = 100
 TIMINGS = ("build_s", "plan_s_median", "plan_s_max", "tvlqr_s_median")  # over the loop
+PARTS = (*PLAN_TIMINGS, "total")  # a plan's `solver_stats["timings_s"]`
+PART_NAMES = {
+    "problem": "checking start and goal, bounds, the start's widening",
+    "guesses": "initial guesses (stage one's, stage two's scaled start)",
+    "stage_one_ipopt": "stage one, IPOPT (minimum time, every attempt)",
+    "stage_two_ipopt": "stage two, IPOPT (minimum effort)",
+    "collocation_checks": "defect and bound checks of both answers",
+    "trajectory": "building the trajectory (clipping, knot derivatives, cost)",
+    "verification": "the forward-integration check",
+    "other": "the rest (Python between the parts)",
+    "total": "the whole plan",
+}
+
+
+def percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q))
+
+
+def breakdown_of(plans: list[Any], loop_s: float) -> dict[str, Any]:
+    """Per part of `PARTS`: median, p99, median share of the plan, and over the loop."""
+    parts = {}
+    for part in PARTS:
+        values = [plan.solver_stats["timings_s"][part] for plan in plans]
+        shares = [
+            plan.solver_stats["timings_s"][part] / plan.solver_stats["timings_s"]["total"]
+            for plan in plans
+        ]
+        parts[part] = {
+            "median_s": statistics.median(values),
+            "p99_s": percentile(values, 99),
+            "share_median": statistics.median(shares),
+            "median_over_reference_loop": statistics.median(values) / loop_s,
+            "p99_over_reference_loop": percentile(values, 99) / loop_s,
+        }
+    return parts
+
+
+def stages_of(plans: list[Any]) -> dict[str, Any]:
+    """Per IPOPT stage: iterations, IPOPT's wall time and its split (the last attempt's)."""
+    stages = {}
+    for name in ("min_time", "min_effort"):
+        runs = [plan.solver_stats[name] for plan in plans]
+        iterations = [run["iterations"] for run in runs]
+        functions = [sum(run["functions_s"].values()) for run in runs]
+        stages[name] = {
+            "iterations_median": statistics.median(iterations),
+            "iterations_p99": percentile(iterations, 99),
+            "iterations_max": max(iterations),
+            "ipopt_s_median": statistics.median(run["ipopt_s"] for run in runs),
+            "functions_s_median": {
+                function: statistics.median(run["functions_s"][function] for run in runs)
+                for function in IPOPT_FUNCTIONS
+            },
+            "functions_share_median": statistics.median(
+                total / run["ipopt_s"] for total, run in zip(functions, runs)
+            ),
+            "ipopt_own_s_median": statistics.median(
+                run["ipopt_s"] - total for total, run in zip(functions, runs)
+            ),
+            "per_iteration_s_median": statistics.median(
+                run["ipopt_s"] / max(run["iterations"], 1) for run in runs
+            ),
+        }
+        if name == "min_time":
+            stages[name]["attempts_max"] = max(run["attempts"] for run in runs)
+    return stages
 
 
 def main() -> None:
@@ -104,11 +185,71 @@ def main() -> None:
         "tvlqr_s_median": statistics.median(gain_times),
         "tick_us_median": statistics.median(block_means),
         "reference_loop_s": loop_s,
+        "breakdown": breakdown_of(plans, loop_s),
+        "stages": stages_of(plans),
+        "build_timings_s": planner.build_timings_s,
     }
     results["over_reference_loop"] = {key: results[key] / loop_s for key in TIMINGS}
     # a tick against one iteration of the loop
     results["tick_over_loop_iteration"] = results["tick_us_median"] * 1e-6 / (loop_s / LOOP)
     publish("stack_speed", results, args.doc)
+
+
+def breakdown(record: dict[str, Any]) -> str:
+    """docs/planner.md's "What it costs": where a plan's time goes, and IPOPT's split."""
+    results = record["results"]
+    if "breakdown" not in results:
+        return "(no breakdown yet: run `python -m benchmarks.stack_speed --doc`)"
+    parts, stages, loop_s = results["breakdown"], results["stages"], results["reference_loop_s"]
+    lines = [
+        f"Where each plan's time goes, by the planner's own record "
+        f'(`solver_stats["timings_s"]`), over the {results["problems"]} problems of '
+        f"{source(record)}; the reference loop took {loop_s:.3f} s in that run. The 99th "
+        f"percentile over {results['problems']} problems lies near the largest; the shares are "
+        "each part's median share of a plan, so they need not add up to 100%.",
+        "",
+        "| part of a plan | median | 99th percentile | median share of the plan | "
+        "median, p99 / reference loop |",
+        "|---|---|---|---|---|",
+    ]
+    for part in PARTS:
+        row = parts[part]
+        lines.append(
+            f"| {PART_NAMES[part]} | {row['median_s'] * 1e3:.1f} ms | {row['p99_s'] * 1e3:.1f} ms "
+            f"| {row['share_median']:.1%} | {row['median_over_reference_loop']:.3f}, "
+            f"{row['p99_over_reference_loop']:.3f} |"
+        )
+    lines += [
+        "",
+        "Inside IPOPT (median over the problems; stage one's figures are its converged attempt's, "
+        f"and it needed at most {stages['min_time']['attempts_max']} attempt(s)): the share of "
+        "IPOPT's wall time spent in CasADi's function evaluations (objective, constraints, "
+        "gradient, Jacobian, Hessian of the Lagrangian), the rest being IPOPT's own steps and "
+        "its linear solver (MUMPS).",
+        "",
+        "| stage | iterations, median (p99) | IPOPT | per iteration | function evaluations "
+        "| of which Jacobian, Hessian | IPOPT's own |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, label in (("min_time", "one (minimum time)"), ("min_effort", "two (minimum effort)")):
+        stage = stages[name]
+        functions = stage["functions_s_median"]
+        lines.append(
+            f"| {label} | {stage['iterations_median']:.0f} ({stage['iterations_p99']:.0f}) | "
+            f"{stage['ipopt_s_median'] * 1e3:.1f} ms | "
+            f"{stage['per_iteration_s_median'] * 1e3:.2f} ms "
+            f"| {stage['functions_share_median']:.0%} | {functions['nlp_jac_g'] * 1e3:.1f} ms, "
+            f"{functions['nlp_hess_l'] * 1e3:.1f} ms | {stage['ipopt_own_s_median'] * 1e3:.1f} ms |"
+        )
+    build = results["build_timings_s"]
+    lines += [
+        "",
+        f"Building the NLP once ({results['build_s']:.2f} s, {results['build_s'] / loop_s:.1f} "
+        f"reference loops): {build['expressions']:.2f} s for the SX expressions, "
+        f"{build['solvers']:.2f} s for the two `nlpsol` (their derivatives) and the helper "
+        "functions.",
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

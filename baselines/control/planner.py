@@ -31,6 +31,10 @@ parameters, the final time of stage two as a fixed variable, so one NLP per (pla
 settings) serves every problem; `TrajectoryPlanner` builds it once and `plan_trajectory`
 caches planners.
 
+Each plan's ``solver_stats["timings_s"]`` says where its wall time went (`PLAN_TIMINGS`),
+and each stage's ``ipopt_s`` and ``functions_s`` how much of IPOPT's time went to CasADi's
+function evaluations; the planner's ``build_timings_s`` splits the NLP's construction.
+
 Every plan returned has been integrated forward independently of the collocation (scipy's
 ``solve_ivp`` on eq. 3 with the plan's interpolated inputs, from its start): its end lies
 within `TrajectoryPlanner.end_tolerance` of the goal and its rim stays on the floor.
@@ -70,6 +74,24 @@ VERIFY_RTOL, VERIFY_ATOL = 1e-8, 1e-9  # the forward check's integration toleran
 VERIFY_SAMPLES = 5  # instants per knot interval at which the forward check sees the floor
 FLOOR_TOLERANCE_M = 1e-6  # how far past the floor's edge the forward check lets the rim go
 RELAXATION_SIZE = 6  # the floor constraints' parameters, see `_floor_rows`
+# Where a plan's wall time goes (s), ``solver_stats["timings_s"]``: the problem's checks,
+# bounds and widening; the initial guesses (all of stage one's attempts, and stage two's
+# scaled start); IPOPT's calls of each stage (all attempts); the defect and bound checks of
+# the answers; the `Trajectory` (clipping, knot derivatives, cost); the forward check;
+# ``other`` what is left of ``total`` (Python between them: stats, dicts).
+PLAN_TIMINGS = (
+    "problem",
+    "guesses",
+    "stage_one_ipopt",
+    "stage_two_ipopt",
+    "collocation_checks",
+    "trajectory",
+    "verification",
+    "other",
+)
+# IPOPT's calls of CasADi's functions, by `solver.stats()`'s ``t_wall_nlp_*``: objective,
+# constraints, objective gradient, constraint Jacobian, Lagrangian Hessian.
+IPOPT_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 
 
 class PlanningError(ValueError):
@@ -289,6 +311,7 @@ class TrajectoryPlanner:
     # ------------------------------------------------------------------ building
 
     def _build(self) -> None:
+        started = time.perf_counter()
         settings, model = self.settings, self.model
         n, m = settings.knots, model.input_dim
         self._n, self._m = n, m
@@ -344,6 +367,7 @@ class TrajectoryPlanner:
             "f": final_time * (1 + settings.min_time_regularization * normalized_effort),
             "g": constraints,
         }
+        expressions = time.perf_counter()
         # Measured on Monte Carlo problems: stage one converges fastest with the monotone
         # barrier update, stage two (warm-started) with the adaptive one.
         self._min_time_solver = casadi.nlpsol(
@@ -356,6 +380,11 @@ class TrajectoryPlanner:
         self._constraints = casadi.Function("g", [decision, relaxation], [constraints])
         self._derivatives = casadi.Function("derivatives", [decision], [derivatives])
         self._effort = casadi.Function("effort", [decision], [effort])
+        # seconds: the SX expressions, then the two nlpsol (derivatives) and helper functions
+        self.build_timings_s = {
+            "expressions": expressions - started,
+            "solvers": time.perf_counter() - expressions,
+        }
 
     # ------------------------------------------------------------------ solving
 
@@ -365,13 +394,20 @@ class TrajectoryPlanner:
         """Two-stage plan from start to goal (7-vectors); raises `PlanningError` subclasses."""
         started = time.perf_counter()
         problem = self._problem(start_state, goal_state)
+        posed = time.perf_counter()
         min_time, stats = self._min_time(problem)
+        timings = stats["timings_s"]
+        timings["problem"] = posed - started
+        guessed = time.perf_counter()
         min_time_s = float(min_time[-1])
         target_time_s = self.settings.alpha * min_time_s
         problem.lower[-1] = problem.upper[-1] = target_time_s
         guess = self._time_scaled(min_time, self.settings.alpha)
+        timings["guesses"] += time.perf_counter() - guessed
         solution, stage = self._solve(self._min_effort_solver, problem, guess)
         stats["min_effort"] = stage
+        timings["stage_two_ipopt"] = stage["ipopt_s"]
+        timings["collocation_checks"] += stage["check_s"]
         if not stage["converged"]:
             raise SolverError(
                 f"stage two (minimum effort, t_f = {target_time_s:.2f} s) did not converge: "
@@ -379,6 +415,7 @@ class TrajectoryPlanner:
             )
         trajectory = self._trajectory(solution, problem, min_time_s, stats)
         stats["wall_s"] = time.perf_counter() - started
+        _close_timings(timings, stats["wall_s"])
         return trajectory
 
     def plan_min_time(
@@ -386,9 +423,15 @@ class TrajectoryPlanner:
     ) -> Trajectory:
         """Stage one alone: the time-optimal (bang-bang) plan (``min_time_s`` and the
         duration are its t_f; ``cost`` is still sum u R u of it)."""
+        started = time.perf_counter()
         problem = self._problem(start_state, goal_state)
+        posed = time.perf_counter()
         solution, stats = self._min_time(problem)
-        return self._trajectory(solution, problem, float(solution[-1]), stats)
+        stats["timings_s"]["problem"] = posed - started
+        trajectory = self._trajectory(solution, problem, float(solution[-1]), stats)
+        stats["wall_s"] = time.perf_counter() - started
+        _close_timings(stats["timings_s"], stats["wall_s"])
+        return trajectory
 
     def _problem(self, start_state: object, goal_state: object) -> _Problem:
         """Checked start and goal (goal yaw the short way round), the variable bounds and
@@ -418,11 +461,16 @@ class TrajectoryPlanner:
     def _min_time(self, problem: _Problem) -> tuple[np.ndarray, dict[str, Any]]:
         """Stage one, retried from the next final-time guess of `TIME_GUESS_SCALES` while IPOPT
         does not converge."""
-        stats: dict[str, Any] = {}
+        timings = dict.fromkeys(("guesses", "stage_one_ipopt", "collocation_checks"), 0.0)
+        stats: dict[str, Any] = {"timings_s": timings}
         start, goal = problem.start, problem.goal
         for attempt, scale in enumerate(TIME_GUESS_SCALES):
+            guessed = time.perf_counter()
             guess = self._initial_guess(start, goal, scale * self._time_guess(start, goal))
+            timings["guesses"] += time.perf_counter() - guessed
             solution, stage = self._solve(self._min_time_solver, problem, guess)
+            timings["stage_one_ipopt"] += stage["ipopt_s"]
+            timings["collocation_checks"] += stage["check_s"]
             stats["min_time"] = {**stage, "attempts": attempt + 1}
             if stage["converged"]:
                 return solution, stats
@@ -443,10 +491,13 @@ class TrajectoryPlanner:
             ubg=self._constraint_upper,
             p=problem.relaxation,
         )
+        solved = time.perf_counter()
         solution = np.asarray(result["x"]).ravel()
         info = solver.stats()
         status = info.get("return_status", "unknown")
+        checking = time.perf_counter()
         defect, excess = self._violations(solution, problem)
+        checked = time.perf_counter()
         checks_pass = defect <= DEFECT_TOLERANCE and excess <= BOUND_TOLERANCE
         converged = status in CONVERGED and checks_pass
         if status in CONVERGED and not checks_pass:
@@ -462,6 +513,11 @@ class TrajectoryPlanner:
             "converged": bool(converged),
             "iterations": int(info.get("iter_count", -1)),
             "wall_s": time.perf_counter() - started,
+            "ipopt_s": solved - started,
+            "check_s": checked - checking,
+            "functions_s": {
+                name: float(info.get(f"t_wall_{name}", 0.0)) for name in IPOPT_FUNCTIONS
+            },
             "objective": float(result["f"]),
         }
         return solution, stage
@@ -614,6 +670,7 @@ class TrajectoryPlanner:
         self, solution: np.ndarray, problem: _Problem, min_time_s: float, stats: dict[str, Any]
     ) -> Trajectory:
         """The solution as a `Trajectory`, once its inputs pass `verify`."""
+        started = time.perf_counter()
         n, m = self._n, self._m
         states = solution[: n * STATE_DIM].reshape(n, STATE_DIM)
         inputs = solution[n * STATE_DIM : -1].reshape(n, m)
@@ -632,7 +689,10 @@ class TrajectoryPlanner:
             solver_stats=stats,
             settings=self.settings.as_dict(),
         )
+        built = time.perf_counter()
         stats["verification"] = self.verify(trajectory)
+        stats["timings_s"]["trajectory"] = built - started
+        stats["timings_s"]["verification"] = time.perf_counter() - built
         return trajectory
 
     def verify(self, trajectory: Trajectory) -> dict[str, float]:
@@ -697,6 +757,14 @@ class TrajectoryPlanner:
         yaw = math.sqrt(sensors.pose_yaw_variance_rad2)
         wheel = math.sqrt(sensors.wheel_speed_variance_rad2_s2)
         return np.array([position, position, yaw, position, position, yaw, wheel])
+
+
+def _close_timings(timings: dict[str, float], total_s: float) -> None:
+    """`timings` (`PLAN_TIMINGS`) in their order, with ``other`` (the rest of ``total_s``)
+    and ``total``."""
+    measured = {name: timings.get(name, 0.0) for name in PLAN_TIMINGS[:-1]}
+    timings.clear()
+    timings.update(measured, other=total_s - sum(measured.values()), total=total_s)
 
 
 def _rest_to_rest_time(distance: float, acceleration: float, max_speed: float) -> float:
