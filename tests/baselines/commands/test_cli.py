@@ -107,12 +107,20 @@ def test_an_out_folder_that_cannot_be_written_is_refused_before_any_work(tmp_pat
     assert f"{blocker} is not a writable directory" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("command", ["montecarlo", "evaluate"])
-def test_a_huge_episode_count_is_refused_in_one_line(tmp_path, capsys, command):
+@pytest.mark.parametrize(
+    ("command", "arguments", "message"),
+    [
+        ("montecarlo", ["--episodes", "100000000000"], "--episodes: must be at most 1,000,000"),
+        ("evaluate", ["--episodes", "100000000000"], "--episodes: must be at most 1,000,000"),
+        ("evaluate", ["--hold-s", "-1"], "argument --hold-s: must be a number >= 0, got -1"),
+        ("compare", ["--hold-s", "-1"], "argument --hold-s: must be a number >= 0, got -1"),
+    ],
+)
+def test_a_bad_count_or_hold_is_refused_in_one_line(tmp_path, capsys, command, arguments, message):
     with pytest.raises(SystemExit) as exit_info:
-        cli.main([command, "--episodes", "100000000000", "--out", str(tmp_path / "out")])
+        cli.main([command, *arguments, "--out", str(tmp_path / "out")])
     assert exit_info.value.code == 2
-    assert "--episodes: must be at most 1,000,000" in capsys.readouterr().err
+    assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
@@ -333,15 +341,6 @@ def test_evaluate_holds_the_success_set_for_hold_s_and_keeps_the_papers_metrics(
     rows = (tmp_path / "held" / "episodes.csv").read_text().splitlines()
     assert rows[0].startswith(header + ",hold_window_s,held_s,hold_end_reason")
     assert len(rows) == 3 and ",held," in rows[1]
-
-
-@pytest.mark.parametrize("command", ["evaluate", "compare"])
-def test_a_negative_hold_is_refused_in_one_line(tmp_path, capsys, command):
-    with pytest.raises(SystemExit) as exit_info:
-        cli.main([command, "--hold-s", "-1", "--out", str(tmp_path / "out")])
-    assert exit_info.value.code == 2
-    assert "argument --hold-s: must be a number >= 0, got -1" in capsys.readouterr().err
-    assert not (tmp_path / "out").exists()
 
 
 def test_compare_passes_the_hold_to_every_policy(tmp_path):
