@@ -10,14 +10,18 @@ closed (as a share of what the agent commanded), and the agent's training: decis
 wall time and decisions/s of its whole lineage, and its backend.
 
 Writes the learning curves (``learning_curves.png``, from each agent's ``evaluations.npz``
-where it has one) and each run's summary to ``--out`` and prints the rows as JSON; with
+where it has one) and each run's summary to ``--out`` and prints the rows as JSON. With
+``--hold-s S`` (default 10) every goal episode runs on S seconds after it first enters the
+success set (``Scenario.success_hold_s``; the paper's metrics stay those of the first
+entry) and the rows add how each policy holds the goal and keeps its wheel in band
+(`settling`). With
 ``--doc`` also writes ``docs/results/rl_vs_reference.json`` (rendered into
 docs/benchmarks.md and README.md by `levels` and the figure markers) and the figure
 ``docs/benchmarks_learning_curves.png``. The defaults are the report set of
 docs/benchmarks.md ("Which seeds are for what"): scenario seed 9100, floor seed 9200::
 
     python -m benchmarks.rl_vs_reference --levels 0 1 2 3 --agents ppo-goal sac-goal \\
-        --episodes 100 --doc
+        --episodes 100 --hold-s 10 --doc
 """
 
 from __future__ import annotations
@@ -93,6 +97,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=9100, help="scenario seed")
     parser.add_argument("--floor-seed", type=int, default=9200)
+    parser.add_argument(
+        "--hold-s", type=float, default=10.0, help="hold window after the success set (s)"
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "rl_vs_reference")
     add_doc_option(parser)
     args = parser.parse_args()
@@ -107,7 +114,7 @@ def main() -> None:
             args.out / f"reference_level{level}",
             args.seed,
             args.episodes,
-            Scenario(floor=floor, level=level),
+            Scenario(floor=floor, level=level, success_hold_s=args.hold_s),
         )
         rows.append({"policy": "reference", "level": level, "summary": _kept(reference)})
         for spec, directory in directories.items():
@@ -115,7 +122,9 @@ def main() -> None:
                 args.out / f"{Path(spec).name}_level{level}",
                 args.seed,
                 args.episodes,
-                Scenario(policy=str(directory), floor=floor, level=level),
+                Scenario(
+                    policy=str(directory), floor=floor, level=level, success_hold_s=args.hold_s
+                ),
             )
             result["propellant_vs_reference"] = (
                 result["valve_open_time_s_median"] / reference["valve_open_time_s_median"]
@@ -133,6 +142,7 @@ def main() -> None:
         "episodes": args.episodes,
         "seed": args.seed,
         "floor_seed": args.floor_seed,
+        "hold_s": args.hold_s,
         "rows": rows,
     }
     publish("rl_vs_reference", results | {"by": by_policy_and_level(rows)}, args.doc)
@@ -195,6 +205,48 @@ def levels(record: dict) -> str:
         ],
     )
     return "\n".join(lines)
+
+
+SETTLING = (  # (success_hold key, statistic, header) of the settling tables
+    ("final_position_error_m", "median", "position error after the hold, median (m)"),
+    ("final_position_error_m", "p95", "p95 (m)"),
+    ("max_position_error_m", "p95", "largest during the hold, p95 (m)"),
+    ("final_yaw_error_rad", "p95", "yaw error after the hold, p95 (rad)"),
+    ("wheel_saturated_s", "p95", "wheel saturated per episode, p95 (s)"),
+    ("wheel_outside_band_s", "p95", "wheel outside 25-75% of rated, p95 (s)"),
+)
+
+
+def _settling_table(record: dict, levels: list[int]) -> str:
+    results = record["results"]
+    rows = []
+    for row in results["rows"]:
+        hold = row["summary"].get("success_hold")
+        if row["level"] in levels and hold:
+            rows.append(
+                [row["policy"], row["level"], f"{hold['held']} of {hold['episodes']}"]
+                + [hold[key][statistic] for key, statistic, _ in SETTLING]
+            )
+    header = ["policy", "level", "held the whole window", *(name for *_, name in SETTLING)]
+    lines = [
+        f"Each episode runs on {results['hold_s']:g} s after it first enters the success set; "
+        "errors over the episodes that entered it, the wheel's times over whole episodes; "
+        f"{results['episodes']} scenarios of seed {results['seed']} on floor seed "
+        f"{results['floor_seed']}, from {source(record)}.",
+        "",
+        *markdown_table(header, rows),
+    ]
+    return "\n".join(lines)
+
+
+def settling(record: dict) -> str:
+    """docs/benchmarks.md's settling table: how each policy holds the goal, every level."""
+    return _settling_table(record, [row["level"] for row in record["results"]["rows"]])
+
+
+def settling_at_level0(record: dict) -> str:
+    """README's settling table: the same at level 0."""
+    return _settling_table(record, [0])
 
 
 if __name__ == "__main__":

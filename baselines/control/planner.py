@@ -66,6 +66,7 @@ from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM, STATE_NAMES, PlatformModel
 from ff_gym.params import PlatformParams, load_platform
 
+WHEEL_BAND = (0.25, 0.75)  # the default wheel speed bounds, fractions of rated speed (signed)
 DEFECT_TOLERANCE = 1e-6  # largest accepted Hermite-Simpson defect of a returned plan
 BOUND_TOLERANCE = 1e-6  # largest accepted bound violation, relative to the bound's scale
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -200,10 +201,10 @@ class PlannerSettings:
             thrust_max_n=_default(self.thrust_max_n, params.thrusters.nominal_thrust_n),
             wheel_torque_limit_nm=_default(self.wheel_torque_limit_nm, wheel.torque_limit_nm),
             wheel_speed_min_rad_s=_default(
-                self.wheel_speed_min_rad_s, 0.25 * wheel.rated_speed_rad_s
+                self.wheel_speed_min_rad_s, WHEEL_BAND[0] * wheel.rated_speed_rad_s
             ),
             wheel_speed_max_rad_s=_default(
-                self.wheel_speed_max_rad_s, 0.75 * wheel.rated_speed_rad_s
+                self.wheel_speed_max_rad_s, WHEEL_BAND[1] * wheel.rated_speed_rad_s
             ),
             position_bounds_m=self.position_bounds_m or (round(reach[0], 9), round(reach[1], 9)),
         )

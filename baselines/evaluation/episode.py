@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from baselines.control.planner import WHEEL_BAND
 from baselines.control.trajectory import Trajectory
 from baselines.evaluation.hold import hold
 from ff_gym.env import MEASUREMENT_SIZE
@@ -31,7 +32,6 @@ if TYPE_CHECKING:
     from baselines.policies import Policy
 
 
-WHEEL_BAND = (0.25, 0.75)  # the planner's wheel speed band, fractions of rated (signed)
 HOLD_END_REASONS = ("held", "off_floor", "time_limit", "safety_stop", "stopped", "terminated")
 
 
