@@ -106,7 +106,10 @@ def render_text(text: str, results: Path) -> str:
         module = importlib.import_module(f"benchmarks.{name}")
         if not hasattr(module, function):
             raise RenderError(f"benchmarks.{name} has no function {function!r}")
-        body = getattr(module, function)(load_record(results, name)).rstrip("\n")
+        try:
+            body = getattr(module, function)(load_record(results, name)).rstrip("\n")
+        except (KeyError, IndexError, TypeError) as error:
+            raise RenderError(f"{name}.json lacks what {function} renders ({error!r})") from None
         return f"<!--block {name}:{function}-->\n{body}\n<!--/block-->"
 
     def value(match: re.Match[str]) -> str:

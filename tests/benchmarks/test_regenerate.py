@@ -91,6 +91,11 @@ def test_a_marker_that_names_nothing_fails_with_one_line_and_writes_nothing(tmp_
         "benchmarks.regenerate: README.md: no 'runs.3.s' in the results ('3' is missing)"
     ]
     assert (root / "README.md").read_text() == page
+    results = root / "docs" / "results"
+    (results / "rl_vs_reference.json").write_text((results / "demo.json").read_text())
+    (root / "README.md").write_text("<!--block rl_vs_reference:levels-->\n<!--/block-->\n")
+    assert regenerate.main(["--root", str(root)]) == 2  # a record of another shape
+    assert "rl_vs_reference.json lacks what levels renders (KeyError(" in capsys.readouterr().err
     (root / "README.md").write_text("a <!--=other:x-->?<!--/-->\n")
     assert regenerate.main(["--root", str(root)]) == 2
     assert "no results file other.json" in capsys.readouterr().err
