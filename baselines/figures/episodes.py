@@ -13,6 +13,9 @@ over `heightmap` when given (`baselines.figures.top_view`).
     plot_stabilize(controlled, uncontrolled, "out/stabilize", params.floor.size_m, heightmap)
     plot_compare({"reference (tvlqr)": records, ...}, {"reference (tvlqr)": log, ...},
                  "out/compare", params.floor.size_m, heightmap)
+
+`plot_compare` of records with a hold window (``success_hold``) adds a row of the hold's
+metrics and is the taller `compare_hold` size.
 """
 
 from __future__ import annotations
@@ -25,8 +28,12 @@ from typing import Any
 import numpy as np
 from matplotlib import rc_context
 from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.gridspec import SubplotSpec
+from matplotlib.ticker import FuncFormatter, LogLocator
 
 import baselines.figures.style as style
+from baselines.control.planner import WHEEL_BAND
 from baselines.evaluation.episode import EpisodeLog
 from baselines.figures.tracks import draw_tracks, goal_or_origin, succeeded
 from ff_gym.floor import Heightmap
@@ -45,6 +52,7 @@ COMPARE_LABELS = (  # `plot_compare`'s panels
     "tracking error (mm)",
     "valve open time (s)",
 )
+HOLD_LABELS = ("position error (mm)", "position error (mm)", "time (s)", "time (s)")  # the row
 ABOVE = {"loc": "lower left", "bbox_to_anchor": (0.0, 1.0), "frameon": False}  # legend over axes
 
 
@@ -340,17 +348,28 @@ def plot_compare(
     stem: str | Path,
     floor_size_m: tuple[float, float],
     heightmap: Heightmap | None,
+    position_threshold_m: float = 0.05,
 ) -> list[Path]:
     """Policies side by side on the same scenarios: the ground tracks of one scenario
     (left; `tracks`: policy name -> that episode's log, over `heightmap` when given) and,
     from each policy's per-episode `records` (`baselines.evaluation.episode.EpisodeLog.summary`
     records, in one colour per policy), the success rate (%), the time to success (s),
-    the tracking error of the plan (mm) and the valve open time (s) per episode."""
-    figure = style.new_figure("compare")
+    the tracking error of the plan (mm) and the valve open time (s) per episode. When the
+    records have a hold window (``success_hold``), a row below (the `compare_hold` size):
+    the position error (mm, log) at the end of the hold and the largest during it (of the
+    episodes that entered the success set, `position_threshold_m` dashed), and the time
+    (s) per episode the wheel spent saturated and outside WHEEL_BAND of its rated speed."""
+    holds = [
+        r["success_hold"] for episodes in records.values() for r in episodes if "success_hold" in r
+    ]
+    figure = style.new_figure("compare_hold" if holds else "compare")
     names = list(records)
     colors = dict(zip(names, style.distinct_colors(len(names))))
-    grid = figure.add_gridspec(2, 3, width_ratios=(1.3, 1.0, 1.0))
-    track_ax = figure.add_subplot(grid[:, 0])
+    if holds:
+        grid = figure.add_gridspec(3, 3, width_ratios=(1.3, 1.0, 1.0), height_ratios=(1, 1, 1.1))
+    else:
+        grid = figure.add_gridspec(2, 3, width_ratios=(1.3, 1.0, 1.0))
+    track_ax = figure.add_subplot(grid[:2, 0])
     drawn = [name for name in names if name in tracks]
     draw_tracks(
         track_ax,
@@ -378,10 +397,69 @@ def plot_compare(
         valve = [r["propellant"]["valve_open_time_total_s"] for r in episodes if "propellant" in r]
         _strip(valve_ax, position, valve, colors[name], "none")
     success_ax.set_ylim(0.0, 105.0)
-    for ax, label in zip(panels, COMPARE_LABELS):
+    lower = (tracking_ax, valve_ax)
+    if holds:
+        hold_panels = _draw_hold_row(figure, grid[2, :], records, colors, position_threshold_m)
+        panels += hold_panels
+        lower = hold_panels
+    for ax, label in zip(panels, COMPARE_LABELS + HOLD_LABELS):
         ax.set_ylabel(label)
         ax.set_xticks(range(len(names)), names, rotation=20, ha="right")
-        ax.tick_params(axis="x", labelbottom=ax in (tracking_ax, valve_ax))  # the lower row
+        ax.tick_params(axis="x", labelbottom=ax in lower)  # the lowest row
         ax.set_xlim(-0.6, len(names) - 0.4)
         ax.grid(True, axis="y", alpha=0.3)
     return style.save_figure(figure, stem)
+
+
+def _draw_hold_row(
+    figure: Figure,
+    spec: SubplotSpec,
+    records: Mapping[str, Sequence[Mapping[str, Any]]],
+    colors: Mapping[str, Any],
+    position_threshold_m: float,
+) -> list[Axes]:
+    """The hold window's row of `plot_compare` in `spec`, four panels titled by what they
+    show: each policy's position error (mm, log y) at the end of the hold and the largest
+    during it (episodes that entered the set), the wheel's time (s) saturated and outside
+    WHEEL_BAND over the whole episode; returns them, left to right."""
+    windows = sorted(
+        {r["success_hold"]["window_s"] for e in records.values() for r in e if "success_hold" in r}
+    )
+    window = f"the {windows[0]:g} s" if len(windows) == 1 else "the"
+    band = f"{100 * WHEEL_BAND[0]:.0f}-{WHEEL_BAND[1]:.0%}"
+    row = spec.subgridspec(1, 4)
+    final_ax = figure.add_subplot(row[0, 0])
+    largest_ax = figure.add_subplot(row[0, 1], sharey=final_ax)
+    saturated_ax = figure.add_subplot(row[0, 2])
+    band_ax = figure.add_subplot(row[0, 3], sharey=saturated_ax)
+    columns = (  # axes, title, the key of `success_hold`, scale to the axis' unit, no value
+        (final_ax, f"end of {window} hold", "final_position_error_m", 1e3, "no entry"),
+        (largest_ax, "largest in the hold", "max_position_error_m", 1e3, "no entry"),
+        (saturated_ax, "wheel saturated", "wheel_saturated_s", 1.0, "none"),
+        (band_ax, f"wheel outside {band}", "wheel_outside_band_s", 1.0, "none"),
+    )
+    for ax, title, key, scale, empty in columns:
+        for position, (name, episodes) in enumerate(records.items()):
+            values = [scale * r["success_hold"][key] for r in episodes if "success_hold" in r]
+            if scale != 1.0:  # an error on a log axis
+                values = [max(v, 1e3 * LOG_FLOOR) for v in values]
+            _strip(ax, position, values, colors[name], empty)
+        ax.set_title(title)
+    threshold_mm = 1e3 * position_threshold_m
+    for ax in (final_ax, largest_ax):  # the success set's edge, named over the line
+        ax.axhline(threshold_mm, color="k", linestyle="--", linewidth=0.8)
+    final_ax.text(
+        0.03,
+        threshold_mm,
+        f"success < {threshold_mm:g} mm",
+        va="bottom",
+        transform=final_ax.get_yaxis_transform(),
+        fontsize=7,
+    )
+    final_ax.set_yscale("log")
+    final_ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+    for formatter in (final_ax.yaxis.set_major_formatter, final_ax.yaxis.set_minor_formatter):
+        formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    final_ax.set_ylim(top=max(final_ax.get_ylim()[1], 2.5 * threshold_mm))
+    saturated_ax.set_ylim(bottom=0.0)
+    return [final_ax, largest_ax, saturated_ax, band_ax]

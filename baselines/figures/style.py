@@ -36,6 +36,7 @@ FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {  # (width, height) at print 
     "montecarlo": (DOUBLE_COLUMN_IN, 3.8),
     "stabilize": (DOUBLE_COLUMN_IN, 6.4),
     "compare": (DOUBLE_COLUMN_IN, 4.2),
+    "compare_hold": (DOUBLE_COLUMN_IN, 6.0),  # `plot_compare` with a hold window's row
     "replay_track": (SINGLE_COLUMN_IN, 3.5),
     "replay_series": (DOUBLE_COLUMN_IN, 5.5),
     "floor_fit": (DOUBLE_COLUMN_IN, 4.4),

@@ -2,6 +2,7 @@
 --follower."""
 
 import json
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 import ff_gym
 from baselines.commands import cli, simulation
 from baselines.control.followers import FOLLOWERS
+from baselines.figures import style
 from ff_gym.arguments import floor_spec
 
 HEXA_FILE = Path(ff_gym.__file__).parent / "platforms" / "hexa.toml"
@@ -343,11 +345,17 @@ def test_evaluate_holds_the_success_set_for_hold_s_and_keeps_the_papers_metrics(
     assert len(rows) == 3 and ",held," in rows[1]
 
 
-def test_compare_passes_the_hold_to_every_policy(tmp_path):
-    argv = ["compare", "--policies", "reference", "--episodes", "1", "--workers", "1"]
-    cli.main([*argv, "--floor", "flat", "--hold-s", "1", "--out", str(tmp_path)])
+def test_compare_passes_the_hold_to_every_policy_and_its_figure_shows_it(tmp_path):
+    argv = ["compare", "--policies", "reference", "ppo-goal", "--episodes", "2", "--workers", "1"]
+    cli.main([*argv, "--floor", "flat", "--hold-s", "2", "--out", str(tmp_path)])
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["success_hold_s"] == 1.0
-    assert summary["policies"]["reference (tvlqr)"]["success_hold"]["held"] == 1
+    assert summary["success_hold_s"] == 2.0
+    for name in ("reference (tvlqr)", "ppo-goal"):
+        assert summary["policies"][name]["success_hold"]["episodes"] == 2
     header = (tmp_path / "compare_episodes.csv").read_text().splitlines()[0]
     assert header.endswith("episode_wheel_saturated_s,episode_wheel_outside_band_s")
+    png = tmp_path / "compare.png"
+    assert summary["figures"] == [str(png), str(tmp_path / "compare.pdf")]
+    width_in, height_in = style.FIGURE_SIZES_IN["compare_hold"]  # with the hold's row
+    size = struct.unpack(">II", png.read_bytes()[16:24])  # the PNG's IHDR width, height
+    assert size == (round(width_in * style.DPI), round(height_in * style.DPI))

@@ -109,9 +109,11 @@ def wobble_log(radius_m: float) -> EpisodeLog:
     return dataclasses.replace(log, states=states)
 
 
-def records(success: bool, plan: bool, count: int = 4) -> list[dict[str, Any]]:
-    """Per-episode records as `EpisodeLog.summary` gives them (the keys plot_compare reads)."""
-    return [
+def records(success: bool, plan: bool, count: int = 4, hold_s: float = 0.0) -> list[dict[str, Any]]:
+    """Per-episode records as `EpisodeLog.summary` gives them (the keys plot_compare reads);
+    with a hold window of `hold_s` > 0 their ``success_hold`` too (its errors NaN when the
+    episode never entered the success set)."""
+    made = [
         {
             "success": success,
             "time_to_success_s": 20.0 + i if success else math.nan,
@@ -120,6 +122,19 @@ def records(success: bool, plan: bool, count: int = 4) -> list[dict[str, Any]]:
         }
         for i in range(count)
     ]
+    for i, record in enumerate(made if hold_s > 0 else []):
+        record["success_hold"] = {
+            "window_s": hold_s,
+            "held_s": hold_s if success else math.nan,
+            "end_reason": "held" if success else None,
+            "final_position_error_m": 0.002 * (i + 1) if success else math.nan,
+            "final_yaw_error_rad": 0.01 if success else math.nan,
+            "max_position_error_m": 0.0499 if success else math.nan,
+            "max_yaw_error_rad": 0.02 if success else math.nan,
+            "wheel_saturated_s": 3.0 * i,
+            "wheel_outside_band_s": 4.0 * i + 1.0,
+        }
+    return made
 
 
 def expected_size(kind: str) -> tuple[int, int]:
@@ -148,8 +163,8 @@ def pdf_size_in(path: Path) -> tuple[float, float]:
 
 def draw(kind: str, logs: list[EpisodeLog], path: Path, heightmap=None) -> list[Path]:
     """Draw figure `kind` (a FIGURE_SIZES_IN key) of `logs`: the first one where a figure
-    takes one, the first two for plot_stabilize and plot_compare (as two policies), all
-    where it takes many; top views over `heightmap`."""
+    takes one, the first two for plot_stabilize and plot_compare (as two policies; with a
+    2 s hold window for compare_hold), all where it takes many; top views over `heightmap`."""
     calls = {
         "ground_track": lambda: figures.plot_ground_track(logs, path, FLOOR_M, heightmap, "t"),
         "coordinates": lambda: figures.plot_coordinates(logs[0], path),
@@ -161,6 +176,13 @@ def draw(kind: str, logs: list[EpisodeLog], path: Path, heightmap=None) -> list[
         "stabilize": lambda: figures.plot_stabilize(logs[0], logs[-1], path, FLOOR_M, heightmap),
         "compare": lambda: figures.plot_compare(
             {"stack": records(True, True), "agent": records(False, False)},
+            {"stack": logs[0], "agent": logs[-1]},
+            path,
+            FLOOR_M,
+            heightmap,
+        ),
+        "compare_hold": lambda: figures.plot_compare(
+            {"stack": records(True, True, hold_s=2.0), "agent": records(False, False, hold_s=2.0)},
             {"stack": logs[0], "agent": logs[-1]},
             path,
             FLOOR_M,
@@ -388,6 +410,53 @@ def test_compare_says_which_policy_has_no_plan_or_no_success(drawn, tmp_path):
     assert {"no plan", "no success", "4/4", "0/4"} <= set(figure.texts)
 
 
+def panels_of(monkeypatch: pytest.MonkeyPatch) -> list[list[tuple[str, str]]]:
+    """Per figure saved from now on, (title, y label) of each of its axes, in order."""
+    seen: list[list[tuple[str, str]]] = []
+    save = style.save_figure
+
+    def keep(figure: Figure, stem):
+        seen.append([(ax.get_title(), ax.get_ylabel()) for ax in figure.axes])
+        return save(figure, stem)
+
+    monkeypatch.setattr(style, "save_figure", keep)
+    return seen
+
+
+COMPARE_PANELS = [("one scenario", "y (m)")] + [("", label) for label in episodes.COMPARE_LABELS]
+HOLD_PANELS = [
+    ("end of the 2 s hold", "position error (mm)"),
+    ("largest in the hold", "position error (mm)"),
+    ("wheel saturated", "time (s)"),
+    ("wheel outside 25-75%", "time (s)"),
+]
+
+
+@pytest.mark.parametrize("hold_s", [0.0, 2.0])
+def test_compare_adds_a_row_of_hold_metrics_only_with_a_hold_window(hold_s, monkeypatch, tmp_path):
+    """At hold 0 the comparison is its four panels beside the tracks at its size; with a
+    hold window a row of four more (the errors of the hold, the wheel's times) below, at
+    the compare_hold size; a policy that never entered the set says so."""
+    seen = panels_of(monkeypatch)
+    drawn = record_drawn(monkeypatch)  # wraps panels_of's: both see the figure
+    png, _ = figures.plot_compare(
+        {"stack": records(True, True, hold_s=hold_s), "agent": records(False, True, hold_s=hold_s)},
+        {"stack": synthetic_log()},
+        tmp_path / "compare",
+        FLOOR_M,
+        None,
+    )
+    ((panels,), (figure,)) = seen, drawn
+    if hold_s:
+        assert panels == COMPARE_PANELS + HOLD_PANELS
+        assert png_size(png) == expected_size("compare_hold")
+        assert {"no entry", "success < 50 mm"} <= set(figure.texts)
+    else:
+        assert panels == COMPARE_PANELS
+        assert png_size(png) == expected_size("compare")
+        assert "no entry" not in figure.texts
+
+
 BARE, SHORT, SINGLE = "no plan or estimate", "3 steps", "1 sample"
 DEGENERATE = [  # the coordinates of BARE: test_plan_and_estimate_add_curves
     ("velocities", [SHORT]),
@@ -396,6 +465,7 @@ DEGENERATE = [  # the coordinates of BARE: test_plan_and_estimate_add_curves
     ("montecarlo", [BARE, SHORT, SINGLE]),
     ("stabilize", [SHORT, SINGLE]),
     ("compare", [SHORT, SINGLE]),
+    ("compare_hold", [SHORT, SINGLE]),
 ]
 
 
