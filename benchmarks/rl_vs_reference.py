@@ -122,9 +122,7 @@ def main() -> None:
                 args.out / f"{Path(spec).name}_level{level}",
                 args.seed,
                 args.episodes,
-                Scenario(
-                    policy=str(directory), floor=floor, level=level, success_hold_s=args.hold_s
-                ),
+                Scenario(policy=spec, floor=floor, level=level, success_hold_s=args.hold_s),
             )
             result["propellant_vs_reference"] = (
                 result["valve_open_time_s_median"] / reference["valve_open_time_s_median"]

@@ -52,6 +52,7 @@ def shipped_files() -> list[Path]:
     }
     files |= {path for package in PACKAGES for path in (ROOT / package).rglob("*.py")}
     files |= {ROOT / "README.md", *(ROOT / "docs").rglob("*.md"), *(ROOT / "hardware").glob("*.md")}
+    files |= set((ROOT / "docs" / "results").glob("*.json"))  # the records the docs render
     files |= {*(ROOT / "notebooks").rglob("*"), *(ROOT / "benchmarks").rglob("*")}
     return sorted(path for path in files if path.is_file() and "__pycache__" not in path.parts)
 
