@@ -15,8 +15,9 @@ between two markers, invisible in rendered Markdown:
 - a line ``<!--block NAME:FUNCTION-->``, the rendered lines, a line ``<!--/block-->``:
   ``benchmarks.NAME.FUNCTION(record)`` returns the Markdown in between (tables).
 
-A marker that names a missing file, key or function fails with one line naming the doc and
-the marker, and no doc is written.
+A marker that names a missing file, key or function, a value its format does not take, or a
+record that lacks what a block's function reads, fails with one line naming the doc and the
+marker, and no doc is written.
 """
 
 from __future__ import annotations
@@ -113,9 +114,12 @@ def render_text(text: str, results: Path) -> str:
         return f"<!--block {name}:{function}-->\n{body}\n<!--/block-->"
 
     def value(match: re.Match[str]) -> str:
-        shown = formatted(
-            value_at(load_record(results, match["name"]), match["key"]), match["spec"]
-        )
+        found = value_at(load_record(results, match["name"]), match["key"])
+        try:
+            shown = formatted(found, match["spec"])
+        except (TypeError, ValueError):
+            key, spec = match["key"], match["spec"]
+            raise RenderError(f"{key} = {found!r} takes no format {spec!r}") from None
         head = match.group(0)[: match.group(0).index("-->") + 3]
         return f"{head}{shown}<!--/-->"
 

@@ -91,6 +91,9 @@ def test_a_marker_that_names_nothing_fails_with_one_line_and_writes_nothing(tmp_
         "benchmarks.regenerate: README.md: no 'runs.3.s' in the results ('3' is missing)"
     ]
     assert (root / "README.md").read_text() == page
+    (root / "README.md").write_text("runs <!--=demo:runs .2f-->?<!--/-->\n")
+    assert regenerate.main(["--root", str(root)]) == 2
+    assert "runs = [{'s': 1.0}] takes no format '.2f'" in capsys.readouterr().err
     results = root / "docs" / "results"
     (results / "rl_vs_reference.json").write_text((results / "demo.json").read_text())
     (root / "README.md").write_text("<!--block rl_vs_reference:levels-->\n<!--/block-->\n")
