@@ -72,12 +72,14 @@ class AgentPolicy(SlotPolicy):
             )
 
     @classmethod
-    def load(cls, directory: str | Path, env: Any) -> AgentPolicy:
-        """The agent saved in `directory` (see `SavedAgent.load`) on `env`."""
-        return cls(SavedAgent.load(directory), env, str(directory))
+    def load(cls, directory: str | Path, env: Any, name: str | None = None) -> AgentPolicy:
+        """The agent saved in `directory` (see `SavedAgent.load`) on `env`, named `name`
+        (default: the directory as given)."""
+        return cls(SavedAgent.load(directory), env, name or str(directory))
 
     def describe(self) -> dict[str, Any]:
-        """JSON-ready: the agent's directory, algorithm, shield and training level."""
+        """JSON-ready: the agent's name (a shipped agent's, or its directory as given),
+        algorithm, shield and training level."""
         return {
             "policy": self.name,
             "algo": self.config.algo,

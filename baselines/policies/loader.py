@@ -51,4 +51,4 @@ def load_policy(
         )
     if not directory.is_dir():
         raise ValueError(f"policy {spec!r} is not a directory (an agent is a directory)")
-    return AgentPolicy.load(directory, env)
+    return AgentPolicy.load(directory, env, name=spec)
