@@ -10,6 +10,7 @@ from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams, load_platform
 
 __all__ = [
+    "TASK_IDS",
     "FloatingPlatformEnv",
     "PlatformModel",
     "PlatformParams",
@@ -17,21 +18,22 @@ __all__ = [
     "load_platform",
 ]
 
-# Each task's time limit is the env's, in seconds (`ff_gym.tasks.Task.episode_s`).
-register(
-    id="FloatingPlatform-v0",
-    entry_point="ff_gym.env:FloatingPlatformEnv",
-    vector_entry_point="ff_gym.vector.env:FloatingPlatformVectorEnv",
-    kwargs={"task": "goal"},
-)
-register(
-    id="FloatingPlatformStabilize-v0",
-    entry_point="ff_gym.env:FloatingPlatformEnv",
-    vector_entry_point="ff_gym.vector.env:FloatingPlatformVectorEnv",
-    kwargs={"task": "stabilize"},
-)
-register(
-    id="FloatingPlatformTracking-v0",
-    entry_point="ff_gym.env:FloatingPlatformEnv",
-    kwargs={"task": "tracking"},
-)
+# One id per task (`ff_gym.tasks.TASKS`); each task's time limit is the env's, in seconds
+# (`ff_gym.tasks.Task.episode_s`, or the episode's course's).
+TASK_IDS = {
+    "FloatingPlatform-v0": "goal",
+    "FloatingPlatformPosition-v0": "position",
+    "FloatingPlatformStabilize-v0": "stabilize",
+    "FloatingPlatformWaypoints-v0": "waypoints",
+    "FloatingPlatformPoses-v0": "poses",
+    "FloatingPlatformObstacles-v0": "obstacles",
+    "FloatingPlatformTracking-v0": "tracking",
+    "FloatingPlatformVelocity-v0": "velocity",
+}
+for _id, _task in TASK_IDS.items():
+    register(
+        id=_id,
+        entry_point="ff_gym.env:FloatingPlatformEnv",
+        vector_entry_point="ff_gym.vector.env:FloatingPlatformVectorEnv",
+        kwargs={"task": _task},
+    )

@@ -107,6 +107,7 @@ value, raises an error and leaves the env as it was.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -127,16 +128,21 @@ from ff_gym.plant import Plant, PlantStep, StartSpec
 from ff_gym.sensors import SensorOptions
 from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant
 from ff_gym.tasks import (
+    Course,
+    SetJudge,
+    SuccessSet,
     SuccessThresholds,
     Task,
     TaskErrors,
     as_state,
+    disc_clearance_m,
     make_task,
     task_errors,
 )
 
 ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference", "success_hold_s")
 MEASUREMENT_SIZE = 4  # observation: measured x, y, yaw, wheel speed; then the reference
+MAX_TARGETS_FOLLOWING = 10.0  # bound of a task's observed entries (positions bound them too)
 # Bounds of a reference's velocities (observation space): far beyond what 20 N moves on the floor.
 MAX_REFERENCE_SPEED_M_S = 2.0
 MAX_REFERENCE_YAW_RATE_RAD_S = 2.0 * math.pi
@@ -158,6 +164,7 @@ class RewardWeights:
     overspeed_per_m: float = 0.0
     speed_limit_m_s: float = 0.1
     shielded_per_valve_s: float = 0.0
+    waypoint_bonus: float = 2.0
 
 
 def floor_fence(params: PlatformParams) -> tuple[float, float]:
@@ -196,14 +203,40 @@ def hold_steps(success_hold_s: float, dt: float) -> int:
     return math.ceil(success_hold_s / dt - 1e-9)
 
 
-def progress_potential(weights: RewardWeights, errors: TaskErrors) -> Any:
-    """Phi of the reward (see the module docstring): floats, or arrays of many platforms."""
+ALL_JUDGED = (1.0, 1.0, 1.0, 1.0)  # a target whose thresholds judge every error
+
+
+def progress_potential(weights: RewardWeights, errors: TaskErrors, judged: Any = ALL_JUDGED) -> Any:
+    """Phi of the reward (see the module docstring): floats, or arrays of many platforms.
+    `judged` (`SuccessThresholds.judged`: position, speed, yaw, yaw rate; 1.0 or 0.0, or
+    arrays) keeps the terms the current target's thresholds judge."""
     return -(
-        errors.position_m
-        + weights.yaw_weight_m_per_rad * abs(errors.yaw_rad)
-        + weights.speed_weight_s * errors.speed_m_s
-        + weights.yaw_rate_weight_m_s_per_rad * abs(errors.yaw_rate_rad_s)
+        judged[0] * errors.position_m
+        + weights.yaw_weight_m_per_rad * judged[2] * abs(errors.yaw_rad)
+        + weights.speed_weight_s * judged[1] * errors.speed_m_s
+        + weights.yaw_rate_weight_m_s_per_rad * judged[3] * abs(errors.yaw_rate_rad_s)
     )
+
+
+def chosen_success_sets(
+    task: Task, names: Sequence[str], success: SuccessThresholds | None
+) -> tuple[SuccessSet, ...]:
+    """The task's success sets named (the first judges the episode; `success`, if given,
+    replaces its final thresholds); ValueError naming an unknown or repeated one."""
+    if isinstance(names, str) or not names:
+        raise ValueError(f"success_sets must be a non-empty sequence of names, got {names!r}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"success_sets names a set twice: {list(names)}")
+    unknown = [name for name in names if name not in task.success_sets]
+    if unknown:
+        raise ValueError(
+            f"the {task.name!r} task has no success set {unknown[0]!r}; it has "
+            f"{list(task.success_sets)}"
+        )
+    sets = [task.success_sets[name] for name in names]
+    if success is not None:
+        sets[0] = dataclasses.replace(sets[0], final=success)
+    return tuple(sets)
 
 
 def step_reward(
@@ -261,6 +294,7 @@ class FloatingPlatformEnv(gym.Env):
         render_mode: str | None = None,
         plant: PlantFactory | None = None,
         success_hold_s: float = 0.0,
+        success_sets: Sequence[str] = ("paper",),
         **simulation: Any,
     ):
         if isinstance(platform, PlatformParams):
@@ -276,9 +310,11 @@ class FloatingPlatformEnv(gym.Env):
         self.render_mode = render_mode
         self.task = make_task(task, params, reference)
         self._fence = floor_fence(params)
+        self._radius_m = params.body.radius_m
         self._check_reference(self.task.reference_states(), "reference")
         self.reward_weights = reward_weights or RewardWeights()
-        self.success = success or SuccessThresholds()
+        self.success_sets = chosen_success_sets(self.task, success_sets, success)
+        self.success = self.success_sets[0].final
         if max_episode_s is None:
             max_episode_s = self.task.episode_s
         if not max_episode_s > 0:
@@ -307,7 +343,8 @@ class FloatingPlatformEnv(gym.Env):
         self._renderer = None
         self._trail: list[tuple[float, float]] = []
         self._step_index = 0
-        self._goal: tuple[float, ...] = self.task.default_goal(params.wheel.start_speed_rad_s)
+        self.course = Course(np.array([self.task.default_goal(params.wheel.start_speed_rad_s)]))
+        self._judges = [SetJudge(s, 1, self.dt) for s in self.success_sets]
         self._episode_ready = False
         self._last: PlantStep | None = None
         self._state: tuple[float, ...] = ()
@@ -325,7 +362,8 @@ class FloatingPlatformEnv(gym.Env):
         speed, rate = MAX_REFERENCE_SPEED_M_S, MAX_REFERENCE_YAW_RATE_RAD_S
         measured = [half_x, half_y, math.pi, wheel]
         reference = [half_x, half_y, math.pi, speed, speed, rate, wheel]
-        high = np.array(measured + reference)
+        extra = [max(half_x, half_y, MAX_TARGETS_FOLLOWING)] * self.task.extra_observation_size
+        high = np.array(measured + reference + extra)
         return spaces.Box(-high, high, dtype=np.float64)
 
     # ------------------------------------------------------------------------------ reset
@@ -355,28 +393,29 @@ class FloatingPlatformEnv(gym.Env):
 
         super().reset(seed=seed)
         first = self.plant.reset(self.np_random, self._start_spec(task, start), episode)
-        if goal is None:
-            goal = task.default_goal(wheel_speed)
         self.params = self.plant.params
         self._nominal_thrust = self.params.thrusters.nominal_thrust_n
         self._input = CommandedInput(self.params)
-        self.task, self._goal = task, goal
-        self._step_index = 0
-        self._end_time_s = min(task.end_time_s(), self.max_episode_s)
-        self._hold_s, self._hold_steps = hold_s, hold_steps(hold_s, self.dt)
-        self._success_time_s: float | None = None  # when the success set was first entered
-        self._success_step = -1
         self._valves_latched: tuple[bool, ...] | None = None
         self._latch(first.valves_open)
         state = self._observe_state(first, reset=True)
+        course = task.course(self.np_random, state, goal, wheel_speed)
+        self._check_reference(course.targets, "the course's target")
+        self.task, self.course = task, course
+        self._step_index = 0
+        self._end_time_s = min(task.end_time_s(), course.time_limit_s, self.max_episode_s)
+        self._hold_s, self._hold_steps = hold_s, hold_steps(hold_s, self.dt)
+        self._judges = [SetJudge(s, len(course.targets), self.dt) for s in self.success_sets]
+        self._success_step = -1  # when the first success set was first met
+        self._clearance_m = disc_clearance_m(state[0], state[1], course.discs, self._radius_m)
         reference = self._reference_at(0.0)
         errors = task_errors(state, reference)
-        self._potential = progress_potential(self.reward_weights, errors)
+        self._potential = progress_potential(self.reward_weights, errors, self._judged())
         self._episode_ready = True
         self._trail = [(state[0], state[1])]
         if self._renderer is not None:
             self._renderer.set_floor(self.heightmap)
-        info = self._info(first, state, errors, errors.within(self.success), False, None)
+        info = self._info(first, state, errors, self._inside(errors), False, None)
         if self.render_mode == "human":
             self.render()
         return self._observation(first.measurement, reference), info
@@ -447,28 +486,40 @@ class FloatingPlatformEnv(gym.Env):
         reference = self._reference_at(time_s)
         errors = task_errors(state, reference)
         off_floor = abs(x) > self._fence[0] or abs(y) > self._fence[1]
+        collided = False
+        if len(self.course.discs):
+            self._clearance_m = min(
+                self._clearance_m, disc_clearance_m(x, y, self.course.discs, self._radius_m)
+            )
+            collided = self._clearance_m < 0.0
         safety_stop = result.fault or self.plant.safety_stop(state)
         if safety_stop is not None:
             self.plant.stop()
             self._latch((False,) * self.params.thrusters.count)
-        success = errors.within(self.success)
-        entered = success and self._success_step < 0  # first entry this episode
+        success = self._inside(errors)
+        judged = self._judged()
+        passed = self._judge(errors, time_s)
+        first = self._judges[0]
+        entered = first.success_time_s is not None and self._success_step < 0  # first met
         if entered:
-            self._success_step, self._success_time_s = self._step_index, time_s
+            self._success_step = self._step_index
         ends_on_success = self.task.terminate_on_success
         reward = self._reward(
             errors,
+            judged,
             entered if ends_on_success else success,  # a goal's bonus: once
+            passed,
             result.open_valve_seconds,
             torque_nm,
-            failed=off_floor,
+            failed=off_floor or collided,
         )
         held = (
             ends_on_success
             and self._success_step >= 0
             and self._step_index >= self._success_step + self._hold_steps
+            and all(judge.succeeded for judge in self._judges)
         )
-        terminated = off_floor or safety_stop is not None or held
+        terminated = off_floor or collided or safety_stop is not None or held
         truncated = time_s >= self._end_time_s - 1e-9
         if terminated or truncated:
             self._episode_ready = False
@@ -497,10 +548,19 @@ class FloatingPlatformEnv(gym.Env):
         return self._state
 
     def _reward(
-        self, errors: Any, success: bool, valve_seconds: float, torque_nm: float, failed: bool
+        self,
+        errors: Any,
+        judged: tuple[float, ...],
+        success: bool,
+        passed: bool,
+        valve_seconds: float,
+        torque_nm: float,
+        failed: bool,
     ) -> float:
-        """The step's reward (see the module docstring); advances the progress potential."""
-        potential = progress_potential(self.reward_weights, errors)
+        """The step's reward (see the module docstring): progress toward the target judged
+        at the step's start (`errors` against it, `judged` its terms); a passed waypoint
+        pays its bonus and restarts the progress term toward the next target."""
+        potential = progress_potential(self.reward_weights, errors, judged)
         reward = step_reward(
             self.reward_weights,
             potential - self._potential,
@@ -512,8 +572,35 @@ class FloatingPlatformEnv(gym.Env):
             self.task.terminate_on_success,
             failed,
         )
+        if passed:
+            reward += self.reward_weights.waypoint_bonus
+            next_errors = task_errors(self._state, self._reference_at(self._step_index * self.dt))
+            potential = progress_potential(self.reward_weights, next_errors, self._judged())
         self._potential = potential
         return reward
+
+    def _judged(self) -> tuple[float, ...]:
+        """The reward's progress terms toward the first set's current target."""
+        judge = self._judges[0]
+        thresholds = judge.set.final if judge.target == judge.last else judge.set.waypoint
+        return thresholds.judged()
+
+    def _inside(self, errors: TaskErrors) -> bool:
+        """Inside the first set's final thresholds, at its last target."""
+        judge = self._judges[0]
+        return judge.target == judge.last and bool(errors.within(judge.set.final))
+
+    def _judge(self, errors: TaskErrors, time_s: float) -> bool:
+        """Every success set judges this step (each against its own target); True when the
+        first passed a waypoint."""
+        first, *others = self._judges
+        passed = first.step(errors, time_s)
+        for judge in others:
+            own = errors if judge.target == first.target - passed else None
+            if own is None:
+                own = task_errors(self._state, self.course.reference_at(time_s, judge.target))
+            judge.step(own, time_s)
+        return passed
 
     def _latch(self, valves: tuple[bool, ...]) -> None:
         """The valves applied in the slot that starts now; caches what info reports of it."""
@@ -523,13 +610,15 @@ class FloatingPlatformEnv(gym.Env):
         self._valves_open = np.array(valves)
 
     def _reference_at(self, time_s: float) -> tuple[float, ...]:
-        return self.task.reference_at(time_s, self._goal)
+        """The reference now: the first success set's current target (or the reference)."""
+        return self.course.reference_at(time_s, self._judges[0].target)
 
     def _observation(
         self, measurement: tuple[float, ...], reference: tuple[float, ...]
     ) -> np.ndarray:
         rx, ry, ryaw, rvx, rvy, rw, rwheel = reference
-        return np.array((*measurement, rx, ry, wrap_angle(ryaw), rvx, rvy, rw, rwheel))
+        extra = self.task.extra_observation(self.course, self._judges[0].target)
+        return np.array((*measurement, rx, ry, wrap_angle(ryaw), rvx, rvy, rw, rwheel, *extra))
 
     def _info(
         self,
@@ -558,8 +647,11 @@ class FloatingPlatformEnv(gym.Env):
             "measurement_fresh": result.fresh,
             "slot_phase": self._step_index % self._steps_per_slot,
             "safety_stop": safety_stop,
-            "success_time_s": self._success_time_s,
+            "success_time_s": self._judges[0].success_time_s,
             "success_hold_s": self._hold_s,
+            "success_sets": {judge.set.name: judge.succeeded for judge in self._judges},
+            "targets_passed": {judge.set.name: judge.target for judge in self._judges},
+            "clearance_m": self._clearance_m,
             **result.extra,
         }
 

@@ -39,6 +39,9 @@ INFO_KEYS = {
     "safety_stop",
     "success_time_s",
     "success_hold_s",
+    "success_sets",
+    "targets_passed",
+    "clearance_m",
 }
 
 
@@ -543,10 +546,18 @@ def test_tasks_come_from_one_registry_with_their_own_time_limits():
     from ff_gym.tasks import TASKS
 
     limits = {name: FloatingPlatformEnv(task=name).max_episode_s for name in TASKS}
-    assert limits == {"goal": 150.0, "stabilize": 120.0, "hold": 600.0, "tracking": math.inf}
-    with pytest.raises(
-        ValueError, match=r"task must be one of \('goal', 'stabilize', 'hold', 'tracking'\)"
-    ):
+    assert limits == {
+        "goal": 150.0,
+        "position": 150.0,
+        "stabilize": 120.0,
+        "hold": 600.0,
+        "waypoints": math.inf,  # each course sets its own
+        "poses": math.inf,
+        "obstacles": 200.0,
+        "tracking": math.inf,
+        "velocity": math.inf,
+    }
+    with pytest.raises(ValueError, match=r"task must be one of \('goal', 'position', "):
         FloatingPlatformEnv(task="orbit")
 
 

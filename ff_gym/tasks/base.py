@@ -1,0 +1,72 @@
+"""The task seam: what the env asks of a task, and the checks every task shares."""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from ff_gym.disturbances import Disturbance
+from ff_gym.model import STATE_DIM
+from ff_gym.tasks.course import Course
+from ff_gym.tasks.success import SuccessSet
+
+NO_REFERENCE = np.zeros((0, STATE_DIM))  # a pose task's reference states: none
+
+
+class TaskError(ValueError):
+    """A task is configured with bad values (shape, NaN, ordering)."""
+
+
+def as_state(value: object, name: str, wheel_speed_rad_s: float) -> tuple[float, ...]:
+    """A 7-state from 7 numbers, or from a pose (x, y, theta) at rest with the given wheel speed."""
+    array = np.asarray(value, dtype=float)
+    if array.shape == (3,):
+        array = np.array([*array, 0.0, 0.0, 0.0, wheel_speed_rad_s])
+    if array.shape != (STATE_DIM,):
+        raise TaskError(f"{name} must have 3 (pose) or 7 (state) entries, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise TaskError(f"{name} contains NaN or infinite values")
+    return tuple(float(v) for v in array)
+
+
+class Task(Protocol):
+    """What the env asks of a task (see `ff_gym.tasks`)."""
+
+    name: str
+    terminate_on_success: bool
+    random_start: bool
+    episode_s: float
+    success_sets: dict[str, SuccessSet]  # "paper" first, then the others ("roboran")
+    extra_observation_size: int  # observation entries after the reference
+
+    def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]: ...
+
+    def default_goal(self, wheel_speed: float) -> tuple[float, ...]: ...
+
+    def course(
+        self,
+        rng: np.random.Generator,
+        start: tuple[float, ...],
+        goal: tuple[float, ...] | None,
+        wheel_speed: float,
+    ) -> Course:
+        """This episode's course, drawn from `rng` after the start (`goal`: the
+        ``goal_state`` reset option, or None)."""
+        ...
+
+    def extra_observation(self, course: Course, target: int) -> tuple[float, ...]:
+        """The observation's entries after the reference (``extra_observation_size``)."""
+        ...
+
+    def reference_states(self) -> np.ndarray:
+        """The states (n, 7) a given reference passes through (none for a pose task)."""
+        ...
+
+    def with_reference(self, reference: Any, wheel_speed: float) -> Task:
+        """This task with another reference (the ``reference`` reset option)."""
+        ...
+
+    def disturbances(self) -> list[Disturbance]: ...
+
+    def end_time_s(self) -> float: ...
