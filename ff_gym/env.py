@@ -136,11 +136,12 @@ from ff_gym.tasks import (
     TaskErrors,
     as_state,
     disc_clearance_m,
+    given_course,
     make_task,
     task_errors,
 )
 
-ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference", "success_hold_s")
+ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference", "course", "success_hold_s")
 MEASUREMENT_SIZE = 4  # observation: measured x, y, yaw, wheel speed; then the reference
 MAX_TARGETS_FOLLOWING = 10.0  # bound of a task's observed entries (positions bound them too)
 # Bounds of a reference's velocities (observation space): far beyond what 20 N moves on the floor.
@@ -387,6 +388,7 @@ class FloatingPlatformEnv(gym.Env):
             task = task.with_reference(options["reference"], wheel_speed)
             self._check_reference(task.reference_states(), "reference")
         start, goal = self._pose_options(options)
+        course = self._course_option(options, task, goal)
         hold_s = checked_success_hold_s(options.get("success_hold_s", self.success_hold_s), task)
         plant_options = {k: options[k] for k in self.plant.reset_options if k in options}
         episode = self.plant.episode_options(plant_options, task.disturbances())
@@ -399,8 +401,9 @@ class FloatingPlatformEnv(gym.Env):
         self._valves_latched: tuple[bool, ...] | None = None
         self._latch(first.valves_open)
         state = self._observe_state(first, reset=True)
-        course = task.course(self.np_random, state, goal, wheel_speed)
-        self._check_reference(course.targets, "the course's target")
+        if course is None:
+            course = task.course(self.np_random, state, goal, wheel_speed)
+            self._check_reference(course.targets, "the course's target")
         self.task, self.course = task, course
         self._step_index = 0
         self._end_time_s = min(task.end_time_s(), course.time_limit_s, self.max_episode_s)
@@ -444,6 +447,20 @@ class FloatingPlatformEnv(gym.Env):
             goal = as_state(options["goal_state"], "goal_state", wheel_speed)
             self._check_reference(np.array([goal]), "goal_state")
         return start, goal
+
+    def _course_option(
+        self, options: dict[str, Any], task: Task, goal: tuple[float, ...] | None
+    ) -> Course | None:
+        """The ``course`` option, checked (None where not given: the task draws one)."""
+        if "course" not in options:
+            return None
+        if task.follows_reference:
+            raise ValueError(f"the {task.name!r} task follows a reference; it takes no course")
+        if goal is not None:
+            raise ValueError("give either course or goal_state, not both")
+        course = given_course(options["course"], self.params.wheel.start_speed_rad_s)
+        self._check_reference(course.targets, "course target")
+        return course
 
     def _check_reference(self, states: np.ndarray, name: str) -> None:
         """A reference must stay on the floor and within the observation space's bounds."""
@@ -529,6 +546,8 @@ class FloatingPlatformEnv(gym.Env):
             if self.render_mode == "human":
                 self.render()
         info = self._info(result, state, errors, success, off_floor, safety_stop)
+        if passed:  # the observation shows the next target
+            reference = self._reference_at(time_s)
         observation = self._observation(result.measurement, reference)
         return observation, reward, terminated, truncated, info
 

@@ -79,3 +79,13 @@ class CubicHermite:
             + (-6 * s2 + 6 * s) / h * self.values[k + 1]
             + (3 * s2 - 2 * s) * self.slopes[k + 1]
         )
+
+    def second_derivative(self, t: float) -> np.ndarray:
+        """Second time derivative (d,) at t (a knot takes the segment that starts there)."""
+        k, h, s = self.segment(t)
+        return (
+            (12 * s - 6) / h**2 * self.values[k]
+            + (6 * s - 4) / h * self.slopes[k]
+            + (6 - 12 * s) / h**2 * self.values[k + 1]
+            + (6 * s - 2) / h * self.slopes[k + 1]
+        )

@@ -41,8 +41,13 @@ and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-
    valves fire together; the MPC's default).
 
 On reset it plans with `baselines.control.planner` from the measured pose, at rest, to the
-observation's reference (the goal); a start already within the success set of the goal
-(the stabilize task) or a given ``trajectory`` skips planning.
+goal of the env's episode (``env.unwrapped.course``: its last target), through its earlier
+targets in order (the waypoint tasks; as poses where the env's first success set judges a
+waypoint's heading) and around its keep-out discs; where the first success set does not
+judge the goal's heading (the position task) the goal keeps the start's heading. A start
+already within the success set of the goal (the stabilize task) holds it; a task that
+follows a reference in time (tracking, velocity) follows `reference_plan` of it; a given
+``trajectory`` skips both.
 """
 
 from __future__ import annotations
@@ -67,7 +72,7 @@ from baselines.policies.slot import EstimatorLoop
 from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import EstimatorTuning, StateEstimator
-from ff_gym.geometry import body_to_world
+from ff_gym.geometry import body_to_world, world_to_body
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 from ff_gym.tasks import SuccessThresholds, task_errors
@@ -139,6 +144,24 @@ def floor_wrench(params: PlatformParams) -> tuple[float, float, float]:
     weight = params.body.mass_kg * params.floor.gravity_m_s2
     slope_x, slope_y = params.floor.tilt
     return (-weight * slope_x, -weight * slope_y, 0.0)
+
+
+def reference_plan(reference: Any, model: PlatformModel) -> Trajectory:
+    """A plan along a tracking reference (`ff_gym.tasks.ReferenceTrajectory`): its samples
+    as knots, and at each the valve thrusts (signed; the least-norm split, the wheel torque
+    zero) that give the body wrench its acceleration asks, m a and I alpha."""
+    times = reference.times_s
+    states = reference.states
+    body = model.params.body
+    velocity_slopes = np.array([reference.acceleration(t) for t in times])
+    wrench = model.body_wrench_matrix
+    inputs = np.zeros((len(times), model.input_dim))
+    for row, (state, acceleration) in enumerate(zip(states, velocity_slopes)):
+        force = world_to_body(*(body.mass_kg * acceleration[:2]), state[2], np)
+        needed = np.array([*force, body.yaw_inertia_kg_m2 * acceleration[2]])
+        inputs[row, 1:] = np.linalg.lstsq(wrench[:, 1:], needed, rcond=None)[0]
+    derivatives = np.array([model.f(x, u) for x, u in zip(states, inputs)])
+    return Trajectory(times, states, inputs, derivatives)
 
 
 def hold_trajectory(state: np.ndarray, model: PlatformModel, duration_s: float = 1.0) -> Trajectory:
@@ -248,15 +271,7 @@ class ReferencePolicy:
         if trajectory is None:
             trajectory = self._given_trajectory
         if trajectory is None:
-            if len(self._base.task.reference_states()):
-                raise ValueError("a task that follows a reference needs the trajectory to follow")
-            start = np.zeros(STATE_DIM)
-            start[[0, 1, 2, 6]] = measured
-            goal = observation[MEASUREMENT_SIZE:]
-            if task_errors(tuple(start), tuple(goal)).within(self.success):
-                trajectory = hold_trajectory(goal, self.model)
-            else:
-                trajectory = self.planner.plan(start, goal)
+            trajectory = self._plan(measured)
         follower = self._make_follower(trajectory, self.params, self.follower_settings)
         self.plan_time_s = time.perf_counter() - started
         self._loop.reset(measured)
@@ -264,6 +279,30 @@ class ReferencePolicy:
         self.trajectory, self.follower = trajectory, follower
         self._owed_velocity = [0.0, 0.0, 0.0]
         self._valves = (False,) * self.params.thrusters.count
+
+    def _plan(self, measured: np.ndarray) -> Trajectory:
+        """The plan of this episode's course from the measured start, at rest (see the
+        module docstring)."""
+        course = self._base.course
+        if course.reference is not None:
+            return reference_plan(course.reference, self.model)
+        start = np.zeros(STATE_DIM)
+        start[[0, 1, 2, 6]] = measured
+        goal = np.array(course.goal)
+        first = self._base.success_sets[0]
+        if not math.isfinite(first.final.yaw_rad):
+            goal[2] = start[2]  # the goal's heading is free: keep the start's
+        if len(course.targets) == 1 and task_errors(tuple(start), tuple(goal)).within(
+            self.success
+        ):
+            return hold_trajectory(goal, self.model)
+        extra: dict[str, np.ndarray] = {}
+        if len(course.targets) > 1:
+            poses = math.isfinite(first.waypoint.yaw_rad)
+            extra["waypoints"] = course.targets[:-1, : 3 if poses else 2]
+        if len(course.discs):
+            extra["obstacles"] = course.discs
+        return self.planner.plan(start, goal, **extra)
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         """The action for this observation (one env step of ``dt`` s)."""
@@ -305,11 +344,10 @@ class ReferencePolicy:
             torque / body.yaw_inertia_kg_m2,
         ]
 
-    @staticmethod
-    def _checked(observation: Any, check_reference: bool = True) -> np.ndarray:
-        """The observation as float64 (11,); ValueError on a wrong shape or a non-finite
-        entry (per step only the measurement is used, and only it is checked)."""
-        size = MEASUREMENT_SIZE + STATE_DIM
+    def _checked(self, observation: Any, check_reference: bool = True) -> np.ndarray:
+        """The observation as float64 (the env's size); ValueError on a wrong shape or a
+        non-finite entry (per step only the measurement is used, and only it is checked)."""
+        size = MEASUREMENT_SIZE + STATE_DIM + self._base.task.extra_observation_size
         if not (type(observation) is np.ndarray and observation.dtype == np.float64):
             observation = np.asarray(observation, dtype=float)
         if observation.shape != (size,):

@@ -33,7 +33,7 @@ from typing import Any
 
 from ff_gym.params import PlatformParams
 from ff_gym.tasks.base import NO_REFERENCE, Task, TaskError, as_state
-from ff_gym.tasks.course import Course, CourseError, disc_clearance_m
+from ff_gym.tasks.course import Course, CourseError, disc_clearance_m, given_course
 from ff_gym.tasks.obstacles import ObstaclesTask
 from ff_gym.tasks.pose import GoalPoseTask, StabilizeTask
 from ff_gym.tasks.success import (
@@ -75,6 +75,7 @@ __all__ = [
     "as_reference",
     "as_state",
     "disc_clearance_m",
+    "given_course",
     "make_task",
     "straight_line_reference",
     "task_errors",

@@ -39,6 +39,7 @@ class Task(Protocol):
     episode_s: float
     success_sets: dict[str, SuccessSet]  # "paper" first, then the others ("roboran")
     extra_observation_size: int  # observation entries after the reference
+    follows_reference: bool  # its course is a reference in time (no ``course`` option)
 
     def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]: ...
 

@@ -67,6 +67,21 @@ class Course:
         return tuple(self.targets[target].tolist())
 
 
+def given_course(value: Any, wheel_speed_rad_s: float) -> Course:
+    """A course from the ``course`` reset option: a `Course`, or ``{"targets": (m, 3) poses
+    at rest or (m, 7) states[, "discs": (k, 3)]}`` (CourseError naming the problem)."""
+    if isinstance(value, Course):
+        return value
+    if not isinstance(value, dict) or not {"targets"} <= set(value) <= {"targets", "discs"}:
+        raise CourseError("course must be a Course or {'targets': ..., 'discs': ...}")
+    targets = np.asarray(value["targets"], dtype=float)
+    if targets.ndim == 2 and targets.shape[1] == 3:
+        rest = np.zeros((len(targets), STATE_DIM))
+        rest[:, :3], rest[:, 6] = targets, wheel_speed_rad_s
+        targets = rest
+    return Course(targets, np.asarray(value.get("discs", NO_DISCS), dtype=float))
+
+
 def disc_clearance_m(x: Any, y: Any, discs: np.ndarray, body_radius_m: float) -> Any:
     """Smallest distance (m) between the platform's rim at (x, y) and the discs (k, 3);
     negative: overlapping; inf without discs. Floats, or arrays of positions (the
@@ -127,7 +142,8 @@ def draw_discs(
     """Up to `count` keep-out discs (k, 3): x, y, radius ~ U[radius_m].
 
     The first is drawn across the straight path from start to goal (at a uniform fraction
-    0.3-0.7 of it, up to 0.2 m to either side), the others uniformly in `region`; each
+    0.3-0.7 of it, up to 0.2 m to either side; where it cannot keep clear there in half
+    its draws, in `region`), the others uniformly in `region`; each
     keeps `keep_clear_m` between its edge and the start and goal points, and `passage_m`
     between its edge and every other disc's (so that a platform of width `passage_m`
     fits between them). A disc not placed in `PLACEMENT_TRIES` draws is left out."""
@@ -136,9 +152,9 @@ def draw_discs(
     normal = np.array([-path[1], path[0]]) / max(float(np.hypot(*path)), 1e-9)
     discs: list[np.ndarray] = []
     for index in range(count):
-        for _ in range(PLACEMENT_TRIES):
+        for attempt in range(PLACEMENT_TRIES):
             radius = rng.uniform(*radius_m)
-            if index == 0:
+            if index == 0 and attempt < PLACEMENT_TRIES // 2:
                 centre = start + rng.uniform(0.3, 0.7) * path + rng.uniform(-0.2, 0.2) * normal
             else:
                 centre = rng.uniform(-np.asarray(region), np.asarray(region))

@@ -63,6 +63,7 @@ class _PoseTask:
 
     name: str
     extra_observation_size: int = 0
+    follows_reference: bool = False
 
     def course(
         self,

@@ -64,6 +64,11 @@ class ReferenceTrajectory:
     def duration_s(self) -> float:
         return self._times[-1]
 
+    def acceleration(self, t: float) -> np.ndarray:
+        """The pose's second derivative (3,) at t (world x, y accelerations, m/s^2, and yaw
+        acceleration, rad/s^2) within the samples."""
+        return self._pose.second_derivative(t)
+
     def __call__(self, t: float) -> tuple[float, ...]:
         times = self._times
         if t >= times[-1]:
@@ -120,6 +125,7 @@ class _ReferenceTask:
     name: str
     terminate_on_success: bool = False
     extra_observation_size: int = 0
+    follows_reference: bool = True
 
     def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
         return as_state((0.0, 0.0, 0.0), "goal", wheel_speed)

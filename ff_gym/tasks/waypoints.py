@@ -78,6 +78,7 @@ class WaypointsTask:
     random_start: bool = True
     episode_s: float = math.inf  # the course's
     extra_observation_size: int = 4
+    follows_reference: bool = False
     success_sets: dict[str, SuccessSet] = field(default_factory=dict, hash=False)
 
     @classmethod

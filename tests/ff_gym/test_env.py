@@ -364,7 +364,7 @@ def snapshot(env):
         physics.time_s,
         env.unwrapped._step_index,
         env.unwrapped.heightmap,
-        env.unwrapped._goal,
+        env.unwrapped.course,
     )
 
 
