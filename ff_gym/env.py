@@ -7,7 +7,10 @@ to 1 mm/m), which pushes the platform with up to 2.2 N. The env steps a plant
 (`ff_gym.plant`): by default `ff_gym.simulated_plant.SimulatedPlant`, pymunk at the
 platform's physics rate (100 Hz on REACSA); `hardware.env` steps the real platform through
 the same env. Another platform file (``platform=``) sets every count, size and rate below;
-the numbers given are REACSA's (n = 8 valves, 10 steps a slot).
+the numbers given are REACSA's (n = 8 valves, 10 steps a slot). What an episode asks
+is its task (``task=``, a name in `ff_gym.tasks.TASKS`; one Gymnasium id each,
+`ff_gym.TASK_IDS`): reach a pose or a position, pass waypoints, avoid keep-out discs,
+hold a pose, track a trajectory or a velocity.
 
 ## Action space (``action_type``; see `ff_gym.actions`)
 
@@ -24,7 +27,9 @@ other steps are ignored (``info["slot_phase"]`` tells where in the slot a step i
 
 ## Observation space
 
-``Box(float64, (11,))``: what the sensors give, then the reference.
+``Box(float64, (11 + k,))``: what the sensors give, then the reference, then the task's k
+entries (`ff_gym.tasks`: none on most tasks; the waypoint tasks' next target and how many
+follow, 4; the obstacle task's discs, 15).
 
 | index | meaning | unit |
 |---|---|---|
@@ -36,6 +41,8 @@ other steps are ignored (``info["slot_phase"]`` tells where in the slot a step i
 | 10 | reference wheel speed | rad/s |
 
 No velocity is measured: use `ff_gym.wrappers.EstimatedState` for a filtered full state.
+The reference is the target being judged (a pose task's goal; a waypoint task's current
+target, the next one from the step that passes it) or a tracking task's reference now.
 
 ## Reward (per step, weights in `RewardWeights`)
 
@@ -47,19 +54,33 @@ No velocity is measured: use `ff_gym.wrappers.EstimatedState` for a filtered ful
         + hold_reward * dt        each step inside the success set (stabilize, tracking)
         - failure_penalty         when the platform leaves the floor
 
+        + waypoint_bonus          when a waypoint task passes an earlier target
+
 with ``Phi = -(d + yaw_weight |e_yaw| + speed_weight |e_v| + yaw_rate_weight |e_w|)``
-against the reference (true state, not the measurement). During a goal task's hold window
+against the reference (true state, not the measurement), keeping only the terms that the
+current target's thresholds judge (the position task's goal and the waypoints have no
+heading term unless they judge heading, a waypoint no speed terms, the velocity task no
+pose terms); a passed waypoint restarts Phi toward the next target. During a goal task's hold window
 (``success_hold_s``, below) every step pays the same terms but the success bonus, which
 was paid once, at the first entry; no hold reward. Behind a speed shield
 (`ff_gym.wrappers.SpeedShield`, and the batched learning env's) each decision also pays
 ``shielded_per_valve_s`` per valve-second the shield closed: commanded valve time that
 never opened, priced so that an agent learns not to lean on the shield.
 
+## Success sets
+
+``success_sets`` (constructor; default ``("paper",)``) names the task's success sets
+(`ff_gym.tasks.success`: ``paper``, and ``roboran`` on the scoreboard's tasks) judged every
+step, each against its own current target; the first one is the episode's: it chooses the
+reference, the reward's targets and bonuses, ``is_success`` and ``success_time_s``.
+``success`` (thresholds) replaces the first set's final thresholds.
+
 ## Episode end
 
 - terminated: the platform leaves the floor (its rim crosses the floor's edge: failure),
-  or a goal task enters the paper's success set (distance < 0.05 m, speed < 0.05 m/s,
-  yaw error < 0.05 rad, yaw rate < 0.05 rad/s); with a hold window ``success_hold_s``
+  or its rim touches a keep-out disc (failure), or a task that ends on success has met
+  every judged success set (the paper's, by default: distance < 0.05 m, speed < 0.05 m/s,
+  yaw error < 0.05 rad, yaw rate < 0.05 rad/s on entering); with a hold window ``success_hold_s``
   = S > 0 (the constructor's, for every episode, or the reset option's, for one), a goal
   episode instead runs on for S seconds (rounded up to whole steps) after it first
   entered the set, in or out of it, and is terminated then (``info["is_success"]`` at that
@@ -69,7 +90,8 @@ never opened, priced so that an agent learns not to lean on the shield.
   why; on the real platform: stale measurements, the geofence, the speed limit, the
   propellant budget; never in simulation);
 - truncated: the time limit ``max_episode_s`` (default per task: 150 s to reach a goal,
-  120 s to stabilize, 150 s to track), or a tracking task's end (trajectory + settle).
+  120 s to stabilize, 200 s past obstacles), or the course's own (a waypoint course's, a
+  tracking task's end: trajectory + settle, a velocity profile's end).
 
 ## Info (every step, and on reset)
 
@@ -82,16 +104,21 @@ should use, `ff_gym.physics.CommandedInput`); ``wheel_torque_nm`` (motor torque
 applied); the errors ``position_error_m``, ``speed_error_m_s``, ``yaw_error_rad``,
 ``yaw_rate_error_rad_s``; ``is_success``; ``off_floor``; ``measurement_fresh``;
 ``slot_phase``; ``safety_stop`` (None, or why the plant stopped the episode);
-``success_time_s`` (when this episode first entered the success set, s; None until it
-has, on every task); ``success_hold_s`` (this episode's hold window, s). Where the
+``success_time_s`` (when this episode first met its first success set, s; None until it
+has, on every task); ``success_hold_s`` (this episode's hold window, s);
+``success_sets`` ({name: met so far}; a fraction set: on the steps so far);
+``targets_passed`` ({name: the index of the target it judges}); ``clearance_m`` (the
+smallest distance so far between the rim and a keep-out disc, m; inf without discs). Where the
 plant has no true state (the real platform), ``state`` and the errors come from
 `ff_gym.estimation.StateEstimator` driven by the commanded input.
 
 ## Reset options
 
 ``reset(seed=..., options={...})`` accepts ``start_state`` and ``goal_state`` (3 pose
-numbers at rest, or 7 state numbers) and ``reference`` (tracking: ``{"times_s": ...,
-"states": ...}``) for every plant, and the plant's own (`ff_gym.simulated_plant`):
+numbers at rest, or 7 state numbers), ``reference`` (tracking: ``{"times_s": ...,
+"states": ...}``) and ``course`` (instead of the drawn one: ``{"targets": (m, 3) poses at
+rest or (m, 7) states, "discs": (k, 3) x, y, radius}``, on a task without a reference) for
+every plant, and the plant's own (`ff_gym.simulated_plant`):
 ``floor`` ("flat", "random" for a new map from the env's generator, a `Heightmap`, a
 measured map ``{"path": ..., "spacing_m": ...}`` with optional ``origin_m`` and
 ``allow_steep``, checked against the platform's floor (see docs/floor_maps.md), or

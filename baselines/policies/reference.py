@@ -41,8 +41,8 @@ and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-
    valves fire together; the MPC's default).
 
 On reset it plans with `baselines.control.planner` from the measured pose, at rest, to the
-goal of the env's episode (``env.unwrapped.course``: its last target), through its earlier
-targets in order (the waypoint tasks; as poses where the env's first success set judges a
+observation's reference (the goal), or where the env's episode (``env.unwrapped.course``)
+has several targets to its last one, through the earlier ones in order (the waypoint tasks; as poses where the env's first success set judges a
 waypoint's heading) and around its keep-out discs; where the first success set does not
 judge the goal's heading (the position task) the goal keeps the start's heading. A start
 already within the success set of the goal (the stabilize task) holds it; a task that
@@ -271,7 +271,7 @@ class ReferencePolicy:
         if trajectory is None:
             trajectory = self._given_trajectory
         if trajectory is None:
-            trajectory = self._plan(measured)
+            trajectory = self._plan(observation)
         follower = self._make_follower(trajectory, self.params, self.follower_settings)
         self.plan_time_s = time.perf_counter() - started
         self._loop.reset(measured)
@@ -280,19 +280,21 @@ class ReferencePolicy:
         self._owed_velocity = [0.0, 0.0, 0.0]
         self._valves = (False,) * self.params.thrusters.count
 
-    def _plan(self, measured: np.ndarray) -> Trajectory:
-        """The plan of this episode's course from the measured start, at rest (see the
-        module docstring)."""
+    def _plan(self, observation: np.ndarray) -> Trajectory:
+        """The plan of this episode's course from the measured start, at rest, to the
+        observation's reference where that is the goal (see the module docstring)."""
         course = self._base.course
         if course.reference is not None:
             return reference_plan(course.reference, self.model)
         start = np.zeros(STATE_DIM)
-        start[[0, 1, 2, 6]] = measured
-        goal = np.array(course.goal)
+        start[[0, 1, 2, 6]] = observation[:MEASUREMENT_SIZE]
+        single = len(course.targets) == 1
+        reference = observation[MEASUREMENT_SIZE : MEASUREMENT_SIZE + STATE_DIM]
+        goal = np.array(reference if single else course.goal)
         first = self._base.success_sets[0]
         if not math.isfinite(first.final.yaw_rad):
             goal[2] = start[2]  # the goal's heading is free: keep the start's
-        if len(course.targets) == 1 and task_errors(tuple(start), tuple(goal)).within(
+        if single and task_errors(tuple(start), tuple(goal)).within(
             self.success
         ):
             return hold_trajectory(goal, self.model)

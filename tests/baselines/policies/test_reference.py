@@ -133,11 +133,24 @@ def test_failed_planning_leaves_the_policy_unusable_not_on_the_old_plan(env):
         policy(observation)
 
 
-def test_tracking_task_needs_its_trajectory():
-    env = gym.make("FloatingPlatformTracking-v0")
+def test_without_a_trajectory_a_tracking_task_follows_the_plan_of_its_reference():
+    env = gym.make("FloatingPlatformTracking-v0", floor="flat")
     observation, _ = env.reset(seed=0)
-    with pytest.raises(ValueError, match="trajectory"):
-        ReferencePolicy(env).reset(observation)
+    policy = ReferencePolicy(env)
+    policy.reset(observation)
+    reference = env.unwrapped.course.reference
+    np.testing.assert_array_equal(policy.trajectory.times, reference.times_s)
+    np.testing.assert_array_equal(policy.trajectory.states, reference.states)
+    # Its inputs give the reference's accelerations (eq. 3 at the knots).
+    accelerations = np.array([reference.acceleration(t) for t in reference.times_s])
+    np.testing.assert_allclose(
+        policy.trajectory.state_derivatives[:, 3:6], accelerations, atol=1e-9
+    )
+    truncated = False
+    while not truncated:
+        observation, _, terminated, truncated, info = env.step(policy(observation))
+        assert not terminated
+    assert info["position_error_m"] < 0.05 and abs(info["yaw_error_rad"]) < 0.05
     env.close()
 
 
