@@ -42,9 +42,10 @@ and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-
 
 On reset it plans with `baselines.control.planner` from the measured pose, at rest, to the
 observation's reference (the goal), or where the env's episode (``env.unwrapped.course``)
-has several targets to its last one, through the earlier ones in order (the waypoint tasks; as poses where the env's first success set judges a
-waypoint's heading) and around its keep-out discs; where the first success set does not
-judge the goal's heading (the position task) the goal keeps the start's heading. A start
+has several targets to its last one, through the earlier ones in order (the waypoint
+tasks; as poses where the env's first success set judges a waypoint's heading), and
+around the course's keep-out discs; where the first success set does not judge the
+goal's heading (the position task) the goal keeps the start's heading. A start
 already within the success set of the goal (the stabilize task) holds it; a task that
 follows a reference in time (tracking, velocity) follows `reference_plan` of it; a given
 ``trajectory`` skips both.
