@@ -50,6 +50,8 @@ target, the next one from the step that passes it) or a tracking task's referenc
         - propellant * (valve-seconds opened this step)
         - wheel_effort * (tau / tau_max)^2 * dt
         - overspeed * max(0, |e_v| - speed_limit) * dt   metres travelled faster than the limit
+        - wheel_band * dt         while |wheel speed| is outside [low, high] x rated (default
+                                  25-75%, the planner's band; price 0 by default)
         + success_bonus           once, when a goal task first enters the success set
         + hold_reward * dt        each step inside the success set (stabilize, tracking)
         - failure_penalty         when the platform leaves the floor
@@ -193,6 +195,9 @@ class RewardWeights:
     speed_limit_m_s: float = 0.1
     shielded_per_valve_s: float = 0.0
     waypoint_bonus: float = 2.0
+    wheel_band_per_s: float = 0.0
+    wheel_band_low_fraction: float = 0.25
+    wheel_band_high_fraction: float = 0.75
 
 
 def floor_fence(params: PlatformParams) -> tuple[float, float]:
@@ -277,16 +282,22 @@ def step_reward(
     dt: float,
     terminate_on_success: bool,
     failed: Any,
+    wheel_speed_fraction: Any = 0.5,
 ) -> Any:
     """One step's reward (see the module docstring) from its terms: floats and bools, or
-    arrays of many platforms."""
+    arrays of many platforms; `wheel_speed_fraction` is |wheel speed| / rated after the
+    step."""
     overspeed_m_s = errors.speed_m_s - weights.speed_limit_m_s
     bonus = weights.success_bonus if terminate_on_success else weights.hold_reward_per_s * dt
+    outside_band = (wheel_speed_fraction < weights.wheel_band_low_fraction) | (
+        wheel_speed_fraction > weights.wheel_band_high_fraction
+    )
     return (
         potential_change
         - weights.propellant_per_valve_s * valve_seconds
         - weights.wheel_effort_per_s * torque_fraction * torque_fraction * dt
         - weights.overspeed_per_m * ((overspeed_m_s > 0) * overspeed_m_s) * dt
+        - weights.wheel_band_per_s * outside_band * dt
         + success * bonus
         - failed * weights.failure_penalty
     )
@@ -339,6 +350,7 @@ class FloatingPlatformEnv(gym.Env):
         self.task = make_task(task, params, reference)
         self._fence = floor_fence(params)
         self._radius_m = params.body.radius_m
+        self._rated_wheel_speed = params.wheel.rated_speed_rad_s
         self._check_reference(self.task.reference_states(), "reference")
         self.reward_weights = reward_weights or RewardWeights()
         self.success_sets = chosen_success_sets(self.task, success_sets, success)
@@ -617,6 +629,7 @@ class FloatingPlatformEnv(gym.Env):
             self.dt,
             self.task.terminate_on_success,
             failed,
+            abs(self._state[6]) / self._rated_wheel_speed,
         )
         if passed:
             reward += self.reward_weights.waypoint_bonus

@@ -599,3 +599,20 @@ def test_a_goal_episode_holds_after_first_entering_the_success_set():
         ends[hold_s] = (steps, rewards[0])
     assert ends[None] == ends[0.0] and ends[None][0] == 1
     assert ends[0.25][0] == 1 + 25
+
+
+def test_the_wheel_band_price_is_paid_each_step_the_wheel_is_outside_its_band():
+    rated = 54.5
+    rewards = {}
+    for price in (0.0, 2.0):
+        for fraction in (0.5, 0.9):
+            env = FloatingPlatformEnv(
+                floor="flat",
+                sensor_noise=False,
+                reward_weights=RewardWeights(wheel_band_per_s=price),
+            )
+            state = (1.0, 1.0, 0.0, 0.0, 0.0, 0.0, fraction * rated)
+            env.reset(seed=0, options={"start_state": state})
+            rewards[price, fraction] = env.step(hold_action())[1]
+    assert rewards[2.0, 0.5] == rewards[0.0, 0.5]  # inside 25-75% of rated: no price
+    assert rewards[2.0, 0.9] == pytest.approx(rewards[0.0, 0.9] - 2.0 * 0.01, abs=1e-12)
