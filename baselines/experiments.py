@@ -39,6 +39,7 @@ from baselines.evaluation.montecarlo import (
     montecarlo_scenario,
     policy_label,
     policy_setup,
+    scenario_env,
     slope_valve_time_s,
 )
 from baselines.evaluation.results import markdown_table, with_files, write_table
@@ -57,7 +58,8 @@ def run_montecarlo(
     progress: EpisodesProgress = lambda it: it,
 ) -> dict[str, Any]:
     """The paper's Monte Carlo of random starts to the origin with `scenario`'s policy
-    (default the reference stack): `evaluate`'s summary, with its figure."""
+    (default the reference stack), or the seeded episodes of `scenario`'s task:
+    `evaluate`'s summary, with its figure."""
     return evaluate(
         out, seed, episodes, scenario, workers, progress, figures.plot_montecarlo
     ).summary
@@ -75,6 +77,7 @@ COMPARED = (  # each policy's entries in a comparison's summary, from its Monte 
     "wheel_saturated_s_max",
     "wall_s",
     "success_hold",  # with a hold window only
+    "task",  # on another task than the goal, or with other success sets, only
 )
 
 
@@ -92,11 +95,12 @@ def run_compare(
     platform; all of its files) in ``out/NAME`` (NAME from its `policy_label`); then
     ``compare.png``/``.pdf`` (`figures.plot_compare`, the tracks of the first scenario) and
     ``compare_episodes.csv`` (every policy's rows, as in its ``episodes.csv``; with a hold
-    window, ``scenario.success_hold_s``, its columns too). `progress(label)` wraps that
-    policy's episodes. Every policy is loaded before any runs, so a bad one fails first.
+    window, ``scenario.success_hold_s``, its columns too; with the task's metrics, theirs).
+    `progress(label)` wraps that policy's episodes. Every policy is loaded before any runs
+    (on the scenario's task), so a bad one fails first.
     """
     floor, level = scenario.floor, scenario.level
-    env = make_env(floor=floor, platform=scenario.platform)
+    env = scenario_env(scenario)
     labels = [policy_label(spec, load_policy(spec, env).describe()) for spec in policies]
     folders = [re.sub(r"[^\w.-]+", "-", label).strip("-") for label in labels]
     if len(set(folders)) < len(folders):
@@ -113,13 +117,15 @@ def run_compare(
         )
         for spec, label, folder in zip(policies, labels, folders)
     }
+    task = {"task": scenario.task, "success_sets": list(scenario.success_sets)}
     summary: dict[str, Any] = {
-        "scenario": montecarlo_scenario(env.unwrapped.params),
+        "scenario": montecarlo_scenario(env.unwrapped.params, scenario.task),
         "floor": floor,
         "level": level,
         "seed": seed,
         "episodes": episodes,
         **({"success_hold_s": scenario.success_hold_s} if scenario.success_hold_s else {}),
+        **(task if scenario.reports_task else {}),
         "policies": {
             label: {"policy": spec, "out": str(out / folder)}
             | {key: run.summary[key] for key in COMPARED if key in run.summary}

@@ -24,6 +24,7 @@ TASK_IDS = {
     "FloatingPlatform-v0": "goal",
     "FloatingPlatformPosition-v0": "position",
     "FloatingPlatformStabilize-v0": "stabilize",
+    "FloatingPlatformHold-v0": "hold",
     "FloatingPlatformWaypoints-v0": "waypoints",
     "FloatingPlatformPoses-v0": "poses",
     "FloatingPlatformObstacles-v0": "obstacles",

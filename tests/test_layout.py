@@ -105,10 +105,16 @@ def test_no_module_imports_itself_through_others():
     assert _circles(_graph()) == []
 
 
+CORE_FOLDERS = {"ff_gym.tasks"}  # folders of ff_gym's core: the env imports them, they it
+
+
 def _wing(module: str) -> str:
     """The wing of `module`: its folder below a package (``baselines.control``), else the
-    module itself (``hardware.deploy``); ff_gym's flat core is one wing."""
+    module itself (``hardware.deploy``); ff_gym's flat core with its task package is one
+    wing."""
     parts = module.split(".")
+    if ".".join(parts[:2]) in CORE_FOLDERS:
+        return parts[0]
     if len(parts) > 2 or (len(parts) == 2 and (ROOT / parts[0] / parts[1]).is_dir()):
         return ".".join(parts[:2])
     return parts[0] if parts[0] == "ff_gym" else module

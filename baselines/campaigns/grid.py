@@ -1,13 +1,16 @@
 """A campaign's grid: `load_campaign` reads and checks a campaign file (TOML,
 docs/campaigns.md) into a `Campaign`, whose `Cell`s are the evaluations to run.
 
-A file names policies x randomization levels x floors x Monte Carlo seeds, ``episodes``
-episodes per cell, and optionally training runs (``[train.NAME]``:
+A file names policies x tasks x randomization levels x floors x Monte Carlo seeds,
+``episodes`` episodes per cell, and optionally training runs (``[train.NAME]``:
 `baselines.learning.config.TrainConfig` fields; ``[sweep.NAME]``: such fields crossed with a
 grid of them) whose agents join the grid as policies named after the run. A file that
 cannot be run is a `CampaignError`, one line naming the file and the bad key, before
-anything runs. A cell is ``ff-gym evaluate --policy P --level L --floor F --seed S
---episodes N``: `Campaign.scenario` is what its episodes run.
+anything runs. A cell is ``ff-gym evaluate --policy P --task T --success-sets ... --level L
+--floor F --seed S --episodes N`` (without ``tasks`` in the file: the goal task judged by
+the paper's set alone, evaluate without ``--task``; with it, each task judged by
+``success_sets``, by default every set it has, as ``--task`` does): `Campaign.scenario`
+is what its episodes run.
 """
 
 from __future__ import annotations
@@ -22,17 +25,21 @@ from pathlib import Path
 from typing import Any
 
 from baselines.control.followers import follower_entry
-from baselines.evaluation.montecarlo import Floor, Scenario
+from baselines.evaluation.episode import DEFAULT_SETS, DEFAULT_TASK
+from baselines.evaluation.montecarlo import Floor, Scenario, task_success_sets
 from baselines.learning import SHIPPED_AGENTS
 from baselines.learning.config import TrainConfig
 from ff_gym.arguments import TILTED_FLOOR
-from ff_gym.params import load_platform
+from ff_gym.params import PlatformParams, load_platform
 from ff_gym.simulated_plant import FLOORS, resolve_floor
+from ff_gym.tasks import TASKS
 from ff_gym.wrappers import RANDOMIZATION_LEVELS
 
 KEYS = (
     "episodes",
     "policies",
+    "tasks",
+    "success_sets",
     "levels",
     "floors",
     "seeds",
@@ -58,9 +65,12 @@ Bad = Callable[[str, str], CampaignError]  # (key, problem) -> the error naming 
 @dataclass(frozen=True)
 class Cell:
     """One cell of the grid: its keys as the table holds them (``policy`` and ``platform``
-    as the campaign file writes them, ``floor`` by its label)."""
+    as the campaign file writes them, ``floor`` by its label, ``success_sets`` the names
+    judged, space-separated)."""
 
     policy: str
+    task: str
+    success_sets: str
     level: int
     floor: str
     base_seed: int
@@ -81,6 +91,7 @@ class Campaign:
     path: Path
     episodes: int
     policies: dict[str, str]  # the file's name -> the `load_policy` spec
+    tasks: dict[str, tuple[str, ...]]  # task name -> the success sets judged on it
     levels: tuple[int, ...]
     floors: dict[str, Floor]  # label -> the env's floor spec
     seeds: tuple[int, ...]
@@ -91,12 +102,21 @@ class Campaign:
 
     def cells(self) -> list[Cell]:
         """Every cell, policy by policy (the training runs' agents last, since their
-        episodes wait for the training), then level, floor and seed."""
+        episodes wait for the training), then task, level, floor and seed."""
         policies = [*self.policies, *self.trainings]
         return [
-            Cell(policy, level, floor, seed, self.platform, self.thrust_spread)
-            for policy, level, floor, seed in itertools.product(
-                policies, self.levels, self.floors, self.seeds
+            Cell(
+                policy,
+                task,
+                " ".join(self.tasks[task]),
+                level,
+                floor,
+                seed,
+                self.platform,
+                self.thrust_spread,
+            )
+            for policy, task, level, floor, seed in itertools.product(
+                policies, self.tasks, self.levels, self.floors, self.seeds
             )
         ]
 
@@ -109,6 +129,8 @@ class Campaign:
             level=cell.level,
             thrust_spread=cell.thrust_spread,
             platform=self.platform_path,
+            task=cell.task,
+            success_sets=self.tasks[cell.task],
         )
 
 
@@ -156,6 +178,7 @@ def load_campaign(path: Path) -> Campaign:
     for entry in _list(data, "floors", ["random"], bad):
         label, spec = _floor(entry, base, params, bad)
         floors[label] = spec
+    tasks = _tasks(data, params, bad)
     policies = {}
     for spec in _list(data, "policies", [], bad):
         if not isinstance(spec, str):
@@ -176,6 +199,7 @@ def load_campaign(path: Path) -> Campaign:
         Path(path),
         episodes,
         policies,
+        tasks,
         tuple(levels),
         floors,
         tuple(seeds),
@@ -203,6 +227,33 @@ def _list(data: dict[str, Any], key: str, default: list[Any], bad: Bad) -> list[
     if len({repr(value) for value in values}) < len(values):
         raise bad(key, f"names an entry twice: {values!r}")
     return values
+
+
+def _tasks(data: dict[str, Any], params: PlatformParams, bad: Bad) -> dict[str, tuple[str, ...]]:
+    """The file's ``tasks`` (default: the goal), each with the success sets it judges: the
+    file's ``success_sets`` (every task must have them), else every set the task has, or
+    the paper's alone without ``tasks`` (the paper's Monte Carlo)."""
+    names = _list(data, "tasks", [DEFAULT_TASK], bad)
+    chosen = _list(data, "success_sets", [], bad)
+    for key, values in (("tasks", names), ("success_sets", chosen)):
+        if key in data and not values:
+            raise bad(key, "empty")
+    tasks = {}
+    for name in names:
+        if not isinstance(name, str) or name not in TASKS:
+            raise bad("tasks", f"expected tasks of {', '.join(TASKS)}, got {name!r}")
+        has = tuple(task_success_sets(name, params))
+        if not chosen:
+            tasks[name] = has if "tasks" in data else DEFAULT_SETS
+            continue
+        unknown = [entry for entry in chosen if entry not in has]
+        if unknown:
+            raise bad(
+                "success_sets",
+                f"the {name} task has no success set {unknown[0]!r}; it has {', '.join(has)}",
+            )
+        tasks[name] = tuple(chosen)
+    return tasks
 
 
 def _floor(entry: Any, base: Path, params: Any, bad: Bad) -> tuple[str, Floor]:

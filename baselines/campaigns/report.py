@@ -9,8 +9,9 @@
   last one's error;
 - ``report.md``: that table in markdown, then the figures;
 - ``success_rate``, ``valve_open_time``, ``time_to_success`` (PNG and PDF,
-  `baselines.figures.style.save_figure`): per floor, each policy at each randomization
-  level (episodes pooled over the cell's seeds).
+  `baselines.figures.style.save_figure`): per floor (per task and floor when the campaign
+  has several tasks), each policy at each randomization level (episodes pooled over the
+  cell's seeds).
 
 Every file is written whole (`ff_gym.files`). Means and medians are over the episodes that
 have the metric (a failed episode has no time to success), `statistic`'s NaN where none
@@ -49,6 +50,7 @@ CELL_COLUMNS = (
 )
 MARKDOWN_COLUMNS = (  # report.md's table: its header, the CELL_COLUMNS entry, the format
     ("policy", "policy", ""),
+    ("task", "task", ""),
     ("level", "level", ""),
     ("floor", "floor", ""),
     ("seed", "base_seed", ""),
@@ -135,23 +137,26 @@ def _markdown(summaries: list[dict[str, Any]]) -> str:
 def _figure(
     rows: list[dict[str, str]], column: str, label: str, kind: str, stem: Path
 ) -> list[Path]:
-    """Per floor (a panel each), every policy at every level: the rate of `column` (bars)
-    or its distribution (boxes); written as ``stem.png`` and ``stem.pdf``."""
-    floors = list(dict.fromkeys(row["floor"] for row in rows))
+    """Per floor (a panel each; per task and floor with several tasks), every policy at
+    every level: the rate of `column` (bars) or its distribution (boxes); written as
+    ``stem.png`` and ``stem.pdf``."""
+    panels = list(dict.fromkeys((row["task"], row["floor"]) for row in rows))
+    tasks = {task for task, _ in panels}
     policies = list(dict.fromkeys(row["policy"] for row in rows))
     levels = sorted({int(row["level"]) for row in rows})
     width_in, height_in = PANEL_IN
-    figure = Figure(figsize=(width_in * len(floors), height_in), layout="constrained")
-    axes = figure.subplots(1, len(floors), squeeze=False, sharey=True)
+    figure = Figure(figsize=(width_in * len(panels), height_in), layout="constrained")
+    axes = figure.subplots(1, len(panels), squeeze=False, sharey=True)
     width = 0.8 / len(policies)
-    cells: dict[tuple[str, str, int], list[dict[str, str]]] = {}
+    cells: dict[tuple[str, str, str, int], list[dict[str, str]]] = {}
     for row in rows:
-        cells.setdefault((row["floor"], row["policy"], int(row["level"])), []).append(row)
+        key = (row["task"], row["floor"], row["policy"], int(row["level"]))
+        cells.setdefault(key, []).append(row)
     colors = distinct_colors(len(policies))
-    for axis, floor in zip(axes[0], floors):
+    for axis, (task, floor) in zip(axes[0], panels):
         for index, (policy, color) in enumerate(zip(policies, colors)):
             positions = np.arange(len(levels)) + (index - (len(policies) - 1) / 2) * width
-            groups = [cells.get((floor, policy, level), []) for level in levels]
+            groups = [cells.get((task, floor, policy, level), []) for level in levels]
             if kind == "rate":
                 rates = [np.mean([r[column] == "True" for r in g]) if g else np.nan for g in groups]
                 axis.bar(positions, rates, width, color=color, label=policy)
@@ -172,7 +177,7 @@ def _figure(
                 axis.plot([], [], "s", color=color, label=policy)
         axis.set_xticks(np.arange(len(levels)), [str(level) for level in levels])
         axis.set_xlabel("randomization level")
-        axis.set_title(f"floor {floor}")
+        axis.set_title(f"floor {floor}" if len(tasks) == 1 else f"{task}, floor {floor}")
         axis.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel(label)
     axes[0][-1].legend()
@@ -209,8 +214,9 @@ def write_report(out: Path) -> list[Path]:
     if errors:
         lines += ["## Failures", ""]
         lines += [
-            f"- {cell['policy']}, level {cell['level']}, floor {cell['floor']}, seed "
-            f"{cell['base_seed']}: {cell['failures']} episodes, last error: {cell['last_error']}"
+            f"- {cell['policy']}, task {cell['task']}, level {cell['level']}, floor "
+            f"{cell['floor']}, seed {cell['base_seed']}: {cell['failures']} episodes, last "
+            f"error: {cell['last_error']}"
             for cell in errors
         ]
         lines.append("")

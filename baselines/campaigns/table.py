@@ -27,7 +27,16 @@ from typing import Any
 from baselines.evaluation.montecarlo import EPISODE_COLUMNS
 from ff_gym.files import strict_json, write_text_whole
 
-CELL_KEYS = ("policy", "level", "floor", "base_seed", "platform", "thrust_spread")
+CELL_KEYS = (
+    "policy",
+    "task",
+    "success_sets",
+    "level",
+    "floor",
+    "base_seed",
+    "platform",
+    "thrust_spread",
+)
 EXTRA_METRICS = ("slope_valve_time_s", "wheel_speed_max_rad_s", "plan_time_s", "wall_s")
 TABLE = (*CELL_KEYS, "episode", *EPISODE_COLUMNS, *EXTRA_METRICS, "worker")
 FAILURES = (*CELL_KEYS, "episode", "seed", "error")

@@ -13,7 +13,8 @@ from typing import Any
 from tqdm import tqdm
 
 from baselines.control.followers import FOLLOWERS
-from baselines.evaluation.montecarlo import Scenario
+from baselines.evaluation.episode import DEFAULT_SETS, DEFAULT_TASK
+from baselines.evaluation.montecarlo import Scenario, task_env_id, task_success_sets
 from baselines.policies.reference import MODULATIONS, StackConfig
 from ff_gym.arguments import (
     add_floor_arguments,
@@ -24,6 +25,8 @@ from ff_gym.arguments import (
     seed_int,
 )
 from ff_gym.files import strict_json
+from ff_gym.params import load_platform
+from ff_gym.tasks import TASKS
 from ff_gym.wrappers import RANDOMIZATION_LEVELS
 
 HEADLINE_SKIP = ("episodes_detail",)
@@ -184,6 +187,76 @@ def add_level_argument(
     command.add_argument(
         "--level", type=int, choices=tuple(RANDOMIZATION_LEVELS), default=default, help=help_text
     )
+
+
+def task_lines() -> list[str]:
+    """One line per task of `ff_gym.tasks.TASKS`: its name, its Gymnasium id and its
+    success sets (on the default platform)."""
+    params = load_platform()
+    ids = {name: task_env_id(name) for name in TASKS}
+    width, id_width = max(map(len, ids)), max(map(len, ids.values()))
+    return [
+        f"{name:<{width}}  {env_id:<{id_width}}  success sets: "
+        + ", ".join(task_success_sets(name, params))
+        for name, env_id in ids.items()
+    ]
+
+
+class ListTasks(argparse.Action):
+    """--list-tasks: print `task_lines` on stdout and exit 0."""
+
+    def __init__(self, option_strings: list[str], dest: str, **kwargs: Any):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any) -> None:
+        print("\n".join(task_lines()))
+        parser.exit(0)
+
+
+def add_task_arguments(command: argparse.ArgumentParser, list_tasks: bool = False) -> None:
+    """--task and --success-sets (`task_fields`) and, if asked, --list-tasks."""
+    command.add_argument(
+        "--task",
+        choices=tuple(TASKS),
+        default=None,
+        help="the task every episode runs (ff_gym.tasks; default: goal, the paper's Monte "
+        "Carlo, judged by the paper's success set alone)",
+    )
+    command.add_argument(
+        "--success-sets",
+        nargs="+",
+        default=None,
+        metavar="SET",
+        help="the task's success sets to judge, the first judging the episode (e.g. paper "
+        "roboran; default: every set the task has with --task, else paper)",
+    )
+    if list_tasks:
+        command.add_argument(
+            "--list-tasks",
+            action=ListTasks,
+            help="print each task's name, Gymnasium id and success sets, one line each, and exit",
+        )
+
+
+def task_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """The `Scenario` fields ``task`` and ``success_sets`` of --task and --success-sets: by
+    default every set of the task given, the paper's alone without --task. A set the task
+    does not have is a usage error (one line, exit 2)."""
+    if args.task is None and args.success_sets is None:  # the paper's Monte Carlo
+        return {"task": DEFAULT_TASK, "success_sets": DEFAULT_SETS}
+    task = args.task or DEFAULT_TASK
+    has = tuple(task_success_sets(task, load_platform(args.platform)))
+    if args.success_sets is None:
+        return {"task": task, "success_sets": has}
+    unknown = [name for name in args.success_sets if name not in has]
+    if unknown:
+        args.parser.error(
+            f"argument --success-sets: the {task} task has no success set {unknown[0]!r}; "
+            f"it has {', '.join(has)}"
+        )
+    if len(set(args.success_sets)) < len(args.success_sets):
+        args.parser.error(f"argument --success-sets: names a set twice: {args.success_sets}")
+    return {"task": task, "success_sets": tuple(args.success_sets)}
 
 
 class DefaultsHelpFormatter(argparse.HelpFormatter):

@@ -6,7 +6,10 @@ name on stderr, before any episode, the randomization level they run at (``evalu
 default differs between policies: an agent's training level, 0 for the reference stack).
 Their ``--hold-s S`` keeps each episode running S seconds after it first enters the success
 set and adds the hold's metrics (`baselines.evaluation.montecarlo`); the paper's metrics
-stay those of the first entry."""
+stay those of the first entry. Their ``--task NAME`` runs every episode on that task of
+`ff_gym.tasks.TASKS`, judged by ``--success-sets`` (default: every set the task has; the
+paper's alone without ``--task``, the paper's Monte Carlo), and adds the task's metrics;
+``evaluate --list-tasks`` prints the tasks."""
 
 from __future__ import annotations
 
@@ -19,14 +22,16 @@ from baselines import experiments
 from baselines.commands.options import (
     add_command,
     add_level_argument,
+    add_task_arguments,
     add_workers_argument,
     episode_count,
     episodes_progress,
     print_summary,
     scenario_of,
     steps_progress,
+    task_fields,
 )
-from baselines.evaluation.montecarlo import Scenario, level_for, make_env
+from baselines.evaluation.montecarlo import Scenario, level_for, scenario_env
 from baselines.policies import load_policy
 from ff_gym.arguments import add_floor_arguments, floor_spec, non_negative_float
 
@@ -69,7 +74,7 @@ def _line(args: argparse.Namespace) -> None:
 
 def _level_of(scenario: Scenario) -> tuple[int, str]:
     """`level_for` the scenario's policy, loaded once to ask (a bad spec fails here)."""
-    env = make_env(floor=scenario.floor, platform=scenario.platform)
+    env = scenario_env(scenario)
     try:
         return level_for(scenario, load_policy(scenario.policy, env, scenario.stack).describe())
     finally:
@@ -79,7 +84,11 @@ def _level_of(scenario: Scenario) -> tuple[int, str]:
 def _evaluate(args: argparse.Namespace) -> None:
     try:
         scenario = scenario_of(
-            args, policy=args.policy, level=args.level, success_hold_s=args.hold_s
+            args,
+            policy=args.policy,
+            level=args.level,
+            success_hold_s=args.hold_s,
+            **task_fields(args),
         )
         level, reason = _level_of(scenario)
         print(
@@ -103,17 +112,19 @@ def _compare(args: argparse.Namespace) -> None:
     def progress(label: str) -> Any:
         return episodes_progress(args.episodes, label)
 
-    scenario = Scenario(
-        floor=floor_spec(args),
-        level=args.level,
-        platform=args.platform,
-        success_hold_s=args.hold_s,
-    )
-    print(
-        f"ff-gym compare: randomization level {args.level} for every policy (--level to choose)",
-        file=sys.stderr,
-    )
     try:
+        scenario = Scenario(
+            floor=floor_spec(args),
+            level=args.level,
+            platform=args.platform,
+            success_hold_s=args.hold_s,
+            **task_fields(args),
+        )
+        print(
+            f"ff-gym compare: randomization level {args.level} for every policy (--level to "
+            "choose)",
+            file=sys.stderr,
+        )
         summary = experiments.run_compare(
             args.out, args.seed, args.episodes, args.policies, scenario, args.workers, progress
         )
@@ -161,7 +172,8 @@ def register(commands: Any) -> None:
     evaluate = add_command(
         commands,
         "evaluate",
-        "a policy (the reference stack or a saved agent) on the Monte Carlo scenarios",
+        "a policy (the reference stack or a saved agent) on the Monte Carlo scenarios of a "
+        "task (default: the paper's goal task)",
         _evaluate,
         "evaluate",
         "ff-gym evaluate --policy ppo-goal --episodes 100 --seed 777 --floor-seed 4242",
@@ -178,6 +190,7 @@ def register(commands: Any) -> None:
     )
     add_workers_argument(evaluate)
     add_hold_argument(evaluate)
+    add_task_arguments(evaluate, list_tasks=True)
     compare = add_command(
         commands,
         "compare",
@@ -201,6 +214,7 @@ def register(commands: Any) -> None:
     add_level_argument(compare, 0, "domain randomization level, the same for every policy")
     add_workers_argument(compare)
     add_hold_argument(compare)
+    add_task_arguments(compare)
 
 
 def add_hold_argument(command: argparse.ArgumentParser) -> None:

@@ -6,14 +6,20 @@ entry into the success set. Its record keeps every metric of the paper on the sp
 that entry (time to success, final errors, valve time and propellant, tracking error,
 wheel saturation, simulated time: the values an episode without a hold would have), and
 adds ``success_hold``: the errors at the end of the hold and the largest during it, and
-the wheel's time at saturation and outside the planner's band, over the whole episode."""
+the wheel's time at saturation and outside the planner's band, over the whole episode.
+
+An episode of any task but the goal, or judged by other success sets than the paper's
+alone (`reports_task`), also records its `TaskOutcome`: the course, how each judged set
+judged it, and the smallest clearance from the keep-out discs. Its record then adds
+``task`` (`EpisodeLog.task_summary`), and its ``success`` and ``time_to_success_s`` are
+the first judged set's (on every task, also one that never ends on success)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,12 +33,81 @@ from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.files import written_whole
 from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM
+from ff_gym.tasks import Course, SuccessSet, task_errors
 
 if TYPE_CHECKING:
     from baselines.policies import Policy
 
 
-HOLD_END_REASONS = ("held", "off_floor", "time_limit", "safety_stop", "stopped", "terminated")
+HOLD_END_REASONS = (
+    "held",
+    "off_floor",
+    "collision",
+    "time_limit",
+    "safety_stop",
+    "stopped",
+    "terminated",
+)
+DEFAULT_TASK, DEFAULT_SETS = "goal", ("paper",)  # the paper's Monte Carlo: no task record
+
+
+def reports_task(task: str, success_sets: Sequence[str]) -> bool:
+    """Whether an episode of `task` judged by `success_sets` (names, in order) records its
+    `TaskOutcome`: any task but the goal, or other sets than the paper's alone."""
+    return task != DEFAULT_TASK or tuple(success_sets) != DEFAULT_SETS
+
+
+@dataclass(frozen=True)
+class SetOutcome:
+    """How one success set judged an episode: ``success`` (met at the end), ``success_time_s``
+    (when first met, s; NaN when never, and for a ``fraction`` set, which is judged on the
+    whole episode), ``targets_passed`` (the targets reached in order: the waypoints passed,
+    and the last one when the set was met) and ``inside_fraction`` (a ``fraction`` set's:
+    the share of the steps within its thresholds; None for the others)."""
+
+    name: str
+    success: bool
+    success_time_s: float
+    targets_passed: int
+    inside_fraction: float | None = None
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """The task an episode ran and how it went: the task's ``name``, the episode's
+    ``course`` (`ff_gym.tasks.Course`: targets, keep-out discs), each judged set's
+    `SetOutcome` in the env's order (the first judges the episode) and ``clearance_m``,
+    the smallest clearance between the rim and the discs over the episode (m; negative: a
+    collision; inf without discs)."""
+
+    name: str
+    course: Course
+    sets: tuple[SetOutcome, ...]
+    clearance_m: float
+
+    def summary(self, path_length_m: float) -> dict[str, Any]:
+        """JSON-ready: ``name``, the course's ``targets`` and ``discs`` (counts), per judged
+        set (``sets``, by name) its `SetOutcome` entries (``inside_fraction`` only for a
+        ``fraction`` set), the episode's `path_length_m` and ``clearance_m`` (inf without
+        discs: null in JSON)."""
+        sets = {}
+        for outcome in self.sets:
+            entry = {
+                "success": outcome.success,
+                "success_time_s": outcome.success_time_s,
+                "targets_passed": outcome.targets_passed,
+            }
+            if outcome.inside_fraction is not None:
+                entry["inside_fraction"] = outcome.inside_fraction
+            sets[outcome.name] = entry
+        return {
+            "name": self.name,
+            "targets": len(self.course.targets),
+            "discs": len(self.course.discs),
+            "sets": sets,
+            "path_length_m": path_length_m,
+            "clearance_m": self.clearance_m,
+        }
 
 
 @dataclass(frozen=True)
@@ -72,8 +147,9 @@ class EpisodeLog:
     ``nominal_thrust_n`` and ``rated_wheel_speed_rad_s`` of the platform; ``policy`` the
     policy's ``describe()``; ``stats`` its ``episode_stats()`` (name -> stats with
     ``summary()``; they count the whole episode, a hold included); ``success_hold`` the
-    hold window's record (None: the episode had none). The series, totals and end cover
-    the whole episode, a hold included; `until_success` is the paper's span of it.
+    hold window's record (None: the episode had none); ``task`` its `TaskOutcome` (None:
+    the paper's Monte Carlo, `reports_task`). The series, totals and end cover the whole
+    episode, a hold included; `until_success` is the paper's span of it.
     """
 
     times_s: np.ndarray
@@ -99,6 +175,7 @@ class EpisodeLog:
     policy: dict[str, Any] = dataclasses.field(default_factory=dict)
     stats: dict[str, Any] = dataclasses.field(default_factory=dict)
     success_hold: SuccessHold | None = None
+    task: TaskOutcome | None = None
 
     def write_csv(self, path: Path) -> Path:
         """The time series as CSV (one row per env step, a header naming each column with
@@ -226,7 +303,28 @@ class EpisodeLog:
         summary = span._span_summary()
         if self.success_hold is not None:
             summary["success_hold"] = self.success_hold_summary()
+        if self.task is not None:
+            first = self.task.sets[0]
+            summary.update(success=first.success, time_to_success_s=first.success_time_s)
+            summary["task"] = self.task_summary()
         return summary
+
+    def succeeded(self) -> bool:
+        """Whether the episode succeeded: its first judged set met (with a `TaskOutcome`),
+        else a goal task's time to success."""
+        if self.task is not None:
+            return self.task.sets[0].success
+        return math.isfinite(self.time_to_success_s)
+
+    def path_length_m(self) -> float:
+        """Distance (m) travelled: the sum of the distances between consecutive true positions."""
+        return float(np.sum(np.hypot(*np.diff(self.states[:, :2], axis=0).T)))
+
+    def task_summary(self) -> dict[str, Any]:
+        """The task's metrics of the whole episode, a hold included (`TaskOutcome.summary`)."""
+        if self.task is None:
+            raise ValueError("this episode recorded no task outcome")
+        return self.task.summary(self.path_length_m())
 
     def success_hold_summary(self) -> dict[str, Any]:
         """The hold window's metrics: ``window_s`` (asked), ``held_s`` (from the first entry
@@ -319,7 +417,15 @@ def pooled_stats(logs: list[EpisodeLog]) -> dict[str, Any]:
     return pooled
 
 
-END_REASONS = ("success", "off_floor", "time_limit", "safety_stop", "stopped", "terminated")
+END_REASONS = (
+    "success",
+    "off_floor",
+    "collision",
+    "time_limit",
+    "safety_stop",
+    "stopped",
+    "terminated",
+)
 
 
 def run_episode(
@@ -338,11 +444,13 @@ def run_episode(
     (total: the env's time limit in steps, 0 without one); ``on_step(info)`` is called after every
     ``env.step``; ``should_stop()`` is polled before every step, and True ends the
     episode cleanly (``end_reason`` "stopped"). Otherwise the episode ends by "success",
-    "off_floor", "safety_stop" (``info["safety_stop"]`` set), "time_limit" (truncated) or
-    "terminated" (another termination); a goal episode with a hold window
-    (``info["success_hold_s"]`` > 0) that ends at the window's end ends by "success". The
-    policy's ``trajectory``, ``plan_time_s`` and ``estimator`` are recorded when it has
-    them; with a hold window, its `SuccessHold`.
+    "off_floor", "collision" (the rim touched a keep-out disc), "safety_stop"
+    (``info["safety_stop"]`` set), "time_limit" (truncated) or "terminated" (another
+    termination); a goal episode that runs on past its first success (a hold window,
+    ``info["success_hold_s"]`` > 0, or further success sets to meet) and ends by the
+    env's success ends by "success". The policy's ``trajectory``, ``plan_time_s`` and
+    ``estimator`` are recorded when it has them; with a hold window, its `SuccessHold`;
+    where `reports_task`, the `TaskOutcome`.
     """
     started = time.perf_counter()
     observation, info = env.reset(seed=seed, options=options)
@@ -368,6 +476,8 @@ def run_episode(
     hold("first-step")
     window_s = float(info.get("success_hold_s", 0.0))
     entry: dict[str, Any] = {}  # with a hold window: the first entry, then the errors' maxima
+    reported = reports_task(base.task.name, [judged.name for judged in base.success_sets])
+    met_at: dict[str, float] = {}  # where reported: when each set was first met
     terminated = truncated = stopped = False
     while not (terminated or truncated):
         if should_stop is not None and should_stop():
@@ -380,6 +490,10 @@ def run_episode(
         record(observation, info)
         if window_s > 0 and (entry or info["success_time_s"] is not None):
             _track_entry(entry, info, len(rows["t"]) - 1)
+        if reported:
+            for name, met in info["success_sets"].items():
+                if met:
+                    met_at.setdefault(name, info["time_s"])
         if on_step is not None:
             on_step(info)
         if bar is not None:
@@ -401,7 +515,9 @@ def run_episode(
     # The paper's success: a goal task's first entry into the set (a hold's end may be out).
     entered = bool(base.task.terminate_on_success) and info.get("success_time_s") is not None
     success = ended_in_set or entered
-    held = entered and terminated and not info.get("off_floor")  # ended by the hold's end
+    collided = info.get("clearance_m", math.inf) < 0.0
+    # Ended by the env's success after the first entry (a hold's end, every set met).
+    held = entered and terminated and not (info.get("off_floor") or collided)
     if entered:
         time_to_success_s = float(info["success_time_s"])
     else:
@@ -418,9 +534,11 @@ def run_episode(
                 entry["errors"],
                 entry["max_errors"],
             )
+    states = np.array(rows["x"], dtype=float)
+    task = task_outcome(base, info, met_at, times, states) if reported else None
     return EpisodeLog(
         times_s=times,
-        states=np.array(rows["x"], dtype=float),
+        states=states,
         measurements=np.array(rows["m"], dtype=float),
         estimates=np.array(rows["e"], dtype=float),
         references=references,
@@ -442,7 +560,50 @@ def run_episode(
         policy=policy.describe(),
         stats=policy.episode_stats(),
         success_hold=success_hold,
+        task=task,
     )
+
+
+def task_outcome(
+    base: Any,
+    info: dict[str, Any],
+    met_at: dict[str, float],
+    times: np.ndarray,
+    states: np.ndarray,
+) -> TaskOutcome:
+    """The `TaskOutcome` of the episode of env `base` (unwrapped) that ended with `info`:
+    `met_at` when each set was first met, `times` (T,) and true `states` (T, 7) the
+    episode's series (one row: an episode that never stepped)."""
+    sets = tuple(
+        _set_outcome(judged, base.course, info, met_at, times, states)
+        for judged in base.success_sets
+    )
+    return TaskOutcome(base.task.name, base.course, sets, float(info["clearance_m"]))
+
+
+def _set_outcome(
+    judged: SuccessSet,
+    course: Course,
+    info: dict[str, Any],
+    met_at: dict[str, float],
+    times: np.ndarray,
+    states: np.ndarray,
+) -> SetOutcome:
+    """How `judged` judged the episode that ended with `info`, `met_at` its first success.
+    A ``fraction`` set's share of the steps inside is that of its judge: the true state
+    after each step within its final thresholds against the course's last target (a
+    fraction set's task, velocity, has one)."""
+    met = bool(info["success_sets"][judged.name])
+    passed = int(info["targets_passed"][judged.name]) + met
+    if judged.fraction is None:
+        return SetOutcome(judged.name, met, met_at.get(judged.name, math.nan), passed)
+    last = len(course.targets) - 1
+    inside = [
+        bool(task_errors(state, course.reference_at(t, last)).within(judged.final))
+        for t, state in zip(times[1:].tolist(), states[1:].tolist())
+    ]
+    fraction = float(np.mean(inside)) if inside else math.nan
+    return SetOutcome(judged.name, met, math.nan, passed, fraction)
 
 
 def _track_entry(entry: dict[str, Any], info: dict[str, Any], row: int) -> None:
@@ -472,6 +633,8 @@ def _end_reason(
         return "success"
     if info.get("off_floor"):
         return "off_floor"
+    if info.get("clearance_m", math.inf) < 0.0:
+        return "collision"
     if truncated:
         return "time_limit"
     return "terminated"

@@ -1,8 +1,8 @@
 """The Monte Carlo engine: a policy on seeded scenarios, episodes in forked workers.
 
 A `Scenario` is what every episode of an evaluation shares (policy, floor, randomization
-level, reference stack, thrust spread, per-valve thrusts, platform, hold window); `evaluate`
-runs it on
+level, reference stack, thrust spread, per-valve thrusts, platform, hold window, task and
+the success sets judged); `evaluate` runs it on
 ``montecarlo_seeds(episodes, seed)``, so that every policy meets the same starts, and writes
 its summary, episode table, time series and figure. `scenario_episode` is the episode
 function of its workers, for other runners (the campaigns) to call.
@@ -19,6 +19,16 @@ paper keeps its definition and value (they are of the span up to that entry,
 ``success_hold``, ``episodes.csv`` the `HOLD_COLUMNS`, the summary ``success_hold_s`` and
 ``success_hold`` (`hold_summary`). With S = 0 (the default) none of these keys exists and
 every file is as without the option.
+
+A task (``Scenario.task``, a name of `ff_gym.tasks.TASKS`; the goal task by default) and
+its success sets (``Scenario.success_sets``; the paper's by default, the first judging the
+episode) choose the env. On any task but the goal, or with other sets than the paper's
+alone (`baselines.evaluation.episode.reports_task`), each record gains ``task`` (per set
+its success, time of success, targets passed and, for a ``fraction`` set, the share of
+steps inside; the path length, the smallest clearance from the keep-out discs) and its
+``success`` and ``time_to_success_s`` are the first set's; ``episodes.csv`` gains
+`task_columns`, the summary ``task`` (`task_summary`: the task, its Gymnasium id, each
+set's source and success rate, ...). At the defaults none of these keys exists.
 """
 
 from __future__ import annotations
@@ -38,15 +48,26 @@ import gymnasium as gym
 import numpy as np
 
 from baselines.control.planner import PlanningError
-from baselines.evaluation.episode import EpisodeLog, pooled_stats, run_episode
+from baselines.evaluation.episode import (
+    DEFAULT_SETS,
+    DEFAULT_TASK,
+    EpisodeLog,
+    pooled_stats,
+    reports_task,
+    run_episode,
+    task_outcome,
+)
 from baselines.evaluation.hold import hold
 from baselines.evaluation.results import statistic, with_files, write_summary, write_table
 from baselines.policies import load_policy
 from baselines.policies.reference import PAPER_STACK, StackConfig
+from ff_gym import TASK_IDS
 from ff_gym.env import checked_success_hold_s
 from ff_gym.floor import Heightmap
 from ff_gym.geometry import world_to_body
+from ff_gym.params import PlatformParams
 from ff_gym.simulated_plant import FLOORS
+from ff_gym.tasks import SuccessSet, make_task
 from ff_gym.wrappers import DomainRandomization
 
 Floor = str | dict[str, Any]  # one of FLOORS, or a measured map's spec (JSON-ready)
@@ -64,7 +85,9 @@ class Scenario:
     spread, given per-valve thrusts (`valve_thrust_n`, N, the env's reset option, every
     episode) and the platform file. At a level >= 1 only the "random" floor draws a new map
     per episode; "flat" or a map holds. `success_hold_s`: the hold window after a goal
-    episode first enters the success set (s; 0: none, the paper's episode)."""
+    episode first enters the success set (s; 0: none, the paper's episode). `task`: a name
+    of `ff_gym.tasks.TASKS`; `success_sets`: the names of its sets to judge, the first
+    judging the episode."""
 
     policy: str = "reference"
     floor: Floor = "random"
@@ -74,6 +97,13 @@ class Scenario:
     valve_thrust_n: Sequence[float] | None = None
     platform: Platform = None
     success_hold_s: float = 0.0
+    task: str = DEFAULT_TASK
+    success_sets: tuple[str, ...] = DEFAULT_SETS
+
+    @property
+    def reports_task(self) -> bool:
+        """Whether its records and summary carry the task's metrics (`reports_task`)."""
+        return reports_task(self.task, self.success_sets)
 
     def reset_options(self) -> dict[str, Any]:
         """The env's reset options every episode gets (also in the summary): none at their
@@ -87,10 +117,12 @@ class Scenario:
 
 
 PAPER_SCENARIO = Scenario()  # the paper's Monte Carlo: the reference stack, uneven floor, nominal
+GOAL_ID = "FloatingPlatform-v0"
+TASK_ENV_IDS = {task: env_id for env_id, task in TASK_IDS.items()}  # a task's Gymnasium id
 
 
 def make_env(
-    task_id: str = "FloatingPlatform-v0",
+    task_id: str = GOAL_ID,
     floor: Floor = "random",
     platform: Platform = None,
     **kwargs: Any,
@@ -102,6 +134,29 @@ def make_env(
     if platform is not None:
         kwargs["platform"] = str(platform)
     return gym.make(task_id, floor=floor, **kwargs)
+
+
+def task_env_id(task: str) -> str:
+    """The Gymnasium id of `task` (`ff_gym.TASK_IDS`), or for a task without one of its
+    own the goal's with ``task=NAME``."""
+    return TASK_ENV_IDS.get(task, f"{GOAL_ID} with task={task!r}")
+
+
+def scenario_env(scenario: Scenario, **kwargs: Any) -> gym.Env:
+    """`make_env` of `scenario`'s task (its Gymnasium id, else the goal's with ``task=``),
+    success sets, floor and platform; `kwargs` are further env arguments. ValueError naming
+    an unknown task or success set."""
+    task_id = TASK_ENV_IDS.get(scenario.task)
+    if task_id is None:
+        task_id, kwargs["task"] = GOAL_ID, scenario.task
+    sets = {"success_sets": scenario.success_sets} if scenario.reports_task else {}
+    return make_env(task_id, scenario.floor, scenario.platform, **sets, **kwargs)
+
+
+def task_success_sets(task: str, params: PlatformParams) -> dict[str, SuccessSet]:
+    """The success sets `task` (a name of `ff_gym.tasks.TASKS`) has on the platform of
+    `params`, by name; ValueError naming the known tasks for another name."""
+    return make_task(task, params).success_sets
 
 
 def level_for(scenario: Scenario, description: dict[str, Any]) -> tuple[int, str]:
@@ -155,17 +210,46 @@ HOLD_COLUMNS: dict[str, tuple[str | int, ...]] = {  # with a hold window, after 
 }
 
 
+TASK_COLUMNS: dict[str, tuple[str | int, ...]] = {  # with a task record, after the sets'
+    "targets": ("task", "targets"),
+    "path_length_m": ("task", "path_length_m"),
+    "clearance_m": ("task", "clearance_m"),
+}
+SET_COLUMNS = ("success", "success_time_s", "targets_passed", "inside_fraction")
+
+
+def task_columns(records: Sequence[dict[str, Any]]) -> dict[str, tuple[str | int, ...]]:
+    """The columns of the records' task entries (none without one): per judged set NAME,
+    ``NAME_success``, ``NAME_success_time_s``, ``NAME_targets_passed`` (and for a
+    ``fraction`` set ``NAME_inside_fraction``), then TASK_COLUMNS."""
+    tasks = _values(list(records), "task")
+    if not tasks:
+        return {}
+    columns = {
+        f"{name}_{key}": ("task", "sets", name, key)
+        for name, outcome in tasks[0]["sets"].items()
+        for key in SET_COLUMNS
+        if key in outcome
+    }
+    return {**columns, **TASK_COLUMNS}
+
+
+def _record_columns(records: Sequence[dict[str, Any]]) -> dict[str, tuple[str | int, ...]]:
+    """EPISODE_COLUMNS, then HOLD_COLUMNS when an episode had a hold window, then the
+    `task_columns`."""
+    held = any("success_hold" in record for record in records)
+    return {**EPISODE_COLUMNS, **(HOLD_COLUMNS if held else {}), **task_columns(records)}
+
+
 def episode_table(records: Sequence[dict[str, Any]]) -> tuple[str, ...]:
     """The columns of an episodes CSV of `records`: EPISODE_TABLE, then HOLD_COLUMNS when
-    an episode had a hold window."""
-    held = any("success_hold" in record for record in records)
-    return (*EPISODE_TABLE, *HOLD_COLUMNS) if held else EPISODE_TABLE
+    an episode had a hold window, then the `task_columns`."""
+    return ("policy", "episode", *_record_columns(records))
 
 
 def episode_rows(policy: str, records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row of `episode_table(records)` per Monte Carlo episode record, in order."""
-    held = any("success_hold" in record for record in records)
-    columns = {**EPISODE_COLUMNS, **HOLD_COLUMNS} if held else EPISODE_COLUMNS
+    columns = _record_columns(records)
     rows = []
     for index, record in enumerate(records):
         row: dict[str, Any] = {"policy": policy, "episode": index}
@@ -267,12 +351,52 @@ def hold_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
     for name in HOLD_METRICS:
         values = _values(holds, name)
-        summary[name] = {
-            "median": statistic(values, np.median),
-            "p95": statistic(values, lambda v: np.percentile(v, 95)),
-            "max": statistic(values, max),
-        }
+        summary[name] = {**_median_p95(values), "max": statistic(values, max)}
     return summary
+
+
+def _median_p95(values: list[float]) -> dict[str, float]:
+    """The median and 95th percentile of the finite `values` (`statistic`)."""
+    return {
+        "median": statistic(values, np.median),
+        "p95": statistic(values, lambda v: np.percentile(v, 95)),
+    }
+
+
+def task_summary(
+    records: list[dict[str, Any]], task: str, success_sets: Sequence[SuccessSet]
+) -> dict[str, Any]:
+    """The task's metrics over the episodes' records: the task's ``name`` and Gymnasium
+    ``id``; per judged set (``success_sets``, by name) its ``source``, ``success_rate``
+    (every episode counted, one that could not be planned as a failure), the median and
+    95th percentile of its ``time_to_success_s`` (over the episodes that met it; none for
+    a ``fraction`` set) and of its ``inside_fraction`` (a ``fraction`` set's); the median
+    and 95th percentile of the episodes' ``simulated_s``, valve open time
+    (``valve_open_time_s``) and ``path_length_m``; the smallest clearance from the discs
+    over the episodes (``clearance_m_min``, NaN without discs) and the ``collisions``."""
+    tasks = _values(records, "task")
+    sets: dict[str, Any] = {}
+    for judged in success_sets:
+        outcomes = _values(tasks, "sets", judged.name)
+        entry = {
+            "source": judged.source,
+            "success_rate": sum(o["success"] for o in outcomes) / len(records),
+            "time_to_success_s": _median_p95(_values(outcomes, "success_time_s")),
+            "targets_passed_mean": statistic(_values(outcomes, "targets_passed"), np.mean),
+        }
+        if judged.fraction is not None:
+            entry["inside_fraction"] = _median_p95(_values(outcomes, "inside_fraction"))
+        sets[judged.name] = entry
+    return {
+        "name": task,
+        "id": task_env_id(task),
+        "success_sets": sets,
+        "simulated_s": _median_p95(_values(records, "simulated_s")),
+        "valve_open_time_s": _median_p95(_values(records, "propellant", "valve_open_time_total_s")),
+        "path_length_m": _median_p95(_values(tasks, "path_length_m")),
+        "clearance_m_min": statistic(_values(tasks, "clearance_m"), min),
+        "collisions": sum(r.get("end_reason") == "collision" for r in records),
+    }
 
 
 _worker: dict[str, Any] = {}
@@ -301,10 +425,7 @@ def _init_pool_worker(scenario: Scenario) -> None:
 
 def _init_worker(scenario: Scenario) -> None:
     env = DomainRandomization(
-        make_env(
-            floor=scenario.floor, platform=scenario.platform, thrust_spread=scenario.thrust_spread
-        ),
-        scenario.level,
+        scenario_env(scenario, thrust_spread=scenario.thrust_spread), scenario.level
     )
     options = scenario.reset_options()
     if scenario.level and scenario.floor != "random":  # else a level draws a random floor
@@ -313,20 +434,36 @@ def _init_worker(scenario: Scenario) -> None:
     _worker.update(env=env, policy=policy, options=options, scenario=scenario)
 
 
+class PolicyTaskError(ValueError):
+    """A policy that cannot run a task: one line naming both."""
+
+
 def _montecarlo_episode(seed: int) -> tuple[dict[str, Any], EpisodeLog | None]:
-    """One Monte Carlo episode; a start that cannot be planned is a recorded failure."""
+    """One Monte Carlo episode; a start that cannot be planned is a recorded failure, a
+    ValueError of the policy or the env (a policy that cannot run the task) a
+    `PolicyTaskError`."""
     env, policy, options = _worker["env"], _worker["policy"], _worker["options"]
+    scenario = _worker["scenario"]
     try:
         log = run_episode(env, policy, seed=seed, options=options)
     except PlanningError as error:
-        observation, _ = env.reset(seed=seed, options=options)
-        return {
+        observation, info = env.reset(seed=seed, options=options)
+        record = {
             "seed": seed,
             "start": [float(v) for v in observation[:3]],
             "success": False,
             "time_to_success_s": math.nan,
             "planning_error": f"{type(error).__name__}: {error}",
-        }, None
+        }
+        if scenario.reports_task:  # never run: no set met, no path
+            states = np.array([info["state"]])
+            outcome = task_outcome(env.unwrapped, info, {}, np.zeros(1), states)
+            record["task"] = outcome.summary(path_length_m=math.nan)
+        return record, None
+    except ValueError as error:
+        raise PolicyTaskError(
+            f"policy {scenario.policy!r} cannot run the {scenario.task!r} task: {error}"
+        ) from None
     record = {"seed": seed, **log.summary()}
     record["slope_valve_time_s"] = slope_valve_time_s(log.until_success(), env)
     return record, log.thinned(10)
@@ -340,7 +477,10 @@ def policy_setup(
     return {**description, "thrust_spread": thrust_spread, **pooled_stats(logs)}
 
 
-def montecarlo_scenario(params: Any) -> str:
+def montecarlo_scenario(params: Any, task: str = DEFAULT_TASK) -> str:
+    """What the episodes of `task` on the platform of `params` start from and ask."""
+    if task != DEFAULT_TASK:
+        return f"the {task} task ({task_env_id(task)}): each seed's start and course"
     half_x, half_y = (f"{h:g}" for h in params.floor.start_half_extent_m)
     return (
         f"paper Monte Carlo: start x~U[-{half_x},{half_x}], y~U[-{half_y},{half_y}], "
@@ -373,15 +513,16 @@ def evaluate(
 
     Writes ``summary.json``, the figure `plot` draws of the episodes (``montecarlo.png`` and
     ``.pdf`` with `baselines.figures.plot_montecarlo`; none without `plot`),
-    ``episodes.csv`` (one EPISODE_TABLE row per episode) and each episode's time series at
+    ``episodes.csv`` (one `episode_table` row per episode) and each episode's time series at
     one sample per valve slot (``timeseries/episode_NNN.csv``). Means and medians are over
     the episodes that have the metric (a failed episode has no time to success; one that
     could not be planned has no tracking error, a policy without a plan has none of the
     plan's metrics); the success rate counts every episode. Ctrl-C keeps the finished
-    episodes in ``summary.json``, marked ``incomplete``, and raises KeyboardInterrupt.
+    episodes in ``summary.json``, marked ``incomplete``, and raises KeyboardInterrupt. A
+    policy that cannot run the task raises `PolicyTaskError` and leaves no folder it made.
     """
     started = time.perf_counter()
-    env = make_env(floor=scenario.floor, platform=scenario.platform)
+    env = scenario_env(scenario)  # a bad task or success set fails here, once
     if scenario.success_hold_s:  # a bad hold fails here, once, before any folder
         try:
             checked_success_hold_s(scenario.success_hold_s, env.unwrapped.task)
@@ -390,6 +531,7 @@ def evaluate(
             raise
     policy = load_policy(scenario.policy, env, scenario.stack)  # a bad spec fails here, once
     description = policy.describe()
+    made = [folder for folder in (out, *out.parents) if not folder.exists()]  # innermost first
     out.mkdir(parents=True, exist_ok=True)  # only then: a failure leaves no folder behind
     scenario = dataclasses.replace(scenario, level=level_for(scenario, description)[0])
     seeds = montecarlo_seeds(episodes, seed)
@@ -418,6 +560,12 @@ def evaluate(
             summary = _montecarlo_summary(results, env, description, scenario, settings)
             write_summary(out, {"incomplete": True, "episodes_requested": episodes, **summary})
         env.close()
+        raise
+    except PolicyTaskError:
+        env.close()
+        for folder in made:  # the folders it made, left empty: no result is written yet
+            if not any(folder.iterdir()):
+                folder.rmdir()
         raise
     summary = _montecarlo_summary(results, env, description, scenario, settings)
     logs = [log for _, log in results]
@@ -475,8 +623,11 @@ def _montecarlo_summary(
     slope = sum(_values(followed, "slope_valve_time_s"))
     open_time = sum(_values(followed, "propellant", "valve_open_time_total_s"))
     after_plan = [r["time_to_success_s"] - r["plan_duration_s"] for r in followed]
+    task = {}
+    if scenario.reports_task:
+        task = {"task": task_summary(records, scenario.task, env.unwrapped.success_sets)}
     return {
-        "scenario": montecarlo_scenario(env.unwrapped.params),
+        "scenario": montecarlo_scenario(env.unwrapped.params, scenario.task),
         "floor": scenario.floor,
         "level": scenario.level,
         "seed": seed,
@@ -484,6 +635,7 @@ def _montecarlo_summary(
         **scenario.reset_options(),
         **outcome_summary(records),
         **({"success_hold": hold_summary(records)} if scenario.success_hold_s else {}),
+        **task,
         "planning_failures": len(records) - len(followed),
         "time_after_plan_end_s_max": statistic(after_plan, max),
         "tracking_error_m_mean": statistic(

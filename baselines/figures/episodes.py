@@ -35,7 +35,7 @@ from matplotlib.ticker import FuncFormatter, LogLocator
 import baselines.figures.style as style
 from baselines.control.planner import WHEEL_BAND
 from baselines.evaluation.episode import EpisodeLog
-from baselines.figures.tracks import draw_tracks, goal_or_origin, succeeded
+from baselines.figures.tracks import draw_tracks, goal_or_origin
 from ff_gym.floor import Heightmap
 
 LOG_FLOOR = 1e-4  # smallest distance (m) or speed (m/s) drawn on a log axis
@@ -276,7 +276,7 @@ def plot_montecarlo(
     speed_ax = figure.add_subplot(grid[1, 1], sharex=distance_ax)
     colors = style.distinct_colors(len(logs))
     draw_tracks(track_ax, logs, colors, floor_size_m, heightmap, False, zoom=False)
-    successes = sum(map(succeeded, logs))
+    successes = sum(log.succeeded() for log in logs)
     track_ax.set_title(f"{len(logs)} episodes, {successes} successful")
     _plot_over_time(distance_ax, logs, colors, _distance_m, "distance to goal (m)", 0.6)
     _plot_over_time(speed_ax, logs, colors, _speed_m_s, "speed (m/s)", 0.6)

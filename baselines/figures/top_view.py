@@ -3,7 +3,8 @@
 differs between the runs drawn) by the height above the lowest point shown (mm). A view
 zoomed to the motion is at least MIN_VIEW_M a side, with a locator of the whole floor when
 it shows less than LOCATOR_BELOW of each floor side; `draw_top_view` also says where a
-legend has most room."""
+legend has most room. `draw_course` draws an episode's course on it: keep-out discs and
+waypoints in order."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.axes import Axes
 from matplotlib.colors import ListedColormap
-from matplotlib.patches import Rectangle
+from matplotlib.patches import Circle, Rectangle
 
 from ff_gym.floor import Heightmap
 
@@ -28,6 +29,8 @@ FLOOR_FILL = "0.96"  # the floor without a heightmap
 FLOOR_COLORMAP = ListedColormap(colormaps["bone_r"](np.linspace(0.04, 0.42, 256)), name="floor")
 FLAT_RELIEF_MM = 1e-3  # colour scale of a floor with no relief in view
 COLORBAR_BOUNDS = (1.04, 0.0, 0.045, 1.0)  # a top view's colorbar, in its axes' fraction
+DISC_ALPHA = 0.3  # a keep-out disc's fill: the floor shows through
+WAYPOINT_LABEL_PT = (3, 3)  # a waypoint's number, offset from its mark
 ROOM_GRID = 20  # cells per side of a view, to find the corner with most room
 CORNERS = {  # legend location: (inset anchor, inset origin in axes fraction)
     "upper right": ("NE", (1 - LOCATOR_SIZE, 1 - LOCATOR_SIZE)),
@@ -157,3 +160,32 @@ def draw_top_view(
         # a legend is wider than the locator: not beside it, in the other row
         corners = [c for c in corners if c.split()[0] != locator.split()[0]]
     return float(np.max(high - low)), corners[0]
+
+
+def draw_course(
+    ax: Axes, waypoints_xy: np.ndarray, discs: np.ndarray, color: Any, numbered: bool
+) -> None:
+    """An episode's course on a top view in `color`: each keep-out disc (x, y, radius, m) a
+    filled circle at its radius (gid "disc"), each waypoint (x, y, m) a diamond, numbered
+    from 1 in the order they are passed when `numbered` (gid "waypoint")."""
+    for x, y, radius in discs.tolist():
+        disc = Circle((x, y), radius, fc=color, ec=color, lw=0.6, alpha=DISC_ALPHA, zorder=1)
+        disc.set_gid("disc")
+        ax.add_patch(disc)
+    if not len(waypoints_xy):
+        return
+    size = 3.5 if numbered else 2.0
+    ax.plot(
+        *waypoints_xy.T, marker="D", ms=size, color=color, ls="none", zorder=2.5, gid="waypoint"
+    )
+    if numbered:
+        for number, (x, y) in enumerate(waypoints_xy.tolist(), start=1):
+            ax.annotate(
+                str(number),
+                (x, y),
+                xytext=WAYPOINT_LABEL_PT,
+                textcoords="offset points",
+                color=color,
+                fontsize=7,
+                zorder=2.5,
+            )

@@ -1,11 +1,12 @@
 """Episodes on a top view (`draw_top_view`): each one's followed track, start, end, plan,
 goal and heading arrows in its colour, or on a whole-floor view of many the tracks, starts,
-goals and failed ends. Each mark carries its `TRACK_MARKS` gid, so a legend lists it once,
-as a black key, whatever colours it is drawn in."""
+goals and failed ends; an episode's course where its task has one (`draw_course`: the
+waypoints, numbered, and the keep-out discs; once in grey on a detailed view, in each
+episode's colour on a view of many). Each mark carries its `TRACK_MARKS` gid, so a legend
+lists it once, as a black key, whatever colours it is drawn in."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -13,12 +14,13 @@ from matplotlib.axes import Axes
 
 import baselines.figures.style as style
 from baselines.evaluation.episode import EpisodeLog
-from baselines.figures.top_view import draw_top_view
+from baselines.figures.top_view import DISC_ALPHA, draw_course, draw_top_view
 from ff_gym.floor import Heightmap
 
 HEADING_ARROWS = 6  # per track
 ARROW_FRACTION = 0.05  # heading arrow length over the side of the view
 PLAN_SAMPLES = 300  # points per drawn plan
+COURSE_COLOR = "0.3"  # a detailed view's course: one for every episode drawn
 TRACK_MARKS: dict[str, tuple[str, dict]] = {  # gid of a drawn mark: legend label, black key
     "track": ("followed", {"color": "k"}),
     "plan": ("plan", {"color": "k", "linestyle": "--"}),
@@ -27,11 +29,19 @@ TRACK_MARKS: dict[str, tuple[str, dict]] = {  # gid of a drawn mark: legend labe
     "failed": ("end (failed)", {"color": "k", "marker": "x", "linestyle": "none"}),
     "goal": ("goal", {"color": "k", "marker": "*", "markersize": 7, "linestyle": "none"}),
     "heading": ("heading", {"color": "k", "marker": r"$\rightarrow$", "ms": 8, "ls": "none"}),
+    "waypoint": ("waypoint", {"color": "k", "marker": "D", "ms": 3.5, "linestyle": "none"}),
+    "disc": (
+        "keep-out disc",
+        {"color": "k", "marker": "o", "ms": 8, "alpha": DISC_ALPHA, "linestyle": "none"},
+    ),
 }
 
 
 def _goal(log: EpisodeLog) -> np.ndarray | None:
-    """The goal pose (3,) m, m, rad: the plan's end, else the final reference, else None."""
+    """The goal pose (3,) m, m, rad: the course's last target, else the plan's end, else
+    the final reference, else None."""
+    if log.task is not None:
+        return np.array(log.task.course.targets[-1, :3])
     if log.trajectory is not None:
         return np.array(log.trajectory.states[-1, :3])
     final = log.references[-1, :3]
@@ -54,19 +64,37 @@ def _plan_xy(log: EpisodeLog) -> np.ndarray:
     return xy if np.ptp(xy, axis=0).max() > 0 else np.empty((0, 2))
 
 
-def succeeded(log: EpisodeLog) -> bool:
-    """Whether the episode reached its goal (it has a time to success)."""
-    return math.isfinite(log.time_to_success_s)
+def _course(log: EpisodeLog) -> tuple[np.ndarray, np.ndarray]:
+    """The episode's waypoints (x, y; the targets before the goal) and keep-out discs (x,
+    y, radius), m; both empty without a course."""
+    if log.task is None:
+        return np.empty((0, 2)), np.empty((0, 3))
+    return log.task.course.targets[:-1, :2], log.task.course.discs
 
 
 def _track_points(logs: Sequence[EpisodeLog], detailed: bool) -> list[np.ndarray]:
-    """The positions (m) a top view of `logs` must show: tracks, and with `detailed` also
-    plans and goals."""
+    """The positions (m) a top view of `logs` must show: tracks, waypoints and the discs'
+    extents, and with `detailed` also plans and goals."""
     points = [log.states[:, :2] for log in logs]
+    for waypoints, discs in map(_course, logs):
+        points += [waypoints, discs[:, :2] - discs[:, 2:], discs[:, :2] + discs[:, 2:]]
     if detailed:
         points += [_plan_xy(log) for log in logs]
         points += [goal[:2] for goal in map(_goal, logs) if goal is not None]
     return points
+
+
+def _draw_courses(ax: Axes, logs: Sequence[EpisodeLog], colors: Sequence, detailed: bool) -> None:
+    """Each episode's course (`draw_course`): on a detailed view each distinct course
+    once, in COURSE_COLOR, its waypoints numbered; else in the episode's colour."""
+    drawn = set()
+    for log, color in zip(logs, colors):
+        waypoints, discs = _course(log)
+        key = (waypoints.tobytes(), discs.tobytes())
+        if not (len(waypoints) or len(discs)) or (detailed and key in drawn):
+            continue
+        drawn.add(key)
+        draw_course(ax, waypoints, discs, COURSE_COLOR if detailed else color, numbered=detailed)
 
 
 def _draw_track(
@@ -81,7 +109,7 @@ def _draw_track(
     mark = {"color": color, "linestyle": "none", "zorder": 3}  # over the tracks
     ax.plot(*xy[0], marker="o", ms=4 if detailed else 2.5, gid="start", **mark)
     if not detailed:
-        if not succeeded(log):
+        if not log.succeeded():
             ax.plot(*xy[-1], marker="x", ms=4, gid="failed", **mark)
         return
     plan_xy = _plan_xy(log)
@@ -117,12 +145,14 @@ def draw_tracks(
     labels: Sequence[str] = (),
     legend_columns: int = 0,
 ) -> None:
-    """`draw_top_view` of `logs` with each one's `_draw_track` in its colour (labelled with
-    `labels` when given) and the legend in the corner with most room (or, given
-    `legend_columns`, below the figure in that many columns)."""
+    """`draw_top_view` of `logs` with their courses (`_draw_courses`), each one's
+    `_draw_track` in its colour (labelled with `labels` when given) and the legend in the
+    corner with most room (or, given `legend_columns`, below the figure in that many
+    columns)."""
     points = _track_points(logs, detailed)
     paths = [(log.states[:, :2], color) for log, color in zip(logs, colors)]
     side_m, corner = draw_top_view(ax, points, floor_size_m, heightmap, zoom, paths)
+    _draw_courses(ax, logs, colors, detailed)
     for log, color, label in zip(logs, colors, labels or [""] * len(logs)):
         _draw_track(ax, log, color, detailed, ARROW_FRACTION * side_m, label)
     if not detailed and logs:

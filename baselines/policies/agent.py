@@ -10,6 +10,7 @@ import numpy as np
 
 from baselines.learning.agent import SavedAgent
 from baselines.policies.slot import SlotPolicy
+from ff_gym import TASK_IDS
 from ff_gym.actions import ContinuousActions
 from ff_gym.decision_history import DecisionHistory, applied_command
 from ff_gym.wrappers import (
@@ -58,6 +59,12 @@ class AgentPolicy(SlotPolicy):
             raise ValueError(
                 f"agent {name} acts on {agent.model.action_space.shape} actions; the env has "
                 f"{env.action_space.shape} (another platform's valve count?)"
+            )
+        trained_on = TASK_IDS.get(self.config.env_id)
+        if trained_on is not None and trained_on != base.task.name:
+            raise ValueError(
+                f"agent {name} was trained on the {trained_on!r} task ({self.config.env_id}); "
+                f"this env runs the {base.task.name!r} task"
             )
         nominal = base.nominal_params
         super().__init__(env, nominal)

@@ -295,9 +295,7 @@ class ReferencePolicy:
         first = self._base.success_sets[0]
         if not math.isfinite(first.final.yaw_rad):
             goal[2] = start[2]  # the goal's heading is free: keep the start's
-        if single and task_errors(tuple(start), tuple(goal)).within(
-            self.success
-        ):
+        if single and task_errors(tuple(start), tuple(goal)).within(self.success):
             return hold_trajectory(goal, self.model)
         extra: dict[str, np.ndarray] = {}
         if len(course.targets) > 1:

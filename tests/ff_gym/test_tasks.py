@@ -31,7 +31,7 @@ def both_sets(env_id):
 
 
 def test_every_task_has_one_id_and_every_id_a_task():
-    assert sorted(ff_gym.TASK_IDS.values()) == sorted(set(TASKS) - {"hold"})
+    assert sorted(ff_gym.TASK_IDS.values()) == sorted(TASKS)
     for env_id, task in ff_gym.TASK_IDS.items():
         assert gym.make(env_id).unwrapped.task.name == task
 

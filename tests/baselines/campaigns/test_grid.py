@@ -11,6 +11,7 @@ import pytest
 
 from baselines.campaigns.grid import load_campaign
 from baselines.commands import cli
+from baselines.evaluation.montecarlo import Scenario
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -32,6 +33,13 @@ ROOT = Path(__file__).resolve().parents[3]
         ("episodes = 3\n[sweep.s]\nseed = 1\n[sweep.s.grid]\nseed = [2]\n", "also a fixed"),
         ("episodes = 3\n[sweep.s.grid]\nalgo = ['dqn']\n", "sweep.s: s-algo=dqn: algo must"),
         ("episodes = [\n", "not TOML"),
+        ("episodes = 3\npolicies = ['reference']\ntasks = ['nope']\n", "tasks: expected tasks of"),
+        ("episodes = 3\npolicies = ['reference']\ntasks = []\n", "tasks: empty"),
+        (
+            "episodes = 3\npolicies = ['reference']\ntasks = ['goal', 'stabilize']\n"
+            "success_sets = ['paper', 'roboran']\n",
+            "success_sets: the stabilize task has no success set 'roboran'; it has paper",
+        ),
     ],
 )
 def test_a_malformed_campaign_file_is_one_line_naming_the_key(tmp_path, text, named):
@@ -72,3 +80,28 @@ def test_a_sweep_crosses_its_grid_into_named_training_runs(tmp_path):
 def test_the_shipped_campaign_files_load(file):
     loaded = load_campaign(file)
     assert loaded.cells() and loaded.episodes >= 1
+
+
+def test_a_task_axis_crosses_the_grid_with_each_tasks_success_sets(tmp_path):
+    """``tasks``: a cell per task, judged by every set it has (as ``evaluate --task``), or
+    by the file's ``success_sets``; without ``tasks`` a cell is the paper's Monte Carlo
+    (evaluate without ``--task``)."""
+    file = tmp_path / "tasks.toml"
+    grid = "episodes = 1\npolicies = ['reference']\nlevels = [0, 1]\n"
+    file.write_text(grid + "tasks = ['goal', 'stabilize']\n")
+    campaign = load_campaign(file)
+    cells = campaign.cells()
+    assert [(c.task, c.success_sets, c.level) for c in cells] == [
+        ("goal", "paper roboran", 0),
+        ("goal", "paper roboran", 1),
+        ("stabilize", "paper", 0),
+        ("stabilize", "paper", 1),
+    ]
+    scenario = campaign.scenario(cells[0], tmp_path)
+    assert (scenario.task, scenario.success_sets) == ("goal", ("paper", "roboran"))
+    file.write_text(grid + "tasks = ['goal', 'velocity']\nsuccess_sets = ['roboran']\n")
+    assert {c.success_sets for c in load_campaign(file).cells()} == {"roboran"}
+    file.write_text(grid)
+    plain = load_campaign(file)
+    assert {(c.task, c.success_sets) for c in plain.cells()} == {("goal", "paper")}
+    assert plain.scenario(plain.cells()[0], tmp_path) == Scenario(policy="reference")

@@ -8,7 +8,8 @@ import math
 from baselines.campaigns.report import CELL_COLUMNS, write_report
 from baselines.campaigns.table import FAILURES, TABLE, Table, read_table
 
-CELL = {"level": 0, "floor": "random", "base_seed": 0, "platform": "", "thrust_spread": False}
+CELL = {"task": "goal", "success_sets": "paper", "level": 0, "floor": "random", "base_seed": 0}
+CELL |= {"platform": "", "thrust_spread": False}
 
 
 def test_the_report_of_finished_and_failed_cells(tmp_path):
@@ -44,7 +45,8 @@ def test_the_report_of_finished_and_failed_cells(tmp_path):
     assert failed["success_rate"] == failed["time_to_success_s_median"] == ""
     assert failed["last_error"] == "OSError: x"
     report = (tmp_path / "report.md").read_text()
-    assert "| reference | 0 | random | 0 | 3 | 67% | 50.0 | 0.0100 | 11.0 |  | 0 |" in report
-    assert "| broken | 0 | random | 0 | 0 |  |  |  |  |  | 1 |" in report
-    assert "- broken, level 0, floor random, seed 0: 1 episodes, last error: OSError: x" in report
+    assert "| reference | goal | 0 | random | 0 | 3 | 67% | 50.0 | 0.0100 | 11.0 |  | 0 |" in report
+    assert "| broken | goal | 0 | random | 0 | 0 |  |  |  |  |  | 1 |" in report
+    line = "- broken, task goal, level 0, floor random, seed 0: 1 episodes, last error: OSError: x"
+    assert line in report
     assert report.endswith("\n".join(f"![{stem}]({stem}.png)" for stem in stems) + "\n")

@@ -118,7 +118,8 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
         options = ["--episodes", "2", "--workers", "2", "--out", str(folder)]
         cli.main(["evaluate", "--policy", policy, "--level", str(level), *arguments, *options])
         for expected in read_table(folder / "episodes.csv"):
-            key = (policy, str(level), floor, "0", "", "False", expected["episode"])
+            key = (policy, "goal", "paper", str(level), floor, "0", "", "False")
+            key += (expected["episode"],)
             row = rows[key]
             assert {c: row[c] for c in EPISODE_COLUMNS} == {
                 c: expected[c] for c in EPISODE_COLUMNS
@@ -127,6 +128,37 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     assert len(cells) == 8 and all(cell["episodes"] == "2" for cell in cells)
     assert (out / "report.md").read_text().count("| reference |") == 4
     assert (out / "success_rate.png").stat().st_size > 10_000
+
+
+def test_a_task_axis_runs_each_task_as_evaluate_does(ray_instance, tmp_path):
+    """A grid over two tasks: each row names its task and the sets judged, its metrics are
+    ``evaluate --task``'s, and the report has a panel per task and floor."""
+    file = _write(
+        tmp_path / "tasks.toml",
+        """
+        episodes = 1
+        policies = ["reference"]
+        tasks = ["goal", "stabilize"]
+        """,
+    )
+    out = tmp_path / "out"
+    summary = run.run_campaign(load_campaign(file), out)
+    assert (summary["cells"], summary["ran"], summary["failed"]) == (2, 2, 0)
+    rows = {row["task"]: row for row in read_table(out / "episodes.csv")}
+    assert {task: row["success_sets"] for task, row in rows.items()} == {
+        "goal": "paper roboran",
+        "stabilize": "paper",
+    }
+    folder = tmp_path / "evaluate"
+    options = ["--episodes", "1", "--workers", "1", "--out", str(folder)]
+    cli.main(["evaluate", "--task", "stabilize", *options])
+    (expected,) = read_table(folder / "episodes.csv")
+    assert {c: rows["stabilize"][c] for c in EPISODE_COLUMNS} == {
+        c: expected[c] for c in EPISODE_COLUMNS
+    }
+    report = (out / "report.md").read_text()
+    assert "| reference | goal | 0 | random |" in report
+    assert "| reference | stabilize | 0 | random |" in report
 
 
 def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp_path):
@@ -170,7 +202,7 @@ def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp
     assert all("FileNotFoundError" in f["error"] for f in failures), failures[0]
     assert (summary["ran"], summary["failed"]) == (8, 8)
     report = (out / "report.md").read_text()
-    assert "## Failures" in report and "broken, level 1" in report
+    assert "## Failures" in report and "broken, task goal, level 1" in report
 
 
 def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path):

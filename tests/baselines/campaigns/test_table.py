@@ -28,7 +28,8 @@ def test_a_torn_last_row_is_dropped_and_the_table_goes_on(tmp_path):
 
 def test_a_cells_keys_are_the_tables_and_a_rows_key_is_the_cells():
     assert tuple(field.name for field in dataclasses.fields(Cell)) == CELL_KEYS
-    cell = Cell("reference", 1, "seed=5", 0, "", False)
+    cell = Cell("reference", "goal", "paper", 1, "seed=5", 0, "", False)
     row = dict(zip(TABLE, ("",) * len(TABLE))) | dict(zip((*CELL_KEYS, "episode"), cell.key(3)))
-    assert row_key(row) == cell.key(3) == ("reference", "1", "seed=5", "0", "", "False", "3")
+    key = ("reference", "goal", "paper", "1", "seed=5", "0", "", "False", "3")
+    assert row_key(row) == cell.key(3) == key
     assert set(EPISODE_COLUMNS) <= set(TABLE) and set(CELL_KEYS) <= set(FAILURES)

@@ -22,10 +22,11 @@ from matplotlib.text import Text
 
 from baselines import figures
 from baselines.control.trajectory import Trajectory
-from baselines.evaluation.episode import EpisodeLog
+from baselines.evaluation.episode import EpisodeLog, SetOutcome, TaskOutcome
 from baselines.figures import episodes, style, top_view, tracks
 from ff_gym.floor import random_heightmap
 from ff_gym.params import load_platform
+from ff_gym.tasks import Course
 
 DT_S = 0.01  # env rate
 SLOT_STEPS = 10  # steps per 100 ms valve slot
@@ -532,3 +533,95 @@ def test_open_intervals_merge_consecutive_slots_and_ignore_the_last_row():
     is_open = np.array([0, 1, 1, 0, 1, 0, 0, 1], dtype=bool)
     intervals = episodes.open_intervals(times, is_open)
     assert np.allclose(intervals, [(0.1, 0.2), (0.4, 0.1)])
+
+
+WAYPOINTS = np.array([[1.0, -1.0], [-0.5, -0.5], [0.8, 0.6]])  # passed in this order
+DISCS = np.array([[0.5, -1.6, 0.3], [-0.4, 0.9, 0.2]])  # x, y, radius
+
+
+def course_log(success: bool = False) -> EpisodeLog:
+    """`synthetic_log` of a waypoints-and-discs task: three waypoints before the origin,
+    two keep-out discs."""
+    targets = np.zeros((len(WAYPOINTS) + 1, 7))
+    targets[:-1, :2] = WAYPOINTS
+    course = Course(targets, discs=DISCS)
+    sets = (SetOutcome("paper", success, 20.0 if success else math.nan, 2 + success),)
+    return dataclasses.replace(synthetic_log(), task=TaskOutcome("waypoints", course, sets, 0.1))
+
+
+def record_courses(monkeypatch: pytest.MonkeyPatch) -> list[tuple[list, list[str], set]]:
+    """Per figure saved from now on: the disc patches and the waypoints' numbers drawn on
+    its top views, and the colours of the discs."""
+    seen = []
+    save = style.save_figure
+
+    def keep(figure: Figure, stem):
+        views = [ax for ax in figure.axes if is_top_view(ax)]
+        discs = [a for ax in views for a in ax.patches if a.get_gid() == "disc"]
+        numbers = [t.get_text() for ax in views for t in ax.texts if t.get_text().isdigit()]
+        seen.append((discs, numbers, {to_rgb(d.get_facecolor()) for d in discs}))
+        return save(figure, stem)
+
+    monkeypatch.setattr(style, "save_figure", keep)
+    return seen
+
+
+def test_the_course_is_drawn_over_the_floor_discs_at_their_radius_waypoints_numbered(
+    monkeypatch, tmp_path
+):
+    """A ground track of an episode with a course: each disc filled at its radius, each
+    waypoint marked and numbered in order, all inside the zoomed view, listed in the
+    legend."""
+    courses = record_courses(monkeypatch)
+    drawn = record_drawn(monkeypatch)
+    figures.plot_ground_track([course_log()], tmp_path / "track", FLOOR_M, HEIGHTMAP)
+    ((discs, numbers, _),), (figure,) = courses, drawn
+    assert [(d.center, d.radius) for d in discs] == [((x, y), r) for x, y, r in DISCS.tolist()]
+    assert numbers == ["1", "2", "3"]
+    ((labels, expected),) = figure.legends
+    assert {"waypoint", "keep-out disc", "goal"} <= set(labels) and set(labels) == expected
+    ((xlim, ylim, _),) = figure.views.values()
+    for x, y, r in DISCS.tolist():
+        assert xlim[0] < x - r and x + r < xlim[1] and ylim[0] < y - r and y + r < ylim[1]
+    assert min(figure.font_sizes_pt) >= 7.0
+
+
+def test_one_course_shared_by_the_compared_policies_is_drawn_once(monkeypatch, tmp_path):
+    courses = record_courses(monkeypatch)
+    tracks_of = {"stack": course_log(True), "agent": course_log()}
+    records_of = {"stack": records(True, True), "agent": records(False, False)}
+    figures.plot_compare(records_of, tracks_of, tmp_path / "compare", FLOOR_M, None)
+    ((discs, numbers, _),) = courses
+    assert len(discs) == len(DISCS) and numbers == ["1", "2", "3"]
+
+
+def test_a_plain_goal_episode_draws_no_course(monkeypatch, tmp_path):
+    """Without a task record (the paper's Monte Carlo) no disc, waypoint or number is drawn
+    and the legend lists neither: the figure is the one of before."""
+    courses = record_courses(monkeypatch)
+    drawn = record_drawn(monkeypatch)
+    for kind in ("ground_track", "montecarlo", "compare"):
+        draw(kind, [synthetic_log()], tmp_path / kind, HEIGHTMAP)
+    assert [(discs, numbers) for discs, numbers, _ in courses] == [([], [])] * 3
+    for figure in drawn:
+        labels = {label for entry, _ in figure.legends for label in entry}
+        assert not {"waypoint", "keep-out disc"} & labels
+
+
+def test_a_monte_carlo_of_courses_draws_each_in_its_episodes_colour(monkeypatch, tmp_path):
+    """On the whole-floor view each episode's discs are in its colour, waypoints unnumbered;
+    an episode whose first set was met is not marked failed."""
+    courses = record_courses(monkeypatch)
+    failed = []
+    save = style.save_figure
+
+    def keep(figure: Figure, stem):
+        views = [ax for ax in figure.axes if is_top_view(ax)]
+        failed.extend(line for ax in views for line in ax.get_lines() if line.get_gid() == "failed")
+        return save(figure, stem)
+
+    monkeypatch.setattr(style, "save_figure", keep)
+    figures.plot_montecarlo([course_log(True), course_log()], tmp_path / "mc", FLOOR_M, None)
+    ((discs, numbers, colours),) = courses
+    assert colours == {to_rgb(c) for c in style.distinct_colors(2)}
+    assert len(discs) == 2 * len(DISCS) and numbers == [] and len(failed) == 1
