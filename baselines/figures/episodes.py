@@ -209,6 +209,36 @@ def plot_ground_track(
 
 
 @rc_context(style.PAPER_STYLE)
+def plot_policy_tracks(
+    logs: Mapping[str, EpisodeLog],
+    stem: str | Path,
+    floor_size_m: tuple[float, float],
+    heightmap: Heightmap | None,
+    title: str = "",
+) -> list[Path]:
+    """Several policies on one scenario (`logs`: policy name -> its episode's log): the
+    whole floor (x, y in m, over `heightmap` when given) with the scenario's course and
+    each policy's track in its colour, labelled with its name."""
+    figure = style.new_figure("ground_track")
+    ax = figure.subplots()
+    colors = style.distinct_colors(len(logs))
+    draw_tracks(
+        ax,
+        list(logs.values()),
+        colors,
+        floor_size_m,
+        heightmap,
+        False,
+        zoom=False,
+        labels=list(logs),
+        legend_columns=2,
+    )
+    if title:
+        ax.set_title(title)
+    return style.save_figure(figure, stem)
+
+
+@rc_context(style.PAPER_STYLE)
 def plot_coordinates(log: EpisodeLog, stem: str | Path) -> list[Path]:
     """x (m), y (m) and yaw (deg) vs time: true, estimated and planned (after its end the
     plan's final pose; a dotted line marks the end)."""
