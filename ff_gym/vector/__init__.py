@@ -1,10 +1,12 @@
 """N floating platforms stepped at once with array operations (the batched simulator).
 
-- `FloatingPlatformVectorEnv`: `FloatingPlatform-v0` for N platforms, through
-  ``gym.make_vec("FloatingPlatform-v0", num_envs=N, vectorization_mode="vector_entry_point")``.
+- `FloatingPlatformVectorEnv`: every task's env for N platforms, through
+  ``gym.make_vec(ID, num_envs=N, vectorization_mode="vector_entry_point")`` for each id of
+  `ff_gym.TASK_IDS`.
 
-The pymunk env stays the reference implementation; tests/ff_gym/vector/test_vector.py holds the two
-against each other.
+The pymunk env stays the reference implementation; tests/ff_gym/vector/test_vector.py
+(the physics, sensors and learning stack) and tests/ff_gym/vector/test_vector_tasks.py
+(every task) hold the two against each other.
 """
 
 from ff_gym.vector.env import FloatingPlatformVectorEnv

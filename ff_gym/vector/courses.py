@@ -3,14 +3,15 @@
 `BatchedCourses` holds, for N platforms at once, what each platform's
 `ff_gym.tasks.Course` holds (the courses themselves are kept too, for the task's
 ``extra_observation``): the targets (count, m, 7), padded to the longest course, with
-each one's last index (`last`); the keep-out discs (count, k, 3), padded with discs at
-infinity (no clearance is ever measured to one); each course's time limit; and the
-references in time (a tracking task's given one, a velocity task's drawn ones) as their
-samples (count, samples, 7) on one time grid that the whole batch shares. `reference_at`
-evaluates them at each platform's own time as `ff_gym.tasks.ReferenceTrajectory` evaluates
-one: positions and yaw the cubic Hermite through the samples with their velocities as
-slopes, the velocities its derivative, the wheel speed linear; before the start the first
-sample, after the end the last pose held at rest.
+each one's last index (`last`); the keep-out discs as x, y and radius (3, k, count), padded
+with discs at infinity (no clearance is ever measured to one); each course's time limit;
+and the references in time (a tracking task's given one, a velocity task's drawn ones) as
+their samples, on one time grid that the whole batch shares. `reference_at` evaluates them
+at each platform's own time as `ff_gym.tasks.ReferenceTrajectory` evaluates one, in the
+same arithmetic (so to the bit): positions and yaw the cubic Hermite through the samples
+with their velocities as slopes, the velocities its derivative, the wheel speed linear;
+before the start the first sample, after the end the last pose held at rest. The discs
+and the samples lie platform last, the layout that their per-step arithmetic is quickest on.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ FAR_DISC = (math.inf, math.inf, 0.0)  # a padding disc: infinitely far, so never
 
 class BatchedCourses:
     """The courses of `count` platforms (see the module docstring); `set` gives platforms
-    new ones. Every array's first axis is the platform."""
+    new ones."""
 
     def __init__(self, count: int, body_radius_m: float):
         self.count = count
@@ -36,51 +37,60 @@ class BatchedCourses:
         self.courses: list[Course | None] = [None] * count
         self.targets = np.zeros((count, 1, STATE_DIM))
         self.last = np.zeros(count, dtype=np.intp)  # index of each course's last target
-        self.discs = np.zeros((count, 0, 3))
+        self.discs = np.zeros((3, 0, count))  # x, y, radius (m) of each slot's disc
         self.time_limit_s = np.full(count, math.inf)
         self.timed = np.zeros(count, dtype=bool)  # the course follows a reference in time
+        self.any_timed = False
         self.times_s: np.ndarray | None = None  # the batch's reference time grid
-        self._samples = np.zeros((count, 0, STATE_DIM))  # each reference's samples
+        self._samples = np.zeros((STATE_DIM, 0))  # each state's samples, platform by platform
+        self._first = np.zeros((count, STATE_DIM))  # each reference's first sample
         self._held = np.zeros((count, STATE_DIM))  # each reference's last pose, at rest
         self._rows = np.arange(count)
 
     def set(self, index: np.ndarray, courses: Sequence[Course]) -> None:
         """Platforms `index` get `courses` (one each); ValueError if a reference in time is
         not on the batch's time grid (the first one's)."""
-        longest = max(len(course.targets) for course in courses)
-        if longest > self.targets.shape[1]:
-            self.targets = _padded(self.targets, longest, 0.0)
-        most = max(len(course.discs) for course in courses)
-        if most > self.discs.shape[1]:
-            self.discs = _padded(self.discs, most, FAR_DISC)
+        more = max(len(course.targets) for course in courses) - self.targets.shape[1]
+        if more > 0:
+            padding = np.zeros((self.count, more, STATE_DIM))
+            self.targets = np.concatenate((self.targets, padding), axis=1)
+        more = max(len(course.discs) for course in courses) - self.discs.shape[1]
+        if more > 0:
+            padding = np.broadcast_to(np.reshape(FAR_DISC, (3, 1, 1)), (3, more, self.count))
+            self.discs = np.concatenate((self.discs, padding), axis=1)
         for row, course in zip(index.tolist(), courses):
             count = len(course.targets)
             self.courses[row] = course
             self.targets[row, :count] = course.targets
             self.last[row] = count - 1
-            self.discs[row] = FAR_DISC
-            self.discs[row, : len(course.discs)] = course.discs
+            if self.discs.shape[1]:  # a course of fewer discs than the widest: padded
+                self.discs[:, :, row] = np.reshape(FAR_DISC, (3, 1))
+                self.discs[:, : len(course.discs), row] = course.discs.T
             self.time_limit_s[row] = course.time_limit_s
             self.timed[row] = course.reference is not None
             if course.reference is not None:
                 self._set_reference(row, course.reference.times_s, course.reference.states)
+        self.any_timed = bool(self.timed.any())
+
+    @property
+    def waypoints(self) -> bool:
+        """Whether a course of the batch has targets before its last (padded width > 1)."""
+        return self.targets.shape[1] > 1
 
     def _set_reference(self, row: int, times_s: np.ndarray, states: np.ndarray) -> None:
+        samples = len(times_s)
         if self.times_s is None:
             self.times_s = times_s.copy()
-            self._samples = np.zeros((self.count, len(times_s), STATE_DIM))
+            self._samples = np.zeros((STATE_DIM, self.count * samples))
         elif not np.array_equal(times_s, self.times_s):
             raise ValueError(
                 "the batched simulator needs every reference of a batch on one time grid; "
                 f"this one has {len(times_s)} samples over {times_s[-1]:g} s, the batch's "
                 f"{len(self.times_s)} over {self.times_s[-1]:g} s"
             )
-        self._samples[row] = states
+        self._samples[:, row * samples : (row + 1) * samples] = states.T
+        self._first[row] = states[0]
         self._held[row] = (*states[-1, :3], 0.0, 0.0, 0.0, states[-1, 6])
-
-    def targets_at(self, target: np.ndarray) -> np.ndarray:
-        """Each platform's target of index `target` (count,): states (count, 7)."""
-        return self.targets[self._rows, target]
 
     def reference_at(self, time_s: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """The references in time of platforms `rows` (default all) at their own times
@@ -94,46 +104,40 @@ class BatchedCourses:
         start = times[k]
         h = times[k + 1] - start
         s = (time_s - start) / h
-        a, b = self._samples[rows, k], self._samples[rows, k + 1]
+        at = rows * len(times) + k
+        a = np.take(self._samples, at, axis=1)  # (7, n): each state at its knot k
+        b = np.take(self._samples, at + 1, axis=1)  # and at knot k + 1
         s2 = s * s
         s3 = s2 * s
-        pose = (
-            (2 * s3 - 3 * s2 + 1)[:, None] * a[:, :3]
-            + ((s3 - 2 * s2 + s) * h)[:, None] * a[:, 3:6]
-            + (-2 * s3 + 3 * s2)[:, None] * b[:, :3]
-            + ((s3 - s2) * h)[:, None] * b[:, 3:6]
+        reference = np.empty((STATE_DIM, len(rows)))
+        reference[:3] = (
+            (2 * s3 - 3 * s2 + 1) * a[:3]
+            + ((s3 - 2 * s2 + s) * h) * a[3:6]
+            + (-2 * s3 + 3 * s2) * b[:3]
+            + ((s3 - s2) * h) * b[3:6]
         )
-        velocity = (
-            ((6 * s2 - 6 * s) / h)[:, None] * a[:, :3]
-            + (3 * s2 - 4 * s + 1)[:, None] * a[:, 3:6]
-            + ((-6 * s2 + 6 * s) / h)[:, None] * b[:, :3]
-            + (3 * s2 - 2 * s)[:, None] * b[:, 3:6]
+        reference[3:6] = (
+            ((6 * s2 - 6 * s) / h) * a[:3]
+            + (3 * s2 - 4 * s + 1) * a[3:6]
+            + ((-6 * s2 + 6 * s) / h) * b[:3]
+            + (3 * s2 - 2 * s) * b[3:6]
         )
-        wheel = a[:, 6] + s * (b[:, 6] - a[:, 6])
-        reference = np.concatenate((pose, velocity, wheel[:, None]), axis=1)
+        reference[6] = a[6] + s * (b[6] - a[6])
+        reference = reference.T
         ended = time_s >= times[-1]
         if ended.any():
             reference[ended] = self._held[rows[ended]]
         started = time_s <= 0.0
         if started.any():
-            reference[started] = self._samples[rows[started], 0]
+            reference[started] = self._first[rows[started]]
         return reference
 
-    def clearance_m(self, x: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    def clearance_m(
+        self, x: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None
+    ) -> np.ndarray:
         """Smallest distance (m) between the rim of platforms `rows` (default all) at (x, y)
         and their own discs, as `ff_gym.tasks.disc_clearance_m`; inf without discs."""
-        discs = self.discs if rows is None else self.discs[rows]
-        if not discs.shape[1]:
+        if not self.discs.shape[1]:
             return np.full(len(x), math.inf)
-        dx = x[:, None] - discs[..., 0]
-        dy = y[:, None] - discs[..., 1]
-        return (np.hypot(dx, dy) - discs[..., 2] - self.body_radius_m).min(axis=1)
-
-
-def _padded(array: np.ndarray, size: int, fill: float | tuple[float, ...]) -> np.ndarray:
-    """`array` (count, m, d) grown along its second axis to `size`, the new rows `fill`."""
-    count, m, d = array.shape
-    grown = np.empty((count, size, d))
-    grown[:, :m] = array
-    grown[:, m:] = fill
-    return grown
+        disc_x, disc_y, radius = self.discs if rows is None else self.discs[..., rows]
+        return (np.hypot(x - disc_x, y - disc_y) - radius - self.body_radius_m).min(axis=0)

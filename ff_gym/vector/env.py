@@ -1,25 +1,34 @@
-"""`FloatingPlatform-v0` for N platforms at once: ``gym.make_vec(..., "vector_entry_point")``.
+"""Every task's env for N platforms at once: ``gym.make_vec(ID, num_envs=N,
+vectorization_mode="vector_entry_point")`` for every ``ID`` of `ff_gym.TASK_IDS`.
 
 `FloatingPlatformVectorEnv` steps N simulated platforms with array operations
 (`ff_gym.vector.simulation.BatchedSimulation`) and gives, per platform, what
-`ff_gym.env.FloatingPlatformEnv` gives: the same action and observation spaces (batched),
-rewards, episode ends and info keys (arrays with the platform first). It takes the env's
-constructor arguments (a pose task; every simulation option) and ``num_envs``.
+`ff_gym.env.FloatingPlatformEnv` gives on its simulated plant: the same action and
+observation spaces (batched; the task's extra observation entries included), rewards,
+episode ends and info keys (arrays with the platform first; ``success_sets`` and
+``targets_passed`` are {set name: array}). It takes the env's constructor arguments (any
+task of `ff_gym.tasks.TASKS`, ``success_sets``, every simulation option; a tracking task's
+``reference`` is every platform's) and ``num_envs``; it does not render.
 
 Autoreset is same-step (``metadata["autoreset_mode"]``): a platform whose episode ends is
 reset at once; its last observation is in ``info["final_obs"]`` and its last info in
-``info["final_info"]`` (``info["_final_obs"]`` marks which). All random draws (starts,
-floor maps, noise) come from the vector env's ``np_random``, seeded by ``reset(seed=...)``.
+``info["final_info"]`` (``info["_final_obs"]`` marks which); `platform_info` gives one
+platform's entries as the env's info. All random draws (floor maps, starts, thrust
+spread, noise, courses) come from the vector env's ``np_random``, seeded by
+``reset(seed=...)``.
 
 Reset options (``reset(options={...})``): ``reset_mask`` (bool (num_envs,), which to
 reset; default all), ``start_state`` and ``goal_state`` (one pose or state for all, or one
+per reset platform), ``course`` (the env's option: one course for all, or a list of one
 per reset platform), ``floor`` ("flat", "random", a `Heightmap` on the platform's grid, a
 measured map spec), ``valve_thrust_n`` ((n,) or one row per reset platform) and
 ``success_hold_s`` (the hold window after a goal's success set is first entered, s: one
 for all or one per reset platform; kept by each platform through its autoresets until a
 reset gives another, as its floor map is; default the constructor's ``success_hold_s``,
-every platform's). ``info["success_time_s"]`` is NaN where the env's would be None (not
-entered yet).
+every platform's); not ``reference``. A reset whose course cannot be drawn (a
+``goal_state`` on a task that draws its own targets) raises and leaves no episode
+running: the next reset resets every platform. ``info["success_time_s"]`` is NaN where
+the env's would be None (not met yet).
 """
 
 from __future__ import annotations
@@ -31,13 +40,14 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ff_gym.env import FloatingPlatformEnv, checked_success_hold_s
-from ff_gym.tasks import as_state
+from ff_gym.tasks import Course, as_state
 from ff_gym.vector.simulation import BatchedSimulation, SimulationStep
 
 VECTOR_RESET_OPTIONS = (
     "reset_mask",
     "start_state",
     "goal_state",
+    "course",
     "floor",
     "valve_thrust_n",
     "success_hold_s",
@@ -91,6 +101,7 @@ class FloatingPlatformVectorEnv(BatchedVectorEnv):
         index = np.flatnonzero(mask)
         episode = episode_options(self.simulation, options, len(index))
         super().reset(seed=seed)
+        self._ready = False  # until every platform has its episode (a course may not draw)
         self.simulation.reset(self.np_random, index, **episode)
         self._ready = True
         return self._observation(self.simulation.sensors.last), {}
@@ -111,7 +122,10 @@ class FloatingPlatformVectorEnv(BatchedVectorEnv):
         return observation, result.reward, result.terminated, result.truncated, info
 
     def _observation(self, measurement: np.ndarray) -> np.ndarray:
-        return np.concatenate((measurement, self.simulation.reference), axis=1)
+        simulation = self.simulation
+        return np.concatenate(
+            (measurement, simulation.reference, simulation.extra_observation), axis=1
+        )
 
     def _info(self, result: SimulationStep) -> dict[str, Any]:
         simulation = self.simulation
@@ -137,6 +151,12 @@ class FloatingPlatformVectorEnv(BatchedVectorEnv):
             "safety_stop": np.full(simulation.count, None, dtype=object),  # no plant stops here
             "success_time_s": result.success_time_s.copy(),
             "success_hold_s": simulation.success_hold_s.copy(),
+            "success_sets": {
+                judge.set.name: judge.succeeded(simulation.step_index)
+                for judge in simulation.judges
+            },
+            "targets_passed": {judge.set.name: judge.target.copy() for judge in simulation.judges},
+            "clearance_m": simulation.clearance_m.copy(),
         }
 
 
@@ -174,6 +194,8 @@ def episode_options(
                 f"|y| <= {fence[1]:.3f} m"
             )
         episode[key] = states
+    if "course" in options:
+        episode["courses"] = given_courses(simulation, options["course"], episode, count)
     if "floor" in options:
         episode["floor"] = options["floor"]
     if "valve_thrust_n" in options:
@@ -187,6 +209,41 @@ def episode_options(
         task = simulation.task
         episode["success_hold_s"] = np.array([checked_success_hold_s(h, task) for h in holds])
     return episode
+
+
+def given_courses(
+    simulation: BatchedSimulation, value: Any, episode: dict[str, Any], count: int
+) -> list[Course]:
+    """The ``course`` reset option (one course for all, or a list or tuple of one per
+    reset platform) for `count` platforms, each checked as the pymunk env checks it."""
+    goals = episode.get("goals")
+    goal = None if goals is None else tuple(goals[0])  # course and goal_state: refused
+
+    def checked(course: Any) -> Course:
+        return simulation.course_option({"course": course}, simulation.task, goal)
+
+    if not isinstance(value, (list, tuple)):
+        return [checked(value)] * count
+    if len(value) != count:
+        raise ValueError(f"course needs one per reset env ({count}), got {len(value)}")
+    return [checked(course) for course in value]
+
+
+AUTORESET_KEYS = ("final_obs", "_final_obs", "final_info", "_final_info")
+
+
+def platform_info(info: dict[str, Any], env: int) -> dict[str, Any]:
+    """Platform `env`'s entries of a step's `info`, keyed as the pymunk env's info (the
+    autoreset keys left out; ``success_sets`` and ``targets_passed`` as {set name: value})."""
+    return {
+        key: (
+            {name: entries[env] for name, entries in value.items()}
+            if isinstance(value, dict)
+            else value[env]
+        )
+        for key, value in info.items()
+        if key not in AUTORESET_KEYS
+    }
 
 
 def _with_final(info: dict[str, Any], observation: np.ndarray, done: np.ndarray) -> dict[str, Any]:

@@ -26,34 +26,42 @@ class BatchedJudge:
 
     def __init__(self, success_set: SuccessSet, count: int, dt: float):
         self.set = success_set
+        # The progress terms toward a last target and toward a waypoint (`judged`).
+        self.final_terms = success_set.final.judged()
+        self.waypoint_terms = success_set.waypoint.judged()
         self.target = np.zeros(count, dtype=np.intp)
         self.success_time_s = np.full(count, np.nan)
+        self._met = np.zeros(count, dtype=bool)  # success_time_s is set
         self._required = success_set.hold_steps(dt)
         self._in_a_row = np.zeros(count, dtype=np.intp)
         self._inside_steps = np.zeros(count, dtype=np.intp)
+        self._none_passed = np.zeros(count, dtype=bool)  # what `step` returns without waypoints
+        self._none_passed.flags.writeable = False
 
     def reset(self, index: np.ndarray) -> None:
         """Platforms `index` start an episode at their first target."""
         self.target[index] = 0
         self.success_time_s[index] = np.nan
+        self._met[index] = False
         self._in_a_row[index] = 0
         self._inside_steps[index] = 0
 
     def step(
-        self, errors: TaskErrors, time_s: np.ndarray, last: np.ndarray
+        self, errors: TaskErrors, time_s: np.ndarray, last: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Judge this step's `errors` (arrays (count,), each platform's against its own
-        target) at times `time_s`; `last` is each course's last target index. Returns
-        which platforms passed a waypoint, which were inside the final thresholds at
-        their last target, and which met the set this step (bool (count,) each)."""
-        at_waypoint = self.target < last
-        if at_waypoint.any():
+        target) at times `time_s`; `last` is each course's last target index (None: every
+        course has one target). Returns which platforms passed a waypoint, which were
+        inside the final thresholds at their last target, and which met the set this
+        step (bool (count,) each)."""
+        at_waypoint = None if last is None else self.target < last
+        if at_waypoint is not None and at_waypoint.any():
             passed = at_waypoint & errors.within(self.set.waypoint)
             self.target += passed
             inside = ~at_waypoint & errors.within(self.set.final)
         else:
-            passed = at_waypoint
             inside = errors.within(self.set.final)
+            passed = self._none_passed
         if self.set.fraction is not None:
             self._inside_steps += inside
             return passed, inside, np.zeros_like(inside)
@@ -62,8 +70,9 @@ class BatchedJudge:
             inside_long_enough = self._in_a_row >= self._required
         else:
             inside_long_enough = inside
-        met = inside_long_enough & np.isnan(self.success_time_s)
+        met = inside_long_enough & ~self._met
         if met.any():
+            self._met |= met
             self.success_time_s[met] = time_s[met]
         return passed, inside, met
 
@@ -74,4 +83,4 @@ class BatchedJudge:
         fraction = self.set.fraction
         if fraction is not None:
             return (steps > 0) & (self._inside_steps >= fraction * steps)
-        return ~np.isnan(self.success_time_s)
+        return self._met.copy()

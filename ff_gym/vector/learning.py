@@ -8,7 +8,8 @@ per valve slot (the action held over the slot's steps, rewards summed, the episo
 at the step that ends it), the speed shield when ``speed_limit_m_s`` is given, and the
 goal-relative observation ``Box(-10, 10, (8,), float32)``. It uses the same functions as
 those wrappers (`draw_randomization`, `estimated_observation`, `ValveShield.closed`,
-`goal_relative_observation`).
+`goal_relative_observation`) and, as they do, refuses a task that adds observation
+entries (the waypoint and obstacle tasks).
 
 Autoreset is same-step, as in `ff_gym.vector.env`. `reset` takes the options
 ``start_state`` (one pose or state for all, or one per platform) and ``floor`` (a floor
@@ -64,6 +65,12 @@ class LearningVectorEnv(BatchedVectorEnv):
             raise ValueError("the learning stack needs the env's continuous actions")
         super().__init__(num_envs, env_kwargs)
         template = self.template
+        extra = template.task.extra_observation_size
+        if extra:  # as `EstimatedState` refuses it
+            raise ValueError(
+                f"the learning stack needs the observation without task entries; the "
+                f"{template.task.name!r} task adds {extra}"
+            )
         self.level = level
         self._floor = RANDOM_FLOOR if level or new_floor_each_episode else None
         self.estimator = BatchedEstimator(template.params, num_envs)

@@ -209,17 +209,17 @@ class BatchedWheel:
         return np.where(stuck | stopped, 0.0, new_speed)
 
 
-def impulse_table(disturbances: Sequence[Disturbance], dt: float, steps: int) -> np.ndarray:
-    """Impulses (steps + 1, 3) (N s, N s, N m s) of all `disturbances` over each step k of
-    an episode, [k dt, (k + 1) dt), as `PlatformPhysics` takes them; the last row (zero)
-    serves every later step. Empty without disturbances."""
-    if not disturbances:
-        return np.zeros((0, 3))
-    table = np.zeros((steps + 1, 3))
-    for k in range(steps):
+def impulse_table(
+    disturbances: Sequence[Disturbance], dt: float, steps: int, first: int = 0
+) -> np.ndarray:
+    """Impulses (steps - first + 1, 3) (N s, N s, N m s) of all `disturbances` over each
+    step k of an episode, [k dt, (k + 1) dt), from step `first` up to `steps`, as
+    `PlatformPhysics` takes them; the last row (zero) serves every later step."""
+    table = np.zeros((steps - first + 1, 3))
+    for k in range(first, steps):
         t0, t1 = k * dt, (k + 1) * dt
         for disturbance in disturbances:
-            table[k] += disturbance.impulse(t0, t1)
+            table[k - first] += disturbance.impulse(t0, t1)
     return table
 
 
@@ -237,7 +237,7 @@ class BatchedPhysics:
         count: int,
         grid: Heightmap,
         options: PhysicsOptions,
-        impulses: np.ndarray,
+        disturbances: Sequence[Disturbance],
     ):
         self.params = params
         self.count = count
@@ -252,13 +252,31 @@ class BatchedPhysics:
         self.mass_kg = np.full(count, params.body.mass_kg)
         self.yaw_inertia_kg_m2 = np.full(count, params.body.yaw_inertia_kg_m2)
         self._gravity = params.floor.gravity_m_s2
-        self._impulses = impulses  # (steps, 3) per step of an episode (`impulse_table`)
+        self._disturbances = tuple(disturbances)
+        self._impulses = np.zeros((0, 3))  # per step of an episode (`impulse_table`)
         self.steps = np.zeros(count, dtype=np.intp)  # physics steps since each one's reset
         self.wheel_torque_nm = np.zeros(count)
         self._thrust: np.ndarray | None = None
         self._wrench = np.zeros((count, 3))
         zeros = np.zeros(count)
         self.state = [zeros.copy() for _ in range(7)]
+
+    def cover(self, episodes_s: np.ndarray) -> None:
+        """Tabulate the disturbances' impulses over at least the longest of the episodes
+        ahead (their time limits `episodes_s`, s); ValueError for an endless one."""
+        if not self._disturbances:
+            return
+        episode_s = float(np.max(episodes_s))
+        if not math.isfinite(episode_s):
+            raise ValueError(
+                "the batched simulator applies disturbances over a finite episode: give "
+                "max_episode_s (or a course with a time limit)"
+            )
+        steps = math.ceil(episode_s / self.dt)
+        covered = len(self._impulses) - 1  # the last row serves every later step
+        if steps > covered:
+            more = impulse_table(self._disturbances, self.dt, steps, first=max(covered, 0))
+            self._impulses = np.concatenate((self._impulses[: max(covered, 0)], more))
 
     def reset(
         self,

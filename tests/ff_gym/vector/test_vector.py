@@ -24,6 +24,7 @@ from ff_gym.floor import random_heightmap
 from ff_gym.params import load_platform
 from ff_gym.tasks import SuccessThresholds
 from ff_gym.vector import FloatingPlatformVectorEnv
+from ff_gym.vector.env import platform_info
 from ff_gym.vector.learning import LearningVectorEnv
 from ff_gym.wrappers import make_learning_env
 
@@ -151,7 +152,7 @@ def batched_episodes(vector: FloatingPlatformVectorEnv, actions: np.ndarray) -> 
                 successes[: k + 1, env].copy(),
                 bool(terminated[env]),
                 bool(truncated[env]),
-                {key: value[env] for key, value in last.items()},
+                platform_info(last, env),
                 info["final_obs"][env],
             )
         if len(episodes) == count:
@@ -200,7 +201,10 @@ def assert_same_episode(batched: Episode, pymunk: Episode) -> None:
         expected = pymunk.info[key]
         if key == "success_time_s" and expected is None:  # not entered: NaN in an array
             expected = np.nan
-        np.testing.assert_allclose(value, expected, rtol=0, atol=BOUND, err_msg=key)
+        if isinstance(expected, dict):  # success_sets, targets_passed: {set name: value}
+            assert value == expected, key
+        else:
+            np.testing.assert_allclose(value, expected, rtol=0, atol=BOUND, err_msg=key)
 
 
 def hold(steps: int, valves: tuple[int, ...] = ()) -> np.ndarray:
@@ -578,7 +582,7 @@ def test_bad_actions_and_options_raise_one_clear_error():
         envs.reset(options={"start_state": [(0, 0, 0), (9.0, 0, 0)]})
     with pytest.raises(ValueError, match="unknown reset option 'platform'"):
         envs.reset(options={"platform": None})
-    with pytest.raises(ValueError, match="pose tasks"):
-        FloatingPlatformVectorEnv(num_envs=2, task="tracking")
+    with pytest.raises(ValueError, match="unknown reset option 'reference'"):
+        FloatingPlatformVectorEnv(num_envs=2, task="tracking").reset(options={"reference": {}})
     with pytest.raises(ValueError, match="num_envs"):
         FloatingPlatformVectorEnv(num_envs=0)
