@@ -289,18 +289,20 @@ def step_reward(
     step."""
     overspeed_m_s = errors.speed_m_s - weights.speed_limit_m_s
     bonus = weights.success_bonus if terminate_on_success else weights.hold_reward_per_s * dt
-    outside_band = (wheel_speed_fraction < weights.wheel_band_low_fraction) | (
-        wheel_speed_fraction > weights.wheel_band_high_fraction
-    )
-    return (
+    reward = (
         potential_change
         - weights.propellant_per_valve_s * valve_seconds
         - weights.wheel_effort_per_s * torque_fraction * torque_fraction * dt
         - weights.overspeed_per_m * ((overspeed_m_s > 0) * overspeed_m_s) * dt
-        - weights.wheel_band_per_s * outside_band * dt
         + success * bonus
         - failed * weights.failure_penalty
     )
+    if weights.wheel_band_per_s:  # priced: the band's array operations only then
+        outside_band = (wheel_speed_fraction < weights.wheel_band_low_fraction) | (
+            wheel_speed_fraction > weights.wheel_band_high_fraction
+        )
+        reward = reward - weights.wheel_band_per_s * outside_band * dt
+    return reward
 
 
 class FloatingPlatformEnv(gym.Env):
@@ -351,7 +353,7 @@ class FloatingPlatformEnv(gym.Env):
         self._fence = floor_fence(params)
         self._radius_m = params.body.radius_m
         self._rated_wheel_speed = params.wheel.rated_speed_rad_s
-        self._check_reference(self.task.reference_states(), "reference")
+        self.check_reference(self.task.reference_states(), "reference")
         self.reward_weights = reward_weights or RewardWeights()
         self.success_sets = chosen_success_sets(self.task, success_sets, success)
         self.success = self.success_sets[0].final
@@ -425,9 +427,9 @@ class FloatingPlatformEnv(gym.Env):
         task = self.task
         if "reference" in options:
             task = task.with_reference(options["reference"], wheel_speed)
-            self._check_reference(task.reference_states(), "reference")
+            self.check_reference(task.reference_states(), "reference")
         start, goal = self._pose_options(options)
-        course = self._course_option(options, task, goal)
+        course = self.course_option(options, task, goal)
         hold_s = checked_success_hold_s(options.get("success_hold_s", self.success_hold_s), task)
         plant_options = {k: options[k] for k in self.plant.reset_options if k in options}
         episode = self.plant.episode_options(plant_options, task.disturbances())
@@ -442,14 +444,14 @@ class FloatingPlatformEnv(gym.Env):
         state = self._observe_state(first, reset=True)
         if course is None:
             course = task.course(self.np_random, state, goal, wheel_speed)
-            self._check_reference(course.targets, "the course's target")
+            self.check_reference(course.targets, "the course's target")
         self.task, self.course = task, course
         self._step_index = 0
         self._end_time_s = min(task.end_time_s(), course.time_limit_s, self.max_episode_s)
         self._hold_s, self._hold_steps = hold_s, hold_steps(hold_s, self.dt)
         self._judges = [SetJudge(s, len(course.targets), self.dt) for s in self.success_sets]
         self._success_step = -1  # when the first success set was first met
-        self._clearance_m = disc_clearance_m(state[0], state[1], course.discs, self._radius_m)
+        self._clearance_m = disc_clearance_m(state[0], state[1], course.discs.T, self._radius_m)
         reference = self._reference_at(0.0)
         errors = task_errors(state, reference)
         self._potential = progress_potential(self.reward_weights, errors, self._judged())
@@ -484,10 +486,10 @@ class FloatingPlatformEnv(gym.Env):
             self._check_wheel_speed(start, "start_state")
         if "goal_state" in options:
             goal = as_state(options["goal_state"], "goal_state", wheel_speed)
-            self._check_reference(np.array([goal]), "goal_state")
+            self.check_reference(np.array([goal]), "goal_state")
         return start, goal
 
-    def _course_option(
+    def course_option(
         self, options: dict[str, Any], task: Task, goal: tuple[float, ...] | None
     ) -> Course | None:
         """The ``course`` option, checked (None where not given: the task draws one)."""
@@ -498,10 +500,10 @@ class FloatingPlatformEnv(gym.Env):
         if goal is not None:
             raise ValueError("give either course or goal_state, not both")
         course = given_course(options["course"], self.params.wheel.start_speed_rad_s)
-        self._check_reference(course.targets, "course target")
+        self.check_reference(course.targets, "course target")
         return course
 
-    def _check_reference(self, states: np.ndarray, name: str) -> None:
+    def check_reference(self, states: np.ndarray, name: str) -> None:
         """A reference must stay on the floor and within the observation space's bounds."""
         for row in states:
             check_on_floor(row, self._fence, name)
@@ -545,7 +547,7 @@ class FloatingPlatformEnv(gym.Env):
         collided = False
         if len(self.course.discs):
             self._clearance_m = min(
-                self._clearance_m, disc_clearance_m(x, y, self.course.discs, self._radius_m)
+                self._clearance_m, disc_clearance_m(x, y, self.course.discs.T, self._radius_m)
             )
             collided = self._clearance_m < 0.0
         safety_stop = result.fault or self.plant.safety_stop(state)

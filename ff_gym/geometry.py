@@ -6,7 +6,8 @@
   `numpy` for arrays, `casadi` for symbols; the components may be floats, arrays or
   symbols alike.
 - `CubicHermite`: the piecewise cubic through values with given slopes at knots (a
-  planned trajectory, a tracking reference).
+  planned trajectory, a tracking reference); `hermite_value` and `hermite_slope` are one
+  segment of it, for floats or arrays of many segments.
 """
 
 from __future__ import annotations
@@ -37,6 +38,30 @@ def world_to_body(x: Any, y: Any, yaw: Any, trig: ModuleType = math) -> tuple[An
     return c * x + s * y, -s * x + c * y
 
 
+def hermite_value(a: Any, slope_a: Any, b: Any, slope_b: Any, s: Any, h: Any) -> Any:
+    """The cubic Hermite segment from `a` to `b` (slopes per second) of length `h` (s) at
+    `s` in [0, 1]: floats or arrays alike (many segments at once)."""
+    s2 = s * s
+    s3 = s2 * s
+    return (
+        (2 * s3 - 3 * s2 + 1) * a
+        + ((s3 - 2 * s2 + s) * h) * slope_a
+        + (-2 * s3 + 3 * s2) * b
+        + ((s3 - s2) * h) * slope_b
+    )
+
+
+def hermite_slope(a: Any, slope_a: Any, b: Any, slope_b: Any, s: Any, h: Any) -> Any:
+    """The time derivative of `hermite_value`."""
+    s2 = s * s
+    return (
+        ((6 * s2 - 6 * s) / h) * a
+        + (3 * s2 - 4 * s + 1) * slope_a
+        + ((-6 * s2 + 6 * s) / h) * b
+        + (3 * s2 - 2 * s) * slope_b
+    )
+
+
 class CubicHermite:
     """The piecewise cubic through ``values`` (n, d) with ``slopes`` (n, d) at ``times``
     (n,) strictly increasing: C1, exact at the knots. Between knots k and k + 1, with
@@ -61,24 +86,14 @@ class CubicHermite:
     def __call__(self, t: float) -> np.ndarray:
         """Value (d,) at t."""
         k, h, s = self.segment(t)
-        s2, s3 = s * s, s * s * s
-        return (
-            (2 * s3 - 3 * s2 + 1) * self.values[k]
-            + (s3 - 2 * s2 + s) * h * self.slopes[k]
-            + (-2 * s3 + 3 * s2) * self.values[k + 1]
-            + (s3 - s2) * h * self.slopes[k + 1]
-        )
+        values, slopes = self.values, self.slopes
+        return hermite_value(values[k], slopes[k], values[k + 1], slopes[k + 1], s, h)
 
     def derivative(self, t: float) -> np.ndarray:
         """Time derivative (d,) at t."""
         k, h, s = self.segment(t)
-        s2 = s * s
-        return (
-            (6 * s2 - 6 * s) / h * self.values[k]
-            + (3 * s2 - 4 * s + 1) * self.slopes[k]
-            + (-6 * s2 + 6 * s) / h * self.values[k + 1]
-            + (3 * s2 - 2 * s) * self.slopes[k + 1]
-        )
+        values, slopes = self.values, self.slopes
+        return hermite_slope(values[k], slopes[k], values[k + 1], slopes[k + 1], s, h)
 
     def second_derivative(self, t: float) -> np.ndarray:
         """Second time derivative (d,) at t (a knot takes the segment that starts there)."""

@@ -83,15 +83,15 @@ def given_course(value: Any, wheel_speed_rad_s: float) -> Course:
 
 
 def disc_clearance_m(x: Any, y: Any, discs: np.ndarray, body_radius_m: float) -> Any:
-    """Smallest distance (m) between the platform's rim at (x, y) and the discs (k, 3);
-    negative: overlapping; inf without discs. Floats, or arrays of positions (the
-    discs' axis last)."""
-    if len(discs) == 0:
+    """Smallest distance (m) between the platform's rim at (x, y) and keep-out discs;
+    negative: overlapping; inf without discs. `discs` is x, y, radius first: (3, k) for
+    one platform at floats x, y (a course's ``discs.T``), (3, k, n) for n platforms at
+    arrays (n,), each with its own k discs."""
+    disc_x, disc_y, radius = discs
+    if len(disc_x) == 0:
         return math.inf if np.ndim(x) == 0 else np.full(np.shape(x), math.inf)
-    dx = np.subtract.outer(x, discs[:, 0])
-    dy = np.subtract.outer(y, discs[:, 1])
-    clearance = np.hypot(dx, dy) - discs[:, 2] - body_radius_m
-    return float(clearance.min()) if np.ndim(x) == 0 else clearance.min(axis=-1)
+    clearance = (np.hypot(x - disc_x, y - disc_y) - radius - body_radius_m).min(axis=0)
+    return float(clearance) if np.ndim(x) == 0 else clearance
 
 
 def in_region(x: float, y: float, region: tuple[float, float]) -> bool:

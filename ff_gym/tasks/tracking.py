@@ -22,7 +22,7 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.geometry import CubicHermite
 from ff_gym.model import STATE_DIM
 from ff_gym.tasks.base import TaskError, as_state
-from ff_gym.tasks.course import PLACEMENT_TRIES, Course, CourseError, in_region
+from ff_gym.tasks.course import PLACEMENT_TRIES, Course, CourseError
 from ff_gym.tasks.success import (
     PAPER,
     ROBORAN_TASKS,
@@ -220,7 +220,8 @@ class VelocityProfile:
             speeds = rng.uniform(-self.max_speed_m_s, self.max_speed_m_s, self.pieces)
             rates = rng.uniform(-self.max_yaw_rate_rad_s, self.max_yaw_rate_rad_s, self.pieces)
             states = self.states(start, speeds, rates)
-            if all(in_region(x, y, self.region) for x, y in states[:, :2].tolist()):
+            half_x, half_y = self.region
+            if np.all(np.abs(states[:, 0]) <= half_x) and np.all(np.abs(states[:, 1]) <= half_y):
                 times = np.arange(len(states)) * self.sample_s
                 return ReferenceTrajectory(times, states)
         raise CourseError(f"no velocity profile stayed within {self.region} m")

@@ -21,8 +21,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ff_gym.geometry import hermite_slope, hermite_value
 from ff_gym.model import STATE_DIM
-from ff_gym.tasks import Course
+from ff_gym.tasks import Course, disc_clearance_m
 
 FAR_DISC = (math.inf, math.inf, 0.0)  # a padding disc: infinitely far, so never touched
 
@@ -107,21 +108,9 @@ class BatchedCourses:
         at = rows * len(times) + k
         a = np.take(self._samples, at, axis=1)  # (7, n): each state at its knot k
         b = np.take(self._samples, at + 1, axis=1)  # and at knot k + 1
-        s2 = s * s
-        s3 = s2 * s
         reference = np.empty((STATE_DIM, len(rows)))
-        reference[:3] = (
-            (2 * s3 - 3 * s2 + 1) * a[:3]
-            + ((s3 - 2 * s2 + s) * h) * a[3:6]
-            + (-2 * s3 + 3 * s2) * b[:3]
-            + ((s3 - s2) * h) * b[3:6]
-        )
-        reference[3:6] = (
-            ((6 * s2 - 6 * s) / h) * a[:3]
-            + (3 * s2 - 4 * s + 1) * a[3:6]
-            + ((-6 * s2 + 6 * s) / h) * b[:3]
-            + (3 * s2 - 2 * s) * b[3:6]
-        )
+        reference[:3] = hermite_value(a[:3], a[3:6], b[:3], b[3:6], s, h)
+        reference[3:6] = hermite_slope(a[:3], a[3:6], b[:3], b[3:6], s, h)
         reference[6] = a[6] + s * (b[6] - a[6])
         reference = reference.T
         ended = time_s >= times[-1]
@@ -137,7 +126,5 @@ class BatchedCourses:
     ) -> np.ndarray:
         """Smallest distance (m) between the rim of platforms `rows` (default all) at (x, y)
         and their own discs, as `ff_gym.tasks.disc_clearance_m`; inf without discs."""
-        if not self.discs.shape[1]:
-            return np.full(len(x), math.inf)
-        disc_x, disc_y, radius = self.discs if rows is None else self.discs[..., rows]
-        return (np.hypot(x - disc_x, y - disc_y) - radius - self.body_radius_m).min(axis=0)
+        discs = self.discs if rows is None else self.discs[..., rows]
+        return disc_clearance_m(x, y, discs, self.body_radius_m)

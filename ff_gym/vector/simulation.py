@@ -85,8 +85,8 @@ class BatchedSimulation:
         self.count = count
         self.task = task = template.task
         # The pymunk env's checks of a course's targets and of the ``course`` reset option.
-        self.check_course = template._check_reference
-        self.course_option = template._course_option
+        self.check_course = template.check_reference
+        self.course_option = template.course_option
         self.physics_options = plant.physics_options
         self.reward_weights = template.reward_weights
         self.success = template.success
