@@ -39,8 +39,8 @@ if TYPE_CHECKING:
     from baselines.policies import Policy
 
 
-HOLD_END_REASONS = (
-    "held",
+END_REASONS = (
+    "success",
     "off_floor",
     "collision",
     "time_limit",
@@ -48,6 +48,7 @@ HOLD_END_REASONS = (
     "stopped",
     "terminated",
 )
+HOLD_END_REASONS = ("held", *END_REASONS[1:])  # how a hold window ends
 DEFAULT_TASK, DEFAULT_SETS = "goal", ("paper",)  # the paper's Monte Carlo: no task record
 
 
@@ -415,17 +416,6 @@ def pooled_stats(logs: list[EpisodeLog]) -> dict[str, Any]:
         stats = [log.stats[name] for log in logs if name in log.stats]
         pooled[name] = type(stats[0]).pooled(stats).summary()
     return pooled
-
-
-END_REASONS = (
-    "success",
-    "off_floor",
-    "collision",
-    "time_limit",
-    "safety_stop",
-    "stopped",
-    "terminated",
-)
 
 
 def run_episode(
