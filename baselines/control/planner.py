@@ -31,19 +31,48 @@ parameters, the final time of stage two as a fixed variable, so one NLP per (pla
 settings) serves every problem; `TrajectoryPlanner` builds it once and `plan_trajectory`
 caches planners.
 
+A plan may also pass ``waypoints`` in order before the goal and keep clear of
+``obstacles``, keep-out discs (`baselines.control.course_planning` transcribes such a
+course; the problem above is its one-leg case). Each waypoint is a position (x, y; heading
+free) or a pose (x, y, yaw), passed at a free time with a free velocity within the rate
+bounds: the plan does not stop there. The plan has one leg per stretch between start,
+waypoints and goal, each with its own duration; consecutive legs share the knot where the
+waypoint is imposed, as bounds. A waypoint's yaw is taken within pi of the yaw imposed
+before it, the goal's within pi of the last one. Stage one minimizes the sum over legs of
+duration times (1 + w E), E the leg's own, on ``waypoint_min_time_knots`` knots a leg (it
+only decides the durations); stage two fixes each leg's duration at alpha times its
+stage-one value and minimizes the effort on ``waypoint_knots`` knots a leg, from stage
+one's answer slowed down and sampled on that grid, keeping the heading stage one chose at
+a position waypoint (the effort hardly depends on it, and IPOPT stalls on so flat a
+direction). The start's widening holds in the first leg; the others begin at a waypoint,
+within the margin. Each disc (x, y, radius) is kept ``obstacle_margin_m`` from the
+platform's rim at every knot and collocation midpoint. Discs enter as parameters, so one
+NLP per (settings, legs, disc count) serves every course, built on first use and kept by
+the planner (`TrajectoryPlanner.collocations`). Stage one's guesses take the shortest way
+round the discs, then that way with each disc it passes on the other side, from each
+final-time guess in turn. Waypoints must lie within the floor margin; start, goal and
+waypoints must keep the obstacle margin from every disc, and a way round the discs must
+join them. The plan says when it passes each waypoint (``Trajectory.waypoint_times_s``).
+Without waypoints and discs the problem, its NLP and its answer are the ones above.
+
 Each plan's ``solver_stats["timings_s"]`` says where its wall time went (`PLAN_TIMINGS`),
 and each stage's ``ipopt_s`` and ``functions_s`` how much of IPOPT's time went to CasADi's
 function evaluations; the planner's ``build_timings_s`` splits the NLP's construction.
 
 Every plan returned has been integrated forward independently of the collocation (scipy's
 ``solve_ivp`` on eq. 3 with the plan's interpolated inputs, from its start): its end lies
-within `TrajectoryPlanner.end_tolerance` of the goal and its rim stays on the floor.
+within `TrajectoryPlanner.end_tolerance` of the goal, its rim stays on the floor and off
+every disc, and it passes each waypoint within `WAYPOINT_TOLERANCE_M` and
+`WAYPOINT_TOLERANCE_RAD` of the plan.
 
-A problem that cannot be solved raises a `PlanningError` subclass: `GoalOffFloorError`,
-`InfeasibleBoundsError` (a boundary state outside the bounds, or bounds that contradict
-each other), `SolverError` (IPOPT did not converge, or its answer fails the defect and
-bound checks), `PlanVerificationError` (the forward integration misses the goal or leaves
-the floor). An unconverged or unverified result is never returned.
+A problem that cannot be solved raises a `PlanningError` subclass: `GoalOffFloorError`
+(also a waypoint off the floor), `ObstacleError` (a start, goal or waypoint within the
+obstacle margin of a disc, or no way round the discs), `InfeasibleBoundsError` (a
+boundary state outside the bounds, or bounds that contradict each other), `SolverError`
+(IPOPT did not converge, or its answer fails the defect and bound checks),
+`PlanVerificationError` (the forward integration misses the goal or a waypoint, leaves
+the floor or touches a disc). A plain `PlanningError` says that an input is malformed. An
+unconverged or unverified result is never returned.
 """
 
 from __future__ import annotations
@@ -61,6 +90,17 @@ import casadi
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from baselines.control.course_planning import (
+    DISC_SIZE,
+    STAGES,
+    ClosedCourseError,
+    Collocation,
+    GuessPath,
+    guess_paths,
+    initial_guess,
+    resample,
+    transcribe,
+)
 from baselines.control.trajectory import Trajectory
 from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM, STATE_NAMES, PlatformModel
@@ -74,12 +114,22 @@ TIME_GUESS_SCALES = (1.0, 2.0, 0.6, 4.0)  # stage one's t_f guesses, times the p
 VERIFY_RTOL, VERIFY_ATOL = 1e-8, 1e-9  # the forward check's integration tolerances
 VERIFY_SAMPLES = 5  # instants per knot interval at which the forward check sees the floor
 FLOOR_TOLERANCE_M = 1e-6  # how far past the floor's edge the forward check lets the rim go
-RELAXATION_SIZE = 6  # the floor constraints' parameters, see `_floor_rows`
+OBSTACLE_TOLERANCE_M = 1e-6  # how far into a disc the forward check lets the rim go
+# How far the forward check lets the integrated path pass from the plan at a waypoint:
+# three millimetres in position, three milliradians in yaw, about one standard deviation
+# of REACSA's pose noise (the end's tolerance there). The open-loop integration drifts from
+# the collocation's cubics as a plan goes on, most where the body turns under thrust; a
+# sound plan's drift at its waypoints stays well under these, a bang-bang one's
+# (`plan_min_time`) too, though less far (benchmarks/course_planning.py reports the
+# largest of `plan`'s).
+WAYPOINT_TOLERANCE_M = 3e-3
+WAYPOINT_TOLERANCE_RAD = 3e-3
 # Where a plan's wall time goes (s), ``solver_stats["timings_s"]``: the problem's checks,
-# bounds and widening; the initial guesses (all of stage one's attempts, and stage two's
-# scaled start); IPOPT's calls of each stage (all attempts); the defect and bound checks of
-# the answers; the `Trajectory` (clipping, knot derivatives, cost); the forward check;
-# ``other`` what is left of ``total`` (Python between them: stats, dicts).
+# bounds and widening (and building its NLPs, on the first plan of a course's shape); the
+# initial guesses (stage one's paths and all its attempts, and stage two's scaled start);
+# IPOPT's calls of each stage (all attempts); the defect and bound checks of the answers;
+# the `Trajectory` (clipping, knot derivatives, cost); the forward check; ``other`` what
+# is left of ``total`` (Python between them: stats, dicts).
 PLAN_TIMINGS = (
     "problem",
     "guesses",
@@ -100,7 +150,13 @@ class PlanningError(ValueError):
 
 
 class GoalOffFloorError(PlanningError):
-    """The start or goal pose puts the platform's rim outside the floor (with margin)."""
+    """The start, goal or a waypoint puts the platform's rim outside the floor (the goal
+    and waypoints: with margin)."""
+
+
+class ObstacleError(PlanningError):
+    """A start, goal or waypoint puts the platform's rim within the obstacle margin of a
+    disc (or inside it), or no way round the discs joins two of them."""
 
 
 class InfeasibleBoundsError(PlanningError):
@@ -113,7 +169,7 @@ class SolverError(PlanningError):
 
 class PlanVerificationError(PlanningError):
     """The plan's inputs, integrated forward independently of the collocation, miss the
-    goal or take the platform's rim off the floor."""
+    goal or a waypoint, or take the platform's rim off the floor or into a disc."""
 
 
 @dataclass(frozen=True)
@@ -140,14 +196,28 @@ class PlannerSettings:
     - ``fix_final_wheel_speed``: also impose the goal's wheel speed (default True: the
       wheel ends where the goal says, normally its start speed, so each plan leaves the
       wheel's momentum where it found it; False leaves it free within its bounds).
-    - ``min_time_bounds_s``: the range stage one searches for t_f.
+    - ``min_time_bounds_s``: the range stage one searches for t_f (with waypoints, for
+      each leg's duration).
     - ``min_time_regularization``: w; stage one minimizes t_f (1 + w E), E the mean over
       knots and inputs of (u_i / u_max_i)^2 (in [0, 1]). Without it the minimum-time
       thruster split is not unique (singular arcs: IPOPT converges slowly to mixed,
       non-bang-bang thrust); with it the split is unique and IPOPT converges faster, and
       since E <= 1, t_f* is at most a factor 1 + w above the unregularized optimum
-      (`docs/planner.md` measures both).
+      (`docs/planner.md` measures both). With waypoints: the sum over legs of each leg's
+      duration times (1 + w E), E the leg's own, and the same bound.
     - ``max_iterations``: IPOPT's limit per stage.
+    - ``waypoint_knots``: knots per leg of a plan through waypoints (a plan without has
+      one leg of ``knots``); consecutive legs share a knot. Dense enough for the follower
+      and for the forward check on long courses (the integration's drift grows with the
+      interval), few enough for a plan in about a second.
+    - ``waypoint_min_time_knots``: knots per leg of stage one's NLP through waypoints.
+      Stage one only decides the legs' durations: a coarse grid decides them in a
+      fraction of the time, its t_f* a little longer than the plan's grid would give;
+      stage two then solves on the plan's grid from stage one's answer sampled on it.
+    - ``obstacle_margin_m``: clearance kept between the rim and every keep-out disc, at
+      the knots and midpoints (default 0.1 m: several times the stack's mean tracking
+      error in simulation, and twice the floor margin, since a disc is something to hit,
+      another platform or equipment; a lab whose platform tracks worse raises it).
     """
 
     knots: int = 100
@@ -166,14 +236,19 @@ class PlannerSettings:
     min_time_bounds_s: tuple[float, float] = (0.5, 1000.0)
     min_time_regularization: float = 0.005
     max_iterations: int = 1000
+    waypoint_knots: int = 30
+    waypoint_min_time_knots: int = 8
+    obstacle_margin_m: float = 0.1
 
     def __post_init__(self) -> None:
         if isinstance(self.position_bounds_m, list):
             object.__setattr__(self, "position_bounds_m", tuple(self.position_bounds_m))
         if isinstance(self.min_time_bounds_s, list):
             object.__setattr__(self, "min_time_bounds_s", tuple(self.min_time_bounds_s))
-        if not (isinstance(self.knots, int) and self.knots >= 3):
-            raise InfeasibleBoundsError(f"knots must be an integer >= 3, got {self.knots!r}")
+        for name in ("knots", "waypoint_knots", "waypoint_min_time_knots"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 3):
+                raise InfeasibleBoundsError(f"{name} must be an integer >= 3, got {value!r}")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
             raise InfeasibleBoundsError(f"max_iterations must be >= 1, got {self.max_iterations!r}")
         if not (math.isfinite(self.alpha) and self.alpha >= 1.0):
@@ -182,7 +257,7 @@ class PlannerSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise InfeasibleBoundsError(f"{name} must be finite and > 0, got {value!r}")
-        for name in ("floor_margin_m", "min_time_regularization"):
+        for name in ("floor_margin_m", "obstacle_margin_m", "min_time_regularization"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InfeasibleBoundsError(f"{name} must be finite and >= 0, got {value!r}")
@@ -254,35 +329,29 @@ class PlannerSettings:
 
 
 @dataclass
+class _Grid:
+    """A problem on one NLP: the NLP and its variable bounds."""
+
+    collocation: Collocation
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+@dataclass
 class _Problem:
-    """One planning problem: boundary states, variable bounds, the start's widening of
-    the position bounds (`TrajectoryPlanner._start_relaxation`)."""
+    """One planning problem: boundary states, the course (start, waypoints, goal: x, y,
+    yaw, nan where free), the discs as given (x, y, radius), the NLP parameters (the
+    start's widening, `TrajectoryPlanner._start_relaxation`, then each disc's centre and
+    keep-out radius), and the problem on stage one's NLP and on the plan's (stage two's;
+    the same where they share their grid)."""
 
     start: np.ndarray
     goal: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    relaxation: np.ndarray
-
-
-def _floor_rows(
-    positions: casadi.SX,
-    times: casadi.SX,
-    relaxation: casadi.SX,
-    bounds: tuple[float, float],
-) -> casadi.SX:
-    """Rows in [-1, 1] exactly when each position (2, P) at its time (1, P) lies in the
-    position bounds, widened on one side near the start: per axis, by ``excess`` (signed:
-    the side) until ``delay``, then shrinking to nothing over ``duration`` along a
-    smoothstep (zero slope at both ends, so a platform at rest can follow it).
-    ``relaxation`` is (excess_x, excess_y, delay_x, delay_y, duration_x, duration_y)."""
-    rows = []
-    for axis, bound in enumerate(bounds):
-        excess, delay, duration = relaxation[axis], relaxation[2 + axis], relaxation[4 + axis]
-        progress = casadi.fmin(casadi.fmax((times - delay) / duration, 0.0), 1.0)
-        widening = excess * (1 - progress**2 * (3 - 2 * progress))
-        rows.append((positions[axis, :] - widening / 2) / (bound + casadi.fabs(widening) / 2))
-    return casadi.vertcat(*rows)
+    course: np.ndarray
+    obstacles: np.ndarray
+    parameters: np.ndarray
+    min_time: _Grid
+    plan: _Grid
 
 
 def _default(value: float | None, fallback: float) -> float:
@@ -292,9 +361,12 @@ def _default(value: float | None, fallback: float) -> float:
 class TrajectoryPlanner:
     """Builds the collocation NLP once for a platform and settings; `plan` solves it.
 
-    ``plan(start_state, goal_state)`` takes two 7-vectors ``[x, y, theta, xdot, ydot,
-    thetadot, omega_rw]`` and returns a `Trajectory`, or raises a `PlanningError`.
-    ``valve_thrust_max_n`` (N, (n,)) is each valve's thrust bound.
+    ``plan(start_state, goal_state, waypoints, obstacles)`` takes two 7-vectors ``[x, y,
+    theta, xdot, ydot, thetadot, omega_rw]``, optional waypoints ((m, 2) positions or
+    (m, 3) poses, m >= 1) and keep-out discs ((k, 3): x, y, radius, k >= 1), and returns a
+    `Trajectory`, or raises a `PlanningError`. ``valve_thrust_max_n`` (N, (n,)) is each
+    valve's thrust bound. The NLP of a plan without waypoints and discs is built here,
+    the others on first use (`collocations`) or ahead of it (`prepare`).
     """
 
     def __init__(self, params: PlatformParams, settings: PlannerSettings | None = None):
@@ -307,197 +379,264 @@ class TrajectoryPlanner:
         # One valve's bound (N) where a guess needs one valve's push: the median, which one
         # failed valve does not make zero.
         self._one_valve_n = float(np.median(self.valve_thrust_max_n))
-        self._build()
+        self._collocations: dict[tuple[int, int, int], Collocation] = {}
+        single = self._collocation(1, 0, self.settings.knots)
+        for stage in STAGES:
+            single.solver(stage)
+        self.build_timings_s = single.build_timings_s
 
-    # ------------------------------------------------------------------ building
+    def collocations(self, waypoints: int, obstacles: int) -> tuple[Collocation, Collocation]:
+        """Stage one's NLP and the plan's (stage two's) for plans through this many
+        waypoints around this many discs, built on first use and kept (waypoints of either
+        kind share them): without waypoints both are one, of ``knots``; with waypoints,
+        of ``waypoint_min_time_knots`` and ``waypoint_knots`` per leg. Their solvers are
+        built on a stage's first use (`Collocation.solver`), or all at once by `prepare`."""
+        settings, legs = self.settings, waypoints + 1
+        if not waypoints:
+            both = self._collocation(legs, obstacles, settings.knots)
+            return both, both
+        return (
+            self._collocation(legs, obstacles, settings.waypoint_min_time_knots),
+            self._collocation(legs, obstacles, settings.waypoint_knots),
+        )
 
-    def _build(self) -> None:
+    def prepare(self, waypoints: int, obstacles: int) -> float:
+        """Build now what plans through this many waypoints around this many discs need
+        (`collocations`, and their stages' solvers); returns the seconds it took."""
         started = time.perf_counter()
-        settings, model = self.settings, self.model
-        n, m = settings.knots, model.input_dim
-        self._n, self._m = n, m
-        states = casadi.SX.sym("x", STATE_DIM, n)
-        inputs = casadi.SX.sym("u", m, n)
-        final_time = casadi.SX.sym("t_f")
-        relaxation = casadi.SX.sym("relaxation", RELAXATION_SIZE)
-        h = final_time / (n - 1)
-        x_sym, u_sym = casadi.SX.sym("xs", STATE_DIM), casadi.SX.sym("us", m)
-        dynamics = casadi.Function("f", [x_sym, u_sym], [model.f(x_sym, u_sym)])
-        derivatives = dynamics.map(n)(states, inputs)
-        left, right = states[:, :-1], states[:, 1:]
-        f_left, f_right = derivatives[:, :-1], derivatives[:, 1:]
-        midpoint_states = (left + right) / 2 + h / 8 * (f_left - f_right)
-        midpoint_inputs = (inputs[:, :-1] + inputs[:, 1:]) / 2
-        f_mid = dynamics.map(n - 1)(midpoint_states, midpoint_inputs)
-        defects = right - left - h / 6 * (f_left + 4 * f_mid + f_right)
-        # Positions are bounded by constraint rows at every midpoint and interior knot (the
-        # first and last knots are fixed), at these fractions of the final time.
-        fractions = np.concatenate([np.arange(n - 1) + 0.5, np.arange(1, n - 1)]) / (n - 1)
-        floor_rows = _floor_rows(
-            casadi.horzcat(midpoint_states[:2, :], states[:2, 1:-1]),
-            final_time * casadi.DM(fractions).T,
-            relaxation,
-            settings.position_bounds_m,
-        )
-        rates = midpoint_states[3:, :]  # velocities and wheel speed, bounded like the knots'
-        constraints = casadi.vertcat(casadi.vec(defects), casadi.vec(rates), casadi.vec(floor_rows))
-        low, high = self._state_box()
-        self._defect_count = defects.numel()
-        zeros, ones = np.zeros(defects.numel()), np.ones(floor_rows.numel())
-        self._constraint_lower = np.concatenate([zeros, np.tile(low[3:], n - 1), -ones])
-        self._constraint_upper = np.concatenate([zeros, np.tile(high[3:], n - 1), ones])
-        decision = casadi.vertcat(casadi.vec(states), casadi.vec(inputs), final_time)
-        weights = casadi.DM([settings.wheel_torque_weight] + [settings.thrust_weight] * (m - 1))
-        effort = casadi.sum2(casadi.sum1(weights * inputs**2))
-        # u_max of E; a valve without thrust (bound 0, so u = 0) divides by 1 instead.
-        thrust_scale = np.where(self.valve_thrust_max_n > 0, self.valve_thrust_max_n, 1.0)
-        input_scale = casadi.DM([settings.wheel_torque_limit_nm, *thrust_scale])
-        normalized_effort = casadi.sumsqr(inputs / input_scale) / (n * m)
-        options = {
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "print_time": False,
-            "ipopt.max_iter": settings.max_iterations,
-            "ipopt.tol": 1e-8,
-            "ipopt.constr_viol_tol": 1e-9,
-            "ipopt.acceptable_constr_viol_tol": 1e-9,
-        }
-        problem = {
-            "x": decision,
-            "p": relaxation,
-            "f": final_time * (1 + settings.min_time_regularization * normalized_effort),
-            "g": constraints,
-        }
-        expressions = time.perf_counter()
-        # Measured on Monte Carlo problems: stage one converges fastest with the monotone
-        # barrier update, stage two (warm-started) with the adaptive one.
-        self._min_time_solver = casadi.nlpsol(
-            "min_time", "ipopt", problem, {**options, "ipopt.mu_strategy": "monotone"}
-        )
-        problem = {**problem, "f": effort}
-        self._min_effort_solver = casadi.nlpsol(
-            "min_effort", "ipopt", problem, {**options, "ipopt.mu_strategy": "adaptive"}
-        )
-        self._constraints = casadi.Function("g", [decision, relaxation], [constraints])
-        self._derivatives = casadi.Function("derivatives", [decision], [derivatives])
-        self._effort = casadi.Function("effort", [decision], [effort])
-        # seconds: the SX expressions, then the two nlpsol (derivatives) and helper functions
-        self.build_timings_s = {
-            "expressions": expressions - started,
-            "solvers": time.perf_counter() - expressions,
-        }
+        first, second = self.collocations(waypoints, obstacles)
+        first.solver("min_time")
+        second.solver("min_effort")
+        return time.perf_counter() - started
+
+    def _collocation(self, legs: int, discs: int, leg_knots: int) -> Collocation:
+        key = (legs, discs, leg_knots)
+        if key not in self._collocations:
+            self._collocations[key] = transcribe(
+                self.model,
+                self.settings,
+                self.valve_thrust_max_n,
+                self._state_box(),
+                legs=legs,
+                leg_knots=leg_knots,
+                discs=discs,
+            )
+        return self._collocations[key]
 
     # ------------------------------------------------------------------ solving
 
     def plan(
-        self, start_state: Sequence[float] | np.ndarray, goal_state: Sequence[float] | np.ndarray
+        self,
+        start_state: Sequence[float] | np.ndarray,
+        goal_state: Sequence[float] | np.ndarray,
+        waypoints: Sequence[Sequence[float]] | np.ndarray | None = None,
+        obstacles: Sequence[Sequence[float]] | np.ndarray | None = None,
     ) -> Trajectory:
-        """Two-stage plan from start to goal (7-vectors); raises `PlanningError` subclasses."""
+        """Two-stage plan from start to goal (7-vectors), through the waypoints in order
+        and clear of the discs; raises `PlanningError` subclasses."""
         started = time.perf_counter()
-        problem = self._problem(start_state, goal_state)
+        problem = self._problem(start_state, goal_state, waypoints, obstacles)
         posed = time.perf_counter()
-        min_time, stats = self._min_time(problem)
+        min_time, stats = self._min_time(problem, problem.min_time)
         timings = stats["timings_s"]
         timings["problem"] = posed - started
         guessed = time.perf_counter()
-        min_time_s = float(min_time[-1])
-        target_time_s = self.settings.alpha * min_time_s
-        problem.lower[-1] = problem.upper[-1] = target_time_s
-        guess = self._time_scaled(min_time, self.settings.alpha)
+        first, grid = problem.min_time.collocation, problem.plan
+        legs = first.legs
+        min_time_s = float(min_time[-legs:].sum())
+        target_s = self.settings.alpha * min_time[-legs:]
+        grid.lower[-legs:] = grid.upper[-legs:] = target_s
+        guess = self._time_scaled(min_time, self.settings.alpha, first)
+        if grid.collocation is not first:
+            guess = resample(guess, first, grid.collocation)
+        # The effort hardly depends on the heading (the thrust pattern turns with the body
+        # at equal cost): left free at a waypoint, it is a flat direction IPOPT stalls on.
+        free = grid.collocation.boundaries[1:-1][np.isnan(problem.course[1:-1, 2])]
+        headings = free * STATE_DIM + 2
+        grid.lower[headings] = grid.upper[headings] = guess[headings]
         timings["guesses"] += time.perf_counter() - guessed
-        solution, stage = self._solve(self._min_effort_solver, problem, guess)
+        solution, stage = self._solve(
+            grid.collocation.solver("min_effort"), grid, problem.parameters, guess
+        )
         stats["min_effort"] = stage
         timings["stage_two_ipopt"] = stage["ipopt_s"]
         timings["collocation_checks"] += stage["check_s"]
         if not stage["converged"]:
             raise SolverError(
-                f"stage two (minimum effort, t_f = {target_time_s:.2f} s) did not converge: "
-                f"IPOPT says {stage['status']}"
+                f"stage two (minimum effort, t_f = {self.settings.alpha * min_time_s:.2f} s) "
+                f"did not converge: IPOPT says {stage['status']}"
             )
-        trajectory = self._trajectory(solution, problem, min_time_s, stats)
+        trajectory = self._trajectory(solution, problem, grid, min_time_s, stats)
         stats["wall_s"] = time.perf_counter() - started
         _close_timings(timings, stats["wall_s"])
         return trajectory
 
     def plan_min_time(
-        self, start_state: Sequence[float] | np.ndarray, goal_state: Sequence[float] | np.ndarray
+        self,
+        start_state: Sequence[float] | np.ndarray,
+        goal_state: Sequence[float] | np.ndarray,
+        waypoints: Sequence[Sequence[float]] | np.ndarray | None = None,
+        obstacles: Sequence[Sequence[float]] | np.ndarray | None = None,
     ) -> Trajectory:
-        """Stage one alone: the time-optimal (bang-bang) plan (``min_time_s`` and the
-        duration are its t_f; ``cost`` is still sum u R u of it)."""
+        """Stage one alone: the time-optimal (bang-bang) plan, on the plan's grid
+        (``min_time_s`` and the duration are its t_f; ``cost`` is still sum u R u of
+        it)."""
         started = time.perf_counter()
-        problem = self._problem(start_state, goal_state)
+        problem = self._problem(start_state, goal_state, waypoints, obstacles)
         posed = time.perf_counter()
-        solution, stats = self._min_time(problem)
+        grid = problem.plan
+        solution, stats = self._min_time(problem, grid)
         stats["timings_s"]["problem"] = posed - started
-        trajectory = self._trajectory(solution, problem, float(solution[-1]), stats)
+        min_time_s = float(solution[-grid.collocation.legs :].sum())
+        trajectory = self._trajectory(solution, problem, grid, min_time_s, stats)
         stats["wall_s"] = time.perf_counter() - started
         _close_timings(stats["timings_s"], stats["wall_s"])
         return trajectory
 
-    def _problem(self, start_state: object, goal_state: object) -> _Problem:
-        """Checked start and goal (goal yaw the short way round), the variable bounds and
-        the start's widening of the position bounds."""
+    def _problem(
+        self, start_state: object, goal_state: object, waypoints: object, obstacles: object
+    ) -> _Problem:
+        """Checked start, goal, waypoints and discs (each yaw the short way round from the
+        one imposed before it), the NLPs with their variable bounds, the parameters."""
         start = _as_state(start_state, "start_state")
         goal = _as_state(goal_state, "goal_state")
-        goal[2] = start[2] + wrap_angle(goal[2] - start[2])
-        lower, upper = self._bounds(start, goal)
-        self._check_reachable(start, goal)
-        return _Problem(start, goal, lower, upper, self._start_relaxation(start))
+        points = _as_waypoints(waypoints)
+        discs = _as_obstacles(obstacles)
+        heading = start[2]
+        for point in points:
+            if np.isfinite(point[2]):
+                point[2] = heading = heading + wrap_angle(point[2] - heading)
+        goal[2] = heading + wrap_angle(goal[2] - heading)
+        course = np.vstack([start[:3], points, goal[:3]])
+        state_low, state_high = self._state_box()
+        self._check_boundary(start, "start", state_low, state_high)
+        self._check_boundary(goal, "goal", state_low, state_high)
+        for index, point in enumerate(points):
+            self._check_on_floor(point, f"waypoint {index}")
+        self._check_clear(course, discs)
+        self._check_reachable(course)
+        first, second = self.collocations(len(points), len(discs))
+        plan = _Grid(second, *self._bounds(start, goal, points, second))
+        min_time = (
+            plan if first is second else _Grid(first, *self._bounds(start, goal, points, first))
+        )
+        parameters = np.concatenate([self._start_relaxation(start), self._keep_out(discs).ravel()])
+        return _Problem(start, goal, course, discs, parameters, min_time, plan)
 
-    def _check_reachable(self, start: np.ndarray, goal: np.ndarray) -> None:
-        """Knots and midpoints within the rate limits move each coordinate by at most
-        t_f times its limit (Simpson's rule): refuse a move that needs longer than stage
-        one may search."""
+    def _keep_out(self, obstacles: np.ndarray) -> np.ndarray:
+        """Discs (k, 3) as the NLP takes them: centre, and the keep-out radius of the
+        platform's centre (the disc's radius plus the platform's plus the margin)."""
+        keep_out = obstacles.copy()
+        keep_out[:, 2] += self.params.body.radius_m + self.settings.obstacle_margin_m
+        return keep_out
+
+    def _check_clear(self, course: np.ndarray, obstacles: np.ndarray) -> None:
+        """Start, waypoints and goal must keep the obstacle margin from every disc."""
+        keep_out = self._keep_out(obstacles)
+        for index, point in enumerate(course):
+            for disc, (cx, cy, radius) in enumerate(keep_out):
+                distance = math.hypot(point[0] - cx, point[1] - cy)
+                if distance < radius:
+                    raise ObstacleError(
+                        f"{_course_label(index, len(course))} at ({point[0]:.3f}, "
+                        f"{point[1]:.3f}) m is {distance:.3f} m from the centre of obstacle "
+                        f"{disc} (disc at ({cx:.3f}, {cy:.3f}) m, radius "
+                        f"{obstacles[disc, 2]:.3f} m): the platform (radius "
+                        f"{self.params.body.radius_m} m) must keep obstacle_margin_m = "
+                        f"{self.settings.obstacle_margin_m} m from it, {radius:.3f} m "
+                        "between centres"
+                    )
+
+    def _check_reachable(self, course: np.ndarray) -> None:
+        """Knots and midpoints within the rate limits move each coordinate by at most a
+        leg's duration times its limit (Simpson's rule): refuse a move between imposed
+        values (x, y at every course point, yaw where imposed) that needs longer than
+        stage one may search over the legs between them."""
         settings = self.settings
         limits = np.array([settings.max_speed_m_s] * 2 + [settings.max_yaw_rate_rad_s])
-        needed = np.abs(goal[:3] - start[:3]) / limits
-        worst = int(np.argmax(needed))
-        if needed[worst] > settings.min_time_bounds_s[1]:
+        legs = len(course) - 1
+        worst = (0.0, 0, 0, 0)  # needed over allowed, coordinate, from, to
+        for index in range(3):
+            imposed = np.flatnonzero(np.isfinite(course[:, index]))
+            for first, last in itertools.pairwise(imposed):
+                needed = abs(course[last, index] - course[first, index]) / limits[index]
+                allowed = (last - first) * settings.min_time_bounds_s[1]
+                worst = max(worst, (needed / allowed, index, first, last))
+        ratio, index, first, last = worst
+        if ratio > 1.0:
+            move = abs(course[last, index] - course[first, index])
+            where = (
+                ""
+                if legs == 1
+                else f" from the {_course_label(first, legs + 1)} to the "
+                f"{_course_label(last, legs + 1)}"
+            )
+            per_leg = "" if legs == 1 else f" per leg, over {last - first} leg(s)"
             raise InfeasibleBoundsError(
-                f"moving {STATE_NAMES[worst]} by {abs(goal[worst] - start[worst]):.4g} within "
-                f"its rate limit {limits[worst]:.4g} takes at least {needed[worst]:.1f} s, past "
-                f"min_time_bounds_s = {settings.min_time_bounds_s!r}"
+                f"moving {STATE_NAMES[index]} by {move:.4g}{where} within its rate limit "
+                f"{limits[index]:.4g} takes at least {move / limits[index]:.1f} s, past "
+                f"min_time_bounds_s = {settings.min_time_bounds_s!r}{per_leg}"
             )
 
-    def _min_time(self, problem: _Problem) -> tuple[np.ndarray, dict[str, Any]]:
-        """Stage one, retried from the next final-time guess of `TIME_GUESS_SCALES` while IPOPT
-        does not converge."""
+    def _min_time(self, problem: _Problem, grid: _Grid) -> tuple[np.ndarray, dict[str, Any]]:
+        """Stage one, retried from the next guess while IPOPT does not converge: from each
+        final-time guess of `TIME_GUESS_SCALES`, each path of `guess_paths` (one without
+        discs)."""
         timings = dict.fromkeys(("guesses", "stage_one_ipopt", "collocation_checks"), 0.0)
         stats: dict[str, Any] = {"timings_s": timings}
-        start, goal = problem.start, problem.goal
-        for attempt, scale in enumerate(TIME_GUESS_SCALES):
+        guessed = time.perf_counter()
+        box = np.array(self.settings.position_bounds_m)
+        try:
+            paths = guess_paths(problem.course, self._keep_out(problem.obstacles), box)
+        except ClosedCourseError as closed:
+            stretch = closed.args[0]
+            raise ObstacleError(
+                f"no way from the {_course_label(stretch, len(problem.course))} to the "
+                f"{_course_label(stretch + 1, len(problem.course))} keeps obstacle_margin_m = "
+                f"{self.settings.obstacle_margin_m} m from every disc within the position "
+                f"bounds +-{box[0]:.3f}, +-{box[1]:.3f} m"
+            ) from None
+        timings["guesses"] += time.perf_counter() - guessed
+        attempts = [(path, scale) for scale in TIME_GUESS_SCALES for path in paths]
+        for attempt, (path, scale) in enumerate(attempts):
             guessed = time.perf_counter()
-            guess = self._initial_guess(start, goal, scale * self._time_guess(start, goal))
+            durations = [
+                scale * self._time_guess(path.leg(leg)) for leg in range(grid.collocation.legs)
+            ]
+            guess = self._initial_guess(grid.collocation, problem, path, durations)
             timings["guesses"] += time.perf_counter() - guessed
-            solution, stage = self._solve(self._min_time_solver, problem, guess)
+            solution, stage = self._solve(
+                grid.collocation.solver("min_time"), grid, problem.parameters, guess
+            )
             timings["stage_one_ipopt"] += stage["ipopt_s"]
             timings["collocation_checks"] += stage["check_s"]
             stats["min_time"] = {**stage, "attempts": attempt + 1}
             if stage["converged"]:
                 return solution, stats
         raise SolverError(
-            f"stage one (minimum time) did not converge from {len(TIME_GUESS_SCALES)} initial "
+            f"stage one (minimum time) did not converge from {len(attempts)} initial "
             f"guesses: IPOPT says {stats['min_time']['status']}"
         )
 
     def _solve(
-        self, solver: casadi.Function, problem: _Problem, guess: np.ndarray
+        self, solver: casadi.Function, grid: _Grid, parameters: np.ndarray, guess: np.ndarray
     ) -> tuple[np.ndarray, dict[str, Any]]:
         started = time.perf_counter()
+        collocation = grid.collocation
         result = solver(
             x0=guess,
-            lbx=problem.lower,
-            ubx=problem.upper,
-            lbg=self._constraint_lower,
-            ubg=self._constraint_upper,
-            p=problem.relaxation,
+            lbx=grid.lower,
+            ubx=grid.upper,
+            lbg=collocation.constraint_lower,
+            ubg=collocation.constraint_upper,
+            p=parameters,
         )
         solved = time.perf_counter()
         solution = np.asarray(result["x"]).ravel()
         info = solver.stats()
         status = info.get("return_status", "unknown")
         checking = time.perf_counter()
-        defect, excess = self._violations(solution, problem)
+        defect, excess = self._violations(solution, grid, parameters)
         checked = time.perf_counter()
         checks_pass = defect <= DEFECT_TOLERANCE and excess <= BOUND_TOLERANCE
         converged = status in CONVERGED and checks_pass
@@ -523,20 +662,26 @@ class TrajectoryPlanner:
         }
         return solution, stage
 
-    def _violations(self, solution: np.ndarray, problem: _Problem) -> tuple[float, float]:
+    def _violations(
+        self, solution: np.ndarray, grid: _Grid, parameters: np.ndarray
+    ) -> tuple[float, float]:
         """Largest Hermite-Simpson defect, and largest excess over a variable's bound or a
-        constraint row's (midpoint states, floor), relative to the bound."""
+        constraint row's (midpoint states, floor, discs), relative to the bound's finite
+        side."""
         if not np.all(np.isfinite(solution)):
             return math.inf, math.inf
-        rows = np.asarray(self._constraints(solution, problem.relaxation)).ravel()
-        defect = float(np.max(np.abs(rows[: self._defect_count])))
-        bounded = slice(self._defect_count, None)
+        collocation = grid.collocation
+        rows = np.asarray(collocation.constraints(solution, parameters)).ravel()
+        defect = float(np.max(np.abs(rows[: collocation.defect_count])))
+        bounded = slice(collocation.defect_count, None)
         values = np.concatenate([solution, rows[bounded]])
-        lower = np.concatenate([problem.lower, self._constraint_lower[bounded]])
-        upper = np.concatenate([problem.upper, self._constraint_upper[bounded]])
-        with np.errstate(invalid="ignore"):  # infinite bounds (yaw) give inf - inf
-            scale = 1.0 + np.maximum(np.abs(lower), np.abs(upper))
-            excess = np.nan_to_num(np.maximum(lower - values, values - upper) / scale)
+        lower = np.concatenate([grid.lower, collocation.constraint_lower[bounded]])
+        upper = np.concatenate([grid.upper, collocation.constraint_upper[bounded]])
+        scale = 1.0 + np.maximum(
+            np.abs(np.where(np.isfinite(lower), lower, 0.0)),
+            np.abs(np.where(np.isfinite(upper), upper, 0.0)),
+        )
+        excess = np.nan_to_num(np.maximum(lower - values, values - upper) / scale)
         return defect, max(float(np.max(excess)), 0.0)
 
     def _state_box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -548,40 +693,45 @@ class TrajectoryPlanner:
         low = [-value for value in high[:-1]] + [settings.wheel_speed_min_rad_s]
         return np.array(low), np.array(high)
 
-    def _bounds(self, start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Variable bounds: the first and last knots fixed to start and goal, the other
-        knots' positions left to the floor rows (which may widen near the start)."""
-        settings, n, m = self.settings, self._n, self._m
+    def _bounds(
+        self, start: np.ndarray, goal: np.ndarray, points: np.ndarray, collocation: Collocation
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Variable bounds: the first and last knots fixed to start and goal, each
+        waypoint's knot to its position (and yaw, if given), the other knots' positions
+        left to the floor rows (which may widen near the start)."""
+        settings, n, m = self.settings, collocation.knots, collocation.input_dim
         state_low, state_high = self._state_box()
-        self._check_boundary(start, "start", state_low, state_high)
-        self._check_boundary(goal, "goal", state_low, state_high)
         state_lower = np.tile(state_low, (n, 1))
         state_upper = np.tile(state_high, (n, 1))
         state_lower[:, :2], state_upper[:, :2] = -np.inf, np.inf
         state_lower[0] = state_upper[0] = start
         final = slice(None) if settings.fix_final_wheel_speed else slice(0, STATE_DIM - 1)
         state_lower[-1, final] = state_upper[-1, final] = goal[final]
+        knots, imposed = collocation.boundaries[1:-1], np.isfinite(points)
+        state_lower[knots, :3] = np.where(imposed, points, state_lower[knots, :3])
+        state_upper[knots, :3] = np.where(imposed, points, state_upper[knots, :3])
         input_low = np.array([-settings.wheel_torque_limit_nm] + [0.0] * (m - 1))
         input_high = np.array([settings.wheel_torque_limit_nm, *self.valve_thrust_max_n])
+        legs = collocation.legs
         lower = np.concatenate(
-            [state_lower.ravel(), np.tile(input_low, n), [settings.min_time_bounds_s[0]]]
+            [state_lower.ravel(), np.tile(input_low, n), [settings.min_time_bounds_s[0]] * legs]
         )
         upper = np.concatenate(
-            [state_upper.ravel(), np.tile(input_high, n), [settings.min_time_bounds_s[1]]]
+            [state_upper.ravel(), np.tile(input_high, n), [settings.min_time_bounds_s[1]] * legs]
         )
         return lower, upper
 
     def _start_relaxation(self, start: np.ndarray) -> np.ndarray:
-        """The widening of the position bounds for this start (`_floor_rows`'s
-        ``relaxation``). Per axis, the widened bound holds the start and the point where it
-        stops if it moves outward (that one no closer to the floor's edge than half the
-        margin: a plan may use all the room it is given, and must not graze the edge
-        between knots); then the time it needs to stop and the time it needs to get back
-        within the bound along the smoothstep from rest. Those use one valve's thrust (the
-        median bound) over the mass as the acceleration and keep the speed limit: a return
-        the platform can fly whatever its yaw (REACSA, with two co-located valves per
-        direction, pushes at least twice as hard in any direction). No widening where start
-        and stopping point lie within the bound."""
+        """The widening of the position bounds for this start (the floor rows' ``relaxation``,
+        `baselines.control.course_planning`). Per axis, the widened bound holds the start
+        and the point where it stops if it moves outward (that one no closer to the floor's
+        edge than half the margin: a plan may use all the room it is given, and must not
+        graze the edge between knots); then the time it needs to stop and the time it needs
+        to get back within the bound along the smoothstep from rest. Those use one valve's
+        thrust (the median bound) over the mass as the acceleration and keep the speed
+        limit: a return the platform can fly whatever its yaw (REACSA, with two co-located
+        valves per direction, pushes at least twice as hard in any direction). No widening
+        where start and stopping point lie within the bound."""
         settings = self.settings
         acceleration = self._one_valve_n / self.params.body.mass_kg
         floor_reach = np.asarray(self.params.floor.size_m) / 2 - self.params.body.radius_m
@@ -605,19 +755,7 @@ class TrajectoryPlanner:
     ) -> None:
         """The goal must lie within the bounds; the start only on the floor (a start past
         the margin gets widened position bounds, `_start_relaxation`)."""
-        floor_reach = np.asarray(self.params.floor.size_m) / 2 - self.params.body.radius_m
-        for index in (0, 1):
-            reach = high[index] if which == "goal" else floor_reach[index]
-            if not -reach <= state[index] <= reach:
-                raise GoalOffFloorError(
-                    f"{which} {STATE_NAMES[index]} = {state[index]:.3f} m is off the floor: "
-                    f"the {which} must lie within +-{reach:.3f} m ("
-                    + (
-                        f"the planner's position bounds, margin {self.settings.floor_margin_m} m)"
-                        if which == "goal"
-                        else f"half the floor minus the radius {self.params.body.radius_m} m)"
-                    )
-                )
+        self._check_on_floor(state, which)
         for index in range(3, STATE_DIM):
             if which == "goal" and index == 6 and not self.settings.fix_final_wheel_speed:
                 continue
@@ -627,86 +765,130 @@ class TrajectoryPlanner:
                     f"[{low[index]:.4g}, {high[index]:.4g}]"
                 )
 
-    def _time_guess(self, start: np.ndarray, goal: np.ndarray) -> float:
-        """A physically sensible t_f: accelerate, cruise at the speed limit, brake; the
-        accelerations of two valves at full thrust (the median bound; for yaw, on the mean
-        torque arm)."""
+    def _check_on_floor(self, point: np.ndarray, which: str) -> None:
+        """The goal and waypoints (``waypoint i``) must lie within the position bounds;
+        the start only on the floor."""
+        floor_reach = np.asarray(self.params.floor.size_m) / 2 - self.params.body.radius_m
+        kind = which.split()[0]
+        for index in (0, 1):
+            reach = (
+                floor_reach[index] if kind == "start" else self.settings.position_bounds_m[index]
+            )
+            if not -reach <= point[index] <= reach:
+                raise GoalOffFloorError(
+                    f"{which} {STATE_NAMES[index]} = {point[index]:.3f} m is off the floor: "
+                    f"the {kind} must lie within +-{reach:.3f} m ("
+                    + (
+                        f"half the floor minus the radius {self.params.body.radius_m} m)"
+                        if kind == "start"
+                        else "the planner's position bounds, margin "
+                        f"{self.settings.floor_margin_m} m)"
+                    )
+                )
+
+    def _time_guess(self, path: GuessPath) -> float:
+        """A physically sensible t_f: accelerate, cruise at the speed limit, brake, over the
+        path's length and its turns; the accelerations of two valves at full thrust (the
+        median bound; for yaw, on the mean torque arm)."""
         params, settings = self.params, self.settings
         two_valves = 2 * self._one_valve_n
         arm_m = float(np.mean(np.abs(self.model.thruster_torque_arms_m)))
         linear = _rest_to_rest_time(
-            float(np.hypot(*(goal[:2] - start[:2]))),
-            two_valves / params.body.mass_kg,
-            settings.max_speed_m_s,
+            path.length_m, two_valves / params.body.mass_kg, settings.max_speed_m_s
         )
         angular = _rest_to_rest_time(
-            abs(goal[2] - start[2]),
+            path.turn_rad,
             two_valves * arm_m / params.body.yaw_inertia_kg_m2,
             settings.max_yaw_rate_rad_s,
         )
         return 1.2 * max(linear, angular, 1.0)
 
-    def _initial_guess(self, start: np.ndarray, goal: np.ndarray, final_time: float) -> np.ndarray:
-        """Smoothstep from start to goal over final_time, zero inputs."""
-        s = np.linspace(0.0, 1.0, self._n)
-        progress = 3 * s**2 - 2 * s**3
-        rate = (6 * s - 6 * s**2) / final_time
-        states = start + np.outer(progress, goal - start)
-        states[:, 3:6] = np.outer(rate, goal[:3] - start[:3])
-        states[:, 6] = start[6]
-        low, high = self.settings.min_time_bounds_s
-        final_time = min(max(final_time, low), high)
-        return np.concatenate([states.ravel(), np.zeros(self._n * self._m), [final_time]])
+    def _initial_guess(
+        self, collocation: Collocation, problem: _Problem, path: GuessPath, durations: list[float]
+    ) -> np.ndarray:
+        """Stage one's start on `collocation`: `path` flown leg by leg along smoothsteps
+        over `durations`, zero inputs (`initial_guess`)."""
+        settings = self.settings
+        return initial_guess(
+            collocation,
+            path,
+            durations,
+            problem.start[6],
+            (settings.max_speed_m_s, settings.max_yaw_rate_rad_s),
+            settings.min_time_bounds_s,
+        )
 
-    def _time_scaled(self, solution: np.ndarray, alpha: float) -> np.ndarray:
+    def _time_scaled(
+        self, solution: np.ndarray, alpha: float, collocation: Collocation
+    ) -> np.ndarray:
         """The solution slowed down by alpha: still satisfies the dynamics exactly."""
-        n, m = self._n, self._m
+        n, m, legs = collocation.knots, collocation.input_dim, collocation.legs
         states = solution[: n * STATE_DIM].reshape(n, STATE_DIM).copy()
-        inputs = solution[n * STATE_DIM : -1].reshape(n, m) / alpha**2
+        inputs = solution[n * STATE_DIM : -legs].reshape(n, m) / alpha**2
         states[:, 3:6] /= alpha
         states[:, 6] = states[0, 6] + (states[:, 6] - states[0, 6]) / alpha
-        return np.concatenate([states.ravel(), inputs.ravel(), [solution[-1] * alpha]])
+        return np.concatenate([states.ravel(), inputs.ravel(), solution[-legs:] * alpha])
 
     def _trajectory(
-        self, solution: np.ndarray, problem: _Problem, min_time_s: float, stats: dict[str, Any]
+        self,
+        solution: np.ndarray,
+        problem: _Problem,
+        grid: _Grid,
+        min_time_s: float,
+        stats: dict[str, Any],
     ) -> Trajectory:
-        """The solution as a `Trajectory`, once its inputs pass `verify`."""
+        """The solution on `grid` as a `Trajectory`, once its inputs pass `verify`."""
         started = time.perf_counter()
-        n, m = self._n, self._m
+        collocation = grid.collocation
+        n, m, legs = collocation.knots, collocation.input_dim, collocation.legs
         states = solution[: n * STATE_DIM].reshape(n, STATE_DIM)
-        inputs = solution[n * STATE_DIM : -1].reshape(n, m)
+        inputs = solution[n * STATE_DIM : -legs].reshape(n, m)
         # The solver may sit a hair outside a bound (within its tolerance): clip inputs.
-        input_low = problem.lower[n * STATE_DIM : -1].reshape(n, m)
-        input_high = problem.upper[n * STATE_DIM : -1].reshape(n, m)
+        input_low = grid.lower[n * STATE_DIM : -legs].reshape(n, m)
+        input_high = grid.upper[n * STATE_DIM : -legs].reshape(n, m)
         inputs = np.clip(inputs, input_low, input_high)
-        derivatives = np.asarray(self._derivatives(solution)).T
+        derivatives = np.asarray(collocation.derivatives(solution)).T
+        times = collocation.times(solution[-legs:])
         trajectory = Trajectory(
-            times=np.linspace(0.0, solution[-1], n),
+            times=times,
             states=states,
             inputs=inputs,
             state_derivatives=derivatives,
             min_time_s=min_time_s,
-            cost=float(self._effort(solution)),
+            cost=float(collocation.effort(solution)),
             solver_stats=stats,
             settings=self.settings.as_dict(),
+            waypoint_times_s=tuple(float(t) for t in times[collocation.boundaries[1:-1]]),
         )
         built = time.perf_counter()
-        stats["verification"] = self.verify(trajectory)
+        discs = problem.obstacles if len(problem.obstacles) else None
+        stats["verification"] = self.verify(trajectory, discs)
         stats["timings_s"]["trajectory"] = built - started
         stats["timings_s"]["verification"] = time.perf_counter() - built
         return trajectory
 
-    def verify(self, trajectory: Trajectory) -> dict[str, float]:
+    def verify(
+        self,
+        trajectory: Trajectory,
+        obstacles: Sequence[Sequence[float]] | np.ndarray | None = None,
+    ) -> dict[str, float]:
         """Check a plan independently of the collocation: integrate its inputs
         (`Trajectory.input_at`) through eq. 3 with scipy's RK45 from its first state, one
         knot interval at a time (the inputs kink at the knots). Raises
         `PlanVerificationError` if the rim leaves the floor (by more than
-        `FLOOR_TOLERANCE_M`, at any of `VERIFY_SAMPLES` instants per interval) or if the
-        end misses the plan's final state (the goal) by more than `end_tolerance` in any
-        component; returns what it measured."""
+        `FLOOR_TOLERANCE_M`) or enters a disc of `obstacles` ((k, 3): x, y, radius; by more
+        than `OBSTACLE_TOLERANCE_M`), at any of `VERIFY_SAMPLES` instants per interval; if
+        at a waypoint time the integrated pose misses the plan's by more than
+        `WAYPOINT_TOLERANCE_M` or `WAYPOINT_TOLERANCE_RAD`; or if the end misses the
+        plan's final state (the goal) by more than `end_tolerance` in any component;
+        returns what it measured (the discs' and waypoints' entries only where there are
+        any)."""
         started = time.perf_counter()
+        discs = _as_obstacles(obstacles)
         floor_reach = np.asarray(self.params.floor.size_m) / 2 - self.params.body.radius_m
-        state, clearance = trajectory.states[0], math.inf
+        reach = discs[:, 2:] + self.params.body.radius_m
+        passing = np.array(trajectory.waypoint_times_s)
+        state, clearance, disc_clearance, misses = trajectory.states[0], math.inf, math.inf, []
         for t0, t1 in itertools.pairwise(trajectory.times):
             result = solve_ivp(
                 lambda t, x: self.model.f(x, trajectory.input_at(t)),
@@ -724,18 +906,43 @@ class TrajectoryPlanner:
             state = result.y[:, -1]
             positions = result.sol(np.linspace(t0, t1, VERIFY_SAMPLES))[:2]
             clearance = min(clearance, float(np.min(floor_reach[:, None] - np.abs(positions))))
+            if len(discs):
+                apart = np.hypot(*(positions[:, None, :] - discs[:, :2].T[:, :, None]))
+                disc_clearance = min(disc_clearance, float(np.min(apart - reach)))
+            for when in passing[(passing > t0) & (passing <= t1)]:
+                integrated, planned = result.sol(when)[:3], trajectory.state_at(float(when))[:3]
+                misses.append((*np.abs(integrated - planned).tolist(), float(when)))
         miss = np.abs(state - trajectory.states[-1]) / self.end_tolerance
         checked = {
             "end_position_error_m": float(np.hypot(*(state[:2] - trajectory.states[-1, :2]))),
             "end_error_over_tolerance": float(np.max(miss)),
             "floor_clearance_m": clearance,
-            "wall_s": time.perf_counter() - started,
         }
+        if len(discs):
+            checked["obstacle_clearance_m"] = disc_clearance
+        if misses:
+            checked["waypoint_position_error_m"] = max(
+                math.hypot(dx, dy) for dx, dy, _, _ in misses
+            )
+            checked["waypoint_yaw_error_rad"] = max(yaw for _, _, yaw, _ in misses)
+        checked["wall_s"] = time.perf_counter() - started
         if not clearance >= -FLOOR_TOLERANCE_M:  # also catches a diverged (nan) integration
             raise PlanVerificationError(
                 f"the plan's inputs, integrated forward, take the platform's rim "
                 f"{-clearance:.3g} m off the floor (tolerance {FLOOR_TOLERANCE_M:g} m)"
             )
+        if not disc_clearance >= -OBSTACLE_TOLERANCE_M:
+            raise PlanVerificationError(
+                f"the plan's inputs, integrated forward, take the platform's rim "
+                f"{-disc_clearance:.3g} m into a disc (tolerance {OBSTACLE_TOLERANCE_M:g} m)"
+            )
+        for index, (dx, dy, yaw, when) in enumerate(misses):
+            if not (math.hypot(dx, dy) <= WAYPOINT_TOLERANCE_M and yaw <= WAYPOINT_TOLERANCE_RAD):
+                raise PlanVerificationError(
+                    f"the plan's inputs, integrated forward, pass waypoint {index} (t = "
+                    f"{when:.2f} s) {math.hypot(dx, dy):.3g} m and {yaw:.3g} rad off the plan "
+                    f"(tolerance {WAYPOINT_TOLERANCE_M:g} m, {WAYPOINT_TOLERANCE_RAD:g} rad)"
+                )
         worst = int(np.argmax(miss))
         if not miss[worst] <= 1.0:
             raise PlanVerificationError(
@@ -786,6 +993,46 @@ def _as_state(value: object, name: str) -> np.ndarray:
     return state
 
 
+def _as_points(value: object, name: str, columns: tuple[str, ...], widths: set[int]) -> np.ndarray:
+    """`value` as an array (count, width) of finite numbers, count >= 1 and width one of
+    `widths` (its columns named by `columns`); otherwise a one-line `PlanningError`."""
+    shapes = " or ".join(f"(count, {width})" for width in sorted(widths))
+    try:
+        points = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise PlanningError(f"{name} must be an array of shape {shapes}, got {value!r}") from None
+    if points.ndim != 2 or points.shape[1] not in widths or len(points) < 1:
+        raise PlanningError(f"{name} must have shape {shapes}, count >= 1, got {points.shape}")
+    for row, column in np.argwhere(~np.isfinite(points)):
+        raise PlanningError(f"{name}[{row}, {column}] ({columns[column]}) is {points[row, column]}")
+    return points
+
+
+def _as_waypoints(value: object) -> np.ndarray:
+    """Waypoints (m, 3): x, y (m), yaw (rad; nan where free); (0, 3) for None."""
+    if value is None:
+        return np.empty((0, 3))
+    points = _as_points(value, "waypoints", ("x", "y", "yaw"), {2, 3})
+    if points.shape[1] == 2:
+        points = np.column_stack([points, np.full(len(points), np.nan)])
+    return points
+
+
+def _as_obstacles(value: object) -> np.ndarray:
+    """Discs (k, DISC_SIZE): centre x, y and radius (m, > 0); (0, DISC_SIZE) for None."""
+    if value is None:
+        return np.empty((0, DISC_SIZE))
+    discs = _as_points(value, "obstacles", ("x", "y", "radius"), {DISC_SIZE})
+    for row in np.flatnonzero(discs[:, 2] <= 0):
+        raise PlanningError(f"obstacles[{row}, 2] (radius) must be > 0 m, got {discs[row, 2]}")
+    return discs
+
+
+def _course_label(index: int, count: int) -> str:
+    """The name of course point `index` of `count` (start, waypoints, goal) in messages."""
+    return "start" if index == 0 else "goal" if index == count - 1 else f"waypoint {index - 1}"
+
+
 @functools.lru_cache(maxsize=8)
 def cached_planner(params: PlatformParams, settings: PlannerSettings) -> TrajectoryPlanner:
     """One `TrajectoryPlanner` per (platform, settings), built on first use."""
@@ -797,7 +1044,11 @@ def plan_trajectory(
     goal_state: Sequence[float] | np.ndarray,
     params: PlatformParams | None = None,
     settings: PlannerSettings | None = None,
+    waypoints: Sequence[Sequence[float]] | np.ndarray | None = None,
+    obstacles: Sequence[Sequence[float]] | np.ndarray | None = None,
 ) -> Trajectory:
-    """Plan from start to goal (7-vectors) on a platform (default REACSA); see the module."""
+    """Plan from start to goal (7-vectors), through the waypoints and clear of the discs,
+    on a platform (default REACSA); see the module."""
     params = params or load_platform()
-    return cached_planner(params, settings or PlannerSettings()).plan(start_state, goal_state)
+    planner = cached_planner(params, settings or PlannerSettings())
+    return planner.plan(start_state, goal_state, waypoints, obstacles)

@@ -34,6 +34,9 @@ class Trajectory:
     status, wall seconds), ``settings`` every setting and bound the problem was solved
     with (`baselines.control.planner.PlannerSettings` fields, resolved to numbers), so that
     ``plan_trajectory(start, goal, settings=PlannerSettings(**settings))`` re-solves it.
+    ``waypoint_times_s`` says when the plan passes each of its waypoints (s, strictly
+    increasing, inside the plan; empty for a plan without waypoints, and in a file
+    written without them).
     """
 
     times: np.ndarray
@@ -44,6 +47,7 @@ class Trajectory:
     cost: float = math.nan
     solver_stats: dict[str, Any] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
+    waypoint_times_s: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         times = np.asarray(self.times, dtype=float)
@@ -62,6 +66,19 @@ class Trajectory:
             raise TrajectoryError("trajectory arrays must be finite")
         if abs(times[0]) > 0 or np.any(np.diff(times) <= 0):
             raise TrajectoryError("times must start at 0 and increase strictly")
+        try:
+            passing = tuple(float(t) for t in self.waypoint_times_s)
+        except (TypeError, ValueError):
+            raise TrajectoryError(
+                f"waypoint_times_s must be numbers, got {self.waypoint_times_s!r}"
+            ) from None
+        inside = np.concatenate([[times[0]], passing, [times[-1]]])
+        if not (np.all(np.isfinite(passing)) and np.all(np.diff(inside) > 0)):
+            raise TrajectoryError(
+                f"waypoint_times_s must increase strictly within (0, {times[-1]:g}) s, "
+                f"got {passing!r}"
+            )
+        object.__setattr__(self, "waypoint_times_s", passing)
         for name in ("times", "states", "inputs", "state_derivatives"):
             array = np.array(getattr(self, name), dtype=float)
             array.setflags(write=False)
@@ -119,6 +136,7 @@ class Trajectory:
             "cost": self.cost,
             "solver_stats": self.solver_stats,
             "settings": self.settings,
+            "waypoint_times_s": list(self.waypoint_times_s),
         }
         with path.open("wb") as handle:
             np.savez(

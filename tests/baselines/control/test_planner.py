@@ -119,6 +119,20 @@ def test_plan_respects_its_bounds_and_time_scaling(plan):
     )
 
 
+def test_a_plan_without_waypoints_or_discs_solves_the_nlp_built_up_front(planner):
+    # Both stages on the one NLP of `knots` knots, built with the planner: nothing is built
+    # for such a plan, whatever plans through waypoints or around discs came before.
+    single, same = planner.collocations(0, 0)
+    assert single is same and single.legs == 1 and single.knots == planner.settings.knots
+    built = dict(planner.build_timings_s)
+    plan = planner.plan(STARTS[0], GOAL, waypoints=None, obstacles=None)
+    assert planner.collocations(0, 0)[0] is single and planner.build_timings_s == built
+    assert (
+        plan.waypoint_times_s == ()
+        and "obstacle_clearance_m" not in plan.solver_stats["verification"]
+    )
+
+
 def test_time_optimal_stage_is_bang_bang(planner):
     fastest = planner.plan_min_time(STARTS[0], GOAL)
     thrust = fastest.inputs[:, 1:]
