@@ -49,7 +49,9 @@ from baselines.control.planner import (
     TrajectoryPlanner,
     cached_planner,
 )
+from baselines.evaluation.results import markdown_table
 from benchmarks.publish import add_doc_option, publish, reference_loop_s
+from benchmarks.regenerate import source
 from ff_gym.params import PlatformParams, load_platform
 from ff_gym.tasks import GoalPoseTask
 
@@ -220,6 +222,41 @@ def main() -> None:
     args = parser.parse_args()
     results = run(load_platform(args.platform), PlannerSettings(), args.problems, args.seed)
     publish("course_planning", results, args.doc)
+
+
+FAMILIES = ("positions", "poses", "obstacles")
+
+
+def table(record: dict[str, Any]) -> str:
+    """docs/planner.md's table: each family's success, plan times and their ratio."""
+    results = record["results"]
+    header = [
+        "family",
+        "share of plans returned",
+        "median (s)",
+        "p95 (s)",
+        "largest (s)",
+        "median / reference loop",
+    ]
+    rows = [
+        [
+            family,
+            results[family]["success_rate"],
+            results[family]["wall_s_median"],
+            results[family]["wall_s_p95"],
+            results[family]["wall_s_max"],
+            results[family]["median_over_reference_loop"],
+        ]
+        for family in FAMILIES
+    ]
+    lines = [
+        f"{results['positions']['problems']} problems per family (seed {results['seed']}), "
+        f"{results['waypoint_knots']} knots a leg, the NLPs built beforehand; from "
+        f"{source(record)}.",
+        "",
+        *markdown_table(header, rows),
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
