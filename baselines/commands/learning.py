@@ -28,6 +28,7 @@ def _train(args: argparse.Namespace) -> None:
             gamma=args.gamma,
             reward_weights=dict(args.reward_weight),
             success_thresholds=dict(args.success_threshold),
+            success_hold_s=args.hold_s,
             init_from=str(args.init_from) if args.init_from else None,
             max_wall_s=args.max_minutes * 60.0 if args.max_minutes is not None else None,
             speed_limit_m_s=args.speed_limit,
@@ -125,6 +126,14 @@ def register(commands: Any) -> None:
         metavar="NAME=VALUE",
         help="override a SuccessThresholds field while training, e.g. position_m=0.035 "
         "(repeatable; evaluation keeps the paper's set)",
+    )
+    training.add_argument(
+        "--hold-s",
+        type=float,
+        default=TrainConfig.success_hold_s,
+        metavar="S",
+        help="keep each training episode running S seconds after it first enters the "
+        "training success set, then end it (default 0: it ends on entering)",
     )
     training.add_argument(
         "--init-from", type=Path, default=None, help="continue training this saved agent DIR"

@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 
 from baselines.learning.algorithms import ALGORITHM_SETTINGS, ALGORITHMS
-from ff_gym.env import RewardWeights
-from ff_gym.tasks import SuccessThresholds
+from ff_gym import TASK_IDS
+from ff_gym.env import RewardWeights, checked_success_hold_s
+from ff_gym.params import load_platform
+from ff_gym.tasks import SuccessThresholds, make_task
 
 BACKENDS = ("pymunk", "vector")  # one pymunk env per process, or the batched simulator
 VECTOR_ENVS = 256  # the vector backend's default number of platforms
@@ -40,6 +42,7 @@ class TrainConfig:
     net_arch: tuple[int, ...] = (64, 64)
     reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
     success_thresholds: dict[str, float] = dataclasses.field(default_factory=dict)  # training's
+    success_hold_s: float = 0.0  # training's hold window after first entering the success set
     # the agent to continue: a shipped agent's name or a directory, relative to the working
     # directory when given to `train`, to the agent's own in its config.json
     init_from: str | None = None
@@ -74,6 +77,7 @@ class TrainConfig:
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
+        self._check_hold()
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
         if not (np.isfinite(self.learning_rate) and self.learning_rate > 0):
@@ -102,6 +106,19 @@ class TrainConfig:
             if value % processes:
                 raise ValueError(f"{name} {value} does not split over {processes} processes")
 
+    def _check_hold(self) -> None:
+        """The hold window: a finite number of seconds >= 0, and > 0 only on a task that
+        ends on success (the env's own check, on the task of ``env_id``)."""
+        hold = self.success_hold_s
+        if isinstance(hold, bool) or not isinstance(hold, (int, float)):
+            raise ValueError(f"success_hold_s must be a number of seconds, got {hold!r}")
+        if not (np.isfinite(hold) and hold >= 0):
+            raise ValueError(f"success_hold_s must be a finite number of seconds >= 0, got {hold}")
+        task = TASK_IDS.get(self.env_id)
+        if hold and task is not None:
+            checked_success_hold_s(hold, make_task(task, load_platform(self.platform)))
+        object.__setattr__(self, "success_hold_s", float(hold))
+
     def reward(self) -> RewardWeights:
         """The env's `RewardWeights` with this config's overrides."""
         return _overridden(RewardWeights, self.reward_weights, "reward weight")
@@ -117,7 +134,12 @@ class TrainConfig:
     def env_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of the training envs' `FloatingPlatformEnv`."""
         platform = {} if self.platform is None else {"platform": self.platform}
-        return {"reward_weights": self.reward(), "success": self.success(), **platform}
+        return {
+            "reward_weights": self.reward(),
+            "success": self.success(),
+            "success_hold_s": self.success_hold_s,
+            **platform,
+        }
 
     @property
     def env_count(self) -> int:

@@ -1,9 +1,11 @@
 """Training configs (baselines/learning/config.py): a bad setting is refused when the config is
-made; the training success set reaches both backends' envs."""
+made; the training success set and hold window reach both backends' envs."""
 
+import numpy as np
 import pytest
 
 from baselines.learning.config import TrainConfig
+from baselines.learning.train import _vector_env
 from ff_gym.wrappers import make_learning_env
 
 
@@ -25,6 +27,13 @@ from ff_gym.wrappers import make_learning_env
         ({"success_thresholds": {"position_m": 0.0}}, "success threshold position_m must be > 0"),
         ({"success_thresholds": {"yaw_rad": "x"}}, "yaw_rad must be a finite number"),
         ({"history": 1.5}, "history must be an integer >= 0"),
+        ({"success_hold_s": -1.0}, "success_hold_s must be a finite number of seconds >= 0"),
+        ({"success_hold_s": float("inf")}, "success_hold_s must be a finite number"),
+        ({"success_hold_s": "5"}, "success_hold_s must be a number of seconds"),
+        (
+            {"success_hold_s": 5.0, "env_id": "FloatingPlatformStabilize-v0"},
+            "success_hold_s needs a task that ends on success",
+        ),
         ({"processes": 0}, "processes must be an integer >= 1"),
         ({"processes": 2}, "PPO on the vector backend only"),
         ({"processes": 2, "backend": "vector", "algo": "sac"}, "PPO on the vector backend"),
@@ -40,8 +49,9 @@ from ff_gym.wrappers import make_learning_env
     ],
 )
 def test_bad_training_configs_are_refused(overrides, message):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError, match=message) as refused:
         TrainConfig(**overrides)
+    assert "\n" not in str(refused.value)  # one line
 
 
 def test_training_success_thresholds_reach_both_backends():
@@ -56,3 +66,24 @@ def test_training_success_thresholds_reach_both_backends():
         assert (success.position_m, success.yaw_rad, success.speed_m_s) == (0.035, 0.03, 0.05)
     assert make_learning_env().unwrapped.success.position_m == 0.05
     single.close()
+
+
+@pytest.mark.parametrize("backend", ["vector", "pymunk"])
+@pytest.mark.parametrize(("hold_s", "decisions"), [(0.0, 1), (1.0, 11)])
+def test_training_episodes_run_the_hold_window(backend, hold_s, decisions):
+    """A training episode that enters the success set at its first physics step (started at
+    the goal, at rest) ends then without a hold window; with one of 1 s it runs on for 100
+    more steps, ending in the 11th 0.1 s decision, on both backends' training envs."""
+    config = TrainConfig(backend=backend, envs=1, success_hold_s=hold_s)
+    training = _vector_env(config, 1, 0, backend)
+    inner = training.venv.envs if backend == "vector" else training.venv.envs[0]
+    inner.reset(seed=0, options={"start_state": (0.0, 0.0, 0.0)})  # at the goal, at rest
+    idle = -np.ones((1, *training.action_space.shape), dtype=np.float32)  # valves closed,
+    idle[0, 0] = 0.0  # no wheel torque
+    done, steps = [False], 0
+    while not done[0] and steps < 20:
+        _, _, done, infos = training.step(idle)
+        steps += 1
+    assert steps == decisions
+    assert infos[0]["is_success"]  # inside the set at the end of the hold
+    training.close()
