@@ -49,7 +49,7 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ``info["commanded_input"]`` (the input that acted during that step) and corrects with
     the new measurement unless ``info["measurement_fresh"]`` is False (a dropped sample).
 
-    Observation ``Box(float64, (14,))``:
+    Observation ``Box(float64, (14 + k,))``, k the task's ``extra_observation_size``:
 
     | index | meaning | unit |
     |---|---|---|
@@ -59,6 +59,7 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
     | 5 | estimated thetadot | rad/s |
     | 6 | estimated wheel speed | rad/s |
     | 7 .. 13 | the env's reference: x, y, yaw (wrapped), xdot, ydot, thetadot, wheel speed | |
+    | 14 .. | the task's entries, as the env gives them (none on most tasks) | |
 
     Bounds: the estimated pose and wheel speed as the env's measured ones, the estimated
     velocities as the env's reference velocities, the reference as in the env; the
@@ -71,7 +72,8 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self, tuning=tuning)
         super().__init__(env)
         inner = env.observation_space
-        size = MEASUREMENT_SIZE + REFERENCE_SIZE
+        task = getattr(env.unwrapped, "task", None)
+        size = MEASUREMENT_SIZE + REFERENCE_SIZE + getattr(task, "extra_observation_size", 0)
         if not (isinstance(inner, spaces.Box) and inner.shape == (size,)):
             raise ValueError(
                 f"EstimatedState needs the floating-platform observation Box({size},), got {inner}"
@@ -258,33 +260,44 @@ _SCALES = np.array(GOAL_RELATIVE_SCALES)
 class GoalRelativeObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """The estimated state relative to the reference, in the body frame, scaled for learning.
 
-    Wraps an env whose observation is `EstimatedState`'s (estimate 0..6, reference 7..13).
-    Observation ``Box(float32, (8,))``, each entry divided by `GOAL_RELATIVE_SCALES` and
-    clipped to [-10, 10]: reference minus estimated position in the body frame (m), sin
-    and cos of the yaw error, velocity error in the body frame (m/s), yaw-rate error
-    (rad/s), wheel speed minus the reference's (rad/s). No true state is used.
+    Wraps an env whose observation is `EstimatedState`'s (estimate 0..6, reference 7..13,
+    then the task's entries). Observation ``Box(float32, (8 + k,))``, clipped to [-10, 10]:
+    reference minus estimated position in the body frame (m), sin and cos of the yaw
+    error, velocity error in the body frame (m/s), yaw-rate error (rad/s), wheel speed
+    minus the reference's (rad/s), each divided by `GOAL_RELATIVE_SCALES`; then the task's
+    k = ``extra_observation_size`` entries as the estimated pose sees them
+    (``Task.body_frame_extra``: the next waypoint, the keep-out discs). No true state is
+    used.
     """
 
     def __init__(self, env: gym.Env):
         gym.utils.RecordConstructorArgs.__init__(self)
         super().__init__(env)
+        self.task = env.unwrapped.task
         inner = env.observation_space
-        if not (isinstance(inner, spaces.Box) and inner.shape == (2 * REFERENCE_SIZE,)):
+        size = 2 * REFERENCE_SIZE + self.task.extra_observation_size
+        if not (isinstance(inner, spaces.Box) and inner.shape == (size,)):
             raise ValueError(
-                "GoalRelativeObservation needs EstimatedState's observation Box(14,) inside, "
-                f"got {inner}"
+                f"GoalRelativeObservation needs EstimatedState's observation Box({size},) "
+                f"inside, got {inner}"
             )
-        self.observation_space = spaces.Box(-10.0, 10.0, (len(GOAL_RELATIVE_SCALES),), np.float32)
+        self.observation_space = goal_relative_space(self.task)
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
-        return goal_relative_observation(observation)
+        return goal_relative_observation(observation, self.task)
 
 
-def goal_relative_observation(estimated: np.ndarray) -> np.ndarray:
-    """`GoalRelativeObservation`'s observation (..., 8) float32 of `EstimatedState`'s
-    (..., 14); leading axes are platforms stepped at once."""
+def goal_relative_space(task: Any) -> spaces.Box:
+    """`GoalRelativeObservation`'s space on `task` (a `ff_gym.tasks.Task`)."""
+    return spaces.Box(-10.0, 10.0, (_SCALES.size + task.extra_observation_size,), np.float32)
+
+
+def goal_relative_observation(estimated: np.ndarray, task: Any) -> np.ndarray:
+    """`GoalRelativeObservation`'s observation (..., 8 + k) float32 of `EstimatedState`'s
+    (..., 14 + k) on `task`; leading axes are platforms stepped at once."""
     x, y, yaw, vx, vy, yaw_rate, wheel = np.moveaxis(estimated[..., :REFERENCE_SIZE], -1, 0)
-    rx, ry, ryaw, rvx, rvy, ryaw_rate, rwheel = np.moveaxis(estimated[..., REFERENCE_SIZE:], -1, 0)
+    reference = estimated[..., REFERENCE_SIZE : 2 * REFERENCE_SIZE]
+    rx, ry, ryaw, rvx, rvy, ryaw_rate, rwheel = np.moveaxis(reference, -1, 0)
     yaw_error = wrap_angle(ryaw - yaw)
     relative = np.stack(
         (
@@ -297,7 +310,9 @@ def goal_relative_observation(estimated: np.ndarray) -> np.ndarray:
         ),
         axis=-1,
     )
-    return np.clip(relative / _SCALES, -10.0, 10.0).astype(np.float32)
+    extra = task.body_frame_extra(estimated[..., 2 * REFERENCE_SIZE :], estimated[..., :3])
+    observation = np.concatenate((relative / _SCALES, extra), axis=-1)
+    return np.clip(observation, -10.0, 10.0).astype(np.float32)
 
 
 RANDOMIZATION_LEVELS = (0, 1, 2, 3)

@@ -9,9 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from baselines.commands.options import add_command, add_level_argument, name_value, print_json
+from baselines.evaluation.montecarlo import TASK_ENV_IDS
 from baselines.learning.algorithms import ALGORITHMS
 from baselines.learning.config import BACKENDS, VECTOR_ENVS, TrainConfig
 from baselines.learning.train import train
+from ff_gym import TASK_IDS
 from ff_gym.arguments import positive_float, positive_int
 
 
@@ -19,6 +21,7 @@ def _train(args: argparse.Namespace) -> None:
     try:
         config = TrainConfig(
             algo=args.algo,
+            env_id=TASK_ENV_IDS[args.task],
             timesteps=args.timesteps,
             seed=args.seed,
             level=args.level,
@@ -67,6 +70,12 @@ def register(commands: Any) -> None:
         choices=tuple(ALGORITHMS),
         default=TrainConfig.algo,
         help="stable-baselines3 algorithm",
+    )
+    training.add_argument(
+        "--task",
+        choices=tuple(TASK_ENV_IDS),
+        default=TASK_IDS[TrainConfig.env_id],
+        help="the task trained on (ff_gym.tasks; ff-gym evaluate --list-tasks)",
     )
     training.add_argument(
         "--timesteps",

@@ -57,6 +57,8 @@ class TrainConfig:
     processes: int = 1  # PPO on the vector backend: the envs split over this many processes
 
     def __post_init__(self) -> None:
+        if self.env_id not in TASK_IDS:
+            raise ValueError(f"env_id must be one of {tuple(TASK_IDS)}, got {self.env_id!r}")
         if self.algo not in ALGORITHMS:
             raise ValueError(f"algo must be one of {tuple(ALGORITHMS)}, got {self.algo!r}")
         if self.backend not in BACKENDS:
@@ -114,10 +116,14 @@ class TrainConfig:
             raise ValueError(f"success_hold_s must be a number of seconds, got {hold!r}")
         if not (np.isfinite(hold) and hold >= 0):
             raise ValueError(f"success_hold_s must be a finite number of seconds >= 0, got {hold}")
-        task = TASK_IDS.get(self.env_id)
-        if hold and task is not None:
-            checked_success_hold_s(hold, make_task(task, load_platform(self.platform)))
+        if hold:
+            checked_success_hold_s(hold, make_task(self.task, load_platform(self.platform)))
         object.__setattr__(self, "success_hold_s", float(hold))
+
+    @property
+    def task(self) -> str:
+        """The task trained on: the one of ``env_id`` (`ff_gym.TASK_IDS`)."""
+        return TASK_IDS[self.env_id]
 
     def reward(self) -> RewardWeights:
         """The env's `RewardWeights` with this config's overrides."""
@@ -135,6 +141,7 @@ class TrainConfig:
         """The keyword arguments of the training envs' `FloatingPlatformEnv`."""
         platform = {} if self.platform is None else {"platform": self.platform}
         return {
+            "task": self.task,
             "reward_weights": self.reward(),
             "success": self.success(),
             "success_hold_s": self.success_hold_s,

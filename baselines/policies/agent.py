@@ -14,11 +14,11 @@ from ff_gym import TASK_IDS
 from ff_gym.actions import ContinuousActions
 from ff_gym.decision_history import DecisionHistory, applied_command
 from ff_gym.wrappers import (
-    GOAL_RELATIVE_SCALES,
     ValveShield,
     estimate_bounds,
     estimated_observation,
     goal_relative_observation,
+    goal_relative_space,
 )
 
 
@@ -72,10 +72,12 @@ class AgentPolicy(SlotPolicy):
         limit = self.config.speed_limit_m_s
         self._shield = None if limit is None else ValveShield(nominal, limit)
         self._stats = ShieldStats()
+        self._task = base.task
+        self._observation_size = goal_relative_space(base.task).shape[0]
         self._history = None
         if self.config.history:
             self._history = DecisionHistory(
-                1, self.config.history, len(GOAL_RELATIVE_SCALES), env.action_space.shape[0]
+                1, self.config.history, self._observation_size, env.action_space.shape[0]
             )
 
     @classmethod
@@ -105,7 +107,7 @@ class AgentPolicy(SlotPolicy):
         self, observation: np.ndarray, time_s: float
     ) -> tuple[float, tuple[bool, ...], np.ndarray]:
         estimated = estimated_observation(self.estimator.state, observation, self._low, self._high)
-        relative = goal_relative_observation(estimated)[None]
+        relative = goal_relative_observation(estimated, self._task)[None]
         if self._history is not None:
             relative = (
                 self._history.push(relative, self._command[None])

@@ -60,6 +60,13 @@ class Task(Protocol):
         """The observation's entries after the reference (``extra_observation_size``)."""
         ...
 
+    def body_frame_extra(self, extra: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """The entries `extra` (..., ``extra_observation_size``) as a platform at `pose`
+        (..., 3: x, y, yaw) sees them, same shape: points relative to it in its body frame
+        (m), headings relative to its yaw (rad, wrapped), counts and sizes as they are.
+        Leading axes are platforms seen at once."""
+        ...
+
     def reference_states(self) -> np.ndarray:
         """The states (n, 7) a given reference passes through (none for a pose task)."""
         ...

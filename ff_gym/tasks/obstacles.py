@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ff_gym.geometry import world_to_body
 from ff_gym.params import FloorParams
 from ff_gym.tasks.course import Course, draw_discs
 from ff_gym.tasks.pose import POSE_SETS, GoalPoseTask
@@ -84,3 +85,11 @@ class ObstaclesTask(GoalPoseTask):
         rows = np.zeros((MAX_DISCS, 3))
         rows[: len(course.discs)] = course.discs
         return tuple(rows.ravel().tolist())
+
+    def body_frame_extra(self, extra: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        discs = extra.reshape(*extra.shape[:-1], MAX_DISCS, 3)
+        x, y, yaw = (pose[..., i, None] for i in range(3))
+        dx, dy = world_to_body(discs[..., 0] - x, discs[..., 1] - y, yaw, np)
+        there = discs[..., 2] > 0  # a missing disc's row stays zeros
+        rows = np.stack((np.where(there, dx, 0.0), np.where(there, dy, 0.0), discs[..., 2]), -1)
+        return rows.reshape(extra.shape)

@@ -77,6 +77,9 @@ class _PoseTask:
     def extra_observation(self, course: Course, target: int) -> tuple[float, ...]:
         return ()
 
+    def body_frame_extra(self, extra: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        return extra
+
     def reference_states(self) -> np.ndarray:
         return NO_REFERENCE
 

@@ -133,6 +133,9 @@ class _ReferenceTask:
     def extra_observation(self, course: Course, target: int) -> tuple[float, ...]:
         return ()
 
+    def body_frame_extra(self, extra: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        return extra
+
     def disturbances(self) -> list[Disturbance]:
         return []
 

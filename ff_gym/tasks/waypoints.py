@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from ff_gym.disturbances import Disturbance
-from ff_gym.geometry import wrap_angle
+from ff_gym.geometry import world_to_body, wrap_angle
 from ff_gym.model import STATE_DIM
 from ff_gym.params import FloorParams
 from ff_gym.tasks.base import NO_REFERENCE, TaskError, as_state
@@ -123,6 +123,11 @@ class WaypointsTask:
         last = len(course.targets) - 1
         x, y, heading = course.targets[min(target + 1, last), :3].tolist()
         return (x, y, wrap_angle(heading), float(last - target))
+
+    def body_frame_extra(self, extra: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        x, y, yaw = np.moveaxis(pose, -1, 0)
+        dx, dy = world_to_body(extra[..., 0] - x, extra[..., 1] - y, yaw, np)
+        return np.stack((dx, dy, wrap_angle(extra[..., 2] - yaw), extra[..., 3]), axis=-1)
 
     def reference_states(self) -> np.ndarray:
         return NO_REFERENCE

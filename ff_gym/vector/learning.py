@@ -6,14 +6,14 @@ speed_limit_m_s, new_floor_each_episode, **env_kwargs)`` is: domain randomizatio
 (`ff_gym.vector.estimator`, at every physics step, on the nominal platform), one decision
 per valve slot (the action held over the slot's steps, rewards summed, the episode ending
 at the step that ends it), the speed shield when ``speed_limit_m_s`` is given, and the
-goal-relative observation ``Box(-10, 10, (8,), float32)``. It uses the same functions as
-those wrappers (`draw_randomization`, `estimated_observation`, `ValveShield.closed`,
-`goal_relative_observation`) and, as they do, refuses a task that adds observation
-entries (the waypoint and obstacle tasks).
+goal-relative observation ``Box(-10, 10, (8 + k,), float32)`` (k the task's entries, seen
+from the body). It uses the same functions as those wrappers (`draw_randomization`,
+`estimated_observation`, `ValveShield.closed`, `goal_relative_observation`).
 
 Autoreset is same-step, as in `ff_gym.vector.env`. `reset` takes the options
-``start_state`` (one pose or state for all, or one per platform) and ``floor`` (a floor
-spec for all) for the episodes it starts; later episodes draw their starts, and their floor
+``start_state`` (one pose or state for all, or one per platform), ``floor`` (a floor
+spec for all) and ``course`` (the env's option: one for all, or one per platform) for the
+episodes it starts; later episodes draw their starts, and their floor
 maps when new maps are drawn each episode (else a platform keeps its map). Every random draw
 comes from the vector env's ``np_random`` (one generator for all platforms), seeded by
 ``reset(seed=...)``. ``info`` after a step: ``is_success``, ``off_floor`` (at each
@@ -26,7 +26,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
 from ff_gym.decision_history import DecisionHistory, applied_command, history_space
@@ -34,17 +33,17 @@ from ff_gym.simulated_plant import RANDOM_FLOOR
 from ff_gym.vector.env import BatchedVectorEnv, checked_option_names, episode_options
 from ff_gym.vector.estimator import BatchedEstimator
 from ff_gym.wrappers import (
-    GOAL_RELATIVE_SCALES,
     RANDOMIZATION_LEVELS,
     ValveShield,
     draw_randomization,
     estimate_bounds,
     estimated_observation,
     goal_relative_observation,
+    goal_relative_space,
     shielded_price,
 )
 
-LEARNING_RESET_OPTIONS = ("start_state", "floor")  # for the reset that starts every platform
+LEARNING_RESET_OPTIONS = ("start_state", "floor", "course")  # for the reset that starts every platform
 
 
 class LearningVectorEnv(BatchedVectorEnv):
@@ -65,12 +64,7 @@ class LearningVectorEnv(BatchedVectorEnv):
             raise ValueError("the learning stack needs the env's continuous actions")
         super().__init__(num_envs, env_kwargs)
         template = self.template
-        extra = template.task.extra_observation_size
-        if extra:  # as `EstimatedState` refuses it
-            raise ValueError(
-                f"the learning stack needs the observation without task entries; the "
-                f"{template.task.name!r} task adds {extra}"
-            )
+        self.task = template.task
         self.level = level
         self._floor = RANDOM_FLOOR if level or new_floor_each_episode else None
         self.estimator = BatchedEstimator(template.params, num_envs)
@@ -78,7 +72,7 @@ class LearningVectorEnv(BatchedVectorEnv):
         self.shield = (
             None if speed_limit_m_s is None else ValveShield(template.params, speed_limit_m_s)
         )
-        space = spaces.Box(-10.0, 10.0, (len(GOAL_RELATIVE_SCALES),), np.float32)
+        space = goal_relative_space(self.task)
         command_size = self.single_action_space.shape[0]
         self.history = (
             DecisionHistory(num_envs, history, space.shape[0], command_size) if history else None
@@ -87,7 +81,7 @@ class LearningVectorEnv(BatchedVectorEnv):
             history_space(space, command_size, history) if history else space
         )
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._estimated = np.zeros((num_envs, 14))
+        self._estimated = np.zeros((num_envs, 14 + self.task.extra_observation_size))
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -97,7 +91,7 @@ class LearningVectorEnv(BatchedVectorEnv):
         super().reset(seed=seed)
         self._start(np.arange(self.num_envs), **episode)
         self._ready = True
-        observation = goal_relative_observation(self._estimated)
+        observation = goal_relative_observation(self._estimated, self.task)
         if self.history is not None:
             observation = self.history.start(np.arange(self.num_envs), observation)
         return observation, {}
@@ -117,7 +111,7 @@ class LearningVectorEnv(BatchedVectorEnv):
         truncated = np.zeros(count, dtype=bool)
         success = np.zeros(count, dtype=bool)
         off_floor = np.zeros(count, dtype=bool)
-        final_estimates = np.zeros((count, 14))
+        final_estimates = np.zeros_like(self._estimated)
         for _ in range(self.simulation.steps_per_slot):
             result = self.simulation.step(rng, torque_nm, valves)
             self.estimator.step(result.measurement, result.commanded_input, result.fresh)
@@ -138,7 +132,7 @@ class LearningVectorEnv(BatchedVectorEnv):
         estimated = self._estimate()
         estimated[done] = final_estimates[done]
         self._estimated = estimated
-        observation = goal_relative_observation(estimated)
+        observation = goal_relative_observation(estimated, self.task)
         if self.history is not None:
             command = applied_command(np.asarray(actions, dtype=float)[:, 0], valves)
             observation = self.history.push(observation, command)
@@ -156,21 +150,24 @@ class LearningVectorEnv(BatchedVectorEnv):
                 final_obs=final_obs, _final_obs=done, final_info=dict(info), _final_info=done
             )
             self._start(index)
-            first = goal_relative_observation(self._estimated[index])
+            first = goal_relative_observation(self._estimated[index], self.task)
             if self.history is not None:
                 first = self.history.start(index, first)
             observation[index] = first
         return observation, total, terminated, truncated, info
 
-    def _start(self, index: np.ndarray, floor: Any = None, starts: Any = None) -> None:
-        """New episodes on platforms `index`: the level's draws and floor maps (unless a
-        reset gives `floor` and `starts`)."""
+    def _start(
+        self, index: np.ndarray, floor: Any = None, starts: Any = None, courses: Any = None
+    ) -> None:
+        """New episodes on platforms `index`: the level's draws, floor maps and courses
+        (unless a reset gives `floor`, `starts` and `courses`)."""
         draw = draw_randomization(self.level, self.params, self.np_random, len(index))
         measurement = self.simulation.reset(
             self.np_random,
             index,
             floor=self._floor if floor is None else floor,
             starts=starts,
+            courses=courses,
             valve_thrust_n=draw.valve_thrust_n if self.level else None,
             mass_scale=draw.mass_scale,
             inertia_scale=draw.inertia_scale,
@@ -180,9 +177,10 @@ class LearningVectorEnv(BatchedVectorEnv):
         self._estimated[index] = self._estimate()[index]
 
     def _estimate(self) -> np.ndarray:
-        """`EstimatedState`'s observation (num_envs, 14) of the current estimates."""
+        """`EstimatedState`'s observation (num_envs, 14 + k) of the current estimates."""
+        simulation = self.simulation
         observation = np.concatenate(
-            (self.simulation.sensors.last, self.simulation.reference), axis=1
+            (simulation.sensors.last, simulation.reference, simulation.extra_observation), axis=1
         )
         low, high = self._bounds
         return estimated_observation(self.estimator.state, observation, low, high)

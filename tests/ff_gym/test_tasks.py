@@ -261,3 +261,25 @@ def test_the_judge_passes_waypoints_in_order_then_holds_the_last():
         assert not judge.succeeded  # the hold restarts at 0.06
     judge.step(errors(0.0), 0.09)
     assert judge.succeeded and judge.success_time_s == 0.09 and judge.passed_s == [0.02, 0.03]
+
+
+def test_the_learning_observation_sees_the_next_target_and_the_discs_from_the_body():
+    """`body_frame_extra`: a platform at (1, 2) facing +y sees the next target (1, 3) one
+    metre ahead (body +x) with its heading relative to its own; a disc at (0, 2) one metre
+    to its left (body +y), its radius as it is, a missing disc as zeros; two platforms at
+    once."""
+    params = ff_gym.params.load_platform()
+    pose = np.array([[1.0, 2.0, math.pi / 2], [0.0, 0.0, 0.0]])
+    waypoints = TASKS["poses"](params, None)
+    extra = np.array([[1.0, 3.0, math.pi / 2 + 0.1, 2.0], [0.5, 0.0, -3.0, 0.0]])
+    seen = waypoints.body_frame_extra(extra, pose)
+    np.testing.assert_allclose(seen, [[1.0, 0.0, 0.1, 2.0], [0.5, 0.0, -3.0, 0.0]], atol=1e-12)
+    obstacles = TASKS["obstacles"](params, None)
+    discs = np.zeros((2, 3 * MAX_DISCS))
+    discs[:, :3] = (0.0, 2.0, 0.3)
+    seen = obstacles.body_frame_extra(discs, pose).reshape(2, MAX_DISCS, 3)
+    np.testing.assert_allclose(seen[0, 0], (0.0, 1.0, 0.3), atol=1e-12)
+    np.testing.assert_allclose(seen[1, 0], (0.0, 2.0, 0.3), atol=1e-12)
+    assert not seen[:, 1:].any()
+    goal = TASKS["goal"](params, None)
+    assert goal.body_frame_extra(np.zeros((2, 0)), pose).shape == (2, 0)

@@ -43,6 +43,7 @@ from ff_gym.tasks.success import ROBORAN_HOLD_S
 from ff_gym.vector import FloatingPlatformVectorEnv
 from ff_gym.vector.env import platform_info
 from ff_gym.vector.learning import LearningVectorEnv
+from ff_gym.wrappers import make_learning_env
 
 PARAMS = load_platform()
 BOUND = 1e-11
@@ -433,8 +434,54 @@ def test_course_options_are_checked_as_on_pymunk():
     np.testing.assert_array_equal(observation[:, 4:6], [(0.5, 0.5)] * 2)
     assert envs.simulation.courses.courses[1].discs.tolist() == [[0.0, 2.0, 0.2]]
     assert math.isinf(envs.simulation.end_time_s[0])  # a given course has no time limit
-    with pytest.raises(ValueError, match="'obstacles' task adds 15"):  # as make_learning_env
-        LearningVectorEnv(num_envs=2, task="obstacles")
     goals = [(0.5, 0.5, 1.0), (-0.5, 0.2, 4.0)]  # one per platform
     observation, _ = FloatingPlatformVectorEnv(num_envs=2).reset(options={"goal_state": goals})
     np.testing.assert_allclose(observation[:, 4:7], [goals[0], (-0.5, 0.2, 4.0 - 2 * math.pi)])
+
+
+GIVEN_COURSES = {
+    "waypoints": {"targets": [(0.5, -0.5, 0.0), (1.0, 1.0, 0.0), (0.0, 0.0, 0.0)]},
+    "poses": {"targets": [(0.5, -0.5, 1.0), (-0.5, 1.0, -2.0), (0.0, 0.0, 0.0)]},
+    "obstacles": {"targets": [(0.0, 0.0, 0.0)], "discs": [(1.0, 0.0, 0.2), (-0.6, 1.0, 0.3)]},
+}
+
+
+@pytest.mark.parametrize(
+    "task", ["position", "waypoints", "poses", "obstacles", "tracking", "velocity"]
+)
+def test_the_learning_stack_runs_every_task_batched_as_on_pymunk(task):
+    """`LearningVectorEnv` and `make_learning_env` on each task (a given course, or the
+    one drawn as `pymunk_runs` draws it): the same observations (the task's entries seen from
+    the body included), rewards and ends decision by decision, over 40 s of random
+    inputs; the task's entries are in the observation and they change as the platform
+    moves."""
+    env_id = IDS[task]
+    kwargs = {"sensor_noise": False, "max_episode_s": 40.0}
+    options = {"start_state": STARTS[task][0], "floor": FLOOR}
+    if task in GIVEN_COURSES:
+        options["course"] = GIVEN_COURSES[task]
+    batched_env = LearningVectorEnv(num_envs=1, task=task, **kwargs)
+    env = make_learning_env(env_id, **kwargs)
+    batched, _ = batched_env.reset(seed=3, options=options)
+    rng = np.random.default_rng(3)  # as `pymunk_runs` draws the batch's course
+    rng.standard_normal((1, 4))
+    env.unwrapped.np_random = rng
+    single, _ = env.reset(options=options)
+    extra = env.unwrapped.task.extra_observation_size
+    assert single.shape == (8 + extra,) == batched_env.single_observation_space.shape
+    actions = random_actions(5, (400, 1), duty=0.2)
+    seen = [single]
+    for k, action in enumerate(actions):
+        np.testing.assert_allclose(batched[0], single, atol=1e-5, err_msg=f"decision {k}")
+        batched, batched_reward, batched_end, batched_cut, batched_info = batched_env.step(action)
+        single, reward, end, cut, _ = env.step(action[0])
+        assert batched_reward[0] == pytest.approx(reward, abs=1e-6)
+        assert (batched_end[0], batched_cut[0]) == (end, cut)
+        seen.append(single)
+        if end or cut:
+            np.testing.assert_allclose(batched_info["final_obs"][0], single, atol=1e-5)
+            break
+    assert len(seen) > 50
+    if extra:  # the entries after the goal-relative eight move with the platform
+        assert np.ptp(np.array(seen)[:, 8:], axis=0).max() > 0.05
+    env.close()
