@@ -43,7 +43,7 @@ from ff_gym.wrappers import (
     shielded_price,
 )
 
-LEARNING_RESET_OPTIONS = ("start_state", "floor", "course")  # for the reset that starts every platform
+LEARNING_RESET_OPTIONS = ("start_state", "floor", "course")  # the reset that starts them all
 
 
 class LearningVectorEnv(BatchedVectorEnv):
