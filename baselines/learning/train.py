@@ -12,12 +12,14 @@ and ``train_summary.json``; each file but SB3's logs is written whole (`ff_gym.f
 A run can continue a saved agent (``init_from``: a shipped agent's name or a directory,
 relative to the working directory): its policy, value function and observation
 normalization are the start, trained further under this config's reward weights, discount
-and learning rate (a fine-tuning stage; ``config.json`` records the parent by name or by
-its path relative to ``out``, `baselines.learning.agent.recorded_parent`, and
-``train_summary.json`` the whole lineage). The reward normalization starts afresh: new
-weights or discount change the return's scale, so the value function re-fits in the first
-updates. Training may use a tighter success set than the paper's (``success_thresholds``),
-so that an agent aims inside the set it is evaluated on. A run can have a wall-time budget
+and learning rate, on its task or another: a parent without task entries starts a task
+with entries, widened onto them (`baselines.learning.widening`). It is a fine-tuning stage:
+``config.json`` records the parent by name or by its path relative to ``out``
+(`baselines.learning.agent.recorded_parent`) and ``train_summary.json`` the whole lineage.
+The reward normalization starts afresh: new weights or discount change the return's scale,
+so the value function re-fits in the first updates. Training may use a tighter success set
+than the paper's (``success_thresholds``), so that an agent aims inside the set it is
+evaluated on. A run can have a wall-time budget
 (``max_wall_s``): it stops at the first rollout's end past it (after the update on that
 rollout) and saves as usual; ``train_summary.json`` records the timesteps it really
 trained. An algorithm that can (PPO) split its envs over processes on the vector backend
@@ -54,9 +56,12 @@ from baselines.learning.agent import (
 from baselines.learning.algorithms import ALGORITHMS
 from baselines.learning.config import TrainConfig
 from baselines.learning.data_parallel import Rendezvous, TrainingGroup
+from baselines.learning.widening import parent_columns, widen_policy, widen_statistics
 from ff_gym.files import write_json, written_whole
+from ff_gym.params import load_platform
+from ff_gym.tasks import make_task
 from ff_gym.vector.learning import LearningVectorEnv
-from ff_gym.wrappers import make_learning_env
+from ff_gym.wrappers import GOAL_RELATIVE_SCALES, make_learning_env
 
 EVAL_RANK = 10_000  # the evaluation env's seed offset, apart from every training env's
 
@@ -69,17 +74,7 @@ def train(config: TrainConfig, out: Path) -> dict[str, Any]:
     parent = None
     if config.init_from is not None:  # checked before any env or file is made
         parent = SavedAgent.load(parent_directory(config.init_from, Path.cwd()))
-        if parent.config.algo != config.algo or tuple(parent.config.net_arch) != config.net_arch:
-            raise ValueError(
-                f"init_from {config.init_from} is a {parent.config.algo} {parent.config.net_arch}"
-                f" agent; this config asks for {config.algo} {config.net_arch}"
-            )
-        if parent.config.history != config.history:
-            raise ValueError(
-                f"init_from {config.init_from} sees {parent.config.history} past decisions; "
-                f"this config asks for {config.history} (a continued agent keeps its "
-                f"observation: history={parent.config.history})"
-            )
+        check_parent(config, parent)
         config = dataclasses.replace(config, init_from=recorded_parent(parent.directory, out))
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "config.json", dataclasses.asdict(config))
@@ -222,7 +217,7 @@ def _model(
         if group.rank == 0
         else int(np.random.SeedSequence([config.seed, group.rank]).generate_state(1)[0])
     )
-    if parent is None:
+    if parent is None or widened_columns(config, parent, train_env) is not None:
         model = algorithm(
             "MlpPolicy",
             train_env,
@@ -235,11 +230,62 @@ def _model(
         )
         if group.rank:
             model.set_random_seed(seed)
+        if parent is not None:  # a parent without the task's entries: widened onto them
+            columns = widened_columns(config, parent, train_env)
+            widen_policy(model.policy, parent.model.policy, columns)
+            size = train_env.observation_space.shape[0]
+            train_env.obs_rms = widen_statistics(parent.normalization.obs_rms, columns, size)
     else:
         model = algorithm.load(parent.directory / "model.zip", env=train_env, **settings)
         model.set_random_seed(seed)
         train_env.obs_rms = parent.normalization.obs_rms.copy()
     return model
+
+
+def task_entries(config: TrainConfig) -> int:
+    """The observation entries the task of `config` adds (``extra_observation_size``)."""
+    return make_task(config.task, load_platform(config.platform)).extra_observation_size
+
+
+def widened_columns(config: TrainConfig, parent: SavedAgent, train_env: Any) -> np.ndarray | None:
+    """Where the parent's observation entries sit in `train_env`'s (`parent_columns`) when
+    `config`'s task adds entries the parent's never had; None when the parent sees this
+    observation already (`check_parent` refused every other case)."""
+    extra = task_entries(config) - task_entries(parent.config)
+    if not extra:
+        return None
+    commands = train_env.action_space.shape[0]
+    base = len(GOAL_RELATIVE_SCALES)
+    return parent_columns(base, extra, config.history, commands)
+
+
+def check_parent(config: TrainConfig, parent: SavedAgent) -> None:
+    """ValueError unless `config` can continue `parent`: the same algorithm, network and
+    history, and either the parent's task or one whose observation holds the parent's
+    (a parent without task entries: the new ones are widened in, `widening`)."""
+    if parent.config.algo != config.algo or tuple(parent.config.net_arch) != config.net_arch:
+        raise ValueError(
+            f"init_from {config.init_from} is a {parent.config.algo} {parent.config.net_arch}"
+            f" agent; this config asks for {config.algo} {config.net_arch}"
+        )
+    if parent.config.history != config.history:
+        raise ValueError(
+            f"init_from {config.init_from} sees {parent.config.history} past decisions; "
+            f"this config asks for {config.history} (a continued agent keeps its "
+            f"observation: history={parent.config.history})"
+        )
+    own = task_entries(parent.config)
+    if parent.config.task != config.task and own:
+        raise ValueError(
+            f"init_from {config.init_from} was trained on the {parent.config.task!r} task, "
+            f"whose {own} observation entries the {config.task!r} task does not have; start "
+            f"from an agent of a task without entries (the goal task's)"
+        )
+    if task_entries(config) > own and config.algo != "ppo":
+        raise ValueError(
+            f"the {config.task!r} task adds observation entries; widening a parent onto "
+            f"them is built for ppo (its networks take the observation alone), not {config.algo}"
+        )
 
 
 def _make_env(config: TrainConfig, rank: int) -> Callable[[], gym.Env]:

@@ -21,6 +21,7 @@ from baselines.learning.agent import (
 )
 from baselines.learning.config import TrainConfig
 from baselines.learning.train import train
+from baselines.learning.widening import parent_columns, widen_statistics
 from ff_gym.wrappers import make_learning_env
 
 SHORT_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}  # rollouts of 64, not 2048
@@ -259,3 +260,62 @@ def test_the_shipped_agent_records_its_first_stage_by_no_machines_path():
     assert [run["config"]["level"] for run in lineage] == [0, 3]
     assert lineage[0]["config"]["init_from"] is None
     assert lineage[1]["config"]["init_from"] == "../stage1"
+
+
+def test_parent_columns_keep_the_history_layout():
+    """Eight entries and four new ones, two decisions of history, nine commands: the
+    parent's entries at the head of each observation block, then the commands."""
+    columns = parent_columns(8, 4, 2, 9)
+    expected = [*range(8), *range(12, 20), *range(24, 32), *range(36, 54)]
+    assert columns.tolist() == expected
+
+
+def test_a_goal_agent_starts_a_task_with_entries_deciding_as_it_did(tmp_path):
+    """A goal-task parent (history 1) continued on the waypoints task, whose observation
+    adds four entries: the child's first-layer weights are the parent's at its columns and
+    zero on the new ones, so that (learning rate ~0) its network decides as the parent's
+    on every observation whatever the new entries hold. A parent of a task with entries of
+    its own is refused on another task."""
+    short = {"envs": 1, "eval_every_steps": 128, "eval_episodes": 1, **SHORT_PPO, "history": 1}
+    train(TrainConfig(timesteps=128, **short), tmp_path / "goal")
+    child_config = TrainConfig(
+        timesteps=64,
+        learning_rate=1e-12,
+        env_id="FloatingPlatformWaypoints-v0",
+        init_from=str(tmp_path / "goal"),
+        **short,
+    )
+    train(child_config, tmp_path / "waypoints")
+    parent = SavedAgent.load(tmp_path / "goal")
+    child = SavedAgent.load(tmp_path / "waypoints")
+    columns = parent_columns(8, 4, 1, 9)
+    assert child.model.observation_space.shape == (8 * 2 + 4 * 2 + 9,)
+    first = child.model.policy.state_dict()["mlp_extractor.policy_net.0.weight"].numpy()
+    new = np.setdiff1d(np.arange(first.shape[1]), columns)
+    assert np.abs(first[:, new]).max() < 1e-9 and np.abs(first[:, columns]).min() > 1e-6
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # the networks on the same normalized entries
+        wide = rng.uniform(-3, 3, (1, *child.model.observation_space.shape)).astype(np.float32)
+        decided, _ = child.model.predict(wide, deterministic=True)
+        expected, _ = parent.model.predict(wide[:, columns], deterministic=True)
+        np.testing.assert_allclose(decided, expected, atol=1e-5)
+    env = make_learning_env("FloatingPlatformWaypoints-v0", history=1)
+    assert env.observation_space.shape == child.model.observation_space.shape
+    again = dataclasses.replace(
+        child_config, env_id="FloatingPlatformObstacles-v0", init_from=str(tmp_path / "waypoints")
+    )
+    with pytest.raises(ValueError, match="trained on the 'waypoints' task, whose 4 observation"):
+        train(again, tmp_path / "obstacles")
+    assert not (tmp_path / "obstacles").exists()
+
+
+def test_widened_statistics_keep_the_parents_and_start_the_new_entries_at_unit_scale():
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    parent = RunningMeanStd(shape=(3,))
+    parent.update(np.random.default_rng(1).normal(5.0, 2.0, (100, 3)))
+    wide = widen_statistics(parent, np.array([0, 2, 4]), 5)
+    np.testing.assert_array_equal(wide.mean[[0, 2, 4]], parent.mean)
+    np.testing.assert_array_equal(wide.var[[0, 2, 4]], parent.var)
+    assert wide.mean[[1, 3]].tolist() == [0.0, 0.0] and wide.var[[1, 3]].tolist() == [1.0, 1.0]
+    assert wide.count == parent.count
