@@ -127,11 +127,15 @@ class TrainConfig:
 
     def reward(self) -> RewardWeights:
         """The env's `RewardWeights` with this config's overrides."""
-        return _overridden(RewardWeights, self.reward_weights, "reward weight")
+        return _overridden(RewardWeights(), self.reward_weights, "reward weight")
 
     def success(self) -> SuccessThresholds:
-        """The env's `SuccessThresholds` during training, with this config's overrides."""
-        thresholds = _overridden(SuccessThresholds, self.success_thresholds, "success threshold")
+        """The final thresholds of the task's first success set (the paper's) during
+        training, with this config's overrides (a threshold the task does not judge, the
+        position task's heading, stays unjudged unless overridden)."""
+        task = make_task(self.task, load_platform(self.platform))
+        paper = next(iter(task.success_sets.values())).final
+        thresholds = _overridden(paper, self.success_thresholds, "success threshold")
         for name, value in self.success_thresholds.items():
             if value <= 0:
                 raise ValueError(f"success threshold {name} must be > 0, got {value!r}")
@@ -172,13 +176,13 @@ class TrainConfig:
         return {name: value for name, value in settings.items() if value is not None}
 
 
-def _overridden(kind: type, overrides: dict[str, float], what: str) -> Any:
-    """`kind()` (a dataclass of floats) with `overrides`; one ValueError naming a bad one."""
-    known = {field.name for field in dataclasses.fields(kind)}
+def _overridden(base: Any, overrides: dict[str, float], what: str) -> Any:
+    """`base` (a dataclass of floats) with `overrides`; one ValueError naming a bad one."""
+    known = {field.name for field in dataclasses.fields(base)}
     unknown = sorted(set(overrides) - known)
     if unknown:
         raise ValueError(f"unknown {what}s {unknown}; known: {sorted(known)}")
     for name, value in overrides.items():
         if isinstance(value, bool) or not (isinstance(value, (int, float)) and np.isfinite(value)):
             raise ValueError(f"{what} {name} must be a finite number, got {value!r}")
-    return kind(**overrides)
+    return dataclasses.replace(base, **overrides)

@@ -35,6 +35,7 @@ from ff_gym.wrappers import make_learning_env
             "success_hold_s needs a task that ends on success",
         ),
         ({"processes": 0}, "processes must be an integer >= 1"),
+        ({"env_id": "CartPole-v1"}, "env_id must be one of"),
         ({"processes": 2}, "PPO on the vector backend only"),
         ({"processes": 2, "backend": "vector", "algo": "sac"}, "PPO on the vector backend"),
         ({"processes": 2, "backend": "vector"}, "needs batch_size"),
@@ -87,3 +88,17 @@ def test_training_episodes_run_the_hold_window(backend, hold_s, decisions):
     assert steps == decisions
     assert infos[0]["is_success"]  # inside the set at the end of the hold
     training.close()
+
+
+def test_training_thresholds_override_the_tasks_own_set():
+    """Overrides start from the task's paper set: the position task's heading stays
+    unjudged while its distance tightens; the task reaches the training env."""
+    config = TrainConfig(
+        env_id="FloatingPlatformPosition-v0", success_thresholds={"position_m": 0.01}
+    )
+    success = config.success()
+    assert success.position_m == 0.01 and np.isinf(success.yaw_rad)
+    assert TrainConfig(success_thresholds={"position_m": 0.01}).success().yaw_rad == 0.05
+    env = make_learning_env(config.env_id, **config.env_kwargs())
+    assert env.unwrapped.task.name == "position"
+    assert env.unwrapped.success_sets[0].final == success
