@@ -319,3 +319,23 @@ def test_widened_statistics_keep_the_parents_and_start_the_new_entries_at_unit_s
     np.testing.assert_array_equal(wide.var[[0, 2, 4]], parent.var)
     assert wide.mean[[1, 3]].tolist() == [0.0, 0.0] and wide.var[[1, 3]].tolist() == [1.0, 1.0]
     assert wide.count == parent.count
+
+
+def test_train_task_trains_on_that_task_and_its_agent_runs_there(tmp_path):
+    """``ff-gym train --task obstacles``: the config names the task's id, the agent sees
+    the discs (its observation is wider than the goal task's) and ``evaluate --task
+    obstacles`` runs it; on the goal task it is refused."""
+    out = tmp_path / "agent"
+    argv = ["train", "--task", "obstacles", "--backend", "vector", "--envs", "8", "--n-steps"]
+    cli.main([*argv, "8", "--timesteps", "64", "--eval-every", "64", "--out", str(out)])
+    agent = SavedAgent.load(out)
+    assert agent.config.env_id == "FloatingPlatformObstacles-v0"
+    assert agent.model.observation_space.shape == (8 + 15,)
+    evaluate = ["evaluate", "--task", "obstacles", "--policy", str(out), "--episodes", "1"]
+    cli.main([*evaluate, "--workers", "1", "--out", str(tmp_path / "ev")])
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["episodes"] == 1 and summary["task"]["name"] == "obstacles"
+    with pytest.raises(SystemExit, match="trained on the 'obstacles' task"):
+        cli.main(
+            ["evaluate", "--policy", str(out), "--episodes", "1", "--out", str(tmp_path / "g")]
+        )
