@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,12 @@ def _fraction(value: float) -> str | None:
     return None if 0 <= value <= 1 else "must lie in [0, 1]"
 
 
+def _absent_or_positive(value: float | None) -> str | None:
+    if value is None:
+        return None
+    return None if math.isfinite(value) and value > 0 else "must be positive and finite"
+
+
 def _check(owner: object, rules: dict[str, Any]) -> None:
     """Raise ParameterError for the first field of `owner` that breaks its rule."""
     for name, rule in rules.items():
@@ -58,6 +65,9 @@ class BodyParams:
 
     def __post_init__(self) -> None:
         _check(self, dict.fromkeys(("mass_kg", "yaw_inertia_kg_m2", "radius_m"), _positive))
+
+
+TIMING_LIMITS = ("min_on_time_s", "max_on_time_s", "min_off_time_s")  # keys of [thrusters]
 
 
 @dataclass(frozen=True)
@@ -91,6 +101,15 @@ class ThrusterParams:
       spread (``thrust_spread_n``, when the env draws it) is drawn around it.
     - ``valve_delay_s``: from the command's slot start to the valve's thrust (s), which the
       plants apply and the reference stack's estimator accounts for.
+
+    and the valves' timing limits (each optional; absent: no limit beyond the valve slot),
+    whole numbers of valve slots (checked by `PlatformParams`), which the simulated plants
+    enforce (`ff_gym.valve_timing`):
+
+    - ``min_on_time_s``: shortest opening (s), to reach nominal thrust;
+    - ``max_on_time_s``: longest opening at nominal thrust (s), not shorter than the
+      minimum;
+    - ``min_off_time_s``: shortest pause between two openings of a valve (s).
     """
 
     nominal_thrust_n: float
@@ -101,6 +120,9 @@ class ThrusterParams:
     units: tuple[ThrusterUnit, ...]
     valve_thrust_n: tuple[float, ...] = ()
     valve_delay_s: float = 0.0
+    min_on_time_s: float | None = None
+    max_on_time_s: float | None = None
+    min_off_time_s: float | None = None
 
     def __post_init__(self) -> None:
         _check(
@@ -118,8 +140,20 @@ class ThrusterParams:
                     else f"must be empty or {len(self.units)} thrusts >= 0 N, one per unit"
                 ),
                 "valve_delay_s": _non_negative,
+                **dict.fromkeys(TIMING_LIMITS, _absent_or_positive),
             },
         )
+        shortest, longest = self.min_on_time_s, self.max_on_time_s
+        if shortest is not None and longest is not None and longest < shortest:
+            raise ParameterError(
+                f"max_on_time_s: {longest:g} s is shorter than min_on_time_s ({shortest:g} s)"
+            )
+
+    @property
+    def timing_limits_s(self) -> dict[str, float]:
+        """The timing limits the file gives (s), by key; empty: none."""
+        limits = {name: getattr(self, name) for name in TIMING_LIMITS}
+        return {name: value for name, value in limits.items() if value is not None}
 
     @property
     def count(self) -> int:
@@ -248,7 +282,16 @@ class PlatformParams:
     sensors: SensorParams
 
     def __post_init__(self) -> None:
-        """A start anywhere in the floor's start box keeps the platform's rim on the floor."""
+        """A start anywhere in the floor's start box keeps the platform's rim on the floor;
+        each valve timing limit is a whole number of valve slots."""
+        slot_s = 1.0 / self.rates.valve_hz
+        for name, limit_s in self.thrusters.timing_limits_s.items():
+            slots = limit_s / slot_s
+            if round(slots) < 1 or abs(slots - round(slots)) > 1e-9 * max(slots, 1.0):
+                raise ParameterError(
+                    f"thrusters.{name}: {limit_s:g} s is not a whole number of valve slots "
+                    f"({slot_s:g} s each at rates.valve_hz = {self.rates.valve_hz:g})"
+                )
         radius = self.body.radius_m
         for axis, half, size in zip("xy", self.floor.start_half_extent_m, self.floor.size_m):
             if half + radius > size / 2:
@@ -323,6 +366,9 @@ def _build(cls: type, table: Any, path: str) -> Any:
 
 
 def _convert(hint: Any, value: Any, key: str) -> Any:
+    if isinstance(hint, types.UnionType):  # ``X | None``: an optional key
+        (given,) = (arg for arg in typing.get_args(hint) if arg is not type(None))
+        return None if value is None else _convert(given, value, key)
     if dataclasses.is_dataclass(hint):
         return _build(hint, value, key)
     if hint is float:
@@ -376,6 +422,8 @@ def platform_toml(params: PlatformParams, header: str = "") -> str:
         lines += ["", f"[{name}]"]
         for field in dataclasses.fields(table):
             value = getattr(table, field.name)
+            if value is None:  # an optional key the file leaves out
+                continue
             if isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
                 lines.append(f"{field.name} = [")
                 lines += [f"  {_toml_value(item)}," for item in value]

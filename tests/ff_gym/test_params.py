@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from ff_gym.params import DEFAULT_PLATFORM_FILE, ParameterError, load_platform
+from ff_gym.params import DEFAULT_PLATFORM_FILE, ParameterError, load_platform, platform_toml
 
 
 def write_platform(tmp_path: Path, edit) -> Path:
@@ -244,3 +244,62 @@ def test_parameters_are_frozen():
     with pytest.raises(AttributeError):
         params.body.mass_kg = 1.0  # type: ignore[misc]
     assert math.isclose(params.rates.physics_dt_s, 0.01)
+
+
+def test_valve_timing_limits_are_optional_keys_in_seconds():
+    assert load_platform().thrusters.timing_limits_s == {}  # the shipped file: none
+    limits = {"min_on_time_s": 0.1, "max_on_time_s": 0.3, "min_off_time_s": 0.2}
+    thrusters = load_platform(overrides={f"thrusters.{k}": v for k, v in limits.items()}).thrusters
+    assert thrusters.timing_limits_s == limits
+    only_off = load_platform(overrides={"thrusters.min_off_time_s": 0.2}).thrusters
+    assert only_off.timing_limits_s == {"min_off_time_s": 0.2}
+    assert only_off.min_on_time_s is None and only_off.max_on_time_s is None
+
+
+@pytest.mark.parametrize(
+    ("limits", "message"),
+    [
+        (
+            {"min_on_time_s": 0.15},
+            "thrusters.min_on_time_s: 0.15 s is not a whole number of valve "
+            "slots (0.1 s each at rates.valve_hz = 10)",
+        ),
+        (
+            {"min_off_time_s": 0.05},
+            "thrusters.min_off_time_s: 0.05 s is not a whole number of "
+            "valve slots (0.1 s each at rates.valve_hz = 10)",
+        ),
+        ({"max_on_time_s": 0.0}, "thrusters.max_on_time_s: must be positive and finite"),
+        ({"min_off_time_s": -0.2}, "thrusters.min_off_time_s: must be positive and finite"),
+        ({"min_on_time_s": math.inf}, "thrusters.min_on_time_s: must be finite"),
+        ({"max_on_time_s": "long"}, "thrusters.max_on_time_s: must be a number, not str"),
+        (
+            {"min_on_time_s": 0.3, "max_on_time_s": 0.2},
+            "thrusters.max_on_time_s: 0.2 s is shorter than min_on_time_s (0.3 s)",
+        ),
+    ],
+)
+def test_bad_valve_timing_limit_is_one_clear_line(limits, message):
+    with pytest.raises(ParameterError) as error:
+        load_platform(overrides={f"thrusters.{k}": v for k, v in limits.items()})
+    assert str(error.value) == message
+
+
+def test_a_valve_timing_limit_in_the_file_is_checked_against_its_own_slot(tmp_path):
+    """The same 0.3 s is three slots at 10 Hz and refused at 4 Hz (0.25 s slots)."""
+    edit = lambda t: t.replace(  # noqa: E731
+        "decay_floor_fraction = 0.6", "decay_floor_fraction = 0.6\nmax_on_time_s = 0.3"
+    )
+    assert load_platform(write_platform(tmp_path, edit)).thrusters.max_on_time_s == 0.3
+    slow = write_platform(tmp_path, lambda t: edit(t).replace("valve_hz = 10.0", "valve_hz = 4.0"))
+    with pytest.raises(ParameterError, match=r"^thrusters\.max_on_time_s: 0\.3 s is not a whole"):
+        load_platform(slow)
+
+
+def test_a_platform_written_back_keeps_its_limits_and_leaves_absent_ones_out(tmp_path):
+    params = load_platform(overrides={"thrusters.max_on_time_s": 0.3})
+    text = platform_toml(params)
+    assert "max_on_time_s = 0.3" in text and "min_on_time_s" not in text
+    path = tmp_path / "written.toml"
+    path.write_text(text)
+    assert load_platform(path) == params
