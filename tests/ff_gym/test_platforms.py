@@ -1,7 +1,8 @@
 """The second, illustrative platform (six valves, 50 Hz, smaller wheel and floor) end to end:
 its file, the env, the planner, the modulators and the estimators take every count and
-rate from it."""
+rate from it; REACSA's variant with DFKI's valve figures; every shipped file tested."""
 
+import dataclasses
 import importlib.resources
 import math
 
@@ -28,6 +29,8 @@ from ff_gym.tasks import GoalPoseTask
 HEXA_FILE = PLATFORMS_DIR / "hexa.toml"
 HEXA = load_platform(HEXA_FILE)
 REACSA = load_platform()
+DFKI_FILE = PLATFORMS_DIR / "reacsa_dfki.toml"
+SHIPPED = ("hexa.toml", "reacsa.toml", "reacsa_dfki.toml")  # each has its tests here
 MODEL = PlatformModel(HEXA)
 WHEEL = HEXA.wheel.start_speed_rad_s
 START = np.array([0.6, -0.8, 1.0, 0.0, 0.0, 0.0, WHEEL])
@@ -266,3 +269,44 @@ def test_the_env_renders_at_its_platforms_physics_rate():
     env = gym.make("FloatingPlatform-v0", platform=PLATFORMS_DIR / "hexa.toml")
     assert env.unwrapped.metadata["render_fps"] == 50
     assert gym.make("FloatingPlatform-v0").unwrapped.metadata["render_fps"] == 100
+
+
+def test_every_shipped_platform_file_is_one_this_module_tests():
+    assert tuple(sorted(path.name for path in PLATFORMS_DIR.glob("*.toml"))) == SHIPPED
+    for name in SHIPPED:
+        assert (importlib.resources.files("ff_gym") / "platforms" / name).is_file()
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_platform_file_makes_an_env_that_passes_the_checker(name):
+    params = load_platform(PLATFORMS_DIR / name)
+    env = gym.make(
+        "FloatingPlatform-v0", platform=params, task=GoalPoseTask.for_floor(params.floor)
+    )
+    check_env(env.unwrapped)
+    env.close()
+
+
+def test_the_dfki_variant_differs_from_reacsa_only_in_its_valves():
+    """DFKI's thrust and valve timing limits, each value's source beside it; the rest is
+    the shipped REACSA file (the default stays the paper's)."""
+    dfki = load_platform(DFKI_FILE)
+    assert dataclasses.replace(dfki, name=REACSA.name, thrusters=REACSA.thrusters) == REACSA
+    assert dfki.thrusters.units == REACSA.thrusters.units
+    assert dfki.thrusters.nominal_thrust_n == 10.36
+    assert dfki.thrusters.timing_limits_s == {
+        "min_on_time_s": 0.1,
+        "max_on_time_s": 0.3,
+        "min_off_time_s": 0.2,
+    }
+    text = DFKI_FILE.read_text()
+    assert "include/systems/REACSA_constants.h" in text
+    sources = (
+        "FORCE_THRUSTER",
+        "TIME_THRUSTER_MIN_ON",
+        "TIME_THRUSTER_MAX_ON",
+        "TIME_THRUSTER_MIN_OFF",
+    )
+    for constant in sources:
+        assert f"DFKI: {constant}" in text
+    assert REACSA.thrusters.timing_limits_s == {}  # the default has none
