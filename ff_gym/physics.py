@@ -3,10 +3,12 @@
 One `PlatformPhysics.step()` advances one physics step (1 / physics_hz; 10 ms on REACSA):
 
 1. valves (`ValveBank`): the command latched for the current valve slot (1 / valve_hz),
-   shifted by the valve delay (the platform file's ``valve_delay_s`` plus the option's;
-   fractional steps give fractional thrust), each valve's thrust (the file's
-   ``thrust_per_valve_n``, or drawn per episode with the spread around it; optional decay
-   on long pulses); open time and impulse are accounted per valve;
+   made legal by the platform file's valve timing limits where it gives them
+   (`ff_gym.valve_timing`), shifted by the valve delay (the platform file's
+   ``valve_delay_s`` plus the option's; fractional steps give fractional thrust), each
+   valve's thrust (the file's ``thrust_per_valve_n``, or drawn per episode with the
+   spread around it; optional decay on long pulses); open time and impulse are accounted
+   per valve;
 2. wheel (`ReactionWheel`): motor torque within its limit, none past rated speed, optional
    viscous/Coulomb friction and stiction; the body gets minus the wheel's momentum change;
 3. pymunk: one ``space.step(dt)`` whose body integration callbacks move the body exactly
@@ -31,6 +33,9 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.floor import Heightmap
 from ff_gym.params import PlatformParams, ThrusterParams, WheelParams
 from ff_gym.rigid_body import step_rigid_body
+from ff_gym.valve_timing import TimingSlots, ValveTimer
+
+_ONE = np.ones(1, dtype=bool)  # a ValveTimer of one platform: it latches
 
 
 @dataclass(frozen=True)
@@ -59,11 +64,19 @@ class ValveBank:
     """Binary valves held for whole slots, with delay, per-valve thrust and accounting.
 
     The delay is `valve_delay_s` (file plus option); each valve's thrust is the file's
-    ``thrust_per_valve_n`` unless `reset` gives others.
+    ``thrust_per_valve_n`` unless `reset` gives others. With `timing` (the file's limits in
+    slots, `TimingSlots.of`) each slot's command is made legal by its `timer`.
     """
 
-    def __init__(self, thrusters: ThrusterParams, physics_dt_s: float, options: PhysicsOptions):
+    def __init__(
+        self,
+        thrusters: ThrusterParams,
+        physics_dt_s: float,
+        options: PhysicsOptions,
+        timing: TimingSlots | None = None,
+    ):
         self.params = thrusters
+        self.timer = None if timing is None else ValveTimer(timing, 1, thrusters.count)
         self.dt = physics_dt_s
         self.options = options
         delay_steps = valve_delay_s(thrusters, options) / physics_dt_s
@@ -90,10 +103,26 @@ class ValveBank:
         self.thrust_now_n = np.zeros(count)  # thrust averaged over this step (N)
         self._thrust_now = [0.0] * count  # the same as floats, for the physics loop
         self._step_open_time_s = self._step_impulse_n_s = np.zeros(count)  # this step's
+        if self.timer is not None:
+            self.timer.reset(np.arange(1))
 
     def command(self, valves: Sequence[bool]) -> None:
-        """Latch the command for the slot that starts now."""
+        """Latch the command for the slot that starts now (made legal by the timer);
+        ``commanded`` is what the valves do in the slot."""
+        if self.timer is not None:
+            valves = self.timer.latch(_ONE, np.array([valves], dtype=bool))[0].tolist()
         self.commanded = tuple(valves)
+
+    def hold(self) -> None:
+        """A step that starts no slot: the slot's command holds."""
+        if self.timer is not None:
+            self.timer.hold()
+
+    def close(self) -> None:
+        """Close every valve now, whatever the timing limits (a fail-safe stop)."""
+        if self.timer is not None:
+            self.timer.close(np.arange(1))
+        self.commanded = (False,) * self.params.count
 
     def advance(self) -> list[float]:
         """Thrust (N) of each valve averaged over this step; updates the accounting."""
@@ -224,7 +253,7 @@ class PlatformPhysics:
         self.options = options
         self.heightmap = heightmap
         self.dt = params.rates.physics_dt_s
-        self.valves = ValveBank(params.thrusters, self.dt, options)
+        self.valves = ValveBank(params.thrusters, self.dt, options, TimingSlots.of(params))
         self.wheel = ReactionWheel(params.wheel, self.dt, options.wheel_friction)
         self.disturbances: list[Disturbance] = []
         self._space = pymunk.Space()

@@ -8,6 +8,12 @@ the plant's own only in body, thrust values and sensor noise: domain randomizati
 ``valve_thrust_n`` (each valve's thrust this episode, N; 0 for a failed valve). Without
 ``valve_thrust_n`` each valve gives the platform file's thrust (``thrust_per_valve_n``),
 with the spread drawn around it when that physics option is on.
+
+Where the platform file gives valve timing limits (`ff_gym.valve_timing`), each slot's
+valve command is made legal before it applies (``PlantStep.valves_open`` is the legal one)
+and the step's ``extra`` has the changes per rule: ``valve_timing`` (at this step) and
+``valve_timing_episode`` (since reset), {rule: count}. ``stop`` closes at once, whatever
+the limits.
 """
 
 from __future__ import annotations
@@ -181,6 +187,9 @@ class SimulatedPlant:
             "wheel": platform.wheel == current.wheel,
             "rates": platform.rates == current.rates,
             "thrusters.units": platform.thrusters.units == current.thrusters.units,
+            "valve timing": (
+                platform.thrusters.timing_limits_s == current.thrusters.timing_limits_s
+            ),
         }
         for name, same in fixed.items():
             if not same:
@@ -214,7 +223,9 @@ class SimulatedPlant:
 
     def step(self, torque_nm: float, valves: tuple[bool, ...] | None) -> PlantStep:
         physics = self.physics
-        if valves is not None and valves != physics.valves.commanded:
+        if valves is None:
+            physics.valves.hold()
+        else:
             physics.valves.command(valves)
         physics.step(torque_nm)
         state = physics.state
@@ -223,6 +234,7 @@ class SimulatedPlant:
 
     def _result(self, state: State, measurement: tuple[float, float, float, float]) -> PlantStep:
         valves = self.physics.valves
+        timer = valves.timer
         return PlantStep(
             measurement,
             self.sensors.fresh,
@@ -233,6 +245,7 @@ class SimulatedPlant:
             valves.open_time_s,
             valves.impulse_n_s,
             self.physics.wheel_torque_nm,
+            extra={} if timer is None else timer.info(0),
         )
 
     def safety_stop(self, state: State) -> str | None:
@@ -240,8 +253,9 @@ class SimulatedPlant:
         return None
 
     def stop(self) -> None:
-        """Close every valve now (the wheel torque is the caller's next command)."""
-        self.physics.valves.command((False,) * self.params.thrusters.count)
+        """Close every valve now, whatever the timing limits (the wheel torque is the
+        caller's next command)."""
+        self.physics.valves.close()
 
     def close(self) -> None:
         """Nothing to release."""

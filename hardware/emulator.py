@@ -78,9 +78,18 @@ class PlatformEmulator:
         params: PlatformParams | None = None,
     ):
         """`floor` is a floor spec (`ff_gym.simulated_plant.resolve_floor`); `params` the
-        platform emulated (None: the shipped REACSA file)."""
-        self.config = config
+        platform emulated (None: the shipped REACSA file); ValueError for a file with valve
+        timing limits (the driver applies commands on receipt, not per slot, so the
+        simulated plant's slot rule cannot hold them)."""
         self.params = params = params or load_platform()
+        limits = params.thrusters.timing_limits_s
+        if limits:
+            raise ValueError(
+                f"the emulator cannot emulate valve timing limits (thrusters."
+                f"{next(iter(limits))} in {params.name!r}): its valve driver applies "
+                "commands on receipt, not per valve slot; emulate a platform file without them"
+            )
+        self.config = config
         self.plant = SimulatedPlant(
             params, floor, physics_options=PhysicsOptions(wheel_friction=True)
         )
