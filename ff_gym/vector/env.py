@@ -5,8 +5,9 @@ vectorization_mode="vector_entry_point")`` for every ``ID`` of `ff_gym.TASK_IDS`
 (`ff_gym.vector.simulation.BatchedSimulation`) and gives, per platform, what
 `ff_gym.env.FloatingPlatformEnv` gives on its simulated plant: the same action and
 observation spaces (batched; the task's extra observation entries included), rewards,
-episode ends and info keys (arrays with the platform first; ``success_sets`` and
-``targets_passed`` are {set name: array}). It takes the env's constructor arguments (any
+episode ends and info keys (arrays with the platform first; ``success_sets``,
+``targets_passed`` and, with valve timing limits, ``valve_timing`` and
+``valve_timing_episode`` are {name: array}). It takes the env's constructor arguments (any
 task of `ff_gym.tasks.TASKS`, ``success_sets``, every simulation option; a tracking task's
 ``reference`` is every platform's) and ``num_envs``; it does not render.
 
@@ -157,6 +158,7 @@ class FloatingPlatformVectorEnv(BatchedVectorEnv):
             },
             "targets_passed": {judge.set.name: judge.target.copy() for judge in simulation.judges},
             "clearance_m": simulation.clearance_m.copy(),
+            **({} if valves.timer is None else valves.timer.info()),
         }
 
 

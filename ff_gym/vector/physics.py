@@ -1,7 +1,9 @@
 """The physics of N platforms stepped at once with array operations.
 
 The same model as `ff_gym.physics.PlatformPhysics`, step for step: valve commands latched
-per slot and shifted by the valve delay (`ff_gym.physics.valve_delay_s`: the platform
+per slot, made legal by the platform file's valve timing limits where it gives them (the
+same `ff_gym.valve_timing.ValveTimer`, for every platform at once), and shifted by the
+valve delay (`ff_gym.physics.valve_delay_s`: the platform
 file's plus the option's; fractional steps give fractional thrust), each platform's own
 per-valve thrusts (the file's ``thrust_per_valve_n`` until a reset sets others), optional
 decay on long pulses; the wheel's torque limit, no torque past rated speed and optional
@@ -24,6 +26,7 @@ from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams
 from ff_gym.physics import PhysicsOptions, valve_delay_s
 from ff_gym.rigid_body import step_rigid_body
+from ff_gym.valve_timing import TimingSlots, ValveTimer
 
 
 class BatchedFloors:
@@ -89,12 +92,20 @@ class BatchedFloors:
 
 
 class BatchedValves:
-    """Each platform's valves: slot commands with delay, per-valve thrust, decay, accounting."""
+    """Each platform's valves: slot commands with delay, per-valve thrust, decay, accounting;
+    with `timing` (the file's limits in slots, `TimingSlots.of`) each slot's command is made
+    legal by its `timer`."""
 
     def __init__(
-        self, params: PlatformParams, count: int, physics_dt_s: float, options: PhysicsOptions
+        self,
+        params: PlatformParams,
+        count: int,
+        physics_dt_s: float,
+        options: PhysicsOptions,
+        timing: TimingSlots | None = None,
     ):
         self.params = params.thrusters
+        self.timer = None if timing is None else ValveTimer(timing, count, params.thrusters.count)
         self.dt = physics_dt_s
         self.options = options
         delay_steps = valve_delay_s(self.params, options) / physics_dt_s
@@ -122,13 +133,21 @@ class BatchedValves:
             array[index] = False if array.dtype == bool else 0.0
         self.thrust_now_n[index] = 0.0
         self.open_valve_seconds[index] = 0.0
+        if self.timer is not None:
+            self.timer.reset(index)
         self._changed = True
 
     def command(self, latch: np.ndarray, valves: np.ndarray) -> None:
-        """Platforms where `latch` is True latch `valves` (bool (count, n)) for their slot."""
-        if latch.any():
-            self.commanded[latch] = valves[latch]
-            self._changed = True
+        """Platforms where `latch` is True latch `valves` (bool (count, n)) for their slot,
+        made legal by the timer; ``commanded`` is what the valves do in their slots."""
+        if not latch.any():
+            if self.timer is not None:
+                self.timer.hold()
+            return
+        if self.timer is not None:
+            valves = self.timer.latch(latch, valves)
+        self.commanded[latch] = valves[latch]
+        self._changed = True
 
     def advance(self) -> np.ndarray:
         """Thrust (N, (count, n)) of each valve averaged over this step; the accounting.
@@ -242,7 +261,7 @@ class BatchedPhysics:
         self.params = params
         self.count = count
         self.dt = params.rates.physics_dt_s
-        self.valves = BatchedValves(params, count, self.dt, options)
+        self.valves = BatchedValves(params, count, self.dt, options, TimingSlots.of(params))
         self.wheel = BatchedWheel(params, count, self.dt, options.wheel_friction)
         self.floors = BatchedFloors(count, grid)
         model = PlatformModel(params)

@@ -278,13 +278,15 @@ class BatchedSimulation:
         self, rng: np.random.Generator, torque_nm: np.ndarray, valves: np.ndarray
     ) -> SimulationStep:
         """One physics step of every platform: wheel torques (count,) (N m, commanded) and
-        valve commands (count, n), taken only where a valve slot starts."""
+        valve commands (count, n), taken only where a valve slot starts (and made legal by
+        the platform file's valve timing limits)."""
         physics = self.physics
         latch = physics.steps % self.steps_per_slot == 0
         physics.valves.command(latch, valves)
-        self._modelled_valves.command(latch, valves)
+        applied = physics.valves.commanded  # the legal commands (the timing limits)
+        self._modelled_valves.command(latch, applied)
         if latch.any():
-            self.latched[latch] = valves[latch]
+            self.latched[latch] = applied[latch]
         self._commanded[:, 0] = torque_nm
         thrust = self._modelled_valves.advance()
         if thrust is not self._modelled_thrust:  # the same array until a thrust changes

@@ -21,7 +21,7 @@ import ff_gym  # noqa: F401  (registers the envs)
 from ff_gym.disturbances import ImpulseDisturbance, WrenchProfile
 from ff_gym.env import RewardWeights
 from ff_gym.floor import random_heightmap
-from ff_gym.params import load_platform
+from ff_gym.params import PLATFORMS_DIR, load_platform
 from ff_gym.tasks import SuccessThresholds
 from ff_gym.vector import FloatingPlatformVectorEnv
 from ff_gym.vector.env import platform_info
@@ -120,6 +120,35 @@ def test_a_calibrated_file_gives_the_same_motion_and_estimator_input():
         assert np.max(np.abs(batched["state"][0] - info["state"])) < BOUND, k
     assert info["valve_impulse_n_s"].min() > 1.0  # every valve fired
     env.close()
+
+
+def test_valve_timing_limits_give_the_same_valves_motion_and_counts():
+    """REACSA with DFKI's valve limits (minimum on-time raised to two slots, so that every
+    rule binds) under random commands, with delay, decay and friction: every step the
+    batched platforms open the pymunk env's valves, count the same changes per rule and
+    move as it does."""
+    steps = 3000
+    overrides = {"thrusters.min_on_time_s": 0.2, "floor.size_m": [30.0, 30.0]}
+    params = load_platform(PLATFORMS_DIR / "reacsa_dfki.toml", overrides)
+    kwargs = {"platform": params, "sensor_noise": False, "floor": "flat"}
+    kwargs |= {"max_episode_s": 1000.0, **FIDELITY}
+    actions = random_inputs(6, steps, len(STARTS), duty=0.5)
+    vector = FloatingPlatformVectorEnv(num_envs=len(STARTS), **kwargs)
+    vector.reset(seed=0, options={"start_state": STARTS})
+    batched = [vector.step(actions[k])[-1] for k in range(steps)]
+    for env_index, start in enumerate(STARTS):
+        env = gym.make("FloatingPlatform-v0", **kwargs)
+        env.reset(seed=0, options={"start_state": start})
+        for k in range(steps):
+            *_, info = env.step(actions[k, env_index])
+            mine = platform_info(batched[k], env_index)
+            np.testing.assert_array_equal(mine["valves_open"], info["valves_open"], err_msg=k)
+            assert mine["valve_timing"] == info["valve_timing"], k
+            np.testing.assert_array_equal(mine["commanded_input"], info["commanded_input"])
+            assert np.max(np.abs(mine["state"] - info["state"])) < BOUND, k
+        assert mine["valve_timing_episode"] == info["valve_timing_episode"]
+        assert min(info["valve_timing_episode"].values()) > 10  # every rule changed commands
+        env.close()
 
 
 class Episode(NamedTuple):
