@@ -163,12 +163,16 @@ class CommandedInput:
     the platform file models it: what an estimator predicts with.
 
     The wheel torque commanded, and each valve's thrust as a `ValveBank` of the file alone
-    gives it (``thrust_per_valve_n``, the file's ``valve_delay_s``; no spread, decay or
-    extra delay: the model does not know them), averaged over the step.
+    gives it (``thrust_per_valve_n``, the file's ``valve_delay_s`` and valve timing limits;
+    no spread, decay or extra delay: the model does not know them), averaged over the step.
+    A command the timing limits change acts as the plant applies it; one they leave (the
+    plant's own legal valves) acts as given.
     """
 
     def __init__(self, params: PlatformParams):
-        self._valves = ValveBank(params.thrusters, params.rates.physics_dt_s, PhysicsOptions())
+        self._valves = ValveBank(
+            params.thrusters, params.rates.physics_dt_s, PhysicsOptions(), TimingSlots.of(params)
+        )
         self.value = np.zeros(1 + params.thrusters.count)
         self._thrust: list[float] | None = None  # the valve bank's last list, copied to value
 

@@ -7,6 +7,7 @@ import pytest
 
 import ff_gym  # noqa: F401  (registers the ids)
 from ff_gym.params import PLATFORMS_DIR, load_platform
+from ff_gym.physics import CommandedInput
 from ff_gym.simulated_plant import SimulatedPlant
 from ff_gym.valve_timing import RULES, TimingSlots, legal_valves
 
@@ -105,6 +106,23 @@ def test_random_commands_on_every_valve_keep_every_limit():
     totals = infos[-1]["valve_timing_episode"]
     assert sum(totals.values()) == np.count_nonzero(applied != commands)
     assert all(totals[rule] > 0 for rule in RULES), totals  # every rule was needed
+
+
+def test_the_model_of_the_commanded_input_predicts_the_legal_valves():
+    """`CommandedInput` of the file (what a policy's own estimator predicts with) fed the
+    raw commands gives the env's ``commanded_input``, the legal valves' thrust."""
+    platform = load_platform(DFKI_FILE, overrides={"thrusters.min_on_time_s": 0.2, **WIDE})
+    commands = np.random.default_rng(4).random((100, 8)) < 0.5
+    infos = run(platform, commands)
+    model = CommandedInput(platform)
+    model.reset()
+    changed = 0
+    for step, info in enumerate(infos):
+        slot, phase = divmod(step, SLOT)
+        valves = tuple(commands[slot].tolist()) if phase == 0 else None
+        np.testing.assert_array_equal(model.step(0.0, valves), info["commanded_input"])
+        changed += phase == 0 and tuple(info["valves_open"].tolist()) != valves
+    assert changed > 10  # the limits changed many slots' commands
 
 
 def test_limits_that_never_bind_give_the_shipped_files_episode_bit_for_bit():
