@@ -23,7 +23,11 @@ hold a pose, track a trajectory or a velocity.
 The wheel torque applies from this step on. A valve command is sampled at the start of
 each 100 ms slot (steps 0, 10, 20, ...) and held for the whole slot; valve bits given on
 other steps are ignored (``info["slot_phase"]`` tells where in the slot a step is; the
-10 Hz decision wrapper of the RL tools hides this).
+10 Hz decision wrapper of the RL tools hides this). Where the platform file gives valve
+timing limits (``thrusters.min_on_time_s``, ``max_on_time_s``, ``min_off_time_s``), the
+plant makes each slot's command the nearest legal one (`ff_gym.valve_timing`): a valve
+closed too soon stays open, one open for the maximum on-time closes, one reopened too
+soon stays closed.
 
 ## Observation space
 
@@ -97,21 +101,25 @@ reference, the reward's targets and bonuses, ``is_success`` and ``success_time_s
 
 ## Info (every step, and on reset)
 
-``time_s``; ``state`` (true, yaw unwrapped); ``valves_open`` (the command
-held in this slot); ``valve_thrust_n`` (thrust each valve delivered this step, after delay,
-spread and decay); ``valve_open_time_s`` and ``valve_impulse_n_s`` (per valve, since
-reset); ``commanded_input`` (u = [tau, f0..f7] as commanded, each valve's thrust and
-delay as the platform file gives them, no spread, decay or extra delay: what an estimator
-should use, `ff_gym.physics.CommandedInput`); ``wheel_torque_nm`` (motor torque
-applied); the errors ``position_error_m``, ``speed_error_m_s``, ``yaw_error_rad``,
-``yaw_rate_error_rad_s``; ``is_success``; ``off_floor``; ``measurement_fresh``;
-``slot_phase``; ``safety_stop`` (None, or why the plant stopped the episode);
-``success_time_s`` (when this episode first met its first success set, s; None until it
-has, on every task); ``success_hold_s`` (this episode's hold window, s);
-``success_sets`` ({name: met so far}; a fraction set: on the steps so far);
-``targets_passed`` ({name: the index of the target it judges}); ``clearance_m`` (the
-smallest distance so far between the rim and a keep-out disc, m; inf without discs). Where the
-plant has no true state (the real platform), ``state`` and the errors come from
+``time_s``; ``state`` (true, yaw unwrapped); ``valves_open`` (the command held in this
+slot, as the valve timing limits leave it); ``valve_thrust_n`` (thrust each valve
+delivered this step, after delay, spread and decay); ``valve_open_time_s`` and
+``valve_impulse_n_s`` (per valve, since reset); ``commanded_input`` (u = [tau, f0..f7] as
+commanded, each valve's thrust, delay and timing limits as the platform file gives them,
+no spread, decay or extra delay: what an estimator should use,
+`ff_gym.physics.CommandedInput`); ``wheel_torque_nm`` (motor torque applied); the errors
+``position_error_m``, ``speed_error_m_s``, ``yaw_error_rad``, ``yaw_rate_error_rad_s``;
+``is_success``; ``off_floor``; ``measurement_fresh``; ``slot_phase``; ``safety_stop``
+(None, or why the plant stopped the episode); ``success_time_s`` (when this episode first
+met its first success set, s; None until it has, on every task); ``success_hold_s`` (this
+episode's hold window, s); ``success_sets`` ({name: met so far}; a fraction set: on the
+steps so far); ``targets_passed`` ({name: the index of the target it judges});
+``clearance_m`` (the smallest distance so far between the rim and a keep-out disc, m; inf
+without discs); and on the simulated plant of a platform file with valve timing limits,
+``valve_timing`` (how many valves each rule changed at this step, {``min_on_time``,
+``max_on_time``, ``min_off_time``: count}, non-zero only at a slot's start) and
+``valve_timing_episode`` (the same since reset). Where the plant has no true state (the
+real platform), ``state`` and the errors come from
 `ff_gym.estimation.StateEstimator` driven by the commanded input.
 
 ## Reset options
