@@ -81,6 +81,9 @@ def test_a_bad_training_setting_writes_nothing(tmp_path, capsys):
         )
         assert code != 0 and message in line
         assert not out.exists()
+    code, line = one_line_error(capsys, ["retrain", str(tmp_path / "none"), "--out", str(out)])
+    assert code != 0 and "is not a saved agent" in line and "train_summary.json" in line
+    assert not out.exists()
 
 
 def test_deploy_without_a_router_leaves_its_summary_and_no_empty_log(tmp_path, capsys):

@@ -8,10 +8,18 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from baselines.commands.options import add_command, add_level_argument, name_value, print_json
+from baselines.commands.options import (
+    add_command,
+    add_level_argument,
+    name_value,
+    out_dir,
+    print_json,
+)
 from baselines.evaluation.montecarlo import TASK_ENV_IDS
+from baselines.learning.agent import parent_directory
 from baselines.learning.algorithms import ALGORITHMS
 from baselines.learning.config import BACKENDS, VECTOR_ENVS, TrainConfig
+from baselines.learning.replay import replay, run_directory
 from baselines.learning.train import train
 from ff_gym import TASK_IDS
 from ff_gym.arguments import positive_float, positive_int
@@ -50,8 +58,18 @@ def _train(args: argparse.Namespace) -> None:
     print(f"model, normalization, config and logs written to {args.out}/", file=sys.stderr)
 
 
+def _retrain(args: argparse.Namespace) -> None:
+    try:
+        directory = parent_directory(args.agent, Path.cwd())
+        summaries = replay(directory, args.out)
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"ff-gym retrain: {error}") from None
+    print_json([{"run": n, "wall_s": s["wall_s"]} for n, s in enumerate(summaries, 1)])
+    print(f"the agent: {run_directory(args.out, len(summaries))}/", file=sys.stderr)
+
+
 def register(commands: Any) -> None:
-    """Add ``train`` to the ``ff-gym`` subparsers (defaults: `TrainConfig`'s)."""
+    """Add ``train`` (defaults: `TrainConfig`'s) and ``retrain`` to the ``ff-gym`` subparsers."""
     labels = " or ".join(algorithm.label for algorithm in ALGORITHMS.values())
     splits = " or ".join(
         algorithm.label for algorithm in ALGORITHMS.values() if algorithm.data_parallel
@@ -175,3 +193,16 @@ def register(commands: Any) -> None:
         help=f"{splits} on the vector backend: split the envs over this many processes, "
         "gradients averaged every minibatch (default 1)",
     )
+    retraining = commands.add_parser(
+        "retrain",
+        help="train an agent's recipe again: every run of its lineage (needs the rl extra)",
+        description="train every run of a saved agent's lineage again, first to last, into "
+        "OUT/run1 ... OUT/runK (each continuing the one before, each for the decisions its "
+        "record says it trained); the last run's folder is the agent",
+        epilog="example: ff-gym retrain ppo-goal --out out/ppo-goal",
+    )
+    retraining.add_argument("agent", help="a shipped agent's name or an agent's DIR")
+    retraining.add_argument(
+        "--out", type=out_dir, default=Path("out") / "retrain", help="output folder"
+    )
+    retraining.set_defaults(func=_retrain, parser=retraining)

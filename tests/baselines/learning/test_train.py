@@ -339,3 +339,30 @@ def test_train_task_trains_on_that_task_and_its_agent_runs_there(tmp_path):
         cli.main(
             ["evaluate", "--policy", str(out), "--episodes", "1", "--out", str(tmp_path / "g")]
         )
+
+
+def test_retrain_replays_an_agents_lineage_to_the_same_weights(tmp_path):
+    """``ff-gym retrain DIR``: a two-run agent (the second continued from the first on
+    another task, stopped by its decisions) trained again run by run gives the same
+    configs (each continuing the run before) and, training being seeded, the same
+    weights bit for bit."""
+    short = {"envs": 1, "eval_every_steps": 128, "eval_episodes": 1, **SHORT_PPO}
+    train(TrainConfig(timesteps=128, seed=4, **short), tmp_path / "first")
+    second = TrainConfig(
+        timesteps=64,
+        seed=5,
+        env_id="FloatingPlatformWaypoints-v0",
+        init_from=str(tmp_path / "first"),
+        **short,
+    )
+    train(second, tmp_path / "agent")
+    cli.main(["retrain", str(tmp_path / "agent"), "--out", str(tmp_path / "again")])
+    original = SavedAgent.load(tmp_path / "agent")
+    replayed = SavedAgent.load(tmp_path / "again" / "run2")
+    assert replayed.config == dataclasses.replace(original.config, init_from="../run1")
+    weights = original.model.policy.state_dict()
+    for name, tensor in replayed.model.policy.state_dict().items():
+        assert np.array_equal(tensor.numpy(), weights[name].numpy()), name
+    np.testing.assert_array_equal(
+        replayed.normalization.obs_rms.mean, original.normalization.obs_rms.mean
+    )
