@@ -20,6 +20,7 @@ from baselines.learning.agent import (
     training_totals,
 )
 from baselines.learning.config import TrainConfig
+from baselines.learning.replay import replayed_configs
 from baselines.learning.train import train
 from baselines.learning.widening import parent_columns, widen_statistics
 from ff_gym.wrappers import make_learning_env
@@ -366,3 +367,19 @@ def test_retrain_replays_an_agents_lineage_to_the_same_weights(tmp_path):
     np.testing.assert_array_equal(
         replayed.normalization.obs_rms.mean, original.normalization.obs_rms.mean
     )
+
+
+@pytest.mark.parametrize("agent", sorted(p.name for p in SHIPPED_AGENTS.iterdir() if p.is_dir()))
+def test_every_shipped_agent_has_a_recipe_to_retrain(agent, tmp_path):
+    """Each shipped agent's lineage replays: one config per run, from scratch, each after
+    the first continuing the run before, the last its own config but for the parent and
+    the decisions (those it trained, without the wall budget)."""
+    configs = replayed_configs(SHIPPED_AGENTS / agent, tmp_path)
+    assert configs[0].init_from is None
+    assert [c.init_from for c in configs[1:]] == [
+        str(tmp_path / f"run{n}") for n in range(1, len(configs))
+    ]
+    shipped = SavedAgent.load(SHIPPED_AGENTS / agent).config
+    last = dataclasses.replace(configs[-1], init_from=shipped.init_from)
+    assert last == dataclasses.replace(shipped, timesteps=last.timesteps, max_wall_s=None)
+    assert last.timesteps == training_lineage(SHIPPED_AGENTS / agent)[-1]["timesteps_done"]
