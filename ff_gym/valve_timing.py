@@ -17,10 +17,17 @@ Every other command is applied as given. `ValveTimer` keeps the valves' history 
 platforms at once and counts the changes of each rule; the pymunk plant holds one for
 one platform (`ff_gym.physics.ValveBank`), the batched simulator one for all
 (`ff_gym.vector.physics.BatchedValves`).
+
+A policy that plans around the limits (so that the plant changes nothing) asks the same
+rule which valves it leaves free at the next slot (`slot_bounds`: each valve must open,
+may open, or neither) and keeps its own timer of what it sent: `PlannedValves` for one
+platform (the modulators of `baselines.control.modulator`, the agent policy), a
+`ValveTimer` for many (`ff_gym.vector.learning`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +79,18 @@ def legal_valves(
     return applied, np.stack((held_open, cut, held_closed))
 
 
+def slot_bounds(
+    was_open: np.ndarray, run_slots: np.ndarray, limits: TimingSlots
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which valves the rule fixes at a slot that starts now (arguments as `legal_valves`'):
+    ``(must_open, may_open)``, bool of `was_open`'s shape. A valve in `must_open` opens
+    whatever is commanded, one outside `may_open` stays closed; every command with
+    ``must_open <= valves <= may_open`` is legal and applied as given."""
+    must_open, _ = legal_valves(np.zeros_like(was_open), was_open, run_slots, limits)
+    may_open, _ = legal_valves(np.ones_like(was_open), was_open, run_slots, limits)
+    return must_open, may_open
+
+
 class ValveTimer:
     """The rule's state for `count` platforms of `valves` valves each: every valve's state
     in the last slot and how many slots it has been in it; changes counted per rule, at
@@ -107,6 +126,10 @@ class ValveTimer:
         self.episode_changes += self.step_changes
         return applied
 
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """`slot_bounds` of every platform's valves (count, n) at its next slot start."""
+        return slot_bounds(self.open, self.run_slots, self.limits)
+
     def hold(self) -> None:
         """A step that starts no slot: no changes."""
         self.step_changes[:] = 0
@@ -130,3 +153,39 @@ class ValveTimer:
             "valve_timing": dict(zip(RULES, step)),
             "valve_timing_episode": dict(zip(RULES, episode)),
         }
+
+
+_ONE = np.ones(1, dtype=bool)  # a ValveTimer of one platform: it latches
+
+
+class PlannedValves:
+    """One platform's valves as a policy sends them under the limits: at each slot start,
+    `bounds` says which valves the rule fixes, `latch` makes the command legal and keeps
+    it as the plant keeps what it applies, so that the legal valves sent are the ones the
+    plant opens (both start closed at reset). A policy that sends other valves than it
+    latched (or a plant that stopped) is no longer in step with the plant."""
+
+    def __init__(self, limits: TimingSlots, valves: int):
+        self.limits = limits
+        self._timer = ValveTimer(limits, 1, valves)
+
+    @classmethod
+    def of(cls, params: PlatformParams) -> PlannedValves | None:
+        """The planner of a platform file's valves; None where the file gives no limits
+        (a policy then sends its commands as they are)."""
+        limits = TimingSlots.of(params)
+        return None if limits is None else cls(limits, params.thrusters.count)
+
+    def reset(self) -> None:
+        """Every valve closed long enough to open (the plant's state at reset)."""
+        self._timer.reset(np.arange(1))
+
+    def bounds(self) -> tuple[list[bool], list[bool]]:
+        """``(must_open, may_open)`` per valve at the slot that starts next (`slot_bounds`)."""
+        must_open, may_open = self._timer.bounds()
+        return must_open[0].tolist(), may_open[0].tolist()
+
+    def latch(self, valves: Sequence[bool]) -> tuple[bool, ...]:
+        """The legal valves nearest `valves` for the slot that starts now (`legal_valves`),
+        kept as this slot's."""
+        return tuple(self._timer.latch(_ONE, np.array([valves], dtype=bool))[0].tolist())

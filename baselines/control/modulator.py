@@ -13,6 +13,12 @@ that into valve states for one valve slot (1 / valve_hz; 100 ms on REACSA):
    valve whose opposite wrench no other valves can give has its negative command dropped.
 2. `SigmaDeltaModulator.step`: per valve, integrate desired minus delivered impulse and open
    the valve for the slot when the integral reaches the firing threshold (paper, sec. III-B).
+
+Where the platform file gives valve timing limits (`ff_gym.valve_timing`), both modulators
+plan only legal pulse trains: each keeps its valves' timing state (`PlannedValves`), takes
+a valve the rule holds open or closed at the slot as fixed, chooses among the free ones
+only, and counts as delivered what it fires. Without limits they are the paper's (and the
+wrench modulator's) as before, bit for bit.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from scipy.optimize import linprog
 
 from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams
+from ff_gym.valve_timing import PlannedValves, TimingSlots
 
 GEOMETRY_TOLERANCE = 1e-9  # m for mount points, unit force directions, relative wrench residual
 
@@ -186,6 +193,14 @@ class SigmaDeltaModulator:
     time than the paper's threshold (weight search in `baselines.control.tvlqr.TVLQRWeights`).
     Delivered impulse is taken to be F_i; thrust spread and decay are left to the closed
     loop, the valve delay to the estimator.
+
+    With ``timing`` (the file's limits in slots; `for_platform` reads them) a valve the
+    rule holds open at the slot fires and one it holds closed does not, whatever its
+    integrator (valve by valve, the nearest legal state is the best one:
+    `ff_gym.valve_timing.legal_valves`), and w_i loses a pulse exactly when the valve
+    fires: an impulse a limit withholds stays owed (w_i may then exceed the threshold by
+    the pulses withheld), one it forces is paid back later. The pulse bound above holds
+    only while no limit binds.
     """
 
     def __init__(
@@ -195,6 +210,7 @@ class SigmaDeltaModulator:
         slot_s: float,
         threshold_fraction: float = 1.0,
         wrench_matrix: np.ndarray | None = None,
+        timing: TimingSlots | None = None,
     ):
         if not isinstance(valve_count, numbers.Integral) or valve_count < 1:
             raise ValueError(f"valve_count: must be a positive integer, got {valve_count!r}")
@@ -214,20 +230,22 @@ class SigmaDeltaModulator:
         ]
         self._integrators = [0.0] * self._valve_count
         self._wrench_matrix = wrench_matrix
+        self._planned = None if timing is None else PlannedValves(timing, self._valve_count)
 
     @classmethod
     def for_platform(
         cls, params: PlatformParams, threshold_fraction: float = 1.0
     ) -> SigmaDeltaModulator:
         """A modulator with the platform's valve count, each valve's thrust
-        (``thrust_per_valve_n``), valve slot and body wrench matrix (for
-        `owed_wrench_n_s`)."""
+        (``thrust_per_valve_n``), valve slot, body wrench matrix (for
+        `owed_wrench_n_s`) and valve timing limits (none where the file gives none)."""
         return cls(
             params.thrusters.count,
             params.thrusters.thrust_per_valve_n,
             1.0 / params.rates.valve_hz,
             threshold_fraction,
             PlatformModel(params).body_wrench_matrix[:, 1:],
+            TimingSlots.of(params),
         )
 
     @property
@@ -253,25 +271,30 @@ class SigmaDeltaModulator:
         return self._wrench_matrix @ np.asarray(self._integrators)
 
     def reset(self) -> None:
-        """Zero every integrator (a new run)."""
+        """Zero every integrator, every valve closed long enough to open (a new run)."""
         self._integrators = [0.0] * self._valve_count
+        if self._planned is not None:
+            self._planned.reset()
 
     def step(self, thrust_n: Sequence[float] | np.ndarray) -> tuple[bool, ...]:
         """Valve states for this slot from the desired thrust per valve (N, >= 0, held).
 
         Call once per slot with the thrust sampled at the slot's start, after
-        `redistribute_negative_thrust`. Returns True for each valve to open.
+        `redistribute_negative_thrust`. Returns True for each valve to open (legal under
+        the timing limits, if any).
         """
         demands = self._checked_demands(thrust_n)
-        slot, integrators = self._slot_s, self._integrators
-        opened = []
-        for i, (demand, limit, threshold, pulse) in enumerate(
-            zip(demands, self._thrust_n, self._thresholds_n_s, self._pulses_n_s)
-        ):
-            w = integrators[i] + min(demand, limit) * slot
-            fire = w >= threshold
-            integrators[i] = w - pulse if fire else w
-            opened.append(fire)
+        slot = self._slot_s
+        owed = [
+            w + min(demand, limit) * slot
+            for w, demand, limit in zip(self._integrators, demands, self._thrust_n)
+        ]
+        opened = [w >= threshold for w, threshold in zip(owed, self._thresholds_n_s)]
+        if self._planned is not None:  # per valve, the nearest legal state is the best
+            opened = self._planned.latch(opened)
+        self._integrators = [
+            w - pulse if fire else w for w, fire, pulse in zip(owed, opened, self._pulses_n_s)
+        ]
         return tuple(opened)
 
     def _checked_demands(self, thrust_n: Sequence[float] | np.ndarray) -> list[float]:
@@ -315,6 +338,11 @@ class WrenchModulator:
     ``pulse_price`` must lie in (0, 1]: above 1 a set would wait for more than its own
     impulse, and at 0 a set and the same set plus a cancelling pair tie (propellant for no
     wrench).
+
+    With ``timing`` (the file's limits in slots; `for_platform` reads them) the search runs
+    over the legal sets only: each holds every valve the rule holds open and none it holds
+    closed (there is always one: those it holds open), and w loses the impulse of the set
+    that fires.
     """
 
     def __init__(
@@ -324,6 +352,7 @@ class WrenchModulator:
         slot_s: float,
         arm_m: float,
         pulse_price: float = 0.5,
+        timing: TimingSlots | None = None,
     ):
         wrench_matrix = np.asarray(wrench_matrix, dtype=float)
         if wrench_matrix.ndim != 2 or wrench_matrix.shape[0] != 3:
@@ -347,17 +376,20 @@ class WrenchModulator:
         pulse_sizes = pulses**2 @ self._metric  # |W_i|^2_M
         self._set_prices = pulse_price * (self._sets @ pulse_sizes)
         self._owed = np.zeros(3)
+        self._planned = None if timing is None else PlannedValves(timing, count)
 
     @classmethod
     def for_platform(cls, params: PlatformParams, pulse_price: float = 0.5) -> WrenchModulator:
         """The platform's valves (body wrench per newton), each valve's thrust
-        (``thrust_per_valve_n``), slot and radius."""
+        (``thrust_per_valve_n``), slot, radius and valve timing limits (none where the
+        file gives none)."""
         return cls(
             PlatformModel(params).body_wrench_matrix[:, 1:],
             params.thrusters.thrust_per_valve_n,
             1.0 / params.rates.valve_hz,
             params.body.radius_m,
             pulse_price,
+            TimingSlots.of(params),
         )
 
     @property
@@ -366,11 +398,14 @@ class WrenchModulator:
         return self._owed.copy()
 
     def reset(self) -> None:
-        """Zero the owed impulse (a new run)."""
+        """Zero the owed impulse, every valve closed long enough to open (a new run)."""
         self._owed = np.zeros(3)
+        if self._planned is not None:
+            self._planned.reset()
 
     def step(self, thrust_n: Sequence[float] | np.ndarray) -> tuple[bool, ...]:
-        """Valve states for this slot from the desired thrust per valve (N, >= 0, held)."""
+        """Valve states for this slot from the desired thrust per valve (N, >= 0, held);
+        legal under the timing limits, if any."""
         thrust = np.asarray(thrust_n, dtype=float)
         if thrust.shape != (self._sets.shape[1],):
             raise ValueError(
@@ -381,6 +416,14 @@ class WrenchModulator:
         desired = self._wrench_matrix @ np.minimum(thrust, self._thrust_n) * self._slot_s
         residuals = (self._owed + desired) - self._set_impulses
         costs = (residuals * residuals) @ self._metric + self._set_prices
+        if self._planned is not None:
+            must_open, may_open = self._planned.bounds()
+            sets = self._sets
+            illegal = (sets & ~np.array(may_open)).any(axis=1) | (~sets & must_open).any(axis=1)
+            costs[illegal] = np.inf
         best = int(np.argmin(costs))
         self._owed = residuals[best]
-        return tuple(self._sets[best].tolist())
+        opened = tuple(self._sets[best].tolist())
+        if self._planned is not None:
+            self._planned.latch(opened)
+        return opened

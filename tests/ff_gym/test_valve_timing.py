@@ -9,7 +9,7 @@ import ff_gym  # noqa: F401  (registers the ids)
 from ff_gym.params import PLATFORMS_DIR, load_platform
 from ff_gym.physics import CommandedInput
 from ff_gym.simulated_plant import SimulatedPlant
-from ff_gym.valve_timing import RULES, TimingSlots, legal_valves
+from ff_gym.valve_timing import RULES, PlannedValves, TimingSlots, legal_valves, slot_bounds
 
 DFKI_FILE = PLATFORMS_DIR / "reacsa_dfki.toml"
 DFKI = load_platform(DFKI_FILE)  # on 1 slot, at most 3, off at least 2
@@ -159,6 +159,37 @@ def test_the_rule_is_one_function_of_many_platforms():
     applied, changed = legal_valves(commanded, was_open, run_slots, limits)
     np.testing.assert_array_equal(applied[:, 0], [True, False, False, True])
     np.testing.assert_array_equal(changed[:, :, 0], np.eye(3, 4, dtype=bool))  # in RULES order
+
+
+@pytest.mark.parametrize("limits", [TimingSlots(2, 3, 2), TimingSlots(1, None, 3)])
+def test_the_bounds_say_exactly_which_commands_the_rule_leaves_as_they_are(limits):
+    """Every state of one valve (open or closed, 1 to 4 slots): a command lies within
+    `slot_bounds` exactly when `legal_valves` applies it as given."""
+    for was_open in (False, True):
+        for run in range(1, 5):
+            state = np.array([was_open]), np.array([run])
+            must_open, may_open = slot_bounds(*state, limits)
+            for command in (False, True):
+                applied, _ = legal_valves(np.array([command]), *state, limits)
+                within = bool(must_open[0] <= command <= may_open[0])
+                assert within == (applied[0] == command), (was_open, run, command)
+
+
+def test_a_policy_that_sends_what_it_planned_is_never_corrected():
+    """`PlannedValves` on DFKI's file, random commands made legal by it and sent: the
+    plant's rule changes none of them, and the next slot's bounds hold for what it keeps."""
+    planned = PlannedValves.of(DFKI)
+    assert PlannedValves.of(load_platform()) is None  # the shipped file has no limits
+    commands = np.random.default_rng(4).random((60, 8)) < 0.5
+    sent = []
+    for command in commands:
+        must_open, may_open = planned.bounds()
+        legal = planned.latch(command)
+        assert all(m <= v <= p for m, v, p in zip(must_open, legal, may_open))
+        sent.append(legal)
+    infos = run(DFKI, np.array(sent))
+    assert infos[-1]["valve_timing_episode"] == NO_CHANGES
+    assert np.array(sent).sum() < commands.sum()  # the limits did bind on the commands
 
 
 def test_a_stop_closes_at_once_whatever_the_minimum_on_time():

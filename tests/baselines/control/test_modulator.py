@@ -16,7 +16,8 @@ from baselines.control.modulator import (
     redistribute_negative_thrust,
 )
 from ff_gym.model import PlatformModel
-from ff_gym.params import DEFAULT_PLATFORM_FILE, load_platform
+from ff_gym.params import DEFAULT_PLATFORM_FILE, PLATFORMS_DIR, load_platform
+from ff_gym.valve_timing import TimingSlots, legal_valves
 
 NOMINAL_N, SLOT_S = 10.0, 0.1
 PULSE_N_S = NOMINAL_N * SLOT_S
@@ -390,3 +391,115 @@ def test_wrench_modulator_pulses_each_valves_own_impulse(thrusts, slots):
 def test_wrench_modulator_rejects_bad_valve_thrusts():
     with pytest.raises(ValueError, match="valve_thrust_n"):
         WrenchModulator(_body_wrench(load_platform()), [10.0] * 7, SLOT_S, 0.35)
+
+
+DFKI = load_platform(PLATFORMS_DIR / "reacsa_dfki.toml")  # on 1 slot, at most 3, off at least 2
+timing_limits = st.builds(
+    lambda min_on, extra, min_off: TimingSlots(
+        min_on, None if extra < 0 else min_on + extra, min_off
+    ),
+    st.integers(1, 3),
+    st.integers(-1, 2),
+    st.integers(1, 3),
+)
+
+
+def corrections(pulses: list[tuple[bool, ...]], limits: TimingSlots) -> int:
+    """How many valve-slots the plant's rule (`legal_valves`) would change in `pulses`, the
+    valves starting closed long enough to open (as the plant's at reset)."""
+    was_open = np.zeros(len(pulses[0]), dtype=bool)
+    run = np.full(len(pulses[0]), limits.min_off)
+    changed = 0
+    for valves in pulses:
+        commanded = np.array(valves)
+        applied, _ = legal_valves(commanded, was_open, run, limits)
+        changed += int(np.sum(applied != commanded))
+        run = np.where(commanded == was_open, run + 1, 1)
+        was_open = commanded
+    return changed
+
+
+def dfki_modulators(params=DFKI):
+    """Both modulators of a platform file, each as the reference stack builds it."""
+    return SigmaDeltaModulator.for_platform(params), WrenchModulator.for_platform(params)
+
+
+@given(
+    limits=timing_limits,
+    demands=st.lists(
+        st.lists(st.floats(0.0, NOMINAL_N), min_size=8, max_size=8), min_size=1, max_size=80
+    ),
+)
+@settings(max_examples=60, deadline=None)
+def test_both_modulators_plan_only_legal_pulses_and_owe_what_they_did_not_fire(limits, demands):
+    """Any limits, any demands: the plant's rule would change none of their pulses, and
+    what each owes is exactly desired minus fired (a withheld pulse stays owed, a forced one
+    is owed back)."""
+    params = load_platform()
+    wrench = _body_wrench(params)
+    sigma_delta = SigmaDeltaModulator(8, NOMINAL_N, SLOT_S, wrench_matrix=wrench, timing=limits)
+    joint = WrenchModulator(wrench, NOMINAL_N, SLOT_S, params.body.radius_m, timing=limits)
+    for modulator in (sigma_delta, joint):
+        pulses = [modulator.step(row) for row in demands]
+        assert corrections(pulses, limits) == 0
+        desired = wrench @ np.sum(demands, axis=0) * SLOT_S
+        delivered = wrench @ np.sum(pulses, axis=0) * PULSE_N_S
+        np.testing.assert_allclose(modulator.owed_wrench_n_s, desired - delivered, atol=1e-9)
+
+
+@given(demands=slot_sequences, threshold_fraction=st.sampled_from([0.5, 1.0]))
+@settings(max_examples=40, deadline=None)
+def test_limits_that_never_bind_change_no_pulse(demands, threshold_fraction):
+    """One-slot minima and no maximum: the same pulses and integrators as without limits."""
+    free = SigmaDeltaModulator(3, NOMINAL_N, SLOT_S, threshold_fraction)
+    timed = SigmaDeltaModulator(3, NOMINAL_N, SLOT_S, threshold_fraction, timing=TimingSlots())
+    for row in demands:
+        assert timed.step(row) == free.step(row)
+    assert timed.integrators == free.integrators
+
+
+def test_at_full_demand_a_valve_fires_its_longest_pulses_and_keeps_the_rest_owed():
+    """DFKI's limits, valves 0 and 5 (a pure +y force) asked their full thrust for ten
+    slots: each fires three slots, pauses two, fires three again (both modulators; the
+    pair together); per valve the four withheld pulses stay owed."""
+    demand = np.zeros(8)
+    demand[[0, 5]] = DFKI.thrusters.nominal_thrust_n
+    pulse = DFKI.thrusters.nominal_thrust_n * SLOT_S
+    sigma_delta, joint = dfki_modulators()
+    for modulator in (sigma_delta, joint):
+        pulses = [modulator.step(demand) for _ in range(10)]
+        for valve in (0, 5):
+            assert "".join("1" if v[valve] else "0" for v in pulses) == "1110011100"
+        assert not any(v[i] for v in pulses for i in (1, 2, 3, 4, 6, 7))
+    np.testing.assert_allclose(np.array(sigma_delta.integrators)[[0, 5]], 4 * pulse)
+    np.testing.assert_allclose(joint.owed_wrench_n_s, [0.0, 8 * pulse, 0.0], atol=1e-12)
+
+
+def test_a_valve_held_open_fires_and_its_extra_pulse_is_paid_back():
+    """A two-slot minimum on-time, one slot's worth of demand on valve 2: it fires two
+    slots (the second counted as delivered, the integrator a pulse below zero), and fires
+    again only once the demand has paid the extra pulse back."""
+    params = load_platform(DEFAULT_PLATFORM_FILE)
+    modulator = SigmaDeltaModulator(
+        8, NOMINAL_N, SLOT_S, wrench_matrix=_body_wrench(params), timing=TimingSlots(min_on=2)
+    )
+    demand = np.zeros(8)
+    demand[2] = NOMINAL_N
+    assert modulator.step(demand)[2] and modulator.step(np.zeros(8))[2]
+    assert modulator.integrators[2] == pytest.approx(-PULSE_N_S)
+    demand[2] = 0.5 * NOMINAL_N  # half a pulse a slot: paid back after two, fires at four
+    assert [modulator.step(demand)[2] for _ in range(4)] == [False, False, False, True]
+
+
+def test_the_wrench_modulator_never_fires_a_valve_the_rule_holds_closed():
+    """DFKI's two-slot minimum off-time: after valve 0 fired alone and closed, a pure +y
+    force (valves 0 and 5) is served without valve 0 for a slot, by the best legal set."""
+    _, joint = dfki_modulators()
+    lone = np.zeros(8)
+    lone[0] = DFKI.thrusters.nominal_thrust_n
+    assert joint.step(lone)[0]  # fires (a pulse owed at the 3/4 threshold)
+    assert not joint.step(np.zeros(8))[0]  # closes: the owed torque kick is its to pay back
+    pair = np.zeros(8)
+    pair[[0, 5]] = DFKI.thrusters.nominal_thrust_n
+    fired = [np.flatnonzero(joint.step(pair)).tolist() for _ in range(2)]
+    assert fired == [[5], [0, 5]]  # one slot closed of two: valve 0 may not reopen yet
