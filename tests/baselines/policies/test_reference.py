@@ -12,6 +12,8 @@ from baselines.evaluation.episode import run_episode
 from baselines.policies import ScriptedPolicy
 from baselines.policies.reference import ReferencePolicy, hold_trajectory
 from ff_gym.model import PlatformModel
+from ff_gym.params import PLATFORMS_DIR
+from ff_gym.valve_timing import RULES
 
 WHEEL = 27.2
 
@@ -38,6 +40,29 @@ def test_reaches_the_goal_from_seeded_short_starts(env, start):
     assert position_error < 0.025 and yaw_error < 0.01
     # It planned from what it measured: the plan starts within sensor noise of the truth.
     assert np.hypot(*(plan.states[0, :2] - log.states[0, :2])) < 0.02
+
+
+@pytest.mark.parametrize(
+    ("follower", "seed"),
+    # Seeds on which the stack before it planned around the limits had the plant correct
+    # its pulses (a valve reopened before its minimum off-time): 24, and 2 and 14 on MPC.
+    [("tvlqr", 0), ("tvlqr", 24), ("mpc", 2), ("mpc", 14)],
+)
+def test_on_dfkis_valve_timing_limits_the_stack_sends_only_legal_pulses(follower, seed):
+    """REACSA with DFKI's limits (on 1 slot, at most 3, off at least 2), the goal task's
+    own start: the plant changes none of the stack's pulses, and it reaches the goal."""
+    env = gym.make("FloatingPlatform-v0", platform=PLATFORMS_DIR / "reacsa_dfki.toml")
+    changes = []
+    log = run_episode(
+        env,
+        ReferencePolicy(env, follower=follower),
+        seed=seed,
+        on_step=lambda info: changes.append(list(info["valve_timing"].values())),
+    )
+    env.close()
+    assert log.summary()["end_reason"] == "success"
+    assert np.sum(changes) == 0 and len(changes[0]) == len(RULES)
+    assert np.sum(log.valve_open_time_s) > 1.0  # the valves fired
 
 
 def test_same_seed_same_episode(env):
