@@ -6,7 +6,9 @@ valve it opened pushed, or has failed); the history puts them beside it. With
 followed by those of the k decisions before it, then the commands applied in those k
 decisions (newest first): ``[o_t, o_t-1, ..., o_t-k, c_t-1, ..., c_t-k]``. A command is
 the wheel torque as a fraction of its limit, then +1 for each valve that opened and -1 for
-each that did not (after a speed shield, so a valve the shield closed is -1). An episode
+each that did not: the valves the plant held in the decision's slot, after a speed shield
+(a valve the shield closed is -1) and the platform file's valve timing limits (a valve
+the rule kept open is +1). An episode
 starts with every past observation equal to the first and every past command idle (no
 torque, valves closed).
 
@@ -78,8 +80,8 @@ class DecisionHistoryObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """`GoalRelativeObservation` with the last `length` decisions (module docstring).
 
     Wraps the learning stack at its outside (``make_learning_env(history=length)``): its
-    actions are the env's continuous actions, and a ``valves_shielded`` info (a
-    `ff_gym.wrappers.SpeedShield` inside) marks valves that did not open.
+    actions are the env's continuous actions (entry 0: the torque fraction recorded), and
+    the env's ``info["valves_open"]`` says which valves opened.
     """
 
     def __init__(self, env: gym.Env, length: int):
@@ -97,10 +99,6 @@ class DecisionHistoryObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         observation, reward, terminated, truncated, info = self.env.step(action)
-        action = np.asarray(action)
-        valves = action[1:] > 0.0
-        if "valves_shielded" in info:
-            valves = valves & ~info["valves_shielded"]
-        command = applied_command(np.float64(action[0]), valves)
+        command = applied_command(np.float64(np.asarray(action)[0]), info["valves_open"])
         observation = self.history.push(observation[None], command[None])[0]
         return observation, reward, terminated, truncated, info

@@ -16,6 +16,7 @@ from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
+from ff_gym.valve_timing import PlannedValves
 
 REFERENCE_SIZE = STATE_DIM  # the env's observation: the measurement, then the reference
 
@@ -112,6 +113,18 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return estimated_observation(state, observation, self._state_low, self._state_high)
 
 
+def legal_action(
+    form: ContinuousActions, planned: PlannedValves, action: Any
+) -> tuple[Any, tuple[bool, ...]]:
+    """(`action` with its valves made legal for the slot that starts now, those valves),
+    kept by `planned` (`ff_gym.valve_timing.PlannedValves`): the same action where the
+    rule changes nothing, else one with the legal valves and the same wheel torque; an
+    invalid action raises (`ff_gym.actions.ActionError`)."""
+    torque_nm, commanded = form.decode(action)
+    valves = planned.latch(commanded)
+    return (action if valves == commanded else form.encode(torque_nm, valves)), valves
+
+
 class ValveRateDecisions(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """One decision per valve slot (10 Hz): each action holds for the slot's env steps.
 
@@ -119,14 +132,33 @@ class ValveRateDecisions(gym.Wrapper, gym.utils.RecordConstructorArgs):
     count. The wheel torque of the action is held over the slot. Reward is the sum over the
     slot's steps; the episode ends as soon as an inner step ends it; ``info`` is the last
     step's. Wrap it around `EstimatedState` (which must see every 100 Hz step), not inside.
+    Where the platform file gives valve timing limits, each action's valves are made legal
+    (`legal_action`) before they reach the env, so the plant changes none; that needs
+    the env's continuous actions.
     """
 
     def __init__(self, env: gym.Env):
         gym.utils.RecordConstructorArgs.__init__(self)
         super().__init__(env)
-        self.steps_per_slot = env.unwrapped.params.rates.steps_per_valve_slot
+        base = env.unwrapped
+        self.steps_per_slot = base.params.rates.steps_per_valve_slot
+        self.planned = PlannedValves.of(base.params)
+        if self.planned is not None and not isinstance(base.action_form, ContinuousActions):
+            raise ValueError(
+                "ValveRateDecisions on a platform file with valve timing limits needs the "
+                f"env's continuous actions, not {base.action_form.name!r}"
+            )
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if self.planned is not None:
+            self.planned.reset()
+        return self.env.reset(seed=seed, options=options)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self.planned is not None:
+            action, _ = legal_action(self.env.unwrapped.action_form, self.planned, action)
         total = 0.0
         for _ in range(self.steps_per_slot):
             observation, reward, terminated, truncated, info = self.env.step(action)

@@ -47,7 +47,9 @@ class AgentPolicy(SlotPolicy):
     file models them, as the env's ``info["commanded_input"]``); one decision at every
     valve slot's start, held for the slot, from the
     clipped estimated observation, relative to the goal, normalized, deterministic; the
-    `ValveShield` when the agent was trained with a speed limit.
+    `ValveShield` when the agent was trained with a speed limit; the valves made legal
+    under the platform file's timing limits (`SlotPolicy`); the history of the decisions
+    and the valves that opened.
     """
 
     def __init__(self, agent: SavedAgent, env: Any, name: str):
@@ -109,15 +111,14 @@ class AgentPolicy(SlotPolicy):
         estimated = estimated_observation(self.estimator.state, observation, self._low, self._high)
         relative = goal_relative_observation(estimated, self._task)[None]
         if self._history is not None:
-            relative = (
-                self._history.push(relative, self._command[None])
-                if self._slot
-                else self._history.start(np.arange(1), relative)
-            )
+            if self._slot:  # the last decision: its torque and the valves that opened
+                command = applied_command(np.float64(self._action[0]), np.array(self._valves))
+                relative = self._history.push(relative, command[None])
+            else:
+                relative = self._history.start(np.arange(1), relative)
         action = self.agent.decide(relative[0])
         if self._shield is not None:
             action, shielded = self._shield.apply(self.action_form, action, estimated)
             self._stats.valve_time_shielded_s += self._slot_s * int(np.sum(shielded))
         torque_nm, valves = self.action_form.decode(action)
-        self._command = applied_command(np.float64(action[0]), np.array(valves))
         return torque_nm, valves, action

@@ -10,8 +10,11 @@ to the previous bit for bit is a dropped sample). The reference stack
 `SlotPolicy` runs it with the paper's Kalman filter (`ff_gym.estimation.StateEstimator` on
 the platform file it is given) and, at each valve slot's start, asks the subclass's
 ``_decide(observation, time_s)`` for ``(torque_nm, valves, action)`` and holds that action
-for the slot. `baselines.policies.AgentPolicy` and
-`baselines.policies.excitation.ExcitationPolicy` are its kinds.
+for the slot, its valves made legal where the file gives valve timing limits
+(`ff_gym.wrappers.legal_action`, as `ff_gym.wrappers.ValveRateDecisions` does): the
+plant changes none, and ``_valves`` are the valves that open.
+`baselines.policies.AgentPolicy` and `baselines.policies.excitation.ExcitationPolicy`
+are its kinds.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import StateEstimator
 from ff_gym.params import PlatformParams
 from ff_gym.physics import CommandedInput
+from ff_gym.valve_timing import PlannedValves
+from ff_gym.wrappers import legal_action
 
 
 class EstimatorLoop:
@@ -73,6 +78,7 @@ class SlotPolicy:
         self._loop = EstimatorLoop(self.estimator, params)
         self._slot_s = params.rates.steps_per_valve_slot * base.dt
         self._idle = (0.0, (False,) * params.thrusters.count)
+        self._planned = PlannedValves.of(params)
 
     def _decide(
         self, observation: np.ndarray, time_s: float
@@ -84,6 +90,8 @@ class SlotPolicy:
         self._loop.reset(observation[:MEASUREMENT_SIZE])
         self._slot = 0  # slots decided so far
         self._torque_nm, self._valves = self._idle
+        if self._planned is not None:
+            self._planned.reset()
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         slot_start = self._loop.observe(observation[:MEASUREMENT_SIZE])
@@ -91,6 +99,10 @@ class SlotPolicy:
             self._torque_nm, self._valves, self._action = self._decide(
                 observation, self._loop.step * self.dt
             )
+            if self._planned is not None:
+                self._action, self._valves = legal_action(
+                    self.action_form, self._planned, self._action
+                )
             self._slot += 1
         self._loop.commanded(self._torque_nm, self._valves if slot_start else None)
         return self._action

@@ -5,7 +5,9 @@ speed_limit_m_s, new_floor_each_episode, **env_kwargs)`` is: domain randomizatio
 ``level`` (a new random floor map every episode by default), the estimator
 (`ff_gym.vector.estimator`, at every physics step, on the nominal platform), one decision
 per valve slot (the action held over the slot's steps, rewards summed, the episode ending
-at the step that ends it), the speed shield when ``speed_limit_m_s`` is given, and the
+at the step that ends it; its valves made legal under the platform file's valve timing
+limits, by the same `ff_gym.valve_timing.ValveTimer` after the shield, so the plant changes
+none), the speed shield when ``speed_limit_m_s`` is given, and the
 goal-relative observation ``Box(-10, 10, (8 + k,), float32)`` (k the task's entries, seen
 from the body). It uses the same functions as those wrappers (`draw_randomization`,
 `estimated_observation`, `ValveShield.closed`, `goal_relative_observation`).
@@ -30,6 +32,7 @@ from gymnasium.vector.utils import batch_space
 
 from ff_gym.decision_history import DecisionHistory, applied_command, history_space
 from ff_gym.simulated_plant import RANDOM_FLOOR
+from ff_gym.valve_timing import TimingSlots, ValveTimer
 from ff_gym.vector.env import BatchedVectorEnv, checked_option_names, episode_options
 from ff_gym.vector.estimator import BatchedEstimator
 from ff_gym.wrappers import (
@@ -72,6 +75,8 @@ class LearningVectorEnv(BatchedVectorEnv):
         self.shield = (
             None if speed_limit_m_s is None else ValveShield(template.params, speed_limit_m_s)
         )
+        limits, valve_count = TimingSlots.of(template.params), template.params.thrusters.count
+        self._timer = None if limits is None else ValveTimer(limits, num_envs, valve_count)
         space = goal_relative_space(self.task)
         command_size = self.single_action_space.shape[0]
         self.history = (
@@ -105,6 +110,8 @@ class LearningVectorEnv(BatchedVectorEnv):
             shielded = self.shield.closed(valves, self._estimated)
             valves = valves & ~shielded
         count, rng = self.num_envs, self.np_random
+        if self._timer is not None:
+            valves = self._timer.latch(np.ones(count, dtype=bool), valves)
         total = np.zeros(count)
         active = np.ones(count, dtype=bool)
         terminated = np.zeros(count, dtype=bool)
@@ -134,7 +141,8 @@ class LearningVectorEnv(BatchedVectorEnv):
         self._estimated = estimated
         observation = goal_relative_observation(estimated, self.task)
         if self.history is not None:
-            command = applied_command(np.asarray(actions, dtype=float)[:, 0], valves)
+            opened = self.simulation.latched  # this decision's slot, as the plant held it
+            command = applied_command(np.asarray(actions, dtype=float)[:, 0], opened)
             observation = self.history.push(observation, command)
         info: dict[str, Any] = {
             "is_success": success,
@@ -174,6 +182,8 @@ class LearningVectorEnv(BatchedVectorEnv):
             noise_scale=draw.noise_scale,
         )
         self.estimator.reset(index, measurement)
+        if self._timer is not None:
+            self._timer.reset(index)
         self._estimated[index] = self._estimate()[index]
 
     def _estimate(self) -> np.ndarray:

@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 from ff_gym.decision_history import DecisionHistory, applied_command
+from ff_gym.params import PLATFORMS_DIR
+from ff_gym.valve_timing import RULES
 from ff_gym.vector.learning import LearningVectorEnv
 from ff_gym.wrappers import GOAL_RELATIVE_SCALES, make_learning_env
 
@@ -76,4 +78,40 @@ def test_the_batched_history_is_the_wrappers_and_restarts_with_each_episode():
     restarted = batched[0]
     np.testing.assert_array_equal(restarted[SIZE : 2 * SIZE], restarted[:SIZE])
     np.testing.assert_array_equal(restarted[3 * SIZE :], IDLE * 2)
+    env.close()
+
+
+def test_under_valve_timing_limits_both_backends_record_the_valves_that_opened():
+    """DFKI's limits with a two-slot minimum on-time (every rule binds on random commands),
+    shield on: the learning stack sends the plant legal valves on both backends (the plant
+    changes none), the history records them (not the commands), and the batched history
+    is the wrappers' decision by decision."""
+    kwargs = {
+        "sensor_noise": False,
+        "history": 1,
+        "speed_limit_m_s": 0.05,
+        "platform": PLATFORMS_DIR / "reacsa_dfki.toml",
+        "platform_overrides": {"thrusters.min_on_time_s": 0.2},
+    }
+    options = {"start_state": (0.5, -1.0, 0.3), "floor": "flat"}
+    batched_env = LearningVectorEnv(num_envs=1, **kwargs)
+    env = make_learning_env(**kwargs)
+    batched, _ = batched_env.reset(seed=0, options=options)
+    single, _ = env.reset(seed=0, options=options)
+    rng = np.random.default_rng(5)
+    overruled = 0
+    for _ in range(80):
+        np.testing.assert_allclose(batched[0], single, atol=1e-5)
+        action = np.where(rng.random(9) < 0.5, 1.0, -1.0).astype(np.float32)
+        action[0] = rng.uniform(-1, 1)
+        batched, *_, batched_info = batched_env.step(action[None])
+        single, *_, terminated, truncated, info = env.step(action)
+        assert not (terminated or truncated)
+        opened = single[2 * SIZE + 1 :] > 0
+        np.testing.assert_array_equal(opened, info["valves_open"])
+        np.testing.assert_array_equal(batched_info["valves_shielded"][0], info["valves_shielded"])
+        overruled += int(np.sum(opened != ((action[1:] > 0) & ~info["valves_shielded"])))
+    assert overruled > 10  # the rule did bind, and the history shows what it left
+    assert info["valve_timing_episode"] == dict.fromkeys(RULES, 0)
+    assert not batched_env.simulation.physics.valves.timer.episode_changes.any()
     env.close()

@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import ff_gym  # noqa: F401
+from ff_gym.params import PLATFORMS_DIR
 from ff_gym.wrappers import (
     DomainRandomization,
     EstimatedState,
@@ -64,6 +65,17 @@ def test_one_decision_is_one_valve_slot_and_sums_the_rewards():
     assert info["time_s"] == pytest.approx(0.1)
     assert info["valves_open"].all()  # the action reached the slot start
     assert math.isfinite(reward)
+
+
+def test_decisions_on_a_file_with_valve_timing_limits_need_the_continuous_actions():
+    """The slot decisions make their valves legal by re-encoding the action, which only the
+    continuous form can; the other forms are refused on such a file, not on the shipped."""
+    dfki = PLATFORMS_DIR / "reacsa_dfki.toml"
+    with pytest.raises(ValueError, match="valve timing limits needs the env's continuous"):
+        ValveRateDecisions(
+            gym.make("FloatingPlatform-v0", platform=dfki, action_type="multibinary")
+        )
+    ValveRateDecisions(gym.make("FloatingPlatform-v0", action_type="multibinary")).close()
 
 
 def test_goal_relative_observation_is_in_the_body_frame():

@@ -15,6 +15,7 @@ from baselines.learning.train import train
 from baselines.policies import SHIPPED_AGENTS, AgentPolicy, load_policy
 from baselines.policies.reference import ReferencePolicy, StackConfig
 from ff_gym.decision_history import DecisionHistoryObservation
+from ff_gym.params import PLATFORMS_DIR
 from ff_gym.wrappers import (
     DomainRandomization,
     EstimatedState,
@@ -27,15 +28,18 @@ AGENT = SHIPPED_AGENTS / "ppo-goal"
 
 
 class ActionRecorder(gym.Wrapper):
-    """Records every action that reaches the env."""
+    """Records every action that reaches the env, and the plant's valve timing changes."""
 
     def __init__(self, env):
         super().__init__(env)
         self.actions = []
+        self.timing_changes = 0
 
     def step(self, action):
         self.actions.append(np.array(action, dtype=np.float64))
-        return self.env.step(action)
+        result = self.env.step(action)
+        self.timing_changes += sum(result[-1].get("valve_timing", {}).values())
+        return result
 
 
 @pytest.fixture(scope="module")
@@ -56,44 +60,58 @@ def shielded_agent(tmp_path_factory):
 
 
 CALIBRATION = {
-    "thrusters.valve_thrust_n": [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 7.0, 13.0],
-    "thrusters.valve_delay_s": 0.015,
+    "platform_overrides": {
+        "thrusters.valve_thrust_n": [8.0, 12.0, 9.0, 11.0, 10.5, 9.5, 7.0, 13.0],
+        "thrusters.valve_delay_s": 0.015,
+    }
+}
+TIMING = {  # DFKI's valve timing limits, the minimum on-time raised so that every rule binds
+    "platform": PLATFORMS_DIR / "reacsa_dfki.toml",
+    "platform_overrides": {"thrusters.min_on_time_s": 0.2},
 }
 
 
 @pytest.mark.parametrize(
-    ("level", "which", "overrides"),
+    ("level", "which", "platform"),
     [
-        (0, "shipped", None),
-        (0, "shielded", None),
-        (3, "shipped", None),
-        (3, "shielded", None),
+        (0, "shipped", {}),
+        (0, "shielded", {}),
+        (3, "shipped", {}),
+        (3, "shielded", {}),
         (3, "shielded", CALIBRATION),
+        (0, "shipped", TIMING),
+        (3, "shielded", TIMING),
     ],
 )
 def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
-    level, which, overrides, shielded_agent
+    level, which, platform, shielded_agent
 ):
     """Same seeded episode: the 100 Hz policy and the learning wrappers (estimator, 10 Hz
     decisions, shield, goal-relative observation, history, normalization) send the env the same
     actions at every step, and the shield closes the same valve time; on a calibrated file
-    too (the estimator's input and the shield use its valves' thrusts and delay)."""
+    too (the estimator's input and the shield use its valves' thrusts and delay); on a file
+    with valve timing limits both send only legal valves (the plant changes none) and the
+    history records those."""
     directory = AGENT if which == "shipped" else shielded_agent
     agent = SavedAgent.load(directory)
     limit = agent.config.speed_limit_m_s
     assert (limit is None) == (which == "shipped")
-    kwargs = {"max_episode_steps": 3000, "platform_overrides": overrides}
+    kwargs = {"max_episode_steps": 3000, **platform}
     stack_env = ActionRecorder(gym.make("FloatingPlatform-v0", **kwargs))
     stack = ValveRateDecisions(EstimatedState(DomainRandomization(stack_env, level)))
     stack = GoalRelativeObservation(stack if limit is None else SpeedShield(stack, limit))
     if agent.config.history:
         stack = DecisionHistoryObservation(stack, agent.config.history)
     observation, _ = stack.reset(seed=11)
-    shielded_s, done = 0.0, False
+    shielded_s, overruled, done = 0.0, 0, False
     while not done:
-        observation, _, terminated, truncated, info = stack.step(agent.decide(observation))
-        shielded_s += 0.1 * int(np.sum(info.get("valves_shielded", 0)))
+        action = agent.decide(observation)
+        observation, _, terminated, truncated, info = stack.step(action)
+        shielded = info.get("valves_shielded", False)
+        shielded_s += 0.1 * int(np.sum(shielded))
+        overruled += int(np.sum(info["valves_open"] != ((action[1:] > 0) & ~shielded)))
         done = terminated or truncated
+    assert (overruled > 0) == (platform is TIMING)  # the limits bound on the agent's valves
 
     policy_env = ActionRecorder(gym.make("FloatingPlatform-v0", **kwargs))
     env = DomainRandomization(policy_env, level)
@@ -102,6 +120,7 @@ def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
     log = run_episode(env, policy, seed=11)
     assert len(policy_env.actions) == len(stack_env.actions) > 100
     np.testing.assert_array_equal(np.array(policy_env.actions), np.array(stack_env.actions))
+    assert policy_env.timing_changes == stack_env.timing_changes == 0
     summary = log.summary()
     if limit is not None:
         assert summary["shield"]["valve_time_shielded_s"] == pytest.approx(shielded_s)
