@@ -27,7 +27,7 @@ other steps are ignored (``info["slot_phase"]`` tells where in the slot a step i
 timing limits (``thrusters.min_on_time_s``, ``max_on_time_s``, ``min_off_time_s``), the
 plant makes each slot's command the nearest legal one (`ff_gym.valve_timing`): a valve
 closed too soon stays open, one open for the maximum on-time closes, one reopened too
-soon stays closed.
+soon stays closed (the 10 Hz decision wrapper sends only legal commands already).
 
 ## Observation space
 
