@@ -166,7 +166,6 @@ class PlannedValves:
     latched (or a plant that stopped) is no longer in step with the plant."""
 
     def __init__(self, limits: TimingSlots, valves: int):
-        self.limits = limits
         self._timer = ValveTimer(limits, 1, valves)
 
     @classmethod
@@ -180,10 +179,10 @@ class PlannedValves:
         """Every valve closed long enough to open (the plant's state at reset)."""
         self._timer.reset(np.arange(1))
 
-    def bounds(self) -> tuple[list[bool], list[bool]]:
-        """``(must_open, may_open)`` per valve at the slot that starts next (`slot_bounds`)."""
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(must_open, may_open)``, bool (n,), at the slot that starts next (`slot_bounds`)."""
         must_open, may_open = self._timer.bounds()
-        return must_open[0].tolist(), may_open[0].tolist()
+        return must_open[0], may_open[0]
 
     def latch(self, valves: Sequence[bool]) -> tuple[bool, ...]:
         """The legal valves nearest `valves` for the slot that starts now (`legal_valves`),

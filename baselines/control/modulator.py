@@ -419,7 +419,7 @@ class WrenchModulator:
         if self._planned is not None:
             must_open, may_open = self._planned.bounds()
             sets = self._sets
-            illegal = (sets & ~np.array(may_open)).any(axis=1) | (~sets & must_open).any(axis=1)
+            illegal = (sets & ~may_open).any(axis=1) | (~sets & must_open).any(axis=1)
             costs[illegal] = np.inf
         best = int(np.argmin(costs))
         self._owed = residuals[best]
