@@ -6,6 +6,7 @@ import json
 import re
 import shutil
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -252,15 +253,20 @@ def test_a_parent_is_recorded_by_a_shipped_agents_name_or_a_path_that_is_not_one
         assert parent_directory(not_a_name, out) == out / not_a_name
 
 
-def test_the_shipped_agent_records_its_first_stage_by_no_machines_path():
-    """ppo-goal continued the README's first ``train`` command's agent (``--out out/stage1``)
-    beside its own folder; its files say so relatively and carry the whole lineage."""
-    directory = SHIPPED_AGENTS / "ppo-goal"
-    assert SavedAgent.load(directory).config.init_from == "../stage1"
+@pytest.mark.parametrize("agent", sorted(p.name for p in SHIPPED_AGENTS.iterdir() if p.is_dir()))
+def test_a_shipped_agent_records_its_parents_by_no_machines_path(agent):
+    """Every parent in a shipped agent's files is a shipped agent's name or a path relative
+    to the run's folder (``../stage1``), never an absolute one; the lineage starts from
+    scratch."""
+    directory = SHIPPED_AGENTS / agent
     lineage = training_lineage(directory)
-    assert [run["config"]["level"] for run in lineage] == [0, 3]
     assert lineage[0]["config"]["init_from"] is None
-    assert lineage[1]["config"]["init_from"] == "../stage1"
+    own = SavedAgent.load(directory).config.init_from
+    assert (own is None) == (len(lineage) == 1)
+    parents = [run["config"]["init_from"] for run in lineage[1:]]
+    for parent in parents:
+        assert parent is not None and not Path(parent).is_absolute(), parent
+        assert "/" not in parent or parent.startswith(("../", "./")), parent
 
 
 def test_parent_columns_keep_the_history_layout():
