@@ -57,7 +57,7 @@ def _pickled_modules(data: bytes) -> set[str]:
     return modules
 
 
-@pytest.mark.parametrize("name", ["ppo-goal", "sac-goal"])
+@pytest.mark.parametrize("name", sorted(p.name for p in SHIPPED_AGENTS.iterdir() if p.is_dir()))
 def test_a_shipped_agent_loads_and_its_pickles_name_no_project_module(name):
     """Their pickles are SB3's and numpy's: moving a project module never breaks them."""
     directory = SHIPPED_AGENTS / name

@@ -194,7 +194,7 @@ def test_an_agent_refuses_an_env_it_cannot_drive():
         load_policy("ppo-goal", binary)
 
 
-@pytest.mark.parametrize("name", ["ppo-goal", "sac-goal"])
+@pytest.mark.parametrize("name", sorted(p.name for p in SHIPPED_AGENTS.iterdir() if p.is_dir()))
 def test_a_shipped_agent_pickles_no_project_module(name):
     """The shipped files name only stable-baselines3's and the standard library's classes,
     so that moving a module of this project never breaks loading them, and no folder of the
@@ -208,4 +208,5 @@ def test_a_shipped_agent_pickles_no_project_module(name):
             assert project not in data, (name, project)
         for machine_path in (b'"/work/', b'"/root/', b'"/home/', b'"/tmp/'):  # e.g. a tb folder
             assert machine_path not in data, (name, machine_path)
-    assert load_policy(name, gym.make("FloatingPlatform-v0")).describe()["policy"]
+    env = gym.make(SavedAgent.load(directory).config.env_id)  # on its own task
+    assert load_policy(name, env).describe()["policy"]
