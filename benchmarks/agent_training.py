@@ -19,10 +19,12 @@ from baselines.evaluation.results import markdown_table
 from baselines.learning.agent import training_lineage, training_totals
 from baselines.policies import SHIPPED_AGENTS
 from benchmarks.publish import add_doc_option, publish
+from ff_gym import TASK_IDS
 
 SETTINGS = (
-    "algo", "backend", "level", "envs", "n_steps", "batch_size", "n_epochs", "history", "gamma",
-    "learning_rate", "reward_weights", "success_thresholds", "processes", "seed",
+    "env_id", "algo", "backend", "level", "envs", "n_steps", "batch_size", "n_epochs",
+    "history", "gamma", "learning_rate", "reward_weights", "success_thresholds",
+    "success_hold_s", "processes", "seed",
 )  # fmt: skip
 
 
@@ -54,21 +56,23 @@ def stages(record: dict[str, Any]) -> str:
             rollout = f"{run['envs']} x {run['n_steps']}" if run["n_steps"] else run["envs"]
             rows.append(
                 [
-                    agent, number, run["algo"], run["backend"], run["level"], run["seed"],
-                    rollout, run["batch_size"], run["n_epochs"], run["history"], run["gamma"],
-                    run["learning_rate"], _settings(run["reward_weights"]),
-                    _settings(run["success_thresholds"]), run["decisions"], run["wall_min"],
+                    agent, number, TASK_IDS[run["env_id"]], run["algo"], run["backend"],
+                    run["level"], run["seed"], rollout, run["batch_size"], run["n_epochs"],
+                    run["history"], run["gamma"], run["learning_rate"],
+                    _settings(run["reward_weights"]), _settings(run["success_thresholds"]),
+                    run["success_hold_s"] or "-", run["decisions"], run["wall_min"],
                     run["decisions_per_s"],
                 ]
             )  # fmt: skip
         rows.append(
-            [f"{agent}, all", *["-"] * 13, training["decisions"], training["wall_min"],
+            [f"{agent}, all", *["-"] * 15, training["decisions"], training["wall_min"],
              training["decisions_per_s"]]
         )  # fmt: skip
     header = [
-        "agent", "run", "algorithm", "backend", "level", "seed", "platforms x decisions per "
-        "rollout", "minibatch", "epochs", "history", "gamma", "learning rate", "reward weights",
-        "training success set", "decisions", "wall (min)", "decisions/s",
+        "agent", "run", "task", "algorithm", "backend", "level", "seed",
+        "platforms x decisions per rollout", "minibatch", "epochs", "history", "gamma",
+        "learning rate", "reward weights", "training success set", "hold (s)", "decisions",
+        "wall (min)", "decisions/s",
     ]  # fmt: skip
     return "\n".join(markdown_table(header, rows))
 
