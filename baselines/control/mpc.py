@@ -296,6 +296,99 @@ def discretize(
     return discrete_a, integral @ input_matrices
 
 
+class SlotPlan:
+    """The LTV model of the module docstring about one plan, per valve slot: what the MPC
+    (and `baselines.control.mimpc`) predicts the error from the plan with.
+
+    Built once per plan, for every slot start to ``horizon_slots`` past the plan's end:
+    ``planned_states`` x0 at the slot starts (K + 1, 7), ``planned_inputs`` u0 averaged
+    over each slot (K, m), ``a``, ``b`` the discrete A_k (K, 7, 7) and B_k (K, 7, m) about
+    the slot's middle, and what `window` and the methods below read from them.
+    ``tvlqr`` is the TVLQR about the same plan (its cost-to-go is the terminal cost, its
+    wheel gain refines the torque between solves), ``model`` the platform's eq. 3.
+    """
+
+    def __init__(self, tvlqr: TVLQRFollower, model: PlatformModel, horizon_slots: int):
+        self.tvlqr, self.horizon_slots = tvlqr, horizon_slots
+        self.slot_s = slot = 1.0 / model.params.rates.valve_hz
+        horizon = horizon_slots
+        count = math.ceil(tvlqr.trajectory.duration_s / slot - 1e-9) + horizon + 1
+        starts = np.arange(count + 1) * slot
+        references = [tvlqr.reference_at(t) for t in starts]
+        planned_states = np.array([state for state, _ in references])
+        middles = [tvlqr.reference_at(t + slot / 2) for t in starts[:-1]]
+        planned_inputs = np.array([u for _, u in middles])
+        yaws = np.array([state[YAW] for state, _ in middles])
+        a_cont, b_cont = linearize_along(model, yaws, planned_inputs)
+        a_disc, b_disc = discretize(a_cont, b_cont, slot)
+        predicted = np.array(
+            [_rk4_slot(model, x, u, slot) for x, u in zip(planned_states, planned_inputs)]
+        )
+        defects = predicted - planned_states[1:]
+        defects[:, YAW] = np.angle(np.exp(1j * defects[:, YAW]))
+        body = model.params.body
+        wrench_input = np.zeros((STATE_DIM, 3))  # world force, yaw torque -> accelerations
+        for axis, scale in enumerate((body.mass_kg, body.mass_kg, body.yaw_inertia_kg_m2)):
+            wrench_input[axis + 3, axis] = 1.0 / scale
+        _, wrench_to_state = discretize(
+            a_cont, np.broadcast_to(wrench_input, (len(a_cont), 7, 3)), slot
+        )
+        self.planned_states, self.planned_inputs = planned_states, planned_inputs
+        self.a, self.b = a_disc, b_disc
+        self._base_offsets = defects - np.einsum("kij,kj->ki", b_disc, planned_inputs)
+        self._wrench_to_state = wrench_to_state
+        self._terminal_roots = [_square_root(tvlqr.cost_to_go_at(t)) for t in starts]
+        self._torque_limit_nm = model.params.wheel.torque_limit_nm
+
+    def window(self, slot_index: int) -> tuple[int, slice]:
+        """The horizon of a solve at slot `slot_index`: its first slot j (the last window
+        repeats past the plan's end) and the slice of its N slots."""
+        j = min(slot_index, len(self.a) - self.horizon_slots)
+        return j, slice(j, j + self.horizon_slots)
+
+    def error_at(self, j: int, state: np.ndarray) -> np.ndarray:
+        """e_0: the state (7,) minus the plan at slot j's start, yaw wrapped."""
+        error = np.asarray(state, dtype=float) - self.planned_states[j]
+        error[YAW] = wrap_angle(error[YAW])
+        return error
+
+    def offsets(self, steps: slice, wrench: Sequence[float]) -> np.ndarray:
+        """defect_k + G_k w - B_k u0_k over the slots `steps` (N, 7), for the disturbance
+        wrench w (world force, N; yaw torque, N m) held over them."""
+        return self._base_offsets[steps] + np.einsum(
+            "kij,j->ki", self._wrench_to_state[steps], np.asarray(wrench, dtype=float)
+        )
+
+    def planned_wheel_speeds(self, steps: slice) -> np.ndarray:
+        """The plan's wheel speed (rad/s) at the end of each slot of `steps` (N,)."""
+        return self.planned_states[steps.start + 1 : steps.stop + 1, WHEEL]
+
+    def terminal_root(self, steps: slice) -> np.ndarray:
+        """A square root of the TVLQR cost-to-go at the end of the slots `steps` (7, 7)."""
+        return self._terminal_roots[steps.stop]
+
+    def wheel_torque(
+        self,
+        t: float,
+        state: np.ndarray,
+        slot_index: int,
+        predicted: np.ndarray,
+        torque_nm: float,
+    ) -> float:
+        """The slot's wheel torque refined at t s: tau_0 + K_wheel(t) (x - x_pred(t)),
+        clipped to the limit (N m); x_pred the plan plus the predicted errors at the
+        slot's start and end (`predicted`, (2, 7)), interpolated linearly."""
+        fraction = min(max(t / self.slot_s - slot_index, 0.0), 1.0)
+        planned, _ = self.tvlqr.reference_at(t)
+        start, end = predicted
+        expected = planned + start + fraction * (end - start)
+        deviation = np.asarray(state, dtype=float) - expected
+        deviation[YAW] = wrap_angle(deviation[YAW])
+        torque_nm += self.tvlqr.gain_at(t)[0] @ deviation
+        limit = self._torque_limit_nm
+        return min(max(torque_nm, -limit), limit)
+
+
 class MPCFollower:
     """The MPC of the module docstring about `trajectory`; `control(t, state, wrench)` at
     every env step. Solves at each slot start (t a multiple of the slot length), refines
@@ -317,7 +410,8 @@ class MPCFollower:
         self._model = PlatformModel(params)
         self._slot_s = self.problem.slot_s
         self._wheel_band = np.array(settings.wheel_band_fraction) * params.wheel.rated_speed_rad_s
-        self._precompute(trajectory)
+        self.plan = plan = SlotPlan(self.tvlqr, self._model, settings.horizon_slots)
+        self._varying_a, self._varying_b = self.problem.varying_entries(plan.a, plan.b)
         self._solved_slot = -1
         self._fell_back = False
         self._first_input = np.zeros(self._model.input_dim)
@@ -326,38 +420,6 @@ class MPCFollower:
     @property
     def trajectory(self) -> Trajectory:
         return self.tvlqr.trajectory
-
-    def _precompute(self, trajectory: Trajectory) -> None:
-        """The plan at every slot start to the horizon past its end: x0, the slot-mean
-        input, the discrete A and B, the plan's defect against them, the terminal roots."""
-        slot, horizon = self._slot_s, self.settings.horizon_slots
-        count = math.ceil(trajectory.duration_s / slot - 1e-9) + horizon + 1
-        starts = np.arange(count + 1) * slot
-        references = [self.tvlqr.reference_at(t) for t in starts]
-        planned_states = np.array([state for state, _ in references])
-        middles = [self.tvlqr.reference_at(t + slot / 2) for t in starts[:-1]]
-        planned_inputs = np.array([u for _, u in middles])
-        yaws = np.array([state[YAW] for state, _ in middles])
-        a_cont, b_cont = linearize_along(self._model, yaws, planned_inputs)
-        a_disc, b_disc = discretize(a_cont, b_cont, slot)
-        predicted = np.array(
-            [_rk4_slot(self._model, x, u, slot) for x, u in zip(planned_states, planned_inputs)]
-        )
-        defects = predicted - planned_states[1:]
-        defects[:, YAW] = np.angle(np.exp(1j * defects[:, YAW]))
-        body = self._model.params.body
-        wrench_input = np.zeros((STATE_DIM, 3))  # world force, yaw torque -> accelerations
-        for axis, scale in enumerate((body.mass_kg, body.mass_kg, body.yaw_inertia_kg_m2)):
-            wrench_input[axis + 3, axis] = 1.0 / scale
-        _, wrench_to_state = discretize(
-            a_cont, np.broadcast_to(wrench_input, (len(a_cont), 7, 3)), slot
-        )
-        self._planned_states, self._planned_inputs = planned_states, planned_inputs
-        self._a, self._b = a_disc, b_disc
-        self._varying_a, self._varying_b = self.problem.varying_entries(a_disc, b_disc)
-        self._base_offsets = defects - np.einsum("kij,kj->ki", b_disc, planned_inputs)
-        self._wrench_to_state = wrench_to_state
-        self._terminal_roots = [_square_root(self.tvlqr.cost_to_go_at(t)) for t in starts]
 
     def control(
         self, t: float, state: np.ndarray, disturbance_wrench: Sequence[float] = NO_WRENCH
@@ -373,37 +435,23 @@ class MPCFollower:
             self._solve(slot_index, t, state, disturbance_wrench)
         if self._fell_back:
             return self.tvlqr.control(t, state)
-        fraction = min(max(t / self._slot_s - slot_index, 0.0), 1.0)
-        planned, _ = self.tvlqr.reference_at(t)
-        start, end = self._predicted
-        expected = planned + start + fraction * (end - start)
-        deviation = np.asarray(state, dtype=float) - expected
-        deviation[YAW] = wrap_angle(deviation[YAW])
         command = self._first_input.copy()
-        command[0] += self.tvlqr.gain_at(t)[0] @ deviation
-        limit = self._model.params.wheel.torque_limit_nm
-        command[0] = min(max(command[0], -limit), limit)
+        command[0] = self.plan.wheel_torque(t, state, slot_index, self._predicted, command[0])
         return command
 
     def _solve(self, slot_index: int, t: float, state: np.ndarray, wrench) -> None:
         self._solved_slot = slot_index
-        problem, horizon = self.problem, self.settings.horizon_slots
-        last = len(self._a) - horizon
-        j = min(slot_index, last)
-        error = np.asarray(state, dtype=float) - self._planned_states[j]
-        error[YAW] = wrap_angle(error[YAW])
-        steps = slice(j, j + horizon)
-        problem.error.value = error
+        problem, plan = self.problem, self.plan
+        j, steps = plan.window(slot_index)
+        problem.error.value = plan.error_at(j, state)
         problem.varying_a.value = self._varying_a[steps]
         problem.varying_b.value = self._varying_b[steps]
-        problem.offsets.value = self._base_offsets[steps] + np.einsum(
-            "kij,j->ki", self._wrench_to_state[steps], np.asarray(wrench, dtype=float)
-        )
-        problem.planned_inputs.value = self._planned_inputs[steps]
-        wheel_plan = self._planned_states[j + 1 : j + horizon + 1, WHEEL]
+        problem.offsets.value = plan.offsets(steps, wrench)
+        problem.planned_inputs.value = plan.planned_inputs[steps]
+        wheel_plan = plan.planned_wheel_speeds(steps)
         problem.wheel_low.value = self._wheel_band[0] - wheel_plan
         problem.wheel_high.value = self._wheel_band[1] - wheel_plan
-        problem.terminal_root.value = self._terminal_roots[j + horizon]
+        problem.terminal_root.value = plan.terminal_root(steps)
         started = time.perf_counter()
         solved = problem.solve(warm_start=self.stats.solves > 0)  # afresh in a new episode
         self.stats.solve_times_s.append(time.perf_counter() - started)

@@ -61,7 +61,7 @@ def test_prediction_respects_every_constraint(plan: Trajectory, wheel_fraction: 
     assert thrust.min() >= -tolerance and thrust.max() <= f_max + tolerance
     assert np.abs(torque).max() <= torque_max + tolerance
     assert thrust.max() > 0.99 * f_max  # the thrust bound is active
-    wheel = errors[1:, 6] + follower._planned_states[1 : settings.horizon_slots + 1, 6]
+    wheel = errors[1:, 6] + follower.plan.planned_states[1 : settings.horizon_slots + 1, 6]
     low, high = np.array(settings.wheel_band_fraction) * PARAMS.wheel.rated_speed_rad_s
     assert np.all(problem.slack.value <= 1e-6)  # feasible without leaving the band
     assert wheel.min() >= low - 1e-5 and wheel.max() <= high + 1e-5
@@ -71,7 +71,9 @@ def test_prediction_respects_every_constraint(plan: Trajectory, wheel_fraction: 
         assert wheel.max() > high - 1e-3  # the band is active
     for k in range(settings.horizon_slots):  # the full A_k, B_k, not the MPC's split of them
         predicted = (
-            follower._a[k] @ errors[k] + follower._b[k] @ inputs[k] + problem.offsets.value[k]
+            follower.plan.a[k] @ errors[k]
+            + follower.plan.b[k] @ inputs[k]
+            + problem.offsets.value[k]
         )
         np.testing.assert_allclose(errors[k + 1], predicted, atol=1e-7)
 
