@@ -9,6 +9,13 @@ oversized thrusts: `baselines.control.modulator` redistributes and clips them. I
 count the episode (``stats.summary()`` is JSON-ready, ``type(stats).pooled(many)``
 merges episodes).
 
+A follower may instead decide the valves itself (a `ValveFollower`, registered with the
+modulation `FOLLOWER_VALVES`): after the ``control`` call at a slot's start its
+``valves`` are that slot's valve states, legal under the platform file's timing limits,
+and `baselines.policies.reference` sends them as they are, with no modulator (and no
+velocity owed by one); its ``control`` still returns the input, the thrusts being the
+open valves' own.
+
 `FOLLOWERS` maps a name to its factory and defaults; adding a follower is one module
 with its class and one entry here. `baselines.policies.reference` and the ``--follower``
 choices read only this registry.
@@ -22,10 +29,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from baselines.control.mimpc import MIMPCFollower, MIMPCSettings
 from baselines.control.mpc import MPCFollower, MPCSettings
 from baselines.control.trajectory import Trajectory
 from baselines.control.tvlqr import TVLQRFollower, TVLQRWeights
 from ff_gym.params import PlatformParams
+
+FOLLOWER_VALVES = "follower"  # an entry's modulation: the follower decides the valves
 
 
 class FollowerStats(Protocol):
@@ -47,12 +57,20 @@ class Follower(Protocol):
     ) -> np.ndarray: ...
 
 
+class ValveFollower(Follower, Protocol):
+    """A follower that decides the valves: ``valves`` (one bool per valve) are the slot's
+    after the ``control`` call at its start."""
+
+    valves: tuple[bool, ...]
+
+
 @dataclass(frozen=True)
 class FollowerEntry:
     """A registered follower: ``factory(trajectory, params, settings)``, its settings'
     type (``settings()`` are its defaults, sized from the platform at use), and the
     stack it is meant for: disturbance feed-forward on or off, modulation "valve" or
-    "wrench" (`baselines.policies.reference.MODULATIONS`)."""
+    "wrench" (`baselines.policies.reference.MODULATIONS`), or `FOLLOWER_VALVES` for a
+    `ValveFollower` (no modulator)."""
 
     factory: Callable[[Trajectory, PlatformParams, Any], Follower]
     settings: type
@@ -67,6 +85,13 @@ FOLLOWERS: dict[str, FollowerEntry] = {
     ),
     "mpc": FollowerEntry(
         MPCFollower, MPCSettings, True, "wrench", "linear time-varying MPC (docs/mpc.md)"
+    ),
+    "mimpc": FollowerEntry(
+        MIMPCFollower,
+        MIMPCSettings,
+        True,
+        FOLLOWER_VALVES,
+        "mixed-integer MPC, deciding the valves under their timing limits (docs/mpc.md)",
     ),
 }
 

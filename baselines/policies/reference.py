@@ -38,7 +38,9 @@ and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-
    valve (`baselines.control.modulator.redistribute_negative_thrust`), go through the
    Sigma-Delta modulator, whose pulses are held for the slot (``modulation="wrench"``:
    `baselines.control.modulator.WrenchModulator` picks the valve set jointly, so that paired
-   valves fire together; the MPC's default).
+   valves fire together; the MPC's default). A follower that decides the valves itself
+   (`baselines.control.followers.ValveFollower`: the mixed-integer MPC) has no modulator:
+   its valves are sent as they are, and nothing is owed.
 
 On reset it plans with `baselines.control.planner` from the measured pose, at rest, to the
 observation's reference (the goal), or where the env's episode (``env.unwrapped.course``)
@@ -60,7 +62,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.control.followers import Follower, follower_entry
+from baselines.control.followers import FOLLOWER_VALVES, Follower, follower_entry
 from baselines.control.modulator import (
     SigmaDeltaModulator,
     ThrustRedistribution,
@@ -86,7 +88,9 @@ class StackConfig:
     """How the reference stack is assembled: the follower (a name in
     `baselines.control.followers.FOLLOWERS`; "tvlqr" is the paper's), the disturbance feed-forward
     and the modulation ("valve": per-valve Sigma-Delta, the paper's; "wrench":
-    `baselines.control.modulator.WrenchModulator`). None means the follower's registered default.
+    `baselines.control.modulator.WrenchModulator`). None means the follower's registered default
+    (`baselines.control.followers.FOLLOWER_VALVES` for a follower that decides the valves
+    itself, which takes no other).
     ``floor_feedforward``: cancel the platform file's floor tilt as a known force (when
     the disturbance feed-forward is off; its estimate includes the floor)."""
 
@@ -96,9 +100,13 @@ class StackConfig:
     floor_feedforward: bool = False
 
     def __post_init__(self) -> None:
-        follower_entry(self.follower)
+        entry = follower_entry(self.follower)
         if self.modulation not in (None, *MODULATIONS):
             raise ValueError(f"modulation must be one of {MODULATIONS}, got {self.modulation!r}")
+        if entry.modulation == FOLLOWER_VALVES and self.modulation is not None:
+            raise ValueError(
+                f"follower {self.follower!r} decides the valves itself: it takes no modulation"
+            )
 
     @property
     def feedforward(self) -> bool:
@@ -234,11 +242,11 @@ class ReferencePolicy:
         self._loop = EstimatorLoop(self.estimator, params)
         self._torque_limit = params.wheel.torque_limit_nm
         self._redistribute = ThrustRedistribution.for_platform(params)
-        self.modulator = (
-            WrenchModulator.for_platform(params)
-            if modulation == "wrench"
-            else SigmaDeltaModulator.for_platform(params)
-        )
+        self.modulator: SigmaDeltaModulator | WrenchModulator | None = None
+        if modulation == "wrench":
+            self.modulator = WrenchModulator.for_platform(params)
+        elif modulation == "valve":
+            self.modulator = SigmaDeltaModulator.for_platform(params)
         self.trajectory: Trajectory | None = None
         self.follower: Follower | None = None
         self.plan_time_s = 0.0
@@ -276,7 +284,8 @@ class ReferencePolicy:
         follower = self._make_follower(trajectory, self.params, self.follower_settings)
         self.plan_time_s = time.perf_counter() - started
         self._loop.reset(measured)
-        self.modulator.reset()
+        if self.modulator is not None:
+            self.modulator.reset()
         self.trajectory, self.follower = trajectory, follower
         self._owed_velocity = [0.0, 0.0, 0.0]
         self._valves = (False,) * self.params.thrusters.count
@@ -325,7 +334,9 @@ class ReferencePolicy:
         )
         command = self.follower.control(t, state, wrench)
         torque = min(max(float(command[0]), -self._torque_limit), self._torque_limit)
-        if slot_start:
+        if slot_start and self.modulator is None:  # a ValveFollower: its own valves
+            self._valves = self.follower.valves
+        elif slot_start:
             self._start_slot(command)
         self._loop.commanded(torque, self._valves if slot_start else None)
         return self.action_form.encode(torque, self._valves)  # the valves held for the slot

@@ -51,7 +51,7 @@ def test_the_registry_gives_the_stack_defaults_and_refuses_unknown_names():
         "floor_feedforward": False,
     }
     assert StackConfig("mpc").feedforward and StackConfig("mpc").modulator == "wrench"
-    with pytest.raises(ValueError, match=r"follower must be one of \('tvlqr', 'mpc'\)"):
+    with pytest.raises(ValueError, match=r"follower must be one of \('tvlqr', 'mpc', 'mimpc'\)"):
         follower_entry("pid")
 
 
