@@ -11,7 +11,10 @@ integer linear program (MILP) about the plan, with the MPC's LTV model
          w_low - s_k_low <= omega0_{k+1} + e_{k+1, wheel} <= w_high + s_k_high,  s >= 0
          the valve timing limits over b (`timing_rows`), from the valves' past
 
-- b_ik: valve i open for slot k (F_i its thrust from the platform file); tau_k the wheel
+- b_ik: valve i open for slot k (F_i its thrust from the platform file), binary in the
+  first ``binary_slots`` slots and relaxed to [0, 1] after them (the slot sent is always
+  binary; the relaxed tail keeps the program small enough to solve inside a slot); never
+  both valves of a co-located opposite pair in one slot (their wrenches cancel); tau_k the wheel
   torque (N m), continuous, held for the slot and refined at every env step as the MPC's
   (`SlotPlan.wheel_torque`); e, A_k, B_k, defect_k, G_k, w, the wheel band: as in
   `baselines.control.mpc`;
@@ -60,6 +63,7 @@ class MIMPCSettings:
     """The mixed-integer MPC's horizon, costs and solver limits.
 
     - ``horizon_slots``: N, the horizon in valve slots (0.1 s each).
+    - ``binary_slots``: how many of its first slots have binary valves (the rest relaxed).
     - ``valve_time_price_per_s``: c_valve, the price of one second of one valve open.
     - ``wheel_band_fraction``, ``wheel_band_price``: the soft wheel band as the MPC's.
     - ``time_limit_s``: HiGHS's wall-time limit per solve (s), inside the valve slot.
