@@ -242,7 +242,8 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
 
 def test_training_runs_are_trained_once_then_evaluated(ray_instance, tmp_path):
     """A sweep of two seeds: each run trains once, its agent is evaluated as a policy; a
-    run that cannot start fails alone; a rerun trains nothing."""
+    run that cannot start fails alone (SB3's PPO refuses a minibatch of 1 when it builds
+    the model); a rerun trains nothing."""
     file = _write(
         tmp_path / "train.toml",
         """
@@ -257,7 +258,7 @@ def test_training_runs_are_trained_once_then_evaluated(ray_instance, tmp_path):
         eval_episodes = 1
         grid = { seed = [0, 1] }
         [train.broken]
-        env_id = "NoSuchEnv-v0"
+        batch_size = 1
         """,
     )
     out = tmp_path / "out"
@@ -267,7 +268,7 @@ def test_training_runs_are_trained_once_then_evaluated(ray_instance, tmp_path):
     assert all((out / "agents" / name / "model.zip").is_file() for name in trained)
     assert {row["policy"] for row in read_table(out / "episodes.csv")} == trained
     (failure,) = read_table(out / "failures.csv")
-    assert failure["policy"] == "broken" and "NoSuchEnv" in failure["error"], failure
+    assert failure["policy"] == "broken" and "batch_size" in failure["error"], failure
     again = run.run_campaign(load_campaign(file), out)
     assert (again["ran"], again["failed"], again["trained_wall_s"]) == (0, 1, {})
 
