@@ -217,7 +217,8 @@ def _model(
         if group.rank == 0
         else int(np.random.SeedSequence([config.seed, group.rank]).generate_state(1)[0])
     )
-    if parent is None or widened_columns(config, parent, train_env) is not None:
+    columns = None if parent is None else widened_columns(config, parent, train_env)
+    if parent is None or columns is not None:
         model = algorithm(
             "MlpPolicy",
             train_env,
@@ -231,7 +232,6 @@ def _model(
         if group.rank:
             model.set_random_seed(seed)
         if parent is not None:  # a parent without the task's entries: widened onto them
-            columns = widened_columns(config, parent, train_env)
             widen_policy(model.policy, parent.model.policy, columns)
             size = train_env.observation_space.shape[0]
             train_env.obs_rms = widen_statistics(parent.normalization.obs_rms, columns, size)
