@@ -1,8 +1,9 @@
 """``ff-gym deploy``: run any policy on the hardware env, against the emulator or the lab.
 
 `run_deploy` runs one `DeploySpec`. Its ``target`` ``"emulator"`` starts `hardware.emulator`
-in a second process on a free loopback port and connects to it; any other target is the
-lab's link TOML. Its ``policy`` is anything `baselines.policies.load_policy` resolves
+in a second process on a free loopback port and connects to it (in a secured rehearsal,
+each role on its own identity: `hardware.link.rehearsal`); any other target is the lab's
+link TOML. Its ``policy`` is anything `baselines.policies.load_policy` resolves
 (``reference``, ``reference:mpc``, a shipped agent's name such as ``ppo-goal``, an agent
 directory), loaded with everything it runs behind; this module, `hardware.excite` and
 `hardware.logs.sysid` are where ``hardware`` imports ``baselines``.
@@ -14,7 +15,8 @@ close at once, the episode ends at the next step (before the first step, the run
 where it is). In every case ``out`` receives ``summary.json`` (``end_reason``; the
 metrics of `baselines.evaluation.episode.EpisodeLog.summary` once an episode ran; ``signal``,
 ``safety_stop`` or ``error`` when one ended it; ``certificate_warnings``: the link's
-certificates that expire within ``expiry_warning_days``); once the platform is connected also the
+certificates that expire within ``expiry_warning_days``; ``identities``: in a secured
+rehearsal, each role's certificate common name); once the platform is connected also the
 complete MCAP log, and once the policy is loaded ``trace.npz`` (each step's observation
 and action). Exit status: 0 when the episode ended by success or its time limit, 128 +
 the signal's number after a signal (130 for Ctrl-C, 143 for SIGTERM), 1 otherwise (a
@@ -47,6 +49,7 @@ from hardware.emulator import FLAT_FLOOR, Pose, emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
 from hardware.link.config import load_link_config
 from hardware.link.identity import check_files
+from hardware.link.rehearsal import RehearsalIdentities
 
 PROGRESS_EVERY_S = 5.0
 NORMAL_ENDS = ("success", "time_limit")  # the episode ends that exit with status 0
@@ -66,7 +69,8 @@ class DeploySpec:
       the summary and the checklist also when `run_deploy` is handed the policy;
     - ``platform``: the parameters the env and the policy are built on;
     - ``start``, ``goal``: poses (m, m, rad), the goal at rest; ``out``: the output folder;
-    - with the emulator: ``config`` (the rehearsal's link TOML; None: the lab's),
+    - with the emulator: ``config`` (the rehearsal's link TOML; None: the lab's) or
+      ``identities`` (a secured rehearsal: each role's link TOML, `hardware.link.rehearsal`),
       ``emulator_platform`` (the file it emulates; None: the shipped REACSA) and ``floor``
       (the floor it emulates, on that platform);
     - ``max_seconds``: the time limit (None: the task's); ``dry_run``: no valve ever
@@ -81,11 +85,19 @@ class DeploySpec:
     out: Path
     stack: StackConfig = PAPER_STACK
     config: Path | None = None
+    identities: RehearsalIdentities | None = None
     emulator_platform: Path | None = None
     floor: FloorOptions = FLAT_FLOOR
     max_seconds: float | None = None
     dry_run: bool = False
     task: str = "goal"
+
+    @property
+    def link_file(self) -> Path | None:
+        """The env's link TOML (None: the lab's default file)."""
+        if self.target != "emulator":
+            return Path(self.target)
+        return self.identities.controller if self.identities else self.config
 
 
 class RecordingPolicy:
@@ -238,19 +250,24 @@ def run_deploy(
     }
     recorder: RecordingPolicy | None = None
     try:
-        link_file = spec.config if spec.target == "emulator" else Path(spec.target)
-        summary["certificate_warnings"] = certificate_warnings(link_file)
+        summary["certificate_warnings"] = certificate_warnings(spec.link_file)
+        if spec.identities is not None:
+            summary["identities"] = spec.identities.common_names()
         with contextlib.ExitStack() as stack:
             stack.callback(stop.restore)  # last: after the env has closed its log
+            env_kwargs: dict[str, Any] = {"link_config": spec.link_file}
             if spec.target == "emulator":
-                port = free_port()
+                env_kwargs["connect_port"] = port = free_port()
+                identities = spec.identities
                 emulator = emulator_process(
-                    port, spec.start, spec.floor, spec.emulator_platform, spec.config
+                    port,
+                    spec.start,
+                    spec.floor,
+                    spec.emulator_platform,
+                    identities.router if identities else spec.config,
+                    identities.emulator_roles() if identities else None,
                 )
                 stack.enter_context(emulator)
-                env_kwargs: dict[str, Any] = {"connect_port": port, "link_config": spec.config}
-            else:
-                env_kwargs = {"link_config": Path(spec.target)}
             env = HardwareFloatingPlatformEnv(
                 dry_run=spec.dry_run,
                 log_path=log_path,

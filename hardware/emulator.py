@@ -20,11 +20,15 @@ every valve at once and latch, with the wheel torque at zero: the controller's r
 this process) clears the e-stop. The wheel torque command applies from the next step,
 within the motor's limits.
 
-It listens on ``tcp/127.0.0.1:PORT`` (``--listen-port``) as the router of its own graph,
-and joins the lab's router from ``--config`` only with ``--join-lab-router`` (so that a
-rehearsal never publishes simulated poses into the real graph). It prints ``ready`` on
-stdout when its topics are declared, stops cleanly on SIGINT or SIGTERM (valves closed
-first), and prints the driver's counts as one JSON line when it stops.
+It listens on ``127.0.0.1:PORT`` (``--listen-port``; ``tcp/``, or ``tls/`` with security
+on) as the router of its own graph, and joins the lab's router from ``--config`` only with
+``--join-lab-router`` (so that a rehearsal never publishes simulated poses into the real
+graph). With ``--mocap-config`` and ``--platform-config`` (a secured rehearsal,
+`hardware.link.rehearsal`) it publishes the pose and the drivers' topics over client
+sessions of those identities, through its router's access control as the lab's processes
+do. It prints ``ready`` on stdout when its topics are declared, stops cleanly on SIGINT or
+SIGTERM (valves closed first), and prints the driver's counts as one JSON line when it
+stops.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -60,11 +64,13 @@ from ff_gym.simulated_plant import SimulatedPlant
 from hardware.link import messages
 from hardware.link.config import LinkConfig, load_link_config
 from hardware.link.identity import check_before_start
-from hardware.link.transport import Received, open_link
+from hardware.link.transport import Link, Received, open_link
 from hardware.valve_driver import ValveDriver
 
 Pose = tuple[float, float, float]  # x (m), y (m), yaw (rad)
 FLAT_FLOOR = FloorOptions("flat")
+ROUTER_SESSION = "router"  # the name of `config`'s own session among the emulator's links
+ROLE_OPTIONS = {"mocap": "--mocap-config", "platform": "--platform-config"}
 
 
 class PlatformEmulator:
@@ -77,11 +83,15 @@ class PlatformEmulator:
         floor: Any = "random",
         seed: int = 0,
         params: PlatformParams | None = None,
+        roles: Mapping[str, LinkConfig] | None = None,
     ):
         """`floor` is a floor spec (`ff_gym.simulated_plant.resolve_floor`); `params` the
-        platform emulated (None: the shipped REACSA file); ValueError for a file with valve
-        timing limits (the driver applies commands on receipt, not per slot, so the
-        simulated plant's slot rule cannot hold them)."""
+        platform emulated (None: the shipped REACSA file); `roles` the link configs of
+        sessions of their own beside `config`'s (``mocap``: the pose's publisher,
+        ``platform``: the valve and wheel state's and the commands' reader; a role not
+        given is `config`'s session). ValueError for a file with valve timing limits (the
+        driver applies commands on receipt, not per slot, so the simulated plant's slot
+        rule cannot hold them)."""
         self.params = params = params or load_platform()
         limits = params.thrusters.timing_limits_s
         if limits:
@@ -108,19 +118,25 @@ class PlatformEmulator:
         self._lock = threading.Lock()
         self._torque_nm = 0.0
         self._stop = threading.Event()
-        self.link = open_link(config, messages.codec_for(params.thrusters.count))
+        self.links = _open_links(config, roles or {}, messages.codec_for(params.thrusters.count))
+        mocap, drivers = self.links.get("mocap", self.link), self.links.get("platform", self.link)
         topics, qos = config.topics, config.qos
         reliable = qos.measurements == "reliable"
-        self._pose = self.link.publisher(topics.pose, messages.POSE_TYPE, reliable)
-        self._wheel = self.link.publisher(topics.wheel_state, messages.WHEEL_STATE_TYPE, reliable)
-        self._valve_state = self.link.publisher(
+        self._pose = mocap.publisher(topics.pose, messages.POSE_TYPE, reliable)
+        self._wheel = drivers.publisher(topics.wheel_state, messages.WHEEL_STATE_TYPE, reliable)
+        self._valve_state = drivers.publisher(
             topics.valve_state, messages.VALVE_COMMAND_TYPE, qos.commands == "reliable"
         )
-        self.link.subscribe(topics.valve_command, messages.VALVE_COMMAND_TYPE, self._on_valves)
-        self.link.subscribe(topics.wheel_torque, messages.WHEEL_TORQUE_TYPE, self._on_torque)
-        self.link.subscribe(topics.estop, messages.ESTOP_TYPE, self._on_estop)
-        self.link.subscribe(topics.rearm, messages.ESTOP_TYPE, self._on_rearm)
-        self.link.subscribe(topics.heartbeat, messages.HEARTBEAT_TYPE, self._on_heartbeat)
+        drivers.subscribe(topics.valve_command, messages.VALVE_COMMAND_TYPE, self._on_valves)
+        drivers.subscribe(topics.wheel_torque, messages.WHEEL_TORQUE_TYPE, self._on_torque)
+        drivers.subscribe(topics.estop, messages.ESTOP_TYPE, self._on_estop)
+        drivers.subscribe(topics.rearm, messages.ESTOP_TYPE, self._on_rearm)
+        drivers.subscribe(topics.heartbeat, messages.HEARTBEAT_TYPE, self._on_heartbeat)
+
+    @property
+    def link(self) -> Link:
+        """The router's (or, joining the lab, the emulator's own) session."""
+        return self.links[ROUTER_SESSION]
 
     @property
     def applied_valves(self) -> tuple[bool, ...]:
@@ -178,13 +194,34 @@ class PlatformEmulator:
                 step += 1
         finally:
             self.plant.stop()
-            self.link.close()
+            _close_links(self.links)
 
     def _publish(self, result: PlantStep, stamp_ns: int) -> None:
         x, y, yaw, wheel_speed = result.measurement
         self._pose.publish(messages.pose_stamped(x, y, yaw, stamp_ns))
         self._wheel.publish(messages.joint_state(wheel_speed, result.wheel_torque_nm, stamp_ns))
         self._valve_state.publish(messages.valve_command(result.valves_open, stamp_ns))
+
+
+def _open_links(
+    config: LinkConfig, roles: Mapping[str, LinkConfig], codec: messages.MessageCodec
+) -> dict[str, Link]:
+    """`config`'s session (`ROUTER_SESSION`) first, then one per role; all closed again if
+    one cannot open."""
+    links: dict[str, Link] = {}
+    try:
+        for name, each in {ROUTER_SESSION: config, **roles}.items():
+            links[name] = open_link(each, codec)
+    except BaseException:
+        _close_links(links)
+        raise
+    return links
+
+
+def _close_links(links: Mapping[str, Link]) -> None:
+    """The role sessions first, the router's last."""
+    for link in reversed(list(links.values())):
+        link.close()
 
 
 # The emulator in a second process (``ff-gym deploy --target emulator``, the tests): its
@@ -205,11 +242,13 @@ def emulator_process(
     floor: FloorOptions = FLAT_FLOOR,
     platform: Path | None = None,
     config: Path | None = None,
+    roles: Mapping[str, Path] | None = None,
 ) -> Iterator[subprocess.Popen]:
     """The emulator in its own process, the router on ``127.0.0.1:port`` (with `config`'s
-    link settings, e.g. security on), emulating the `platform` file (None: the shipped
-    REACSA) on the `floor` the process resolves against it; stopped after. A start failure
-    raises RuntimeError with the emulator's own last line."""
+    link settings, e.g. security on; `roles`: the link TOMLs of its ``mocap`` and
+    ``platform`` sessions, `ROLE_OPTIONS`), emulating the `platform` file (None: the
+    shipped REACSA) on the `floor` the process resolves against it; stopped after. A start
+    failure raises RuntimeError with the emulator's own last line."""
     command = [
         sys.executable,
         "-m",
@@ -221,6 +260,7 @@ def emulator_process(
         *floor.argv(),
         *(["--platform", str(platform)] if platform is not None else []),
         *(["--config", str(config)] if config is not None else []),
+        *(arg for role, path in (roles or {}).items() for arg in (ROLE_OPTIONS[role], str(path))),
     ]
     with tempfile.TemporaryFile(mode="w+") as errors:
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True)
@@ -248,11 +288,19 @@ def emulator_process(
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The emulator process's options."""
     parser.add_argument("--config", type=Path, default=None, help="link TOML (default: lab's)")
+    for role, option in ROLE_OPTIONS.items():
+        parser.add_argument(
+            option,
+            type=Path,
+            default=None,
+            help=f"publish as the {role} over a session of its own with this link TOML (its "
+            "identity; a client of --listen-port's router; default: --config's session)",
+        )
     endpoint = parser.add_mutually_exclusive_group(required=True)
     endpoint.add_argument(
         "--listen-port",
         type=port_number,
-        help="be the router of its own graph on tcp/127.0.0.1:PORT (rehearsals, tests)",
+        help="be the router of its own graph on 127.0.0.1:PORT (tcp/, tls/ with security on)",
     )
     endpoint.add_argument(
         "--join-lab-router",
@@ -279,12 +327,19 @@ def run_from_arguments(args: argparse.Namespace) -> None:
     """Run the emulator the options say until a signal (or ``--duration-s``): ``ready``
     first, the driver's counts last, each one line on stdout."""
     config = load_link_config(args.config)
+    roles = {
+        role: load_link_config(path)
+        for role, path in ((r, getattr(args, f"{r}_config")) for r in ROLE_OPTIONS)
+        if path is not None
+    }
     if args.listen_port is not None:
         config = config.on_loopback_port(args.listen_port, listen=True)
-    check_before_start("emulate", config)  # a certificate fault: one line, exit 2
+        roles = {role: each.on_loopback_port(args.listen_port) for role, each in roles.items()}
+    for each in (config, *roles.values()):
+        check_before_start("emulate", each)  # a certificate fault: one line, exit 2
     params = load_platform(args.platform)
     floor = floor_spec(args, params)
-    emulator = PlatformEmulator(config, tuple(args.start), floor, args.seed, params)
+    emulator = PlatformEmulator(config, tuple(args.start), floor, args.seed, params, roles)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: emulator.stop())
     signal.signal(signal.SIGUSR1, lambda *_: emulator.rearm_estop())

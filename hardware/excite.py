@@ -35,6 +35,7 @@ from ff_gym.simulated_plant import SimulatedPlant
 from hardware.deploy import DeploySpec, run_deploy
 from hardware.emulator import Pose
 from hardware.link.config import load_link_config
+from hardware.link.rehearsal import RehearsalIdentities
 from hardware.logs.flight_log import FlightLogWriter, RecordingPlant
 
 DEFAULT_DURATION_S = 600.0
@@ -53,7 +54,8 @@ class ExciteSpec:
       output folder; ``floor``: the floor simulated or emulated;
     - ``settings``: the square or the survey; ``duration_s``; ``seed``: of the simulated
       noise; ``config``: the link TOML (the topic names in sim, the rehearsal's link
-      settings with the emulator).
+      settings with the emulator); ``identities``: a secured rehearsal's
+      (`hardware.deploy.DeploySpec`).
     """
 
     target: str
@@ -68,6 +70,7 @@ class ExciteSpec:
     duration_s: float = DEFAULT_DURATION_S
     seed: int = 0
     config: Path | None = None
+    identities: RehearsalIdentities | None = None
 
 
 def run_excite(spec: ExciteSpec) -> tuple[dict[str, Any], int]:
@@ -82,6 +85,7 @@ def run_excite(spec: ExciteSpec) -> tuple[dict[str, Any], int]:
         goal=spec.start,
         out=spec.out,
         config=spec.config,
+        identities=spec.identities,
         emulator_platform=spec.platform_file,
         floor=spec.floor,
         max_seconds=spec.duration_s,

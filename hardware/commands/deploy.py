@@ -18,11 +18,13 @@ from ff_gym.params import load_platform
 from hardware.commands.options import (
     POSE_METAVAR,
     Command,
+    add_secure_argument,
     check_config_beside_target,
     check_link_certificates,
     check_poses,
     positive_seconds,
     print_run,
+    secured_rehearsal,
 )
 from hardware.deploy import DeploySpec, run_deploy
 
@@ -44,6 +46,7 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
         help="with --target emulator: the rehearsal's link TOML (topics, QoS, safety bounds; "
         "default: the lab's)",
     )
+    add_secure_argument(command)
     add_platform_argument(command, "platform TOML (default: REACSA's)")
     for name, default, text in (
         (
@@ -87,21 +90,23 @@ def run(args: argparse.Namespace) -> None:
     params = load_platform(args.platform)
     check_poses(args, params, ("start", "goal"))
     check_link_certificates(args, "deploy")
-    spec = DeploySpec(
-        target=args.target,
-        policy=args.policy,
-        platform=params,
-        start=tuple(args.start),
-        goal=tuple(args.goal),
-        out=args.out,
-        stack=stack_config(args),
-        config=args.config,
-        emulator_platform=args.emulator_platform or args.platform,
-        floor=floor_options(args),
-        max_seconds=args.max_seconds,
-        dry_run=args.dry_run,
-    )
-    summary, status = run_deploy(spec)
+    with secured_rehearsal(args, "deploy") as identities:
+        spec = DeploySpec(
+            target=args.target,
+            policy=args.policy,
+            platform=params,
+            start=tuple(args.start),
+            goal=tuple(args.goal),
+            out=args.out,
+            stack=stack_config(args),
+            config=args.config,
+            identities=identities,
+            emulator_platform=args.emulator_platform or args.platform,
+            floor=floor_options(args),
+            max_seconds=args.max_seconds,
+            dry_run=args.dry_run,
+        )
+        summary, status = run_deploy(spec)
     print_run(summary, status, args.out, "deploy")
     raise SystemExit(0)  # deploy always ends with its exit status, 0 too
 
@@ -109,7 +114,7 @@ def run(args: argparse.Namespace) -> None:
 COMMAND = Command(
     name="deploy",
     help="run a policy on the hardware env",
-    example="ff-gym deploy --target emulator --policy reference --start 0.3 0.2 0",
+    example="ff-gym deploy --target emulator --secure --policy reference --start 0.3 0.2 0",
     add_arguments=add_arguments,
     run=run,
 )

@@ -23,11 +23,13 @@ from hardware.commands.options import (
     LINK_TARGETS,
     POSE_METAVAR,
     Command,
+    add_secure_argument,
     check_config_beside_target,
     check_link_certificates,
     check_poses,
     positive_seconds,
     print_run,
+    secured_rehearsal,
 )
 from hardware.excite import DEFAULT_DURATION_S, ExciteSpec, run_excite
 
@@ -76,6 +78,7 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
         default=None,
         help="link TOML: the topic names (sim), the rehearsal's link settings (emulator)",
     )
+    add_secure_argument(command)
     command.add_argument(
         "--out", type=out_dir, default=Path("out") / "excite", help="output folder"
     )
@@ -97,21 +100,24 @@ def run(args: argparse.Namespace) -> None:
         floor_spec(args, platform)  # the simulated floor's usage errors, before the run
     else:
         check_link_certificates(args, "excite")
-    spec = ExciteSpec(
-        target=args.target,
-        platform=platform,
-        platform_file=args.platform,
-        model=model,
-        model_file=model_file,
-        start=tuple(args.start),
-        out=args.out,
-        floor=floor_options(args),
-        settings=settings,
-        duration_s=args.duration_s,
-        seed=args.seed,
-        config=args.config,
-    )
-    print_run(*run_excite(spec), args.out, "excite")
+    with secured_rehearsal(args, "excite") as identities:
+        spec = ExciteSpec(
+            target=args.target,
+            platform=platform,
+            platform_file=args.platform,
+            model=model,
+            model_file=model_file,
+            start=tuple(args.start),
+            out=args.out,
+            floor=floor_options(args),
+            settings=settings,
+            duration_s=args.duration_s,
+            seed=args.seed,
+            config=args.config,
+            identities=identities,
+        )
+        summary, status = run_excite(spec)
+    print_run(summary, status, args.out, "excite")
 
 
 def _settings(args: argparse.Namespace, platform: PlatformParams) -> ExcitationSettings:

@@ -4,9 +4,10 @@ checked on the floor, the seconds type, and how a run's summary and failure are 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ from ff_gym.params import ParameterError, PlatformParams
 from hardware.deploy import exit_line
 from hardware.link.config import load_link_config
 from hardware.link.identity import check_before_start
+from hardware.link.rehearsal import RehearsalIdentities, rehearsal_identities
 
 POSE_METAVAR = ("X_M", "Y_M", "YAW_RAD")
 LINK_TARGETS = ("emulator", "sim")  # the targets --config goes with; any other is a lab's TOML
@@ -68,11 +70,50 @@ def check_link_certificates(args: argparse.Namespace, command: str) -> list[str]
         return []  # the run reports what is wrong with the file, in its summary
     if args.target == "emulator" and config.link.security.enabled:
         args.parser.error(
-            f"--config: {link_file} has security on; run the emulator as the router "
-            "(ff-gym emulate --config DIR/test-link-router.toml --listen-port 7447) and "
-            "--target the controller's link TOML"
+            f"--config: {link_file} has security on, and the emulator and the env need "
+            "identities of their own: run a secured rehearsal with --secure [DIR] instead"
         )
     return check_before_start(command, config)
+
+
+def add_secure_argument(command: argparse.ArgumentParser) -> None:
+    """``--secure [DIR]``: a secured rehearsal against the emulator (`secured_rehearsal`)."""
+    command.add_argument(
+        "--secure",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="DIR",
+        help="with --target emulator: the lab's security, each role (router, mocap, platform, "
+        "controller) on its own identity: DIR's test-link-<role>.toml as make-test-certs "
+        "lays them out, or without DIR fresh TEST identities, removed after",
+    )
+
+
+@contextlib.contextmanager
+def secured_rehearsal(
+    args: argparse.Namespace, command: str
+) -> Iterator[RehearsalIdentities | None]:
+    """The identities ``--secure`` names for the block (None without it; fresh ones are
+    removed after it): a usage error beside a lab's --target or a --config, or for a DIR
+    not laid out as one; every role's certificates checked (`check_before_start`)."""
+    if args.secure is None:
+        yield None
+        return
+    if args.target != "emulator":
+        args.parser.error("--secure goes with --target emulator (a lab's TOML is its own)")
+    if args.config is not None:
+        args.parser.error("--secure brings every role's link TOML: drop --config")
+    folder = Path(args.secure).expanduser() if args.secure else None
+    if folder is not None:
+        try:
+            RehearsalIdentities.in_folder(folder)
+        except ParameterError as error:
+            args.parser.error(str(error))
+    with rehearsal_identities(folder) as identities:
+        for path in identities.files().values():
+            check_before_start(command, load_link_config(path))
+        yield identities
 
 
 def check_poses(args: argparse.Namespace, params: PlatformParams, names: tuple[str, ...]) -> None:

@@ -254,5 +254,5 @@ def test_deploy_refuses_the_emulator_with_a_secure_config(lab, tmp_path, capsys)
     with pytest.raises(SystemExit) as exited:
         cli.main(argv)
     assert exited.value.code == 2
-    assert "has security on; run the emulator as the router" in capsys.readouterr().err
+    assert "has security on, and the emulator and the env need" in capsys.readouterr().err
     assert not out.exists()
