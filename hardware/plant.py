@@ -15,8 +15,9 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   sends the wheel torque (every step), the valve command (at slot starts) and a heartbeat,
   and returns the newest accepted measurement. ``extra`` (the env's ``info``) has
   ``loop`` (jitter: wake minus deadline, s; overrun; measurement age, s; totals), ``link``
-  (per topic: accepted and dropped samples, the sender's clock offset and its steps) and
-  ``dry_run``. Times and ages are on the monotonic clock.
+  (per topic: accepted and dropped samples, the sender's clock offset and its steps;
+  ``sent``: the valve commands and heartbeats sent since the plant opened) and ``dry_run``.
+  Times and ages are on the monotonic clock.
 - **Safety.** `stop` closes the valves and zeroes the torque at once and latches until the
   next reset. No action goes out that was computed on a pose older than
   ``max_measurement_age_s`` or after a step woke more than ``max_loop_overrun_s`` late (a
@@ -206,6 +207,7 @@ class LinkPlant:
         margin = params.body.radius_m + config.safety.stopping_distance_m
         self.geofence = (half_x - margin, half_y - margin)
         self._heartbeats = 0
+        self._valve_commands_sent = 0
         self._measurement_taken_ns = 0  # monotonic: when the last returned pose was taken
         self._stopped = False
         self._valves = self._closed_valves
@@ -238,6 +240,7 @@ class LinkPlant:
         stamp = time.time_ns()
         self._valves = self._closed_valves
         self._valves_out.publish(messages.valve_command(self._closed_valves, stamp))
+        self._valve_commands_sent += 1
         self._torque_out.publish(messages.wheel_torque_command(0.0, stamp))
 
     def close(self) -> None:
@@ -256,6 +259,11 @@ class LinkPlant:
             if self._log is not None:
                 self._log.close()
             atexit.unregister(self.close)
+
+    @property
+    def sent(self) -> dict[str, int]:
+        """The valve commands and heartbeats sent since the plant opened (``info["link"]``)."""
+        return {"valve_command": self._valve_commands_sent, "heartbeat": self._heartbeats}
 
     def safety_stop(self, state: State) -> str | None:
         """Why the episode must stop now (on the env's estimated `state`), or None."""
@@ -315,6 +323,8 @@ class LinkPlant:
         self.stop()
         # The steps' garbage collections skip every object that exists now: a full
         # collection of a process with torch loaded stalls the loop past its overrun bound.
+        # Thawed first, so that what the last episode left behind is collected.
+        gc.unfreeze()
         gc.collect()
         gc.freeze()
         self._rearm_out.publish(messages.estop(True))  # clears the driver's deadman latch
@@ -437,6 +447,7 @@ class LinkPlant:
             closed = self.dry_run or self._stopped or valves is None
             self._valves = self._closed_valves if closed else valves
             self._valves_out.publish(messages.valve_command(self._valves, stamp))
+            self._valve_commands_sent += 1
         self._torque_out.publish(messages.wheel_torque_command(torque_nm, stamp))
         self._heartbeats += 1
         state_flag = messages.HEARTBEAT_DRY_RUN if self.dry_run else messages.HEARTBEAT_OK
@@ -495,6 +506,7 @@ class LinkPlant:
         link = {name: stats.as_dict() for name, stats in self._link_stats.items()}
         for name, latest in (("pose", self._pose), ("wheel_state", self._wheel)):
             link[name].update(latest.stats())
+        link["sent"] = self.sent
         return PlantStep(
             measurement,
             fresh,

@@ -35,8 +35,9 @@ from hardware.link.clock import StampClock
 
 @dataclass
 class DriverCounts:
-    """What the driver dropped or did, since start."""
+    """What the driver received, dropped or did, since start."""
 
+    commands: int = 0  # every valve command received, whatever became of it
     dropped_old_stamp: int = 0
     dropped_late: int = 0
     ignored_while_latched: int = 0
@@ -85,6 +86,7 @@ class ValveDriver:
     ) -> None:
         """A valve command received at monotonic `received_ns` (this machine's epoch
         `arrival_epoch_ns`, for the stamp check)."""
+        self.counts.commands += 1
         steps = self._clock.steps
         latency_s, vouched = self._clock.observe(stamp_ns, arrival_epoch_ns)
         if self._clock.steps != steps:  # the sender's clock stepped: move its old stamps along

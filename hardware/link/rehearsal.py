@@ -68,15 +68,18 @@ class RehearsalIdentities:
 
 
 @contextlib.contextmanager
-def rehearsal_identities(folder: Path | None = None) -> Iterator[RehearsalIdentities]:
+def rehearsal_identities(
+    folder: Path | None = None, link_file: Path | None = None
+) -> Iterator[RehearsalIdentities]:
     """`folder`'s identities (`RehearsalIdentities.in_folder`), or, with None, fresh TEST
-    identities (`hardware.link.certificates.make_test_certificates`) in a temporary
-    folder only this user may read, removed when the block ends."""
+    identities made from `link_file` (default: the lab's link TOML;
+    `hardware.link.certificates.make_test_certificates`) in a temporary folder only this
+    user may read, removed when the block ends."""
     if folder is not None:
         yield RehearsalIdentities.in_folder(folder)
         return
     from hardware.link.certificates import make_test_certificates  # cryptography: hardware extra
 
     with tempfile.TemporaryDirectory(prefix="ff-gym-rehearsal-") as made:
-        make_test_certificates(Path(made))
+        make_test_certificates(Path(made), link_file=link_file)
         yield RehearsalIdentities.in_folder(Path(made))
