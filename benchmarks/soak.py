@@ -42,6 +42,7 @@ import numpy as np
 from baselines.evaluation.episode import run_episode
 from baselines.policies import load_policy
 from benchmarks.publish import ROOT, add_doc_option, publish
+from benchmarks.regenerate import source
 from ff_gym.arguments import out_dir
 from ff_gym.files import strict_json, write_json
 from hardware.emulator import emulator_process, free_port
@@ -269,6 +270,72 @@ def _messages_in(path: Path) -> int:
 
     with path.open("rb") as stream:
         return sum(1 for _ in make_reader(stream).iter_messages())
+
+
+def summary(record: dict[str, Any]) -> str:
+    """hardware/README.md's soak: what held over the run, against the targets."""
+    results = record["results"]
+    mib = 2**20
+    memory = results["memory"]
+    jitter, mcap, offset = results["jitter_ms"], results["mcap"], results["clock_offset"]
+    commands, beats = results["commands"], results["heartbeats"]
+    limits = results["targets"]["limits"]
+    met = {True: "met", False: "not met"}
+    episodes = ", ".join(f"{count} {reason}" for reason, count in results["episodes"].items())
+    stops = "; ".join(sorted(set(results["safety_stops"]))) or "none"
+    rows = [
+        *(
+            [
+                f"resident memory, {process}",
+                f"{each['first_bytes'] / mib:.1f} MiB after the first episode, "
+                f"{each['end_bytes'] / mib:.1f} MiB at the end (at most "
+                f"{each['max_bytes'] / mib:.1f}): {each['growth']:+.1%}; second half "
+                f"{each['second_half_bytes_per_h'] / mib:+.1f} MiB/h",
+                f"growth <= {limits['memory_growth_max']:.0%}: "
+                f"{met[each['growth'] <= limits['memory_growth_max']]}",
+            ]
+            for process, each in memory.items()
+        ),
+        [
+            "loop jitter (wake minus deadline)",
+            f"p50 {jitter['p50']:.2f} ms, p99 {jitter['p99']:.2f} ms, max {jitter['max']:.2f} ms "
+            f"over {results['steps']:,} steps",
+            f"p99 <= {limits['jitter_p99_ms_max']:g} ms: {met[results['targets']['jitter_p99']]}",
+        ],
+        [
+            "valve commands",
+            f"{commands['sent']:,} sent, {commands['received']:,} received, {commands['lost']} "
+            f"lost; {commands['dropped_late']} dropped late, "
+            f"{commands['dropped_old_stamp']} as old",
+            f"{limits['lost_commands_max']} lost: {met[results['targets']['lost_commands']]}",
+        ],
+        [
+            "heartbeats",
+            f"{beats['sent']:,} sent, {beats['received']:,} received, {beats['lost']} lost",
+            "",
+        ],
+        [
+            "MCAP log",
+            f"{mcap['bytes_per_s'] * 3600 / mib:.0f} MiB/h; {mcap['final_bytes'] / mib:.1f} MiB, "
+            f"{mcap['messages']:,} messages read back whole",
+            "",
+        ],
+        [
+            "pose clock offset",
+            f"{offset['min_s'] * 1e3:.2f} to {offset['max_s'] * 1e3:.2f} ms, drift "
+            f"{offset['drift_s_per_h'] * 1e3:+.2f} ms/h",
+            "",
+        ],
+        ["episodes", f"{episodes}; safety stops: {stops}", ""],
+    ]
+    lines = [
+        f"{results['minutes']:g} minutes, measured by {source(record)}:",
+        "",
+        "| what | over the run | target |",
+        "|---|---|---|",
+        *(f"| {' | '.join(row)} |" for row in rows),
+    ]
+    return "\n".join(lines)
 
 
 def figure(results: dict[str, Any], path: Path) -> None:
