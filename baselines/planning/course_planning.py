@@ -64,6 +64,18 @@ IPOPT_OPTIONS = {
     "ipopt.acceptable_constr_viol_tol": 1e-9,
     "ipopt.mumps_scaling": 0,
 }
+# IPOPT's options for a start from a solved neighbour's primal and dual optimum
+# (`baselines.planning.warm_start`): that point and its multipliers taken as they are
+# (pushed at most 1e-6 inside the bounds), the barrier started small, as near an optimum.
+WARM_START_OPTIONS = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.mu_init": 1e-5,
+    "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_bound_frac": 1e-6,
+    "ipopt.warm_start_slack_bound_push": 1e-6,
+    "ipopt.warm_start_slack_bound_frac": 1e-6,
+    "ipopt.warm_start_mult_bound_push": 1e-6,
+}
 
 
 @dataclass(frozen=True)
@@ -93,16 +105,20 @@ class Collocation:
     defect_count: int
     # seconds: the SX expressions, then the nlpsol built (derivatives) and helper functions
     build_timings_s: dict[str, float]
-    _solvers: dict[str, casadi.Function] = field(default_factory=dict)
+    _solvers: dict[tuple[str, bool], casadi.Function] = field(default_factory=dict)
 
-    def solver(self, stage: str) -> casadi.Function:
-        """IPOPT on `stage`'s NLP (a key of `STAGES`), built on first use."""
-        if stage not in self._solvers:
+    def solver(self, stage: str, warm: bool = False) -> casadi.Function:
+        """IPOPT on `stage`'s NLP (a key of `STAGES`), with `WARM_START_OPTIONS` if
+        `warm`, built on first use."""
+        key = (stage, warm)
+        if key not in self._solvers:
             started = time.perf_counter()
-            options = {**self.options, **STAGES[stage], **self.overrides}
-            self._solvers[stage] = casadi.nlpsol(stage, "ipopt", self.problems[stage], options)
+            warm_options = WARM_START_OPTIONS if warm else {}
+            options = {**self.options, **STAGES[stage], **warm_options, **self.overrides}
+            name = f"{stage}_warm" if warm else stage
+            self._solvers[key] = casadi.nlpsol(name, "ipopt", self.problems[stage], options)
             self.build_timings_s["solvers"] += time.perf_counter() - started
-        return self._solvers[stage]
+        return self._solvers[key]
 
     @property
     def knots(self) -> int:

@@ -29,7 +29,10 @@ the start yaw (the short way round).
 Start and goal are imposed as bounds of the first and last knot, the start's widening as
 parameters, the final time of stage two as a fixed variable, so one NLP per (platform,
 settings) serves every problem; `TrajectoryPlanner` builds it once and `plan_trajectory`
-caches planners.
+caches planners. A planner given a table of solved stage ones (``warm_starts``,
+`baselines.planning.warm_start`) starts stage one of a problem the table covers from the
+nearest entry's primal and dual optimum first, and falls back to the usual guesses if
+that does not converge; everything else is the same.
 
 A plan may also pass ``waypoints`` in order before the goal and keep clear of
 ``obstacles``, keep-out discs (`baselines.planning.course_planning` transcribes such a
@@ -112,6 +115,7 @@ from baselines.planning.forward_check import (
     check_plan,
 )
 from baselines.planning.trajectory import Trajectory
+from baselines.planning.warm_start import WarmStart, WarmStartKeyError, WarmStartTable, table_key
 from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM, STATE_NAMES, PlatformModel
 from ff_gym.params import PlatformParams, load_platform
@@ -377,7 +381,11 @@ class TrajectoryPlanner:
     the others on first use (`collocations`) or ahead of it (`prepare`).
     ``replan(previous, elapsed_s, state)`` re-solves stage two from where the platform is
     to ``previous``'s goal and arrival time. ``ipopt_options`` go over the planner's own
-    (`baselines.planning.course_planning.IPOPT_OPTIONS`, and each stage's).
+    (`baselines.planning.course_planning.IPOPT_OPTIONS`, and each stage's). With
+    ``warm_starts``, a `WarmStartTable` built for this platform, settings and IPOPT
+    options (else `WarmStartKeyError`), stage one of a problem the table covers starts
+    from its nearest entry first (`baselines.planning.warm_start`); without, every plan
+    is the same as without the argument.
     """
 
     def __init__(
@@ -385,6 +393,7 @@ class TrajectoryPlanner:
         params: PlatformParams,
         settings: PlannerSettings | None = None,
         ipopt_options: Mapping[str, Any] | None = None,
+        warm_starts: WarmStartTable | None = None,
     ):
         self.params = params
         self.ipopt_options = dict(ipopt_options or {})
@@ -400,6 +409,15 @@ class TrajectoryPlanner:
         single = self._collocation(1, 0, self.settings.knots)
         for stage in STAGES:
             single.solver(stage)
+        self.warm_starts = warm_starts
+        if warm_starts is not None:
+            table = warm_starts
+            if table.key != table_key(self, table.goal, table.grid, table.x.dtype):
+                raise WarmStartKeyError(
+                    f"warm-start table {table.file_name} was built for another platform, "
+                    "settings, IPOPT options or storage than this planner's"
+                )
+            single.solver("min_time", warm=True)
         self._integrator.prepare(single.knots, single.input_dim)
         self.build_timings_s = single.build_timings_s
 
@@ -457,7 +475,7 @@ class TrajectoryPlanner:
         started = time.perf_counter()
         problem = self._problem(start_state, goal_state, waypoints, obstacles)
         posed = time.perf_counter()
-        min_time, stats = self._min_time(problem, problem.min_time)
+        min_time, _, stats = self._min_time(problem, problem.min_time, self._warm_start(problem))
         timings = stats["timings_s"]
         timings["problem"] = posed - started
         guessed = time.perf_counter()
@@ -475,7 +493,7 @@ class TrajectoryPlanner:
         headings = free * STATE_DIM + 2
         grid.lower[headings] = grid.upper[headings] = guess[headings]
         timings["guesses"] += time.perf_counter() - guessed
-        solution, stage = self._solve(
+        solution, stage, _ = self._solve(
             grid.collocation.solver("min_effort"), grid, problem.parameters, guess
         )
         stats["min_effort"] = stage
@@ -532,7 +550,7 @@ class TrajectoryPlanner:
         states[0] = problem.start
         guess = np.concatenate([states.ravel(), inputs.ravel(), [remaining_s]])
         guessed = time.perf_counter()
-        solution, stage = self._solve(
+        solution, stage, _ = self._solve(
             collocation.solver("min_effort"), grid, problem.parameters, guess
         )
         timings = {"problem": guessed - started, "stage_two_ipopt": stage["ipopt_s"]}
@@ -562,7 +580,7 @@ class TrajectoryPlanner:
         problem = self._problem(start_state, goal_state, waypoints, obstacles)
         posed = time.perf_counter()
         grid = problem.plan
-        solution, stats = self._min_time(problem, grid)
+        solution, _, stats = self._min_time(problem, grid, self._warm_start(problem))
         stats["timings_s"]["problem"] = posed - started
         min_time_s = float(solution[-grid.collocation.legs :].sum())
         trajectory = self._trajectory(solution, problem, grid, min_time_s, stats)
@@ -662,12 +680,58 @@ class TrajectoryPlanner:
                 f"min_time_bounds_s = {settings.min_time_bounds_s!r}{per_leg}"
             )
 
-    def _min_time(self, problem: _Problem, grid: _Grid) -> tuple[np.ndarray, dict[str, Any]]:
-        """Stage one, retried from the next guess while IPOPT does not converge: from each
-        final-time guess of `TIME_GUESS_SCALES`, each path of `guess_paths` (one without
-        discs)."""
+    def min_time_optimum(
+        self, start_state: Sequence[float] | np.ndarray, goal_state: Sequence[float] | np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Stage one's optimum from start to goal (7-vectors, no waypoints or discs), from
+        the planner's own guesses (never a table's): decision vector and the multipliers
+        of bounds and constraint rows; None if stage one does not converge
+        (`baselines.planning.warm_start.build_table` tabulates these)."""
+        problem = self._problem(start_state, goal_state, None, None)
+        try:
+            solution, duals, _ = self._min_time(problem, problem.min_time, None)
+        except SolverError:
+            return None
+        return solution, *duals
+
+    def _warm_start(self, problem: _Problem) -> WarmStart | None:
+        """The table's entry for `problem`: only one without waypoints and discs."""
+        if self.warm_starts is None or len(problem.course) > 2 or len(problem.obstacles):
+            return None
+        return self.warm_starts.entry(problem.start, problem.goal)
+
+    def _min_time(
+        self, problem: _Problem, grid: _Grid, warm: WarmStart | None
+    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], dict[str, Any]]:
+        """Stage one: its solution, multipliers (bounds, rows) and stats. First from
+        `warm` (a table's entry, `_warm_start`) with the warm solver, if there is one;
+        then, while IPOPT does not converge, from each final-time guess of
+        `TIME_GUESS_SCALES`, each path of `guess_paths` (one without discs). The stats
+        say in ``min_time["warm_start"]`` which entry was tried and how it went (None:
+        none was)."""
         timings = dict.fromkeys(("guesses", "stage_one_ipopt", "collocation_checks"), 0.0)
         stats: dict[str, Any] = {"timings_s": timings}
+        tried = None
+        if warm is not None:
+            solution, stage, duals = self._solve(
+                grid.collocation.solver("min_time", warm=True),
+                grid,
+                problem.parameters,
+                warm.x,
+                (warm.lam_x, warm.lam_g),
+            )
+            timings["stage_one_ipopt"] += stage["ipopt_s"]
+            timings["collocation_checks"] += stage["check_s"]
+            tried = {
+                "index": warm.index,
+                "pose": list(warm.pose),
+                "converged": stage["converged"],
+                "iterations": stage["iterations"],
+                "ipopt_s": stage["ipopt_s"],
+            }
+            if stage["converged"]:
+                stats["min_time"] = {**stage, "attempts": 1, "warm_start": tried}
+                return solution, duals, stats
         guessed = time.perf_counter()
         box = np.array(self.settings.position_bounds_m)
         try:
@@ -682,34 +746,45 @@ class TrajectoryPlanner:
             ) from None
         timings["guesses"] += time.perf_counter() - guessed
         attempts = [(path, scale) for scale in TIME_GUESS_SCALES for path in paths]
-        for attempt, (path, scale) in enumerate(attempts):
+        for attempt, (path, scale) in enumerate(attempts, start=1 + (tried is not None)):
             guessed = time.perf_counter()
             durations = [
                 scale * self._time_guess(path.leg(leg)) for leg in range(grid.collocation.legs)
             ]
             guess = self._initial_guess(grid.collocation, problem, path, durations)
             timings["guesses"] += time.perf_counter() - guessed
-            solution, stage = self._solve(
+            solution, stage, duals = self._solve(
                 grid.collocation.solver("min_time"), grid, problem.parameters, guess
             )
             timings["stage_one_ipopt"] += stage["ipopt_s"]
             timings["collocation_checks"] += stage["check_s"]
-            stats["min_time"] = {**stage, "attempts": attempt + 1}
+            stats["min_time"] = {**stage, "attempts": attempt, "warm_start": tried}
             if stage["converged"]:
-                return solution, stats
+                return solution, duals, stats
         raise SolverError(
-            f"stage one (minimum time) did not converge from {len(attempts)} initial "
-            f"guesses: IPOPT says {stats['min_time']['status']}"
+            f"stage one (minimum time) did not converge from "
+            f"{len(attempts) + (tried is not None)} initial guesses: IPOPT says "
+            f"{stats['min_time']['status']}"
         )
 
     def _solve(
-        self, solver: casadi.Function, grid: _Grid, parameters: np.ndarray, guess: np.ndarray
-    ) -> tuple[np.ndarray, dict[str, Any]]:
+        self,
+        solver: casadi.Function,
+        grid: _Grid,
+        parameters: np.ndarray,
+        guess: np.ndarray,
+        duals: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any], tuple[np.ndarray, np.ndarray]]:
+        """IPOPT from `guess` (and multipliers `duals`: bounds, rows, for a warm solver):
+        the solution, its stats (converged: IPOPT says so and the answer passes the
+        defect and bound checks) and its multipliers."""
         started = time.perf_counter()
         collocation = grid.collocation
+        starting = {} if duals is None else {"lam_x0": duals[0], "lam_g0": duals[1]}
         with signals_raised_after():
             result = solver(
                 x0=guess,
+                **starting,
                 lbx=grid.lower,
                 ubx=grid.upper,
                 lbg=collocation.constraint_lower,
@@ -718,6 +793,7 @@ class TrajectoryPlanner:
             )
         solved = time.perf_counter()
         solution = np.asarray(result["x"]).ravel()
+        multipliers = (np.asarray(result["lam_x"]).ravel(), np.asarray(result["lam_g"]).ravel())
         info = solver.stats()
         status = info.get("return_status", "unknown")
         checking = time.perf_counter()
@@ -745,7 +821,7 @@ class TrajectoryPlanner:
             },
             "objective": float(result["f"]),
         }
-        return solution, stage
+        return solution, stage, multipliers
 
     def _violations(
         self, solution: np.ndarray, grid: _Grid, parameters: np.ndarray

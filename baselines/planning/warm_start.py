@@ -1,0 +1,343 @@
+"""Warm starts for stage one: a table of solved minimum-time problems over a grid of starts.
+
+The goal task's problems form a family of three numbers: a start at rest at (x, y, yaw),
+one goal. A `WarmStartTable` holds stage one's primal and dual optimum (the decision
+vector and the multipliers of the bounds and of the constraint rows) at every point of a
+`Grid` of such starts; `TrajectoryPlanner` given one (``warm_starts=``) starts stage one
+of a problem from the entry at the nearest grid point, with IPOPT's warm-start options
+(`baselines.planning.course_planning.WARM_START_OPTIONS`), and falls back to its usual
+cold attempts if that solve does not converge. Stage two starts from stage one's answer
+scaled in time either way; the answer is IPOPT's optimum either way, to its tolerances.
+
+A table answers only the problems it was built for: its ``key`` (`table_key`) hashes the
+platform, the planner's resolved settings, IPOPT's options (the planner's and the ones of
+stage one's warm solver), the goal, the grid, the storage type and the format; a planner
+refuses a table of another key (`WarmStartKeyError`), and `load` refuses a file whose key
+is not the one asked for. `entry` gives a warm start only for a plan without waypoints or
+discs, to the table's goal (as the planner poses it), from a start at the table's rest
+(zero velocities, the table's wheel speed) within half a step of the grid; any other
+problem is solved cold.
+
+`build_table` solves every grid point as the planner solves stage one without a table
+(its own guesses), so an entry is the optimum a cold plan finds there, and a build is
+deterministic; points whose stage one does not converge are left out and counted
+(``unsolved``). (Each point started from its solved grid neighbour, a full step away,
+took more iterations than cold on REACSA and could end at another local optimum, a
+longer t_f*: measured, not kept.) `save` writes the table as ``.npz`` atomically (a
+temporary file in the same folder, then renamed over the name: never half a file),
+named by its key, under `cache_folder` by default; `cached_table` loads it or builds and
+saves it once. ``ff-gym warm-starts`` builds the goal task's table from the command line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import casadi
+import numpy as np
+
+from baselines.planning.course_planning import IPOPT_OPTIONS, STAGES, WARM_START_OPTIONS
+from ff_gym.model import STATE_DIM
+from ff_gym.params import FloorParams
+
+if TYPE_CHECKING:
+    from baselines.planning.planner import TrajectoryPlanner
+
+FORMAT = 1  # the file layout; part of the key
+GRID_STEP = (0.5, 0.5, 0.5)  # the default grid's spacing: x, y (m), yaw (rad)
+STORAGE = np.float32  # how entries are stored (the planner computes in float64)
+# How far a problem's goal and start velocities and wheel speed may lie from the table's
+# (SI units): rounding only (the planner poses the goal's yaw relative to the start's).
+MATCH_TOLERANCE = 1e-9
+
+
+class WarmStartKeyError(ValueError):
+    """A table built for another platform, settings, IPOPT options, goal or grid."""
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Starts ``low + i * step`` for i in 0 .. count - 1 per coordinate (x, y in m, yaw in
+    rad); a pose within half a step of the grid has a nearest point (`nearest`)."""
+
+    low: tuple[float, float, float]
+    step: tuple[float, float, float]
+    counts: tuple[int, int, int]
+
+    @classmethod
+    def for_floor(cls, floor: FloorParams, step: tuple[float, float, float] = GRID_STEP) -> Grid:
+        """The multiples of `step` in the goal task's start box (``start_half_extent_m``,
+        yaw in [-pi, pi]; `ff_gym.tasks.GoalPoseTask.for_floor`): every start it draws
+        lies within half a step of one."""
+        half = (*floor.start_half_extent_m, math.pi)
+        reach = [math.floor(h / s + 1e-9) for h, s in zip(half, step)]
+        return cls(
+            tuple(-r * s for r, s in zip(reach, step)),
+            tuple(float(s) for s in step),
+            tuple(2 * r + 1 for r in reach),
+        )
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.counts)
+
+    def points(self) -> np.ndarray:
+        """Every grid pose (size, 3), yaw varying fastest, then y, then x."""
+        axes = [lo + st * np.arange(n) for lo, st, n in zip(self.low, self.step, self.counts)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+    def pose(self, index: int) -> tuple[float, float, float]:
+        """The grid pose of `index` (into `points`)."""
+        position = np.unravel_index(index, self.counts)
+        return tuple(float(lo + st * i) for lo, st, i in zip(self.low, self.step, position))
+
+    def nearest(self, pose: np.ndarray) -> int | None:
+        """Index (into `points`) of the grid pose nearest `pose` (x, y, yaw), or None if
+        `pose` lies more than half a step outside the grid."""
+        index = np.rint((np.asarray(pose, dtype=float) - self.low) / self.step).astype(int)
+        if np.any(index < 0) or np.any(index >= self.counts):
+            return None
+        return int(np.ravel_multi_index(tuple(index), self.counts))
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """One table entry as the planner's warm solve takes it (float64): the grid index and
+    pose it was solved at, the decision vector ``x``, the multipliers ``lam_x`` (bounds)
+    and ``lam_g`` (constraint rows)."""
+
+    index: int
+    pose: tuple[float, float, float]
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+
+
+@dataclass(frozen=True)
+class WarmStartTable:
+    """Stage one's optima at a grid of rest starts to one goal (see the module).
+
+    ``rest`` is the start's velocities and wheel speed (4,) at every grid point
+    (`rest_of`); ``solved``
+    (grid.size,) says which points have an entry, ``x``, ``lam_x``, ``lam_g`` hold the
+    entries of the solved points in grid order (rows: solved points); ``build_s`` is the
+    build's wall time (s), ``unsolved`` the points left out."""
+
+    key: str
+    goal: np.ndarray
+    grid: Grid
+    rest: np.ndarray
+    solved: np.ndarray
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    build_s: float
+
+    @property
+    def unsolved(self) -> int:
+        return int(self.solved.size - np.count_nonzero(self.solved))
+
+    @property
+    def nbytes(self) -> int:
+        """The entries' size in memory (bytes), about the file's."""
+        return self.x.nbytes + self.lam_x.nbytes + self.lam_g.nbytes
+
+    @property
+    def file_name(self) -> str:
+        return file_name(self.key)
+
+    def entry(self, start: np.ndarray, goal: np.ndarray) -> WarmStart | None:
+        """The entry for a problem from `start` to `goal` (7-vectors, as the planner poses
+        them): the nearest grid point's, if the goal is the table's and the start at the
+        table's rest (both within `MATCH_TOLERANCE`) and within the grid, and that point
+        was solved; else None."""
+        close = dict(rtol=0.0, atol=MATCH_TOLERANCE)
+        if not (
+            np.allclose(goal, self.goal, **close) and np.allclose(start[3:], self.rest, **close)
+        ):
+            return None
+        index = self.grid.nearest(start[:3])
+        if index is None or not self.solved[index]:
+            return None
+        row = int(np.count_nonzero(self.solved[:index]))
+        return WarmStart(
+            index,
+            self.grid.pose(index),
+            *(np.asarray(part[row], dtype=np.float64) for part in (self.x, self.lam_x, self.lam_g)),
+        )
+
+    def save(self, folder: str | Path | None = None) -> Path:
+        """Write the table to ``folder`` (default `cache_folder`) as `file_name`,
+        atomically (a temporary file in the folder renamed over it); returns its path."""
+        folder = Path(folder) if folder is not None else cache_folder()
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / self.file_name
+        meta = {
+            "key": self.key,
+            "format": FORMAT,
+            "goal": self.goal.tolist(),
+            "grid": dataclasses.asdict(self.grid),
+            "rest": self.rest.tolist(),
+            "build_s": self.build_s,
+        }
+        descriptor, temporary = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(descriptor, "wb") as handle:
+                os.fchmod(handle.fileno(), 0o644)  # mkstemp's is 0o600: a cache others read
+                np.savez(
+                    handle,
+                    meta=np.array(json.dumps(meta)),
+                    solved=self.solved,
+                    x=self.x,
+                    lam_x=self.lam_x,
+                    lam_g=self.lam_g,
+                )
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(temporary, path)
+        except BaseException:
+            Path(temporary).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, key: str) -> WarmStartTable:
+        """The table in `path`; raises `WarmStartKeyError` if it was built under another
+        key than `key` (`table_key`), `FileNotFoundError` if there is none."""
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            if meta["key"] != key:
+                raise WarmStartKeyError(
+                    f"{path}: a warm-start table of key {meta['key'][:16]}, not "
+                    f"{key[:16]} (another platform, settings, IPOPT options, goal or grid)"
+                )
+            grid = meta["grid"]
+            return cls(
+                key=key,
+                goal=np.array(meta["goal"]),
+                grid=Grid(tuple(grid["low"]), tuple(grid["step"]), tuple(grid["counts"])),
+                rest=np.array(meta["rest"]),
+                solved=data["solved"],
+                x=data["x"],
+                lam_x=data["lam_x"],
+                lam_g=data["lam_g"],
+                build_s=float(meta["build_s"]),
+            )
+
+
+def cache_folder() -> Path:
+    """Where tables live by default: ``$XDG_CACHE_HOME/ff-gym/planner-tables`` (or
+    ``~/.cache/...``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "ff-gym" / "planner-tables"
+
+
+def file_name(key: str) -> str:
+    return f"min-time-{key[:24]}.npz"
+
+
+def table_path(key: str, folder: str | Path | None = None) -> Path:
+    """Where the table of `key` lives in `folder` (default `cache_folder`)."""
+    return (Path(folder) if folder is not None else cache_folder()) / file_name(key)
+
+
+def rest_of(goal: np.ndarray) -> np.ndarray:
+    """A table's start velocities and wheel speed (4,): at rest, the goal's wheel speed."""
+    return np.array([0.0, 0.0, 0.0, float(goal[STATE_DIM - 1])])
+
+
+def table_key(planner: TrajectoryPlanner, goal: np.ndarray, grid: Grid, dtype: Any) -> str:
+    """The hash (hex) of everything a table's entries depend on: the platform, the
+    planner's resolved settings and IPOPT options (its own, the common ones, stage one's
+    and the warm start's), CasADi's version, the goal, the grid, the storage type and
+    `FORMAT`."""
+    described = {
+        "format": FORMAT,
+        "casadi": casadi.__version__,
+        "platform": dataclasses.asdict(planner.params),
+        "settings": planner.settings.as_dict(),
+        "ipopt": {
+            name: str(value)
+            for name, value in {
+                **IPOPT_OPTIONS,
+                **STAGES["min_time"],
+                **WARM_START_OPTIONS,
+                **planner.ipopt_options,
+            }.items()
+        },
+        "goal": np.asarray(goal, dtype=float).tolist(),
+        "grid": dataclasses.asdict(grid),
+        "dtype": np.dtype(dtype).name,
+    }
+    text = json.dumps(described, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def build_table(
+    planner: TrajectoryPlanner,
+    goal: np.ndarray,
+    grid: Grid,
+    dtype: Any = STORAGE,
+    progress: Callable[[int, int], None] | None = None,
+) -> WarmStartTable:
+    """Stage one at every point of `grid`, a start at rest with the goal's wheel speed,
+    to `goal` (7,), as a plan without a table solves it (see the module); `progress` is
+    called with (points done, points) after each."""
+    started = time.perf_counter()
+    goal = np.asarray(goal, dtype=float)
+    rest = rest_of(goal)
+    answers: dict[int, WarmStart] = {}
+    for index, pose in enumerate(grid.points()):
+        answer = planner.min_time_optimum(np.concatenate([pose, rest]), goal)
+        if answer is not None:
+            answers[index] = WarmStart(index, grid.pose(index), *answer)
+        if progress is not None:
+            progress(index + 1, grid.size)
+    solved = np.zeros(grid.size, dtype=bool)
+    solved[list(answers)] = True
+    rows = [answers[index] for index in sorted(answers)]
+
+    def stacked(name: str) -> np.ndarray:
+        return np.array([getattr(row, name) for row in rows], dtype=dtype)
+
+    return WarmStartTable(
+        key=table_key(planner, goal, grid, dtype),
+        goal=goal,
+        grid=grid,
+        rest=rest,
+        solved=solved,
+        x=stacked("x"),
+        lam_x=stacked("lam_x"),
+        lam_g=stacked("lam_g"),
+        build_s=time.perf_counter() - started,
+    )
+
+
+def cached_table(
+    planner: TrajectoryPlanner,
+    goal: np.ndarray,
+    grid: Grid,
+    folder: str | Path | None = None,
+    dtype: Any = STORAGE,
+    progress: Callable[[int, int], None] | None = None,
+) -> WarmStartTable:
+    """The table of (planner, goal, grid) from `folder` (default `cache_folder`), built
+    by `build_table` and saved there first if it is not there (`table_path`)."""
+    goal = np.asarray(goal, dtype=float)
+    key = table_key(planner, goal, grid, dtype)
+    path = table_path(key, folder)
+    if path.exists():
+        return WarmStartTable.load(path, key)
+    table = build_table(planner, goal, grid, dtype, progress)
+    table.save(path.parent)
+    return table

@@ -1,0 +1,125 @@
+"""Warm starts from a table of solved stage ones: the file round trip and its atomic write,
+keys refused by name, the same plan warm as cold, and the cold plan wherever the table
+does not apply or its entry fails."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from baselines.planning.planner import PlannerSettings, TrajectoryPlanner, cached_planner
+from baselines.planning.warm_start import (
+    Grid,
+    WarmStartKeyError,
+    WarmStartTable,
+    build_table,
+    cached_table,
+)
+from ff_gym.params import load_platform
+
+PARAMS = load_platform()
+WHEEL = PARAMS.wheel.start_speed_rad_s
+GOAL = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, WHEEL])
+GRID = Grid(low=(1.0, 1.0, 0.5), step=(0.5, 0.5, 0.5), counts=(2, 2, 1))
+START = np.array([1.1, 1.4, 0.6, 0.0, 0.0, 0.0, WHEEL])  # nearest grid point (1.0, 1.5, 0.5)
+
+
+@pytest.fixture(scope="module")
+def cold():
+    return cached_planner(PARAMS, PlannerSettings())
+
+
+@pytest.fixture(scope="module")
+def table(cold):
+    return build_table(cold, GOAL, GRID)
+
+
+@pytest.fixture(scope="module")
+def warm(table):
+    return TrajectoryPlanner(PARAMS, warm_starts=table)
+
+
+def test_grid_for_the_floor_covers_the_start_box():
+    grid = Grid.for_floor(PARAMS.floor)
+    half_x, half_y = PARAMS.floor.start_half_extent_m
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+    assert all(grid.nearest(sign * [half_x, half_y, np.pi]) is not None for sign in signs)
+    assert grid.nearest(np.array([half_x + 0.3, 0.0, 0.0])) is None
+    assert grid.points()[grid.nearest(np.array([0.2, -0.3, 0.1]))].tolist() == [0.0, -0.5, 0.0]
+
+
+def test_table_round_trips_through_its_file(cold, table, tmp_path):
+    assert table.unsolved == 0 and table.x.dtype == np.float32
+    path = table.save(tmp_path)
+    assert path.name == table.file_name and [p.name for p in tmp_path.iterdir()] == [path.name]
+    loaded = WarmStartTable.load(path, table.key)
+    for field in dataclasses.fields(table):
+        assert np.array_equal(getattr(loaded, field.name), getattr(table, field.name))
+    assert cached_table(cold, GOAL, GRID, tmp_path).build_s == table.build_s  # not rebuilt
+
+
+def test_a_table_of_another_key_is_refused_by_name(table, tmp_path):
+    path = table.save(tmp_path)
+    with pytest.raises(WarmStartKeyError, match=table.key[:16]):
+        WarmStartTable.load(path, "0" * 64)
+    with pytest.raises(WarmStartKeyError, match=table.file_name):
+        TrajectoryPlanner(PARAMS, PlannerSettings(alpha=1.4), warm_starts=table)
+    with pytest.raises(WarmStartKeyError):
+        TrajectoryPlanner(PARAMS, ipopt_options={"ipopt.tol": 1e-7}, warm_starts=table)
+
+
+def test_the_save_is_atomic(table, tmp_path, monkeypatch):
+    path = table.save(tmp_path)
+    before = path.read_bytes()
+
+    def broken(handle, **arrays):
+        handle.write(b"half a table")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez", broken)
+    with pytest.raises(OSError, match="disk full"):
+        table.save(tmp_path)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
+    assert path.read_bytes() == before
+
+
+def test_a_plan_from_the_table_is_the_cold_plan(cold, warm):
+    plan, reference = warm.plan(START, GOAL), cold.plan(START, GOAL)
+    used = plan.solver_stats["min_time"]["warm_start"]
+    assert used["converged"] and used["pose"] == [1.0, 1.5, 0.5]
+    assert used["iterations"] < reference.solver_stats["min_time"]["iterations"]
+    assert reference.solver_stats["min_time"]["warm_start"] is None
+    assert plan.min_time_s == pytest.approx(reference.min_time_s, rel=1e-3)
+    assert plan.cost == pytest.approx(reference.cost, rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "start, waypoints",
+    [
+        (np.array([1.1, 0.4, 0.6, 0.0, 0.0, 0.0, WHEEL]), None),  # off the grid
+        (np.array([1.1, 1.4, 0.6, 0.01, 0.0, 0.0, WHEEL]), None),  # moving
+        (np.array([1.1, 1.4, 0.6, 0.0, 0.0, 0.0, WHEEL + 1.0]), None),  # another wheel speed
+        (START, [[0.5, 0.5]]),  # through a waypoint
+    ],
+)
+def test_problems_the_table_does_not_cover_are_planned_cold(cold, warm, start, waypoints):
+    plan, reference = warm.plan(start, GOAL, waypoints), cold.plan(start, GOAL, waypoints)
+    assert plan.solver_stats["min_time"]["warm_start"] is None
+    assert np.array_equal(plan.states, reference.states)
+    assert np.array_equal(plan.inputs, reference.inputs)
+
+
+def test_another_goal_is_planned_cold(warm):
+    goal = GOAL.copy()
+    goal[0] = 0.5
+    assert warm.plan(START, goal).solver_stats["min_time"]["warm_start"] is None
+
+
+def test_a_failing_entry_falls_back_to_the_cold_plan(cold, table):
+    broken = dataclasses.replace(table, x=np.full_like(table.x, np.nan))
+    plan = TrajectoryPlanner(PARAMS, warm_starts=broken).plan(START, GOAL)
+    reference = cold.plan(START, GOAL)
+    stats = plan.solver_stats["min_time"]
+    assert not stats["warm_start"]["converged"] and stats["attempts"] == 2
+    assert np.array_equal(plan.states, reference.states)
+    assert np.array_equal(plan.inputs, reference.inputs)
