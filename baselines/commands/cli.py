@@ -1,12 +1,12 @@
 """The ``ff-gym`` command: its assembly and its front door.
 
 `build_parser` gathers every subcommand: the simulation commands
-(`baselines.commands.simulation`), ``train`` and ``campaign``, then those of other packages
-through the ``ff_gym.commands`` entry-point group: each entry point is a function
-``register(subparsers)`` that adds its parsers and sets ``func`` (the hardware package adds
-its commands this way, so that `baselines` never imports it and a user without the hardware
-extra keeps every simulation command). `main` runs one: an error a user can cause is one
-line on stderr.
+(`baselines.commands.simulation`), ``train``, ``campaign`` and ``warm-starts``, then those
+of other packages through the ``ff_gym.commands`` entry-point group: each entry point is a
+function ``register(subparsers)`` that adds its parsers and sets ``func`` (the hardware
+package adds its commands this way, so that `baselines` never imports it and a user
+without the hardware extra keeps every simulation command). `main` runs one: an error a
+user can cause is one line on stderr.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from importlib.metadata import entry_points, version
 from typing import Any
 
-from baselines.commands import campaign, learning, simulation
+from baselines.commands import campaign, learning, planning, simulation
 from baselines.commands.options import DefaultsHelpFormatter
 
 PLUGIN_GROUP = "ff_gym.commands"
@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulation.register(commands)
     learning.register(commands)
     campaign.register(commands)
+    planning.register(commands)
     for plugin in entry_points(group=PLUGIN_GROUP):
         try:
             plugin.load()(commands)
