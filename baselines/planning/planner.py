@@ -717,7 +717,7 @@ class TrajectoryPlanner:
                 grid.collocation.solver("min_time", warm=True),
                 grid,
                 problem.parameters,
-                warm.x,
+                self._shifted(warm, problem.start, grid.collocation),
                 (warm.lam_x, warm.lam_g),
             )
             timings["stage_one_ipopt"] += stage["ipopt_s"]
@@ -978,6 +978,19 @@ class TrajectoryPlanner:
             (settings.max_speed_m_s, settings.max_yaw_rate_rad_s),
             settings.min_time_bounds_s,
         )
+
+    def _shifted(self, warm: WarmStart, start: np.ndarray, collocation: Collocation) -> np.ndarray:
+        """A table entry's decision vector moved onto `start`: its poses by the start's
+        offset from the entry's pose, fading linearly over the knots to none at the goal,
+        and the velocities between by that fade's rate (the ends stay at rest). Measured
+        on the goal task: fewer iterations in the tail than the entry as it is."""
+        n = collocation.knots
+        guess = warm.x.copy()
+        states = guess[: n * STATE_DIM].reshape(n, STATE_DIM)
+        offset = start[:3] - np.array(warm.pose)
+        states[:, :3] += np.linspace(1.0, 0.0, n)[:, None] * offset
+        states[1:-1, 3:6] -= offset / guess[-1]
+        return guess
 
     def _time_scaled(
         self, solution: np.ndarray, alpha: float, collocation: Collocation
