@@ -4,7 +4,8 @@ The goal task's problems form a family of three numbers: a start at rest at (x, 
 one goal. A `WarmStartTable` holds stage one's primal and dual optimum (the decision
 vector and the multipliers of the bounds and of the constraint rows) at every point of a
 `Grid` of such starts; `TrajectoryPlanner` given one (``warm_starts=``) starts stage one
-of a problem from the entry at the nearest grid point, with IPOPT's warm-start options
+of a problem from the entry at the nearest grid point (its poses moved onto the start),
+with IPOPT's warm-start options
 (`baselines.planning.course_planning.WARM_START_OPTIONS`), and falls back to its usual
 cold attempts if that solve does not converge. Stage two starts from stage one's answer
 scaled in time either way; the answer is IPOPT's optimum either way, to its tolerances.
@@ -41,17 +42,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import casadi
 import numpy as np
 
 from baselines.planning.course_planning import IPOPT_OPTIONS, STAGES, WARM_START_OPTIONS
 from ff_gym.model import STATE_DIM
-from ff_gym.params import FloorParams
-
-if TYPE_CHECKING:
-    from baselines.planning.planner import TrajectoryPlanner
+from ff_gym.params import FloorParams, PlatformParams
 
 FORMAT = 1  # the file layout; part of the key
 GRID_STEP = (0.5, 0.5, 0.5)  # the default grid's spacing: x, y (m), yaw (rad)
@@ -63,6 +61,19 @@ MATCH_TOLERANCE = 1e-9
 
 class WarmStartKeyError(ValueError):
     """A table built for another platform, settings, IPOPT options, goal or grid."""
+
+
+class Planner(Protocol):
+    """What a table needs of `baselines.planning.planner.TrajectoryPlanner` (which
+    imports this module): what its key hashes, and stage one's optimum of a problem."""
+
+    params: PlatformParams
+    settings: Any  # the planner's resolved PlannerSettings
+    ipopt_options: dict[str, Any]
+
+    def min_time_optimum(
+        self, start_state: np.ndarray, goal_state: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None: ...
 
 
 @dataclass(frozen=True)
@@ -110,7 +121,7 @@ class Grid:
         return int(np.ravel_multi_index(tuple(index), self.counts))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class WarmStart:
     """One table entry as the planner's warm solve takes it (float64): the grid index and
     pose it was solved at, the decision vector ``x``, the multipliers ``lam_x`` (bounds)
@@ -123,7 +134,7 @@ class WarmStart:
     lam_g: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class WarmStartTable:
     """Stage one's optima at a grid of rest starts to one goal (see the module).
 
@@ -256,7 +267,7 @@ def rest_of(goal: np.ndarray) -> np.ndarray:
     return np.array([0.0, 0.0, 0.0, float(goal[STATE_DIM - 1])])
 
 
-def table_key(planner: TrajectoryPlanner, goal: np.ndarray, grid: Grid, dtype: Any) -> str:
+def table_key(planner: Planner, goal: np.ndarray, grid: Grid, dtype: Any) -> str:
     """The hash (hex) of everything a table's entries depend on: the platform, the
     planner's resolved settings and IPOPT options (its own, the common ones, stage one's
     and the warm start's), CasADi's version, the goal, the grid, the storage type and
@@ -284,7 +295,7 @@ def table_key(planner: TrajectoryPlanner, goal: np.ndarray, grid: Grid, dtype: A
 
 
 def build_table(
-    planner: TrajectoryPlanner,
+    planner: Planner,
     goal: np.ndarray,
     grid: Grid,
     dtype: Any = STORAGE,
@@ -324,7 +335,7 @@ def build_table(
 
 
 def cached_table(
-    planner: TrajectoryPlanner,
+    planner: Planner,
     goal: np.ndarray,
     grid: Grid,
     folder: str | Path | None = None,

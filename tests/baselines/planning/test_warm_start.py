@@ -123,3 +123,12 @@ def test_a_failing_entry_falls_back_to_the_cold_plan(cold, table):
     assert not stats["warm_start"]["converged"] and stats["attempts"] == 2
     assert np.array_equal(plan.states, reference.states)
     assert np.array_equal(plan.inputs, reference.inputs)
+
+
+def test_the_entry_is_moved_onto_the_start_and_ends_at_the_goal(warm, table):
+    problem = warm._problem(START, GOAL, None, None)
+    entry = table.entry(problem.start, problem.goal)
+    collocation = problem.min_time.collocation
+    guess = warm._shifted(entry, problem.start, collocation)
+    states = guess[: collocation.knots * 7].reshape(collocation.knots, 7)
+    assert np.allclose(states[0], START) and np.allclose(states[-1, :6], GOAL[:6], atol=1e-6)
