@@ -15,9 +15,11 @@ into docs/planner.md, "What it costs"):
   ``build_s`` (each variant's planner built, s);
 - ``neighbour``: stage one of each problem started from the optimum (primal and dual) of
   the problem whose start is the nearest point of a grid (`GRID_STEP`: x, y in m, yaw in
-  rad), with IPOPT's warm-start options: its iterations and IPOPT wall time against the
-  planner's own start on the same problem (a table of solved problems at that spacing
-  would give every problem such a neighbour).
+  rad), with IPOPT's warm-start options
+  (`baselines.planning.course_planning.WARM_START_OPTIONS`): its iterations and IPOPT
+  wall time against the planner's own start on the same problem (the table of
+  `baselines.planning.warm_start` gives every problem of the goal task such a
+  neighbour; `benchmarks.stack_speed` measures plans with it).
 
 Run::
 
@@ -37,7 +39,7 @@ from typing import Any
 import casadi
 import numpy as np
 
-from baselines.planning.course_planning import STAGES, guess_paths
+from baselines.planning.course_planning import guess_paths
 from baselines.planning.planner import CONVERGED, PlannerSettings, TrajectoryPlanner
 from benchmarks.publish import add_doc_option, publish
 from benchmarks.regenerate import source
@@ -54,15 +56,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "mumps_pivot_order_0": {"ipopt.mumps_pivot_order": 0},
 }
 GRID_STEP = np.array([0.5, 0.5, 0.5])  # the neighbour grid's spacing: x, y (m), yaw (rad)
-WARM_START = {
-    "ipopt.warm_start_init_point": "yes",
-    "ipopt.mu_init": 1e-5,
-    "ipopt.warm_start_bound_push": 1e-6,
-    "ipopt.warm_start_bound_frac": 1e-6,
-    "ipopt.warm_start_slack_bound_push": 1e-6,
-    "ipopt.warm_start_slack_bound_frac": 1e-6,
-    "ipopt.warm_start_mult_bound_push": 1e-6,
-}
 
 
 def _summary(runs: list[dict[str, Any]], baseline: list[dict[str, Any]]) -> dict[str, Any]:
@@ -115,9 +108,7 @@ def _neighbours(
 ) -> dict[str, Any]:
     """Stage one from the planner's own start against from the grid neighbour's optimum."""
     collocation = planner.collocations(0, 0)[0]
-    cold = collocation.solver("min_time")
-    options = {**collocation.options, **STAGES["min_time"], **WARM_START}
-    warm = casadi.nlpsol("warm", "ipopt", collocation.problems["min_time"], options)
+    cold, warm = collocation.solver("min_time"), collocation.solver("min_time", warm=True)
     rows, unsolved = [], 0
     for start in starts:
         neighbour = start.copy()

@@ -28,6 +28,15 @@ docs/results.md, "Speed", and docs/planner.md, "What it costs"):
   stage one's attempts), IPOPT's wall time and what of it went to CasADi's function
   evaluations (``functions_s_median``, by function, and ``functions_share_median``) and to
   IPOPT itself (linear algebra, its own steps: ``ipopt_own_s_median``);
+- ``warm_starts``: the same problems planned also by a planner given the goal task's
+  warm-start table (`baselines.planning.warm_start`, the default grid, from ``--tables``,
+  built there first if it is not there), each problem by both planners in turn (the
+  order alternating): the table (``build_s``, its file's ``size_bytes``, ``entries``,
+  ``unsolved``, whether it was ``found`` already built), the warm plans' wall time
+  (median, p99, max, each over the cold plans' of the run), stage one's iterations warm
+  and cold (median, max; warm: a failed warm solve's iterations added to the cold
+  attempt's), the warm solves that converged, and the largest relative change of t_f*
+  and of the plan's cost against the cold plan;
 - ``build_timings_s``: the NLP's construction split into its SX expressions and the two
   ``nlpsol`` (their derivatives) with the helper functions (`TrajectoryPlanner`'s
   ``build_timings_s``);
@@ -47,6 +56,7 @@ import argparse
 import statistics
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -58,8 +68,10 @@ from baselines.planning.planner import (
     IPOPT_FUNCTIONS,
     PLAN_TIMINGS,
     PlannerSettings,
+    TrajectoryPlanner,
     cached_planner,
 )
+from baselines.planning.warm_start import STORAGE, Grid, cached_table, table_key, table_path
 from baselines.policies import load_policy
 from benchmarks.publish import LOOP_ITERATIONS as LOOP
 from benchmarks.publish import add_doc_option, publish, reference_loop_s
@@ -159,11 +171,76 @@ def stages_of(plans: list[Any]) -> dict[str, Any]:
     return stages
 
 
+def stage_one_iterations(plan: Any) -> int:
+    """Stage one's iterations in all: the converged attempt's, plus a failed warm solve's."""
+    stats = plan.solver_stats["min_time"]
+    tried = stats["warm_start"]
+    return stats["iterations"] + (tried["iterations"] if tried and not tried["converged"] else 0)
+
+
+def timed_plan(planner: TrajectoryPlanner, start: np.ndarray, goal: np.ndarray) -> tuple:
+    """(wall s, plan) of one plan."""
+    started = time.perf_counter()
+    plan = planner.plan(start, goal)
+    return time.perf_counter() - started, plan
+
+
+def warm_starts_of(
+    cold: list[tuple[float, Any]],
+    warm: list[tuple[float, Any]],
+    table: Any,
+    path: Path,
+    found: bool,
+) -> dict[str, Any]:
+    """The warm plans (wall s, plan) against the cold ones of the same problems."""
+    cold_s, warm_s = [wall for wall, _ in cold], [wall for wall, _ in warm]
+    tried = [plan.solver_stats["min_time"]["warm_start"] for _, plan in warm]
+    return {
+        "table": {
+            "found": found,
+            "build_s": table.build_s,
+            "size_bytes": path.stat().st_size,
+            "grid_counts": list(table.grid.counts),
+            "grid_step": list(table.grid.step),
+            "entries": table.grid.size - table.unsolved,
+            "unsolved": table.unsolved,
+            "dtype": table.x.dtype.name,
+        },
+        "plan_s_median": statistics.median(warm_s),
+        "plan_s_p99": percentile(warm_s, 99),
+        "plan_s_max": max(warm_s),
+        "median_over_cold": statistics.median(warm_s) / statistics.median(cold_s),
+        "p99_over_cold": percentile(warm_s, 99) / percentile(cold_s, 99),
+        "stage_one_iterations": {
+            name: {
+                "median": statistics.median(stage_one_iterations(plan) for _, plan in runs),
+                "max": max(stage_one_iterations(plan) for _, plan in runs),
+            }
+            for name, runs in (("cold", cold), ("warm", warm))
+        },
+        "stage_two_iterations_median": statistics.median(
+            plan.solver_stats["min_effort"]["iterations"] for _, plan in warm
+        ),
+        "entries_used": sum(entry is not None for entry in tried),
+        "warm_converged": sum(bool(entry and entry["converged"]) for entry in tried),
+        "min_time_change_max": max(
+            abs(w.min_time_s / c.min_time_s - 1) for (_, w), (_, c) in zip(warm, cold)
+        ),
+        "cost_change_max": max(abs(w.cost / c.cost - 1) for (_, w), (_, c) in zip(warm, cold)),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--platform", default=None, help="platform TOML (default: REACSA's)")
     parser.add_argument("--problems", type=int, default=20, help="Monte Carlo problems")
     parser.add_argument("--ticks", type=int, default=3000, help="policy ticks timed")
+    parser.add_argument(
+        "--tables",
+        type=Path,
+        default=None,
+        help="the warm-start tables' folder (default: baselines.planning.warm_start's cache)",
+    )
     add_doc_option(parser)
     args = parser.parse_args()
     params = load_platform(args.platform)
@@ -172,16 +249,26 @@ def main() -> None:
     planner = cached_planner(params, PlannerSettings())
     build_s = time.perf_counter() - started
     starts, goal = monte_carlo_problems(params, args.problems)
+    grid = Grid.for_floor(params.floor)
+    path = table_path(table_key(planner, goal, grid, STORAGE), args.tables)
+    found = path.exists()
+    print(f"warm-start table {path} ({'found' if found else 'building'})", file=sys.stderr)
+    table = cached_table(planner, goal, grid, args.tables)
+    warm_planner = TrajectoryPlanner(params, PlannerSettings(), warm_starts=table)
     errors = np.random.default_rng(2025)  # the replans' tracking errors
     rate_limits = np.array(
         [planner.settings.max_speed_m_s] * 2 + [planner.settings.max_yaw_rate_rad_s]
     )
-    plan_times, gain_times, plans, replans = [], [], [], []
+    plan_times, gain_times, plans, replans, warm_plans = [], [], [], [], []
     print(f"{args.problems} plans, then {args.ticks} policy ticks", file=sys.stderr, flush=True)
-    for start in starts:
-        started = time.perf_counter()
-        plan = planner.plan(start, goal)
-        plan_times.append(time.perf_counter() - started)
+    for index, start in enumerate(starts):
+        warm_first = index % 2 == 1
+        if warm_first:
+            warm_plans.append(timed_plan(warm_planner, start, goal))
+        wall_s, plan = timed_plan(planner, start, goal)
+        plan_times.append(wall_s)
+        if not warm_first:
+            warm_plans.append(timed_plan(warm_planner, start, goal))
         started = time.perf_counter()
         TVLQRFollower(plan, params)
         gain_times.append(time.perf_counter() - started)
@@ -233,9 +320,14 @@ def main() -> None:
         "reference_loop_s": loop_s,
         "breakdown": breakdown_of(plans, loop_s),
         "stages": stages_of(plans),
+        "warm_starts": warm_starts_of(list(zip(plan_times, plans)), warm_plans, table, path, found),
         "build_timings_s": planner.build_timings_s,
     }
     results["over_reference_loop"] = {key: results[key] / loop_s for key in TIMINGS}
+    results["warm_starts"]["over_reference_loop"] = {
+        key: results["warm_starts"][key] / loop_s
+        for key in ("plan_s_median", "plan_s_p99", "plan_s_max")
+    }
     # a tick against one iteration of the loop
     results["tick_over_loop_iteration"] = results["tick_us_median"] * 1e-6 / (loop_s / LOOP)
     publish("stack_speed", results, args.doc)
