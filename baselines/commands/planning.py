@@ -32,7 +32,7 @@ def register(commands: Any) -> None:
         "warm-starts",
         help="build the planner's warm-start table for the goal task (starts at rest in the "
         "floor's start box, goal the origin), or find it already built",
-        epilog="example: ff-gym warm-starts --step 0.5 0.5 0.5",
+        epilog="example: ff-gym warm-starts --step 0.5 0.25 0.5",
     )
     add_platform_argument(command)
     command.add_argument(

@@ -52,7 +52,10 @@ from ff_gym.model import STATE_DIM
 from ff_gym.params import FloorParams, PlatformParams
 
 FORMAT = 1  # the file layout; part of the key
-GRID_STEP = (0.5, 0.5, 0.5)  # the default grid's spacing: x, y (m), yaw (rad)
+# The default grid's spacing: x, y (m), yaw (rad). Measured on the goal task's problems
+# (starts drawn as `benchmarks.stack_speed` draws them): halving y's step from 0.5 m cut
+# the tail of stage one's warm iterations most; halving x's, nothing.
+GRID_STEP = (0.5, 0.25, 0.5)
 STORAGE = np.float32  # how entries are stored (the planner computes in float64)
 # How far a problem's goal and start velocities and wheel speed may lie from the table's
 # (SI units): rounding only (the planner poses the goal's yaw relative to the start's).

@@ -45,7 +45,7 @@ def test_grid_for_the_floor_covers_the_start_box():
     signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
     assert all(grid.nearest(sign * [half_x, half_y, np.pi]) is not None for sign in signs)
     assert grid.nearest(np.array([half_x + 0.3, 0.0, 0.0])) is None
-    assert grid.points()[grid.nearest(np.array([0.2, -0.3, 0.1]))].tolist() == [0.0, -0.5, 0.0]
+    assert grid.points()[grid.nearest(np.array([0.2, -0.4, 0.1]))].tolist() == [0.0, -0.5, 0.0]
 
 
 def test_table_round_trips_through_its_file(cold, table, tmp_path):
