@@ -8,9 +8,10 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   platform is within ``start_tolerance`` of the start (or, with ``wait_for_operator``,
   waits for the operator to place it, as in the paper), and spins the wheel to its start
   speed. It freezes the objects that exist out of the garbage collector until `close`
-  (`gc.freeze`), so that no full collection stalls the real-time steps. No reset option
-  of its own: floors, platform variations and disturbances belong to the simulation, and a
-  task's push is the operator's.
+  (`gc.freeze`), so that no full collection stalls the real-time steps, after a collection
+  that returns the C heap's free pages to the system (glibc's ``malloc_trim``). No reset
+  option of its own: floors, platform variations and disturbances belong to the
+  simulation, and a task's push is the operator's.
 - **Step** runs on absolute deadlines at the physics rate: it sleeps until its deadline,
   sends the wheel torque (every step), the valve command (at slot starts) and a heartbeat,
   and returns the newest accepted measurement. ``extra`` (the env's ``info``) has
@@ -44,6 +45,9 @@ steps. It has no true state (the env estimates it) and cannot place the platform
 from __future__ import annotations
 
 import atexit
+import ctypes
+import ctypes.util
+import functools
 import gc
 import math
 import signal
@@ -327,6 +331,7 @@ class LinkPlant:
         gc.unfreeze()
         gc.collect()
         gc.freeze()
+        _return_free_heap()
         self._rearm_out.publish(messages.estop(True))  # clears the driver's deadman latch
         measurement = self._wait_for_data()
         if start is not None:
@@ -529,6 +534,21 @@ class LinkPlant:
                 "dry_run": self.dry_run,
             },
         )
+
+
+def _return_free_heap() -> None:
+    """Give the C heap's free pages back to the system (glibc's ``malloc_trim``; nothing
+    where there is none): what an episode's planning freed would otherwise stay resident,
+    and a lab session's resident memory would climb with its episodes."""
+    trim = getattr(_libc(), "malloc_trim", None)
+    if trim is not None:
+        trim(0)
+
+
+@functools.cache
+def _libc() -> ctypes.CDLL | None:
+    name = ctypes.util.find_library("c")
+    return None if name is None else ctypes.CDLL(name)
 
 
 def _stamp(received: Received) -> int:

@@ -22,13 +22,14 @@ than the paper's (``success_thresholds``), so that an agent aims inside the set 
 evaluated on. A run can have a wall-time budget
 (``max_wall_s``): it stops at the first rollout's end past it (after the update on that
 rollout) and saves as usual; ``train_summary.json`` records the timesteps it really
-trained. Ctrl-C or SIGTERM of a one-process run saves the agent as the signal found it (an
-update it cut short stays partly applied; the decisions of a rollout it cut short count in
-``timesteps_done`` untrained) with a summary marked ``incomplete``, and then raises
-KeyboardInterrupt; a continued run can go on from it. An algorithm that can (PPO) split
-its envs over processes on the vector backend (``processes``,
-`baselines.learning.data_parallel`): one agent, its gradients averaged over the processes
-at every minibatch, the processes paced at every rollout's end.
+trained. Ctrl-C or SIGTERM saves the agent as the signal found it (an update it cut short
+stays partly applied; the decisions of a rollout it cut short count in ``timesteps_done``
+untrained; in a group of processes, rank 0's agent and normalization, the group's
+decisions counted as rank 0's times the group's size) with a summary marked
+``incomplete``, and then raises KeyboardInterrupt; a continued run can go on from it. An
+algorithm that can (PPO) split its envs over processes on the vector backend
+(``processes``, `baselines.learning.data_parallel`): one agent, its gradients averaged
+over the processes at every minibatch, the processes paced at every rollout's end.
 
 SB3 trains whole rollouts (PPO: envs x ``n_steps`` decisions; SAC: envs x its ``train_freq``
 steps), so a run trains ``timesteps`` rounded up to a whole number of them, and says so in
@@ -140,10 +141,11 @@ def _learn(
             callback=CallbackList(callbacks),
         )
     except KeyboardInterrupt:
-        if group.size > 1:  # the group ends as a whole (`TrainingGroup`), saving nothing
-            raise
+        # In a group, rank 0 saves its agent as it stood; the others end without a word
+        # more (no collective step after a signal: `TrainingGroup.start` ends the others).
         interrupted = True
-    group.check_same_weights(model.policy)
+    if not interrupted:
+        group.check_same_weights(model.policy)
     if not leader:
         train_env.close()
         return None
@@ -477,7 +479,8 @@ def _group_pace(group: TrainingGroup, deadline: float | None) -> Any:
 
         def _on_rollout_end(self) -> None:
             self.rollouts += 1
-            hold(f"rollout:{self.rollouts}")  # a test's signal lands here
+            if group.rank == 0:  # the command's own process: a test's signal lands here
+                hold(f"rollout:{self.rollouts}")
             group.share_normalization(self.training_env)
             late = deadline is not None and time.perf_counter() >= deadline
             self.stop = group.broadcast_flag(late)

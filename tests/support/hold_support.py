@@ -30,21 +30,31 @@ def wait_for_hold(process: subprocess.Popen, point: str, timeout_s: float = HOLD
 
 
 def interrupt_at(
-    command: list[str], point: str, signum: int = signal.SIGINT, **popen: object
+    command: list[str],
+    point: str,
+    signum: int = signal.SIGINT,
+    to_group: bool = False,
+    **popen: object,
 ) -> tuple[int, str]:
-    """Run `command` held at `point`, send it `signum` there; (its exit status, its whole
-    stderr). The process is killed if it does not end within a minute of the signal."""
+    """Run `command` held at `point`, send it `signum` there (with `to_group`, to its whole
+    process group, as a terminal's Ctrl-C reaches every process it started); (its exit
+    status, its whole stderr). The process is killed if it does not end within a minute of
+    the signal."""
     process = subprocess.Popen(
         command,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "FF_GYM_HOLD": point},
+        start_new_session=to_group,
         **popen,
     )
     try:
         before = wait_for_hold(process, point)
-        process.send_signal(signum)
+        if to_group:
+            os.killpg(process.pid, signum)
+        else:
+            process.send_signal(signum)
         _, after = process.communicate(timeout=60)
     finally:
         if process.poll() is None:

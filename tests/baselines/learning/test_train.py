@@ -208,6 +208,26 @@ def test_an_interrupted_training_saves_what_it_learned_marked_incomplete(tmp_pat
     assert SavedAgent.load(out).model.num_timesteps == 128
 
 
+@pytest.mark.parametrize(
+    ("signum", "to_group"), [(signal.SIGINT, True), (signal.SIGTERM, False)], ids=["ctrl-c", "kill"]
+)
+def test_an_interrupted_group_of_processes_saves_rank_zeros_agent(tmp_path, signum, to_group):
+    """``ff-gym train --processes 2`` signalled as a terminal's Ctrl-C does (every process)
+    or as a supervisor's SIGTERM does (rank 0 alone, the other blocked waiting for it):
+    rank 0 saves the agent of the group's 2 x 128 decisions, marked incomplete; the other
+    process ends with the command."""
+    out = tmp_path / "agent"
+    command = [sys.executable, "-m", "baselines.commands.cli", "train", "--envs", "2"]
+    command += ["--backend", "vector", "--processes", "2", "--n-steps", "64", "--batch-size", "64"]
+    command += ["--timesteps", "100000", "--eval-every", "100000", "--out", str(out)]
+    status, stderr = interrupt_at(command, "rollout:2", signum, to_group=to_group)
+    assert status == 128 + signum and "Traceback" not in stderr, stderr[-2000:]
+    assert "training interrupted after 256 of 100000 decisions" in stderr
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["incomplete"] is True and summary["timesteps_done"] == 256
+    assert SavedAgent.load(out).model.num_timesteps == 256
+
+
 def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
     config = TrainConfig(
         timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=4.0, **SHORT_PPO

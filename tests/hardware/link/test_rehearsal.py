@@ -45,9 +45,7 @@ def test_a_secured_rehearsal_runs_each_role_on_its_own_identity(rehearsal, tmp_p
     assert summary["certificate_warnings"] == []
 
 
-def test_a_mocap_outside_the_mocap_role_gets_no_pose_to_the_controller(
-    rehearsal, tmp_path, capsys
-):
+def test_a_mocap_outside_the_mocap_role_gets_no_pose_to_the_controller(rehearsal, tmp_path, capsys):
     """The emulator's pose goes through the router's access control as the lab's motion
     capture does: on the intruder's identity (a CA identity of no role) nothing arrives."""
     folder = tmp_path / "certs"
