@@ -1,6 +1,6 @@
 """A soak of the secured link: the emulator and a deploy loop for as long as a lab session.
 
-A secured rehearsal (`hardware.link.rehearsal`: fresh TEST identities, made from
+A secured rehearsal (`hardware.rehearsal`: fresh TEST identities, made from
 ``--config``, default the lab's link TOML) runs for ``--minutes``: the emulator in a second
 process as the router, its pose and drivers on the mocap's and the platform's identities;
 in this process the hardware env as the controller, the MCAP log on, flying the paper's
@@ -47,7 +47,7 @@ from ff_gym.arguments import out_dir
 from ff_gym.files import strict_json, write_json
 from hardware.emulator import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
-from hardware.link.rehearsal import rehearsal_identities
+from hardware.rehearsal import rehearsal_identities
 
 GOALS = ((0.4, 0.3, 0.0), (-0.4, -0.3, 1.5))  # the episodes fly between these (m, m, rad)
 START = (0.0, 0.0, 0.0)  # where the emulator places the platform

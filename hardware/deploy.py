@@ -2,7 +2,7 @@
 
 `run_deploy` runs one `DeploySpec`. Its ``target`` ``"emulator"`` starts `hardware.emulator`
 in a second process on a free loopback port and connects to it (in a secured rehearsal,
-each role on its own identity: `hardware.link.rehearsal`); any other target is the lab's
+each role on its own identity: `hardware.rehearsal`); any other target is the lab's
 link TOML. Its ``policy`` is anything `baselines.policies.load_policy` resolves
 (``reference``, ``reference:mpc``, a shipped agent's name such as ``ppo-goal``, an agent
 directory), loaded with everything it runs behind; this module, `hardware.excite` and
@@ -49,7 +49,7 @@ from hardware.emulator import FLAT_FLOOR, Pose, emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
 from hardware.link.config import load_link_config
 from hardware.link.identity import check_files
-from hardware.link.rehearsal import RehearsalIdentities
+from hardware.rehearsal import RehearsalIdentities
 
 PROGRESS_EVERY_S = 5.0
 NORMAL_ENDS = ("success", "time_limit")  # the episode ends that exit with status 0
@@ -70,7 +70,7 @@ class DeploySpec:
     - ``platform``: the parameters the env and the policy are built on;
     - ``start``, ``goal``: poses (m, m, rad), the goal at rest; ``out``: the output folder;
     - with the emulator: ``config`` (the rehearsal's link TOML; None: the lab's) or
-      ``identities`` (a secured rehearsal: each role's link TOML, `hardware.link.rehearsal`),
+      ``identities`` (a secured rehearsal: each role's link TOML, `hardware.rehearsal`),
       ``emulator_platform`` (the file it emulates; None: the shipped REACSA) and ``floor``
       (the floor it emulates, on that platform);
     - ``max_seconds``: the time limit (None: the task's); ``dry_run``: no valve ever

@@ -24,7 +24,7 @@ It listens on ``127.0.0.1:PORT`` (``--listen-port``; ``tcp/``, or ``tls/`` with 
 on) as the router of its own graph, and joins the lab's router from ``--config`` only with
 ``--join-lab-router`` (so that a rehearsal never publishes simulated poses into the real
 graph). With ``--mocap-config`` and ``--platform-config`` (a secured rehearsal,
-`hardware.link.rehearsal`) it publishes the pose and the drivers' topics over client
+`hardware.rehearsal`) it publishes the pose and the drivers' topics over client
 sessions of those identities, through its router's access control as the lab's processes
 do. It prints ``ready`` on stdout when its topics are declared, stops cleanly on SIGINT or
 SIGTERM (valves closed first), and prints the driver's counts as one JSON line when it

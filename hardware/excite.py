@@ -35,8 +35,8 @@ from ff_gym.simulated_plant import SimulatedPlant
 from hardware.deploy import DeploySpec, run_deploy
 from hardware.emulator import Pose
 from hardware.link.config import load_link_config
-from hardware.link.rehearsal import RehearsalIdentities
 from hardware.logs.flight_log import FlightLogWriter, RecordingPlant
+from hardware.rehearsal import RehearsalIdentities
 
 DEFAULT_DURATION_S = 600.0
 SHIPPED = "REACSA (shipped)"  # the summary's name of the shipped platform file

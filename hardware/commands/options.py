@@ -18,7 +18,7 @@ from ff_gym.params import ParameterError, PlatformParams
 from hardware.deploy import exit_line
 from hardware.link.config import load_link_config
 from hardware.link.identity import check_before_start
-from hardware.link.rehearsal import RehearsalIdentities, rehearsal_identities
+from hardware.rehearsal import RehearsalIdentities, rehearsal_identities
 
 POSE_METAVAR = ("X_M", "Y_M", "YAW_RAD")
 LINK_TARGETS = ("emulator", "sim")  # the targets --config goes with; any other is a lab's TOML

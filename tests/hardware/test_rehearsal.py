@@ -15,7 +15,7 @@ from link_support import SHARED_MACHINE_TIMING, link_file
 from baselines.commands import cli
 from hardware.link.certificates import make_test_certificates
 from hardware.link.config import load_link_config
-from hardware.link.rehearsal import RehearsalIdentities, rehearsal_identities
+from hardware.rehearsal import RehearsalIdentities, rehearsal_identities
 
 ROLES = ("router", "mocap", "platform", "controller")
 
