@@ -8,8 +8,8 @@ Ctrl-C sends it. Per command and trial: the delay, whether it was still running,
 seconds from the signal to the process's end (``exit_s``; killed at `KILL_AFTER_S`), its
 exit status, its last line on stderr, whether a traceback was printed, and what its
 folder holds: each ``*summary*.json``'s ``incomplete`` mark, and files left with a
-partial name (``*.partial*``, ``*.tmp``). ``replay`` and ``identify`` read a log that a
-short ``excite --target sim`` writes first. ``targets``: every command gone within 1 s of
+partial name (``*.partial*``, ``*.tmp``). ``replay`` and ``identify`` read the log of a
+300 s ``excite --target sim`` run first. ``targets``: every command gone within 1 s of
 the signal, exit status 130, no traceback, no partial file.
 
 Prints one JSON object; with ``--doc`` also ``docs/results/interrupts.json`` (rendered into
@@ -67,7 +67,7 @@ COMMANDS: dict[str, list[str]] = {
     "deploy": ["deploy", "--target", "emulator", "--out", "{out}"],
     "excite": ["excite", "--target", "sim", "--duration-s", "600", "--out", "{out}"],
     "replay": ["replay", LOG, "--out", "{out}"],
-    "identify": ["identify", LOG, "--out", "{out}"],
+    "identify": ["identify", LOG, "--out", "{out}/identified.toml"],
 }
 
 
@@ -138,7 +138,7 @@ def drill(trials: int, seed: int, commands: list[str]) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="ff-gym-interrupts-") as folder:
         work = Path(folder)
         if {"replay", "identify"} & set(commands):
-            excite = ["excite", "--target", "sim", "--duration-s", "60", "--out", f"{work}/log"]
+            excite = ["excite", "--target", "sim", "--duration-s", "300", "--out", f"{work}/log"]
             subprocess.run(
                 [sys.executable, "-m", "baselines.commands.cli", *excite],
                 check=True,

@@ -27,8 +27,8 @@ graph). With ``--mocap-config`` and ``--platform-config`` (a secured rehearsal,
 `hardware.rehearsal`) it publishes the pose and the drivers' topics over client
 sessions of those identities, through its router's access control as the lab's processes
 do. It prints ``ready`` on stdout when its topics are declared, stops cleanly on SIGINT or
-SIGTERM (valves closed first), and prints the driver's counts as one JSON line when it
-stops.
+SIGTERM (valves closed first), prints the driver's counts as one JSON line when it stops,
+and then exits with 128 + the signal's number (130 for Ctrl-C).
 """
 
 from __future__ import annotations
@@ -340,12 +340,20 @@ def run_from_arguments(args: argparse.Namespace) -> None:
     params = load_platform(args.platform)
     floor = floor_spec(args, params)
     emulator = PlatformEmulator(config, tuple(args.start), floor, args.seed, params, roles)
+    stopped_by: list[int] = []
+
+    def stop(signum: int, _frame: object) -> None:
+        stopped_by.append(signum)
+        emulator.stop()
+
     for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: emulator.stop())
+        signal.signal(signum, stop)
     signal.signal(signal.SIGUSR1, lambda *_: emulator.rearm_estop())
     print("ready", flush=True)
     emulator.run(args.duration_s)
     print(json.dumps({"driver": emulator.driver.counts.as_dict()}), flush=True)
+    if stopped_by:  # stopped cleanly, and says by what, as every command does
+        raise SystemExit(128 + stopped_by[0])
 
 
 def main(argv: list[str] | None = None) -> None:

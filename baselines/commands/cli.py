@@ -106,5 +106,16 @@ def main(argv: Sequence[str] | None = None) -> None:
         signal.signal(signal.SIGTERM, previous)
 
 
+def entry() -> None:
+    """``ff-gym``'s process entry: `main`, then Ctrl-C and SIGTERM ignored while the
+    interpreter shuts down (its files flushed, its exit handlers run: valves closed, logs
+    completed), so that a signal arriving as a command ends cannot cut that short."""
+    try:
+        main()
+    finally:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+
+
 if __name__ == "__main__":
-    main()
+    entry()
