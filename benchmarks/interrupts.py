@@ -10,7 +10,7 @@ exit status, its last line on stderr, whether a traceback was printed, and what 
 folder holds: each ``*summary*.json``'s ``incomplete`` mark, and files left with a
 partial name (``*.partial*``, ``*.tmp``). ``replay`` and ``identify`` read the log of a
 300 s ``excite --target sim`` run first. ``targets``: every command gone within 1 s of
-the signal, exit status 130, no traceback, no partial file.
+the signal, exit status 130 (or 0: it had just finished), no traceback, no partial file.
 
 Prints one JSON object; with ``--doc`` also ``docs/results/interrupts.json`` (rendered into
 docs/architecture.md's interrupt section)::
@@ -73,7 +73,7 @@ COMMANDS: dict[str, list[str]] = {
 
 def _run(argv: list[str], delay_s: float, out: Path) -> dict[str, Any]:
     """One trial: the command started, Ctrl-C'd after `delay_s`, its end observed."""
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # empty: what the command writes is counted
     with tempfile.TemporaryFile("w+") as errors:
         process = subprocess.Popen(
             [sys.executable, "-m", "baselines.commands.cli", *argv],
@@ -168,7 +168,7 @@ def _targets(commands: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             "exit_s_max": max((run["exit_s"] for run in signalled), default=None),
             "met": all(
                 run["exit_s"] <= EXIT_TARGET_S
-                and run["status"] == 130
+                and run["status"] in (0, 130)  # 0: it had just finished its work
                 and not run["traceback"]
                 and not run["partial_files"]
                 for run in signalled
@@ -200,7 +200,7 @@ def table(record: dict[str, Any]) -> str:
             "",
             "| command | signalled while running | ended after the signal | exit status | "
             "summaries' `incomplete` | partial files | within "
-            f"{target:g} s, 130, no traceback |",
+            f"{target:g} s, 130 (0: done), no traceback |",
             "|---|---|---|---|---|---|---|",
             *rows,
         ]

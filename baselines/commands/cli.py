@@ -74,7 +74,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     (exit 1; argparse's usage errors exit 2), Ctrl-C in one line (exit 130), SIGTERM the
     same way as Ctrl-C (what finished kept, marked incomplete) in one line (exit 143);
     ``--debug`` shows the traceback instead."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:  # Ctrl-C while the commands' modules load
+        print("ff-gym: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
     formatwarning = warnings.formatwarning
     if not args.debug:  # a warning is one line too: "ff-gym CMD: warning: ..."
         warnings.formatwarning = lambda message, *_: f"ff-gym {args.command}: warning: {message}\n"

@@ -18,7 +18,13 @@ GOOD = {
 
 @pytest.mark.parametrize(
     "fault",
-    [{"exit_s": 1.5}, {"status": 1}, {"traceback": True}, {"partial_files": ["x.partial"]}],
+    [
+        {"exit_s": 1.5},
+        {"status": 1},
+        {"status": -2},
+        {"traceback": True},
+        {"partial_files": ["x.partial"]},
+    ],
 )
 def test_each_fault_fails_its_command_and_only_its_own(fault):
     verdicts = interrupts._targets({"bad": [GOOD, {**GOOD, **fault}], "good": [GOOD]})
