@@ -105,7 +105,7 @@ def _run(argv: list[str], delay_s: float, out: Path) -> dict[str, Any]:
         "exit_s": exit_s if running else None,
         "killed": killed,
         "status": process.returncode,
-        "last_line": lines[-1][:200] if lines else "",
+        "last_line": lines[-1].replace(str(out), "OUT")[:200] if lines else "",
         "traceback": "Traceback (most recent call last)" in stderr,
         **_left_behind(out),
     }
