@@ -6,11 +6,12 @@ into a fresh folder; after a delay drawn from ``--seed`` (uniform in `DELAY_S`: 
 starts, plans, simulates, trains or flies) the whole group gets SIGINT, as a terminal's
 Ctrl-C sends it. Per command and trial: the delay, whether it was still running, the
 seconds from the signal to the process's end (``exit_s``; killed at `KILL_AFTER_S`), its
-exit status, its last line on stderr, whether a traceback was printed, and what its
-folder holds: each ``*summary*.json``'s ``incomplete`` mark, and files left with a
-partial name (``*.partial*``, ``*.tmp``). ``replay`` and ``identify`` read the log of a
-300 s ``excite --target sim`` run first. ``targets``: every command gone within 1 s of
-the signal, exit status 130 (or 0: it had just finished), no traceback, no partial file.
+exit status, its last line on stderr (its folder named OUT), whether a traceback was
+printed, and what its folder holds: each ``*summary*.json``'s ``incomplete`` mark, and
+files left with a partial name (``*.partial*``, ``*.tmp``). ``replay`` and ``identify``
+read the log of a 300 s ``excite --target sim`` run first. ``targets``: every command
+gone within 1 s of the signal, exit status 130 (or 0: it had just finished), no
+traceback, no partial file.
 
 Prints one JSON object; with ``--doc`` also ``docs/results/interrupts.json`` (rendered into
 docs/architecture.md's interrupt section)::
@@ -134,6 +135,9 @@ def _left_behind(out: Path) -> dict[str, Any]:
 def drill(trials: int, seed: int, commands: list[str]) -> dict[str, Any]:
     """Every command of `commands`, `trials` times each, at seeded random delays."""
     rng = np.random.default_rng(seed)
+    # A command inherits an ignored SIGINT (this drill started in the background): Python
+    # then installs no Ctrl-C handler in it. The default here, so that each gets its own.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     results: dict[str, Any] = {"trials": trials, "seed": seed, "commands": {}}
     with tempfile.TemporaryDirectory(prefix="ff-gym-interrupts-") as folder:
         work = Path(folder)
