@@ -123,7 +123,7 @@ def ray_rate(grid: Campaign, workers: int, out: Path) -> tuple[float, float, lis
         warm_up_s = time.perf_counter() - started
         summary = run.run_campaign(grid, out)
     finally:
-        ray.shutdown()
+        run.shutdown_local_ray(ray)
     return summary["episodes_per_s"], warm_up_s, read_table(out / "episodes.csv")
 
 

@@ -267,6 +267,7 @@ class PlatformPhysics:
         self._body = pymunk.Body(body.mass_kg, body.yaw_inertia_kg_m2)
         self._space.add(self._body, pymunk.Circle(self._body, body.radius_m))
         self._body.position_func = self._integrate
+        self._raised: BaseException | None = None
         units = params.thrusters.units
         self._valve_wrenches = [(*unit.direction, unit.torque_arm_m) for unit in units]
         self._slope_factor = -body.mass_kg * params.floor.gravity_m_s2
@@ -323,6 +324,9 @@ class PlatformPhysics:
             float(valve_torque + wheel_body_torque + impulse_tau / dt),
         )
         self._space.step(dt)  # `_integrate` moves the body and updates the state
+        if self._raised is not None:  # raised in `_integrate`: carried out of pymunk's C
+            raised, self._raised = self._raised, None
+            raise raised
         self._steps += 1
         self.time_s = self._steps * dt
 
@@ -330,23 +334,28 @@ class PlatformPhysics:
         """pymunk's position callback: the exact step for the held inputs, pose and velocity.
 
         The body carries no force, so pymunk's own velocity update that follows leaves the
-        velocity written here as it is (no gravity, no damping).
+        velocity written here as it is (no gravity, no damping). An exception raised here (a
+        Ctrl-C among them) is kept for `step` to raise: pymunk's C callback would print it
+        and drop it.
         """
-        force_body, force_world, torque = self._held
-        x, y, theta, vx, vy, omega = step_rigid_body(
-            self._state[:6],
-            force_body,
-            force_world,
-            torque,
-            dt,
-            self._mass_kg,
-            self._inertia_kg_m2,
-        )
-        _set_position(body, (x, y))
-        _set_angle(body, theta)
-        _set_velocity(body, (vx, vy))
-        _set_angular_velocity(body, omega)
-        self._state = (x, y, theta, vx, vy, omega, self.wheel.speed_rad_s)
+        try:
+            force_body, force_world, torque = self._held
+            x, y, theta, vx, vy, omega = step_rigid_body(
+                self._state[:6],
+                force_body,
+                force_world,
+                torque,
+                dt,
+                self._mass_kg,
+                self._inertia_kg_m2,
+            )
+            _set_position(body, (x, y))
+            _set_angle(body, theta)
+            _set_velocity(body, (vx, vy))
+            _set_angular_velocity(body, omega)
+            self._state = (x, y, theta, vx, vy, omega, self.wheel.speed_rad_s)
+        except BaseException as error:
+            self._raised = error
 
     def _read_state(self) -> None:
         body = self._body

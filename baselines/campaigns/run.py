@@ -48,6 +48,7 @@ from baselines.learning.train import train
 from ff_gym.hold import hold
 
 RETRIES = 3  # Ray reruns a task this often when its worker dies under it
+SERVERS_GRACE_S = 0.3  # a local instance's processes get this long after SIGTERM, then SIGKILL
 MISSING_RAY = "needs Ray, the [scale] extra: pip install 'ff-gym[scale]'"
 
 
@@ -146,6 +147,7 @@ def run_campaign(
     end, their results unwritten).
     """
     started = time.perf_counter()
+    started_s = time.time()  # what `shutdown_local_ray` ends is younger than this
     out.mkdir(parents=True, exist_ok=True)
     table = Table.open(out / "episodes.csv", TABLE)
     failures = Table.open(out / "failures.csv", FAILURES)
@@ -159,8 +161,8 @@ def run_campaign(
         if cell.key(episode) not in done
     ]
     owned = not _ray_initialized()
-    ray = start_ray(address, workers) if owned else import_ray(local=False)
     try:
+        ray = start_ray(address, workers) if owned else import_ray(local=False)
         cpus = int(ray.cluster_resources().get("CPU", 1))
         options = {"max_retries": RETRIES, "retry_exceptions": False}
         episode_task = ray.remote(num_cpus=1, **options)(_episode_task)
@@ -199,8 +201,8 @@ def run_campaign(
             with contextlib.suppress(ray.exceptions.RayError):  # its episodes record why
                 trained[name] = ray.get(ref)["wall_s"]
     finally:
-        if owned:
-            ray.shutdown()
+        if owned and "ray" in sys.modules:  # also when a Ctrl-C came while Ray started
+            shutdown_local_ray(sys.modules["ray"], started_s)
     wall_s = time.perf_counter() - started
     ran = len(table.rows) - len(done)
     summary = {
@@ -221,6 +223,93 @@ def run_campaign(
     summary["report"] = [str(path) for path in write_report(out)]
     write_summary(out, summary)
     return summary
+
+
+def shutdown_local_ray(ray: Any, started_s: float | None = None) -> None:
+    """`ray.shutdown` of the instance `start_ray` started at `started_s` (``time.time()``),
+    with its processes (servers, agents, workers) ended together: SIGTERM to all, SIGKILL
+    to those left after `SERVERS_GRACE_S`. Ray's own shutdown ends its servers one after
+    another, giving each up to a second. With `started_s`, also the processes started since
+    whose raylet is gone: a terminal's Ctrl-C ends the raylet too, and its agents, which
+    ignore it, would outlive it."""
+    node = ray._private.worker._global_node  # the processes Ray started, None if none
+    if node is not None:
+        tree = _process_tree(node)
+        node.kill_all_processes = lambda **_: _end_together(tree)
+    ray.shutdown()  # disconnects, then ends the processes
+    if started_s is not None:
+        _end_together(_left_behind(started_s))
+
+
+def _process_tree(node: Any) -> list[Any]:
+    """The processes Ray's `node` started (its servers) and their children."""
+    import psutil  # Ray's dependency (its own copy is on the path once Ray is imported)
+
+    servers = []
+    for infos in node.all_processes.values():
+        for info in infos:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                servers.append(psutil.Process(info.process.pid))
+    tree = list(servers)
+    for server in servers:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            tree += server.children(recursive=True)
+    return tree
+
+
+def _left_behind(started_s: float) -> list[Any]:
+    """Ray's processes started since `started_s` that would outlive this process: its
+    children's trees (Ray's servers, when a Ctrl-C came before Ray knew them), and those
+    whose raylet (``RAY_RAYLET_PID`` in their environment) is gone."""
+    import psutil  # as in `_process_tree`
+
+    found = []
+    for child in psutil.Process().children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            if child.create_time() >= started_s and _is_ray(child):
+                found.append(child)
+    for process in psutil.process_iter(["create_time"]):
+        if process.info["create_time"] < started_s:
+            continue
+        with contextlib.suppress(psutil.Error):
+            raylet = int(process.environ().get("RAY_RAYLET_PID", 0))
+            if raylet and not _alive(raylet):
+                found.append(process)
+    return found
+
+
+def _is_ray(process: Any) -> bool:
+    """Whether `process` is one of Ray's (its servers, agents, workers, Python daemons)."""
+    name = process.name()
+    cmdline = process.cmdline()
+    return (
+        name in ("raylet", "gcs_server")
+        or name.startswith("ray::")
+        or any("/ray/" in part for part in cmdline)
+    )
+
+
+def _alive(pid: int) -> bool:
+    """Whether process `pid` runs (a zombie does not)."""
+    import psutil  # as in `_process_tree`
+
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def _end_together(processes: list[Any]) -> None:
+    """SIGTERM to each of `processes`, SIGKILL to those alive `SERVERS_GRACE_S` later."""
+    import psutil  # as in `_process_tree`
+
+    for process in processes:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            process.terminate()
+    _, alive = psutil.wait_procs(processes, timeout=SERVERS_GRACE_S)
+    for process in alive:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            process.kill()
 
 
 def _ray_initialized() -> bool:

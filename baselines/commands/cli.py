@@ -12,6 +12,8 @@ user can cause is one line on stderr.
 from __future__ import annotations
 
 import argparse
+import atexit
+import os
 import signal
 import sys
 import warnings
@@ -19,15 +21,18 @@ from collections.abc import Sequence
 from importlib.metadata import entry_points, version
 from typing import Any
 
-from baselines.commands import campaign, learning, planning, simulation
-from baselines.commands.options import DefaultsHelpFormatter
-
 PLUGIN_GROUP = "ff_gym.commands"
+INTERRUPTED = (130, 143)  # the exit statuses of Ctrl-C and SIGTERM
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``ff-gym`` parser with every subcommand (a plugin that fails to load is reported
     on stderr; the others stay)."""
+    # The commands' modules load here, not with this module, so that a Ctrl-C while they
+    # load (seconds: torch, CasADi, cvxpy) reaches `main`'s one-line ending.
+    from baselines.commands import campaign, learning, planning, simulation
+    from baselines.commands.options import DefaultsHelpFormatter
+
     parser = argparse.ArgumentParser(
         prog="ff-gym",
         description="Floating-platform experiments with the paper's stack. Each command "
@@ -39,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--debug", action="store_true", help="show the traceback of an error, not one line"
     )
     commands = parser.add_subparsers(dest="command", required=True)
-    _defaults_in_help(commands)
+    _defaults_in_help(commands, DefaultsHelpFormatter)
     simulation.register(commands)
     learning.register(commands)
     campaign.register(commands)
@@ -56,13 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _defaults_in_help(commands: Any) -> None:
-    """Every subcommand's ``--help`` (plugins' too) shows each option's default and a
-    description (its one-line help unless it has its own)."""
+def _defaults_in_help(commands: Any, formatter: type[argparse.HelpFormatter]) -> None:
+    """Every subcommand's ``--help`` (plugins' too) shows each option's default (with
+    `formatter`) and a description (its one-line help unless it has its own)."""
     add_parser = commands.add_parser
 
     def add_with_defaults(name: str, *args: Any, **kwargs: Any) -> argparse.ArgumentParser:
-        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        kwargs.setdefault("formatter_class", formatter)
         kwargs.setdefault("description", kwargs.get("help"))
         return add_parser(name, *args, **kwargs)
 
@@ -111,14 +116,25 @@ def main(argv: Sequence[str] | None = None) -> None:
 
 
 def entry() -> None:
-    """``ff-gym``'s process entry: `main`, then Ctrl-C and SIGTERM ignored while the
-    interpreter shuts down (its files flushed, its exit handlers run: valves closed, logs
-    completed), so that a signal arriving as a command ends cannot cut that short."""
+    """``ff-gym``'s process entry: `main`, then Ctrl-C and SIGTERM ignored while the process
+    ends (its files flushed, its exit handlers run: valves closed, logs completed), so that
+    a signal arriving as a command ends cannot cut that short. An interrupted command ends
+    at once after its exit handlers: the interpreter's teardown of torch's, CasADi's and
+    Ray's modules (up to a second) is skipped, since nothing is left to write."""
+    status: Any = 0
     try:
         main()
+    except SystemExit as done:
+        status = done.code
+        raise
     finally:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)
+        if status in INTERRUPTED:
+            atexit._run_exitfuncs()  # the handlers a normal exit runs
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(status)
 
 
 if __name__ == "__main__":

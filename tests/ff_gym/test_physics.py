@@ -294,3 +294,23 @@ def test_commanded_input_is_the_files_thrust_after_the_files_delay_only():
     assert not commanded.value.any()
     for _ in range(3):
         np.testing.assert_array_equal(commanded.step(0.0, None), 0.0)
+
+
+def test_a_ctrl_c_inside_pymunks_callback_leaves_the_step_and_the_state_stays_whole(
+    monkeypatch,
+):
+    physics = make_physics()
+    physics.reset(start_state(), NOMINAL)
+    physics.step(0.0)
+    before = physics.state
+
+    def interrupted(*_args):
+        raise KeyboardInterrupt  # as a Ctrl-C arriving while pymunk integrates the body
+
+    monkeypatch.setattr("ff_gym.physics.step_rigid_body", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        physics.step(0.0)
+    assert physics.state == before and physics.time_s == pytest.approx(DT)
+    monkeypatch.undo()
+    physics.step(0.0)  # the next step goes on from the whole state
+    assert physics.time_s == pytest.approx(2 * DT) and physics.state != before

@@ -37,7 +37,20 @@ ROOT = Path(__file__).resolve().parents[3]
 def ray_instance():
     ray = run.start_ray(workers=2)
     yield ray
-    ray.shutdown()
+    run.shutdown_local_ray(ray)
+
+
+def _ray_processes() -> set[int]:
+    """The running (not zombie) processes of every Ray instance on this machine."""
+    import psutil  # Ray's dependency, on the path once `run.start_ray` imported Ray
+
+    names = ("raylet", "gcs_server", "ray::", "/ray/")  # "/ray/": its Python servers
+    found = set()
+    for process in psutil.process_iter(["name", "cmdline", "status"]):
+        text = " ".join([process.info["name"] or "", *(process.info["cmdline"] or [])])
+        if process.info["status"] != psutil.STATUS_ZOMBIE and any(n in text for n in names):
+            found.add(process.pid)
+    return found
 
 
 def _write(path: Path, text: str) -> Path:
@@ -207,7 +220,8 @@ def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp
 
 def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path):
     """Ctrl-C when the second row is written (the command holds there, `ff_gym.hold`):
-    exactly two whole rows stay, and the rerun runs the other four."""
+    exactly two whole rows stay, no process of its Ray instance outlives it, and the rerun
+    runs the other four."""
     file = _write(
         tmp_path / "grid.toml",
         """
@@ -226,8 +240,10 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
         "--out",
         str(out),
     ]
+    before = _ray_processes()
     status, stderr = interrupt_at([*command, "--workers", "1"], "result:2", cwd=ROOT)
     assert status == 130, stderr
+    assert _ray_processes() - before == set()
     assert "ff-gym campaign: interrupted" in stderr
     lines = (out / "episodes.csv").read_text().splitlines()
     interrupted = read_table(out / "episodes.csv")

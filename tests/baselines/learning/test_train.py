@@ -193,8 +193,9 @@ def test_a_whole_number_of_rollouts_is_said_as_it_is(tmp_path, capsys):
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_training_saves_what_it_learned_marked_incomplete(tmp_path, signum):
     """``ff-gym train`` in its own process, signalled when its second rollout is collected:
-    the agent as it stood (one update) is saved, its summary marked incomplete, exit 130
-    (Ctrl-C) or 143 (SIGTERM) in one line."""
+    the agent as it stood (one update) is saved, its summary marked incomplete, its
+    TensorBoard events written, exit 130 (Ctrl-C) or 143 (SIGTERM) in
+    one line."""
     out = tmp_path / "agent"
     command = [sys.executable, "-m", "baselines.commands.cli", "train", "--envs", "1"]
     command += ["--n-steps", "64", "--batch-size", "64", "--timesteps", "100000"]
@@ -206,6 +207,19 @@ def test_an_interrupted_training_saves_what_it_learned_marked_incomplete(tmp_pat
     assert summary["incomplete"] is True and summary["timesteps_done"] == 128
     assert not summary["stopped_by_wall_budget"]
     assert SavedAgent.load(out).model.num_timesteps == 128
+    assert "time/fps" in _tensorboard_tags(out / "tb")  # logged as the first update began
+
+
+def _tensorboard_tags(folder: Path) -> set[str]:
+    """Every scalar's tag in the TensorBoard event files under `folder`."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader  # rl extra
+
+    return {
+        value.tag
+        for path in folder.rglob("events.out.tfevents.*")
+        for event in EventFileLoader(str(path)).Load()
+        for value in event.summary.value
+    }
 
 
 @pytest.mark.parametrize(
