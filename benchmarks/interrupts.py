@@ -10,8 +10,8 @@ exit status, its last line on stderr (its folder named OUT), whether a traceback
 printed, and what its folder holds: each ``*summary*.json``'s ``incomplete`` mark, and
 files left with a partial name (``*.partial*``, ``*.tmp``). ``replay`` and ``identify``
 read the log of a 300 s ``excite --target sim`` run first. ``targets``: every command
-gone within 1 s of the signal, exit status 130 (or 0: it had just finished), no
-traceback, no partial file.
+gone with all its processes within 1 s of the signal, exit status 130 (or 0: it had just
+finished), no traceback, no partial file.
 
 Prints one JSON object; with ``--doc`` also ``docs/results/interrupts.json`` (rendered into
 docs/architecture.md's interrupt section)::
@@ -97,6 +97,7 @@ def _run(argv: list[str], delay_s: float, out: Path) -> dict[str, Any]:
             process.wait()
             killed = True
         exit_s = time.monotonic() - signalled
+        group_exit_s = _group_gone(process.pid, signalled)
         errors.seek(0)
         stderr = errors.read()
     lines = [line for line in stderr.replace("\r", "\n").splitlines() if line.strip()]
@@ -104,12 +105,26 @@ def _run(argv: list[str], delay_s: float, out: Path) -> dict[str, Any]:
         "delay_s": delay_s,
         "running_at_signal": running,
         "exit_s": exit_s if running else None,
+        "group_exit_s": group_exit_s if running else None,
         "killed": killed,
         "status": process.returncode,
         "last_line": lines[-1].replace(str(out), "OUT")[:200] if lines else "",
         "traceback": "Traceback (most recent call last)" in stderr,
         **_left_behind(out),
     }
+
+
+def _group_gone(group: int, since: float) -> float:
+    """Seconds from `since` until no process of process group `group` is left (the
+    command's children too); SIGKILL to the group after `KILL_AFTER_S`."""
+    while True:
+        try:
+            os.killpg(group, 0)
+        except ProcessLookupError:
+            return time.monotonic() - since
+        if time.monotonic() - since > KILL_AFTER_S:
+            os.killpg(group, signal.SIGKILL)
+        time.sleep(0.01)
 
 
 def _left_behind(out: Path) -> dict[str, Any]:
@@ -169,9 +184,9 @@ def _targets(commands: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         signalled = [run for run in runs if run["running_at_signal"]]
         verdicts[name] = {
             "signalled": len(signalled),
-            "exit_s_max": max((run["exit_s"] for run in signalled), default=None),
+            "exit_s_max": max((run["group_exit_s"] for run in signalled), default=None),
             "met": all(
-                run["exit_s"] <= EXIT_TARGET_S
+                run["group_exit_s"] <= EXIT_TARGET_S
                 and run["status"] in (0, 130)  # 0: it had just finished its work
                 and not run["traceback"]
                 and not run["partial_files"]
@@ -189,7 +204,7 @@ def table(record: dict[str, Any]) -> str:
     for name, runs in results["commands"].items():
         verdict = results["targets"]["commands"][name]
         signalled = [run for run in runs if run["running_at_signal"]]
-        exits = ", ".join(f"{run['exit_s']:.2f} s" for run in signalled) or "-"
+        exits = ", ".join(f"{run['group_exit_s']:.2f} s" for run in signalled) or "-"
         statuses = ", ".join(sorted({str(run["status"]) for run in signalled})) or "-"
         marks = sorted({str(mark) for run in signalled for mark in run["summaries"].values()})
         partial = sum(len(run["partial_files"]) for run in signalled)
@@ -202,8 +217,8 @@ def table(record: dict[str, Any]) -> str:
             f"Ctrl-C (SIGINT to the command's process group) {results['trials']} times per "
             f"command at seeded random moments, measured by {source(record)}:",
             "",
-            "| command | signalled while running | ended after the signal | exit status | "
-            "summaries' `incomplete` | partial files | within "
+            "| command | signalled while running | all its processes gone after the signal | "
+            "exit status | summaries' `incomplete` | partial files | within "
             f"{target:g} s, 130 (0: done), no traceback |",
             "|---|---|---|---|---|---|---|",
             *rows,

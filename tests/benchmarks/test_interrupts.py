@@ -10,6 +10,7 @@ from benchmarks import interrupts
 GOOD = {
     "running_at_signal": True,
     "exit_s": 0.4,
+    "group_exit_s": 0.45,
     "status": 130,
     "traceback": False,
     "partial_files": [],
@@ -19,7 +20,7 @@ GOOD = {
 @pytest.mark.parametrize(
     "fault",
     [
-        {"exit_s": 1.5},
+        {"group_exit_s": 1.5},  # a child outlived the command by more than the target
         {"status": 1},
         {"status": -2},
         {"traceback": True},
@@ -32,7 +33,8 @@ def test_each_fault_fails_its_command_and_only_its_own(fault):
 
 
 def test_a_run_that_ended_before_its_signal_is_not_judged():
-    ended = {**GOOD, "running_at_signal": False, "exit_s": None, "status": 0}
+    ended = {**GOOD, "running_at_signal": False, "exit_s": None, "group_exit_s": None}
+    ended["status"] = 0
     verdict = interrupts._targets({"quick": [ended]})["commands"]["quick"]
     assert verdict["met"] and verdict["signalled"] == 0
 
@@ -43,4 +45,4 @@ def test_evaluate_ctrl_c_in_its_process_group_ends_with_130_and_a_marked_summary
     run = interrupts._run(argv, 8.0, out)
     assert run["running_at_signal"] and not run["killed"]
     assert run["status"] == 130 and not run["traceback"] and not run["partial_files"]
-    assert run["exit_s"] < 5.0  # the 1 s target is the benchmark's, on a quiet machine
+    assert run["exit_s"] <= run["group_exit_s"] < 5.0  # 1 s: the benchmark's, machine quiet
