@@ -115,16 +115,30 @@ def _run(argv: list[str], delay_s: float, out: Path) -> dict[str, Any]:
 
 
 def _group_gone(group: int, since: float) -> float:
-    """Seconds from `since` until no process of process group `group` is left (the
-    command's children too); SIGKILL to the group after `KILL_AFTER_S`."""
-    while True:
-        try:
-            os.killpg(group, 0)
-        except ProcessLookupError:
-            return time.monotonic() - since
+    """Seconds from `since` until every process of process group `group` (the command's
+    children too) has ended; SIGKILL to the group after `KILL_AFTER_S`. An ended process
+    its parent left to init to collect (a zombie: it runs nothing) counts as ended."""
+    while _running_members(group):
         if time.monotonic() - since > KILL_AFTER_S:
             os.killpg(group, signal.SIGKILL)
         time.sleep(0.01)
+    return time.monotonic() - since
+
+
+def _running_members(group: int) -> list[int]:
+    """The processes of process group `group` that have not ended (from ``/proc``)."""
+    members = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:  # ended as it was read
+            continue
+        state, _, group_id = stat[stat.rindex(")") + 2 :].split()[:3]
+        if int(group_id) == group and state != "Z":
+            members.append(int(entry.name))
+    return members
 
 
 def _left_behind(out: Path) -> dict[str, Any]:
