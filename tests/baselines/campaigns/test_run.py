@@ -104,7 +104,8 @@ def test_the_local_instance_listens_on_the_loopback_only(ray_instance):
 
 def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     """2 policies x 2 levels x 2 floors x 2 episodes on 2 workers: every row's metrics are
-    the text of `ff-gym evaluate`'s episodes.csv for that cell (run with 2 processes).
+    the text of `ff-gym evaluate`'s episodes.csv for that cell, run in one process (so a
+    row depends neither on the worker nor on the number of them).
     Evaluate runs half the cells, chosen so that every pair of two factors' values is
     among them once."""
     file = _write(
@@ -128,7 +129,7 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
         if (policy_index + level + floor_index) % 2:
             continue
         folder = tmp_path / f"{policy}-{level}-{floor}"
-        options = ["--episodes", "2", "--workers", "2", "--out", str(folder)]
+        options = ["--episodes", "2", "--workers", "1", "--out", str(folder)]
         cli.main(["evaluate", "--policy", policy, "--level", str(level), *arguments, *options])
         for expected in read_table(folder / "episodes.csv"):
             key = (policy, "goal", "paper", str(level), floor, "0", "", "False")
