@@ -56,15 +56,48 @@ def _check(owner: object, rules: dict[str, Any]) -> None:
 
 
 @dataclass(frozen=True)
+class OutlineParams:
+    """What another body touches (`ff_gym.scene`): with no ``vertices_m`` a circle of the
+    body's radius, else the convex polygon of these corners (body frame, m, counter-
+    clockwise, none farther out than the radius); the contact's friction coefficient and
+    restitution (0: a touch that stops the closing, 1: an elastic bounce). The defaults
+    (a circle, friction 0.5, restitution 0) are assumptions, not measurements."""
+
+    vertices_m: tuple[tuple[float, float], ...] = ()
+    friction: float = 0.5
+    restitution: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check(self, {"friction": _non_negative, "restitution": _fraction})
+        corners = self.vertices_m
+        if corners and len(corners) < 3:
+            raise ParameterError("vertices_m: a polygon needs at least 3 corners")
+        turns = [
+            (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+            for a, b, c in zip(corners, corners[1:] + corners[:1], corners[2:] + corners[:2])
+        ]
+        if corners and not all(turn > 0 for turn in turns):
+            raise ParameterError("vertices_m: must be a convex polygon, counter-clockwise")
+
+
+@dataclass(frozen=True)
 class BodyParams:
-    """Rigid body of the whole stack (the reaction wheel's inertia included)."""
+    """Rigid body of the whole stack (the reaction wheel's inertia included); `radius_m`
+    bounds its footprint (the floor's margins keep it on the floor)."""
 
     mass_kg: float
     yaw_inertia_kg_m2: float
     radius_m: float
+    outline: OutlineParams = OutlineParams()
 
     def __post_init__(self) -> None:
         _check(self, dict.fromkeys(("mass_kg", "yaw_inertia_kg_m2", "radius_m"), _positive))
+        reach = max((math.hypot(x, y) for x, y in self.outline.vertices_m), default=0.0)
+        if reach > self.radius_m * (1 + 1e-12):
+            raise ParameterError(
+                f"outline.vertices_m: a corner {reach:g} m from the centre lies past "
+                f"radius_m = {self.radius_m:g} m"
+            )
 
 
 TIMING_LIMITS = ("min_on_time_s", "max_on_time_s", "min_off_time_s")  # keys of [thrusters]
@@ -422,8 +455,8 @@ def platform_toml(params: PlatformParams, header: str = "") -> str:
         lines += ["", f"[{name}]"]
         for field in dataclasses.fields(table):
             value = getattr(table, field.name)
-            if value is None:  # an optional key the file leaves out
-                continue
+            if value is None or (dataclasses.is_dataclass(value) and value == field.default):
+                continue  # an optional key (or table) the file leaves out
             if isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
                 lines.append(f"{field.name} = [")
                 lines += [f"  {_toml_value(item)}," for item in value]

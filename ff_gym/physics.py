@@ -17,6 +17,13 @@ One `PlatformPhysics.step()` advances one physics step (1 / physics_hz; 10 ms on
    (its gradient taken at the step's start), disturbance impulses spread over the step, and
    the wheel's reaction torque. pymunk's own integrator (position advanced with the
    step's starting velocity) is not used; docs/architecture.md has the two compared.
+
+Other bodies (`ff_gym.scene.SceneBody`, passive) share the space when a reset places them:
+each moves by the same exact step under its own floor slope force, and pymunk resolves
+the contacts between outlines: its impulses change the velocities after the step, its
+position correction moves the bodies at the next one (`ff_gym.scene.corrected_start`), and
+each contact is recorded as it begins (`contacts`). With no other body the step is the one
+above, bit for bit.
 """
 
 from __future__ import annotations
@@ -33,6 +40,15 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.floor import Heightmap
 from ff_gym.params import PlatformParams, ThrusterParams, WheelParams
 from ff_gym.rigid_body import step_rigid_body
+from ff_gym.scene import (
+    CONTACT_SLOP_M,
+    BodyState,
+    ContactEvent,
+    ContactRecorder,
+    SceneBody,
+    collision_shape,
+    corrected_start,
+)
 from ff_gym.valve_timing import TimingSlots, ValveTimer
 
 _ONE = np.ones(1, dtype=bool)  # a ValveTimer of one platform: it latches
@@ -263,19 +279,30 @@ class PlatformPhysics:
         self._space = pymunk.Space()
         self._space.gravity = (0.0, 0.0)
         self._space.damping = 1.0
+        self._space.collision_slop = CONTACT_SLOP_M
         body = params.body
         self._body = pymunk.Body(body.mass_kg, body.yaw_inertia_kg_m2)
-        self._space.add(self._body, pymunk.Circle(self._body, body.radius_m))
+        shape = collision_shape(self._body, body)
+        self._space.add(self._body, shape)
         self._body.position_func = self._integrate
         self._raised: BaseException | None = None
+        self._others: list[tuple[SceneBody, pymunk.Body, pymunk.Shape]] = []
+        self._other_states: dict[str, BodyState] = {}
+        self._recorder = ContactRecorder(
+            self._space, {shape: params.name}, lambda: (self._steps + 1) * self.dt, self._keep
+        )
         units = params.thrusters.units
         self._valve_wrenches = [(*unit.direction, unit.torque_arm_m) for unit in units]
         self._slope_factor = -body.mass_kg * params.floor.gravity_m_s2
         self._mass_kg, self._inertia_kg_m2 = body.mass_kg, body.yaw_inertia_kg_m2
         self.reset((0.0,) * 6 + (params.wheel.start_speed_rad_s,), self.valves.thrust_n)
 
-    def reset(self, state: Sequence[float], thrust_n: np.ndarray) -> None:
-        """Place the platform at state [x, y, theta, xdot, ydot, thetadot, omega_rw]."""
+    def reset(
+        self, state: Sequence[float], thrust_n: np.ndarray, others: Sequence[SceneBody] = ()
+    ) -> None:
+        """Place the platform at state [x, y, theta, xdot, ydot, thetadot, omega_rw], and
+        `others` at their starts (the bodies of the last reset leave the floor)."""
+        self._place_others(others)
         x, y, theta, vx, vy, omega, wheel_speed = (float(v) for v in state)
         body = self._body
         body.position = (x, y)
@@ -292,6 +319,30 @@ class PlatformPhysics:
         self.time_s = 0.0
         self.wheel_torque_nm = 0.0
         self._read_state()
+
+    def _place_others(self, others: Sequence[SceneBody]) -> None:
+        names = [self.params.name, *(other.name for other in others)]
+        if len(set(names)) < len(names):
+            raise ValueError(f"the bodies of a scene need distinct names, got {names}")
+        for _, body, shape in self._others:
+            self._space.remove(body, shape)
+            del self._recorder.names[shape]
+        self._others = []
+        for other in others:
+            body = pymunk.Body(other.body.mass_kg, other.body.yaw_inertia_kg_m2)
+            shape = collision_shape(body, other.body)
+            x, y, yaw, vx, vy, spin = other.start
+            body.position, body.angle = (x, y), yaw
+            body.velocity, body.angular_velocity = (vx, vy), spin
+            body.position_func = lambda body, dt, other=other: self._integrate_other(
+                other, body, dt
+            )
+            self._space.add(body, shape)
+            self._recorder.names[shape] = other.name
+            self._others.append((other, body, shape))
+        self._other_states = {other.name: other.start for other in others}
+        self._recorder.events.clear()
+        self._new_contacts = 0
 
     def step(self, wheel_torque_command_nm: float) -> None:
         """Advance one physics step with the latched valve command and a wheel torque."""
@@ -323,10 +374,16 @@ class PlatformPhysics:
             ),
             float(valve_torque + wheel_body_torque + impulse_tau / dt),
         )
+        contacts_before = len(self._recorder.events)
         self._space.step(dt)  # `_integrate` moves the body and updates the state
-        if self._raised is not None:  # raised in `_integrate`: carried out of pymunk's C
+        self._new_contacts = contacts_before
+        if self._raised is not None:  # raised in a callback: carried out of pymunk's C
             raised, self._raised = self._raised, None
             raise raised
+        if self._others:  # the contact solver changed the velocities after `_integrate`
+            self._read_state()
+            for other, body, _ in self._others:
+                self._other_states[other.name] = _body_state(body)
         self._steps += 1
         self.time_s = self._steps * dt
 
@@ -340,8 +397,9 @@ class PlatformPhysics:
         """
         try:
             force_body, force_world, torque = self._held
+            start = corrected_start(body, dt) if self._others else self._state[:6]
             x, y, theta, vx, vy, omega = step_rigid_body(
-                self._state[:6],
+                start,
                 force_body,
                 force_world,
                 torque,
@@ -355,14 +413,59 @@ class PlatformPhysics:
             _set_angular_velocity(body, omega)
             self._state = (x, y, theta, vx, vy, omega, self.wheel.speed_rad_s)
         except BaseException as error:
+            self._keep(error)
+
+    def _integrate_other(self, other: SceneBody, body: pymunk.Body, dt: float) -> None:
+        """Another body's position callback: the exact step under its floor slope force."""
+        try:
+            start = corrected_start(body, dt)
+            slope_x, slope_y = self.heightmap.gradient(start[0], start[1])
+            weight = -other.body.mass_kg * self.params.floor.gravity_m_s2
+            x, y, yaw, vx, vy, spin = step_rigid_body(
+                start,
+                (0.0, 0.0),
+                (weight * slope_x, weight * slope_y),
+                0.0,
+                dt,
+                other.body.mass_kg,
+                other.body.yaw_inertia_kg_m2,
+            )
+            _set_position(body, (x, y))
+            _set_angle(body, yaw)
+            _set_velocity(body, (vx, vy))
+            _set_angular_velocity(body, spin)
+        except BaseException as error:
+            self._keep(error)
+
+    def _keep(self, error: BaseException) -> None:
+        """Keep the first exception raised in a pymunk callback for `step` to raise."""
+        if self._raised is None:
             self._raised = error
 
+    @property
+    def others(self) -> dict[str, BodyState]:
+        """Each other body's state (x, y, yaw unwrapped, x rate, y rate, yaw rate), by name."""
+        return self._other_states
+
+    @property
+    def contacts(self) -> list[ContactEvent]:
+        """The contacts that began since reset, in order."""
+        return self._recorder.events
+
+    @property
+    def new_contacts(self) -> list[ContactEvent]:
+        """The contacts that began at the last step."""
+        return self._recorder.events[self._new_contacts :]
+
     def _read_state(self) -> None:
-        body = self._body
-        (x, y), (vx, vy) = body.position, body.velocity
-        self._state = (x, y, body.angle, vx, vy, body.angular_velocity, self.wheel.speed_rad_s)
+        self._state = (*_body_state(self._body), self.wheel.speed_rad_s)
 
     @property
     def state(self) -> tuple[float, float, float, float, float, float, float]:
         """True state [x, y, theta, xdot, ydot, thetadot, omega_rw]; theta unwrapped."""
         return self._state
+
+
+def _body_state(body: pymunk.Body) -> BodyState:
+    (x, y), (vx, vy) = body.position, body.velocity
+    return x, y, body.angle, vx, vy, body.angular_velocity

@@ -5,9 +5,13 @@ platform emulator (`hardware.emulator`) runs behind the lab's topics. Its reset 
 ``floor`` (a floor spec, see `resolve_floor`), ``disturbances`` (a list of objects with
 ``impulse(t0, t1)``), ``platform`` (a `PlatformParams` for this episode that differs from
 the plant's own only in body, thrust values and sensor noise: domain randomization) and
-``valve_thrust_n`` (each valve's thrust this episode, N; 0 for a failed valve). Without
-``valve_thrust_n`` each valve gives the platform file's thrust (``thrust_per_valve_n``),
-with the spread drawn around it when that physics option is on.
+``valve_thrust_n`` (each valve's thrust this episode, N; 0 for a failed valve) and
+``bodies`` (the other bodies on the floor this episode, `ff_gym.scene.SceneBody`; default:
+the plant's own ``bodies``). Without ``valve_thrust_n`` each valve gives the platform file's
+thrust (``thrust_per_valve_n``), with the spread drawn around it when that physics option
+is on. With other bodies, each step's ``extra`` has ``bodies`` (each one's state by name,
+`ff_gym.physics.PlatformPhysics.others`) and ``contacts`` (the contacts that began at this
+step, `ff_gym.scene.ContactEvent.as_dict`).
 
 Where the platform file gives valve timing limits (`ff_gym.valve_timing`), each slot's
 valve command is made legal before it applies (``PlantStep.valves_open`` is the legal one)
@@ -37,9 +41,10 @@ from ff_gym.floor import (
 from ff_gym.params import PlatformParams
 from ff_gym.physics import PhysicsOptions, PlatformPhysics
 from ff_gym.plant import PlantStep, StartSpec, State
+from ff_gym.scene import SceneBody
 from ff_gym.sensors import SensorOptions, Sensors
 
-SIMULATION_RESET_OPTIONS = ("floor", "disturbances", "platform", "valve_thrust_n")
+SIMULATION_RESET_OPTIONS = ("floor", "disturbances", "platform", "valve_thrust_n", "bodies")
 RANDOM_FLOOR = "random"
 FLOORS = (RANDOM_FLOOR, "flat")  # the floors a word names (a spec is the other kind)
 MAP_KEYS = {"path", "spacing_m"}  # a measured floor map's spec; optional keys below
@@ -86,12 +91,13 @@ def resolve_floor(spec: Any, params: PlatformParams, rng: np.random.Generator | 
 class SimulatedEpisode:
     """One episode's checked settings: the platform, per-valve thrusts (None: the
     platform file's, or drawn with the spread around them), the floor (a `Heightmap`, or
-    `RANDOM_FLOOR` to draw one at reset) and the disturbances."""
+    `RANDOM_FLOOR` to draw one at reset), the disturbances and the other bodies."""
 
     platform: PlatformParams
     valve_thrust_n: np.ndarray | None
     floor: Heightmap | str
     disturbances: tuple[Disturbance, ...]
+    bodies: tuple[SceneBody, ...] = ()
 
 
 class SimulatedPlant:
@@ -108,6 +114,7 @@ class SimulatedPlant:
         physics_options: PhysicsOptions | None = None,
         sensor_options: SensorOptions | None = None,
         disturbances: Sequence[Disturbance] = (),
+        bodies: Sequence[SceneBody] = (),
     ):
         self.params = self.nominal_params = params
         self.physics_options = physics_options or PhysicsOptions()
@@ -115,6 +122,7 @@ class SimulatedPlant:
         self.heightmap = resolve_floor(floor, params, np.random.default_rng(floor_seed))
         self.disturbances = tuple(disturbances)
         self._check_disturbances(self.disturbances)
+        self.bodies = self._checked_bodies(bodies)
         self._build(params)
 
     def _build(self, params: PlatformParams) -> None:
@@ -143,6 +151,7 @@ class SimulatedPlant:
             self._checked_valve_thrust(options.get("valve_thrust_n"), platform),
             floor,
             (*task_disturbances, *disturbances),
+            self._checked_bodies(options.get("bodies", self.bodies)),
         )
 
     def reset(
@@ -169,7 +178,7 @@ class SimulatedPlant:
         physics = self.physics
         physics.heightmap = self.heightmap
         physics.disturbances = list(episode.disturbances)
-        physics.reset(start_state, thrust)
+        physics.reset(start_state, thrust, episode.bodies)
         state = physics.state
         self.sensors.reset(rng, (state[0], state[1], state[2], state[6]))
         return self._result(state, self.sensors.last)
@@ -213,6 +222,20 @@ class SimulatedPlant:
             )
         return values
 
+    def _checked_bodies(self, bodies: Any) -> tuple[SceneBody, ...]:
+        """The other bodies: `SceneBody` each, their names distinct from each other's and
+        from the platform's."""
+        if isinstance(bodies, (str, bytes)) or not isinstance(bodies, Sequence):
+            raise ValueError(f"bodies must be a sequence of SceneBody, got {bodies!r}")
+        names = [self.nominal_params.name]
+        for body in bodies:
+            if not isinstance(body, SceneBody):
+                raise ValueError(f"bodies must be SceneBody each, got {body!r}")
+            names.append(body.name)
+        if len(set(names)) < len(names):
+            raise ValueError(f"the bodies of a scene need distinct names, got {names}")
+        return tuple(bodies)
+
     @staticmethod
     def _check_disturbances(disturbances: Sequence[Any]) -> None:
         for disturbance in disturbances:
@@ -234,7 +257,6 @@ class SimulatedPlant:
 
     def _result(self, state: State, measurement: tuple[float, float, float, float]) -> PlantStep:
         valves = self.physics.valves
-        timer = valves.timer
         return PlantStep(
             measurement,
             self.sensors.fresh,
@@ -245,8 +267,17 @@ class SimulatedPlant:
             valves.open_time_s,
             valves.impulse_n_s,
             self.physics.wheel_torque_nm,
-            extra={} if timer is None else timer.info(0),
+            extra=self._extra(),
         )
+
+    def _extra(self) -> dict[str, Any]:
+        timer = self.physics.valves.timer
+        extra = {} if timer is None else timer.info(0)
+        physics = self.physics
+        if physics.others:
+            extra["bodies"] = dict(physics.others)
+            extra["contacts"] = [event.as_dict() for event in physics.new_contacts]
+        return extra
 
     def safety_stop(self, state: State) -> str | None:
         """Never: a simulated platform leaving the floor is the env's failure, not a stop."""
