@@ -80,15 +80,55 @@ class OutlineParams:
             raise ParameterError("vertices_m: must be a convex polygon, counter-clockwise")
 
 
+PORT_KINDS = ("probe", "receptacle")  # a probe latches into a receptacle
+
+
+@dataclass(frozen=True)
+class PortParams:
+    """A docking port: its name, its point on the outline and the direction it faces
+    (body frame: m, rad), its kind (`PORT_KINDS`)."""
+
+    name: str
+    position_m: tuple[float, float]
+    axis_rad: float
+    kind: str
+
+    def __post_init__(self) -> None:
+        if self.kind not in PORT_KINDS:
+            raise ParameterError(f"kind: must be one of {PORT_KINDS}, not {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class CaptureEnvelope:
+    """When a probe meeting this body's receptacle latches (`ff_gym.scene`): the probe's
+    point within `lateral_m` of the receptacle's axis, the two axes within
+    `misalignment_rad` of facing each other, closing at most `closing_speed_m_s`, the
+    bodies' yaw rates within `yaw_rate_rad_s` of each other. A contact within `reach_m` of
+    the receptacle's point is the ports meeting; farther, the hulls. The defaults are
+    assumptions, for a lab to replace with its mechanism's."""
+
+    lateral_m: float = 0.02
+    misalignment_rad: float = 0.035
+    closing_speed_m_s: float = 0.03
+    yaw_rate_rad_s: float = 0.035
+    reach_m: float = 0.06
+
+    def __post_init__(self) -> None:
+        _check(self, dict.fromkeys(self.__dataclass_fields__, _positive))
+
+
 @dataclass(frozen=True)
 class BodyParams:
     """Rigid body of the whole stack (the reaction wheel's inertia included); `radius_m`
-    bounds its footprint (the floor's margins keep it on the floor)."""
+    bounds its footprint (the floor's margins keep it on the floor); its collision
+    outline, docking ports and capture envelope (`ff_gym.scene`)."""
 
     mass_kg: float
     yaw_inertia_kg_m2: float
     radius_m: float
     outline: OutlineParams = OutlineParams()
+    ports: tuple[PortParams, ...] = ()
+    capture: CaptureEnvelope = CaptureEnvelope()
 
     def __post_init__(self) -> None:
         _check(self, dict.fromkeys(("mass_kg", "yaw_inertia_kg_m2", "radius_m"), _positive))
@@ -453,10 +493,11 @@ def platform_toml(params: PlatformParams, header: str = "") -> str:
             lines.append(f"{field.name} = {_toml_value(value)}")
     for name, table in tables:
         lines += ["", f"[{name}]"]
+        hints = typing.get_type_hints(type(table))
         for field in dataclasses.fields(table):
             value = getattr(table, field.name)
-            if value is None or (dataclasses.is_dataclass(value) and value == field.default):
-                continue  # an optional key (or table) the file leaves out
+            if value is None or (_of_tables(hints[field.name]) and value == field.default):
+                continue  # an optional key, table or array of tables the file leaves out
             if isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
                 lines.append(f"{field.name} = [")
                 lines += [f"  {_toml_value(item)}," for item in value]
@@ -464,6 +505,14 @@ def platform_toml(params: PlatformParams, header: str = "") -> str:
             else:
                 lines.append(f"{field.name} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"
+
+
+def _of_tables(hint: Any) -> bool:
+    """Whether a field of type `hint` is a table or an array of tables in the file."""
+    if dataclasses.is_dataclass(hint):
+        return True
+    args = typing.get_args(hint)
+    return typing.get_origin(hint) is tuple and bool(args) and dataclasses.is_dataclass(args[0])
 
 
 def _toml_value(value: Any) -> str:

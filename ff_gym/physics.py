@@ -45,6 +45,7 @@ from ff_gym.scene import (
     BodyState,
     ContactEvent,
     ContactRecorder,
+    DockingEvent,
     SceneBody,
     collision_shape,
     corrected_start,
@@ -289,7 +290,10 @@ class PlatformPhysics:
         self._others: list[tuple[SceneBody, pymunk.Body, pymunk.Shape]] = []
         self._other_states: dict[str, BodyState] = {}
         self._recorder = ContactRecorder(
-            self._space, {shape: params.name}, lambda: (self._steps + 1) * self.dt, self._keep
+            self._space,
+            {shape: (params.name, body)},
+            lambda: (self._steps + 1) * self.dt,
+            self._keep,
         )
         units = params.thrusters.units
         self._valve_wrenches = [(*unit.direction, unit.torque_arm_m) for unit in units]
@@ -324,9 +328,10 @@ class PlatformPhysics:
         names = [self.params.name, *(other.name for other in others)]
         if len(set(names)) < len(names):
             raise ValueError(f"the bodies of a scene need distinct names, got {names}")
+        self._recorder.clear()
         for _, body, shape in self._others:
             self._space.remove(body, shape)
-            del self._recorder.names[shape]
+            del self._recorder.members[shape]
         self._others = []
         for other in others:
             body = pymunk.Body(other.body.mass_kg, other.body.yaw_inertia_kg_m2)
@@ -338,11 +343,10 @@ class PlatformPhysics:
                 other, body, dt
             )
             self._space.add(body, shape)
-            self._recorder.names[shape] = other.name
+            self._recorder.members[shape] = (other.name, other.body)
             self._others.append((other, body, shape))
         self._other_states = {other.name: other.start for other in others}
-        self._recorder.events.clear()
-        self._new_contacts = 0
+        self._new_contacts = self._new_dockings = 0
 
     def step(self, wheel_torque_command_nm: float) -> None:
         """Advance one physics step with the latched valve command and a wheel torque."""
@@ -374,9 +378,9 @@ class PlatformPhysics:
             ),
             float(valve_torque + wheel_body_torque + impulse_tau / dt),
         )
-        contacts_before = len(self._recorder.events)
+        contacts_before, dockings_before = len(self._recorder.events), len(self._recorder.dockings)
         self._space.step(dt)  # `_integrate` moves the body and updates the state
-        self._new_contacts = contacts_before
+        self._new_contacts, self._new_dockings = contacts_before, dockings_before
         if self._raised is not None:  # raised in a callback: carried out of pymunk's C
             raised, self._raised = self._raised, None
             raise raised
@@ -456,6 +460,16 @@ class PlatformPhysics:
     def new_contacts(self) -> list[ContactEvent]:
         """The contacts that began at the last step."""
         return self._recorder.events[self._new_contacts :]
+
+    @property
+    def dockings(self) -> list[DockingEvent]:
+        """Each meeting of a probe with a receptacle since reset, in order."""
+        return self._recorder.dockings
+
+    @property
+    def new_dockings(self) -> list[DockingEvent]:
+        """The meetings of a probe with a receptacle at the last step."""
+        return self._recorder.dockings[self._new_dockings :]
 
     def _read_state(self) -> None:
         self._state = (*_body_state(self._body), self.wheel.speed_rad_s)

@@ -10,8 +10,9 @@ the plant's own only in body, thrust values and sensor noise: domain randomizati
 the plant's own ``bodies``). Without ``valve_thrust_n`` each valve gives the platform file's
 thrust (``thrust_per_valve_n``), with the spread drawn around it when that physics option
 is on. With other bodies, each step's ``extra`` has ``bodies`` (each one's state by name,
-`ff_gym.physics.PlatformPhysics.others`) and ``contacts`` (the contacts that began at this
-step, `ff_gym.scene.ContactEvent.as_dict`).
+`ff_gym.physics.PlatformPhysics.others`), ``contacts`` (the contacts that began at this
+step, `ff_gym.scene.ContactEvent.as_dict`) and ``dockings`` (the docking ports that met at
+this step, `ff_gym.scene.DockingEvent.as_dict`).
 
 Where the platform file gives valve timing limits (`ff_gym.valve_timing`), each slot's
 valve command is made legal before it applies (``PlantStep.valves_open`` is the legal one)
@@ -277,6 +278,7 @@ class SimulatedPlant:
         if physics.others:
             extra["bodies"] = dict(physics.others)
             extra["contacts"] = [event.as_dict() for event in physics.new_contacts]
+            extra["dockings"] = [event.as_dict() for event in physics.new_dockings]
         return extra
 
     def safety_stop(self, state: State) -> str | None:

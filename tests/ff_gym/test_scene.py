@@ -4,14 +4,23 @@ contacts resolved by pymunk and recorded, every body on the floor's slope."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
 
 from ff_gym.floor import flat_heightmap, planar_heightmap
-from ff_gym.params import PLATFORMS_DIR, OutlineParams, ParameterError, load_platform
+from ff_gym.model import PlatformModel
+from ff_gym.params import PLATFORMS_DIR, OutlineParams, ParameterError, PortParams, load_platform
 from ff_gym.physics import PhysicsOptions, PlatformPhysics
-from ff_gym.scene import BODIES_DIR, SceneBody, load_body, scene_body
+from ff_gym.scene import (
+    BODIES_DIR,
+    SceneBody,
+    load_body,
+    scene_body,
+    stack_centre_m,
+    stack_params,
+)
 from ff_gym.simulated_plant import SimulatedPlant
 
 PARAMS = load_platform()
@@ -170,6 +179,7 @@ def test_the_plant_steps_the_scene_and_reports_bodies_and_contacts():
     episode = plant.episode_options({"bodies": [other]}, ())
     step = plant.reset(np.random.default_rng(0), (0, 0, 0, 0.05, 0, 0, 27.2), episode)
     assert step.extra["bodies"] == {"target": other.start} and step.extra["contacts"] == []
+    assert step.extra["dockings"] == []  # no ports on either body
     began = []
     for _ in range(1000):
         step = plant.step(0.0, None)
@@ -177,7 +187,7 @@ def test_the_plant_steps_the_scene_and_reports_bodies_and_contacts():
     assert [event["bodies"] for event in began] == [["REACSA", "target"]]
     assert step.extra["bodies"]["target"][3] > 0.0  # pushed
     alone = plant.reset(np.random.default_rng(0), (0,) * 6 + (27.2,), plant.episode_options({}, ()))
-    assert "bodies" not in alone.extra and "contacts" not in alone.extra
+    assert not {"bodies", "contacts", "dockings"} & set(alone.extra)
 
 
 @pytest.mark.parametrize(
@@ -197,3 +207,112 @@ def test_a_bad_bodies_option_is_refused_before_anything_changes(bodies, message)
 def test_a_start_that_is_not_six_finite_numbers_is_refused():
     with pytest.raises(ValueError, match="start must be 6 finite numbers"):
         SceneBody("target", PARAMS.body, (1.0, 0.0, float("nan"), 0.0, 0.0, 0.0))
+
+
+NOSE = PortParams("nose", (PARAMS.body.radius_m, 0.0), 0.0, "probe")  # on the rim, facing +x
+DOCK = PortParams("dock", (-0.25, 0.0), math.pi, "receptacle")  # the square's -x face
+CHASER = dataclasses.replace(PARAMS, body=dataclasses.replace(PARAMS.body, ports=(NOSE,)))
+
+
+def docking_scene(speed: float, target_yaw: float = 0.0, lateral_m: float = 0.005):
+    """The chaser coasting at `speed` along +x toward the square target's receptacle, 0.4 m
+    away, `lateral_m` off its axis; the target turned by `target_yaw`."""
+    _, square = load_body(BODIES_DIR / "square_target.toml")
+    square = dataclasses.replace(square, ports=(DOCK,))
+    physics = PlatformPhysics(CHASER, flat_heightmap(PARAMS.floor), PhysicsOptions())
+    other = SceneBody("target", square, (1.0, 0.0, target_yaw, 0.0, 0.0, 0.0))
+    physics.reset((0, lateral_m, 0, speed, 0, 0, 27.2), np.full(8, 10.0), [other])
+    steps = round(1.2 * 0.4 / speed / PARAMS.rates.physics_dt_s)
+    coast(physics, steps)
+    return physics, square
+
+
+def relative_pose(physics) -> np.ndarray:
+    """The target's centre and yaw in the chaser's body frame."""
+    (x, y, yaw), (ox, oy, oyaw) = physics.state[:3], physics.others["target"][:3]
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * (ox - x) + s * (oy - y), -s * (ox - x) + c * (oy - y), oyaw - yaw])
+
+
+def thrust(physics, valves: tuple[int, ...], steps: int) -> None:
+    command = tuple(i in valves for i in range(8))
+    for k in range(steps):
+        physics.valves.command(command) if k % 10 == 0 else physics.valves.hold()
+        physics.step(0.0)
+
+
+def test_a_probe_meeting_the_receptacle_inside_the_envelope_latches_the_bodies():
+    physics, _ = docking_scene(speed=0.02)
+    (docking,) = physics.dockings
+    assert docking.captured and (docking.probe, docking.receptacle) == (
+        "REACSA/nose",
+        "target/dock",
+    )
+    assert docking.lateral_m == pytest.approx(0.005, abs=1e-4)
+    assert docking.closing_speed_m_s == pytest.approx(0.02, rel=1e-6)
+    assert [event.ports for event in physics.contacts] == [("REACSA/nose", "target/dock")]
+    latched = relative_pose(physics)
+    thrust(physics, (0, 3), 1000)  # 10 s of force and torque: the stack turns and moves
+    assert abs(physics.state[5]) > 0.1
+    np.testing.assert_allclose(relative_pose(physics), latched, atol=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("speed", "target_yaw", "lateral_m", "outside"),
+    [
+        (0.05, 0.0, 0.005, "closing_speed_m_s"),  # faster than 3 cm/s
+        (0.02, math.radians(5.0), 0.005, "misalignment_rad"),  # the axes 5 deg apart
+        (0.02, 0.0, 0.04, "lateral_m"),  # 4 cm off the receptacle's axis
+    ],
+)
+def test_a_meeting_outside_the_envelope_is_recorded_and_latches_nothing(
+    speed, target_yaw, lateral_m, outside
+):
+    physics, square = docking_scene(speed, target_yaw, lateral_m)
+    (docking,) = physics.dockings
+    assert not docking.captured
+    assert getattr(docking, outside) > getattr(square.capture, outside)
+    before = relative_pose(physics)
+    thrust(physics, (4,), 300)  # the chaser backs off (-y) and turns: nothing holds them
+    assert np.max(np.abs(relative_pose(physics) - before)) > 1e-3
+
+
+def test_hulls_touching_away_from_the_ports_are_no_docking():
+    physics, _ = docking_scene(speed=0.02, lateral_m=0.2)  # the rim meets the face's edge
+    assert physics.dockings == [] and [event.ports for event in physics.contacts] == [None]
+
+
+def test_the_stack_model_moves_as_the_latched_bodies_do():
+    physics, square = docking_scene(speed=0.02)
+    relative = tuple(relative_pose(physics))
+    stack = stack_params(CHASER, square, relative)
+    assert stack.body.mass_kg == PARAMS.body.mass_kg + square.mass_kg
+
+    def centre_state() -> np.ndarray:
+        x, y, yaw, vx, vy, spin, wheel = physics.state
+        cx, cy = stack_centre_m(CHASER.body, square, relative)
+        rx, ry = math.cos(yaw) * cx - math.sin(yaw) * cy, math.sin(yaw) * cx + math.cos(yaw) * cy
+        return np.array([x + rx, y + ry, yaw, vx - spin * ry, vy + spin * rx, spin, wheel])
+
+    start = centre_state()
+    thrust(physics, (0, 3), 500)
+    inputs = np.tile([0.0, 10, 0, 0, 10, 0, 0, 0, 0], (500, 1))
+    expected = PlatformModel(stack).integrate_held(start, inputs, PARAMS.rates.physics_dt_s, 2)
+    np.testing.assert_allclose(centre_state()[:2], expected[-1, :2], atol=1e-4)  # m
+    np.testing.assert_allclose(centre_state()[3:6], expected[-1, 3:6], atol=5e-4)  # m/s, rad/s
+    assert np.linalg.norm(expected[-1, 3:5] - start[3:5]) > 0.1  # it did accelerate
+
+
+def test_a_reset_undoes_the_latch():
+    physics, square = docking_scene(speed=0.02)
+    assert physics.dockings[0].captured
+    other = SceneBody("t", square, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    physics.reset((0, 0, 0, 0, 0, 0, 27.2), np.full(8, 10.0), [other])
+    assert physics.dockings == [] and physics.contacts == []
+    thrust(physics, (1,), 200)  # -y: only the chaser moves
+    assert physics.others["t"][:2] == (1.0, 0.0) and physics.state[1] < -1e-3
+
+
+def test_a_port_of_no_known_kind_is_refused():
+    with pytest.raises(ParameterError, match="kind: must be one of"):
+        PortParams("nose", (0.3, 0.0), 0.0, "hook")
