@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -316,3 +317,10 @@ def test_a_reset_undoes_the_latch():
 def test_a_port_of_no_known_kind_is_refused():
     with pytest.raises(ParameterError, match="kind: must be one of"):
         PortParams("nose", (0.3, 0.0), 0.0, "hook")
+
+
+def test_the_howtos_capture_runs_as_the_page_says(capsys):
+    page = (BODIES_DIR.parents[1] / "docs" / "howto_scene.md").read_text()
+    (code,) = re.findall(r"```python\n(.*?)```", page, re.S)
+    exec(code, {})
+    assert capsys.readouterr().out.strip() == "('REACSA/nose', 'square-target/dock') True"
