@@ -21,6 +21,8 @@ from collections.abc import Sequence
 from importlib.metadata import entry_points, version
 from typing import Any
 
+from baselines.commands.deadline import signal_deadline
+
 PLUGIN_GROUP = "ff_gym.commands"
 INTERRUPTED = (130, 143)  # the exit statuses of Ctrl-C and SIGTERM
 
@@ -78,7 +80,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     """Run a subcommand. An error a user can cause ends in one line on stderr naming it
     (exit 1; argparse's usage errors exit 2), Ctrl-C in one line (exit 130), SIGTERM the
     same way as Ctrl-C (what finished kept, marked incomplete) in one line (exit 143);
-    ``--debug`` shows the traceback instead."""
+    ``--debug`` shows the traceback instead. A signal that finds the command held in one
+    long C++ call ends it within `baselines.commands.deadline.GRACE_S` all the same."""
     try:
         args = build_parser().parse_args(argv)
     except KeyboardInterrupt:  # Ctrl-C while the commands' modules load
@@ -95,7 +98,8 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     previous = signal.signal(signal.SIGTERM, terminate)
     try:
-        args.func(args)
+        with signal_deadline(args.command):  # a signal while held in one C++ call
+            args.func(args)
     except KeyboardInterrupt:
         if args.debug:
             raise

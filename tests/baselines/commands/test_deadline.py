@@ -1,0 +1,102 @@
+"""The Ctrl-C deadline: a process whose main thread sits in one call that runs no signal
+handler is ended by the watcher, its children with it; one that handles the signal is
+left to do so. Real processes and real signals; the held call is libc's sleep with the
+signals blocked in the main thread (as in a long C++ call, no Python handler runs there)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from baselines.commands import deadline
+
+ROOT = Path(__file__).resolve().parents[3]
+HELD = """
+import ctypes, signal, subprocess, sys
+from baselines.commands.deadline import signal_deadline
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # a handler, as the command's
+child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+with signal_deadline("held"):
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    print(child.pid, flush=True)
+    ctypes.CDLL(None).sleep(30)
+print("the call returned", flush=True)
+"""
+HANDLING = """
+import time
+from baselines.commands.deadline import signal_deadline
+with signal_deadline("handling"):
+    try:
+        print("ready", flush=True)
+        while True:
+            sum(range(1000))
+    except KeyboardInterrupt:
+        time.sleep(1.5)  # its own ending takes longer than the grace: not cut short
+        print("handled", flush=True)
+"""
+
+
+def _start(code: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+
+
+def _running(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] != "Z"
+
+
+@pytest.mark.parametrize(
+    ("signum", "status", "how"), [(2, 130, "interrupted"), (15, 143, "terminated")]
+)
+def test_a_signal_that_finds_the_main_thread_held_ends_the_process_and_its_children(
+    signum, status, how
+):
+    process = _start(HELD)
+    child = int(process.stdout.readline())
+    time.sleep(0.2)
+    process.send_signal(signum)
+    out, err = process.communicate(timeout=10)
+    assert process.returncode == status, err
+    assert err.strip().splitlines()[-1] == f"ff-gym held: {how}"
+    assert "the call returned" not in out  # ended, not waited for
+    assert not _running(child)
+
+
+def test_a_main_thread_that_handles_the_signal_is_left_to_end_on_its_own():
+    process = _start(HANDLING)
+    assert process.stdout.readline().strip() == "ready"
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=10)
+    assert process.returncode == 0 and out.strip() == "handled", err
+    assert "interrupted" not in err
+
+
+def test_outside_the_main_thread_it_watches_nothing():
+    import threading
+
+    seen = []
+    worker = threading.Thread(target=lambda: seen.append(_enter_and_leave()))
+    worker.start()
+    worker.join()
+    assert seen == [True] and signal.set_wakeup_fd(-1) == -1
+
+
+def _enter_and_leave() -> bool:
+    with deadline.signal_deadline("worker"):
+        return not any(t.name == "signal-deadline" for t in __import__("threading").enumerate())
