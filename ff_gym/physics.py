@@ -11,19 +11,21 @@ One `PlatformPhysics.step()` advances one physics step (1 / physics_hz; 10 ms on
    per valve;
 2. wheel (`ReactionWheel`): motor torque within its limit, none past rated speed, optional
    viscous/Coulomb friction and stiction; the body gets minus the wheel's momentum change;
-3. pymunk: one ``space.step(dt)`` whose body integration callbacks move the body exactly
-   for the step's held inputs (`ff_gym.rigid_body`): the open valves' body-frame force and
-   their torque about the centre, the floor's slope force ``-m g grad h`` at the centre
-   (its gradient taken at the step's start), disturbance impulses spread over the step, and
-   the wheel's reaction torque. pymunk's own integrator (position advanced with the
-   step's starting velocity) is not used; docs/architecture.md has the two compared.
+3. the body: moved exactly for the step's held inputs (`ff_gym.rigid_body`): the open
+   valves' body-frame force and their torque about the centre, the floor's slope force
+   ``-m g grad h`` at the centre (its gradient taken at the step's start), disturbance
+   impulses spread over the step, and the wheel's reaction torque. pymunk's own integrator
+   (position advanced with the step's starting velocity) is not used; docs/architecture.md
+   has the two compared.
 
-Other bodies (`ff_gym.scene.SceneBody`, passive) share the space when a reset places them:
-each moves by the same exact step under its own floor slope force, and pymunk resolves
-the contacts between outlines: its impulses change the velocities after the step, its
-position correction moves the bodies at the next one (`ff_gym.scene.corrected_start`), and
-each contact is recorded as it begins (`contacts`). With no other body the step is the one
-above, bit for bit.
+Other bodies (`ff_gym.scene.SceneBody`, passive) share the platform's pymunk space when a
+reset places them; then the step is one ``space.step(dt)`` whose position callbacks move
+every body by that exact step (each other body under its own floor slope force), and
+pymunk resolves the contacts between outlines: its impulses change the velocities after
+the step, its position correction moves the bodies at the next one
+(`ff_gym.scene.corrected_start`), and each contact is recorded as it begins
+(`contacts`). Alone, the platform is moved without pymunk's step (the same arithmetic, no
+callback from C, where pymunk would print and drop a Ctrl-C landing in its own wrapper).
 """
 
 from __future__ import annotations
@@ -378,44 +380,52 @@ class PlatformPhysics:
             ),
             float(valve_torque + wheel_body_torque + impulse_tau / dt),
         )
+        if self._others:
+            self._step_scene(dt)
+        else:
+            self._move(self._body, dt)
+        self._steps += 1
+        self.time_s = self._steps * dt
+
+    def _step_scene(self, dt: float) -> None:
+        """One ``space.step`` of the scene: every body's exact step, the contacts."""
         contacts_before, dockings_before = len(self._recorder.events), len(self._recorder.dockings)
-        self._space.step(dt)  # `_integrate` moves the body and updates the state
+        self._space.step(dt)  # the position callbacks move the bodies
         self._new_contacts, self._new_dockings = contacts_before, dockings_before
         if self._raised is not None:  # raised in a callback: carried out of pymunk's C
             raised, self._raised = self._raised, None
             raise raised
-        if self._others:  # the contact solver changed the velocities after `_integrate`
-            self._read_state()
-            for other, body, _ in self._others:
-                self._other_states[other.name] = _body_state(body)
-        self._steps += 1
-        self.time_s = self._steps * dt
+        self._read_state()  # the contact solver changed the velocities after the callbacks
+        for other, body, _ in self._others:
+            self._other_states[other.name] = _body_state(body)
+
+    def _move(self, body: pymunk.Body, dt: float, start: Sequence[float] | None = None) -> None:
+        """The platform's exact step for the held inputs, from `start` (default: its state):
+        the body's pose and velocity written, the state updated."""
+        force_body, force_world, torque = self._held
+        x, y, theta, vx, vy, omega = step_rigid_body(
+            self._state[:6] if start is None else start,
+            force_body,
+            force_world,
+            torque,
+            dt,
+            self._mass_kg,
+            self._inertia_kg_m2,
+        )
+        _set_position(body, (x, y))
+        _set_angle(body, theta)
+        _set_velocity(body, (vx, vy))
+        _set_angular_velocity(body, omega)
+        self._state = (x, y, theta, vx, vy, omega, self.wheel.speed_rad_s)
 
     def _integrate(self, body: pymunk.Body, dt: float) -> None:
-        """pymunk's position callback: the exact step for the held inputs, pose and velocity.
-
-        The body carries no force, so pymunk's own velocity update that follows leaves the
-        velocity written here as it is (no gravity, no damping). An exception raised here (a
-        Ctrl-C among them) is kept for `step` to raise: pymunk's C callback would print it
-        and drop it.
-        """
+        """pymunk's position callback in a scene: `_move` from the pose its contact solver
+        corrected. The body carries no force, so pymunk's own velocity update that follows
+        leaves the velocity written as it is (no gravity, no damping). An exception raised
+        here (a Ctrl-C among them) is kept for `step` to raise: pymunk's C callback would
+        print it and drop it."""
         try:
-            force_body, force_world, torque = self._held
-            start = corrected_start(body, dt) if self._others else self._state[:6]
-            x, y, theta, vx, vy, omega = step_rigid_body(
-                start,
-                force_body,
-                force_world,
-                torque,
-                dt,
-                self._mass_kg,
-                self._inertia_kg_m2,
-            )
-            _set_position(body, (x, y))
-            _set_angle(body, theta)
-            _set_velocity(body, (vx, vy))
-            _set_angular_velocity(body, omega)
-            self._state = (x, y, theta, vx, vy, omega, self.wheel.speed_rad_s)
+            self._move(body, dt, corrected_start(body, dt))
         except BaseException as error:
             self._keep(error)
 

@@ -10,6 +10,7 @@ from ff_gym.floor import flat_heightmap, planar_heightmap
 from ff_gym.model import PlatformModel
 from ff_gym.params import load_platform
 from ff_gym.physics import CommandedInput, PhysicsOptions, PlatformPhysics, valve_delay_s
+from ff_gym.scene import SceneBody
 
 PARAMS = load_platform()
 MODEL = PlatformModel(PARAMS)
@@ -296,16 +297,18 @@ def test_commanded_input_is_the_files_thrust_after_the_files_delay_only():
         np.testing.assert_array_equal(commanded.step(0.0, None), 0.0)
 
 
-def test_a_ctrl_c_inside_pymunks_callback_leaves_the_step_and_the_state_stays_whole(
-    monkeypatch,
-):
+@pytest.mark.parametrize("scene", [False, True], ids=["alone", "in-a-scene"])
+def test_a_ctrl_c_during_a_step_leaves_the_step_and_the_state_stays_whole(monkeypatch, scene):
+    """Alone the platform is moved in Python; in a scene by pymunk's position callback,
+    whose C caller would print and drop the exception: either way it leaves the step."""
     physics = make_physics()
-    physics.reset(start_state(), NOMINAL)
+    others = [SceneBody("far", PARAMS.body, (1.5, 1.5, 0.0, 0.0, 0.0, 0.0))] if scene else []
+    physics.reset(start_state(), NOMINAL, others)
     physics.step(0.0)
     before = physics.state
 
     def interrupted(*_args):
-        raise KeyboardInterrupt  # as a Ctrl-C arriving while pymunk integrates the body
+        raise KeyboardInterrupt  # as a Ctrl-C arriving while the body is integrated
 
     monkeypatch.setattr("ff_gym.physics.step_rigid_body", interrupted)
     with pytest.raises(KeyboardInterrupt):
