@@ -37,6 +37,13 @@ docs/results.md, "Speed", and docs/planner.md, "What it costs"):
   and cold (median, max; warm: a failed warm solve's iterations added to the cold
   attempt's), the warm solves that converged, and the largest relative change of t_f*
   and of the plan's cost against the cold plan;
+- ``independent``: the same problems solved also by an independent implementation of the
+  same two-stage problem (`benchmarks.independent_planner`: CasADi's ``nlpsol``, IPOPT at
+  its default options, no verification), in the same turns as the two planners: its wall
+  time (median, p99, max; ``build_s`` once), both stages' iterations (median, max), the
+  problems where both stages converged, the largest relative difference of its t_f* and
+  cost from the (cold) planner's, and ``median_ratio`` (``warm_median_ratio``): the cold
+  (warm) plans' median over its median;
 - ``build_timings_s``: the NLP's construction split into its SX expressions and the two
   ``nlpsol`` (their derivatives) with the helper functions (`TrajectoryPlanner`'s
   ``build_timings_s``);
@@ -73,6 +80,7 @@ from baselines.planning.planner import (
 )
 from baselines.planning.warm_start import STORAGE, Grid, cached_table, table_key, table_path
 from baselines.policies import load_policy
+from benchmarks.independent_planner import IndependentPlanner, IndependentSettings
 from benchmarks.publish import LOOP_ITERATIONS as LOOP
 from benchmarks.publish import add_doc_option, publish, reference_loop_s
 from benchmarks.regenerate import source
@@ -230,6 +238,59 @@ def warm_starts_of(
     }
 
 
+def independent_of(
+    cold: list[tuple[float, Any]],
+    warm: list[tuple[float, Any]],
+    independent: list[Any],
+    build_s: float,
+) -> dict[str, Any]:
+    """The independent solver's plans against the planner's (wall s, plan) of the same
+    problems."""
+    walls = [plan.wall_s for plan in independent]
+    cold_s, warm_s = [wall for wall, _ in cold], [wall for wall, _ in warm]
+    return {
+        "build_s": build_s,
+        "plan_s_median": statistics.median(walls),
+        "plan_s_p99": percentile(walls, 99),
+        "plan_s_max": max(walls),
+        "iterations": {
+            stage: {
+                "median": statistics.median(plan.iterations[index] for plan in independent),
+                "max": max(plan.iterations[index] for plan in independent),
+            }
+            for index, stage in enumerate(("min_time", "min_effort"))
+        },
+        "converged": sum(plan.converged for plan in independent),
+        "min_time_change_max": max(
+            abs(other.min_time_s / plan.min_time_s - 1)
+            for other, (_, plan) in zip(independent, cold)
+        ),
+        "cost_change_max": max(
+            abs(other.cost / plan.cost - 1) for other, (_, plan) in zip(independent, cold)
+        ),
+        "median_ratio": statistics.median(cold_s) / statistics.median(walls),
+        "warm_median_ratio": statistics.median(warm_s) / statistics.median(walls),
+    }
+
+
+def independent_settings(settings: PlannerSettings, rated_rad_s: float) -> IndependentSettings:
+    """The independent solver's problem with the planner's numbers (`settings` resolved;
+    `rated_rad_s` the wheel's rated speed)."""
+    band = (settings.wheel_speed_min_rad_s, settings.wheel_speed_max_rad_s)
+    return IndependentSettings(
+        wheel_band=(band[0] / rated_rad_s, band[1] / rated_rad_s),
+        knots=settings.knots,
+        alpha=settings.alpha,
+        thrust_weight=settings.thrust_weight,
+        wheel_torque_weight=settings.wheel_torque_weight,
+        max_speed=settings.max_speed_m_s,
+        max_yaw_rate=settings.max_yaw_rate_rad_s,
+        floor_margin=settings.floor_margin_m,
+        time_bounds=tuple(settings.min_time_bounds_s),
+        min_time_regularization=settings.min_time_regularization,
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--platform", default=None, help="platform TOML (default: REACSA's)")
@@ -255,6 +316,12 @@ def main() -> None:
     print(f"warm-start table {path} ({'found' if found else 'building'})", file=sys.stderr)
     table = cached_table(planner, goal, grid, args.tables)
     warm_planner = TrajectoryPlanner(params, PlannerSettings(), warm_starts=table)
+    started = time.perf_counter()
+    independent = IndependentPlanner(
+        params, independent_settings(planner.settings, params.wheel.rated_speed_rad_s)
+    )
+    independent_build_s = time.perf_counter() - started
+    independent_plans = []
     errors = np.random.default_rng(2025)  # the replans' tracking errors
     rate_limits = np.array(
         [planner.settings.max_speed_m_s] * 2 + [planner.settings.max_yaw_rate_rad_s]
@@ -262,13 +329,16 @@ def main() -> None:
     plan_times, gain_times, plans, replans, warm_plans = [], [], [], [], []
     print(f"{args.problems} plans, then {args.ticks} policy ticks", file=sys.stderr, flush=True)
     for index, start in enumerate(starts):
-        warm_first = index % 2 == 1
-        if warm_first:
-            warm_plans.append(timed_plan(warm_planner, start, goal))
-        wall_s, plan = timed_plan(planner, start, goal)
-        plan_times.append(wall_s)
-        if not warm_first:
-            warm_plans.append(timed_plan(warm_planner, start, goal))
+        # the three solvers in turns, each first, second and third in a third of the problems
+        for turn in range(3):
+            which = (index + turn) % 3
+            if which == 0:
+                wall_s, plan = timed_plan(planner, start, goal)
+                plan_times.append(wall_s)
+            elif which == 1:
+                warm_plans.append(timed_plan(warm_planner, start, goal))
+            else:
+                independent_plans.append(independent.plan(start, goal))
         started = time.perf_counter()
         TVLQRFollower(plan, params)
         gain_times.append(time.perf_counter() - started)
@@ -321,12 +391,19 @@ def main() -> None:
         "breakdown": breakdown_of(plans, loop_s),
         "stages": stages_of(plans),
         "warm_starts": warm_starts_of(list(zip(plan_times, plans)), warm_plans, table, path, found),
+        "independent": independent_of(
+            list(zip(plan_times, plans)), warm_plans, independent_plans, independent_build_s
+        ),
         "build_timings_s": planner.build_timings_s,
     }
     results["over_reference_loop"] = {key: results[key] / loop_s for key in TIMINGS}
     results["warm_starts"]["over_reference_loop"] = {
         key: results["warm_starts"][key] / loop_s
         for key in ("plan_s_median", "plan_s_p99", "plan_s_max")
+    }
+    results["independent"]["over_reference_loop"] = {
+        key: results["independent"][key] / loop_s
+        for key in ("build_s", "plan_s_median", "plan_s_p99", "plan_s_max")
     }
     # a tick against one iteration of the loop
     results["tick_over_loop_iteration"] = results["tick_us_median"] * 1e-6 / (loop_s / LOOP)
