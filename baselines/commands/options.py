@@ -58,11 +58,13 @@ def print_summary(summary: dict[str, Any], out: Path) -> None:
 
 
 def stack_config(args: argparse.Namespace) -> StackConfig:
-    """The reference stack from --follower, --disturbance-feedforward, --modulation and
-    --floor-feedforward."""
+    """The reference stack from --follower, --disturbance-feedforward, --modulation,
+    --floor-feedforward and --warm-starts."""
     feedforward = {"auto": None, "on": True, "off": False}[args.disturbance_feedforward]
     modulation = None if args.modulation == "auto" else args.modulation
-    return StackConfig(args.follower, feedforward, modulation, args.floor_feedforward)
+    return StackConfig(
+        args.follower, feedforward, modulation, args.floor_feedforward, args.warm_starts
+    )
 
 
 def scenario_of(args: argparse.Namespace, **fields: Any) -> Scenario:
@@ -78,8 +80,9 @@ def scenario_of(args: argparse.Namespace, **fields: Any) -> Scenario:
 
 
 def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = True) -> None:
-    """--follower, --disturbance-feedforward, --modulation, --floor-feedforward
-    (`stack_config`) and, unless told not to, --thrust-spread (a simulation option)."""
+    """--follower, --disturbance-feedforward, --modulation, --floor-feedforward,
+    --warm-starts (`stack_config`) and, unless told not to, --thrust-spread (a simulation
+    option)."""
     command.add_argument(
         "--follower",
         choices=tuple(FOLLOWERS),
@@ -111,6 +114,14 @@ def add_stack_arguments(command: argparse.ArgumentParser, thrust_spread: bool = 
         action="store_true",
         help="cancel the platform file's floor tilt (floor.tilt, e.g. identified) as a known "
         "force; the disturbance feed-forward's estimate supersedes it",
+    )
+    command.add_argument(
+        "--warm-starts",
+        default=None,
+        metavar="PATH|cached",
+        help="start the planner from a warm-start table: a table's file, or 'cached' for the "
+        "goal task's table in the cache (build it once with `ff-gym warm-starts`); plans "
+        "stay within 0.1%% of the cold ones in t_f* and cost (default: none)",
     )
     if not thrust_spread:
         return

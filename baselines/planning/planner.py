@@ -115,7 +115,13 @@ from baselines.planning.forward_check import (
     check_plan,
 )
 from baselines.planning.trajectory import Trajectory
-from baselines.planning.warm_start import WarmStart, WarmStartKeyError, WarmStartTable, table_key
+from baselines.planning.warm_start import (
+    WarmStart,
+    WarmStartKeyError,
+    WarmStartTable,
+    table_for,
+    table_key,
+)
 from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM, STATE_NAMES, PlatformModel
 from ff_gym.params import PlatformParams, load_platform
@@ -982,14 +988,21 @@ class TrajectoryPlanner:
     def _shifted(self, warm: WarmStart, start: np.ndarray, collocation: Collocation) -> np.ndarray:
         """A table entry's decision vector moved onto `start`: its poses by the start's
         offset from the entry's pose, fading linearly over the knots to none at the goal,
-        and the velocities between by that fade's rate (the ends stay at rest). Measured
-        on the goal task: fewer iterations in the tail than the entry as it is."""
+        and the velocities between by that fade's rate (the ends stay at rest); its wheel
+        speeds, where the start's differs from the entry's, by that difference, fading
+        alike. Measured on the goal task: fewer iterations in the tail than the entry as
+        it is."""
         n = collocation.knots
         guess = warm.x.copy()
         states = guess[: n * STATE_DIM].reshape(n, STATE_DIM)
         offset = start[:3] - np.array(warm.pose)
-        states[:, :3] += np.linspace(1.0, 0.0, n)[:, None] * offset
+        fade = np.linspace(1.0, 0.0, n)
+        states[:, :3] += fade[:, None] * offset
         states[1:-1, 3:6] -= offset / guess[-1]
+        # a measured start's wheel speed, within the table's tolerance of the entry's
+        wheel_offset = start[6] - states[0, 6]
+        if wheel_offset:
+            states[:, 6] += fade * wheel_offset
         return guess
 
     def _time_scaled(
@@ -1227,6 +1240,17 @@ def _course_label(index: int, count: int) -> str:
 def cached_planner(params: PlatformParams, settings: PlannerSettings) -> TrajectoryPlanner:
     """One `TrajectoryPlanner` per (platform, settings), built on first use."""
     return TrajectoryPlanner(params, settings)
+
+
+@functools.lru_cache(maxsize=4)
+def cached_warm_planner(
+    params: PlatformParams, settings: PlannerSettings, warm_starts: str
+) -> TrajectoryPlanner:
+    """One `TrajectoryPlanner` per (platform, settings, table) with the warm-start table
+    `warm_starts` names (`baselines.planning.warm_start.table_for`: ``"cached"`` or a
+    table's file), built on first use."""
+    table = table_for(cached_planner(params, settings), warm_starts)
+    return TrajectoryPlanner(params, settings, warm_starts=table)
 
 
 def plan_trajectory(

@@ -15,16 +15,21 @@ platform, the planner's resolved settings, IPOPT's options (the planner's and th
 stage one's warm solver), the goal, the grid, the storage type and the format; a planner
 refuses a table of another key (`WarmStartKeyError`), and `load` refuses a file whose key
 is not the one asked for. `entry` gives a warm start only for a plan without waypoints or
-discs, to the table's goal (as the planner poses it), from a start at the table's rest
-(zero velocities, the table's wheel speed) within half a step of the grid; any other
-problem is solved cold.
+discs, to the table's goal (as the planner poses it; a float32 rounding of it too), from
+a start at the table's rest (zero velocities; the table's wheel speed, or one measured
+near it: `WHEEL_TOLERANCE_RAD_S`) within half a step of the grid; any other problem is
+solved cold. `table_for` finds the table a command names (``--warm-starts PATH|cached``:
+the reference policy's option, `baselines.policies.reference.StackConfig`).
 
 `build_table` solves every grid point as the planner solves stage one without a table
 (its own guesses), so an entry is the optimum a cold plan finds there, and a build is
 deterministic; points whose stage one does not converge are left out and counted
 (``unsolved``). (Each point started from its solved grid neighbour, a full step away,
 took more iterations than cold on REACSA and could end at another local optimum, a
-longer t_f*: measured, not kept.) `save` writes the table as ``.npz`` atomically (a
+longer t_f*: measured, not kept. Stage two started from the nearest entry's stage-two
+optimum, scaled in time and moved onto the start, with IPOPT's warm-start options, took
+fewer iterations than from stage one's scaled answer in the median but many more in the
+tail, on the goal task's problems: measured, not kept; the table holds stage one only.) `save` writes the table as ``.npz`` atomically (a
 temporary file in the same folder, then renamed over the name: never half a file),
 named by its key, under `cache_folder` by default; `cached_table` loads it or builds and
 saves it once. ``ff-gym warm-starts`` builds the goal task's table from the command line.
@@ -57,9 +62,16 @@ FORMAT = 1  # the file layout; part of the key
 # the tail of stage one's warm iterations most; halving x's, nothing.
 GRID_STEP = (0.5, 0.25, 0.5)
 STORAGE = np.float32  # how entries are stored (the planner computes in float64)
-# How far a problem's goal and start velocities and wheel speed may lie from the table's
-# (SI units): rounding only (the planner poses the goal's yaw relative to the start's).
+# How far a problem's start velocities may lie from the table's rest (SI units): rounding
+# only. The goal may also differ by ``GOAL_RTOLERANCE`` relative (a goal given in float32,
+# as an observation's reference is; the planner poses the goal's yaw relative to the
+# start's), the start's wheel speed by ``WHEEL_TOLERANCE_RAD_S`` (a measured one: REACSA's
+# sensor has a 0.01 rad/s standard deviation); the planner moves the entry's wheel speeds
+# onto the start's as it moves its poses. An entry is only a start for IPOPT: a plan from
+# it passes the same checks.
 MATCH_TOLERANCE = 1e-9
+GOAL_RTOLERANCE = 1e-6
+WHEEL_TOLERANCE_RAD_S = 0.1
 
 
 class WarmStartKeyError(ValueError):
@@ -172,12 +184,14 @@ class WarmStartTable:
 
     def entry(self, start: np.ndarray, goal: np.ndarray) -> WarmStart | None:
         """The entry for a problem from `start` to `goal` (7-vectors, as the planner poses
-        them): the nearest grid point's, if the goal is the table's and the start at the
-        table's rest (both within `MATCH_TOLERANCE`) and within the grid, and that point
-        was solved; else None."""
-        close = dict(rtol=0.0, atol=MATCH_TOLERANCE)
+        them): the nearest grid point's, if the goal is the table's (within
+        `GOAL_RTOLERANCE`), the start at the table's rest (velocities within
+        `MATCH_TOLERANCE`, wheel speed within `WHEEL_TOLERANCE_RAD_S`) and within the
+        grid, and that point was solved; else None."""
         if not (
-            np.allclose(goal, self.goal, **close) and np.allclose(start[3:], self.rest, **close)
+            np.allclose(goal, self.goal, rtol=GOAL_RTOLERANCE, atol=MATCH_TOLERANCE)
+            and np.allclose(start[3:6], self.rest[:3], rtol=0.0, atol=MATCH_TOLERANCE)
+            and abs(start[6] - self.rest[3]) <= WHEEL_TOLERANCE_RAD_S
         ):
             return None
         index = self.grid.nearest(start[:3])
@@ -247,6 +261,41 @@ class WarmStartTable:
                 lam_g=data["lam_g"],
                 build_s=float(meta["build_s"]),
             )
+
+
+def task_goal(params: PlatformParams) -> np.ndarray:
+    """The goal task's goal (7,): the origin at rest, the wheel at its start speed."""
+    return np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, params.wheel.start_speed_rad_s])
+
+
+def table_for(planner: Planner, source: str | Path) -> WarmStartTable:
+    """The table `source` names for `planner`: ``"cached"``, the goal task's (`task_goal`,
+    the default grid of the platform's floor) in `cache_folder`; otherwise a table's file
+    (``ff-gym warm-starts`` prints where it wrote one). Raises `FileNotFoundError` (saying
+    how to build it) where there is none, `WarmStartKeyError` for a table of another
+    platform, settings or IPOPT options. Never builds one (that takes minutes)."""
+    if str(source) == "cached":
+        params = planner.params
+        goal, grid = task_goal(params), Grid.for_floor(params.floor)
+        key = table_key(planner, goal, grid, STORAGE)
+        path = table_path(key)
+        if not path.exists():
+            raise FileNotFoundError(
+                f"no warm-start table for this platform and planner settings in "
+                f"{path.parent}: build it once with `ff-gym warm-starts`"
+            )
+        return WarmStartTable.load(path, key)
+    path = Path(source)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"warm-start table {path}: no such file (`ff-gym warm-starts --folder DIR` "
+            "builds one and prints its path)"
+        )
+    with np.load(path, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta"]))
+        dtype = data["x"].dtype
+    grid = Grid(*(tuple(meta["grid"][name]) for name in ("low", "step", "counts")))
+    return WarmStartTable.load(path, table_key(planner, np.array(meta["goal"]), grid, dtype))
 
 
 def cache_folder() -> Path:

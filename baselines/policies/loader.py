@@ -38,8 +38,8 @@ def load_policy(
         raise ValueError(f"policy {spec!r} is an agent: it follows no given trajectory")
     if stack is not None and stack != PAPER_STACK:
         raise ValueError(
-            f"policy {spec!r} is an agent: the follower, feed-forward and modulation "
-            "options apply to the reference policy"
+            f"policy {spec!r} is an agent: the follower, feed-forward, modulation and "
+            "warm-start options apply to the reference policy"
         )
     shipped = SHIPPED_AGENTS / spec
     directory = shipped if spec and shipped.is_dir() else Path(spec)

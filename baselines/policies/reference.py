@@ -69,7 +69,7 @@ from baselines.control.modulator import (
     WrenchModulator,
 )
 from baselines.control.tvlqr import NO_WRENCH
-from baselines.planning.planner import PlannerSettings, cached_planner
+from baselines.planning.planner import PlannerSettings, cached_planner, cached_warm_planner
 from baselines.planning.trajectory import Trajectory
 from baselines.policies.slot import EstimatorLoop
 from ff_gym.disturbance_estimation import DisturbanceEstimator
@@ -92,12 +92,16 @@ class StackConfig:
     (`baselines.control.followers.FOLLOWER_VALVES` for a follower that decides the valves
     itself, which takes no other).
     ``floor_feedforward``: cancel the platform file's floor tilt as a known force (when
-    the disturbance feed-forward is off; its estimate includes the floor)."""
+    the disturbance feed-forward is off; its estimate includes the floor).
+    ``warm_starts``: plan with a warm-start table (`baselines.planning.warm_start`;
+    ``"cached"``, the goal task's table in the cache, or a table's file; None: none, the
+    paper's planner as it is)."""
 
     follower: str = "tvlqr"
     disturbance_feedforward: bool | None = None
     modulation: str | None = None
     floor_feedforward: bool = False
+    warm_starts: str | None = None
 
     def __post_init__(self) -> None:
         entry = follower_entry(self.follower)
@@ -132,16 +136,21 @@ class StackConfig:
             modulation=self.modulation,
             trajectory=trajectory,
             floor_feedforward=self.floor_feedforward,
+            warm_starts=self.warm_starts,
         )
 
     def describe(self) -> dict[str, Any]:
-        """JSON-ready: the follower, the resolved feed-forward and modulation."""
-        return {
+        """JSON-ready: the follower, the resolved feed-forward and modulation (and the
+        warm-start table, where one is given)."""
+        described = {
             "follower": self.follower,
             "disturbance_feedforward": self.feedforward,
             "modulation": self.modulator,
             "floor_feedforward": self.floor_feedforward,
         }
+        if self.warm_starts is not None:
+            described["warm_starts"] = self.warm_starts
+        return described
 
 
 PAPER_STACK = StackConfig()  # the paper's: TVLQR, no disturbance feed-forward
@@ -190,7 +199,8 @@ class ReferencePolicy:
     the action for the env's default continuous action form. ``follower`` names a
     `baselines.control.followers.FOLLOWERS` entry, built with ``follower_settings`` (its
     registered settings type; None: its defaults); ``trajectory``, if given, is followed
-    in every episode instead of planning (a tracking task's plan). Attributes after
+    in every episode instead of planning (a tracking task's plan); ``warm_starts`` names
+    a warm-start table the planner starts from (`StackConfig`; None: none). Attributes after
     reset: ``trajectory`` (the plan followed), ``plan_time_s`` (wall time of planning and
     the follower's construction), ``follower``.
     """
@@ -208,6 +218,7 @@ class ReferencePolicy:
         modulation: str | None = None,
         trajectory: Trajectory | None = None,
         floor_feedforward: bool = False,
+        warm_starts: str | None = None,
     ):
         base = env.unwrapped
         self.params = params = base.params
@@ -219,9 +230,14 @@ class ReferencePolicy:
             )
         self.dt = base.dt
         self.model = PlatformModel(params)
-        self.planner = cached_planner(params, planner_settings or PlannerSettings())
+        settings = planner_settings or PlannerSettings()
+        self.planner = (
+            cached_planner(params, settings)
+            if warm_starts is None
+            else cached_warm_planner(params, settings, str(warm_starts))
+        )
         self.stack = stack = StackConfig(
-            follower, disturbance_feedforward, modulation, floor_feedforward
+            follower, disturbance_feedforward, modulation, floor_feedforward, warm_starts
         )
         entry = follower_entry(follower)
         self._make_follower = entry.factory

@@ -1,5 +1,5 @@
 """The ff-gym simulation commands: --platform, --floor, the policy names of evaluate,
---follower."""
+--follower, --warm-starts."""
 
 import json
 import struct
@@ -12,7 +12,10 @@ import ff_gym
 from baselines.commands import cli, simulation
 from baselines.control.followers import FOLLOWERS
 from baselines.figures import style
+from baselines.planning.planner import PlannerSettings, TrajectoryPlanner, cached_planner
+from baselines.planning.warm_start import Grid, build_table, task_goal
 from ff_gym.arguments import floor_spec
+from ff_gym.params import load_platform
 
 HEXA_FILE = Path(ff_gym.__file__).parent / "platforms" / "hexa.toml"
 EXAMPLE_MAP = Path(ff_gym.__file__).parent / "floors" / "example_tilt.csv"
@@ -359,3 +362,33 @@ def test_compare_passes_the_hold_to_every_policy_and_its_figure_shows_it(tmp_pat
     width_in, height_in = style.FIGURE_SIZES_IN["compare_hold"]  # with the hold's row
     size = struct.unpack(">II", png.read_bytes()[16:24])  # the PNG's IHDR width, height
     assert size == (round(width_in * style.DPI), round(height_in * style.DPI))
+
+
+def test_evaluate_with_a_warm_start_table_plans_as_it_does_cold(tmp_path, monkeypatch):
+    plans = []
+    plan = TrajectoryPlanner.plan
+
+    def recorded(self, *args, **kwargs):
+        plans.append(plan(self, *args, **kwargs))
+        return plans[-1]
+
+    monkeypatch.setattr(TrajectoryPlanner, "plan", recorded)  # --workers 1: in this process
+    argv = ["evaluate", "--episodes", "1", "--workers", "1"]
+    cli.main([*argv, "--out", str(tmp_path / "cold")])
+    cold = json.loads((tmp_path / "cold" / "summary.json").read_text())
+    (episode,) = cold["episodes_detail"]
+    # a table of one entry near this episode's start (0.1 m, 0.1 m, 0.1 rad off)
+    planner = cached_planner(load_platform(), PlannerSettings())
+    low = tuple(float(v) for v in np.add(episode["start"], (0.1, -0.1, 0.1)))
+    table = build_table(planner, task_goal(planner.params), Grid(low, (0.5, 0.5, 0.5), (1, 1, 1)))
+    path = table.save(tmp_path)
+    cli.main([*argv, "--warm-starts", str(path), "--out", str(tmp_path / "warm")])
+    warm = json.loads((tmp_path / "warm" / "summary.json").read_text())
+    (warm_episode,) = warm["episodes_detail"]
+    assert warm["warm_starts"] == str(path) and "warm_starts" not in cold
+    reference, planned = plans
+    assert reference.solver_stats["min_time"]["warm_start"] is None
+    assert planned.solver_stats["min_time"]["warm_start"]["converged"]
+    assert planned.min_time_s == pytest.approx(reference.min_time_s, rel=1e-3)
+    assert planned.cost == pytest.approx(reference.cost, rel=1e-3)
+    assert warm_episode["end_reason"] == episode["end_reason"] == "success"

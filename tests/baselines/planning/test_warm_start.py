@@ -1,12 +1,15 @@
 """Warm starts from a table of solved stage ones: the file round trip and its atomic write,
 keys refused by name, the same plan warm as cold, and the cold plan wherever the table
-does not apply or its entry fails."""
+does not apply or its entry fails; the reference policy's problems (a measured start, a
+float32 goal) from a table named by file."""
 
 import dataclasses
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import ff_gym  # noqa: F401  (registers the envs)
 from baselines.planning.planner import PlannerSettings, TrajectoryPlanner, cached_planner
 from baselines.planning.warm_start import (
     Grid,
@@ -14,7 +17,10 @@ from baselines.planning.warm_start import (
     WarmStartTable,
     build_table,
     cached_table,
+    table_for,
+    task_goal,
 )
+from baselines.policies.reference import StackConfig
 from ff_gym.params import load_platform
 
 PARAMS = load_platform()
@@ -132,3 +138,48 @@ def test_the_entry_is_moved_onto_the_start_and_ends_at_the_goal(warm, table):
     guess = warm._shifted(entry, problem.start, collocation)
     states = guess[: collocation.knots * 7].reshape(collocation.knots, 7)
     assert np.allclose(states[0], START) and np.allclose(states[-1, :6], GOAL[:6], atol=1e-6)
+
+
+def test_a_measured_start_and_a_float32_goal_use_the_table(cold, warm):
+    """The reference policy's problem: the start's wheel speed as the sensor measured it,
+    the goal as the observation's float32 reference gives it."""
+    start = START.copy()
+    start[6] += 0.02  # two standard deviations of REACSA's wheel-speed noise
+    goal = GOAL.astype(np.float32).astype(float)
+    plan, reference = warm.plan(start, goal), cold.plan(start, goal)
+    used = plan.solver_stats["min_time"]["warm_start"]
+    assert used["converged"] and used["pose"] == [1.0, 1.5, 0.5]
+    assert plan.min_time_s == pytest.approx(reference.min_time_s, rel=1e-3)
+    assert plan.cost == pytest.approx(reference.cost, rel=1e-3)
+
+
+def test_table_for_finds_a_file_or_the_cache_and_builds_none(cold, table, tmp_path, monkeypatch):
+    path = table.save(tmp_path)
+    assert table_for(cold, path).key == table.key
+    with pytest.raises(WarmStartKeyError):
+        table_for(TrajectoryPlanner(PARAMS, PlannerSettings(alpha=1.4)), path)
+    with pytest.raises(FileNotFoundError, match="ff-gym warm-starts --folder"):
+        table_for(cold, tmp_path / "none.npz")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    with pytest.raises(FileNotFoundError, match="build it once with `ff-gym warm-starts`"):
+        table_for(cold, "cached")
+    assert not (tmp_path / "cache").exists()
+
+
+def test_the_reference_policy_plans_from_a_table_within_the_promise(cold, tmp_path):
+    env = gym.make("FloatingPlatform-v0")
+    observation, info = env.reset(seed=0)  # starts near (0.55, -1.84, -2.89)
+    grid = Grid(low=(0.6, -1.9, -2.8), step=(0.5, 0.5, 0.5), counts=(1, 1, 1))
+    path = build_table(cold, task_goal(PARAMS), grid).save(tmp_path)
+    plans = []
+    for stack in (StackConfig(), StackConfig(warm_starts=str(path))):
+        policy = stack.policy(env)
+        policy.reset(observation, info)
+        plans.append(policy.trajectory)
+    reference, plan = plans
+    assert reference.solver_stats["min_time"]["warm_start"] is None
+    assert plan.solver_stats["min_time"]["warm_start"]["converged"]
+    assert plan.min_time_s == pytest.approx(reference.min_time_s, rel=1e-3)
+    assert plan.cost == pytest.approx(reference.cost, rel=1e-3)
+    assert StackConfig(warm_starts=str(path)).describe()["warm_starts"] == str(path)
+    assert "warm_starts" not in StackConfig().describe()
