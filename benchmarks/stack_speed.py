@@ -31,12 +31,14 @@ docs/results.md, "Speed", and docs/planner.md, "What it costs"):
 - ``warm_starts``: the same problems planned also by a planner given the goal task's
   warm-start table (`baselines.planning.warm_start`, the default grid, from ``--tables``,
   built there first if it is not there), each problem by both planners in turn (the
-  order alternating): the table (``build_s``, its file's ``size_bytes``, ``entries``,
+  order rotating): the table (``build_s``, its file's ``size_bytes``, ``entries``,
   ``unsolved``, whether it was ``found`` already built), the warm plans' wall time
-  (median, p99, max, each over the cold plans' of the run), stage one's iterations warm
+  (median, p99, max, each over the cold plans' of the run), each stage's iterations warm
   and cold (median, max; warm: a failed warm solve's iterations added to the cold
-  attempt's), the warm solves that converged, and the largest relative change of t_f*
-  and of the plan's cost against the cold plan;
+  attempt's; ``stage_two_iterations_median`` the warm plans' converged solve's), how
+  many entries a warm start blended (median), the warm solves that converged (stage
+  one's ``warm_converged``, stage two's ``stage_two_warm_converged``), and the largest
+  relative change of t_f* and of the plan's cost against the cold plan;
 - ``independent``: the same problems solved also by an independent implementation of the
   same two-stage problem (`benchmarks.independent_planner`: CasADi's ``nlpsol``, IPOPT at
   its default options, no verification), in the same turns as the two planners: its wall
@@ -179,9 +181,9 @@ def stages_of(plans: list[Any]) -> dict[str, Any]:
     return stages
 
 
-def stage_one_iterations(plan: Any) -> int:
-    """Stage one's iterations in all: the converged attempt's, plus a failed warm solve's."""
-    stats = plan.solver_stats["min_time"]
+def stage_iterations(plan: Any, stage: str = "min_time") -> int:
+    """A stage's iterations in all: the converged attempt's, plus a failed warm solve's."""
+    stats = plan.solver_stats[stage]
     tried = stats["warm_start"]
     return stats["iterations"] + (tried["iterations"] if tried and not tried["converged"] else 0)
 
@@ -219,18 +221,29 @@ def warm_starts_of(
         "plan_s_max": max(warm_s),
         "median_over_cold": statistics.median(warm_s) / statistics.median(cold_s),
         "p99_over_cold": percentile(warm_s, 99) / percentile(cold_s, 99),
-        "stage_one_iterations": {
-            name: {
-                "median": statistics.median(stage_one_iterations(plan) for _, plan in runs),
-                "max": max(stage_one_iterations(plan) for _, plan in runs),
+        **{
+            f"stage_{number}_iterations": {
+                name: {
+                    "median": statistics.median(stage_iterations(plan, stage) for _, plan in runs),
+                    "max": max(stage_iterations(plan, stage) for _, plan in runs),
+                }
+                for name, runs in (("cold", cold), ("warm", warm))
             }
-            for name, runs in (("cold", cold), ("warm", warm))
+            for number, stage in (("one", "min_time"), ("two", "min_effort"))
         },
         "stage_two_iterations_median": statistics.median(
             plan.solver_stats["min_effort"]["iterations"] for _, plan in warm
         ),
         "entries_used": sum(entry is not None for entry in tried),
+        "entries_blended_median": statistics.median(
+            [entry["entries"] for entry in tried if entry] or [0]
+        ),
         "warm_converged": sum(bool(entry and entry["converged"]) for entry in tried),
+        "stage_two_warm_converged": sum(
+            bool(plan.solver_stats["min_effort"]["warm_start"]["converged"])
+            for _, plan in warm
+            if plan.solver_stats["min_effort"]["warm_start"]
+        ),
         "min_time_change_max": max(
             abs(w.min_time_s / c.min_time_s - 1) for (_, w), (_, c) in zip(warm, cold)
         ),

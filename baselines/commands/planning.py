@@ -1,6 +1,6 @@
-"""The ``warm-starts`` subcommand: build (once) the planner's table of solved stage ones for
-the goal task (`baselines.planning.warm_start`) and report where it is, its size and how
-long its build took."""
+"""The ``warm-starts`` subcommand: build (once) the planner's table of solved problems (both
+stages) for the goal task (`baselines.planning.warm_start`) and report where it is, its
+size and how long its build took."""
 
 from __future__ import annotations
 

@@ -29,10 +29,10 @@ the start yaw (the short way round).
 Start and goal are imposed as bounds of the first and last knot, the start's widening as
 parameters, the final time of stage two as a fixed variable, so one NLP per (platform,
 settings) serves every problem; `TrajectoryPlanner` builds it once and `plan_trajectory`
-caches planners. A planner given a table of solved stage ones (``warm_starts``,
-`baselines.planning.warm_start`) starts stage one of a problem the table covers from the
-nearest entry's primal and dual optimum first, and falls back to the usual guesses if
-that does not converge; everything else is the same.
+caches planners. A planner given a table of solved problems (``warm_starts``,
+`baselines.planning.warm_start`) starts each stage of a problem the table covers from the
+blend of the primal and dual optima of the entries around its start first, and falls back
+to that stage's usual start if that does not converge; everything else is the same.
 
 A plan may also pass ``waypoints`` in order before the goal and keep clear of
 ``obstacles``, keep-out discs (`baselines.planning.course_planning` transcribes such a
@@ -126,6 +126,8 @@ from ff_gym.geometry import wrap_angle
 from ff_gym.model import STATE_DIM, STATE_NAMES, PlatformModel
 from ff_gym.params import PlatformParams, load_platform
 
+# A table's entries around a problem's start with their weights (`WarmStartTable.neighbours`)
+Neighbours = list[tuple[float, WarmStart]]
 WHEEL_BAND = (0.25, 0.75)  # the default wheel speed bounds, fractions of rated speed (signed)
 DEFECT_TOLERANCE = 1e-6  # largest accepted Hermite-Simpson defect of a returned plan
 BOUND_TOLERANCE = 1e-6  # largest accepted bound violation, relative to the bound's scale
@@ -389,9 +391,9 @@ class TrajectoryPlanner:
     to ``previous``'s goal and arrival time. ``ipopt_options`` go over the planner's own
     (`baselines.planning.course_planning.IPOPT_OPTIONS`, and each stage's). With
     ``warm_starts``, a `WarmStartTable` built for this platform, settings and IPOPT
-    options (else `WarmStartKeyError`), stage one of a problem the table covers starts
-    from its nearest entry first (`baselines.planning.warm_start`); without, every plan
-    is the same as without the argument.
+    options (else `WarmStartKeyError`), each stage of a problem the table covers starts
+    from the blend of the entries around its start first (`baselines.planning.warm_start`);
+    without, every plan is the same as without the argument.
     """
 
     def __init__(
@@ -424,6 +426,7 @@ class TrajectoryPlanner:
                     "settings, IPOPT options or storage than this planner's"
                 )
             single.solver("min_time", warm=True)
+            single.solver("min_effort", warm=True)
         self._integrator.prepare(single.knots, single.input_dim)
         self.build_timings_s = single.build_timings_s
 
@@ -481,13 +484,43 @@ class TrajectoryPlanner:
         started = time.perf_counter()
         problem = self._problem(start_state, goal_state, waypoints, obstacles)
         posed = time.perf_counter()
-        min_time, _, stats = self._min_time(problem, problem.min_time, self._warm_start(problem))
+        warm = self._warm_start(problem)
+        min_time, _, stats = self._min_time(problem, problem.min_time, warm)
         timings = stats["timings_s"]
         timings["problem"] = posed - started
+        min_time_s = float(min_time[-problem.min_time.collocation.legs :].sum())
+        solution, stage, _ = self._min_effort(problem, min_time, timings, warm)
+        stats["min_effort"] = stage
+        if not stage["converged"]:
+            raise SolverError(
+                f"stage two (minimum effort, t_f = {self.settings.alpha * min_time_s:.2f} s) "
+                f"did not converge: IPOPT says {stage['status']}"
+            )
+        grid = problem.plan
+        trajectory = self._trajectory(solution, problem, grid, min_time_s, stats)
+        stats["wall_s"] = time.perf_counter() - started
+        _close_timings(timings, stats["wall_s"])
+        return trajectory
+
+    def _min_effort(
+        self,
+        problem: _Problem,
+        min_time: np.ndarray,
+        timings: dict[str, float],
+        warm: Neighbours | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any], tuple[np.ndarray, np.ndarray]]:
+        """Stage two of `problem` after stage one's answer `min_time`: each leg's duration
+        fixed at alpha times stage one's, from stage one's answer scaled in time (and
+        resampled onto the plan's grid); its solution and stats. With `warm` (a table's
+        entries around the start, `_warm_start`) first from their stage-two optima, each
+        scaled in time to this problem's duration and moved onto its start, blended by
+        their weights (`_blended`), with the warm solver; if that does not converge,
+        from stage one's answer as without. Returns the solution, its stats and its
+        multipliers (bounds, rows); the stats say in ``warm_start`` what was tried and
+        how it went (None: nothing was). Adds its parts to `timings`."""
         guessed = time.perf_counter()
         first, grid = problem.min_time.collocation, problem.plan
         legs = first.legs
-        min_time_s = float(min_time[-legs:].sum())
         target_s = self.settings.alpha * min_time[-legs:]
         grid.lower[-legs:] = grid.upper[-legs:] = target_s
         guess = self._time_scaled(min_time, self.settings.alpha, first)
@@ -499,21 +532,39 @@ class TrajectoryPlanner:
         headings = free * STATE_DIM + 2
         grid.lower[headings] = grid.upper[headings] = guess[headings]
         timings["guesses"] += time.perf_counter() - guessed
-        solution, stage, _ = self._solve(
-            grid.collocation.solver("min_effort"), grid, problem.parameters, guess
-        )
-        stats["min_effort"] = stage
-        timings["stage_two_ipopt"] = stage["ipopt_s"]
-        timings["collocation_checks"] += stage["check_s"]
-        if not stage["converged"]:
-            raise SolverError(
-                f"stage two (minimum effort, t_f = {self.settings.alpha * min_time_s:.2f} s) "
-                f"did not converge: IPOPT says {stage['status']}"
+        tried = None
+        ipopt_s = check_s = 0.0
+        if warm and grid.collocation is first and all(e.effort for _, e in warm):
+            guessed = time.perf_counter()
+            duration_s = float(target_s[0])
+            warm_guess, warm_duals = self._blended(
+                [
+                    (weight, entry.pose, self._time_scaled(x, duration_s / x[-1], first), lam)
+                    for weight, entry in warm
+                    for x, *lam in [entry.effort]
+                ],
+                problem.start,
+                first,
             )
-        trajectory = self._trajectory(solution, problem, grid, min_time_s, stats)
-        stats["wall_s"] = time.perf_counter() - started
-        _close_timings(timings, stats["wall_s"])
-        return trajectory
+            warm_guess[-1] = duration_s
+            timings["guesses"] += time.perf_counter() - guessed
+            solution, stage, duals = self._solve(
+                grid.collocation.solver("min_effort", warm=True),
+                grid,
+                problem.parameters,
+                warm_guess,
+                warm_duals,
+            )
+            ipopt_s, check_s = stage["ipopt_s"], stage["check_s"]
+            tried = _tried(warm, stage)
+        if tried is None or not tried["converged"]:
+            solution, stage, duals = self._solve(
+                grid.collocation.solver("min_effort"), grid, problem.parameters, guess
+            )
+            ipopt_s, check_s = ipopt_s + stage["ipopt_s"], check_s + stage["check_s"]
+        timings["stage_two_ipopt"] = ipopt_s
+        timings["collocation_checks"] += check_s
+        return solution, {**stage, "warm_start": tried}, duals
 
     def replan(
         self,
@@ -686,55 +737,66 @@ class TrajectoryPlanner:
                 f"min_time_bounds_s = {settings.min_time_bounds_s!r}{per_leg}"
             )
 
-    def min_time_optimum(
+    def optimum(
         self, start_state: Sequence[float] | np.ndarray, goal_state: Sequence[float] | np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Stage one's optimum from start to goal (7-vectors, no waypoints or discs), from
-        the planner's own guesses (never a table's): decision vector and the multipliers
-        of bounds and constraint rows; None if stage one does not converge
-        (`baselines.planning.warm_start.build_table` tabulates these)."""
+    ) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] | None:
+        """Both stages' optima from start to goal (7-vectors, no waypoints or discs), as a
+        plan without a table finds them (its own guesses, never a table's): per stage the
+        decision vector and the multipliers of bounds and constraint rows; None if a
+        stage does not converge (`baselines.planning.warm_start.build_table` tabulates
+        these)."""
         problem = self._problem(start_state, goal_state, None, None)
         try:
-            solution, duals, _ = self._min_time(problem, problem.min_time, None)
+            min_time, duals, stats = self._min_time(problem, problem.min_time, None)
         except SolverError:
             return None
-        return solution, *duals
+        effort, stage, effort_duals = self._min_effort(problem, min_time, stats["timings_s"])
+        if not stage["converged"]:
+            return None
+        return (min_time, *duals), (effort, *effort_duals)
 
-    def _warm_start(self, problem: _Problem) -> WarmStart | None:
-        """The table's entry for `problem`: only one without waypoints and discs."""
+    def _warm_start(self, problem: _Problem) -> Neighbours | None:
+        """The table's entries around the start of `problem`, with their weights
+        (`WarmStartTable.neighbours`): only for one without waypoints and discs; None
+        where there are none."""
         if self.warm_starts is None or len(problem.course) > 2 or len(problem.obstacles):
             return None
-        return self.warm_starts.entry(problem.start, problem.goal)
+        return self.warm_starts.neighbours(problem.start, problem.goal) or None
 
     def _min_time(
-        self, problem: _Problem, grid: _Grid, warm: WarmStart | None
+        self, problem: _Problem, grid: _Grid, warm: Neighbours | None
     ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], dict[str, Any]]:
         """Stage one: its solution, multipliers (bounds, rows) and stats. First from
-        `warm` (a table's entry, `_warm_start`) with the warm solver, if there is one;
-        then, while IPOPT does not converge, from each final-time guess of
-        `TIME_GUESS_SCALES`, each path of `guess_paths` (one without discs). The stats
-        say in ``min_time["warm_start"]`` which entry was tried and how it went (None:
-        none was)."""
+        `warm` (a table's entries around the start, `_warm_start`: their optima moved
+        onto the start and blended by their weights, `_blended`) with the warm solver,
+        if there are any; then, while IPOPT does not converge, from each final-time guess
+        of `TIME_GUESS_SCALES`, each path of `guess_paths` (one without discs). The stats
+        say in ``min_time["warm_start"]`` what was tried and how it went (None: nothing
+        was)."""
         timings = dict.fromkeys(("guesses", "stage_one_ipopt", "collocation_checks"), 0.0)
         stats: dict[str, Any] = {"timings_s": timings}
         tried = None
-        if warm is not None:
+        if warm:
+            guessed = time.perf_counter()
+            guess, starting = self._blended(
+                [
+                    (weight, entry.pose, entry.x, (entry.lam_x, entry.lam_g))
+                    for weight, entry in warm
+                ],
+                problem.start,
+                grid.collocation,
+            )
+            timings["guesses"] += time.perf_counter() - guessed
             solution, stage, duals = self._solve(
                 grid.collocation.solver("min_time", warm=True),
                 grid,
                 problem.parameters,
-                self._shifted(warm, problem.start, grid.collocation),
-                (warm.lam_x, warm.lam_g),
+                guess,
+                starting,
             )
             timings["stage_one_ipopt"] += stage["ipopt_s"]
             timings["collocation_checks"] += stage["check_s"]
-            tried = {
-                "index": warm.index,
-                "pose": list(warm.pose),
-                "converged": stage["converged"],
-                "iterations": stage["iterations"],
-                "ipopt_s": stage["ipopt_s"],
-            }
+            tried = _tried(warm, stage)
             if stage["converged"]:
                 stats["min_time"] = {**stage, "attempts": 1, "warm_start": tried}
                 return solution, duals, stats
@@ -985,17 +1047,40 @@ class TrajectoryPlanner:
             settings.min_time_bounds_s,
         )
 
-    def _shifted(self, warm: WarmStart, start: np.ndarray, collocation: Collocation) -> np.ndarray:
-        """A table entry's decision vector moved onto `start`: its poses by the start's
-        offset from the entry's pose, fading linearly over the knots to none at the goal,
-        and the velocities between by that fade's rate (the ends stay at rest); its wheel
-        speeds, where the start's differs from the entry's, by that difference, fading
-        alike. Measured on the goal task: fewer iterations in the tail than the entry as
-        it is."""
+    def _blended(
+        self,
+        entries: Sequence[tuple[float, Sequence[float], np.ndarray, Sequence[np.ndarray]]],
+        start: np.ndarray,
+        collocation: Collocation,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """A warm start from table entries, each (weight, the pose it was solved from, its
+        decision vector, its multipliers of bounds and rows): each decision vector moved
+        onto `start` (`_moved`), then the vectors and the multipliers averaged with the
+        weights. Measured on the goal task: the blend of the entries around a start took
+        fewer iterations than the nearest entry alone, in either stage."""
+        guess = sum(
+            weight * self._moved(x, pose, start, collocation) for weight, pose, x, _ in entries
+        )
+        duals = tuple(sum(weight * lam[part] for weight, _, _, lam in entries) for part in (0, 1))
+        return guess, duals
+
+    def _moved(
+        self,
+        solution: np.ndarray,
+        pose: Sequence[float],
+        start: np.ndarray,
+        collocation: Collocation,
+    ) -> np.ndarray:
+        """A decision vector solved from `pose` (at rest) moved onto `start`: its poses by
+        the start's offset from `pose`, fading linearly over the knots to none at the
+        goal, and the velocities between by that fade's rate (the ends stay at rest); its
+        wheel speeds, where the start's differs from the vector's, by that difference,
+        fading alike. Measured on the goal task: fewer iterations in the tail than the
+        entry as it is."""
         n = collocation.knots
-        guess = warm.x.copy()
+        guess = solution.copy()
         states = guess[: n * STATE_DIM].reshape(n, STATE_DIM)
-        offset = start[:3] - np.array(warm.pose)
+        offset = start[:3] - np.asarray(pose)
         fade = np.linspace(1.0, 0.0, n)
         states[:, :3] += fade[:, None] * offset
         states[1:-1, 3:6] -= offset / guess[-1]
@@ -1155,6 +1240,20 @@ def signals_raised_after() -> Iterator[None]:
             signal.signal(signum, handler)
     if caught:  # whether CasADi swallowed the stop or it escaped: delivered as it came
         signal.raise_signal(caught[0])
+
+
+def _tried(warm: Neighbours, stage: dict[str, Any]) -> dict[str, Any]:
+    """What a warm solve from `warm` tried and how it went: the heaviest entry's grid
+    index and pose, how many entries were blended, and the solve's outcome."""
+    _, heaviest = warm[0]
+    return {
+        "index": heaviest.index,
+        "pose": list(heaviest.pose),
+        "entries": len(warm),
+        "converged": stage["converged"],
+        "iterations": stage["iterations"],
+        "ipopt_s": stage["ipopt_s"],
+    }
 
 
 def _knots_at(times: np.ndarray, passing: np.ndarray) -> np.ndarray:

@@ -1,44 +1,48 @@
-"""Warm starts for stage one: a table of solved minimum-time problems over a grid of starts.
+"""Warm starts: a table of both stages' optima over a grid of starts.
 
 The goal task's problems form a family of three numbers: a start at rest at (x, y, yaw),
-one goal. A `WarmStartTable` holds stage one's primal and dual optimum (the decision
+one goal. A `WarmStartTable` holds each stage's primal and dual optimum (the decision
 vector and the multipliers of the bounds and of the constraint rows) at every point of a
-`Grid` of such starts; `TrajectoryPlanner` given one (``warm_starts=``) starts stage one
-of a problem from the entry at the nearest grid point (its poses moved onto the start),
-with IPOPT's warm-start options
-(`baselines.planning.course_planning.WARM_START_OPTIONS`), and falls back to its usual
-cold attempts if that solve does not converge. Stage two starts from stage one's answer
-scaled in time either way; the answer is IPOPT's optimum either way, to its tolerances.
+`Grid` of such starts; `TrajectoryPlanner` given one (``warm_starts=``) starts each stage
+of a problem from the entries at the grid points around its start
+(`WarmStartTable.neighbours`: up to eight, with trilinear weights), each moved onto the
+start (stage two's also scaled in time to the problem's t_f) and blended, with IPOPT's
+warm-start options (`baselines.planning.course_planning.WARM_START_OPTIONS`), and falls
+back to that stage's usual start if the warm solve does not converge (stage one's cold
+attempts; stage two from stage one's answer scaled in time). The answer is IPOPT's
+optimum either way, to its tolerances.
 
 A table answers only the problems it was built for: its ``key`` (`table_key`) hashes the
-platform, the planner's resolved settings, IPOPT's options (the planner's and the ones of
-stage one's warm solver), the goal, the grid, the storage type and the format; a planner
+platform, the planner's resolved settings, IPOPT's options (the planner's, the stages'
+and the warm solvers'), the goal, the grid, the storage type and the format; a planner
 refuses a table of another key (`WarmStartKeyError`), and `load` refuses a file whose key
-is not the one asked for. `entry` gives a warm start only for a plan without waypoints or
-discs, to the table's goal (as the planner poses it; a float32 rounding of it too), from
-a start at the table's rest (zero velocities; the table's wheel speed, or one measured
-near it: `WHEEL_TOLERANCE_RAD_S`) within half a step of the grid; any other problem is
-solved cold. `table_for` finds the table a command names (``--warm-starts PATH|cached``:
-the reference policy's option, `baselines.policies.reference.StackConfig`).
+is not the one asked for. A table `covers` only a plan without waypoints or discs, to the
+table's goal (as the planner poses it; a float32 rounding of it too), from a start at the
+table's rest (zero velocities; the table's wheel speed, or one measured near it:
+`WHEEL_TOLERANCE_RAD_S`) within half a step of the grid; any other problem is solved
+cold. `table_for` finds the table a command names (``--warm-starts PATH|cached``: the
+reference policy's option, `baselines.policies.reference.StackConfig`).
 
-`build_table` solves every grid point as the planner solves stage one without a table
+`build_table` solves every grid point as the planner solves both stages without a table
 (its own guesses), so an entry is the optimum a cold plan finds there, and a build is
-deterministic; points whose stage one does not converge are left out and counted
-(``unsolved``). (Each point started from its solved grid neighbour, a full step away,
-took more iterations than cold on REACSA and could end at another local optimum, a
-longer t_f*: measured, not kept. Stage two started from the nearest entry's stage-two
-optimum, scaled in time and moved onto the start, with IPOPT's warm-start options, took
-fewer iterations than from stage one's scaled answer in the median but many more in the
-tail, on the goal task's problems: measured, not kept; the table holds stage one only.) `save` writes the table as ``.npz`` atomically (a
-temporary file in the same folder, then renamed over the name: never half a file),
-named by its key, under `cache_folder` by default; `cached_table` loads it or builds and
-saves it once. ``ff-gym warm-starts`` builds the goal task's table from the command line.
+deterministic; points where a stage does not converge are left out and counted
+(``unsolved``). Measured on REACSA, not kept: each point started from its solved grid
+neighbour, a full step away, took more iterations than cold and could end at another
+local optimum, a longer t_f*; a problem's stage two started from the nearest entry alone
+took fewer iterations in the median than from stage one's scaled answer but many more in
+the tail (the blend of the entries around the start: far fewer in the median, about as
+many in the tail). `save` writes
+the table as ``.npz`` atomically (a temporary file in the same folder, then renamed over
+the name: never half a file), named by its key, under `cache_folder` by default;
+`cached_table` loads it or builds and saves it once. ``ff-gym warm-starts`` builds the
+goal task's table from the command line.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -56,7 +60,7 @@ from baselines.planning.course_planning import IPOPT_OPTIONS, STAGES, WARM_START
 from ff_gym.model import STATE_DIM
 from ff_gym.params import FloorParams, PlatformParams
 
-FORMAT = 1  # the file layout; part of the key
+FORMAT = 2  # the file layout; part of the key (2: stage two's optima too)
 # The default grid's spacing: x, y (m), yaw (rad). Measured on the goal task's problems
 # (starts drawn as `benchmarks.stack_speed` draws them): halving y's step from 0.5 m cut
 # the tail of stage one's warm iterations most; halving x's, nothing.
@@ -86,9 +90,9 @@ class Planner(Protocol):
     settings: Any  # the planner's resolved PlannerSettings
     ipopt_options: dict[str, Any]
 
-    def min_time_optimum(
+    def optimum(
         self, start_state: np.ndarray, goal_state: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None: ...
+    ) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] | None: ...
 
 
 @dataclass(frozen=True)
@@ -135,18 +139,44 @@ class Grid:
             return None
         return int(np.ravel_multi_index(tuple(index), self.counts))
 
+    def corners(self, pose: np.ndarray) -> list[tuple[int, float]] | None:
+        """The grid points around `pose` (x, y, yaw) and their trilinear weights: per
+        coordinate the two points either side (the edge's two where `pose` lies past the
+        grid's edge, the one where the grid has one), weights summing to one, those of
+        weight zero left out; None where `nearest` is None."""
+        if self.nearest(pose) is None:
+            return None
+        per_axis = []
+        for value, low, step, count in zip(pose, self.low, self.step, self.counts):
+            if count == 1:
+                per_axis.append([(0, 1.0)])
+                continue
+            place = (float(value) - low) / step
+            below = min(max(math.floor(place), 0), count - 2)
+            share = min(max(place - below, 0.0), 1.0)
+            per_axis.append([(below, 1.0 - share), (below + 1, share)])
+        corners = []
+        for combination in itertools.product(*per_axis):
+            weight = math.prod(w for _, w in combination)
+            if weight > 0.0:
+                position = tuple(i for i, _ in combination)
+                corners.append((int(np.ravel_multi_index(position, self.counts)), weight))
+        return corners
+
 
 @dataclass(frozen=True, eq=False)
 class WarmStart:
-    """One table entry as the planner's warm solve takes it (float64): the grid index and
-    pose it was solved at, the decision vector ``x``, the multipliers ``lam_x`` (bounds)
-    and ``lam_g`` (constraint rows)."""
+    """One table entry as the planner's warm solves take it (float64): the grid index and
+    pose it was solved at, stage one's decision vector ``x``, its multipliers ``lam_x``
+    (bounds) and ``lam_g`` (constraint rows), and stage two's three (``effort``; None
+    where a table holds none)."""
 
     index: int
     pose: tuple[float, float, float]
     x: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
+    effort: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,7 +186,8 @@ class WarmStartTable:
     ``rest`` is the start's velocities and wheel speed (4,) at every grid point
     (`rest_of`); ``solved``
     (grid.size,) says which points have an entry, ``x``, ``lam_x``, ``lam_g`` hold the
-    entries of the solved points in grid order (rows: solved points); ``build_s`` is the
+    entries of the solved points in grid order (rows: solved points), stage one's, and
+    ``effort_x``, ``effort_lam_x``, ``effort_lam_g`` stage two's alike; ``build_s`` is the
     build's wall time (s), ``unsolved`` the points left out."""
 
     key: str
@@ -167,6 +198,9 @@ class WarmStartTable:
     x: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
+    effort_x: np.ndarray
+    effort_lam_x: np.ndarray
+    effort_lam_g: np.ndarray
     build_s: float
 
     @property
@@ -176,33 +210,50 @@ class WarmStartTable:
     @property
     def nbytes(self) -> int:
         """The entries' size in memory (bytes), about the file's."""
-        return self.x.nbytes + self.lam_x.nbytes + self.lam_g.nbytes
+        return sum(getattr(self, name).nbytes for name in ENTRY_ARRAYS)
 
     @property
     def file_name(self) -> str:
         return file_name(self.key)
 
-    def entry(self, start: np.ndarray, goal: np.ndarray) -> WarmStart | None:
-        """The entry for a problem from `start` to `goal` (7-vectors, as the planner poses
-        them): the nearest grid point's, if the goal is the table's (within
-        `GOAL_RTOLERANCE`), the start at the table's rest (velocities within
-        `MATCH_TOLERANCE`, wheel speed within `WHEEL_TOLERANCE_RAD_S`) and within the
-        grid, and that point was solved; else None."""
-        if not (
+    def covers(self, start: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether the table answers a problem from `start` to `goal` (7-vectors, as the
+        planner poses them): the goal the table's (within `GOAL_RTOLERANCE`), the start
+        at the table's rest (velocities within `MATCH_TOLERANCE`, wheel speed within
+        `WHEEL_TOLERANCE_RAD_S`) and within half a step of the grid."""
+        return (
             np.allclose(goal, self.goal, rtol=GOAL_RTOLERANCE, atol=MATCH_TOLERANCE)
             and np.allclose(start[3:6], self.rest[:3], rtol=0.0, atol=MATCH_TOLERANCE)
             and abs(start[6] - self.rest[3]) <= WHEEL_TOLERANCE_RAD_S
-        ):
+            and self.grid.nearest(start[:3]) is not None
+        )
+
+    def entry(self, start: np.ndarray, goal: np.ndarray) -> WarmStart | None:
+        """The entry of the grid point nearest `start`, if the table `covers` the problem
+        and that point was solved; else None."""
+        if not self.covers(start, goal):
             return None
         index = self.grid.nearest(start[:3])
-        if index is None or not self.solved[index]:
-            return None
+        return self._entry(index) if self.solved[index] else None
+
+    def neighbours(self, start: np.ndarray, goal: np.ndarray) -> list[tuple[float, WarmStart]]:
+        """The solved entries at the grid points around `start` (`Grid.corners`) with
+        their trilinear weights, renormalized to sum to one over the solved ones, the
+        heaviest first; empty where the table does not `cover` the problem or none of
+        them was solved."""
+        if not self.covers(start, goal):
+            return []
+        corners = [(i, w) for i, w in self.grid.corners(start[:3]) if self.solved[i]]
+        total = sum(w for _, w in corners)
+        corners.sort(key=lambda corner: -corner[1])
+        return [(w / total, self._entry(i)) for i, w in corners]
+
+    def _entry(self, index: int) -> WarmStart:
         row = int(np.count_nonzero(self.solved[:index]))
-        return WarmStart(
-            index,
-            self.grid.pose(index),
-            *(np.asarray(part[row], dtype=np.float64) for part in (self.x, self.lam_x, self.lam_g)),
+        x, lam_x, lam_g, *effort = (
+            np.asarray(getattr(self, name)[row], dtype=np.float64) for name in ENTRY_ARRAYS
         )
+        return WarmStart(index, self.grid.pose(index), x, lam_x, lam_g, tuple(effort))
 
     def save(self, folder: str | Path | None = None) -> Path:
         """Write the table to ``folder`` (default `cache_folder`) as `file_name`,
@@ -226,9 +277,7 @@ class WarmStartTable:
                     handle,
                     meta=np.array(json.dumps(meta)),
                     solved=self.solved,
-                    x=self.x,
-                    lam_x=self.lam_x,
-                    lam_g=self.lam_g,
+                    **{name: getattr(self, name) for name in ENTRY_ARRAYS},
                 )
                 handle.flush()
                 os.fsync(handle.fileno())
@@ -256,11 +305,13 @@ class WarmStartTable:
                 grid=Grid(tuple(grid["low"]), tuple(grid["step"]), tuple(grid["counts"])),
                 rest=np.array(meta["rest"]),
                 solved=data["solved"],
-                x=data["x"],
-                lam_x=data["lam_x"],
-                lam_g=data["lam_g"],
+                **{name: data[name] for name in ENTRY_ARRAYS},
                 build_s=float(meta["build_s"]),
             )
+
+
+# A table's arrays of entries (rows: solved points): stage one's, then stage two's.
+ENTRY_ARRAYS = ("x", "lam_x", "lam_g", "effort_x", "effort_lam_x", "effort_lam_g")
 
 
 def task_goal(params: PlatformParams) -> np.ndarray:
@@ -330,12 +381,12 @@ def table_key(planner: Planner, goal: np.ndarray, grid: Grid, dtype: Any) -> str
         "platform": dataclasses.asdict(planner.params),
         "settings": planner.settings.as_dict(),
         "ipopt": {
-            name: str(value)
-            for name, value in {
-                **IPOPT_OPTIONS,
-                **STAGES["min_time"],
-                **WARM_START_OPTIONS,
-                **planner.ipopt_options,
+            part: {name: str(value) for name, value in options.items()}
+            for part, options in {
+                "common": IPOPT_OPTIONS,
+                **STAGES,
+                "warm": WARM_START_OPTIONS,
+                "planner": planner.ipopt_options,
             }.items()
         },
         "goal": np.asarray(goal, dtype=float).tolist(),
@@ -353,35 +404,36 @@ def build_table(
     dtype: Any = STORAGE,
     progress: Callable[[int, int], None] | None = None,
 ) -> WarmStartTable:
-    """Stage one at every point of `grid`, a start at rest with the goal's wheel speed,
-    to `goal` (7,), as a plan without a table solves it (see the module); `progress` is
-    called with (points done, points) after each."""
+    """Both stages at every point of `grid`, a start at rest with the goal's wheel
+    speed, to `goal` (7,), as a plan without a table solves them (see the module);
+    `progress` is called with (points done, points) after each."""
     started = time.perf_counter()
     goal = np.asarray(goal, dtype=float)
     rest = rest_of(goal)
     answers: dict[int, WarmStart] = {}
     for index, pose in enumerate(grid.points()):
-        answer = planner.min_time_optimum(np.concatenate([pose, rest]), goal)
+        answer = planner.optimum(np.concatenate([pose, rest]), goal)
         if answer is not None:
-            answers[index] = WarmStart(index, grid.pose(index), *answer)
+            min_time, effort = answer
+            answers[index] = WarmStart(index, grid.pose(index), *min_time, effort)
         if progress is not None:
             progress(index + 1, grid.size)
     solved = np.zeros(grid.size, dtype=bool)
     solved[list(answers)] = True
     rows = [answers[index] for index in sorted(answers)]
 
-    def stacked(name: str) -> np.ndarray:
-        return np.array([getattr(row, name) for row in rows], dtype=dtype)
-
+    parts = [[row.x, row.lam_x, row.lam_g, *row.effort] for row in rows]
+    arrays = {
+        name: np.array([part[column] for part in parts], dtype=dtype)
+        for column, name in enumerate(ENTRY_ARRAYS)
+    }
     return WarmStartTable(
         key=table_key(planner, goal, grid, dtype),
         goal=goal,
         grid=grid,
         rest=rest,
         solved=solved,
-        x=stacked("x"),
-        lam_x=stacked("lam_x"),
-        lam_g=stacked("lam_g"),
+        **arrays,
         build_s=time.perf_counter() - started,
     )
 

@@ -91,10 +91,11 @@ def test_the_save_is_atomic(table, tmp_path, monkeypatch):
 
 def test_a_plan_from_the_table_is_the_cold_plan(cold, warm):
     plan, reference = warm.plan(START, GOAL), cold.plan(START, GOAL)
-    used = plan.solver_stats["min_time"]["warm_start"]
-    assert used["converged"] and used["pose"] == [1.0, 1.5, 0.5]
-    assert used["iterations"] < reference.solver_stats["min_time"]["iterations"]
-    assert reference.solver_stats["min_time"]["warm_start"] is None
+    for stage in ("min_time", "min_effort"):
+        used = plan.solver_stats[stage]["warm_start"]
+        assert used["converged"] and used["pose"] == [1.0, 1.5, 0.5] and used["entries"] == 4
+        assert used["iterations"] < reference.solver_stats[stage]["iterations"]
+        assert reference.solver_stats[stage]["warm_start"] is None
     assert plan.min_time_s == pytest.approx(reference.min_time_s, rel=1e-3)
     assert plan.cost == pytest.approx(reference.cost, rel=1e-3)
 
@@ -121,23 +122,55 @@ def test_another_goal_is_planned_cold(warm):
     assert warm.plan(START, goal).solver_stats["min_time"]["warm_start"] is None
 
 
-def test_a_failing_entry_falls_back_to_the_cold_plan(cold, table):
-    broken = dataclasses.replace(table, x=np.full_like(table.x, np.nan))
-    plan = TrajectoryPlanner(PARAMS, warm_starts=broken).plan(START, GOAL)
+def test_failing_entries_fall_back_to_the_cold_plan(cold, table):
+    nan = {name: np.full_like(getattr(table, name), np.nan) for name in ("x", "effort_x")}
+    plan = TrajectoryPlanner(PARAMS, warm_starts=dataclasses.replace(table, **nan)).plan(
+        START, GOAL
+    )
     reference = cold.plan(START, GOAL)
     stats = plan.solver_stats["min_time"]
     assert not stats["warm_start"]["converged"] and stats["attempts"] == 2
+    assert not plan.solver_stats["min_effort"]["warm_start"]["converged"]
     assert np.array_equal(plan.states, reference.states)
     assert np.array_equal(plan.inputs, reference.inputs)
 
 
-def test_the_entry_is_moved_onto_the_start_and_ends_at_the_goal(warm, table):
-    problem = warm._problem(START, GOAL, None, None)
-    entry = table.entry(problem.start, problem.goal)
+def test_stage_two_falls_back_alone(cold, table):
+    broken = dataclasses.replace(table, effort_x=np.full_like(table.effort_x, np.nan))
+    plan = TrajectoryPlanner(PARAMS, warm_starts=broken).plan(START, GOAL)
+    reference = cold.plan(START, GOAL)
+    assert plan.solver_stats["min_time"]["warm_start"]["converged"]
+    assert not plan.solver_stats["min_effort"]["warm_start"]["converged"]
+    assert plan.min_time_s == pytest.approx(reference.min_time_s, rel=1e-3)
+    assert plan.cost == pytest.approx(reference.cost, rel=1e-3)
+
+
+def test_the_entries_are_moved_onto_the_start_and_end_at_the_goal(warm, table):
+    start = START.copy()
+    start[6] += 0.02  # a measured wheel speed
+    problem = warm._problem(start, GOAL, None, None)
+    neighbours = table.neighbours(problem.start, problem.goal)
+    assert sum(weight for weight, _ in neighbours) == pytest.approx(1.0)
     collocation = problem.min_time.collocation
-    guess = warm._shifted(entry, problem.start, collocation)
-    states = guess[: collocation.knots * 7].reshape(collocation.knots, 7)
-    assert np.allclose(states[0], START) and np.allclose(states[-1, :6], GOAL[:6], atol=1e-6)
+    blend = [(w, entry.pose, entry.x, (entry.lam_x, entry.lam_g)) for w, entry in neighbours]
+    for entries in (blend, [(1.0, *blend[0][1:])]):  # all four, the heaviest alone
+        guess, _ = warm._blended(entries, problem.start, collocation)
+        states = guess[: collocation.knots * 7].reshape(collocation.knots, 7)
+        assert np.allclose(states[0], start) and np.allclose(states[-1, :6], GOAL[:6], atol=1e-6)
+
+
+def test_the_corners_of_a_pose_and_their_weights():
+    grid = Grid(low=(0.0, 0.0, 0.0), step=(0.5, 0.5, 0.5), counts=(3, 3, 1))
+    corners = dict(grid.corners(np.array([0.6, 0.25, 0.1])))
+    assert sum(corners.values()) == pytest.approx(1.0)
+    at = {tuple(grid.points()[index]): weight for index, weight in corners.items()}
+    assert at == pytest.approx(
+        {(0.5, 0.0, 0.0): 0.4, (0.5, 0.5, 0.0): 0.4, (1.0, 0.0, 0.0): 0.1, (1.0, 0.5, 0.0): 0.1}
+    )
+    assert grid.corners(np.array([1.0, 0.5, 0.0])) == [(grid.nearest([1.0, 0.5, 0.0]), 1.0)]
+    edge = grid.corners(np.array([1.2, 1.2, 0.2]))  # past the grid's corner, within half a step
+    assert edge == [(grid.nearest([1.0, 1.0, 0.0]), 1.0)]
+    assert grid.corners(np.array([1.3, 0.0, 0.0])) is None
 
 
 def test_a_measured_start_and_a_float32_goal_use_the_table(cold, warm):
