@@ -534,7 +534,7 @@ class TrajectoryPlanner:
         timings["guesses"] += time.perf_counter() - guessed
         tried = None
         ipopt_s = check_s = 0.0
-        if warm and grid.collocation is first and all(e.effort for _, e in warm):
+        if warm and grid.collocation is first and all(e.effort is not None for _, e in warm):
             guessed = time.perf_counter()
             duration_s = float(target_s[0])
             warm_guess, warm_duals = self._blended(
