@@ -14,10 +14,17 @@ What it cuts short ran no Python since the signal, so it wrote nothing of the co
 files since; it runs no exit handler (they could run beside the C++ call): on the real
 platform the valve driver's deadman closes the valves when commands stop. Where the main
 thread moves, the command's own handling goes on and the watcher stands down.
+
+Python also drops a KeyboardInterrupt raised where an exception cannot propagate (a weakref
+callback or a finalizer run by the garbage collector, a C library's callback): it prints
+"Exception ignored ..." and the command runs on. Within `signal_deadline` such a
+KeyboardInterrupt is delivered again (`_thread.interrupt_main`, from the watcher, once the
+main thread has left that place), so it ends the command as any Ctrl-C does.
 """
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import os
 import signal
@@ -26,59 +33,108 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 GRACE_S = 0.6  # how long the main thread may sit in one call after a signal
 CHILDREN_GRACE_S = 0.15  # child processes get this long after SIGTERM, then SIGKILL
 _SAMPLE_S = 0.02  # how often the watcher looks at the main thread
+_REDELIVER = 0xFF  # the byte that asks the watcher to deliver a dropped Ctrl-C again
 STATUS = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminated")}
 
 
 @contextlib.contextmanager
 def signal_deadline(command: str) -> Iterator[None]:
     """Within: a SIGINT or SIGTERM that finds the main thread held in one call ends the
-    process `GRACE_S` later (module docstring). Only in the main thread; elsewhere a no-op."""
+    process `GRACE_S` later, and a dropped KeyboardInterrupt is delivered again (module
+    docstring). Only in the main thread; elsewhere a no-op."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    read_fd, write_fd = os.pipe()
-    os.set_blocking(write_fd, False)
-    previous = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
-    stop = threading.Event()
-    watcher = threading.Thread(
-        target=_watch, args=(read_fd, stop, command), name="signal-deadline", daemon=True
-    )
-    watcher.start()
+    watch = _Watch(command)
+    handlers = {signum: signal.getsignal(signum) for signum in STATUS}
+    for signum, handler in handlers.items():
+        if callable(handler):  # the command's Python handler, counted when it runs
+            signal.signal(signum, watch.counted(handler))
+    previous_fd = signal.set_wakeup_fd(watch.write_fd, warn_on_full_buffer=False)
+    hook = sys.unraisablehook
+    sys.unraisablehook = watch.redelivering(hook)
+    watch.start()
     try:
         yield
     finally:
-        signal.set_wakeup_fd(previous)
-        stop.set()
-        os.write(write_fd, b"\0")  # wakes the watcher to see `stop`
-        watcher.join()
-        os.close(read_fd)
-        os.close(write_fd)
+        sys.unraisablehook = hook
+        signal.set_wakeup_fd(previous_fd)
+        for signum, handler in handlers.items():
+            if callable(handler):
+                signal.signal(signum, handler)
+        watch.close()
 
 
-def _watch(read_fd: int, stop: threading.Event, command: str) -> None:
-    main = threading.main_thread().ident
-    while True:
-        received = os.read(read_fd, 64)
-        if stop.is_set():
-            return
-        signums = [signum for signum in received if signum in STATUS]
-        if signums and _held(main, stop):
-            status, how = STATUS[signal.Signals(signums[0])]
-            _end(command, how, status)
+class _Watch:
+    """The watcher thread, its pipe (the wakeup fd's), and how many signals the main
+    thread's handlers have taken."""
 
+    def __init__(self, command: str):
+        self.command = command
+        self.read_fd, self.write_fd = os.pipe()
+        os.set_blocking(self.write_fd, False)
+        self.handled = 0  # signals whose Python handler ran (in the main thread)
+        self.signalled = 0  # signals the wakeup fd told of
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="signal-deadline", daemon=True)
 
-def _held(main: int | None, stop: threading.Event) -> bool:
-    """Whether the main thread sits at one instruction of one frame for `GRACE_S`."""
-    where = _position(main)
-    deadline = time.monotonic() + GRACE_S
-    while time.monotonic() < deadline:
-        if stop.wait(_SAMPLE_S) or _position(main) != where:
-            return False
-    return where is not None
+    def start(self) -> None:
+        self.thread.start()
+
+    def close(self) -> None:
+        self.stop.set()
+        os.write(self.write_fd, b"\0")  # wakes the watcher to see `stop`
+        self.thread.join()
+        os.close(self.read_fd)
+        os.close(self.write_fd)
+
+    def counted(self, handler: Any) -> Any:
+        def handle(signum: int, frame: Any) -> Any:
+            self.handled += 1
+            return handler(signum, frame)
+
+        return handle
+
+    def redelivering(self, hook: Any) -> Any:
+        def report(unraisable: Any) -> None:
+            hook(unraisable)  # printed as before
+            if isinstance(unraisable.exc_value, KeyboardInterrupt):
+                with contextlib.suppress(OSError):
+                    os.write(self.write_fd, bytes([_REDELIVER]))
+
+        return report
+
+    def _run(self) -> None:
+        main = threading.main_thread().ident
+        while True:
+            received = os.read(self.read_fd, 64)
+            if self.stop.is_set():
+                return
+            if _REDELIVER in received:
+                time.sleep(_SAMPLE_S)  # the main thread leaves the callback that dropped it
+                _thread.interrupt_main(signal.SIGINT)
+            signums = [signum for signum in received if signum in STATUS]
+            self.signalled += len(signums)
+            if signums and self._held(main):
+                status, how = STATUS[signal.Signals(signums[0])]
+                _end(self.command, how, status)
+
+    def _held(self, main: int | None) -> bool:
+        """Whether the main thread, its handler not run, sits at one instruction of one
+        frame for `GRACE_S`."""
+        where = _position(main)
+        deadline = time.monotonic() + GRACE_S
+        while time.monotonic() < deadline:
+            if self.stop.wait(_SAMPLE_S) or self.handled >= self.signalled:
+                return False
+            if _position(main) != where:
+                return False
+        return where is not None
 
 
 def _position(main: int | None) -> tuple[int, int] | None:

@@ -41,6 +41,27 @@ with signal_deadline("handling"):
         print("handled", flush=True)
 """
 
+DROPPED = """
+import time, weakref
+from baselines.commands.deadline import signal_deadline
+class Thing:
+    pass
+def dropped(_ref):
+    raise KeyboardInterrupt  # as a Ctrl-C landing in a weakref callback: Python drops it
+with signal_deadline("dropped"):
+    try:
+        thing = Thing()
+        ref = weakref.ref(thing, dropped)
+        del thing
+        print("dropped", flush=True)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            sum(range(100))
+        print("ran on", flush=True)
+    except KeyboardInterrupt:
+        print("delivered again", flush=True)
+"""
+
 
 def _start(code: str) -> subprocess.Popen:
     return subprocess.Popen(
@@ -85,6 +106,13 @@ def test_a_main_thread_that_handles_the_signal_is_left_to_end_on_its_own():
     out, err = process.communicate(timeout=10)
     assert process.returncode == 0 and out.strip() == "handled", err
     assert "interrupted" not in err
+
+
+def test_a_ctrl_c_that_python_dropped_is_delivered_again():
+    process = _start(DROPPED)
+    out, err = process.communicate(timeout=20)
+    assert out.split() == ["dropped", "delivered", "again"], err
+    assert "Exception ignored" in err  # Python's own report of the drop stays
 
 
 def test_outside_the_main_thread_it_watches_nothing():
