@@ -338,9 +338,7 @@ class PlatformPhysics:
         for other in others:
             body = pymunk.Body(other.body.mass_kg, other.body.yaw_inertia_kg_m2)
             shape = collision_shape(body, other.body)
-            x, y, yaw, vx, vy, spin = other.start
-            body.position, body.angle = (x, y), yaw
-            body.velocity, body.angular_velocity = (vx, vy), spin
+            _write_body(body, *other.start)
             body.position_func = lambda body, dt, other=other: self._integrate_other(
                 other, body, dt
             )
@@ -412,10 +410,7 @@ class PlatformPhysics:
             self._mass_kg,
             self._inertia_kg_m2,
         )
-        _set_position(body, (x, y))
-        _set_angle(body, theta)
-        _set_velocity(body, (vx, vy))
-        _set_angular_velocity(body, omega)
+        _write_body(body, x, y, theta, vx, vy, omega)
         self._state = (x, y, theta, vx, vy, omega, self.wheel.speed_rad_s)
 
     def _integrate(self, body: pymunk.Body, dt: float) -> None:
@@ -435,7 +430,7 @@ class PlatformPhysics:
             start = corrected_start(body, dt)
             slope_x, slope_y = self.heightmap.gradient(start[0], start[1])
             weight = -other.body.mass_kg * self.params.floor.gravity_m_s2
-            x, y, yaw, vx, vy, spin = step_rigid_body(
+            moved = step_rigid_body(
                 start,
                 (0.0, 0.0),
                 (weight * slope_x, weight * slope_y),
@@ -444,10 +439,7 @@ class PlatformPhysics:
                 other.body.mass_kg,
                 other.body.yaw_inertia_kg_m2,
             )
-            _set_position(body, (x, y))
-            _set_angle(body, yaw)
-            _set_velocity(body, (vx, vy))
-            _set_angular_velocity(body, spin)
+            _write_body(body, *moved)
         except BaseException as error:
             self._keep(error)
 
@@ -493,3 +485,13 @@ class PlatformPhysics:
 def _body_state(body: pymunk.Body) -> BodyState:
     (x, y), (vx, vy) = body.position, body.velocity
     return x, y, body.angle, vx, vy, body.angular_velocity
+
+
+def _write_body(
+    body: pymunk.Body, x: float, y: float, yaw: float, vx: float, vy: float, spin: float
+) -> None:
+    """Set `body`'s pose and velocity (the counterpart of `_body_state`)."""
+    _set_position(body, (x, y))
+    _set_angle(body, yaw)
+    _set_velocity(body, (vx, vy))
+    _set_angular_velocity(body, spin)
