@@ -55,6 +55,8 @@ class HardwareFloatingPlatformEnv(FloatingPlatformEnv):
         connect_port: int | None = None,
         **kwargs: Any,
     ):
+        if isinstance(link_config, LinkConfig) and link_overrides:
+            raise ValueError("link_overrides apply to a link TOML, not to a loaded LinkConfig")
         names = {field.name for field in fields(LinkPlantOptions)}
         options = LinkPlantOptions(**{k: kwargs.pop(k) for k in names & set(kwargs)})
         config = (

@@ -44,7 +44,6 @@ steps. It has no true state (the env estimates it) and cannot place the platform
 
 from __future__ import annotations
 
-import atexit
 import ctypes
 import ctypes.util
 import functools
@@ -64,6 +63,7 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.geometry import wrap_angle
 from ff_gym.params import PlatformParams
 from ff_gym.plant import PlantStep, StartSpec, State
+from hardware.at_exit import close_at_exit, forget_at_exit
 from hardware.link import messages
 from hardware.link.clock import StampClock
 from hardware.link.config import LinkConfig
@@ -219,7 +219,7 @@ class LinkPlant:
         self._age_s = math.inf
         self._previous_handlers: dict[int, Any] = {}
         self._install_signal_handlers()
-        atexit.register(self.close)
+        close_at_exit(self.close)
 
     # ---------------------------------------------------------------------- safety
 
@@ -262,7 +262,7 @@ class LinkPlant:
             self.link.close()
             if self._log is not None:
                 self._log.close()
-            atexit.unregister(self.close)
+            forget_at_exit(self.close)
 
     @property
     def sent(self) -> dict[str, int]:

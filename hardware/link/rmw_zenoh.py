@@ -40,6 +40,7 @@ from typing import Any
 import zenoh
 import zenoh.ext as zenoh_ext
 
+from hardware.at_exit import close_at_exit, forget_at_exit
 from hardware.link import identity
 from hardware.link.config import LinkConfig
 from hardware.link.messages import MessageCodec, MessageError, default_codec
@@ -158,6 +159,7 @@ class RosLink:
         self._zid = str(self.session.zid())
         self._closed = False
         self._subscribers: list[Any] = []
+        close_at_exit(self.close)  # zenoh's callback threads end only when the session does
 
     def key_expression(self, topic: str, typename: str, type_hash: str | None = None) -> str:
         """rmw_zenoh's key expression of a topic and type (its own hash by default)."""
@@ -225,6 +227,7 @@ class RosLink:
         if self._closed:
             return
         self._closed = True
+        forget_at_exit(self.close)
         for subscriber in self._subscribers:
             subscriber.undeclare()
         self.session.close()

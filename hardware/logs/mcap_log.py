@@ -30,7 +30,6 @@ queue put only). `close` also runs at interpreter exit for a log its owner did n
 
 from __future__ import annotations
 
-import atexit
 import json
 import math
 import os
@@ -47,6 +46,8 @@ from mcap.exceptions import EndOfFile
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+
+from hardware.at_exit import close_at_exit, forget_at_exit
 
 if not hasattr(Writer, "flush"):  # ends the open chunk on demand; mcap 1.6 has it
     raise ImportError("hardware.logs.mcap_log needs an mcap whose Writer has flush()")
@@ -157,7 +158,7 @@ class McapLog:
             target=self._run, name=f"McapLog {self.path.name}", daemon=True
         )
         self._thread.start()
-        atexit.register(self.close)
+        close_at_exit(self.close)
 
     def add_channel(self, topic: str, typename: str, schema_text: str) -> int:
         """Channel id of `topic` carrying `typename` (``pkg/msg/Type``) in CDR.
@@ -252,7 +253,7 @@ class McapLog:
             if not self._closed:
                 self._closed = True
                 self._queue.put(_CLOSE)
-        atexit.unregister(self.close)
+        forget_at_exit(self.close)
         self._thread.join(timeout_s)
         if self._thread.is_alive():
             raise TimeoutError(f"{self.path}: not finished within {timeout_s} s")

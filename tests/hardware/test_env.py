@@ -159,6 +159,30 @@ def test_sigterm_of_the_env_sends_all_closed_and_completes_its_log(emulator, obs
     assert timing[-1]["clock_steps"] == 0 and abs(timing[-1]["clock_offset_s"]) < 0.05
 
 
+def test_a_script_that_never_closes_the_env_exits_with_valves_closed_and_log_complete(
+    emulator, observer, tmp_path
+):
+    """zenoh's callback threads end only with their session, and Python joins threads before
+    `atexit`: the env's close must run before that join (hardware/at_exit.py), or the script
+    hangs at its end with its closing command never sent."""
+    topics = load_link_config().topics
+    commands = Watcher(observer, topics.valve_command, messages.VALVE_COMMAND_TYPE)
+    log = tmp_path / "env.mcap"
+    process = _env_process(emulator[0], log, "--steps", "50")
+    try:
+        assert process.stdout.readline().strip() == "leaving"
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, process.stderr.read()
+    assert any(all(m.open) for _, m in commands.samples)
+    assert commands.wait_for(lambda m: not any(m.open), timeout_s=1.0) is not None
+    logged = [m for m in read_messages(log) if m.topic == topics.valve_command]
+    last = messages.default_codec().decode(messages.VALVE_COMMAND_TYPE, logged[-1].data)
+    assert len(logged) >= 5 and not any(last.open)
+
+
 def test_malformed_and_stale_input_is_counted_dropped_and_never_observed(emulator, observer):
     port, process = emulator
     topics = load_link_config().topics
@@ -322,6 +346,13 @@ def test_an_unknown_transport_is_refused_in_one_line():
     config = load_link_config(overrides={"link.transport": "dds"})
     with pytest.raises(LinkError, match=r"link.transport 'dds' is not one of \['zenoh'\]"):
         HardwareFloatingPlatformEnv(link_config=config)
+
+
+def test_overrides_of_an_already_loaded_link_config_are_refused_not_ignored():
+    with pytest.raises(ValueError, match="link_overrides apply to a link TOML"):
+        HardwareFloatingPlatformEnv(
+            link_config=load_link_config(), link_overrides=SHARED_MACHINE_TIMING
+        )
 
 
 def test_a_stop_latches_until_the_next_reset(emulator, observer):

@@ -6,7 +6,9 @@ valve commanded open (``--valves open``) or closed, logging to ``--log``. Prints
 episode ends (``--once``: then it stops), and on exit the pose link's stats as one JSON
 line. ``--clock-step-s S``
 steps this process's wall clock (``time.time_ns``, what stamps and arrivals use) by S
-seconds 0.5 s after it starts stepping, as an NTP step would. SIGTERM or SIGKILL ends it.
+seconds 0.5 s after it starts stepping, as an NTP step would. ``--steps N``: after N steps
+the script returns without closing the env (a script that forgets ``close``), printing
+``leaving``. SIGTERM or SIGKILL ends it.
 """
 
 import argparse
@@ -28,6 +30,7 @@ def main() -> None:
     parser.add_argument("--clock-step-s", type=float, default=0.0)
     parser.add_argument("--config", default=None, help="link TOML (e.g. with security on)")
     parser.add_argument("--once", action="store_true", help="stop after the first episode")
+    parser.add_argument("--steps", type=int, default=0, help="leave, env open, after N steps")
     args = parser.parse_args()
     wall_clock = time.time_ns
     offset_ns = [0]
@@ -38,6 +41,9 @@ def main() -> None:
         connect_port=args.port,
         log_path=args.log,
     )
+    if args.steps:
+        leave_open(env, args.steps, args.valves == "open")
+        return
     try:
         env.reset()
         action = np.full(9, 1.0 if args.valves == "open" else -1.0, dtype=np.float32)
@@ -57,6 +63,16 @@ def main() -> None:
     finally:
         env.close()
         print(json.dumps(info["link"]["pose"]), flush=True)
+
+
+def leave_open(env: HardwareFloatingPlatformEnv, steps: int, open_valves: bool) -> None:
+    action = np.full(9, 1.0 if open_valves else -1.0, dtype=np.float32)
+    action[0] = 0.0
+    env.reset()
+    print("stepping", flush=True)
+    for _ in range(steps):
+        env.step(action)
+    print("leaving", flush=True)
 
 
 if __name__ == "__main__":

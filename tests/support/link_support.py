@@ -76,9 +76,12 @@ def check_a_lost_platform_ends_the_episode_within_100_ms(emulator_process, **env
     idle = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
     env = HardwareFloatingPlatformEnv(**env_kwargs)
     try:
-        env.reset()
-        for _ in range(20):
-            env.step(idle)
+        for _attempt in range(3):  # a stall of this shared machine may end one by design
+            env.reset()
+            if _steps_without_a_stop(env, idle, 20):
+                break
+        else:
+            pytest.fail("three episodes in a row ended on a timing bound before the kill")
         emulator_process.kill()
         killed = time.monotonic()
         for _ in range(100):
@@ -92,3 +95,13 @@ def check_a_lost_platform_ends_the_episode_within_100_ms(emulator_process, **env
             env.reset()
     finally:
         env.close()
+
+
+def _steps_without_a_stop(env: HardwareFloatingPlatformEnv, action: np.ndarray, steps: int) -> bool:
+    """True if `steps` steps ran with no safety stop; a stop must be a timing bound's."""
+    for _ in range(steps):
+        *_, terminated, _, info = env.step(action)
+        if terminated:
+            assert info["safety_stop"].startswith(("stale_measurement", "loop_overrun")), info
+            return False
+    return True

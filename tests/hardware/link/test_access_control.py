@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 import pytest
-from link_support import START
+from link_support import SHARED_MACHINE_TIMING, START
 
 from hardware.emulator import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
@@ -155,7 +155,10 @@ def test_a_spoofed_valve_state_does_not_land_in_the_flight_log(certs, tmp_path):
             for i in ("controller", "mocap", "monitor", "intruder")
         ]
         env = HardwareFloatingPlatformEnv(
-            link_config=certs / "test-link-controller.toml", connect_port=port, log_path=log
+            link_config=certs / "test-link-controller.toml",
+            link_overrides=SHARED_MACHINE_TIMING,
+            connect_port=port,
+            log_path=log,
         )
         try:
             env.reset()

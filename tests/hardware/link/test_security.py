@@ -21,7 +21,12 @@ import pytest
 import zenoh
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID
-from link_support import START, Watcher, check_a_lost_platform_ends_the_episode_within_100_ms
+from link_support import (
+    SHARED_MACHINE_TIMING,
+    START,
+    Watcher,
+    check_a_lost_platform_ends_the_episode_within_100_ms,
+)
 
 from baselines.commands import cli
 from ff_gym.params import ParameterError
@@ -266,18 +271,23 @@ def test_the_controller_drives_the_platform_and_another_identity_cannot_take_ove
     port = secure_emulator
     topics = load_link_config().topics
     observer = link_as(link_files, "monitor", port)
-    env = HardwareFloatingPlatformEnv(link_config=link_files["controller"], connect_port=port)
+    intruder = None
     try:
         valve_state = Watcher(observer, topics.valve_state, messages.VALVE_COMMAND_TYPE)
-        env.reset(options={"start_state": START, "goal_state": (0.0, 0.0, 0.0)})
-        for _ in range(30):
-            *_, info = env.step(OPEN_ALL)
-        assert info["safety_stop"] is None and info["valves_open"].all()
-        assert valve_state.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
-    finally:
-        env.close()
-    intruder = link_as(link_files, "intruder", port)
-    try:
+        env = HardwareFloatingPlatformEnv(
+            link_config=link_files["controller"],
+            link_overrides=SHARED_MACHINE_TIMING,
+            connect_port=port,
+        )
+        try:
+            env.reset(options={"start_state": START, "goal_state": (0.0, 0.0, 0.0)})
+            for _ in range(30):
+                *_, info = env.step(OPEN_ALL)
+            assert info["safety_stop"] is None and info["valves_open"].all()
+            assert valve_state.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
+        finally:
+            env.close()
+        intruder = link_as(link_files, "intruder", port)
         valves = intruder.publisher(topics.valve_command, messages.VALVE_COMMAND_TYPE, True)
         rearm = intruder.publisher(topics.rearm, messages.ESTOP_TYPE, True)
         time.sleep(0.5)  # past the deadman
@@ -289,7 +299,8 @@ def test_the_controller_drives_the_platform_and_another_identity_cannot_take_ove
         assert len(valve_state.samples) > 50
         assert not any(any(m.open) for _, m in valve_state.samples)
     finally:
-        intruder.close()
+        if intruder is not None:
+            intruder.close()
         observer.close()
 
 
@@ -333,5 +344,5 @@ def test_with_tls_on_a_lost_platform_ends_the_episode_within_100_ms(link_files):
     port = free_port()
     with emulator_process(port, START, config=link_files["router"]) as process:
         check_a_lost_platform_ends_the_episode_within_100_ms(
-            process, link_config=load_link_config(link_files["controller"]).on_loopback_port(port)
+            process, link_config=link_files["controller"], connect_port=port
         )
