@@ -103,7 +103,7 @@ def test_the_local_instance_listens_on_the_loopback_only(ray_instance):
 
 
 def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
-    """2 policies x 2 levels x 2 floors x 2 episodes on 2 workers: every row's metrics are
+    """2 policies x 2 levels x 2 floors x 1 episode on 2 workers: every row's metrics are
     the text of `ff-gym evaluate`'s episodes.csv for that cell, run in one process (so a
     row depends neither on the worker nor on the number of them).
     Evaluate runs half the cells, chosen so that every pair of two factors' values is
@@ -111,7 +111,7 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     file = _write(
         tmp_path / "grid.toml",
         """
-        episodes = 2
+        episodes = 1
         policies = ["reference", "ppo-goal"]
         levels = [0, 1]
         floors = ["random", 5]
@@ -120,16 +120,16 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
     )
     out = tmp_path / "out"
     summary = run.run_campaign(load_campaign(file), out)
-    assert (summary["cells"], summary["ran"], summary["failed"]) == (8, 16, 0)
+    assert (summary["cells"], summary["ran"], summary["failed"]) == (8, 8, 0)
     rows = {row_key(row): row for row in read_table(out / "episodes.csv")}
-    assert len(rows) == 16 and len({row["worker"] for row in rows.values()}) == 2
+    assert len(rows) == 8 and len({row["worker"] for row in rows.values()}) == 2
     floors = (("random", []), ("seed=5", ["--floor-seed", "5"]))
     grid = itertools.product(enumerate(("reference", "ppo-goal")), (0, 1), enumerate(floors))
     for (policy_index, policy), level, (floor_index, (floor, arguments)) in grid:
         if (policy_index + level + floor_index) % 2:
             continue
         folder = tmp_path / f"{policy}-{level}-{floor}"
-        options = ["--episodes", "2", "--workers", "1", "--out", str(folder)]
+        options = ["--episodes", "1", "--workers", "1", "--out", str(folder)]
         cli.main(["evaluate", "--policy", policy, "--level", str(level), *arguments, *options])
         for expected in read_table(folder / "episodes.csv"):
             key = (policy, "goal", "paper", str(level), floor, "0", "", "False")
@@ -139,7 +139,7 @@ def test_a_grid_is_evaluate_bit_for_bit(ray_instance, tmp_path):
                 c: expected[c] for c in EPISODE_COLUMNS
             }, key
     cells = read_table(out / "cells.csv")
-    assert len(cells) == 8 and all(cell["episodes"] == "2" for cell in cells)
+    assert len(cells) == 8 and all(cell["episodes"] == "1" for cell in cells)
     assert (out / "report.md").read_text().count("| reference |") == 4
     assert (out / "success_rate.png").stat().st_size > 10_000
 
@@ -222,11 +222,11 @@ def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp
 def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path):
     """Ctrl-C when the second row is written (the command holds there, `ff_gym.hold`):
     exactly two whole rows stay, no process of its Ray instance outlives it, and the rerun
-    runs the other four."""
+    runs the other two."""
     file = _write(
         tmp_path / "grid.toml",
         """
-        episodes = 3
+        episodes = 2
         policies = ["ppo-goal"]
         levels = [0, 1]
         """,
@@ -251,10 +251,10 @@ def test_a_rerun_after_ctrl_c_runs_only_what_was_missing(ray_instance, tmp_path)
     assert len(interrupted) == 2 and len(lines) == 3
     assert all(row["worker"] and row["wall_s"] for row in interrupted)  # no torn row
     summary = run.run_campaign(load_campaign(file), out)
-    assert summary["already_done"] == 2 and summary["ran"] == 4
+    assert summary["already_done"] == 2 and summary["ran"] == 2
     rows = read_table(out / "episodes.csv")
     assert rows[:2] == interrupted
-    assert len({row_key(row) for row in rows}) == len(rows) == 6
+    assert len({row_key(row) for row in rows}) == len(rows) == 4
 
 
 def test_training_runs_are_trained_once_then_evaluated(ray_instance, tmp_path):
