@@ -48,7 +48,8 @@ from baselines.learning.train import train
 from ff_gym.hold import hold
 
 RETRIES = 3  # Ray reruns a task this often when its worker dies under it
-SERVERS_GRACE_S = 0.3  # a local instance's processes get this long after SIGTERM, then SIGKILL
+SERVERS_GRACE_S = 0.1  # a local instance's processes get this long after SIGTERM, then SIGKILL
+WAIT_S = 0.1  # the longest the driver waits inside Ray at once: a Ctrl-C lands this soon
 MISSING_RAY = "needs Ray, the [scale] extra: pip install 'ff-gym[scale]'"
 
 
@@ -229,12 +230,15 @@ def shutdown_local_ray(ray: Any, started_s: float | None = None) -> None:
     """`ray.shutdown` of the instance `start_ray` started at `started_s` (``time.time()``),
     with its processes (servers, agents, workers) ended together: SIGTERM to all, SIGKILL
     to those left after `SERVERS_GRACE_S`. Ray's own shutdown ends its servers one after
-    another, giving each up to a second. With `started_s`, also the processes started since
-    whose raylet is gone: a terminal's Ctrl-C ends the raylet too, and its agents, which
-    ignore it, would outlive it."""
+    another, giving each up to a second. With `started_s`, also this process's Ray
+    descendants started since (with the servers: those Ray had not listed yet), and then the
+    processes started since whose raylet is gone: a terminal's Ctrl-C ends the raylet too,
+    and its agents, which ignore it, would outlive it."""
     node = ray._private.worker._global_node  # the processes Ray started, None if none
     if node is not None:
         tree = _process_tree(node)
+        if started_s is not None:
+            tree += _ray_children(started_s)
         node.kill_all_processes = lambda **_: _end_together(tree)
     ray.shutdown()  # disconnects, then ends the processes
     if started_s is not None:
@@ -263,11 +267,7 @@ def _left_behind(started_s: float) -> list[Any]:
     whose raylet (``RAY_RAYLET_PID`` in their environment) is gone."""
     import psutil  # as in `_process_tree`
 
-    found = []
-    for child in psutil.Process().children(recursive=True):
-        with contextlib.suppress(psutil.Error):
-            if child.create_time() >= started_s and _is_ray(child):
-                found.append(child)
+    found = _ray_children(started_s)
     for process in psutil.process_iter(["create_time"]):
         if process.info["create_time"] < started_s:
             continue
@@ -275,6 +275,18 @@ def _left_behind(started_s: float) -> list[Any]:
             raylet = int(process.environ().get("RAY_RAYLET_PID", 0))
             if raylet and not _alive(raylet):
                 found.append(process)
+    return found
+
+
+def _ray_children(started_s: float) -> list[Any]:
+    """This process's descendants started since `started_s` that are Ray's."""
+    import psutil  # as in `_process_tree`
+
+    found = []
+    for child in psutil.Process().children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            if child.create_time() >= started_s and _is_ray(child):
+                found.append(child)
     return found
 
 
@@ -343,7 +355,7 @@ def _run_tasks(
             pending[submit(item)] = item
         if not pending:
             return
-        ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+        ready, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_S)
         for ref in ready:
             item = pending.pop(ref)
             try:
