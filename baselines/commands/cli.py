@@ -81,7 +81,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     (exit 1; argparse's usage errors exit 2), Ctrl-C in one line (exit 130), SIGTERM the
     same way as Ctrl-C (what finished kept, marked incomplete) in one line (exit 143);
     ``--debug`` shows the traceback instead. A signal that finds the command held in one
-    long C++ call ends it within `baselines.commands.deadline.GRACE_S` all the same."""
+    long C++ call ends it within `baselines.commands.deadline.GRACE_S` all the same, and an
+    error after a signal (a child the signal ended) ends it as the signal does."""
     try:
         args = build_parser().parse_args(argv)
     except KeyboardInterrupt:  # Ctrl-C while the commands' modules load
@@ -98,8 +99,16 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     previous = signal.signal(signal.SIGTERM, terminate)
     try:
-        with signal_deadline(args.command):  # a signal while held in one C++ call
-            args.func(args)
+        with signal_deadline(args.command) as watch:  # a signal while held in one C++ call
+            try:
+                args.func(args)
+            except Exception:
+                signum = None if watch is None else watch.signal_seen()
+                if signum is None:
+                    raise
+                if signum == signal.SIGTERM:
+                    terminated.append(signum)
+                raise KeyboardInterrupt from None  # an error the signal caused: its end
     except KeyboardInterrupt:
         if args.debug:
             raise

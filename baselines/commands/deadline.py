@@ -15,6 +15,10 @@ files since; it runs no exit handler (they could run beside the C++ call): on th
 platform the valve driver's deadman closes the valves when commands stop. Where the main
 thread moves, the command's own handling goes on and the watcher stands down.
 
+An error that ends the command after a signal came (a child process the terminal's Ctrl-C
+ended, a pipe to it reset) is the signal's doing: `_Watch.signal_seen` tells the command's
+runner which signal came, so that it ends as interrupted, not as failed.
+
 Python also drops a KeyboardInterrupt raised where an exception cannot propagate (a weakref
 callback or a finalizer run by the garbage collector, a C library's callback): it prints
 "Exception ignored ..." and the command runs on. Within `signal_deadline` such a
@@ -39,16 +43,18 @@ GRACE_S = 0.6  # how long the main thread may sit in one call after a signal
 CHILDREN_GRACE_S = 0.15  # child processes get this long after SIGTERM, then SIGKILL
 _SAMPLE_S = 0.02  # how often the watcher looks at the main thread
 _REDELIVER = 0xFF  # the byte that asks the watcher to deliver a dropped Ctrl-C again
+SIGNAL_SEEN_S = 0.05  # how long an error waits for the watcher to tell of a signal
 STATUS = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminated")}
 
 
 @contextlib.contextmanager
-def signal_deadline(command: str) -> Iterator[None]:
+def signal_deadline(command: str) -> Iterator[_Watch | None]:
     """Within: a SIGINT or SIGTERM that finds the main thread held in one call ends the
     process `GRACE_S` later, and a dropped KeyboardInterrupt is delivered again (module
-    docstring). Only in the main thread; elsewhere a no-op."""
+    docstring); yields the watcher (`_Watch.signal_seen`). Only in the main thread;
+    elsewhere a no-op that yields None."""
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield None
         return
     watch = _Watch(command)
     handlers = {signum: signal.getsignal(signum) for signum in STATUS}
@@ -60,7 +66,7 @@ def signal_deadline(command: str) -> Iterator[None]:
     sys.unraisablehook = watch.redelivering(hook)
     watch.start()
     try:
-        yield
+        yield watch
     finally:
         sys.unraisablehook = hook
         signal.set_wakeup_fd(previous_fd)
@@ -80,6 +86,7 @@ class _Watch:
         os.set_blocking(self.write_fd, False)
         self.handled = 0  # signals whose Python handler ran (in the main thread)
         self.signalled = 0  # signals the wakeup fd told of
+        self.first: int | None = None  # the first of them
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, name="signal-deadline", daemon=True)
 
@@ -92,6 +99,14 @@ class _Watch:
         self.thread.join()
         os.close(self.read_fd)
         os.close(self.write_fd)
+
+    def signal_seen(self, wait_s: float = SIGNAL_SEEN_S) -> int | None:
+        """The first SIGINT or SIGTERM that came within, waiting up to `wait_s` for the
+        watcher to read it; None if none came."""
+        deadline = time.monotonic() + wait_s
+        while self.first is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        return self.first
 
     def counted(self, handler: Any) -> Any:
         def handle(signum: int, frame: Any) -> Any:
@@ -119,6 +134,8 @@ class _Watch:
                 time.sleep(_SAMPLE_S)  # the main thread leaves the callback that dropped it
                 _thread.interrupt_main(signal.SIGINT)
             signums = [signum for signum in received if signum in STATUS]
+            if signums and self.first is None:
+                self.first = signums[0]
             self.signalled += len(signums)
             if signums and self._held(main):
                 status, how = STATUS[signal.Signals(signums[0])]

@@ -128,3 +128,32 @@ def test_outside_the_main_thread_it_watches_nothing():
 def _enter_and_leave() -> bool:
     with deadline.signal_deadline("worker"):
         return not any(t.name == "signal-deadline" for t in __import__("threading").enumerate())
+
+
+@pytest.mark.parametrize("signalled", [True, False])
+def test_an_error_after_a_signal_ends_the_command_as_the_signal_does(
+    signalled, monkeypatch, capsys
+):
+    """A command whose children a Ctrl-C ended fails on them (a pipe reset) before its own
+    KeyboardInterrupt: that is an interruption (130), not an error (1)."""
+    from baselines.commands import cli, simulation
+
+    def command(_args):
+        signal.signal(signal.SIGINT, lambda *_: None)  # the command's own handler: no raise
+        if signalled:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        raise ConnectionResetError("[Errno 104] Connection reset by peer")
+
+    previous = signal.getsignal(signal.SIGINT)
+    monkeypatch.setattr(simulation, "_stabilize", command)
+    try:
+        with pytest.raises(SystemExit) as ended:
+            cli.main(["stabilize"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    stderr = capsys.readouterr().err.strip().splitlines()
+    if signalled:
+        assert (ended.value.code, stderr) == (130, ["ff-gym stabilize: interrupted"])
+    else:
+        assert ended.value.code == 1 and "ConnectionResetError" in stderr[-1]
