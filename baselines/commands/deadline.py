@@ -39,7 +39,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-GRACE_S = 0.6  # how long the main thread may sit in one call after a signal
+GRACE_S = 0.5  # how long the main thread may sit in one call after a signal
 CHILDREN_GRACE_S = 0.15  # child processes get this long after SIGTERM, then SIGKILL
 _SAMPLE_S = 0.02  # how often the watcher looks at the main thread
 _REDELIVER = 0xFF  # the byte that asks the watcher to deliver a dropped Ctrl-C again
@@ -164,11 +164,12 @@ def _end(command: str, how: str, status: int) -> None:
     with contextlib.suppress(OSError):
         os.write(sys.stderr.fileno(), f"ff-gym {command}: {how}\n".encode())
     children = _descendants(os.getpid())
-    for signum in (signal.SIGTERM, signal.SIGKILL):
-        for pid in children:
-            with contextlib.suppress(OSError):
-                os.kill(pid, signum)
-        time.sleep(CHILDREN_GRACE_S if signum == signal.SIGTERM else 0.0)
+    if children:
+        for signum in (signal.SIGTERM, signal.SIGKILL):
+            for pid in children:
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signum)
+            time.sleep(CHILDREN_GRACE_S if signum == signal.SIGTERM else 0.0)
     os._exit(status)
 
 
