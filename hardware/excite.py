@@ -29,6 +29,7 @@ from baselines.policies.excitation import ExcitationPolicy, ExcitationSettings
 from ff_gym.arguments import FloorOptions
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.files import written_whole
+from ff_gym.hold import hold
 from ff_gym.params import PlatformParams
 from ff_gym.physics import PhysicsOptions
 from ff_gym.simulated_plant import SimulatedPlant
@@ -103,17 +104,19 @@ def _excite_sim(spec: ExciteSpec) -> dict[str, Any]:
     options = PhysicsOptions(wheel_friction=True)
     with written_whole(path) as partial:
         partial.unlink(missing_ok=True)  # a crashed run's; the log writes a new file
-        with FlightLogWriter(partial, truth, topics) as writer:
+        writer = FlightLogWriter(partial, truth, topics)
 
-            def plant(_: Any) -> RecordingPlant:
-                return RecordingPlant(SimulatedPlant(truth, floor, physics_options=options), writer)
+        def plant(_: Any) -> RecordingPlant:
+            return RecordingPlant(SimulatedPlant(truth, floor, physics_options=options), writer)
 
+        try:
             env = FloatingPlatformEnv(
                 task="hold", platform=spec.model, max_episode_s=spec.duration_s, plant=plant
             )
             policy = ExcitationPolicy(env, spec.settings)
             observation, info = env.reset(seed=spec.seed, options={"start_state": spec.start})
             policy.reset(observation, info)
+            hold("first-step")
             steps, end = 0, None
             while end is None:
                 observation, _, terminated, truncated, info = env.step(policy(observation))
@@ -121,6 +124,10 @@ def _excite_sim(spec: ExciteSpec) -> dict[str, Any]:
                 if terminated or truncated:
                     end = "time_limit" if truncated else info.get("end_reason", "terminated")
             env.close()
+        except BaseException:
+            writer.discard()  # the partial file goes: finishing it would only wait
+            raise
+        writer.close()
     summary = {
         "target": "sim",
         "mcap_log": str(path),

@@ -217,6 +217,10 @@ class FlightLogWriter:
     def close(self) -> None:
         self.log.close()
 
+    def discard(self) -> None:
+        """`McapLog.discard`: for a partial file the caller deletes."""
+        self.log.discard()
+
     def __enter__(self) -> FlightLogWriter:
         return self
 

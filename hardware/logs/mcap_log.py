@@ -153,6 +153,7 @@ class McapLog:
         self._schemas: dict[str, tuple[str, bytes, int]] = {}  # name -> (encoding, data, id)
         self._channels: dict[str, tuple[str, int]] = {}  # topic -> (schema name, channel id)
         self._closed = False
+        self._discarding = False  # `discard`: the writer drops what is queued
         self._error: BaseException | None = None
         self._thread = threading.Thread(
             target=self._run, name=f"McapLog {self.path.name}", daemon=True
@@ -243,6 +244,15 @@ class McapLog:
             self._check_open()
             raise TimeoutError(f"{self.path}: flush took longer than {timeout_s} s")
 
+    def discard(self, timeout_s: float = 5.0) -> None:
+        """Stops at once for a file about to be deleted: what is queued is dropped and the
+        file closed unfinished (a run's partial file, on an interrupt). After `close`, as
+        `close`."""
+        with self._lock:
+            if not self._closed:
+                self._discarding = True
+        self.close(timeout_s)
+
     def close(self, timeout_s: float = 5.0) -> None:
         """Finishes the file (last chunk, summary, footer) and waits up to `timeout_s` for it.
 
@@ -332,6 +342,10 @@ class McapLog:
         sync_deadline: float | None = None  # when written bytes must be fsynced; None: all are
         try:
             while (item := self._next(chunk_deadline, sync_deadline)) is not _CLOSE:
+                if self._discarding:
+                    if isinstance(item, threading.Event):
+                        item.set()  # a flush waits no longer: nothing will be written
+                    continue
                 if isinstance(item, threading.Event):
                     self._writer.flush()  # ends the open chunk and flushes the file
                     os.fsync(self._file.fileno())
@@ -354,9 +368,10 @@ class McapLog:
                     sync_deadline = None
                 elif wrote and sync_deadline is None:
                     sync_deadline = now + self._fsync_interval_s
-            self._writer.finish()
-            self._file.flush()
-            os.fsync(self._file.fileno())
+            if not self._discarding:
+                self._writer.finish()
+                self._file.flush()
+                os.fsync(self._file.fileno())
         except BaseException as error:
             self._error = error
         finally:

@@ -239,6 +239,16 @@ def test_a_signal_before_the_first_step_stops_the_run_with_its_summary(tmp_path)
     assert np.load(tmp_path / "trace.npz")["actions"].shape[0] == 0
 
 
+def test_an_interrupted_simulated_excite_leaves_no_log_behind(tmp_path):
+    """Its log goes unfinished and is deleted (`McapLog.discard`), not drained to its end."""
+    out = tmp_path / "excite"
+    command = [sys.executable, "-m", "baselines.commands.cli", "excite", "--target", "sim"]
+    command += ["--duration-s", "60", "--out", str(out)]
+    status, stderr = interrupt_at(command, "first-step")
+    assert status == 130 and stderr.strip().endswith("ff-gym excite: interrupted"), stderr
+    assert list(out.iterdir()) == []
+
+
 def test_excite_on_an_emulated_hidden_truth_logs_what_replay_explains(tmp_path, capsys):
     """The emulator runs a platform file the maneuver's controller does not know; the log
     of ``excite --target emulator`` replays to the noise with that file, not the shipped."""

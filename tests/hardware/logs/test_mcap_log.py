@@ -271,6 +271,23 @@ def test_refuses_to_overwrite(tmp_path):
     assert path.read_bytes().endswith(MCAP_MAGIC)
 
 
+def test_discard_drops_the_queue_and_leaves_the_file_unfinished(tmp_path):
+    """For a partial file about to be deleted (an interrupted simulated run): no summary or
+    footer is written, the log is closed for writing."""
+    log = McapLog(tmp_path / "log.mcap")
+    channels = open_channels(log)
+    for i in range(2000):
+        write_step(log, channels, i)
+    log.discard()
+    assert not (tmp_path / "log.mcap").read_bytes().endswith(MCAP_MAGIC)
+    with pytest.raises(McapLogError, match="closed"):
+        write_step(log, channels, 0)
+    finished = McapLog(tmp_path / "finished.mcap")
+    finished.close()
+    finished.discard()  # after close: as close, the file stays finished
+    assert (tmp_path / "finished.mcap").read_bytes().endswith(MCAP_MAGIC)
+
+
 def test_misuse_raises(tmp_path):
     log = McapLog(tmp_path / "log.mcap")
     channels = open_channels(log)
