@@ -1,6 +1,7 @@
 """Speed of the batched simulator on every task: physics steps/s and 10 Hz decisions/s.
 
-For every Gymnasium id of `ff_gym.TASK_IDS`, `ff_gym.vector.FloatingPlatformVectorEnv`
+For every Gymnasium id of `ff_gym.TASK_IDS` but the unbatched (`ff_gym.UNBATCHED_TASKS`),
+`ff_gym.vector.FloatingPlatformVectorEnv`
 through ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` with every success
 set of its task judged, at N = 1024 and 2048 platforms (``--num-envs``), in this one
 process: random actions drawn up front from one seeded generator, resets (and the courses
@@ -50,6 +51,8 @@ def main() -> None:
         "tasks": {},
     }
     for env_id, task in ff_gym.TASK_IDS.items():
+        if task in ff_gym.UNBATCHED_TASKS:
+            continue
         sets = tuple(gym.make(env_id).unwrapped.task.success_sets)
         steps, resets = {}, {}
         for count in args.num_envs:

@@ -8,9 +8,11 @@ from gymnasium.envs.registration import register
 from ff_gym.env import FloatingPlatformEnv, RewardWeights
 from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams, load_platform
+from ff_gym.tasks.docking import PROBE_OVERRIDES
 
 __all__ = [
     "TASK_IDS",
+    "UNBATCHED_TASKS",
     "FloatingPlatformEnv",
     "PlatformModel",
     "PlatformParams",
@@ -30,11 +32,17 @@ TASK_IDS = {
     "FloatingPlatformObstacles-v0": "obstacles",
     "FloatingPlatformTracking-v0": "tracking",
     "FloatingPlatformVelocity-v0": "velocity",
+    "FloatingPlatformDock-v0": "dock",
 }
+UNBATCHED_TASKS = ("dock",)  # the batched simulator (`ff_gym.vector`) has no other bodies
+# The dock task's REACSA carries a probe (`ff_gym.tasks.docking.PROBE_OVERRIDES`).
+_TASK_KWARGS = {"dock": {"platform_overrides": PROBE_OVERRIDES}}
 for _id, _task in TASK_IDS.items():
     register(
         id=_id,
         entry_point="ff_gym.env:FloatingPlatformEnv",
-        vector_entry_point="ff_gym.vector.env:FloatingPlatformVectorEnv",
-        kwargs={"task": _task},
+        vector_entry_point=None
+        if _task in UNBATCHED_TASKS
+        else "ff_gym.vector.env:FloatingPlatformVectorEnv",
+        kwargs={"task": _task, **_TASK_KWARGS.get(_task, {})},
     )

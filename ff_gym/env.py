@@ -33,7 +33,8 @@ soon stays closed (the 10 Hz decision wrapper sends only legal commands already)
 
 ``Box(float64, (11 + k,))``: what the sensors give, then the reference, then the task's k
 entries (`ff_gym.tasks`: none on most tasks; the waypoint tasks' next target and how many
-follow, 4; the obstacle task's discs, 15).
+follow, 4; the obstacle task's discs, 15; the dock task's target as motion capture sees
+it, 6).
 
 | index | meaning | unit |
 |---|---|---|
@@ -75,7 +76,8 @@ never opened, priced so that an agent learns not to lean on the shield.
 
 ## Success sets
 
-``success_sets`` (constructor; default ``("paper",)``) names the task's success sets
+``success_sets`` (constructor; default: the task's first, ``paper`` on every task but
+docking's ``capture``) names the task's success sets
 (`ff_gym.tasks.success`: ``paper``, and ``roboran`` on the scoreboard's tasks) judged every
 step, each against its own current target; the first one is the episode's: it chooses the
 reference, the reward's targets and bonuses, ``is_success`` and ``success_time_s``.
@@ -92,6 +94,9 @@ reference, the reward's targets and bonuses, ``is_success`` and ``success_time_s
   entered the set, in or out of it, and is terminated then (``info["is_success"]`` at that
   step: inside the set at the end of the hold); the floor's edge, a safety stop and the
   time limit still end it earlier. Default 0: terminated on entering, as the paper;
+- terminated too, on the dock task (`ff_gym.tasks.docking`): a contact with the target
+  other than the probe's capture inside the envelope (failure), or the stack held at rest
+  for 10 s after the capture (success);
 - terminated too: the plant stops the episode for safety (``info["safety_stop"]`` says
   why; on the real platform: stale measurements, the geofence, the speed limit, the
   propellant budget; never in simulation);
@@ -115,9 +120,12 @@ met its first success set, s; None until it has, on every task); ``success_hold_
 episode's hold window, s); ``success_sets`` ({name: met so far}; a fraction set: on the
 steps so far); ``targets_passed`` ({name: the index of the target it judges});
 ``clearance_m`` (the smallest distance so far between the rim and a keep-out disc, m; inf
-without discs); and on the simulated plant of a platform file with valve timing limits,
-``valve_timing`` (how many valves each rule changed at this step, {``min_on_time``,
-``max_on_time``, ``min_off_time``: count}, non-zero only at a slot's start) and
+without discs); on a task with other bodies (docking) ``docking`` (``captured``, the
+``capture``'s docking event, the ``failure`` if one ended the episode) and the plant's
+``bodies``, ``contacts``, ``dockings``, ``measured_bodies``; and on the simulated plant
+of a platform file with valve timing limits, ``valve_timing`` (how many valves each rule
+changed at this step, {``min_on_time``, ``max_on_time``, ``min_off_time``: count},
+non-zero only at a slot's start) and
 ``valve_timing_episode`` (the same since reset). Where the plant has no true state (the
 real platform), ``state`` and the errors come from
 `ff_gym.estimation.StateEstimator` driven by the commanded input.
@@ -167,6 +175,8 @@ from ff_gym.sensors import SensorOptions
 from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant
 from ff_gym.tasks import (
     Course,
+    SceneOutcome,
+    SceneTask,
     SetJudge,
     SuccessSet,
     SuccessThresholds,
@@ -347,7 +357,7 @@ class FloatingPlatformEnv(gym.Env):
         render_mode: str | None = None,
         plant: PlantFactory | None = None,
         success_hold_s: float = 0.0,
-        success_sets: Sequence[str] = ("paper",),
+        success_sets: Sequence[str] | None = None,
         **simulation: Any,
     ):
         if isinstance(platform, PlatformParams):
@@ -362,11 +372,15 @@ class FloatingPlatformEnv(gym.Env):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
         self.task = make_task(task, params, reference)
+        if isinstance(self.task, SceneTask):
+            self.task.check_platform(params)
         self._fence = floor_fence(params)
         self._radius_m = params.body.radius_m
         self._rated_wheel_speed = params.wheel.rated_speed_rad_s
         self.check_reference(self.task.reference_states(), "reference")
         self.reward_weights = reward_weights or RewardWeights()
+        if success_sets is None:
+            success_sets = list(self.task.success_sets)[:1]
         self.success_sets = chosen_success_sets(self.task, success_sets, success)
         self.success = self.success_sets[0].final
         if max_episode_s is None:
@@ -402,6 +416,7 @@ class FloatingPlatformEnv(gym.Env):
         self._episode_ready = False
         self._last: PlantStep | None = None
         self._state: tuple[float, ...] = ()
+        self._scene: SceneOutcome | None = None  # a task with other bodies: the latest
 
     @property
     def heightmap(self):
@@ -444,6 +459,13 @@ class FloatingPlatformEnv(gym.Env):
         course = self.course_option(options, task, goal)
         hold_s = checked_success_hold_s(options.get("success_hold_s", self.success_hold_s), task)
         plant_options = {k: options[k] for k in self.plant.reset_options if k in options}
+        if isinstance(task, SceneTask):
+            if "bodies" not in self.plant.reset_options:
+                raise ValueError(
+                    f"the {task.name!r} task needs a plant that moves other bodies (the "
+                    "simulated plant); this env's plant does not"
+                )
+            plant_options.setdefault("bodies", task.draw_bodies)
         episode = self.plant.episode_options(plant_options, task.disturbances())
 
         super().reset(seed=seed)
@@ -458,6 +480,9 @@ class FloatingPlatformEnv(gym.Env):
             course = task.course(self.np_random, state, goal, wheel_speed)
             self.check_reference(course.targets, "the course's target")
         self.task, self.course = task, course
+        self._scene = SceneOutcome() if isinstance(task, SceneTask) else None
+        if self._scene is not None:
+            task.observe_scene(course, first.extra, reset=True)
         self._step_index = 0
         self._end_time_s = min(task.end_time_s(), course.time_limit_s, self.max_episode_s)
         self._hold_s, self._hold_steps = hold_s, hold_steps(hold_s, self.dt)
@@ -553,22 +578,30 @@ class FloatingPlatformEnv(gym.Env):
         time_s = self._step_index * self.dt
         state = self._observe_state(result)
         x, y = state[0], state[1]
+        scene = None
+        if self._scene is not None:
+            scene = self._scene = self.task.observe_scene(self.course, result.extra)
         reference = self._reference_at(time_s)
         errors = task_errors(state, reference)
         off_floor = abs(x) > self._fence[0] or abs(y) > self._fence[1]
-        collided = False
+        collided = scene is not None and scene.failure is not None
         if len(self.course.discs):
             self._clearance_m = min(
                 self._clearance_m, disc_clearance_m(x, y, self.course.discs.T, self._radius_m)
             )
-            collided = self._clearance_m < 0.0
+            collided = collided or self._clearance_m < 0.0
         safety_stop = result.fault or self.plant.safety_stop(state)
         if safety_stop is not None:
             self.plant.stop()
             self._latch((False,) * self.params.thrusters.count)
         success = self._inside(errors)
         judged = self._judged()
-        passed = self._judge(errors, time_s)
+        if scene is not None and scene.captured:  # the capture passes the first target
+            for judge in self._judges:
+                judge.pass_target(time_s)
+            passed = True
+        else:
+            passed = self._judge(errors, time_s)
         first = self._judges[0]
         entered = first.success_time_s is not None and self._success_step < 0  # first met
         if entered:
@@ -725,6 +758,7 @@ class FloatingPlatformEnv(gym.Env):
             "success_sets": {judge.set.name: judge.succeeded for judge in self._judges},
             "targets_passed": {judge.set.name: judge.target for judge in self._judges},
             "clearance_m": self._clearance_m,
+            **({} if self._scene is None else {"docking": self._scene.info()}),
             **result.extra,
         }
 

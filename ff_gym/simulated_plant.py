@@ -6,13 +6,17 @@ platform emulator (`hardware.emulator`) runs behind the lab's topics. Its reset 
 ``impulse(t0, t1)``), ``platform`` (a `PlatformParams` for this episode that differs from
 the plant's own only in body, thrust values and sensor noise: domain randomization) and
 ``valve_thrust_n`` (each valve's thrust this episode, N; 0 for a failed valve) and
-``bodies`` (the other bodies on the floor this episode, `ff_gym.scene.SceneBody`; default:
-the plant's own ``bodies``). Without ``valve_thrust_n`` each valve gives the platform file's
-thrust (``thrust_per_valve_n``), with the spread drawn around it when that physics option
-is on. With other bodies, each step's ``extra`` has ``bodies`` (each one's state by name,
-`ff_gym.physics.PlatformPhysics.others`), ``contacts`` (the contacts that began at this
-step, `ff_gym.scene.ContactEvent.as_dict`) and ``dockings`` (the docking ports that met at
-this step, `ff_gym.scene.DockingEvent.as_dict`).
+``bodies`` (the other bodies on the floor this episode: `ff_gym.scene.SceneBody` each, or a
+function ``draw(rng, start)`` of the generator and the platform's start state giving them,
+called after the start is drawn; default: the plant's own ``bodies``). Without
+``valve_thrust_n`` each valve gives the platform file's thrust (``thrust_per_valve_n``), with
+the spread drawn around it when that physics option is on. With other bodies, each step's
+``extra`` has ``bodies`` (each one's state by name, `ff_gym.physics.PlatformPhysics.others`),
+``contacts`` (the contacts that began at this step, `ff_gym.scene.ContactEvent.as_dict`),
+``dockings`` (the docking ports that met at this step, `ff_gym.scene.DockingEvent.as_dict`)
+and ``measured_bodies``: each body's pose (x, y, yaw) through motion capture, with the
+platform's own noise model, latency and dropouts (``measured_bodies_fresh``: whether each
+pose is new at this step).
 
 Where the platform file gives valve timing limits (`ff_gym.valve_timing`), each slot's
 valve command is made legal before it applies (``PlantStep.valves_open`` is the legal one)
@@ -23,7 +27,7 @@ the limits.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +49,7 @@ from ff_gym.plant import PlantStep, StartSpec, State
 from ff_gym.scene import SceneBody
 from ff_gym.sensors import SensorOptions, Sensors
 
+BodiesDraw = Callable[[np.random.Generator, State], Sequence[SceneBody]]
 SIMULATION_RESET_OPTIONS = ("floor", "disturbances", "platform", "valve_thrust_n", "bodies")
 RANDOM_FLOOR = "random"
 FLOORS = (RANDOM_FLOOR, "flat")  # the floors a word names (a spec is the other kind)
@@ -98,7 +103,7 @@ class SimulatedEpisode:
     valve_thrust_n: np.ndarray | None
     floor: Heightmap | str
     disturbances: tuple[Disturbance, ...]
-    bodies: tuple[SceneBody, ...] = ()
+    bodies: tuple[SceneBody, ...] | BodiesDraw = ()
 
 
 class SimulatedPlant:
@@ -124,6 +129,7 @@ class SimulatedPlant:
         self.disturbances = tuple(disturbances)
         self._check_disturbances(self.disturbances)
         self.bodies = self._checked_bodies(bodies)
+        self._body_sensors: dict[str, Sensors] = {}
         self._build(params)
 
     def _build(self, params: PlatformParams) -> None:
@@ -176,12 +182,21 @@ class SimulatedPlant:
             thrust = np.maximum(thrust, 0.0)
         if episode.valve_thrust_n is not None:
             thrust = episode.valve_thrust_n
+        bodies = episode.bodies
+        if callable(bodies):
+            bodies = self._checked_bodies(bodies(rng, start_state))
         physics = self.physics
         physics.heightmap = self.heightmap
         physics.disturbances = list(episode.disturbances)
-        physics.reset(start_state, thrust, episode.bodies)
+        physics.reset(start_state, thrust, bodies)
         state = physics.state
         self.sensors.reset(rng, (state[0], state[1], state[2], state[6]))
+        self._body_sensors = {}
+        for name, (x, y, yaw, *_) in physics.others.items():
+            dt = self.params.rates.physics_dt_s
+            sensors = Sensors(self.params.sensors, self.sensor_options, dt)
+            sensors.reset(rng, (x, y, yaw, 0.0))
+            self._body_sensors[name] = sensors
         return self._result(state, self.sensors.last)
 
     def _checked_platform(self, platform: Any) -> PlatformParams:
@@ -223,9 +238,11 @@ class SimulatedPlant:
             )
         return values
 
-    def _checked_bodies(self, bodies: Any) -> tuple[SceneBody, ...]:
+    def _checked_bodies(self, bodies: Any) -> tuple[SceneBody, ...] | BodiesDraw:
         """The other bodies: `SceneBody` each, their names distinct from each other's and
-        from the platform's."""
+        from the platform's; or a function drawing them (checked when it has drawn)."""
+        if callable(bodies):
+            return bodies
         if isinstance(bodies, (str, bytes)) or not isinstance(bodies, Sequence):
             raise ValueError(f"bodies must be a sequence of SceneBody, got {bodies!r}")
         names = [self.nominal_params.name]
@@ -254,6 +271,8 @@ class SimulatedPlant:
         physics.step(torque_nm)
         state = physics.state
         measurement = self.sensors.measure((state[0], state[1], state[2], state[6]))
+        for name, (x, y, yaw, *_) in physics.others.items():
+            self._body_sensors[name].measure((x, y, yaw, 0.0))
         return self._result(state, measurement)
 
     def _result(self, state: State, measurement: tuple[float, float, float, float]) -> PlantStep:
@@ -279,6 +298,12 @@ class SimulatedPlant:
             extra["bodies"] = dict(physics.others)
             extra["contacts"] = [event.as_dict() for event in physics.new_contacts]
             extra["dockings"] = [event.as_dict() for event in physics.new_dockings]
+            extra["measured_bodies"] = {
+                name: sensors.last[:3] for name, sensors in self._body_sensors.items()
+            }
+            extra["measured_bodies_fresh"] = {
+                name: sensors.fresh for name, sensors in self._body_sensors.items()
+            }
         return extra
 
     def safety_stop(self, state: State) -> str | None:

@@ -78,7 +78,7 @@ from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
-from ff_gym.tasks import SuccessThresholds, task_errors
+from ff_gym.tasks import SceneTask, SuccessThresholds, task_errors
 
 MODULATIONS = ("valve", "wrench")  # per-valve Sigma-Delta (paper), or jointly in wrench space
 
@@ -221,6 +221,11 @@ class ReferencePolicy:
         warm_starts: str | None = None,
     ):
         base = env.unwrapped
+        if isinstance(base.task, SceneTask):
+            raise ValueError(
+                f"the reference stack does not fly the {base.task.name!r} task yet: planning "
+                "to a moving port is not built"
+            )
         self.params = params = base.params
         self.action_form = base.action_form
         if self.action_form.name != "continuous":

@@ -20,6 +20,7 @@ entry there.
 | ``obstacles`` | `obstacles` | reach the goal past 1-5 keep-out discs |
 | ``tracking`` | `tracking` | follow a given trajectory (the paper's line) |
 | ``velocity`` | `tracking` | follow a drawn forward speed and yaw rate |
+| ``dock`` | `docking` | capture a drifting target with a probe, then hold the stack at rest |
 
 The paper's success set (sec. IV-A, eq. 6): distance < 0.05 m, speed < 0.05 m/s, yaw error
 < 0.05 rad, yaw-rate error < 0.05 rad/s, all against the reference; each task states its
@@ -32,8 +33,9 @@ from collections.abc import Callable
 from typing import Any
 
 from ff_gym.params import PlatformParams
-from ff_gym.tasks.base import NO_REFERENCE, Task, TaskError, as_state
+from ff_gym.tasks.base import NO_REFERENCE, SceneOutcome, SceneTask, Task, TaskError, as_state
 from ff_gym.tasks.course import Course, CourseError, disc_clearance_m, given_course
+from ff_gym.tasks.docking import DockTask
 from ff_gym.tasks.obstacles import ObstaclesTask
 from ff_gym.tasks.pose import GoalPoseTask, StabilizeTask
 from ff_gym.tasks.success import (
@@ -59,9 +61,12 @@ __all__ = [
     "TASKS",
     "Course",
     "CourseError",
+    "DockTask",
     "GoalPoseTask",
     "ObstaclesTask",
     "ReferenceTrajectory",
+    "SceneOutcome",
+    "SceneTask",
     "SetJudge",
     "StabilizeTask",
     "SuccessSet",
@@ -96,6 +101,7 @@ TASKS: dict[str, Callable[[PlatformParams, Any], Task]] = {
         as_reference(reference, params.wheel.start_speed_rad_s)
     ),
     "velocity": lambda params, reference: VelocityTask(),
+    "dock": lambda params, reference: DockTask.for_platform(params),
 }
 
 

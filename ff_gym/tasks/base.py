@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -78,3 +80,41 @@ class Task(Protocol):
     def disturbances(self) -> list[Disturbance]: ...
 
     def end_time_s(self) -> float: ...
+
+
+@dataclass(frozen=True)
+class SceneOutcome:
+    """What a step of a task with other bodies decided: ``captured`` (the capture passed
+    the first target at this step), ``failure`` (why the episode failed at this step, or
+    None), ``capture`` (the capture's docking event as a dict, from its step on)."""
+
+    captured: bool = False
+    failure: str | None = None
+    capture: dict[str, Any] | None = None
+
+    def info(self) -> dict[str, Any]:
+        """``info["docking"]``: captured yet, the capture's event, the failure."""
+        captured = self.capture is not None
+        return {"captured": captured, "capture": self.capture, "failure": self.failure}
+
+
+@runtime_checkable
+class SceneTask(Task, Protocol):
+    """A task with other bodies on the floor (`ff_gym.scene`): the plant's reset option
+    ``bodies`` is its `draw_bodies` unless given, and each step's plant ``extra`` goes to
+    `observe_scene`, which updates the course and judges the contacts."""
+
+    def check_platform(self, params: Any) -> None:
+        """TaskError naming what the platform (`ff_gym.params.PlatformParams`) lacks for
+        this task (the env's constructor asks)."""
+        ...
+
+    def draw_bodies(self, rng: np.random.Generator, start: tuple[float, ...]) -> Sequence[Any]:
+        """The other bodies (`ff_gym.scene.SceneBody`), drawn after the platform's start."""
+        ...
+
+    def observe_scene(
+        self, course: Course, extra: dict[str, Any], reset: bool = False
+    ) -> SceneOutcome:
+        """The course updated from a plant step's `extra` (`reset`: the reset's)."""
+        ...

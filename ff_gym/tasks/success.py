@@ -8,8 +8,9 @@ earlier target (a waypoint) must be passed, and, for a task that never ends on s
 (tracking), the fraction of its steps that must be inside. `SetJudge` applies one set to
 one episode, step by step; `ff_gym.vector` has its batched twin.
 
-Every task has the paper's set (``paper``: eq. 6, sec. IV-A, or its stated equivalent)
-and the scoreboard's tasks RoboRAN's (``roboran``), each task's in its own module.
+Every task of the paper's kind has the paper's set (``paper``: eq. 6, sec. IV-A, or its
+stated equivalent) and the scoreboard's tasks RoboRAN's (``roboran``), each task's in its
+own module; docking, which the paper does not do, has its own (``capture``).
 """
 
 from __future__ import annotations
@@ -152,6 +153,12 @@ class SetJudge:
         if not done and self._in_a_row >= self._required:
             self.success_time_s = time_s
         return False
+
+    def pass_target(self, time_s: float) -> None:
+        """Pass the current target now, whatever its errors (a docking's capture)."""
+        if self.target < self.last:
+            self.target += 1
+            self.passed_s.append(time_s)
 
     @property
     def succeeded(self) -> bool:

@@ -36,7 +36,7 @@ from ff_gym.floor import floor_grid_origin, random_floor_heights
 from ff_gym.geometry import wrap_angle
 from ff_gym.physics import PhysicsOptions
 from ff_gym.simulated_plant import RANDOM_FLOOR, SimulatedPlant, resolve_floor
-from ff_gym.tasks import Course, TaskErrors, task_errors
+from ff_gym.tasks import Course, SceneTask, TaskErrors, task_errors
 from ff_gym.vector.courses import BatchedCourses
 from ff_gym.vector.judges import BatchedJudge
 from ff_gym.vector.physics import BatchedPhysics, BatchedValves
@@ -80,6 +80,11 @@ class BatchedSimulation:
         if not isinstance(plant, SimulatedPlant):
             raise ValueError(
                 "the batched simulator needs a FloatingPlatformEnv on its SimulatedPlant"
+            )
+        if isinstance(template.task, SceneTask):
+            raise ValueError(
+                f"the batched simulator has no other bodies: the {template.task.name!r} task "
+                "runs on the pymunk env (gym.make), not batched (gym.make_vec)"
             )
         self.params = params = template.params
         self.count = count

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import ff_gym  # noqa: F401  (registers the ids)
+import ff_gym
 from ff_gym.actions import ActionError
 from ff_gym.disturbances import ImpulseDisturbance
 from ff_gym.env import FloatingPlatformEnv, RewardWeights
@@ -545,7 +545,9 @@ def test_bad_constructor_arguments_raise(kwargs, message):
 def test_tasks_come_from_one_registry_with_their_own_time_limits():
     from ff_gym.tasks import TASKS
 
-    limits = {name: FloatingPlatformEnv(task=name).max_episode_s for name in TASKS}
+    ids = ff_gym.TASK_IDS.items()  # the dock task's REACSA carries a probe (its id's kwargs)
+    limits = {name: gym.make(env_id).unwrapped.max_episode_s for env_id, name in ids}
+    assert set(limits) == set(TASKS)
     assert limits == {
         "goal": 150.0,
         "position": 150.0,
@@ -556,6 +558,7 @@ def test_tasks_come_from_one_registry_with_their_own_time_limits():
         "obstacles": 200.0,
         "tracking": math.inf,
         "velocity": math.inf,
+        "dock": 120.0,
     }
     with pytest.raises(ValueError, match=r"task must be one of \('goal', 'position', "):
         FloatingPlatformEnv(task="orbit")

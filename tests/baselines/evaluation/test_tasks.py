@@ -39,6 +39,7 @@ RUNS = {
     "obstacles": ("push", 2),
     "tracking": ("push", 1),
     "velocity": ("push", 2),
+    "dock": ("push", 1),
 }
 # The goal task's summary and record keys, and its CSV's columns, before tasks had metrics.
 GOAL_SUMMARY_KEYS = [

@@ -50,6 +50,7 @@ BOUND = 1e-11
 FLOOR = random_heightmap(PARAMS.floor, np.random.default_rng(42))
 QUIET = {"sensor_noise": False, "floor": "flat"}
 IDS = {task: env_id for env_id, task in ff_gym.TASK_IDS.items()}
+BATCHED_IDS = [i for i, task in ff_gym.TASK_IDS.items() if task not in ff_gym.UNBATCHED_TASKS]
 CLOSED = np.array([0.0] + [-1.0] * 8, dtype=np.float32)  # no torque, every valve closed
 PUSH_X = CLOSED.copy()
 PUSH_X[[4, 7]] = 1.0  # valves 3 and 6: body +x, their torques cancel
@@ -203,7 +204,7 @@ STARTS |= {"position": STARTS["goal"], "waypoints": STARTS["goal"], "poses": STA
 STARTS |= {"obstacles": STARTS["goal"], "hold": STARTS["stabilize"]}
 
 
-@pytest.mark.parametrize("task", list(ff_gym.TASK_IDS.values()))
+@pytest.mark.parametrize("task", [ff_gym.TASK_IDS[env_id] for env_id in BATCHED_IDS])
 def test_every_task_runs_batched_as_on_pymunk(task):
     """Drawn courses, random inputs for 12 s on an uneven floor with valve delay, thrust
     decay and wheel friction, every reward term priced: every episode the same on both
@@ -372,7 +373,7 @@ def test_a_given_tracking_reference_on_an_uneven_time_grid_runs_as_on_pymunk():
     np.testing.assert_allclose(observed[-1], (0.2, 0.0, 0.9, 0.0, 0.0, 0.0, 27.2))
 
 
-@pytest.mark.parametrize("env_id", list(ff_gym.TASK_IDS))
+@pytest.mark.parametrize("env_id", BATCHED_IDS)
 def test_every_id_makes_a_batched_env_with_its_spaces_and_contract(env_id):
     """``gym.make_vec`` with every success set: the single env's spaces, batched; Gymnasium's
     reset checks; observations in their space with the task's extra entries; step outputs

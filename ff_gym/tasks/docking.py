@@ -1,0 +1,312 @@
+"""Docking: capture a passive target drifting on the floor, then bring the stack to rest.
+
+`DockTask` (``dock``, `FloatingPlatformDock-v0`): a target mock-up (`TARGET_FILE`, a square
+dummy with a receptacle) floats on the floor beside the platform, drifting up to
+`MAX_DRIFT_M_S` and turning up to `MAX_TURN_RAD_S`; the platform carries a probe
+(its platform file's first ``probe`` port; `PROBE_OVERRIDES` gives REACSA one on its
+rim). The episode is drawn from the env's generator after the platform's start (at rest,
+anywhere in the floor's start box, any heading): the receptacle's mouth 1.0-1.5 m from the
+platform's centre, turned toward it within `FACING_RAD`, the target wholly on the floor
+with a margin.
+
+The episode's two targets, judged in order (`DockingCourse`):
+
+1. **Capture.** The reference is the docked pose: the platform's pose with its probe's tip
+   `DEPTH_M` inside the receptacle's mouth and the two axes facing, moving with the
+   target (its rigid velocity at that pose). The probe meeting the receptacle inside the
+   target's capture envelope (``[body.capture]`` of its file: lateral offset, misalignment,
+   closing speed, relative yaw rate) latches the two bodies (`ff_gym.scene`): the target
+   is passed and pays the reward's ``waypoint_bonus``.
+2. **Hold.** The reference is the stack at rest where it is: its speed under 1 cm/s and yaw
+   rate under 0.5 deg/s for 10 s in a row (``capture`` success set) is success, and ends
+   the episode.
+
+Failure (terminated, the reward's ``failure_penalty``): any contact before capture that is
+not the ports meeting inside the envelope (``info["docking"]["failure"]`` says which: a
+hull touching, or the ports meeting outside the envelope and which bound), or leaving the
+floor. The time limit (120 s) truncates.
+
+The observation's reference is the docked pose (then the stack at rest) as the platform's
+sensors see the target: the target's pose through motion capture (the platform's own noise
+model), filtered by `ff_gym.estimation.StateEstimator` as a body without actuators. The
+task's 6 entries are that estimate: the receptacle's mouth (x, y, m), its axis heading
+(rad), the target's velocity (x, y, m/s) and yaw rate (rad/s); in the body frame of the
+learning stack (`body_frame_extra`) the mouth relative to the platform, the heading relative
+to its yaw, the velocity rotated into it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ff_gym.disturbances import Disturbance
+from ff_gym.estimation import StateEstimator
+from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
+from ff_gym.params import BodyParams, CaptureEnvelope, PlatformParams, PortParams
+from ff_gym.scene import BODIES_DIR, SceneBody, load_body
+from ff_gym.tasks.base import NO_REFERENCE, SceneOutcome, TaskError, as_state
+from ff_gym.tasks.course import PLACEMENT_TRIES, Course, CourseError
+from ff_gym.tasks.success import SuccessSet, SuccessThresholds
+
+TARGET_FILE = BODIES_DIR / "square_target.toml"
+TARGET_NAME = "target"
+# REACSA carries no probe: this gives it one on its rim, facing its +x axis.
+PROBE_OVERRIDES = {
+    "body.ports": [{"name": "probe", "position_m": [0.35, 0.0], "axis_rad": 0.0, "kind": "probe"}]
+}
+MAX_DRIFT_M_S = 0.02
+MAX_TURN_RAD_S = math.radians(2.0)
+STANDOFF_M = (1.0, 1.5)  # the receptacle's mouth from the platform's centre at the start
+FACING_RAD = math.pi / 4  # the receptacle faces the platform within this at the start
+FLOOR_MARGIN_M = 0.3  # the target's rim this far inside the floor's edge at the start
+DEPTH_M = 0.005  # the docked pose's probe tip inside the mouth: the approach closes
+NEVER = SuccessThresholds(0.0, 0.0, 0.0, 0.0)  # a target passed by capture, not by errors
+HOLD = SuccessSet(
+    "capture",
+    SuccessThresholds(math.inf, 0.01, math.inf, math.radians(0.5)),
+    hold_s=10.0,
+    waypoint=NEVER,
+    source="the docking task: capture inside the envelope, then the stack under 1 cm/s "
+    "and 0.5 deg/s for 10 s",
+)
+
+
+def port_of(body: BodyParams, kind: str) -> PortParams | None:
+    """The first port of `kind` on `body`, or None."""
+    return next((port for port in body.ports if port.kind == kind), None)
+
+
+def missing_port(kind: str, owner: str) -> TaskError:
+    """The error of a body without the port the dock task needs."""
+    return TaskError(
+        f"the dock task needs a {kind} port on {owner}: a [[body.ports]] table with "
+        f'kind = "{kind}" in its file (FloatingPlatformDock-v0 gives REACSA one)'
+    )
+
+
+def docked_pose(
+    target: np.ndarray, receptacle: PortParams, probe: PortParams, depth_m: float = DEPTH_M
+) -> tuple[float, float, float]:
+    """The platform's pose (x, y, yaw) with its `probe` tip `depth_m` inside the
+    `receptacle` of a target at pose `target` (x, y, yaw), the axes facing."""
+    tx, ty, tyaw = target[0], target[1], target[2]
+    mx, my = body_to_world(*receptacle.position_m, tyaw)
+    axis = tyaw + receptacle.axis_rad
+    tip_x = tx + mx - depth_m * math.cos(axis)
+    tip_y = ty + my - depth_m * math.sin(axis)
+    yaw = axis + math.pi - probe.axis_rad
+    px, py = body_to_world(*probe.position_m, yaw)
+    return tip_x - px, tip_y - py, yaw
+
+
+def rigid_velocity(target: np.ndarray, point: tuple[float, float]) -> tuple[float, float]:
+    """The velocity (m/s) of the world `point` moving with a body in state `target`
+    (x, y, yaw, x rate, y rate, yaw rate)."""
+    x, y, _, vx, vy, rate = target[:6]
+    return vx - rate * (point[1] - y), vy + rate * (point[0] - x)
+
+
+def outside_envelope(docking: dict[str, Any], envelope: CaptureEnvelope) -> str:
+    """Which bounds of `envelope` a docking event (`ff_gym.scene.DockingEvent.as_dict`)
+    broke, as one line."""
+    bounds = (
+        ("lateral offset", "lateral_m", "m"),
+        ("misalignment", "misalignment_rad", "rad"),
+        ("closing speed", "closing_speed_m_s", "m/s"),
+        ("relative yaw rate", "yaw_rate_rad_s", "rad/s"),
+    )  # the event's fields and the envelope's share their names
+    broken = [
+        f"{name} {docking[key]:.3f} {unit} > {getattr(envelope, key):.3f}"
+        for name, key, unit in bounds
+        if docking[key] > getattr(envelope, key)
+    ]
+    return f"the ports met outside the capture envelope: {', '.join(broken)}"
+
+
+@dataclass(frozen=True, eq=False)
+class DockingCourse(Course):
+    """A docking episode's course: its targets move with the target body's estimate.
+
+    `observe` takes each plant step's measurement of the target; ``captured`` is set by
+    the env at capture (then the reference is the stack at rest where it is).
+    """
+
+    receptacle: PortParams | None = None
+    probe: PortParams | None = None
+    estimator: StateEstimator | None = None
+    wheel_speed_rad_s: float = 0.0
+    live: dict[str, Any] = field(default_factory=dict)
+
+    def observe(self, measured: tuple[float, float, float], fresh: bool) -> None:
+        """One step of the target's motion-capture pose (x, y, yaw)."""
+        self.estimator.step((*measured, 0.0), self.live["no_input"], fresh=fresh)
+        self._refresh()
+
+    def start(self, measured: tuple[float, float, float]) -> None:
+        """The first measurement of the target (at reset)."""
+        self.estimator.reset((*measured, 0.0))
+        self._refresh()
+
+    def _refresh(self) -> None:
+        target = self.estimator.state[:6]
+        x, y, yaw = docked_pose(target, self.receptacle, self.probe)
+        vx, vy = rigid_velocity(target, (x, y))
+        self.live["target"] = target
+        self.live["docked"] = (x, y, yaw, vx, vy, target[5], self.wheel_speed_rad_s)
+
+    def target_entries(self) -> tuple[float, ...]:
+        """The task's observation entries (world frame; see the module docstring)."""
+        target = self.live["target"]
+        mx, my = body_to_world(*self.receptacle.position_m, target[2])
+        axis = wrap_angle(target[2] + self.receptacle.axis_rad)
+        return (target[0] + mx, target[1] + my, axis, target[3], target[4], target[5])
+
+    def reference_at(self, time_s: float, target: int) -> tuple[float, ...]:
+        docked = self.live["docked"]
+        if target == 0:
+            return docked
+        x, y, yaw = docked[:3]
+        return (x, y, yaw, 0.0, 0.0, 0.0, self.wheel_speed_rad_s)
+
+
+@dataclass(frozen=True)
+class DockTask:
+    """Capture the drifting target, then hold the stack at rest (see the module)."""
+
+    platform: PlatformParams
+    target: BodyParams
+    probe: PortParams | None  # None: the platform has none (`check_platform` refuses it)
+    receptacle: PortParams
+    name: str = "dock"
+    terminate_on_success: bool = True
+    random_start: bool = True
+    episode_s: float = 120.0
+    success_sets: dict[str, SuccessSet] = field(default_factory=lambda: {"capture": HOLD})
+    extra_observation_size: int = 6
+    follows_reference: bool = False
+
+    @classmethod
+    def for_platform(cls, params: PlatformParams) -> DockTask:
+        """The task for `params` (its first probe) and the shipped target."""
+        _, target = load_body(TARGET_FILE)
+        receptacle = port_of(target, "receptacle")
+        if receptacle is None:
+            raise missing_port("receptacle", f"the target ({TARGET_FILE.name})")
+        return cls(params, target, port_of(params.body, "probe"), receptacle)
+
+    def check_platform(self, params: PlatformParams) -> None:
+        """TaskError unless the platform of `params` carries a probe."""
+        if port_of(params.body, "probe") is None:
+            raise missing_port("probe", f"the platform {params.name!r}")
+
+    # ------------------------------------------------------------------- the episode
+
+    def sample_start(self, rng: np.random.Generator, wheel_speed: float) -> tuple[float, ...]:
+        half_x, half_y = self.platform.floor.start_half_extent_m
+        pose = rng.uniform((-half_x, -half_y, -math.pi), (half_x, half_y, math.pi))
+        return as_state(pose, "start", wheel_speed)
+
+    def draw_bodies(self, rng: np.random.Generator, start: tuple[float, ...]) -> list[SceneBody]:
+        """The target, drawn after the platform's `start` (see the module docstring)."""
+        half_x, half_y = (
+            size / 2 - self.target.radius_m - FLOOR_MARGIN_M for size in self.platform.floor.size_m
+        )
+        mouth_from_centre = math.hypot(*self.receptacle.position_m)
+        for _ in range(PLACEMENT_TRIES):
+            distance = rng.uniform(*STANDOFF_M)
+            bearing = rng.uniform(-math.pi, math.pi)
+            facing = rng.uniform(-FACING_RAD, FACING_RAD)
+            mouth_x = start[0] + distance * math.cos(bearing)
+            mouth_y = start[1] + distance * math.sin(bearing)
+            axis = bearing + math.pi + facing  # toward the platform, give or take
+            yaw = axis - self.receptacle.axis_rad
+            mx, my = body_to_world(*self.receptacle.position_m, yaw)
+            x, y = mouth_x - mx, mouth_y - my
+            apart = math.hypot(x - start[0], y - start[1])
+            clear = apart > self.target.radius_m + self.platform.body.radius_m + mouth_from_centre
+            if abs(x) <= half_x and abs(y) <= half_y and clear:
+                speed = rng.uniform(0.0, MAX_DRIFT_M_S)
+                heading = rng.uniform(-math.pi, math.pi)
+                turn = rng.uniform(-MAX_TURN_RAD_S, MAX_TURN_RAD_S)
+                drift = (speed * math.cos(heading), speed * math.sin(heading))
+                return [SceneBody(TARGET_NAME, self.target, (x, y, yaw, *drift, turn))]
+        raise CourseError(
+            f"no place for the target {STANDOFF_M} m from the start ({start[0]:.2f}, "
+            f"{start[1]:.2f}) after {PLACEMENT_TRIES} draws"
+        )
+
+    def course(
+        self,
+        rng: np.random.Generator,
+        start: tuple[float, ...],
+        goal: tuple[float, ...] | None,
+        wheel_speed: float,
+    ) -> DockingCourse:
+        if goal is not None:
+            raise TaskError("the dock task's goal is the target's port; it takes no goal_state")
+        passive = dataclasses.replace(self.platform, body=self.target)
+        course = DockingCourse(
+            np.zeros((2, 7)),
+            receptacle=self.receptacle,
+            probe=self.probe,
+            estimator=StateEstimator(passive),
+            wheel_speed_rad_s=wheel_speed,
+        )
+        course.live["no_input"] = np.zeros(1 + self.platform.thrusters.count)
+        return course
+
+    def observe_scene(
+        self, course: DockingCourse, extra: dict[str, Any], reset: bool = False
+    ) -> SceneOutcome:
+        """The target's estimate moved by this step's measurement, and the step's contacts
+        judged: the capture, or the first contact that fails the episode."""
+        measured = extra["measured_bodies"][TARGET_NAME]
+        if reset:
+            course.start(measured)
+            return SceneOutcome()
+        course.observe(measured, extra["measured_bodies_fresh"][TARGET_NAME])
+        capture = course.live.get("capture")
+        if capture is not None:  # latched: the pair's contacts are the stack's own
+            return SceneOutcome(capture=capture)
+        for docking in extra["dockings"]:
+            if docking["captured"]:
+                course.live["capture"] = docking
+                return SceneOutcome(captured=True, capture=docking)
+            return SceneOutcome(failure=outside_envelope(docking, self.target.capture))
+        for contact in extra["contacts"]:
+            if contact["ports"] is None:
+                return SceneOutcome(
+                    failure=f"contact away from the ports at {contact['time_s']:.2f} s "
+                    f"(closing at {contact['closing_speed_m_s']:.3f} m/s)"
+                )
+        return SceneOutcome()
+
+    def extra_observation(self, course: Course, target: int) -> tuple[float, ...]:
+        return course.target_entries()
+
+    def body_frame_extra(self, extra: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        x, y, yaw = np.moveaxis(pose, -1, 0)
+        dx, dy = world_to_body(extra[..., 0] - x, extra[..., 1] - y, yaw, np)
+        vx, vy = world_to_body(extra[..., 3], extra[..., 4], yaw, np)
+        heading = wrap_angle(extra[..., 2] - yaw)
+        return np.stack((dx, dy, heading, vx, vy, extra[..., 5]), axis=-1)
+
+    def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
+        return as_state((0.0, 0.0, 0.0), "goal", wheel_speed)
+
+    def reference_states(self) -> np.ndarray:
+        return NO_REFERENCE
+
+    def with_reference(self, reference: Any, wheel_speed: float) -> Any:
+        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
+
+    def disturbances(self) -> list[Disturbance]:
+        return []
+
+    def end_time_s(self) -> float:
+        return math.inf

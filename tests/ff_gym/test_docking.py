@@ -1,0 +1,193 @@
+"""The docking task (`ff_gym.tasks.docking`): a drifting target drawn beside the platform,
+capture by the probe inside the envelope, then the stack held at rest; failures on any other
+contact. The captures here coast (every valve closed) from a start aimed at the receptacle."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import ff_gym
+from ff_gym.geometry import wrap_angle
+from ff_gym.params import load_platform
+from ff_gym.scene import SceneBody, load_body
+from ff_gym.tasks import DockTask, TaskError
+from ff_gym.tasks.docking import (
+    DEPTH_M,
+    MAX_DRIFT_M_S,
+    MAX_TURN_RAD_S,
+    PROBE_OVERRIDES,
+    STANDOFF_M,
+    TARGET_FILE,
+    TARGET_NAME,
+    docked_pose,
+)
+
+IDLE = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
+WHEEL = load_platform().wheel.start_speed_rad_s
+TARGET_AT = (1.0, 0.5, 0.3)  # x, y, yaw of a target at rest
+
+
+def dock_env(**kwargs):
+    return gym.make("FloatingPlatformDock-v0", floor="flat", **kwargs)
+
+
+def approach(env, speed_m_s: float, lateral_m: float = 0.0, back_m: float = 0.04):
+    """Reset with the target at rest at `TARGET_AT` and the platform `back_m` behind its
+    docked pose on the receptacle's axis (`lateral_m` off it), coasting in at `speed_m_s`."""
+    task = env.unwrapped.task
+    _, body = load_body(TARGET_FILE)
+    target = SceneBody(TARGET_NAME, body, (*TARGET_AT, 0.0, 0.0, 0.0))
+    x, y, yaw = docked_pose(np.array(TARGET_AT), task.receptacle, task.probe)
+    axis = TARGET_AT[2] + task.receptacle.axis_rad  # out of the receptacle
+    x += back_m * math.cos(axis) - lateral_m * math.sin(axis)
+    y += back_m * math.sin(axis) + lateral_m * math.cos(axis)
+    velocity = (-speed_m_s * math.cos(axis), -speed_m_s * math.sin(axis))
+    start = (x, y, yaw, *velocity, 0.0, WHEEL)
+    return env.reset(seed=1, options={"start_state": start, "bodies": [target]})
+
+
+def coast(env, seconds: float):
+    info = {}
+    for _ in range(round(seconds * 100)):
+        *_, terminated, truncated, info = env.step(IDLE)
+        if terminated or truncated:
+            return terminated, truncated, info
+    return False, False, info
+
+
+def test_the_dock_id_passes_both_env_checkers_with_the_tasks_six_entries():
+    env = dock_env()
+    assert env.observation_space.shape == (11 + 6,)
+    check_env(env.unwrapped)
+    sb3_check_env(dock_env().unwrapped, skip_render_check=True)
+
+
+def test_a_seed_draws_the_same_scene_and_the_target_beside_the_platform():
+    draws = []
+    for seed in (3, 3, 4):
+        env = dock_env()
+        observation, info = env.reset(seed=seed)
+        target = np.array(info["bodies"][TARGET_NAME])
+        draws.append((observation, target))
+        task = env.unwrapped.task
+        mouth = np.array(observation[11:13])
+        distance = np.hypot(*(mouth - info["state"][:2]))
+        assert STANDOFF_M[0] - 0.02 < distance < STANDOFF_M[1] + 0.02  # through mocap noise
+        assert np.hypot(*target[3:5]) <= MAX_DRIFT_M_S and abs(target[5]) <= MAX_TURN_RAD_S
+        x, y, yaw = docked_pose(target, task.receptacle, task.probe)
+        np.testing.assert_allclose((x, y), observation[4:6], atol=0.01)
+        assert abs(wrap_angle(yaw - observation[6])) < 0.01
+    np.testing.assert_array_equal(draws[0][0], draws[1][0])
+    np.testing.assert_array_equal(draws[0][1], draws[1][1])
+    assert not np.array_equal(draws[0][1], draws[2][1])
+
+
+def test_a_slow_aligned_approach_captures_and_the_stack_held_still_succeeds():
+    env = dock_env()
+    approach(env, speed_m_s=0.01)
+    terminated, truncated, info = coast(env, 30.0)
+    docking = info["docking"]
+    assert terminated and not truncated and info["is_success"], docking
+    assert docking["captured"] and docking["failure"] is None
+    assert docking["capture"]["closing_speed_m_s"] == pytest.approx(0.01, abs=0.002)
+    # Held for 10 s after the capture: momentum shared with the 60 kg target.
+    assert info["success_time_s"] == pytest.approx(docking["capture"]["time_s"] + 10.0, abs=0.02)
+    assert info["targets_passed"] == {"capture": 1}
+    assert np.hypot(*info["state"][3:5]) == pytest.approx(0.01 * 221.67 / 281.67, rel=0.05)
+
+
+@pytest.mark.parametrize(
+    ("speed_m_s", "lateral_m", "reason"),
+    [
+        (0.05, 0.0, "closing speed 0.05"),
+        (0.01, 0.04, "lateral offset 0.04"),
+    ],
+)
+def test_the_ports_meeting_outside_the_envelope_fail_the_episode(speed_m_s, lateral_m, reason):
+    env = dock_env()
+    approach(env, speed_m_s, lateral_m)
+    terminated, _, info = coast(env, 10.0)
+    assert terminated and not info["is_success"]
+    assert not info["docking"]["captured"]
+    assert "outside the capture envelope" in info["docking"]["failure"]
+    assert reason in info["docking"]["failure"]
+
+
+def test_a_hull_touching_away_from_the_ports_fails_the_episode():
+    env = dock_env()
+    approach(env, 0.02, lateral_m=0.45)  # beside the face, clear of the receptacle's reach
+    terminated, _, info = coast(env, 20.0)
+    assert terminated and not info["is_success"]
+    assert info["docking"]["failure"].startswith("contact away from the ports")
+
+
+def test_the_reward_pays_the_capture_once_and_the_failure_penalty_on_failure():
+    weights = ff_gym.RewardWeights()
+    rewards = {}
+    for speed in (0.01, 0.05):
+        env = dock_env()
+        approach(env, speed)
+        for _ in range(1000):
+            _, reward, terminated, _, info = env.step(IDLE)
+            if info["docking"]["captured"] or terminated:
+                break
+        rewards[speed] = reward
+    assert rewards[0.01] > weights.waypoint_bonus - 1.0
+    assert rewards[0.05] < -weights.failure_penalty + 1.0
+
+
+def test_the_tasks_entries_seen_from_the_platform():
+    task = dock_env().unwrapped.task
+    extra = np.array([[1.0, 2.0, 0.5, 0.1, 0.0, 0.02]])
+    pose = np.array([[1.0, 1.0, math.pi / 2]])
+    np.testing.assert_allclose(
+        task.body_frame_extra(extra, pose),
+        [[1.0, 0.0, 0.5 - math.pi / 2, 0.0, -0.1, 0.02]],
+        atol=1e-12,
+    )
+
+
+def test_a_platform_without_a_probe_is_refused_in_one_line():
+    with pytest.raises(TaskError, match="needs a probe port on the platform 'REACSA'"):
+        gym.make("FloatingPlatformDock-v0", platform_overrides=None)
+    assert DockTask.for_platform(load_platform()).probe is None  # its sets can be listed
+    probe = DockTask.for_platform(load_platform(None, PROBE_OVERRIDES)).probe
+    assert probe.kind == "probe" and probe.position_m == (0.35, 0.0) and DEPTH_M < 0.01
+
+
+def test_the_batched_simulator_refuses_the_dock_task():
+    assert "dock" in ff_gym.UNBATCHED_TASKS
+    with pytest.raises(Exception, match="vector"):
+        gym.make_vec("FloatingPlatformDock-v0", 2, vectorization_mode="vector_entry_point")
+
+
+def test_the_reference_stack_refuses_the_dock_task_in_one_line(tmp_path):
+    from baselines.commands import cli
+
+    with pytest.raises(SystemExit) as ended:
+        cli.main(["evaluate", "--task", "dock", "--episodes", "1", "--out", str(tmp_path / "o")])
+    assert ended.value.code == (
+        "ff-gym evaluate: the reference stack does not fly the 'dock' task yet: planning to a "
+        "moving port is not built"
+    )
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_plant_that_moves_no_other_bodies_is_refused_at_reset():
+    """The link plant has no ``bodies`` option; a simulated plant without it stands in."""
+    from ff_gym.env import FloatingPlatformEnv
+    from ff_gym.simulated_plant import SIMULATION_RESET_OPTIONS, SimulatedPlant
+
+    class AlonePlant(SimulatedPlant):
+        reset_options = tuple(o for o in SIMULATION_RESET_OPTIONS if o != "bodies")
+
+    params = load_platform(None, PROBE_OVERRIDES)
+    env = FloatingPlatformEnv(task="dock", platform=params, plant=AlonePlant)
+    with pytest.raises(ValueError, match="needs a plant that moves other bodies"):
+        env.reset(seed=0)
