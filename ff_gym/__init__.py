@@ -33,10 +33,11 @@ TASK_IDS = {
     "FloatingPlatformTracking-v0": "tracking",
     "FloatingPlatformVelocity-v0": "velocity",
     "FloatingPlatformDock-v0": "dock",
+    "FloatingPlatformDebris-v0": "debris",
 }
-UNBATCHED_TASKS = ("dock",)  # the batched simulator (`ff_gym.vector`) has no other bodies
-# The dock task's REACSA carries a probe (`ff_gym.tasks.docking.PROBE_OVERRIDES`).
-_TASK_KWARGS = {"dock": {"platform_overrides": PROBE_OVERRIDES}}
+UNBATCHED_TASKS = ("dock", "debris")  # the batched simulator (`ff_gym.vector`): no other bodies
+# The docking tasks' REACSA carries a probe (`ff_gym.tasks.docking.PROBE_OVERRIDES`).
+_TASK_KWARGS = {task: {"platform_overrides": PROBE_OVERRIDES} for task in UNBATCHED_TASKS}
 for _id, _task in TASK_IDS.items():
     register(
         id=_id,

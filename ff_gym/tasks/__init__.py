@@ -21,6 +21,7 @@ entry there.
 | ``tracking`` | `tracking` | follow a given trajectory (the paper's line) |
 | ``velocity`` | `tracking` | follow a drawn forward speed and yaw rate |
 | ``dock`` | `docking` | capture a drifting target with a probe, then hold the stack at rest |
+| ``debris`` | `docking` | the same with the target tumbling (3-6 deg/s): match, capture, de-spin |
 
 The paper's success set (sec. IV-A, eq. 6): distance < 0.05 m, speed < 0.05 m/s, yaw error
 < 0.05 rad, yaw-rate error < 0.05 rad/s, all against the reference; each task states its
@@ -35,7 +36,7 @@ from typing import Any
 from ff_gym.params import PlatformParams
 from ff_gym.tasks.base import NO_REFERENCE, SceneOutcome, SceneTask, Task, TaskError, as_state
 from ff_gym.tasks.course import Course, CourseError, disc_clearance_m, given_course
-from ff_gym.tasks.docking import DockTask
+from ff_gym.tasks.docking import TUMBLE_RAD_S, DockTask
 from ff_gym.tasks.obstacles import ObstaclesTask
 from ff_gym.tasks.pose import GoalPoseTask, StabilizeTask
 from ff_gym.tasks.success import (
@@ -102,6 +103,9 @@ TASKS: dict[str, Callable[[PlatformParams, Any], Task]] = {
     ),
     "velocity": lambda params, reference: VelocityTask(),
     "dock": lambda params, reference: DockTask.for_platform(params),
+    "debris": lambda params, reference: DockTask.for_platform(
+        params, name="debris", turn_rad_s=TUMBLE_RAD_S
+    ),
 }
 
 

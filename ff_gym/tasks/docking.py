@@ -7,7 +7,9 @@ dummy with a receptacle) floats on the floor beside the platform, drifting up to
 rim). The episode is drawn from the env's generator after the platform's start (at rest,
 anywhere in the floor's start box, any heading): the receptacle's mouth 1.0-1.5 m from the
 platform's centre, turned toward it within `FACING_RAD`, the target wholly on the floor
-with a margin.
+with a margin. The debris variant (``debris``, `FloatingPlatformDebris-v0`) is the same with
+the target tumbling at 3-6 deg/s (`TUMBLE_RAD_S`): the platform must match its spin to
+capture it (the envelope allows 2 deg/s apart) and then bring the spinning stack to rest.
 
 The episode's two targets, judged in order (`DockingCourse`):
 
@@ -61,6 +63,7 @@ PROBE_OVERRIDES = {
 }
 MAX_DRIFT_M_S = 0.02
 MAX_TURN_RAD_S = math.radians(2.0)
+TUMBLE_RAD_S = (math.radians(3.0), math.radians(6.0))  # the debris variant's target spins
 STANDOFF_M = (1.0, 1.5)  # the receptacle's mouth from the platform's centre at the start
 FACING_RAD = math.pi / 4  # the receptacle faces the platform within this at the start
 FLOOR_MARGIN_M = 0.3  # the target's rim this far inside the floor's edge at the start
@@ -183,6 +186,7 @@ class DockTask:
     probe: PortParams | None  # None: the platform has none (`check_platform` refuses it)
     receptacle: PortParams
     name: str = "dock"
+    turn_rad_s: tuple[float, float] = (0.0, MAX_TURN_RAD_S)  # the target's yaw rate's size
     terminate_on_success: bool = True
     random_start: bool = True
     episode_s: float = 120.0
@@ -191,13 +195,14 @@ class DockTask:
     follows_reference: bool = False
 
     @classmethod
-    def for_platform(cls, params: PlatformParams) -> DockTask:
-        """The task for `params` (its first probe) and the shipped target."""
+    def for_platform(cls, params: PlatformParams, **fields: Any) -> DockTask:
+        """The task for `params` (its first probe) and the shipped target; `fields` as the
+        class's (``name``, ``turn_rad_s``)."""
         _, target = load_body(TARGET_FILE)
         receptacle = port_of(target, "receptacle")
         if receptacle is None:
             raise missing_port("receptacle", f"the target ({TARGET_FILE.name})")
-        return cls(params, target, port_of(params.body, "probe"), receptacle)
+        return cls(params, target, port_of(params.body, "probe"), receptacle, **fields)
 
     def check_platform(self, params: PlatformParams) -> None:
         """TaskError unless the platform of `params` carries a probe."""
@@ -232,7 +237,7 @@ class DockTask:
             if abs(x) <= half_x and abs(y) <= half_y and clear:
                 speed = rng.uniform(0.0, MAX_DRIFT_M_S)
                 heading = rng.uniform(-math.pi, math.pi)
-                turn = rng.uniform(-MAX_TURN_RAD_S, MAX_TURN_RAD_S)
+                turn = rng.uniform(*self.turn_rad_s) * float(rng.choice((-1.0, 1.0)))
                 drift = (speed * math.cos(heading), speed * math.sin(heading))
                 return [SceneBody(TARGET_NAME, self.target, (x, y, yaw, *drift, turn))]
         raise CourseError(

@@ -25,6 +25,7 @@ from ff_gym.tasks.docking import (
     STANDOFF_M,
     TARGET_FILE,
     TARGET_NAME,
+    TUMBLE_RAD_S,
     docked_pose,
 )
 
@@ -68,10 +69,17 @@ def test_the_dock_id_passes_both_env_checkers_with_the_tasks_six_entries():
     sb3_check_env(dock_env().unwrapped, skip_render_check=True)
 
 
-def test_a_seed_draws_the_same_scene_and_the_target_beside_the_platform():
+@pytest.mark.parametrize(
+    ("env_id", "turn_rad_s"),
+    [
+        ("FloatingPlatformDock-v0", (0.0, MAX_TURN_RAD_S)),
+        ("FloatingPlatformDebris-v0", TUMBLE_RAD_S),
+    ],
+)
+def test_a_seed_draws_the_same_scene_and_the_target_beside_the_platform(env_id, turn_rad_s):
     draws = []
     for seed in (3, 3, 4):
-        env = dock_env()
+        env = gym.make(env_id, floor="flat")
         observation, info = env.reset(seed=seed)
         target = np.array(info["bodies"][TARGET_NAME])
         draws.append((observation, target))
@@ -79,7 +87,8 @@ def test_a_seed_draws_the_same_scene_and_the_target_beside_the_platform():
         mouth = np.array(observation[11:13])
         distance = np.hypot(*(mouth - info["state"][:2]))
         assert STANDOFF_M[0] - 0.02 < distance < STANDOFF_M[1] + 0.02  # through mocap noise
-        assert np.hypot(*target[3:5]) <= MAX_DRIFT_M_S and abs(target[5]) <= MAX_TURN_RAD_S
+        assert np.hypot(*target[3:5]) <= MAX_DRIFT_M_S
+        assert turn_rad_s[0] <= abs(target[5]) <= turn_rad_s[1]
         x, y, yaw = docked_pose(target, task.receptacle, task.probe)
         np.testing.assert_allclose((x, y), observation[4:6], atol=0.01)
         assert abs(wrap_angle(yaw - observation[6])) < 0.01

@@ -559,6 +559,7 @@ def test_tasks_come_from_one_registry_with_their_own_time_limits():
         "tracking": math.inf,
         "velocity": math.inf,
         "dock": 120.0,
+        "debris": 120.0,
     }
     with pytest.raises(ValueError, match=r"task must be one of \('goal', 'position', "):
         FloatingPlatformEnv(task="orbit")

@@ -40,6 +40,7 @@ RUNS = {
     "tracking": ("push", 1),
     "velocity": ("push", 2),
     "dock": ("push", 1),
+    "debris": ("push", 1),
 }
 # The goal task's summary and record keys, and its CSV's columns, before tasks had metrics.
 GOAL_SUMMARY_KEYS = [
