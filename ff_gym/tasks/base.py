@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
@@ -30,6 +31,22 @@ def as_state(value: object, name: str, wheel_speed_rad_s: float) -> tuple[float,
     if not np.all(np.isfinite(array)):
         raise TaskError(f"{name} contains NaN or infinite values")
     return tuple(float(v) for v in array)
+
+
+class WithoutReference:
+    """What every task that follows no reference in time answers alike (the pose, waypoint
+    and docking tasks): no reference states, no ``reference`` option, no end of its own."""
+
+    name: str
+
+    def reference_states(self) -> np.ndarray:
+        return NO_REFERENCE
+
+    def with_reference(self, reference: Any, wheel_speed: float) -> Any:
+        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
+
+    def end_time_s(self) -> float:
+        return math.inf
 
 
 class Task(Protocol):

@@ -51,7 +51,7 @@ from ff_gym.estimation import StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
 from ff_gym.params import BodyParams, CaptureEnvelope, PlatformParams, PortParams
 from ff_gym.scene import BODIES_DIR, SceneBody, load_body
-from ff_gym.tasks.base import NO_REFERENCE, SceneOutcome, TaskError, as_state
+from ff_gym.tasks.base import SceneOutcome, TaskError, WithoutReference, as_state
 from ff_gym.tasks.course import PLACEMENT_TRIES, Course, CourseError
 from ff_gym.tasks.success import SuccessSet, SuccessThresholds
 
@@ -178,7 +178,7 @@ class DockingCourse(Course):
 
 
 @dataclass(frozen=True)
-class DockTask:
+class DockTask(WithoutReference):
     """Capture the drifting target, then hold the stack at rest (see the module)."""
 
     platform: PlatformParams
@@ -304,14 +304,5 @@ class DockTask:
     def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
         return as_state((0.0, 0.0, 0.0), "goal", wheel_speed)
 
-    def reference_states(self) -> np.ndarray:
-        return NO_REFERENCE
-
-    def with_reference(self, reference: Any, wheel_speed: float) -> Any:
-        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
-
     def disturbances(self) -> list[Disturbance]:
         return []
-
-    def end_time_s(self) -> float:
-        return math.inf

@@ -21,7 +21,7 @@ import numpy as np
 
 from ff_gym.disturbances import Disturbance, ImpulseDisturbance
 from ff_gym.params import FloorParams
-from ff_gym.tasks.base import NO_REFERENCE, TaskError, as_state
+from ff_gym.tasks.base import WithoutReference, as_state
 from ff_gym.tasks.course import Course
 from ff_gym.tasks.success import (
     PAPER,
@@ -58,7 +58,7 @@ POSITION_SETS = {
 }
 
 
-class _PoseTask:
+class _PoseTask(WithoutReference):
     """A task whose reference is its goal at rest: no reference states to follow."""
 
     name: str
@@ -80,17 +80,8 @@ class _PoseTask:
     def body_frame_extra(self, extra: np.ndarray, pose: np.ndarray) -> np.ndarray:
         return extra
 
-    def reference_states(self) -> np.ndarray:
-        return NO_REFERENCE
-
-    def with_reference(self, reference: Any, wheel_speed: float) -> Any:
-        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
-
     def default_goal(self, wheel_speed: float) -> tuple[float, ...]:
         raise NotImplementedError
-
-    def end_time_s(self) -> float:
-        return math.inf
 
 
 @dataclass(frozen=True)

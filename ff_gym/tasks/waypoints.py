@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -25,7 +24,7 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.geometry import world_to_body, wrap_angle
 from ff_gym.model import STATE_DIM
 from ff_gym.params import FloorParams
-from ff_gym.tasks.base import NO_REFERENCE, TaskError, as_state
+from ff_gym.tasks.base import TaskError, WithoutReference, as_state
 from ff_gym.tasks.course import Course, draw_waypoints
 from ff_gym.tasks.pose import POSITION_SETS
 from ff_gym.tasks.success import PAPER, ROBORAN_TASKS, SuccessSet, SuccessThresholds
@@ -64,7 +63,7 @@ def waypoint_sets(poses: bool) -> dict[str, SuccessSet]:
 
 
 @dataclass(frozen=True)
-class WaypointsTask:
+class WaypointsTask(WithoutReference):
     """Pass 3-8 drawn targets in order, the last at rest (see the module docstring)."""
 
     start_low: tuple[float, float, float]
@@ -129,14 +128,5 @@ class WaypointsTask:
         dx, dy = world_to_body(extra[..., 0] - x, extra[..., 1] - y, yaw, np)
         return np.stack((dx, dy, wrap_angle(extra[..., 2] - yaw), extra[..., 3]), axis=-1)
 
-    def reference_states(self) -> np.ndarray:
-        return NO_REFERENCE
-
-    def with_reference(self, reference: Any, wheel_speed: float) -> Any:
-        raise TaskError(f"reset option 'reference' needs the tracking task, not {self.name!r}")
-
     def disturbances(self) -> list[Disturbance]:
         return []
-
-    def end_time_s(self) -> float:
-        return math.inf
