@@ -135,8 +135,10 @@ def outside_envelope(docking: dict[str, Any], envelope: CaptureEnvelope) -> str:
 class DockingCourse(Course):
     """A docking episode's course: its targets move with the target body's estimate.
 
-    `observe` takes each plant step's measurement of the target; ``captured`` is set by
-    the env at capture (then the reference is the stack at rest where it is).
+    `start` and `observe` take the target's motion-capture pose (at reset, then each
+    step); ``live`` holds the estimate, the docked pose, the passive body's zero input
+    (``no_input``) and, from the capture on, its docking event (``capture``, kept by
+    `DockTask.observe_scene`). Target 0 is the docked pose, target 1 the stack at rest.
     """
 
     receptacle: PortParams | None = None
