@@ -469,6 +469,7 @@ class FloatingPlatformEnv(gym.Env):
         episode = self.plant.episode_options(plant_options, task.disturbances())
 
         super().reset(seed=seed)
+        self._episode_ready = False  # from here a failure leaves no episode to step
         first = self.plant.reset(self.np_random, self._start_spec(task, start), episode)
         self.params = self.plant.params
         self._nominal_thrust = self.params.thrusters.nominal_thrust_n

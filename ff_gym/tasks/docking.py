@@ -272,7 +272,12 @@ class DockTask(WithoutReference):
     ) -> SceneOutcome:
         """The target's estimate moved by this step's measurement, and the step's contacts
         judged: the capture, or the first contact that fails the episode."""
-        measured = extra["measured_bodies"][TARGET_NAME]
+        measured = extra.get("measured_bodies", {}).get(TARGET_NAME)
+        if measured is None:
+            raise TaskError(
+                f"the {self.name} task needs a body named {TARGET_NAME!r} on the floor; the "
+                f"bodies given are {sorted(extra.get('measured_bodies', {}))}"
+            )
         if reset:
             course.start(measured)
             return SceneOutcome()

@@ -200,3 +200,14 @@ def test_a_plant_that_moves_no_other_bodies_is_refused_at_reset():
     env = FloatingPlatformEnv(task="dock", platform=params, plant=AlonePlant)
     with pytest.raises(ValueError, match="needs a plant that moves other bodies"):
         env.reset(seed=0)
+
+
+def test_bodies_given_without_the_target_are_refused_in_one_line():
+    _, body = load_body(TARGET_FILE)
+    other = SceneBody("crate", body, (1.0, 1.0, 0.0, 0.0, 0.0, 0.0))
+    env = dock_env()
+    env.reset(seed=0)
+    with pytest.raises(TaskError, match=r"needs a body named 'target'.*\['crate'\]"):
+        env.reset(seed=0, options={"bodies": [other]})
+    with pytest.raises(RuntimeError, match="call reset"):  # no half-reset episode steps
+        env.step(IDLE)
