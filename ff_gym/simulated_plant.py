@@ -192,8 +192,8 @@ class SimulatedPlant:
         state = physics.state
         self.sensors.reset(rng, (state[0], state[1], state[2], state[6]))
         self._body_sensors = {}
+        dt = self.params.rates.physics_dt_s
         for name, (x, y, yaw, *_) in physics.others.items():
-            dt = self.params.rates.physics_dt_s
             sensors = Sensors(self.params.sensors, self.sensor_options, dt)
             sensors.reset(rng, (x, y, yaw, 0.0))
             self._body_sensors[name] = sensors

@@ -46,8 +46,7 @@ def main() -> None:
         return
     try:
         env.reset()
-        action = np.full(9, 1.0 if args.valves == "open" else -1.0, dtype=np.float32)
-        action[0] = 0.0
+        action = valve_action(args.valves == "open")
         *_, info = env.step(action)
         print("stepping", flush=True)
         if args.clock_step_s:
@@ -65,9 +64,15 @@ def main() -> None:
         print(json.dumps(info["link"]["pose"]), flush=True)
 
 
-def leave_open(env: HardwareFloatingPlatformEnv, steps: int, open_valves: bool) -> None:
+def valve_action(open_valves: bool) -> np.ndarray:
+    """Every valve open (or closed), no wheel torque."""
     action = np.full(9, 1.0 if open_valves else -1.0, dtype=np.float32)
     action[0] = 0.0
+    return action
+
+
+def leave_open(env: HardwareFloatingPlatformEnv, steps: int, open_valves: bool) -> None:
+    action = valve_action(open_valves)
     env.reset()
     print("stepping", flush=True)
     for _ in range(steps):
