@@ -572,9 +572,11 @@ class TrajectoryPlanner:
         elapsed_s: float,
         state: Sequence[float] | np.ndarray,
         obstacles: Sequence[Sequence[float]] | np.ndarray | None = None,
+        goal_state: Sequence[float] | np.ndarray | None = None,
     ) -> Trajectory:
         """A plan from ``state`` (7,), where the platform is ``elapsed_s`` s into
-        ``previous``, to ``previous``'s goal, arriving when ``previous`` does: stage two
+        ``previous``, to ``previous``'s goal (or ``goal_state``, a goal that moved: its yaw
+        unwrapped onto the branch of ``previous``'s), arriving when ``previous`` does: stage two
         alone (minimum effort) over the remaining ``previous.duration_s - elapsed_s`` s on
         ``knots`` knots, started from ``previous`` shifted in time (its state and input at
         each new knot's time, ``state`` at the first). ``previous`` must be a plan without
@@ -598,7 +600,11 @@ class TrajectoryPlanner:
         start = _as_state(state, "state")
         planned_yaw = previous.state_at(float(elapsed_s))[2]
         start[2] = planned_yaw + wrap_angle(start[2] - planned_yaw)
-        problem = self._problem(start, previous.states[-1], None, obstacles, goal_yaw_as_given=True)
+        goal = previous.states[-1]
+        if goal_state is not None:
+            goal = _as_state(goal_state, "goal_state")
+            goal[2] = previous.states[-1, 2] + wrap_angle(goal[2] - previous.states[-1, 2])
+        problem = self._problem(start, goal, None, obstacles, goal_yaw_as_given=True)
         grid = problem.plan
         collocation = grid.collocation
         grid.lower[-1] = grid.upper[-1] = remaining_s

@@ -86,6 +86,21 @@ class Trajectory:
         spline = CubicHermite(self.times, self.states, self.state_derivatives)
         object.__setattr__(self, "_spline", spline)
 
+    def then(self, other: Trajectory) -> Trajectory:
+        """This plan, then `other` from this one's end (its first knot, which must be
+        this one's last state, dropped); the stats and settings are this one's."""
+        return Trajectory(
+            np.concatenate([self.times, self.times[-1] + other.times[1:]]),
+            np.concatenate([self.states, other.states[1:]]),
+            np.concatenate([self.inputs, other.inputs[1:]]),
+            np.concatenate([self.state_derivatives, other.state_derivatives[1:]]),
+            self.min_time_s,
+            self.cost,
+            self.solver_stats,
+            self.settings,
+            self.waypoint_times_s,
+        )
+
     @property
     def duration_s(self) -> float:
         return float(self.times[-1])

@@ -10,7 +10,9 @@ from baselines.learning import SHIPPED_AGENTS
 from baselines.planning.trajectory import Trajectory
 from baselines.policies.agent import AgentPolicy
 from baselines.policies.base import Policy
+from baselines.policies.docking import DockingPolicy
 from baselines.policies.reference import PAPER_STACK, StackConfig
+from ff_gym.tasks.docking import DockTask
 
 
 def load_policy(
@@ -23,6 +25,8 @@ def load_policy(
       planning;
     - ``reference:FOLLOWER``: the reference stack with that follower (`stack` may set the
       feed-forward and modulation);
+    - on a docking task, either of those is the docking stack with that follower
+      (`baselines.policies.docking.DockingPolicy`);
     - a shipped agent's name (a directory under ``baselines/learning/agents``), or the directory
       of an agent written by ``ff-gym train``: an `AgentPolicy`.
 
@@ -33,6 +37,12 @@ def load_policy(
         stack = stack or PAPER_STACK
         if follower:
             stack = dataclasses.replace(stack, follower=follower)
+        if isinstance(env.unwrapped.task, DockTask):
+            if trajectory is not None:
+                raise ValueError(
+                    "the docking stack plans its own approach: it follows no given trajectory"
+                )
+            return DockingPolicy(env, stack)
         return stack.policy(env, trajectory)
     if trajectory is not None:
         raise ValueError(f"policy {spec!r} is an agent: it follows no given trajectory")

@@ -221,11 +221,6 @@ class ReferencePolicy:
         warm_starts: str | None = None,
     ):
         base = env.unwrapped
-        if isinstance(base.task, SceneTask):
-            raise ValueError(
-                f"the reference stack does not fly the {base.task.name!r} task yet: planning "
-                "to a moving port is not built"
-            )
         self.params = params = base.params
         self.action_form = base.action_form
         if self.action_form.name != "continuous":
@@ -308,12 +303,25 @@ class ReferencePolicy:
         if self.modulator is not None:
             self.modulator.reset()
         self.trajectory, self.follower = trajectory, follower
+        self._plan_start_s = 0.0
         self._owed_velocity = [0.0, 0.0, 0.0]
         self._valves = (False,) * self.params.thrusters.count
+
+    def follow(self, trajectory: Trajectory) -> None:
+        """Follow `trajectory` from now on (its time 0 is now), its follower built anew;
+        the estimate, the modulator and the valves held carry on (a replanned course)."""
+        self.follower = self._make_follower(trajectory, self.params, self.follower_settings)
+        self.trajectory = trajectory
+        self._plan_start_s = self._loop.step * self.dt
 
     def _plan(self, observation: np.ndarray) -> Trajectory:
         """The plan of this episode's course from the measured start, at rest, to the
         observation's reference where that is the goal (see the module docstring)."""
+        if isinstance(self._base.task, SceneTask):
+            raise ValueError(
+                f"the {self._base.task.name!r} task's port moves: its plan is "
+                "baselines.policies.docking.DockingPolicy's (StackConfig.policy builds it)"
+            )
         course = self._base.course
         if course.reference is not None:
             return reference_plan(course.reference, self.model)
@@ -347,7 +355,7 @@ class ReferencePolicy:
             state[3] += owed_x
             state[4] += owed_y
             state[5] += owed_yaw_rate
-        t = self._loop.step * self.dt
+        t = self._loop.step * self.dt - self._plan_start_s
         wrench = (
             self.estimator.disturbance_wrench
             if self.disturbance_feedforward

@@ -176,18 +176,6 @@ def test_the_batched_simulator_refuses_the_dock_task():
         gym.make_vec("FloatingPlatformDock-v0", 2, vectorization_mode="vector_entry_point")
 
 
-def test_the_reference_stack_refuses_the_dock_task_in_one_line(tmp_path):
-    from baselines.commands import cli
-
-    with pytest.raises(SystemExit) as ended:
-        cli.main(["evaluate", "--task", "dock", "--episodes", "1", "--out", str(tmp_path / "o")])
-    assert ended.value.code == (
-        "ff-gym evaluate: the reference stack does not fly the 'dock' task yet: planning to a "
-        "moving port is not built"
-    )
-    assert not (tmp_path / "o").exists()
-
-
 def test_a_plant_that_moves_no_other_bodies_is_refused_at_reset():
     """The link plant has no ``bodies`` option; a simulated plant without it stands in."""
     from ff_gym.env import FloatingPlatformEnv

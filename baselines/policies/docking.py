@@ -1,0 +1,365 @@
+"""The reference stack on the docking tasks: plan to a moving port, close in, capture, hold.
+
+`DockingPolicy` flies `ff_gym.tasks.docking.DockTask` (``dock`` and ``debris``) with the
+paper's planner and any registered follower, reading the target from the observation's six
+task entries (its motion-capture estimate: the receptacle's mouth, its axis, the target's
+velocity and yaw rate). The target is predicted to move as it moves now (`predicted`: its
+yaw rate constant, its centre at the acceleration its velocity estimate showed over the
+last replanning period, at most the floor's steepest slope's pull). An episode has three phases:
+
+1. **Approach.** At reset the planner plans from the measured start, at rest, to the
+   standoff: the platform's pose with its probe's tip `DockingSettings.standoff_m` out of
+   the mouth on the receptacle's axis, facing it, moving with the target and already
+   closing at ``closing_speed_m_s`` (`on_axis`); the target is a keep-out disc (its
+   bounding radius) where it will be at the plan's end. Every ``replan_period_s`` the plan
+   is solved again (`baselines.planning.planner.TrajectoryPlanner.replan`: stage two from
+   the current estimate, warm-started from the last plan, arriving when it does) to the
+   standoff and disc as the target's newest estimate predicts them, until
+   ``last_replan_s`` before the arrival. A replan that fails keeps the last plan (counted).
+2. **Final approach.** From the standoff, a straight approach along the moving axis at the
+   closing speed, to ``past_m`` inside the mouth, then held there with the target: a
+   reference built from the prediction (`final_approach`), rebuilt every
+   ``replan_period_s`` from the newest estimate. It lies in the corridor the disc leaves
+   out: the disc keeps the planned approach off the target, the final approach meets it
+   only at the port.
+3. **Hold.** From the capture (the env's course says it happened: on the platform, the
+   latch's own sensor) a second stack flies the combined body
+   (`ff_gym.scene.stack_params`: its mass, its inertia about the new centre, the thrusters
+   seen from there), its estimator fed the stack centre's pose (`StackFrame`), following
+   a plan that holds the stack at rest where it was caught.
+
+``episode_stats()`` has the follower's stats and ``replanning``: each replan's wall time
+and the replans that failed (`ReplanStats`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from baselines.control.mpc import MPCStats
+from baselines.planning.planner import PlanningError
+from baselines.planning.trajectory import Trajectory
+from baselines.policies.reference import (
+    ReferencePolicy,
+    StackConfig,
+    hold_trajectory,
+    reference_plan,
+)
+from ff_gym.env import MEASUREMENT_SIZE
+from ff_gym.geometry import body_to_world, world_to_body
+from ff_gym.model import STATE_DIM, PlatformModel
+from ff_gym.params import PlatformParams, PortParams
+from ff_gym.scene import stack_centre_m, stack_params
+from ff_gym.tasks import ReferenceTrajectory
+from ff_gym.tasks.docking import DockTask, docked_pose, rigid_velocity
+
+TASK_ENTRIES = MEASUREMENT_SIZE + STATE_DIM  # where the observation's task entries start
+
+
+@dataclass(frozen=True)
+class DockingSettings:
+    """The approach's shape (m, m/s, s): the standoff on the port's axis, the closing speed
+    of the final approach, how far past the mouth it aims, how often the plan is renewed,
+    and how long before the arrival at the standoff the last replan may be."""
+
+    standoff_m: float = 0.3
+    closing_speed_m_s: float = 0.015
+    past_m: float = 0.02
+    replan_period_s: float = 1.0
+    last_replan_s: float = 3.0
+    sample_s: float = 0.5  # the final approach reference's sample spacing
+
+
+class ReplanStats(MPCStats):
+    """Per-episode counters: wall time of every replan (s), and the replans that failed
+    (``fallbacks``: the last plan kept)."""
+
+
+def observed_target(observation: np.ndarray, receptacle: PortParams) -> np.ndarray:
+    """The target's state (x, y, yaw, x rate, y rate, yaw rate) from the observation's
+    task entries (the mouth, its axis, the velocity, the yaw rate)."""
+    mouth_x, mouth_y, axis, vx, vy, rate = observation[TASK_ENTRIES : TASK_ENTRIES + 6]
+    yaw = axis - receptacle.axis_rad
+    mx, my = body_to_world(*receptacle.position_m, yaw)
+    return np.array([mouth_x - mx, mouth_y - my, yaw, vx, vy, rate])
+
+
+def predicted(
+    target: np.ndarray, after_s: float, acceleration: np.ndarray | None = None
+) -> np.ndarray:
+    """The target `after_s` s on, moving as it moves now: its yaw rate constant, its
+    centre at constant `acceleration` (x, y, m/s^2; None: zero; a passive body on a sloped
+    floor slides downhill)."""
+    moved = np.array(target, dtype=float)
+    moved[:3] += after_s * moved[3:6]
+    if acceleration is not None:
+        moved[:2] += 0.5 * after_s**2 * acceleration
+        moved[3:5] += after_s * acceleration
+    return moved
+
+
+def on_axis(
+    target: np.ndarray,
+    receptacle: PortParams,
+    probe: PortParams,
+    out_m: float,
+    out_rate_m_s: float,
+    wheel_speed_rad_s: float,
+) -> np.ndarray:
+    """The platform's state (7,) with its probe's tip `out_m` out of the mouth on the
+    receptacle's axis (negative: inside), facing it, moving with the target and that
+    distance changing at `out_rate_m_s` (negative: closing)."""
+    x, y, yaw = docked_pose(target, receptacle, probe, depth_m=-out_m)
+    vx, vy = rigid_velocity(target, (x, y))
+    axis = target[2] + receptacle.axis_rad
+    vx += out_rate_m_s * math.cos(axis)
+    vy += out_rate_m_s * math.sin(axis)
+    return np.array([x, y, yaw, vx, vy, target[5], wheel_speed_rad_s])
+
+
+def final_approach(
+    target: np.ndarray,
+    receptacle: PortParams,
+    probe: PortParams,
+    out_m: float,
+    settings: DockingSettings,
+    wheel_speed_rad_s: float,
+    model: PlatformModel,
+    acceleration: np.ndarray | None = None,
+    dwell_s: float = 20.0,
+) -> Trajectory:
+    """From the probe's tip `out_m` out of the mouth, closing at the settings' speed to
+    ``past_m`` inside, then `dwell_s` s there, all moving with the `target` as predicted
+    (`predicted`, with `acceleration`); time 0 is now."""
+    speed = settings.closing_speed_m_s
+    closing_s = max(out_m + settings.past_m, 0.0) / speed
+    times = np.arange(0.0, closing_s + dwell_s + settings.sample_s / 2, settings.sample_s)
+    times = np.union1d(times[np.abs(times - closing_s) > settings.sample_s / 4], [closing_s])
+    states = []
+    for t in times:
+        out, rate = max(out_m - speed * t, -settings.past_m), -speed
+        if t > closing_s:
+            rate = 0.0
+        states.append(
+            on_axis(
+                predicted(target, t, acceleration), receptacle, probe, out, rate, wheel_speed_rad_s
+            )
+        )
+    states = np.array(states)
+    states[:, 2] = np.unwrap(states[:, 2])
+    return reference_plan(ReferenceTrajectory(times, states), model)
+
+
+@dataclass(frozen=True)
+class StackFrame:
+    """The latched stack as a platform, and the platform's pose seen as the stack's:
+    ``offset_m`` is the stack's centre in the platform's body frame."""
+
+    params: PlatformParams
+    offset_m: tuple[float, float]
+
+    @classmethod
+    def docked(cls, platform: PlatformParams, task: DockTask) -> StackFrame:
+        """The stack of `platform` and the task's target, latched at the docked pose."""
+        px, py, pyaw = docked_pose(np.zeros(3), task.receptacle, task.probe)
+        relative = (*world_to_body(-px, -py, pyaw), -pyaw)
+        params = stack_params(platform, task.target, relative)
+        return cls(params, stack_centre_m(platform.body, task.target, relative))
+
+    def observation(self, observation: np.ndarray, hold: np.ndarray) -> np.ndarray:
+        """`observation` with the measured pose moved to the stack's centre and the
+        reference replaced by `hold` (7,)."""
+        seen = np.array(observation, dtype=float)
+        x, y, yaw = seen[:3]
+        dx, dy = body_to_world(*self.offset_m, yaw)
+        seen[0], seen[1] = x + dx, y + dy
+        seen[MEASUREMENT_SIZE:TASK_ENTRIES] = hold
+        return seen
+
+
+@dataclass(frozen=True)
+class _StackEnv:
+    """What a `ReferencePolicy` reads of an env, for the stack: the env's own, with the
+    stack's parameters."""
+
+    params: PlatformParams
+    action_form: Any
+    dt: float
+    task: Any
+
+    @property
+    def unwrapped(self) -> _StackEnv:
+        return self
+
+
+class DockingPolicy:
+    """The reference stack on a docking task (see the module docstring); `stack` as
+    `StackConfig` (its follower flies every phase)."""
+
+    def __init__(self, env: Any, stack: StackConfig, settings: DockingSettings | None = None):
+        base = env.unwrapped
+        if not isinstance(base.task, DockTask):
+            raise ValueError(f"DockingPolicy flies the docking tasks, not {base.task.name!r}")
+        self._base, self.stack = base, stack
+        self.settings = settings or DockingSettings()
+        self._task: DockTask = base.task
+        self._approach = stack.policy(env)
+        self.planner = self._approach.planner
+        self.model = self._approach.model
+        self.estimator = self._approach.estimator
+        self._frame = StackFrame.docked(base.params, self._task)
+        self._stack_env = _StackEnv(self._frame.params, base.action_form, base.dt, base.task)
+        self._hold: ReferencePolicy | None = None
+        self.replanning = ReplanStats()
+        self.plan_time_s = 0.0
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: the stack (`StackConfig.describe`) and the approach's settings."""
+        return {"policy": "reference", **self.stack.describe(), "docking": vars(self.settings)}
+
+    def episode_stats(self) -> dict[str, Any]:
+        """The followers' stats (the approach's, and the hold's under ``hold``), and the
+        replanning's."""
+        stats = {**self._approach.episode_stats(), "replanning": self.replanning}
+        if self._hold is not None:
+            stats["hold"] = self._hold.follower.stats
+        return stats
+
+    def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
+        """Plan the approach from the first observation (`info` is not read)."""
+        observation = np.asarray(observation, dtype=float)
+        self._hold = None
+        self.replanning = ReplanStats()
+        self._steps = 0
+        target = observed_target(observation, self._task.receptacle)
+        self._acceleration = np.zeros(2)
+        self._seen = (0.0, target[3:5])  # when and how fast the target was last seen
+        start = np.zeros(STATE_DIM)
+        start[[0, 1, 2, 6]] = observation[:MEASUREMENT_SIZE]
+        self._wheel_rad_s = float(start[6])
+        goal, disc = self._standoff(target, 0.0)
+        plan = self.planner.plan(start, goal, obstacles=disc)
+        self._approach_plan, self._approach_from_s = plan, 0.0
+        self._arrival_s = plan.duration_s
+        self._approach.reset(observation, trajectory=self._joined(plan, target))
+        self.plan_time_s = self._approach.plan_time_s
+        self._next_replan_s = self.settings.replan_period_s
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        """The action for this observation (one env step)."""
+        now_s = self._steps * self._base.dt
+        self._steps += 1
+        if self._hold is None and self._base.course.live.get("capture") is not None:
+            self._start_hold(observation)
+        if self._hold is not None:
+            if now_s >= self._next_replan_s:  # hold where it is now: rest, not a place
+                self._next_replan_s = now_s + self.settings.replan_period_s
+                self._hold_at(self._hold.estimator.state)
+            return self._hold(self._frame.observation(observation, self._hold_state))
+        if now_s >= self._next_replan_s:
+            self._next_replan_s += self.settings.replan_period_s
+            self._replan(np.asarray(observation, dtype=float), now_s)
+        return self._approach(observation)
+
+    # ---------------------------------------------------------------- the phases
+
+    def _standoff(self, target: np.ndarray, after_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The standoff state (7,) and the target's keep-out disc (1, 3), `after_s` s on."""
+        there = predicted(target, after_s, self._acceleration)
+        task, settings = self._task, self.settings
+        goal = on_axis(
+            there,
+            task.receptacle,
+            task.probe,
+            settings.standoff_m,
+            -settings.closing_speed_m_s,
+            self._wheel_rad_s,
+        )
+        return goal, np.array([[there[0], there[1], task.target.radius_m]])
+
+    def _joined(self, approach: Trajectory, target: np.ndarray) -> Trajectory:
+        """The planned approach, then the final approach from its end (the target
+        predicted from `target` as observed now)."""
+        at_end = predicted(target, approach.duration_s, self._acceleration)
+        closing = self._final(at_end, self.settings.standoff_m)
+        return approach.then(closing)
+
+    def _final(self, target: np.ndarray, out_m: float) -> Trajectory:
+        task = self._task
+        return final_approach(
+            target,
+            task.receptacle,
+            task.probe,
+            out_m,
+            self.settings,
+            self._wheel_rad_s,
+            self.model,
+            self._acceleration,
+        )
+
+    def _replan(self, observation: np.ndarray, now_s: float) -> None:
+        """Renew the plan from the newest estimate of the target (module docstring)."""
+        target = observed_target(observation, self._task.receptacle)
+        seen_s, seen_velocity = self._seen
+        acceleration = (target[3:5] - seen_velocity) / (now_s - seen_s)
+        floor = self._base.params.floor
+        most = floor.gravity_m_s2 * floor.max_slope  # the steepest slope's pull
+        self._acceleration = acceleration * min(1.0, most / max(np.hypot(*acceleration), 1e-12))
+        self._seen = (now_s, target[3:5])
+        to_arrival_s = self._arrival_s - now_s
+        if to_arrival_s > self.settings.last_replan_s:
+            goal, disc = self._standoff(target, to_arrival_s)
+            started = time.perf_counter()
+            try:
+                plan = self.planner.replan(
+                    self._approach_plan,
+                    now_s - self._approach_from_s,
+                    self._within_rate_bounds(self.estimator.state),
+                    obstacles=disc,
+                    goal_state=goal,
+                )
+            except PlanningError:
+                self.replanning.fallbacks += 1
+                return
+            finally:
+                self.replanning.solve_times_s.append(time.perf_counter() - started)
+            self._approach_plan, self._approach_from_s = plan, now_s
+            self._approach.follow(self._joined(plan, target))
+        elif to_arrival_s <= 0.0:
+            out_m = self.settings.standoff_m - self.settings.closing_speed_m_s * (-to_arrival_s)
+            self._approach.follow(self._final(target, max(out_m, -self.settings.past_m)))
+
+    def _within_rate_bounds(self, state: np.ndarray) -> np.ndarray:
+        """`state` with its rates and wheel speed clipped to the planner's bounds (the
+        estimate of a platform flying at a bound lies a hair past it half the time)."""
+        settings = self.planner.settings
+        clipped = np.array(state, dtype=float)
+        clipped[3:5] = np.clip(clipped[3:5], -settings.max_speed_m_s, settings.max_speed_m_s)
+        clipped[5] = np.clip(clipped[5], -settings.max_yaw_rate_rad_s, settings.max_yaw_rate_rad_s)
+        clipped[6] = np.clip(
+            clipped[6], settings.wheel_speed_min_rad_s, settings.wheel_speed_max_rad_s
+        )
+        return clipped
+
+    def _start_hold(self, observation: np.ndarray) -> None:
+        """From the capture on: the stack's own stack, holding it at rest where it is."""
+        policy = self.stack.policy(self._stack_env)
+        at = self._frame.observation(observation, np.zeros(STATE_DIM))
+        state = np.zeros(STATE_DIM)
+        state[[0, 1, 2, 6]] = at[:MEASUREMENT_SIZE]
+        self._hold_state = state
+        seen = self._frame.observation(observation, state)
+        policy.reset(seen, trajectory=hold_trajectory(state, policy.model))
+        self._hold = policy
+        self._next_replan_s = self._steps * self._base.dt + self.settings.replan_period_s
+
+    def _hold_at(self, state: np.ndarray) -> None:
+        """Hold the stack at rest at the pose of `state` from now on."""
+        self._hold_state = np.array(state, dtype=float)
+        self._hold_state[3:6] = 0.0
+        self._hold.follow(hold_trajectory(self._hold_state, self._hold.model))

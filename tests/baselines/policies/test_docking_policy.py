@@ -1,0 +1,181 @@
+"""The reference stack on the docking task (`baselines.policies.docking`): the geometry of its
+approach, the target's prediction, the joined plan, replanning to a moved goal, and one
+seeded episode flown from the start to the capture and into the stack's hold, on the real
+planner (IPOPT) and the pymunk plant."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ff_gym  # noqa: F401  (registers the ids)
+from baselines.planning.planner import PlannerSettings, TrajectoryPlanner
+from baselines.policies import load_policy
+from baselines.policies.docking import (
+    DockingPolicy,
+    DockingSettings,
+    StackFrame,
+    final_approach,
+    on_axis,
+    predicted,
+)
+from baselines.policies.reference import ReferencePolicy
+from ff_gym.model import PlatformModel
+from ff_gym.params import load_platform
+from ff_gym.tasks.docking import PROBE_OVERRIDES, DockTask, docked_pose
+
+PLATFORM = load_platform(None, PROBE_OVERRIDES)
+TASK = DockTask.for_platform(PLATFORM)
+TURNING = np.array([0.8, -0.4, 0.6, 0.01, -0.015, 0.03])  # x, y, yaw, rates of a target
+
+
+def probe_tip(state: np.ndarray) -> np.ndarray:
+    x, y, yaw = state[:3]
+    px, py = TASK.probe.position_m
+    return np.array(
+        [x + math.cos(yaw) * px - math.sin(yaw) * py, y + math.sin(yaw) * px + math.cos(yaw) * py]
+    )
+
+
+def mouth_and_axis(target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    mx, my = TASK.receptacle.position_m
+    yaw = target[2]
+    mouth = target[:2] + np.array(
+        [
+            math.cos(yaw) * mx - math.sin(yaw) * my,
+            math.sin(yaw) * mx + math.cos(yaw) * my,
+        ]
+    )
+    axis = yaw + TASK.receptacle.axis_rad
+    return mouth, np.array([math.cos(axis), math.sin(axis)])
+
+
+def test_on_axis_puts_the_probe_tip_out_of_the_mouth_on_the_axis_facing_it():
+    state = on_axis(TURNING, TASK.receptacle, TASK.probe, 0.3, 0.0, 20.0)
+    mouth, axis = mouth_and_axis(TURNING)
+    assert probe_tip(state) == pytest.approx(mouth + 0.3 * axis, abs=1e-12)
+    probe_axis = state[2] + TASK.probe.axis_rad
+    assert np.dot([math.cos(probe_axis), math.sin(probe_axis)], axis) == pytest.approx(-1.0)
+    assert state[5] == TURNING[5] and state[6] == 20.0
+    assert on_axis(TURNING, TASK.receptacle, TASK.probe, -0.005, 0.0, 0.0)[:3] == pytest.approx(
+        docked_pose(TURNING, TASK.receptacle, TASK.probe)
+    )
+
+
+def test_on_axis_velocity_is_the_derivative_of_its_pose_along_the_prediction():
+    """Moving with the turning target and closing at 2 cm/s: the state's rates are the
+    pose's time derivative (central differences)."""
+    acceleration = np.array([0.004, -0.003])
+    h = 1e-4
+
+    def pose(t: float) -> np.ndarray:
+        there = predicted(TURNING, t, acceleration)
+        return on_axis(there, TASK.receptacle, TASK.probe, 0.3 - 0.02 * t, -0.02, 0.0)
+
+    rates = (pose(1.0 + h)[:3] - pose(1.0 - h)[:3]) / (2 * h)
+    assert pose(1.0)[3:6] == pytest.approx(rates, abs=1e-7)
+
+
+def test_the_prediction_moves_the_target_at_its_rates_and_acceleration():
+    acceleration = np.array([0.004, -0.003])
+    later = predicted(TURNING, 10.0, acceleration)
+    assert later[:2] == pytest.approx(TURNING[:2] + 10.0 * TURNING[3:5] + 50.0 * acceleration)
+    assert later[2] == pytest.approx(TURNING[2] + 10.0 * TURNING[5])
+    assert later[3:5] == pytest.approx(TURNING[3:5] + 10.0 * acceleration)
+    assert predicted(TURNING, 10.0)[3:] == pytest.approx(TURNING[3:])
+
+
+def test_the_final_approach_closes_at_its_speed_to_past_the_mouth_and_stays_there():
+    settings = DockingSettings()
+    model = PlatformModel(PLATFORM)
+    plan = final_approach(TURNING, TASK.receptacle, TASK.probe, 0.2, settings, 20.0, model)
+    closing_s = (0.2 + settings.past_m) / settings.closing_speed_m_s
+    for t in (0.0, closing_s / 2, closing_s, closing_s + 5.0):
+        out = max(0.2 - settings.closing_speed_m_s * t, -settings.past_m)
+        mouth, axis = mouth_and_axis(predicted(TURNING, t))
+        assert probe_tip(plan.state_at(t)) == pytest.approx(mouth + out * axis, abs=2e-4), t
+
+
+def test_a_plan_then_another_is_one_plan_from_the_first_ones_end():
+    model = PlatformModel(PLATFORM)
+    first = final_approach(
+        TURNING, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, model
+    )
+    joined = first.then(first)
+    assert joined.duration_s == pytest.approx(2 * first.duration_s)
+    assert joined.knots == 2 * first.knots - 1
+    assert joined.state_at(first.duration_s + 3.0) == pytest.approx(first.state_at(3.0))
+    assert joined.state_at(1.0) == pytest.approx(first.state_at(1.0))
+
+
+def test_a_replan_to_a_moved_goal_arrives_there_when_the_plan_did():
+    planner = TrajectoryPlanner(PLATFORM, PlannerSettings(knots=40))
+    start = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 20.0])
+    goal = np.array([0.8, 0.3, 0.4, 0.0, 0.0, 0.0, 20.0])
+    plan = planner.plan(start, goal)
+    moved = goal + np.array([0.05, -0.04, 0.02 + 2 * math.pi, 0.01, 0.0, 0.0, 0.0])
+    again = planner.replan(plan, 2.0, plan.state_at(2.0), goal_state=moved)
+    assert again.duration_s == pytest.approx(plan.duration_s - 2.0)
+    expected = moved.copy()
+    expected[2] -= 2 * math.pi  # the moved goal's yaw on the plan's branch
+    assert again.states[-1] == pytest.approx(expected, abs=1e-6)
+    assert planner.replan(plan, 2.0, plan.state_at(2.0)).states[-1] == pytest.approx(goal, abs=1e-6)
+
+
+def test_the_stack_frame_is_the_latched_pair_about_its_centre():
+    frame = StackFrame.docked(PLATFORM, TASK)
+    assert frame.params.body.mass_kg == pytest.approx(PLATFORM.body.mass_kg + TASK.target.mass_kg)
+    share = TASK.target.mass_kg / frame.params.body.mass_kg
+    px, py, _ = docked_pose(np.zeros(3), TASK.receptacle, TASK.probe)
+    apart_m = math.hypot(px, py)  # the platform's centre from the target's when docked
+    assert math.hypot(*frame.offset_m) == pytest.approx(share * apart_m)
+    observation = np.zeros(17)
+    observation[:3] = (1.0, 2.0, 0.5)
+    seen = frame.observation(observation, np.arange(7.0))
+    assert math.hypot(*(seen[:2] - observation[:2])) == pytest.approx(math.hypot(*frame.offset_m))
+    assert seen[2] == 0.5 and list(seen[4:11]) == list(range(7))
+
+
+def test_the_plain_reference_policy_leaves_the_moving_port_to_the_docking_policy():
+    env = gym.make("FloatingPlatformDock-v0")
+    observation, info = env.reset(seed=2)
+    assert isinstance(load_policy("reference:mpc", env), DockingPolicy)
+    with pytest.raises(ValueError, match="DockingPolicy"):
+        ReferencePolicy(env).reset(observation, info)
+    plan = final_approach(
+        TURNING, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, PlatformModel(PLATFORM)
+    )
+    with pytest.raises(ValueError, match="follows no given trajectory"):
+        load_policy("reference", env, trajectory=plan)
+
+
+def test_the_stack_captures_the_drifting_target_inside_the_envelope_then_holds_the_stack():
+    """Seed 2 of the dock task: planned, replanned once a second, captured; the hold's
+    stack is the latched pair."""
+    env = gym.make("FloatingPlatformDock-v0")
+    policy = load_policy("reference", env)
+    observation, info = env.reset(seed=2)
+    policy.reset(observation, info)
+    course = env.unwrapped.course
+    captured_at = None
+    for step in range(6000):
+        observation, _, terminated, truncated, info = env.step(policy(observation))
+        assert not (terminated or truncated), info["docking"]
+        if captured_at is None and course.live.get("capture") is not None:
+            captured_at = step
+        if captured_at is not None and step >= captured_at + 200:
+            break
+    capture = course.live["capture"]
+    envelope = TASK.target.capture
+    assert capture["captured"] and capture["lateral_m"] <= envelope.lateral_m
+    assert capture["closing_speed_m_s"] <= envelope.closing_speed_m_s
+    stats = policy.episode_stats()
+    assert stats["replanning"].solves >= 5
+    assert stats["replanning"].fallbacks < stats["replanning"].solves
+    assert "hold" in stats
+    assert policy._hold.params.body.mass_kg == pytest.approx(
+        PLATFORM.body.mass_kg + TASK.target.mass_kg
+    )
