@@ -45,6 +45,25 @@ def warm(table):
     return TrajectoryPlanner(PARAMS, warm_starts=table)
 
 
+@pytest.fixture(scope="module")
+def cold_plan(cold):
+    """The cold plan of (START, GOAL), which several tests compare a warm one with."""
+    return cold.plan(START, GOAL)
+
+
+@pytest.fixture
+def warm_with(warm, monkeypatch):
+    """`warm` (its NLPs and warm solvers built once) planning from another table of the
+    same key, e.g. one with failing entries: what a planner built with that table does."""
+
+    def planner(table: WarmStartTable) -> TrajectoryPlanner:
+        assert table.key == warm.warm_starts.key
+        monkeypatch.setattr(warm, "warm_starts", table)
+        return warm
+
+    return planner
+
+
 def test_grid_for_the_floor_covers_the_start_box():
     grid = Grid.for_floor(PARAMS.floor)
     half_x, half_y = PARAMS.floor.start_half_extent_m
@@ -89,8 +108,8 @@ def test_the_save_is_atomic(table, tmp_path, monkeypatch):
     assert path.read_bytes() == before
 
 
-def test_a_plan_from_the_table_is_the_cold_plan(cold, warm):
-    plan, reference = warm.plan(START, GOAL), cold.plan(START, GOAL)
+def test_a_plan_from_the_table_is_the_cold_plan(cold_plan, warm):
+    plan, reference = warm.plan(START, GOAL), cold_plan
     for stage in ("min_time", "min_effort"):
         used = plan.solver_stats[stage]["warm_start"]
         assert used["converged"] and used["pose"] == [1.0, 1.5, 0.5] and used["entries"] == 4
@@ -122,12 +141,10 @@ def test_another_goal_is_planned_cold(warm):
     assert warm.plan(START, goal).solver_stats["min_time"]["warm_start"] is None
 
 
-def test_failing_entries_fall_back_to_the_cold_plan(cold, table):
+def test_failing_entries_fall_back_to_the_cold_plan(cold_plan, table, warm_with):
     nan = {name: np.full_like(getattr(table, name), np.nan) for name in ("x", "effort_x")}
-    plan = TrajectoryPlanner(PARAMS, warm_starts=dataclasses.replace(table, **nan)).plan(
-        START, GOAL
-    )
-    reference = cold.plan(START, GOAL)
+    plan = warm_with(dataclasses.replace(table, **nan)).plan(START, GOAL)
+    reference = cold_plan
     stats = plan.solver_stats["min_time"]
     assert not stats["warm_start"]["converged"] and stats["attempts"] == 2
     assert not plan.solver_stats["min_effort"]["warm_start"]["converged"]
@@ -135,10 +152,10 @@ def test_failing_entries_fall_back_to_the_cold_plan(cold, table):
     assert np.array_equal(plan.inputs, reference.inputs)
 
 
-def test_stage_two_falls_back_alone(cold, table):
+def test_stage_two_falls_back_alone(cold_plan, table, warm_with):
     broken = dataclasses.replace(table, effort_x=np.full_like(table.effort_x, np.nan))
-    plan = TrajectoryPlanner(PARAMS, warm_starts=broken).plan(START, GOAL)
-    reference = cold.plan(START, GOAL)
+    plan = warm_with(broken).plan(START, GOAL)
+    reference = cold_plan
     assert plan.solver_stats["min_time"]["warm_start"]["converged"]
     assert not plan.solver_stats["min_effort"]["warm_start"]["converged"]
     assert plan.min_time_s == pytest.approx(reference.min_time_s, rel=1e-3)
