@@ -89,12 +89,27 @@ def test_the_success_sets_judged_by_default_and_as_asked(argv, expected):
     ],
 )
 @pytest.mark.parametrize("command", ["evaluate", "compare"])
-def test_a_bad_task_or_set_is_one_line_exit_2_and_nothing_written(command, argv, message, tmp_path):
+def test_a_bad_task_or_set_is_one_line_exit_2_and_nothing_written(
+    command, argv, message, tmp_path, capsys
+):
+    """In this process: the parser's refusal is the same here as in a process of its own
+    (`test_a_bad_task_in_a_process_of_its_own_is_one_line_and_exit_2`)."""
     out = tmp_path / "out"
-    done = ff_gym_command(command, *argv, "--episodes", "1", "--out", str(out))
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([command, *argv, "--episodes", "1", "--out", str(out)])
+    assert exit_info.value.code == 2
+    stderr = capsys.readouterr().err
+    errors = [line for line in stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and message in errors[0], stderr
+    assert not out.exists()
+
+
+def test_a_bad_task_in_a_process_of_its_own_is_one_line_and_exit_2(tmp_path):
+    out = tmp_path / "out"
+    done = ff_gym_command("compare", "--task", "nope", "--episodes", "1", "--out", str(out))
     assert done.returncode == 2
     errors = [line for line in done.stderr.splitlines() if "error" in line]
-    assert len(errors) == 1 and message in errors[0], done.stderr
+    assert len(errors) == 1 and "argument --task: invalid choice: 'nope'" in errors[0], done.stderr
     assert not out.exists()
 
 
