@@ -1,7 +1,9 @@
 """The experiments and the ``ff-gym`` CLI: summaries with their documented keys, figures
 (PNG and PDF) and time series (CSV) listed in them, the comparison of policies."""
 
+import contextlib
 import csv
+import io
 import json
 import signal
 import sys
@@ -99,14 +101,24 @@ def test_line_reports_the_on_time_table(tmp_path, capsys):
     assert (tmp_path / "line_timeseries.csv").stat().st_size > 10_000
 
 
-def test_demo_cli_prints_metrics_and_writes_figures(tmp_path, capsys):
-    cli.main(["demo", "--seed", "4", "--out", str(tmp_path)])
-    summary = json.loads((tmp_path / "summary.json").read_text())
+@pytest.fixture(scope="module")
+def paper_demo(tmp_path_factory) -> tuple[Path, str]:
+    """``ff-gym demo --seed 4`` without options (the paper's stack): its folder and stdout."""
+    out = tmp_path_factory.mktemp("demo")
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        cli.main(["demo", "--seed", "4", "--out", str(out)])
+    return out, stdout.getvalue()
+
+
+def test_demo_cli_prints_metrics_and_writes_figures(paper_demo):
+    out, stdout = paper_demo
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["success"] and summary["errors"]["tracking_error_m"] < 0.025
-    assert json.loads(capsys.readouterr().out)["seed"] == 4  # stdout is the summary alone
+    assert json.loads(stdout)["seed"] == 4  # stdout is the summary alone
     figures = {f"demo_{name}" for name in EPISODE_FIGURES}
-    assert_files_listed(summary, tmp_path, figures, {"demo_timeseries.csv"})
-    assert (tmp_path / "demo_timeseries.csv").stat().st_size > 10_000
+    assert_files_listed(summary, out, figures, {"demo_timeseries.csv"})
+    assert (out / "demo_timeseries.csv").stat().st_size > 10_000
 
 
 @pytest.mark.parametrize(
@@ -199,10 +211,9 @@ def test_line_with_the_mpc_follower_records_how_it_ran(tmp_path):
     assert summary["final_distance_m"] < 0.05
 
 
-def test_paper_stack_is_the_default_and_can_be_modified(tmp_path):
+def test_paper_stack_is_the_default_and_can_be_modified(paper_demo, tmp_path):
     """Without options the demo is the paper's stack; each option lands in the summary."""
-    cli.main(["demo", "--seed", "4", "--out", str(tmp_path / "paper")])
-    paper = json.loads((tmp_path / "paper" / "summary.json").read_text())
+    paper = json.loads((paper_demo[0] / "summary.json").read_text())
     assert (paper["follower"], paper["disturbance_feedforward"], paper["modulation"]) == (
         "tvlqr",
         False,
