@@ -1,6 +1,9 @@
 """The ff-gym simulation commands: --platform, --floor, the policy names of evaluate,
 --follower, --warm-starts."""
 
+import contextlib
+import dataclasses
+import io
 import json
 import struct
 from pathlib import Path
@@ -77,12 +80,40 @@ def test_version_and_defaults_in_help(capsys):
     assert "episodes to run (default: 100)" in text and "(default: out/montecarlo)" in text
 
 
-def test_stdout_is_the_summary_as_strict_json_and_notes_go_to_stderr(tmp_path, capsys):
-    cli.main(["evaluate", "--episodes", "1", "--workers", "1", "--out", str(tmp_path)])
-    output = capsys.readouterr()
-    summary = json.loads(output.out)  # NaN would be refused by a strict parser
+@dataclasses.dataclass
+class Run:
+    """A command's run in this process: its folder, stdout, stderr and the plans made."""
+
+    out: Path
+    stdout: str
+    stderr: str
+    plans: list
+
+
+@pytest.fixture(scope="module")
+def default_evaluate(tmp_path_factory) -> Run:
+    """``ff-gym evaluate --episodes 1 --workers 1``: the reference stack, level 0, its one
+    episode planned in this process (each `TrajectoryPlanner.plan` recorded)."""
+    out = tmp_path_factory.mktemp("evaluate")
+    plans = []
+    plan = TrajectoryPlanner.plan
+
+    def recorded(self, *args, **kwargs):
+        plans.append(plan(self, *args, **kwargs))
+        return plans[-1]
+
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        monkeypatch.setattr(TrajectoryPlanner, "plan", recorded)
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            cli.main(["evaluate", "--episodes", "1", "--workers", "1", "--out", str(out)])
+    return Run(out, stdout.getvalue(), stderr.getvalue(), plans)
+
+
+def test_stdout_is_the_summary_as_strict_json_and_notes_go_to_stderr(default_evaluate):
+    summary = json.loads(default_evaluate.stdout)  # NaN would be refused by a strict parser
     json.dumps(summary, allow_nan=False)
-    assert summary["episodes"] == 1 and "written to" in output.err
+    assert summary["episodes"] == 1 and "written to" in default_evaluate.stderr
 
 
 def test_an_error_past_the_front_door_is_one_line_and_debug_shows_the_traceback(
@@ -269,11 +300,18 @@ def test_a_warning_is_one_line_naming_the_command(tmp_path):
     ]
 
 
+def assert_the_level_is_named_before_any_episode(stderr: str, out: Path, level, reason):
+    err = stderr.splitlines()
+    notes = [line for line in err if line.startswith("ff-gym evaluate:")]
+    assert notes == [f"ff-gym evaluate: randomization level {level} ({reason}; --level to choose)"]
+    assert err[0] == notes[0]  # before the progress bar
+    assert json.loads((out / "summary.json").read_text())["level"] == level
+
+
 @pytest.mark.parametrize(
     ("argv", "level", "reason"),
     [
         (["--policy", "ppo-goal"], 3, "ppo-goal's training level"),
-        ([], 0, "the default for reference, which has no training level"),
         (["--policy", "ppo-goal", "--level", "1"], 1, "as --level asks"),
     ],
 )
@@ -283,11 +321,14 @@ def test_evaluate_names_the_level_it_runs_and_why_before_any_episode(
     """evaluate's --level defaults differ between policies (an agent's training level, 0
     for the reference stack): one stderr line says which level ran, the summary's."""
     cli.main(["evaluate", *argv, "--episodes", "1", "--workers", "1", "--out", str(tmp_path)])
-    err = capsys.readouterr().err.splitlines()
-    notes = [line for line in err if line.startswith("ff-gym evaluate:")]
-    assert notes == [f"ff-gym evaluate: randomization level {level} ({reason}; --level to choose)"]
-    assert err[0] == notes[0]  # before the progress bar
-    assert json.loads((tmp_path / "summary.json").read_text())["level"] == level
+    assert_the_level_is_named_before_any_episode(capsys.readouterr().err, tmp_path, level, reason)
+
+
+def test_evaluate_of_the_reference_names_level_0_before_any_episode(default_evaluate):
+    reason = "the default for reference, which has no training level"
+    assert_the_level_is_named_before_any_episode(
+        default_evaluate.stderr, default_evaluate.out, 0, reason
+    )
 
 
 def test_compare_names_its_one_level_before_any_episode(tmp_path, capsys):
@@ -364,8 +405,10 @@ def test_compare_passes_the_hold_to_every_policy_and_its_figure_shows_it(tmp_pat
     assert size == (round(width_in * style.DPI), round(height_in * style.DPI))
 
 
-def test_evaluate_with_a_warm_start_table_plans_as_it_does_cold(tmp_path, monkeypatch):
-    plans = []
+def test_evaluate_with_a_warm_start_table_plans_as_it_does_cold(
+    default_evaluate, tmp_path, monkeypatch
+):
+    plans = list(default_evaluate.plans)  # the cold run's
     plan = TrajectoryPlanner.plan
 
     def recorded(self, *args, **kwargs):
@@ -374,8 +417,7 @@ def test_evaluate_with_a_warm_start_table_plans_as_it_does_cold(tmp_path, monkey
 
     monkeypatch.setattr(TrajectoryPlanner, "plan", recorded)  # --workers 1: in this process
     argv = ["evaluate", "--episodes", "1", "--workers", "1"]
-    cli.main([*argv, "--out", str(tmp_path / "cold")])
-    cold = json.loads((tmp_path / "cold" / "summary.json").read_text())
+    cold = json.loads((default_evaluate.out / "summary.json").read_text())
     (episode,) = cold["episodes_detail"]
     # a table of one entry near this episode's start (0.1 m, 0.1 m, 0.1 rad off)
     planner = cached_planner(load_platform(), PlannerSettings())
