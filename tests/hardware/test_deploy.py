@@ -64,9 +64,12 @@ def test_the_reference_policy_reaches_the_goal(tmp_path, capsys):
 def test_the_shipped_agent_reaches_the_goal_with_the_actions_evaluate_computes(tmp_path):
     """The agent runs with its estimator, normalization and 10 Hz decisions: the
     actions it sent are those the same loader's agent computes on a simulated env for the
-    same observations (what ``ff-gym evaluate`` runs)."""
+    same observations (what ``ff-gym evaluate`` runs). From START, half the default start's
+    distance: about 5 s of real time to the goal, 50 decisions, instead of 12 s."""
     timing = ["--config", str(shared_machine_link_file(tmp_path))]
-    status = deploy(*timing, "--policy", "ppo-goal", "--max-seconds", "40", "--out", str(tmp_path))
+    start = ["--start", *map(str, START)]
+    argv = ["--policy", "ppo-goal", *start, "--max-seconds", "40", "--out", str(tmp_path)]
+    status = deploy(*timing, *argv)
     assert status == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["errors"]["final_position_error_m"] < 0.05
@@ -251,12 +254,14 @@ def test_an_interrupted_simulated_excite_leaves_no_log_behind(tmp_path):
 
 def test_excite_on_an_emulated_hidden_truth_logs_what_replay_explains(tmp_path, capsys):
     """The emulator runs a platform file the maneuver's controller does not know; the log
-    of ``excite --target emulator`` replays to the noise with that file, not the shipped."""
+    of ``excite --target emulator`` replays to the noise with that file, not the shipped.
+    Four seconds are enough to tell them apart (the shipped file's wheel residual is some
+    170 times the noise there, the truth's about 1)."""
     truth = Path(__file__).parents[1] / "hidden_truth.toml"
     cli.main(
         [
             *("excite", "--target", "emulator", "--platform", str(truth), "--floor", "tilted"),
-            *("--duration-s", "8", "--out", str(tmp_path / "excite")),
+            *("--duration-s", "4", "--out", str(tmp_path / "excite")),
             *("--config", str(shared_machine_link_file(tmp_path))),
         ]
     )
