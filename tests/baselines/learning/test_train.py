@@ -244,13 +244,13 @@ def test_an_interrupted_group_of_processes_saves_rank_zeros_agent(tmp_path, sign
 
 def test_a_wall_budget_stops_training_early_and_still_saves(tmp_path, capsys):
     config = TrainConfig(
-        timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=4.0, **SHORT_PPO
+        timesteps=10_000_000, envs=1, eval_every_steps=512, max_wall_s=1.0, **SHORT_PPO
     )
     summary = train(config, tmp_path / "agent")
     assert summary["stopped_by_wall_budget"]
-    assert "stopped by its wall budget of 4 s after" in capsys.readouterr().err
+    assert "stopped by its wall budget of 1 s after" in capsys.readouterr().err
     assert 0 < summary["timesteps_done"] < config.timesteps
-    assert summary["wall_s"] < 60.0  # stopped near the 4 s budget, not after 10M steps
+    assert summary["wall_s"] < 60.0  # stopped near the 1 s budget, not after 10M steps
     agent = SavedAgent.load(tmp_path / "agent")
     assert agent.model.num_timesteps == summary["timesteps_done"]
     assert training_totals(tmp_path / "agent")[0] == summary["timesteps_done"]
