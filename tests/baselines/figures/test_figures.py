@@ -301,18 +301,26 @@ KINDS = sorted(k for k in style.FIGURE_SIZES_IN if not k.startswith(("replay", "
 
 
 @pytest.fixture(scope="module")
-def rendered(tmp_path_factory) -> dict[str, tuple[list[Path], Drawn]]:
-    """Each figure (PNG, PDF, and what it showed) of a full synthetic log (with plan,
-    estimate and valves open) and, where a figure takes two or more, a second one without
-    plan or estimate, on the random floor map."""
+def rendered_with_courses(tmp_path_factory) -> dict[str, tuple[list[Path], Drawn, tuple]]:
+    """Each figure (PNG, PDF, what it showed and the course it drew, `record_courses`) of
+    a full synthetic log (with plan, estimate and valves open) and, where a figure takes
+    two or more, a second one without plan or estimate, on the random floor map."""
     folder = tmp_path_factory.mktemp("figures")
     logs = [synthetic_log(), synthetic_log(plan=False, estimate=False)]
     figures_of = {}
     with pytest.MonkeyPatch.context() as monkeypatch:
-        seen = record_drawn(monkeypatch)
+        courses = record_courses(monkeypatch)
+        seen = record_drawn(monkeypatch)  # wraps record_courses's: both see each figure
         for kind in KINDS:
-            figures_of[kind] = (draw(kind, logs, folder / kind, HEIGHTMAP), seen[-1])
+            paths = draw(kind, logs, folder / kind, HEIGHTMAP)
+            figures_of[kind] = (paths, seen[-1], courses[-1])
     return figures_of
+
+
+@pytest.fixture(scope="module")
+def rendered(rendered_with_courses) -> dict[str, tuple[list[Path], Drawn]]:
+    """`rendered_with_courses` without the courses."""
+    return {kind: (paths, figure) for kind, (paths, figure, _) in rendered_with_courses.items()}
 
 
 def test_figures_are_a_paper_column_or_both_wide():
@@ -595,15 +603,14 @@ def test_one_course_shared_by_the_compared_policies_is_drawn_once(monkeypatch, t
     assert len(discs) == len(DISCS) and numbers == ["1", "2", "3"]
 
 
-def test_a_plain_goal_episode_draws_no_course(monkeypatch, tmp_path):
+def test_a_plain_goal_episode_draws_no_course(rendered_with_courses):
     """Without a task record (the paper's Monte Carlo) no disc, waypoint or number is drawn
     and the legend lists neither: the figure is the one of before."""
-    courses = record_courses(monkeypatch)
-    drawn = record_drawn(monkeypatch)
-    for kind in ("ground_track", "montecarlo", "compare"):
-        draw(kind, [synthetic_log()], tmp_path / kind, HEIGHTMAP)
+    kinds = ("ground_track", "montecarlo", "compare")
+    courses = [rendered_with_courses[kind][2] for kind in kinds]
     assert [(discs, numbers) for discs, numbers, _ in courses] == [([], [])] * 3
-    for figure in drawn:
+    for kind in kinds:
+        figure = rendered_with_courses[kind][1]
         labels = {label for entry, _ in figure.legends for label in entry}
         assert not {"waypoint", "keep-out disc"} & labels
 
