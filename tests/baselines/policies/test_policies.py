@@ -45,9 +45,13 @@ class ActionRecorder(gym.Wrapper):
 @pytest.fixture(scope="module")
 def shielded_agent(tmp_path_factory):
     """A briefly trained agent behind a 0.1 m/s speed shield (the shipped one has none),
-    seeing the last two decisions as the shipped one does."""
+    seeing the last two decisions as the shipped one does. Rollouts of 64 steps, one epoch:
+    256 decisions trained, not SB3's default first rollout of 2,048 and its ten epochs."""
     directory = tmp_path_factory.mktemp("agents") / "shielded"
     config = TrainConfig(
+        n_steps=64,
+        batch_size=64,
+        n_epochs=1,
         timesteps=256,
         envs=1,
         eval_every_steps=256,
