@@ -5,28 +5,34 @@ paper's planner and any registered follower, reading the target from the observa
 task entries (its motion-capture estimate: the receptacle's mouth, its axis, the target's
 velocity and yaw rate). The target is predicted to move as it moves now (`predicted`: its
 yaw rate constant, its centre at the acceleration its velocity estimate showed over the
-last replanning period, at most the floor's steepest slope's pull). An episode has three phases:
+last three replanning periods, at most the floor's steepest slope's pull, for
+`ACCELERATING_S` ahead). An episode has three phases:
 
 1. **Approach.** At reset the planner plans from the measured start, at rest, to the
    standoff: the platform's pose with its probe's tip `DockingSettings.standoff_m` out of
    the mouth on the receptacle's axis, facing it, moving with the target and already
-   closing at ``closing_speed_m_s`` (`on_axis`); the target is a keep-out disc (its
-   bounding radius) where it will be at the plan's end. Every ``replan_period_s`` the plan
-   is solved again (`baselines.planning.planner.TrajectoryPlanner.replan`: stage two from
-   the current estimate, warm-started from the last plan, arriving when it does) to the
-   standoff and disc as the target's newest estimate predicts them, until
-   ``last_replan_s`` before the arrival. A replan that fails keeps the last plan (counted).
+   closing at ``closing_speed_m_s`` (`on_axis`); the target is a row of keep-out discs
+   (its bounding radius) along its predicted way until the plan's end (`SWEEP`). Every
+   ``replan_period_s`` the plan is solved again
+   (`baselines.planning.planner.TrajectoryPlanner.replan`: stage two from the current
+   estimate, warm-started from the last plan, arriving when it does) to the standoff
+   and discs as the target's newest estimate predicts them, until ``last_replan_s``
+   before the arrival; where the goal has moved beyond what the time
+   left allows (IPOPT finds it infeasible), a plan of its own time (both stages) from
+   the estimate, which moves the arrival. A replan that fails both ways keeps the last
+   plan (counted).
 2. **Final approach.** From the standoff, a straight approach along the moving axis at the
    closing speed, to ``past_m`` inside the mouth, then held there with the target: a
    reference built from the prediction (`final_approach`), rebuilt every
-   ``replan_period_s`` from the newest estimate. It lies in the corridor the disc leaves
-   out: the disc keeps the planned approach off the target, the final approach meets it
-   only at the port.
+   ``replan_period_s`` from the newest estimate. It lies in the corridor the discs leave
+   out: they keep the planned approach off the target, the final approach meets it only
+   at the port.
 3. **Hold.** From the capture (the env's course says it happened: on the platform, the
    latch's own sensor) a second stack flies the combined body
    (`ff_gym.scene.stack_params`: its mass, its inertia about the new centre, the thrusters
    seen from there), its estimator fed the stack centre's pose (`StackFrame`), following
-   a plan that holds the stack at rest where it was caught.
+   a plan that holds the stack at rest, re-anchored where the stack is every
+   ``replan_period_s`` (rest is the goal, not a place).
 
 ``episode_stats()`` has the follower's stats and ``replanning``: each replan's wall time
 and the replans that failed (`ReplanStats`).
@@ -36,13 +42,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from baselines.control.mpc import MPCStats
-from baselines.planning.planner import PlanningError
+from baselines.planning.planner import PlannerSettings, PlanningError, SolverError
 from baselines.planning.trajectory import Trajectory
 from baselines.policies.reference import (
     ReferencePolicy,
@@ -51,7 +58,7 @@ from baselines.policies.reference import (
     reference_plan,
 )
 from ff_gym.env import MEASUREMENT_SIZE
-from ff_gym.geometry import body_to_world, world_to_body
+from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams, PortParams
 from ff_gym.scene import stack_centre_m, stack_params
@@ -59,6 +66,11 @@ from ff_gym.tasks import ReferenceTrajectory
 from ff_gym.tasks.docking import DockTask, docked_pose, rigid_velocity
 
 TASK_ENTRIES = MEASUREMENT_SIZE + STATE_DIM  # where the observation's task entries start
+# The floor's slope changes over about a metre (its bumps' correlation length): a target's
+# acceleration is carried this far ahead, its velocity then kept.
+ACCELERATING_S = 10.0
+VELOCITY_HISTORY = 4  # the acceleration is the velocity's change over this many replans
+SWEEP = (0.0, 1 / 3, 2 / 3, 1.0)  # where the target's keep-out discs stand: shares of the way
 
 
 @dataclass(frozen=True)
@@ -67,12 +79,18 @@ class DockingSettings:
     of the final approach, how far past the mouth it aims, how often the plan is renewed,
     and how long before the arrival at the standoff the last replan may be."""
 
-    standoff_m: float = 0.3
-    closing_speed_m_s: float = 0.015
+    standoff_m: float = 0.2
+    closing_speed_m_s: float = 0.02
     past_m: float = 0.02
     replan_period_s: float = 1.0
     last_replan_s: float = 3.0
     sample_s: float = 0.5  # the final approach reference's sample spacing
+    # The approach's planner: faster than the paper's 0.1 m/s (a target on a sloped floor
+    # slides, and the approach must catch it), the disc's margin half the default (the
+    # standoff lies this close to the target's bounding circle).
+    planner: PlannerSettings = field(
+        default_factory=lambda: PlannerSettings(max_speed_m_s=0.2, obstacle_margin_m=0.05)
+    )
 
 
 class ReplanStats(MPCStats):
@@ -93,13 +111,14 @@ def predicted(
     target: np.ndarray, after_s: float, acceleration: np.ndarray | None = None
 ) -> np.ndarray:
     """The target `after_s` s on, moving as it moves now: its yaw rate constant, its
-    centre at constant `acceleration` (x, y, m/s^2; None: zero; a passive body on a sloped
-    floor slides downhill)."""
+    centre at `acceleration` (x, y, m/s^2; None: zero; a passive body on a sloped floor
+    slides downhill) for the first `ACCELERATING_S` s, at the velocity reached after."""
     moved = np.array(target, dtype=float)
     moved[:3] += after_s * moved[3:6]
     if acceleration is not None:
-        moved[:2] += 0.5 * after_s**2 * acceleration
-        moved[3:5] += after_s * acceleration
+        pushed_s = min(after_s, ACCELERATING_S)
+        moved[:2] += pushed_s * (after_s - 0.5 * pushed_s) * acceleration
+        moved[3:5] += pushed_s * acceleration
     return moved
 
 
@@ -130,21 +149,22 @@ def final_approach(
     settings: DockingSettings,
     wheel_speed_rad_s: float,
     model: PlatformModel,
+    yaw_near_rad: float,
     acceleration: np.ndarray | None = None,
     dwell_s: float = 20.0,
 ) -> Trajectory:
     """From the probe's tip `out_m` out of the mouth, closing at the settings' speed to
     ``past_m`` inside, then `dwell_s` s there, all moving with the `target` as predicted
-    (`predicted`, with `acceleration`); time 0 is now."""
+    (`predicted`, with `acceleration`); time 0 is now, and the yaw starts within pi of
+    `yaw_near_rad` (the plan it continues, or the platform's)."""
     speed = settings.closing_speed_m_s
     closing_s = max(out_m + settings.past_m, 0.0) / speed
     times = np.arange(0.0, closing_s + dwell_s + settings.sample_s / 2, settings.sample_s)
     times = np.union1d(times[np.abs(times - closing_s) > settings.sample_s / 4], [closing_s])
     states = []
     for t in times:
-        out, rate = max(out_m - speed * t, -settings.past_m), -speed
-        if t > closing_s:
-            rate = 0.0
+        out = max(out_m - speed * t, -settings.past_m)
+        rate = -speed if t <= closing_s else 0.0
         states.append(
             on_axis(
                 predicted(target, t, acceleration), receptacle, probe, out, rate, wheel_speed_rad_s
@@ -152,6 +172,7 @@ def final_approach(
         )
     states = np.array(states)
     states[:, 2] = np.unwrap(states[:, 2])
+    states[:, 2] += yaw_near_rad + wrap_angle(states[0, 2] - yaw_near_rad) - states[0, 2]
     return reference_plan(ReferenceTrajectory(times, states), model)
 
 
@@ -208,7 +229,7 @@ class DockingPolicy:
         self._base, self.stack = base, stack
         self.settings = settings or DockingSettings()
         self._task: DockTask = base.task
-        self._approach = stack.policy(env)
+        self._approach = stack.policy(env, planner_settings=self.settings.planner)
         self.planner = self._approach.planner
         self.model = self._approach.model
         self.estimator = self._approach.estimator
@@ -220,7 +241,8 @@ class DockingPolicy:
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready: the stack (`StackConfig.describe`) and the approach's settings."""
-        return {"policy": "reference", **self.stack.describe(), "docking": vars(self.settings)}
+        docking = {**vars(self.settings), "planner": self.settings.planner.as_dict()}
+        return {"policy": "reference", **self.stack.describe(), "docking": docking}
 
     def episode_stats(self) -> dict[str, Any]:
         """The followers' stats (the approach's, and the hold's under ``hold``), and the
@@ -238,12 +260,14 @@ class DockingPolicy:
         self._steps = 0
         target = observed_target(observation, self._task.receptacle)
         self._acceleration = np.zeros(2)
-        self._seen = (0.0, target[3:5])  # when and how fast the target was last seen
+        # when and how fast the target was seen at the replans (not at reset: the
+        # filter's first velocity is its prior, zero)
+        self._seen: deque[tuple[float, np.ndarray]] = deque(maxlen=VELOCITY_HISTORY)
         start = np.zeros(STATE_DIM)
         start[[0, 1, 2, 6]] = observation[:MEASUREMENT_SIZE]
         self._wheel_rad_s = float(start[6])
-        goal, disc = self._standoff(target, 0.0)
-        plan = self.planner.plan(start, goal, obstacles=disc)
+        goal, discs = self._standoff(target, 0.0, start[:2])
+        plan = self.planner.plan(start, goal, obstacles=discs)
         self._approach_plan, self._approach_from_s = plan, 0.0
         self._arrival_s = plan.duration_s
         self._approach.reset(observation, trajectory=self._joined(plan, target))
@@ -268,10 +292,17 @@ class DockingPolicy:
 
     # ---------------------------------------------------------------- the phases
 
-    def _standoff(self, target: np.ndarray, after_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """The standoff state (7,) and the target's keep-out disc (1, 3), `after_s` s on."""
-        there = predicted(target, after_s, self._acceleration)
+    def _standoff(
+        self, target: np.ndarray, after_s: float, start_xy: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The standoff state (7,) `after_s` s on, and the target's keep-out discs (k, 3):
+        where it is predicted at `SWEEP` fractions of that time (one where they stand
+        apart less than its radius), each kept unless the platform's start at
+        `start_xy` or the standoff lies within the planner's margin of it (the one at
+        the end is always kept: the standoff clears it by construction)."""
         task, settings = self._task, self.settings
+        centres = [predicted(target, share * after_s, self._acceleration) for share in SWEEP]
+        there = centres[-1]
         goal = on_axis(
             there,
             task.receptacle,
@@ -280,16 +311,24 @@ class DockingPolicy:
             -settings.closing_speed_m_s,
             self._wheel_rad_s,
         )
-        return goal, np.array([[there[0], there[1], task.target.radius_m]])
+        radius = task.target.radius_m
+        clear_m = radius + self._base.params.body.radius_m + settings.planner.obstacle_margin_m
+        discs = [there[:2]]
+        for centre in reversed(centres[:-1]):
+            apart = [np.hypot(*(centre[:2] - disc)) for disc in discs]
+            away = [np.hypot(*(centre[:2] - point)) for point in (start_xy, goal[:2])]
+            if min(apart) >= radius and min(away) > clear_m:
+                discs.append(centre[:2])
+        return goal, np.array([[x, y, radius] for x, y in discs])
 
     def _joined(self, approach: Trajectory, target: np.ndarray) -> Trajectory:
         """The planned approach, then the final approach from its end (the target
         predicted from `target` as observed now)."""
         at_end = predicted(target, approach.duration_s, self._acceleration)
-        closing = self._final(at_end, self.settings.standoff_m)
+        closing = self._final(at_end, self.settings.standoff_m, approach.states[-1, 2])
         return approach.then(closing)
 
-    def _final(self, target: np.ndarray, out_m: float) -> Trajectory:
+    def _final(self, target: np.ndarray, out_m: float, yaw_near_rad: float) -> Trajectory:
         task = self._task
         return final_approach(
             target,
@@ -299,40 +338,57 @@ class DockingPolicy:
             self.settings,
             self._wheel_rad_s,
             self.model,
+            yaw_near_rad,
             self._acceleration,
         )
 
     def _replan(self, observation: np.ndarray, now_s: float) -> None:
         """Renew the plan from the newest estimate of the target (module docstring)."""
         target = observed_target(observation, self._task.receptacle)
-        seen_s, seen_velocity = self._seen
-        acceleration = (target[3:5] - seen_velocity) / (now_s - seen_s)
-        floor = self._base.params.floor
-        most = floor.gravity_m_s2 * floor.max_slope  # the steepest slope's pull
-        self._acceleration = acceleration * min(1.0, most / max(np.hypot(*acceleration), 1e-12))
-        self._seen = (now_s, target[3:5])
+        self._seen.append((now_s, target[3:5]))
+        if len(self._seen) > 1:
+            (first_s, first), (last_s, last) = self._seen[0], self._seen[-1]
+            acceleration = (last - first) / (last_s - first_s)
+            floor = self._base.params.floor
+            most = floor.gravity_m_s2 * floor.max_slope  # the steepest slope's pull
+            scale = min(1.0, most / max(float(np.hypot(*acceleration)), 1e-12))
+            self._acceleration = acceleration * scale
         to_arrival_s = self._arrival_s - now_s
         if to_arrival_s > self.settings.last_replan_s:
-            goal, disc = self._standoff(target, to_arrival_s)
+            state = self._within_rate_bounds(self.estimator.state)
+            goal, discs = self._standoff(target, to_arrival_s, state[:2])
             started = time.perf_counter()
             try:
                 plan = self.planner.replan(
                     self._approach_plan,
                     now_s - self._approach_from_s,
-                    self._within_rate_bounds(self.estimator.state),
-                    obstacles=disc,
+                    state,
+                    obstacles=discs,
                     goal_state=goal,
                 )
+            except SolverError:  # not in the time left: a plan of its own time
+                try:
+                    plan = self.planner.plan(state, goal, obstacles=discs)
+                    self._arrival_s = now_s + plan.duration_s
+                except PlanningError:
+                    plan = None
             except PlanningError:
+                plan = None
+            self.replanning.solve_times_s.append(time.perf_counter() - started)
+            if plan is None:
                 self.replanning.fallbacks += 1
                 return
-            finally:
-                self.replanning.solve_times_s.append(time.perf_counter() - started)
             self._approach_plan, self._approach_from_s = plan, now_s
             self._approach.follow(self._joined(plan, target))
         elif to_arrival_s <= 0.0:
-            out_m = self.settings.standoff_m - self.settings.closing_speed_m_s * (-to_arrival_s)
-            self._approach.follow(self._final(target, max(out_m, -self.settings.past_m)))
+            self._close_in(target, to_arrival_s)
+
+    def _close_in(self, target: np.ndarray, to_arrival_s: float) -> None:
+        """The final approach from now, on the target's newest estimate."""
+        settings = self.settings
+        out_m = settings.standoff_m + settings.closing_speed_m_s * to_arrival_s
+        out_m = max(out_m, -settings.past_m)
+        self._approach.follow(self._final(target, out_m, self.estimator.state[2]))
 
     def _within_rate_bounds(self, state: np.ndarray) -> np.ndarray:
         """`state` with its rates and wheel speed clipped to the planner's bounds (the

@@ -126,11 +126,18 @@ class StackConfig:
             return follower_entry(self.follower).modulation
         return self.modulation
 
-    def policy(self, env: Any, trajectory: Trajectory | None = None) -> ReferencePolicy:
+    def policy(
+        self,
+        env: Any,
+        trajectory: Trajectory | None = None,
+        planner_settings: PlannerSettings | None = None,
+    ) -> ReferencePolicy:
         """A `ReferencePolicy` on `env` assembled this way (following `trajectory` in
-        every episode instead of planning, if given)."""
+        every episode instead of planning, if given; planning with `planner_settings`,
+        None: the paper's)."""
         return ReferencePolicy(
             env,
+            planner_settings=planner_settings,
             follower=self.follower,
             disturbance_feedforward=self.disturbance_feedforward,
             modulation=self.modulation,

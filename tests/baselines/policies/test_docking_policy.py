@@ -91,7 +91,7 @@ def test_the_prediction_moves_the_target_at_its_rates_and_acceleration():
 def test_the_final_approach_closes_at_its_speed_to_past_the_mouth_and_stays_there():
     settings = DockingSettings()
     model = PlatformModel(PLATFORM)
-    plan = final_approach(TURNING, TASK.receptacle, TASK.probe, 0.2, settings, 20.0, model)
+    plan = final_approach(TURNING, TASK.receptacle, TASK.probe, 0.2, settings, 20.0, model, 0.0)
     closing_s = (0.2 + settings.past_m) / settings.closing_speed_m_s
     for t in (0.0, closing_s / 2, closing_s, closing_s + 5.0):
         out = max(0.2 - settings.closing_speed_m_s * t, -settings.past_m)
@@ -99,10 +99,24 @@ def test_the_final_approach_closes_at_its_speed_to_past_the_mouth_and_stays_ther
         assert probe_tip(plan.state_at(t)) == pytest.approx(mouth + out * axis, abs=2e-4), t
 
 
+@pytest.mark.parametrize("turns", [-2, 1])
+def test_the_final_approach_starts_on_the_yaw_branch_it_is_given(turns):
+    """Joined to a plan whose yaw is a turn or two away, the approach's yaw continues it
+    (a 2 pi jump between knots would be a spinning reference)."""
+    model = PlatformModel(PLATFORM)
+    docked_yaw = docked_pose(TURNING, TASK.receptacle, TASK.probe)[2]
+    near = docked_yaw + 2 * math.pi * turns + 0.3
+    plan = final_approach(
+        TURNING, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, model, near
+    )
+    assert abs(plan.states[0, 2] - near) < math.pi
+    assert np.all(np.abs(np.diff(plan.states[:, 2])) < 0.1)
+
+
 def test_a_plan_then_another_is_one_plan_from_the_first_ones_end():
     model = PlatformModel(PLATFORM)
     first = final_approach(
-        TURNING, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, model
+        TURNING, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, model, 0.0
     )
     joined = first.then(first)
     assert joined.duration_s == pytest.approx(2 * first.duration_s)
@@ -146,7 +160,14 @@ def test_the_plain_reference_policy_leaves_the_moving_port_to_the_docking_policy
     with pytest.raises(ValueError, match="DockingPolicy"):
         ReferencePolicy(env).reset(observation, info)
     plan = final_approach(
-        TURNING, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, PlatformModel(PLATFORM)
+        TURNING,
+        TASK.receptacle,
+        TASK.probe,
+        0.1,
+        DockingSettings(),
+        20.0,
+        PlatformModel(PLATFORM),
+        0.0,
     )
     with pytest.raises(ValueError, match="follows no given trajectory"):
         load_policy("reference", env, trajectory=plan)
