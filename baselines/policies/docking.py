@@ -89,7 +89,9 @@ class DockingSettings:
     # slides, and the approach must catch it), the disc's margin half the default (the
     # standoff lies this close to the target's bounding circle).
     planner: PlannerSettings = field(
-        default_factory=lambda: PlannerSettings(max_speed_m_s=0.2, obstacle_margin_m=0.05)
+        default_factory=lambda: PlannerSettings(
+            max_speed_m_s=0.2, max_yaw_rate_rad_s=0.2, obstacle_margin_m=0.05
+        )
     )
 
 
