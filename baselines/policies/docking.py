@@ -20,9 +20,11 @@ last three replanning periods, at most the floor's steepest slope's pull, for
    before the arrival; where the goal has moved beyond what the time
    left allows (IPOPT finds it infeasible), a plan of its own time (both stages) from
    the estimate, which moves the arrival. A replan that fails both ways keeps the last
-   plan (counted).
+   plan (counted). A first plan that fails (a standoff off the floor, say) holds the
+   platform where it is, and each renewal tries a plan of its own time until one works.
 2. **Final approach.** From the standoff, a straight approach along the moving axis at the
-   closing speed, to ``past_m`` inside the mouth, then held there with the target: a
+   closing speed, the last ``contact_m`` at the contact speed, to ``past_m`` inside the
+   mouth, then held there with the target: a
    reference built from the prediction (`final_approach`), rebuilt every
    ``replan_period_s`` from the newest estimate. It lies in the corridor the discs leave
    out: they keep the planned approach off the target, the final approach meets it only
@@ -81,6 +83,8 @@ class DockingSettings:
 
     standoff_m: float = 0.2
     closing_speed_m_s: float = 0.02
+    contact_m: float = 0.04  # the last stretch before the mouth, closed at contact speed
+    contact_speed_m_s: float = 0.01
     past_m: float = 0.02
     replan_period_s: float = 1.0
     last_replan_s: float = 3.0
@@ -143,6 +147,19 @@ def on_axis(
     return np.array([x, y, yaw, vx, vy, target[5], wheel_speed_rad_s])
 
 
+def closing_schedule(out_m: float, settings: DockingSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The final approach's probe tip distance from the mouth (m) over time (s), as the
+    corners of a piecewise linear schedule from `out_m`: ``closing_speed_m_s`` until
+    ``contact_m`` out, ``contact_speed_m_s`` from there to ``past_m`` inside."""
+    slow_from = min(out_m, settings.contact_m)
+    fast_s = max(out_m - slow_from, 0.0) / settings.closing_speed_m_s
+    slow_s = max(slow_from + settings.past_m, 0.0) / settings.contact_speed_m_s
+    corners = np.array([0.0, fast_s, fast_s + slow_s])
+    outs = np.array([out_m, slow_from, -settings.past_m])
+    keep = np.concatenate([[True], np.diff(corners) > 0.0])  # no zero-length segment
+    return corners[keep], outs[keep]
+
+
 def final_approach(
     target: np.ndarray,
     receptacle: PortParams,
@@ -155,18 +172,23 @@ def final_approach(
     acceleration: np.ndarray | None = None,
     dwell_s: float = 20.0,
 ) -> Trajectory:
-    """From the probe's tip `out_m` out of the mouth, closing at the settings' speed to
-    ``past_m`` inside, then `dwell_s` s there, all moving with the `target` as predicted
+    """From the probe's tip `out_m` out of the mouth, closing as `closing_schedule` says
+    to ``past_m`` inside, then `dwell_s` s there, all moving with the `target` as predicted
     (`predicted`, with `acceleration`); time 0 is now, and the yaw starts within pi of
     `yaw_near_rad` (the plan it continues, or the platform's)."""
-    speed = settings.closing_speed_m_s
-    closing_s = max(out_m + settings.past_m, 0.0) / speed
-    times = np.arange(0.0, closing_s + dwell_s + settings.sample_s / 2, settings.sample_s)
-    times = np.union1d(times[np.abs(times - closing_s) > settings.sample_s / 4], [closing_s])
+    corners_s, outs_m = closing_schedule(out_m, settings)
+    times = np.arange(0.0, corners_s[-1] + dwell_s + settings.sample_s / 2, settings.sample_s)
+    apart = np.min(np.abs(times[:, None] - corners_s), axis=1) > settings.sample_s / 4
+    times = np.union1d(times[apart], corners_s)
     states = []
     for t in times:
-        out = max(out_m - speed * t, -settings.past_m)
-        rate = -speed if t <= closing_s else 0.0
+        out = float(np.interp(t, corners_s, outs_m))
+        segment = np.searchsorted(corners_s, t, side="right") - 1
+        rate = 0.0
+        if segment < len(corners_s) - 1:
+            rate = (outs_m[segment + 1] - outs_m[segment]) / (
+                corners_s[segment + 1] - corners_s[segment]
+            )
         states.append(
             on_axis(
                 predicted(target, t, acceleration), receptacle, probe, out, rate, wheel_speed_rad_s
@@ -269,10 +291,16 @@ class DockingPolicy:
         start[[0, 1, 2, 6]] = observation[:MEASUREMENT_SIZE]
         self._wheel_rad_s = float(start[6])
         goal, discs = self._standoff(target, 0.0, start[:2])
-        plan = self.planner.plan(start, goal, obstacles=discs)
-        self._approach_plan, self._approach_from_s = plan, 0.0
-        self._arrival_s = plan.duration_s
-        self._approach.reset(observation, trajectory=self._joined(plan, target))
+        self._approach_from_s = 0.0
+        try:
+            plan = self.planner.plan(start, goal, obstacles=discs)
+        except PlanningError:  # e.g. the standoff off the floor: wait for the target
+            self._approach_plan, self._arrival_s = None, math.inf
+            self.replanning.fallbacks += 1
+            self._approach.reset(observation, trajectory=hold_trajectory(start, self.model))
+        else:
+            self._approach_plan, self._arrival_s = plan, plan.duration_s
+            self._approach.reset(observation, trajectory=self._joined(plan, target))
         self.plan_time_s = self._approach.plan_time_s
         self._next_replan_s = self.settings.replan_period_s
 
@@ -356,10 +384,16 @@ class DockingPolicy:
             scale = min(1.0, most / max(float(np.hypot(*acceleration)), 1e-12))
             self._acceleration = acceleration * scale
         to_arrival_s = self._arrival_s - now_s
-        if to_arrival_s > self.settings.last_replan_s:
-            state = self._within_rate_bounds(self.estimator.state)
-            goal, discs = self._standoff(target, to_arrival_s, state[:2])
-            started = time.perf_counter()
+        if self._approach_plan is not None and to_arrival_s <= self.settings.last_replan_s:
+            if to_arrival_s <= 0.0:
+                self._close_in(target, to_arrival_s)
+            return
+        state = self._within_rate_bounds(self.estimator.state)
+        waiting = self._approach_plan is None
+        goal, discs = self._standoff(target, 0.0 if waiting else to_arrival_s, state[:2])
+        started = time.perf_counter()
+        plan = failure = None
+        if not waiting:
             try:
                 plan = self.planner.replan(
                     self._approach_plan,
@@ -368,28 +402,26 @@ class DockingPolicy:
                     obstacles=discs,
                     goal_state=goal,
                 )
-            except SolverError:  # not in the time left: a plan of its own time
-                try:
-                    plan = self.planner.plan(state, goal, obstacles=discs)
-                    self._arrival_s = now_s + plan.duration_s
-                except PlanningError:
-                    plan = None
+            except PlanningError as error:
+                failure = error
+        if waiting or isinstance(failure, SolverError):  # a plan of its own time
+            try:
+                plan = self.planner.plan(state, goal, obstacles=discs)
+                self._arrival_s = now_s + plan.duration_s
             except PlanningError:
-                plan = None
-            self.replanning.solve_times_s.append(time.perf_counter() - started)
-            if plan is None:
-                self.replanning.fallbacks += 1
-                return
-            self._approach_plan, self._approach_from_s = plan, now_s
-            self._approach.follow(self._joined(plan, target))
-        elif to_arrival_s <= 0.0:
-            self._close_in(target, to_arrival_s)
+                pass
+        self.replanning.solve_times_s.append(time.perf_counter() - started)
+        if plan is None:
+            self.replanning.fallbacks += 1
+            return
+        self._approach_plan, self._approach_from_s = plan, now_s
+        self._approach.follow(self._joined(plan, target))
 
     def _close_in(self, target: np.ndarray, to_arrival_s: float) -> None:
         """The final approach from now, on the target's newest estimate."""
         settings = self.settings
-        out_m = settings.standoff_m + settings.closing_speed_m_s * to_arrival_s
-        out_m = max(out_m, -settings.past_m)
+        corners_s, outs_m = closing_schedule(settings.standoff_m, settings)
+        out_m = float(np.interp(-to_arrival_s, corners_s, outs_m))
         self._approach.follow(self._final(target, out_m, self.estimator.state[2]))
 
     def _within_rate_bounds(self, state: np.ndarray) -> np.ndarray:

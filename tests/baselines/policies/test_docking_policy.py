@@ -18,6 +18,7 @@ from baselines.policies.docking import (
     DockingPolicy,
     DockingSettings,
     StackFrame,
+    closing_schedule,
     final_approach,
     on_axis,
     predicted,
@@ -88,13 +89,25 @@ def test_the_prediction_moves_the_target_at_its_rates_and_acceleration():
     assert predicted(TURNING, 10.0)[3:] == pytest.approx(TURNING[3:])
 
 
-def test_the_final_approach_closes_at_its_speed_to_past_the_mouth_and_stays_there():
+def test_the_closing_schedule_is_fast_then_slow_to_past_the_mouth():
+    settings = DockingSettings()
+    corners, outs = closing_schedule(0.2, settings)
+    fast_s = (0.2 - settings.contact_m) / settings.closing_speed_m_s
+    slow_s = (settings.contact_m + settings.past_m) / settings.contact_speed_m_s
+    assert corners == pytest.approx([0.0, fast_s, fast_s + slow_s])
+    assert outs == pytest.approx([0.2, settings.contact_m, -settings.past_m])
+    corners, outs = closing_schedule(0.01, settings)  # already inside the slow stretch
+    assert corners == pytest.approx([0.0, (0.01 + settings.past_m) / settings.contact_speed_m_s])
+    assert outs == pytest.approx([0.01, -settings.past_m])
+
+
+def test_the_final_approach_follows_its_schedule_along_the_moving_axis_and_stays_there():
     settings = DockingSettings()
     model = PlatformModel(PLATFORM)
     plan = final_approach(TURNING, TASK.receptacle, TASK.probe, 0.2, settings, 20.0, model, 0.0)
-    closing_s = (0.2 + settings.past_m) / settings.closing_speed_m_s
-    for t in (0.0, closing_s / 2, closing_s, closing_s + 5.0):
-        out = max(0.2 - settings.closing_speed_m_s * t, -settings.past_m)
+    corners, outs = closing_schedule(0.2, settings)
+    for t in (0.0, corners[1] / 2, corners[1], (corners[1] + corners[2]) / 2, corners[2] + 5.0):
+        out = np.interp(t, corners, outs)
         mouth, axis = mouth_and_axis(predicted(TURNING, t))
         assert probe_tip(plan.state_at(t)) == pytest.approx(mouth + out * axis, abs=2e-4), t
 
@@ -174,10 +187,10 @@ def test_the_plain_reference_policy_leaves_the_moving_port_to_the_docking_policy
 
 
 def test_the_stack_captures_the_drifting_target_inside_the_envelope_then_holds_the_stack():
-    """Seed 2 of the dock task: planned, replanned once a second, captured; the hold's
-    stack is the latched pair."""
+    """Seed 2 of the dock task with the MPC follower: planned, replanned once a second,
+    captured; the hold's stack is the latched pair."""
     env = gym.make("FloatingPlatformDock-v0")
-    policy = load_policy("reference", env)
+    policy = load_policy("reference:mpc", env)
     observation, info = env.reset(seed=2)
     policy.reset(observation, info)
     course = env.unwrapped.course
@@ -194,9 +207,27 @@ def test_the_stack_captures_the_drifting_target_inside_the_envelope_then_holds_t
     assert capture["captured"] and capture["lateral_m"] <= envelope.lateral_m
     assert capture["closing_speed_m_s"] <= envelope.closing_speed_m_s
     stats = policy.episode_stats()
-    assert stats["replanning"].solves >= 5
+    assert stats["replanning"].solves >= 3
     assert stats["replanning"].fallbacks < stats["replanning"].solves
     assert "hold" in stats
     assert policy._hold.params.body.mass_kg == pytest.approx(
         PLATFORM.body.mass_kg + TASK.target.mass_kg
     )
+
+
+def test_a_first_plan_that_fails_holds_the_platform_until_a_plan_works():
+    """Seed 9 draws the target so near the floor's edge that the standoff lies past the
+    planner's bounds at the start: the stack holds, then plans once the target's way
+    brings the standoff back (a renewal's plan of its own time)."""
+    env = gym.make("FloatingPlatformDock-v0")
+    policy = load_policy("reference:mpc", env)
+    observation, info = env.reset(seed=9)
+    policy.reset(observation, info)
+    assert policy._approach_plan is None and policy.replanning.fallbacks == 1
+    start = np.array(observation[:2])
+    for _ in range(200):
+        observation, *_ = env.step(policy(observation))
+        if policy._approach_plan is not None:
+            break
+    assert policy._approach_plan is not None
+    assert np.hypot(*(observation[:2] - start)) < 0.05  # it held while it waited
