@@ -414,10 +414,9 @@ class TrajectoryPlanner:
         # failed valve does not make zero.
         self._one_valve_n = float(np.median(self.valve_thrust_max_n))
         self._collocations: dict[tuple[int, int, int], Collocation] = {}
-        single = self._collocation(1, 0, self.settings.knots)
-        for stage in STAGES:
-            single.solver(stage)
         self.warm_starts = warm_starts
+        # The key hashes only the platform, the settings and the IPOPT options: a table of
+        # another key is refused before any NLP or solver is built.
         if warm_starts is not None:
             table = warm_starts
             if table.key != table_key(self, table.goal, table.grid, table.x.dtype):
@@ -425,6 +424,10 @@ class TrajectoryPlanner:
                     f"warm-start table {table.file_name} was built for another platform, "
                     "settings, IPOPT options or storage than this planner's"
                 )
+        single = self._collocation(1, 0, self.settings.knots)
+        for stage in STAGES:
+            single.solver(stage)
+        if warm_starts is not None:
             single.solver("min_time", warm=True)
             single.solver("min_effort", warm=True)
         self._integrator.prepare(single.knots, single.input_dim)

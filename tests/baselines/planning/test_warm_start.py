@@ -3,6 +3,7 @@ keys refused by name, the same plan warm as cold, and the cold plan wherever the
 does not apply or its entry fails; the reference policy's problems (a measured start, a
 float32 goal) from a table named by file."""
 
+import copy
 import dataclasses
 
 import gymnasium as gym
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 import ff_gym  # noqa: F401  (registers the envs)
+from baselines.planning import planner as planner_module
 from baselines.planning.planner import PlannerSettings, TrajectoryPlanner, cached_planner
 from baselines.planning.warm_start import (
     Grid,
@@ -83,10 +85,15 @@ def test_table_round_trips_through_its_file(cold, table, tmp_path):
     assert cached_table(cold, GOAL, GRID, tmp_path).build_s == table.build_s  # not rebuilt
 
 
-def test_a_table_of_another_key_is_refused_by_name(table, tmp_path):
+def test_a_table_of_another_key_is_refused_by_name(table, tmp_path, monkeypatch):
     path = table.save(tmp_path)
     with pytest.raises(WarmStartKeyError, match=table.key[:16]):
         WarmStartTable.load(path, "0" * 64)
+
+    def transcribe(*args, **kwargs):
+        raise AssertionError("an NLP was built before the table's key was checked")
+
+    monkeypatch.setattr(planner_module, "transcribe", transcribe)  # refused before building
     with pytest.raises(WarmStartKeyError, match=table.file_name):
         TrajectoryPlanner(PARAMS, PlannerSettings(alpha=1.4), warm_starts=table)
     with pytest.raises(WarmStartKeyError):
@@ -206,8 +213,12 @@ def test_a_measured_start_and_a_float32_goal_use_the_table(cold, warm):
 def test_table_for_finds_a_file_or_the_cache_and_builds_none(cold, table, tmp_path, monkeypatch):
     path = table.save(tmp_path)
     assert table_for(cold, path).key == table.key
+    # A planner of other settings: what table_for reads of one (warm_start.Planner) and
+    # a key hashes, without building its NLPs again.
+    other = copy.copy(cold)
+    other.settings = PlannerSettings(alpha=1.4).resolved(PARAMS)
     with pytest.raises(WarmStartKeyError):
-        table_for(TrajectoryPlanner(PARAMS, PlannerSettings(alpha=1.4)), path)
+        table_for(other, path)
     with pytest.raises(FileNotFoundError, match="ff-gym warm-starts --folder"):
         table_for(cold, tmp_path / "none.npz")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
