@@ -72,8 +72,10 @@ COMMANDS: dict[str, list[str]] = {
 }
 
 
-def _run(argv: list[str], delay_s: float, out: Path) -> dict[str, Any]:
-    """One trial: the command started, Ctrl-C'd after `delay_s`, its end observed."""
+def _run(argv: list[str], delay_s: float, out: Path, after: str | None = None) -> dict[str, Any]:
+    """One trial: the command started, Ctrl-C'd after `delay_s`, its end observed. With
+    `after`, the delay counts from when its stderr first holds `after` (e.g. a line it
+    prints once it runs), or from its end if it ends before that."""
     out.mkdir(parents=True, exist_ok=True)  # empty: what the command writes is counted
     with tempfile.TemporaryFile("w+") as errors:
         process = subprocess.Popen(
@@ -84,6 +86,8 @@ def _run(argv: list[str], delay_s: float, out: Path) -> dict[str, Any]:
             start_new_session=True,
             cwd=out.parent,
         )
+        if after is not None:
+            _wait_for(process, errors.fileno(), after)
         time.sleep(delay_s)
         running = process.poll() is None
         signalled = time.monotonic()
@@ -112,6 +116,15 @@ def _run(argv: list[str], delay_s: float, out: Path) -> dict[str, Any]:
         "traceback": "Traceback (most recent call last)" in stderr,
         **_left_behind(out),
     }
+
+
+def _wait_for(process: subprocess.Popen, fd: int, text: str) -> None:
+    """Until the file `fd` (the process's stderr, read from its start without moving the
+    offset it shares with the process) holds `text`, or the process has ended."""
+    while text.encode() not in os.pread(fd, os.fstat(fd).st_size, 0):
+        if process.poll() is not None:
+            return
+        time.sleep(0.05)
 
 
 def _group_gone(group: int, since: float) -> float:

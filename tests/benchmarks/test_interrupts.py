@@ -42,7 +42,9 @@ def test_a_run_that_ended_before_its_signal_is_not_judged():
 def test_evaluate_ctrl_c_in_its_process_group_ends_with_130_and_a_marked_summary(tmp_path):
     out = tmp_path / "out"
     argv = ["evaluate", "--policy", "reference", "--episodes", "20", "--out", str(out)]
-    run = interrupts._run(argv, 8.0, out)
+    # Signalled once an episode has arrived (its progress bar's "1/20"): its pool's workers
+    # are running episodes, long past any import.
+    run = interrupts._run(argv, 0.0, out, after=" 1/20 ")
     assert run["running_at_signal"] and not run["killed"]
     assert run["status"] == 130 and not run["traceback"] and not run["partial_files"]
     assert run["exit_s"] <= run["group_exit_s"] < 5.0  # 1 s: the benchmark's, machine quiet
