@@ -27,10 +27,15 @@ def ff_gym_command(*argv: str) -> subprocess.CompletedProcess:
     return subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
 
 
-def test_list_tasks_prints_each_task_its_id_and_its_sets_and_exits_0(tmp_path):
-    done = ff_gym_command("evaluate", "--list-tasks", "--out", str(tmp_path / "out"))
-    assert done.returncode == 0, done.stderr
-    lines = done.stdout.splitlines()
+def test_list_tasks_prints_each_task_its_id_and_its_sets_and_exits_0(tmp_path, capsys):
+    """In this process: argparse's exit 0 is SystemExit(0), as a process's exit status
+    (which `test_a_bad_task_in_a_process_of_its_own_is_one_line_and_exit_2` sees for 2)."""
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["evaluate", "--list-tasks", "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 0
+    done = capsys.readouterr()
+    assert not done.err, done.err
+    lines = done.out.splitlines()
     assert [line.split()[0] for line in lines] == list(TASKS)
     ids = {task: env_id for env_id, task in ff_gym.TASK_IDS.items()}
     params = load_platform()
@@ -41,12 +46,11 @@ def test_list_tasks_prints_each_task_its_id_and_its_sets_and_exits_0(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_evaluate_runs_a_task_with_every_set_it_has(tmp_path):
+def test_evaluate_runs_a_task_with_every_set_it_has(tmp_path, capsys):
     out = tmp_path / "out"
     argv = ["evaluate", "--task", "stabilize", "--episodes", "1", "--workers", "1"]
-    done = ff_gym_command(*argv, "--out", str(out))
-    assert done.returncode == 0, done.stderr
-    summary = json.loads(done.stdout)
+    cli.main([*argv, "--out", str(out)])  # returns: a process of it exits 0
+    summary = json.loads(capsys.readouterr().out)  # stdout is the summary alone
     assert summary["task"]["name"] == "stabilize"
     assert summary["task"]["id"] == "FloatingPlatformStabilize-v0"
     assert list(summary["task"]["success_sets"]) == ["paper"]
