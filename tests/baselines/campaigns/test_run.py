@@ -326,18 +326,20 @@ print(json.dumps(results))
 
     example = ROOT / "baselines" / "campaigns" / "example.toml"
     evaluate = tmp_path / "evaluate"
-    (campaign_code, campaign_error), (evaluate_code, evaluate_error) = ff_gym(
+    tables = tmp_path / "tables"  # a campaign's table of one row, for campaign-report
+    table = Table.open(tables / "episodes.csv", TABLE)
+    table.append({"policy": "ppo-goal", "level": 0, "floor": "random", "episode": 0})
+    campaign, evaluated, report = ff_gym(
         ["campaign", str(example), "--out", str(tmp_path / "campaign")],
         ["evaluate", "--policy", "ppo-goal", "--episodes", "1", "--out", str(evaluate)],
+        ["campaign-report", str(tables)],
     )
-    assert campaign_code == 1
-    assert campaign_error.strip() == f"ff-gym campaign: {run.MISSING_RAY}"
-    assert evaluate_code == 0, evaluate_error
-    table = Table.open(evaluate / "campaign" / "episodes.csv", TABLE)
-    table.append({"policy": "ppo-goal", "level": 0, "floor": "random", "episode": 0})
-    ((report_code, report_error),) = ff_gym(["campaign-report", str(evaluate / "campaign")])
-    assert report_code == 0, report_error
-    assert (evaluate / "campaign" / "report.md").is_file()
+    assert campaign[0] == 1
+    assert campaign[1].strip() == f"ff-gym campaign: {run.MISSING_RAY}"
+    assert evaluated[0] == 0, evaluated[1]
+    assert (evaluate / "summary.json").is_file()
+    assert report[0] == 0, report[1]
+    assert (tables / "report.md").is_file()
 
 
 def test_a_training_asks_the_cluster_for_the_cpus_it_uses():
