@@ -94,7 +94,7 @@ class DockingSettings:
     # standoff lies this close to the target's bounding circle).
     planner: PlannerSettings = field(
         default_factory=lambda: PlannerSettings(
-            max_speed_m_s=0.2, max_yaw_rate_rad_s=0.2, obstacle_margin_m=0.05
+            max_speed_m_s=0.2, max_yaw_rate_rad_s=0.2, obstacle_margin_m=0.05, max_iterations=150
         )
     )
 
