@@ -1,0 +1,76 @@
+"""benchmarks.docking without its episodes: the summary's rates and figures follow the
+episodes, and the table renders every row."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from benchmarks import docking
+
+
+def run(captured: bool, failure: str | None = None, **fields) -> dict:
+    capture = None
+    if captured:
+        capture = {key: fields.pop(key, 0.01) for key in docking.CAPTURE_KEYS}
+    return {
+        "seed": 1,
+        "captured": captured,
+        "capture": capture,
+        "success": fields.pop("success", False),
+        "failure": failure,
+        "collision": failure is not None and failure.startswith("contact away"),
+        "outside_envelope": failure is not None and failure.startswith("the ports met"),
+        "off_floor": False,
+        "time_to_capture_s": 20.0 if captured else None,
+        "time_to_success_s": None,
+        "valve_open_time_s": fields.pop("valve_s", 10.0),
+        "replan_times_s": fields.pop("replans", [0.1, 0.3]),
+        "replans_failed": fields.pop("failed", 0),
+    }
+
+
+def test_the_summary_counts_each_ending_and_takes_the_captures_figures():
+    episodes = [
+        run(True, success=True, lateral_m=0.004, closing_speed_m_s=0.02),
+        run(True, lateral_m=0.012, closing_speed_m_s=0.01, failed=2),
+        run(False, "contact away from the ports at 3.00 s (closing at 0.100 m/s)"),
+        run(False, "the ports met outside the capture envelope: lateral offset 0.03 m > 0.02"),
+    ]
+    summary = docking.summary(episodes, loop_s=0.1)
+    assert summary["capture_rate"] == 0.5 and summary["success_rate"] == 0.25
+    assert summary["collision_rate"] == 0.25 and summary["outside_envelope_rate"] == 0.25
+    assert summary["capture_lateral_m_max"] == pytest.approx(0.012)
+    assert summary["capture_closing_speed_m_s_median"] == pytest.approx(0.015)
+    assert summary["replans"] == 8 and summary["replans_failed"] == 2
+    assert summary["replan_ms_median"] == pytest.approx(200.0)
+    assert summary["replan_loops_median"] == pytest.approx(2.0)
+
+
+def test_a_row_without_captures_has_no_capture_figures():
+    summary = docking.summary([run(False, "contact away from the ports")], loop_s=0.1)
+    assert summary["capture_rate"] == 0.0 and summary["capture_lateral_m_max"] is None
+    assert summary["time_to_capture_s_median"] is None
+
+
+def test_the_table_has_a_line_per_row():
+    rows = [
+        {"task": "dock", "policy": policy, **docking.summary([run(True)], loop_s=0.1)}
+        for policy in ("reference", "reference:mpc")
+    ]
+    record = {
+        "command": "python -m benchmarks.docking --episodes 1",
+        "version": "0",
+        "commit": "abc",
+        "date": "2026-12-25",
+        "cpu_count": 2,
+        "cpu": "x",
+        "modified": False,
+        "results": {"seed": docking.SEED, "reference_loop_s": 0.1, "rows": rows},
+    }
+    lines = docking.table(record).splitlines()
+    assert lines[-2].startswith("| dock | reference |") and lines[-1].startswith(
+        "| dock | reference:mpc |"
+    )
+    assert not math.isnan(rows[0]["replan_ms_p99"])
