@@ -35,11 +35,22 @@ from baselines.evaluation.results import lookup, markdown_table
 from baselines.policies import load_policy
 from benchmarks.publish import add_doc_option, publish, reference_loop_s
 from benchmarks.regenerate import source
+from ff_gym.tasks.docking import AWAY_FROM_PORTS, OUTSIDE_ENVELOPE
 
 SEED = 20261225  # the reserved seed of the docking scenarios
 TASKS = {"dock": "FloatingPlatformDock-v0", "debris": "FloatingPlatformDebris-v0"}
 CAPTURE_KEYS = ("lateral_m", "misalignment_rad", "closing_speed_m_s", "yaw_rate_rad_s")
 _WORKER: dict[tuple[str, str], Any] = {}  # each worker process's env and policy
+
+
+def failure_kind(failure: str | None) -> str | None:
+    """``collision`` (a contact away from the ports), ``outside_envelope`` (the ports
+    met outside it), or None, of the task's failure line (``info["docking"]["failure"]``)."""
+    if failure is None:
+        return None
+    if failure.startswith(AWAY_FROM_PORTS):
+        return "collision"
+    return "outside_envelope" if failure.startswith(OUTSIDE_ENVELOPE) else None
 
 
 def episode(spec: str, task: str, seed: int) -> dict[str, Any]:
@@ -59,6 +70,7 @@ def episode(spec: str, task: str, seed: int) -> dict[str, Any]:
             capture_s = info["time_s"]
     capture = course.live.get("capture")
     failure = info["docking"]["failure"]
+    kind = failure_kind(failure)
     replans = policy.episode_stats()["replanning"]
     return {
         "seed": seed,
@@ -66,8 +78,8 @@ def episode(spec: str, task: str, seed: int) -> dict[str, Any]:
         "capture": {k: capture[k] for k in CAPTURE_KEYS} if capture else None,
         "success": info["success_time_s"] is not None,
         "failure": failure,
-        "collision": failure is not None and failure.startswith("contact away"),
-        "outside_envelope": failure is not None and failure.startswith("the ports met"),
+        "collision": kind == "collision",
+        "outside_envelope": kind == "outside_envelope",
         "off_floor": bool(info["off_floor"]),
         "time_to_capture_s": capture_s,
         "time_to_success_s": info["success_time_s"],
@@ -123,14 +135,19 @@ def main() -> None:
     args = parser.parse_args()
     seeds = np.random.default_rng(args.seed).integers(0, 2**31 - 1, args.episodes).tolist()
     loop_s = reference_loop_s()
-    rows = []
+    runs = {}
     with ProcessPoolExecutor(args.workers) as pool:
         for task in args.tasks:
             for spec in args.policies:
-                runs = list(pool.map(episode, [spec] * len(seeds), [task] * len(seeds), seeds))
-                rows.append({"task": task, "policy": spec, **summary(runs, loop_s), "runs": runs})
-                print(f"{task} {spec}: capture {rows[-1]['capture_rate']:.0%}", file=sys.stderr)
-    loop_s = min(loop_s, reference_loop_s())
+                done = list(pool.map(episode, [spec] * len(seeds), [task] * len(seeds), seeds))
+                runs[task, spec] = done
+                captured = np.mean([run["captured"] for run in done])
+                print(f"{task} {spec}: captured {captured:.0%}", file=sys.stderr)
+    loop_s = min(loop_s, reference_loop_s())  # the machine's speed, before and after
+    rows = [
+        {"task": task, "policy": spec, **summary(done, loop_s), "runs": done}
+        for (task, spec), done in runs.items()
+    ]
     results = {"seed": args.seed, "reference_loop_s": loop_s, "rows": rows}
     publish("docking", results, args.doc)
 
@@ -142,6 +159,7 @@ COLUMNS = (
     ("outside_envelope_rate", "met outside the envelope"),
     ("off_floor_rate", "off the floor"),
     ("capture_lateral_m_max", "lateral max (m)"),
+    ("capture_misalignment_rad_max", "misalignment max (rad)"),
     ("capture_closing_speed_m_s_max", "closing max (m/s)"),
     ("capture_yaw_rate_rad_s_max", "yaw rate max (rad/s)"),
     ("time_to_capture_s_median", "time to capture (s)"),

@@ -20,6 +20,8 @@ import numpy as np
 from ff_gym.geometry import CubicHermite
 from ff_gym.model import STATE_DIM
 
+JOIN_TOLERANCE = 1e-4  # `Trajectory.then`: largest gap (any state, SI) between two plans
+
 
 class TrajectoryError(ValueError):
     """A trajectory's arrays are inconsistent, or a trajectory file is malformed."""
@@ -88,7 +90,14 @@ class Trajectory:
 
     def then(self, other: Trajectory) -> Trajectory:
         """This plan, then `other` from this one's end (its first knot, which must be
-        this one's last state, dropped); the stats and settings are this one's."""
+        this one's last state within `JOIN_TOLERANCE`, dropped); the stats and settings
+        are this one's. TrajectoryError if `other` starts elsewhere."""
+        gap = float(np.max(np.abs(other.states[0] - self.states[-1])))
+        if gap > JOIN_TOLERANCE:
+            raise TrajectoryError(
+                f"the plan joined starts {gap:.2e} away from this plan's end (its first "
+                f"state must be this plan's last, within {JOIN_TOLERANCE:g})"
+            )
         return Trajectory(
             np.concatenate([self.times, self.times[-1] + other.times[1:]]),
             np.concatenate([self.states, other.states[1:]]),

@@ -17,27 +17,30 @@ last three replanning periods, at most the floor's steepest slope's pull, for
    (`baselines.planning.planner.TrajectoryPlanner.replan`: stage two from the current
    estimate, warm-started from the last plan, arriving when it does) to the standoff
    and discs as the target's newest estimate predicts them, until ``last_replan_s``
-   before the arrival; where the goal has moved beyond what the time
-   left allows (IPOPT finds it infeasible), a plan of its own time (both stages) from
-   the estimate, which moves the arrival. A replan that fails both ways keeps the last
-   plan (counted). A first plan that fails (a standoff off the floor, say) holds the
-   platform where it is, and each renewal tries a plan of its own time until one works.
+   before the arrival; where IPOPT does not solve that in the time left (a
+   `SolverError`: infeasible, or its iterations spent), a plan of its own time (both
+   stages) from the estimate, its end then moved onto the standoff predicted for it,
+   which moves the arrival. A renewal that fails keeps the last plan (counted). A
+   first plan that fails (a standoff off the floor, say) holds the platform where it
+   is, and each renewal tries a plan of its own time until one works.
 2. **Final approach.** From the standoff, a straight approach along the moving axis at the
    closing speed, the last ``contact_m`` at the contact speed, to ``past_m`` inside the
-   mouth, then held there with the target: a
-   reference built from the prediction (`final_approach`), rebuilt every
-   ``replan_period_s`` from the newest estimate. It lies in the corridor the discs leave
+   mouth, then held there with the target (``dwell_s``): a reference built from the
+   prediction (`final_approach`), rebuilt every ``replan_period_s`` from the newest
+   estimate. It lies in the corridor the discs leave
    out: they keep the planned approach off the target, the final approach meets it only
    at the port.
-3. **Hold.** From the capture (the env's course says it happened: on the platform, the
-   latch's own sensor) a second stack flies the combined body
+3. **Hold.** From the first valve slot after the capture (the env's course says it
+   happened: on the platform, the latch's own sensor) a second stack flies the combined
+   body
    (`ff_gym.scene.stack_params`: its mass, its inertia about the new centre, the thrusters
    seen from there), its estimator fed the stack centre's pose (`StackFrame`), following
    a plan that holds the stack at rest, re-anchored where the stack is every
    ``replan_period_s`` (rest is the goal, not a place).
 
-``episode_stats()`` has the follower's stats and ``replanning``: each replan's wall time
-and the replans that failed (`ReplanStats`).
+``episode_stats()`` has the approach's followers' stats (pooled over the episode's
+renewals), the hold's under ``hold``, and ``replanning``: each renewal's wall time and
+those that failed (`ReplanStats`; a failed first plan counts too).
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ from baselines.policies.reference import (
     StackConfig,
     hold_trajectory,
     reference_plan,
+    rest_state,
 )
 from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
@@ -89,6 +93,7 @@ class DockingSettings:
     replan_period_s: float = 1.0
     last_replan_s: float = 3.0
     sample_s: float = 0.5  # the final approach reference's sample spacing
+    dwell_s: float = 20.0  # how long the final approach holds past the mouth, moving with it
     # The approach's planner: faster than the paper's 0.1 m/s (a target on a sloped floor
     # slides, and the approach must catch it), the disc's margin half the default (the
     # standoff lies this close to the target's bounding circle).
@@ -162,6 +167,7 @@ def closing_schedule(out_m: float, settings: DockingSettings) -> tuple[np.ndarra
 
 def final_approach(
     target: np.ndarray,
+    from_s: float,
     receptacle: PortParams,
     probe: PortParams,
     out_m: float,
@@ -170,14 +176,15 @@ def final_approach(
     model: PlatformModel,
     yaw_near_rad: float,
     acceleration: np.ndarray | None = None,
-    dwell_s: float = 20.0,
 ) -> Trajectory:
     """From the probe's tip `out_m` out of the mouth, closing as `closing_schedule` says
-    to ``past_m`` inside, then `dwell_s` s there, all moving with the `target` as predicted
-    (`predicted`, with `acceleration`); time 0 is now, and the yaw starts within pi of
-    `yaw_near_rad` (the plan it continues, or the platform's)."""
+    to ``past_m`` inside, then ``dwell_s`` s there, all moving with the `target` as
+    predicted from now (`predicted`, with `acceleration`); its time 0 is `from_s` s from
+    now, and its yaw starts within pi of `yaw_near_rad` (the plan it continues, or the
+    platform's)."""
     corners_s, outs_m = closing_schedule(out_m, settings)
-    times = np.arange(0.0, corners_s[-1] + dwell_s + settings.sample_s / 2, settings.sample_s)
+    end_s = corners_s[-1] + settings.dwell_s
+    times = np.arange(0.0, end_s + settings.sample_s / 2, settings.sample_s)
     apart = np.min(np.abs(times[:, None] - corners_s), axis=1) > settings.sample_s / 4
     times = np.union1d(times[apart], corners_s)
     states = []
@@ -189,11 +196,8 @@ def final_approach(
             rate = (outs_m[segment + 1] - outs_m[segment]) / (
                 corners_s[segment + 1] - corners_s[segment]
             )
-        states.append(
-            on_axis(
-                predicted(target, t, acceleration), receptacle, probe, out, rate, wheel_speed_rad_s
-            )
-        )
+        there = predicted(target, from_s + t, acceleration)
+        states.append(on_axis(there, receptacle, probe, out, rate, wheel_speed_rad_s))
     states = np.array(states)
     states[:, 2] = np.unwrap(states[:, 2])
     states[:, 2] += yaw_near_rad + wrap_angle(states[0, 2] - yaw_near_rad) - states[0, 2]
@@ -244,24 +248,39 @@ class _StackEnv:
 
 class DockingPolicy:
     """The reference stack on a docking task (see the module docstring); `stack` as
-    `StackConfig` (its follower flies every phase)."""
+    `StackConfig` (its follower flies every phase; no warm-start table: the approach plans
+    with its own settings)."""
 
     def __init__(self, env: Any, stack: StackConfig, settings: DockingSettings | None = None):
         base = env.unwrapped
         if not isinstance(base.task, DockTask):
             raise ValueError(f"DockingPolicy flies the docking tasks, not {base.task.name!r}")
+        if stack.warm_starts is not None:
+            raise ValueError(
+                "the docking stack plans with its own planner settings: it takes no "
+                "warm-start table"
+            )
         self._base, self.stack = base, stack
-        self.settings = settings or DockingSettings()
+        self.settings = settings = settings or DockingSettings()
         self._task: DockTask = base.task
-        self._approach = stack.policy(env, planner_settings=self.settings.planner)
+        self._check_standoff()
+        self._approach = stack.policy(env, planner_settings=settings.planner)
         self.planner = self._approach.planner
         self.model = self._approach.model
-        self.estimator = self._approach.estimator
         self._frame = StackFrame.docked(base.params, self._task)
-        self._stack_env = _StackEnv(self._frame.params, base.action_form, base.dt, base.task)
-        self._hold: ReferencePolicy | None = None
+        stack_env = _StackEnv(self._frame.params, base.action_form, base.dt, base.task)
+        self._hold = stack.policy(stack_env)  # built now: its planner compiles once
+        self._holding = False
+        self._steps_per_slot = base.params.rates.steps_per_valve_slot
         self.replanning = ReplanStats()
         self.plan_time_s = 0.0
+        self._followed: dict[str, list[Any]] = {"approach": [], "hold": []}
+
+    @property
+    def estimator(self) -> Any:
+        """The estimator of the phase flying now (the hold's estimates the stack's
+        centre)."""
+        return (self._hold if self._holding else self._approach).estimator
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready: the stack (`StackConfig.describe`) and the approach's settings."""
@@ -269,26 +288,29 @@ class DockingPolicy:
         return {"policy": "reference", **self.stack.describe(), "docking": docking}
 
     def episode_stats(self) -> dict[str, Any]:
-        """The followers' stats (the approach's, and the hold's under ``hold``), and the
-        replanning's."""
-        stats = {**self._approach.episode_stats(), "replanning": self.replanning}
-        if self._hold is not None:
-            stats["hold"] = self._hold.follower.stats
+        """The approach's followers' stats pooled under the follower's name, the hold's
+        under ``hold`` (once it has begun), and the replanning's."""
+        stats: dict[str, Any] = {"replanning": self.replanning}
+        for phase, key in (("approach", self.stack.follower), ("hold", "hold")):
+            followed = self._followed[phase]
+            if followed:
+                stats[key] = type(followed[0]).pooled(followed)
         return stats
 
     def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
         """Plan the approach from the first observation (`info` is not read)."""
         observation = np.asarray(observation, dtype=float)
-        self._hold = None
+        started = time.perf_counter()
+        self._holding = False
         self.replanning = ReplanStats()
+        self._followed = {"approach": [], "hold": []}
         self._steps = 0
         target = observed_target(observation, self._task.receptacle)
         self._acceleration = np.zeros(2)
         # when and how fast the target was seen at the replans (not at reset: the
         # filter's first velocity is its prior, zero)
         self._seen: deque[tuple[float, np.ndarray]] = deque(maxlen=VELOCITY_HISTORY)
-        start = np.zeros(STATE_DIM)
-        start[[0, 1, 2, 6]] = observation[:MEASUREMENT_SIZE]
+        start = rest_state(observation)
         self._wheel_rad_s = float(start[6])
         goal, discs = self._standoff(target, 0.0, start[:2])
         self._approach_from_s = 0.0
@@ -300,27 +322,43 @@ class DockingPolicy:
             self._approach.reset(observation, trajectory=hold_trajectory(start, self.model))
         else:
             self._approach_plan, self._arrival_s = plan, plan.duration_s
-            self._approach.reset(observation, trajectory=self._joined(plan, target))
-        self.plan_time_s = self._approach.plan_time_s
+            self._approach.reset(observation, trajectory=self._joined(plan, target, 0.0))
+        self._followed["approach"].append(self._approach.follower.stats)
+        self.plan_time_s = time.perf_counter() - started
         self._next_replan_s = self.settings.replan_period_s
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         """The action for this observation (one env step)."""
-        now_s = self._steps * self._base.dt
+        step = self._steps
+        now_s = step * self._base.dt
         self._steps += 1
-        if self._hold is None and self._base.course.live.get("capture") is not None:
-            self._start_hold(observation)
-        if self._hold is not None:
+        captured = self._base.course.live.get("capture") is not None
+        if not self._holding and captured and step % self._steps_per_slot == 0:
+            self._start_hold(observation, now_s)  # at a valve slot's start, as the env's
+        if self._holding:
             if now_s >= self._next_replan_s:  # hold where it is now: rest, not a place
                 self._next_replan_s = now_s + self.settings.replan_period_s
                 self._hold_at(self._hold.estimator.state)
             return self._hold(self._frame.observation(observation, self._hold_state))
-        if now_s >= self._next_replan_s:
+        if now_s >= self._next_replan_s and not captured:
             self._next_replan_s += self.settings.replan_period_s
             self._replan(np.asarray(observation, dtype=float), now_s)
         return self._approach(observation)
 
     # ---------------------------------------------------------------- the phases
+
+    def _check_standoff(self) -> None:
+        """ValueError unless the standoff clears the target's keep-out disc by the
+        approach planner's margin (the standoff is the plan's goal)."""
+        task, settings = self._task, self.settings
+        x, y, _ = docked_pose(np.zeros(3), task.receptacle, task.probe, -settings.standoff_m)
+        rim_m = math.hypot(x, y) - task.target.radius_m - self._base.params.body.radius_m
+        if rim_m <= settings.planner.obstacle_margin_m:
+            raise ValueError(
+                f"the standoff ({settings.standoff_m} m out) leaves the platform's rim "
+                f"{rim_m:.3f} m from the target's keep-out disc, within the planner's "
+                f"margin {settings.planner.obstacle_margin_m} m: stand off further"
+            )
 
     def _standoff(
         self, target: np.ndarray, after_s: float, start_xy: np.ndarray
@@ -329,7 +367,7 @@ class DockingPolicy:
         where it is predicted at `SWEEP` fractions of that time (one where they stand
         apart less than its radius), each kept unless the platform's start at
         `start_xy` or the standoff lies within the planner's margin of it (the one at
-        the end is always kept: the standoff clears it by construction)."""
+        the end is always kept: the standoff clears it, `_check_standoff`)."""
         task, settings = self._task, self.settings
         centres = [predicted(target, share * after_s, self._acceleration) for share in SWEEP]
         there = centres[-1]
@@ -351,17 +389,21 @@ class DockingPolicy:
                 discs.append(centre[:2])
         return goal, np.array([[x, y, radius] for x, y in discs])
 
-    def _joined(self, approach: Trajectory, target: np.ndarray) -> Trajectory:
-        """The planned approach, then the final approach from its end (the target
-        predicted from `target` as observed now)."""
-        at_end = predicted(target, approach.duration_s, self._acceleration)
-        closing = self._final(at_end, self.settings.standoff_m, approach.states[-1, 2])
+    def _joined(self, approach: Trajectory, target: np.ndarray, offset_s: float) -> Trajectory:
+        """The planned approach, then the final approach from its end, both on the
+        target predicted from `target`, its estimate now (the approach starting
+        `offset_s` s from now: 0 but for a plan made at reset)."""
+        end_s = offset_s + approach.duration_s
+        closing = self._final(target, end_s, self.settings.standoff_m, approach.states[-1, 2])
         return approach.then(closing)
 
-    def _final(self, target: np.ndarray, out_m: float, yaw_near_rad: float) -> Trajectory:
+    def _final(
+        self, target: np.ndarray, from_s: float, out_m: float, yaw_near_rad: float
+    ) -> Trajectory:
         task = self._task
         return final_approach(
             target,
+            from_s,
             task.receptacle,
             task.probe,
             out_m,
@@ -371,6 +413,12 @@ class DockingPolicy:
             yaw_near_rad,
             self._acceleration,
         )
+
+    def _follow(self, phase: str, policy: ReferencePolicy, trajectory: Trajectory) -> None:
+        """`policy` follows `trajectory` from now; its new follower's stats join the
+        phase's."""
+        policy.follow(trajectory)
+        self._followed[phase].append(policy.follower.stats)
 
     def _replan(self, observation: np.ndarray, now_s: float) -> None:
         """Renew the plan from the newest estimate of the target (module docstring)."""
@@ -389,40 +437,54 @@ class DockingPolicy:
                 self._close_in(target, to_arrival_s)
             return
         state = self._within_rate_bounds(self.estimator.state)
-        waiting = self._approach_plan is None
-        goal, discs = self._standoff(target, 0.0 if waiting else to_arrival_s, state[:2])
         started = time.perf_counter()
-        plan = failure = None
+        plan = self._renewed(target, state, now_s, to_arrival_s)
+        self.replanning.solve_times_s.append(time.perf_counter() - started)
+        if plan is None:
+            self.replanning.fallbacks += 1
+            return
+        self._approach_plan, self._approach_from_s = plan, now_s
+        self._arrival_s = now_s + plan.duration_s
+        self._follow("approach", self._approach, self._joined(plan, target, 0.0))
+
+    def _renewed(
+        self, target: np.ndarray, state: np.ndarray, now_s: float, to_arrival_s: float
+    ) -> Trajectory | None:
+        """The approach renewed from `state`: the last plan replanned to the moved
+        standoff; where that is unsolved in the time left (or there is no plan yet), a
+        plan of its own time, its end then moved onto the standoff predicted for it; None
+        if neither works."""
+        waiting = self._approach_plan is None
         if not waiting:
+            goal, discs = self._standoff(target, to_arrival_s, state[:2])
             try:
-                plan = self.planner.replan(
+                return self.planner.replan(
                     self._approach_plan,
                     now_s - self._approach_from_s,
                     state,
                     obstacles=discs,
                     goal_state=goal,
                 )
-            except PlanningError as error:
-                failure = error
-        if waiting or isinstance(failure, SolverError):  # a plan of its own time
-            try:
-                plan = self.planner.plan(state, goal, obstacles=discs)
-                self._arrival_s = now_s + plan.duration_s
-            except PlanningError:
+            except SolverError:
                 pass
-        self.replanning.solve_times_s.append(time.perf_counter() - started)
-        if plan is None:
-            self.replanning.fallbacks += 1
-            return
-        self._approach_plan, self._approach_from_s = plan, now_s
-        self._approach.follow(self._joined(plan, target))
+            except PlanningError:
+                return None
+        try:
+            guess_s = 0.0 if waiting else to_arrival_s
+            goal, discs = self._standoff(target, guess_s, state[:2])
+            plan = self.planner.plan(state, goal, obstacles=discs)
+            goal, discs = self._standoff(target, plan.duration_s, state[:2])
+            return self.planner.replan(plan, 0.0, state, obstacles=discs, goal_state=goal)
+        except PlanningError:
+            return None
 
     def _close_in(self, target: np.ndarray, to_arrival_s: float) -> None:
         """The final approach from now, on the target's newest estimate."""
         settings = self.settings
         corners_s, outs_m = closing_schedule(settings.standoff_m, settings)
         out_m = float(np.interp(-to_arrival_s, corners_s, outs_m))
-        self._approach.follow(self._final(target, out_m, self.estimator.state[2]))
+        trajectory = self._final(target, 0.0, out_m, self.estimator.state[2])
+        self._follow("approach", self._approach, trajectory)
 
     def _within_rate_bounds(self, state: np.ndarray) -> np.ndarray:
         """`state` with its rates and wheel speed clipped to the planner's bounds (the
@@ -436,20 +498,19 @@ class DockingPolicy:
         )
         return clipped
 
-    def _start_hold(self, observation: np.ndarray) -> None:
+    def _start_hold(self, observation: np.ndarray, now_s: float) -> None:
         """From the capture on: the stack's own stack, holding it at rest where it is."""
-        policy = self.stack.policy(self._stack_env)
-        at = self._frame.observation(observation, np.zeros(STATE_DIM))
-        state = np.zeros(STATE_DIM)
-        state[[0, 1, 2, 6]] = at[:MEASUREMENT_SIZE]
+        state = rest_state(self._frame.observation(observation, np.zeros(STATE_DIM)))
         self._hold_state = state
         seen = self._frame.observation(observation, state)
-        policy.reset(seen, trajectory=hold_trajectory(state, policy.model))
-        self._hold = policy
-        self._next_replan_s = self._steps * self._base.dt + self.settings.replan_period_s
+        self._hold.reset(seen, trajectory=hold_trajectory(state, self._hold.model))
+        self._followed["hold"].append(self._hold.follower.stats)
+        self._holding = True
+        self._next_replan_s = now_s + self.settings.replan_period_s
 
     def _hold_at(self, state: np.ndarray) -> None:
-        """Hold the stack at rest at the pose of `state` from now on."""
+        """Hold the stack at rest at the pose of `state` from now on (the observation's
+        reference too)."""
         self._hold_state = np.array(state, dtype=float)
         self._hold_state[3:6] = 0.0
-        self._hold.follow(hold_trajectory(self._hold_state, self._hold.model))
+        self._follow("hold", self._hold, hold_trajectory(self._hold_state, self._hold.model))

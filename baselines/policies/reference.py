@@ -189,6 +189,13 @@ def reference_plan(reference: Any, model: PlatformModel) -> Trajectory:
     return Trajectory(times, states, inputs, derivatives)
 
 
+def rest_state(observation: np.ndarray) -> np.ndarray:
+    """The state (7,) at rest at the observation's measured pose and wheel speed."""
+    state = np.zeros(STATE_DIM)
+    state[[0, 1, 2, 6]] = observation[:MEASUREMENT_SIZE]
+    return state
+
+
 def hold_trajectory(state: np.ndarray, model: PlatformModel, duration_s: float = 1.0) -> Trajectory:
     """A plan that stays at `state` at rest with zero input (TVLQR then holds it)."""
     rest = np.array(state, dtype=float)
@@ -327,13 +334,12 @@ class ReferencePolicy:
         if isinstance(self._base.task, SceneTask):
             raise ValueError(
                 f"the {self._base.task.name!r} task's port moves: its plan is "
-                "baselines.policies.docking.DockingPolicy's (StackConfig.policy builds it)"
+                "baselines.policies.docking.DockingPolicy's (load_policy picks it)"
             )
         course = self._base.course
         if course.reference is not None:
             return reference_plan(course.reference, self.model)
-        start = np.zeros(STATE_DIM)
-        start[[0, 1, 2, 6]] = observation[:MEASUREMENT_SIZE]
+        start = rest_state(observation)
         single = len(course.targets) == 1
         reference = observation[MEASUREMENT_SIZE : MEASUREMENT_SIZE + STATE_DIM]
         goal = np.array(reference if single else course.goal)

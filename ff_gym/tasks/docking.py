@@ -68,6 +68,9 @@ STANDOFF_M = (1.0, 1.5)  # the receptacle's mouth from the platform's centre at 
 FACING_RAD = math.pi / 4  # the receptacle faces the platform within this at the start
 FLOOR_MARGIN_M = 0.3  # the target's rim this far inside the floor's edge at the start
 DEPTH_M = 0.005  # the docked pose's probe tip inside the mouth: the approach closes
+# How a failure line begins (`info["docking"]["failure"]`): its kind, for a caller to count.
+OUTSIDE_ENVELOPE = "the ports met outside the capture envelope"
+AWAY_FROM_PORTS = "contact away from the ports"
 NEVER = SuccessThresholds(0.0, 0.0, 0.0, 0.0)  # a target passed by capture, not by errors
 HOLD = SuccessSet(
     "capture",
@@ -128,7 +131,7 @@ def outside_envelope(docking: dict[str, Any], envelope: CaptureEnvelope) -> str:
         for name, key, unit in bounds
         if docking[key] > getattr(envelope, key)
     ]
-    return f"the ports met outside the capture envelope: {', '.join(broken)}"
+    return f"{OUTSIDE_ENVELOPE}: {', '.join(broken)}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,7 +296,7 @@ class DockTask(WithoutReference):
         for contact in extra["contacts"]:
             if contact["ports"] is None:
                 return SceneOutcome(
-                    failure=f"contact away from the ports at {contact['time_s']:.2f} s "
+                    failure=f"{AWAY_FROM_PORTS} at {contact['time_s']:.2f} s "
                     f"(closing at {contact['closing_speed_m_s']:.3f} m/s)"
                 )
         return SceneOutcome()

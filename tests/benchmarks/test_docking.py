@@ -3,11 +3,11 @@ episodes, and the table renders every row."""
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from benchmarks import docking
+from ff_gym.params import load_platform
+from ff_gym.tasks.docking import AWAY_FROM_PORTS, PROBE_OVERRIDES, DockTask, outside_envelope
 
 
 def run(captured: bool, failure: str | None = None, **fields) -> dict:
@@ -20,8 +20,8 @@ def run(captured: bool, failure: str | None = None, **fields) -> dict:
         "capture": capture,
         "success": fields.pop("success", False),
         "failure": failure,
-        "collision": failure is not None and failure.startswith("contact away"),
-        "outside_envelope": failure is not None and failure.startswith("the ports met"),
+        "collision": docking.failure_kind(failure) == "collision",
+        "outside_envelope": docking.failure_kind(failure) == "outside_envelope",
         "off_floor": False,
         "time_to_capture_s": 20.0 if captured else None,
         "time_to_success_s": None,
@@ -35,8 +35,8 @@ def test_the_summary_counts_each_ending_and_takes_the_captures_figures():
     episodes = [
         run(True, success=True, lateral_m=0.004, closing_speed_m_s=0.02),
         run(True, lateral_m=0.012, closing_speed_m_s=0.01, failed=2),
-        run(False, "contact away from the ports at 3.00 s (closing at 0.100 m/s)"),
-        run(False, "the ports met outside the capture envelope: lateral offset 0.03 m > 0.02"),
+        run(False, f"{docking.AWAY_FROM_PORTS} at 3.00 s (closing at 0.100 m/s)"),
+        run(False, f"{docking.OUTSIDE_ENVELOPE}: lateral offset 0.030 m > 0.020"),
     ]
     summary = docking.summary(episodes, loop_s=0.1)
     assert summary["capture_rate"] == 0.5 and summary["success_rate"] == 0.25
@@ -48,8 +48,21 @@ def test_the_summary_counts_each_ending_and_takes_the_captures_figures():
     assert summary["replan_loops_median"] == pytest.approx(2.0)
 
 
+def test_each_failure_line_of_the_task_has_its_kind():
+    event = {
+        "lateral_m": 0.03,
+        "misalignment_rad": 0.0,
+        "closing_speed_m_s": 0.01,
+        "yaw_rate_rad_s": 0.0,
+    }
+    envelope = DockTask.for_platform(load_platform(None, PROBE_OVERRIDES)).target.capture
+    assert docking.failure_kind(outside_envelope(event, envelope)) == "outside_envelope"
+    assert docking.failure_kind(f"{AWAY_FROM_PORTS} at 3.00 s") == "collision"
+    assert docking.failure_kind(None) is None
+
+
 def test_a_row_without_captures_has_no_capture_figures():
-    summary = docking.summary([run(False, "contact away from the ports")], loop_s=0.1)
+    summary = docking.summary([run(False, docking.AWAY_FROM_PORTS)], loop_s=0.1)
     assert summary["capture_rate"] == 0.0 and summary["capture_lateral_m_max"] is None
     assert summary["time_to_capture_s_median"] is None
 
@@ -73,4 +86,6 @@ def test_the_table_has_a_line_per_row():
     assert lines[-2].startswith("| dock | reference |") and lines[-1].startswith(
         "| dock | reference:mpc |"
     )
-    assert not math.isnan(rows[0]["replan_ms_p99"])
+    cells = lines[-1].strip("|").split("|")
+    assert len(cells) == 2 + len(docking.COLUMNS)
+    assert "-" not in (cell.strip() for cell in cells)  # every column names a summary key

@@ -13,6 +13,7 @@ import pytest
 
 import ff_gym  # noqa: F401  (registers the ids)
 from baselines.planning.planner import PlannerSettings, TrajectoryPlanner
+from baselines.planning.trajectory import TrajectoryError
 from baselines.policies import load_policy
 from baselines.policies.docking import (
     DockingPolicy,
@@ -24,6 +25,7 @@ from baselines.policies.docking import (
     predicted,
 )
 from baselines.policies.reference import ReferencePolicy
+from ff_gym.geometry import world_to_body
 from ff_gym.model import PlatformModel
 from ff_gym.params import load_platform
 from ff_gym.tasks.docking import PROBE_OVERRIDES, DockTask, docked_pose
@@ -104,7 +106,9 @@ def test_the_closing_schedule_is_fast_then_slow_to_past_the_mouth():
 def test_the_final_approach_follows_its_schedule_along_the_moving_axis_and_stays_there():
     settings = DockingSettings()
     model = PlatformModel(PLATFORM)
-    plan = final_approach(TURNING, TASK.receptacle, TASK.probe, 0.2, settings, 20.0, model, 0.0)
+    plan = final_approach(
+        TURNING, 0.0, TASK.receptacle, TASK.probe, 0.2, settings, 20.0, model, 0.0
+    )
     corners, outs = closing_schedule(0.2, settings)
     for t in (0.0, corners[1] / 2, corners[1], (corners[1] + corners[2]) / 2, corners[2] + 5.0):
         out = np.interp(t, corners, outs)
@@ -120,22 +124,38 @@ def test_the_final_approach_starts_on_the_yaw_branch_it_is_given(turns):
     docked_yaw = docked_pose(TURNING, TASK.receptacle, TASK.probe)[2]
     near = docked_yaw + 2 * math.pi * turns + 0.3
     plan = final_approach(
-        TURNING, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, model, near
+        TURNING, 0.0, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, model, near
     )
     assert abs(plan.states[0, 2] - near) < math.pi
     assert np.all(np.abs(np.diff(plan.states[:, 2])) < 0.1)
 
 
 def test_a_plan_then_another_is_one_plan_from_the_first_ones_end():
-    model = PlatformModel(PLATFORM)
+    """The final approach, then another from where it ends: one plan; a plan that starts
+    elsewhere is refused."""
+    model, settings = PlatformModel(PLATFORM), DockingSettings()
     first = final_approach(
-        TURNING, TASK.receptacle, TASK.probe, 0.1, DockingSettings(), 20.0, model, 0.0
+        TURNING, 0.0, TASK.receptacle, TASK.probe, 0.1, settings, 20.0, model, 0.0
     )
-    joined = first.then(first)
-    assert joined.duration_s == pytest.approx(2 * first.duration_s)
-    assert joined.knots == 2 * first.knots - 1
-    assert joined.state_at(first.duration_s + 3.0) == pytest.approx(first.state_at(3.0))
+    end_yaw = first.states[-1, 2]
+    second = final_approach(
+        TURNING,
+        first.duration_s,
+        TASK.receptacle,
+        TASK.probe,
+        -settings.past_m,
+        settings,
+        20.0,
+        model,
+        end_yaw,
+    )
+    joined = first.then(second)
+    assert joined.duration_s == pytest.approx(first.duration_s + second.duration_s)
+    assert joined.knots == first.knots + second.knots - 1
+    assert joined.state_at(first.duration_s + 3.0) == pytest.approx(second.state_at(3.0))
     assert joined.state_at(1.0) == pytest.approx(first.state_at(1.0))
+    with pytest.raises(TrajectoryError, match="away from this plan's end"):
+        first.then(first)
 
 
 def test_a_replan_to_a_moved_goal_arrives_there_when_the_plan_did():
@@ -156,9 +176,12 @@ def test_the_stack_frame_is_the_latched_pair_about_its_centre():
     frame = StackFrame.docked(PLATFORM, TASK)
     assert frame.params.body.mass_kg == pytest.approx(PLATFORM.body.mass_kg + TASK.target.mass_kg)
     share = TASK.target.mass_kg / frame.params.body.mass_kg
-    px, py, _ = docked_pose(np.zeros(3), TASK.receptacle, TASK.probe)
+    px, py, pyaw = docked_pose(np.zeros(3), TASK.receptacle, TASK.probe)
     apart_m = math.hypot(px, py)  # the platform's centre from the target's when docked
     assert math.hypot(*frame.offset_m) == pytest.approx(share * apart_m)
+    # toward the target: the target's centre in the platform's frame, scaled by its share
+    toward = np.array(world_to_body(-px, -py, pyaw))
+    assert np.array(frame.offset_m) == pytest.approx(share * toward)
     observation = np.zeros(17)
     observation[:3] = (1.0, 2.0, 0.5)
     seen = frame.observation(observation, np.arange(7.0))
@@ -174,6 +197,7 @@ def test_the_plain_reference_policy_leaves_the_moving_port_to_the_docking_policy
         ReferencePolicy(env).reset(observation, info)
     plan = final_approach(
         TURNING,
+        0.0,
         TASK.receptacle,
         TASK.probe,
         0.1,
