@@ -8,7 +8,8 @@ target motion and floor map (``floor="random"``, from the episode's seed). Per e
 records whether the probe was captured inside the envelope, the capture's lateral offset,
 misalignment, closing speed and relative yaw rate, how the episode ended (success: the
 stack held at rest for the task's 10 s; a failure line: a contact away from the ports, or
-the ports meeting outside the envelope; off the floor; the time limit), the time to
+the ports meeting outside the envelope; off the floor; the time limit; the target
+leaving the floor before the capture, which ends the scenario), the time to
 capture and to success, the valve time, and each replan's wall time (also over
 `benchmarks.publish.reference_loop_s`, the machine's speed). ``--workers`` processes
 share the episodes.
@@ -35,7 +36,7 @@ from baselines.evaluation.results import lookup, markdown_table
 from baselines.policies import load_policy
 from benchmarks.publish import add_doc_option, publish, reference_loop_s
 from benchmarks.regenerate import source
-from ff_gym.tasks.docking import AWAY_FROM_PORTS, OUTSIDE_ENVELOPE
+from ff_gym.tasks.docking import AWAY_FROM_PORTS, OUTSIDE_ENVELOPE, TARGET_LEFT_FLOOR
 
 SEED = 20261225  # the reserved seed of the docking scenarios
 TASKS = {"dock": "FloatingPlatformDock-v0", "debris": "FloatingPlatformDebris-v0"}
@@ -81,6 +82,7 @@ def episode(spec: str, task: str, seed: int) -> dict[str, Any]:
         "collision": kind == "collision",
         "outside_envelope": kind == "outside_envelope",
         "off_floor": bool(info["off_floor"]),
+        "target_left_floor": (info["docking"]["ended"] or "").startswith(TARGET_LEFT_FLOOR),
         "time_to_capture_s": capture_s,
         "time_to_success_s": info["success_time_s"],
         "valve_open_time_s": float(np.sum(info["valve_open_time_s"])),
@@ -112,6 +114,7 @@ def summary(episodes: list[dict[str, Any]], loop_s: float) -> dict[str, Any]:
         "collision_rate": share("collision"),
         "outside_envelope_rate": share("outside_envelope"),
         "off_floor_rate": share("off_floor"),
+        "target_left_floor_rate": share("target_left_floor"),
         **figures,
         "time_to_capture_s_median": float(np.median(times)) if times else None,
         "valve_open_time_s_median": float(np.median([e["valve_open_time_s"] for e in episodes])),
@@ -158,6 +161,7 @@ COLUMNS = (
     ("collision_rate", "collisions"),
     ("outside_envelope_rate", "met outside the envelope"),
     ("off_floor_rate", "off the floor"),
+    ("target_left_floor_rate", "target left the floor first"),
     ("capture_lateral_m_max", "lateral max (m)"),
     ("capture_misalignment_rad_max", "misalignment max (rad)"),
     ("capture_closing_speed_m_s_max", "closing max (m/s)"),

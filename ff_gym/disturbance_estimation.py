@@ -72,10 +72,12 @@ class DisturbanceEstimator(StateEstimator):
         self._r = np.diag([self._r_pos, self._r_pos, self._r_yaw, self._r_wheel])
         self._transition_dt = math.nan
 
-    def reset(self, measurement) -> None:
-        super().reset(measurement)
+    def reset(self, measurement, rates=(0.0, 0.0, 0.0)) -> None:
+        super().reset(measurement, rates)
         tuning, dist = self.tuning, self.disturbance_tuning
-        self._s = np.array([self._x, self._y, self._th, 0.0, 0.0, 0.0, self._w, 0.0, 0.0, 0.0])
+        self._s = np.array(
+            [self._x, self._y, self._th, self._vx, self._vy, self._om, self._w, 0.0, 0.0, 0.0]
+        )
         prior = [
             self._r_pos,
             self._r_pos,

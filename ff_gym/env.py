@@ -102,7 +102,8 @@ reference, the reward's targets and bonuses, ``is_success`` and ``success_time_s
   propellant budget; never in simulation);
 - truncated: the time limit ``max_episode_s`` (default per task: 150 s to reach a goal,
   120 s to stabilize, 200 s past obstacles), or the course's own (a waypoint course's, a
-  tracking task's end: trajectory + settle, a velocity profile's end).
+  tracking task's end: trajectory + settle, a velocity profile's end), or on the dock task
+  the passive target leaving the floor before the capture (``info["docking"]["ended"]``).
 
 ## Info (every step, and on reset)
 
@@ -121,7 +122,8 @@ episode's hold window, s); ``success_sets`` ({name: met so far}; a fraction set:
 steps so far); ``targets_passed`` ({name: the index of the target it judges});
 ``clearance_m`` (the smallest distance so far between the rim and a keep-out disc, m; inf
 without discs); on a task with other bodies (docking) ``docking`` (``captured``, the
-``capture``'s docking event, the ``failure`` if one ended the episode) and the plant's
+``capture``'s docking event, the ``failure`` if one ended the episode, what else ``ended``
+it) and the plant's
 ``bodies``, ``contacts``, ``dockings``, ``measured_bodies``; and on the simulated plant
 of a platform file with valve timing limits, ``valve_timing`` (how many valves each rule
 changed at this step, {``min_on_time``, ``max_on_time``, ``min_off_time``: count},
@@ -624,7 +626,9 @@ class FloatingPlatformEnv(gym.Env):
             and all(judge.succeeded for judge in self._judges)
         )
         terminated = off_floor or collided or safety_stop is not None or held
-        truncated = time_s >= self._end_time_s - 1e-9
+        truncated = time_s >= self._end_time_s - 1e-9 or (
+            scene is not None and scene.ended is not None
+        )
         if terminated or truncated:
             self._episode_ready = False
         if self.render_mode is not None:

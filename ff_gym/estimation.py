@@ -168,11 +168,20 @@ class StateEstimator:
 
     # --------------------------------------------------------------------------- public
 
-    def reset(self, measurement: Sequence[float] | np.ndarray) -> None:
-        """Start from one measurement ``[x, y, theta, omega_rw]``, at rest."""
+    def reset(
+        self,
+        measurement: Sequence[float] | np.ndarray,
+        rates: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Start from one measurement ``[x, y, theta, omega_rw]``, at rest or moving at
+        `rates` ``[xdot, ydot, thetadot]`` (m/s, rad/s; known from elsewhere: the prior's
+        variances are the same)."""
         x, y, theta, wheel = self._measurement(measurement)
+        vx, vy, om = _as_numbers(rates, 3, "rates")
+        if not all(map(math.isfinite, (vx, vy, om))):
+            raise ValueError(f"rates must be finite, got {[vx, vy, om]}")
+        self._vx, self._vy, self._om = vx, vy, om
         self._x, self._y, self._th, self._w = x, y, theta, wheel
-        self._vx = self._vy = self._om = 0.0
         self._p = (self._r_pos, 0.0, self.constants.initial_speed_variance)
         self._py = (self._r_yaw, 0.0, self.constants.initial_yaw_rate_variance)
         self._pw = self._r_wheel

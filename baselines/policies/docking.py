@@ -31,16 +31,17 @@ last three replanning periods, at most the floor's steepest slope's pull, for
    out: they keep the planned approach off the target, the final approach meets it only
    at the port.
 3. **Hold.** From the first valve slot after the capture (the env's course says it
-   happened: on the platform, the latch's own sensor) a second stack flies the combined
-   body
-   (`ff_gym.scene.stack_params`: its mass, its inertia about the new centre, the thrusters
-   seen from there), its estimator fed the stack centre's pose (`StackFrame`), following
-   a plan that holds the stack at rest, re-anchored where the stack is every
-   ``replan_period_s`` (rest is the goal, not a place).
+   happened: on the platform, the latch's own sensor) `baselines.control.rest_hold.RestHold`
+   brings the combined body to rest (`ff_gym.scene.stack_params`: its mass, its inertia
+   about the new centre, the thrusters seen from there): each valve slot the valve set and
+   wheel torque that leave the stack slowest, on a `DisturbanceEstimator` of the stack fed
+   its centre's pose (`StackFrame`) and started at the approach estimate's velocity there.
+   The paper's followers track a pose; at rest they spend the yaw-rate bound on pulses
+   whose torque the stack's off-centre valves cannot cancel.
 
 ``episode_stats()`` has the approach's followers' stats (pooled over the episode's
-renewals), the hold's under ``hold``, and ``replanning``: each renewal's wall time and
-those that failed (`ReplanStats`; a failed first plan counts too).
+renewals) and ``replanning``: each renewal's wall time and those that failed
+(`ReplanStats`; a failed first plan counts too).
 """
 
 from __future__ import annotations
@@ -54,15 +55,17 @@ from typing import Any
 import numpy as np
 
 from baselines.control.mpc import MPCStats
+from baselines.control.rest_hold import RestHold, RestHoldSettings
 from baselines.planning.planner import PlannerSettings, PlanningError, SolverError
 from baselines.planning.trajectory import Trajectory
 from baselines.policies.reference import (
-    ReferencePolicy,
     StackConfig,
     hold_trajectory,
     reference_plan,
     rest_state,
 )
+from baselines.policies.slot import SlotPolicy
+from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
 from ff_gym.model import STATE_DIM, PlatformModel
@@ -94,6 +97,7 @@ class DockingSettings:
     last_replan_s: float = 3.0
     sample_s: float = 0.5  # the final approach reference's sample spacing
     dwell_s: float = 20.0  # how long the final approach holds past the mouth, moving with it
+    hold: RestHoldSettings = field(default_factory=RestHoldSettings)  # after the capture
     # The approach's planner: faster than the paper's 0.1 m/s (a target on a sloped floor
     # slides, and the approach must catch it), the disc's margin half the default (the
     # standoff lies this close to the target's bounding circle).
@@ -220,15 +224,45 @@ class StackFrame:
         params = stack_params(platform, task.target, relative)
         return cls(params, stack_centre_m(platform.body, task.target, relative))
 
-    def observation(self, observation: np.ndarray, hold: np.ndarray) -> np.ndarray:
-        """`observation` with the measured pose moved to the stack's centre and the
-        reference replaced by `hold` (7,)."""
-        seen = np.array(observation, dtype=float)
-        x, y, yaw = seen[:3]
-        dx, dy = body_to_world(*self.offset_m, yaw)
-        seen[0], seen[1] = x + dx, y + dy
-        seen[MEASUREMENT_SIZE:TASK_ENTRIES] = hold
+    def measurement(self, observation: np.ndarray) -> np.ndarray:
+        """The measurement of `observation` (x, y, yaw, wheel speed) with the pose moved
+        to the stack's centre."""
+        seen = np.array(observation[:MEASUREMENT_SIZE], dtype=float)
+        dx, dy = body_to_world(*self.offset_m, seen[2])
+        seen[0] += dx
+        seen[1] += dy
         return seen
+
+    def rates(self, platform_state: np.ndarray) -> tuple[float, float, float]:
+        """The stack centre's velocity and yaw rate (m/s, rad/s) of the platform's state."""
+        dx, dy = body_to_world(*self.offset_m, platform_state[2])
+        centre = (platform_state[0] + dx, platform_state[1] + dy)
+        return (*rigid_velocity(platform_state, centre), float(platform_state[5]))
+
+
+class StackHold(SlotPolicy):
+    """The stack brought to rest (`RestHold`) on its own estimate and disturbance; called
+    with the stack's measurement (`StackFrame.measurement`)."""
+
+    def __init__(self, env: Any, params: PlatformParams, settings: RestHoldSettings):
+        super().__init__(env, params, DisturbanceEstimator(params))
+        self.rest = RestHold(params, self._slot_s, settings)
+
+    def reset(
+        self,
+        observation: np.ndarray,
+        info: dict[str, Any] | None = None,
+        rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        super().reset(observation, info, rates)
+        self.rest.reset(observation[:2])
+
+    def _decide(
+        self, observation: np.ndarray, time_s: float
+    ) -> tuple[float, tuple[bool, ...], np.ndarray]:
+        force_x, force_y, _ = self.estimator.disturbance_wrench
+        torque, valves = self.rest.decide(self.estimator.state, (force_x, force_y))
+        return torque, valves, self.action_form.encode(torque, valves)
 
 
 @dataclass(frozen=True)
@@ -269,12 +303,12 @@ class DockingPolicy:
         self.model = self._approach.model
         self._frame = StackFrame.docked(base.params, self._task)
         stack_env = _StackEnv(self._frame.params, base.action_form, base.dt, base.task)
-        self._hold = stack.policy(stack_env)  # built now: its planner compiles once
+        self._hold = StackHold(stack_env, self._frame.params, settings.hold)
         self._holding = False
         self._steps_per_slot = base.params.rates.steps_per_valve_slot
         self.replanning = ReplanStats()
         self.plan_time_s = 0.0
-        self._followed: dict[str, list[Any]] = {"approach": [], "hold": []}
+        self._followed: list[Any] = []  # the approach's followers' stats, one per renewal
 
     @property
     def estimator(self) -> Any:
@@ -288,14 +322,13 @@ class DockingPolicy:
         return {"policy": "reference", **self.stack.describe(), "docking": docking}
 
     def episode_stats(self) -> dict[str, Any]:
-        """The approach's followers' stats pooled under the follower's name, the hold's
-        under ``hold`` (once it has begun), and the replanning's."""
-        stats: dict[str, Any] = {"replanning": self.replanning}
-        for phase, key in (("approach", self.stack.follower), ("hold", "hold")):
-            followed = self._followed[phase]
-            if followed:
-                stats[key] = type(followed[0]).pooled(followed)
-        return stats
+        """The approach's followers' stats pooled under the follower's name, and the
+        replanning's."""
+        followed = self._followed
+        return {
+            "replanning": self.replanning,
+            self.stack.follower: type(followed[0]).pooled(followed),
+        }
 
     def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
         """Plan the approach from the first observation (`info` is not read)."""
@@ -303,7 +336,7 @@ class DockingPolicy:
         started = time.perf_counter()
         self._holding = False
         self.replanning = ReplanStats()
-        self._followed = {"approach": [], "hold": []}
+        self._followed = []
         self._steps = 0
         target = observed_target(observation, self._task.receptacle)
         self._acceleration = np.zeros(2)
@@ -323,7 +356,7 @@ class DockingPolicy:
         else:
             self._approach_plan, self._arrival_s = plan, plan.duration_s
             self._approach.reset(observation, trajectory=self._joined(plan, target, 0.0))
-        self._followed["approach"].append(self._approach.follower.stats)
+        self._followed.append(self._approach.follower.stats)
         self.plan_time_s = time.perf_counter() - started
         self._next_replan_s = self.settings.replan_period_s
 
@@ -334,12 +367,9 @@ class DockingPolicy:
         self._steps += 1
         captured = self._base.course.live.get("capture") is not None
         if not self._holding and captured and step % self._steps_per_slot == 0:
-            self._start_hold(observation, now_s)  # at a valve slot's start, as the env's
+            self._start_hold(observation)  # at a valve slot's start, as the env's
         if self._holding:
-            if now_s >= self._next_replan_s:  # hold where it is now: rest, not a place
-                self._next_replan_s = now_s + self.settings.replan_period_s
-                self._hold_at(self._hold.estimator.state)
-            return self._hold(self._frame.observation(observation, self._hold_state))
+            return self._hold(self._frame.measurement(observation))
         if now_s >= self._next_replan_s and not captured:
             self._next_replan_s += self.settings.replan_period_s
             self._replan(np.asarray(observation, dtype=float), now_s)
@@ -414,11 +444,11 @@ class DockingPolicy:
             self._acceleration,
         )
 
-    def _follow(self, phase: str, policy: ReferencePolicy, trajectory: Trajectory) -> None:
-        """`policy` follows `trajectory` from now; its new follower's stats join the
-        phase's."""
-        policy.follow(trajectory)
-        self._followed[phase].append(policy.follower.stats)
+    def _follow(self, trajectory: Trajectory) -> None:
+        """The approach follows `trajectory` from now; its new follower's stats join the
+        episode's."""
+        self._approach.follow(trajectory)
+        self._followed.append(self._approach.follower.stats)
 
     def _replan(self, observation: np.ndarray, now_s: float) -> None:
         """Renew the plan from the newest estimate of the target (module docstring)."""
@@ -445,7 +475,7 @@ class DockingPolicy:
             return
         self._approach_plan, self._approach_from_s = plan, now_s
         self._arrival_s = now_s + plan.duration_s
-        self._follow("approach", self._approach, self._joined(plan, target, 0.0))
+        self._follow(self._joined(plan, target, 0.0))
 
     def _renewed(
         self, target: np.ndarray, state: np.ndarray, now_s: float, to_arrival_s: float
@@ -484,7 +514,7 @@ class DockingPolicy:
         corners_s, outs_m = closing_schedule(settings.standoff_m, settings)
         out_m = float(np.interp(-to_arrival_s, corners_s, outs_m))
         trajectory = self._final(target, 0.0, out_m, self.estimator.state[2])
-        self._follow("approach", self._approach, trajectory)
+        self._follow(trajectory)
 
     def _within_rate_bounds(self, state: np.ndarray) -> np.ndarray:
         """`state` with its rates and wheel speed clipped to the planner's bounds (the
@@ -498,19 +528,9 @@ class DockingPolicy:
         )
         return clipped
 
-    def _start_hold(self, observation: np.ndarray, now_s: float) -> None:
-        """From the capture on: the stack's own stack, holding it at rest where it is."""
-        state = rest_state(self._frame.observation(observation, np.zeros(STATE_DIM)))
-        self._hold_state = state
-        seen = self._frame.observation(observation, state)
-        self._hold.reset(seen, trajectory=hold_trajectory(state, self._hold.model))
-        self._followed["hold"].append(self._hold.follower.stats)
+    def _start_hold(self, observation: np.ndarray) -> None:
+        """From the capture on: the stack brought to rest, from the approach's estimate of
+        its motion."""
+        rates = self._frame.rates(self._approach.estimator.state)
+        self._hold.reset(self._frame.measurement(observation), rates=rates)
         self._holding = True
-        self._next_replan_s = now_s + self.settings.replan_period_s
-
-    def _hold_at(self, state: np.ndarray) -> None:
-        """Hold the stack at rest at the pose of `state` from now on (the observation's
-        reference too)."""
-        self._hold_state = np.array(state, dtype=float)
-        self._hold_state[3:6] = 0.0
-        self._follow("hold", self._hold, hold_trajectory(self._hold_state, self._hold.model))

@@ -8,13 +8,14 @@ to the previous bit for bit is a dropped sample). The reference stack
 (`baselines.policies.reference.ReferencePolicy`) runs it with its own estimator.
 
 `SlotPolicy` runs it with the paper's Kalman filter (`ff_gym.estimation.StateEstimator` on
-the platform file it is given) and, at each valve slot's start, asks the subclass's
-``_decide(observation, time_s)`` for ``(torque_nm, valves, action)`` and holds that action
-for the slot, its valves made legal where the file gives valve timing limits
-(`ff_gym.wrappers.legal_action`, as `ff_gym.wrappers.ValveRateDecisions` does): the
-plant changes none, and ``_valves`` are the valves that open.
-`baselines.policies.AgentPolicy` and `baselines.policies.excitation.ExcitationPolicy`
-are its kinds.
+the platform file it is given; or the estimator it is given) and, at each valve slot's
+start, asks the subclass's ``_decide(observation, time_s)`` for ``(torque_nm, valves,
+action)`` and holds that action for the slot, its valves made legal where the file gives
+valve timing limits (`ff_gym.wrappers.legal_action`, as
+`ff_gym.wrappers.ValveRateDecisions` does): the plant changes none, and ``_valves`` are
+the valves that open. `baselines.policies.AgentPolicy`,
+`baselines.policies.excitation.ExcitationPolicy` and the docking stack's hold
+(`baselines.policies.docking.StackHold`) are its kinds.
 """
 
 from __future__ import annotations
@@ -46,9 +47,12 @@ class EstimatorLoop:
         predicts with at the next step)."""
         return self._input.value
 
-    def reset(self, measured: np.ndarray) -> None:
-        """Start from the episode's first measurement."""
-        self.estimator.reset(measured)
+    def reset(
+        self, measured: np.ndarray, rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> None:
+        """Start from the episode's first measurement, at rest or moving at `rates`
+        (``[xdot, ydot, thetadot]``, known from elsewhere)."""
+        self.estimator.reset(measured, rates)
         self._input.reset()
         self._previous = measured.tolist()
         self.step = 0
@@ -70,11 +74,11 @@ class EstimatorLoop:
 class SlotPolicy:
     """Estimate every step, decide every slot (see the module docstring)."""
 
-    def __init__(self, env: Any, params: PlatformParams):
+    def __init__(self, env: Any, params: PlatformParams, estimator: Any | None = None):
         base = env.unwrapped
         self.action_form = base.action_form
         self.dt = base.dt
-        self.estimator = StateEstimator(params)
+        self.estimator = StateEstimator(params) if estimator is None else estimator
         self._loop = EstimatorLoop(self.estimator, params)
         self._slot_s = params.rates.steps_per_valve_slot * base.dt
         self._idle = (0.0, (False,) * params.thrusters.count)
@@ -86,8 +90,14 @@ class SlotPolicy:
         """(wheel torque N m, valves, the env action) for the slot that starts now."""
         raise NotImplementedError
 
-    def reset(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> None:
-        self._loop.reset(observation[:MEASUREMENT_SIZE])
+    def reset(
+        self,
+        observation: np.ndarray,
+        info: dict[str, Any] | None = None,
+        rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Start from `observation` (`info` is not read), at rest or moving at `rates`."""
+        self._loop.reset(observation[:MEASUREMENT_SIZE], rates)
         self._slot = 0  # slots decided so far
         self._torque_nm, self._valves = self._idle
         if self._planned is not None:

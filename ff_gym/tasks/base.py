@@ -103,16 +103,24 @@ class Task(Protocol):
 class SceneOutcome:
     """What a step of a task with other bodies decided: ``captured`` (the capture passed
     the first target at this step), ``failure`` (why the episode failed at this step, or
-    None), ``capture`` (the capture's docking event as a dict, from its step on)."""
+    None), ``capture`` (the capture's docking event as a dict, from its step on),
+    ``ended`` (why the scene ended the episode at this step without the platform failing:
+    it is truncated)."""
 
     captured: bool = False
     failure: str | None = None
     capture: dict[str, Any] | None = None
+    ended: str | None = None
 
     def info(self) -> dict[str, Any]:
-        """``info["docking"]``: captured yet, the capture's event, the failure."""
+        """``info["docking"]``: captured yet, the capture's event, the failure, the end."""
         captured = self.capture is not None
-        return {"captured": captured, "capture": self.capture, "failure": self.failure}
+        return {
+            "captured": captured,
+            "capture": self.capture,
+            "failure": self.failure,
+            "ended": self.ended,
+        }
 
 
 @runtime_checkable

@@ -25,8 +25,12 @@ The episode's two targets, judged in order (`DockingCourse`):
 
 Failure (terminated, the reward's ``failure_penalty``): any contact before capture that is
 not the ports meeting inside the envelope (``info["docking"]["failure"]`` says which: a
-hull touching, or the ports meeting outside the envelope and which bound), or leaving the
-floor. The time limit (120 s) truncates.
+hull touching, or the ports meeting outside the envelope and which bound), leaving the
+floor, or, once captured, the stack's target leaving it. The time limit (120 s) truncates,
+and so does the passive target's rim crossing the floor's edge before the capture
+(``info["docking"]["ended"]``, `TARGET_LEFT_FLOOR`): a sloped floor can carry it off
+(its pull, g times the slope, outgrows the drawn drift within the episode), and that is
+the scenario's end, not the platform's failure.
 
 The observation's reference is the docked pose (then the stack at rest) as the platform's
 sensors see the target: the target's pose through motion capture (the platform's own noise
@@ -71,6 +75,7 @@ DEPTH_M = 0.005  # the docked pose's probe tip inside the mouth: the approach cl
 # How a failure line begins (`info["docking"]["failure"]`): its kind, for a caller to count.
 OUTSIDE_ENVELOPE = "the ports met outside the capture envelope"
 AWAY_FROM_PORTS = "contact away from the ports"
+TARGET_LEFT_FLOOR = "the target left the floor"  # how ``info["docking"]["ended"]`` begins
 NEVER = SuccessThresholds(0.0, 0.0, 0.0, 0.0)  # a target passed by capture, not by errors
 HOLD = SuccessSet(
     "capture",
@@ -286,8 +291,12 @@ class DockTask(WithoutReference):
             return SceneOutcome()
         course.observe(measured, extra["measured_bodies_fresh"][TARGET_NAME])
         capture = course.live.get("capture")
+        # judged on the truth where the plant has it, else on what motion capture sees
+        off_floor = self._off_floor(extra.get("bodies", {}).get(TARGET_NAME, measured))
         if capture is not None:  # latched: the pair's contacts are the stack's own
-            return SceneOutcome(capture=capture)
+            return SceneOutcome(capture=capture, failure=off_floor and f"the stack: {off_floor}")
+        if off_floor is not None:
+            return SceneOutcome(ended=off_floor)
         for docking in extra["dockings"]:
             if docking["captured"]:
                 course.live["capture"] = docking
@@ -300,6 +309,14 @@ class DockTask(WithoutReference):
                     f"(closing at {contact['closing_speed_m_s']:.3f} m/s)"
                 )
         return SceneOutcome()
+
+    def _off_floor(self, target: Any) -> str | None:
+        """`TARGET_LEFT_FLOOR` and where, if the rim of the target at `target` (x, y, ...)
+        is past the floor's edge."""
+        half_x, half_y = (size / 2 - self.target.radius_m for size in self.platform.floor.size_m)
+        if abs(target[0]) <= half_x and abs(target[1]) <= half_y:
+            return None
+        return f"{TARGET_LEFT_FLOOR} at ({target[0]:.2f}, {target[1]:.2f}) m"
 
     def extra_observation(self, course: Course, target: int) -> tuple[float, ...]:
         return course.target_entries()

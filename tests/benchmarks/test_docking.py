@@ -23,6 +23,7 @@ def run(captured: bool, failure: str | None = None, **fields) -> dict:
         "collision": docking.failure_kind(failure) == "collision",
         "outside_envelope": docking.failure_kind(failure) == "outside_envelope",
         "off_floor": False,
+        "target_left_floor": fields.pop("target_left", False),
         "time_to_capture_s": 20.0 if captured else None,
         "time_to_success_s": None,
         "valve_open_time_s": fields.pop("valve_s", 10.0),
@@ -37,10 +38,12 @@ def test_the_summary_counts_each_ending_and_takes_the_captures_figures():
         run(True, lateral_m=0.012, closing_speed_m_s=0.01, failed=2),
         run(False, f"{docking.AWAY_FROM_PORTS} at 3.00 s (closing at 0.100 m/s)"),
         run(False, f"{docking.OUTSIDE_ENVELOPE}: lateral offset 0.030 m > 0.020"),
+        run(False, target_left=True, replans=[]),
     ]
     summary = docking.summary(episodes, loop_s=0.1)
-    assert summary["capture_rate"] == 0.5 and summary["success_rate"] == 0.25
-    assert summary["collision_rate"] == 0.25 and summary["outside_envelope_rate"] == 0.25
+    assert summary["capture_rate"] == 0.4 and summary["success_rate"] == 0.2
+    assert summary["collision_rate"] == 0.2 and summary["outside_envelope_rate"] == 0.2
+    assert summary["target_left_floor_rate"] == 0.2
     assert summary["capture_lateral_m_max"] == pytest.approx(0.012)
     assert summary["capture_closing_speed_m_s_median"] == pytest.approx(0.015)
     assert summary["replans"] == 8 and summary["replans_failed"] == 2

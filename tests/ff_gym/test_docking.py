@@ -24,6 +24,7 @@ from ff_gym.tasks.docking import (
     PROBE_OVERRIDES,
     STANDOFF_M,
     TARGET_FILE,
+    TARGET_LEFT_FLOOR,
     TARGET_NAME,
     TUMBLE_RAD_S,
     docked_pose,
@@ -134,6 +135,20 @@ def test_a_hull_touching_away_from_the_ports_fails_the_episode():
     terminated, _, info = coast(env, 20.0)
     assert terminated and not info["is_success"]
     assert info["docking"]["failure"].startswith("contact away from the ports")
+
+
+def test_the_target_sliding_off_the_floor_ends_the_scenario_without_failing_the_platform():
+    """A target 2 cm inside the floor's +x edge, drifting out at 5 cm/s, the platform at
+    rest well away: truncated (neither success nor failure) once its rim crosses."""
+    env = dock_env()
+    _, body = load_body(TARGET_FILE)
+    edge_x = env.unwrapped.params.floor.size_m[0] / 2 - body.radius_m - 0.02
+    target = SceneBody(TARGET_NAME, body, (edge_x, 0.0, 0.0, 0.05, 0.0, 0.0))
+    env.reset(seed=1, options={"start_state": (0.0, 0.0, 0.0), "bodies": [target]})
+    terminated, truncated, info = coast(env, 2.0)
+    assert truncated and not terminated and not info["off_floor"]
+    assert info["docking"]["ended"].startswith(TARGET_LEFT_FLOOR)
+    assert info["docking"]["failure"] is None and info["time_s"] == pytest.approx(0.4, abs=0.03)
 
 
 def test_the_reward_pays_the_capture_once_and_the_failure_penalty_on_failure():

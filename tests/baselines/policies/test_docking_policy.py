@@ -183,10 +183,15 @@ def test_the_stack_frame_is_the_latched_pair_about_its_centre():
     toward = np.array(world_to_body(-px, -py, pyaw))
     assert np.array(frame.offset_m) == pytest.approx(share * toward)
     observation = np.zeros(17)
-    observation[:3] = (1.0, 2.0, 0.5)
-    seen = frame.observation(observation, np.arange(7.0))
+    observation[:4] = (1.0, 2.0, 0.5, 30.0)
+    seen = frame.measurement(observation)
     assert math.hypot(*(seen[:2] - observation[:2])) == pytest.approx(math.hypot(*frame.offset_m))
-    assert seen[2] == 0.5 and list(seen[4:11]) == list(range(7))
+    assert list(seen[2:]) == [0.5, 30.0]
+    # turning at 0.1 rad/s on the spot: the centre moves at 0.1 x its offset, across it
+    vx, vy, rate = frame.rates(np.array([1.0, 2.0, 0.5, 0.0, 0.0, 0.1]))
+    assert math.hypot(vx, vy) == pytest.approx(0.1 * math.hypot(*frame.offset_m))
+    assert np.dot((vx, vy), seen[:2] - observation[:2]) == pytest.approx(0.0, abs=1e-12)
+    assert rate == 0.1
 
 
 def test_the_plain_reference_policy_leaves_the_moving_port_to_the_docking_policy():
@@ -212,20 +217,19 @@ def test_the_plain_reference_policy_leaves_the_moving_port_to_the_docking_policy
 
 def test_the_stack_captures_the_drifting_target_inside_the_envelope_then_holds_the_stack():
     """Seed 2 of the dock task with the MPC follower: planned, replanned once a second,
-    captured; the hold's stack is the latched pair."""
+    captured, and the latched pair held at rest for the task's 10 s (its success)."""
     env = gym.make("FloatingPlatformDock-v0")
     policy = load_policy("reference:mpc", env)
     observation, info = env.reset(seed=2)
     policy.reset(observation, info)
     course = env.unwrapped.course
-    captured_at = None
-    for step in range(6000):
+    captured_s, terminated, truncated = None, False, False
+    while not (terminated or truncated):
         observation, _, terminated, truncated, info = env.step(policy(observation))
-        assert not (terminated or truncated), info["docking"]
-        if captured_at is None and course.live.get("capture") is not None:
-            captured_at = step
-        if captured_at is not None and step >= captured_at + 200:
-            break
+        if captured_s is None and course.live.get("capture") is not None:
+            captured_s = info["time_s"]
+    assert terminated and info["is_success"], info["docking"]
+    assert info["success_time_s"] - captured_s < 15.0  # 10 s at rest, after the braking
     capture = course.live["capture"]
     envelope = TASK.target.capture
     assert capture["captured"] and capture["lateral_m"] <= envelope.lateral_m
@@ -233,10 +237,9 @@ def test_the_stack_captures_the_drifting_target_inside_the_envelope_then_holds_t
     stats = policy.episode_stats()
     assert stats["replanning"].solves >= 3
     assert stats["replanning"].fallbacks < stats["replanning"].solves
-    assert "hold" in stats
-    assert policy._hold.params.body.mass_kg == pytest.approx(
+    assert policy.estimator.params.body.mass_kg == pytest.approx(
         PLATFORM.body.mass_kg + TASK.target.mass_kg
-    )
+    )  # the hold's: the latched pair's
 
 
 def test_a_first_plan_that_fails_holds_the_platform_until_a_plan_works():
