@@ -14,6 +14,10 @@ capture and to success, the valve time, and each replan's wall time (also over
 `benchmarks.publish.reference_loop_s`, the machine's speed). ``--workers`` processes
 share the episodes.
 
+Per task, a figure of every policy on the first scenario (`baselines.figures.docking`:
+both bodies' tracks, the keep-out disc and corridor, distance and closing speed over time;
+``docking_TASK.png`` in ``--out``, with ``--doc`` also in docs/docking/).
+
 Prints the results as JSON; with ``--doc`` writes ``docs/results/docking.json``, which
 docs/docking.md renders (`table`)::
 
@@ -24,8 +28,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -33,8 +39,10 @@ import numpy as np
 
 import ff_gym  # noqa: F401  (registers the docking ids)
 from baselines.evaluation.results import lookup, markdown_table
+from baselines.figures.docking import DockingTrack, plot_docking
 from baselines.policies import load_policy
-from benchmarks.publish import add_doc_option, publish, reference_loop_s
+from baselines.policies.docking import DockingSettings
+from benchmarks.publish import ROOT, add_doc_option, publish, reference_loop_s
 from benchmarks.regenerate import source
 from ff_gym.tasks.docking import AWAY_FROM_PORTS, OUTSIDE_ENVELOPE, TARGET_LEFT_FLOOR
 
@@ -42,6 +50,7 @@ SEED = 20261225  # the reserved seed of the docking scenarios
 TASKS = {"dock": "FloatingPlatformDock-v0", "debris": "FloatingPlatformDebris-v0"}
 CAPTURE_KEYS = ("lateral_m", "misalignment_rad", "closing_speed_m_s", "yaw_rate_rad_s")
 _WORKER: dict[tuple[str, str], Any] = {}  # each worker process's env and policy
+FIGURES = ROOT / "docs" / "docking"
 
 
 def failure_kind(failure: str | None) -> str | None:
@@ -54,8 +63,9 @@ def failure_kind(failure: str | None) -> str | None:
     return "outside_envelope" if failure.startswith(OUTSIDE_ENVELOPE) else None
 
 
-def episode(spec: str, task: str, seed: int) -> dict[str, Any]:
-    """One seeded episode of `spec` on `task` (see the module docstring)."""
+def episode(spec: str, task: str, seed: int, track: DockingTrack | None = None) -> dict[str, Any]:
+    """One seeded episode of `spec` on `task` (see the module docstring), sampled into
+    `track` when one is given."""
     key = (spec, task)
     if key not in _WORKER:
         env = gym.make(TASKS[task])
@@ -69,6 +79,8 @@ def episode(spec: str, task: str, seed: int) -> dict[str, Any]:
         observation, _, terminated, truncated, info = env.step(policy(observation))
         if capture_s is None and course.live.get("capture") is not None:
             capture_s = info["time_s"]
+        if track is not None:
+            track.record(env.unwrapped.task, info)
     capture = course.live.get("capture")
     failure = info["docking"]["failure"]
     kind = failure_kind(failure)
@@ -127,6 +139,25 @@ def summary(episodes: list[dict[str, Any]], loop_s: float) -> dict[str, Any]:
     }
 
 
+def first_scenario_figure(task: str, policies: list[str], seed: int, out: Path) -> list[Path]:
+    """``out/docking_TASK.png`` (and .pdf): every policy of `policies` on the scenario of
+    `seed`, flown again here."""
+    out.mkdir(parents=True, exist_ok=True)
+    tracks = {spec: DockingTrack() for spec in policies}
+    for spec, track in tracks.items():
+        episode(spec, task, seed, track)
+    base = _WORKER[policies[0], task][0].unwrapped
+    return plot_docking(
+        tracks,
+        out / f"docking_{task}",
+        base.params.floor.size_m,
+        base.heightmap,
+        base.task.target.capture.closing_speed_m_s,
+        DockingSettings().standoff_m,
+        f"{task}: the first scenario (seed {seed})",
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.docking", description=__doc__)
     parser.add_argument("--episodes", type=int, default=100)
@@ -134,6 +165,7 @@ def main() -> None:
     parser.add_argument("--policies", nargs="+", default=["reference", "reference:mpc"])
     parser.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=["dock"])
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "docking", help="figures")
     add_doc_option(parser)
     args = parser.parse_args()
     seeds = np.random.default_rng(args.seed).integers(0, 2**31 - 1, args.episodes).tolist()
@@ -147,6 +179,16 @@ def main() -> None:
                 captured = np.mean([run["captured"] for run in done])
                 print(f"{task} {spec}: captured {captured:.0%}", file=sys.stderr)
     loop_s = min(loop_s, reference_loop_s())  # the machine's speed, before and after
+    figures = [
+        path
+        for task in args.tasks
+        for path in first_scenario_figure(task, args.policies, seeds[0], args.out)
+    ]
+    if args.doc:
+        FIGURES.mkdir(parents=True, exist_ok=True)
+        for path in figures:
+            if path.suffix == ".png":
+                shutil.copyfile(path, FIGURES / path.name)
     rows = [
         {"task": task, "policy": spec, **summary(done, loop_s), "runs": done}
         for (task, spec), done in runs.items()

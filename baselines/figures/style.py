@@ -40,6 +40,7 @@ FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {  # (width, height) at print 
     "replay_track": (SINGLE_COLUMN_IN, 3.5),
     "replay_series": (DOUBLE_COLUMN_IN, 5.5),
     "floor_fit": (DOUBLE_COLUMN_IN, 4.4),
+    "docking": (DOUBLE_COLUMN_IN, 3.6),
 }
 PAPER_STYLE: dict[str, Any] = {  # fonts in pt at print size
     "font.size": 8,

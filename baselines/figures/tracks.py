@@ -30,6 +30,9 @@ TRACK_MARKS: dict[str, tuple[str, dict]] = {  # gid of a drawn mark: legend labe
     "goal": ("goal", {"color": "k", "marker": "*", "markersize": 7, "linestyle": "none"}),
     "heading": ("heading", {"color": "k", "marker": r"$\rightarrow$", "ms": 8, "ls": "none"}),
     "waypoint": ("waypoint", {"color": "k", "marker": "D", "ms": 3.5, "linestyle": "none"}),
+    "target": ("target", {"color": "k", "linestyle": "--", "linewidth": 0.7}),  # docking's
+    "corridor": ("approach corridor", {"color": "k", "linewidth": 2.0, "alpha": 0.6}),
+    "capture": ("capture", {"color": "k", "marker": "P", "linestyle": "none"}),
     "disc": (
         "keep-out disc",
         {"color": "k", "marker": "o", "ms": 8, "alpha": DISC_ALPHA, "linestyle": "none"},

@@ -12,6 +12,7 @@ import struct
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import matplotlib.image
 import matplotlib.pyplot as plt
 import numpy as np
@@ -22,11 +23,13 @@ from matplotlib.text import Text
 
 from baselines import figures
 from baselines.evaluation.episode import EpisodeLog, SetOutcome, TaskOutcome
-from baselines.figures import episodes, style, top_view, tracks
+from baselines.figures import docking, episodes, style, top_view, tracks
 from baselines.planning.trajectory import Trajectory
 from ff_gym.floor import random_heightmap
 from ff_gym.params import load_platform
+from ff_gym.scene import SceneBody, load_body
 from ff_gym.tasks import Course
+from ff_gym.tasks.docking import DEPTH_M, TARGET_FILE, TARGET_NAME, docked_pose
 
 DT_S = 0.01  # env rate
 SLOT_STEPS = 10  # steps per 100 ms valve slot
@@ -162,6 +165,24 @@ def pdf_size_in(path: Path) -> tuple[float, float]:
     return float(box[0]) / 72, float(box[1]) / 72
 
 
+def docking_track(captured: bool) -> docking.DockingTrack:
+    """A docking episode's record: the platform closing on a target drifting at 2 cm/s,
+    the probe reaching the mouth at 20 s when `captured`."""
+    times = np.arange(0.0, 30.0, docking.SAMPLE_S)
+    target = np.stack([0.5 + 0.02 * times, 1.0 + 0.0 * times], axis=1)
+    distance = np.maximum(1.2 - 0.06 * times, 0.0 if captured else 0.3)
+    track = docking.DockingTrack(
+        times_s=times.tolist(),
+        platform_xy=(target - np.stack([0.9 + distance, 0.0 * times], axis=1)).tolist(),
+        target_xy=target.tolist(),
+        distance_m=distance.tolist(),
+        mouth_axis=[(x - 0.25, y, math.pi) for x, y in target.tolist()],
+        capture_s=20.0 if captured else None,
+        target_radius_m=0.36,
+    )
+    return track
+
+
 def draw(kind: str, logs: list[EpisodeLog], path: Path, heightmap=None) -> list[Path]:
     """Draw figure `kind` (a FIGURE_SIZES_IN key) of `logs`: the first one where a figure
     takes one, the first two for plot_stabilize and plot_compare (as two policies; with a
@@ -181,6 +202,15 @@ def draw(kind: str, logs: list[EpisodeLog], path: Path, heightmap=None) -> list[
             path,
             FLOOR_M,
             heightmap,
+        ),
+        "docking": lambda: docking.plot_docking(
+            {"stack": docking_track(True), "agent": docking_track(False)},
+            path,
+            FLOOR_M,
+            heightmap,
+            0.03,
+            0.2,
+            "dock",
         ),
         "compare_hold": lambda: figures.plot_compare(
             {"stack": records(True, True, hold_s=2.0), "agent": records(False, False, hold_s=2.0)},
@@ -534,6 +564,28 @@ def test_open_valves_show_in_the_raster_and_only_there(rendered, tmp_path):
         return int((np.ptp(image, axis=-1) > 0.2).sum())  # saturated, not grey or white
 
     assert coloured(images[1][bottom]) > coloured(images[0][bottom]) + 1000
+
+
+def test_the_docking_record_samples_an_episode_and_its_closing_speed():
+    """`DockingTrack.record` on a docking env: a sample every SAMPLE_S, the distance the
+    probe tip's from the mouth, shrinking at the closing speed."""
+    env = gym.make("FloatingPlatformDock-v0", floor="flat")
+    task = env.unwrapped.task
+    _, body = load_body(TARGET_FILE)
+    target = SceneBody(TARGET_NAME, body, (1.0, 0.5, 0.3, 0.0, 0.0, 0.0))
+    x, y, yaw = docked_pose(np.array([1.0, 0.5, 0.3]), task.receptacle, task.probe)
+    axis = 0.3 + task.receptacle.axis_rad
+    start = (x + 0.3 * math.cos(axis), y + 0.3 * math.sin(axis), yaw)
+    velocity = (-0.02 * math.cos(axis), -0.02 * math.sin(axis))
+    env.reset(seed=1, options={"start_state": (*start, *velocity, 0.0, 27.2), "bodies": [target]})
+    track = docking.DockingTrack()
+    for _ in range(100):
+        *_, info = env.step(np.array([0.0] + [-1.0] * 8, dtype=np.float32))
+        track.record(task, info)
+    assert len(track.times_s) == 10 and track.times_s[0] == pytest.approx(0.01)
+    assert track.distance_m[0] == pytest.approx(0.3 - DEPTH_M, abs=1e-3)  # docked: DEPTH_M in
+    assert track.closing_speed_m_s() == pytest.approx(0.02, abs=2e-3)
+    assert track.capture_s is None and track.target_radius_m == body.radius_m
 
 
 def test_open_intervals_merge_consecutive_slots_and_ignore_the_last_row():
