@@ -4,42 +4,54 @@ Every valve slot (10 Hz) `MIMPCFollower` solves, over a horizon of ``N`` slots, 
 integer linear program (MILP) about the plan, with the MPC's LTV model
 (`baselines.control.mpc.SlotPlan`):
 
-    min  sum_{k=1}^{N-1} sum_j q_j |e_kj| + |R_S e_N|_1 + sum_k r |tau_k - tau0_k|
-         + c_valve dt sum_k sum_i b_ik + c_wheel sum_k (s_k_low + s_k_high)
+    min  sum_{k=1}^{N-1} sum_j phi(q_j e_kj) + sum_j phi((R_S e_N)_j)
+         + sum_k phi(r (tau_k - tau0_k)) + c_valve dt sum_k sum_i b_ik
+         + c_wheel sum_k (s_k_low + s_k_high)
     s.t. e_{k+1} = A_k e_k + B_k (u_k - u0_k) + defect_k + G_k w,   e_0 = x_hat - x0(t)
          u_k = [tau_k, F_0 b_0k, .., F_n-1 b_n-1,k],   b_ik in {0, 1},   |tau_k| <= tau_max
-         w_low - s_k_low <= omega0_{k+1} + e_{k+1, wheel} <= w_high + s_k_high,  s >= 0
+         w_low <= omega0_{k+1} + e_{k+1, wheel} + s_k_low - s_k_high <= w_high,  s >= 0
          the valve timing limits over b (`timing_rows`), from the valves' past
 
 - b_ik: valve i open for slot k (F_i its thrust from the platform file), binary in the
   first ``binary_slots`` slots and relaxed to [0, 1] after them (the slot sent is always
-  binary; the relaxed tail keeps the program small enough to solve inside a slot); never
-  both valves of a co-located opposite pair in one slot (their wrenches cancel); tau_k the wheel
-  torque (N m), continuous, held for the slot and refined at every env step as the MPC's
-  (`SlotPlan.wheel_torque`); e, A_k, B_k, defect_k, G_k, w, the wheel band: as in
-  `baselines.control.mpc`;
-- cost: L1 throughout, so that the program stays linear (HiGHS solves MILPs, not
-  MIQPs): q_j = sqrt(Q_j dt) and r = sqrt(R_tau dt), the roots of the MPC's per-slot
-  quadratic weights (`MPC_WEIGHTS`), R_S a square root of the TVLQR cost-to-go at the
-  horizon's end (|R_S e|_1 >= sqrt(e' S e)); c_valve the price of one second of valve
-  open time (the propellant); c_wheel the soft band's price per rad/s beyond it;
+  binary; the relaxed tail keeps the program small enough to solve inside a slot); in the
+  binary slots never both valves of a co-located opposite pair (their wrenches cancel);
+  tau_k the wheel torque (N m), continuous, held for the slot and refined at every env
+  step as the MPC's (`SlotPlan.wheel_torque`); e, A_k, B_k, defect_k, G_k, w, the wheel
+  band: as in `baselines.control.mpc`;
+- phi: a convex piecewise-linear stand-in for z^2 (the program stays linear: HiGHS solves
+  MILPs, not MIQPs), with z a weighted error: q_j = sqrt(Q_j dt) and r = sqrt(R_tau dt),
+  the roots of the MPC's per-slot quadratic weights (`MPC_WEIGHTS`), and R_S a square
+  root of the TVLQR cost-to-go at the horizon's end, so that the sum of z^2 is the
+  MPC's quadratic cost. phi interpolates z^2 at |z| = 0 and at the settings'
+  ``tracking_breakpoints`` and goes on with its last slope past them
+  (`piecewise_square`); no breakpoints: phi(z) = |z|, the L1 cost. c_valve is the price
+  of one second of valve open time (the propellant), c_wheel the soft band's price per
+  rad/s beyond it;
 - timing limits (`ff_gym.valve_timing.TimingSlots` of the platform file, when it has
   them): min on, max on and min off as linear rows over each valve's b, with the valve's
   state before the horizon and how long it has been in it (`ValveTimer`, fed every slot's
   decision) as the initial conditions: the decisions are legal, and the plant corrects
   none of them.
 
-Solved with HiGHS (``highspy``) each slot, warm-started with the previous solution's valves
-shifted one slot (HiGHS completes the continuous part), within ``time_limit_s`` of the
-100 ms slot. A solve that hits the limit, or fails (any status but optimal, a non-finite
-answer), falls back to the previous solution shifted one slot: its next valves (made
-legal by the timer if the shift left them illegal), its next torque and prediction; past
-the end of a solution, valves closed and the torque zero. ``stats`` count solves, their
-wall times, the time-limit hits and the fallbacks (a hit is a fallback).
+Each |z| is split into segment variables with bounds (no rows); e_1 .. e_N-1 and tau are
+written in them, e_N is a variable with one row per entry for R_S e_N. Solved with HiGHS
+(``highspy``) each slot within ``time_limit_s`` of the 100 ms slot, warm-started with a
+whole, legal solution: the previous one shifted one slot (`SlotSolution.shifted`), its
+valves made legal slot by slot by the timing rule, errors and costs recomputed from them,
+passed only if it meets every row and bound. A solve that hits the limit keeps HiGHS's
+best solution (at worst the warm start); one with no usable solution (none found, any
+other status but optimal, a non-finite answer) falls back to the previous solution
+shifted one slot: its next valves (made legal by the timer if the shift left them
+illegal), its next torque and prediction; past the end of a solution, valves closed and
+the torque zero. ``stats`` count solves, their wall times, the time-limit hits and the
+fallbacks (solves with no usable solution).
 """
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -57,6 +69,19 @@ from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 from ff_gym.valve_timing import TimingSlots, ValveTimer
 
+# HiGHS's options besides the settings': the warm start is the incumbent, so the primal
+# heuristics that look for one, the analytic centre and the restarts are left out
+# (docs/mpc.md)
+SOLVER_OPTIONS: dict[str, bool] = {
+    "output_flag": False,
+    "mip_heuristic_run_feasibility_jump": False,
+    "mip_heuristic_run_rens": False,
+    "mip_heuristic_run_rins": False,
+    "mip_heuristic_run_root_reduced_cost": False,
+    "mip_find_analytic_centre": False,
+    "mip_allow_restart": False,
+}
+
 
 @dataclass(frozen=True)
 class MIMPCSettings:
@@ -65,16 +90,22 @@ class MIMPCSettings:
     - ``horizon_slots``: N, the horizon in valve slots (0.1 s each).
     - ``binary_slots``: how many of its first slots have binary valves (the rest relaxed).
     - ``valve_time_price_per_s``: c_valve, the price of one second of one valve open.
+    - ``tracking_breakpoints``: where phi meets z^2 (`piecewise_square`), in units of the
+      weighted error z (dimensionless): an error entry e_j at z = 1 is 1/sqrt(Q_j dt),
+      the error whose quadratic cost is 1 (e.g. 2.2 cm of position for `MPC_WEIGHTS`);
+      increasing, > 0; () gives the L1 cost phi(z) = |z|.
     - ``wheel_band_fraction``, ``wheel_band_price``: the soft wheel band as the MPC's.
     - ``time_limit_s``: HiGHS's wall-time limit per solve (s), inside the valve slot.
     - ``relative_gap``: the MIP gap at which HiGHS stops as optimal.
-    - ``weights``: Q and R whose roots are the L1 weights; also the weights of the TVLQR
-      whose cost-to-go is the terminal cost and whose wheel gain refines the torque.
+    - ``weights``: Q (> 0) and R whose roots weigh the errors in phi; also the weights of
+      the TVLQR whose cost-to-go is the terminal cost and whose wheel gain refines the
+      torque.
     """
 
     horizon_slots: int = 10
-    binary_slots: int = 2
-    valve_time_price_per_s: float = 5.0
+    binary_slots: int = 1
+    valve_time_price_per_s: float = 100.0
+    tracking_breakpoints: tuple[float, ...] = (0.3, 1.0, 3.0, 10.0, 30.0)
     wheel_band_fraction: tuple[float, float] = (0.15, 0.85)
     wheel_band_price: float = 1e3
     time_limit_s: float = 0.05
@@ -93,19 +124,36 @@ class MIMPCSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        points = np.array([0.0, *self.tracking_breakpoints])
+        if not (np.all(np.isfinite(points)) and np.all(np.diff(points) > 0)):
+            raise ValueError(
+                "tracking_breakpoints must be finite, > 0 and increasing, "
+                f"got {self.tracking_breakpoints!r}"
+            )
         if not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
             raise ValueError(f"time_limit_s must be finite and > 0, got {self.time_limit_s!r}")
         low, high = self.wheel_band_fraction
         if not 0.0 <= low < high <= 1.0:
             raise ValueError(f"wheel_band_fraction must be 0 <= low < high <= 1, got {(low, high)}")
+        if min(self.weights.state_weights) <= 0:
+            raise ValueError(f"weights must have Q > 0, got {self.weights.state_weights!r}")
+
+
+def piecewise_square(breakpoints: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """phi of the module docstring as segments of |z|: ``(widths, slopes)``, (S,) each,
+    the last width inf; phi(z) = sum_i slopes_i d_i with |z| = sum_i d_i filled in
+    order, 0 <= d_i <= widths_i. The chords of z^2 between 0 and the breakpoints (the
+    last chord's slope past them); no breakpoints: the chord to 1, phi(z) = |z|."""
+    points = np.array([0.0, *(breakpoints or (1.0,))])
+    return np.append(np.diff(points)[:-1], math.inf), points[1:] + points[:-1]
 
 
 @dataclass
 class MIMPCStats(MPCStats):
     """Per-episode counters: wall time of every solve (s), the solves that hit the time
-    limit, the fallbacks to the previous solution (time-limit hits included), and the
-    valve states the follower's own copy of the timing rule changed (zero while every
-    decision sent is the program's, legal by its rows)."""
+    limit, the fallbacks to the previous solution (solves with no usable solution), and
+    the valve states the follower's own copy of the timing rule changed (zero while every
+    decision sent is a program's, legal by its rows)."""
 
     time_limit_hits: int = 0
     timing_corrections: int = 0
@@ -129,6 +177,7 @@ class MIMPCStats(MPCStats):
         )
 
 
+@functools.lru_cache(maxsize=256)
 def timing_rows(
     limits: TimingSlots, horizon: int, was_open: bool, run_slots: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -145,6 +194,8 @@ def timing_rows(
       fewer than L slots is fixed closed until it has L;
     - max on M: at most M of any M + 1 consecutive slots open, the slots before the
       horizon counted (``run_slots`` of them open if `was_open`).
+
+    Cached per arguments; the arrays are read-only.
     """
     rows, lower, upper = [], [], []
     b_lower, b_upper = np.zeros(horizon), np.ones(horizon)
@@ -177,9 +228,16 @@ def timing_rows(
         for k in range(horizon):
             counted = min(run_slots, most - k) if was_open and k < most else 0
             row({s: 1.0 for s in range(max(0, k - most), k + 1)}, -math.inf, most - counted)
-    if not rows:
-        return np.zeros((0, horizon)), np.zeros(0), np.zeros(0), b_lower, b_upper
-    return np.array(rows), np.array(lower), np.array(upper), b_lower, b_upper
+    result = (
+        np.array(rows).reshape(-1, horizon),
+        np.array(lower),
+        np.array(upper),
+        b_lower,
+        b_upper,
+    )
+    for array in result:  # cached: shared by every caller
+        array.flags.writeable = False
+    return result
 
 
 @dataclass(frozen=True)
@@ -200,9 +258,47 @@ class SlotSolution:
         )
 
 
+@dataclass(frozen=True)
+class SlotData:
+    """One solve's data: ``error`` e_0 (7,), ``a`` A_k (N, 7, 7), ``b`` B_k (N, 7, m),
+    ``offsets`` defect_k + G_k w - B_k u0_k (N, 7), ``planned_torques`` tau0_k (N,) N m,
+    ``wheel_low``, ``wheel_high`` the band on e_{k+1}'s wheel entry (N,) rad/s, and
+    ``terminal_root`` R_S (7, 7)."""
+
+    error: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    offsets: np.ndarray
+    planned_torques: np.ndarray
+    wheel_low: np.ndarray
+    wheel_high: np.ndarray
+    terminal_root: np.ndarray
+
+
+@dataclass(frozen=True)
+class SlotProgram:
+    """One solve's rows and bounds (the cost and integrality are the program's own):
+    ``matrix`` (rows, columns), ``row_lower``, ``row_upper`` (rows,), ``column_lower``,
+    ``column_upper`` (columns,)."""
+
+    matrix: scipy.sparse.csc_matrix
+    row_lower: np.ndarray
+    row_upper: np.ndarray
+    column_lower: np.ndarray
+    column_upper: np.ndarray
+
+
+_ONE = np.ones(1, dtype=bool)  # the timer holds one platform: it latches
+
+
 class ValveProgram:
     """The MILP of the module docstring for one platform and settings, re-built each slot
-    from its data (`solve`) and solved by one HiGHS instance."""
+    from its data (`solve`) and solved by one HiGHS instance (``highs``).
+
+    Columns: b (N, n) slot-major, e_N (7), the segments of every |z| (`piecewise_square`;
+    per term a positive and a negative side), the band slacks (N, 2). The terms z: q_j
+    e_kj for k = 1 .. N-1, (R_S e_N)_j, r (tau_k - tau0_k); e_1 .. e_N-1 and tau are
+    linear maps of the segments (``state_maps``, ``torque_maps``)."""
 
     def __init__(self, params: PlatformParams, settings: MIMPCSettings):
         self.settings = settings
@@ -211,166 +307,242 @@ class ValveProgram:
         self.valve_count = n = params.thrusters.count
         self._thrust_n = np.array(params.thrusters.thrust_per_valve_n)
         self._torque_limit_nm = params.wheel.torque_limit_nm
-        self._pairs = opposing_valve_pairs(params)
         weights = settings.weights
-        self._state_roots = np.sqrt(np.array(weights.state_weights) * slot)  # q_j
+        state_roots = np.sqrt(np.array(weights.state_weights) * slot)  # q_j
         self._torque_root = math.sqrt(weights.input_weights_for(n)[0] * slot)  # r
-        horizon = settings.horizon_slots
-        # columns: e_0..e_N, tau_k, b_k (slot-major), |.| of e_1..e_N, |.| of tau_k, slacks
-        self._e = 0
-        self._tau = self._e + (horizon + 1) * STATE_DIM
-        self._b = self._tau + horizon
-        self._e_abs = self._b + horizon * n
-        self._tau_abs = self._e_abs + horizon * STATE_DIM
-        self._slack = self._tau_abs + horizon
-        self._columns = self._slack + 2 * horizon
-        self._highs = highspy.Highs()
-        for option, value in (
-            ("output_flag", False),
-            ("time_limit", settings.time_limit_s),
-            ("mip_rel_gap", settings.relative_gap),
-            # the warm start is the incumbent: these primal heuristics took about half the
-            # solve time of these programs and are left out (docs/mpc.md)
-            ("mip_heuristic_run_feasibility_jump", False),
-            ("mip_heuristic_run_rens", False),
-            ("mip_heuristic_run_rins", False),
-        ):
-            self._highs.setOptionValue(option, value)
+        self._widths, slopes = piecewise_square(settings.tracking_breakpoints)
+        self._starts = np.concatenate([[0.0], np.cumsum(self._widths[:-1])])
+        horizon, s, segments = settings.horizon_slots, STATE_DIM, len(self._widths)
+        state_terms = (horizon - 1) * s
+        self._terminal_terms = state_terms + np.arange(s)
+        self._torque_terms = state_terms + s + np.arange(horizon)
+        terms = state_terms + s + horizon
+        self._valves = np.arange(horizon * n).reshape(horizon, n)
+        self._final = horizon * n + np.arange(s)  # e_N
+        self._segments = self._final[-1] + 1 + np.arange(terms * 2 * segments)
+        self._segments = self._segments.reshape(terms, 2, segments)
+        self._slacks = self._segments[-1, -1, -1] + 1 + np.arange(2 * horizon).reshape(horizon, 2)
+        self._columns = columns = self._slacks[-1, -1] + 1
+
+        self.terms = np.zeros((terms, columns))  # z = terms @ x
+        rows = np.arange(terms)[:, None]
+        self.terms[rows, self._segments[:, 0]] = 1.0
+        self.terms[rows, self._segments[:, 1]] = -1.0
+        # e_k = state_maps[k] @ x (plus e_0 at k = 0), tau = tau0 + torque_maps @ x
+        self.state_maps = np.zeros((horizon + 1, s, columns))
+        per_entry = self.terms[:state_terms] / np.tile(state_roots, horizon - 1)[:, None]
+        self.state_maps[1:horizon] = per_entry.reshape(horizon - 1, s, columns)
+        self.state_maps[horizon][np.arange(s), self._final] = 1.0
+        self.torque_maps = self.terms[self._torque_terms] / self._torque_root
+        self._valve_maps = np.zeros((horizon, n, columns))
+        self._valve_maps[np.arange(horizon)[:, None], np.arange(n), self._valves] = 1.0
+        self._term_weights = np.concatenate(
+            [np.tile(state_roots, horizon - 1), np.ones(s), np.full(horizon, self._torque_root)]
+        )
+
+        # the rows that do not change: the wheel band, the pairs in the binary slots
+        band = self.state_maps[1:, WHEEL].copy()
+        band[np.arange(horizon), self._slacks[:, 0]] = 1.0
+        band[np.arange(horizon), self._slacks[:, 1]] = -1.0
+        self._pairs = opposing_valve_pairs(params)
+        pairs = []
+        for k in range(settings.binary_slots):
+            for first, second in self._pairs:
+                row = np.zeros(columns)
+                row[self._valves[k, [first, second]]] = 1.0
+                pairs.append(row)
+        self._band_rows = band
+        self._pair_rows = np.array(pairs).reshape(-1, columns)
+        self._cost = np.zeros(columns)
+        self._cost[self._valves] = settings.valve_time_price_per_s * slot
+        self._cost[self._segments] = slopes
+        self._cost[self._slacks] = settings.wheel_band_price
+        self._column_lower = np.zeros(columns)
+        self._column_upper = np.full(columns, math.inf)
+        self._column_lower[self._final] = -math.inf
+        self._column_upper[self._segments] = self._widths
+        self._column_upper[self._valves] = np.where(self._thrust_n > 0, 1.0, 0.0)  # dead: shut
+        self._integer = np.zeros(columns, dtype=bool)
+        self._integer[self._valves[: settings.binary_slots]] = True
+
+        self.highs = highspy.Highs()
+        options = SOLVER_OPTIONS | {
+            "time_limit": settings.time_limit_s,
+            "mip_rel_gap": settings.relative_gap,
+        }
+        for option, value in options.items():
+            self.highs.setOptionValue(option, value)
+        _, self._tolerance = self.highs.getOptionValue("mip_feasibility_tolerance")
 
     def solve(
-        self,
-        error: np.ndarray,
-        window: tuple[np.ndarray, np.ndarray, np.ndarray],
-        planned_inputs: np.ndarray,
-        wheel_bounds: tuple[np.ndarray, np.ndarray],
-        terminal_root: np.ndarray,
-        timer: ValveTimer | None,
-        start: SlotSolution | None,
+        self, data: SlotData, timer: ValveTimer | None, start: SlotSolution
     ) -> tuple[str, SlotSolution | None]:
-        """Solve for the error e_0 (7,), ``window`` = (A_k (N, 7, 7), B_k (N, 7, m),
-        offsets (N, 7)), u0_k (N, m), the wheel bounds on the error (low, high; (N,)
-        each), R_S (7, 7), the valves' past (`timer`; None without limits) and a warm
-        start (its valves; None: none). Returns ``("optimal", solution)``, or
-        ``("time_limit", None)`` or ``("failed", None)``."""
-        self._highs.passModel(
-            self._model(error, window, planned_inputs, wheel_bounds, terminal_root, timer)
+        """Solve for one slot's `data`, with the valves' past (`timer`; None without
+        limits), warm-started from `start` made whole and legal (`warm_start`). Returns
+        HiGHS's outcome, "optimal", "time_limit" or "failed", and the solution (None where
+        there is no usable one)."""
+        program = self.model(data, timer)
+        self.highs.passModel(self._lp(program))
+        warm = self.warm_start(program, data, timer, start)
+        if warm is not None:
+            index = np.arange(self._columns, dtype=np.int32)
+            self.highs.setSolution(len(index), index, warm)
+        self.highs.run()
+        status = self.highs.getModelStatus()
+        outcome = {
+            highspy.HighsModelStatus.kOptimal: "optimal",
+            highspy.HighsModelStatus.kTimeLimit: "time_limit",
+        }.get(status, "failed")
+        found = self.highs.getInfo().primal_solution_status
+        values = np.array(self.highs.getSolution().col_value)
+        usable = (
+            outcome != "failed"
+            and found == highspy.SolutionStatus.kSolutionStatusFeasible
+            and values.shape == (self._columns,)
+            and np.all(np.isfinite(values))
         )
-        if start is not None:
-            index = np.arange(self._b, self._e_abs, dtype=np.int32)
-            self._highs.setSolution(len(index), index, start.valves.ravel().astype(float))
-        self._highs.run()
-        status = self._highs.getModelStatus()
-        if status == highspy.HighsModelStatus.kTimeLimit:
-            return "time_limit", None
-        values = np.array(self._highs.getSolution().col_value)
-        if status != highspy.HighsModelStatus.kOptimal or not np.all(np.isfinite(values)):
-            return "failed", None
-        horizon, n = self.settings.horizon_slots, self.valve_count
-        return "optimal", SlotSolution(
-            values[self._b : self._e_abs].reshape(horizon, n) > 0.5,
-            np.clip(values[self._tau : self._b], -self._torque_limit_nm, self._torque_limit_nm),
-            values[: self._tau].reshape(horizon + 1, STATE_DIM),
+        return outcome, self.solution_of(values, data) if usable else None
+
+    def solution_of(self, values: np.ndarray, data: SlotData) -> SlotSolution:
+        """The plan of the program's column values (`solve`'s data)."""
+        limit = self._torque_limit_nm
+        return SlotSolution(
+            values[self._valves] > 0.5,
+            np.clip(data.planned_torques + self.torque_maps @ values, -limit, limit),
+            np.vstack([data.error, self.state_maps[1:] @ values]),
         )
 
-    def _model(self, error, window, planned_inputs, wheel_bounds, terminal_root, timer):
-        """The HighsLp of one solve (arguments as `solve`'s)."""
-        (a, b, offsets), (wheel_low, wheel_high) = window, wheel_bounds
-        horizon, n, s = self.settings.horizon_slots, self.valve_count, STATE_DIM
-        blocks, lower, upper = [], [], []
+    def warm_start(
+        self, program: SlotProgram, data: SlotData, timer: ValveTimer | None, start: SlotSolution
+    ) -> np.ndarray | None:
+        """The column values (columns,) of `start` made whole and legal for `program`
+        (`model` of `data` and `timer`): its valves closed where a pair would both fire
+        or a valve is dead, then made legal slot by slot by the timing rule (from the
+        timer's past); its torques clipped; the errors predicted from them, and every
+        term's segments and the slacks from those. None if it misses a row or a bound
+        by more than HiGHS's MIP feasibility tolerance."""
+        valves = start.valves & (self._thrust_n > 0)
+        for first, second in self._pairs:
+            both = valves[:, first] & valves[:, second]
+            valves[both, first] = valves[both, second] = False
+        if timer is not None:
+            trial = copy.deepcopy(timer)
+            valves = np.array([trial.latch(_ONE, wanted[None, :])[0] for wanted in valves])
+        limit = self._torque_limit_nm
+        torques = np.clip(start.torques, -limit, limit)
+        errors = [data.error]
+        thrusts = valves * self._thrust_n
+        for k in range(len(torques)):
+            inputs = np.concatenate([[torques[k]], thrusts[k]])
+            errors.append(data.a[k] @ errors[k] + data.b[k] @ inputs + data.offsets[k])
+        errors = np.array(errors)
+        z = (
+            np.concatenate(
+                [
+                    errors[1:-1].ravel(),
+                    data.terminal_root @ errors[-1],
+                    torques - data.planned_torques,
+                ]
+            )
+            * self._term_weights
+        )
+        values = np.zeros(self._columns)
+        values[self._valves] = valves
+        values[self._final] = errors[-1]
+        for side, magnitude in enumerate((np.maximum(z, 0.0), np.maximum(-z, 0.0))):
+            filled = np.clip(magnitude[:, None] - self._starts, 0.0, self._widths)
+            values[self._segments[:, side]] = filled
+        wheel = errors[1:, WHEEL]
+        values[self._slacks[:, 0]] = np.maximum(data.wheel_low - wheel, 0.0)
+        values[self._slacks[:, 1]] = np.maximum(wheel - data.wheel_high, 0.0)
+        return values if self.meets(program, values) else None
 
-        def rows(count: int) -> np.ndarray:
-            block = np.zeros((count, self._columns))
-            blocks.append(block)
-            return block
+    def meets(self, program: SlotProgram, values: np.ndarray) -> bool:
+        """Whether column `values` meet every bound, row and integrality of `program` to
+        HiGHS's MIP feasibility tolerance."""
+        rows, tolerance = program.matrix @ values, self._tolerance
+        integer = values[self._integer]
+        return bool(
+            np.all(np.isfinite(values))
+            and np.all(values >= program.column_lower - tolerance)
+            and np.all(values <= program.column_upper + tolerance)
+            and np.all(rows >= program.row_lower - tolerance)
+            and np.all(rows <= program.row_upper + tolerance)
+            and np.all(np.abs(integer - np.round(integer)) <= tolerance)
+        )
 
-        e = self._e + np.arange((horizon + 1) * s).reshape(horizon + 1, s)
-        tau = self._tau + np.arange(horizon)
-        valves = self._b + np.arange(horizon * n).reshape(horizon, n)
-        e_abs = self._e_abs + np.arange(horizon * s).reshape(horizon, s)
-        tau_abs = self._tau_abs + np.arange(horizon)
-        slack = self._slack + np.arange(2 * horizon).reshape(horizon, 2)
-        # dynamics: e_{k+1} - A_k e_k - B_k u_k = offsets_k, u_k = [tau_k, F b_k]
-        for k in range(horizon):
-            block = rows(s)
-            block[:, e[k + 1]] = np.eye(s)
-            block[:, e[k]] = -a[k]
-            block[:, tau[k]] = -b[k][:, 0]
-            block[:, valves[k]] = -b[k][:, 1:] * self._thrust_n
-            lower.append(offsets[k])
-            upper.append(offsets[k])
-        # |W_k e_k| <= t_k, W_k = diag(q) before the horizon's end, R_S at it
-        for k in range(1, horizon + 1):
-            weight = terminal_root if k == horizon else np.diag(self._state_roots)
-            for sign in (1.0, -1.0):
-                block = rows(s)
-                block[:, e_abs[k - 1]] = np.eye(s)
-                block[:, e[k]] = sign * weight
-                lower.append(np.zeros(s))
-                upper.append(np.full(s, math.inf))
-        # r |tau_k - tau0_k| <= t_k
-        for sign in (1.0, -1.0):
-            block = rows(horizon)
-            block[np.arange(horizon), tau_abs] = 1.0
-            block[np.arange(horizon), tau] = sign * self._torque_root
-            lower.append(sign * self._torque_root * planned_inputs[:, 0])
-            upper.append(np.full(horizon, math.inf))
-        # the soft wheel band on e_{k+1}'s wheel entry
-        block = rows(horizon)
-        block[np.arange(horizon), e[1:, WHEEL]] = 1.0
-        block[np.arange(horizon), slack[:, 0]] = 1.0
-        lower.append(wheel_low)
-        upper.append(np.full(horizon, math.inf))
-        block = rows(horizon)
-        block[np.arange(horizon), e[1:, WHEEL]] = 1.0
-        block[np.arange(horizon), slack[:, 1]] = -1.0
-        lower.append(np.full(horizon, -math.inf))
-        upper.append(wheel_high)
+    def model(self, data: SlotData, timer: ValveTimer | None) -> SlotProgram:
+        """The rows and bounds of one solve (arguments as `solve`'s)."""
+        horizon, n, columns = self.settings.horizon_slots, self.valve_count, self._columns
+        a, b = data.a, data.b
+        maps = self.state_maps
+        # dynamics: e_{k+1} - A_k e_k - B_k [tau_k, F b_k] = offsets_k, with e_0 given and
+        # tau = tau0 + torque_maps x moved to the bounds
+        dynamics = (
+            maps[1:]
+            - np.einsum("kij,kjc->kic", a, maps[:-1])
+            - b[:, :, :1] * self.torque_maps[:, None, :]
+            - np.einsum("kij,kjc->kic", b[:, :, 1:] * self._thrust_n, self._valve_maps)
+        )
+        dynamics_rhs = data.offsets + b[:, :, 0] * data.planned_torques[:, None]
+        dynamics_rhs[0] += a[0] @ data.error
+        # R_S e_N - z_terminal = 0
+        terminal = data.terminal_root @ maps[horizon] - self.terms[self._terminal_terms]
+        blocks = [dynamics.reshape(-1, columns), terminal, self._band_rows, self._pair_rows]
+        lower = [dynamics_rhs.ravel(), np.zeros(STATE_DIM), data.wheel_low]
+        upper = [dynamics_rhs.ravel(), np.zeros(STATE_DIM), data.wheel_high]
+        lower.append(np.full(len(self._pair_rows), -math.inf))
+        upper.append(np.ones(len(self._pair_rows)))
 
-        column_lower = np.zeros(self._columns)
-        column_upper = np.full(self._columns, math.inf)
-        column_lower[: self._tau] = -math.inf
-        column_lower[e[0]] = column_upper[e[0]] = error
-        column_lower[tau], column_upper[tau] = -self._torque_limit_nm, self._torque_limit_nm
-        column_upper[valves] = np.where(self._thrust_n > 0, 1.0, 0.0)  # a dead valve stays shut
-        for first, second in self._pairs:  # never both valves of a pair: no net wrench
-            block = rows(horizon)
-            block[np.arange(horizon), valves[:, first]] = 1.0
-            block[np.arange(horizon), valves[:, second]] = 1.0
-            lower.append(np.full(horizon, -math.inf))
-            upper.append(np.ones(horizon))
+        column_lower, column_upper = self._column_lower.copy(), self._column_upper.copy()
+        # the torque's segments: |tau| <= tau_max as bounds on r (tau - tau0)'s sides,
+        # filled in order (a side must cover the other's room where tau0 is beyond it)
+        limit, planned = self._torque_limit_nm, data.planned_torques
+        room = self._torque_root * np.stack([limit - planned, limit + planned], axis=1)
+        needed = np.maximum(-room[:, ::-1], 0.0)
+        torque = self._segments[self._torque_terms]
+        column_upper[torque] = np.clip(room[:, :, None] - self._starts, 0.0, self._widths)
+        column_lower[torque] = np.clip(needed[:, :, None] - self._starts, 0.0, self._widths)
         if timer is not None:
             for i in range(n):
                 timing, low, high, b_low, b_high = timing_rows(
                     self.limits, horizon, bool(timer.open[0, i]), int(timer.run_slots[0, i])
                 )
-                block = rows(len(timing))
-                block[:, valves[:, i]] = timing
+                block = np.zeros((len(timing), columns))
+                block[:, self._valves[:, i]] = timing
+                blocks.append(block)
                 lower.append(low)
                 upper.append(high)
-                column_lower[valves[:, i]] = b_low
-                column_upper[valves[:, i]] = np.minimum(column_upper[valves[:, i]], b_high)
-        cost = np.zeros(self._columns)
-        cost[self._e_abs : self._slack] = 1.0
-        cost[valves] = self.settings.valve_time_price_per_s * self.slot_s
-        cost[slack] = self.settings.wheel_band_price
+                column_lower[self._valves[:, i]] = b_low
+                column_upper[self._valves[:, i]] = np.minimum(
+                    column_upper[self._valves[:, i]], b_high
+                )
 
-        matrix = scipy.sparse.csc_matrix(np.vstack(blocks))
+        return SlotProgram(
+            scipy.sparse.csc_matrix(np.vstack(blocks)),
+            np.concatenate(lower),
+            np.concatenate(upper),
+            column_lower,
+            column_upper,
+        )
+
+    def _lp(self, program: SlotProgram) -> highspy.HighsLp:
+        """`program` as HiGHS takes it, with the cost and integrality."""
         lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = self._columns, matrix.shape[0]
-        lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, column_lower, column_upper
-        lp.row_lower_, lp.row_upper_ = np.concatenate(lower), np.concatenate(upper)
+        lp.num_col_, lp.num_row_ = self._columns, program.matrix.shape[0]
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = (
+            self._cost,
+            program.column_lower,
+            program.column_upper,
+        )
+        lp.row_lower_, lp.row_upper_ = program.row_lower, program.row_upper
         lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = matrix.indptr
-        lp.a_matrix_.index_ = matrix.indices
-        lp.a_matrix_.value_ = matrix.data
-        integrality = [highspy.HighsVarType.kContinuous] * self._columns
-        binary = self._b + self.settings.binary_slots * n
-        integrality[self._b : binary] = [highspy.HighsVarType.kInteger] * (binary - self._b)
-        lp.integrality_ = integrality
+        lp.a_matrix_.start_ = program.matrix.indptr
+        lp.a_matrix_.index_ = program.matrix.indices
+        lp.a_matrix_.value_ = program.matrix.data
+        kinds = highspy.HighsVarType.kInteger, highspy.HighsVarType.kContinuous
+        lp.integrality_ = [kinds[0] if integer else kinds[1] for integer in self._integer]
         return lp
-
-
-_ONE = np.ones(1, dtype=bool)  # the timer holds one platform: it latches
 
 
 class MIMPCFollower:
@@ -424,26 +596,33 @@ class MIMPCFollower:
         )
         return np.concatenate([[torque], self._thrust_n * np.array(self.valves)])
 
-    def _solve(self, slot_index: int, state: np.ndarray, wrench: Sequence[float]) -> None:
-        self._solved_slot = slot_index
+    def slot_data(self, slot_index: int, state: np.ndarray, wrench: Sequence[float]) -> SlotData:
+        """The program's data for the solve at slot `slot_index` (the state (7,), the
+        disturbance wrench)."""
         plan = self.plan
         j, steps = plan.window(slot_index)
-        shifted = self.solution.shifted()
         wheel_plan = plan.planned_wheel_speeds(steps)
-        started = time.perf_counter()
-        status, solution = self.program.solve(
+        return SlotData(
             plan.error_at(j, state),
-            (plan.a[steps], plan.b[steps], plan.offsets(steps, wrench)),
-            plan.planned_inputs[steps],
-            (self._wheel_band[0] - wheel_plan, self._wheel_band[1] - wheel_plan),
+            plan.a[steps],
+            plan.b[steps],
+            plan.offsets(steps, wrench),
+            plan.planned_inputs[steps, 0],
+            self._wheel_band[0] - wheel_plan,
+            self._wheel_band[1] - wheel_plan,
             plan.terminal_root(steps),
-            self._timer,
-            shifted,
         )
+
+    def _solve(self, slot_index: int, state: np.ndarray, wrench: Sequence[float]) -> None:
+        self._solved_slot = slot_index
+        shifted = self.solution.shifted()
+        started = time.perf_counter()
+        data = self.slot_data(slot_index, state, wrench)
+        status, solution = self.program.solve(data, self._timer, shifted)
         self.stats.solve_times_s.append(time.perf_counter() - started)
+        self.stats.time_limit_hits += status == "time_limit"
         if solution is None:
             self.stats.fallbacks += 1
-            self.stats.time_limit_hits += status == "time_limit"
             solution = shifted
         self.solution = solution
         valves = solution.valves[0]
