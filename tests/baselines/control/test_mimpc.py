@@ -173,8 +173,8 @@ def test_the_warm_start_is_legal_meets_every_row_and_survives_a_time_limit_hit(p
     follower = MIMPCFollower(plan, DFKI)
     data = follower.slot_data(3, plan.state_at(0.3) + OFF_PLAN, NO_WRENCH)
     start = SlotSolution(np.ones((10, 8), dtype=bool), np.full(10, 0.5), np.zeros((11, 7)))
-    program.highs.passModel(program._lp(program.model(data, timer)))
-    lp = program.highs.getLp()
+    status, solution = program.solve(data, timer, start)
+    lp = program.highs.getLp()  # the program HiGHS solved
     warm = program.warm_start(program.model(data, timer), data, timer, start)
     valves = warm[:80].reshape(10, 8)
     for i in range(8):
@@ -191,7 +191,6 @@ def test_the_warm_start_is_legal_meets_every_row_and_survives_a_time_limit_hit(p
     assert np.all(rows <= np.array(lp.row_upper_) + 1e-9)
     assert np.all(warm >= np.array(lp.col_lower_) - 1e-9)
     assert np.all(warm <= np.array(lp.col_upper_) + 1e-9)
-    status, solution = program.solve(data, timer, start)
     assert status == "time_limit"
     np.testing.assert_array_equal(solution.valves, valves > 0.5)
     np.testing.assert_allclose(solution.errors[-1], warm[80:87], atol=1e-9)
