@@ -34,8 +34,9 @@ integer linear program (MILP) about the plan, with the MPC's LTV model
   decision) as the initial conditions: the decisions are legal, and the plant corrects
   none of them.
 
-Each |z| is split into segment variables with bounds (no rows); e_1 .. e_N-1 and tau are
-written in them, e_N is a variable with one row per entry for R_S e_N. Solved with HiGHS
+Each |z| is a chain of bounded segment variables per sign (no epigraph rows): one row
+per term ties z to the error (z = q_j e_kj, z = (R_S e_N)_j), and the torque is written
+in its own segments (no row). Solved with HiGHS
 (``highspy``) each slot within ``time_limit_s`` of the 100 ms slot, warm-started with a
 whole, legal solution: the previous one shifted one slot (`SlotSolution.shifted`), its
 valves made legal slot by slot by the timing rule, errors and costs recomputed from them,
@@ -295,10 +296,12 @@ class ValveProgram:
     """The MILP of the module docstring for one platform and settings, re-built each slot
     from its data (`solve`) and solved by one HiGHS instance (``highs``).
 
-    Columns: b (N, n) slot-major, e_N (7), the segments of every |z| (`piecewise_square`;
-    per term a positive and a negative side), the band slacks (N, 2). The terms z: q_j
-    e_kj for k = 1 .. N-1, (R_S e_N)_j, r (tau_k - tau0_k); e_1 .. e_N-1 and tau are
-    linear maps of the segments (``state_maps``, ``torque_maps``)."""
+    Columns: b (N, n) slot-major, e_1 .. e_N (N, 7), the segments of every term's |z|
+    (`piecewise_square`; a positive and a negative side each, z their sums' difference,
+    ``terms``), the band slacks (N, 2). The terms: q_j e_kj for k = 1 .. N-1 and
+    (R_S e_N)_j, each defined by one row, and r (tau_k - tau0_k), with tau written in its
+    segments (no row). e_k = ``state_maps[k]`` x (e_0 given), tau = tau0 + ``torque_maps``
+    x."""
 
     def __init__(self, params: PlatformParams, settings: MIMPCSettings):
         self.settings = settings
@@ -318,8 +321,8 @@ class ValveProgram:
         self._torque_terms = state_terms + s + np.arange(horizon)
         terms = state_terms + s + horizon
         self._valves = np.arange(horizon * n).reshape(horizon, n)
-        self._final = horizon * n + np.arange(s)  # e_N
-        self._segments = self._final[-1] + 1 + np.arange(terms * 2 * segments)
+        self._errors = horizon * n + np.arange(horizon * s).reshape(horizon, s)  # e_1..e_N
+        self._segments = self._errors[-1, -1] + 1 + np.arange(terms * 2 * segments)
         self._segments = self._segments.reshape(terms, 2, segments)
         self._slacks = self._segments[-1, -1, -1] + 1 + np.arange(2 * horizon).reshape(horizon, 2)
         self._columns = columns = self._slacks[-1, -1] + 1
@@ -330,9 +333,10 @@ class ValveProgram:
         self.terms[rows, self._segments[:, 1]] = -1.0
         # e_k = state_maps[k] @ x (plus e_0 at k = 0), tau = tau0 + torque_maps @ x
         self.state_maps = np.zeros((horizon + 1, s, columns))
-        per_entry = self.terms[:state_terms] / np.tile(state_roots, horizon - 1)[:, None]
-        self.state_maps[1:horizon] = per_entry.reshape(horizon - 1, s, columns)
-        self.state_maps[horizon][np.arange(s), self._final] = 1.0
+        self.state_maps[np.arange(1, horizon + 1)[:, None], np.arange(s), self._errors] = 1.0
+        # q_j e_kj - z = 0 before the horizon's end (constant); R_S e_N - z = 0 per solve
+        weighted = state_roots[:, None] * self.state_maps[1:horizon]
+        self._weighted_rows = weighted.reshape(-1, columns) - self.terms[:state_terms]
         self.torque_maps = self.terms[self._torque_terms] / self._torque_root
         self._valve_maps = np.zeros((horizon, n, columns))
         self._valve_maps[np.arange(horizon)[:, None], np.arange(n), self._valves] = 1.0
@@ -359,7 +363,7 @@ class ValveProgram:
         self._cost[self._slacks] = settings.wheel_band_price
         self._column_lower = np.zeros(columns)
         self._column_upper = np.full(columns, math.inf)
-        self._column_lower[self._final] = -math.inf
+        self._column_lower[self._errors] = -math.inf
         self._column_upper[self._segments] = self._widths
         self._column_upper[self._valves] = np.where(self._thrust_n > 0, 1.0, 0.0)  # dead: shut
         self._integer = np.zeros(columns, dtype=bool)
@@ -448,7 +452,7 @@ class ValveProgram:
         )
         values = np.zeros(self._columns)
         values[self._valves] = valves
-        values[self._final] = errors[-1]
+        values[self._errors] = errors[1:]
         for side, magnitude in enumerate((np.maximum(z, 0.0), np.maximum(-z, 0.0))):
             filled = np.clip(magnitude[:, None] - self._starts, 0.0, self._widths)
             values[self._segments[:, side]] = filled
@@ -486,11 +490,12 @@ class ValveProgram:
         )
         dynamics_rhs = data.offsets + b[:, :, 0] * data.planned_torques[:, None]
         dynamics_rhs[0] += a[0] @ data.error
-        # R_S e_N - z_terminal = 0
         terminal = data.terminal_root @ maps[horizon] - self.terms[self._terminal_terms]
-        blocks = [dynamics.reshape(-1, columns), terminal, self._band_rows, self._pair_rows]
-        lower = [dynamics_rhs.ravel(), np.zeros(STATE_DIM), data.wheel_low]
-        upper = [dynamics_rhs.ravel(), np.zeros(STATE_DIM), data.wheel_high]
+        blocks = [dynamics.reshape(-1, columns), self._weighted_rows, terminal]
+        blocks += [self._band_rows, self._pair_rows]
+        defined = len(self._weighted_rows) + STATE_DIM
+        lower = [dynamics_rhs.ravel(), np.zeros(defined), data.wheel_low]
+        upper = [dynamics_rhs.ravel(), np.zeros(defined), data.wheel_high]
         lower.append(np.full(len(self._pair_rows), -math.inf))
         upper.append(np.ones(len(self._pair_rows)))
 

@@ -193,7 +193,7 @@ def test_the_warm_start_is_legal_meets_every_row_and_survives_a_time_limit_hit(p
     assert np.all(warm <= np.array(lp.col_upper_) + 1e-9)
     assert status == "time_limit"
     np.testing.assert_array_equal(solution.valves, valves > 0.5)
-    np.testing.assert_allclose(solution.errors[-1], warm[80:87], atol=1e-9)
+    np.testing.assert_allclose(solution.errors[1:].ravel(), warm[80:150], atol=1e-9)  # e_1..e_N
 
 
 def test_a_time_limit_hit_with_a_solution_is_no_fallback_and_one_without_is(plan):
