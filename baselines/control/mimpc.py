@@ -36,17 +36,17 @@ integer linear program (MILP) about the plan, with the MPC's LTV model
 
 Each |z| is a chain of bounded segment variables per sign (no epigraph rows): one row
 per term ties z to the error (z = q_j e_kj, z = (R_S e_N)_j), and the torque is written
-in its own segments (no row). Solved with HiGHS
-(``highspy``) each slot within ``time_limit_s`` of the 100 ms slot, warm-started with a
-whole, legal solution: the previous one shifted one slot (`SlotSolution.shifted`), its
-valves made legal slot by slot by the timing rule, errors and costs recomputed from them,
-passed only if it meets every row and bound. A solve that hits the limit keeps HiGHS's
-best solution (at worst the warm start); one with no usable solution (none found, any
-other status but optimal, a non-finite answer) falls back to the previous solution
-shifted one slot: its next valves (made legal by the timer if the shift left them
-illegal), its next torque and prediction; past the end of a solution, valves closed and
-the torque zero. ``stats`` count solves, their wall times, the time-limit hits and the
-fallbacks (solves with no usable solution).
+in its own segments (no row). Solved with HiGHS (``highspy``) each slot within
+``time_limit_s`` of the 100 ms slot, warm-started with a whole, legal solution: the
+previous one shifted one slot (`SlotSolution.shifted`), its valves made legal slot by
+slot by the timing rule, errors and costs recomputed from them, passed only if it meets
+every row and bound. A solve that hits the limit keeps HiGHS's best solution (at worst
+the warm start); one with no usable solution (none found, any other status but optimal,
+a non-finite answer) falls back to the previous solution shifted one slot: its next
+valves (made legal by the timer if the shift left them illegal), its next torque and
+prediction; past the end of a solution, valves closed and the torque zero. ``stats``
+count solves, their wall times, the time-limit hits and the fallbacks (solves with no
+usable solution).
 """
 
 from __future__ import annotations
