@@ -326,7 +326,7 @@ def targets(record: dict[str, Any]) -> str:
             ),
         )
         per_thrust(  # the p99 above is capped by the time limit: how often it bound
-            "mixed-integer MPC: share of solves past its time limit (fell back)",
+            "mixed-integer MPC: share of solves that hit its time limit (kept HiGHS's best)",
             lambda cells: _shown(cells["mimpc"].get("time_limit_share"), ".0%"),
         )
     return "\n".join(markdown_table(header, body, str))
