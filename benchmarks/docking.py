@@ -41,10 +41,14 @@ import ff_gym  # noqa: F401  (registers the docking ids)
 from baselines.evaluation.results import lookup, markdown_table
 from baselines.figures.docking import DockingTrack, plot_docking
 from baselines.policies import load_policy
-from baselines.policies.docking import DockingSettings
 from benchmarks.publish import ROOT, add_doc_option, publish, reference_loop_s
 from benchmarks.regenerate import source
-from ff_gym.tasks.docking import AWAY_FROM_PORTS, OUTSIDE_ENVELOPE, TARGET_LEFT_FLOOR
+from ff_gym.tasks.docking import (
+    AWAY_FROM_PORTS,
+    OUTSIDE_ENVELOPE,
+    STACK_LEFT_FLOOR,
+    TARGET_LEFT_FLOOR,
+)
 
 SEED = 20261225  # the reserved seed of the docking scenarios
 TASKS = {"dock": "FloatingPlatformDock-v0", "debris": "FloatingPlatformDebris-v0"}
@@ -53,19 +57,26 @@ _WORKER: dict[tuple[str, str], Any] = {}  # each worker process's env and policy
 FIGURES = ROOT / "docs" / "docking"
 
 
+FAILURE_KINDS = {
+    AWAY_FROM_PORTS: "collision",
+    OUTSIDE_ENVELOPE: "outside_envelope",
+    STACK_LEFT_FLOOR: "off_floor",
+}
+
+
 def failure_kind(failure: str | None) -> str | None:
     """``collision`` (a contact away from the ports), ``outside_envelope`` (the ports
-    met outside it), or None, of the task's failure line (``info["docking"]["failure"]``)."""
-    if failure is None:
-        return None
-    if failure.startswith(AWAY_FROM_PORTS):
-        return "collision"
-    return "outside_envelope" if failure.startswith(OUTSIDE_ENVELOPE) else None
+    met outside it), ``off_floor`` (the captured target's rim off the floor), or None, of
+    the task's failure line (``info["docking"]["failure"]``)."""
+    return next(
+        (kind for start, kind in FAILURE_KINDS.items() if (failure or "").startswith(start)),
+        None,
+    )
 
 
-def episode(spec: str, task: str, seed: int, track: DockingTrack | None = None) -> dict[str, Any]:
-    """One seeded episode of `spec` on `task` (see the module docstring), sampled into
-    `track` when one is given."""
+def episode(spec: str, task: str, seed: int, drawn: bool = False) -> dict[str, Any]:
+    """One seeded episode of `spec` on `task` (see the module docstring); when `drawn`,
+    with its ``track`` (`DockingTrack`) and the episode's ``heightmap``."""
     key = (spec, task)
     if key not in _WORKER:
         env = gym.make(TASKS[task])
@@ -74,6 +85,7 @@ def episode(spec: str, task: str, seed: int, track: DockingTrack | None = None) 
     observation, info = env.reset(seed=seed, options={"floor": "random"})
     policy.reset(observation, info)
     course = env.unwrapped.course
+    track = DockingTrack(policy.settings.standoff_m) if drawn else None
     capture_s, terminated, truncated = None, False, False
     while not (terminated or truncated):
         observation, _, terminated, truncated, info = env.step(policy(observation))
@@ -93,13 +105,14 @@ def episode(spec: str, task: str, seed: int, track: DockingTrack | None = None) 
         "failure": failure,
         "collision": kind == "collision",
         "outside_envelope": kind == "outside_envelope",
-        "off_floor": bool(info["off_floor"]),
+        "off_floor": bool(info["off_floor"]) or kind == "off_floor",
         "target_left_floor": (info["docking"]["ended"] or "").startswith(TARGET_LEFT_FLOOR),
         "time_to_capture_s": capture_s,
         "time_to_success_s": info["success_time_s"],
         "valve_open_time_s": float(np.sum(info["valve_open_time_s"])),
         "replan_times_s": list(replans.solve_times_s),
         "replans_failed": replans.fallbacks,
+        **({"track": track, "heightmap": env.unwrapped.heightmap} if drawn else {}),
     }
 
 
@@ -139,23 +152,24 @@ def summary(episodes: list[dict[str, Any]], loop_s: float) -> dict[str, Any]:
     }
 
 
-def first_scenario_figure(task: str, policies: list[str], seed: int, out: Path) -> list[Path]:
-    """``out/docking_TASK.png`` (and .pdf): every policy of `policies` on the scenario of
-    `seed`, flown again here."""
+def first_scenario_figure(
+    task: str, drawn: dict[str, dict[str, Any]], seed: int, out: Path
+) -> list[Path]:
+    """``out/docking_TASK.png`` (and .pdf) of the first scenario's episodes (`drawn`:
+    policy -> its `episode` with ``track`` and ``heightmap``; `seed` for the title)."""
     out.mkdir(parents=True, exist_ok=True)
-    tracks = {spec: DockingTrack() for spec in policies}
-    for spec, track in tracks.items():
-        episode(spec, task, seed, track)
-    base = _WORKER[policies[0], task][0].unwrapped
-    return plot_docking(
-        tracks,
+    env = gym.make(TASKS[task])
+    base = env.unwrapped
+    files = plot_docking(
+        {spec: run["track"] for spec, run in drawn.items()},
         out / f"docking_{task}",
         base.params.floor.size_m,
-        base.heightmap,
+        next(iter(drawn.values()))["heightmap"],
         base.task.target.capture.closing_speed_m_s,
-        DockingSettings().standoff_m,
         f"{task}: the first scenario (seed {seed})",
     )
+    env.close()
+    return files
 
 
 def main() -> None:
@@ -170,20 +184,21 @@ def main() -> None:
     args = parser.parse_args()
     seeds = np.random.default_rng(args.seed).integers(0, 2**31 - 1, args.episodes).tolist()
     loop_s = reference_loop_s()
-    runs = {}
+    runs, figures = {}, []
+    drawn = [index == 0 for index in range(len(seeds))]  # the first scenario's track
     with ProcessPoolExecutor(args.workers) as pool:
         for task in args.tasks:
+            first = {}
             for spec in args.policies:
-                done = list(pool.map(episode, [spec] * len(seeds), [task] * len(seeds), seeds))
+                count = len(seeds)
+                done = list(pool.map(episode, [spec] * count, [task] * count, seeds, drawn))
+                first[spec] = done[0]
+                done[0] = {k: v for k, v in done[0].items() if k not in ("track", "heightmap")}
                 runs[task, spec] = done
                 captured = np.mean([run["captured"] for run in done])
                 print(f"{task} {spec}: captured {captured:.0%}", file=sys.stderr)
+            figures += first_scenario_figure(task, first, seeds[0], args.out)
     loop_s = min(loop_s, reference_loop_s())  # the machine's speed, before and after
-    figures = [
-        path
-        for task in args.tasks
-        for path in first_scenario_figure(task, args.policies, seeds[0], args.out)
-    ]
     if args.doc:
         FIGURES.mkdir(parents=True, exist_ok=True)
         for path in figures:

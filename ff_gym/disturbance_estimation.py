@@ -16,6 +16,7 @@ that use the estimate (the MPC follower, the reference policy's feed-forward opt
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,7 +73,12 @@ class DisturbanceEstimator(StateEstimator):
         self._r = np.diag([self._r_pos, self._r_pos, self._r_yaw, self._r_wheel])
         self._transition_dt = math.nan
 
-    def reset(self, measurement, rates=(0.0, 0.0, 0.0)) -> None:
+    def reset(
+        self,
+        measurement: Sequence[float] | np.ndarray,
+        rates: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+    ) -> None:
+        """`StateEstimator.reset`, the disturbance at zero with its prior."""
         super().reset(measurement, rates)
         tuning, dist = self.tuning, self.disturbance_tuning
         self._s = np.array(

@@ -102,8 +102,9 @@ reference, the reward's targets and bonuses, ``is_success`` and ``success_time_s
   propellant budget; never in simulation);
 - truncated: the time limit ``max_episode_s`` (default per task: 150 s to reach a goal,
   120 s to stabilize, 200 s past obstacles), or the course's own (a waypoint course's, a
-  tracking task's end: trajectory + settle, a velocity profile's end), or on the dock task
-  the passive target leaving the floor before the capture (``info["docking"]["ended"]``).
+  tracking task's end: trajectory + settle, a velocity profile's end), or on the docking
+  tasks the passive target leaving the floor before the capture
+  (``info["docking"]["ended"]``; not when the same step terminates).
 
 ## Info (every step, and on reset)
 
@@ -223,8 +224,7 @@ class RewardWeights:
 
 def floor_fence(params: PlatformParams) -> tuple[float, float]:
     """Largest |x|, |y| (m) of the centre with the platform's rim still on the floor."""
-    half_x, half_y = params.floor.size_m[0] / 2, params.floor.size_m[1] / 2
-    return half_x - params.body.radius_m, half_y - params.body.radius_m
+    return params.floor.fence_m(params.body.radius_m)
 
 
 def check_on_floor(state: Sequence[float], fence: tuple[float, float], name: str) -> None:
@@ -626,9 +626,8 @@ class FloatingPlatformEnv(gym.Env):
             and all(judge.succeeded for judge in self._judges)
         )
         terminated = off_floor or collided or safety_stop is not None or held
-        truncated = time_s >= self._end_time_s - 1e-9 or (
-            scene is not None and scene.ended is not None
-        )
+        scene_ended = scene is not None and scene.ended is not None and not terminated
+        truncated = time_s >= self._end_time_s - 1e-9 or scene_ended
         if terminated or truncated:
             self._episode_ready = False
         if self.render_mode is not None:

@@ -58,7 +58,8 @@ class EstimatorTuning:
       friction) (N^2 m^2 s); its reaction also enters the body's yaw. Default 1e-7:
       the default wheel has no friction, so the filter may average many samples.
     - ``initial_speed_std_m_s``, ``initial_yaw_rate_std_rad_s``: prior standard deviation
-      of the velocities at `StateEstimator.reset` (the estimate starts at rest). Default
+      of the velocities at `StateEstimator.reset` (the estimate starts at rest, or at the
+      rates given there). Default
       0.01 m/s and 0.01 rad/s: the env's tasks start at rest, and a wide prior lets the
       first noisy samples through (0.1 gives phantom velocities of 0.1 m/s, above the
       success thresholds, for ~0.5 s). Widen it for a start in motion. The prior of the

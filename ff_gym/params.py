@@ -324,6 +324,10 @@ class FloorParams:
             },
         )
 
+    def fence_m(self, radius_m: float) -> tuple[float, float]:
+        """Largest |x|, |y| (m) of a centre whose rim of `radius_m` is still on the floor."""
+        return self.size_m[0] / 2 - radius_m, self.size_m[1] / 2 - radius_m
+
 
 @dataclass(frozen=True)
 class SensorParams:

@@ -156,6 +156,19 @@ class ThrustRedistribution:
         return redistribute_negative_thrust(thrust_n, self.pairs, self.substitutes)
 
 
+MAX_SEARCHED_VALVES = 12  # 2^n valve sets are searched: 4096 at most
+
+
+def valve_sets(thrust_n: np.ndarray) -> np.ndarray:
+    """Every set of the valves of `thrust_n` (N, (n,)) that opens none of zero thrust,
+    bool (sets, n), the empty set first; ValueError beyond `MAX_SEARCHED_VALVES` valves."""
+    count = len(thrust_n)
+    if not 1 <= count <= MAX_SEARCHED_VALVES:
+        raise ValueError(f"1 to {MAX_SEARCHED_VALVES} valves (2^n sets are searched), got {count}")
+    sets = (np.arange(2**count)[:, None] >> np.arange(count)) & 1 == 1
+    return sets[~(sets & (np.asarray(thrust_n) == 0)).any(axis=1)]
+
+
 def valve_thrusts(valve_thrust_n: float | Sequence[float] | np.ndarray, count: int) -> np.ndarray:
     """Each valve's thrust (N, (count,)): one number for all `count` valves, or one per
     valve; ValueError unless each is finite and >= 0 and one at least is positive."""
@@ -358,8 +371,11 @@ class WrenchModulator:
         if wrench_matrix.ndim != 2 or wrench_matrix.shape[0] != 3:
             raise ValueError(f"wrench_matrix: must be (3, n), got {wrench_matrix.shape}")
         count = wrench_matrix.shape[1]
-        if not 1 <= count <= 12:
-            raise ValueError(f"wrench_matrix: 1 to 12 valves (2^n sets are searched), got {count}")
+        if not 1 <= count <= MAX_SEARCHED_VALVES:
+            raise ValueError(
+                f"wrench_matrix: 1 to {MAX_SEARCHED_VALVES} valves (2^n sets are searched), "
+                f"got {count}"
+            )
         thrust = valve_thrusts(valve_thrust_n, count)
         for name, value in (("slot_s", slot_s), ("arm_m", arm_m)):
             if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
@@ -369,8 +385,7 @@ class WrenchModulator:
         self._thrust_n, self._slot_s = thrust, float(slot_s)
         pulses = wrench_matrix.T * (thrust * self._slot_s)[:, None]  # W_i (n, 3)
         self._wrench_matrix = wrench_matrix
-        sets = (np.arange(2**count)[:, None] >> np.arange(count)) & 1 == 1
-        self._sets = sets[~(sets & (thrust == 0)).any(axis=1)]
+        self._sets = valve_sets(thrust)
         self._set_impulses = self._sets @ pulses
         self._metric = np.array([1.0, 1.0, 1.0 / arm_m**2])
         pulse_sizes = pulses**2 @ self._metric  # |W_i|^2_M

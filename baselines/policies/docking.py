@@ -46,6 +46,7 @@ renewals) and ``replanning``: each renewal's wall time and those that failed
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import deque
@@ -260,8 +261,7 @@ class StackHold(SlotPolicy):
     def _decide(
         self, observation: np.ndarray, time_s: float
     ) -> tuple[float, tuple[bool, ...], np.ndarray]:
-        force_x, force_y, _ = self.estimator.disturbance_wrench
-        torque, valves = self.rest.decide(self.estimator.state, (force_x, force_y))
+        torque, valves = self.rest.decide(self.estimator.state, self.estimator.disturbance_wrench)
         return torque, valves, self.action_form.encode(torque, valves)
 
 
@@ -318,7 +318,11 @@ class DockingPolicy:
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready: the stack (`StackConfig.describe`) and the approach's settings."""
-        docking = {**vars(self.settings), "planner": self.settings.planner.as_dict()}
+        docking = {
+            **vars(self.settings),
+            "planner": self.settings.planner.as_dict(),
+            "hold": dataclasses.asdict(self.settings.hold),
+        }
         return {"policy": "reference", **self.stack.describe(), "docking": docking}
 
     def episode_stats(self) -> dict[str, Any]:

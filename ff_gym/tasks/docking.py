@@ -26,11 +26,11 @@ The episode's two targets, judged in order (`DockingCourse`):
 Failure (terminated, the reward's ``failure_penalty``): any contact before capture that is
 not the ports meeting inside the envelope (``info["docking"]["failure"]`` says which: a
 hull touching, or the ports meeting outside the envelope and which bound), leaving the
-floor, or, once captured, the stack's target leaving it. The time limit (120 s) truncates,
-and so does the passive target's rim crossing the floor's edge before the capture
-(``info["docking"]["ended"]``, `TARGET_LEFT_FLOOR`): a sloped floor can carry it off
-(its pull, g times the slope, outgrows the drawn drift within the episode), and that is
-the scenario's end, not the platform's failure.
+floor, or, once captured, the stack's target leaving it (`STACK_LEFT_FLOOR`). The time
+limit (120 s) truncates, and so does the passive target's rim crossing the floor's edge
+before the capture (``info["docking"]["ended"]``, `TARGET_LEFT_FLOOR`): a sloped floor can
+carry it off (its pull, g times the slope, outgrows the drawn drift within the episode),
+and that is the scenario's end, not the platform's failure.
 
 The observation's reference is the docked pose (then the stack at rest) as the platform's
 sensors see the target: the target's pose through motion capture (the platform's own noise
@@ -76,6 +76,7 @@ DEPTH_M = 0.005  # the docked pose's probe tip inside the mouth: the approach cl
 OUTSIDE_ENVELOPE = "the ports met outside the capture envelope"
 AWAY_FROM_PORTS = "contact away from the ports"
 TARGET_LEFT_FLOOR = "the target left the floor"  # how ``info["docking"]["ended"]`` begins
+STACK_LEFT_FLOOR = "the stack left the floor"  # a failure: the captured target's rim off it
 NEVER = SuccessThresholds(0.0, 0.0, 0.0, 0.0)  # a target passed by capture, not by errors
 HOLD = SuccessSet(
     "capture",
@@ -228,9 +229,7 @@ class DockTask(WithoutReference):
 
     def draw_bodies(self, rng: np.random.Generator, start: tuple[float, ...]) -> list[SceneBody]:
         """The target, drawn after the platform's `start` (see the module docstring)."""
-        half_x, half_y = (
-            size / 2 - self.target.radius_m - FLOOR_MARGIN_M for size in self.platform.floor.size_m
-        )
+        half_x, half_y = self.platform.floor.fence_m(self.target.radius_m + FLOOR_MARGIN_M)
         mouth_from_centre = math.hypot(*self.receptacle.position_m)
         for _ in range(PLACEMENT_TRIES):
             distance = rng.uniform(*STANDOFF_M)
@@ -294,9 +293,8 @@ class DockTask(WithoutReference):
         # judged on the truth where the plant has it, else on what motion capture sees
         off_floor = self._off_floor(extra.get("bodies", {}).get(TARGET_NAME, measured))
         if capture is not None:  # latched: the pair's contacts are the stack's own
-            return SceneOutcome(capture=capture, failure=off_floor and f"the stack: {off_floor}")
-        if off_floor is not None:
-            return SceneOutcome(ended=off_floor)
+            failure = None if off_floor is None else f"{STACK_LEFT_FLOOR}: {off_floor}"
+            return SceneOutcome(capture=capture, failure=failure)
         for docking in extra["dockings"]:
             if docking["captured"]:
                 course.live["capture"] = docking
@@ -308,12 +306,12 @@ class DockTask(WithoutReference):
                     failure=f"{AWAY_FROM_PORTS} at {contact['time_s']:.2f} s "
                     f"(closing at {contact['closing_speed_m_s']:.3f} m/s)"
                 )
-        return SceneOutcome()
+        return SceneOutcome(ended=off_floor)
 
     def _off_floor(self, target: Any) -> str | None:
         """`TARGET_LEFT_FLOOR` and where, if the rim of the target at `target` (x, y, ...)
         is past the floor's edge."""
-        half_x, half_y = (size / 2 - self.target.radius_m for size in self.platform.floor.size_m)
+        half_x, half_y = self.platform.floor.fence_m(self.target.radius_m)
         if abs(target[0]) <= half_x and abs(target[1]) <= half_y:
             return None
         return f"{TARGET_LEFT_FLOOR} at ({target[0]:.2f}, {target[1]:.2f}) m"

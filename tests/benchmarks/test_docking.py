@@ -7,7 +7,13 @@ import pytest
 
 from benchmarks import docking
 from ff_gym.params import load_platform
-from ff_gym.tasks.docking import AWAY_FROM_PORTS, PROBE_OVERRIDES, DockTask, outside_envelope
+from ff_gym.tasks.docking import (
+    AWAY_FROM_PORTS,
+    PROBE_OVERRIDES,
+    STACK_LEFT_FLOOR,
+    DockTask,
+    outside_envelope,
+)
 
 
 def run(captured: bool, failure: str | None = None, **fields) -> dict:
@@ -61,6 +67,7 @@ def test_each_failure_line_of_the_task_has_its_kind():
     envelope = DockTask.for_platform(load_platform(None, PROBE_OVERRIDES)).target.capture
     assert docking.failure_kind(outside_envelope(event, envelope)) == "outside_envelope"
     assert docking.failure_kind(f"{AWAY_FROM_PORTS} at 3.00 s") == "collision"
+    assert docking.failure_kind(f"{STACK_LEFT_FLOOR}: the target left the floor") == "off_floor"
     assert docking.failure_kind(None) is None
 
 

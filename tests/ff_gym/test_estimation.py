@@ -16,6 +16,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
+from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.params import load_platform
@@ -459,6 +460,24 @@ def test_bad_input_or_dt_raises_and_leaves_the_filter_unchanged(running_estimato
         estimator.predict(u, dt)
     with pytest.raises(ValueError, match=message):
         estimator.step(measurement, u, fresh=True, dt=dt)
+    np.testing.assert_array_equal(estimator.state, state)
+    np.testing.assert_array_equal(estimator.covariance, covariance)
+
+
+@pytest.mark.parametrize("estimator_class", [StateEstimator, DisturbanceEstimator])
+def test_a_reset_may_start_moving_and_bad_rates_leave_the_filter_unchanged(
+    running_estimator, estimator_class
+):
+    """Started at known rates (a docked stack's first estimate), the estimate holds them
+    with the prior's spread; NaN or a wrong length is refused before anything changes."""
+    _, measurement, _ = running_estimator
+    estimator = estimator_class(FloatingPlatformEnv().params)
+    estimator.reset(measurement, rates=(0.03, -0.02, 0.01))
+    np.testing.assert_array_equal(estimator.state[3:6], [0.03, -0.02, 0.01])
+    state, covariance = estimator.state, estimator.covariance
+    for rates, message in (((0.0, math.nan, 0.0), "rates must be finite"), ((0.0,), "rates")):
+        with pytest.raises(ValueError, match=message):
+            estimator.reset(measurement, rates=rates)
     np.testing.assert_array_equal(estimator.state, state)
     np.testing.assert_array_equal(estimator.covariance, covariance)
 

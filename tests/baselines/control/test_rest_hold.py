@@ -60,29 +60,41 @@ def test_a_turning_stack_is_stopped_by_the_wheel_within_its_limit():
 
 
 def test_the_wheel_is_not_driven_past_its_rated_speed():
-    rated = STACK.wheel.rated_speed_rad_s
+    rated, limit = STACK.wheel.rated_speed_rad_s, STACK.wheel.torque_limit_nm
     torque, _ = hold().decide(state(rate=0.002, wheel=rated - 0.1))
     assert 0.0 < torque <= STACK.wheel.inertia_kg_m2 * 0.1 / SLOT_S + 1e-12
+    # past rated: nothing that drives it further, anything within the limit that slows it
+    assert hold().decide(state(rate=0.002, wheel=rated + 2.0))[0] == 0.0
+    assert hold().decide(state(rate=-0.05, wheel=rated + 2.0))[0] == -limit
+
+
+def test_a_steady_disturbance_torque_is_taken_by_the_wheel():
+    """0.1 N m of valve mismatch on a stack at rest: the wheel turns with it (tau = T_d)."""
+    torque, valves = hold().decide(state(), (0.0, 0.0, 0.1))
+    assert torque == pytest.approx(0.1) and not any(valves)
+
+
+def test_a_hold_decides_only_once_anchored():
+    with pytest.raises(RuntimeError, match="reset"):
+        RestHold(STACK, SLOT_S).decide(state())
+    with pytest.raises(ValueError, match="slot_s"):
+        RestHold(STACK, 0.0)
 
 
 @pytest.mark.parametrize("slope_deg", [0.0, 90.0, 45.0])
 def test_on_a_slope_the_stack_stays_inside_the_rest_bounds(slope_deg):
-    """Slot by slot as the hold predicts, with the steepest slope's pull of the floor file
-    (g x 1e-3 on 282 kg, 2.8 N) along the stack's x axis (torque-free pairs), its y axis
-    (none) and between, from a capture's 5 cm/s: braked within 3 s, then inside 1 cm/s and
-    0.5 deg/s for the 20 s after, near where it stopped."""
+    """Slot by slot as the hold predicts, with the pull of the floor file's steepest slope
+    (g x max_slope on the stack's mass) along the stack's x axis (torque-free pairs), its
+    y axis (none) and between, from a capture's 5 cm/s: braked within 3 s, then inside the
+    rest bounds for the 20 s after, near where it stopped."""
     rest = hold()
     mass, inertia = STACK.body.mass_kg, STACK.body.yaw_inertia_kg_m2
     x = state(vx=0.04, vy=0.03, yaw=0.0)
-    pull = (
-        9.81
-        * 1e-3
-        * mass
-        * np.array([math.cos(math.radians(slope_deg)), math.sin(math.radians(slope_deg))])
-    )
+    weight = STACK.floor.gravity_m_s2 * STACK.floor.max_slope * mass
+    pull = weight * np.array([math.cos(math.radians(slope_deg)), math.sin(math.radians(slope_deg))])
     speeds, rates = [], []
     for _ in range(230):
-        torque, valves = rest.decide(x, tuple(pull))
+        torque, valves = rest.decide(x, (*pull, 0.0))
         force_x, force_y, yaw_torque = WRENCH @ np.array(valves)
         fx, fy = body_to_world(force_x, force_y, x[2], math)
         accel = np.array(

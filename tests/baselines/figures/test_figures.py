@@ -172,10 +172,12 @@ def docking_track(captured: bool) -> docking.DockingTrack:
     target = np.stack([0.5 + 0.02 * times, 1.0 + 0.0 * times], axis=1)
     distance = np.maximum(1.2 - 0.06 * times, 0.0 if captured else 0.3)
     track = docking.DockingTrack(
+        standoff_m=0.2,
         times_s=times.tolist(),
         platform_xy=(target - np.stack([0.9 + distance, 0.0 * times], axis=1)).tolist(),
         target_xy=target.tolist(),
         distance_m=distance.tolist(),
+        axial_m=distance.tolist(),
         mouth_axis=[(x - 0.25, y, math.pi) for x, y in target.tolist()],
         capture_s=20.0 if captured else None,
         target_radius_m=0.36,
@@ -209,7 +211,6 @@ def draw(kind: str, logs: list[EpisodeLog], path: Path, heightmap=None) -> list[
             FLOOR_M,
             heightmap,
             0.03,
-            0.2,
             "dock",
         ),
         "compare_hold": lambda: figures.plot_compare(
@@ -578,12 +579,13 @@ def test_the_docking_record_samples_an_episode_and_its_closing_speed():
     start = (x + 0.3 * math.cos(axis), y + 0.3 * math.sin(axis), yaw)
     velocity = (-0.02 * math.cos(axis), -0.02 * math.sin(axis))
     env.reset(seed=1, options={"start_state": (*start, *velocity, 0.0, 27.2), "bodies": [target]})
-    track = docking.DockingTrack()
+    track = docking.DockingTrack(standoff_m=0.2)
     for _ in range(100):
         *_, info = env.step(np.array([0.0] + [-1.0] * 8, dtype=np.float32))
         track.record(task, info)
     assert len(track.times_s) == 10 and track.times_s[0] == pytest.approx(0.01)
     assert track.distance_m[0] == pytest.approx(0.3 - DEPTH_M, abs=1e-3)  # docked: DEPTH_M in
+    assert track.axial_m == pytest.approx(track.distance_m)  # on the axis
     assert track.closing_speed_m_s() == pytest.approx(0.02, abs=2e-3)
     assert track.capture_s is None and track.target_radius_m == body.radius_m
 

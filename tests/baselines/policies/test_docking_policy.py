@@ -5,6 +5,7 @@ planner (IPOPT) and the pymunk plant."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import gymnasium as gym
@@ -192,6 +193,21 @@ def test_the_stack_frame_is_the_latched_pair_about_its_centre():
     assert math.hypot(vx, vy) == pytest.approx(0.1 * math.hypot(*frame.offset_m))
     assert np.dot((vx, vy), seen[:2] - observation[:2]) == pytest.approx(0.0, abs=1e-12)
     assert rate == 0.1
+
+
+def test_the_hold_starts_at_the_stacks_motion_and_decides_at_once():
+    """`StackHold` reset at a capture's rates: its estimate holds them at the stack's centre
+    and its first call decides the slot (valves to brake the stack's 5 cm/s)."""
+    env = gym.make("FloatingPlatformDock-v0")
+    policy = load_policy("reference:mpc", env)
+    observation, _ = env.reset(seed=2)
+    frame, hold = policy._frame, policy._hold
+    rates = frame.rates(np.array([*observation[:3], 0.05, 0.0, 0.0]))
+    hold.reset(frame.measurement(observation), rates=rates)
+    assert hold.estimator.state[3:6] == pytest.approx(rates)
+    action = hold(frame.measurement(observation))
+    assert env.unwrapped.action_form.decode(action)[1] != (False,) * 8
+    json.dumps(policy.describe())  # the settings, the hold's included, are JSON
 
 
 def test_the_plain_reference_policy_leaves_the_moving_port_to_the_docking_policy():
