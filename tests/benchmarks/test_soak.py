@@ -1,7 +1,8 @@
-"""benchmarks.soak for 60 s: the secured rehearsal (real zenoh over loopback TLS, a real
-emulator process) episode after episode, every series sampled, nothing lost, the log
-whole. The lab's timing bounds are loosened to the shared machine's (the suite runs
-beside it); the targets are the 30-minute run's, in hardware/README.md."""
+"""benchmarks.soak for 30 s: the secured rehearsal (real zenoh over loopback TLS, a real
+emulator process) episode after episode (an episode is 7-10 s: the run crosses at least
+one reset), every series sampled every 2.5 s, nothing lost, the log whole. The lab's
+timing bounds are loosened to the shared machine's (the suite runs beside it); the
+targets are the 30-minute run's, in hardware/README.md."""
 
 from __future__ import annotations
 
@@ -11,13 +12,14 @@ from mcap.reader import make_reader
 from benchmarks import soak
 
 
-def test_a_minute_of_soak_loses_nothing_and_records_every_series(tmp_path):
+def test_half_a_minute_of_soak_loses_nothing_and_records_every_series(tmp_path):
     out = tmp_path / "out"
-    results = soak.soak(1.0, out, link_file(tmp_path, timing=SHARED_MACHINE_TIMING), 5.0)
-    assert sum(results["episodes"].values()) >= 1
-    assert results["steps"] > 1000  # 100 Hz for most of the minute (resets plan)
+    results = soak.soak(0.5, out, link_file(tmp_path, timing=SHARED_MACHINE_TIMING), 2.5)
+    assert sum(results["episodes"].values()) >= 2  # one ended, the next one ran
+    assert results["steps"] > 1500  # 100 Hz for most of the 30 s (resets plan)
     samples = results["samples"]
-    assert len(samples) >= 6 and samples[-1]["t_s"] >= 55
+    # one every 2.5 s (11 before the end), the one after the first episode, the last one
+    assert len(samples) >= 12 and samples[-1]["t_s"] >= 27.5
     for row in samples:
         assert row["controller_rss_bytes"] > 50e6 and row["emulator_rss_bytes"] > 20e6
         assert row["clock_offset_s"] is not None
