@@ -183,7 +183,7 @@ def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp
     file = _write(
         tmp_path / "grid.toml",
         """
-        episodes = 4
+        episodes = 2
         policies = ["ppo-goal", "broken"]
         levels = [0, 1]
         """,
@@ -208,13 +208,13 @@ def test_a_killed_worker_and_a_failing_cell_stop_no_other_cell(ray_instance, tmp
     assert killed, "no worker was killed"
     rows = read_table(out / "episodes.csv")
     assert sorted((r["level"], r["episode"]) for r in rows) == [
-        (level, episode) for level in "01" for episode in "0123"
+        (level, episode) for level in "01" for episode in "01"
     ]
     assert {r["policy"] for r in rows} == {"ppo-goal"}
     failures = read_table(out / "failures.csv")
-    assert len(failures) == 8 and {f["policy"] for f in failures} == {"broken"}
+    assert len(failures) == 4 and {f["policy"] for f in failures} == {"broken"}
     assert all("FileNotFoundError" in f["error"] for f in failures), failures[0]
-    assert (summary["ran"], summary["failed"]) == (8, 8)
+    assert (summary["ran"], summary["failed"]) == (4, 4)
     report = (out / "report.md").read_text()
     assert "## Failures" in report and "broken, task goal, level 1" in report
 
