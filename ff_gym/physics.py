@@ -198,6 +198,12 @@ class CommandedInput:
         self.value = np.zeros(1 + params.thrusters.count)
         self._thrust: list[float] | None = None  # the valve bank's last list, copied to value
 
+    @property
+    def timer(self) -> ValveTimer | None:
+        """The timing limits' state of the valves as they were applied (how long each has
+        been open or closed); None without limits."""
+        return self._valves.timer
+
     def reset(self) -> None:
         """Valves closed and nothing in flight (a new episode)."""
         self._valves.reset()

@@ -27,6 +27,7 @@ platform (the modulators of `baselines.control.modulator`, the agent policy), a
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -178,6 +179,11 @@ class PlannedValves:
     def reset(self) -> None:
         """Every valve closed long enough to open (the plant's state at reset)."""
         self._timer.reset(np.arange(1))
+
+    def continue_from(self, applied: ValveTimer) -> None:
+        """Go on from `applied`, the state of the valves as they were applied so far (a
+        policy taking over from another), instead of closed valves."""
+        self._timer = copy.deepcopy(applied)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(must_open, may_open)``, bool (n,), at the slot that starts next (`slot_bounds`)."""

@@ -35,9 +35,11 @@ last three replanning periods, at most the floor's steepest slope's pull, for
    brings the combined body to rest (`ff_gym.scene.stack_params`: its mass, its inertia
    about the new centre, the thrusters seen from there): each valve slot the valve set and
    wheel torque that leave the stack slowest, on a `DisturbanceEstimator` of the stack fed
-   its centre's pose (`StackFrame`) and started at the approach estimate's velocity there.
-   The paper's followers track a pose; at rest they spend the yaw-rate bound on pulses
-   whose torque the stack's off-centre valves cannot cancel.
+   its centre's pose (`StackFrame`) and started at the approach estimate's velocity there,
+   going on from the valves the approach left (`SlotPolicy.continue_valves`: the commands
+   in flight, how long each valve has been open or closed, so that under timing limits its
+   first slots are legal). The paper's followers track a pose; at rest they spend the
+   yaw-rate bound on pulses whose torque the stack's off-centre valves cannot cancel.
 
 ``episode_stats()`` has the approach's followers' stats (pooled over the episode's
 renewals) and ``replanning``: each renewal's wall time and those that failed
@@ -400,8 +402,12 @@ class DockingPolicy:
         """The standoff state (7,) `after_s` s on, and the target's keep-out discs (k, 3):
         where it is predicted at `SWEEP` fractions of that time (one where they stand
         apart less than its radius), each kept unless the platform's start at
-        `start_xy` or the standoff lies within the planner's margin of it (the one at
-        the end is always kept: the standoff clears it, `_check_standoff`)."""
+        `start_xy` or the standoff lies within the planner's margin of it. The standoff
+        clears the one at the end (`_check_standoff`); a start within its margin means the
+        target comes to where the platform is now, where a disc standing for the whole
+        plan makes the plan infeasible (and the last plan, stale, would be flown into the
+        target): it is dropped then, the discs before it keeping the way clear, unless
+        no other is kept."""
         task, settings = self._task, self.settings
         centres = [predicted(target, share * after_s, self._acceleration) for share in SWEEP]
         there = centres[-1]
@@ -421,6 +427,8 @@ class DockingPolicy:
             away = [np.hypot(*(centre[:2] - point)) for point in (start_xy, goal[:2])]
             if min(apart) >= radius and min(away) > clear_m:
                 discs.append(centre[:2])
+        if len(discs) > 1 and np.hypot(*(there[:2] - start_xy)) <= clear_m:
+            discs.pop(0)
         return goal, np.array([[x, y, radius] for x, y in discs])
 
     def _joined(self, approach: Trajectory, target: np.ndarray, offset_s: float) -> Trajectory:
@@ -537,4 +545,5 @@ class DockingPolicy:
         its motion."""
         rates = self._frame.rates(self._approach.estimator.state)
         self._hold.reset(self._frame.measurement(observation), rates=rates)
+        self._hold.continue_valves(self._approach.estimator_loop)
         self._holding = True

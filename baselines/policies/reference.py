@@ -280,6 +280,7 @@ class ReferencePolicy:
             ),
         )
         self.estimator = self._loop.estimator
+        self.estimator_loop = self._loop  # what it commanded: another policy may go on from it
         pose = params.sensors.pose
         self.hold_position_std_m = None if pose is None else pose.hold_position_std_m
         observed = getattr(base, "observe_sensors", False)

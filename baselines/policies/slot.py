@@ -23,6 +23,7 @@ the valves that open. `baselines.policies.AgentPolicy`,
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from typing import Any
 
@@ -33,7 +34,7 @@ from ff_gym.estimation import StateEstimator
 from ff_gym.inertial_estimation import IMU_NAMES, InertialEstimator
 from ff_gym.params import PlatformParams
 from ff_gym.physics import CommandedInput
-from ff_gym.valve_timing import PlannedValves
+from ff_gym.valve_timing import PlannedValves, ValveTimer
 from ff_gym.wrappers import legal_action
 
 
@@ -47,6 +48,11 @@ class EstimatorLoop:
         self._input = CommandedInput(params)
         self._steps_per_slot = params.rates.steps_per_valve_slot
         self.step = 0  # env steps taken since the reset
+
+    @property
+    def commanded_timer(self) -> ValveTimer | None:
+        """The timing limits' state of the valves as commanded (None without limits)."""
+        return self._input.timer
 
     @property
     def commanded_input(self) -> np.ndarray:
@@ -64,6 +70,14 @@ class EstimatorLoop:
         self._input.reset()
         self._previous = measured.tolist()
         self.step = 0
+
+    def continue_from(self, other: EstimatorLoop) -> None:
+        """Go on with the valves `other` commanded (its commands still in flight under the
+        file's valve delay, how long each valve has been open or closed), not closed ones:
+        after `reset`, for a policy taking over from another at a slot's start. The
+        valves' thrusts are the same in both loops' files (a stack's thrusters are the
+        platform's, seen from elsewhere)."""
+        self._input = copy.deepcopy(other._input)
 
     def observe(self, observation: np.ndarray) -> bool:
         """Take in this step's observation; whether a valve slot starts at this step."""
@@ -146,6 +160,15 @@ class SlotPolicy:
         self._torque_nm, self._valves = self._idle
         if self._planned is not None:
             self._planned.reset()
+
+    def continue_valves(self, loop: EstimatorLoop) -> None:
+        """Go on from the valves another policy's `loop` commanded (`EstimatorLoop.
+        continue_from`; after `reset`, at a slot's start): under timing limits the first
+        slots decided are then legal as the plant sees them."""
+        self._loop.continue_from(loop)
+        timer = self._loop.commanded_timer
+        if self._planned is not None and timer is not None:
+            self._planned.continue_from(timer)
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         slot_start = self._loop.observe(observation)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import ff_gym  # noqa: F401  (registers the ids)
+from baselines.control.rest_hold import RestHoldSettings
 from baselines.planning.planner import PlannerSettings, TrajectoryPlanner
 from baselines.planning.trajectory import TrajectoryError
 from baselines.policies import load_policy
@@ -20,6 +21,7 @@ from baselines.policies.docking import (
     DockingPolicy,
     DockingSettings,
     StackFrame,
+    StackHold,
     closing_schedule,
     final_approach,
     on_axis,
@@ -28,7 +30,7 @@ from baselines.policies.docking import (
 from baselines.policies.reference import ReferencePolicy
 from ff_gym.geometry import world_to_body
 from ff_gym.model import PlatformModel
-from ff_gym.params import load_platform
+from ff_gym.params import PLATFORMS_DIR, load_platform
 from ff_gym.tasks.docking import PROBE_OVERRIDES, DockTask, docked_pose
 
 PLATFORM = load_platform(None, PROBE_OVERRIDES)
@@ -274,3 +276,48 @@ def test_a_first_plan_that_fails_holds_the_platform_until_a_plan_works():
             break
     assert policy._approach_plan is not None
     assert np.hypot(*(observation[:2] - start)) < 0.05  # it held while it waited
+
+
+def test_a_target_coming_to_where_the_platform_is_drops_its_last_disc_not_the_plan():
+    """The target (at the origin, its mouth facing -x) drifts 2 cm/s along +y; the
+    platform waits at (-0.5, 0.9) m, clear of it now but within the margin of where it
+    will be in 30 s. The disc there would hold for the whole plan and make it infeasible:
+    it is dropped, the earlier one kept, and the planner plans from there."""
+    env = gym.make("FloatingPlatformDock-v0")
+    policy = load_policy("reference:mpc", env)
+    policy._acceleration, policy._wheel_rad_s = np.zeros(2), PLATFORM.wheel.rated_speed_rad_s / 2
+    target = np.array([0.0, 0.0, 0.0, 0.0, 0.02, 0.0])
+    start = np.array([-0.5, 0.9, 0.0, 0.0, 0.0, 0.0, policy._wheel_rad_s])
+    goal, discs = policy._standoff(target, 30.0, start[:2])
+    margin_m = policy.settings.planner.obstacle_margin_m
+    clear_m = TASK.target.radius_m + PLATFORM.body.radius_m + margin_m
+    end = predicted(target, 30.0, np.zeros(2))[:2]
+    assert np.hypot(*(end - start[:2])) <= clear_m  # the case: the start in the end's margin
+    assert len(discs) == 1 and np.allclose(discs[0, :2], [0.0, 0.2])
+    assert np.hypot(*(discs[0, :2] - start[:2])) > clear_m
+    plan = policy.planner.plan(start, goal, obstacles=discs)
+    assert np.allclose(plan.states[-1, :2], goal[:2], atol=1e-6)
+
+
+def test_the_hold_goes_on_from_the_valves_the_approach_left_under_timing_limits():
+    """DFKI's limits: a valve once open stays open a slot at least, once closed stays
+    closed two slots. The approach opens valve 0 for a slot, then closes it; the hold
+    that takes over must neither reopen it at once nor forget a command in flight."""
+    platform = load_platform(PLATFORMS_DIR / "reacsa_dfki.toml", PROBE_OVERRIDES)
+    env = gym.make("FloatingPlatform-v0", platform=platform)
+    approach = ReferencePolicy(env)
+    observation, info = env.reset(seed=0)
+    approach.reset(observation, info)
+    loop = approach.estimator_loop
+    opened = (True,) + (False,) * (platform.thrusters.count - 1)
+    for valves in (opened, (False,) * platform.thrusters.count):  # two slots
+        for step in range(platform.rates.steps_per_valve_slot):
+            loop.observe(observation)
+            loop.commanded(0.0, valves if step == 0 else None)
+    hold = StackHold(env, platform, RestHoldSettings())
+    hold.reset(observation)
+    assert hold._planned.bounds()[1][0]  # closed long enough to open: the default start
+    hold.continue_valves(loop)
+    must_open, may_open = hold._planned.bounds()
+    assert not may_open[0] and may_open[1:].all() and not must_open.any()
+    assert np.array_equal(hold._loop.commanded_input, loop.commanded_input)
