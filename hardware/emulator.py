@@ -9,7 +9,18 @@ an identification may not know: each valve's thrust and delay, mass, inertia and
 friction as that file says, friction on) and publishes the motion-capture pose
 (``PoseStamped``, the sensors' noise on), the wheel state (``JointState``: speed and applied
 torque) and the valve state it applies, all stamped with the step's deadline on the wall
-clock (so that samples sit on the physics grid, whatever the scheduling jitter).
+clock (so that samples sit on the physics grid, whatever the scheduling jitter). With the
+platform file's ``[sensors.pose]`` table the pose follows its schedule (`ff_gym.sensors`):
+published at the step it is delivered (its rate, latency, dropouts, outages, occlusion
+zones), stamped with its capture (the deadline minus its age). ``--pose-rate-hz`` and
+``--pose-outage START:DURATION`` (repeatable; s since the start) replace the file's rate and
+add outages, so that a lab can rehearse a sparse or interrupted motion capture (without the
+table they make one: every other setting as a pose every step). With ``[sensors.imu]`` it
+publishes the IMU (``sensor_msgs/msg/Imu`` on ``topics.imu``, `hardware.link.messages.imu`)
+at the step each sample is delivered (its rate, after its latency), stamped with the end of
+the sample's interval, with the white noise's variance per sample (the file's noise
+density squared over the interval) on the covariances' diagonals; the gyro and the
+accelerometer share one message, so the file must give them one rate and one latency.
 
 Commands are applied as a lab's valve driver must apply them (`hardware.valve_driver`):
 on receipt (valves a command opens mid-slot wait for the slot's end, 100 ms slots on
@@ -44,7 +55,8 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +69,8 @@ from ff_gym.arguments import (
     floor_spec,
     port_number,
 )
-from ff_gym.params import PlatformParams, load_platform
+from ff_gym.imu import channel_constants
+from ff_gym.params import OutageParams, ParameterError, PlatformParams, PoseParams, load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import PlantStep
 from ff_gym.simulated_plant import SimulatedPlant
@@ -100,6 +113,7 @@ class PlatformEmulator:
                 f"{next(iter(limits))} in {params.name!r}): its valve driver applies "
                 "commands on receipt, not per valve slot; emulate a platform file without them"
             )
+        self._imu_variances = imu_variances(params)  # ValueError before any session opens
         self.config = config
         self.plant = SimulatedPlant(
             params, floor, physics_options=PhysicsOptions(wheel_friction=True)
@@ -124,6 +138,11 @@ class PlatformEmulator:
         reliable = qos.measurements == "reliable"
         self._pose = mocap.publisher(topics.pose, messages.POSE_TYPE, reliable)
         self._wheel = drivers.publisher(topics.wheel_state, messages.WHEEL_STATE_TYPE, reliable)
+        self._imu = (
+            None
+            if self._imu_variances is None
+            else drivers.publisher(topics.imu, messages.IMU_TYPE, reliable)
+        )
         self._valve_state = drivers.publisher(
             topics.valve_state, messages.VALVE_COMMAND_TYPE, qos.commands == "reliable"
         )
@@ -197,10 +216,73 @@ class PlatformEmulator:
             _close_links(self.links)
 
     def _publish(self, result: PlantStep, stamp_ns: int) -> None:
+        """The step's samples: the pose and the IMU when one was delivered at this step,
+        stamped with their capture; the wheel and valve state every step."""
         x, y, yaw, wheel_speed = result.measurement
-        self._pose.publish(messages.pose_stamped(x, y, yaw, stamp_ns))
+        if result.fresh:
+            captured = stamp_ns - self._age_ns(self.plant.sensors.age_s)
+            self._pose.publish(messages.pose_stamped(x, y, yaw, captured))
         self._wheel.publish(messages.joint_state(wheel_speed, result.wheel_torque_nm, stamp_ns))
         self._valve_state.publish(messages.valve_command(result.valves_open, stamp_ns))
+        imu = self.plant.imu
+        if self._imu is not None and imu.gyro.fresh:
+            ended = stamp_ns - self._age_ns(imu.gyro.age_s)
+            sample = messages.imu(
+                imu.gyro.latest[0], imu.accelerometer.latest, ended, self._imu_variances
+            )
+            self._imu.publish(sample)
+
+    def _age_ns(self, age_s: float) -> int:
+        """An age of whole physics steps (s), in integer ns on the step grid."""
+        return round(age_s / self.dt) * int(self.dt * 1e9)
+
+
+def imu_variances(params: PlatformParams) -> tuple[float, float] | None:
+    """The variance per sample of the white noise of the gyro ((rad/s)^2) and of the
+    accelerometer ((m/s^2)^2) of the platform file's IMU (None: no ``[sensors.imu]``).
+
+    ValueError in one line when the gyro and the accelerometer differ in rate or latency:
+    one ``sensor_msgs/msg/Imu`` carries a sample of each."""
+    imu = params.sensors.imu
+    if imu is None:
+        return None
+    gyro, accelerometer = imu.gyro, imu.accelerometer
+    if (gyro.rate_hz, gyro.latency_s) != (accelerometer.rate_hz, accelerometer.latency_s):
+        raise ValueError(
+            f"the emulator publishes the IMU as one sensor_msgs/msg/Imu per sample: "
+            f"sensors.imu.gyro and sensors.imu.accelerometer of {params.name!r} must share "
+            f"rate_hz and latency_s, got {gyro.rate_hz:g} Hz, {gyro.latency_s:g} s and "
+            f"{accelerometer.rate_hz:g} Hz, {accelerometer.latency_s:g} s"
+        )
+    dt = params.rates.physics_dt_s
+    return tuple(channel_constants(c, dt, noise=True).white_std ** 2 for c in (gyro, accelerometer))
+
+
+def with_pose_schedule(
+    params: PlatformParams,
+    rate_hz: float | None = None,
+    outages: Sequence[tuple[float, float]] = (),
+) -> PlatformParams:
+    """`params` with its ``[sensors.pose]`` rate replaced by `rate_hz` (Hz; None: the
+    file's) and `outages` ((start s, duration s) each) added to the file's; without the
+    table, one made with a pose every physics step. ParameterError in one line naming the
+    option for a rate that does not divide the physics rate or an outage out of bounds."""
+    if rate_hz is None and not outages:
+        return params
+    pose = params.sensors.pose or PoseParams(rate_hz=params.rates.physics_hz)
+    try:
+        added = tuple(OutageParams(start, duration) for start, duration in outages)
+    except ParameterError as error:
+        raise ParameterError(f"--pose-outage: {error}") from None
+    try:
+        pose = replace(
+            pose,
+            rate_hz=pose.rate_hz if rate_hz is None else rate_hz,
+            outages=(*pose.outages, *added),
+        )
+        return replace(params, sensors=replace(params.sensors, pose=pose))
+    except ParameterError as error:
+        raise ParameterError(f"--pose-rate-hz: {error}") from None
 
 
 def _open_links(
@@ -243,12 +325,15 @@ def emulator_process(
     platform: Path | None = None,
     config: Path | None = None,
     roles: Mapping[str, Path] | None = None,
+    pose_rate_hz: float | None = None,
+    pose_outages: Sequence[tuple[float, float]] = (),
 ) -> Iterator[subprocess.Popen]:
     """The emulator in its own process, the router on ``127.0.0.1:port`` (with `config`'s
     link settings, e.g. security on; `roles`: the link TOMLs of its ``mocap`` and
     ``platform`` sessions, `ROLE_OPTIONS`), emulating the `platform` file (None: the
-    shipped REACSA) on the `floor` the process resolves against it; stopped after. A start
-    failure raises RuntimeError with the emulator's own last line."""
+    shipped REACSA) on the `floor` the process resolves against it, its pose schedule
+    changed by `pose_rate_hz` and `pose_outages` (`with_pose_schedule`); stopped after. A
+    start failure raises RuntimeError with the emulator's own last line."""
     command = [
         sys.executable,
         "-m",
@@ -261,6 +346,8 @@ def emulator_process(
         *(["--platform", str(platform)] if platform is not None else []),
         *(["--config", str(config)] if config is not None else []),
         *(arg for role, path in (roles or {}).items() for arg in (ROLE_OPTIONS[role], str(path))),
+        *(["--pose-rate-hz", str(pose_rate_hz)] if pose_rate_hz is not None else []),
+        *(arg for start, length in pose_outages for arg in ("--pose-outage", f"{start}:{length}")),
     ]
     with tempfile.TemporaryFile(mode="w+") as errors:
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True)
@@ -283,6 +370,20 @@ def emulator_process(
 
 
 # The process's own entry: ``python -m hardware.emulator``, and ``ff-gym emulate`` with it.
+
+
+def outage_window(text: str) -> tuple[float, float]:
+    """``START:DURATION`` (s, s) of ``--pose-outage``: START >= 0, DURATION > 0, finite."""
+    start, colon, duration = text.partition(":")
+    try:
+        window = (float(start), float(duration)) if colon else None
+    except ValueError:
+        window = None
+    if window is None or not all(map(math.isfinite, window)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not START:DURATION in seconds, e.g. 5:2")
+    if window[0] < 0 or window[1] <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: START must be >= 0 and DURATION > 0 (seconds)")
+    return window
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -317,6 +418,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="where the platform starts (m, m, rad)",
     )
     add_floor_arguments(parser)
+    parser.add_argument(
+        "--pose-rate-hz",
+        type=float,
+        default=None,
+        help="the motion capture's rate, Hz (a divisor of the platform's physics rate; "
+        "replaces [sensors.pose] rate_hz of the platform file; default: the file's)",
+    )
+    parser.add_argument(
+        "--pose-outage",
+        type=outage_window,
+        action="append",
+        default=[],
+        metavar="START:DURATION",
+        help="no pose from START s after the emulator starts for DURATION s (repeatable; "
+        "added to the platform file's [sensors.pose] outages)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the floor and sensor noise")
     parser.add_argument(
         "--duration-s", type=float, default=math.inf, help="stop after this long, s"
@@ -337,7 +454,7 @@ def run_from_arguments(args: argparse.Namespace) -> None:
         roles = {role: each.on_loopback_port(args.listen_port) for role, each in roles.items()}
     for each in (config, *roles.values()):
         check_before_start("emulate", each)  # a certificate fault: one line, exit 2
-    params = load_platform(args.platform)
+    params = with_pose_schedule(load_platform(args.platform), args.pose_rate_hz, args.pose_outage)
     floor = floor_spec(args, params)
     emulator = PlatformEmulator(config, tuple(args.start), floor, args.seed, params, roles)
     stopped_by: list[int] = []

@@ -36,6 +36,25 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   it cannot vouch for or ahead of the sender's clock by more than ``max_future_stamp_s``,
   stamps older than the newest; see `_Latest`) are counted and never reach the
   measurement.
+- **IMU.** With the platform file's ``[sensors.imu]`` it reads ``topics.imu``
+  (``sensor_msgs/msg/Imu``: `hardware.link.messages.imu_reading`) with the same checks,
+  and a failed IMU check ends the episode as a fault (``info["safety_stop"]``) naming
+  it: a non-finite value (``imu_non_finite``), a stamp not after the previous sample's
+  (``imu_stamp``), the gyro at its range (``imu_range``: saturated), or the newest
+  sample older than the file's sample interval plus ``max_measurement_age_s``
+  (``stale_imu``). Reset waits for an IMU sample too and refuses to start when the gyro
+  reads more than its turn-on bias bound plus six standard deviations of its white noise
+  per sample (`imu_rest_bound`): the reset presumes the platform at rest, as its start
+  check does, so more is a faulty gyro (or a platform still turning). `sensor_readout`
+  gives the simulated plant's `ff_gym.plant.SensorReadout` (``observe_sensors``) on this
+  loop's own grid of physics steps, as an estimator that integrates the samples
+  expects: at every k-th step since reset (k: physics steps per IMU sample) the newest
+  IMU sample, aged the file's latency (the constant delay a receiver cannot tell apart
+  from the clocks' offset), at the steps between it ages by a step each; a sample that
+  did not arrive in time for its step is the previous one again (counted as ``held``
+  in ``info["link"]["imu"]``), and of two that arrived within one step only the newer
+  is seen. The pose's age is the steps since the step that first saw it plus the file's
+  pose latency, rounded up to an IMU sample's step (its capture is taken at one).
 - **Logs.** With ``log_path``, every message out, every accepted message in (dropped ones
   on ``<topic>/dropped``), the valve driver's state (``valve_state``, for replay and
   identification) and the loop timing go to an MCAP file (ROS 2 encoding, opens in
@@ -61,8 +80,9 @@ import numpy as np
 
 from ff_gym.disturbances import Disturbance
 from ff_gym.geometry import wrap_angle
+from ff_gym.imu import channel_constants
 from ff_gym.params import PlatformParams
-from ff_gym.plant import PlantStep, StartSpec, State
+from ff_gym.plant import PlantStep, SensorReadout, StartSpec, State
 from hardware.at_exit import close_at_exit, forget_at_exit
 from hardware.link import messages
 from hardware.link.clock import StampClock
@@ -98,8 +118,9 @@ class _Latest:
         self.count = 0
         self.dropped = dict.fromkeys(SEMANTIC_DROPS, 0)
 
-    def offer(self, received: Received, values: tuple[float, ...], stamp_ns: int) -> bool:
-        """Take the sample if it passes (see the class docstring); whether it did."""
+    def offer(self, received: Received, values: tuple[float, ...], stamp_ns: int) -> str | None:
+        """Take the sample if it passes (see the class docstring): None, or the reason
+        (one of `SEMANTIC_DROPS`) it was dropped for."""
         with self.lock:
             steps = self.clock.steps
             latency_s, vouched = self.clock.observe(stamp_ns, received.received_ns)
@@ -115,9 +136,15 @@ class _Latest:
                 self.values, self.stamp_ns = values, stamp_ns
                 self.taken_ns = received.received_monotonic_ns - int(max(latency_s, 0.0) * 1e9)
                 self.count += 1
-                return True
+                return None
             self.dropped[reason] += 1
-            return False
+            return reason
+
+    def refuse(self, reason: str) -> str:
+        """Count a sample dropped before `offer` for `reason` (of `SEMANTIC_DROPS`)."""
+        with self.lock:
+            self.dropped[reason] += 1
+        return reason
 
     def read(self) -> tuple[tuple[float, ...] | None, int, int]:
         """The values, when they were taken (monotonic ns) and how many were accepted."""
@@ -197,12 +224,30 @@ class LinkPlant:
         future_s = config.safety.max_future_stamp_s
         self._pose = _Latest(future_s)
         self._wheel = _Latest(future_s)
+        self._latest = {"pose": self._pose, "wheel_state": self._wheel}
         self._link_stats = {
             "pose": self._subscribe(topics.pose, messages.POSE_TYPE, self._pose, _pose_values),
             "wheel_state": self._subscribe(
                 topics.wheel_state, messages.WHEEL_STATE_TYPE, self._wheel, _wheel_values
             ),
         }
+        self._imu_fault: str | None = None  # the first failed IMU check of the episode
+        imu = params.sensors.imu
+        self._imu = None if imu is None else _Latest(future_s)
+        if imu is not None:
+            self._latest["imu"] = self._imu
+            self._link_stats["imu"] = self._subscribe(
+                topics.imu, messages.IMU_TYPE, self._imu, _imu_values, self._check_imu
+            )
+            self._imu_interval_s = 1.0 / imu.gyro.rate_hz
+            self._imu_range = imu.gyro.range_rad_s
+        self._latency_steps = {
+            name: round(table.latency_s / self.dt) for name, table in params.sensors.timed().items()
+        }
+        self._pose_seen = 0  # physics steps since the step that first saw the newest pose
+        self._imu_steps = params.rates.physics_hz / imu.gyro.rate_hz if imu else 1
+        self._imu_steps = round(self._imu_steps)
+        self._imu_held = 0
         if self._log is not None:  # the valve driver's report: for replay and identification
             self.link.subscribe(
                 topics.valve_state, messages.VALVE_COMMAND_TYPE, self._log_valve_state
@@ -288,17 +333,72 @@ class LinkPlant:
         typename: str,
         latest: _Latest,
         values: Callable[[Received], tuple[float, ...]],
+        check: Callable[[str | None, str, tuple[float, ...] | None], None] | None = None,
     ) -> Any:
         """Subscribe `latest` to `topic`; log what it accepts on the topic's channel and
-        what it drops on ``<topic>/dropped``."""
+        what it drops on ``<topic>/dropped``. `values` may raise `MessageError` for a
+        non-finite value; `check` then sees each sample's drop reason (None: accepted),
+        the problem's text and the values (None when refused)."""
 
         def on_received(received: Received) -> None:
-            accepted = latest.offer(received, values(received), _stamp(received))
+            try:
+                sample = values(received)
+            except messages.MessageError as error:
+                sample, problem = None, str(error)
+                reason: str | None = latest.refuse("non_finite")
+            else:
+                reason = latest.offer(received, sample, _stamp(received))
+                problem = reason or ""
+            if check is not None:
+                check(reason, problem, sample)
             if self._log is not None and not self._closed:
-                channel = topic if accepted else f"{topic}/dropped"
+                channel = topic if reason is None else f"{topic}/dropped"
                 self._log_traffic(channel, typename, received.data, received.received_ns)
 
         return self.link.subscribe(topic, typename, on_received)
+
+    def _check_imu(
+        self, reason: str | None, problem: str, sample: tuple[float, ...] | None
+    ) -> None:
+        """The IMU checks of each sample (the module docstring); the first failure of an
+        episode is its fault."""
+        if self._imu_fault is not None:
+            return
+        if reason == "non_finite":
+            self._imu_fault = f"imu_non_finite: {problem}"
+        elif reason == "old_stamp":
+            self._imu_fault = "imu_stamp: a sample is stamped no later than the one before it"
+        elif reason is None and abs(sample[0]) >= self._imu_range:
+            self._imu_fault = (
+                f"imu_range: the gyro reads {sample[0]:.3f} rad/s, at its range "
+                f"+-{self._imu_range:g} rad/s (saturated)"
+            )
+
+    def imu_rest_bound(self) -> float:
+        """The largest |gyro| (rad/s) a resting platform's IMU may read at reset: the
+        turn-on bias bound plus six standard deviations of the white noise per sample."""
+        gyro = self.params.sensors.imu.gyro
+        constants = channel_constants(gyro, self.dt, noise=True)
+        return constants.bias_bound + 6.0 * constants.white_std
+
+    def _imu_age_s(self) -> float:
+        """How long ago (s, monotonic) the newest IMU sample was taken; inf before any."""
+        values, taken_ns, _ = self._imu.read()
+        return math.inf if values is None else (time.monotonic_ns() - taken_ns) / 1e9
+
+    def sensor_readout(self) -> SensorReadout:
+        """The pose's freshness and age and the IMU's latest samples after the last reset
+        or step, laid out as the simulated plant's (`ff_gym.plant.SensorReadout`; ages in
+        whole physics steps, see the module docstring)."""
+        step, k = self._step_index, self._imu_steps
+        pose_age = self._pose_seen + self._latency_steps.get("pose", 0)
+        pose_age += (step + 1 - pose_age) % k  # captured at an IMU sample's step
+        pose_age = min(pose_age, step)
+        if self._imu is None:
+            return SensorReadout(self._pose_fresh, pose_age * self.dt)
+        gyro, fx, fy = self._imu_sample
+        imu_age = min(step % k + self._latency_steps["imu.gyro"], step) * self.dt
+        return SensorReadout(self._pose_fresh, pose_age * self.dt, (gyro, imu_age, fx, fy, imu_age))
 
     def _log_valve_state(self, received: Received) -> None:
         if not self._closed:
@@ -333,7 +433,9 @@ class LinkPlant:
         gc.freeze()
         _return_free_heap()
         self._rearm_out.publish(messages.estop(True))  # clears the driver's deadman latch
+        self._imu_fault = None
         measurement = self._wait_for_data()
+        self._check_imu_at_rest()
         if start is not None:
             measurement = self._check_start(start(rng) if callable(start) else start)
         measurement = self._spin_up_wheel(self.params.wheel.start_speed_rad_s)
@@ -341,11 +443,30 @@ class LinkPlant:
         self._valves = self._closed_valves
         self._open_time = np.zeros(self._count)
         self._pose_count = self._pose.read()[2]
+        self._pose_fresh = True
+        self._pose_seen = 0
+        if self._imu is not None:
+            self._imu_sample, _, self._imu_count = self._imu.read()
         self._loop = {"overruns": 0, "steps": 0, "max_jitter_s": 0.0}
         self._deadline_ns: int | None = None  # the clock starts at the first step
         self._guard: str | None = None  # why no action may go out any more this episode
         self._step_index = 0
         return self._result(measurement, True, 0.0, 0.0, 0.0, False)
+
+    def _check_imu_at_rest(self) -> None:
+        """SafetyStopError when the gyro reads beyond `imu_rest_bound` (or an IMU check
+        failed already) before the wheel spins up."""
+        if self._imu is None:
+            return
+        gyro = self._imu.read()[0][0]
+        bound = self.imu_rest_bound()
+        if self._imu_fault is not None or abs(gyro) > bound:
+            raise SafetyStopError(
+                self._imu_fault
+                or f"imu_bias: the gyro reads {gyro:.4f} rad/s with the platform at rest at "
+                f"reset, beyond its turn-on bias bound and noise ({bound:.4f} rad/s): a faulty "
+                "IMU, or a platform still turning"
+            )
 
     def _measurement(self) -> tuple[Measurement | None, float]:
         """Newest (x, y, yaw, wheel speed) and the pose's age (s, monotonic clock); None
@@ -362,18 +483,23 @@ class LinkPlant:
         max_age = self.config.safety.max_measurement_age_s
         while time.monotonic() < deadline:
             measurement, age = self._measurement()
-            if measurement is not None and age <= max_age:
+            imu_fresh = self._imu is None or self._imu_age_s() <= self._imu_interval_s + max_age
+            if measurement is not None and age <= max_age and imu_fresh:
                 return measurement
             time.sleep(0.005)
         topics = self.config.topics
         missing = [
-            name
-            for name, latest in ((topics.pose, self._pose), (topics.wheel_state, self._wheel))
+            getattr(topics, name)
+            for name, latest in self._latest.items()
             if latest.read()[0] is None
         ]
         raise SafetyStopError(
             f"no fresh measurements within {self.options.data_timeout_s} s: "
-            + (f"nothing received on {missing}" if missing else "the newest pose is stale")
+            + (
+                f"nothing received on {missing}"
+                if missing
+                else "the newest pose or IMU sample is stale"
+            )
         )
 
     def _check_start(self, start: State) -> Measurement:
@@ -465,6 +591,12 @@ class LinkPlant:
         pose_count = self._pose.read()[2]
         fresh = pose_count != self._pose_count
         self._pose_count = pose_count
+        self._pose_fresh = fresh
+        self._pose_seen = 0 if fresh else self._pose_seen + 1
+        if self._imu is not None and self._step_index % self._imu_steps == 0:
+            sample, _, count = self._imu.read()
+            self._imu_held += count == self._imu_count
+            self._imu_sample, self._imu_count = sample, count
         loop = self._loop
         loop["steps"] += 1
         loop["overruns"] += int(overrun)
@@ -507,10 +639,21 @@ class LinkPlant:
         fault = self._guard
         if fault is None and self._age_s > safety.max_measurement_age_s and self._step_index > 0:
             fault = f"stale_measurement: the newest pose is {self._age_s * 1000:.0f} ms old"
+        if fault is None and self._imu is not None and self._step_index > 0:
+            fault = self._imu_fault
+            imu_age_s = self._imu_age_s()
+            bound_s = self._imu_interval_s + safety.max_measurement_age_s
+            if fault is None and imu_age_s > bound_s:
+                fault = (
+                    f"stale_imu: the newest IMU sample is {imu_age_s * 1000:.0f} ms old "
+                    f"(bound {bound_s * 1000:.0f} ms: its interval plus max_measurement_age_s)"
+                )
         valves = np.array(self._valves, dtype=float)
         link = {name: stats.as_dict() for name, stats in self._link_stats.items()}
-        for name, latest in (("pose", self._pose), ("wheel_state", self._wheel)):
+        for name, latest in self._latest.items():
             link[name].update(latest.stats())
+        if self._imu is not None:
+            link["imu"]["held"] = self._imu_held
         link["sent"] = self.sent
         return PlantStep(
             measurement,
@@ -559,6 +702,10 @@ def _pose_values(received: Received) -> tuple[float, float, float]:
     pose = received.message.pose
     yaw = messages.yaw_from_quaternion(pose.orientation)
     return (float(pose.position.x), float(pose.position.y), yaw)
+
+
+def _imu_values(received: Received) -> tuple[float, float, float]:
+    return messages.imu_reading(received.message)
 
 
 def _wheel_values(received: Received) -> tuple[float]:

@@ -30,7 +30,9 @@ class FlightRecord:
     the valve command applied during step k; ``valve_source``: ``valve_state`` (the valve
     driver's own report) or ``valve_command`` (what the controller sent, when the log has
     no driver report: its timing then includes the link's latency); ``source`` where it
-    came from (a path).
+    came from (a path); ``imu`` (T, 3) or None (a log without IMU messages): the IMU's
+    samples by the end of their interval, gyro yaw rate (rad/s) and specific force along
+    body x, y (m/s^2), NaN where none ended.
     """
 
     dt_s: float
@@ -40,6 +42,7 @@ class FlightRecord:
     valves: np.ndarray
     valve_source: str
     source: str
+    imu: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         steps = len(self.pose)
@@ -48,6 +51,8 @@ class FlightRecord:
         for name in ("wheel_speed_rad_s", "wheel_torque_nm", "valves"):
             if len(getattr(self, name)) != steps:
                 raise FlightRecordError(f"{self.source}: {name} has not {steps} samples")
+        if self.imu is not None and self.imu.shape != (steps, 3):
+            raise FlightRecordError(f"{self.source}: imu must be ({steps}, 3)")
         if self.valve_source not in VALVE_SOURCES:
             raise FlightRecordError(f"valve_source must be one of {VALVE_SOURCES}")
 

@@ -27,6 +27,7 @@ from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
 from ff_gym.floor import Heightmap
+from ff_gym.imu import channel_constants
 from ff_gym.model import PlatformModel
 from ff_gym.params import PlatformParams
 from ff_gym.physics import ReactionWheel
@@ -208,6 +209,14 @@ class Replay:
     def wheel_residual_rad_s(self) -> np.ndarray:
         return self.record.wheel_speed_rad_s - self.wheel_speed_rad_s
 
+    @property
+    def gyro_residual_rad_s(self) -> np.ndarray | None:
+        """The logged gyro minus the simulated yaw rate (T,) (NaN: no sample; None: no IMU
+        in the log). The simulated rate is the end of each step's, the gyro's the mean
+        over its interval, with its bias and scale-factor error."""
+        imu = self.record.imu
+        return None if imu is None else imu[:, 0] - self.states[:, 5]
+
     def summary(self) -> dict[str, object]:
         """Residual statistics (JSON-ready), next to the sensor noise they compare with."""
         sensors = self.params.sensors
@@ -221,6 +230,11 @@ class Replay:
             "yaw_rad": np.abs(self.yaw_residual_rad),
             "wheel_speed_rad_s": np.abs(self.wheel_residual_rad_s),
         }
+        gyro = self.gyro_residual_rad_s
+        if gyro is not None and sensors.imu is not None:
+            residuals["gyro_rad_s"] = np.abs(gyro)
+            dt = self.params.rates.physics_dt_s
+            noise["gyro_rad_s"] = channel_constants(sensors.imu.gyro, dt, noise=True).white_std
         stats = {}
         for name, values in residuals.items():
             valid = values[np.isfinite(values)]

@@ -33,6 +33,7 @@ ROLES = ("controller", "mocap", "platform", "monitor")
 TOPIC_ROLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "pose": (("mocap",), ("controller", "monitor")),
     "wheel_state": (("platform",), ("controller", "monitor")),
+    "imu": (("platform",), ("controller", "monitor")),
     "valve_command": (("controller",), ("platform", "monitor")),
     "valve_state": (("platform",), ("controller", "monitor")),
     "wheel_torque": (("controller",), ("platform", "monitor")),
@@ -139,6 +140,7 @@ class TopicNames:
 
     pose: str
     wheel_state: str
+    imu: str
     valve_command: str
     valve_state: str
     wheel_torque: str

@@ -12,10 +12,11 @@ Type hashes (RIHS01, REP-2011) exist from ROS 2 Iron on; Jazzy is the default st
 Humble store the hash is still computed from the Humble definitions, but a Humble rmw_zenoh
 does not use hashes (its key expressions carry ``TypeHashNotSupported``).
 
-`MessageCodec` encodes and decodes; module functions (`pose_stamped`, `joint_state`,
+`MessageCodec` encodes and decodes; module functions (`pose_stamped`, `joint_state`, `imu`,
 `valve_command`, `wheel_torque_command`, `heartbeat`, `estop`) build the link's messages from
-SI-unit arguments (metres, radians, rad/s, newton metres); time stamps are integer
-nanoseconds (`ns_to_stamp`, `stamp_to_ns`).
+SI-unit arguments (metres, radians, rad/s, m/s^2, newton metres); time stamps are integer
+nanoseconds (`ns_to_stamp`, `stamp_to_ns`). `imu_reading` reads an IMU message back and
+refuses non-finite values.
 
 Run ``python -m hardware.link.messages`` to print every type with its DDS name and type hash, for
 comparison with what ``ros2 topic info -v`` shows on the lab's machines.
@@ -39,6 +40,7 @@ if TYPE_CHECKING:
 
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 WHEEL_STATE_TYPE = "sensor_msgs/msg/JointState"
+IMU_TYPE = "sensor_msgs/msg/Imu"
 VALVE_COMMAND_TYPE = "ff_gym_msgs/msg/ValveCommand"
 WHEEL_TORQUE_TYPE = "ff_gym_msgs/msg/WheelTorqueCommand"
 HEARTBEAT_TYPE = "ff_gym_msgs/msg/Heartbeat"
@@ -47,6 +49,7 @@ ESTOP_TYPE = "std_msgs/msg/Bool"
 ALL_TYPES: tuple[str, ...] = (
     POSE_TYPE,
     WHEEL_STATE_TYPE,
+    IMU_TYPE,
     VALVE_COMMAND_TYPE,
     WHEEL_TORQUE_TYPE,
     HEARTBEAT_TYPE,
@@ -57,6 +60,7 @@ ALL_TYPES: tuple[str, ...] = (
 TOPIC_TYPES: dict[str, str] = {
     "pose": POSE_TYPE,
     "wheel_state": WHEEL_STATE_TYPE,
+    "imu": IMU_TYPE,
     "valve_command": VALVE_COMMAND_TYPE,
     "valve_state": VALVE_COMMAND_TYPE,
     "wheel_torque": WHEEL_TORQUE_TYPE,
@@ -342,6 +346,68 @@ def joint_state(
         velocity=np.array([speed], dtype=np.float64),
         effort=np.array([torque], dtype=np.float64),
     )
+
+
+def imu(
+    yaw_rate_rad_s: float,
+    specific_force_m_s2: tuple[float, float],
+    stamp_ns: int,
+    variances: tuple[float, float] = (0.0, 0.0),
+    frame_id: str = "body",
+) -> Message:
+    """Return a ``sensor_msgs/msg/Imu`` of a planar IMU: a gyro about z, an accelerometer
+    along the body's x and y axes.
+
+    ``angular_velocity.z`` is ``yaw_rate_rad_s`` (rad/s) and ``linear_acceleration.x, .y``
+    the body-frame specific force ``specific_force_m_s2`` (m/s^2); the axes the IMU does not
+    sense (angular velocity about x and y, the specific force along z) are 0 with variance
+    0. ``variances`` (gyro (rad/s)^2, accelerometer (m/s^2)^2, each >= 0) go on the
+    covariances' diagonals of the sensed axes; all zero means unknown, as the message's
+    definition says. There is no orientation: ``orientation`` is the identity and
+    ``orientation_covariance[0]`` is -1 (REP-145). Stamped ``stamp_ns`` (integer ns: the
+    end of the sample's interval) in ``frame_id``.
+    """
+    rate = _finite(IMU_TYPE, "yaw_rate_rad_s", yaw_rate_rad_s)
+    if len(specific_force_m_s2) != 2:
+        raise MessageError(
+            f"{IMU_TYPE}: specific_force_m_s2 must be (x, y), got {specific_force_m_s2!r}"
+        )
+    fx, fy = (
+        _finite(IMU_TYPE, f"specific_force_m_s2[{i}]", f) for i, f in enumerate(specific_force_m_s2)
+    )
+    gyro_var, accel_var = (_finite(IMU_TYPE, "variances", v) for v in variances)
+    if gyro_var < 0 or accel_var < 0:
+        raise MessageError(f"{IMU_TYPE}: variances must be >= 0, got {variances!r}")
+    types = _types()
+    vector = types["geometry_msgs/msg/Vector3"]
+    orientation_covariance = np.zeros(9)
+    orientation_covariance[0] = -1.0
+    return types[IMU_TYPE](
+        header=_header(stamp_ns, frame_id),
+        orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=orientation_covariance,
+        angular_velocity=vector(x=0.0, y=0.0, z=rate),
+        angular_velocity_covariance=np.diag([0.0, 0.0, gyro_var]).ravel(),
+        linear_acceleration=vector(x=fx, y=fy, z=0.0),
+        linear_acceleration_covariance=np.diag([accel_var, accel_var, 0.0]).ravel(),
+    )
+
+
+def imu_reading(message: Message) -> tuple[float, float, float]:
+    """(yaw rate rad/s, specific force x, y m/s^2) of a decoded ``sensor_msgs/msg/Imu``.
+
+    Raises:
+        MessageError: a value is not finite; one line naming the field and its value.
+    """
+    fields = {
+        "angular_velocity.z": message.angular_velocity.z,
+        "linear_acceleration.x": message.linear_acceleration.x,
+        "linear_acceleration.y": message.linear_acceleration.y,
+    }
+    for name, value in fields.items():
+        if not math.isfinite(value):
+            raise MessageError(f"{IMU_TYPE}: {name} is {value!r}, not a finite number")
+    return tuple(float(value) for value in fields.values())
 
 
 def valve_command(open: Sequence[bool], stamp_ns: int) -> Message:

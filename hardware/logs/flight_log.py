@@ -3,11 +3,13 @@ in the same format.
 
 `read_flight_log` reads what ``ff-gym deploy`` and ``ff-gym excite`` record
 (`hardware.logs.mcap_log`): the motion-capture pose (``PoseStamped``), the wheel state
-(``JointState``: speed and applied motor torque) and the valve driver's state (the
-``valve_state`` topic; without it, the valve commands the controller sent), on the topics of
-the link config. Samples are placed on the platform's physics-step grid by their header
-stamps (the emulator stamps each step with its deadline; a lab's sensors should stamp at
-the physics rate too), the first pose at sample 0.
+(``JointState``: speed and applied motor torque), the valve driver's state (the
+``valve_state`` topic; without it, the valve commands the controller sent) and, where the
+log has them, the IMU's samples (``sensor_msgs/msg/Imu``: `FlightRecord.imu`), on the
+topics of the link config. Samples are placed on the platform's physics-step grid by their
+header stamps (the emulator stamps each step with its deadline, a pose with its capture and
+an IMU sample with its interval's end; a lab's sensors should stamp at the physics rate
+too), the first pose at sample 0.
 
 `FlightLogWriter` writes a simulated run (one `ff_gym.plant.PlantStep` per physics step)
 with the same topics, types and stamps, so that replay and identification read both alike.
@@ -60,6 +62,7 @@ def read_flight_log(
         topics.wheel_state: messages.WHEEL_STATE_TYPE,
         topics.valve_state: messages.VALVE_COMMAND_TYPE,
         topics.valve_command: messages.VALVE_COMMAND_TYPE,
+        topics.imu: messages.IMU_TYPE,
     }
     samples: dict[str, list[tuple[int, tuple]]] = {topic: [] for topic in wanted}
     try:
@@ -109,6 +112,12 @@ def read_flight_log(
         valve_index = np.array([(s - first) // dt_ns + 1 for s, _ in valve_samples])
     keep = (valve_index >= 0) & (valve_index < steps)
     valves[valve_index[keep]] = np.array([values for _, values in valve_samples])[keep]
+    imu = None
+    if samples[topics.imu]:
+        imu = np.full((steps, 3), np.nan)
+        imu_index = _grid_index(samples[topics.imu], first, dt_ns, path, "IMU")
+        keep = (imu_index >= 0) & (imu_index < steps)
+        imu[imu_index[keep]] = np.array([values for _, values in samples[topics.imu]])[keep]
     return FlightRecord(
         params.rates.physics_dt_s,
         pose,
@@ -117,6 +126,7 @@ def read_flight_log(
         _hold(valves, 0.0).astype(bool),
         valve_source,
         str(path),
+        imu,
     )
 
 
@@ -124,6 +134,8 @@ def _values(typename: str, message: object) -> tuple:
     if typename == messages.POSE_TYPE:
         position = message.pose.position
         return (position.x, position.y, messages.yaw_from_quaternion(message.pose.orientation))
+    if typename == messages.IMU_TYPE:
+        return messages.imu_reading(message)
     if typename == messages.WHEEL_STATE_TYPE:
         effort = message.effort[0] if len(message.effort) else 0.0
         return (float(message.velocity[0]), float(effort))

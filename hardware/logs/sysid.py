@@ -91,6 +91,9 @@ def _replay_csv(result: Replay) -> str:
         "x_sim_m,y_sim_m,yaw_sim_rad,xdot_sim_m_s,ydot_sim_m_s,yawdot_sim_rad_s,wheel_sim_rad_s"
     )
     record = result.record
+    imu = [] if record.imu is None else [record.imu]
+    if imu:
+        header += ",gyro_log_rad_s,fx_log_m_s2,fy_log_m_s2"
     columns = np.column_stack(
         [
             record.times_s,
@@ -98,6 +101,7 @@ def _replay_csv(result: Replay) -> str:
             record.wheel_speed_rad_s,
             result.states,
             result.wheel_speed_rad_s,
+            *imu,
         ]
     )
     lines = [header] + [",".join(f"{v:.9g}" for v in row) for row in columns]
