@@ -26,6 +26,7 @@ from hardware.link.messages import (  # noqa: E402
     ALL_TYPES,
     ESTOP_TYPE,
     HEARTBEAT_TYPE,
+    IMU_TYPE,
     POSE_TYPE,
     PROJECT_TYPES,
     VALVE_COMMAND_TYPE,
@@ -70,6 +71,18 @@ def _cases() -> dict[str, tuple[Any, dict[str, Any]]]:
                 "position": [],
                 "velocity": [-123.5],
                 "effort": [0.0125],
+            },
+        ),
+        IMU_TYPE: (
+            messages.imu(-0.25, (0.125, -1.5), STAMP_NS, (4e-6, 1e-4), frame_id="body"),
+            {
+                "header": {"stamp": TIME, "frame_id": "body"},
+                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                "orientation_covariance": [-1.0] + [0.0] * 8,
+                "angular_velocity": {"x": 0.0, "y": 0.0, "z": -0.25},
+                "angular_velocity_covariance": [0.0] * 8 + [4e-6],
+                "linear_acceleration": {"x": 0.125, "y": -1.5, "z": 0.0},
+                "linear_acceleration_covariance": [1e-4, 0.0, 0.0, 0.0, 1e-4] + [0.0] * 4,
             },
         ),
         VALVE_COMMAND_TYPE: (
@@ -216,10 +229,27 @@ def test_type_hashes(codec: MessageCodec) -> None:
     # Jazzy values published by ROS itself: String in the rmw_zenoh design document's key
     # expression examples, JointState in `ros2 topic info -v` output, Bool agreeing across
     # independent RIHS01 implementations checked against `ros2 interface show` on Jazzy.
+    # Imu and the four types it refers to: the hashes rosidl_generator_c writes into the
+    # generated sensor_msgs/msg/detail/imu__description.c (its get_type_hash and the
+    # EXPECTED_HASH of each referenced type), as micro-ROS ships it prebuilt (e.g.
+    # hpmicro/hpm_sdk, middleware/microros/kilted/include/sensor_msgs); Imu.msg and those
+    # types are unchanged from Jazzy to Kilted, and a RIHS01 hash depends on the
+    # definitions alone.
     known = {
         "std_msgs/msg/String": "df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",
         ESTOP_TYPE: "feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9",
         WHEEL_STATE_TYPE: "a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
+        IMU_TYPE: "7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b",
+        "std_msgs/msg/Header": "f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01",
+        "builtin_interfaces/msg/Time": (
+            "b106235e25a4c5ed35098aa0a61a3ee9c9b18d197f398b0e4206cea9acf9c197"
+        ),
+        "geometry_msgs/msg/Quaternion": (
+            "8a765f66778c8ff7c8ab94afcc590a2ed5325a1d9a076ffff38fbce36f458684"
+        ),
+        "geometry_msgs/msg/Vector3": (
+            "cc12fe83e4c02719f1ce8070bfd14aecd40f75a96696a67a2a1f37f7dbb0765d"
+        ),
     }
     for typename, digest in known.items():
         assert codec.type_hash(typename) == f"RIHS01_{digest}"
@@ -372,3 +402,42 @@ def test_a_six_valve_codec_carries_six_valves_with_its_own_type_hash() -> None:
     assert "bool[6] open" in six.message_definition(typename)
     with pytest.raises(MessageError, match="6 entries, got 8"):
         six.encode(typename, messages.valve_command([False] * 8, 0))
+
+
+def test_imu_round_trip_and_rep_145_fields(codec: MessageCodec) -> None:
+    message = messages.imu(0.0625, (-0.5, 2.0), STAMP_NS, (1.96e-6, 1e-4))
+    decoded = codec.decode(IMU_TYPE, codec.encode(IMU_TYPE, message))
+    assert messages.imu_reading(decoded) == (0.0625, -0.5, 2.0)
+    assert stamp_to_ns(decoded.header.stamp) == STAMP_NS
+    assert decoded.orientation_covariance[0] == -1.0  # REP-145: no orientation estimate
+    assert decoded.angular_velocity_covariance[8] == 1.96e-6
+    assert list(decoded.linear_acceleration_covariance[[0, 4]]) == [1e-4, 1e-4]
+
+
+@pytest.mark.parametrize(
+    ("field", "path"),
+    [
+        ("angular_velocity.z", ("angular_velocity", "z")),
+        ("linear_acceleration.x", ("linear_acceleration", "x")),
+        ("linear_acceleration.y", ("linear_acceleration", "y")),
+    ],
+)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_imu_reading_refuses_a_non_finite_value_in_one_line(
+    codec: MessageCodec, field: str, path: tuple[str, str], bad: float
+) -> None:
+    message = messages.imu(0.0, (0.0, 0.0), STAMP_NS)
+    setattr(getattr(message, path[0]), path[1], bad)  # a faulty sender's, not the constructor's
+    decoded = codec.decode(IMU_TYPE, codec.encode(IMU_TYPE, message))
+    with pytest.raises(MessageError) as error:
+        messages.imu_reading(decoded)
+    assert str(error.value) == f"{IMU_TYPE}: {field} is {bad!r}, not a finite number"
+
+
+def test_imu_constructor_refuses_bad_arguments() -> None:
+    with pytest.raises(MessageError, match="yaw_rate_rad_s must be a finite number"):
+        messages.imu(math.nan, (0.0, 0.0), 0)
+    with pytest.raises(MessageError, match="specific_force_m_s2 must be"):
+        messages.imu(0.0, (0.0,), 0)
+    with pytest.raises(MessageError, match="variances must be >= 0"):
+        messages.imu(0.0, (0.0, 0.0), 0, (-1.0, 0.0))

@@ -1,0 +1,149 @@
+"""The IMU over the link: the emulator (a second process, zenoh on loopback) emulating the
+platform file with an IMU publishes ``sensor_msgs/msg/Imu``; the hardware env observes it
+with ``observe_sensors=True`` and the reference stack's inertial loop flies on it; a bad
+IMU sample ends the episode with a fault naming it; the MCAP log and the replay read the
+IMU back."""
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from link_support import SHARED_MACHINE_TIMING, START
+
+from baselines.policies.reference import ReferencePolicy
+from ff_gym.params import PLATFORMS_DIR, load_platform
+from hardware.emulator import emulator_process, free_port
+from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
+from hardware.link import messages
+from hardware.link.config import load_link_config
+from hardware.logs.flight_log import read_flight_log
+from hardware.logs.mcap_log import read_messages
+
+IMU_FILE = PLATFORMS_DIR / "reacsa_imu.toml"
+POSE_RATE_HZ = 50.0  # the emulator's --pose-rate-hz: the file's 20 Hz replaced
+IDLE = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
+SENSORS = 7  # the observe_sensors entries with an IMU: fresh, age, gyro, age, fx, fy, age
+
+
+@pytest.fixture(scope="module")
+def imu_emulator():
+    port = free_port()
+    with emulator_process(port, START, platform=IMU_FILE, pose_rate_hz=POSE_RATE_HZ) as process:
+        yield port, process
+
+
+def test_the_reference_stack_flies_on_the_imu_over_the_link_and_the_log_keeps_it(
+    imu_emulator, tmp_path
+):
+    params = load_platform(IMU_FILE)
+    dt = params.rates.physics_dt_s
+    log = tmp_path / "imu.mcap"
+    env = HardwareFloatingPlatformEnv(
+        platform=IMU_FILE,
+        observe_sensors=True,
+        connect_port=imu_emulator[0],
+        link_overrides=SHARED_MACHINE_TIMING,
+        log_path=log,
+    )
+    try:
+        observation, _ = env.reset(options={"start_state": START, "goal_state": (0.0, 0.0, 0.3)})
+        policy = ReferencePolicy(env)
+        assert type(policy._loop).__name__ == "InertialLoop"
+        policy.reset(observation)
+        sensors, yaws = [], []
+        for _ in range(200):
+            observation, _, terminated, truncated, info = env.step(policy(observation))
+            assert env.observation_space.contains(observation)
+            sensors.append(observation[-SENSORS:])
+            yaws.append(observation[2])
+            assert not (terminated or truncated), info["safety_stop"]
+    finally:
+        env.close()
+    sensors = np.array(sensors)
+    fresh, pose_age, gyro, gyro_age, fx, fy, accel_age = sensors.T
+    # The emulator follows its pose schedule: a pose every other step at 50 Hz (2% lost).
+    assert 0.4 < fresh.mean() <= 0.5
+    latency = params.sensors.pose.latency_s
+    after = np.arange(len(fresh)) >= round(latency / dt)  # an age is at most the episode's
+    assert np.allclose(pose_age[after & (fresh == 1.0)], latency)  # the file's latency
+    # An IMU sample every step (100 Hz), aged 0 (its latency), the gyro and accelerometer
+    # in one message.
+    assert np.all(gyro_age == 0.0) and np.all(accel_age == 0.0)
+    # Two unsynchronized 100 Hz loops: now and then a sample comes just after its step.
+    assert info["link"]["imu"]["accepted"] >= 150 and info["link"]["imu"]["held"] < 50
+    # The gyro measures the yaw rate the poses show, within its noise, bias and scale
+    # error over 2 s (the stack turns the platform toward the goal's 0.3 rad).
+    pose_rate = (yaws[-1] - yaws[0]) / ((len(yaws) - 1) * dt)
+    assert pose_rate > 0.02
+    assert abs(gyro[1:].mean() - pose_rate) < 0.01 + 0.01 * abs(pose_rate)
+    assert np.all(np.abs(np.concatenate([fx, fy])) < 1.0)  # m/s^2: gentle thrusts
+    # The log keeps every IMU sample the env took, and the flight log reads them back.
+    topics = load_link_config().topics
+    codec = messages.default_codec()
+    logged = [
+        messages.imu_reading(codec.decode(m.typename, m.data))
+        for m in read_messages(log)
+        if m.topic == topics.imu
+    ]
+    assert {g for g, *_ in logged} >= set(gyro.tolist())
+    record = read_flight_log(log, params, topics)
+    samples = record.imu[np.isfinite(record.imu[:, 0])]
+    assert len(samples) >= 150
+    assert {tuple(s) for s in samples.tolist()} <= set(logged)
+
+
+def _feeder(link, stop, mode):
+    """Publish IMU samples of a platform at rest at 100 Hz, stamped now, until `stop`;
+    ``mode["bad"]`` ("non_finite" or "old_stamp") makes the next sample bad once."""
+    topic = load_link_config().topics.imu
+    publisher = link.publisher(topic, messages.IMU_TYPE, reliable=True)
+    codec = link.codec
+    while not stop.is_set():
+        stamp = time.time_ns()
+        sample = messages.imu(0.0, (0.0, 0.0), stamp)
+        bad = mode.pop("bad", None)
+        if bad == "non_finite":
+            sample.angular_velocity.z = math.nan
+        elif bad == "old_stamp":
+            sample.header.stamp = messages.ns_to_stamp(stamp - 10**8)  # 0.1 s back
+        publisher.publish_bytes(codec.encode(messages.IMU_TYPE, sample))
+        time.sleep(0.01)
+
+
+def _steps_to_fault(env, steps=50):
+    for _ in range(steps):
+        *_, terminated, _, info = env.step(IDLE)
+        if terminated:
+            return info["safety_stop"]
+    return None
+
+
+def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulator, observer):
+    """The shipped REACSA's emulator publishes no IMU: the test's own publisher is the
+    IMU of a platform file that has one."""
+    env = HardwareFloatingPlatformEnv(
+        platform=IMU_FILE, observe_sensors=True, connect_port=emulator[0]
+    )
+    stop, mode = threading.Event(), {}
+    try:
+        with pytest.raises(SafetyStopError, match="nothing received on \\['/ff_gym/imu'\\]"):
+            env.reset()
+        feeder = threading.Thread(target=_feeder, args=(observer, stop, mode), daemon=True)
+        feeder.start()
+        for bad, reason in (
+            ("non_finite", f"imu_non_finite: {messages.IMU_TYPE}: angular_velocity.z is nan"),
+            ("old_stamp", "imu_stamp: a sample is stamped no later than the one before it"),
+        ):
+            env.reset()
+            mode["bad"] = bad
+            fault = _steps_to_fault(env)
+            assert fault is not None and fault.startswith(reason), fault
+        env.reset()
+        stop.set()  # the IMU falls silent while the poses go on
+        fault = _steps_to_fault(env)
+        assert fault is not None and fault.startswith("stale_imu: the newest IMU sample is"), fault
+    finally:
+        stop.set()
+        env.close()
