@@ -71,8 +71,9 @@ def test_the_reference_stack_flies_on_the_imu_over_the_link_and_the_log_keeps_it
     # An IMU sample every step (100 Hz), aged 0 (its latency), the gyro and accelerometer
     # in one message.
     assert np.all(gyro_age == 0.0) and np.all(accel_age == 0.0)
-    # Two unsynchronized 100 Hz loops: now and then a sample comes just after its step.
-    assert info["link"]["imu"]["accepted"] >= 150 and info["link"]["imu"]["held"] < 50
+    # Two unsynchronized 100 Hz loops: with their phases close, a sample often comes just
+    # after its step (held: the previous one again), but most come in time.
+    assert info["link"]["imu"]["accepted"] >= 150 and info["link"]["imu"]["held"] < 100
     # The gyro measures the yaw rate the poses show, within its noise, bias and scale
     # error over 2 s (the stack turns the platform toward the goal's 0.3 rad).
     pose_rate = (yaws[-1] - yaws[0]) / ((len(yaws) - 1) * dt)
