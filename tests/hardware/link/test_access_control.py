@@ -34,6 +34,7 @@ def _message(field, now):
     return {
         "pose": lambda: messages.pose_stamped(0.15, 0.1, 0.0, now),
         "wheel_state": lambda: messages.joint_state(0.0, 0.0, now),
+        "imu": lambda: messages.imu(0.0, (0.0, 0.0), now),
         "valve_command": lambda: messages.valve_command([False] * 8, now),
         "valve_state": lambda: messages.valve_command([False] * 8, now),
         "wheel_torque": lambda: messages.wheel_torque_command(0.0, now),
