@@ -101,6 +101,7 @@ def test_security_is_off_by_default_and_its_options_when_on(link_files, certs):
     assert rules["mocap_publishes"]["key_exprs"] == ["0/ff_gym/mocap/pose/*/*"]
     assert rules["platform_publishes"]["key_exprs"] == [
         "0/ff_gym/wheel/state/*/*",
+        "0/ff_gym/imu/*/*",
         "0/ff_gym/valves/state/*/*",
         "0/ff_gym/estop/*/*",
     ]
