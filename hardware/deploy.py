@@ -67,7 +67,8 @@ class DeploySpec:
     - ``target``: "emulator" (started here on a free loopback port) or a lab's link TOML;
     - ``policy``: what `baselines.policies.load_policy` resolves, with ``stack``; named in
       the summary and the checklist also when `run_deploy` is handed the policy;
-    - ``platform``: the parameters the env and the policy are built on;
+    - ``platform``: the parameters the env and the policy are built on (with an IMU, the
+      env observes its sensors, ``observe_sensors``, as the reference stack reads them);
     - ``start``, ``goal``: poses (m, m, rad), the goal at rest; ``out``: the output folder;
     - with the emulator: ``config`` (the rehearsal's link TOML; None: the lab's) or
       ``identities`` (a secured rehearsal: each role's link TOML, `hardware.rehearsal`),
@@ -274,6 +275,7 @@ def run_deploy(
                 platform=spec.platform,
                 max_episode_s=spec.max_seconds,
                 task=spec.task,
+                observe_sensors=spec.platform.sensors.imu is not None,  # the stack reads them
                 **env_kwargs,
             )
             stack.callback(env.close)
