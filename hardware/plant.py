@@ -241,13 +241,13 @@ class LinkPlant:
             )
             self._imu_interval_s = 1.0 / imu.gyro.rate_hz
             self._imu_range = imu.gyro.range_rad_s
+        # The readout's grid: physics steps per IMU sample, and each table's latency.
+        self._imu_steps = 1 if imu is None else round(params.rates.physics_hz / imu.gyro.rate_hz)
         self._latency_steps = {
             name: round(table.latency_s / self.dt) for name, table in params.sensors.timed().items()
         }
         self._pose_seen = 0  # physics steps since the step that first saw the newest pose
-        self._imu_steps = params.rates.physics_hz / imu.gyro.rate_hz if imu else 1
-        self._imu_steps = round(self._imu_steps)
-        self._imu_held = 0
+        self._imu_held = 0  # IMU steps with no new sample in time, since the plant opened
         if self._log is not None:  # the valve driver's report: for replay and identification
             self.link.subscribe(
                 topics.valve_state, messages.VALVE_COMMAND_TYPE, self._log_valve_state
@@ -392,7 +392,7 @@ class LinkPlant:
         whole physics steps, see the module docstring)."""
         step, k = self._step_index, self._imu_steps
         pose_age = self._pose_seen + self._latency_steps.get("pose", 0)
-        pose_age += (step + 1 - pose_age) % k  # captured at an IMU sample's step
+        pose_age += (step - pose_age) % k  # captured at an IMU sample's step
         pose_age = min(pose_age, step)
         if self._imu is None:
             return SensorReadout(self._pose_fresh, pose_age * self.dt)

@@ -63,8 +63,9 @@ def test_the_reference_stack_flies_on_the_imu_over_the_link_and_the_log_keeps_it
         env.close()
     sensors = np.array(sensors)
     fresh, pose_age, gyro, gyro_age, fx, fy, accel_age = sensors.T
-    # The emulator follows its pose schedule: a pose every other step at 50 Hz (2% lost).
-    assert 0.4 < fresh.mean() <= 0.5
+    # The emulator follows its pose schedule: a pose every other step at 50 Hz (2% lost;
+    # the two loops' jitter moves an arrival to the next step now and then).
+    assert 0.4 < fresh.mean() < 0.6
     latency = params.sensors.pose.latency_s
     after = np.arange(len(fresh)) >= round(latency / dt)  # an age is at most the episode's
     assert np.allclose(pose_age[after & (fresh == 1.0)], latency)  # the file's latency
@@ -123,9 +124,13 @@ def _steps_to_fault(env, steps=50):
 
 def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulator, observer):
     """The shipped REACSA's emulator publishes no IMU: the test's own publisher is the
-    IMU of a platform file that has one."""
+    IMU of a platform file that has one, here at 50 Hz (a sample every other step)."""
+    rates = {f"sensors.imu.{c}.rate_hz": 50.0 for c in ("gyro", "accelerometer")}
     env = HardwareFloatingPlatformEnv(
-        platform=IMU_FILE, observe_sensors=True, connect_port=emulator[0]
+        platform=IMU_FILE,
+        platform_overrides=rates,
+        observe_sensors=True,
+        connect_port=emulator[0],
     )
     stop, mode = threading.Event(), {}
     try:
@@ -133,6 +138,13 @@ def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulat
             env.reset()
         feeder = threading.Thread(target=_feeder, args=(observer, stop, mode), daemon=True)
         feeder.start()
+        # The readout is on the env's step grid: a sample at every other step, aged 0 there
+        # and one step between; a pose (every step here) captured at a sample's step.
+        env.reset()
+        entries = np.array([env.step(IDLE)[0][-SENSORS:] for _ in range(10)])
+        steps = np.arange(1, 11)
+        assert np.allclose(entries[:, 3], np.where(steps % 2, 0.01, 0.0))
+        assert np.all(np.round(steps - entries[:, 1] / 0.01) % 2 == 0)
         for bad, reason in (
             ("non_finite", f"imu_non_finite: {messages.IMU_TYPE}: angular_velocity.z is nan"),
             ("old_stamp", "imu_stamp: a sample is stamped no later than the one before it"),
