@@ -65,7 +65,8 @@ the platform file's ``sensors.imu`` table (`ff_gym.imu`):
 | 17 + k | its age | s |
 
 The option needs a plant that reports its sensors (`ff_gym.plant.SensorReadout`: the
-simulated plant); `EstimatedState` takes the default observation only.
+simulated plant, and the link plant of the hardware env); `EstimatedState` takes the
+default observation only.
 The reference is the target being judged (a pose task's goal; a waypoint task's current
 target, the next one from the step that passes it) or a tracking task's reference now.
 
@@ -435,7 +436,7 @@ class FloatingPlatformEnv(gym.Env):
         if observe_sensors and not hasattr(self.plant, "sensor_readout"):
             raise ValueError(
                 "observe_sensors needs a plant that reports its sensors (sensor_readout: the "
-                "simulated plant); this env's plant does not"
+                "simulated plant, the link plant); this env's plant does not"
             )
         # The env's state where the plant has no true state (built at the first reset there).
         self.estimator: StateEstimator | None = None

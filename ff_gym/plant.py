@@ -20,8 +20,9 @@ Contract (`Plant`):
 - ``step(torque_nm, valves)`` advances one env step (``params.rates.physics_dt_s``) with
   the motor torque command (N m) and, at a valve slot's start, the valve command for the
   slot (None on the other steps: the slot's command holds); returns the next `PlantStep`.
-- ``sensor_readout()`` (optional; the simulated plant's): the sensors' timing after the
-  last reset or step, a `SensorReadout`, which the env's ``observe_sensors`` observes.
+- ``sensor_readout()`` (optional; the simulated and the link plant's): the sensors'
+  timing after the last reset or step, a `SensorReadout`, which the env's
+  ``observe_sensors`` observes.
 - ``safety_stop(state)`` a reason (str) to end the episode now, judged on the env's state
   (true or estimated), or None; ``stop()`` closes every valve and zeroes the wheel torque
   at once (fail safe; the env calls it on any exception and on a safety stop);

@@ -19,6 +19,9 @@ steps a `hardware.plant.LinkPlant` instead of the simulation; what that changes:
   ``info["safety_stop"]``) on stale measurements, the geofence, the speed limit or the
   propellant budget; valves close on any exception, on `close`, on SIGINT/SIGTERM and at
   exit (see `hardware.plant`).
+- **Sensors.** ``observe_sensors=True`` observes the pose's freshness and age and, with the
+  platform file's ``[sensors.imu]``, the IMU's samples from ``topics.imu`` (on the env's
+  step grid; a failed IMU check ends the episode: `hardware.plant`), as in simulation.
 - **Logs.** With ``log_path``, every message in and out and the loop timing go to an MCAP
   file, complete after `close` or SIGTERM.
 """
