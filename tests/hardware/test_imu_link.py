@@ -1,8 +1,8 @@
 """The IMU over the link: the emulator (a second process, zenoh on loopback) emulating the
 platform file with an IMU publishes ``sensor_msgs/msg/Imu``; the hardware env observes it
 with ``observe_sensors=True`` and the reference stack's inertial loop flies on it; a bad
-IMU sample ends the episode with a fault naming it; the MCAP log and the replay read the
-IMU back."""
+IMU sample ends the episode with a fault naming it; the MCAP log, the flight log and the
+replay read the IMU back."""
 
 import math
 import threading
@@ -14,6 +14,7 @@ from link_support import SHARED_MACHINE_TIMING, START
 
 from baselines.policies.reference import ReferencePolicy
 from ff_gym.params import PLATFORMS_DIR, load_platform
+from ff_gym.sysid.replay import replay
 from hardware.emulator import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
 from hardware.link import messages
@@ -94,6 +95,11 @@ def test_the_reference_stack_flies_on_the_imu_over_the_link_and_the_log_keeps_it
     samples = record.imu[np.isfinite(record.imu[:, 0])]
     assert len(samples) >= 150
     assert {tuple(s) for s in samples.tolist()} <= set(logged)
+    # The replay holds the logged gyro against the model's yaw rate, to within the gyro's
+    # turn-on bias bound and noise plus its scale error on the rates flown.
+    gyro_fit = replay(record, params).summary()["residuals"]["gyro_rad_s"]
+    bias = params.sensors.imu.gyro.turn_on_bias_bound_rad_s
+    assert 0 < gyro_fit["rms"] < bias + 3 * gyro_fit["noise_rms"] + 0.01 * abs(pose_rate)
 
 
 def _feeder(link, stop, mode):
@@ -114,7 +120,7 @@ def _feeder(link, stop, mode):
         time.sleep(0.01)
 
 
-def _steps_to_fault(env, steps=50):
+def _steps_to_fault(env, steps=60):
     for _ in range(steps):
         *_, terminated, _, info = env.step(IDLE)
         if terminated:
@@ -131,6 +137,7 @@ def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulat
         platform_overrides=rates,
         observe_sensors=True,
         connect_port=emulator[0],
+        link_overrides=SHARED_MACHINE_TIMING,
     )
     stop, mode = threading.Event(), {}
     try:
@@ -141,7 +148,12 @@ def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulat
         # The readout is on the env's step grid: a sample at every other step, aged 0 there
         # and one step between; a pose (every step here) captured at a sample's step.
         env.reset()
-        entries = np.array([env.step(IDLE)[0][-SENSORS:] for _ in range(10)])
+        entries = []
+        for _ in range(10):
+            observation, _, terminated, _, info = env.step(IDLE)
+            assert not terminated, info["safety_stop"]
+            entries.append(observation[-SENSORS:])
+        entries = np.array(entries)
         steps = np.arange(1, 11)
         assert np.allclose(entries[:, 3], np.where(steps % 2, 0.01, 0.0))
         assert np.all(np.round(steps - entries[:, 1] / 0.01) % 2 == 0)
