@@ -104,6 +104,113 @@ class InertialTuning:
                 )
 
 
+@dataclass(frozen=True)
+class InertialConstants:
+    """What the filter of the module docstring fixes from the platform file and its
+    `InertialTuning` (`of` checks them): the physics step ``dt`` (s), the input's length,
+    the IMU interval (in steps and s), the history kept (s, steps), whether the encoder
+    corrects every step, the pose's covariance (3, 3), the encoder's variance, the wheel's
+    process noise per second, the gyro's white-noise variance over one sample, the
+    continuous process noise Q_c (11, 11) and the prior's diagonal (11,)."""
+
+    tuning: InertialTuning
+    dt: float
+    input_dim: int
+    imu_steps: int
+    imu_interval_s: float
+    buffer_s: float
+    buffer_steps: int
+    wheel_every_step: bool
+    r_pose: np.ndarray
+    r_wheel: float
+    q_wheel: float
+    gyro_white_variance: float
+    q_c: np.ndarray
+    prior_diagonal: np.ndarray
+
+    @classmethod
+    def of(
+        cls, params: PlatformParams, tuning: InertialTuning | None, buffer_s: float | None
+    ) -> InertialConstants:
+        """The constants of `params` (a file with a ``[sensors.imu]`` table, both channels
+        at one rate with latency 0, the pose's interval a whole number of IMU intervals);
+        ValueError in one line otherwise, or on a bad `buffer_s` (default: the pose's
+        latency + 0.1 s)."""
+        imu = params.sensors.imu
+        if imu is None:
+            raise ValueError("InertialEstimator needs a platform file with a [sensors.imu] table")
+        gyro, accelerometer = imu.gyro, imu.accelerometer
+        if gyro.rate_hz != accelerometer.rate_hz or gyro.latency_s or accelerometer.latency_s:
+            raise ValueError(
+                "InertialEstimator needs the gyro and the accelerometer at one rate with "
+                f"latency 0, got {gyro.rate_hz:g}/{accelerometer.rate_hz:g} Hz, "
+                f"{gyro.latency_s:g}/{accelerometer.latency_s:g} s"
+            )
+        tuning = tuning or InertialTuning()
+        dt = params.rates.physics_dt_s
+        imu_steps = round(1.0 / (gyro.rate_hz * dt))
+        imu_interval_s = imu_steps * dt
+        pose = params.sensors.pose
+        pose_steps = 1 if pose is None else round(1.0 / (pose.rate_hz * dt))
+        if pose_steps % imu_steps:
+            raise ValueError(
+                f"InertialEstimator needs the pose's interval ({pose_steps * dt:g} s) to be a "
+                f"whole number of IMU intervals ({imu_interval_s:g} s)"
+            )
+        if buffer_s is None:
+            buffer_s = 0.1 if pose is None else pose.latency_s + 0.1
+        if not (isinstance(buffer_s, (int, float)) and math.isfinite(buffer_s) and buffer_s >= 0):
+            raise ValueError(f"buffer_s must be a finite number of seconds >= 0, got {buffer_s!r}")
+        sensors, wheel, floor = params.sensors, params.wheel, params.floor
+        r_pose = np.diag(
+            [
+                max(sensors.pose_position_variance_m2, _MIN_VARIANCE),
+                max(sensors.pose_position_variance_m2, _MIN_VARIANCE),
+                max(sensors.pose_yaw_variance_rad2, _MIN_VARIANCE),
+            ]
+        )
+        gn, gk, gb, _ = gyro.figures
+        an, ak, ab, _ = accelerometer.figures
+        walk = tuning.unfelt_acceleration_walk_m2_s5
+        unfelt = tuning.initial_unfelt_acceleration_std_m_s2
+        if unfelt is None:
+            unfelt = floor.gravity_m_s2 * floor.max_slope / 3.0
+        fraction = tuning.bound_std_fraction
+        prior_diagonal = np.array(
+            [
+                r_pose[0, 0],
+                r_pose[1, 1],
+                r_pose[2, 2],
+                tuning.initial_speed_std_m_s**2,
+                tuning.initial_speed_std_m_s**2,
+                (fraction * gb) ** 2,
+                (fraction * gyro.scale_factor_bound) ** 2,
+                (fraction * ab) ** 2,
+                (fraction * ab) ** 2,
+                unfelt * unfelt,
+                unfelt * unfelt,
+            ]
+        )
+        return cls(
+            tuning=tuning,
+            dt=dt,
+            input_dim=PlatformModel(params).input_dim,
+            imu_steps=imu_steps,
+            imu_interval_s=imu_interval_s,
+            buffer_s=float(buffer_s),
+            buffer_steps=round(buffer_s / dt),
+            wheel_every_step=pose is not None,
+            r_pose=r_pose,
+            r_wheel=max(sensors.wheel_speed_variance_rad2_s2, _MIN_VARIANCE),
+            q_wheel=tuning.wheel_torque_noise_density_n2m2_s / wheel.inertia_kg_m2**2,
+            gyro_white_variance=gn * gn / imu_interval_s,
+            q_c=np.diag(
+                [0.0, 0.0, gn * gn, an * an, an * an, gk * gk, 0.0, ak * ak, ak * ak, walk, walk]
+            ),
+            prior_diagonal=prior_diagonal,
+        )
+
+
 class InertialEstimator:
     """The IMU-driven filter of the module docstring, in `ff_gym.estimation.StateEstimator`'s
     shape: `reset`, then one `step` per physics step; `state` and `covariance` in the
@@ -119,73 +226,17 @@ class InertialEstimator:
         tuning: InertialTuning | None = None,
         buffer_s: float | None = None,
     ):
-        imu = params.sensors.imu
-        if imu is None:
-            raise ValueError("InertialEstimator needs a platform file with a [sensors.imu] table")
-        gyro, accelerometer = imu.gyro, imu.accelerometer
-        if gyro.rate_hz != accelerometer.rate_hz or gyro.latency_s or accelerometer.latency_s:
-            raise ValueError(
-                "InertialEstimator needs the gyro and the accelerometer at one rate with "
-                f"latency 0, got {gyro.rate_hz:g}/{accelerometer.rate_hz:g} Hz, "
-                f"{gyro.latency_s:g}/{accelerometer.latency_s:g} s"
-            )
         self.params = params
-        self.tuning = tuning = tuning or InertialTuning()
-        self.dt = dt = params.rates.physics_dt_s
-        self._input_dim = PlatformModel(params).input_dim
-        self._imu_steps = imu_steps = round(1.0 / (gyro.rate_hz * dt))
-        self.imu_interval_s = imu_steps * dt
-        pose = params.sensors.pose
-        pose_steps = 1 if pose is None else round(1.0 / (pose.rate_hz * dt))
-        if pose_steps % imu_steps:
-            raise ValueError(
-                f"InertialEstimator needs the pose's interval ({pose_steps * dt:g} s) to be a "
-                f"whole number of IMU intervals ({self.imu_interval_s:g} s)"
-            )
-        if buffer_s is None:
-            buffer_s = 0.1 if pose is None else pose.latency_s + 0.1
-        if not (isinstance(buffer_s, (int, float)) and math.isfinite(buffer_s) and buffer_s >= 0):
-            raise ValueError(f"buffer_s must be a finite number of seconds >= 0, got {buffer_s!r}")
-        self.buffer_s = float(buffer_s)
-        self._buffer_steps = round(buffer_s / dt)
-        self._wheel_every_step = pose is not None
-        sensors, wheel, floor = params.sensors, params.wheel, params.floor
-        self._r_pose = np.diag(
-            [
-                max(sensors.pose_position_variance_m2, _MIN_VARIANCE),
-                max(sensors.pose_position_variance_m2, _MIN_VARIANCE),
-                max(sensors.pose_yaw_variance_rad2, _MIN_VARIANCE),
-            ]
-        )
-        self._r_wheel = max(sensors.wheel_speed_variance_rad2_s2, _MIN_VARIANCE)
-        self._q_wheel = tuning.wheel_torque_noise_density_n2m2_s / wheel.inertia_kg_m2**2
-        self._wheel = wheel
-        gn, gk, gb, _ = gyro.figures
-        an, ak, ab, _ = accelerometer.figures
-        self._gyro_white_variance = gn * gn / self.imu_interval_s
-        walk = tuning.unfelt_acceleration_walk_m2_s5
-        self._q_c = np.diag(
-            [0.0, 0.0, gn * gn, an * an, an * an, gk * gk, 0.0, ak * ak, ak * ak, walk, walk]
-        )
-        unfelt = tuning.initial_unfelt_acceleration_std_m_s2
-        if unfelt is None:
-            unfelt = floor.gravity_m_s2 * floor.max_slope / 3.0
-        fraction = tuning.bound_std_fraction
-        self._prior_diagonal = np.array(
-            [
-                self._r_pose[0, 0],
-                self._r_pose[1, 1],
-                self._r_pose[2, 2],
-                tuning.initial_speed_std_m_s**2,
-                tuning.initial_speed_std_m_s**2,
-                (fraction * gb) ** 2,
-                (fraction * gyro.scale_factor_bound) ** 2,
-                (fraction * ab) ** 2,
-                (fraction * ab) ** 2,
-                unfelt * unfelt,
-                unfelt * unfelt,
-            ]
-        )
+        self.constants = constants = InertialConstants.of(params, tuning, buffer_s)
+        self.tuning, self.dt = constants.tuning, constants.dt
+        self.imu_interval_s, self.buffer_s = constants.imu_interval_s, constants.buffer_s
+        self._input_dim = constants.input_dim
+        self._imu_steps, self._buffer_steps = constants.imu_steps, constants.buffer_steps
+        self._wheel_every_step = constants.wheel_every_step
+        self._r_pose, self._r_wheel = constants.r_pose, constants.r_wheel
+        self._q_wheel, self._wheel = constants.q_wheel, params.wheel
+        self._gyro_white_variance = constants.gyro_white_variance
+        self._q_c, self._prior_diagonal = constants.q_c, constants.prior_diagonal
         self._ready = False
 
     # --------------------------------------------------------------------------- public
@@ -314,33 +365,8 @@ class InertialEstimator:
     def _propagate(
         self, s: np.ndarray, p: np.ndarray, sample: tuple[float, float, float]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The state and covariance after one IMU sample (the module docstring's equations)."""
-        t = self.imu_interval_s
-        gyro, fx, fy = sample
-        theta = s[2]
-        scale = 1.0 + s[6]
-        omega = (gyro - s[5]) / scale
-        mid = theta + 0.5 * omega * t
-        bx, by = fx - s[7], fy - s[8]
-        fwx, fwy = body_to_world(bx, by, mid)
-        ax, ay = fwx + s[9], fwy + s[10]
-        new = s.copy()
-        new[0] += s[3] * t + 0.5 * ax * t * t
-        new[1] += s[4] * t + 0.5 * ay * t * t
-        new[2] = theta + omega * t
-        new[3] += ax * t
-        new[4] += ay * t
-        a = np.zeros((NAV_DIM, NAV_DIM))
-        a[0, 3] = a[1, 4] = a[3, 9] = a[4, 10] = 1.0
-        a[2, 5], a[2, 6] = -1.0 / scale, -omega / scale  # d omega / d b_g, d omega / d s_g
-        a[3, 2], a[4, 2] = -fwy, fwx  # d/dtheta of R(theta) f
-        c, sn = math.cos(mid), math.sin(mid)
-        a[3, 7], a[3, 8], a[4, 7], a[4, 8] = -c, sn, -sn, -c  # -R(theta)
-        phi, half = _transition(a, t), _transition(a, 0.5 * t)
-        q = self._q_c
-        q_d = (t / 6.0) * (q + 4.0 * half @ q @ half.T + phi @ q @ phi.T)
-        p_new = phi @ p @ phi.T + q_d
-        return new, 0.5 * (p_new + p_new.T)
+        """The state and covariance after one IMU sample (`propagated`)."""
+        return propagated(s, p, np.array(sample), self.imu_interval_s, self._q_c)
 
     def _correct_at(self, capture: int, pose: tuple[float, float, float]) -> None:
         """Correct the state of step `capture` with the pose, then propagate again to now."""
@@ -357,25 +383,74 @@ class InertialEstimator:
     def _correct(
         self, s: np.ndarray, p: np.ndarray, pose: tuple[float, float, float]
     ) -> tuple[np.ndarray, np.ndarray]:
-        innovation = np.array([pose[0] - s[0], pose[1] - s[1], wrap_angle(pose[2] - s[2])])
-        ph = p[:, :3]
-        gain = np.linalg.solve(p[:3, :3] + self._r_pose, ph.T).T
-        keep = np.eye(NAV_DIM) - gain @ _POSE
-        p_new = keep @ p @ keep.T + gain @ self._r_pose @ gain.T
-        self.last_innovation = innovation
-        self.last_innovation_covariance = p[:3, :3] + self._r_pose
-        return s + gain @ innovation, 0.5 * (p_new + p_new.T)
+        s, p, self.last_innovation, self.last_innovation_covariance = corrected(
+            s, p, np.array(pose), self._r_pose
+        )
+        return s, p
 
     def _check_ready(self) -> None:
         if not self._ready:
             raise RuntimeError("call reset(measurement) before using the estimator")
 
 
+def propagated(
+    s: np.ndarray, p: np.ndarray, sample: np.ndarray, t: float, q_c: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The states (..., 11) and covariances (..., 11, 11) after one IMU sample `sample`
+    (..., 3: gyro rad/s, accelerometer x, y m/s^2) of `t` s, with the continuous process
+    noise `q_c` (11, 11) (the module docstring's equations); leading axes are platforms
+    filtered at once."""
+    theta = s[..., 2]
+    scale = 1.0 + s[..., 6]
+    omega = (sample[..., 0] - s[..., 5]) / scale
+    mid = theta + 0.5 * omega * t
+    bx, by = sample[..., 1] - s[..., 7], sample[..., 2] - s[..., 8]
+    fwx, fwy = body_to_world(bx, by, mid, np)
+    ax, ay = fwx + s[..., 9], fwy + s[..., 10]
+    new = s.copy()
+    new[..., 0] += s[..., 3] * t + 0.5 * ax * t * t
+    new[..., 1] += s[..., 4] * t + 0.5 * ay * t * t
+    new[..., 2] = theta + omega * t
+    new[..., 3] += ax * t
+    new[..., 4] += ay * t
+    a = np.zeros((*s.shape[:-1], NAV_DIM, NAV_DIM))
+    a[..., 0, 3] = a[..., 1, 4] = a[..., 3, 9] = a[..., 4, 10] = 1.0
+    a[..., 2, 5], a[..., 2, 6] = -1.0 / scale, -omega / scale  # d omega / d b_g, d s_g
+    a[..., 3, 2], a[..., 4, 2] = -fwy, fwx  # d/dtheta of R(theta) f
+    c, sn = np.cos(mid), np.sin(mid)
+    a[..., 3, 7], a[..., 3, 8], a[..., 4, 7], a[..., 4, 8] = -c, sn, -sn, -c  # -R(theta)
+    phi, half = _transition(a, t), _transition(a, 0.5 * t)
+    q_d = (t / 6.0) * (q_c + 4.0 * half @ q_c @ _transposed(half) + phi @ q_c @ _transposed(phi))
+    p_new = phi @ p @ _transposed(phi) + q_d
+    return new, 0.5 * (p_new + _transposed(p_new))
+
+
+def corrected(
+    s: np.ndarray, p: np.ndarray, pose: np.ndarray, r_pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The states (..., 11) and covariances (..., 11, 11) corrected with poses (..., 3:
+    m, m, rad) of covariance `r_pose` (3, 3) (Joseph form), with the innovations (..., 3,
+    yaw wrapped) and their covariances (..., 3, 3); leading axes are platforms."""
+    innovation = pose - s[..., :3]
+    innovation[..., 2] = wrap_angle(innovation[..., 2])
+    innovation_covariance = p[..., :3, :3] + r_pose
+    gain = _transposed(np.linalg.solve(innovation_covariance, _transposed(p[..., :, :3])))
+    keep = np.eye(NAV_DIM) - gain @ _POSE
+    p_new = keep @ p @ _transposed(keep) + gain @ r_pose @ _transposed(gain)
+    new = s + (gain @ innovation[..., None])[..., 0]
+    return new, 0.5 * (p_new + _transposed(p_new)), innovation, innovation_covariance
+
+
+def _transposed(m: np.ndarray) -> np.ndarray:
+    """The matrices (..., i, j) transposed (..., j, i)."""
+    return np.swapaxes(m, -1, -2)
+
+
 def _transition(a: np.ndarray, t: float) -> np.ndarray:
-    """exp(A t) for a nilpotent A of index 4 (A^4 = 0)."""
+    """exp(A t) of matrices A (..., n, n), each nilpotent of index 4 (A^4 = 0)."""
     at = a * t
     at2 = at @ at
-    return np.eye(len(a)) + at + at2 / 2.0 + (at2 @ at) / 6.0
+    return np.eye(a.shape[-1]) + at + at2 / 2.0 + (at2 @ at) / 6.0
 
 
 def _finite(value: object, length: int, name: str) -> list[float]:

@@ -23,6 +23,22 @@ from ff_gym.geometry import body_to_world, wrap_angle
 from ff_gym.params import PlatformParams
 
 
+def motor_torques(
+    torque_nm: np.ndarray,
+    speed_rad_s: np.ndarray,
+    dt: float,
+    limit_nm: float,
+    rated_speed_rad_s: float,
+    inertia_kg_m2: float,
+) -> np.ndarray:
+    """`ff_gym.estimation.motor_torque` of many wheels at once (arrays (count,))."""
+    torque = np.clip(torque_nm, -limit_nm, limit_nm)
+    new_speed = speed_rad_s + torque * dt / inertia_kg_m2
+    over = (np.abs(new_speed) > rated_speed_rad_s) & (np.abs(new_speed) > np.abs(speed_rad_s))
+    capped = np.copysign(np.maximum(rated_speed_rad_s, np.abs(speed_rad_s)), new_speed)
+    return np.where(over, (capped - speed_rad_s) * inertia_kg_m2 / dt, torque)
+
+
 class BatchedEstimator:
     """Estimates (count, 7) ``[x, y, theta, xdot, ydot, thetadot, omega_rw]`` of N platforms
     from their measurements (count, 4) and commanded inputs (count, 1 + n)."""
@@ -71,12 +87,9 @@ class BatchedEstimator:
 
     def _predict(self, u: np.ndarray) -> None:
         c, dt = self.constants, self.dt
-        torque = np.clip(u[:, 0], -c.torque_limit_nm, c.torque_limit_nm)
-        speed = self.wheel
-        new_speed = speed + torque * dt / c.wheel_inertia_kg_m2
-        over = (np.abs(new_speed) > c.rated_speed_rad_s) & (np.abs(new_speed) > np.abs(speed))
-        capped = np.copysign(np.maximum(c.rated_speed_rad_s, np.abs(speed)), new_speed)
-        torque = np.where(over, (capped - speed) * c.wheel_inertia_kg_m2 / dt, torque)
+        torque = motor_torques(
+            u[:, 0], self.wheel, dt, c.torque_limit_nm, c.rated_speed_rad_s, c.wheel_inertia_kg_m2
+        )
         accelerations = u[:, 1:] @ c.input_columns[1:] + torque[:, None] * c.input_columns[0]
         ax, ay = body_to_world(accelerations[:, 0], accelerations[:, 1], self.theta, np)
         alpha, wheel_acc = accelerations[:, 2], accelerations[:, 3]

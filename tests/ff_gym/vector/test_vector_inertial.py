@@ -1,0 +1,95 @@
+"""The batched IMU-driven filter (`ff_gym.vector.inertial`) against the scalar one
+(`ff_gym.inertial_estimation.InertialEstimator`), platform by platform, on the batched
+env's own sensors (each platform with its own IMU errors, fresh, late and dropped poses, an
+outage, a reset part-way), and its refused input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ff_gym.inertial_estimation import InertialEstimator
+from ff_gym.params import PLATFORMS_DIR
+from ff_gym.vector.env import FloatingPlatformVectorEnv
+from ff_gym.vector.inertial import BatchedInertialEstimator
+
+IMU_FILE = PLATFORMS_DIR / "reacsa_imu.toml"
+COUNT, STEPS, RESET_AT = 4, 300, 120
+OUTAGE = {"sensors.pose.outages": [{"start_s": 1.0, "duration_s": 0.6}]}
+SLOW_IMU = {  # the IMU every 2 physics steps, poses at 10 Hz 20 ms late
+    "sensors.imu.gyro.rate_hz": 50.0,
+    "sensors.imu.accelerometer.rate_hz": 50.0,
+    "sensors.pose.rate_hz": 10.0,
+    "sensors.pose.latency_s": 0.02,
+}
+
+
+def vector_env(overrides: dict) -> FloatingPlatformVectorEnv:
+    return FloatingPlatformVectorEnv(
+        COUNT, platform=IMU_FILE, platform_overrides=overrides, observe_sensors=True
+    )
+
+
+@pytest.mark.parametrize("overrides", [OUTAGE, {**OUTAGE, **SLOW_IMU}], ids=["100Hz", "50Hz"])
+def test_the_batched_filter_is_the_scalar_filter_on_every_platform(overrides):
+    env = vector_env(overrides)
+    params = env.params
+    obs, _ = env.reset(seed=7)
+    batched = BatchedInertialEstimator(params, COUNT)
+    batched.reset(np.arange(COUNT), obs[:, :4])
+    scalars = [InertialEstimator(params) for _ in range(COUNT)]
+    for filter_, row in zip(scalars, obs):
+        filter_.reset(row[:4])
+    rng = np.random.default_rng(2)
+    fresh_seen, late_seen, worst = 0, 0, 0.0
+    for step in range(STEPS):
+        torque = rng.uniform(-1, 1, (COUNT, 1))
+        valves = np.where(rng.random((COUNT, 8)) < 0.05, 1.0, -1.0)
+        obs, _, _, _, info = env.step(np.hstack((torque, valves)).astype(np.float32))
+        fresh, age, imu = obs[:, -7] == 1.0, obs[:, -6], obs[:, -5:]
+        u = info["commanded_input"]
+        batched.step(obs[:, :4], u, imu, fresh, age)
+        for k, filter_ in enumerate(scalars):
+            filter_.step(obs[k, :4], u[k], imu[k], bool(fresh[k]), float(age[k]))
+        fresh_seen += fresh.sum()
+        late_seen += (fresh & (age > 0)).sum()
+        expected = np.array([f.state for f in scalars])
+        scale = np.maximum(1.0, np.abs(expected))
+        worst = max(worst, np.max(np.abs(batched.state - expected) / scale))
+        for k, filter_ in enumerate(scalars):
+            np.testing.assert_allclose(batched.nav_state[k], filter_.nav_state, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(
+                batched.nav_covariance[k], filter_.nav_covariance, rtol=1e-9, atol=1e-15
+            )
+        if step == RESET_AT:  # platform 1 starts again, from its own moving state
+            mask = np.arange(COUNT) == 1
+            obs, _ = env.reset(options={"reset_mask": mask})
+            rates = np.array([[0.01, -0.02, 0.03]])
+            batched.reset(np.array([1]), obs[mask, :4], rates)
+            scalars[1].reset(obs[1, :4], rates[0])
+    assert worst < 1e-9
+    assert late_seen > 10 and fresh_seen < COUNT * STEPS / 2  # late poses, and gaps
+    biases = env.simulation.imu.gyro.turn_on_bias[:, 0]
+    assert np.ptp(biases) > 0  # each platform its own IMU errors
+
+
+def test_bad_input_is_refused_before_anything_changes():
+    env = vector_env({})
+    obs, _ = env.reset(seed=1)
+    batched = BatchedInertialEstimator(env.params, COUNT)
+    batched.reset(np.arange(COUNT), obs[:, :4])
+    before = batched.nav_state
+    imu = np.zeros((COUNT, 5))
+    u = np.zeros((COUNT, 9))
+    fresh = np.ones(COUNT, dtype=bool)
+    with pytest.raises(ValueError, match="buffer"):
+        batched.step(obs[:, :4], u, imu, fresh, np.full(COUNT, 1.0))  # older than the reset
+    with pytest.raises(ValueError, match="whole physics steps"):
+        batched.step(obs[:, :4], u, imu, fresh, np.full(COUNT, 0.005))
+    imu[0, 1] = 0.01  # the gyro's sample old, the accelerometer's new
+    with pytest.raises(ValueError, match="imu ages"):
+        batched.step(obs[:, :4], u, imu, fresh, np.zeros(COUNT))
+    np.testing.assert_array_equal(batched.nav_state, before)
+    assert (batched.steps == 0).all()
+    with pytest.raises(ValueError, match=r"\[sensors.imu\]"):
+        BatchedInertialEstimator(FloatingPlatformVectorEnv(1).params, 1)
