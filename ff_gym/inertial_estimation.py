@@ -52,6 +52,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -63,6 +64,8 @@ from ff_gym.params import PlatformParams
 NAV_NAMES = ("x", "y", "theta", "xdot", "ydot", "b_g", "s_g", "b_ax", "b_ay", "d_x", "d_y")
 NAV_DIM = len(NAV_NAMES)
 IMU_NAMES = ("gyro", "gyro age", "accelerometer x", "accelerometer y", "accelerometer age")
+POSE_ENTRIES = 2  # the observe_sensors entries of the pose: its freshness and age (ff_gym.env)
+SENSOR_ENTRIES = POSE_ENTRIES + len(IMU_NAMES)  # and with an IMU, its samples and ages
 _MIN_VARIANCE = 1e-12  # floor on a variance of 0 (noise-free sensors)
 _POSE = np.zeros((3, NAV_DIM))
 _POSE[0, 0] = _POSE[1, 1] = _POSE[2, 2] = 1.0
@@ -439,6 +442,14 @@ def corrected(
     p_new = keep @ p @ _transposed(keep) + gain @ r_pose @ _transposed(gain)
     new = s + (gain @ innovation[..., None])[..., 0]
     return new, 0.5 * (p_new + _transposed(p_new)), innovation, innovation_covariance
+
+
+def observed_sensors(observation: np.ndarray) -> tuple[Any, Any, np.ndarray]:
+    """What the filter takes from observations (..., 11 + k + 7) that end with the
+    ``observe_sensors`` entries of a platform file with an IMU (`ff_gym.env`): whether a
+    new pose arrived (bool), its age (s) and the IMU readout (..., 5) (`IMU_NAMES`)."""
+    entries = observation[..., -SENSOR_ENTRIES:]
+    return entries[..., 0] == 1.0, entries[..., 1], entries[..., POSE_ENTRIES:]
 
 
 def _transposed(m: np.ndarray) -> np.ndarray:

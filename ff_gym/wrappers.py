@@ -14,6 +14,7 @@ from ff_gym.decision_history import DecisionHistoryObservation
 from ff_gym.env import MEASUREMENT_SIZE, RewardWeights
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
+from ff_gym.inertial_estimation import SENSOR_ENTRIES, InertialEstimator, observed_sensors
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 from ff_gym.valve_timing import PlannedValves
@@ -27,6 +28,25 @@ def estimate_bounds(observation_space: spaces.Box) -> tuple[np.ndarray, np.ndarr
     low, high = observation_space.low.astype(np.float64), observation_space.high.astype(np.float64)
     order = [0, 1, 2, 7, 8, 9, 3]
     return low[order], high[order]
+
+
+def fused_sensor_entries(params: PlatformParams, observe_sensors: bool) -> int:
+    """The ``observe_sensors`` entries (7, or 0) at the end of the env's observation that the
+    learning stack fuses: a platform file with an IMU is flown on its inertial filter,
+    which reads them, one without on the paper's filter, which needs none. ValueError in
+    one line on an IMU the env does not observe, or sensors observed without an IMU."""
+    imu = params.sensors.imu is not None
+    if imu and not observe_sensors:
+        raise ValueError(
+            "the platform file has an IMU ([sensors.imu]): the learning stack fuses it, "
+            "so make the env with observe_sensors=True"
+        )
+    if observe_sensors and not imu:
+        raise ValueError(
+            "the learning stack observes the sensors only to fuse an IMU: observe_sensors "
+            "needs a platform file with a [sensors.imu] table"
+        )
+    return SENSOR_ENTRIES if imu else 0
 
 
 def estimated_observation(
@@ -62,6 +82,11 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
     | 7 .. 13 | the env's reference: x, y, yaw (wrapped), xdot, ydot, thetadot, wheel speed | |
     | 14 .. | the task's entries, as the env gives them (none on most tasks) | |
 
+    On a platform file with an IMU the env must observe its sensors (``observe_sensors``)
+    and the estimator is `ff_gym.inertial_estimation.InertialEstimator`, fed from those
+    entries (the pose's freshness and age, the IMU readout), which this observation drops
+    (`fused_sensor_entries`); `tuning` is then refused (that filter takes its own).
+
     Bounds: the estimated pose and wheel speed as the env's measured ones, the estimated
     velocities as the env's reference velocities, the reference as in the env; the
     estimate is clipped into them (a filter transient can overshoot). ``info
@@ -72,22 +97,32 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env, tuning: EstimatorTuning | None = None):
         gym.utils.RecordConstructorArgs.__init__(self, tuning=tuning)
         super().__init__(env)
-        inner = env.observation_space
-        task = getattr(env.unwrapped, "task", None)
-        size = MEASUREMENT_SIZE + REFERENCE_SIZE + getattr(task, "extra_observation_size", 0)
-        if not (isinstance(inner, spaces.Box) and inner.shape == (size,)):
-            raise ValueError(
-                f"EstimatedState needs the floating-platform observation Box({size},), got {inner}"
-            )
-        params = getattr(env.unwrapped, "params", None)
+        inner, base = env.observation_space, env.unwrapped
+        params = getattr(base, "params", None)
         if params is None:
             raise ValueError("EstimatedState needs an env with platform `params`")
-        self.estimator = StateEstimator(params, tuning)
+        sensors = fused_sensor_entries(params, getattr(base, "observe_sensors", False))
+        task = getattr(base, "task", None)
+        size = MEASUREMENT_SIZE + REFERENCE_SIZE + getattr(task, "extra_observation_size", 0)
+        if not (isinstance(inner, spaces.Box) and inner.shape == (size + sensors,)):
+            raise ValueError(
+                "EstimatedState needs the floating-platform observation "
+                f"Box({size + sensors},), got {inner}"
+            )
+        if sensors and tuning is not None:
+            raise ValueError(
+                "on a platform file with an IMU EstimatedState runs the inertial filter, "
+                "which takes no EstimatorTuning"
+            )
+        self._kept = slice(0, size)  # the entries before the sensors'
+        self.estimator: StateEstimator | InertialEstimator = (
+            InertialEstimator(params) if sensors else StateEstimator(params, tuning)
+        )
         self._state_low, self._state_high = estimate_bounds(inner)
         low, high = inner.low.astype(np.float64), inner.high.astype(np.float64)
         self.observation_space = spaces.Box(
-            np.concatenate((self._state_low, low[MEASUREMENT_SIZE:])),
-            np.concatenate((self._state_high, high[MEASUREMENT_SIZE:])),
+            np.concatenate((self._state_low, low[MEASUREMENT_SIZE:size])),
+            np.concatenate((self._state_high, high[MEASUREMENT_SIZE:size])),
             dtype=np.float64,
         )
 
@@ -100,17 +135,19 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         observation, reward, terminated, truncated, info = self.env.step(action)
-        self.estimator.step(
-            observation[:MEASUREMENT_SIZE],
-            info["commanded_input"],
-            fresh=bool(info["measurement_fresh"]),
-        )
+        measured, commanded = observation[:MEASUREMENT_SIZE], info["commanded_input"]
+        if isinstance(self.estimator, InertialEstimator):
+            fresh, age, imu = observed_sensors(observation)
+            self.estimator.step(measured, commanded, imu, fresh, age)
+        else:
+            self.estimator.step(measured, commanded, fresh=bool(info["measurement_fresh"]))
         return self._observation(observation, info), reward, terminated, truncated, info
 
     def _observation(self, observation: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         state = self.estimator.state
         info["estimated_state"] = state
-        return estimated_observation(state, observation, self._state_low, self._state_high)
+        kept = observation[self._kept]
+        return estimated_observation(state, kept, self._state_low, self._state_high)
 
 
 def legal_action(

@@ -142,8 +142,11 @@ class TrainConfig:
         return thresholds
 
     def env_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of the training envs' `FloatingPlatformEnv`."""
-        platform = {} if self.platform is None else {"platform": self.platform}
+        """The keyword arguments of the training envs' `FloatingPlatformEnv` (on a platform
+        file with an IMU the env observes its sensors, which the learning stack fuses)."""
+        platform: dict[str, Any] = {} if self.platform is None else {"platform": self.platform}
+        if self.platform is not None and load_platform(self.platform).sensors.imu is not None:
+            platform["observe_sensors"] = True
         return {
             "task": self.task,
             "reward_weights": self.reward(),

@@ -9,14 +9,16 @@ from typing import Any
 import numpy as np
 
 from baselines.learning.agent import SavedAgent
-from baselines.policies.slot import SlotPolicy
+from baselines.policies.slot import SlotPolicy, estimator_loop
 from ff_gym import TASK_IDS
 from ff_gym.actions import ContinuousActions
 from ff_gym.decision_history import DecisionHistory, applied_command
+from ff_gym.estimation import StateEstimator
 from ff_gym.wrappers import (
     ValveShield,
     estimate_bounds,
     estimated_observation,
+    fused_sensor_entries,
     goal_relative_observation,
     goal_relative_space,
 )
@@ -44,7 +46,12 @@ class AgentPolicy(SlotPolicy):
 
     the `StateEstimator` on the nominal platform, kept by `baselines.policies.slot.SlotPolicy`
     (the torque as the env's action form decodes it, the valves it opened as the platform
-    file models them, as the env's ``info["commanded_input"]``); one decision at every
+    file models them, as the env's ``info["commanded_input"]``), or on a platform file
+    with an IMU the inertial filter (`baselines.policies.slot.estimator_loop`: the env must
+    observe its sensors, `ff_gym.wrappers.fused_sensor_entries`), fed from the
+    ``observe_sensors`` entries, which the agent's observation drops, as
+    `ff_gym.wrappers.EstimatedState` and `ff_gym.vector.learning.LearningVectorEnv` do
+    (an agent of the default observation runs there unchanged); one decision at every
     valve slot's start, held for the slot, from the
     clipped estimated observation, relative to the goal, normalized, deterministic; the
     `ValveShield` when the agent was trained with a speed limit; the valves made legal
@@ -57,11 +64,6 @@ class AgentPolicy(SlotPolicy):
         self.agent, self.config, self.name = agent, agent.config, name
         if not isinstance(base.action_form, ContinuousActions):
             raise ValueError(f"agent {name} needs the env's continuous actions")
-        if base.observe_sensors:
-            raise ValueError(
-                f"agent {name} takes the env's default observation; this env observes its "
-                "sensors (observe_sensors, as on a platform file with an IMU)"
-            )
         if agent.model.action_space.shape != env.action_space.shape:
             raise ValueError(
                 f"agent {name} acts on {agent.model.action_space.shape} actions; the env has "
@@ -74,7 +76,10 @@ class AgentPolicy(SlotPolicy):
                 f"this env runs the {base.task.name!r} task"
             )
         nominal = base.nominal_params
-        super().__init__(env, nominal)
+        sensors = fused_sensor_entries(nominal, base.observe_sensors)
+        loop = estimator_loop(env, nominal, lambda: StateEstimator(nominal))
+        super().__init__(env, nominal, loop=loop)
+        self._kept = slice(0, env.observation_space.shape[0] - sensors)  # before the sensors'
         self._low, self._high = estimate_bounds(env.observation_space)
         limit = self.config.speed_limit_m_s
         self._shield = None if limit is None else ValveShield(nominal, limit)
@@ -113,7 +118,9 @@ class AgentPolicy(SlotPolicy):
     def _decide(
         self, observation: np.ndarray, time_s: float
     ) -> tuple[float, tuple[bool, ...], np.ndarray]:
-        estimated = estimated_observation(self.estimator.state, observation, self._low, self._high)
+        estimated = estimated_observation(
+            self.estimator.state, observation[self._kept], self._low, self._high
+        )
         relative = goal_relative_observation(estimated, self._task)[None]
         if self._history is not None:
             if self._slot:  # the last decision: its torque and the valves that opened

@@ -76,11 +76,12 @@ from baselines.control.modulator import (
 from baselines.control.tvlqr import NO_WRENCH
 from baselines.planning.planner import PlannerSettings, cached_planner, cached_warm_planner
 from baselines.planning.trajectory import Trajectory
-from baselines.policies.slot import POSE_ENTRIES, SENSOR_ENTRIES, estimator_loop
+from baselines.policies.slot import estimator_loop
 from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body
+from ff_gym.inertial_estimation import POSE_ENTRIES, SENSOR_ENTRIES
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 from ff_gym.tasks import SceneTask, SuccessThresholds, task_errors

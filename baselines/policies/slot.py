@@ -11,7 +11,7 @@ platform file with an IMU, `InertialLoop`: `ff_gym.inertial_estimation.InertialE
 fed from the ``observe_sensors`` entries (`estimator_loop` picks one).
 
 `SlotPolicy` runs it with the paper's Kalman filter (`ff_gym.estimation.StateEstimator` on
-the platform file it is given; or the estimator it is given) and, at each valve slot's
+the platform file it is given; or the estimator or the loop it is given) and, at each valve slot's
 start, asks the subclass's ``_decide(observation, time_s)`` for ``(torque_nm, valves,
 action)`` and holds that action for the slot, its valves made legal where the file gives
 valve timing limits (`ff_gym.wrappers.legal_action`, as
@@ -30,7 +30,7 @@ import numpy as np
 
 from ff_gym.env import MEASUREMENT_SIZE
 from ff_gym.estimation import StateEstimator
-from ff_gym.inertial_estimation import IMU_NAMES, InertialEstimator
+from ff_gym.inertial_estimation import InertialEstimator, observed_sensors
 from ff_gym.params import PlatformParams
 from ff_gym.physics import CommandedInput
 from ff_gym.valve_timing import PlannedValves
@@ -85,20 +85,14 @@ class EstimatorLoop:
         self.step += 1
 
 
-POSE_ENTRIES = 2  # the observe_sensors entries of the pose: its freshness and age (ff_gym.env)
-SENSOR_ENTRIES = POSE_ENTRIES + len(IMU_NAMES)  # and with an IMU, its samples and ages
-
-
 class InertialLoop(EstimatorLoop):
     """`EstimatorLoop` of an `InertialEstimator` on an observation that ends with the
     ``observe_sensors`` entries of a platform file with an IMU: the pose is fresh where
     their flag says so, its age and the IMU's samples are theirs."""
 
     def _update(self, observation: np.ndarray) -> None:
-        fresh, age, *imu = observation[-SENSOR_ENTRIES:].tolist()
-        self.estimator.step(
-            observation[:MEASUREMENT_SIZE], self._input.value, imu, fresh == 1.0, age
-        )
+        fresh, age, imu = observed_sensors(observation)
+        self.estimator.step(observation[:MEASUREMENT_SIZE], self._input.value, imu, fresh, age)
 
 
 def estimator_loop(env: Any, params: PlatformParams, estimator: Callable[[], Any]) -> EstimatorLoop:
@@ -118,12 +112,23 @@ def estimator_loop(env: Any, params: PlatformParams, estimator: Callable[[], Any
 class SlotPolicy:
     """Estimate every step, decide every slot (see the module docstring)."""
 
-    def __init__(self, env: Any, params: PlatformParams, estimator: Any | None = None):
+    def __init__(
+        self,
+        env: Any,
+        params: PlatformParams,
+        estimator: Any | None = None,
+        loop: EstimatorLoop | None = None,
+    ):
+        """`estimator` (default: `StateEstimator` on `params`) in an `EstimatorLoop`, or the
+        `loop` given (an `estimator_loop`; then no `estimator`)."""
         base = env.unwrapped
         self.action_form = base.action_form
         self.dt = base.dt
-        self.estimator = StateEstimator(params) if estimator is None else estimator
-        self._loop = EstimatorLoop(self.estimator, params)
+        if loop is None:
+            loop = EstimatorLoop(StateEstimator(params) if estimator is None else estimator, params)
+        elif estimator is not None:
+            raise ValueError("SlotPolicy takes an estimator or a loop, not both")
+        self._loop, self.estimator = loop, loop.estimator
         self._slot_s = params.rates.steps_per_valve_slot * base.dt
         self._idle = (0.0, (False,) * params.thrusters.count)
         self._planned = PlannedValves.of(params)

@@ -12,6 +12,16 @@ goal-relative observation ``Box(-10, 10, (8 + k,), float32)`` (k the task's entr
 from the body). It uses the same functions as those wrappers (`draw_randomization`,
 `estimated_observation`, `ValveShield.closed`, `goal_relative_observation`).
 
+On a platform file with an IMU it needs ``observe_sensors=True``, as
+`ff_gym.wrappers.EstimatedState` does (`ff_gym.wrappers.fused_sensor_entries`: one line
+of ValueError otherwise, and on ``observe_sensors`` without an IMU), and its estimator is
+the IMU-driven filter (`ff_gym.vector.inertial`) fed with each platform's IMU readout
+and the pose's freshness and age, at every physics step, as
+`baselines.policies.AgentPolicy` feeds `ff_gym.inertial_estimation.InertialEstimator` on
+pymunk. The observation stays the goal-relative one of that filter's estimate: the raw
+sensor entries are not in it, so an agent of the default observation (the shipped goal
+agent) runs or continues training on it unchanged.
+
 Autoreset is same-step, as in `ff_gym.vector.env`. `reset` takes the options
 ``start_state`` (one pose or state for all, or one per platform), ``floor`` (a floor
 spec for all) and ``course`` (the env's option: one for all, or one per platform) for the
@@ -35,12 +45,15 @@ from ff_gym.simulated_plant import RANDOM_FLOOR
 from ff_gym.valve_timing import TimingSlots, ValveTimer
 from ff_gym.vector.env import BatchedVectorEnv, checked_option_names, episode_options
 from ff_gym.vector.estimator import BatchedEstimator
+from ff_gym.vector.inertial import BatchedInertialEstimator
+from ff_gym.vector.simulation import SimulationStep
 from ff_gym.wrappers import (
     RANDOMIZATION_LEVELS,
     ValveShield,
     draw_randomization,
     estimate_bounds,
     estimated_observation,
+    fused_sensor_entries,
     goal_relative_observation,
     goal_relative_space,
     shielded_price,
@@ -65,17 +78,17 @@ class LearningVectorEnv(BatchedVectorEnv):
             raise ValueError(f"level must be one of {RANDOMIZATION_LEVELS}, got {level!r}")
         if env_kwargs.get("action_type", "continuous") != "continuous":
             raise ValueError("the learning stack needs the env's continuous actions")
-        if env_kwargs.get("observe_sensors"):
-            raise ValueError(
-                "the learning stack observes an estimate of the default observation: "
-                "observe_sensors runs on FloatingPlatformVectorEnv, not LearningVectorEnv"
-            )
         super().__init__(num_envs, env_kwargs)
         template = self.template
+        self._inertial = fused_sensor_entries(template.params, template.observe_sensors) > 0
         self.task = template.task
         self.level = level
         self._floor = RANDOM_FLOOR if level or new_floor_each_episode else None
-        self.estimator = BatchedEstimator(template.params, num_envs)
+        self.estimator: BatchedEstimator | BatchedInertialEstimator = (
+            BatchedInertialEstimator(template.params, num_envs)
+            if self._inertial
+            else BatchedEstimator(template.params, num_envs)
+        )
         self._bounds = estimate_bounds(template.observation_space)
         self.shield = (
             None if speed_limit_m_s is None else ValveShield(template.params, speed_limit_m_s)
@@ -126,7 +139,7 @@ class LearningVectorEnv(BatchedVectorEnv):
         final_estimates = np.zeros_like(self._estimated)
         for _ in range(self.simulation.steps_per_slot):
             result = self.simulation.step(rng, torque_nm, valves)
-            self.estimator.step(result.measurement, result.commanded_input, result.fresh)
+            self._filter(result)
             total += np.where(active, result.reward, 0.0)
             ended = (result.terminated | result.truncated) & active
             if ended.any():  # these platforms' decision ends here; later steps do not count
@@ -190,6 +203,21 @@ class LearningVectorEnv(BatchedVectorEnv):
         if self._timer is not None:
             self._timer.reset(index)
         self._estimated[index] = self._estimate()[index]
+
+    def _filter(self, result: SimulationStep) -> None:
+        """Step the estimator with one physics step's sensors and commanded input (with an
+        IMU: its readout and the pose's age, the ``observe_sensors`` entries)."""
+        if self._inertial:
+            simulation = self.simulation
+            self.estimator.step(
+                result.measurement,
+                result.commanded_input,
+                simulation.imu.readout(),
+                result.fresh,
+                simulation.sensors.age_s,
+            )
+        else:
+            self.estimator.step(result.measurement, result.commanded_input, result.fresh)
 
     def _estimate(self) -> np.ndarray:
         """`EstimatedState`'s observation (num_envs, 14 + k) of the current estimates."""

@@ -1,17 +1,22 @@
 """The batched IMU-driven filter (`ff_gym.vector.inertial`) against the scalar one
 (`ff_gym.inertial_estimation.InertialEstimator`), platform by platform, on the batched
 env's own sensors (each platform with its own IMU errors, fresh, late and dropped poses, an
-outage, a reset part-way), and its refused input."""
+outage, a reset part-way), and its refused input; the batched learning stack on it, as
+the pymunk one, consistent with noise on, and its refusals."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
+from ff_gym.geometry import wrap_angle
 from ff_gym.inertial_estimation import InertialEstimator
 from ff_gym.params import PLATFORMS_DIR
 from ff_gym.vector.env import FloatingPlatformVectorEnv
 from ff_gym.vector.inertial import BatchedInertialEstimator
+from ff_gym.vector.learning import LearningVectorEnv
+from ff_gym.wrappers import make_learning_env
 
 IMU_FILE = PLATFORMS_DIR / "reacsa_imu.toml"
 COUNT, STEPS, RESET_AT = 4, 300, 120
@@ -93,3 +98,72 @@ def test_bad_input_is_refused_before_anything_changes():
     assert (batched.steps == 0).all()
     with pytest.raises(ValueError, match=r"\[sensors.imu\]"):
         BatchedInertialEstimator(FloatingPlatformVectorEnv(1).params, 1)
+
+
+def test_the_learning_stack_on_the_imu_file_runs_batched_as_on_pymunk():
+    """`LearningVectorEnv` and `make_learning_env` on the IMU file with its sensors observed,
+    noise off: both on the inertial filter, the same observations (the default layout),
+    rewards and ends decision by decision over 20 s of random inputs."""
+    kwargs = {"platform": IMU_FILE, "observe_sensors": True, "sensor_noise": False}
+    batched_env = LearningVectorEnv(num_envs=1, max_episode_s=20.0, **kwargs)
+    env = make_learning_env("FloatingPlatform-v0", max_episode_s=20.0, **kwargs)
+    assert isinstance(batched_env.estimator, BatchedInertialEstimator)
+    options = {"start_state": (0.5, -0.4, 0.3), "floor": "flat"}
+    batched, _ = batched_env.reset(seed=3, options=options)
+    single, _ = env.reset(seed=3, options=options)
+    assert single.shape == batched_env.single_observation_space.shape == (8,)
+    rng = np.random.default_rng(0)
+    moved = 0.0
+    for k in range(200):
+        np.testing.assert_allclose(batched[0], single, atol=1e-5, err_msg=f"decision {k}")
+        torque = rng.uniform(-1, 1, 1)
+        action = np.concatenate((torque, np.where(rng.random(8) < 0.2, 1.0, -1.0)))
+        action = action.astype(np.float32)
+        batched, batched_reward, batched_end, batched_cut, _ = batched_env.step(action[None])
+        single, reward, end, cut, info = env.step(action)
+        assert batched_reward[0] == pytest.approx(reward, abs=1e-6)
+        assert (batched_end[0], batched_cut[0]) == (end, cut)
+        moved = max(moved, np.abs(info["estimated_state"][3:5]).max())
+        if end or cut:
+            break
+    assert k > 150 and moved > 0.02  # the platform moved, the filter followed it
+    env.close()
+
+
+def test_the_batched_learning_filter_is_consistent_with_noise_on():
+    """64 platforms, noise on (each its own IMU errors, 20 Hz poses 30 ms late, 2% lost):
+    the NEES of (x, y, theta, xdot, ydot) of the filter the learning env runs, averaged
+    over platforms and 5 s of decisions, lies within the 95% bounds of a 64-run average of
+    chi-square(5) values (as the scalar filter's on pymunk, `test_inertial_estimation`)."""
+    count = 64
+    envs = LearningVectorEnv(num_envs=count, platform=IMU_FILE, observe_sensors=True)
+    envs.reset(seed=5)
+    rng = np.random.default_rng(5)
+    nees = []
+    for _ in range(50):
+        torque = rng.uniform(-1, 1, (count, 1))
+        valves = np.where(rng.random((count, 8)) < 0.1, 1.0, -1.0)
+        envs.step(np.hstack((torque, valves)).astype(np.float32))
+        error = envs.estimator.nav_state[:, :5] - envs.simulation.state[:, :5]
+        error[:, 2] = wrap_angle(error[:, 2])
+        covariance = envs.estimator.nav_covariance[:, :5, :5]
+        nees.append(np.einsum("ki,kij,kj->k", error, np.linalg.inv(covariance), error))
+    low, high = chi2.ppf([0.025, 0.975], 5 * count) / count
+    assert low <= np.mean(nees) <= high, (np.mean(nees), low, high)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"platform": IMU_FILE}, "observe_sensors=True"),
+        ({"observe_sensors": True}, r"needs a platform file with a \[sensors.imu\]"),
+    ],
+)
+def test_the_learning_stacks_refuse_an_imu_they_cannot_fuse_in_one_line(kwargs, message):
+    for make in (
+        lambda: LearningVectorEnv(num_envs=2, **kwargs),
+        lambda: make_learning_env("FloatingPlatform-v0", **kwargs),
+    ):
+        with pytest.raises(ValueError, match=message) as refused:
+            make()
+        assert "\n" not in str(refused.value)

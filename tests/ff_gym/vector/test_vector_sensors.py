@@ -10,6 +10,8 @@ deviation, the per-episode draws within their bounds; a seed reproducing a run b
 bit; platforms that reset at other times keeping their own schedules.
 """
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -207,13 +209,12 @@ def test_without_the_tables_observe_sensors_appends_to_the_same_run():
     assert 0.6 < observed[1:, :, FRESH].mean() < 0.8
 
 
-def test_the_learning_stack_runs_on_the_schedule_and_refuses_observe_sensors():
-    """`LearningVectorEnv` on the IMU file: its estimator corrects on the scheduled poses;
-    ``observe_sensors`` (the estimate's default observation only) is refused in one line."""
-    envs = LearningVectorEnv(num_envs=2, platform=IMU_FILE)
+def test_the_learning_stack_runs_on_the_schedule_without_an_imu():
+    """`LearningVectorEnv` on the IMU file's pose schedule without its IMU: the paper's
+    estimator corrects on the scheduled poses (the file with its IMU: `test_vector_inertial`)."""
+    params = dataclasses.replace(PLATFORM, sensors=dataclasses.replace(PLATFORM.sensors, imu=None))
+    envs = LearningVectorEnv(num_envs=2, platform=params)
     envs.reset(seed=0)
     for _ in range(20):
         observation, *_ = envs.step(np.zeros((2, 9), dtype=np.float32))
     assert np.all(np.isfinite(observation))
-    with pytest.raises(ValueError, match="observe_sensors runs on FloatingPlatformVectorEnv"):
-        LearningVectorEnv(num_envs=2, platform=IMU_FILE, observe_sensors=True)
