@@ -39,8 +39,8 @@ def test_evaluate_runs_the_reference_on_another_platform_file(tmp_path):
 
 def test_evaluate_flies_the_reference_on_a_platform_file_with_an_imu(tmp_path, monkeypatch):
     """The evaluation env observes the sensors of a file with an IMU, so the stack runs on
-    its inertial filter (without them it refuses: the filter reads the observation); an
-    agent, trained on the default observation, refuses that env in one line."""
+    its inertial filter (without them it refuses: the filter reads the observation), and
+    so does an agent (the shipped one, of the default observation) through the loader."""
     steps = []
     step = InertialEstimator.step
     monkeypatch.setattr(  # in this process (--workers 1): count the filter's steps
@@ -51,9 +51,11 @@ def test_evaluate_flies_the_reference_on_a_platform_file_with_an_imu(tmp_path, m
     assert summary["success_rate"] == 1.0
     # the filter stepped at every env step after the first (the reset's measurement starts it)
     assert len(steps) == round(summary["episodes_detail"][0]["simulated_s"] * 100) - 1
-    with pytest.raises(SystemExit, match="agent ppo-goal takes the env's default observation"):
-        argv = ["evaluate", "--platform", str(IMU_FILE), "--policy", "ppo-goal", *ONE_EPISODE]
-        cli.main([*argv, "--out", str(tmp_path / "agent")])
+    steps.clear()
+    argv = ["evaluate", "--platform", str(IMU_FILE), "--policy", "ppo-goal", *ONE_EPISODE]
+    cli.main([*argv, "--out", str(tmp_path / "agent")])
+    summary = json.loads((tmp_path / "agent" / "summary.json").read_text())
+    assert len(steps) == round(summary["episodes_detail"][0]["simulated_s"] * 100) - 1
 
 
 def test_every_simulation_command_takes_a_platform_file():

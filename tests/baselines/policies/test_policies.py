@@ -15,6 +15,7 @@ from baselines.learning.train import train
 from baselines.policies import SHIPPED_AGENTS, AgentPolicy, load_policy
 from baselines.policies.reference import ReferencePolicy, StackConfig
 from ff_gym.decision_history import DecisionHistoryObservation
+from ff_gym.inertial_estimation import InertialEstimator
 from ff_gym.params import PLATFORMS_DIR
 from ff_gym.wrappers import (
     DomainRandomization,
@@ -69,6 +70,7 @@ CALIBRATION = {
         "thrusters.valve_delay_s": 0.015,
     }
 }
+IMU = {"platform": PLATFORMS_DIR / "reacsa_imu.toml", "observe_sensors": True}  # fused
 TIMING = {  # DFKI's valve timing limits, the minimum on-time raised so that every rule binds
     "platform": PLATFORMS_DIR / "reacsa_dfki.toml",
     "platform_overrides": {"thrusters.min_on_time_s": 0.2},
@@ -85,6 +87,7 @@ TIMING = {  # DFKI's valve timing limits, the minimum on-time raised so that eve
         (3, "shielded", CALIBRATION),
         (0, "shipped", TIMING),
         (3, "shielded", TIMING),
+        (0, "shipped", IMU),
     ],
 )
 def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
@@ -95,14 +98,15 @@ def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
     actions at every step, and the shield closes the same valve time; on a calibrated file
     too (the estimator's input and the shield use its valves' thrusts and delay); on a file
     with valve timing limits both send only legal valves (the plant changes none) and the
-    history records those."""
+    history records those; on a file with an IMU both fly on the inertial filter."""
     directory = AGENT if which == "shipped" else shielded_agent
     agent = SavedAgent.load(directory)
     limit = agent.config.speed_limit_m_s
     assert (limit is None) == (which == "shipped")
     kwargs = {"max_episode_steps": 3000, **platform}
     stack_env = ActionRecorder(gym.make("FloatingPlatform-v0", **kwargs))
-    stack = ValveRateDecisions(EstimatedState(DomainRandomization(stack_env, level)))
+    estimated = EstimatedState(DomainRandomization(stack_env, level))
+    stack = ValveRateDecisions(estimated)
     stack = GoalRelativeObservation(stack if limit is None else SpeedShield(stack, limit))
     if agent.config.history:
         stack = DecisionHistoryObservation(stack, agent.config.history)
@@ -129,6 +133,8 @@ def test_the_agent_policy_acts_as_the_wrapper_stack_it_was_trained_behind(
     if limit is not None:
         assert summary["shield"]["valve_time_shielded_s"] == pytest.approx(shielded_s)
     assert np.all(np.isfinite(log.estimates))  # its estimator is recorded
+    inertial = isinstance(policy.estimator, InertialEstimator)
+    assert inertial == isinstance(estimated.estimator, InertialEstimator) == (platform is IMU)
 
 
 def test_the_agent_and_the_reference_give_the_same_metrics_record():
