@@ -27,8 +27,11 @@ from baselines.learning.config import TrainConfig
 from baselines.learning.replay import replayed_configs
 from baselines.learning.train import train
 from baselines.learning.widening import parent_columns, widen_statistics
+from ff_gym.inertial_estimation import InertialEstimator
+from ff_gym.params import PLATFORMS_DIR
 from ff_gym.wrappers import make_learning_env
 
+IMU_FILE = PLATFORMS_DIR / "reacsa_imu.toml"
 SHORT_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}  # rollouts of 64, not 2048
 
 
@@ -148,6 +151,39 @@ def test_the_vector_backend_trains_on_the_batched_simulator(algo, tmp_path, caps
         assert agent.model.n_steps == 32 and agent.model.batch_size == 256
     progress = capsys.readouterr().err
     assert "decision/s" in progress and "return" in progress
+
+
+def test_the_vector_backend_trains_on_a_platform_file_with_an_imu(tmp_path, monkeypatch):
+    """A short run on 16 batched platforms of `reacsa_imu.toml`: the learning env fuses the
+    IMU (the sensors observed, the batched inertial filter), the agent is evaluated on
+    pymunk during training, and after it by ``ff-gym evaluate --policy``, where it flies on
+    the inertial filter too, with the default observation's layout."""
+    config = TrainConfig(
+        backend="vector",
+        envs=16,
+        timesteps=2048,
+        eval_every_steps=2048,
+        eval_episodes=1,
+        n_steps=64,
+        batch_size=256,
+        n_epochs=1,
+        platform=str(IMU_FILE),
+    )
+    assert config.env_kwargs()["observe_sensors"]
+    summary = train(config, tmp_path / "agent")
+    assert summary["timesteps_done"] >= 2048 and summary["evaluations"] == 1
+    agent = SavedAgent.load(tmp_path / "agent")
+    assert agent.config.platform == str(IMU_FILE)
+    assert agent.model.observation_space.shape == (8,)  # as the shipped goal agent's
+    steps = []
+    step = InertialEstimator.step
+    monkeypatch.setattr(  # in this process (--workers 1): count the filter's steps
+        InertialEstimator, "step", lambda self, *a, **k: steps.append(1) or step(self, *a, **k)
+    )
+    argv = ["evaluate", "--platform", str(IMU_FILE), "--policy", str(tmp_path / "agent")]
+    cli.main([*argv, "--episodes", "1", "--workers", "1", "--no-figures", "--out", str(tmp_path)])
+    detail = json.loads((tmp_path / "summary.json").read_text())["episodes_detail"][0]
+    assert len(steps) == round(detail["simulated_s"] * 100) - 1
 
 
 def test_timesteps_round_up_to_whole_rollouts_said_at_start_and_the_bar_stops_at_them(
