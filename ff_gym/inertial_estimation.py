@@ -69,6 +69,7 @@ SENSOR_ENTRIES = POSE_ENTRIES + len(IMU_NAMES)  # and with an IMU, its samples a
 _MIN_VARIANCE = 1e-12  # floor on a variance of 0 (noise-free sensors)
 _POSE = np.zeros((3, NAV_DIM))
 _POSE[0, 0] = _POSE[1, 1] = _POSE[2, 2] = 1.0
+_DIAGONAL = np.arange(NAV_DIM)
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,7 @@ class InertialConstants:
     the IMU interval (in steps and s), the history kept (s, steps), whether the encoder
     corrects every step, the pose's covariance (3, 3), the encoder's variance, the wheel's
     process noise per second, the gyro's white-noise variance over one sample, the
-    continuous process noise Q_c (11, 11) and the prior's diagonal (11,)."""
+    continuous process noise Q_c's diagonal (11,) and the prior's diagonal (11,)."""
 
     tuning: InertialTuning
     dt: float
@@ -207,7 +208,7 @@ class InertialConstants:
             r_wheel=max(sensors.wheel_speed_variance_rad2_s2, _MIN_VARIANCE),
             q_wheel=tuning.wheel_torque_noise_density_n2m2_s / wheel.inertia_kg_m2**2,
             gyro_white_variance=gn * gn / imu_interval_s,
-            q_c=np.diag(
+            q_c=np.array(
                 [0.0, 0.0, gn * gn, an * an, an * an, gk * gk, 0.0, ak * ak, ak * ak, walk, walk]
             ),
             prior_diagonal=prior_diagonal,
@@ -401,8 +402,8 @@ def propagated(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The states (..., 11) and covariances (..., 11, 11) after one IMU sample `sample`
     (..., 3: gyro rad/s, accelerometer x, y m/s^2) of `t` s, with the continuous process
-    noise `q_c` (11, 11) (the module docstring's equations); leading axes are platforms
-    filtered at once."""
+    noise of diagonal `q_c` (11,) (the module docstring's equations); leading axes are
+    platforms filtered at once."""
     theta = s[..., 2]
     scale = 1.0 + s[..., 6]
     omega = (sample[..., 0] - s[..., 5]) / scale
@@ -416,14 +417,13 @@ def propagated(
     new[..., 2] = theta + omega * t
     new[..., 3] += ax * t
     new[..., 4] += ay * t
-    a = np.zeros((*s.shape[:-1], NAV_DIM, NAV_DIM))
-    a[..., 0, 3] = a[..., 1, 4] = a[..., 3, 9] = a[..., 4, 10] = 1.0
-    a[..., 2, 5], a[..., 2, 6] = -1.0 / scale, -omega / scale  # d omega / d b_g, d s_g
-    a[..., 3, 2], a[..., 4, 2] = -fwy, fwx  # d/dtheta of R(theta) f
+    # The linearization A: d omega / d b_g, d s_g; d/dtheta of R(theta) f; -R(theta).
     c, sn = np.cos(mid), np.sin(mid)
-    a[..., 3, 7], a[..., 3, 8], a[..., 4, 7], a[..., 4, 8] = -c, sn, -sn, -c  # -R(theta)
+    a = (-1.0 / scale, -omega / scale, -fwy, fwx, -c, sn, -sn, -c)
     phi, half = _transition(a, t), _transition(a, 0.5 * t)
-    q_d = (t / 6.0) * (q_c + 4.0 * half @ q_c @ _transposed(half) + phi @ q_c @ _transposed(phi))
+    q_d = (t / 6.0) * (
+        np.diag(q_c) + 4.0 * (half * q_c) @ _transposed(half) + (phi * q_c) @ _transposed(phi)
+    )
     p_new = phi @ p @ _transposed(phi) + q_d
     return new, 0.5 * (p_new + _transposed(p_new))
 
@@ -457,11 +457,37 @@ def _transposed(m: np.ndarray) -> np.ndarray:
     return np.swapaxes(m, -1, -2)
 
 
-def _transition(a: np.ndarray, t: float) -> np.ndarray:
-    """exp(A t) of matrices A (..., n, n), each nilpotent of index 4 (A^4 = 0)."""
-    at = a * t
-    at2 = at @ at
-    return np.eye(a.shape[-1]) + at + at2 / 2.0 + (at2 @ at) / 6.0
+# Where exp(A t) differs from the identity, A the linearization of `propagated`: its entries
+# (row, column) and, for each, the powers of A that reach it (see `_transition`).
+_PHI_ENTRIES = (
+    (0, 2), (0, 3), (0, 5), (0, 6), (0, 7), (0, 8), (0, 9),
+    (1, 2), (1, 4), (1, 5), (1, 6), (1, 7), (1, 8), (1, 10),
+    (2, 5), (2, 6),
+    (3, 2), (3, 5), (3, 6), (3, 7), (3, 8), (3, 9),
+    (4, 2), (4, 5), (4, 6), (4, 7), (4, 8), (4, 10),
+)  # fmt: skip
+_PHI_ROWS, _PHI_COLUMNS = (np.array(index) for index in zip(*_PHI_ENTRIES))
+
+
+def _transition(a: tuple[Any, ...], t: float) -> np.ndarray:
+    """exp(A t) (..., 11, 11) of the linearization A, given by its entries that change
+    (`a`: A[2, 5], A[2, 6], A[3, 2], A[4, 2], A[3, 7], A[3, 8], A[4, 7], A[4, 8], each
+    (...)); A[0, 3] = A[1, 4] = A[3, 9] = A[4, 10] = 1 and every other entry is 0, so
+    A^4 = 0 and the series I + A t + (A t)^2 / 2 + (A t)^3 / 6, written out, ends there."""
+    a25, a26, a32, a42, a37, a38, a47, a48 = a
+    h, k = 0.5 * t * t, t * t * t / 6.0
+    one = np.ones_like(a25)
+    values = (
+        *(a32 * h, t * one, a32 * a25 * k, a32 * a26 * k, a37 * h, a38 * h, h * one),
+        *(a42 * h, t * one, a42 * a25 * k, a42 * a26 * k, a47 * h, a48 * h, h * one),
+        *(a25 * t, a26 * t),
+        *(a32 * t, a32 * a25 * h, a32 * a26 * h, a37 * t, a38 * t, t * one),
+        *(a42 * t, a42 * a25 * h, a42 * a26 * h, a47 * t, a48 * t, t * one),
+    )
+    phi = np.zeros((*np.shape(a25), NAV_DIM, NAV_DIM))
+    phi[..., _DIAGONAL, _DIAGONAL] = 1.0
+    phi[..., _PHI_ROWS, _PHI_COLUMNS] = np.stack(values, axis=-1)
+    return phi
 
 
 def _finite(value: object, length: int, name: str) -> list[float]:
