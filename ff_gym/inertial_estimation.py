@@ -70,6 +70,7 @@ _MIN_VARIANCE = 1e-12  # floor on a variance of 0 (noise-free sensors)
 _POSE = np.zeros((3, NAV_DIM))
 _POSE[0, 0] = _POSE[1, 1] = _POSE[2, 2] = 1.0
 _DIAGONAL = np.arange(NAV_DIM)
+_MOVED = 5  # the states exp(A t) moves: x, y, theta, xdot, ydot
 
 
 @dataclass(frozen=True)
@@ -421,11 +422,11 @@ def propagated(
     c, sn = np.cos(mid), np.sin(mid)
     a = (-1.0 / scale, -omega / scale, -fwy, fwx, -c, sn, -sn, -c)
     phi, half = _transition(a, t), _transition(a, 0.5 * t)
-    q_d = (t / 6.0) * (
-        np.diag(q_c) + 4.0 * (half * q_c) @ _transposed(half) + (phi * q_c) @ _transposed(phi)
-    )
-    p_new = phi @ p @ _transposed(phi) + q_d
-    return new, 0.5 * (p_new + _transposed(p_new))
+    p_new = _sandwich(phi, p)
+    _add_process_noise(p_new, phi, half, q_c, t)
+    p_new += _transposed(p_new)  # numpy reads the overlapping view before it writes
+    p_new *= 0.5
+    return new, p_new
 
 
 def corrected(
@@ -457,8 +458,8 @@ def _transposed(m: np.ndarray) -> np.ndarray:
     return np.swapaxes(m, -1, -2)
 
 
-# Where exp(A t) differs from the identity, A the linearization of `propagated`: its entries
-# (row, column) and, for each, the powers of A that reach it (see `_transition`).
+# Where exp(A t) differs from the identity, A the linearization of `propagated` (rows
+# 0 .. 4 alone, `_MOVED`: the pose and the velocity); see `_transition`.
 _PHI_ENTRIES = (
     (0, 2), (0, 3), (0, 5), (0, 6), (0, 7), (0, 8), (0, 9),
     (1, 2), (1, 4), (1, 5), (1, 6), (1, 7), (1, 8), (1, 10),
@@ -470,10 +471,11 @@ _PHI_ROWS, _PHI_COLUMNS = (np.array(index) for index in zip(*_PHI_ENTRIES))
 
 
 def _transition(a: tuple[Any, ...], t: float) -> np.ndarray:
-    """exp(A t) (..., 11, 11) of the linearization A, given by its entries that change
-    (`a`: A[2, 5], A[2, 6], A[3, 2], A[4, 2], A[3, 7], A[3, 8], A[4, 7], A[4, 8], each
-    (...)); A[0, 3] = A[1, 4] = A[3, 9] = A[4, 10] = 1 and every other entry is 0, so
-    A^4 = 0 and the series I + A t + (A t)^2 / 2 + (A t)^3 / 6, written out, ends there."""
+    """exp(A t) - I of the linearization A, its first 5 rows (..., 5, 11) (the others
+    are 0), A given by its entries that change (`a`: A[2, 5], A[2, 6], A[3, 2], A[4, 2],
+    A[3, 7], A[3, 8], A[4, 7], A[4, 8], each (...)); A[0, 3] = A[1, 4] = A[3, 9] =
+    A[4, 10] = 1 and every other entry is 0, so A^4 = 0 and the series A t + (A t)^2 / 2
+    + (A t)^3 / 6, written out, ends there."""
     a25, a26, a32, a42, a37, a38, a47, a48 = a
     h, k = 0.5 * t * t, t * t * t / 6.0
     one = np.ones_like(a25)
@@ -484,10 +486,32 @@ def _transition(a: tuple[Any, ...], t: float) -> np.ndarray:
         *(a32 * t, a32 * a25 * h, a32 * a26 * h, a37 * t, a38 * t, t * one),
         *(a42 * t, a42 * a25 * h, a42 * a26 * h, a47 * t, a48 * t, t * one),
     )
-    phi = np.zeros((*np.shape(a25), NAV_DIM, NAV_DIM))
-    phi[..., _DIAGONAL, _DIAGONAL] = 1.0
-    phi[..., _PHI_ROWS, _PHI_COLUMNS] = np.stack(values, axis=-1)
-    return phi
+    e = np.zeros((*np.shape(a25), _MOVED, NAV_DIM))
+    e[..., _PHI_ROWS, _PHI_COLUMNS] = np.stack(values, axis=-1)
+    return e
+
+
+def _sandwich(e: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(I + E) M (I + E)^T of matrices M (..., 11, 11), E zero past its first 5 rows
+    (`e`: those rows, (..., 5, 11))."""
+    out = m.copy()
+    out[..., :_MOVED, :] += e @ m
+    out[..., :, :_MOVED] += out @ _transposed(e)
+    return out
+
+
+def _add_process_noise(
+    p: np.ndarray, phi: np.ndarray, half: np.ndarray, q: np.ndarray, t: float
+) -> None:
+    """Add to the covariances `p` (..., 11, 11) the process noise Q_d of Simpson's rule,
+    (t / 6) (Q + 4 (I + H) Q (I + H)^T + (I + E) Q (I + E)^T), Q the diagonal of `q`
+    (11,), E and H `phi` and `half` (`_transition` over t and t / 2)."""
+    hq, eq = half * q, phi * q
+    cross = (t / 6.0) * (4.0 * hq + eq)  # E Q and H Q, their rows: Q E^T and Q H^T's columns
+    np.einsum("...ii->...i", p)[...] += t * q  # (t / 6) (1 + 4 + 1) Q
+    p[..., :_MOVED, :] += cross
+    p[..., :, :_MOVED] += _transposed(cross)
+    p[..., :_MOVED, :_MOVED] += (t / 6.0) * (4.0 * hq @ _transposed(half) + eq @ _transposed(phi))
 
 
 def _finite(value: object, length: int, name: str) -> list[float]:
