@@ -65,7 +65,8 @@ the platform file's ``sensors.imu`` table (`ff_gym.imu`):
 | 17 + k | its age | s |
 
 The option needs a plant that reports its sensors (`ff_gym.plant.SensorReadout`: the
-simulated plant); `EstimatedState` takes the default observation only.
+simulated plant); `EstimatedState` takes them on a platform file with an IMU only (its
+inertial filter's input, `ff_gym.wrappers.fused_sensor_entries`).
 The reference is the target being judged (a pose task's goal; a waypoint task's current
 target, the next one from the step that passes it) or a tracking task's reference now.
 

@@ -43,7 +43,12 @@ fresh steps only without one (there a stale measurement repeats whole).
 Not modelled: the misalignments and the accelerometer's scale factors (left to the
 noise), a lever arm, an IMU latency. The state is that at the end of the latest IMU
 sample (with the IMU at the physics rate: the current step). A late pose propagates
-again once per IMU sample of its age (11 x 11 numpy matrices).
+again once per IMU sample of its age.
+
+The propagation (`propagated`: exp(A t) written out, its five moving rows, and Q_d
+added in place) and the correction (`corrected`) are functions of arrays whose leading
+axes are platforms, with the constants in `InertialConstants`: this filter runs them on
+one platform, `ff_gym.vector.inertial.BatchedInertialEstimator` on N at once.
 """
 
 from __future__ import annotations

@@ -491,7 +491,8 @@ def make_learning_env(
     **env_kwargs: Any,
 ) -> gym.Env:
     """The RL stack on `gym.make(env_id)`: domain randomization at `level` (a new random
-    floor map each episode unless `new_floor_each_episode` is off), the estimator, 10 Hz
+    floor map each episode unless `new_floor_each_episode` is off), the estimator (on a
+    platform file with an IMU the inertial filter: pass ``observe_sensors=True``), 10 Hz
     decisions, a `SpeedShield` if `speed_limit_m_s` is given, and goal-relative
     observations, with the last `history` decisions in them if > 0
     (`ff_gym.decision_history`)."""

@@ -2,7 +2,8 @@
 
 It trains on `ff_gym.wrappers.make_learning_env` (10 Hz decisions, estimator observations
 relative to the goal, domain randomization level), vectorized over the machine's cores or
-on the batched simulator (``backend``), with observation (and, for algorithms that say so,
+on the batched simulator (``backend``; on a platform file with an IMU both observe its
+sensors and fuse them, `TrainConfig.env_kwargs`), with observation (and, for algorithms that say so,
 reward) normalization, periodic evaluation on the pymunk env, TensorBoard logs and a
 progress bar. It writes to ``out``: ``model.zip``, ``vecnormalize.pkl`` (the normalization
 statistics, needed to run the agent), ``config.json`` (the exact `TrainConfig`, so a run can

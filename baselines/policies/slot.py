@@ -10,8 +10,10 @@ the wheel speed is new at every step, one whose pose is). The reference stack
 platform file with an IMU, `InertialLoop`: `ff_gym.inertial_estimation.InertialEstimator`
 fed from the ``observe_sensors`` entries (`estimator_loop` picks one).
 
-`SlotPolicy` runs it with the paper's Kalman filter (`ff_gym.estimation.StateEstimator` on
-the platform file it is given; or the estimator or the loop it is given) and, at each valve slot's
+`SlotPolicy` runs it with the paper's Kalman filter (`ff_gym.estimation.StateEstimator`
+on the platform file it is given), the estimator it is given, or the loop it is given
+(`baselines.policies.AgentPolicy`'s: `estimator_loop`'s, so the inertial filter on a
+platform file with an IMU) and, at each valve slot's
 start, asks the subclass's ``_decide(observation, time_s)`` for ``(torque_nm, valves,
 action)`` and holds that action for the slot, its valves made legal where the file gives
 valve timing limits (`ff_gym.wrappers.legal_action`, as
