@@ -99,9 +99,8 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
         super().__init__(env)
         inner, base = env.observation_space, env.unwrapped
         params = getattr(base, "params", None)
-        if params is None:
-            raise ValueError("EstimatedState needs an env with platform `params`")
-        sensors = fused_sensor_entries(params, getattr(base, "observe_sensors", False))
+        observed = getattr(base, "observe_sensors", False)
+        sensors = 0 if params is None else fused_sensor_entries(params, observed)
         task = getattr(base, "task", None)
         size = MEASUREMENT_SIZE + REFERENCE_SIZE + getattr(task, "extra_observation_size", 0)
         if not (isinstance(inner, spaces.Box) and inner.shape == (size + sensors,)):
@@ -109,6 +108,8 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "EstimatedState needs the floating-platform observation "
                 f"Box({size + sensors},), got {inner}"
             )
+        if params is None:
+            raise ValueError("EstimatedState needs an env with platform `params`")
         if sensors and tuning is not None:
             raise ValueError(
                 "on a platform file with an IMU EstimatedState runs the inertial filter, "
