@@ -406,7 +406,8 @@ class InertialEstimator:
 def propagated(
     s: np.ndarray, p: np.ndarray, sample: np.ndarray, t: float, q_c: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The states (..., 11) and covariances (..., 11, 11) after one IMU sample `sample`
+    """The states (..., 11) and covariances (..., 11, 11, each symmetric) after one IMU
+    sample `sample`
     (..., 3: gyro rad/s, accelerometer x, y m/s^2) of `t` s, with the continuous process
     noise of diagonal `q_c` (11,) (the module docstring's equations); leading axes are
     platforms filtered at once."""
@@ -429,8 +430,12 @@ def propagated(
     phi, half = _transition(a, t), _transition(a, 0.5 * t)
     p_new = _sandwich(phi, p)
     _add_process_noise(p_new, phi, half, q_c, t)
-    p_new += _transposed(p_new)  # numpy reads the overlapping view before it writes
-    p_new *= 0.5
+    # Symmetrized where exp(A t) moved it (the rest is p's and the noise's diagonal, as
+    # symmetric as p): its first 5 rows and columns.
+    moved = p_new[..., :_MOVED, :]
+    moved += _transposed(p_new[..., :, :_MOVED])  # numpy reads the overlap before it writes
+    moved *= 0.5
+    p_new[..., _MOVED:, :_MOVED] = _transposed(p_new[..., :_MOVED, _MOVED:])
     return new, p_new
 
 

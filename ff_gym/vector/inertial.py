@@ -52,6 +52,7 @@ class BatchedInertialEstimator:
         self._covariances = np.zeros((count, self._length, NAV_DIM, NAV_DIM))
         self._samples = np.zeros((count, self._length, 3))
         self._head = np.zeros(count, dtype=np.intp)  # each one's latest entry
+        self._s, self._p = np.zeros((count, NAV_DIM)), np.zeros((count, NAV_DIM, NAV_DIM))
         self._kept = np.ones(count, dtype=np.intp)  # its entries in the ring
         self._latest_step = np.zeros(count, dtype=np.intp)  # the step of its latest entry
         self.steps = np.zeros(count, dtype=np.intp)  # physics steps since each one's reset
@@ -63,18 +64,18 @@ class BatchedInertialEstimator:
     @property
     def nav_state(self) -> np.ndarray:
         """The 11 navigation states of each platform (count, 11), theta continuous."""
-        return self._states[self._rows, self._head].copy()
+        return self._s.copy()
 
     @property
     def nav_covariance(self) -> np.ndarray:
         """Their error covariances (count, 11, 11)."""
-        return self._covariances[self._rows, self._head].copy()
+        return self._p.copy()
 
     @property
     def state(self) -> np.ndarray:
         """``[x, y, theta, xdot, ydot, thetadot, omega_rw]`` (count, 7), thetadot from each
         one's latest gyro sample, (g - b_g) / (1 + s_g)."""
-        s = self._states[self._rows, self._head]
+        s = self._s
         state = np.empty((self.count, STATE_DIM))
         state[:, :5] = s[:, :5]
         state[:, 5] = (self._rate - s[:, 5]) / (1.0 + s[:, 6])
@@ -95,8 +96,8 @@ class BatchedInertialEstimator:
         self._kept[index] = 1
         self._latest_step[index] = 0
         self.steps[index] = 0
-        self._states[index, 0] = s
-        self._covariances[index, 0] = np.diag(self.constants.prior_diagonal)
+        self._states[index, 0] = self._s[index] = s
+        self._covariances[index, 0] = self._p[index] = np.diag(self.constants.prior_diagonal)
         self._samples[index, 0] = np.column_stack((rates[:, 2], np.zeros((len(index), 2))))
         self._rate[index] = rates[:, 2]
         self.wheel[index] = measurement[:, 3]
@@ -164,17 +165,21 @@ class BatchedInertialEstimator:
 
     def _append(self, rows: np.ndarray, samples: np.ndarray) -> None:
         """Platforms `rows` take their new IMU samples (len(rows), 3): propagate, keep."""
-        head = self._head[rows]
+        every = len(rows) == self.count  # the latest entries, without a gather
         s, p = propagated(
-            self._states[rows, head],
-            self._covariances[rows, head],
+            self._s if every else self._s[rows],
+            self._p if every else self._p[rows],
             samples,
             self.constants.imu_interval_s,
             self.constants.q_c,
         )
-        head = (head + 1) % self._length
+        head = (self._head[rows] + 1) % self._length
         self._head[rows] = head
         self._states[rows, head], self._covariances[rows, head] = s, p
+        if every:
+            self._s, self._p = s, p
+        else:
+            self._s[rows], self._p[rows] = s, p
         self._samples[rows, head] = samples
         self._kept[rows] = np.minimum(self._kept[rows] + 1, self._length)
         self._latest_step[rows] = self.steps[rows]
@@ -188,10 +193,13 @@ class BatchedInertialEstimator:
         at = (self._head[rows] - back) % self._length
         s, p, _, _ = corrected(self._states[rows, at], self._covariances[rows, at], poses, c.r_pose)
         self._states[rows, at], self._covariances[rows, at] = s, p
+        replayed = rows
         for later in range(1, int(back.max(initial=0)) + 1):
             moving = back >= later
-            rows, at, back = rows[moving], (at[moving] + 1) % self._length, back[moving]
+            replayed, at, back = replayed[moving], (at[moving] + 1) % self._length, back[moving]
             s, p = propagated(
-                s[moving], p[moving], self._samples[rows, at], c.imu_interval_s, c.q_c
+                s[moving], p[moving], self._samples[replayed, at], c.imu_interval_s, c.q_c
             )
-            self._states[rows, at], self._covariances[rows, at] = s, p
+            self._states[replayed, at], self._covariances[replayed, at] = s, p
+        heads = self._head[rows]  # their latest entries, corrected
+        self._s[rows], self._p[rows] = self._states[rows, heads], self._covariances[rows, heads]
