@@ -45,8 +45,8 @@ noise), a lever arm, an IMU latency. The state is that at the end of the latest 
 sample (with the IMU at the physics rate: the current step). A late pose propagates
 again once per IMU sample of its age.
 
-The propagation (`propagated`: exp(A t) written out, its five moving rows, and Q_d
-added in place) and the correction (`corrected`) are functions of arrays whose leading
+The propagation (`propagated`: exp(A t) written out, the covariance block by block
+since only its first five rows differ from the identity's) and the correction (`corrected`) are functions of arrays whose leading
 axes are platforms, with the constants in `InertialConstants`: this filter runs them on
 one platform, `ff_gym.vector.inertial.BatchedInertialEstimator` on N at once.
 """
@@ -428,15 +428,7 @@ def propagated(
     c, sn = np.cos(mid), np.sin(mid)
     a = (-1.0 / scale, -omega / scale, -fwy, fwx, -c, sn, -sn, -c)
     phi, half = _transition(a, t), _transition(a, 0.5 * t)
-    p_new = _sandwich(phi, p)
-    _add_process_noise(p_new, phi, half, q_c, t)
-    # Symmetrized where exp(A t) moved it (the rest is p's and the noise's diagonal, as
-    # symmetric as p): its first 5 rows and columns.
-    moved = p_new[..., :_MOVED, :]
-    moved += _transposed(p_new[..., :, :_MOVED])  # numpy reads the overlap before it writes
-    moved *= 0.5
-    p_new[..., _MOVED:, :_MOVED] = _transposed(p_new[..., :_MOVED, _MOVED:])
-    return new, p_new
+    return new, _propagated_covariance(p, phi, half, q_c, t)
 
 
 def corrected(
@@ -501,27 +493,37 @@ def _transition(a: tuple[Any, ...], t: float) -> np.ndarray:
     return e
 
 
-def _sandwich(e: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """(I + E) M (I + E)^T of matrices M (..., 11, 11), E zero past its first 5 rows
-    (`e`: those rows, (..., 5, 11))."""
-    out = m.copy()
-    out[..., :_MOVED, :] += e @ m
-    out[..., :, :_MOVED] += out @ _transposed(e)
-    return out
-
-
-def _add_process_noise(
+def _propagated_covariance(
     p: np.ndarray, phi: np.ndarray, half: np.ndarray, q: np.ndarray, t: float
-) -> None:
-    """Add to the covariances `p` (..., 11, 11) the process noise Q_d of Simpson's rule,
-    (t / 6) (Q + 4 (I + H) Q (I + H)^T + (I + E) Q (I + E)^T), Q the diagonal of `q`
-    (11,), E and H `phi` and `half` (`_transition` over t and t / 2)."""
-    hq, eq = half * q, phi * q
-    cross = (t / 6.0) * (4.0 * hq + eq)  # E Q and H Q, their rows: Q E^T and Q H^T's columns
-    np.einsum("...ii->...i", p)[...] += t * q  # (t / 6) (1 + 4 + 1) Q
-    p[..., :_MOVED, :] += cross
-    p[..., :, :_MOVED] += _transposed(cross)
-    p[..., :_MOVED, :_MOVED] += (t / 6.0) * (4.0 * hq @ _transposed(half) + eq @ _transposed(phi))
+) -> np.ndarray:
+    """Phi P Phi^T + Q_d of covariances `p` (..., 11, 11, each symmetric), Phi = exp(A t)
+    given by its first 5 rows `phi` (..., 5, 11; `_transition`: the other rows are the
+    identity's), Q_d = (t / 6) (Q + 4 H Q H^T + Phi Q Phi^T) Simpson's rule of the diagonal
+    Q of `q` (11,), H = exp(A t / 2) by its first rows `half`. Block by block: the moved
+    rows M (0 .. 4) and the others U, where Phi is the identity."""
+    m = _MOVED
+    phi, half = phi.copy(), half.copy()
+    for rows in (phi, half):
+        np.einsum("...ii->...i", rows[..., :m])[...] += 1.0  # exp - I back to exp
+    out = p.copy()  # U, U: P's, and Q_d's diagonal there, t q
+    moved = phi @ p  # rows M of Phi P: M, U of Phi P Phi^T
+    out[..., :m, :] = moved
+    noise = (half * q) @ _transposed(half)
+    noise *= 4.0
+    noise += (phi * q) @ _transposed(phi)
+    noise += np.diag(q[:m])
+    noise *= t / 6.0  # Q_d's M, M
+    block = moved @ _transposed(phi)  # M, M of Phi P Phi^T
+    block += noise
+    out[..., :m, :m] = block
+    out[..., :m, :m] += _transposed(block)
+    out[..., :m, :m] *= 0.5  # symmetric where the products left it not quite
+    cross = 4.0 * half[..., m:] + phi[..., m:]
+    cross *= q[m:] * (t / 6.0)  # Q_d's M, U
+    out[..., :m, m:] += cross
+    out[..., m:, :m] = _transposed(out[..., :m, m:])
+    np.einsum("...ii->...i", out[..., m:, m:])[...] += t * q[m:]
+    return out
 
 
 def _finite(value: object, length: int, name: str) -> list[float]:
