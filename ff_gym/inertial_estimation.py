@@ -46,8 +46,9 @@ sample (with the IMU at the physics rate: the current step). A late pose propaga
 again once per IMU sample of its age.
 
 The propagation (`propagated`: exp(A t) written out, the covariance block by block
-since only its first five rows differ from the identity's) and the correction (`corrected`) are functions of arrays whose leading
-axes are platforms, with the constants in `InertialConstants`: this filter runs them on
+since only its first five rows differ from the identity's) and the correction
+(`corrected`) are functions of arrays whose leading axes are platforms, with the
+constants in `InertialConstants`: this filter runs them on
 one platform, `ff_gym.vector.inertial.BatchedInertialEstimator` on N at once.
 """
 

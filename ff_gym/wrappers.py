@@ -38,8 +38,8 @@ def fused_sensor_entries(params: PlatformParams, observe_sensors: bool) -> int:
     imu = params.sensors.imu is not None
     if imu and not observe_sensors:
         raise ValueError(
-            "the platform file has an IMU ([sensors.imu]): the learning stack fuses it, "
-            "so make the env with observe_sensors=True"
+            "the platform file has an IMU ([sensors.imu]): the learning stack and its agents "
+            "fuse it, so make the env with observe_sensors=True"
         )
     if observe_sensors and not imu:
         raise ValueError(

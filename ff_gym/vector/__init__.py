@@ -6,8 +6,9 @@
 
 The pymunk env stays the reference implementation; tests/ff_gym/vector/test_vector.py
 (the physics, sensors and learning stack), tests/ff_gym/vector/test_vector_tasks.py
-(every task) and tests/ff_gym/vector/test_vector_sensors.py (the pose schedule and the
-IMU) hold the two against each other.
+(every task), tests/ff_gym/vector/test_vector_sensors.py (the pose schedule and the
+IMU) and tests/ff_gym/vector/test_vector_inertial.py (the inertial filter and the
+learning stack on it) hold the two against each other.
 """
 
 from ff_gym.vector.env import FloatingPlatformVectorEnv
