@@ -75,7 +75,6 @@ SENSOR_ENTRIES = POSE_ENTRIES + len(IMU_NAMES)  # and with an IMU, its samples a
 _MIN_VARIANCE = 1e-12  # floor on a variance of 0 (noise-free sensors)
 _POSE = np.zeros((3, NAV_DIM))
 _POSE[0, 0] = _POSE[1, 1] = _POSE[2, 2] = 1.0
-_DIAGONAL = np.arange(NAV_DIM)
 _MOVED = 5  # the states exp(A t) moves: x, y, theta, xdot, ydot
 
 
@@ -427,8 +426,8 @@ def propagated(
     new[..., 4] += ay * t
     # The linearization A: d omega / d b_g, d s_g; d/dtheta of R(theta) f; -R(theta).
     c, sn = np.cos(mid), np.sin(mid)
-    a = (-1.0 / scale, -omega / scale, -fwy, fwx, -c, sn, -sn, -c)
-    phi, half = _transition(a, t), _transition(a, 0.5 * t)
+    powers = _powers((-1.0 / scale, -omega / scale, -fwy, fwx, -c, sn, -sn, -c))
+    phi, half = _transition(powers, t), _transition(powers, 0.5 * t)
     return new, _propagated_covariance(p, phi, half, q_c, t)
 
 
@@ -461,37 +460,33 @@ def _transposed(m: np.ndarray) -> np.ndarray:
     return np.swapaxes(m, -1, -2)
 
 
-# Where exp(A t) differs from the identity, A the linearization of `propagated` (rows
-# 0 .. 4 alone, `_MOVED`: the pose and the velocity); see `_transition`.
-_PHI_ENTRIES = (
-    (0, 2), (0, 3), (0, 5), (0, 6), (0, 7), (0, 8), (0, 9),
-    (1, 2), (1, 4), (1, 5), (1, 6), (1, 7), (1, 8), (1, 10),
-    (2, 5), (2, 6),
-    (3, 2), (3, 5), (3, 6), (3, 7), (3, 8), (3, 9),
-    (4, 2), (4, 5), (4, 6), (4, 7), (4, 8), (4, 10),
-)  # fmt: skip
-_PHI_ROWS, _PHI_COLUMNS = (np.array(index) for index in zip(*_PHI_ENTRIES))
-
-
-def _transition(a: tuple[Any, ...], t: float) -> np.ndarray:
-    """exp(A t) - I of the linearization A, its first 5 rows (..., 5, 11) (the others
-    are 0), A given by its entries that change (`a`: A[2, 5], A[2, 6], A[3, 2], A[4, 2],
-    A[3, 7], A[3, 8], A[4, 7], A[4, 8], each (...)); A[0, 3] = A[1, 4] = A[3, 9] =
-    A[4, 10] = 1 and every other entry is 0, so A^4 = 0 and the series A t + (A t)^2 / 2
-    + (A t)^3 / 6, written out, ends there."""
+def _powers(a: tuple[Any, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first 5 rows (..., 5, 11) of A, A^2 and A^3 (the others are 0), A the
+    linearization of `propagated` given by its entries that change (`a`: A[2, 5],
+    A[2, 6], A[3, 2], A[4, 2], A[3, 7], A[3, 8], A[4, 7], A[4, 8], each (...));
+    A[0, 3] = A[1, 4] = A[3, 9] = A[4, 10] = 1 and every other entry is 0, so rows 0, 1
+    of A^(k+1) are rows 3, 4 of A^k, rows 3, 4 are A[3, 2] and A[4, 2] times its row 2,
+    and A^4 = 0."""
     a25, a26, a32, a42, a37, a38, a47, a48 = a
-    h, k = 0.5 * t * t, t * t * t / 6.0
-    one = np.ones_like(a25)
-    values = (
-        *(a32 * h, t * one, a32 * a25 * k, a32 * a26 * k, a37 * h, a38 * h, h * one),
-        *(a42 * h, t * one, a42 * a25 * k, a42 * a26 * k, a47 * h, a48 * h, h * one),
-        *(a25 * t, a26 * t),
-        *(a32 * t, a32 * a25 * h, a32 * a26 * h, a37 * t, a38 * t, t * one),
-        *(a42 * t, a42 * a25 * h, a42 * a26 * h, a47 * t, a48 * t, t * one),
-    )
-    e = np.zeros((*np.shape(a25), _MOVED, NAV_DIM))
-    e[..., _PHI_ROWS, _PHI_COLUMNS] = np.stack(values, axis=-1)
-    return e
+    first = np.zeros((*np.shape(a25), _MOVED, NAV_DIM))
+    first[..., 0, 3] = first[..., 1, 4] = first[..., 3, 9] = first[..., 4, 10] = 1.0
+    first[..., 2, 5], first[..., 2, 6] = a25, a26
+    first[..., 3, 2], first[..., 3, 7], first[..., 3, 8] = a32, a37, a38
+    first[..., 4, 2], first[..., 4, 7], first[..., 4, 8] = a42, a47, a48
+    powers = [first]
+    for _ in range(2):
+        last, following = powers[-1], np.zeros_like(first)
+        following[..., 0:2, :] = last[..., 3:5, :]
+        following[..., 3:5, :] = first[..., 3:5, 2, None] * last[..., 2:3, :]
+        powers.append(following)
+    return powers[0], powers[1], powers[2]
+
+
+def _transition(powers: tuple[np.ndarray, np.ndarray, np.ndarray], t: float) -> np.ndarray:
+    """exp(A t) - I, its first 5 rows (..., 5, 11), of A's `_powers`: the series
+    A t + (A t)^2 / 2 + (A t)^3 / 6, which ends there."""
+    first, second, third = powers
+    return first * t + second * (0.5 * t * t) + third * (t * t * t / 6.0)
 
 
 def _propagated_covariance(
