@@ -76,6 +76,7 @@ _MIN_VARIANCE = 1e-12  # floor on a variance of 0 (noise-free sensors)
 _POSE = np.zeros((3, NAV_DIM))
 _POSE[0, 0] = _POSE[1, 1] = _POSE[2, 2] = 1.0
 _MOVED = 5  # the states exp(A t) moves: x, y, theta, xdot, ydot
+_IDENTITY_ROWS = np.eye(_MOVED, NAV_DIM)  # the identity's first 5 rows
 
 
 @dataclass(frozen=True)
@@ -483,10 +484,10 @@ def _powers(a: tuple[Any, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _transition(powers: tuple[np.ndarray, np.ndarray, np.ndarray], t: float) -> np.ndarray:
-    """exp(A t) - I, its first 5 rows (..., 5, 11), of A's `_powers`: the series
-    A t + (A t)^2 / 2 + (A t)^3 / 6, which ends there."""
+    """exp(A t), its first 5 rows (..., 5, 11) (the others are the identity's), of A's
+    `_powers`: the series I + A t + (A t)^2 / 2 + (A t)^3 / 6, which ends there."""
     first, second, third = powers
-    return first * t + second * (0.5 * t * t) + third * (t * t * t / 6.0)
+    return first * t + second * (0.5 * t * t) + third * (t * t * t / 6.0) + _IDENTITY_ROWS
 
 
 def _propagated_covariance(
@@ -498,9 +499,6 @@ def _propagated_covariance(
     Q of `q` (11,), H = exp(A t / 2) by its first rows `half`. Block by block: the moved
     rows M (0 .. 4) and the others U, where Phi is the identity."""
     m = _MOVED
-    phi, half = phi.copy(), half.copy()
-    for rows in (phi, half):
-        np.einsum("...ii->...i", rows[..., :m])[...] += 1.0  # exp - I back to exp
     out = p.copy()  # U, U: P's, and Q_d's diagonal there, t q
     moved = phi @ p  # rows M of Phi P: M, U of Phi P Phi^T
     out[..., :m, :] = moved
