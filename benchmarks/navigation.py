@@ -4,7 +4,9 @@ On the same seeded Monte Carlo scenarios (the paper's random starts to the origi
 env's seeded uneven floor, sensor noise on; reset seeds
 `baselines.evaluation.montecarlo.montecarlo_seeds` of ``--seed``, by default the reserved
 `SEED`, never used to choose a setting) each stack of `STACKS` (TVLQR, the paper's; the
-LTV MPC with ``disturbance_feedforward=False``, as the IMU filter asks) flies REACSA
+LTV MPC with ``disturbance_feedforward=False``, as the IMU filter asks; the shipped agent,
+`AGENT_IMU` on the IMU's files and `AGENT_POSE` on the others, in every row but the held
+ones, with no plan and so no tracking error) flies REACSA
 variants whose ``[sensors.pose]`` table is written by `pose_table` (no latency, no
 dropouts, no occlusion zone, so that a cell differs from another only in its schedule):
 
@@ -69,9 +71,12 @@ OUTAGE_START_S = 10.0  # every outage starts then (s since reset)
 HOLD_STD_M = 0.05  # the hold_position_std_m of the held outage cells (m)
 FIGURE_OUTAGE_S = 20.0
 SIGMAS = 3.0
-STACKS = {  # name: (stack, label)
+AGENT_IMU = "ppo-goal-imu"  # the shipped agent trained on reacsa_imu.toml (its filter)
+AGENT_POSE = "ppo-goal"  # the shipped agent trained on motion capture alone
+STACKS = {  # name: (the reference stack, or None for the agent; label)
     "tvlqr": (PAPER_STACK, "TVLQR + Sigma-Delta (paper)"),
     "mpc": (StackConfig("mpc", disturbance_feedforward=False), "LTV MPC, no feed-forward"),
+    "agent": (None, f"the agent ({AGENT_IMU} with the IMU, {AGENT_POSE} without)"),
 }
 TARGET_TRACKING_M = 0.02  # the 1 Hz target's mean tracking error (m)
 TARGET_SHARE = 0.95  # the 20 s outage target's share of episodes
@@ -157,7 +162,12 @@ def episode(
             previous.close()
         _WORKER.clear()
         env = make_env(GOAL_ID, "random", platform, observe_sensors=imu)
-        _WORKER[key] = (env, load_policy("reference", env, STACKS[stack][0]))
+        config = STACKS[stack][0]
+        agent = AGENT_IMU if imu else AGENT_POSE
+        _WORKER[key] = (
+            env,
+            load_policy(agent, env) if config is None else load_policy("reference", env, config),
+        )
     env, policy = _WORKER[key]
     covariances: list[np.ndarray] = []
     try:
@@ -187,7 +197,7 @@ def episode(
     record["estimate_error_m_mean"] = float(np.mean(distance))
     record["estimate_error_m_max"] = float(np.max(distance))
     record["outage_end_mahalanobis"] = mahalanobis
-    bounded = policy.hold_position_std_m is not None
+    bounded = getattr(policy, "hold_position_std_m", None) is not None  # an agent never holds
     record["held_s"] = policy.hold_steps * env.unwrapped.dt if bounded else None
     if drawn:
         worst = [np.max(np.linalg.eigvalsh(c)) for c in covariances]
@@ -254,6 +264,8 @@ def run(
             platform = str(write_variant(out / "platforms", setting))
             end_s = outage_end_s(setting)
             for stack in stacks:
+                if setting["hold"] and STACKS[stack][0] is None:
+                    continue  # the held rows are the stack's uncertainty bound; an agent has none
                 started = time.perf_counter()
                 figure = (
                     setting["kind"] == "outage"
@@ -486,9 +498,14 @@ def limits(record: dict[str, Any]) -> str:
 
 def enough(row: dict[str, Any]) -> bool:
     """Whether a cell flew well enough: every episode succeeded and the mean tracking
-    error is within `TARGET_TRACKING_M` (m)."""
+    error is within `TARGET_TRACKING_M` (m); the agent, which follows no plan, on its
+    success alone."""
     tracking = row["tracking_error_m_mean"]
-    return row["success_rate"] == 1.0 and tracking is not None and tracking <= TARGET_TRACKING_M
+    if row["success_rate"] != 1.0:
+        return False
+    if STACKS[row["stack"]][0] is None:
+        return True
+    return tracking is not None and tracking <= TARGET_TRACKING_M
 
 
 def _edge(ordered: list[dict[str, Any]], name: Any, what: str) -> str:

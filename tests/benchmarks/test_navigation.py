@@ -78,3 +78,13 @@ def test_a_held_outage_with_the_imu_runs_holds_and_ends_within_3_sigma(tmp_path)
     )
     assert "20 s outage, with the hold" in navigation.targets(record)
     assert "motion capture only: pose rate: not run" in navigation.limits(record)
+
+
+def test_the_agent_flies_no_held_row_and_is_judged_on_its_success_alone(tmp_path):
+    held = next(cell for cell in navigation.cells((), (5.0,)) if cell["hold"])
+    results, _ = navigation.measure(1, navigation.SEED, 1, tmp_path, [held], ("agent",))
+    assert results["rows"] == []  # the hold is the stack's uncertainty bound
+    row = {"stack": "agent", "success_rate": 1.0, "tracking_error_m_mean": None}
+    assert navigation.enough(row)  # no plan, no tracking error
+    assert not navigation.enough({**row, "success_rate": 0.9})
+    assert not navigation.enough({**row, "stack": "tvlqr"})  # a stack needs its tracking
