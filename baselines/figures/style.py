@@ -42,6 +42,7 @@ FIGURE_SIZES_IN: dict[str, tuple[float, float]] = {  # (width, height) at print 
     "floor_fit": (DOUBLE_COLUMN_IN, 4.4),
     "docking": (DOUBLE_COLUMN_IN, 3.6),
     "navigation_outage": (SINGLE_COLUMN_IN, 3.4),
+    "allan_deviation": (SINGLE_COLUMN_IN, 4.6),
 }
 PAPER_STYLE: dict[str, Any] = {  # fonts in pt at print size
     "font.size": 8,

@@ -10,8 +10,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
 
+from ff_gym.consistency import average_bounds, normalized_error
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.geometry import wrap_angle
 from ff_gym.inertial_estimation import NAV_DIM, InertialEstimator, InertialTuning
@@ -65,12 +65,12 @@ def run_episode(
         estimator.step(obs[:4], u, obs[-5:], fresh=fresh, pose_age_s=age)
         if fresh:
             nu, s = estimator.last_innovation, estimator.last_innovation_covariance
-            nis.append(nu @ np.linalg.solve(s, nu))
+            nis.append(normalized_error(nu, s))
         estimate, p = estimator.nav_state, estimator.nav_covariance
         truth = info["state"]
         error = estimate[:5] - truth[:5]
         error[2] = wrap_angle(error[2])
-        nees.append(error @ np.linalg.solve(p[:5, :5], error))
+        nees.append(normalized_error(error, p[:5, :5]))
         errors.append(error[:2])
         covariances.append(p[:2, :2])
         if terminated or truncated:
@@ -99,9 +99,9 @@ def test_nees_and_nis_lie_within_their_95_percent_bounds(env):
     time average only narrows its spread); the mean NIS of every pose (~3000, nearly
     independent) within those of the mean of that many chi-square(3) values."""
     anees, anis, count = monte_carlo(env)
-    low, high = chi2.ppf([0.025, 0.975], 5 * RUNS) / RUNS
+    low, high = average_bounds(5, RUNS)
     assert low <= anees <= high, (anees, low, high)
-    low, high = chi2.ppf([0.025, 0.975], 3 * count) / count
+    low, high = average_bounds(3, count)
     assert low <= anis <= high, (anis, low, high)
 
 
@@ -110,7 +110,7 @@ def test_the_bounds_catch_a_filter_that_takes_late_poses_as_current(env):
     ignored): the NEES leaves its bound (measured 14.8 over 30 runs against 6.2), so the
     test above can fail."""
     anees, _, _ = monte_carlo(env, runs=10, latency_known=False)
-    assert anees > chi2.ppf(0.975, 5 * 10) / 10, anees
+    assert anees > average_bounds(5, 10)[1], anees
 
 
 def test_noise_free_estimate_follows_the_truth():
