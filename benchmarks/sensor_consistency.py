@@ -34,7 +34,7 @@ walk K (the slope +1/2 asymptote at tau = 3 s), held against the file's figures.
 deviation from n independent clusters scatters by about 1 / sqrt(2 (n - 1)) (relative,
 one sigma): at 1 s the log has thousands of clusters, so N's bound `N_BOUND` is many
 sigma wide; K is read from the longest cluster times, down to `MIN_CLUSTERS` clusters,
-where that scatter is `cluster_scatter`, and `K_BOUND` is about twice it.
+where that scatter is `cluster_scatter`, and `K_BOUND` is about three times it.
 A figure (`allan_figure`) shows the first log's deviations with the file's asymptotes.
 
 Prints the results as JSON; with ``--doc`` writes ``docs/results/sensor_consistency.json``,
@@ -85,8 +85,8 @@ CASES = (  # (name, pose rate Hz, outage s)
     (f"100 Hz, {OUTAGE_S:g} s outage", navigation.OUTAGE_RATE_HZ, OUTAGE_S),
 )
 LOGS = 4
-LOG_HOURS = 6.0
-MIN_CLUSTERS = 20  # the longest cluster time fitted and drawn: a MIN_CLUSTERS-th of a log
+LOG_HOURS = 24.0
+MIN_CLUSTERS = 50  # the longest cluster time fitted and drawn: a MIN_CLUSTERS-th of a log
 TAUS_PER_DECADE = 8
 N_BOUND = 0.10  # |N measured / N file - 1| at most this
 K_BOUND = 0.30  # |K measured / K file - 1| at most this
@@ -472,7 +472,7 @@ def _within(value: float | None, bounds: list[float]) -> str:
     if value is None:
         return "-"
     inside = bounds[0] <= value <= bounds[1]
-    return f"{value:.3g} in [{bounds[0]:.3g}, {bounds[1]:.3g}]: {'inside' if inside else 'outside'}"
+    return f"{value:.4g} in [{bounds[0]:.4g}, {bounds[1]:.4g}]: {'inside' if inside else 'outside'}"
 
 
 def consistency_table(record: dict[str, Any]) -> str:

@@ -45,11 +45,11 @@ def test_normalized_error_is_e_p_inverse_e_one_and_batched():
 
 
 def test_allan_deviation_recovers_a_known_white_noise_density_and_random_walk():
-    """Synthetic samples of 2000 s at 100 Hz: white noise of density N alone reads N at
-    1 s within 4 sigma of its cluster scatter (2000 clusters); with a random walk K added,
+    """Synthetic samples of 4000 s at 100 Hz: white noise of density N alone reads N at
+    1 s within 4 sigma of its cluster scatter (4000 clusters); with a random walk K added,
     the fit recovers both (K within 3 sigma of the scatter at the longest cluster time)."""
     rng = np.random.default_rng(11)
-    count, density, walk = 200_000, 1e-3, 2e-5
+    count, density, walk = 400_000, 1e-3, 2e-4  # crossover sqrt(3) N / K: 8.7 s
     white = density * math.sqrt(RATE_HZ) * rng.standard_normal(count)
     at_1s = bench.allan_deviation(white, RATE_HZ, np.array([100]))[0]
     assert abs(at_1s / density - 1) < 4 * bench.cluster_scatter(count / RATE_HZ)
