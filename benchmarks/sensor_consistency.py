@@ -38,7 +38,7 @@ where that scatter is `cluster_scatter`, and `K_BOUND` is about three times it.
 A figure (`allan_figure`) shows the first log's deviations with the file's asymptotes.
 
 Prints the results as JSON; with ``--doc`` writes ``docs/results/sensor_consistency.json``,
-which docs/sensors.md renders (`consistency_table`, `allan_table`), and copies the
+which docs/sensors.md renders (`consistency_table`, `verdicts`, `allan_table`), and copies the
 figure to docs/sensors/. The full setting::
 
     python -m benchmarks.sensor_consistency --episodes 100 --workers 2 --doc
@@ -509,6 +509,34 @@ def consistency_table(record: dict[str, Any]) -> str:
         "mean NIS",
     ]
     lines += markdown_table(header, body, str)
+    return "\n".join(lines)
+
+
+def _side(summary: dict[str, Any]) -> str:
+    """Where a series' means lie: consistent where the share inside is at least
+    `PROBABILITY` less two binomial sigmas of its count (as if the indices were
+    independent; correlated ones scatter more, so this is strict); else the side the
+    rest mostly falls on: below (a covariance larger than the errors: conservative) or
+    above (smaller: overconfident)."""
+    if summary["share_inside"] is None:
+        return "not measured"
+    sigma = math.sqrt(PROBABILITY * (1.0 - PROBABILITY) / summary["indices"])
+    if summary["share_inside"] >= PROBABILITY - 2.0 * sigma:
+        return "consistent"
+    if summary["share_below"] > summary["share_above"]:
+        return "conservative (mostly below its bounds)"
+    return "overconfident (mostly above its bounds)"
+
+
+def verdicts(record: dict[str, Any]) -> str:
+    """docs/sensors.md's verdicts: per case, the per-step NEES's and the per-pose NIS's
+    side of their bounds (`_side`), against the `PROBABILITY` share a consistent filter
+    keeps inside."""
+    lines = []
+    for row in record["results"]["cases"]:
+        lines.append(
+            f"- {row['case']}: NEES {_side(row['nees_steps'])}; NIS {_side(row['nis_poses'])}."
+        )
     return "\n".join(lines)
 
 

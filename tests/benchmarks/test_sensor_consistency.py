@@ -66,7 +66,8 @@ def test_allan_deviation_recovers_a_known_white_noise_density_and_random_walk():
 
 def test_the_shares_catch_an_overconfident_filter():
     """Chi-square(5) NEES of 40 consistent episodes of unequal length: most steps'
-    means inside; the same errors against covariances a quarter as large: nearly none."""
+    means inside, judged consistent; the same errors against covariances a quarter as
+    large: nearly none, overconfident; four times as large: conservative."""
     rng = np.random.default_rng(3)
     series = [rng.chisquare(5, 200 + 10 * k).tolist() for k in range(40)]
     shares = bench.per_index(series, 5)
@@ -74,6 +75,10 @@ def test_the_shares_catch_an_overconfident_filter():
     assert shares["share_inside"] > 0.9
     over = bench.per_index([[4 * v for v in s] for s in series], 5)
     assert over["share_above"] > 0.95
+    under = bench.per_index([[v / 4 for v in s] for s in series], 5)
+    assert bench._side(shares) == "consistent"
+    assert bench._side(over).startswith("overconfident")
+    assert bench._side(under).startswith("conservative")
     records = [{"success": True, "nees": s, "nis": s[:3]} for s in series]
     summary = bench.case_summary([*records, {"success": False, "nees": []}])
     assert (summary["episodes"], summary["flown"], summary["nis_count"]) == (41, 40, 120)
