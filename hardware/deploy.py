@@ -72,8 +72,9 @@ class DeploySpec:
     - ``start``, ``goal``: poses (m, m, rad), the goal at rest; ``out``: the output folder;
     - with the emulator: ``config`` (the rehearsal's link TOML; None: the lab's) or
       ``identities`` (a secured rehearsal: each role's link TOML, `hardware.rehearsal`),
-      ``emulator_platform`` (the file it emulates; None: the shipped REACSA) and ``floor``
-      (the floor it emulates, on that platform);
+      ``emulator_platform`` (the file it emulates; None: the shipped REACSA), ``floor``
+      (the floor it emulates, on that platform) and ``pose_outages`` ((start s after the
+      emulator starts, duration s) each: `hardware.emulator.with_pose_schedule`);
     - ``max_seconds``: the time limit (None: the task's); ``dry_run``: no valve ever
       opens; ``task``: the env's task.
     """
@@ -89,6 +90,7 @@ class DeploySpec:
     identities: RehearsalIdentities | None = None
     emulator_platform: Path | None = None
     floor: FloorOptions = FLAT_FLOOR
+    pose_outages: tuple[tuple[float, float], ...] = ()
     max_seconds: float | None = None
     dry_run: bool = False
     task: str = "goal"
@@ -219,8 +221,10 @@ def checklist(env: HardwareFloatingPlatformEnv, policy: str, target: str) -> str
         f"  topics:            pose {config.topics.pose}, valves {config.topics.valve_command},"
         f" e-stop {config.topics.estop}",
         f"  deadman:           {safety.deadman_s} s (the driver closes valves without commands)",
-        f"  staleness bound:   {safety.max_measurement_age_s} s; geofence margin "
-        f"{safety.stopping_distance_m} m; speed limit {safety.max_speed_m_s} m/s; "
+        f"  staleness bound:   pose {env.plant.pose_age_bound_s:g} s"
+        + (" (max_pose_gap_s: the IMU carries the gaps)" if params.sensors.imu else "")
+        + f"; geofence margin {safety.stopping_distance_m} m; "
+        f"speed limit {safety.max_speed_m_s} m/s; "
         f"propellant budget {safety.propellant_budget_valve_s} valve-s",
         "  operator:          floor clear, e-stop in reach, tank pressure checked",
     ]
@@ -267,6 +271,7 @@ def run_deploy(
                     spec.emulator_platform,
                     identities.router if identities else spec.config,
                     identities.emulator_roles() if identities else None,
+                    pose_outages=spec.pose_outages,
                 )
                 stack.enter_context(emulator)
             env = HardwareFloatingPlatformEnv(

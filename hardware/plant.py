@@ -81,12 +81,12 @@ import numpy as np
 from ff_gym.disturbances import Disturbance
 from ff_gym.geometry import wrap_angle
 from ff_gym.imu import channel_constants
-from ff_gym.params import PlatformParams
+from ff_gym.params import ParameterError, PlatformParams
 from ff_gym.plant import PlantStep, SensorReadout, StartSpec, State
 from hardware.at_exit import close_at_exit, forget_at_exit
 from hardware.link import messages
 from hardware.link.clock import StampClock
-from hardware.link.config import LinkConfig
+from hardware.link.config import LinkConfig, SafetySettings
 from hardware.link.transport import Received, open_link
 from hardware.logs.mcap_log import McapLog
 
@@ -151,6 +151,11 @@ class _Latest:
         with self.lock:
             return self.values, self.taken_ns, self.count
 
+    def age_s(self) -> float:
+        """How long ago (s, monotonic) the newest sample was taken; inf before any."""
+        values, taken_ns, _ = self.read()
+        return math.inf if values is None else (time.monotonic_ns() - taken_ns) / 1e9
+
     def stats(self) -> dict[str, float | int | None]:
         with self.lock:
             return {
@@ -189,6 +194,7 @@ class LinkPlant:
         self.params = params
         self.config = config
         self.options = options = options or LinkPlantOptions()
+        check_pose_gap(params, config.safety)
         self.dry_run = options.dry_run
         self.dt = params.rates.physics_dt_s
         self._steps_per_slot = params.rates.steps_per_valve_slot
@@ -233,6 +239,8 @@ class LinkPlant:
         }
         self._imu_fault: str | None = None  # the first failed IMU check of the episode
         imu = params.sensors.imu
+        self._pose_stale_s = pose_stale_s(params, config.safety)
+        self.pose_age_bound_s = pose_age_bound_s(params, config.safety)
         self._imu = None if imu is None else _Latest(future_s)
         if imu is not None:
             self._latest["imu"] = self._imu
@@ -381,10 +389,18 @@ class LinkPlant:
         constants = channel_constants(gyro, self.dt, noise=True)
         return constants.bias_bound + 6.0 * constants.white_std
 
-    def _imu_age_s(self) -> float:
-        """How long ago (s, monotonic) the newest IMU sample was taken; inf before any."""
-        values, taken_ns, _ = self._imu.read()
-        return math.inf if values is None else (time.monotonic_ns() - taken_ns) / 1e9
+    def _pose_fault(self, age_s: float, what: str) -> str:
+        """The fault of a pose `age_s` (s) old, past `pose_age_bound_s`; `what` names it."""
+        if self._imu is None:
+            return (
+                f"stale_measurement: {what} {age_s * 1000:.0f} ms old (bound "
+                f"{self.pose_age_bound_s * 1000:.0f} ms: the pose's interval and latency "
+                "plus max_measurement_age_s)"
+            )
+        return (
+            f"pose_gap: {what} {age_s:.2f} s old, past max_pose_gap_s "
+            f"({self.pose_age_bound_s:g} s) of dead reckoning on the IMU"
+        )
 
     def sensor_readout(self) -> SensorReadout:
         """The pose's freshness and age and the IMU's latest samples after the last reset
@@ -483,8 +499,9 @@ class LinkPlant:
         max_age = self.config.safety.max_measurement_age_s
         while time.monotonic() < deadline:
             measurement, age = self._measurement()
-            imu_fresh = self._imu is None or self._imu_age_s() <= self._imu_interval_s + max_age
-            if measurement is not None and age <= max_age and imu_fresh:
+            imu_fresh = self._imu is None or self._imu.age_s() <= self._imu_interval_s + max_age
+            wheel_fresh = self._wheel.age_s() <= self.dt + max_age
+            if measurement is not None and age <= self._pose_stale_s and wheel_fresh and imu_fresh:
                 return measurement
             time.sleep(0.005)
         topics = self.config.topics
@@ -498,7 +515,7 @@ class LinkPlant:
             + (
                 f"nothing received on {missing}"
                 if missing
-                else "the newest pose or IMU sample is stale"
+                else "the newest pose, wheel state or IMU sample is stale"
             )
         )
 
@@ -564,11 +581,8 @@ class LinkPlant:
         acted_on_age_s = (wake_ns - self._measurement_taken_ns) / 1e9 if self._step_index else 0.0
         if jitter_s > safety.max_loop_overrun_s:
             self._guard = f"loop_overrun: the step woke {jitter_s * 1000:.0f} ms late"
-        elif acted_on_age_s > safety.max_measurement_age_s:
-            self._guard = (
-                f"stale_measurement: the action was computed on a pose "
-                f"{acted_on_age_s * 1000:.0f} ms old"
-            )
+        elif acted_on_age_s > self.pose_age_bound_s:
+            self._guard = self._pose_fault(acted_on_age_s, "the action was computed on a pose")
         if self._guard is not None:
             self.stop()
         stamp = time.time_ns()
@@ -637,11 +651,17 @@ class LinkPlant:
     ) -> PlantStep:
         safety = self.config.safety
         fault = self._guard
-        if fault is None and self._age_s > safety.max_measurement_age_s and self._step_index > 0:
-            fault = f"stale_measurement: the newest pose is {self._age_s * 1000:.0f} ms old"
+        if fault is None and self._age_s > self.pose_age_bound_s and self._step_index > 0:
+            fault = self._pose_fault(self._age_s, "the newest pose is")
+        wheel_age_s, wheel_bound_s = self._wheel.age_s(), self.dt + safety.max_measurement_age_s
+        if fault is None and wheel_age_s > wheel_bound_s and self._step_index > 0:
+            fault = (
+                f"stale_wheel_state: the newest wheel state is {wheel_age_s * 1000:.0f} ms old "
+                f"(bound {wheel_bound_s * 1000:.0f} ms: a physics step plus max_measurement_age_s)"
+            )
         if fault is None and self._imu is not None and self._step_index > 0:
             fault = self._imu_fault
-            imu_age_s = self._imu_age_s()
+            imu_age_s = self._imu.age_s()
             bound_s = self._imu_interval_s + safety.max_measurement_age_s
             if fault is None and imu_age_s > bound_s:
                 fault = (
@@ -671,11 +691,40 @@ class LinkPlant:
                     "jitter_s": jitter_s,
                     "overrun": overrun,
                     "measurement_age_s": self._age_s if self._step_index else 0.0,
+                    "measurement_age_bound_s": self.pose_age_bound_s,
                     **self._loop,
                 },
                 "link": link,
                 "dry_run": self.dry_run,
             },
+        )
+
+
+def pose_stale_s(params: PlatformParams, safety: SafetySettings) -> float:
+    """How old (s) a pose may be before it is stale: the platform file's ``[sensors.pose]``
+    sample interval and latency (none without the table) plus ``max_measurement_age_s``."""
+    pose = params.sensors.pose
+    schedule_s = 0.0 if pose is None else 1.0 / pose.rate_hz + pose.latency_s
+    return schedule_s + safety.max_measurement_age_s
+
+
+def pose_age_bound_s(params: PlatformParams, safety: SafetySettings) -> float:
+    """The oldest pose (s) the link plant flies on: `pose_stale_s` without an IMU; with
+    the file's ``[sensors.imu]`` ``max_pose_gap_s`` (an estimator dead-reckons on the IMU
+    through the gap, whose own staleness stays strict)."""
+    if params.sensors.imu is None:
+        return pose_stale_s(params, safety)
+    return safety.max_pose_gap_s
+
+
+def check_pose_gap(params: PlatformParams, safety: SafetySettings) -> None:
+    """ParameterError in one line when, with an IMU, ``max_pose_gap_s`` is shorter than
+    `pose_stale_s`: every pose would be a gap."""
+    stale_s = pose_stale_s(params, safety)
+    if params.sensors.imu is not None and safety.max_pose_gap_s < stale_s:
+        raise ParameterError(
+            f"safety.max_pose_gap_s: {safety.max_pose_gap_s:g} s is shorter than the pose's "
+            f"interval and latency plus max_measurement_age_s ({stale_s:g} s) on this platform"
         )
 
 

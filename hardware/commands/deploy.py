@@ -27,6 +27,7 @@ from hardware.commands.options import (
     secured_rehearsal,
 )
 from hardware.deploy import DeploySpec, run_deploy
+from hardware.emulator import outage_window
 
 
 def add_arguments(command: argparse.ArgumentParser) -> None:
@@ -69,6 +70,15 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
         "a hidden truth the policy's --platform file may not match",
     )
     command.add_argument(
+        "--pose-outage",
+        type=outage_window,
+        action="append",
+        default=[],
+        metavar="START:DURATION",
+        help="with --target emulator: no pose from START s after the emulator starts for "
+        "DURATION s (repeatable; a rehearsal of a motion-capture outage)",
+    )
+    command.add_argument(
         "--max-seconds",
         type=positive_seconds,
         default=None,
@@ -87,6 +97,8 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> None:
     """Check the options, run the episode, print its summary; exit with its status."""
     check_config_beside_target(args)
+    if args.pose_outage and args.target != "emulator":
+        args.parser.error("--pose-outage goes with --target emulator (the emulator's outage)")
     params = load_platform(args.platform)
     check_poses(args, params, ("start", "goal"))
     check_link_certificates(args, "deploy")
@@ -102,6 +114,7 @@ def run(args: argparse.Namespace) -> None:
             config=args.config,
             identities=identities,
             emulator_platform=args.emulator_platform or args.platform,
+            pose_outages=tuple(args.pose_outage),
             floor=floor_options(args),
             max_seconds=args.max_seconds,
             dry_run=args.dry_run,

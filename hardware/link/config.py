@@ -169,10 +169,12 @@ class QosSettings:
 
 @dataclass(frozen=True)
 class SafetySettings:
-    """Bounds the hardware env and the emulator enforce (SI units)."""
+    """Bounds the hardware env and the emulator enforce (SI units); ``max_pose_gap_s``:
+    with an IMU, how long the pose may be missing (`hardware.plant.pose_age_bound_s`)."""
 
     deadman_s: float
     max_measurement_age_s: float
+    max_pose_gap_s: float
     max_future_stamp_s: float
     max_speed_m_s: float
     stopping_distance_m: float

@@ -7,11 +7,13 @@ replay read the IMU back."""
 import math
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from link_support import SHARED_MACHINE_TIMING, START
 
+from baselines.planning.planner import PlannerSettings
 from baselines.policies.reference import ReferencePolicy
 from ff_gym.params import PLATFORMS_DIR, load_platform
 from ff_gym.sysid.replay import replay
@@ -23,6 +25,7 @@ from hardware.logs.flight_log import read_flight_log
 from hardware.logs.mcap_log import read_messages
 
 IMU_FILE = PLATFORMS_DIR / "reacsa_imu.toml"
+OUTAGE = (2.5, 1.0)  # s after the emulator starts, s: no pose; the IMU and the wheel go on
 POSE_RATE_HZ = 50.0  # the emulator's --pose-rate-hz: the file's 20 Hz replaced
 IDLE = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
 SENSORS = 7  # the observe_sensors entries with an IMU: fresh, age, gyro, age, fx, fy, age
@@ -50,7 +53,9 @@ def test_the_reference_stack_flies_on_the_imu_over_the_link_and_the_log_keeps_it
     )
     try:
         observation, _ = env.reset(options={"start_state": START, "goal_state": (0.0, 0.0, 0.3)})
-        policy = ReferencePolicy(env)
+        # A coarse plan (20 knots, not the paper's 100) builds in a fraction of the time;
+        # the stack's inertial loop, follower and modulation are the same.
+        policy = ReferencePolicy(env, planner_settings=PlannerSettings(knots=20))
         assert type(policy._loop).__name__ == "InertialLoop"
         policy.reset(observation)
         sensors, yaws = [], []
@@ -102,16 +107,18 @@ def test_the_reference_stack_flies_on_the_imu_over_the_link_and_the_log_keeps_it
     assert 0 < gyro_fit["rms"] < bias + 3 * gyro_fit["noise_rms"] + 0.01 * abs(pose_rate)
 
 
-def _feeder(link, stop, mode):
+def _feeder(link, stop, mode, gyro_range):
     """Publish IMU samples of a platform at rest at 100 Hz, stamped now, until `stop`;
-    ``mode["bad"]`` ("non_finite" or "old_stamp") makes the next sample bad once."""
+    ``mode["bad"]`` ("non_finite", "old_stamp" or "saturated": the gyro at `gyro_range`)
+    makes the next sample bad once; ``mode["gyro"]`` (rad/s) is every sample's gyro."""
     topic = load_link_config().topics.imu
     publisher = link.publisher(topic, messages.IMU_TYPE, reliable=True)
     codec = link.codec
     while not stop.is_set():
         stamp = time.time_ns()
-        sample = messages.imu(0.0, (0.0, 0.0), stamp)
         bad = mode.pop("bad", None)
+        gyro = gyro_range if bad == "saturated" else mode.get("gyro", 0.0)
+        sample = messages.imu(gyro, (0.0, 0.0), stamp)
         if bad == "non_finite":
             sample.angular_velocity.z = math.nan
         elif bad == "old_stamp":
@@ -143,7 +150,10 @@ def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulat
     try:
         with pytest.raises(SafetyStopError, match="nothing received on \\['/ff_gym/imu'\\]"):
             env.reset()
-        feeder = threading.Thread(target=_feeder, args=(observer, stop, mode), daemon=True)
+        gyro_range = env.unwrapped.params.sensors.imu.gyro.range_rad_s
+        feeder = threading.Thread(
+            target=_feeder, args=(observer, stop, mode, gyro_range), daemon=True
+        )
         feeder.start()
         # The readout is on the env's step grid: a sample at every other step, aged 0 there
         # and one step between; a pose (every step here) captured at a sample's step.
@@ -160,11 +170,20 @@ def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulat
         for bad, reason in (
             ("non_finite", f"imu_non_finite: {messages.IMU_TYPE}: angular_velocity.z is nan"),
             ("old_stamp", "imu_stamp: a sample is stamped no later than the one before it"),
+            ("saturated", f"imu_range: the gyro reads {gyro_range:.3f} rad/s, at its range"),
         ):
             env.reset()
             mode["bad"] = bad
             fault = _steps_to_fault(env)
             assert fault is not None and fault.startswith(reason), fault
+        # A gyro that reads beyond its turn-on bias bound and noise at rest: reset refuses.
+        bound = env.unwrapped.plant.imu_rest_bound()
+        mode["gyro"] = 2.0 * bound
+        time.sleep(0.05)  # the newest sample reads it
+        with pytest.raises(SafetyStopError, match=f"imu_bias: the gyro reads {2 * bound:.4f}"):
+            env.reset()
+        mode["gyro"] = 0.5 * bound
+        time.sleep(0.05)
         env.reset()
         stop.set()  # the IMU falls silent while the poses go on
         fault = _steps_to_fault(env)
@@ -172,3 +191,63 @@ def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulat
     finally:
         stop.set()
         env.close()
+
+
+def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_without(tmp_path):
+    """Two envs on one emulator of the file's 20 Hz pose, stepped in turn through an
+    outage: the one with the IMU flies through it, its pose's age in ``info``; the one
+    whose file has no IMU (the same pose schedule) flies on the 20 Hz poses past
+    ``max_measurement_age_s`` and ends in the outage, on the bound its schedule adds."""
+    params = load_platform(IMU_FILE)
+    pose_only = replace(params, sensors=replace(params.sensors, imu=None))
+    safety = load_link_config(overrides=SHARED_MACHINE_TIMING).safety
+    schedule = params.sensors.pose
+    stale_s = 1.0 / schedule.rate_hz + schedule.latency_s + safety.max_measurement_age_s
+    port = free_port()
+    with emulator_process(port, START, platform=IMU_FILE, pose_outages=[OUTAGE]):
+        started = time.monotonic()
+        envs = {
+            name: HardwareFloatingPlatformEnv(
+                platform=platform,
+                observe_sensors=True,
+                connect_port=port,
+                link_overrides=SHARED_MACHINE_TIMING,
+            )
+            for name, platform in (("imu", params), ("pose only", pose_only))
+        }
+        ages = {name: [] for name in envs}  # (s since the emulator started, info's age s)
+        sensed_age, faults, infos = [], {}, {}
+        try:
+            for env in envs.values():
+                env.reset()
+            assert time.monotonic() - started < OUTAGE[0], "the resets took the outage's start"
+            while time.monotonic() - started < sum(OUTAGE) + 0.5:
+                for name, env in envs.items():
+                    if name in faults:
+                        continue
+                    observation, _, terminated, _, info = env.step(IDLE)
+                    ages[name].append(
+                        (time.monotonic() - started, info["loop"]["measurement_age_s"])
+                    )
+                    infos[name] = info
+                    if name == "imu":
+                        sensed_age.append(observation[-SENSORS + 1])  # the pose's age entry
+                    if terminated:
+                        faults[name] = (time.monotonic() - started, info["safety_stop"])
+        finally:
+            for env in envs.values():
+                env.close()
+    # With the IMU: no fault; the pose's age, in info and in the sensor entries, grew over
+    # the outage well past the schedule's bound, and the poses came back.
+    assert "imu" not in faults, faults["imu"]
+    imu_ages = np.array(ages["imu"])
+    assert infos["imu"]["loop"]["measurement_age_bound_s"] == safety.max_pose_gap_s
+    assert imu_ages[:, 1].max() > OUTAGE[1] - 0.2 and max(sensed_age) > OUTAGE[1] - 0.2
+    assert imu_ages[-1, 1] < stale_s
+    # Without it: the 20 Hz poses flew past max_measurement_age_s alone, the outage ended it.
+    when, fault = faults["pose only"]
+    assert OUTAGE[0] < when < sum(OUTAGE), (when, fault)
+    assert fault.startswith("stale_measurement: "), fault  # the newest pose, or one acted on
+    assert f"(bound {stale_s * 1000:.0f} ms: the pose's interval and latency" in fault
+    before = np.array(ages["pose only"][:-1])[:, 1]
+    assert safety.max_measurement_age_s < before.max() <= stale_s
