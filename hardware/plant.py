@@ -15,19 +15,27 @@ steps. It has no true state (the env estimates it) and cannot place the platform
 - **Step** runs on absolute deadlines at the physics rate: it sleeps until its deadline,
   sends the wheel torque (every step), the valve command (at slot starts) and a heartbeat,
   and returns the newest accepted measurement. ``extra`` (the env's ``info``) has
-  ``loop`` (jitter: wake minus deadline, s; overrun; measurement age, s; totals), ``link``
+  ``loop`` (jitter: wake minus deadline, s; overrun; the pose's age, s, and the bound it
+  is held to, ``measurement_age_bound_s``; totals), ``link``
   (per topic: accepted and dropped samples, the sender's clock offset and its steps;
   ``sent``: the valve commands and heartbeats sent since the plant opened) and ``dry_run``.
   Times and ages are on the monotonic clock.
 - **Safety.** `stop` closes the valves and zeroes the torque at once and latches until the
-  next reset. No action goes out that was computed on a pose older than
-  ``max_measurement_age_s`` or after a step woke more than ``max_loop_overrun_s`` late (a
+  next reset. No action goes out that was computed on a pose older than its bound
+  (`pose_age_bound_s`) or after a step woke more than ``max_loop_overrun_s`` late (a
   stalled controller): the step sends all-closed instead and ends the episode with that
-  reason. Valves close on
+  reason; a newest pose past the bound ends it too. The bound follows the platform file:
+  without an IMU a pose is stale (``stale_measurement``) when older than the
+  ``[sensors.pose]`` sample interval plus its latency plus ``max_measurement_age_s``
+  (`pose_stale_s`; ``max_measurement_age_s`` alone without the table); with an IMU a
+  missing pose is a gap the estimator dead-reckons through, up to ``max_pose_gap_s``
+  (then ``pose_gap``; a ``max_pose_gap_s`` below `pose_stale_s` is refused, ParameterError,
+  before the link opens). Reset always waits for a pose within `pose_stale_s`. The wheel
+  state (every physics step) is stale (``stale_wheel_state``) when older than a step plus
+  ``max_measurement_age_s``, pose gap or not. Valves close on
   `close`, on SIGINT and SIGTERM (the handler closes them, then raises KeyboardInterrupt /
   SystemExit in the main thread so that ``finally`` blocks and `close` run), and at exit.
-  `safety_stop` ends an episode when the newest pose is older than
-  ``max_measurement_age_s``, the state leaves the geofence (the floor shrunk by
+  `safety_stop` ends an episode when the state leaves the geofence (the floor shrunk by
   ``stopping_distance_m``), the speed exceeds ``max_speed_m_s`` or the valves' open time
   exceeds ``propellant_budget_valve_s``. ``dry_run`` never opens a valve (the wheel still
   gets its torque).
@@ -53,8 +61,11 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   from the clocks' offset), at the steps between it ages by a step each; a sample that
   did not arrive in time for its step is the previous one again (counted as ``held``
   in ``info["link"]["imu"]``), and of two that arrived within one step only the newer
-  is seen. The pose's age is the steps since the step that first saw it plus the file's
-  pose latency, rounded up to an IMU sample's step (its capture is taken at one).
+  is seen: `ff_gym.inertial_estimation.InertialEstimator.step` integrates one sample per
+  IMU step, the one whose interval ended there (age 0), so a late sample queued for the
+  next step would be misdated by a step, and every later one with it. The pose's age is
+  the steps since the step that first saw it plus the file's pose latency, rounded up to
+  an IMU sample's step (its capture is taken at one).
 - **Logs.** With ``log_path``, every message out, every accepted message in (dropped ones
   on ``<topic>/dropped``), the valve driver's state (``valve_state``, for replay and
   identification) and the loop timing go to an MCAP file (ROS 2 encoding, opens in

@@ -208,6 +208,14 @@ def test_the_six_valve_platform_runs_end_to_end_through_emulator_and_deploy(tmp_
     assert commands and all(len(c) == 6 for c in commands) and any(any(c) for c in commands)
 
 
+def test_a_pose_outage_beside_a_lab_target_is_a_usage_error(tmp_path, capsys):
+    link = link_file(tmp_path)
+    assert deploy("--target", str(link), "--pose-outage", "1:2", "--out", str(tmp_path)) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert error.endswith("--pose-outage goes with --target emulator (the emulator's outage)")
+    assert not (tmp_path / "summary.json").exists()
+
+
 def test_a_policy_the_loader_cannot_name_ends_in_one_line_with_a_summary(tmp_path, capsys):
     assert deploy("--policy", "no-such-agent", "--out", str(tmp_path)) == 1
     stderr = capsys.readouterr().err

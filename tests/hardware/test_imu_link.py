@@ -15,7 +15,7 @@ from link_support import SHARED_MACHINE_TIMING, START
 
 from baselines.planning.planner import PlannerSettings
 from baselines.policies.reference import ReferencePolicy
-from ff_gym.params import PLATFORMS_DIR, load_platform
+from ff_gym.params import PLATFORMS_DIR, ParameterError, load_platform
 from ff_gym.sysid.replay import replay
 from hardware.emulator import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
@@ -251,3 +251,12 @@ def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_wit
     assert f"(bound {stale_s * 1000:.0f} ms: the pose's interval and latency" in fault
     before = np.array(ages["pose only"][:-1])[:, 1]
     assert safety.max_measurement_age_s < before.max() <= stale_s
+
+
+def test_a_pose_gap_bound_shorter_than_the_pose_schedule_is_refused_before_connecting():
+    """0.1 s is below the file's 20 Hz interval, 30 ms latency and the 50 ms age: every
+    pose would be a gap. Refused in one line before any session opens (no router here)."""
+    with pytest.raises(ParameterError, match=r"^safety.max_pose_gap_s: 0.1 s is shorter"):
+        HardwareFloatingPlatformEnv(
+            platform=IMU_FILE, link_overrides={"safety.max_pose_gap_s": 0.1}, connect_port=9
+        )
