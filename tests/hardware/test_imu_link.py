@@ -25,7 +25,7 @@ from hardware.logs.flight_log import read_flight_log
 from hardware.logs.mcap_log import read_messages
 
 IMU_FILE = PLATFORMS_DIR / "reacsa_imu.toml"
-OUTAGE = (2.5, 1.0)  # s after the emulator starts, s: no pose; the IMU and the wheel go on
+OUTAGE = (2.0, 0.8)  # s after the emulator starts, s: no pose; the IMU and the wheel go on
 POSE_RATE_HZ = 50.0  # the emulator's --pose-rate-hz: the file's 20 Hz replaced
 IDLE = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
 SENSORS = 7  # the observe_sensors entries with an IMU: fresh, age, gyro, age, fx, fy, age
@@ -145,6 +145,7 @@ def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulat
         observe_sensors=True,
         connect_port=emulator[0],
         link_overrides=SHARED_MACHINE_TIMING,
+        data_timeout_s=0.5,  # the first reset waits for an IMU that is not there yet
     )
     stop, mode = threading.Event(), {}
     try:
@@ -221,7 +222,7 @@ def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_wit
             for env in envs.values():
                 env.reset()
             assert time.monotonic() - started < OUTAGE[0], "the resets took the outage's start"
-            while time.monotonic() - started < sum(OUTAGE) + 0.5:
+            while time.monotonic() - started < sum(OUTAGE) + 0.3:
                 for name, env in envs.items():
                     if name in faults:
                         continue
