@@ -16,8 +16,9 @@ steps a `hardware.plant.LinkPlant` instead of the simulation; what that changes:
 - **Reset** waits for data, checks the platform is at the start (a goal task without a
   ``start_state`` starts where the platform is) and spins the wheel up.
 - **Safety.** An episode ends (terminated, valves closed, the reason in
-  ``info["safety_stop"]``) on stale measurements, the geofence, the speed limit or the
-  propellant budget; valves close on any exception, on `close`, on SIGINT/SIGTERM and at
+  ``info["safety_stop"]``) on stale measurements (the pose's bound from the platform
+  file's schedule; with an IMU, a pose gap past ``max_pose_gap_s``), the geofence, the
+  speed limit or the propellant budget; valves close on any exception, on `close`, on SIGINT/SIGTERM and at
   exit (see `hardware.plant`).
 - **Sensors.** ``observe_sensors=True`` observes the pose's freshness and age and, with the
   platform file's ``[sensors.imu]``, the IMU's samples from ``topics.imu`` (on the env's
