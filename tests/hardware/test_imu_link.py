@@ -194,7 +194,7 @@ def test_a_bad_or_late_imu_sample_ends_the_episode_with_a_fault_naming_it(emulat
         env.close()
 
 
-def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_without(tmp_path):
+def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_without():
     """Two envs on one emulator of the file's 20 Hz pose, stepped in turn through an
     outage: the one with the IMU flies through it, its pose's age in ``info``; the one
     whose file has no IMU (the same pose schedule) flies on the 20 Hz poses past
@@ -222,17 +222,19 @@ def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_wit
             for env in envs.values():
                 env.reset()
             assert time.monotonic() - started < OUTAGE[0], "the resets took the outage's start"
-            while time.monotonic() - started < sum(OUTAGE) + 0.3:
+            gap_seen = back = False
+            while not back and time.monotonic() - started < sum(OUTAGE) + 2.0:
                 for name, env in envs.items():
                     if name in faults:
                         continue
                     observation, _, terminated, _, info = env.step(IDLE)
-                    ages[name].append(
-                        (time.monotonic() - started, info["loop"]["measurement_age_s"])
-                    )
+                    age = info["loop"]["measurement_age_s"]
+                    ages[name].append((time.monotonic() - started, age))
                     infos[name] = info
                     if name == "imu":
                         sensed_age.append(observation[-SENSORS + 1])  # the pose's age entry
+                        gap_seen |= age > OUTAGE[1] - 0.2
+                        back = gap_seen and age < stale_s  # the poses came back
                     if terminated:
                         faults[name] = (time.monotonic() - started, info["safety_stop"])
         finally:
@@ -243,9 +245,10 @@ def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_wit
     assert "imu" not in faults, faults["imu"]
     imu_ages = np.array(ages["imu"])
     assert infos["imu"]["loop"]["measurement_age_bound_s"] == safety.max_pose_gap_s
-    assert imu_ages[:, 1].max() > OUTAGE[1] - 0.2 and max(sensed_age) > OUTAGE[1] - 0.2
-    assert imu_ages[-1, 1] < stale_s
+    assert back and max(sensed_age) > OUTAGE[1] - 0.2
+    assert imu_ages[:, 1].max() < safety.max_pose_gap_s
     # Without it: the 20 Hz poses flew past max_measurement_age_s alone, the outage ended it.
+    assert "pose only" in faults, "no fault without the IMU through the outage"
     when, fault = faults["pose only"]
     assert OUTAGE[0] < when < sum(OUTAGE), (when, fault)
     assert fault.startswith("stale_measurement: "), fault  # the newest pose, or one acted on
