@@ -26,13 +26,15 @@ from link_support import (
 from mcap.reader import make_reader
 
 from baselines.commands import cli
-from baselines.planning.planner import plan_trajectory
+from baselines.planning.planner import PlannerSettings, plan_trajectory
 from baselines.policies import load_policy
-from ff_gym.params import PLATFORMS_DIR
+from baselines.policies.reference import ReferencePolicy
+from ff_gym.params import PLATFORMS_DIR, load_platform, platform_toml
+from hardware.deploy import DeploySpec, run_deploy
 from hardware.env import HardwareFloatingPlatformEnv
 from hardware.link import messages
 from hardware.link.config import load_link_config
-from hardware.logs.mcap_log import read_messages
+from hardware.logs.mcap_log import TIMING_TOPIC, read_messages
 
 
 def deploy(*arguments: str) -> int:
@@ -206,6 +208,43 @@ def test_the_six_valve_platform_runs_end_to_end_through_emulator_and_deploy(tmp_
         if m.topic == topics.valve_command
     ]
     assert commands and all(len(c) == 6 for c in commands) and any(any(c) for c in commands)
+
+
+def test_a_rehearsal_on_the_imu_flies_through_a_pose_outage_and_holds_in_it(tmp_path):
+    """The IMU file's 20 Hz pose under the lab's link config but for the shared machine's
+    timing, an emulator outage inside the episode: the run ends by its time limit, no stale
+    fault; the log's loop timing has the pose's age over the gap and the stack held on its
+    uncertainty (a tight ``hold_position_std_m``). The stack's plan is coarse (20 knots),
+    built in a fraction of the paper's plan's time."""
+    params = load_platform(
+        PLATFORMS_DIR / "reacsa_imu.toml", {"sensors.pose.hold_position_std_m": 0.004}
+    )
+    platform = tmp_path / "reacsa_imu_hold.toml"
+    platform.write_text(platform_toml(params))
+    outage = (3.5, 1.5)  # s after the emulator starts: inside the 5 s episode that follows
+    spec = DeploySpec(
+        target="emulator",
+        policy="reference",
+        platform=params,
+        start=(0.3, 0.2, 0.0),
+        goal=(-0.6, -0.4, 0.0),
+        out=tmp_path / "out",
+        config=shared_machine_link_file(tmp_path),
+        emulator_platform=platform,
+        pose_outages=(outage,),
+        max_seconds=5.0,
+    )
+    summary, status = run_deploy(
+        spec, lambda env: ReferencePolicy(env, planner_settings=PlannerSettings(knots=20))
+    )
+    assert status == 0 and summary["end_reason"] == "time_limit", summary
+    assert summary["safety_stop"] is None and summary["uncertainty_hold_steps"] > 0
+    ages = [
+        json.loads(m.data)["measurement_age_s"]
+        for m in read_messages(summary["mcap_log"])
+        if m.topic == TIMING_TOPIC
+    ]
+    assert outage[1] - 0.3 < max(a for a in ages if a is not None) < outage[1] + 0.5
 
 
 def test_a_pose_outage_beside_a_lab_target_is_a_usage_error(tmp_path, capsys):
