@@ -18,8 +18,8 @@ steps a `hardware.plant.LinkPlant` instead of the simulation; what that changes:
 - **Safety.** An episode ends (terminated, valves closed, the reason in
   ``info["safety_stop"]``) on stale measurements (the pose's bound from the platform
   file's schedule; with an IMU, a pose gap past ``max_pose_gap_s``), the geofence, the
-  speed limit or the propellant budget; valves close on any exception, on `close`, on SIGINT/SIGTERM and at
-  exit (see `hardware.plant`).
+  speed limit or the propellant budget; valves close on any exception, on `close`, on
+  SIGINT/SIGTERM and at exit (see `hardware.plant`).
 - **Sensors.** ``observe_sensors=True`` observes the pose's freshness and age and, with the
   platform file's ``[sensors.imu]``, the IMU's samples from ``topics.imu`` (on the env's
   step grid; a failed IMU check ends the episode: `hardware.plant`), as in simulation.
