@@ -15,19 +15,27 @@ steps. It has no true state (the env estimates it) and cannot place the platform
 - **Step** runs on absolute deadlines at the physics rate: it sleeps until its deadline,
   sends the wheel torque (every step), the valve command (at slot starts) and a heartbeat,
   and returns the newest accepted measurement. ``extra`` (the env's ``info``) has
-  ``loop`` (jitter: wake minus deadline, s; overrun; measurement age, s; totals), ``link``
+  ``loop`` (jitter: wake minus deadline, s; overrun; the pose's age, s, and the bound it
+  is held to, ``measurement_age_bound_s``; totals), ``link``
   (per topic: accepted and dropped samples, the sender's clock offset and its steps;
   ``sent``: the valve commands and heartbeats sent since the plant opened) and ``dry_run``.
   Times and ages are on the monotonic clock.
 - **Safety.** `stop` closes the valves and zeroes the torque at once and latches until the
-  next reset. No action goes out that was computed on a pose older than
-  ``max_measurement_age_s`` or after a step woke more than ``max_loop_overrun_s`` late (a
+  next reset. No action goes out that was computed on a pose older than its bound
+  (`pose_age_bound_s`) or after a step woke more than ``max_loop_overrun_s`` late (a
   stalled controller): the step sends all-closed instead and ends the episode with that
-  reason. Valves close on
+  reason; a newest pose past the bound ends it too. The bound follows the platform file:
+  without an IMU a pose is stale (``stale_measurement``) when older than the
+  ``[sensors.pose]`` sample interval plus its latency plus ``max_measurement_age_s``
+  (`pose_stale_s`; ``max_measurement_age_s`` alone without the table); with an IMU a
+  missing pose is a gap the estimator dead-reckons through, up to ``max_pose_gap_s``
+  (then ``pose_gap``; a ``max_pose_gap_s`` below `pose_stale_s` is refused, ParameterError,
+  before the link opens). Reset always waits for a pose within `pose_stale_s`. The wheel
+  state (every physics step) is stale (``stale_wheel_state``) when older than a step plus
+  ``max_measurement_age_s``, pose gap or not. Valves close on
   `close`, on SIGINT and SIGTERM (the handler closes them, then raises KeyboardInterrupt /
   SystemExit in the main thread so that ``finally`` blocks and `close` run), and at exit.
-  `safety_stop` ends an episode when the newest pose is older than
-  ``max_measurement_age_s``, the state leaves the geofence (the floor shrunk by
+  `safety_stop` ends an episode when the state leaves the geofence (the floor shrunk by
   ``stopping_distance_m``), the speed exceeds ``max_speed_m_s`` or the valves' open time
   exceeds ``propellant_budget_valve_s``. ``dry_run`` never opens a valve (the wheel still
   gets its torque).
@@ -53,8 +61,11 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   from the clocks' offset), at the steps between it ages by a step each; a sample that
   did not arrive in time for its step is the previous one again (counted as ``held``
   in ``info["link"]["imu"]``), and of two that arrived within one step only the newer
-  is seen. The pose's age is the steps since the step that first saw it plus the file's
-  pose latency, rounded up to an IMU sample's step (its capture is taken at one).
+  is seen: `ff_gym.inertial_estimation.InertialEstimator.step` integrates one sample per
+  IMU step, the one whose interval ended there (age 0), so a late sample queued for the
+  next step would be misdated by a step, and every later one with it. The pose's age is
+  the steps since the step that first saw it plus the file's pose latency, rounded up to
+  an IMU sample's step (its capture is taken at one).
 - **Logs.** With ``log_path``, every message out, every accepted message in (dropped ones
   on ``<topic>/dropped``), the valve driver's state (``valve_state``, for replay and
   identification) and the loop timing go to an MCAP file (ROS 2 encoding, opens in
@@ -81,12 +92,12 @@ import numpy as np
 from ff_gym.disturbances import Disturbance
 from ff_gym.geometry import wrap_angle
 from ff_gym.imu import channel_constants
-from ff_gym.params import PlatformParams
+from ff_gym.params import ParameterError, PlatformParams
 from ff_gym.plant import PlantStep, SensorReadout, StartSpec, State
 from hardware.at_exit import close_at_exit, forget_at_exit
 from hardware.link import messages
 from hardware.link.clock import StampClock
-from hardware.link.config import LinkConfig
+from hardware.link.config import LinkConfig, SafetySettings
 from hardware.link.transport import Received, open_link
 from hardware.logs.mcap_log import McapLog
 
@@ -151,6 +162,11 @@ class _Latest:
         with self.lock:
             return self.values, self.taken_ns, self.count
 
+    def age_s(self) -> float:
+        """How long ago (s, monotonic) the newest sample was taken; inf before any."""
+        values, taken_ns, _ = self.read()
+        return math.inf if values is None else (time.monotonic_ns() - taken_ns) / 1e9
+
     def stats(self) -> dict[str, float | int | None]:
         with self.lock:
             return {
@@ -189,6 +205,7 @@ class LinkPlant:
         self.params = params
         self.config = config
         self.options = options = options or LinkPlantOptions()
+        check_pose_gap(params, config.safety)
         self.dry_run = options.dry_run
         self.dt = params.rates.physics_dt_s
         self._steps_per_slot = params.rates.steps_per_valve_slot
@@ -233,6 +250,8 @@ class LinkPlant:
         }
         self._imu_fault: str | None = None  # the first failed IMU check of the episode
         imu = params.sensors.imu
+        self._pose_stale_s = pose_stale_s(params, config.safety)
+        self.pose_age_bound_s = pose_age_bound_s(params, config.safety)
         self._imu = None if imu is None else _Latest(future_s)
         if imu is not None:
             self._latest["imu"] = self._imu
@@ -381,10 +400,18 @@ class LinkPlant:
         constants = channel_constants(gyro, self.dt, noise=True)
         return constants.bias_bound + 6.0 * constants.white_std
 
-    def _imu_age_s(self) -> float:
-        """How long ago (s, monotonic) the newest IMU sample was taken; inf before any."""
-        values, taken_ns, _ = self._imu.read()
-        return math.inf if values is None else (time.monotonic_ns() - taken_ns) / 1e9
+    def _pose_fault(self, age_s: float, what: str) -> str:
+        """The fault of a pose `age_s` (s) old, past `pose_age_bound_s`; `what` names it."""
+        if self._imu is None:
+            return (
+                f"stale_measurement: {what} {age_s * 1000:.0f} ms old (bound "
+                f"{self.pose_age_bound_s * 1000:.0f} ms: the pose's interval and latency "
+                "plus max_measurement_age_s)"
+            )
+        return (
+            f"pose_gap: {what} {age_s:.2f} s old, past max_pose_gap_s "
+            f"({self.pose_age_bound_s:g} s) of dead reckoning on the IMU"
+        )
 
     def sensor_readout(self) -> SensorReadout:
         """The pose's freshness and age and the IMU's latest samples after the last reset
@@ -483,8 +510,9 @@ class LinkPlant:
         max_age = self.config.safety.max_measurement_age_s
         while time.monotonic() < deadline:
             measurement, age = self._measurement()
-            imu_fresh = self._imu is None or self._imu_age_s() <= self._imu_interval_s + max_age
-            if measurement is not None and age <= max_age and imu_fresh:
+            imu_fresh = self._imu is None or self._imu.age_s() <= self._imu_interval_s + max_age
+            wheel_fresh = self._wheel.age_s() <= self.dt + max_age
+            if measurement is not None and age <= self._pose_stale_s and wheel_fresh and imu_fresh:
                 return measurement
             time.sleep(0.005)
         topics = self.config.topics
@@ -498,7 +526,7 @@ class LinkPlant:
             + (
                 f"nothing received on {missing}"
                 if missing
-                else "the newest pose or IMU sample is stale"
+                else "the newest pose, wheel state or IMU sample is stale"
             )
         )
 
@@ -564,11 +592,8 @@ class LinkPlant:
         acted_on_age_s = (wake_ns - self._measurement_taken_ns) / 1e9 if self._step_index else 0.0
         if jitter_s > safety.max_loop_overrun_s:
             self._guard = f"loop_overrun: the step woke {jitter_s * 1000:.0f} ms late"
-        elif acted_on_age_s > safety.max_measurement_age_s:
-            self._guard = (
-                f"stale_measurement: the action was computed on a pose "
-                f"{acted_on_age_s * 1000:.0f} ms old"
-            )
+        elif acted_on_age_s > self.pose_age_bound_s:
+            self._guard = self._pose_fault(acted_on_age_s, "the action was computed on a pose")
         if self._guard is not None:
             self.stop()
         stamp = time.time_ns()
@@ -637,11 +662,17 @@ class LinkPlant:
     ) -> PlantStep:
         safety = self.config.safety
         fault = self._guard
-        if fault is None and self._age_s > safety.max_measurement_age_s and self._step_index > 0:
-            fault = f"stale_measurement: the newest pose is {self._age_s * 1000:.0f} ms old"
+        if fault is None and self._age_s > self.pose_age_bound_s and self._step_index > 0:
+            fault = self._pose_fault(self._age_s, "the newest pose is")
+        wheel_age_s, wheel_bound_s = self._wheel.age_s(), self.dt + safety.max_measurement_age_s
+        if fault is None and wheel_age_s > wheel_bound_s and self._step_index > 0:
+            fault = (
+                f"stale_wheel_state: the newest wheel state is {wheel_age_s * 1000:.0f} ms old "
+                f"(bound {wheel_bound_s * 1000:.0f} ms: a physics step plus max_measurement_age_s)"
+            )
         if fault is None and self._imu is not None and self._step_index > 0:
             fault = self._imu_fault
-            imu_age_s = self._imu_age_s()
+            imu_age_s = self._imu.age_s()
             bound_s = self._imu_interval_s + safety.max_measurement_age_s
             if fault is None and imu_age_s > bound_s:
                 fault = (
@@ -671,11 +702,40 @@ class LinkPlant:
                     "jitter_s": jitter_s,
                     "overrun": overrun,
                     "measurement_age_s": self._age_s if self._step_index else 0.0,
+                    "measurement_age_bound_s": self.pose_age_bound_s,
                     **self._loop,
                 },
                 "link": link,
                 "dry_run": self.dry_run,
             },
+        )
+
+
+def pose_stale_s(params: PlatformParams, safety: SafetySettings) -> float:
+    """How old (s) a pose may be before it is stale: the platform file's ``[sensors.pose]``
+    sample interval and latency (none without the table) plus ``max_measurement_age_s``."""
+    pose = params.sensors.pose
+    schedule_s = 0.0 if pose is None else 1.0 / pose.rate_hz + pose.latency_s
+    return schedule_s + safety.max_measurement_age_s
+
+
+def pose_age_bound_s(params: PlatformParams, safety: SafetySettings) -> float:
+    """The oldest pose (s) the link plant flies on: `pose_stale_s` without an IMU; with
+    the file's ``[sensors.imu]`` ``max_pose_gap_s`` (an estimator dead-reckons on the IMU
+    through the gap, whose own staleness stays strict)."""
+    if params.sensors.imu is None:
+        return pose_stale_s(params, safety)
+    return safety.max_pose_gap_s
+
+
+def check_pose_gap(params: PlatformParams, safety: SafetySettings) -> None:
+    """ParameterError in one line when, with an IMU, ``max_pose_gap_s`` is shorter than
+    `pose_stale_s`: every pose would be a gap."""
+    stale_s = pose_stale_s(params, safety)
+    if params.sensors.imu is not None and safety.max_pose_gap_s < stale_s:
+        raise ParameterError(
+            f"safety.max_pose_gap_s: {safety.max_pose_gap_s:g} s is shorter than the pose's "
+            f"interval and latency plus max_measurement_age_s ({stale_s:g} s) on this platform"
         )
 
 
