@@ -85,9 +85,11 @@ class InertialTuning:
     priors (every field a finite number >= 0).
 
     - ``unfelt_acceleration_walk_m2_s5``: random-walk density q_d of d ((m/s^2)^2/s).
-      The random floor's slope acceleration has an rms of ~3.5e-3 m/s^2 per axis on
-      REACSA and changes over its ~1 m bumps: at v ~ 0.05 m/s, q_d ~ 2 rms^2 v / 1 m,
-      about 1e-6 (the default).
+      The random floor's slope acceleration changes over its ~1 m bumps as the platform
+      crosses them: q_d ~ 2 rms^2 v / 1 m, rms the slope acceleration's per axis and v
+      the speed. The default, 2e-7, was chosen on development seeds for the filter's
+      NEES and NIS at 1 Hz and 100 Hz poses (`benchmarks/sensor_consistency.py` measures
+      them on its reserved seed, docs/sensors.md).
     - ``initial_speed_std_m_s``: prior std of each velocity (the start is at rest or at
       the rates given to `InertialEstimator.reset`). Default 0.01 m/s.
     - ``initial_unfelt_acceleration_std_m_s2``: prior std of d (m/s^2); None: g *
@@ -99,7 +101,7 @@ class InertialTuning:
       `ff_gym.estimation.EstimatorTuning`. Default 1e-7.
     """
 
-    unfelt_acceleration_walk_m2_s5: float = 1e-6
+    unfelt_acceleration_walk_m2_s5: float = 2e-7
     initial_speed_std_m_s: float = 0.01
     initial_unfelt_acceleration_std_m_s2: float | None = None
     bound_std_fraction: float = 1.0 / math.sqrt(3.0)
