@@ -346,6 +346,15 @@ class InertialEstimator:
         return np.array([*s[:5], (self._rate - s[5]) / (1.0 + s[6]), self._w])
 
     @property
+    def disturbance_wrench(self) -> tuple[float, float, float]:
+        """The disturbance as `ff_gym.disturbance_estimation.DisturbanceEstimator` gives it,
+        for a follower's feed-forward: the unfelt acceleration d times the platform's mass
+        (N, world x and y: the floor's slope force), and no yaw torque (N m; the yaw is
+        the gyro's, so the filter estimates none)."""
+        d = self.nav_state[9:11] * self.params.body.mass_kg
+        return float(d[0]), float(d[1]), 0.0
+
+    @property
     def covariance(self) -> np.ndarray:
         """The covariance (7, 7) of `state` (thetadot's from the bias's, the scale factor's
         and the gyro's white noise over one sample, to first order)."""

@@ -34,7 +34,9 @@ and the reference), never ``info``. Per env step (100 Hz on REACSA; section III-
    says; off for TVLQR, the paper's stack has none) the estimator is
    `ff_gym.disturbance_estimation.DisturbanceEstimator` and the follower gets its
    estimated force and torque (the floor's slope, valve mismatch): TVLQR adds the thrust
-   that cancels it, the MPC takes it into its prediction. Without it, the floor
+   that cancels it, the MPC takes it into its prediction (on a file with an IMU the
+   inertial filter's unfelt acceleration is that force, and it estimates no torque).
+   Without it, the floor
    feed-forward (``floor_feedforward``, off in the paper's stack) gives the follower the
    slope force of the platform file's floor tilt (``floor.tilt``, e.g. identified by
    ``ff-gym identify``) as a known disturbance;
@@ -265,11 +267,10 @@ class ReferencePolicy:
         self.follower_settings = follower_settings or entry.settings()
         self.disturbance_feedforward = disturbance_feedforward = stack.feedforward
         self.modulation = modulation = stack.modulator
-        if params.sensors.imu is not None and (disturbance_feedforward or estimator_tuning):
+        if params.sensors.imu is not None and estimator_tuning:
             raise ValueError(
                 "on a platform file with an IMU the stack runs InertialEstimator, which "
-                "takes neither disturbance_feedforward nor estimator_tuning: pass "
-                "disturbance_feedforward=False and no estimator_tuning"
+                "takes no estimator_tuning (its own is InertialTuning): pass none"
             )
         self._loop = estimator_loop(
             env,

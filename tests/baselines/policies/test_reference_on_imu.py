@@ -14,7 +14,7 @@ import pytest
 from baselines.evaluation.episode import run_episode
 from baselines.policies.reference import ReferencePolicy
 from ff_gym.env import FloatingPlatformEnv
-from ff_gym.estimation import StateEstimator
+from ff_gym.estimation import EstimatorTuning, StateEstimator
 from ff_gym.inertial_estimation import InertialEstimator
 from ff_gym.params import (
     PLATFORMS_DIR,
@@ -115,16 +115,14 @@ def test_on_a_file_without_an_imu_observing_the_sensors_changes_no_action():
 
 
 def test_refusals_in_one_line():
-    """An IMU the env does not observe; the disturbance feed-forward, which needs the pose
-    filter's disturbance states; a bound that is not > 0."""
+    """An IMU the env does not observe; the pose filters' tuning; a bound that is not > 0."""
     unobserved = FloatingPlatformEnv(platform=IMU_FILE)
     with pytest.raises(ValueError, match=r"observe_sensors=True") as refused:
         ReferencePolicy(unobserved)
     assert "\n" not in str(refused.value)
     observed = FloatingPlatformEnv(platform=IMU_FILE, observe_sensors=True)
-    with pytest.raises(ValueError, match=r"disturbance_feedforward=False"):
-        ReferencePolicy(observed, follower="mpc")
-    assert ReferencePolicy(observed, follower="mpc", disturbance_feedforward=False)
+    with pytest.raises(ValueError, match=r"takes no estimator_tuning"):
+        ReferencePolicy(observed, estimator_tuning=EstimatorTuning())
     with pytest.raises(ParameterError, match=r"hold_position_std_m: must be > 0"):
         load_platform(IMU_FILE, {"sensors.pose.hold_position_std_m": 0.0})
 
@@ -137,3 +135,22 @@ def test_the_bound_is_written_back(tmp_path):
     written.write_text(platform_toml(params))
     assert load_platform(written) == params
     assert "hold_position_std_m" not in platform_toml(load_platform(IMU_FILE))
+
+
+def test_the_feed_forward_on_the_imu_is_the_filters_unfelt_acceleration_times_the_mass():
+    """The MPC's default feed-forward on the IMU's file: the follower gets m d, d the
+    inertial filter's unfelt acceleration (world frame), and no torque. (How much of a tilt
+    d recovers depends on the turns that tell it from the accelerometer's body-frame bias.)"""
+    env = FloatingPlatformEnv(platform=IMU_FILE, observe_sensors=True)
+    policy = ReferencePolicy(env, follower="mpc")
+    assert policy.disturbance_feedforward and type(policy.estimator) is InertialEstimator
+    options = {"start_state": (0.3, 0.2, 0.0), "floor": {"tilt": (8e-4, -4e-4)}}
+    observation, info = env.reset(seed=4, options=options)
+    policy.reset(observation, info)
+    for _ in range(200):
+        observation, *_ = env.step(policy(observation))
+    force_x, force_y, torque = policy.estimator.disturbance_wrench
+    unfelt = policy.estimator.nav_state[9:11]
+    assert np.all(unfelt != 0.0)  # moved from its prior's zero
+    assert (force_x, force_y) == pytest.approx(tuple(unfelt * env.params.body.mass_kg))
+    assert torque == 0.0
