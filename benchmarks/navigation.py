@@ -4,7 +4,8 @@ On the same seeded Monte Carlo scenarios (the paper's random starts to the origi
 env's seeded uneven floor, sensor noise on; reset seeds
 `baselines.evaluation.montecarlo.montecarlo_seeds` of ``--seed``, by default the reserved
 `SEED`, never used to choose a setting) each stack of `STACKS` (TVLQR, the paper's; the
-LTV MPC with ``disturbance_feedforward=False``, as the IMU filter asks; the shipped agent,
+LTV MPC with its disturbance feed-forward, from whichever filter the file gives it; the
+shipped agent,
 `AGENT_IMU` on the IMU's files and `AGENT_POSE` on the others, in every row but the held
 ones, with no plan and so no tracking error) flies REACSA
 variants whose ``[sensors.pose]`` table is written by `pose_table` (no latency, no
@@ -75,7 +76,7 @@ AGENT_IMU = "ppo-goal-imu"  # the shipped agent trained on reacsa_imu.toml (its 
 AGENT_POSE = "ppo-goal"  # the shipped agent trained on motion capture alone
 STACKS = {  # name: (the reference stack, or None for the agent; label)
     "tvlqr": (PAPER_STACK, "TVLQR + Sigma-Delta (paper)"),
-    "mpc": (StackConfig("mpc", disturbance_feedforward=False), "LTV MPC, no feed-forward"),
+    "mpc": (StackConfig("mpc"), "LTV MPC with its disturbance feed-forward"),
     "agent": (None, f"the agent ({AGENT_IMU} with the IMU, {AGENT_POSE} without)"),
 }
 TARGET_TRACKING_M = 0.02  # the 1 Hz target's mean tracking error (m)
