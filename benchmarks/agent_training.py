@@ -4,8 +4,8 @@ Nothing is trained here: the training ran when the agent was made, and its summa
 the measurement. For each shipped agent (``--agents``, default every one in
 `baselines.policies.SHIPPED_AGENTS`) and each run of its lineage, first to last: the
 decisions done, wall time (min), decisions/s and its settings (`SETTINGS`: algorithm,
-backend, level, rollout, reward, ...); and the totals of the lineage. With ``--doc`` the
-record feeds docs/benchmarks.md and README.md.
+backend, level, rollout, reward, the platform file where not REACSA's, ...); and the
+totals of the lineage. With ``--doc`` the record feeds docs/benchmarks.md and README.md.
 
 Run: ``python -m benchmarks.agent_training [--doc]``.
 """
@@ -24,7 +24,7 @@ from ff_gym import TASK_IDS
 SETTINGS = (
     "env_id", "algo", "backend", "level", "envs", "n_steps", "batch_size", "n_epochs",
     "history", "gamma", "learning_rate", "reward_weights", "success_thresholds",
-    "success_hold_s", "processes", "seed",
+    "success_hold_s", "processes", "seed", "platform",
 )  # fmt: skip
 
 
@@ -56,20 +56,21 @@ def stages(record: dict[str, Any]) -> str:
             rollout = f"{run['envs']} x {run['n_steps']}" if run["n_steps"] else run["envs"]
             rows.append(
                 [
-                    agent, number, TASK_IDS[run["env_id"]], run["algo"], run["backend"],
-                    run["level"], run["seed"], rollout, run["batch_size"], run["n_epochs"],
-                    run["history"], run["gamma"], run["learning_rate"],
+                    agent, number, TASK_IDS[run["env_id"]], run.get("platform") or "REACSA",
+                    run["algo"], run["backend"], run["level"], run["seed"], rollout,
+                    run["batch_size"], run["n_epochs"], run["history"], run["gamma"],
+                    run["learning_rate"],
                     _settings(run["reward_weights"]), _settings(run["success_thresholds"]),
                     run["success_hold_s"] or "-", run["decisions"], run["wall_min"],
                     run["decisions_per_s"],
                 ]
             )  # fmt: skip
         rows.append(
-            [f"{agent}, all", *["-"] * 15, training["decisions"], training["wall_min"],
+            [f"{agent}, all", *["-"] * 16, training["decisions"], training["wall_min"],
              training["decisions_per_s"]]
         )  # fmt: skip
     header = [
-        "agent", "run", "task", "algorithm", "backend", "level", "seed",
+        "agent", "run", "task", "platform file", "algorithm", "backend", "level", "seed",
         "platforms x decisions per rollout", "minibatch", "epochs", "history", "gamma",
         "learning rate", "reward weights", "training success set", "hold (s)", "decisions",
         "wall (min)", "decisions/s",
