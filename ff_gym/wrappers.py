@@ -90,7 +90,9 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Bounds: the estimated pose and wheel speed as the env's measured ones, the estimated
     velocities as the env's reference velocities, the reference as in the env; the
     estimate is clipped into them (a filter transient can overshoot). ``info
-    ["estimated_state"]`` adds the estimate unclipped, its yaw continuous (unwrapped).
+    ["estimated_state"]`` adds the estimate unclipped, its yaw continuous (unwrapped), and
+    ``info["estimated_covariance"]`` its error covariance (7, 7), what a policy that knows
+    its uncertainty reads.
     Actions, rewards, termination and the rest of ``info`` pass through unchanged.
     """
 
@@ -147,6 +149,7 @@ class EstimatedState(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _observation(self, observation: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         state = self.estimator.state
         info["estimated_state"] = state
+        info["estimated_covariance"] = self.estimator.covariance
         kept = observation[self._kept]
         return estimated_observation(state, kept, self._state_low, self._state_high)
 

@@ -19,7 +19,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.estimation import EstimatorTuning, StateEstimator
-from ff_gym.params import load_platform
+from ff_gym.params import PLATFORMS_DIR, load_platform
 from ff_gym.wrappers import EstimatedState
 
 SENSORS = load_platform().sensors  # the paper's noise (sec. IV-A)
@@ -349,6 +349,25 @@ def test_wrapper_predicts_only_on_dropped_samples():
 # --------------------------------------------------------------------------- wrapper
 
 KNOWN_CHECKER_WARNINGS = ("is different from the unwrapped version",)  # meant for bare envs
+
+
+@pytest.mark.parametrize("imu", [False, True])
+def test_wrapper_reports_the_estimates_covariance_which_grows_through_an_outage(imu):
+    """``info["estimated_covariance"]`` is the filter's (7, 7), symmetric, and its position
+    variance grows through a 2 s outage of the poses (both filters: the paper's, and the
+    inertial one on the IMU's file)."""
+    outage = {"sensors.pose": {"rate_hz": 100.0, "outages": [{"start_s": 0.5, "duration_s": 2.0}]}}
+    platform = load_platform(PLATFORMS_DIR / ("reacsa_imu.toml" if imu else "reacsa.toml"), outage)
+    env = EstimatedState(FloatingPlatformEnv(platform=platform, observe_sensors=imu))
+    _, info = env.reset(seed=1, options={"start_state": (0.2, 0.1, 0.0)})
+    variances = []
+    for _ in range(250):
+        _, _, _, _, info = env.step(valve_action(0.0, ()))
+        covariance = info["estimated_covariance"]
+        assert covariance.shape == (7, 7) and np.allclose(covariance, covariance.T)
+        assert np.array_equal(covariance, env.estimator.covariance)
+        variances.append(covariance[0, 0])
+    assert variances[240] > 10 * variances[40]  # late in the outage against before it
 
 
 def test_wrapper_passes_gymnasium_and_sb3_env_checkers():
