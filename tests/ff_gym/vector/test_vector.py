@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
+from vector_support import random_inputs
 
 import ff_gym  # noqa: F401  (registers the envs)
 from ff_gym.disturbances import ImpulseDisturbance, WrenchProfile
@@ -35,16 +36,6 @@ STARTS = [(0.3, -1.0, 0.4), (-0.8, 2.0, -2.5), (1.2, 0.5, 3.0)]
 FIDELITY = {"valve_delay_s": 0.025, "thrust_decay": True, "wheel_friction": True}
 
 
-def random_inputs(seed: int, steps: int, count: int, duty: float = 0.3) -> np.ndarray:
-    """Continuous actions (steps, count, 9): valve bits held per slot, wheel torque per step."""
-    rng = np.random.default_rng(seed)
-    actions = np.empty((steps, count, 9), dtype=np.float32)
-    actions[:, :, 0] = rng.uniform(-1, 1, (steps, count))
-    valves = rng.random((steps // SLOT + 1, count, 8)) < duty
-    actions[:, :, 1:] = np.where(np.repeat(valves, SLOT, axis=0)[:steps], 1.0, -1.0)
-    return actions
-
-
 def disturbances():
     push = ImpulseDisturbance(force_n=(40.0, -25.0), torque_nm=6.0, start_s=12.0, duration_s=0.5)
     profile = WrenchProfile(
@@ -62,7 +53,7 @@ def test_sixty_seconds_of_the_same_inputs_give_the_same_motion():
     kwargs = {"platform": params, "sensor_noise": False, "floor": heightmap}
     kwargs["disturbances"] = disturbances()
     kwargs |= {"max_episode_s": 1000.0, **FIDELITY}
-    actions = random_inputs(0, steps, len(STARTS))
+    actions = random_inputs(0, steps, len(STARTS), SLOT)
     vector = FloatingPlatformVectorEnv(num_envs=len(STARTS), **kwargs)
     vector.reset(seed=0, options={"start_state": STARTS, "valve_thrust_n": thrust})
     batched = np.empty((steps, len(STARTS), 7))
@@ -104,7 +95,7 @@ def test_a_calibrated_file_gives_the_same_motion_and_estimator_input():
     steps = 1000
     kwargs = {"platform": CALIBRATED, "sensor_noise": False, "floor": "flat"}
     kwargs |= {"valve_delay_s": 0.01, "thrust_spread": True}
-    actions = random_inputs(3, steps, 1, duty=0.5)
+    actions = random_inputs(3, steps, 1, SLOT, duty=0.5)
     vector = FloatingPlatformVectorEnv(num_envs=1, **kwargs)
     env = gym.make("FloatingPlatform-v0", **kwargs)
     vector.reset(seed=5, options={"start_state": STARTS[0]})
@@ -132,7 +123,7 @@ def test_valve_timing_limits_give_the_same_valves_motion_and_counts():
     params = load_platform(PLATFORMS_DIR / "reacsa_dfki.toml", overrides)
     kwargs = {"platform": params, "sensor_noise": False, "floor": "flat"}
     kwargs |= {"max_episode_s": 1000.0, **FIDELITY}
-    actions = random_inputs(6, steps, len(STARTS), duty=0.5)
+    actions = random_inputs(6, steps, len(STARTS), SLOT, duty=0.5)
     vector = FloatingPlatformVectorEnv(num_envs=len(STARTS), **kwargs)
     vector.reset(seed=0, options={"start_state": STARTS})
     batched = [vector.step(actions[k])[-1] for k in range(steps)]
@@ -260,7 +251,7 @@ def test_success_off_floor_and_time_limit_end_as_on_pymunk():
         (0.5, 3.95, 0.0, 0.0, 0.0, 0.0, wheel),  # 0.2 m from the edge (|y| <= 4.15 m)
         (-0.5, -1.0, 0.5, 0.0, 0.0, 0.0, wheel),
     ]
-    actions = random_inputs(4, steps, 3)
+    actions = random_inputs(4, steps, 3, SLOT)
     actions[:, 0] = np.concatenate((hold(90, (3, 6)), hold(steps - 90)))
     actions[:, 1] = hold(steps, (0, 5))
     kwargs = {"sensor_noise": False, "floor": ENDINGS_FLOOR, "max_episode_s": 5.0, **FIDELITY}
@@ -338,7 +329,7 @@ def test_the_stabilize_task_runs_batched_as_on_pymunk():
     kwargs = {"task": "stabilize", "sensor_noise": False, "floor": ENDINGS_FLOOR}
     kwargs |= {"max_episode_s": 10.0, "success": SuccessThresholds(0.3, 0.1, 0.3, 0.1)}
     kwargs |= FIDELITY
-    actions = random_inputs(5, steps, 2, duty=0.2)
+    actions = random_inputs(5, steps, 2, SLOT, duty=0.2)
     actions[:, 0] = hold(steps)
     vector = FloatingPlatformVectorEnv(num_envs=2, **kwargs)
     vector.reset(seed=0)
@@ -362,7 +353,7 @@ def test_with_noise_on_the_statistics_agree():
     spread of 32 batched platforms against 32 pymunk envs, same inputs."""
     count, steps = 32, 500
     kwargs = {"sensor_dropout": 0.2, "sensor_latency_s": 0.02, "floor": "flat"}
-    actions = random_inputs(1, steps, count)
+    actions = random_inputs(1, steps, count, SLOT)
     vector = FloatingPlatformVectorEnv(num_envs=count, **kwargs)
     vector.reset(seed=3, options={"start_state": STARTS[0]})
     errors, fresh = [], []
@@ -447,7 +438,7 @@ def test_the_learning_stack_runs_batched_with_the_same_semantics(platform):
     heightmap = random_heightmap(PARAMS.floor, np.random.default_rng(8))
     options = {"start_state": STARTS[1], "floor": heightmap}
     decisions = 300
-    actions = random_inputs(2, decisions, 1, duty=0.4)[:, 0]
+    actions = random_inputs(2, decisions, 1, SLOT, duty=0.4)[:, 0]
     kwargs = {
         "speed_limit_m_s": 0.05,
         "sensor_noise": False,

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
+from vector_support import random_inputs
 
 import ff_gym  # noqa: F401  (registers the envs)
 from ff_gym.disturbances import ImpulseDisturbance
@@ -46,16 +47,6 @@ STARTS = [
     (1.2, -1.5, 3.0, 0.0, 0.0, 0.4, 27.2),
 ]
 PUSH = ImpulseDisturbance(force_n=(60.0, -40.0), torque_nm=8.0, start_s=1.0, duration_s=0.3)
-
-
-def scripted_inputs(seed: int, steps: int, count: int, duty: float = 0.3) -> np.ndarray:
-    """Continuous actions (steps, count, 9): valve bits held per slot, wheel torque per step."""
-    rng = np.random.default_rng(seed)
-    actions = np.empty((steps, count, 9), dtype=np.float32)
-    actions[:, :, 0] = rng.uniform(-1, 1, (steps, count))
-    valves = rng.random((steps // SLOT + 1, count, 8)) < duty
-    actions[:, :, 1:] = np.where(np.repeat(valves, SLOT, axis=0)[:steps], 1.0, -1.0)
-    return actions
 
 
 def env_kwargs(noise: bool, **overrides) -> dict:
@@ -100,7 +91,7 @@ def test_with_noise_off_every_sensor_entry_is_the_pymunk_envs_sample_for_sample(
     env started there: each keeps its own schedule from its own reset."""
     steps, again = 600, 213
     kwargs = env_kwargs(noise=False)
-    actions = scripted_inputs(0, steps, len(STARTS))
+    actions = random_inputs(0, steps, len(STARTS), SLOT)
     vector = FloatingPlatformVectorEnv(num_envs=len(STARTS), **kwargs)
     batched = [vector.reset(seed=0, options={"start_state": STARTS})[0]]
     for k in range(steps):
@@ -170,7 +161,7 @@ def test_with_noise_on_the_draws_and_the_noise_have_their_statistics():
 def test_a_seed_reproduces_every_sensor_entry_bit_for_bit():
     """Noise and dropouts on, platforms reset at different steps: two runs, one seed."""
     count, steps = 6, 300
-    actions = scripted_inputs(4, steps, count)
+    actions = random_inputs(4, steps, count, SLOT)
     kwargs = env_kwargs(noise=True, **{"sensors.pose.dropout_probability": 0.1})
     runs = []
     for _ in range(2):
@@ -192,7 +183,7 @@ def test_without_the_tables_observe_sensors_appends_to_the_same_run():
     plus the latency."""
     count, steps = 4, 200
     kwargs = {"sensor_dropout": 0.3, "sensor_latency_s": 0.02, "floor": "flat"}
-    actions = scripted_inputs(5, steps, count)
+    actions = random_inputs(5, steps, count, SLOT)
     runs = []
     for observe in (False, True):
         vector = FloatingPlatformVectorEnv(num_envs=count, observe_sensors=observe, **kwargs)
