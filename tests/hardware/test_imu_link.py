@@ -198,10 +198,13 @@ def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_wit
     """Two envs on one emulator of the file's 20 Hz pose, stepped in turn through an
     outage: the one with the IMU flies through it, its pose's age in ``info``; the one
     whose file has no IMU (the same pose schedule) flies on the 20 Hz poses past
-    ``max_measurement_age_s`` and ends in the outage, on the bound its schedule adds."""
+    ``max_measurement_age_s`` and ends in the outage, on the bound its schedule adds. The
+    age bound is 0.5 s here, under the outage's 0.8 s: two envs stepped in one process on a
+    shared machine have stalled for ~0.3 s at the emulator's start, past 0.25 s."""
+    timing = {**SHARED_MACHINE_TIMING, "safety.max_measurement_age_s": 0.5}
     params = load_platform(IMU_FILE)
     pose_only = replace(params, sensors=replace(params.sensors, imu=None))
-    safety = load_link_config(overrides=SHARED_MACHINE_TIMING).safety
+    safety = load_link_config(overrides=timing).safety
     schedule = params.sensors.pose
     stale_s = 1.0 / schedule.rate_hz + schedule.latency_s + safety.max_measurement_age_s
     port = free_port()
@@ -212,7 +215,7 @@ def test_a_pose_gap_is_flown_on_the_imu_and_ends_the_episode_on_its_schedule_wit
                 platform=platform,
                 observe_sensors=True,
                 connect_port=port,
-                link_overrides=SHARED_MACHINE_TIMING,
+                link_overrides=timing,
             )
             for name, platform in (("imu", params), ("pose only", pose_only))
         }
