@@ -25,7 +25,10 @@ plan clock stops, it is not comparable with the others), final error, the estima
 position error (mean over steps and the largest), the share of the episodes that reached
 the outage's end whose position error there lies within 3 sigma of the filter's
 covariance (Mahalanobis distance <= 3), the share of all episodes that did both that and
-succeed, and the time held for uncertainty (s; the held rows only). A
+succeed, and the time held for uncertainty (s; the held rows only). In an outage cell an
+episode that succeeds before the outage's end runs on past its success (a hold window,
+the env's ``success_hold_s``) until that end, so every episode but a failed one is judged
+there (its final error is then the one at the outage's end). A
 figure (`outage_figure`) shows the first scenario's estimate error and 3-sigma bound
 through a `FIGURE_OUTAGE_S` outage, with and without the IMU.
 
@@ -156,7 +159,9 @@ def episode(
     observes its sensors): `run_episode`'s record, the estimate's position error (mean
     and max, m), at `end_s` (s, None: not judged) the error's Mahalanobis distance in the
     covariance's x, y block (None if the episode ended before), the time held (s); when
-    `drawn`, its series (``series``: time s, error m, 3-sigma of the worst direction m)."""
+    `drawn`, its series (``series``: time s, error m, 3-sigma of the worst direction m).
+    With `end_s` an episode that succeeds before it runs on (a hold window) until then, so
+    that every episode but a failed one is judged at `end_s`."""
     key = (platform, stack)
     if key not in _WORKER:
         for previous, _ in _WORKER.values():  # one env at a time: the cells run in turn
@@ -171,12 +176,24 @@ def episode(
         )
     env, policy = _WORKER[key]
     covariances: list[np.ndarray] = []
+    entered = [False]
+    row = None if end_s is None else round(end_s / env.unwrapped.dt)
+
+    def on_step(info: dict[str, Any]) -> None:
+        covariances.append(policy.estimator.covariance[:2, :2].copy())
+        entered[0] = info["success_time_s"] is not None
+
+    def judged() -> bool:  # succeeded, and the episode's log reaches `row`
+        return row is not None and entered[0] and len(covariances) > row + 1
+
     try:
         log = run_episode(
             env,
             policy,
             seed=seed,
-            on_step=lambda _: covariances.append(policy.estimator.covariance[:2, :2].copy()),
+            options=None if end_s is None else {"success_hold_s": end_s},
+            on_step=on_step,
+            should_stop=judged,
         )
     except PlanningError as error:  # a recorded failure, as in the Monte Carlo engine
         unplanned = dict.fromkeys(("estimate_error_m_mean", "estimate_error_m_max", "held_s"))
@@ -191,7 +208,6 @@ def episode(
     error = log.estimates[:, :2] - log.states[:, :2]
     distance = np.hypot(error[:, 0], error[:, 1])
     mahalanobis = None
-    row = None if end_s is None else round(end_s / env.unwrapped.dt)
     if row is not None and row < len(distance):
         mahalanobis = float(math.sqrt(error[row] @ np.linalg.solve(covariances[row], error[row])))
     record = {"seed": seed, **log.summary()}

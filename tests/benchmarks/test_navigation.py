@@ -88,3 +88,14 @@ def test_the_agent_flies_no_held_row_and_is_judged_on_its_success_alone(tmp_path
     assert navigation.enough(row)  # no plan, no tracking error
     assert not navigation.enough({**row, "success_rate": 0.9})
     assert not navigation.enough({**row, "stack": "tvlqr"})  # a stack needs its tracking
+
+
+def test_an_episode_that_succeeds_before_the_outage_end_runs_on_and_is_judged_there(tmp_path):
+    rate_cell = next(c for c in navigation.cells((100.0,), ()) if not c["imu"])
+    platform = str(navigation.write_variant(tmp_path, rate_cell))
+    end_s = 75.0  # past this scenario's success (about 55 s)
+    record = navigation.episode(platform, False, "tvlqr", navigation.SEED, end_s)
+    assert record["success"] and record["time_to_success_s"] < end_s
+    assert record["outage_end_mahalanobis"] is not None  # judged at end_s, not at success
+    hold = record["success_hold"]  # the hold ran on to end_s and stopped there
+    assert hold["end_reason"] == "stopped" and hold["held_s"] < hold["window_s"] == end_s
