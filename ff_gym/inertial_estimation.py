@@ -21,7 +21,9 @@ The error covariance goes through Phi = exp(A T) of the linearization A (a serie
 ends: A is nilpotent, A^4 = 0) and the process noise Q_d = int_0^T exp(A t) Q_c
 exp(A t)^T dt by Simpson's rule, with Q_c = diag(0, 0, N_g^2, N_a^2, N_a^2, K_g^2, 0,
 K_a^2, K_a^2, q_d, q_d): the white-noise densities N and bias random walks K of the
-file's ``[sensors.imu.*]`` tables, and the random walk q_d of d (`InertialTuning`). The
+file's ``[sensors.imu.*]`` tables, and the random walk of d, q_d = q_0 + c |v| at the
+sample's start (`InertialTuning`: the slope changes as the platform crosses the floor's
+bumps, so its walk grows with the speed |v| = |(xdot, ydot)|). The
 prior: the pose's variances, the velocities' `InertialTuning` std, each turn-on bias and
 scale factor at `InertialTuning.bound_std_fraction` of its bound, d at its prior std.
 
@@ -84,11 +86,13 @@ class InertialTuning:
     """What the platform file does not say: the unfelt acceleration's random walk and the
     priors (every field a finite number >= 0).
 
-    - ``unfelt_acceleration_walk_m2_s5``: random-walk density q_d of d ((m/s^2)^2/s).
-      The random floor's slope acceleration changes over its ~1 m bumps as the platform
-      crosses them: q_d ~ 2 rms^2 v / 1 m, rms the slope acceleration's per axis and v
-      the speed. The default, 2e-7, was chosen on development seeds for the filter's
-      NEES and NIS at 1 Hz and 100 Hz poses (`benchmarks/sensor_consistency.py` measures
+    - ``unfelt_acceleration_walk_m2_s5``: the constant part q_0 of d's random-walk
+      density ((m/s^2)^2/s), and ``unfelt_acceleration_walk_per_speed_m_s4`` its part per
+      unit of speed, c (m/s^4): q_d = q_0 + c |v|. The random floor's slope acceleration
+      changes over its bumps (correlation length L) as the platform crosses them, which
+      suggests c ~ 2 rms^2 / L, rms the slope acceleration's per axis. The defaults were
+      chosen on development seeds for the filter's NEES and NIS step by step at 1 Hz and
+      100 Hz poses and through an outage (`benchmarks/sensor_consistency.py` measures
       them on its reserved seed, docs/sensors.md).
     - ``initial_speed_std_m_s``: prior std of each velocity (the start is at rest or at
       the rates given to `InertialEstimator.reset`). Default 0.01 m/s.
@@ -102,6 +106,7 @@ class InertialTuning:
     """
 
     unfelt_acceleration_walk_m2_s5: float = 2e-7
+    unfelt_acceleration_walk_per_speed_m_s4: float = 2e-6
     initial_speed_std_m_s: float = 0.01
     initial_unfelt_acceleration_std_m_s2: float | None = None
     bound_std_fraction: float = 1.0 / math.sqrt(3.0)
@@ -124,7 +129,8 @@ class InertialConstants:
     the IMU interval (in steps and s), the history kept (s, steps), whether the encoder
     corrects every step, the pose's covariance (3, 3), the encoder's variance, the wheel's
     process noise per second, the gyro's white-noise variance over one sample, the
-    continuous process noise Q_c's diagonal (11,) and the prior's diagonal (11,)."""
+    continuous process noise Q_c's diagonal (11,) at rest, d's walk per unit of speed
+    (m/s^4) and the prior's diagonal (11,)."""
 
     tuning: InertialTuning
     dt: float
@@ -139,6 +145,7 @@ class InertialConstants:
     q_wheel: float
     gyro_white_variance: float
     q_c: np.ndarray
+    walk_per_speed: float
     prior_diagonal: np.ndarray
 
     @classmethod
@@ -220,6 +227,7 @@ class InertialConstants:
             q_c=np.array(
                 [0.0, 0.0, gn * gn, an * an, an * an, gk * gk, 0.0, ak * ak, ak * ak, walk, walk]
             ),
+            walk_per_speed=tuning.unfelt_acceleration_walk_per_speed_m_s4,
             prior_diagonal=prior_diagonal,
         )
 
@@ -388,7 +396,8 @@ class InertialEstimator:
         self, s: np.ndarray, p: np.ndarray, sample: tuple[float, float, float]
     ) -> tuple[np.ndarray, np.ndarray]:
         """The state and covariance after one IMU sample (`propagated`)."""
-        return propagated(s, p, np.array(sample), self.imu_interval_s, self._q_c)
+        c = self.constants
+        return propagated(s, p, np.array(sample), c.imu_interval_s, c.q_c, c.walk_per_speed)
 
     def _correct_at(self, capture: int, pose: tuple[float, float, float]) -> None:
         """Correct the state of step `capture` with the pose, then propagate again to now."""
@@ -416,12 +425,17 @@ class InertialEstimator:
 
 
 def propagated(
-    s: np.ndarray, p: np.ndarray, sample: np.ndarray, t: float, q_c: np.ndarray
+    s: np.ndarray,
+    p: np.ndarray,
+    sample: np.ndarray,
+    t: float,
+    q_c: np.ndarray,
+    walk_per_speed: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The states (..., 11) and covariances (..., 11, 11, each symmetric) after one IMU
-    sample `sample`
-    (..., 3: gyro rad/s, accelerometer x, y m/s^2) of `t` s, with the continuous process
-    noise of diagonal `q_c` (11,) (the module docstring's equations); leading axes are
+    sample `sample` (..., 3: gyro rad/s, accelerometer x, y m/s^2) of `t` s, with the
+    continuous process noise of diagonal `q_c` (11,) plus `walk_per_speed` (m/s^4) times
+    each one's speed on d's walk (the module docstring's equations); leading axes are
     platforms filtered at once."""
     theta = s[..., 2]
     scale = 1.0 + s[..., 6]
@@ -440,7 +454,11 @@ def propagated(
     c, sn = np.cos(mid), np.sin(mid)
     powers = _powers((-1.0 / scale, -omega / scale, -fwy, fwx, -c, sn, -sn, -c))
     phi, half = _transition(powers, t), _transition(powers, 0.5 * t)
-    return new, _propagated_covariance(p, phi, half, q_c, t)
+    q = q_c
+    if walk_per_speed:
+        q = np.broadcast_to(q_c, s.shape).copy()
+        q[..., 9:11] += (walk_per_speed * np.hypot(s[..., 3], s[..., 4]))[..., None]
+    return new, _propagated_covariance(p, phi, half, q, t)
 
 
 def corrected(
@@ -507,16 +525,17 @@ def _propagated_covariance(
     """Phi P Phi^T + Q_d of covariances `p` (..., 11, 11, each symmetric), Phi = exp(A t)
     given by its first 5 rows `phi` (..., 5, 11; `_transition`: the other rows are the
     identity's), Q_d = (t / 6) (Q + 4 H Q H^T + Phi Q Phi^T) Simpson's rule of the diagonal
-    Q of `q` (11,), H = exp(A t / 2) by its first rows `half`. Block by block: the moved
-    rows M (0 .. 4) and the others U, where Phi is the identity."""
+    Q of `q` (11,) or (..., 11), H = exp(A t / 2) by its first rows `half`. Block by block:
+    the moved rows M (0 .. 4) and the others U, where Phi is the identity."""
     m = _MOVED
     out = p.copy()  # U, U: P's, and Q_d's diagonal there, t q
     moved = phi @ p  # rows M of Phi P: M, U of Phi P Phi^T
     out[..., :m, :] = moved
-    noise = (half * q) @ _transposed(half)
+    row = q[..., None, :]
+    noise = (half * row) @ _transposed(half)
     noise *= 4.0
-    noise += (phi * q) @ _transposed(phi)
-    noise += np.diag(q[:m])
+    noise += (phi * row) @ _transposed(phi)
+    np.einsum("...ii->...i", noise)[...] += q[..., :m]
     noise *= t / 6.0  # Q_d's M, M
     block = moved @ _transposed(phi)  # M, M of Phi P Phi^T
     block += noise
@@ -524,10 +543,10 @@ def _propagated_covariance(
     out[..., :m, :m] += _transposed(block)
     out[..., :m, :m] *= 0.5  # symmetric where the products left it not quite
     cross = 4.0 * half[..., m:] + phi[..., m:]
-    cross *= q[m:] * (t / 6.0)  # Q_d's M, U
+    cross *= row[..., m:] * (t / 6.0)  # Q_d's M, U
     out[..., :m, m:] += cross
     out[..., m:, :m] = _transposed(out[..., :m, m:])
-    np.einsum("...ii->...i", out[..., m:, m:])[...] += t * q[m:]
+    np.einsum("...ii->...i", out[..., m:, m:])[...] += t * q[..., m:]
     return out
 
 

@@ -172,6 +172,7 @@ class BatchedInertialEstimator:
             samples,
             self.constants.imu_interval_s,
             self.constants.q_c,
+            self.constants.walk_per_speed,
         )
         head = (self._head[rows] + 1) % self._length
         self._head[rows] = head
@@ -197,8 +198,9 @@ class BatchedInertialEstimator:
         for later in range(1, int(back.max(initial=0)) + 1):
             moving = back >= later
             replayed, at, back = replayed[moving], (at[moving] + 1) % self._length, back[moving]
+            samples = self._samples[replayed, at]
             s, p = propagated(
-                s[moving], p[moving], self._samples[replayed, at], c.imu_interval_s, c.q_c
+                s[moving], p[moving], samples, c.imu_interval_s, c.q_c, c.walk_per_speed
             )
             self._states[replayed, at], self._covariances[replayed, at] = s, p
         heads = self._head[rows]  # their latest entries, corrected

@@ -14,7 +14,13 @@ import pytest
 from ff_gym.consistency import average_bounds, normalized_error
 from ff_gym.env import FloatingPlatformEnv
 from ff_gym.geometry import wrap_angle
-from ff_gym.inertial_estimation import NAV_DIM, InertialEstimator, InertialTuning
+from ff_gym.inertial_estimation import (
+    NAV_DIM,
+    InertialConstants,
+    InertialEstimator,
+    InertialTuning,
+    propagated,
+)
 from ff_gym.params import PLATFORMS_DIR, OutageParams, load_platform
 
 IMU_FILE = PLATFORMS_DIR / "reacsa_imu.toml"
@@ -208,3 +214,23 @@ def test_bad_input_is_refused_and_leaves_the_estimate():
     np.testing.assert_array_equal(estimator.nav_covariance, covariance)
     with pytest.raises(ValueError, match="bound_std_fraction"):
         InertialTuning(bound_std_fraction=-1.0)
+
+
+def test_the_unfelt_accelerations_walk_grows_with_the_speed():
+    """q_d = q_0 + c |v|: one sample at 0.3 m/s (a 3-4-5 velocity) adds c |v| t more to
+    d's variance than at rest, and the walk's constant part alone when c = 0."""
+    tuning = InertialTuning(
+        unfelt_acceleration_walk_m2_s5=1e-7, unfelt_acceleration_walk_per_speed_m_s4=2e-6
+    )
+    c = InertialConstants.of(load_platform(PLATFORMS_DIR / "reacsa_imu.toml"), tuning, None)
+    t, p = c.imu_interval_s, np.diag(c.prior_diagonal)
+    rest, moving = np.zeros(NAV_DIM), np.zeros(NAV_DIM)
+    moving[3:5] = 0.18, 0.24
+    sample = np.array([0.0, 0.0, 0.0])
+    _, p_rest = propagated(rest, p, sample, t, c.q_c, c.walk_per_speed)
+    _, p_moving = propagated(moving, p, sample, t, c.q_c, c.walk_per_speed)
+    for axis in (9, 10):
+        assert p_rest[axis, axis] == pytest.approx(p[axis, axis] + 1e-7 * t, rel=1e-12)
+        assert p_moving[axis, axis] - p_rest[axis, axis] == pytest.approx(2e-6 * 0.3 * t)
+    _, p_constant = propagated(moving, p, sample, t, c.q_c)
+    np.testing.assert_array_equal(p_constant[9:, 9:], p_rest[9:, 9:])
