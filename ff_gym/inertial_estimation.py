@@ -8,10 +8,13 @@
 s_g; the accelerometer's body-frame biases b_a, m/s^2; and the world-frame acceleration d
 that the accelerometer does not feel, m/s^2: the floor's slope, see docs/sensors.md)
 and, beside it, a scalar filter of the wheel speed omega_rw. It needs the platform
-file's ``[sensors.imu]`` table, both channels at one rate with latency 0.
+file's ``[sensors.imu]`` table, one channel's sample interval a whole number of the
+other's.
 
-Propagation at each IMU sample (gyro g and accelerometer f, each the mean over the
-sample interval T), the gyro read as the IMU model writes it, g = (1 + s_g) omega + b_g:
+Propagation over each interval T of the slower channel (gyro g and accelerometer f, each
+the mean over T: the faster channel's samples within T averaged, their intervals aligned
+from the reset), once both channels' samples for it have arrived, the gyro read as the
+IMU model writes it, g = (1 + s_g) omega + b_g:
 
     omega = (g - b_g) / (1 + s_g),  theta+ = theta + omega T,  theta_m = theta + omega T / 2
     a = R(theta_m) (f - b_a) + d
@@ -25,15 +28,23 @@ file's ``[sensors.imu.*]`` tables, and the random walk q_d of d (`InertialTuning
 prior: the pose's variances, the velocities' `InertialTuning` std, each turn-on bias and
 scale factor at `InertialTuning.bound_std_fraction` of its bound, d at its prior std.
 
+Latency: a channel's sample arrives its ``latency_s`` after its interval ends (the
+readout's age, `ff_gym.imu`). The navigation state is that of the frontier, the end of
+the latest interval both channels have covered; `InertialEstimator.state` and
+`covariance` are the frontier's propagated (`propagated`) with the latest sample of each
+channel over the gap to the end of the latest interval that has ended (the current step
+with the IMU at the physics rate), so the covariance grows with the gap.
+
 Correction with a pose z = [x, y, theta] of covariance diag(r_p, r_p, r_theta) (the
 file's variances): the innovation z - H s with its yaw wrapped, the Kalman gain, the
 Joseph form. A pose captured ``pose_age_s`` before the current step (its latency) corrects
 the state of its capture time: the filter keeps the states, covariances and IMU samples
 of the last ``buffer_s`` and, on a late pose, goes back to the capture's sample, corrects
-there and propagates again with the stored samples. The capture must fall on an IMU
-sample's end (it does whenever the pose's interval is a whole number of IMU intervals;
-the constructor refuses a platform file where it is not). Without a pose the filter
-dead-reckons and its covariance grows.
+there and propagates again with the stored samples; a pose captured after the frontier
+(the IMU later than the pose) is held until the frontier reaches its capture, then
+corrects there. The capture must fall on an interval's end (it does whenever the pose's
+interval is a whole number of T; the constructor refuses a platform file where it is
+not). Without a pose the filter dead-reckons and its covariance grows.
 
 The wheel: predicted with the commanded torque (limited as the motor limits it,
 `ff_gym.estimation.motor_torque`) and white torque noise, corrected by the encoder every
@@ -41,9 +52,9 @@ step when the file has a ``[sensors.pose]`` table (its wheel speed is new every 
 fresh steps only without one (there a stale measurement repeats whole).
 
 Not modelled: the misalignments and the accelerometer's scale factors (left to the
-noise), a lever arm, an IMU latency. The state is that at the end of the latest IMU
-sample (with the IMU at the physics rate: the current step). A late pose propagates
-again once per IMU sample of its age.
+noise), a lever arm; the thrust and torque the filter is not told of over the latency's
+gap (its extrapolation holds the latest samples). A late pose propagates again once per
+interval T of its age.
 
 The propagation (`propagated`: exp(A t) written out, the covariance block by block
 since only its first five rows differ from the identity's) and the correction
@@ -64,6 +75,7 @@ import numpy as np
 
 from ff_gym.estimation import _as_numbers, motor_torque
 from ff_gym.geometry import body_to_world, wrap_angle
+from ff_gym.imu import channel_constants
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams
 
@@ -121,16 +133,20 @@ class InertialTuning:
 class InertialConstants:
     """What the filter of the module docstring fixes from the platform file and its
     `InertialTuning` (`of` checks them): the physics step ``dt`` (s), the input's length,
-    the IMU interval (in steps and s), the history kept (s, steps), whether the encoder
-    corrects every step, the pose's covariance (3, 3), the encoder's variance, the wheel's
-    process noise per second, the gyro's white-noise variance over one sample, the
-    continuous process noise Q_c's diagonal (11,) and the prior's diagonal (11,)."""
+    the propagation interval (the slower channel's, in steps and s), each channel's
+    interval and latency (whole steps: gyro, accelerometer), the history kept (s, steps),
+    whether the encoder corrects every step, the pose's covariance (3, 3), the encoder's
+    variance, the wheel's process noise per second, the gyro's white-noise variance over
+    one of its own samples, the continuous process noise Q_c's diagonal (11,) and the
+    prior's diagonal (11,)."""
 
     tuning: InertialTuning
     dt: float
     input_dim: int
     imu_steps: int
     imu_interval_s: float
+    channel_steps: tuple[int, int]
+    channel_latency_steps: tuple[int, int]
     buffer_s: float
     buffer_steps: int
     wheel_every_step: bool
@@ -145,24 +161,28 @@ class InertialConstants:
     def of(
         cls, params: PlatformParams, tuning: InertialTuning | None, buffer_s: float | None
     ) -> InertialConstants:
-        """The constants of `params` (a file with a ``[sensors.imu]`` table, both channels
-        at one rate with latency 0, the pose's interval a whole number of IMU intervals);
-        ValueError in one line otherwise, or on a bad `buffer_s` (default: the pose's
-        latency + 0.1 s)."""
+        """The constants of `params` (a file with a ``[sensors.imu]`` table, one channel's
+        interval a whole number of the other's, the pose's interval a whole number of the
+        propagation interval); ValueError in one line otherwise, or on a bad `buffer_s`
+        (default: the longest of the pose's and the channels' latencies + 0.1 s; it must
+        cover the channels' latencies)."""
         imu = params.sensors.imu
         if imu is None:
             raise ValueError("InertialEstimator needs a platform file with a [sensors.imu] table")
         gyro, accelerometer = imu.gyro, imu.accelerometer
-        if gyro.rate_hz != accelerometer.rate_hz or gyro.latency_s or accelerometer.latency_s:
-            raise ValueError(
-                "InertialEstimator needs the gyro and the accelerometer at one rate with "
-                f"latency 0, got {gyro.rate_hz:g}/{accelerometer.rate_hz:g} Hz, "
-                f"{gyro.latency_s:g}/{accelerometer.latency_s:g} s"
-            )
         tuning = tuning or InertialTuning()
         dt = params.rates.physics_dt_s
-        imu_steps = round(1.0 / (gyro.rate_hz * dt))
+        channels = [channel_constants(channel, dt, noise=True) for channel in (gyro, accelerometer)]
+        channel_steps = (channels[0].steps_per_sample, channels[1].steps_per_sample)
+        imu_steps = max(channel_steps)
+        if imu_steps % min(channel_steps):
+            raise ValueError(
+                "InertialEstimator needs one IMU channel's interval a whole number of the "
+                f"other's, got the gyro at {gyro.rate_hz:g} Hz and the accelerometer at "
+                f"{accelerometer.rate_hz:g} Hz"
+            )
         imu_interval_s = imu_steps * dt
+        imu_latency_s = max(gyro.latency_s, accelerometer.latency_s)
         pose = params.sensors.pose
         pose_steps = 1 if pose is None else round(1.0 / (pose.rate_hz * dt))
         if pose_steps % imu_steps:
@@ -171,9 +191,13 @@ class InertialConstants:
                 f"whole number of IMU intervals ({imu_interval_s:g} s)"
             )
         if buffer_s is None:
-            buffer_s = 0.1 if pose is None else pose.latency_s + 0.1
+            buffer_s = max(imu_latency_s, 0.0 if pose is None else pose.latency_s) + 0.1
         if not (isinstance(buffer_s, (int, float)) and math.isfinite(buffer_s) and buffer_s >= 0):
             raise ValueError(f"buffer_s must be a finite number of seconds >= 0, got {buffer_s!r}")
+        if buffer_s < imu_latency_s:
+            raise ValueError(
+                f"buffer_s ({buffer_s:g} s) must cover the IMU's latency ({imu_latency_s:g} s)"
+            )
         sensors, wheel, floor = params.sensors, params.wheel, params.floor
         r_pose = np.diag(
             [
@@ -210,13 +234,15 @@ class InertialConstants:
             input_dim=PlatformModel(params).input_dim,
             imu_steps=imu_steps,
             imu_interval_s=imu_interval_s,
+            channel_steps=channel_steps,
+            channel_latency_steps=(channels[0].latency_steps, channels[1].latency_steps),
             buffer_s=float(buffer_s),
             buffer_steps=round(buffer_s / dt),
             wheel_every_step=pose is not None,
             r_pose=r_pose,
             r_wheel=max(sensors.wheel_speed_variance_rad2_s2, _MIN_VARIANCE),
             q_wheel=tuning.wheel_torque_noise_density_n2m2_s / wheel.inertia_kg_m2**2,
-            gyro_white_variance=gn * gn / imu_interval_s,
+            gyro_white_variance=gn * gn / (channel_steps[0] * dt),
             q_c=np.array(
                 [0.0, 0.0, gn * gn, an * an, an * an, gk * gk, 0.0, ak * ak, ak * ak, walk, walk]
             ),
@@ -227,11 +253,13 @@ class InertialConstants:
 class InertialEstimator:
     """The IMU-driven filter of the module docstring, in `ff_gym.estimation.StateEstimator`'s
     shape: `reset`, then one `step` per physics step; `state` and `covariance` in the
-    7-state order ``[x, y, theta, xdot, ydot, thetadot, omega_rw]``; `nav_state` and
-    `nav_covariance` the 11 navigation states (`NAV_NAMES`); after a pose,
-    `last_innovation` (3: m, m, rad) and `last_innovation_covariance` (3, 3), for NIS.
-    Every method checks its arguments before it changes anything: a bad one raises
-    ValueError in one line."""
+    7-state order ``[x, y, theta, xdot, ydot, thetadot, omega_rw]``, at the end of the
+    latest propagation interval that has ended (the current step with the IMU at the
+    physics rate); `nav_state` and `nav_covariance` the 11 navigation states (`NAV_NAMES`)
+    at the frontier, the end of the latest interval propagated (behind by the IMU's
+    latency); after a pose, `last_innovation` (3: m, m, rad) and
+    `last_innovation_covariance` (3, 3), for NIS. Every method checks its arguments
+    before it changes anything: a bad one raises ValueError in one line."""
 
     def __init__(
         self,
@@ -245,6 +273,12 @@ class InertialEstimator:
         self.imu_interval_s, self.buffer_s = constants.imu_interval_s, constants.buffer_s
         self._input_dim = constants.input_dim
         self._imu_steps, self._buffer_steps = constants.imu_steps, constants.buffer_steps
+        self._channel_steps = constants.channel_steps
+        self._oldest_ages = [
+            steps - 1 + latency
+            for steps, latency in zip(constants.channel_steps, constants.channel_latency_steps)
+        ]  # each channel's readout at most this many steps old
+        self._per_interval = [constants.imu_steps // steps for steps in constants.channel_steps]
         self._wheel_every_step = constants.wheel_every_step
         self._r_pose, self._r_wheel = constants.r_pose, constants.r_wheel
         self._q_wheel, self._wheel = constants.q_wheel, params.wheel
@@ -269,7 +303,13 @@ class InertialEstimator:
         self._step = 0
         self._history: deque[tuple[int, np.ndarray, np.ndarray, tuple[float, float, float]]]
         self._history = deque([(0, s, np.diag(self._prior_diagonal), (om, 0.0, 0.0))])
-        self._rate = om
+        self._held: deque[tuple[int, tuple[float, float, float]]] = deque()  # poses ahead
+        self._latest = [(om,), (0.0, 0.0)]  # each channel's latest sample: the reset's
+        self._ends = [0, 0]  # the step its interval ended
+        self._counts = [0, 0]  # each channel's samples since the reset
+        self._sums: list[list[float]] = [[], []]  # over the propagation interval so far
+        self._means: list[deque[list[float]]] = [deque(), deque()]  # intervals complete
+        self._current = self._history[-1][1:3]
         self._w, self._pw = wheel, self._r_wheel
         self.last_innovation: np.ndarray | None = None
         self.last_innovation_covariance: np.ndarray | None = None
@@ -285,17 +325,19 @@ class InertialEstimator:
     ) -> None:
         """One physics step: `u` ``[tau, f0 .. f(n-1)]`` (N m, N) acted over it; `imu` the
         latest samples ``(gyro rad/s, its age s, accelerometer x, y m/s^2, its age s)``
-        (`ff_gym.plant.SensorReadout.imu`, the ``observe_sensors`` entries); a fresh
+        (`ff_gym.plant.SensorReadout.imu`, the ``observe_sensors`` entries: a channel's
+        sample is new when its interval ended after the previous one's); a fresh
         `measurement` ``[x, y, theta, omega_rw]`` carries a pose captured `pose_age_s` s ago
         (whole physics steps, within ``buffer_s``)."""
         self._check_ready()
         mx, my, mtheta, mwheel = _finite(measurement, 4, "measurement")
         torque = _finite(u, self._input_dim, "input u")[0]
         gyro, gyro_age, fx, fy, accel_age = _finite(imu, 5, "imu")
-        gyro_fresh, accel_fresh = round(gyro_age / self.dt) == 0, round(accel_age / self.dt) == 0
-        if gyro_fresh != accel_fresh or gyro_age < 0 or accel_age < 0:
+        ages = [round(gyro_age / self.dt), round(accel_age / self.dt)]
+        if not all(0 <= age <= oldest for age, oldest in zip(ages, self._oldest_ages)):
             raise ValueError(
-                f"imu ages must be >= 0 and both 0 at a sample, got {gyro_age!r}, {accel_age!r}"
+                f"imu ages must be >= 0 and at most each channel's interval and latency, got "
+                f"{gyro_age!r}, {accel_age!r}"
             )
         capture = None
         if fresh:
@@ -315,20 +357,26 @@ class InertialEstimator:
             gain = self._pw / (self._pw + self._r_wheel)
             self._w += gain * (mwheel - self._w)
             self._pw -= gain * self._pw
-        if gyro_fresh:
+        for channel, sample in enumerate(((gyro,), (fx, fy))):
+            if self._step - ages[channel] > self._ends[channel]:
+                self._take(channel, sample, self._step - ages[channel])
+        if self._means[0] and self._means[1]:  # an interval both channels have covered
             _, s, p, _ = self._history[-1]
-            sample = (gyro, fx, fy)
+            sample = (*self._means[0].popleft(), *self._means[1].popleft())
             s, p = self._propagate(s, p, sample)
-            self._history.append((self._step, s, p, sample))
-            self._rate = gyro
-            while self._history[0][0] < self._step - self._buffer_steps:
+            self._history.append((self._history[-1][0] + self._imu_steps, s, p, sample))
+            while len(self._history) > 1 and self._history[0][0] < self._step - self._buffer_steps:
                 self._history.popleft()
         if capture is not None:
-            self._correct_at(capture, (mx, my, mtheta))
+            self._held.append((capture, (mx, my, mtheta)))
+        while self._held and self._held[0][0] <= self._history[-1][0]:
+            self._correct_at(*self._held.popleft())
+        self._current = self._extrapolated()
 
     @property
     def nav_state(self) -> np.ndarray:
-        """The 11 navigation states (`NAV_NAMES`), theta continuous (unwrapped)."""
+        """The 11 navigation states (`NAV_NAMES`) at the frontier, theta continuous
+        (unwrapped)."""
         self._check_ready()
         return self._history[-1][1].copy()
 
@@ -340,10 +388,12 @@ class InertialEstimator:
 
     @property
     def state(self) -> np.ndarray:
-        """``[x, y, theta, xdot, ydot, thetadot, omega_rw]``: thetadot from the latest gyro
-        sample, (g - b_g) / (1 + s_g) (the mean yaw rate over that sample)."""
-        s = self.nav_state
-        return np.array([*s[:5], (self._rate - s[5]) / (1.0 + s[6]), self._w])
+        """``[x, y, theta, xdot, ydot, thetadot, omega_rw]`` (see the class docstring):
+        thetadot from the latest gyro sample, (g - b_g) / (1 + s_g) (the mean yaw rate over
+        that sample)."""
+        self._check_ready()
+        s = self._current[0]
+        return np.array([*s[:5], (self._latest[0][0] - s[5]) / (1.0 + s[6]), self._w])
 
     @property
     def disturbance_wrench(self) -> tuple[float, float, float]:
@@ -357,12 +407,14 @@ class InertialEstimator:
     @property
     def covariance(self) -> np.ndarray:
         """The covariance (7, 7) of `state` (thetadot's from the bias's, the scale factor's
-        and the gyro's white noise over one sample, to first order)."""
-        s, p = self.nav_state, self.nav_covariance
+        and the gyro's white noise over one of its samples, to first order)."""
+        self._check_ready()
+        s, p = self._current
+        rate = self._latest[0][0]
         m = np.zeros((STATE_DIM - 1, NAV_DIM))
         m[:5, :5] = np.eye(5)
         scale = 1.0 + s[6]
-        m[5, 5], m[5, 6] = -1.0 / scale, -(self._rate - s[5]) / scale**2
+        m[5, 5], m[5, 6] = -1.0 / scale, -(rate - s[5]) / scale**2
         cov = np.zeros((STATE_DIM, STATE_DIM))
         cov[:6, :6] = m @ p @ m.T
         cov[5, 5] += self._gyro_white_variance / (1.0 + s[6]) ** 2
@@ -370,6 +422,27 @@ class InertialEstimator:
         return cov
 
     # -------------------------------------------------------------------------- internal
+
+    def _take(self, channel: int, sample: tuple[float, ...], end: int) -> None:
+        """A channel's new sample, its interval ending at step `end`: summed over the
+        propagation interval, whose mean is kept once the interval is complete."""
+        self._latest[channel], self._ends[channel] = sample, end
+        first = self._counts[channel] % self._per_interval[channel] == 0
+        self._counts[channel] += 1
+        sums = list(sample) if first else [a + b for a, b in zip(self._sums[channel], sample)]
+        self._sums[channel] = sums
+        if self._counts[channel] % self._per_interval[channel] == 0:
+            self._means[channel].append([total / self._per_interval[channel] for total in sums])
+
+    def _extrapolated(self) -> tuple[np.ndarray, np.ndarray]:
+        """The frontier's state and covariance propagated with the latest samples to the end
+        of the latest propagation interval that has ended."""
+        step, s, p, _ = self._history[-1]
+        gap = self._step // self._imu_steps * self._imu_steps - step
+        if gap == 0:
+            return s, p
+        sample = np.array([*self._latest[0], *self._latest[1]])
+        return propagated(s, p, sample, gap * self.dt, self._q_c)
 
     def _predict_wheel(self, torque: float) -> None:
         wheel = self._wheel

@@ -167,15 +167,6 @@ def test_bad_input_is_refused_and_leaves_the_estimate():
     params = load_platform(IMU_FILE)
     imu = params.sensors.imu
     slow = dataclasses.replace(imu.accelerometer, rate_hz=50.0)
-    with pytest.raises(ValueError, match="one rate"):
-        InertialEstimator(
-            dataclasses.replace(
-                params,
-                sensors=dataclasses.replace(
-                    params.sensors, imu=dataclasses.replace(imu, accelerometer=slow)
-                ),
-            )
-        )
     both = dataclasses.replace(
         imu, gyro=dataclasses.replace(imu.gyro, rate_hz=50.0), accelerometer=slow
     )
