@@ -410,16 +410,7 @@ class InertialEstimator:
         and the gyro's white noise over one of its samples, to first order)."""
         self._check_ready()
         s, p = self._current
-        rate = self._latest[0][0]
-        m = np.zeros((STATE_DIM - 1, NAV_DIM))
-        m[:5, :5] = np.eye(5)
-        scale = 1.0 + s[6]
-        m[5, 5], m[5, 6] = -1.0 / scale, -(rate - s[5]) / scale**2
-        cov = np.zeros((STATE_DIM, STATE_DIM))
-        cov[:6, :6] = m @ p @ m.T
-        cov[5, 5] += self._gyro_white_variance / (1.0 + s[6]) ** 2
-        cov[6, 6] = self._pw
-        return cov
+        return state_covariance(s, p, self._latest[0][0], self._gyro_white_variance, self._pw)
 
     # -------------------------------------------------------------------------- internal
 
@@ -530,6 +521,25 @@ def corrected(
     p_new = keep @ p @ _transposed(keep) + gain @ r_pose @ _transposed(gain)
     new = s + (gain @ innovation[..., None])[..., 0]
     return new, 0.5 * (p_new + _transposed(p_new)), innovation, innovation_covariance
+
+
+def state_covariance(
+    s: np.ndarray, p: np.ndarray, rate: Any, gyro_white_variance: float, wheel_variance: Any
+) -> np.ndarray:
+    """The covariances (..., 7, 7) of ``[x, y, theta, xdot, ydot, thetadot, omega_rw]`` from
+    navigation states (..., 11) and their covariances (..., 11, 11), the gyro samples
+    `rate` (...) thetadot comes from, their white-noise variance and the wheel filter's
+    variances (...): thetadot = (g - b_g) / (1 + s_g) to first order; leading axes are
+    platforms."""
+    m = np.zeros((*np.shape(s)[:-1], STATE_DIM - 1, NAV_DIM))
+    m[..., :5, :5] = np.eye(5)
+    scale = 1.0 + s[..., 6]
+    m[..., 5, 5], m[..., 5, 6] = -1.0 / scale, -(rate - s[..., 5]) / scale**2
+    cov = np.zeros((*np.shape(s)[:-1], STATE_DIM, STATE_DIM))
+    cov[..., :6, :6] = m @ p @ _transposed(m)
+    cov[..., 5, 5] += gyro_white_variance / (1.0 + s[..., 6]) ** 2
+    cov[..., 6, 6] = wheel_variance
+    return cov
 
 
 def observed_sensors(observation: np.ndarray) -> tuple[Any, Any, np.ndarray]:

@@ -7,7 +7,12 @@ the wheel (the motor's torque as `ff_gym.vector.estimator.motor_torques` limits 
 platform keeps its own history of the last ``buffer_s`` (a ring of its IMU samples, states
 and covariances): a late pose corrects the state of its capture, and the IMU samples
 since then are propagated again, one sample at a time for every platform whose pose is
-that late or later. Platforms reset, sample and get poses each on their own schedule.
+that late or later. Each platform also keeps its channels' samples summed over the
+propagation interval so far and the means of the intervals one channel has covered
+before the other (their latencies differ), and a ring of the poses captured after its
+frontier (held until the IMU covers their capture); its `state` and `covariance` are its
+frontier's propagated over its gap (platforms of one gap at once). Platforms reset,
+sample and get poses each on their own schedule.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from ff_gym.inertial_estimation import (
     InertialTuning,
     corrected,
     propagated,
+    state_covariance,
 )
 from ff_gym.model import STATE_DIM
 from ff_gym.params import PlatformParams
@@ -30,11 +36,13 @@ IMU_ENTRIES = 5  # the readout: gyro, its age, accelerometer x, y, its age
 
 class BatchedInertialEstimator:
     """Estimates (count, 7) ``[x, y, theta, xdot, ydot, thetadot, omega_rw]`` of N platforms
-    from their measurements (count, 4), commanded inputs (count, 1 + n), IMU readouts
-    (count, 5) and pose ages; `nav_state` (count, 11) and `nav_covariance` (count, 11, 11)
-    are the navigation states (`ff_gym.inertial_estimation.NAV_NAMES`). Input that the
-    scalar filter refuses (a pose outside the history, IMU ages that disagree) raises
-    ValueError in one line before anything changes."""
+    and their `covariance` (count, 7, 7), each at the end of its latest propagation interval
+    that has ended, from their measurements (count, 4), commanded inputs (count, 1 + n),
+    IMU readouts (count, 5) and pose ages; `nav_state` (count, 11) and `nav_covariance`
+    (count, 11, 11) are the navigation states
+    (`ff_gym.inertial_estimation.NAV_NAMES`) at each one's frontier. Input that the scalar
+    filter refuses (a pose outside the history, IMU ages past their channels' interval and
+    latency) raises ValueError in one line before anything changes."""
 
     def __init__(
         self,
@@ -56,14 +64,30 @@ class BatchedInertialEstimator:
         self._kept = np.ones(count, dtype=np.intp)  # its entries in the ring
         self._latest_step = np.zeros(count, dtype=np.intp)  # the step of its latest entry
         self.steps = np.zeros(count, dtype=np.intp)  # physics steps since each one's reset
-        self._rate = np.zeros(count)  # its latest gyro sample
+        latency = max(c.channel_latency_steps)
+        self._oldest_ages = np.array(c.channel_steps) - 1 + np.array(c.channel_latency_steps)
+        self._per_interval = c.imu_steps // np.array(c.channel_steps)  # samples per interval
+        self._ends = np.zeros((count, 2), dtype=np.intp)  # each channel's latest interval end
+        self._counts = np.zeros((count, 2), dtype=np.intp)  # its samples since the reset
+        self._latest = np.zeros((count, 3))  # its latest samples: gyro, accelerometer x, y
+        self._sums = np.zeros((count, 3))  # their sums over the interval so far
+        self._columns = (np.array([0]), np.array([1, 2]))  # each channel's in those
+        self._queue = latency // c.imu_steps + 2  # intervals a channel can be ahead, and 1
+        self._means = np.zeros((count, self._queue, 3))  # complete intervals' means
+        self._held_length = latency + c.imu_steps + 1  # poses captured after the frontier
+        self._held = np.zeros((count, self._held_length, 3))  # a ring per platform
+        self._held_capture = np.zeros((count, self._held_length), dtype=np.intp)
+        self._held_first = np.zeros(count, dtype=np.intp)
+        self._held_count = np.zeros(count, dtype=np.intp)
+        self._now_s, self._now_p = self._s, self._p  # propagated to the latest interval's end
         self.wheel = np.zeros(count)
         self._pw = np.zeros(count)
         self._rows = np.arange(count)
 
     @property
     def nav_state(self) -> np.ndarray:
-        """The 11 navigation states of each platform (count, 11), theta continuous."""
+        """The 11 navigation states of each platform (count, 11) at its frontier, theta
+        continuous."""
         return self._s.copy()
 
     @property
@@ -75,12 +99,20 @@ class BatchedInertialEstimator:
     def state(self) -> np.ndarray:
         """``[x, y, theta, xdot, ydot, thetadot, omega_rw]`` (count, 7), thetadot from each
         one's latest gyro sample, (g - b_g) / (1 + s_g)."""
-        s = self._s
+        s = self._now_s
         state = np.empty((self.count, STATE_DIM))
         state[:, :5] = s[:, :5]
-        state[:, 5] = (self._rate - s[:, 5]) / (1.0 + s[:, 6])
+        state[:, 5] = (self._latest[:, 0] - s[:, 5]) / (1.0 + s[:, 6])
         state[:, 6] = self.wheel
         return state
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The covariances (count, 7, 7) of `state` (`state_covariance`)."""
+        c = self.constants
+        return state_covariance(
+            self._now_s, self._now_p, self._latest[:, 0], c.gyro_white_variance, self._pw
+        )
 
     def reset(
         self, index: np.ndarray, measurement: np.ndarray, rates: np.ndarray | None = None
@@ -99,9 +131,11 @@ class BatchedInertialEstimator:
         self._states[index, 0] = self._s[index] = s
         self._covariances[index, 0] = self._p[index] = np.diag(self.constants.prior_diagonal)
         self._samples[index, 0] = np.column_stack((rates[:, 2], np.zeros((len(index), 2))))
-        self._rate[index] = rates[:, 2]
+        self._latest[index] = self._samples[index, 0]
+        self._ends[index] = self._counts[index] = self._held_count[index] = 0
         self.wheel[index] = measurement[:, 3]
         self._pw[index] = self.constants.r_wheel
+        self._extrapolate()
 
     def step(
         self,
@@ -116,9 +150,11 @@ class BatchedInertialEstimator:
         `fresh`, `measurement` (count, 4) carries a pose captured `pose_age_s` (count,) s
         ago (whole physics steps, within ``buffer_s``)."""
         c = self.constants
-        sampled = np.rint(imu[:, 1] / self.dt) == 0
-        if np.any(sampled != (np.rint(imu[:, 4] / self.dt) == 0)) or np.any(imu[:, [1, 4]] < 0):
-            raise ValueError("imu ages must be >= 0 and both 0 at a sample")
+        imu_ages = np.rint(imu[:, [1, 4]] / self.dt).astype(np.intp)
+        if np.any(imu_ages < 0) or np.any(imu_ages > self._oldest_ages):
+            raise ValueError(
+                "imu ages must be >= 0 and at most each channel's interval and latency"
+            )
         rows = np.flatnonzero(fresh)
         ages = pose_age_s[rows] / self.dt
         age_steps = np.rint(ages).astype(np.intp)
@@ -137,11 +173,69 @@ class BatchedInertialEstimator:
             )
         self.steps += 1
         self._step_wheel(measurement[:, 3], u[:, 0], fresh)
-        sampling = np.flatnonzero(sampled)
-        if len(sampling):
-            self._append(sampling, imu[sampling][:, [0, 2, 3]])
+        ends, samples = self.steps[:, None] - imu_ages, imu[:, [0, 2, 3]]
+        for channel, columns in enumerate(self._columns):
+            new = np.flatnonzero(ends[:, channel] > self._ends[:, channel])
+            if len(new):
+                self._take(new, channel, samples[new[:, None], columns])
+                self._ends[new, channel] = ends[new, channel]
+        intervals = self._latest_step // c.imu_steps  # propagated since the reset
+        complete = np.min(self._counts // self._per_interval, axis=1)
+        ready = np.flatnonzero(complete > intervals)
+        if len(ready):
+            slots = (intervals[ready] + 1) % self._queue
+            self._append(ready, self._means[ready, slots])
         if len(rows):
-            self._correct(rows, measurement[rows, :3], capture)
+            self._hold(rows, measurement[rows, :3], capture)
+        while True:  # each platform's poses captured by now at its frontier, oldest first
+            first = self._held_first
+            due = np.flatnonzero(
+                (self._held_count > 0)
+                & (self._held_capture[self._rows, first] <= self._latest_step)
+            )
+            if not len(due):
+                break
+            at = first[due]
+            self._correct(due, self._held[due, at], self._held_capture[due, at])
+            self._held_first[due] = (at + 1) % self._held_length
+            self._held_count[due] -= 1
+        self._extrapolate()
+
+    def _take(self, rows: np.ndarray, channel: int, values: np.ndarray) -> None:
+        """Platforms `rows` take their channel's new samples `values` (len(rows), axes):
+        summed over the propagation interval, the interval's mean kept once complete."""
+        columns = self._columns[channel]
+        per = self._per_interval[channel]
+        self._latest[rows[:, None], columns] = values
+        first = self._counts[rows, channel] % per == 0
+        sums = np.where(first[:, None], values, self._sums[rows[:, None], columns] + values)
+        self._sums[rows[:, None], columns] = sums
+        self._counts[rows, channel] += 1
+        done = self._counts[rows, channel] % per == 0
+        slots = self._counts[rows[done], channel] // per % self._queue
+        self._means[rows[done][:, None], slots[:, None], columns] = sums[done] / per
+
+    def _hold(self, rows: np.ndarray, poses: np.ndarray, capture: np.ndarray) -> None:
+        """Platforms `rows` queue their poses (len(rows), 3) of steps `capture`."""
+        at = (self._held_first[rows] + self._held_count[rows]) % self._held_length
+        self._held[rows, at], self._held_capture[rows, at] = poses, capture
+        self._held_count[rows] += 1
+
+    def _extrapolate(self) -> None:
+        """Each platform's frontier propagated with its latest samples to the end of its
+        latest interval that has ended (platforms at one gap at once)."""
+        c = self.constants
+        gap = self.steps // c.imu_steps * c.imu_steps - self._latest_step
+        late = np.flatnonzero(gap > 0)
+        if not len(late):
+            self._now_s, self._now_p = self._s, self._p
+            return
+        self._now_s, self._now_p = self._s.copy(), self._p.copy()
+        for steps in np.unique(gap[late]):
+            rows = late[gap[late] == steps]
+            self._now_s[rows], self._now_p[rows] = propagated(
+                self._s[rows], self._p[rows], self._latest[rows], steps * c.dt, c.q_c
+            )
 
     def _step_wheel(self, speed: np.ndarray, torque: np.ndarray, fresh: np.ndarray) -> None:
         """The wheel filter: predict with the motor's torque, correct with the encoder
@@ -182,8 +276,7 @@ class BatchedInertialEstimator:
             self._s[rows], self._p[rows] = s, p
         self._samples[rows, head] = samples
         self._kept[rows] = np.minimum(self._kept[rows] + 1, self._length)
-        self._latest_step[rows] = self.steps[rows]
-        self._rate[rows] = samples[:, 0]
+        self._latest_step[rows] += self.constants.imu_steps
 
     def _correct(self, rows: np.ndarray, poses: np.ndarray, capture: np.ndarray) -> None:
         """Platforms `rows` correct the entries of their poses' `capture` steps, then

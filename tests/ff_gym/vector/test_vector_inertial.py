@@ -1,7 +1,8 @@
 """The batched IMU-driven filter (`ff_gym.vector.inertial`) against the scalar one
 (`ff_gym.inertial_estimation.InertialEstimator`), platform by platform, on the batched
 env's own sensors (each platform with its own IMU errors, fresh, late and dropped poses, an
-outage, a reset part-way), and its refused input; the batched learning stack on it, as
+outage, a reset part-way; the IMU at the physics rate or slower, late, its channels at
+two rates), and its refused input; the batched learning stack on it, as
 the pymunk one, consistent with noise on, and its refusals."""
 
 from __future__ import annotations
@@ -27,6 +28,27 @@ SLOW_IMU = {  # the IMU every 2 physics steps, poses at 10 Hz 20 ms late
     "sensors.pose.rate_hz": 10.0,
     "sensors.pose.latency_s": 0.02,
 }
+LATE_IMU = {  # the IMU 20 ms late, the poses (30 ms) later still
+    "sensors.imu.gyro.latency_s": 0.02,
+    "sensors.imu.accelerometer.latency_s": 0.02,
+}
+HELD_POSES = {  # the IMU 40 ms late, the poses 20 ms: held until the IMU covers them
+    "sensors.imu.gyro.latency_s": 0.04,
+    "sensors.imu.accelerometer.latency_s": 0.04,
+    "sensors.pose.latency_s": 0.02,
+}
+TWO_RATES = {  # the gyro at 100 Hz 10 ms late, the accelerometer at 50 Hz 30 ms late
+    "sensors.imu.accelerometer.rate_hz": 50.0,
+    "sensors.imu.gyro.latency_s": 0.01,
+    "sensors.imu.accelerometer.latency_s": 0.03,
+    "sensors.pose.rate_hz": 10.0,
+    "sensors.pose.latency_s": 0.02,
+}
+FAST_ACCELEROMETER = {  # the gyro at 50 Hz 30 ms late, the accelerometer at 100 Hz
+    "sensors.imu.gyro.rate_hz": 50.0,
+    "sensors.imu.gyro.latency_s": 0.03,
+    "sensors.pose.rate_hz": 10.0,
+}
 
 
 def vector_env(overrides: dict) -> FloatingPlatformVectorEnv:
@@ -35,9 +57,13 @@ def vector_env(overrides: dict) -> FloatingPlatformVectorEnv:
     )
 
 
-@pytest.mark.parametrize("overrides", [OUTAGE, {**OUTAGE, **SLOW_IMU}], ids=["100Hz", "50Hz"])
-def test_the_batched_filter_is_the_scalar_filter_on_every_platform(overrides):
-    env = vector_env(overrides)
+@pytest.mark.parametrize(
+    "timing",
+    [{}, SLOW_IMU, LATE_IMU, HELD_POSES, TWO_RATES, FAST_ACCELEROMETER],
+    ids=["100Hz", "50Hz", "late IMU", "held poses", "two rates", "fast accelerometer"],
+)
+def test_the_batched_filter_is_the_scalar_filter_on_every_platform(timing):
+    env = vector_env({**OUTAGE, **timing})
     params = env.params
     obs, _ = env.reset(seed=7)
     batched = BatchedInertialEstimator(params, COUNT)
@@ -65,6 +91,9 @@ def test_the_batched_filter_is_the_scalar_filter_on_every_platform(overrides):
             np.testing.assert_allclose(batched.nav_state[k], filter_.nav_state, rtol=0, atol=1e-9)
             np.testing.assert_allclose(
                 batched.nav_covariance[k], filter_.nav_covariance, rtol=1e-9, atol=1e-15
+            )
+            np.testing.assert_allclose(
+                batched.covariance[k], filter_.covariance, rtol=1e-9, atol=1e-15
             )
         if step == RESET_AT:  # platform 1 starts again, from its own moving state
             mask = np.arange(COUNT) == 1
