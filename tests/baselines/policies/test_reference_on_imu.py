@@ -1,7 +1,8 @@
 """The reference stack on `reacsa_imu.toml` (20 Hz poses 30 ms late, 2% lost; the IMU at
-100 Hz) with ``observe_sensors``: it flies on `ff_gym.inertial_estimation.InertialEstimator`
-fed from the observation, holds while its position's std passes the file's
-``hold_position_std_m`` and resumes on the poses after an outage; the refusals."""
+100 Hz) with ``observe_sensors``, and on variants whose IMU arrives late at one or two
+rates: it flies on `ff_gym.inertial_estimation.InertialEstimator` fed from the
+observation, holds while its position's std passes the file's ``hold_position_std_m``
+and resumes on the poses after an outage; the refusals."""
 
 from __future__ import annotations
 
@@ -59,6 +60,36 @@ def test_reaches_the_goal_on_the_inertial_filter(env, start):
     assert estimate_error.max() < 0.02
     assert policy.estimator.covariance.shape == (7, 7)
     assert "uncertainty_hold_steps" not in policy.episode_stats()  # the file gives no bound
+
+
+@pytest.mark.parametrize(
+    ("overrides", "follower"),
+    [
+        ({f"sensors.imu.{c}.latency_s": 0.02 for c in ("gyro", "accelerometer")}, "tvlqr"),
+        (
+            {
+                "sensors.imu.accelerometer.rate_hz": 50.0,
+                "sensors.imu.gyro.latency_s": 0.01,
+                "sensors.imu.accelerometer.latency_s": 0.04,
+                "sensors.pose.rate_hz": 10.0,
+                "sensors.pose.latency_s": 0.02,
+            },
+            "mpc",
+        ),
+    ],
+    ids=["late IMU", "two rates, poses held"],
+)
+def test_reaches_the_goal_on_a_late_imu(overrides, follower):
+    """The IMU 20 ms late (the poses 30 ms); or the gyro at 100 Hz 10 ms late, the
+    accelerometer at 50 Hz 40 ms late and 10 Hz poses 20 ms late, under the MPC: the
+    episode enters the success set, the estimate within 2 cm of the truth."""
+    env = FloatingPlatformEnv(platform=IMU_FILE, platform_overrides=overrides, observe_sensors=True)
+    policy = ReferencePolicy(env, follower=follower)
+    log = run_episode(env, policy, seed=5, options={"start_state": (0.4, -0.3, 0.5)})
+    assert math.isfinite(log.time_to_success_s), "the episode never entered the success set"
+    estimate_error = np.hypot(*(log.estimates[:, :2] - log.states[:, :2]).T)
+    assert estimate_error.max() < 0.02
+    env.close()
 
 
 def test_an_outage_past_the_bound_holds_valves_closed_then_resumes():

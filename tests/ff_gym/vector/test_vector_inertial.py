@@ -129,11 +129,18 @@ def test_bad_input_is_refused_before_anything_changes():
         BatchedInertialEstimator(FloatingPlatformVectorEnv(1).params, 1)
 
 
-def test_the_learning_stack_on_the_imu_file_runs_batched_as_on_pymunk():
+@pytest.mark.parametrize("timing", [{}, TWO_RATES], ids=["one rate", "late, two rates"])
+def test_the_learning_stack_on_the_imu_file_runs_batched_as_on_pymunk(timing):
     """`LearningVectorEnv` and `make_learning_env` on the IMU file with its sensors observed,
-    noise off: both on the inertial filter, the same observations (the default layout),
-    rewards and ends decision by decision over 20 s of random inputs."""
-    kwargs = {"platform": IMU_FILE, "observe_sensors": True, "sensor_noise": False}
+    noise off (and on a variant whose channels arrive late at two rates): both on the
+    inertial filter, the same observations (the default layout), rewards and ends decision
+    by decision over 20 s of random inputs."""
+    kwargs = {
+        "platform": IMU_FILE,
+        "platform_overrides": timing,
+        "observe_sensors": True,
+        "sensor_noise": False,
+    }
     batched_env = LearningVectorEnv(num_envs=1, max_episode_s=20.0, **kwargs)
     env = make_learning_env("FloatingPlatform-v0", max_episode_s=20.0, **kwargs)
     assert isinstance(batched_env.estimator, BatchedInertialEstimator)
