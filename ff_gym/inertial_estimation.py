@@ -139,7 +139,9 @@ class InertialConstants:
     """What the filter of the module docstring fixes from the platform file and its
     `InertialTuning` (`of` checks them): the physics step ``dt`` (s), the input's length,
     the propagation interval (the slower channel's, in steps and s), each channel's
-    interval and latency (whole steps: gyro, accelerometer), the history kept (s, steps),
+    interval and latency (whole steps: gyro, accelerometer), the oldest age its readout
+    may have (its interval - 1 + its latency, steps) and its samples per propagation
+    interval, the history kept (s, steps),
     whether the encoder corrects every step, the pose's covariance (3, 3), the encoder's
     variance, the wheel's process noise per second, the gyro's white-noise variance over
     one of its own samples, the continuous process noise Q_c's diagonal (11,) at rest,
@@ -152,6 +154,8 @@ class InertialConstants:
     imu_interval_s: float
     channel_steps: tuple[int, int]
     channel_latency_steps: tuple[int, int]
+    oldest_age_steps: tuple[int, int]
+    samples_per_interval: tuple[int, int]
     buffer_s: float
     buffer_steps: int
     wheel_every_step: bool
@@ -188,6 +192,7 @@ class InertialConstants:
                 f"{accelerometer.rate_hz:g} Hz"
             )
         imu_interval_s = imu_steps * dt
+        latency_steps = (channels[0].latency_steps, channels[1].latency_steps)
         imu_latency_s = max(gyro.latency_s, accelerometer.latency_s)
         pose = params.sensors.pose
         pose_steps = 1 if pose is None else round(1.0 / (pose.rate_hz * dt))
@@ -241,7 +246,9 @@ class InertialConstants:
             imu_steps=imu_steps,
             imu_interval_s=imu_interval_s,
             channel_steps=channel_steps,
-            channel_latency_steps=(channels[0].latency_steps, channels[1].latency_steps),
+            channel_latency_steps=latency_steps,
+            oldest_age_steps=tuple(s - 1 + lag for s, lag in zip(channel_steps, latency_steps)),
+            samples_per_interval=tuple(imu_steps // steps for steps in channel_steps),
             buffer_s=float(buffer_s),
             buffer_steps=round(buffer_s / dt),
             wheel_every_step=pose is not None,
@@ -280,12 +287,8 @@ class InertialEstimator:
         self.imu_interval_s, self.buffer_s = constants.imu_interval_s, constants.buffer_s
         self._input_dim = constants.input_dim
         self._imu_steps, self._buffer_steps = constants.imu_steps, constants.buffer_steps
-        self._channel_steps = constants.channel_steps
-        self._oldest_ages = [
-            steps - 1 + latency
-            for steps, latency in zip(constants.channel_steps, constants.channel_latency_steps)
-        ]  # each channel's readout at most this many steps old
-        self._per_interval = [constants.imu_steps // steps for steps in constants.channel_steps]
+        self._oldest_ages = constants.oldest_age_steps
+        self._per_interval = constants.samples_per_interval
         self._wheel_every_step = constants.wheel_every_step
         self._r_pose, self._r_wheel = constants.r_pose, constants.r_wheel
         self._q_wheel, self._wheel = constants.q_wheel, params.wheel

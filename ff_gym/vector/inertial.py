@@ -65,8 +65,8 @@ class BatchedInertialEstimator:
         self._latest_step = np.zeros(count, dtype=np.intp)  # the step of its latest entry
         self.steps = np.zeros(count, dtype=np.intp)  # physics steps since each one's reset
         latency = max(c.channel_latency_steps)
-        self._oldest_ages = np.array(c.channel_steps) - 1 + np.array(c.channel_latency_steps)
-        self._per_interval = c.imu_steps // np.array(c.channel_steps)  # samples per interval
+        self._oldest_ages = np.array(c.oldest_age_steps)
+        self._per_interval = np.array(c.samples_per_interval)
         self._ends = np.zeros((count, 2), dtype=np.intp)  # each channel's latest interval end
         self._counts = np.zeros((count, 2), dtype=np.intp)  # its samples since the reset
         self._latest = np.zeros((count, 3))  # its latest samples: gyro, accelerometer x, y
