@@ -118,7 +118,7 @@ class InertialTuning:
     """
 
     unfelt_acceleration_walk_m2_s5: float = 2e-7
-    unfelt_acceleration_walk_per_speed_m_s4: float = 2e-6
+    unfelt_acceleration_walk_per_speed_m_s4: float = 1e-6
     initial_speed_std_m_s: float = 0.01
     initial_unfelt_acceleration_std_m_s2: float | None = None
     bound_std_fraction: float = 1.0 / math.sqrt(3.0)
