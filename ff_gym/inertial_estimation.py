@@ -103,7 +103,7 @@ class InertialTuning:
       unit of speed, c (m/s^4): q_d = q_0 + c |v|. The random floor's slope acceleration
       changes over its bumps (correlation length L) as the platform crosses them, which
       suggests c ~ 2 rms^2 / L, rms the slope acceleration's per axis. The defaults were
-      chosen on development seeds for the filter's NEES and NIS step by step at 1 Hz and
+      chosen on development seeds for the filter's time-averaged NEES and NIS at 1 Hz and
       100 Hz poses and through an outage (`benchmarks/sensor_consistency.py` measures
       them on its reserved seed, docs/sensors.md).
     - ``initial_speed_std_m_s``: prior std of each velocity (the start is at rest or at
