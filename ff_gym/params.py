@@ -566,7 +566,8 @@ def load_dataclass(
 
     Every key is required unless its field has a default, and unknown keys are refused;
     each error is a `ParameterError` that starts with the dotted key path. Fields may be
-    floats, ints, bools, strings, tuples of those, or nested dataclasses (TOML tables).
+    floats, ints, bools, strings, tuples of those, nested dataclasses (TOML tables), or
+    ``dict[str, X]`` (a table whose keys are the file's own, each value an X).
     """
     try:
         table = tomllib.loads(path.read_text())
@@ -599,7 +600,10 @@ def _build(cls: type, table: Any, path: str) -> Any:
     if unknown:
         raise ParameterError(f"{_join(path, unknown[0])}: unknown key")
     optional = {
-        field.name for field in dataclasses.fields(cls) if field.default is not dataclasses.MISSING
+        field.name
+        for field in dataclasses.fields(cls)
+        if field.default is not dataclasses.MISSING
+        or field.default_factory is not dataclasses.MISSING
     }
     values = {}
     for name in names:
@@ -640,6 +644,10 @@ def _convert(hint: Any, value: Any, key: str) -> Any:
             raise ParameterError(f"{key}: must be a string, not {type(value).__name__}")
         return value
     origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is dict:  # a table of the user's own keys
+        if not isinstance(value, dict):
+            raise ParameterError(f"{key}: must be a table, not {type(value).__name__}")
+        return {name: _convert(args[1], item, _join(key, name)) for name, item in value.items()}
     if origin is tuple:
         if not isinstance(value, list):
             raise ParameterError(f"{key}: must be an array, not {type(value).__name__}")

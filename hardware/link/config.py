@@ -10,7 +10,7 @@ TLS and a router's access control) is `hardware.link.session`'s.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,13 @@ TOPIC_ROLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "heartbeat": (("controller",), ("platform", "monitor")),
     "estop": ((), ("platform", "monitor")),
     "rearm": (("controller",), ("platform", "monitor")),
+}
+# The same for the topics of a scene (`SceneTopics`: its field name; each body's pose is
+# motion capture's, the latch and the contact sensor the platform's).
+SCENE_ROLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "bodies": (("mocap",), ("controller", "monitor")),
+    "latch": (("platform",), ("controller", "monitor")),
+    "contact": (("platform",), ("controller", "monitor")),
 }
 
 
@@ -150,8 +157,40 @@ class TopicNames:
 
     def __post_init__(self) -> None:
         for name, topic in vars(self).items():
-            if not (topic.startswith("/") and len(topic) > 1 and " " not in topic):
-                raise ParameterError(f"{name}: {topic!r} is not an absolute ROS 2 topic name")
+            check_topic(name, topic)
+
+
+def check_topic(name: str, topic: str) -> None:
+    """ParameterError naming the key `name` unless `topic` is an absolute ROS 2 topic name."""
+    if not (topic.startswith("/") and len(topic) > 1 and " " not in topic):
+        raise ParameterError(f"{name}: {topic!r} is not an absolute ROS 2 topic name")
+
+
+@dataclass(frozen=True)
+class SceneTopics:
+    """The ``[scene]`` table: the other bodies on the floor and the docking signals, read
+    only on a task with other bodies (the docking tasks; see hardware/README.md).
+
+    ``bodies``: each body's pose topic by its name (the name the task gives it, e.g.
+    ``target``; ``geometry_msgs/msg/PoseStamped`` from motion capture, as the platform's
+    ``topics.pose``). ``latch``: ``std_msgs/msg/Bool``, the docking mechanism's latch, true
+    once the probe is latched in a receptacle. ``contact``: ``std_msgs/msg/Bool``, true
+    when a hull touches another body away from the docking ports (a bumper). Both at the
+    physics rate, stamped by the rmw attachment's source time stamp. Empty or None: not
+    on this lab's wire (a task with other bodies then refuses to start)."""
+
+    bodies: dict[str, str] = field(default_factory=dict)
+    latch: str | None = None
+    contact: str | None = None
+
+    def __post_init__(self) -> None:
+        for name, topic in self.bodies.items():
+            if not name.isidentifier():
+                raise ParameterError(f"bodies.{name}: a body's name must be an identifier")
+            check_topic(f"bodies.{name}", topic)
+        for name in ("latch", "contact"):
+            if getattr(self, name) is not None:
+                check_topic(name, getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -193,10 +232,14 @@ class SafetySettings:
 
 @dataclass(frozen=True)
 class LinkConfig:
+    """A link TOML: ``[link]``, ``[topics]``, ``[qos]``, ``[safety]`` and the optional
+    ``[scene]`` (a file without it has no scene on its wire)."""
+
     link: LinkSettings
     topics: TopicNames
     qos: QosSettings
     safety: SafetySettings
+    scene: SceneTopics = SceneTopics()
 
     def on_loopback_port(self, port: int, listen: bool = False) -> LinkConfig:
         """This config on ``127.0.0.1:port`` (``tls/`` with security on, else ``tcp/``): the

@@ -13,7 +13,7 @@ Humble store the hash is still computed from the Humble definitions, but a Humbl
 does not use hashes (its key expressions carry ``TypeHashNotSupported``).
 
 `MessageCodec` encodes and decodes; module functions (`pose_stamped`, `joint_state`, `imu`,
-`valve_command`, `wheel_torque_command`, `heartbeat`, `estop`) build the link's messages from
+`valve_command`, `wheel_torque_command`, `heartbeat`, `estop`, `flag`) build the link's messages from
 SI-unit arguments (metres, radians, rad/s, m/s^2, newton metres); time stamps are integer
 nanoseconds (`ns_to_stamp`, `stamp_to_ns`). `imu_reading` reads an IMU message back and
 refuses non-finite values.
@@ -68,6 +68,10 @@ TOPIC_TYPES: dict[str, str] = {
     "estop": ESTOP_TYPE,
     "rearm": ESTOP_TYPE,
 }
+
+#: Each ``[scene]`` topic's type, by its field of `hardware.link.config.SceneTopics` (a
+#: body's pose is the platform's type; the latch and the contact sensor are each a Bool).
+SCENE_TYPES: dict[str, str] = {"bodies": POSE_TYPE, "latch": ESTOP_TYPE, "contact": ESTOP_TYPE}
 
 #: The project's own types, each defined by ``<Name>.msg`` in the interface package.
 PROJECT_TYPES: tuple[str, ...] = (VALVE_COMMAND_TYPE, WHEEL_TORQUE_TYPE, HEARTBEAT_TYPE)
@@ -452,9 +456,15 @@ def heartbeat(sequence: int, state: int, stamp_ns: int) -> Message:
 
 def estop(engaged: bool) -> Message:
     """Return a ``std_msgs/msg/Bool``: True engages the emergency stop."""
-    if not isinstance(engaged, bool | np.bool_):
-        raise MessageError(f"{ESTOP_TYPE}: engaged must be a bool, got {engaged!r}")
-    return _types()[ESTOP_TYPE](data=bool(engaged))
+    return flag(engaged, "engaged")
+
+
+def flag(value: bool, name: str = "data") -> Message:
+    """Return a ``std_msgs/msg/Bool`` of `value` (the e-stop, the docking latch, the contact
+    sensor); MessageError naming the argument `name` unless it is a bool."""
+    if not isinstance(value, bool | np.bool_):
+        raise MessageError(f"{ESTOP_TYPE}: {name} must be a bool, got {value!r}")
+    return _types()[ESTOP_TYPE](data=bool(value))
 
 
 def main() -> None:

@@ -36,7 +36,14 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from hardware.link.config import ROLES, TOPIC_ROLES, LinkConfig, SecuritySettings, load_link_config
+from hardware.link.config import (
+    ROLES,
+    SCENE_ROLES,
+    TOPIC_ROLES,
+    LinkConfig,
+    SecuritySettings,
+    load_link_config,
+)
 from hardware.link.identity import check_files
 
 # Every message kind zenoh's access control knows (zenoh 1.x, DEFAULT_CONFIG.json5).
@@ -88,12 +95,20 @@ def tls_options(security: SecuritySettings) -> dict[str, Any]:
 
 def topic_roles(config: LinkConfig) -> list[tuple[str, str, tuple[str, ...], tuple[str, ...]]]:
     """Each topic of `config` as (its `TopicNames` field, its name, the roles that may
-    publish it, the roles that may read it): `TOPIC_ROLES` with the lab's ``estop_roles``."""
+    publish it, the roles that may read it): `TOPIC_ROLES` with the lab's ``estop_roles``,
+    then the ``[scene]`` topics it names (`SCENE_ROLES`; a body's field ``scene.bodies.NAME``)."""
     rows = []
     for field, (publishers, readers) in TOPIC_ROLES.items():
         if field == "estop":
             publishers = config.link.security.estop_roles
         rows.append((field, getattr(config.topics, field), publishers, readers))
+    scene = config.scene
+    named = {f"bodies.{name}": topic for name, topic in scene.bodies.items()}
+    named.update((name, getattr(scene, name)) for name in ("latch", "contact"))
+    for field, topic in named.items():
+        if topic is not None:
+            publishers, readers = SCENE_ROLES[field.partition(".")[0]]
+            rows.append((f"scene.{field}", topic, publishers, readers))
     return rows
 
 
@@ -147,7 +162,7 @@ def access_table() -> str:
     config = load_link_config()
     security = config.link.security
     lines = [
-        "| topic (`[topics]` key) | published only by | read only by |",
+        "| topic (its key) | published only by | read only by |",
         "|---|---|---|",
     ]
     for field, topic, publishers, readers in topic_roles(config):
