@@ -295,6 +295,10 @@ class SimulatedPlant:
         imu = () if self.imu is None else self.imu.readout()
         return SensorReadout(self.sensors.fresh, self.sensors.age_s, imu)
 
+    def body_age_s(self, name: str) -> float:
+        """How long ago (s) the measured pose of the other body `name` was captured."""
+        return self._body_sensors[name].age_s
+
     def _result(self, state: State, measurement: tuple[float, float, float, float]) -> PlantStep:
         valves = self.physics.valves
         return PlantStep(

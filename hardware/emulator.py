@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 
+from ff_gym import UNBATCHED_TASKS
 from ff_gym.arguments import (
     FloorOptions,
     add_floor_arguments,
@@ -73,7 +74,10 @@ from ff_gym.imu import channel_constants
 from ff_gym.params import OutageParams, ParameterError, PlatformParams, PoseParams, load_platform
 from ff_gym.physics import PhysicsOptions
 from ff_gym.plant import PlantStep
-from ff_gym.simulated_plant import SimulatedPlant
+from ff_gym.scene import BodyState, SceneBody
+from ff_gym.simulated_plant import BodiesDraw, SimulatedPlant
+from ff_gym.tasks import make_task
+from ff_gym.tasks.docking import TARGET_NAME, DockTask, docking_platform
 from hardware.link import messages
 from hardware.link.config import LinkConfig, load_link_config
 from hardware.link.identity import check_before_start
@@ -84,6 +88,7 @@ Pose = tuple[float, float, float]  # x (m), y (m), yaw (rad)
 FLAT_FLOOR = FloorOptions("flat")
 ROUTER_SESSION = "router"  # the name of `config`'s own session among the emulator's links
 ROLE_OPTIONS = {"mocap": "--mocap-config", "platform": "--platform-config"}
+SCENE_TASKS = UNBATCHED_TASKS  # the tasks with other bodies on the floor: the docking tasks
 
 
 class PlatformEmulator:
@@ -97,14 +102,20 @@ class PlatformEmulator:
         seed: int = 0,
         params: PlatformParams | None = None,
         roles: Mapping[str, LinkConfig] | None = None,
+        task: str | None = None,
+        body_start: BodyState | None = None,
     ):
         """`floor` is a floor spec (`ff_gym.simulated_plant.resolve_floor`); `params` the
         platform emulated (None: the shipped REACSA file); `roles` the link configs of
         sessions of their own beside `config`'s (``mocap``: the pose's publisher,
         ``platform``: the valve and wheel state's and the commands' reader; a role not
-        given is `config`'s session). ValueError for a file with valve timing limits (the
-        driver applies commands on receipt, not per slot, so the simulated plant's slot
-        rule cannot hold them)."""
+        given is `config`'s session); `task` a task with other bodies (`SCENE_TASKS`),
+        whose scene it runs: its target drawn from the `seed`'s generator after the start
+        as the simulated plant draws it, or placed at `body_start` (x, y, yaw, x rate, y
+        rate, yaw rate; m, rad, m/s, rad/s). ValueError for a file with valve timing
+        limits (the driver applies commands on receipt, not per slot, so the simulated
+        plant's slot rule cannot hold them), or for a scene whose topics `config`'s
+        ``[scene]`` does not name."""
         self.params = params = params or load_platform()
         limits = params.thrusters.timing_limits_s
         if limits:
@@ -115,11 +126,16 @@ class PlatformEmulator:
             )
         self._imu_variances = imu_variances(params)  # ValueError before any session opens
         self.config = config
+        bodies = () if task is None else scene_bodies(task, params, body_start)
         self.plant = SimulatedPlant(
             params, floor, physics_options=PhysicsOptions(wheel_friction=True)
         )
         start = (*start_pose, 0.0, 0.0, 0.0, params.wheel.start_speed_rad_s)
-        self.plant.reset(np.random.default_rng(seed), start, self.plant.episode_options({}, ()))
+        episode = self.plant.episode_options({"bodies": bodies}, ())
+        self.plant.reset(np.random.default_rng(seed), start, episode)
+        if self.plant.physics.others:  # before any session opens
+            check_scene_topics(config, list(self.plant.physics.others))
+        self._latched = self._touched = False  # the scene's latch and contact sensor
         self.dt = params.rates.physics_dt_s
         safety = config.safety
         self.driver = ValveDriver(
@@ -145,6 +161,19 @@ class PlatformEmulator:
         )
         self._valve_state = drivers.publisher(
             topics.valve_state, messages.VALVE_COMMAND_TYPE, qos.commands == "reliable"
+        )
+        scene = config.scene
+        self._scene = {
+            name: mocap.publisher(scene.bodies[name], messages.POSE_TYPE, reliable)
+            for name in self.plant.physics.others
+        }
+        self._signals = (
+            {
+                name: drivers.publisher(getattr(scene, name), messages.ESTOP_TYPE, reliable)
+                for name in ("latch", "contact")
+            }
+            if self._scene
+            else {}
         )
         drivers.subscribe(topics.valve_command, messages.VALVE_COMMAND_TYPE, self._on_valves)
         drivers.subscribe(topics.wheel_torque, messages.WHEEL_TORQUE_TYPE, self._on_torque)
@@ -231,10 +260,54 @@ class PlatformEmulator:
                 imu.gyro.latest[0], imu.accelerometer.latest, ended, self._imu_variances
             )
             self._imu.publish(sample)
+        if self._scene:
+            self._publish_scene(result.extra, stamp_ns)
+
+    def _publish_scene(self, extra: dict[str, Any], stamp_ns: int) -> None:
+        """Each other body's pose when one was delivered at this step (stamped with its
+        capture, as the platform's); the latch and the contact sensor every step, each
+        true from the first capture or hull contact away from the ports on."""
+        for name, publisher in self._scene.items():
+            if extra["measured_bodies_fresh"][name]:
+                captured = stamp_ns - self._age_ns(self.plant.body_age_s(name))
+                publisher.publish(messages.pose_stamped(*extra["measured_bodies"][name], captured))
+        self._latched |= any(docking["captured"] for docking in extra["dockings"])
+        self._touched |= any(contact["ports"] is None for contact in extra["contacts"])
+        self._signals["latch"].publish(messages.flag(self._latched))
+        self._signals["contact"].publish(messages.flag(self._touched))
 
     def _age_ns(self, age_s: float) -> int:
         """An age of whole physics steps (s), in integer ns on the step grid."""
         return round(age_s / self.dt) * int(self.dt * 1e9)
+
+
+def scene_bodies(
+    task: str, params: PlatformParams, body_start: BodyState | None = None
+) -> BodiesDraw | list[SceneBody]:
+    """The other bodies of the scene task `task` (`SCENE_TASKS`) on `params`: its draw, or
+    its target at `body_start`. ValueError in one line for another task."""
+    if task not in SCENE_TASKS:
+        raise ValueError(f"the emulator runs the scene of {SCENE_TASKS}, not of {task!r}")
+    scene_task = make_task(task, params)
+    if not isinstance(scene_task, DockTask):
+        raise ValueError(f"the emulator runs the docking tasks' scene; {task!r} is not one")
+    scene_task.check_platform(params)
+    if body_start is None:
+        return scene_task.draw_bodies
+    return [SceneBody(TARGET_NAME, scene_task.target, tuple(float(v) for v in body_start))]
+
+
+def check_scene_topics(config: LinkConfig, names: Sequence[str]) -> None:
+    """ValueError in one line unless `config`'s ``[scene]`` names the latch, the contact
+    sensor and a pose topic for each body of `names`."""
+    scene = config.scene
+    missing = [f"bodies.{name}" for name in names if name not in scene.bodies]
+    missing += [name for name in ("latch", "contact") if getattr(scene, name) is None]
+    if missing:
+        raise ValueError(
+            f"the link config's [scene] names no {missing[0]} topic: the emulated scene needs "
+            "one per body, the latch and the contact sensor (hardware/config/orbit_lab.toml)"
+        )
 
 
 def imu_variances(params: PlatformParams) -> tuple[float, float] | None:
@@ -327,13 +400,17 @@ def emulator_process(
     roles: Mapping[str, Path] | None = None,
     pose_rate_hz: float | None = None,
     pose_outages: Sequence[tuple[float, float]] = (),
+    task: str | None = None,
+    body_start: BodyState | None = None,
+    seed: int = 0,
 ) -> Iterator[subprocess.Popen]:
     """The emulator in its own process, the router on ``127.0.0.1:port`` (with `config`'s
     link settings, e.g. security on; `roles`: the link TOMLs of its ``mocap`` and
     ``platform`` sessions, `ROLE_OPTIONS`), emulating the `platform` file (None: the
     shipped REACSA) on the `floor` the process resolves against it, its pose schedule
-    changed by `pose_rate_hz` and `pose_outages` (`with_pose_schedule`); stopped after. A
-    start failure raises RuntimeError with the emulator's own last line."""
+    changed by `pose_rate_hz` and `pose_outages` (`with_pose_schedule`), with the scene of
+    `task` (None: none; its target at `body_start` or drawn), `seed` its generator's;
+    stopped after. A start failure raises RuntimeError with the emulator's own last line."""
     command = [
         sys.executable,
         "-m",
@@ -348,6 +425,10 @@ def emulator_process(
         *(arg for role, path in (roles or {}).items() for arg in (ROLE_OPTIONS[role], str(path))),
         *(["--pose-rate-hz", str(pose_rate_hz)] if pose_rate_hz is not None else []),
         *(arg for start, length in pose_outages for arg in ("--pose-outage", f"{start}:{length}")),
+        *(["--task", task] if task is not None else []),
+        *(["--body-start", *(str(v) for v in body_start)] if body_start is not None else []),
+        "--seed",
+        str(seed),
     ]
     with tempfile.TemporaryFile(mode="w+") as errors:
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True)
@@ -434,7 +515,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="no pose from START s after the emulator starts for DURATION s (repeatable; "
         "added to the platform file's [sensors.pose] outages)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the floor and sensor noise")
+    parser.add_argument(
+        "--task",
+        choices=SCENE_TASKS,
+        default=None,
+        help="run this docking task's scene: its target on the [scene] topics of --config, "
+        "drawn after --start as in simulation (default: the platform alone)",
+    )
+    parser.add_argument(
+        "--body-start",
+        type=float,
+        nargs=6,
+        default=None,
+        metavar=("X_M", "Y_M", "YAW_RAD", "VX_M_S", "VY_M_S", "RATE_RAD_S"),
+        help="with --task: place its target here instead of drawing it (a rehearsal's scenario)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the floor, the sensor noise and the scene"
+    )
     parser.add_argument(
         "--duration-s", type=float, default=math.inf, help="stop after this long, s"
     )
@@ -454,9 +552,16 @@ def run_from_arguments(args: argparse.Namespace) -> None:
         roles = {role: each.on_loopback_port(args.listen_port) for role, each in roles.items()}
     for each in (config, *roles.values()):
         check_before_start("emulate", each)  # a certificate fault: one line, exit 2
-    params = with_pose_schedule(load_platform(args.platform), args.pose_rate_hz, args.pose_outage)
+    if args.body_start is not None and args.task is None:
+        args.parser.error("--body-start places the target of --task; give --task")
+    platform = (
+        load_platform(args.platform) if args.task is None else docking_platform(args.platform)
+    )
+    params = with_pose_schedule(platform, args.pose_rate_hz, args.pose_outage)
     floor = floor_spec(args, params)
-    emulator = PlatformEmulator(config, tuple(args.start), floor, args.seed, params, roles)
+    emulator = PlatformEmulator(
+        config, tuple(args.start), floor, args.seed, params, roles, args.task, args.body_start
+    )
     stopped_by: list[int] = []
 
     def stop(signum: int, _frame: object) -> None:

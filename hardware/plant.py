@@ -94,10 +94,12 @@ from ff_gym.geometry import wrap_angle
 from ff_gym.imu import channel_constants
 from ff_gym.params import ParameterError, PlatformParams
 from ff_gym.plant import PlantStep, SensorReadout, StartSpec, State
+from ff_gym.scene import ContactEvent, DockingEvent
+from ff_gym.tasks.docking import port_of
 from hardware.at_exit import close_at_exit, forget_at_exit
 from hardware.link import messages
 from hardware.link.clock import StampClock
-from hardware.link.config import LinkConfig, SafetySettings
+from hardware.link.config import LinkConfig, SafetySettings, SceneTopics
 from hardware.link.transport import Received, open_link
 from hardware.logs.mcap_log import McapLog
 
@@ -175,6 +177,111 @@ class _Latest:
             }
 
 
+class _Scene:
+    """The other bodies over the link (the link config's ``[scene]``): each body's pose,
+    the docking latch and the contact sensor, each a `_Latest` (the platform pose's checks;
+    a Bool's stamp is its attachment's source time stamp). With `on` (an episode of a task
+    with other bodies) `extra` gives a step's entries as the simulated plant's
+    (`ff_gym.simulated_plant`) and `fault` its faults; see the module docstring."""
+
+    def __init__(self, topics: SceneTopics, future_s: float, platform: PlatformParams) -> None:
+        self.topics = topics
+        self.bodies = {name: _Latest(future_s) for name in topics.bodies}
+        self.latch = _Latest(future_s)
+        self.contact = _Latest(future_s)
+        self.stats: dict[str, Any] = {}  # the link's counts of each topic, by name
+        probe = port_of(platform.body, "probe")
+        self._probe = platform.name if probe is None else f"{platform.name}/{probe.name}"
+        self._platform = platform.name
+        self.on = False
+        self._counts: dict[str, int] = {}
+        self._latched = self._touched = False
+        self._events: tuple[list[dict[str, Any]], list[dict[str, Any]]] = ([], [])
+
+    def signals(self) -> dict[str, _Latest]:
+        """The latch and the contact sensor, by their ``[scene]`` key."""
+        return {"latch": self.latch, "contact": self.contact}
+
+    def stale(self, pose_bound_s: float, signal_bound_s: float) -> list[str]:
+        """The topics whose newest sample is older than its bound (s; never received: inf)."""
+        topics = [t for n, t in self.topics.bodies.items() if self.bodies[n].age_s() > pose_bound_s]
+        for name, latest in self.signals().items():
+            if latest.age_s() > signal_bound_s:
+                topics.append(getattr(self.topics, name))
+        return topics
+
+    def start(self) -> None:
+        """A new episode from the newest samples; SafetyStopError if latched or touching."""
+        for name, latest in self.signals().items():
+            if latest.read()[0][0]:
+                raise SafetyStopError(
+                    f"the docking {name} ({getattr(self.topics, name)}) reads true at reset: "
+                    "open the latch and part the bodies before an episode"
+                )
+        self._counts = {name: latest.read()[2] for name, latest in self.bodies.items()}
+        self._latched = self._touched = False
+
+    def observe(self, time_s: float, platform_xy: tuple[float, float]) -> None:
+        """This step's latch and contact events (each once, on its sensor's first true): a
+        `DockingEvent` (captured; its geometry unmeasured, NaN) with the body nearest the
+        platform, a `ContactEvent` (no ports; where and how hard unmeasured) likewise."""
+        nan = math.nan
+        dockings: list[dict[str, Any]] = []
+        contacts: list[dict[str, Any]] = []
+        if self.latch.read()[0][0] and not self._latched:
+            self._latched = True
+            event = DockingEvent(
+                time_s, self._probe, self._nearest(platform_xy), nan, nan, nan, nan, True
+            )
+            dockings.append(event.as_dict())
+        if self.contact.read()[0][0] and not self._touched:
+            self._touched = True
+            bodies = (self._platform, self._nearest(platform_xy))
+            contact = ContactEvent(time_s, bodies, (nan, nan), (nan, nan), nan, nan)
+            contacts.append(contact.as_dict())
+        self._events = (dockings, contacts)
+
+    def _nearest(self, platform_xy: tuple[float, float]) -> str:
+        """The body whose measured centre is nearest the platform's."""
+        poses = {name: latest.read()[0] for name, latest in self.bodies.items()}
+        return min(poses, key=lambda n: math.dist(poses[n][:2], platform_xy))
+
+    def extra(self) -> dict[str, Any]:
+        """``measured_bodies``, ``measured_bodies_fresh``, ``dockings``, ``contacts``."""
+        measured, fresh = {}, {}
+        for name, latest in self.bodies.items():
+            values, _, count = latest.read()
+            measured[name], fresh[name] = values, count != self._counts[name]
+            self._counts[name] = count
+        dockings, contacts = self._events
+        return {
+            "measured_bodies": measured,
+            "measured_bodies_fresh": fresh,
+            "dockings": dockings,
+            "contacts": contacts,
+        }
+
+    def fault(self, pose_bound_s: float, signal_bound_s: float) -> str | None:
+        """A hull's contact away from the ports, else a stale body pose or signal, else None."""
+        if self._touched:
+            return (
+                f"contact: a hull touched a body away from the docking ports "
+                f"({self.topics.contact})"
+            )
+        stale = self.stale(pose_bound_s, signal_bound_s)
+        if stale:
+            return (
+                f"stale_scene: no sample within its bound ({pose_bound_s * 1000:.0f} ms for a "
+                f"body's pose, {signal_bound_s * 1000:.0f} ms for the latch and contact) on {stale}"
+            )
+        return None
+
+    def link_stats(self) -> dict[str, Any]:
+        """The link's and the checks' counts of each ``[scene]`` topic, by its key."""
+        latest = {**{f"bodies.{n}": each for n, each in self.bodies.items()}, **self.signals()}
+        return {name: {**self.stats[name].as_dict(), **latest[name].stats()} for name in self.stats}
+
+
 @dataclass(frozen=True)
 class LinkPlantOptions:
     """How the link plant runs: ``dry_run`` (no valve ever opens), ``log_path`` (MCAP, or
@@ -193,7 +300,7 @@ class LinkPlantOptions:
 class LinkPlant:
     """The platform over the link; see the module docstring."""
 
-    reset_options: tuple[str, ...] = ()
+    reset_options: tuple[str, ...] = ("bodies",)
     places_start = False
 
     def __init__(
@@ -260,6 +367,17 @@ class LinkPlant:
             )
             self._imu_interval_s = 1.0 / imu.gyro.rate_hz
             self._imu_range = imu.gyro.range_rad_s
+        self._scene = scene = _Scene(config.scene, future_s, params)
+        for name, topic in config.scene.bodies.items():
+            scene.stats[f"bodies.{name}"] = self._subscribe(
+                topic, messages.POSE_TYPE, scene.bodies[name], _pose_values
+            )
+        for name, latest in scene.signals().items():
+            topic = getattr(config.scene, name)
+            if topic is not None:
+                scene.stats[name] = self._subscribe(
+                    topic, messages.ESTOP_TYPE, latest, _flag_values, stamp=_source_stamp
+                )
         # The readout's grid: physics steps per IMU sample, and each table's latency.
         self._imu_steps = 1 if imu is None else round(params.rates.physics_hz / imu.gyro.rate_hz)
         self._latency_steps = {
@@ -353,11 +471,13 @@ class LinkPlant:
         latest: _Latest,
         values: Callable[[Received], tuple[float, ...]],
         check: Callable[[str | None, str, tuple[float, ...] | None], None] | None = None,
+        stamp: Callable[[Received], int] | None = None,
     ) -> Any:
         """Subscribe `latest` to `topic`; log what it accepts on the topic's channel and
         what it drops on ``<topic>/dropped``. `values` may raise `MessageError` for a
         non-finite value; `check` then sees each sample's drop reason (None: accepted),
-        the problem's text and the values (None when refused)."""
+        the problem's text and the values (None when refused); `stamp` gives a sample's
+        stamp (ns; default its header's)."""
 
         def on_received(received: Received) -> None:
             try:
@@ -366,7 +486,7 @@ class LinkPlant:
                 sample, problem = None, str(error)
                 reason: str | None = latest.refuse("non_finite")
             else:
-                reason = latest.offer(received, sample, _stamp(received))
+                reason = latest.offer(received, sample, (stamp or _stamp)(received))
                 problem = reason or ""
             if check is not None:
                 check(reason, problem, sample)
@@ -446,12 +566,34 @@ class LinkPlant:
 
     def episode_options(
         self, options: dict[str, Any], task_disturbances: Sequence[Disturbance]
-    ) -> None:
-        """Nothing to set per episode on the platform (a task's push is the operator's)."""
-        return None
+    ) -> bool:
+        """Whether the episode has other bodies: the env gives a task with them (docking)
+        its draw as ``bodies``, and the lab's bodies are where they are (the ``[scene]``
+        topics say where); ValueError in one line for bodies to place, or a link config
+        without the ``[scene]`` topics. Nothing else to set per episode on the platform (a
+        task's push is the operator's)."""
+        bodies = options.get("bodies")
+        if bodies is None:
+            return False
+        if not callable(bodies):
+            raise ValueError(
+                "reset option 'bodies': the link plant cannot place bodies (the lab's are "
+                "where they are); give a task with other bodies, whose draw it ignores"
+            )
+        scene = self.config.scene
+        missing = [key for key in ("latch", "contact") if getattr(scene, key) is None]
+        if not scene.bodies:
+            missing.insert(0, "[scene.bodies]")
+        if missing:
+            raise ValueError(
+                f"a task with other bodies needs the link config's [scene] table; it has no "
+                f"{missing[0]} (hardware/config/orbit_lab.toml shows them)"
+            )
+        return True
 
-    def reset(self, rng: np.random.Generator, start: StartSpec, episode: None) -> PlantStep:
+    def reset(self, rng: np.random.Generator, start: StartSpec, episode: bool) -> PlantStep:
         self.stop()
+        self._scene.on = bool(episode)
         # The steps' garbage collections skip every object that exists now: a full
         # collection of a process with torch loaded stalls the loop past its overrun bound.
         # Thawed first, so that what the last episode left behind is collected.
@@ -466,6 +608,8 @@ class LinkPlant:
         if start is not None:
             measurement = self._check_start(start(rng) if callable(start) else start)
         measurement = self._spin_up_wheel(self.params.wheel.start_speed_rad_s)
+        if self._scene.on:
+            self._scene.start()
         self._stopped = False
         self._valves = self._closed_valves
         self._open_time = np.zeros(self._count)
@@ -512,7 +656,9 @@ class LinkPlant:
             measurement, age = self._measurement()
             imu_fresh = self._imu is None or self._imu.age_s() <= self._imu_interval_s + max_age
             wheel_fresh = self._wheel.age_s() <= self.dt + max_age
-            if measurement is not None and age <= self._pose_stale_s and wheel_fresh and imu_fresh:
+            scene = self._scene.on and self._scene.stale(self._pose_stale_s, self.dt + max_age)
+            fresh = age <= self._pose_stale_s and wheel_fresh and imu_fresh and not scene
+            if measurement is not None and fresh:
                 return measurement
             time.sleep(0.005)
         topics = self.config.topics
@@ -521,12 +667,14 @@ class LinkPlant:
             for name, latest in self._latest.items()
             if latest.read()[0] is None
         ]
+        if self._scene.on:
+            missing += self._scene.stale(math.inf, math.inf)
         raise SafetyStopError(
             f"no fresh measurements within {self.options.data_timeout_s} s: "
             + (
                 f"nothing received on {missing}"
                 if missing
-                else "the newest pose, wheel state or IMU sample is stale"
+                else "the newest pose, wheel state, IMU sample or scene sample is stale"
             )
         )
 
@@ -679,12 +827,19 @@ class LinkPlant:
                     f"stale_imu: the newest IMU sample is {imu_age_s * 1000:.0f} ms old "
                     f"(bound {bound_s * 1000:.0f} ms: its interval plus max_measurement_age_s)"
                 )
+        scene: dict[str, Any] = {}
+        if self._scene.on:
+            self._scene.observe(self._step_index * self.dt, measurement[:2])
+            scene = self._scene.extra()
+            if fault is None and self._step_index > 0:
+                fault = self._scene.fault(self.pose_age_bound_s, wheel_bound_s)
         valves = np.array(self._valves, dtype=float)
         link = {name: stats.as_dict() for name, stats in self._link_stats.items()}
         for name, latest in self._latest.items():
             link[name].update(latest.stats())
         if self._imu is not None:
             link["imu"]["held"] = self._imu_held
+        link["scene"] = self._scene.link_stats()
         link["sent"] = self.sent
         return PlantStep(
             measurement,
@@ -707,6 +862,7 @@ class LinkPlant:
                 },
                 "link": link,
                 "dry_run": self.dry_run,
+                **scene,
             },
         )
 
@@ -762,6 +918,15 @@ def _pose_values(received: Received) -> tuple[float, float, float]:
     pose = received.message.pose
     yaw = messages.yaw_from_quaternion(pose.orientation)
     return (float(pose.position.x), float(pose.position.y), yaw)
+
+
+def _source_stamp(received: Received) -> int:
+    """A message without a header's stamp: its publisher's (rmw's attachment), ns."""
+    return received.attachment.source_timestamp_ns
+
+
+def _flag_values(received: Received) -> tuple[float]:
+    return (float(received.message.data),)
 
 
 def _imu_values(received: Received) -> tuple[float, float, float]:

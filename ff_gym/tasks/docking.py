@@ -46,6 +46,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -53,7 +54,7 @@ import numpy as np
 from ff_gym.disturbances import Disturbance
 from ff_gym.estimation import StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
-from ff_gym.params import BodyParams, CaptureEnvelope, PlatformParams, PortParams
+from ff_gym.params import BodyParams, CaptureEnvelope, PlatformParams, PortParams, load_platform
 from ff_gym.scene import BODIES_DIR, SceneBody, load_body
 from ff_gym.tasks.base import SceneOutcome, TaskError, WithoutReference, as_state
 from ff_gym.tasks.course import PLACEMENT_TRIES, Course, CourseError
@@ -86,6 +87,13 @@ HOLD = SuccessSet(
     source="the docking task: capture inside the envelope, then the stack under 1 cm/s "
     "and 0.5 deg/s for 10 s",
 )
+
+
+def docking_platform(path: str | Path | None = None) -> PlatformParams:
+    """The platform file at `path` (None: the shipped REACSA) as the docking tasks fly it:
+    with its own probe, or `PROBE_OVERRIDES`'s where it has none."""
+    params = load_platform(path)
+    return params if port_of(params.body, "probe") else load_platform(path, PROBE_OVERRIDES)
 
 
 def port_of(body: BodyParams, kind: str) -> PortParams | None:

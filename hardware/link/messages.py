@@ -13,10 +13,10 @@ Humble store the hash is still computed from the Humble definitions, but a Humbl
 does not use hashes (its key expressions carry ``TypeHashNotSupported``).
 
 `MessageCodec` encodes and decodes; module functions (`pose_stamped`, `joint_state`, `imu`,
-`valve_command`, `wheel_torque_command`, `heartbeat`, `estop`, `flag`) build the link's messages from
-SI-unit arguments (metres, radians, rad/s, m/s^2, newton metres); time stamps are integer
-nanoseconds (`ns_to_stamp`, `stamp_to_ns`). `imu_reading` reads an IMU message back and
-refuses non-finite values.
+`valve_command`, `wheel_torque_command`, `heartbeat`, `estop`, `flag`) build the link's
+messages from SI-unit arguments (metres, radians, rad/s, m/s^2, newton metres); time
+stamps are integer nanoseconds (`ns_to_stamp`, `stamp_to_ns`). `imu_reading` reads an IMU
+message back and refuses non-finite values.
 
 Run ``python -m hardware.link.messages`` to print every type with its DDS name and type hash, for
 comparison with what ``ros2 topic info -v`` shows on the lab's machines.
