@@ -14,7 +14,8 @@ limit (``max_seconds``, default the task's), an error, or SIGINT / SIGTERM: the 
 close at once, the episode ends at the next step (before the first step, the run stops
 where it is). In every case ``out`` receives ``summary.json`` (``end_reason``; the
 metrics of `baselines.evaluation.episode.EpisodeLog.summary` once an episode ran; ``signal``,
-``safety_stop`` or ``error`` when one ended it; ``certificate_warnings``: the link's
+``safety_stop`` or ``error`` when one ended it; ``docking`` on a docking task: its
+``info["docking"]``, the capture and what failed; ``certificate_warnings``: the link's
 certificates that expire within ``expiry_warning_days``; ``identities``: in a secured
 rehearsal, each role's certificate common name); once the platform is connected also the
 complete MCAP log, and once the policy is loaded ``trace.npz`` (each step's observation
@@ -45,7 +46,8 @@ from baselines.policies.reference import PAPER_STACK, StackConfig
 from ff_gym.arguments import FloorOptions
 from ff_gym.files import written_whole
 from ff_gym.params import PlatformParams
-from hardware.emulator import FLAT_FLOOR, Pose, emulator_process, free_port
+from ff_gym.scene import BodyState
+from hardware.emulator import FLAT_FLOOR, SCENE_TASKS, Pose, emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv
 from hardware.link.config import load_link_config
 from hardware.link.identity import check_files
@@ -76,7 +78,9 @@ class DeploySpec:
       (the floor it emulates, on that platform) and ``pose_outages`` ((start s after the
       emulator starts, duration s) each: `hardware.emulator.with_pose_schedule`);
     - ``max_seconds``: the time limit (None: the task's); ``dry_run``: no valve ever
-      opens; ``task``: the env's task.
+      opens; ``task``: the env's task (a docking task, `hardware.emulator.SCENE_TASKS`:
+      the emulator runs its scene, its target at ``body_start`` or drawn after the start
+      from ``seed``, the emulator's generator; ``goal`` is not the task's, so not given).
     """
 
     target: str
@@ -94,6 +98,8 @@ class DeploySpec:
     max_seconds: float | None = None
     dry_run: bool = False
     task: str = "goal"
+    body_start: BodyState | None = None
+    seed: int = 0
 
     @property
     def link_file(self) -> Path | None:
@@ -220,6 +226,14 @@ def checklist(env: HardwareFloatingPlatformEnv, policy: str, target: str) -> str
         f"  time limit:        {env.unwrapped.max_episode_s} s",
         f"  topics:            pose {config.topics.pose}, valves {config.topics.valve_command},"
         f" e-stop {config.topics.estop}",
+        *(
+            [
+                f"  scene:             bodies {dict(config.scene.bodies)}, latch "
+                f"{config.scene.latch}, contact {config.scene.contact} (a contact stops)"
+            ]
+            if env.unwrapped.task.name in SCENE_TASKS
+            else []
+        ),
         f"  deadman:           {safety.deadman_s} s (the driver closes valves without commands)",
         f"  staleness bound:   pose {env.plant.pose_age_bound_s:g} s"
         + (" (max_pose_gap_s: the IMU carries the gaps)" if params.sensors.imu else "")
@@ -272,6 +286,9 @@ def run_deploy(
                     identities.router if identities else spec.config,
                     identities.emulator_roles() if identities else None,
                     pose_outages=spec.pose_outages,
+                    task=spec.task if spec.task in SCENE_TASKS else None,
+                    body_start=spec.body_start,
+                    seed=spec.seed,
                 )
                 stack.enter_context(emulator)
             env = HardwareFloatingPlatformEnv(
@@ -295,15 +312,14 @@ def run_deploy(
             recorder = RecordingPolicy(policy, env)
             summary.update(recorder.describe())
             print(checklist(env, spec.policy, spec.target), file=sys.stderr, flush=True)
-            log = run_episode(
-                env,
-                recorder,
-                options={"start_state": spec.start, "goal_state": spec.goal},
-                on_step=progress,
-                should_stop=stop,
-            )
+            options: dict[str, Any] = {"start_state": spec.start}
+            if spec.task not in SCENE_TASKS:  # a docking task's goal is its target's port
+                options["goal_state"] = spec.goal
+            log = run_episode(env, recorder, options=options, on_step=progress, should_stop=stop)
             env.stop()
             summary.update(log.summary(), safety_stop=progress.last.get("safety_stop"))
+            if "docking" in progress.last:
+                summary["docking"] = progress.last["docking"]
     except StopRequestedError:
         summary["end_reason"] = "stopped"
     except Exception as error:  # the env has closed the valves; say why, keep what was logged

@@ -203,12 +203,26 @@ class _Scene:
         return {"latch": self.latch, "contact": self.contact}
 
     def stale(self, pose_bound_s: float, signal_bound_s: float) -> list[str]:
-        """The topics whose newest sample is older than its bound (s; never received: inf)."""
-        topics = [t for n, t in self.topics.bodies.items() if self.bodies[n].age_s() > pose_bound_s]
+        """The topics whose newest sample is older than its bound (s; none yet: stale)."""
+        return [
+            topic
+            for topic, age_s, bound_s in self._ages(pose_bound_s, signal_bound_s)
+            if age_s > bound_s
+        ]
+
+    def silent(self) -> list[str]:
+        """The topics nothing was received on yet."""
+        return [topic for topic, age_s, _ in self._ages(0.0, 0.0) if age_s == math.inf]
+
+    def _ages(self, pose_bound_s: float, signal_bound_s: float) -> list[tuple[str, float, float]]:
+        """Each topic, its newest sample's age (s; inf before any) and its bound."""
+        ages = [
+            (topic, self.bodies[name].age_s(), pose_bound_s)
+            for name, topic in self.topics.bodies.items()
+        ]
         for name, latest in self.signals().items():
-            if latest.age_s() > signal_bound_s:
-                topics.append(getattr(self.topics, name))
-        return topics
+            ages.append((getattr(self.topics, name), latest.age_s(), signal_bound_s))
+        return ages
 
     def start(self) -> None:
         """A new episode from the newest samples; SafetyStopError if latched or touching."""
@@ -668,7 +682,7 @@ class LinkPlant:
             if latest.read()[0] is None
         ]
         if self._scene.on:
-            missing += self._scene.stale(math.inf, math.inf)
+            missing += self._scene.silent()
         raise SafetyStopError(
             f"no fresh measurements within {self.options.data_timeout_s} s: "
             + (

@@ -15,6 +15,8 @@ from ff_gym.arguments import (
     platform_file,
 )
 from ff_gym.params import load_platform
+from ff_gym.tasks import TASKS
+from ff_gym.tasks.docking import docking_platform
 from hardware.commands.options import (
     POSE_METAVAR,
     Command,
@@ -27,7 +29,7 @@ from hardware.commands.options import (
     secured_rehearsal,
 )
 from hardware.deploy import DeploySpec, run_deploy
-from hardware.emulator import outage_window
+from hardware.emulator import SCENE_TASKS, outage_window
 
 
 def add_arguments(command: argparse.ArgumentParser) -> None:
@@ -84,6 +86,28 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
         default=None,
         help="episode time limit (default: the task's, 150 s to reach a goal)",
     )
+    command.add_argument(
+        "--task",
+        choices=tuple(TASKS),
+        default="goal",
+        help="the env's task (dock, debris: the emulator runs its scene, the lab's link "
+        "config names its [scene] topics; no --goal, the target's port is the goal)",
+    )
+    command.add_argument(
+        "--body-start",
+        type=float,
+        nargs=6,
+        default=None,
+        metavar=("X_M", "Y_M", "YAW_RAD", "VX_M_S", "VY_M_S", "RATE_RAD_S"),
+        help="with --target emulator and a docking --task: its target starts here instead of "
+        "being drawn (a rehearsal's scenario)",
+    )
+    command.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="with --target emulator: its seed (floor, sensor noise, the docking target's draw)",
+    )
     command.add_argument("--dry-run", action="store_true", help="never open a valve")
     add_stack_arguments(command, thrust_spread=False)
     command.add_argument(
@@ -99,7 +123,10 @@ def run(args: argparse.Namespace) -> None:
     check_config_beside_target(args)
     if args.pose_outage and args.target != "emulator":
         args.parser.error("--pose-outage goes with --target emulator (the emulator's outage)")
-    params = load_platform(args.platform)
+    scene = args.task in SCENE_TASKS
+    if args.body_start is not None and not (scene and args.target == "emulator"):
+        args.parser.error("--body-start goes with --target emulator and a docking --task")
+    params = docking_platform(args.platform) if scene else load_platform(args.platform)
     check_poses(args, params, ("start", "goal"))
     check_link_certificates(args, "deploy")
     with secured_rehearsal(args, "deploy") as identities:
@@ -118,6 +145,9 @@ def run(args: argparse.Namespace) -> None:
             floor=floor_options(args),
             max_seconds=args.max_seconds,
             dry_run=args.dry_run,
+            task=args.task,
+            body_start=None if args.body_start is None else tuple(args.body_start),
+            seed=args.seed,
         )
         summary, status = run_deploy(spec)
     print_run(summary, status, args.out, "deploy")
