@@ -22,6 +22,14 @@ the sample's interval, with the white noise's variance per sample (the file's no
 density squared over the interval) on the covariances' diagonals; the gyro and the
 accelerometer share one message, so the file must give them one rate and one latency.
 
+With ``--task dock`` (or ``debris``) it runs that docking task's scene: the task's target
+drawn from ``--seed``'s generator after the start, as the simulated plant draws it (or
+placed at ``--body-start``), each other body's pose through the same motion-capture model
+and schedule on its ``[scene.bodies]`` topic of ``--config``, and every step the latch
+(``scene.latch``, true from the first capture on) and the contact sensor
+(``scene.contact``, true from the first hull contact away from the ports on), each a
+``std_msgs/msg/Bool``. The controller commands its own platform only.
+
 Commands are applied as a lab's valve driver must apply them (`hardware.valve_driver`):
 on receipt (valves a command opens mid-slot wait for the slot's end, 100 ms slots on
 REACSA), a slot with no new command keeps the last one; old or backlogged commands are

@@ -23,6 +23,9 @@ steps a `hardware.plant.LinkPlant` instead of the simulation; what that changes:
 - **Sensors.** ``observe_sensors=True`` observes the pose's freshness and age and, with the
   platform file's ``[sensors.imu]``, the IMU's samples from ``topics.imu`` (on the env's
   step grid; a failed IMU check ends the episode: `hardware.plant`), as in simulation.
+- **Other bodies.** A docking task reads the target's pose, the latch and the contact
+  sensor from the link config's ``[scene]`` (a contact away from the ports is a safety
+  stop; `hardware.plant`).
 - **Logs.** With ``log_path``, every message in and out and the loop timing go to an MCAP
   file, complete after `close` or SIGTERM.
 """

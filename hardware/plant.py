@@ -66,6 +66,20 @@ steps. It has no true state (the env estimates it) and cannot place the platform
   next step would be misdated by a step, and every later one with it. The pose's age is
   the steps since the step that first saw it plus the file's pose latency, rounded up to
   an IMU sample's step (its capture is taken at one).
+- **Scene.** On a task with other bodies (the docking tasks: the env gives their draw as
+  the reset option ``bodies``, which this plant cannot place, so it only reads them) it
+  needs the link config's ``[scene]`` topics (ValueError in one line without them) and
+  gives each step's ``extra`` what the simulated plant gives: ``measured_bodies`` (each
+  body's pose, x, y, yaw, from its ``[scene.bodies]`` topic, checked as the platform's
+  pose, `_Latest`), ``measured_bodies_fresh``, ``dockings`` (the latch's first true: a
+  captured `ff_gym.scene.DockingEvent` with the body nearest the platform, its geometry
+  unmeasured, NaN) and ``contacts`` (the contact sensor's first true: a
+  `ff_gym.scene.ContactEvent` without ports, likewise). A contact ends the episode as a
+  fault (``contact: ...``: valves closed); so does a body's pose older than
+  `pose_age_bound_s`, or a latch or contact sample older than a physics step plus
+  ``max_measurement_age_s`` (``stale_scene``). Reset waits for them too and refuses to
+  start while either Bool reads true. Without such a task the ``[scene]`` topics are
+  logged and nothing else.
 - **Logs.** With ``log_path``, every message out, every accepted message in (dropped ones
   on ``<topic>/dropped``), the valve driver's state (``valve_state``, for replay and
   identification) and the loop timing go to an MCAP file (ROS 2 encoding, opens in
