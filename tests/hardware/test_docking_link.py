@@ -135,7 +135,7 @@ def test_the_bodies_pose_is_the_seeded_draw_and_checked_as_the_platforms(tmp_pat
     assert np.all(np.abs(wrap_angle(seen[:, 2] - drawn[2])) < abs(drawn[5]) * elapsed_s + 0.01)
 
 
-def test_a_body_without_poses_keeps_the_episode_from_starting(tmp_path):
+def test_a_body_without_poses_or_topics_keeps_a_docking_episode_from_starting(tmp_path):
     port = free_port()
     with emulator_process(port, START, task="dock", body_start=AHEAD_OF_THE_PROBE):
         ghost = {"scene.bodies": {TARGET_NAME: "/ff_gym/mocap/ghost/pose"}}
@@ -151,17 +151,26 @@ def test_a_body_without_poses_keeps_the_episode_from_starting(tmp_path):
                 env.reset(options={"start_state": START})
         finally:
             env.close()
+        old_file = old_link_file(tmp_path)
         old = HardwareFloatingPlatformEnv(
-            task="dock",
-            platform=docking_platform(),
-            link_config=old_link_file(tmp_path),
-            connect_port=port,
+            task="dock", platform=docking_platform(), link_config=old_file, connect_port=port
         )
         try:
             with pytest.raises(ValueError, match=r"needs the link config's \[scene\] table"):
                 old.reset(options={"start_state": START})
         finally:
             old.close()
+        goal = HardwareFloatingPlatformEnv(
+            link_config=old_file, connect_port=port, link_overrides=SHARED_MACHINE_TIMING
+        )
+        try:  # the goal task on the old file: the platform alone, as before
+            goal.reset(options={"start_state": START, "goal_state": (0.3, 0.0, 0.0)})
+            for _ in range(10):
+                *_, terminated, _, info = goal.step(IDLE)
+                assert not terminated, info.get("safety_stop")
+            assert "measured_bodies" not in info and info["link"]["scene"] == {}
+        finally:
+            goal.close()
 
 
 def test_a_contact_away_from_the_ports_is_a_safety_stop_with_the_valves_closed(tmp_path, capsys):

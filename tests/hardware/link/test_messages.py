@@ -441,3 +441,14 @@ def test_imu_constructor_refuses_bad_arguments() -> None:
         messages.imu(0.0, (0.0,), 0)
     with pytest.raises(MessageError, match="variances must be >= 0"):
         messages.imu(0.0, (0.0, 0.0), 0, (-1.0, 0.0))
+
+
+def test_the_scene_speaks_types_whose_hashes_are_known(codec: MessageCodec) -> None:
+    # a body's pose is the platform's PoseStamped; the latch and the contact are the Bool
+    # whose Jazzy hash `test_type_hashes` holds
+    assert messages.SCENE_TYPES == {"bodies": POSE_TYPE, "latch": ESTOP_TYPE, "contact": ESTOP_TYPE}
+    for value in (True, False):
+        data = codec.encode(ESTOP_TYPE, messages.flag(value))
+        assert codec.decode(ESTOP_TYPE, data).data is value
+    with pytest.raises(MessageError, match="latched must be a bool"):
+        messages.flag(1.0, "latched")
