@@ -7,6 +7,7 @@ platform's hull, a static target a final approach ahead of the probe.
 
 import json
 import math
+import threading
 import time
 
 import gymnasium as gym
@@ -51,13 +52,13 @@ def old_link_file(directory):
     return path
 
 
-def dock_env(port, **kwargs):
+def dock_env(port, overrides=None):
+    """The hardware env on the dock task, a client of the emulator on `port`."""
     return HardwareFloatingPlatformEnv(
         task="dock",
         platform=docking_platform(),
         connect_port=port,
-        link_overrides=SHARED_MACHINE_TIMING,
-        **kwargs,
+        link_overrides={**SHARED_MACHINE_TIMING, **(overrides or {})},
     )
 
 
@@ -171,6 +172,40 @@ def test_a_body_without_poses_or_topics_keeps_a_docking_episode_from_starting(tm
             assert "measured_bodies" not in info and info["link"]["scene"] == {}
         finally:
             goal.close()
+
+
+def test_a_body_pose_that_stops_coming_ends_the_episode():
+    """The target's pose from a sender of the test's, which falls silent after the reset:
+    the episode ends on the platform pose's staleness bound."""
+    port = free_port()
+    topic = "/ff_gym/test/target/pose"
+    with emulator_process(port, START, task="dock", body_start=AHEAD_OF_THE_PROBE):
+        sender = RosLink(load_link_config().on_loopback_port(port))
+        publisher = sender.publisher(topic, messages.POSE_TYPE, reliable=True)
+        silent = threading.Event()
+
+        def send():
+            while not silent.wait(0.01):
+                publisher.publish(messages.pose_stamped(0.85, 0.0, 0.0, time.time_ns()))
+
+        thread = threading.Thread(target=send, daemon=True)
+        thread.start()
+        env = dock_env(port, {"scene.bodies": {TARGET_NAME: topic}})
+        try:
+            env.reset(options={"start_state": START})
+            silent.set()
+            steps, terminated = 0, False
+            while not terminated and steps < 100:
+                *_, terminated, _, info = env.step(IDLE)
+                steps += 1
+        finally:
+            silent.set()
+            thread.join()
+            env.close()
+            sender.close()
+    assert info["safety_stop"].startswith("stale_scene") and topic in info["safety_stop"]
+    bound_s = env.unwrapped.plant.pose_age_bound_s
+    assert bound_s / 0.01 - 5 <= steps <= bound_s / 0.01 + 10  # at its bound, give or take
 
 
 def test_a_contact_away_from_the_ports_is_a_safety_stop_with_the_valves_closed(tmp_path, capsys):
