@@ -21,7 +21,8 @@ pose is new at this step).
 With the platform file's ``sensors.pose`` table the motion capture follows its schedule
 (`ff_gym.sensors`) for the platform and every other body; with ``sensors.imu`` the plant
 carries an IMU (`ff_gym.imu`) stepped with what the physics says the body felt.
-`sensor_readout` gives the pose's freshness and age and the IMU's latest samples.
+`sensor_readout` gives the pose's freshness and age and the IMU's latest samples,
+`body_age_s` the age of each other body's measured pose.
 
 Where the platform file gives valve timing limits (`ff_gym.valve_timing`), each slot's
 valve command is made legal before it applies (``PlantStep.valves_open`` is the legal one)
