@@ -2,11 +2,18 @@
 
 import math
 import tomllib
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
 
-from ff_gym.params import DEFAULT_PLATFORM_FILE, ParameterError, load_platform, platform_toml
+from ff_gym.params import (
+    DEFAULT_PLATFORM_FILE,
+    ParameterError,
+    load_dataclass,
+    load_platform,
+    platform_toml,
+)
 
 
 def write_platform(tmp_path: Path, edit) -> Path:
@@ -303,3 +310,25 @@ def test_a_platform_written_back_keeps_its_limits_and_leaves_absent_ones_out(tmp
     path = tmp_path / "written.toml"
     path.write_text(text)
     assert load_platform(path) == params
+
+
+@dataclass(frozen=True)
+class _Named:
+    """A table of the file's own keys beside a fixed one."""
+
+    fixed: str
+    named: dict[str, float] = field(default_factory=dict)
+
+
+def test_a_table_of_the_files_own_keys_loads_and_may_be_left_out(tmp_path: Path) -> None:
+    path = tmp_path / "named.toml"
+    path.write_text('fixed = "a"\n[named]\nfirst = 1\nsecond = 2.5\n')
+    assert load_dataclass(_Named, path).named == {"first": 1.0, "second": 2.5}
+    path.write_text('fixed = "a"\n')
+    assert load_dataclass(_Named, path).named == {}
+    path.write_text('fixed = "a"\n[named]\nfirst = "one"\n')
+    with pytest.raises(ParameterError, match=r"^named\.first: must be a number, not str$"):
+        load_dataclass(_Named, path)
+    path.write_text('fixed = "a"\nnamed = 3\n')
+    with pytest.raises(ParameterError, match=r"^named: must be a table, not int$"):
+        load_dataclass(_Named, path)
