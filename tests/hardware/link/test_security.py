@@ -98,12 +98,18 @@ def test_security_is_off_by_default_and_its_options_when_on(link_files, certs):
     rules = {rule["id"]: rule for rule in router_options["access_control"]["rules"]}
     assert router_options["access_control"]["default_permission"] == "deny"
     assert "0/ff_gym/valves/command/*/*" in rules["controller_publishes"]["key_exprs"]
-    assert rules["mocap_publishes"]["key_exprs"] == ["0/ff_gym/mocap/pose/*/*"]
+    # the platform's pose and the docking target's ([scene.bodies]) are the mocap's
+    assert rules["mocap_publishes"]["key_exprs"] == [
+        "0/ff_gym/mocap/pose/*/*",
+        "0/ff_gym/mocap/target/pose/*/*",
+    ]
     assert rules["platform_publishes"]["key_exprs"] == [
         "0/ff_gym/wheel/state/*/*",
         "0/ff_gym/imu/*/*",
         "0/ff_gym/valves/state/*/*",
         "0/ff_gym/estop/*/*",
+        "0/ff_gym/docking/latch/*/*",
+        "0/ff_gym/docking/contact/*/*",
     ]
     assert "monitor_publishes" in rules and "mocap_subscribes" not in rules
     assert {rule["permission"] for rule in rules.values()} == {"allow"}
