@@ -15,7 +15,6 @@ from ff_gym.arguments import (
     platform_file,
 )
 from ff_gym.params import load_platform
-from ff_gym.tasks import TASKS
 from ff_gym.tasks.docking import docking_platform
 from hardware.commands.options import (
     POSE_METAVAR,
@@ -88,10 +87,11 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
     )
     command.add_argument(
         "--task",
-        choices=tuple(TASKS),
+        choices=("goal", *SCENE_TASKS),
         default="goal",
-        help="the env's task (dock, debris: the emulator runs its scene, the lab's link "
-        "config names its [scene] topics; no --goal, the target's port is the goal)",
+        help="the env's task: goal (to --goal), or a docking task (the emulator runs its "
+        "scene, a lab's link config names its [scene] topics; --goal unused: the target's "
+        "port is the goal)",
     )
     command.add_argument(
         "--body-start",
