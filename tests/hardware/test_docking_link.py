@@ -19,7 +19,7 @@ from baselines.commands import cli
 from baselines.policies.scripted import ScriptedPolicy
 from ff_gym.geometry import wrap_angle
 from ff_gym.params import ParameterError
-from ff_gym.tasks.docking import TARGET_NAME, docking_platform
+from ff_gym.tasks.docking import PROBE_OVERRIDES, TARGET_NAME, docking_platform
 from hardware.deploy import DeploySpec, run_deploy
 from hardware.emulator import emulator_process, free_port
 from hardware.env import HardwareFloatingPlatformEnv, SafetyStopError
@@ -53,10 +53,12 @@ def old_link_file(directory):
 
 
 def dock_env(port, overrides=None):
-    """The hardware env on the dock task, a client of the emulator on `port`."""
-    return HardwareFloatingPlatformEnv(
+    """The hardware env made as a user makes it, on the dock task with the probe its
+    simulated id gives REACSA, a client of the emulator on `port`."""
+    return gym.make(
+        "hardware:FloatingPlatformHardware-v0",
         task="dock",
-        platform=docking_platform(),
+        platform_overrides=PROBE_OVERRIDES,
         connect_port=port,
         link_overrides={**SHARED_MACHINE_TIMING, **(overrides or {})},
     )
