@@ -294,11 +294,9 @@ def scene_bodies(
 ) -> BodiesDraw | list[SceneBody]:
     """The other bodies of the scene task `task` (`SCENE_TASKS`) on `params`: its draw, or
     its target at `body_start`. ValueError in one line for another task."""
-    if task not in SCENE_TASKS:
-        raise ValueError(f"the emulator runs the scene of {SCENE_TASKS}, not of {task!r}")
     scene_task = make_task(task, params)
     if not isinstance(scene_task, DockTask):
-        raise ValueError(f"the emulator runs the docking tasks' scene; {task!r} is not one")
+        raise ValueError(f"the emulator runs the scene of {SCENE_TASKS}, not of {task!r}")
     scene_task.check_platform(params)
     if body_start is None:
         return scene_task.draw_bodies
