@@ -260,7 +260,7 @@ def test_a_contact_away_from_the_ports_is_a_safety_stop_with_the_valves_closed(t
 
 def test_the_reference_stack_captures_the_target_on_the_emulator(tmp_path, capsys):
     """``ff-gym deploy --task dock --policy reference``: the final approach from the
-    standoff (about 12 s at the stack's closing speeds; no replan, whose solve in the
+    standoff (its length at the stack's closing speeds; no replan, whose solve in the
     control step would outlast the loop's bounds) ends in the latch."""
     timing = shared_machine_link_file(tmp_path)
     start = ("--start", *map(str, START))
