@@ -258,6 +258,7 @@ def test_a_contact_away_from_the_ports_is_a_safety_stop_with_the_valves_closed(t
     assert replay["valve_source"] == "valve_state" and replay["duration_s"] > 1.0
 
 
+@pytest.mark.slow  # a 20 s real-time deploy: outside the default suite's budget
 def test_the_reference_stack_captures_the_target_on_the_emulator(tmp_path, capsys):
     """``ff-gym deploy --task dock --policy reference``: the final approach from the
     standoff (its length at the stack's closing speeds; no replan, whose solve in the
