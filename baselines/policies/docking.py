@@ -35,11 +35,12 @@ last three replanning periods, at most the floor's steepest slope's pull, for
    brings the combined body to rest (`ff_gym.scene.stack_params`: its mass, its inertia
    about the new centre, the thrusters seen from there): each valve slot the valve set and
    wheel torque that leave the stack slowest, on a `DisturbanceEstimator` of the stack fed
-   its centre's pose (`StackFrame`) and started at the approach estimate's velocity there,
-   going on from the valves the approach left (`SlotPolicy.continue_valves`: the commands
-   in flight, how long each valve has been open or closed, so that under timing limits its
-   first slots are legal). The paper's followers track a pose; at rest they spend the
-   yaw-rate bound on pulses whose torque the stack's off-centre valves cannot cancel.
+   its centre's pose (`ff_gym.tasks.docking.StackFrame`) and started at the approach
+   estimate's velocity there, going on from the valves the approach left
+   (`SlotPolicy.continue_valves`: the commands in flight, how long each valve has been
+   open or closed, so that under timing limits its first slots are legal). The paper's
+   followers track a pose; at rest they spend the yaw-rate bound on pulses whose torque
+   the stack's off-centre valves cannot cancel.
 
 ``episode_stats()`` has the approach's followers' stats (pooled over the episode's
 renewals) and ``replanning``: each renewal's wall time and those that failed
@@ -70,12 +71,11 @@ from baselines.policies.reference import (
 from baselines.policies.slot import SlotPolicy
 from ff_gym.disturbance_estimation import DisturbanceEstimator
 from ff_gym.env import MEASUREMENT_SIZE
-from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
+from ff_gym.geometry import body_to_world, wrap_angle
 from ff_gym.model import STATE_DIM, PlatformModel
 from ff_gym.params import PlatformParams, PortParams
-from ff_gym.scene import stack_centre_m, stack_params
 from ff_gym.tasks import ReferenceTrajectory
-from ff_gym.tasks.docking import DockTask, docked_pose, rigid_velocity
+from ff_gym.tasks.docking import DockTask, StackFrame, docked_pose, rigid_velocity
 
 TASK_ENTRIES = MEASUREMENT_SIZE + STATE_DIM  # where the observation's task entries start
 # The floor's slope changes over about a metre (its bumps' correlation length): a target's
@@ -211,38 +211,6 @@ def final_approach(
     return reference_plan(ReferenceTrajectory(times, states), model)
 
 
-@dataclass(frozen=True)
-class StackFrame:
-    """The latched stack as a platform, and the platform's pose seen as the stack's:
-    ``offset_m`` is the stack's centre in the platform's body frame."""
-
-    params: PlatformParams
-    offset_m: tuple[float, float]
-
-    @classmethod
-    def docked(cls, platform: PlatformParams, task: DockTask) -> StackFrame:
-        """The stack of `platform` and the task's target, latched at the docked pose."""
-        px, py, pyaw = docked_pose(np.zeros(3), task.receptacle, task.probe)
-        relative = (*world_to_body(-px, -py, pyaw), -pyaw)
-        params = stack_params(platform, task.target, relative)
-        return cls(params, stack_centre_m(platform.body, task.target, relative))
-
-    def measurement(self, observation: np.ndarray) -> np.ndarray:
-        """The measurement of `observation` (x, y, yaw, wheel speed) with the pose moved
-        to the stack's centre."""
-        seen = np.array(observation[:MEASUREMENT_SIZE], dtype=float)
-        dx, dy = body_to_world(*self.offset_m, seen[2])
-        seen[0] += dx
-        seen[1] += dy
-        return seen
-
-    def rates(self, platform_state: np.ndarray) -> tuple[float, float, float]:
-        """The stack centre's velocity and yaw rate (m/s, rad/s) of the platform's state."""
-        dx, dy = body_to_world(*self.offset_m, platform_state[2])
-        centre = (platform_state[0] + dx, platform_state[1] + dy)
-        return (*rigid_velocity(platform_state, centre), float(platform_state[5]))
-
-
 class StackHold(SlotPolicy):
     """The stack brought to rest (`RestHold`) on its own estimate and disturbance; called
     with the stack's measurement (`StackFrame.measurement`)."""
@@ -303,7 +271,7 @@ class DockingPolicy:
         self._approach = stack.policy(env, planner_settings=settings.planner)
         self.planner = self._approach.planner
         self.model = self._approach.model
-        self._frame = StackFrame.docked(base.params, self._task)
+        self._frame: StackFrame = self._task.stack_frame(base.params)
         stack_env = _StackEnv(self._frame.params, base.action_form, base.dt, base.task)
         self._hold = StackHold(stack_env, self._frame.params, settings.hold)
         self._holding = False

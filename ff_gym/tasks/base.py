@@ -143,3 +143,8 @@ class SceneTask(Task, Protocol):
     ) -> SceneOutcome:
         """The course updated from a plant step's `extra` (`reset`: the reset's)."""
         ...
+
+    def stack_frame(self, params: Any) -> Any:
+        """The platform (`ff_gym.params.PlatformParams`) latched to what it captured, as
+        one platform (`ff_gym.tasks.docking.StackFrame`): what moves after a capture."""
+        ...

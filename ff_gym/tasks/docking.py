@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,7 +56,7 @@ from ff_gym.disturbances import Disturbance
 from ff_gym.estimation import StateEstimator
 from ff_gym.geometry import body_to_world, world_to_body, wrap_angle
 from ff_gym.params import BodyParams, CaptureEnvelope, PlatformParams, PortParams, load_platform
-from ff_gym.scene import BODIES_DIR, SceneBody, load_body
+from ff_gym.scene import BODIES_DIR, SceneBody, load_body, stack_centre_m, stack_params
 from ff_gym.tasks.base import SceneOutcome, TaskError, WithoutReference, as_state
 from ff_gym.tasks.course import PLACEMENT_TRIES, Course, CourseError
 from ff_gym.tasks.success import SuccessSet, SuccessThresholds
@@ -129,6 +130,49 @@ def rigid_velocity(target: np.ndarray, point: tuple[float, float]) -> tuple[floa
     (x, y, yaw, x rate, y rate, yaw rate)."""
     x, y, _, vx, vy, rate = target[:6]
     return vx - rate * (point[1] - y), vy + rate * (point[0] - x)
+
+
+@dataclass(frozen=True)
+class StackFrame:
+    """The platform latched to the target as one platform (``params``, `stack_params`),
+    and a platform's state seen as the stack's and back (rigid body): ``offset_m`` is the
+    stack's centre in the platform's body frame (m). The stack's yaw, yaw rate and wheel
+    are the platform's; its pose and velocity are its centre's."""
+
+    params: PlatformParams
+    offset_m: tuple[float, float]
+
+    @classmethod
+    def docked(cls, platform: PlatformParams, task: DockTask) -> StackFrame:
+        """The stack of `platform` and the task's target, latched at the docked pose
+        (`docked_pose`)."""
+        px, py, pyaw = docked_pose(np.zeros(3), task.receptacle, task.probe)
+        relative = (*world_to_body(-px, -py, pyaw), -pyaw)
+        params = stack_params(platform, task.target, relative)
+        return cls(params, stack_centre_m(platform.body, task.target, relative))
+
+    def measurement(self, measured: Sequence[float]) -> np.ndarray:
+        """The measurement (x, y, yaw, wheel speed: the first four entries of `measured`,
+        a measurement or an observation) with the pose moved to the stack's centre."""
+        seen = np.array(measured[:4], dtype=float)
+        dx, dy = body_to_world(*self.offset_m, seen[2])
+        seen[0] += dx
+        seen[1] += dy
+        return seen
+
+    def rates(self, platform_state: Sequence[float]) -> tuple[float, float, float]:
+        """The stack centre's velocity and yaw rate (m/s, rad/s) of the platform's state."""
+        dx, dy = body_to_world(*self.offset_m, platform_state[2])
+        centre = (platform_state[0] + dx, platform_state[1] + dy)
+        return (*rigid_velocity(platform_state, centre), float(platform_state[5]))
+
+    def platform_state(self, stack_state: Sequence[float]) -> tuple[float, ...]:
+        """The platform's state (7: x, y, yaw, x rate, y rate, yaw rate, wheel speed) of
+        the stack's (its centre's, in the same order)."""
+        dx, dy = body_to_world(*self.offset_m, stack_state[2])
+        x, y = stack_state[0] - dx, stack_state[1] - dy
+        vx, vy = rigid_velocity(stack_state, (x, y))
+        return (x, y, float(stack_state[2]), vx, vy, float(stack_state[5]), float(stack_state[6]))
 
 
 def outside_envelope(docking: dict[str, Any], envelope: CaptureEnvelope) -> str:
@@ -227,6 +271,10 @@ class DockTask(WithoutReference):
         """TaskError unless the platform of `params` carries a probe."""
         if port_of(params.body, "probe") is None:
             raise missing_port("probe", f"the platform {params.name!r}")
+
+    def stack_frame(self, params: PlatformParams) -> StackFrame:
+        """The platform of `params` latched to the target at the docked pose."""
+        return StackFrame.docked(params, self)
 
     # ------------------------------------------------------------------- the episode
 

@@ -10,14 +10,13 @@ import numpy as np
 import pytest
 
 from baselines.control.rest_hold import RestHold, RestHoldSettings
-from baselines.policies.docking import StackFrame
 from ff_gym.geometry import body_to_world
 from ff_gym.model import PlatformModel
 from ff_gym.params import load_platform
 from ff_gym.tasks.docking import PROBE_OVERRIDES, DockTask
 
 PLATFORM = load_platform(None, PROBE_OVERRIDES)
-STACK = StackFrame.docked(PLATFORM, DockTask.for_platform(PLATFORM)).params
+STACK = DockTask.for_platform(PLATFORM).stack_frame(PLATFORM).params
 SLOT_S = 0.1
 WRENCH = PlatformModel(STACK).body_wrench_matrix[:, 1:] * np.array(
     STACK.thrusters.thrust_per_valve_n

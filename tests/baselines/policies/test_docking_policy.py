@@ -20,7 +20,6 @@ from baselines.policies import load_policy
 from baselines.policies.docking import (
     DockingPolicy,
     DockingSettings,
-    StackFrame,
     StackHold,
     closing_schedule,
     final_approach,
@@ -31,7 +30,7 @@ from baselines.policies.reference import ReferencePolicy
 from ff_gym.geometry import world_to_body
 from ff_gym.model import PlatformModel
 from ff_gym.params import PLATFORMS_DIR, load_platform
-from ff_gym.tasks.docking import PROBE_OVERRIDES, DockTask, docked_pose
+from ff_gym.tasks.docking import PROBE_OVERRIDES, DockTask, StackFrame, docked_pose
 
 PLATFORM = load_platform(None, PROBE_OVERRIDES)
 TASK = DockTask.for_platform(PLATFORM)
