@@ -213,6 +213,7 @@ from ff_gym.tasks import (
     make_task,
     task_errors,
 )
+from ff_gym.tasks.docking import StackFrame
 
 ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference", "course", "success_hold_s")
 MEASUREMENT_SIZE = 4  # observation: measured x, y, yaw, wheel speed; then the reference
@@ -439,8 +440,10 @@ class FloatingPlatformEnv(gym.Env):
                 "observe_sensors needs a plant that reports its sensors (sensor_readout: the "
                 "simulated plant, the link plant); this env's plant does not"
             )
-        # The env's state where the plant has no true state (built at the first reset there).
+        # The env's state where the plant has no true state (built at the first reset there);
+        # after a capture there, the latched stack's frame and estimator (`_estimate_stack`).
         self.estimator: StateEstimator | None = None
+        self._stack: tuple[StackFrame, StateEstimator] | None = None
         self._nominal_thrust = params.thrusters.nominal_thrust_n
         self._renderer = None
         self._trail: list[tuple[float, float]] = []
@@ -526,6 +529,7 @@ class FloatingPlatformEnv(gym.Env):
         self._input = CommandedInput(self.params)
         self._valves_latched: tuple[bool, ...] | None = None
         self._latch(first.valves_open)
+        self._stack = None
         state = self._observe_state(first, reset=True)
         if course is None:
             course = task.course(self.np_random, state, goal, wheel_speed)
@@ -651,6 +655,8 @@ class FloatingPlatformEnv(gym.Env):
             for judge in self._judges:
                 judge.pass_target(time_s)
             passed = True
+            if result.true_state is None:
+                self._estimate_stack()
         else:
             passed = self._judge(errors, time_s)
         first = self._judges[0]
@@ -695,6 +701,11 @@ class FloatingPlatformEnv(gym.Env):
         if result.true_state is not None:
             self._state = result.true_state
             return self._state
+        if self._stack is not None:
+            frame, stack = self._stack
+            stack.step(frame.measurement(result.measurement), self._input.value, result.fresh)
+            self._state = frame.platform_state(stack.state)
+            return self._state
         if self.estimator is None:
             self.estimator = StateEstimator(self.params)
         if reset:
@@ -703,6 +714,16 @@ class FloatingPlatformEnv(gym.Env):
             self.estimator.step(result.measurement, self._input.value, fresh=result.fresh)
         self._state = tuple(self.estimator.state.tolist())
         return self._state
+
+    def _estimate_stack(self) -> None:
+        """From a capture on a plant without true state on: the env estimates the latched
+        stack (`SceneTask.stack_frame`), from the stack centre's pose and rates of the
+        platform's estimate now, with the filter's reset prior (`StateEstimator.reset`)."""
+        frame = self.task.stack_frame(self.params)
+        stack = StateEstimator(frame.params)
+        x, y, yaw, *_, wheel = self._state
+        stack.reset(frame.measurement((x, y, yaw, wheel)), rates=frame.rates(self._state))
+        self._stack = frame, stack
 
     def _reward(
         self,
