@@ -153,7 +153,14 @@ changed at this step, {``min_on_time``, ``max_on_time``, ``min_off_time``: count
 non-zero only at a slot's start) and
 ``valve_timing_episode`` (the same since reset). Where the plant has no true state (the
 real platform), ``state`` and the errors come from
-`ff_gym.estimation.StateEstimator` driven by the commanded input.
+`ff_gym.estimation.StateEstimator` driven by the commanded input; on a docking task, from
+the capture on, from a `StateEstimator` of the latched stack instead
+(`ff_gym.tasks.docking.StackFrame`: the platform and the target as one platform about
+their centre of mass, at the docked pose), fed the measured pose moved to the stack's
+centre, started at the stack centre's pose and rates of the platform's estimate at the
+capture (its covariance the filter's reset prior), and turned back into the platform's
+state (rigid body): ``state``, the errors and the observation keep their meaning. With a
+true state nothing of this runs.
 
 ## Reset options
 
@@ -696,7 +703,8 @@ class FloatingPlatformEnv(gym.Env):
         return observation, reward, terminated, truncated, info
 
     def _observe_state(self, result: PlantStep, reset: bool = False) -> tuple[float, ...]:
-        """The plant's true state, or the estimate from the measurement and commanded input."""
+        """The plant's true state, or the estimate from the measurement and commanded input
+        (the platform's; after a capture, the latched stack's turned into the platform's)."""
         self._last = result
         if result.true_state is not None:
             self._state = result.true_state
