@@ -258,25 +258,29 @@ def test_a_contact_away_from_the_ports_is_a_safety_stop_with_the_valves_closed(t
     assert replay["valve_source"] == "valve_state" and replay["duration_s"] > 1.0
 
 
-@pytest.mark.slow  # a 20 s real-time deploy: outside the default suite's budget
-def test_the_reference_stack_captures_the_target_on_the_emulator(tmp_path, capsys):
+@pytest.mark.slow  # a real-time deploy of up to 35 s: outside the default suite's budget
+def test_the_reference_stack_captures_the_target_on_the_emulator_and_holds_the_stack(
+    tmp_path, capsys
+):
     """``ff-gym deploy --task dock --policy reference``: the final approach from the
     standoff (its length at the stack's closing speeds; no replan, whose solve in the
-    control step would outlast the loop's bounds) ends in the latch."""
+    control step would outlast the loop's bounds) ends in the latch, and the stack's hold
+    succeeds judged on the env's estimate of the latched stack."""
     timing = shared_machine_link_file(tmp_path)
     start = ("--start", *map(str, START))
     scene = ("--task", "dock", "--body-start", *map(str, AHEAD_OF_THE_PROBE), "--seed", "1")
-    argv = ("--config", str(timing), *start, *scene, "--max-seconds", "20", "--out", str(tmp_path))
+    argv = ("--config", str(timing), *start, *scene, "--max-seconds", "35", "--out", str(tmp_path))
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["deploy", *argv])
     output = capsys.readouterr()
     assert exit_info.value.code == 0, output.err
     assert "scene:" in output.err  # the checklist names the scene's topics
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["end_reason"] in ("time_limit", "success")
+    assert summary["end_reason"] == "success"
     capture = summary["docking"]["capture"]
     assert summary["docking"]["captured"] and summary["docking"]["failure"] is None
-    assert 0.0 < capture["time_s"] < 20.0 and capture["receptacle"] == TARGET_NAME
+    assert 0.0 < capture["time_s"] < 25.0 and capture["receptacle"] == TARGET_NAME
+    assert summary["time_to_success_s"] >= capture["time_s"] + 10.0  # the hold's 10 s
     scene = load_link_config().scene
     logged = list(read_messages(summary["mcap_log"]))
     codec = messages.default_codec()
