@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import ff_gym
-from ff_gym.geometry import wrap_angle
+from ff_gym.geometry import world_to_body, wrap_angle
 from ff_gym.params import load_platform
 from ff_gym.scene import SceneBody, load_body
 from ff_gym.tasks import DockTask, TaskError
@@ -32,6 +32,8 @@ from ff_gym.tasks.docking import (
 
 IDLE = np.array([0.0] + [-1.0] * 8, dtype=np.float32)
 WHEEL = load_platform().wheel.start_speed_rad_s
+PLATFORM = load_platform(None, PROBE_OVERRIDES)
+TASK = DockTask.for_platform(PLATFORM)
 TARGET_AT = (1.0, 0.5, 0.3)  # x, y, yaw of a target at rest
 
 
@@ -214,3 +216,30 @@ def test_bodies_given_without_the_target_are_refused_in_one_line():
         env.reset(seed=0, options={"bodies": [other]})
     with pytest.raises(RuntimeError, match="call reset"):  # no half-reset episode steps
         env.step(IDLE)
+
+
+def test_the_stack_frame_is_the_latched_pair_about_its_centre():
+    frame = TASK.stack_frame(PLATFORM)
+    assert frame.params.body.mass_kg == pytest.approx(PLATFORM.body.mass_kg + TASK.target.mass_kg)
+    share = TASK.target.mass_kg / frame.params.body.mass_kg
+    px, py, pyaw = docked_pose(np.zeros(3), TASK.receptacle, TASK.probe)
+    apart_m = math.hypot(px, py)  # the platform's centre from the target's when docked
+    assert math.hypot(*frame.offset_m) == pytest.approx(share * apart_m)
+    # toward the target: the target's centre in the platform's frame, scaled by its share
+    toward = np.array(world_to_body(-px, -py, pyaw))
+    assert np.array(frame.offset_m) == pytest.approx(share * toward)
+    observation = np.zeros(17)
+    observation[:4] = (1.0, 2.0, 0.5, 30.0)
+    seen = frame.measurement(observation)
+    assert math.hypot(*(seen[:2] - observation[:2])) == pytest.approx(math.hypot(*frame.offset_m))
+    assert list(seen[2:]) == [0.5, 30.0]
+    # turning at 0.1 rad/s on the spot: the centre moves at 0.1 x its offset, across it
+    vx, vy, rate = frame.rates(np.array([1.0, 2.0, 0.5, 0.0, 0.0, 0.1]))
+    assert math.hypot(vx, vy) == pytest.approx(0.1 * math.hypot(*frame.offset_m))
+    assert np.dot((vx, vy), seen[:2] - observation[:2]) == pytest.approx(0.0, abs=1e-12)
+    assert rate == 0.1
+    # and back: the stack centre's state, turned into the platform's, is the platform's
+    platform = (1.0, 2.0, 0.5, 0.03, -0.02, 0.1, 30.0)
+    vx, vy, rate = frame.rates(platform)
+    cx, cy, yaw, wheel = frame.measurement((*platform[:3], platform[6]))
+    assert frame.platform_state((cx, cy, yaw, vx, vy, rate, wheel)) == pytest.approx(platform)

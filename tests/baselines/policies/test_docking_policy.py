@@ -27,10 +27,9 @@ from baselines.policies.docking import (
     predicted,
 )
 from baselines.policies.reference import ReferencePolicy
-from ff_gym.geometry import world_to_body
 from ff_gym.model import PlatformModel
 from ff_gym.params import PLATFORMS_DIR, load_platform
-from ff_gym.tasks.docking import PROBE_OVERRIDES, DockTask, StackFrame, docked_pose
+from ff_gym.tasks.docking import PROBE_OVERRIDES, DockTask, docked_pose
 
 PLATFORM = load_platform(None, PROBE_OVERRIDES)
 TASK = DockTask.for_platform(PLATFORM)
@@ -172,28 +171,6 @@ def test_a_replan_to_a_moved_goal_arrives_there_when_the_plan_did():
     expected[2] -= 2 * math.pi  # the moved goal's yaw on the plan's branch
     assert again.states[-1] == pytest.approx(expected, abs=1e-6)
     assert planner.replan(plan, 2.0, plan.state_at(2.0)).states[-1] == pytest.approx(goal, abs=1e-6)
-
-
-def test_the_stack_frame_is_the_latched_pair_about_its_centre():
-    frame = StackFrame.docked(PLATFORM, TASK)
-    assert frame.params.body.mass_kg == pytest.approx(PLATFORM.body.mass_kg + TASK.target.mass_kg)
-    share = TASK.target.mass_kg / frame.params.body.mass_kg
-    px, py, pyaw = docked_pose(np.zeros(3), TASK.receptacle, TASK.probe)
-    apart_m = math.hypot(px, py)  # the platform's centre from the target's when docked
-    assert math.hypot(*frame.offset_m) == pytest.approx(share * apart_m)
-    # toward the target: the target's centre in the platform's frame, scaled by its share
-    toward = np.array(world_to_body(-px, -py, pyaw))
-    assert np.array(frame.offset_m) == pytest.approx(share * toward)
-    observation = np.zeros(17)
-    observation[:4] = (1.0, 2.0, 0.5, 30.0)
-    seen = frame.measurement(observation)
-    assert math.hypot(*(seen[:2] - observation[:2])) == pytest.approx(math.hypot(*frame.offset_m))
-    assert list(seen[2:]) == [0.5, 30.0]
-    # turning at 0.1 rad/s on the spot: the centre moves at 0.1 x its offset, across it
-    vx, vy, rate = frame.rates(np.array([1.0, 2.0, 0.5, 0.0, 0.0, 0.1]))
-    assert math.hypot(vx, vy) == pytest.approx(0.1 * math.hypot(*frame.offset_m))
-    assert np.dot((vx, vy), seen[:2] - observation[:2]) == pytest.approx(0.0, abs=1e-12)
-    assert rate == 0.1
 
 
 def test_the_hold_starts_at_the_stacks_motion_and_decides_at_once():
