@@ -712,7 +712,7 @@ class FloatingPlatformEnv(gym.Env):
         if self._stack is not None:
             frame, stack = self._stack
             stack.step(frame.measurement(result.measurement), self._input.value, result.fresh)
-            self._state = frame.platform_state(stack.state)
+            self._state = frame.platform_state(stack.state.tolist())
             return self._state
         if self.estimator is None:
             self.estimator = StateEstimator(self.params)
