@@ -153,7 +153,14 @@ changed at this step, {``min_on_time``, ``max_on_time``, ``min_off_time``: count
 non-zero only at a slot's start) and
 ``valve_timing_episode`` (the same since reset). Where the plant has no true state (the
 real platform), ``state`` and the errors come from
-`ff_gym.estimation.StateEstimator` driven by the commanded input.
+`ff_gym.estimation.StateEstimator` driven by the commanded input; on a docking task, from
+the capture on, from a `StateEstimator` of the latched stack instead
+(`ff_gym.tasks.docking.StackFrame`: the platform and the target as one platform about
+their centre of mass, at the docked pose), fed the measured pose moved to the stack's
+centre, started at the stack centre's pose and rates of the platform's estimate at the
+capture (its covariance the filter's reset prior), and turned back into the platform's
+state (rigid body): ``state``, the errors and the observation keep their meaning. With a
+true state nothing of this runs.
 
 ## Reset options
 
@@ -213,6 +220,7 @@ from ff_gym.tasks import (
     make_task,
     task_errors,
 )
+from ff_gym.tasks.docking import StackFrame
 
 ENV_RESET_OPTIONS = ("start_state", "goal_state", "reference", "course", "success_hold_s")
 MEASUREMENT_SIZE = 4  # observation: measured x, y, yaw, wheel speed; then the reference
@@ -439,8 +447,10 @@ class FloatingPlatformEnv(gym.Env):
                 "observe_sensors needs a plant that reports its sensors (sensor_readout: the "
                 "simulated plant, the link plant); this env's plant does not"
             )
-        # The env's state where the plant has no true state (built at the first reset there).
+        # The env's state where the plant has no true state (built at the first reset there);
+        # after a capture there, the latched stack's frame and estimator (`_estimate_stack`).
         self.estimator: StateEstimator | None = None
+        self._stack: tuple[StackFrame, StateEstimator] | None = None
         self._nominal_thrust = params.thrusters.nominal_thrust_n
         self._renderer = None
         self._trail: list[tuple[float, float]] = []
@@ -526,6 +536,7 @@ class FloatingPlatformEnv(gym.Env):
         self._input = CommandedInput(self.params)
         self._valves_latched: tuple[bool, ...] | None = None
         self._latch(first.valves_open)
+        self._stack = None
         state = self._observe_state(first, reset=True)
         if course is None:
             course = task.course(self.np_random, state, goal, wheel_speed)
@@ -651,6 +662,8 @@ class FloatingPlatformEnv(gym.Env):
             for judge in self._judges:
                 judge.pass_target(time_s)
             passed = True
+            if result.true_state is None:
+                self._estimate_stack()
         else:
             passed = self._judge(errors, time_s)
         first = self._judges[0]
@@ -690,10 +703,16 @@ class FloatingPlatformEnv(gym.Env):
         return observation, reward, terminated, truncated, info
 
     def _observe_state(self, result: PlantStep, reset: bool = False) -> tuple[float, ...]:
-        """The plant's true state, or the estimate from the measurement and commanded input."""
+        """The plant's true state, or the estimate from the measurement and commanded input
+        (the platform's; after a capture, the latched stack's turned into the platform's)."""
         self._last = result
         if result.true_state is not None:
             self._state = result.true_state
+            return self._state
+        if self._stack is not None:
+            frame, stack = self._stack
+            stack.step(frame.measurement(result.measurement), self._input.value, result.fresh)
+            self._state = frame.platform_state(stack.state.tolist())
             return self._state
         if self.estimator is None:
             self.estimator = StateEstimator(self.params)
@@ -703,6 +722,16 @@ class FloatingPlatformEnv(gym.Env):
             self.estimator.step(result.measurement, self._input.value, fresh=result.fresh)
         self._state = tuple(self.estimator.state.tolist())
         return self._state
+
+    def _estimate_stack(self) -> None:
+        """From a capture on a plant without true state on: the env estimates the latched
+        stack (`SceneTask.stack_frame`), from the stack centre's pose and rates of the
+        platform's estimate now, with the filter's reset prior (`StateEstimator.reset`)."""
+        frame = self.task.stack_frame(self.params)
+        stack = StateEstimator(frame.params)
+        x, y, yaw, *_, wheel = self._state
+        stack.reset(frame.measurement((x, y, yaw, wheel)), rates=frame.rates(self._state))
+        self._stack = frame, stack
 
     def _reward(
         self,
