@@ -111,6 +111,19 @@ def add_platform_argument(command: argparse.ArgumentParser, help_text: str | Non
     )
 
 
+def add_body_start_argument(command: argparse.ArgumentParser, help_text: str) -> None:
+    """``--body-start X Y YAW VX VY RATE``: a docking task's target placed at this state
+    (m, m, rad, m/s, m/s, rad/s) instead of drawn."""
+    command.add_argument(
+        "--body-start",
+        type=float,
+        nargs=6,
+        default=None,
+        metavar=("X_M", "Y_M", "YAW_RAD", "VX_M_S", "VY_M_S", "RATE_RAD_S"),
+        help=help_text,
+    )
+
+
 def add_floor_arguments(command: argparse.ArgumentParser) -> None:
     """--floor, --floor-seed, --floor-spacing and --floor-allow-steep (`floor_spec`)."""
     command.add_argument(

@@ -73,6 +73,7 @@ import numpy as np
 from ff_gym import UNBATCHED_TASKS
 from ff_gym.arguments import (
     FloorOptions,
+    add_body_start_argument,
     add_floor_arguments,
     add_platform_argument,
     floor_spec,
@@ -528,13 +529,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run this docking task's scene: its target on the [scene] topics of --config, "
         "drawn after --start as in simulation (default: the platform alone)",
     )
-    parser.add_argument(
-        "--body-start",
-        type=float,
-        nargs=6,
-        default=None,
-        metavar=("X_M", "Y_M", "YAW_RAD", "VX_M_S", "VY_M_S", "RATE_RAD_S"),
-        help="with --task: place its target here instead of drawing it (a rehearsal's scenario)",
+    add_body_start_argument(
+        parser, "with --task: place its target here instead of drawing it (a rehearsal's scenario)"
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the floor, the sensor noise and the scene"

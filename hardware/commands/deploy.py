@@ -8,6 +8,7 @@ from pathlib import Path
 
 from baselines.commands.options import add_stack_arguments, stack_config
 from ff_gym.arguments import (
+    add_body_start_argument,
     add_floor_arguments,
     add_platform_argument,
     floor_options,
@@ -93,13 +94,9 @@ def add_arguments(command: argparse.ArgumentParser) -> None:
         "scene, a lab's link config names its [scene] topics; --goal unused: the target's "
         "port is the goal)",
     )
-    command.add_argument(
-        "--body-start",
-        type=float,
-        nargs=6,
-        default=None,
-        metavar=("X_M", "Y_M", "YAW_RAD", "VX_M_S", "VY_M_S", "RATE_RAD_S"),
-        help="with --target emulator and a docking --task: its target starts here instead of "
+    add_body_start_argument(
+        command,
+        "with --target emulator and a docking --task: its target starts here instead of "
         "being drawn (a rehearsal's scenario)",
     )
     command.add_argument(

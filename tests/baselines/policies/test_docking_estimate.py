@@ -55,14 +55,24 @@ class TruthHiddenPlant:
         return dataclasses.replace(step, true_state=None, extra=extra)
 
 
-def test_the_held_stack_is_judged_on_the_stacks_estimate_where_the_platforms_fails():
-    env = gym.make("FloatingPlatformDock-v0", plant=lambda p: TruthHiddenPlant(SimulatedPlant(p)))
-    base = env.unwrapped
+def docking_from_the_standoff(**make: Any) -> tuple[Any, Any, np.ndarray]:
+    """The dock env (`make`: gym.make's keyword arguments), reset on seed 1 with the
+    target ahead of the probe, and the reference stack reset on it: env, policy, the first
+    observation."""
+    env = gym.make("FloatingPlatformDock-v0", **make)
     _, body = load_body(TARGET_FILE)
     target = SceneBody(TARGET_NAME, body, AHEAD_OF_THE_PROBE)
     observation, info = env.reset(seed=1, options={"start_state": START, "bodies": [target]})
     policy = load_policy("reference", env)
     policy.reset(observation, info)
+    return env, policy, observation
+
+
+def test_the_held_stack_is_judged_on_the_stacks_estimate_where_the_platforms_fails():
+    env, policy, observation = docking_from_the_standoff(
+        plant=lambda p: TruthHiddenPlant(SimulatedPlant(p))
+    )
+    base = env.unwrapped
     alone = StateEstimator(base.params)  # the env's filter before the capture, kept on
     alone.reset(observation[:4])
     frame = base.task.stack_frame(base.params)
@@ -98,13 +108,8 @@ def test_the_held_stack_is_judged_on_the_stacks_estimate_where_the_platforms_fai
 
 
 def test_in_simulation_the_env_judges_on_the_true_state_and_builds_no_estimator():
-    env = gym.make("FloatingPlatformDock-v0")
+    env, policy, observation = docking_from_the_standoff()
     base = env.unwrapped
-    _, body = load_body(TARGET_FILE)
-    target = SceneBody(TARGET_NAME, body, AHEAD_OF_THE_PROBE)
-    observation, info = env.reset(seed=1, options={"start_state": START, "bodies": [target]})
-    policy = load_policy("reference", env)
-    policy.reset(observation, info)
     steps_captured = 0
     for _ in range(1200):  # to 1 s past the capture (about 10.6 s in)
         observation, _, terminated, truncated, info = env.step(policy(observation))
