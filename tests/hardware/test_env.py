@@ -309,7 +309,8 @@ def test_the_estop_closes_at_once_and_latches_until_the_operator_rearms(emulator
         estop.publish(messages.estop(False))
         rearm.publish(messages.estop(True))
         time.sleep(0.5)
-        assert not any(any(m.open) for _, m in valve_state.samples)
+        # every valve state after the close (those before it arrived between the clear and it)
+        assert not any(any(m.open) for at, m in valve_state.samples if at > closed_at)
         emulator[1].send_signal(signal.SIGUSR1)  # the operator's re-arm at the driver
         valve_state.samples.clear()
         assert valve_state.wait_for(lambda m: all(m.open), timeout_s=1.0) is not None
